@@ -1,0 +1,3 @@
+from escortctl.cli import app
+
+app()

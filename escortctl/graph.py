@@ -1,0 +1,153 @@
+"""The communication graph: Laplacian L (1), the pinned matrix H = L + diag(a) (2), and
+the structural facts the paper relies on (Assumption 1, Lemma 1).
+
+Graphs are edge lists: integer arrays ``i``, ``j`` (each undirected edge once) and weights
+``w`` (a_ij = a_ji). Matrices are scipy sparse, so nothing here is O(n^2) in memory.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+TWO_PI = 2.0 * np.pi
+
+
+@dataclass(frozen=True)
+class EdgeList:
+    """Undirected edges (i[k], j[k]) with weights w[k] over ``n`` nodes."""
+
+    n: int
+    i: np.ndarray
+    j: np.ndarray
+    w: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.i.size)
+
+
+def topology_edges(kind: str, n: int, weight: float = 1.0) -> EdgeList:
+    """Edges of a ``path``, ``ring``, ``complete`` or ``star`` (centre node 0) graph."""
+    if kind == "path":
+        i = np.arange(n - 1)
+        j = i + 1
+    elif kind == "ring":
+        i = np.arange(n)
+        j = (i + 1) % n
+        if n < 3:
+            raise ValueError("a ring needs at least 3 robots")
+    elif kind == "star":
+        j = np.arange(1, n)
+        i = np.zeros_like(j)
+    elif kind == "complete":
+        i, j = np.triu_indices(n, k=1)
+    else:
+        raise ValueError(f"unknown topology {kind!r}")
+    return EdgeList(n, i.astype(np.int64), j.astype(np.int64), np.full(i.size, float(weight)))
+
+
+def laplacian(edges: EdgeList) -> sp.csr_matrix:
+    """L of (1): l_ii = sum_j a_ij, l_ij = -a_ij."""
+    n = edges.n
+    adjacency = sp.coo_matrix(
+        (np.concatenate([edges.w, edges.w]),
+         (np.concatenate([edges.i, edges.j]), np.concatenate([edges.j, edges.i]))),
+        shape=(n, n),
+    ).tocsr()
+    degree = np.asarray(adjacency.sum(axis=1)).ravel()
+    return (sp.diags(degree) - adjacency).tocsr()
+
+
+def pinned_matrix(edges: EdgeList, links: np.ndarray) -> sp.csr_matrix:
+    """H = L + diag(a) of (2); ``links`` is a = [a_10, ..., a_n0]."""
+    return (laplacian(edges) + sp.diags(np.asarray(links, dtype=float))).tocsr()
+
+
+def components(edges: EdgeList) -> np.ndarray:
+    """Connected-component label of every node (0, 1, ...)."""
+    from scipy.sparse.csgraph import connected_components
+
+    graph = sp.coo_matrix((np.ones(edges.count), (edges.i, edges.j)), shape=(edges.n, edges.n))
+    _, labels = connected_components(graph, directed=False)
+    return labels
+
+
+def smallest_eigenvalue(matrix: sp.spmatrix) -> float:
+    """Smallest eigenvalue of a symmetric matrix (Lemma 1: > 0 iff Assumption 1 holds)."""
+    n = matrix.shape[0]
+    if n <= 2000:
+        return float(np.linalg.eigvalsh(matrix.toarray())[0])
+    from scipy.sparse.linalg import eigsh
+
+    # Shift-invert around 0 converges in a few iterations for the smallest eigenvalue of an
+    # SPD matrix; fall back to plain Lanczos if the factorisation fails (singular H).
+    try:
+        return float(eigsh(matrix.tocsc(), k=1, sigma=0.0, which="LM",
+                           return_eigenvectors=False)[0])
+    except RuntimeError:
+        return float(eigsh(matrix, k=1, which="SA", return_eigenvectors=False)[0])
+
+
+def even_slots(n: int) -> np.ndarray:
+    """Slot angles of ``spacing: even``: robot k (0-based) sits at -2*pi*k/n."""
+    return -TWO_PI * np.arange(n) / n
+
+
+def wrap(angle: np.ndarray | float) -> np.ndarray:
+    """Wrap angles into [-pi, pi)."""
+    return np.mod(np.asarray(angle) + np.pi, TWO_PI) - np.pi
+
+
+def inconsistent_cycle(edges: EdgeList, delta: np.ndarray, tol: float = 1e-9,
+                       ) -> tuple[list[int], float] | None:
+    """A cycle whose spacings do not sum to 0 mod 2*pi, or None if all are consistent.
+
+    (17) asks phi_i - phi_j = delta_ij on every edge; around a cycle the left sides sum to zero
+    (mod 2*pi), so the deltas must too. A BFS spanning tree assigns every node a potential
+    p with p_i - p_j = delta_ij on tree edges; a non-tree edge closes exactly one cycle, which
+    is consistent iff wrap(p_i - p_j - delta_ij) = 0. Returns the cycle's nodes (first node
+    repeated at the end) and its wrapped sum.
+    """
+    n = edges.n
+    neighbours: list[list[tuple[int, int, float]]] = [[] for _ in range(n)]
+    for k, (a, b, d) in enumerate(zip(edges.i.tolist(), edges.j.tolist(), delta.tolist(),
+                                      strict=True)):
+        neighbours[a].append((b, k, d))  # p_a - p_b = d
+        neighbours[b].append((a, k, -d))
+    potential = np.full(n, np.nan)
+    parent = np.full(n, -1)
+    tree = np.zeros(edges.count, dtype=bool)
+    for root in range(n):
+        if not np.isnan(potential[root]):
+            continue
+        potential[root] = 0.0
+        queue = deque([root])
+        while queue:
+            a = queue.popleft()
+            for b, k, d in neighbours[a]:
+                if np.isnan(potential[b]):
+                    potential[b] = potential[a] - d
+                    parent[b] = a
+                    tree[k] = True
+                    queue.append(b)
+    residual = wrap(potential[edges.i] - potential[edges.j] - delta)
+    bad = np.flatnonzero(~tree & (np.abs(residual) > tol))
+    if bad.size == 0:
+        return None
+    k = int(bad[0])
+    a, b = int(edges.i[k]), int(edges.j[k])
+
+    def to_root(node: int) -> list[int]:
+        out = [node]
+        while parent[out[-1]] >= 0:
+            out.append(int(parent[out[-1]]))
+        return out
+
+    up_a, up_b = to_root(a), to_root(b)
+    common = next(x for x in up_a if x in set(up_b))
+    cycle = up_a[: up_a.index(common) + 1] + up_b[: up_b.index(common)][::-1] + [a]
+    return cycle, float(residual[k])
