@@ -131,7 +131,8 @@ def check(text: str, names: Mapping[str, float] | None = None, *, allow_time: bo
     for node in ast.walk(module.body):
         if isinstance(node, ast.BinOp):
             if type(node.op) not in _BINARY:
-                raise _fail(text, node, f"the operator is not allowed; use {', '.join(_BINARY.values())}")
+                allowed = ", ".join(_BINARY.values())
+                raise _fail(text, node, f"the operator is not allowed; use {allowed}")
         elif isinstance(node, ast.UnaryOp):
             if type(node.op) not in _UNARY:
                 raise _fail(text, node, "only unary minus and plus are allowed")
@@ -158,7 +159,8 @@ def check(text: str, names: Mapping[str, float] | None = None, *, allow_time: bo
             what = _DESCRIBE.get(type(node), type(node).__name__)
             raise _fail(text, node, f"{what} is not allowed in an expression")
     for node in ast.walk(module.body):
-        if isinstance(node, ast.Name) and node.id in FUNCTIONS and not _is_callee(module.body, node):
+        if (isinstance(node, ast.Name) and node.id in FUNCTIONS
+                and not _is_callee(module.body, node)):
             raise _fail(text, node, "a function must be called, e.g. sin(t)")
     return Checked(text, module.body, uses_time)
 
@@ -171,7 +173,8 @@ def _check_call(text: str, node: ast.Call) -> None:
     if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
         callee = node.func.id if isinstance(node.func, ast.Name) else None
         allowed = ", ".join(FUNCTIONS)
-        what = f"`{callee}` is not an allowed function" if callee else "only named functions can be called"
+        what = (f"`{callee}` is not an allowed function" if callee
+                else "only named functions can be called")
         raise _fail(text, node, f"{what}; allowed: {allowed}")
     if node.keywords:
         raise _fail(text, node, "keyword arguments are not allowed")
@@ -271,7 +274,6 @@ def to_sympy(text: str | float | int, names: Mapping[str, float] | None = None) 
     Every constant sub-tree is folded to a float first, so sympy never sees an exact power
     tower to expand.
     """
-    import sympy
 
     names = names or {}
     if isinstance(text, int | float) and not isinstance(text, bool):

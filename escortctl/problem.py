@@ -243,14 +243,14 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     if sim.dt > sim.duration:
         out.add(("simulation", "dt"), f"dt = {sim.dt:g} s is longer than the duration "
                 f"{sim.duration:g} s")
-    steps = int(round(sim.duration / sim.dt))
+    steps = round(sim.duration / sim.dt)
     if steps > 2_000_000_000:
         out.add(("simulation", "dt"), f"{steps} steps is too many; use a larger dt")
     if sim.log_rate > 1.0 / sim.dt * (1 + 1e-9):
         out.add(("simulation", "log_rate"), f"{sim.log_rate:g} Hz is faster than the step rate "
                 f"1/dt = {1 / sim.dt:g} Hz")
     ratio = 1.0 / (sim.dt * sim.log_rate)
-    log_every = max(1, int(round(ratio)))
+    log_every = max(1, round(ratio))
     if abs(ratio - log_every) > 1e-6 * ratio:
         out.add(("simulation", "log_rate"), f"the step rate 1/dt = {1 / sim.dt:g} Hz must be a "
                 f"whole multiple of log_rate (e.g. {1 / (sim.dt * log_every):g} Hz) so the log "

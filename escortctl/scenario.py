@@ -11,6 +11,7 @@ expressions of ``t`` and are kept as checked text; :mod:`escortctl.target` compi
 
 from __future__ import annotations
 
+import itertools
 from typing import Annotated, Any, Literal
 
 from pydantic import (
@@ -34,12 +35,16 @@ def _params(info: ValidationInfo) -> dict[str, float]:
     return (info.context or {}).get("params", {})
 
 
+def _expression_error(exc: ExpressionError) -> PydanticCustomError:
+    return PydanticCustomError("expression", "{why}", {"why": str(exc), "column": exc.column or 0})
+
+
 def _to_number(value: Any, info: ValidationInfo) -> Any:
     if isinstance(value, str) or (isinstance(value, int | float) and not isinstance(value, bool)):
         try:
             return expressions.constant(value, _params(info))
         except ExpressionError as exc:
-            raise PydanticCustomError("expression", "{why}", {"why": str(exc), "column": exc.column or 0}) from None
+            raise _expression_error(exc) from None
     return value  # let pydantic report the wrong type
 
 
@@ -50,7 +55,7 @@ def _to_time_expression(value: Any, info: ValidationInfo) -> Any:
         try:
             return expressions.check(value, _params(info), allow_time=True).text
         except ExpressionError as exc:
-            raise PydanticCustomError("expression", "{why}", {"why": str(exc), "column": exc.column or 0}) from None
+            raise _expression_error(exc) from None
     return value
 
 
@@ -256,7 +261,7 @@ class Target(Model):
             raise PydanticCustomError("target", "give exactly one of trajectory or waypoints")
         if self.waypoints is not None:
             times = [w[0] for w in self.waypoints]
-            if any(b <= a for a, b in zip(times, times[1:], strict=False)):
+            if any(b <= a for a, b in itertools.pairwise(times)):
                 raise PydanticCustomError("target", "waypoint times must increase strictly")
         return self
 

@@ -69,5 +69,5 @@ def from_waypoints(points: Sequence[Sequence[float]]) -> TargetMotion:
 
 def check_grid(duration: float, dt: float, most: int = 200_001) -> np.ndarray:
     """Times at which a trajectory is checked: every step, or ``most`` evenly spaced."""
-    count = min(int(round(duration / dt)) + 1, most)
+    count = min(round(duration / dt) + 1, most)
     return np.linspace(0.0, duration, max(count, 2))

@@ -1,0 +1,3 @@
+# expect: ?
+- name: paper-case-4
+- robots: []

@@ -1,0 +1,93 @@
+import math
+
+import numpy as np
+import pytest
+
+from escortctl import expressions
+from escortctl.errors import ExpressionError
+
+
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [("pi/2", math.pi / 2), ("2*speed", 0.8), ("-e**2", -math.e**2), ("atan2(1, 1)", math.pi / 4),
+     ("max(1, 2) + min(3, -1) + abs(-2)", 3.0), ("sqrt(16) - 2**-1", 3.5), (3, 3.0)],
+)
+def test_constants(text, value):
+    assert expressions.constant(text, {"speed": 0.4}) == pytest.approx(value)
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("__import__('os')", "`__import__` is not an allowed function"),
+        ("().__class__", "attribute access is not allowed"),
+        ("(lambda: 1)()", "only named functions can be called"),
+        ("[x for x in y]", "a comprehension is not allowed"),
+        ("foo + 1", "`foo`: unknown name"),
+        ("9**9**9**9", "is too large"),
+        ("'a'", "only numbers are allowed"),
+        ("1/0", "divides by zero"),
+        ("log(-1)", "outside the function's domain"),
+        ("(-8)**(1/3)", "is not a real number"),
+        ("sin(1, 2)", "sin() takes 1 argument, got 2"),
+        ("sin", "a function must be called"),
+        ("t + 1", "`t` (time) is not allowed here"),
+        ("1 +", "not a valid expression"),
+        ("x" * 2000, "at most 1000"),
+        ("-" * 500 + "1", "nested more than"),
+        ("(" * 300 + "1" + ")" * 300, "not a valid expression"),
+        ("1 < 2", "a comparison is not allowed"),
+        ("1 // 2", "the operator is not allowed"),
+        ("", "empty"),
+        ("1e999", "not finite"),
+    ],
+)
+def test_rejected(text, fragment):
+    with pytest.raises(ExpressionError, match=None) as info:
+        expressions.constant(text, {})
+    assert fragment in str(info.value)
+
+
+def test_error_names_the_column():
+    with pytest.raises(ExpressionError) as info:
+        expressions.check("2*t + bogus", {}, allow_time=True)
+    assert info.value.column == 7
+
+
+def test_derivatives_are_exact():
+    d = expressions.derivatives("5*sin(speed*t - pi/8)", {"speed": 0.4})
+    t = np.linspace(0, 20, 101)
+    np.testing.assert_allclose(d.value(t), 5 * np.sin(0.4 * t - np.pi / 8), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d.first(t), 2 * np.cos(0.4 * t - np.pi / 8), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d.second(t), -0.8 * np.sin(0.4 * t - np.pi / 8), atol=1e-12)
+
+
+def test_derivative_of_abs_min_max():
+    d = expressions.derivatives("abs(t - 1) + max(t, 2) + min(t, 0.5)")
+    t = np.array([0.0, 0.25, 1.5, 3.0])
+    np.testing.assert_allclose(d.first(t), [-1 + 0 + 1, -1 + 0 + 1, 1 + 0 + 0, 1 + 1 + 0])
+    np.testing.assert_allclose(d.second(t), 0.0)
+
+
+def test_constant_trajectory_has_zero_derivatives():
+    d = expressions.derivatives(3)
+    t = np.linspace(0, 1, 5)
+    np.testing.assert_array_equal(d.value(t), 3.0)
+    np.testing.assert_array_equal(d.first(t), 0.0)
+
+
+def test_no_eval_or_exec_anywhere_in_the_package():
+    import ast
+    from pathlib import Path
+
+    import escortctl
+
+    forbidden = {"eval", "exec", "lambdify", "sympify", "parse_expr", "compile"}
+    for source in Path(escortctl.__file__).parent.rglob("*.py"):
+        tree = ast.parse(source.read_text())
+        for node in ast.walk(tree):
+            name = getattr(node, "id", None) or getattr(node, "attr", None)
+            if isinstance(node, ast.Attribute) and name == "compile":
+                continue  # re.compile
+            if isinstance(node, ast.Name | ast.Attribute) and name in forbidden:
+                raise AssertionError(f"{source.name}:{node.lineno} uses {name}")

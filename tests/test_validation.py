@@ -1,0 +1,149 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from escortctl import validation
+from escortctl.errors import ScenarioError
+from escortctl.scenario import json_schema
+
+from .conftest import ROOT, SCENARIOS
+
+
+def load_text(text: str, **kw):
+    return validation.load_bytes(text.encode(), "s.yaml", **kw)
+
+
+def errors_of(text: str, **kw) -> list[str]:
+    with pytest.raises(ScenarioError) as info:
+        load_text(text, **kw)
+    return [str(i) for i in info.value.issues]
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
+def test_bundled_scenarios_validate(path):
+    loaded = validation.load(path)
+    assert loaded.problem.n >= 3
+    assert loaded.facts.smallest_eigenvalue > 0
+    first = path.read_text().splitlines()[0]
+    assert first == "# yaml-language-server: $schema=../../schemas/scenario.schema.json"
+
+
+def test_issue_example_validates_exactly_as_written(case4_text):
+    loaded = load_text(case4_text)
+    p = loaded.problem
+    assert p.ids == ("r1", "r2", "r3")
+    assert p.initial_pose[2, 2] == pytest.approx(-3.14159265 / 2)
+    assert list(p.delta) == pytest.approx([2.0943951, 2.0943951])
+    assert p.steps == 20000 and p.log_every == 20
+    assert loaded.facts.smallest_eigenvalue == pytest.approx(0.198062, abs=1e-6)
+
+
+def test_committed_schema_equals_the_model():
+    committed = json.loads((ROOT / "schemas" / "scenario.schema.json").read_text())
+    assert committed == json_schema()
+
+
+def test_schema_command_prints_the_schema():
+    out = subprocess.run([sys.executable, "-m", "escortctl", "schema"], capture_output=True,
+                         text=True, check=True).stdout
+    assert json.loads(out) == json_schema()
+
+
+def test_unknown_key_suggests_the_right_one(case4_text):
+    (line,) = errors_of(case4_text.replace("  radius: 3.0 ", "  raduis: 3.0"))[-1:]
+    assert "mission.raduis: unknown key 'raduis'; did you mean 'radius'?" in line
+    assert line.startswith("s.yaml:22:3:")
+
+
+def test_all_errors_of_a_file_at_once(case4_text):
+    text = case4_text.replace("k1: 5", "k1: -1").replace("dt: 0.001", "dt: zero")
+    lines = errors_of(text)
+    assert len(lines) == 2
+    assert any("control.k1: must be > 0" in s for s in lines)
+    assert any("simulation.dt: `zero`: unknown name" in s for s in lines)
+
+
+def test_expression_error_points_at_the_piece(case4_text):
+    (line,) = errors_of(case4_text.replace("x: 5*sin(speed*t", "x: 5*sinn(speed*t"))
+    assert line.startswith("s.yaml:17:10: target.trajectory.x: `sinn(speed*t - pi/8)`")
+
+
+def test_assumption_3_error_and_warning(case4_text):
+    fast = case4_text.replace("x: 5*sin(speed*t - pi/8)", "x: 8*t")
+    (line,) = errors_of(fast)
+    assert "Assumption 3 (29) fails" in line and "peak speed 8.003 m/s" in line
+    assert "= 5.1 m/s" in line
+    assert "--allow-assumption-violations" in line
+    loaded = load_text(fast, allow_assumption_violations=True)
+    assert len(loaded.warnings) == 1 and loaded.warnings[0].warning
+
+
+def test_overrides(case4_text):
+    loaded = load_text(case4_text, overrides=["control.k1=4", "robots.0.x=1.5",
+                                              "estimation.initial=[1, 2]"])
+    assert loaded.scenario.control.k1 == 4
+    assert loaded.problem.initial_pose[0, 0] == 1.5
+    assert list(loaded.problem.initial_estimate) == [1.0, 2.0]
+    (line,) = errors_of(case4_text, overrides=["control.k1=-4"])
+    assert "control.k1: must be > 0" in line and "(set with --set)" in line
+    (line,) = errors_of(case4_text, overrides=["contrl.k1=1"])
+    assert "unknown key 'contrl'; did you mean 'control'?" in line
+    (line,) = errors_of(case4_text, overrides=["control.kk=1"])
+    assert "allowed keys here: h, k1, k2, k3" in line
+
+
+def test_params_can_use_earlier_params(case4_text):
+    text = case4_text.replace("  speed: 0.4", "  base: 0.2\n  speed: 2*base")
+    assert load_text(text).scenario.params["speed"] == pytest.approx(0.4)
+
+
+def test_alternative_forms(case4_text):
+    text = case4_text.replace(
+        "  edges:\n    - [r1, r2]\n    - [r2, r3, 1.0]\n", "  topology: path\n")
+    assert load_text(text).problem.edges.count == 2
+    text = case4_text.replace(
+        "  edges:\n    - [r1, r2]\n    - [r2, r3, 1.0]\n",
+        "  adjacency: [[0, 1, 0], [1, 0, 2], [0, 2, 0]]\n")
+    assert list(load_text(text).problem.edges.w) == [1.0, 2.0]
+    text = case4_text.replace(
+        "  trajectory:               # expressions of t (s), in m\n"
+        "    x: 5*sin(speed*t - pi/8)\n    y: 3 - 0.7*tanh(-0.3*t)\n",
+        "  waypoints: [[0, 0, 0], [10, 5, 1], [20, 0, 3]]\n")
+    motion = load_text(text).problem.target
+    assert motion.position(10.0).tolist() == pytest.approx([5, 1])
+
+
+def test_random_robots_are_seeded(case4_text):
+    text = case4_text.replace(
+        "robots:                     # ids are unique strings; x, y in m, theta in rad\n"
+        "  - {id: r1, x: -2, y: -6, theta: pi/2}\n  - {id: r2, x: -5, y: -2, theta: pi/2}\n"
+        "  - {id: r3, x: -3, y: -8, theta: -pi/2}\n",
+        "robots: {count: 5, seed: 3, box: [-10, 10, -5, 5]}\n")
+    text = text.replace("  edges:\n    - [r1, r2]\n    - [r2, r3, 1.0]\n", "  topology: ring\n")
+    a, b = load_text(text).problem, load_text(text).problem
+    assert a.ids == ("r1", "r2", "r3", "r4", "r5")
+    assert (a.initial_pose == b.initial_pose).all()
+    assert (abs(a.initial_pose[:, 1]) <= 5).all()
+
+
+def test_cli_exit_codes(tmp_path, case4_text):
+    good = tmp_path / "good.yaml"
+    good.write_text(case4_text)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(case4_text.replace("k1: 5", "k1: -5"))
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
+                              text=True)
+
+    ok = run("validate", str(good))
+    assert ok.returncode == 0 and "valid (3 robots" in ok.stdout
+    both = run("validate", str(good), str(bad))
+    assert both.returncode == 1 and "control.k1: must be > 0" in both.stderr
+    assert "Traceback" not in both.stderr
+    assert run("validate").returncode == 2
+    assert run("validate", "--no-such-flag", str(good)).returncode == 2
+    missing = run("validate", str(tmp_path / "missing.yaml"))
+    assert missing.returncode == 1 and "cannot read the file" in missing.stderr
