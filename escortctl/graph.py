@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-TWO_PI = 2.0 * np.pi
+from escortctl.angles import TWO_PI, wrap
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,20 @@ def components(edges: EdgeList) -> np.ndarray:
     return labels
 
 
+def incidence(edges: EdgeList) -> sp.csr_matrix:
+    """Signed, weighted incidence D (n x m): D[i_k, k] = w_k, D[j_k, k] = -w_k.
+
+    ``D @ x`` for edge values x adds each edge's value to its first robot and subtracts it from
+    its second, so the node sums add up to zero exactly (used for e_i of (18)).
+    """
+    m = edges.count
+    cols = np.concatenate([np.arange(m), np.arange(m)])
+    return sp.csr_matrix(
+        (np.concatenate([edges.w, -edges.w]), (np.concatenate([edges.i, edges.j]), cols)),
+        shape=(edges.n, m),
+    )
+
+
 def smallest_eigenvalue(matrix: sp.spmatrix) -> float:
     """Smallest eigenvalue of a symmetric matrix (Lemma 1: > 0 iff Assumption 1 holds)."""
     n = matrix.shape[0]
@@ -95,11 +109,6 @@ def smallest_eigenvalue(matrix: sp.spmatrix) -> float:
 def even_slots(n: int) -> np.ndarray:
     """Slot angles of ``spacing: even``: robot k (0-based) sits at -2*pi*k/n."""
     return -TWO_PI * np.arange(n) / n
-
-
-def wrap(angle: np.ndarray | float) -> np.ndarray:
-    """Wrap angles into [-pi, pi)."""
-    return np.mod(np.asarray(angle) + np.pi, TWO_PI) - np.pi
 
 
 def inconsistent_cycle(edges: EdgeList, delta: np.ndarray, tol: float = 1e-9,

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from escortctl import graph
+from escortctl.angles import wrap
 
 
 def test_laplacian_and_pinned_matrix_of_the_paper():
@@ -37,7 +38,7 @@ def test_even_slots_match_the_paper():
 
 
 def test_wrap_is_half_open():
-    np.testing.assert_allclose(graph.wrap(np.array([np.pi, -np.pi, 3 * np.pi, 0.5])),
+    np.testing.assert_allclose(wrap(np.array([np.pi, -np.pi, 3 * np.pi, 0.5])),
                                [-np.pi, -np.pi, -np.pi, 0.5])
 
 
@@ -48,7 +49,7 @@ def test_inconsistent_cycle_is_named():
     bad = np.array([np.pi / 2, np.pi / 2, np.pi / 2, 1.0])
     nodes, residual = graph.inconsistent_cycle(ring, bad)
     assert nodes[0] == nodes[-1] and sorted(set(nodes)) == [0, 1, 2, 3]
-    assert abs(residual) == pytest.approx(abs(graph.wrap(3 * np.pi / 2 + 1.0)))
+    assert abs(residual) == pytest.approx(abs(wrap(3 * np.pi / 2 + 1.0)))
 
 
 def test_sparse_eigenvalue_for_large_graphs():

@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 37: simulaton: unknown key 'simulaton'; did you mean 'simulation'?
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

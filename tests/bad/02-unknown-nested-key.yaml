@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 37: estimation.velocity.order: unknown key 'order'; allowed keys here: form, method, speed
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

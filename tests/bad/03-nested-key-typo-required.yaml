@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 23: mission.radious: unknown key 'radious'; did you mean 'radius'?
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

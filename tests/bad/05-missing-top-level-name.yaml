@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 3: name: is required but missing
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 description: >
   Target with time-varying velocity, nonzero initial headings (paper Fig. 7).

@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 23: mission.radius: not a valid expression (invalid syntax)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 27: control.k1: expected a number or a constant expression, got True
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

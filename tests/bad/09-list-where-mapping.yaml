@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 30: control.h: expected a mapping
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 32: estimation.gain: must be > 0 (got -5)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 39: simulation.dt: must be > 0 (got 0)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

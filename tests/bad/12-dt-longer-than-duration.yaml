@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 39: simulation.dt: dt = 25 s is longer than the duration 20 s
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 40: simulation.log_rate: 2000 Hz is faster than the step rate 1/dt = 1000 Hz
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

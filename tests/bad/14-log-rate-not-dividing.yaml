@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 40: simulation.log_rate: the step rate 1/dt = 1000 Hz must be a whole multiple of log_rate
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 38: simulation.duration: the duration 20.0005 s must be a whole number of steps dt = 0.001 s
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 4: name: duplicate key (first given on line 3); keep one
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 name: case-4-again

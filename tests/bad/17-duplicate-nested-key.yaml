@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 29: control.k1: duplicate key (first given on line 27); keep one
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

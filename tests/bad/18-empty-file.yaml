@@ -1,1 +1,1 @@
-# expect: ?
+# expect: -: the file is empty; a scenario is a YAML mapping

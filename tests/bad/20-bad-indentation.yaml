@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 19: invalid YAML: did not find expected key (while parsing a block mapping)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

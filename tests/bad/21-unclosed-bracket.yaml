@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 15: invalid YAML: did not find expected ',' or ']' (while parsing a flow sequence)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

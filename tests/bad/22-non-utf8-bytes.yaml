@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 5: the file is not UTF-8 text (byte 0xe9 at offset
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

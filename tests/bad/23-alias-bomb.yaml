@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 7: x-lol.g[0][6][8][8][8][8][5]: the document expands to more than 2000000 values (nested aliases?)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

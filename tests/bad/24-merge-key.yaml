@@ -1,4 +1,4 @@
-# expect: ?
+# expect: 11: robots[2]: merge keys (<<) are not supported; write the keys out
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

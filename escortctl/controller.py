@@ -1,0 +1,159 @@
+r"""The vector-field control law (18)-(28), vectorised over a batch of teams.
+
+Notation (per robot i; arrays are ``(B, n)``):
+
+- q~_i = q_i - q_it, the robot's offset from *its own estimate* of the target (9);
+- r_i = |q~_i| (the paper's x~_i^r of (11)), phi_i = atan2(q~_iy, q~_ix), the robot's bearing
+  around the target; alpha_i = theta_i - phi_i; chi_i = r_i - R (19);
+- u_i, a_i: robot i's estimates of the target velocity and acceleration.
+
+**Psi_i and Phi_i, (13)-(14).** Differentiating q~_i along (3),
+q~_i-dot = v_i (cos theta_i, sin theta_i) - q_it-dot. Projecting on the radial unit vector
+e_r = (cos phi_i, sin phi_i) and the tangential e_phi = (-sin phi_i, cos phi_i), and using
+r-dot = q~-dot . e_r and r phi-dot = q~-dot . e_phi,
+
+    r_i-dot        = v_i cos(alpha_i) - Psi_i,   Psi_i = u_x cos phi_i + u_y sin phi_i     (13)
+    r_i phi_i-dot  = v_i sin(alpha_i) - Phi_i,   Phi_i = u_y cos phi_i - u_x sin phi_i     (14)
+
+with u = q_it-dot, estimated by u_i. So Psi_i and Phi_i are the radial and tangential
+components of the *target's estimated* velocity at the robot's bearing: the paper's
+x_i-dot, y_i-dot in their definitions cannot be the robot's own velocity (then (13) would
+read 0 = 0), and the left side of (14) is r_i phi_i-dot (the paper prints x~_i^r-dot phi_i-dot).
+
+**Spacing, (18).** e_i = sum_j a_ij (phi_i - phi_j - delta_ij). Each edge term is wrapped into
+[-pi, pi) *once* and added with opposite signs to its two robots (delta_ji = -delta_ij), so
+sum_i e_i = 0 exactly (the proof uses it). Raw atan2 differences jump by 2 pi each lap.
+
+**Commands, (21)-(24).** With A_i = -k1 chi_i + Psi_i and B_i = R (w_d - h(e_i)) + Phi_i,
+
+    v_i = sqrt(A_i^2 + B_i^2)  (23),    beta_i = atan2(B_i, A_i)  (24, four-quadrant),
+
+and s_i = wrap(alpha_i - beta_i). Then (13) becomes (25) with
+
+    g_i = [cos(alpha_i)(1 - cos s_i) - sin(alpha_i) sin s_i] / s_i
+        = cos(alpha_i) (1 - cos s_i)/s_i - sin(alpha_i) sinc(s_i),
+
+written with (1 - cos s)/s = sin(s/2) sinc(s/2), so s = 0 needs no branch.
+
+**Angular velocity, (28).** w_i = phi_i-dot + beta_i-dot - k2 s_i - k3 v_i g_i chi_i, where
+phi_i-dot = (v_i sin alpha_i - Phi_i) / r_i from (14) with the commanded v_i, and beta_i-dot is
+exact: beta_i-dot = (A_i B_i-dot - B_i A_i-dot) / v_i^2 with
+
+    A_i-dot   = -k1 r_i-dot + Psi_i-dot,          r_i-dot = v_i cos alpha_i - Psi_i,
+    B_i-dot   = -R h'(e_i) e_i-dot + Phi_i-dot,   e_i-dot = sum_j a_ij (phi_i-dot - phi_j-dot),
+    Psi_i-dot = a . e_r + phi_i-dot Phi_i,        Phi_i-dot = a . e_phi - phi_i-dot Psi_i.
+
+Every phi_j-dot depends only on robot j's own command v_j, so all v come first, then all
+phi-dot, then e-dot and w: no algebraic loop. With these, s_i-dot = -k2 s_i - k3 v_i g_i chi_i
+and dV1/dt = -(k1 k3 sum chi^2 + k2 sum s^2) along the closed loop (30)-(31), which the tests
+check numerically.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from escortctl import hfunction
+from escortctl.angles import one_minus_cos_over, sinc, wrap
+from escortctl.graph import EdgeList, incidence
+
+
+@dataclass(frozen=True)
+class Gains:
+    """The mission and control parameters of (19)-(28)."""
+
+    radius: float  # R
+    angular_velocity: float  # w_d
+    k1: float
+    k2: float
+    k3: float
+    h_kind: str
+    h_gain: float  # h0
+
+
+@dataclass(frozen=True)
+class Formation:
+    """Graph edges (i[k], j[k]) with spacings delta[k] and the signed incidence D (n x m)."""
+
+    i: np.ndarray
+    j: np.ndarray
+    delta: np.ndarray
+    incidence: sp.csr_matrix  # D[i_k, k] = a_k, D[j_k, k] = -a_k
+
+    def edge_sum(self, values: np.ndarray) -> np.ndarray:
+        """sum over edges of a_k * values[k] into robot i_k, minus into j_k: ``(B, n)``."""
+        return np.asarray(self.incidence @ values.T).T
+
+
+@dataclass(frozen=True)
+class Commands:
+    """The commands and the intermediate quantities of the law, each ``(B, n)``."""
+
+    v: np.ndarray
+    w: np.ndarray
+    radius: np.ndarray  # r_i, from the robot's own estimate
+    bearing: np.ndarray  # phi_i
+    bearing_rate: np.ndarray  # phi_i-dot
+    radius_error: np.ndarray  # chi_i
+    spacing_error: np.ndarray  # e_i of (18)
+    heading_error: np.ndarray  # s_i
+    g: np.ndarray  # g_i of (25)
+    beta: np.ndarray  # beta_i
+    beta_rate: np.ndarray  # beta_i-dot
+
+
+def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
+             acceleration: np.ndarray, formation: Formation, gains: Gains) -> Commands:
+    """v_i (23) and w_i (28) for poses ``(B, n, 3)`` and target estimates ``(B, n, 2)``.
+
+    ``velocity`` and ``acceleration`` are the robots' estimates of the target's velocity and
+    acceleration, ``(B, n, 2)``.
+    """
+    R, w_d = gains.radius, gains.angular_velocity
+    dx = pose[..., 0] - estimate[..., 0]
+    dy = pose[..., 1] - estimate[..., 1]
+    r = np.hypot(dx, dy)
+    phi = np.arctan2(dy, dx)
+    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
+    ux, uy = velocity[..., 0], velocity[..., 1]
+    ax, ay = acceleration[..., 0], acceleration[..., 1]
+    psi = ux * cos_phi + uy * sin_phi  # (13)
+    big_phi = uy * cos_phi - ux * sin_phi  # (14)
+
+    edge_error = wrap(phi[:, formation.i] - phi[:, formation.j] - formation.delta)
+    e = formation.edge_sum(edge_error)  # (18)
+    h = hfunction.value(gains.h_kind, gains.h_gain, e)
+    chi = r - R  # (19)
+    big_a = -gains.k1 * chi + psi
+    big_b = R * (w_d - h) + big_phi
+    v = np.hypot(big_a, big_b)  # (23)
+    beta = np.arctan2(big_b, big_a)  # (24)
+    alpha = pose[..., 2] - phi
+    s = wrap(alpha - beta)
+    cos_alpha, sin_alpha = np.cos(alpha), np.sin(alpha)
+    g = cos_alpha * one_minus_cos_over(s) - sin_alpha * sinc(s)  # (25)
+
+    phi_rate = (v * sin_alpha - big_phi) / r  # (14)
+    r_rate = v * cos_alpha - psi  # (13)
+    e_rate = formation.edge_sum(phi_rate[:, formation.i] - phi_rate[:, formation.j])
+    psi_rate = ax * cos_phi + ay * sin_phi + phi_rate * big_phi
+    big_phi_rate = ay * cos_phi - ax * sin_phi - phi_rate * psi
+    a_rate = -gains.k1 * r_rate + psi_rate
+    b_rate = -R * hfunction.derivative(gains.h_kind, gains.h_gain, e) * e_rate + big_phi_rate
+    beta_rate = (big_a * b_rate - big_b * a_rate) / (v * v)
+    w = phi_rate + beta_rate - gains.k2 * s - gains.k3 * v * g * chi  # (28)
+    return Commands(v, w, r, phi, phi_rate, chi, e, s, g, beta, beta_rate)
+
+
+def lyapunov(commands_: Commands, gains: Gains) -> np.ndarray:
+    """V1 of (30) per team: (k3 sum chi^2 + sum s^2) / 2, shape ``(B,)``."""
+    return 0.5 * (gains.k3 * np.sum(commands_.radius_error**2, axis=-1)
+                  + np.sum(commands_.heading_error**2, axis=-1))
+
+
+def formation(edges: EdgeList, delta: np.ndarray) -> Formation:
+    """The :class:`Formation` of a graph's edges and their spacings delta_ij."""
+    return Formation(edges.i, edges.j, np.asarray(delta, dtype=float), incidence(edges))

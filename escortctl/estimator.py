@@ -1,0 +1,130 @@
+"""The distributed target estimator, (4)-(7).
+
+Each robot i keeps an estimate q_it of the target position q_t. With a_ij the graph weights,
+a_i0 the target links and lambda_i = sum_j a_ij + a_i0, the neighbourhood error (4) is
+
+    e_iq = sum_j a_ij (q_it - q_jt) + a_i0 (q_it - q_t),
+
+and the estimation law (5) is
+
+    lambda_i q_it-dot = -Gamma_i e_iq + sum_j a_ij q_jt-dot + a_i0 q_t-dot.
+
+Why a linear solve equals (5). Moving the neighbours' derivatives to the left, row i reads
+lambda_i q_it-dot - sum_j a_ij q_jt-dot = -Gamma_i e_iq + a_i0 q_t-dot. The left side is row i
+of (L + diag(a)) applied to the stacked derivatives, since L has lambda_i - a_i0 on the diagonal
+and -a_ij off it. Stacked over robots and both coordinates,
+
+    (H kron I2) q-dot = -Gamma e + (a kron 1) q_t-dot,      H = L + diag(a)     (*)
+
+and H is symmetric positive definite under Assumption 1 (Lemma 1), so (*) has exactly one
+solution: the derivatives that satisfy every robot's (5) at once. Robots that used their
+neighbours' derivatives from the previous step instead would solve (*) with a one-step-old
+right side, an O(dt) bias; we factorise H once (Cholesky, or sparse LU for large teams) and
+solve (*) every step it is needed.
+
+The error dynamics follow: with e = (H kron I2)(q - 1 q_t) (7), (*) gives e-dot = -Gamma e (6),
+hence q - 1 q_t = (H kron I2)^-1 e decays as exp(-gain t) for Gamma = gain I2. The engine
+integrates (5) exactly over a step: with c = H^-1 a (= 1, since H 1 = L 1 + a = a),
+
+    q(t + dt) = exp(-gain dt) (q(t) - c q_t(t)) + c q_t(t + dt),
+
+which is the solution of q-dot = -gain (q - c q_t) + c q_t-dot, i.e. of (*), for any target
+motion: the estimation error decays at exactly rate ``gain``, with no discretisation error.
+
+Arrays: estimates ``(B, n, 2)`` (batch, robots, xy); target quantities ``(2,)`` or ``(B, 2)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from escortctl.graph import EdgeList, pinned_matrix
+
+#: Teams up to this size use a dense Cholesky factor; larger ones a sparse LU factor.
+DENSE_LIMIT = 400
+
+
+@dataclass(frozen=True)
+class Estimator:
+    """H = L + diag(a), its factorisation, and the gain Gamma = gain I2."""
+
+    matrix: sp.csr_matrix  # H
+    links: np.ndarray  # a, shape (n,)
+    gain: float
+    ones_response: np.ndarray  # c = H^-1 a, shape (n,)
+    _solve: object
+
+    @classmethod
+    def build(cls, edges: EdgeList, links: np.ndarray, gain: float) -> Estimator:
+        matrix = pinned_matrix(edges, links)
+        if edges.n <= DENSE_LIMIT:
+            from scipy.linalg import cho_factor, cho_solve
+
+            factor = cho_factor(matrix.toarray(), lower=True)
+
+            def solve(rhs: np.ndarray) -> np.ndarray:
+                return cho_solve(factor, rhs)
+        else:
+            from scipy.sparse.linalg import splu
+
+            lu = splu(matrix.tocsc())
+
+            def solve(rhs: np.ndarray) -> np.ndarray:
+                return lu.solve(np.ascontiguousarray(rhs))
+
+        links = np.asarray(links, dtype=float)
+        ones_response = solve(links[:, None])[:, 0]
+        return cls(matrix, links, float(gain), ones_response, solve)
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        """H^-1 applied to ``rhs`` of shape ``(B, n, 2)``."""
+        batch, n, _ = rhs.shape
+        stacked = np.moveaxis(rhs, 1, 0).reshape(n, batch * 2)
+        return np.moveaxis(self._solve(stacked).reshape(n, batch, 2), 0, 1)
+
+    def neighbourhood_error(self, estimate: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """e_iq of (4): (H q)_i - a_i0 q_t, shape ``(B, n, 2)``."""
+        return _apply(self.matrix, estimate) - self.links[None, :, None] * _rows(target)
+
+    def derivative(self, estimate: np.ndarray, target: np.ndarray,
+                   target_velocity: np.ndarray) -> np.ndarray:
+        """q_it-dot of (5), by solving (*) (see the module docstring)."""
+        rhs = (-self.gain * self.neighbourhood_error(estimate, target)
+               + self.links[None, :, None] * _rows(target_velocity))
+        return self.solve(rhs)
+
+    def second_derivative(self, estimate: np.ndarray, target: np.ndarray,
+                          target_velocity: np.ndarray, target_acceleration: np.ndarray,
+                          ) -> np.ndarray:
+        """q_it-ddot: the time derivative of (*), (H kron I2) q-ddot = -Gamma e-dot + a q_t-ddot.
+
+        Robots linked to the target use its acceleration as they use its velocity in (5).
+        """
+        velocity = self.derivative(estimate, target, target_velocity)
+        error_rate = (_apply(self.matrix, velocity)
+                      - self.links[None, :, None] * _rows(target_velocity))
+        rhs = (-self.gain * error_rate
+               + self.links[None, :, None] * _rows(target_acceleration))
+        return self.solve(rhs)
+
+    def advance(self, estimate: np.ndarray, target_now: np.ndarray, target_next: np.ndarray,
+                dt: float) -> np.ndarray:
+        """The exact solution of (5) over one step (see the module docstring)."""
+        c = self.ones_response[None, :, None]
+        decay = np.exp(-self.gain * dt)
+        return decay * (estimate - c * _rows(target_now)) + c * _rows(target_next)
+
+
+def _rows(target: np.ndarray) -> np.ndarray:
+    """Target quantities ``(2,)`` or ``(B, 2)`` as ``(B or 1, 1, 2)``."""
+    target = np.asarray(target, dtype=float)
+    return target.reshape(-1, 1, 2)
+
+
+def _apply(matrix: sp.csr_matrix, values: np.ndarray) -> np.ndarray:
+    batch, n, _ = values.shape
+    stacked = np.moveaxis(values, 1, 0).reshape(n, batch * 2)
+    return np.moveaxis(np.asarray(matrix @ stacked).reshape(n, batch, 2), 0, 1)

@@ -1,0 +1,117 @@
+"""Measures of the mission's objectives (15)-(17) and the estimate, and criteria on them.
+
+Everything is computed from raw samples (robot poses, estimates and the true target position at
+log times), never from convenience fields, so ``run``'s summary and ``check`` on the log agree:
+
+- radius error |r_i - R| with r_i = |q_i - q_t| (15);
+- angular-velocity error |phi_i-dot - w_d| with phi_i the bearing of robot i around the true
+  target, unwrapped over time and differentiated with central differences (16);
+- spacing error |wrap(phi_i - phi_j - delta_ij)| on every edge (17);
+- estimation error |q_it - q_t|.
+
+A criterion passes when its measure stays within tolerance from ``after`` to the end; its
+settling time is the first sample time after which it stays within tolerance for good.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from escortctl.angles import wrap
+
+CRITERIA = ("radius", "angular_velocity", "spacing", "estimation")
+UNITS = {"radius": "m", "angular_velocity": "rad/s", "spacing": "rad", "estimation": "m"}
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Logged samples of one run: F times, n robots, m edges."""
+
+    t: np.ndarray  # (F,)
+    pose: np.ndarray  # (F, n, 3)
+    estimate: np.ndarray  # (F, n, 2)
+    target: np.ndarray  # (F, 2)
+
+
+@dataclass(frozen=True)
+class Measures:
+    """Each objective's error over time: ``(F, n)`` per robot or ``(F, m)`` per edge."""
+
+    radius: np.ndarray
+    angular_velocity: np.ndarray
+    spacing: np.ndarray
+    estimation: np.ndarray
+    bearing_rate: np.ndarray  # phi_i-dot, (F, n)
+    radius_value: np.ndarray  # r_i, (F, n)
+    bearing: np.ndarray  # phi_i, (F, n)
+    edge_difference: np.ndarray  # wrap(phi_i - phi_j), (F, m)
+
+    def of(self, criterion: str) -> np.ndarray:
+        return getattr(self, criterion)
+
+
+def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np.ndarray,
+            edge_j: np.ndarray, delta: np.ndarray) -> Measures:
+    """The errors of (15)-(17) and of the estimate at every sample."""
+    offset = samples.pose[..., :2] - samples.target[:, None, :]
+    r = np.hypot(offset[..., 0], offset[..., 1])
+    phi = np.arctan2(offset[..., 1], offset[..., 0])
+    if samples.t.size >= 2:
+        phi_rate = np.gradient(np.unwrap(phi, axis=0), samples.t, axis=0)
+    else:
+        phi_rate = np.full_like(phi, np.nan)
+    difference = phi[:, edge_i] - phi[:, edge_j]
+    spacing = np.abs(wrap(difference - delta))
+    estimation = np.linalg.norm(samples.estimate - samples.target[:, None, :], axis=-1)
+    return Measures(np.abs(r - radius), np.abs(phi_rate - angular_velocity), spacing,
+                    estimation, phi_rate, r, phi, wrap(difference))
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One criterion for one robot or edge."""
+
+    criterion: str
+    subject: str  # robot id or "i-j"
+    worst: float  # max of the measure from `after` to the end
+    final: float
+    settling_time: float | None  # None: never settles
+    tolerance: float
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.worst <= self.tolerance)
+
+
+def settling_time(t: np.ndarray, values: np.ndarray, tolerance: float) -> np.ndarray:
+    """Per column of ``values`` ``(F, k)``: the first time after which it stays within
+    ``tolerance`` for good, or NaN when the last sample is outside."""
+    outside = ~(values <= tolerance)  # NaN counts as outside
+    any_out = outside.any(axis=0)
+    last_out = values.shape[0] - 1 - np.argmax(outside[::-1], axis=0)
+    result = np.where(any_out, t[np.minimum(last_out + 1, t.size - 1)], t[0])
+    return np.where(any_out & (last_out == t.size - 1), np.nan, result)
+
+
+def verdicts(samples: Samples, measures: Measures, criteria: dict[str, float | None],
+             after: float, robots: tuple[str, ...], edges: list[str]) -> list[Verdict]:
+    """The verdict of every criterion that has a tolerance, per robot or edge."""
+    window = samples.t >= after - 1e-9
+    out: list[Verdict] = []
+    for name in CRITERIA:
+        tolerance = criteria.get(name)
+        if tolerance is None:
+            continue
+        values = measures.of(name)
+        subjects = edges if name == "spacing" else list(robots)
+        if values.shape[1] == 0:
+            continue
+        tail = values[window] if window.any() else values[-1:]
+        worst = np.where(np.isnan(tail).any(axis=0), np.inf, np.nanmax(tail, axis=0))
+        settle = settling_time(samples.t, values, tolerance)
+        for k, subject in enumerate(subjects):
+            out.append(Verdict(name, subject, float(worst[k]), float(values[-1, k]),
+                               None if np.isnan(settle[k]) else float(settle[k]), tolerance))
+    return out
