@@ -46,7 +46,7 @@ class Frame:
     target_velocity: np.ndarray  # (2,)
 
 
-class NonFiniteState(RuntimeError):
+class NonFiniteError(RuntimeError):
     """A NaN or inf appeared; names the robot, the quantity and the time."""
 
     def __init__(self, robot: str, quantity: str, t: float, batch: int = 0) -> None:
@@ -98,7 +98,7 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     """Run ``problem`` from ``initial_pose`` ``(B, n, 3)`` (default: the scenario's, B = 1).
 
     ``on_frame`` receives every logged :class:`Frame`; ``on_progress`` the number of steps
-    done, about 200 times a run. Raises :class:`NonFiniteState` on a NaN or inf.
+    done, about 200 times a run. Raises :class:`NonFiniteError` on a NaN or inf.
     """
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
     batch, n = pose.shape[:2]
@@ -163,5 +163,5 @@ def _check_finite(problem: Problem, t: float, pose: np.ndarray, estimate: np.nda
         bad = np.argwhere(~np.isfinite(values))
         if bad.size:
             b, i = bad[0]
-            raise NonFiniteState(problem.ids[i], name, t, int(b))
-    raise NonFiniteState("?", "state", t)
+            raise NonFiniteError(problem.ids[i], name, t, int(b))
+    raise NonFiniteError("?", "state", t)

@@ -115,3 +115,29 @@ def verdicts(samples: Samples, measures: Measures, criteria: dict[str, float | N
             out.append(Verdict(name, subject, float(worst[k]), float(values[-1, k]),
                                None if np.isnan(settle[k]) else float(settle[k]), tolerance))
     return out
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """True geometry of one instant around the true target, for the log's convenience fields."""
+
+    radius: np.ndarray  # (B, n): |q_i - q_t|
+    bearing: np.ndarray  # (B, n): phi_i
+    bearing_rate: np.ndarray  # (B, n): phi_i-dot = (q~ x q~-dot) / r^2
+    spacing_error: np.ndarray  # (B, n): e_i of (18), true bearings
+    edge_error: np.ndarray  # (B, m): wrap(phi_i - phi_j - delta_ij)
+
+
+def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocity: np.ndarray,
+             edge_i: np.ndarray, edge_j: np.ndarray, delta: np.ndarray,
+             incidence: object) -> Geometry:
+    """The :class:`Geometry` of poses ``(B, n, 3)`` with commands ``v`` ``(B, n)``."""
+    dx = pose[..., 0] - target[0]
+    dy = pose[..., 1] - target[1]
+    r2 = dx * dx + dy * dy
+    vx = v * np.cos(pose[..., 2]) - target_velocity[0]
+    vy = v * np.sin(pose[..., 2]) - target_velocity[1]
+    phi = np.arctan2(dy, dx)
+    edge_error = wrap(phi[:, edge_i] - phi[:, edge_j] - delta)
+    spacing = np.asarray(incidence @ edge_error.T).T  # type: ignore[operator]
+    return Geometry(np.sqrt(r2), phi, (dx * vy - dy * vx) / r2, spacing, edge_error)

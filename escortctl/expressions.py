@@ -19,8 +19,10 @@ exact integer for ever.
 from __future__ import annotations
 
 import ast
+import difflib
 import math
-from collections.abc import Callable, Mapping
+import warnings
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -33,7 +35,7 @@ if TYPE_CHECKING:
 
 MAX_LENGTH = 1000
 MAX_NODES = 400
-MAX_DEPTH = 40
+MAX_DEPTH = 100
 
 #: Allowed functions: name -> (number of arguments, float implementation).
 FUNCTIONS: dict[str, tuple[int, Callable[..., float]]] = {
@@ -78,6 +80,8 @@ _DESCRIBE = {
     ast.Starred: "unpacking",
     ast.JoinedStr: "a string",
     ast.Await: "await",
+    ast.Yield: "yield",
+    ast.YieldFrom: "yield",
 }
 
 
@@ -119,7 +123,9 @@ def check(text: str, names: Mapping[str, float] | None = None, *, allow_time: bo
     if "\n" in text.strip() or "\r" in text:
         raise ExpressionError("an expression must be on one line")
     try:
-        module = ast.parse(text.strip(), mode="eval")
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # e.g. SyntaxWarning for "5or 3"
+            module = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         column = exc.offset if isinstance(exc.offset, int) else None
         raise ExpressionError(f"not a valid expression ({exc.msg})", column) from None
@@ -149,20 +155,25 @@ def check(text: str, names: Mapping[str, float] | None = None, *, allow_time: bo
                 pass  # checked at the call; a bare function name is caught below
             elif node.id not in CONSTANTS and node.id not in names:
                 known = ["pi", "e", *([TIME] if allow_time else []), *names]
-                raise _fail(text, node, f"unknown name; allowed names are {', '.join(known)} "
-                            "(add it to params: to define it)")
+                raise _fail(text, node, f"unknown name{_did_you_mean(node.id, known)}; "
+                            f"allowed names are {', '.join(known)} (define others in params)")
         elif isinstance(node, ast.Call):
             _check_call(text, node)
         elif isinstance(node, ast.operator | ast.unaryop | ast.expr_context):
             pass
         else:
-            what = _DESCRIBE.get(type(node), type(node).__name__)
+            what = _DESCRIBE.get(type(node), f"this construct ({type(node).__name__})")
             raise _fail(text, node, f"{what} is not allowed in an expression")
     for node in ast.walk(module.body):
         if (isinstance(node, ast.Name) and node.id in FUNCTIONS
                 and not _is_callee(module.body, node)):
             raise _fail(text, node, "a function must be called, e.g. sin(t)")
     return Checked(text, module.body, uses_time)
+
+
+def _did_you_mean(word: str, choices: Iterable[str]) -> str:
+    close = difflib.get_close_matches(word, list(choices), n=1, cutoff=0.6)
+    return f" (did you mean `{close[0]}`?)" if close else ""
 
 
 def _is_callee(root: ast.AST, name: ast.Name) -> bool:
@@ -173,8 +184,8 @@ def _check_call(text: str, node: ast.Call) -> None:
     if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
         callee = node.func.id if isinstance(node.func, ast.Name) else None
         allowed = ", ".join(FUNCTIONS)
-        what = (f"`{callee}` is not an allowed function" if callee
-                else "only named functions can be called")
+        what = (f"`{callee}` is not an allowed function{_did_you_mean(callee, FUNCTIONS)}"
+                if callee else "only named functions can be called")
         raise _fail(text, node, f"{what}; allowed: {allowed}")
     if node.keywords:
         raise _fail(text, node, "keyword arguments are not allowed")
@@ -263,6 +274,22 @@ def constant(text: str | float | int, names: Mapping[str, float] | None = None) 
     names = names or {}
     checked = check(text, names, allow_time=False)
     return _evaluate(checked, checked.tree, names)
+
+
+def check_time_expression(text: str, names: Mapping[str, float] | None = None) -> str:
+    """Check an expression of ``t`` and evaluate its constant parts (so ``t + 1/0`` fails
+    here, with the scenario's other errors, rather than when it is compiled); return its text.
+    """
+    names = names or {}
+    checked = check(text, names, allow_time=True)
+    stack: list[ast.AST] = [checked.tree]
+    while stack:
+        node = stack.pop()
+        if _uses_time(node):
+            stack.extend(n for n in ast.iter_child_nodes(node) if isinstance(n, ast.expr))
+        elif not (isinstance(node, ast.Name) and node.id in FUNCTIONS):
+            _evaluate(checked, node, names)
+    return checked.text
 
 
 # ----------------------------------------------------------------------------- time functions

@@ -21,6 +21,9 @@ from escortctl.errors import Issue, Path, ScenarioError
 from escortctl.scenario import Criteria, RandomRobots, Scenario
 from escortctl.target import TargetMotion, check_grid, from_expressions, from_waypoints
 
+#: Most graph edges a scenario may have (a complete graph of about 3,000 robots).
+MAX_EDGES = 5_000_000
+
 
 @dataclass(frozen=True)
 class Problem:
@@ -97,6 +100,10 @@ def _edges(scenario: Scenario, index: dict[str, int], out: _Collector) -> graphs
     n = len(index)
     spec = scenario.graph
     if spec.topology is not None:
+        if spec.topology == "complete" and n * (n - 1) // 2 > MAX_EDGES:
+            out.add(("graph", "topology"), f"a complete graph of {n} robots has "
+                    f"{n * (n - 1) // 2} edges, more than {MAX_EDGES}; use a sparser graph")
+            return None
         if spec.topology == "ring" and n < 3:
             out.add(("graph", "topology"), f"a ring needs at least 3 robots (there are {n}); "
                     "use path")
@@ -251,11 +258,12 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
                 f"1/dt = {1 / sim.dt:g} Hz")
     ratio = 1.0 / (sim.dt * sim.log_rate)
     log_every = max(1, round(ratio))
-    if abs(ratio - log_every) > 1e-6 * ratio:
+    if sim.log_rate <= 1.0 / sim.dt * (1 + 1e-9) and abs(ratio - log_every) > 1e-6 * ratio:
         out.add(("simulation", "log_rate"), f"the step rate 1/dt = {1 / sim.dt:g} Hz must be a "
                 f"whole multiple of log_rate (e.g. {1 / (sim.dt * log_every):g} Hz) so the log "
                 "holds exact steps")
-    if abs(steps * sim.dt - sim.duration) > 1e-9 * max(1.0, sim.duration):
+    if sim.dt <= sim.duration and abs(steps * sim.dt - sim.duration) > 1e-9 * max(1.0,
+                                                                                  sim.duration):
         out.add(("simulation", "duration"), f"the duration {sim.duration:g} s must be a whole "
                 f"number of steps dt = {sim.dt:g} s")
     if scenario.criteria.after >= sim.duration:
@@ -270,9 +278,15 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         where: Path = ("target", "trajectory")
     else:
         assert target_spec.waypoints is not None
-        motion = from_waypoints(target_spec.waypoints)
         where = ("target", "waypoints")
-        t_first, t_last = target_spec.waypoints[0][0], target_spec.waypoints[-1][0]
+        times = [w[0] for w in target_spec.waypoints]
+        for k in range(1, len(times)):
+            if times[k] <= times[k - 1]:
+                out.add((*where, k, 0), f"waypoint times must increase strictly: {times[k]:g} s "
+                        f"comes after {times[k - 1]:g} s")
+                out.raise_if_any()
+        motion = from_waypoints(target_spec.waypoints)
+        t_first, t_last = times[0], times[-1]
         if t_first > 0 or t_last < sim.duration:
             out.add(where, f"the waypoints cover [{t_first:g}, {t_last:g}] s but the run needs "
                     f"[0, {sim.duration:g}] s")

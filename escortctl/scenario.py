@@ -11,10 +11,10 @@ expressions of ``t`` and are kept as checked text; :mod:`escortctl.target` compi
 
 from __future__ import annotations
 
-import itertools
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -40,7 +40,10 @@ def _expression_error(exc: ExpressionError) -> PydanticCustomError:
 
 
 def _to_number(value: Any, info: ValidationInfo) -> Any:
-    if isinstance(value, str) or (isinstance(value, int | float) and not isinstance(value, bool)):
+    if isinstance(value, bool):
+        raise PydanticCustomError("number", "expected a number or a constant expression, got "
+                                  "{got}", {"got": str(value)})
+    if isinstance(value, str | int | float):
         try:
             return expressions.constant(value, _params(info))
         except ExpressionError as exc:
@@ -53,7 +56,7 @@ def _to_time_expression(value: Any, info: ValidationInfo) -> Any:
         return repr(float(value))
     if isinstance(value, str):
         try:
-            return expressions.check(value, _params(info), allow_time=True).text
+            return expressions.check_time_expression(value, _params(info))
         except ExpressionError as exc:
             raise _expression_error(exc) from None
     return value
@@ -109,18 +112,25 @@ class Robot(Model):
 class RandomRobots(Model):
     """``count`` robots with ids r1..rN at uniformly random poses in ``box``, from ``seed``."""
 
-    count: Annotated[int, Field(ge=1, le=10_000_000)]
-    seed: int = 0
-    box: tuple[Number, Number, Number, Number] = Field(
+    count: Annotated[int, Field(ge=1, le=10_000_000, strict=True)]
+    seed: Annotated[int, Field(ge=0, strict=True)] = 0
+    box: Annotated[tuple[Number, Number, Number, Number], AfterValidator(_box_ordered)] = Field(
         description="[xmin, xmax, ymin, ymax] in m")
 
-    @model_validator(mode="after")
-    def _box_ordered(self) -> RandomRobots:
-        xmin, xmax, ymin, ymax = self.box
-        if not (xmin < xmax and ymin < ymax):
-            raise PydanticCustomError(
-                "box", "box must be [xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax")
-        return self
+
+def _box_ordered(box: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    xmin, xmax, ymin, ymax = box
+    if not (xmin < xmax and ymin < ymax):
+        raise PydanticCustomError(
+            "box", "box must be [xmin, xmax, ymin, ymax] with xmin < xmax and ymin < ymax")
+    return box
+
+
+def _nonzero_rate(value: float) -> float:
+    if value == 0:
+        raise PydanticCustomError(
+            "mission", "angular_velocity (w_d) must be nonzero: the robots must orbit")
+    return value
 
 
 def _robots_kind(value: Any) -> str | None:
@@ -259,10 +269,6 @@ class Target(Model):
     def _one_motion(self) -> Target:
         if (self.trajectory is None) == (self.waypoints is None):
             raise PydanticCustomError("target", "give exactly one of trajectory or waypoints")
-        if self.waypoints is not None:
-            times = [w[0] for w in self.waypoints]
-            if any(b <= a for a, b in itertools.pairwise(times)):
-                raise PydanticCustomError("target", "waypoint times must increase strictly")
         return self
 
 
@@ -270,16 +276,10 @@ class Mission(Model):
     """Radius R (15), circular velocity w_d (16) and spacings delta_ij (17)."""
 
     radius: Positive = Field(description="R (m)")
-    angular_velocity: Number = Field(description="w_d (rad/s); > 0 is counter-clockwise")
+    angular_velocity: Annotated[Number, AfterValidator(_nonzero_rate)] = Field(
+        description="w_d (rad/s); > 0 is counter-clockwise")
     spacing: Spacing = Field(
         "even", description="'even', or [i, j, delta_ij] for every graph edge")
-
-    @model_validator(mode="after")
-    def _nonzero_rate(self) -> Mission:
-        if self.angular_velocity == 0:
-            raise PydanticCustomError(
-                "mission", "angular_velocity (w_d) must be nonzero: the robots must orbit")
-        return self
 
 
 class HFunction(Model):

@@ -177,6 +177,7 @@ def _evaluate_params(raw: Any, issue: Any) -> tuple[dict[str, float], list[Issue
                 params[name] = expressions.constant(value, params)
             except ExpressionError as exc:
                 issues.append(issue(path, str(exc)))
+                params[name] = 1.0  # a stand-in, so uses of it are not reported as unknown
     return params, issues
 
 
@@ -204,11 +205,17 @@ def _pydantic_issues(exc: ValidationError, doc: yamlio.Document,
             out.append(((*loc, "<key>"), f"unknown key {key!r}; {hint}"))
         elif kind == "missing":
             out.append((loc, "is required but missing"))
+        elif kind in ("model_type", "model_attributes_type", "dict_type"):
+            out.append((loc, f"expected a mapping of key: value, got {_kind(got)}"))
+        elif kind in ("list_type", "tuple_type"):
+            out.append((loc, f"expected a list, got {_kind(got)}"))
         elif kind == "literal_error":
             options = re.findall(r"'([^']*)'", err.get("ctx", {}).get("expected", ""))
             close = difflib.get_close_matches(str(got), options, n=1)
             hint = f"; did you mean {close[0]!r}?" if close else ""
-            out.append((loc, f"must be one of {', '.join(options)} (got {_show(got)}){hint}"))
+            also = " or a list of [i, j, delta_ij]" if loc[-1:] == ("spacing",) else ""
+            out.append((loc, f"must be one of {', '.join(options)}{also} (got {_show(got)})"
+                        f"{hint}"))
         elif kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
             ctx = err.get("ctx", {})
             bound = next(iter(ctx.values())) if ctx else "?"
@@ -218,16 +225,32 @@ def _pydantic_issues(exc: ValidationError, doc: yamlio.Document,
         elif kind in ("float_type", "float_parsing", "finite_number"):
             out.append((loc, f"expected a number or a constant expression, got {_show(got)}"))
         elif kind in ("too_short", "too_long"):
-            out.append((loc, err["msg"].replace("List", "the list").replace("Tuple", "the list")
-                        .replace("Dictionary", "the mapping")))
+            ctx = err.get("ctx", {})
+            bound = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
+            if kind == "too_short" and bound == 1:
+                out.append((loc, "must not be empty"))
+            else:
+                word = "at least" if kind == "too_short" else "at most"
+                out.append((loc, f"needs {word} {bound} items (got {ctx.get('actual_length')})"))
         elif kind == "string_pattern_mismatch":
             out.append((loc, f"{_show(got)} may only contain letters, digits, '_', '.' and '-'"))
-        elif kind == "value_error" or err["type"] in ("expression", "edge", "spacing", "graph",
+        elif kind == "value_error" or err["type"] in ("expression", "number", "edge", "spacing", "graph",
                                                        "target", "mission", "box", "robots"):
             out.append((loc, err["msg"].removeprefix("Value error, ")))
         else:
             out.append((loc, f"{err['msg'][0].lower()}{err['msg'][1:]} (got {_show(got)})"))
-    return [(loc, message, offsets.get(k, 0)) for k, (loc, message) in enumerate(out)]
+    # A typo of a required key gives "unknown key 'raduis'; did you mean 'radius'?" and
+    # "radius is missing": one problem, so keep the first line only.
+    suggested = {(*loc[:-2], m.group(1)) for loc, message in out
+                 if loc[-1:] == ("<key>",) and (m := re.search(r"did you mean '([^']+)'", message))}
+    return [(loc, message, offsets.get(k, 0)) for k, (loc, message) in enumerate(out)
+            if not (message == "is required but missing" and loc in suggested)]
+
+
+def _kind(value: Any) -> str:
+    names = {list: "a list", dict: "a mapping", str: "a string", bool: "a boolean",
+             int: "a number", float: "a number", type(None): "nothing"}
+    return names.get(type(value), type(value).__name__)
 
 
 def _show(value: Any) -> str:

@@ -23,8 +23,8 @@ _Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 #: Largest scenario file read, in bytes: far above any hand-written scenario.
 MAX_FILE_BYTES = 16 * 1024 * 1024
-#: Most nodes the document may expand to (aliases included).
-MAX_NODES = 2_000_000
+#: Most values that aliases may expand to (a "billion laughs" document is refused early).
+MAX_ALIAS_EXPANSION = 100_000
 
 
 @dataclass
@@ -36,14 +36,16 @@ class Document:
     file: str
 
     def locate(self, path: Path) -> tuple[int | None, int | None]:
-        """Position of ``path``, or of its nearest ancestor that has one."""
+        """Position of ``path``; for a missing one, the key of its nearest present ancestor."""
         path = tuple(path)
-        while True:
-            if path in self.positions:
-                return self.positions[path]
-            if not path:
-                return None, None
+        if path in self.positions:
+            return self.positions[path]
+        while path:
             path = path[:-1]
+            for candidate in ((*path, "<key>"), path):
+                if candidate in self.positions:
+                    return self.positions[candidate]
+        return None, None
 
     def issue(self, path: Path, message: str, *, warning: bool = False) -> Issue:
         line, column = self.locate(path)
@@ -107,14 +109,20 @@ class _Builder:
         self.file = file
         self.positions: dict[Path, tuple[int, int]] = {}
         self.issues: list[Issue] = []
-        self.count = 0
+        self.seen: set[int] = set()
+        self.repeats = 0
 
     def build(self, node: yaml.Node, path: Path) -> Any:
-        self.count += 1
-        if self.count > MAX_NODES:
-            line, column = _mark(node)
-            raise ScenarioError([Issue(path, f"the document expands to more than {MAX_NODES} "
-                                       "values (nested aliases?)", self.file, line, column)])
+        if id(node) in self.seen:  # reached again through an alias
+            self.repeats += 1
+            if self.repeats > MAX_ALIAS_EXPANSION:
+                line, column = _mark(node)
+                raise ScenarioError([Issue((), f"aliases expand to more than "
+                                           f"{MAX_ALIAS_EXPANSION} values (a \"billion laughs\" "
+                                           "document?); write the values out", self.file, line,
+                                           column)])
+        else:
+            self.seen.add(id(node))
         self.positions.setdefault(path, _mark(node))
         if isinstance(node, yaml.ScalarNode):
             try:
@@ -124,6 +132,13 @@ class _Builder:
                 self.issues.append(Issue(path, f"bad value: {getattr(exc, 'problem', exc)}",
                                          self.file, line, column))
                 return None
+        standard = "tag:yaml.org,2002:seq" if isinstance(node, yaml.SequenceNode) else (
+            "tag:yaml.org,2002:map")
+        if node.tag != standard:
+            line, column = _mark(node)
+            self.issues.append(Issue(path, f"could not determine a constructor for the tag "
+                                     f"{node.tag!r}; remove it", self.file, line, column))
+            return None
         if isinstance(node, yaml.SequenceNode):
             return [self.build(item, (*path, k)) for k, item in enumerate(node.value)]
         return self._mapping(node, path)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import pytest
@@ -41,8 +42,12 @@ def test_corpus_is_large_enough() -> None:
 def test_bad_file_gives_one_precise_issue(path: Path) -> None:
     line, substring = _expectation(path)
     file = str(path)
-    with pytest.raises(ScenarioError) as caught:
-        load(file)
+    with warnings.catch_warnings(record=True) as caught_warnings:
+        warnings.simplefilter("always")
+        with pytest.raises(ScenarioError) as caught:
+            load(file)
+    # A warning would reach the user's stderr as an extra, unformatted line.
+    assert not caught_warnings, [str(w.message) for w in caught_warnings]
     issues = caught.value.issues
     shown = "\n".join(str(i) for i in issues)
     assert len(issues) == 1, f"expected exactly one issue, got {len(issues)}:\n{shown}"

@@ -88,7 +88,10 @@ def _tree(depth: int) -> st.SearchStrategy[str]:
 
 
 trees = _tree(4)
-points = st.lists(st.floats(0.0, 5.0, allow_nan=False), min_size=3, max_size=3)
+# Times on a 0.01 s grid in [0, 5], like simulation steps. (Arbitrary floats find t = 1e-120,
+# where an exact derivative such as that of t/sin(t*exp(t)) cancels catastrophically in floats:
+# a limit of floating point, not of the derivative.)
+points = st.lists(st.integers(0, 500).map(lambda k: k / 100), min_size=3, max_size=3)
 
 
 @settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -99,14 +102,23 @@ def test_first_derivative_matches_finite_difference(text: str, ts: list[float]) 
     except ExpressionError:
         reject()  # e.g. a constant sub-tree that divides by zero or overflows
     t = np.array(ts)
-    h = 1e-5
     value, first = d.value(t), d.first(t)
-    ahead, behind = d.value(t + h), d.value(t - h)
-    finite_difference = (ahead - behind) / (2 * h)
+
+    def central(h: float) -> np.ndarray:
+        return (d.value(t + h) - d.value(t - h)) / (2 * h)
+
+    coarse, fine = central(2e-4), central(1e-4)
+    # Richardson extrapolation: error O(h^4) instead of O(h^2).
+    finite_difference = (4 * fine - coarse) / 3
+    near = np.concatenate([d.value(t + s) for s in (-2e-4, -1e-4, 1e-4, 2e-4)])
     moderate = (
-        np.isfinite(value) & np.isfinite(first) & np.isfinite(ahead) & np.isfinite(behind)
+        np.isfinite(value) & np.isfinite(first) & np.isfinite(coarse) & np.isfinite(fine)
         & (np.abs(value) < 1e3) & (np.abs(first) < 1e3)
-        & (np.abs(ahead) < 1e3) & (np.abs(behind) < 1e3)
+        & np.all(np.abs(near.reshape(4, -1)) < 1e3, axis=0)
+        # Only where the difference quotient has converged (it does not depend on `first`,
+        # so this cannot hide a wrong derivative): fast-varying functions such as
+        # cos(exp(t*t)) have huge third derivatives that ruin any finite difference.
+        & (np.abs(coarse - fine) <= 1e-5 * (1.0 + np.abs(fine)))
     )
     # Round-off of the difference quotient is about eps * |f| / h; allow for it.
     tolerance = 1e-4 * np.abs(first) + 1e-6 * (1.0 + np.abs(value))

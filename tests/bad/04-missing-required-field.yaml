@@ -1,4 +1,4 @@
-# expect: 23: mission.radius: is required but missing
+# expect: 22: mission.radius: is required but missing
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

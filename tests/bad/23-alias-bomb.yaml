@@ -1,4 +1,4 @@
-# expect: 7: x-lol.g[0][6][8][8][8][8][5]: the document expands to more than 2000000 values (nested aliases?)
+# expect: 7: aliases expand to more than 100000 values
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

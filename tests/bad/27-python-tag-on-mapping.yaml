@@ -1,4 +1,4 @@
-# expect: 30: control.h: bad value: could not determine a constructor for the tag
+# expect: 30: control.h: could not determine a constructor for the tag
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: 8: robots: the list should have at least 1 item
+# expect: 8: robots: must not be empty
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: 20: target.links: the mapping should have at least 1 item
+# expect: 20: target.links: must not be empty
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

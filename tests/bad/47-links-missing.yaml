@@ -1,4 +1,4 @@
-# expect: 17: target.links: is required but missing
+# expect: 16: target.links: is required but missing
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: 18: target.trajectory.x: `sped`: unknown name; allowed names are pi, e, t, speed
+# expect: 18: target.trajectory.x: `sped`: unknown name (did you mean `speed`?)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: 25: mission.spacing: must be one of even (got 'evenly'); did you mean 'even'?
+# expect: 27: control.k1: `5or 3`: a boolean operator is not allowed in an expression
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >
@@ -22,9 +22,9 @@ target:
 mission:
   radius: 3.0               # R (m)
   angular_velocity: 2.5     # w_d (rad/s), positive = counter-clockwise
-  spacing: evenly             # or a list of [i, j, delta_ij] for every graph edge
+  spacing: even             # or a list of [i, j, delta_ij] for every graph edge
 control:
-  k1: 5
+  k1: 5or 3
   k2: 5
   k3: 2
   h: {kind: tanh, gain: 0.8}      # h(e) = gain * tanh(e)

@@ -1,4 +1,4 @@
-# expect: 17: target.waypoints: the list should have at least 2 items
+# expect: 25: mission.spacing: must be one of even or a list of [i, j, delta_ij] (got 'evenly'); did you mean 'even'?
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >
@@ -14,13 +14,15 @@ graph:                      # undirected, symmetric weights a_ij = a_ji (default
     - [r1, r2]
     - [r2, r3, 1.0]
 target:
-  waypoints: [[0, 0, 3]]
+  trajectory:               # expressions of t (s), in m
+    x: 5*sin(speed*t - pi/8)
+    y: 3 - 0.7*tanh(-0.3*t)
   links:                    # a_i0 > 0: the robots that receive the target's state
     r1: 1.0
 mission:
   radius: 3.0               # R (m)
   angular_velocity: 2.5     # w_d (rad/s), positive = counter-clockwise
-  spacing: even             # or a list of [i, j, delta_ij] for every graph edge
+  spacing: evenly             # or a list of [i, j, delta_ij] for every graph edge
 control:
   k1: 5
   k2: 5
