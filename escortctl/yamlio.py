@@ -166,7 +166,9 @@ class _Builder:
                 continue
             first_seen[key] = line
             child = (*path, str(key))
-            self.positions[child] = _mark(value_node)
+            # A block list or mapping starts on the next line; its key names it better.
+            block = isinstance(value_node, yaml.CollectionNode) and not value_node.flow_style
+            self.positions[child] = (line, column) if block else _mark(value_node)
             self.positions.setdefault((*child, "<key>"), (line, column))
             out[key] = self.build(value_node, child)
         return out

@@ -1,4 +1,4 @@
-# expect: 13: graph: the graph is not connected (Assumption 1): 2 parts {r1, r2} | {r3}; add an edge such as [r2, r3]
+# expect: 12: graph: the graph is not connected (Assumption 1): 2 parts {r1, r2} | {r3}; add an edge such as [r2, r3]
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: 13: graph: give exactly one of edges, topology or adjacency (got edges, topology)
+# expect: 12: graph: give exactly one of edges, topology or adjacency (got edges, topology)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

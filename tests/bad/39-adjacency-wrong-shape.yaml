@@ -1,4 +1,4 @@
-# expect: 14: graph.adjacency: must be a 3 x 3 matrix
+# expect: 13: graph.adjacency: must be a 3 x 3 matrix
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

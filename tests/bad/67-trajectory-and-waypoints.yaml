@@ -1,4 +1,4 @@
-# expect: 17: target: give exactly one of trajectory or waypoints
+# expect: 16: target: give exactly one of trajectory or waypoints
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: 18: target.waypoints: the waypoints cover [0, 10] s but the run needs [0, 20] s
+# expect: 17: target.waypoints: the waypoints cover [0, 10] s but the run needs [0, 20] s
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

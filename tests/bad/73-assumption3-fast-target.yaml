@@ -1,4 +1,4 @@
-# expect: 23: mission: Assumption 3 (29) fails: R(|w_d| - h0) = 3 * (2.5 - 0.8) = 5.1 m/s must exceed the target's peak speed 20 m/s
+# expect: 22: mission: Assumption 3 (29) fails: R(|w_d| - h0) = 3 * (2.5 - 0.8) = 5.1 m/s must exceed the target's peak speed 20 m/s
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >
