@@ -19,7 +19,7 @@ reproducible bit for bit.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,7 +64,8 @@ class Result:
     peak_speed: np.ndarray  # (B, n): max |v_i| over every step
     peak_turn_rate: np.ndarray  # (B, n): max |w_i| over every step
     frames: int = 0
-    extra: dict = field(default_factory=dict)
+    status: str = "completed"  # completed | failed (non-finite state) | interrupted (Ctrl-C)
+    reason: str = ""
 
 
 class _TargetSamples:
@@ -98,7 +99,9 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     """Run ``problem`` from ``initial_pose`` ``(B, n, 3)`` (default: the scenario's, B = 1).
 
     ``on_frame`` receives every logged :class:`Frame`; ``on_progress`` the number of steps
-    done, about 200 times a run. Raises :class:`NonFiniteError` on a NaN or inf.
+    done, about 200 times a run. A NaN or inf ends the run with status ``failed`` and a
+    reason naming the robot, quantity and time; Ctrl-C ends it with status ``interrupted``.
+    Either way the result covers the steps simulated so far.
     """
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
     batch, n = pose.shape[:2]
@@ -118,38 +121,44 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     peak_turn = np.zeros((batch, n))
     report_every = max(1, steps // 200)
     frames = 0
-
-    for k in range(steps + 1):
-        t = k * dt
-        target, target_velocity, target_acceleration, target_next = samples.at(k)
-        if method == "tracking-differentiator":
-            td_next, td_rate_next, acceleration = td_step(
-                td_position, td_rate, estimate, problem.differentiator_speed, dt)
-            velocity = td_rate
-        elif method == "estimator":
-            velocity = estimator.derivative(estimate, target, target_velocity)
-            acceleration = estimator.second_derivative(estimate, target, target_velocity,
-                                                       target_acceleration)
-        else:
-            velocity = np.broadcast_to(target_velocity, estimate.shape)
-            acceleration = np.broadcast_to(target_acceleration, estimate.shape)
-        cmd = controller.commands(pose, estimate, velocity, acceleration, formation, gains)
-        _check_finite(problem, t, pose, estimate, cmd.v, cmd.w)
-        np.maximum(peak_speed, np.abs(cmd.v), out=peak_speed)
-        np.maximum(peak_turn, np.abs(cmd.w), out=peak_turn)
-        if on_frame is not None and k % problem.log_every == 0:
-            on_frame(Frame(k, t, pose, cmd.v, cmd.w, estimate, np.asarray(velocity), target,
-                           target_velocity))
-            frames += 1
-        if on_progress is not None and (k % report_every == 0 or k == steps):
-            on_progress(k)
-        if k == steps:
-            break
-        pose = unicycle.step(pose, cmd.v, cmd.w, dt)
-        new_estimate = estimator.advance(estimate, target, target_next, dt)
-        if method == "tracking-differentiator":
-            td_position, td_rate = td_next, td_rate_next
-        estimate = new_estimate
+    k = 0
+    try:
+        for k in range(steps + 1):
+            t = k * dt
+            target, target_velocity, target_acceleration, target_next = samples.at(k)
+            if method == "tracking-differentiator":
+                td_next, td_rate_next, acceleration = td_step(
+                    td_position, td_rate, estimate, problem.differentiator_speed, dt)
+                velocity = td_rate
+            elif method == "estimator":
+                velocity = estimator.derivative(estimate, target, target_velocity)
+                acceleration = estimator.second_derivative(estimate, target, target_velocity,
+                                                           target_acceleration)
+            else:
+                velocity = np.broadcast_to(target_velocity, estimate.shape)
+                acceleration = np.broadcast_to(target_acceleration, estimate.shape)
+            cmd = controller.commands(pose, estimate, velocity, acceleration, formation, gains)
+            _check_finite(problem, t, pose, estimate, cmd.v, cmd.w)
+            np.maximum(peak_speed, np.abs(cmd.v), out=peak_speed)
+            np.maximum(peak_turn, np.abs(cmd.w), out=peak_turn)
+            if on_frame is not None and k % problem.log_every == 0:
+                on_frame(Frame(k, t, pose, cmd.v, cmd.w, estimate, np.asarray(velocity), target,
+                               target_velocity))
+                frames += 1
+            if on_progress is not None and (k % report_every == 0 or k == steps):
+                on_progress(k)
+            if k == steps:
+                break
+            pose = unicycle.step(pose, cmd.v, cmd.w, dt)
+            new_estimate = estimator.advance(estimate, target, target_next, dt)
+            if method == "tracking-differentiator":
+                td_position, td_rate = td_next, td_rate_next
+            estimate = new_estimate
+    except NonFiniteError as exc:
+        return Result(k, k * dt, peak_speed, peak_turn, frames, "failed", str(exc))
+    except KeyboardInterrupt:
+        return Result(k, k * dt, peak_speed, peak_turn, frames, "interrupted",
+                      "interrupted by the user (SIGINT)")
     return Result(steps, steps * dt, peak_speed, peak_turn, frames)
 
 

@@ -31,6 +31,9 @@ from escortctl.problem import Facts, Problem, assumption_issues, compile_scenari
 from escortctl.scenario import UNION_TAGS, Scenario
 
 _RESERVED = {"t", *expressions.CONSTANTS, *expressions.FUNCTIONS}
+#: Error types raised by escortctl's own validators; their messages are shown as they are.
+_OWN_ERRORS = {"expression", "number", "edge", "spacing", "graph", "target", "mission", "box",
+               "robots"}
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
@@ -234,8 +237,7 @@ def _pydantic_issues(exc: ValidationError, doc: yamlio.Document,
                 out.append((loc, f"needs {word} {bound} items (got {ctx.get('actual_length')})"))
         elif kind == "string_pattern_mismatch":
             out.append((loc, f"{_show(got)} may only contain letters, digits, '_', '.' and '-'"))
-        elif kind == "value_error" or err["type"] in ("expression", "number", "edge", "spacing", "graph",
-                                                       "target", "mission", "box", "robots"):
+        elif kind == "value_error" or kind in _OWN_ERRORS:
             out.append((loc, err["msg"].removeprefix("Value error, ")))
         else:
             out.append((loc, f"{err['msg'][0].lower()}{err['msg'][1:]} (got {_show(got)})"))

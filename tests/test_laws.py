@@ -96,7 +96,7 @@ def three_robots_on_a_path():
 
 
 def test_spacing_errors_sum_to_zero_even_across_pi():
-    edges, formation = three_robots_on_a_path()
+    _edges, formation = three_robots_on_a_path()
     rng = np.random.default_rng(0)
     pose = rng.uniform(-5, 5, (50, 3, 3))
     pose[0, :, :2] = [[-1, 1e-12], [-1, -1e-12], [1, 0]]  # bearings at +pi and -pi
@@ -173,7 +173,7 @@ def test_estimator_derivative_satisfies_equation_5_row_by_row(kind):
 
 @pytest.mark.parametrize("kind", ["path", "ring"])
 def test_estimator_step_is_the_exact_solution(kind):
-    edges, links, est = paper_estimator(kind)
+    edges, _links, est = paper_estimator(kind)
     q = np.zeros((1, edges.n, 2))
     exact = q.copy()
     dt, substeps = 0.01, 20

@@ -1,0 +1,115 @@
+"""Run a validated scenario: the engine, wired to the log recorder and the evaluation.
+
+This is the glue between the blocks (engine -> recorder, engine -> evaluation); the engine
+knows nothing of files and the recorder nothing of control.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from escortctl import engine, evaluation
+from escortctl.controller import formation
+from escortctl.validation import Loaded
+
+
+@dataclass
+class Report:
+    """What a run did: its verdicts, peaks, timing and how it ended."""
+
+    loaded: Loaded
+    log_path: Path | None
+    status: str  # completed | failed | interrupted
+    reason: str
+    steps: int
+    wall_time: float
+    peak_speed: np.ndarray  # (n,)
+    peak_turn_rate: np.ndarray  # (n,)
+    samples: evaluation.Samples
+    measures: evaluation.Measures
+    verdicts: list[evaluation.Verdict] = field(default_factory=list)
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps / self.wall_time if self.wall_time > 0 else float("inf")
+
+    @property
+    def passed(self) -> bool:
+        return self.status == "completed" and all(v.passed for v in self.verdicts)
+
+
+class _Collector:
+    """Keeps the logged samples of batch member 0 for the summary."""
+
+    def __init__(self) -> None:
+        self.t: list[float] = []
+        self.pose: list[np.ndarray] = []
+        self.estimate: list[np.ndarray] = []
+        self.target: list[np.ndarray] = []
+
+    def add(self, frame: engine.Frame) -> None:
+        self.t.append(frame.t)
+        self.pose.append(frame.pose[0].copy())
+        self.estimate.append(frame.estimate[0].copy())
+        self.target.append(np.array(frame.target))
+
+    def samples(self, n: int) -> evaluation.Samples:
+        if not self.t:
+            return evaluation.Samples(np.zeros(0), np.zeros((0, n, 3)), np.zeros((0, n, 2)),
+                                      np.zeros((0, 2)))
+        return evaluation.Samples(np.array(self.t), np.array(self.pose), np.array(self.estimate),
+                                  np.array(self.target))
+
+
+def edge_names(loaded: Loaded) -> list[str]:
+    p = loaded.problem
+    return [f"{p.ids[i]}-{p.ids[j]}" for i, j in zip(p.edges.i, p.edges.j, strict=True)]
+
+
+def run(loaded: Loaded, log_path: Path | None, *,
+        on_progress: Callable[[int], None] | None = None) -> Report:
+    """Simulate ``loaded``, write its log to ``log_path`` (if given) and evaluate it.
+
+    The log is written to a temporary file beside ``log_path`` and renamed into place when
+    finished, so an existing log is never left half-overwritten. A Ctrl-C or a non-finite
+    state ends the run early; the log is still finished, with that status.
+    """
+    from escortctl.recorder import Recorder
+
+    problem = loaded.problem
+    collector = _Collector()
+    shape = formation(problem.edges, problem.delta)
+    recorder = Recorder(log_path, loaded) if log_path is not None else None
+
+    def on_frame(frame: engine.Frame) -> None:
+        collector.add(frame)
+        if recorder is not None:
+            geometry = evaluation.geometry(frame.pose, frame.v, frame.target,
+                                           frame.target_velocity, shape.i, shape.j, shape.delta,
+                                           shape.incidence)
+            recorder.write(frame, geometry)
+
+    start = time.perf_counter()
+    try:
+        result = engine.simulate(problem, on_frame=on_frame, on_progress=on_progress)
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    wall = time.perf_counter() - start
+    samples = collector.samples(problem.n)
+    measures = evaluation.measure(samples, problem.radius, problem.angular_velocity,
+                                  problem.edges.i, problem.edges.j, problem.delta)
+    criteria = problem.criteria.model_dump(exclude={"after"})
+    verdicts = (evaluation.verdicts(samples, measures, criteria, problem.criteria.after,
+                                    problem.ids, edge_names(loaded)) if samples.t.size else [])
+    report = Report(loaded, log_path, result.status, result.reason, result.steps, wall,
+                    result.peak_speed[0], result.peak_turn_rate[0], samples, measures, verdicts)
+    if recorder is not None:
+        recorder.finish(report)
+    return report
