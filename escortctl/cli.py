@@ -92,6 +92,87 @@ def validate(
 
 
 @app.command()
+def run(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
+    output: Annotated[Path | None, typer.Option(
+        "-o", "--output", help="Log file to write (default: runs/<name>.mcap).")] = None,
+    set_: SetOption = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    allow_assumption_violations: AllowOption = False,
+) -> None:
+    """Validate and simulate a scenario, write its MCAP log and print a summary.
+
+    Exit 0 when the run completed, 1 on invalid input or a failed run (non-finite state),
+    130 when interrupted (the log is still finished and valid).
+    """
+    from escortctl.errors import ScenarioError
+    from escortctl.validation import load
+
+    try:
+        loaded = load(scenario, set_ or (),
+                      allow_assumption_violations=allow_assumption_violations)
+    except ScenarioError as exc:
+        for issue in exc.issues:
+            _err(str(issue))
+        raise typer.Exit(1) from None
+    for warning in loaded.warnings:
+        _err(str(warning))
+    destination = output if output is not None else Path("runs") / f"{loaded.problem.name}.mcap"
+    if output is None:
+        destination.parent.mkdir(parents=True, exist_ok=True)
+    elif not destination.parent.is_dir():
+        _err(f"{destination}: the directory {destination.parent} does not exist")
+        raise typer.Exit(1)
+    if destination.is_dir():
+        _err(f"{destination}: is a directory; give a file name such as run.mcap")
+        raise typer.Exit(1)
+    report = _simulate(loaded, destination, quiet)
+    _print_report(report)
+    if report.status == "interrupted":
+        raise typer.Exit(130)
+    if report.status != "completed":
+        raise typer.Exit(1)
+
+
+def _simulate(loaded, destination: Path, quiet: bool):  # type: ignore[no-untyped-def]
+    from escortctl import runner
+
+    steps = loaded.problem.steps
+    show = not quiet and sys.stdout.isatty()
+    try:
+        if not show:
+            return runner.run(loaded, destination)
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
+                                   TimeRemainingColumn)
+
+        with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                      TimeRemainingColumn(), transient=True) as progress:
+            task = progress.add_task(loaded.problem.name, total=steps)
+            return runner.run(loaded, destination,
+                              on_progress=lambda k: progress.update(task, completed=k))
+    except OSError as exc:
+        _err(f"{destination}: cannot write the log: {exc.strerror or exc}")
+        raise typer.Exit(1) from None
+
+
+def _print_report(report) -> None:  # type: ignore[no-untyped-def]
+    from rich.console import Console
+
+    from escortctl import summary
+
+    console = Console(highlight=False, soft_wrap=True)
+    console.print(summary.robot_table(report))
+    for line in summary.verdict_lines(report):
+        console.print(line, markup=False)
+    if report.reason:
+        _err(f"{report.loaded.file}: run {report.status}: {report.reason}")
+    console.print(f"log: {report.log_path}", markup=False)
+    console.print(f"wall time {report.wall_time:.2f} s, {report.steps_per_second:,.0f} steps/s "
+                  f"({report.steps_per_second * report.loaded.problem.n:,.0f} robot-steps/s)",
+                  markup=False)
+
+
+@app.command()
 def schema(
     output: Annotated[Path | None, typer.Option("-o", "--output",
                                                 help="Write to this file instead of stdout.")

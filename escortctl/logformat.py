@@ -1,0 +1,77 @@
+"""The log's channels, schemas and names: the contract between the recorder and its readers.
+
+Other tools read ``/escort/state``; its field names are public and must not change.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+STATE_TOPIC = "/escort/state"
+STATE_SCHEMA_NAME = "escortctl.State"
+TF_TOPIC = "/tf"
+SCENE_TOPIC = "/scene"
+EVENTS_TOPIC = "/escort/events"
+METADATA_NAME = "escortctl"
+SUMMARY_METADATA_NAME = "escortctl.summary"
+SCENARIO_ATTACHMENT = "scenario.yaml"
+WORLD_FRAME = "world"
+TARGET_FRAME = "target"
+
+
+def robot_frame(robot_id: str) -> str:
+    return f"robot/{robot_id}"
+
+
+def _number(description: str) -> dict[str, Any]:
+    return {"type": "number", "description": description}
+
+
+def _object(properties: dict[str, Any], description: str) -> dict[str, Any]:
+    return {"type": "object", "description": description, "properties": properties,
+            "required": list(properties)}
+
+
+def _xy(description: str, unit: str) -> dict[str, Any]:
+    return _object({"x": _number(f"x ({unit})"), "y": _number(f"y ({unit})")}, description)
+
+
+def state_schema() -> dict[str, Any]:
+    """JSON Schema of ``/escort/state`` messages, in the dialect Foxglove reads (no $ref, no
+    type lists); committed as ``schemas/state.schema.json``."""
+    robot = _object({
+        "id": {"type": "string", "description": "robot id"},
+        "x": _number("position x (m)"),
+        "y": _number("position y (m)"),
+        "theta": _number("heading theta_i in [-pi, pi) (rad)"),
+        "v": _number("commanded linear velocity v_i of (23) (m/s)"),
+        "w": _number("commanded angular velocity w_i of (28) (rad/s)"),
+        "estimate": _xy("the robot's estimate q_it of the target position", "m"),
+        "velocity_estimate": _xy("the target velocity the robot's controller used", "m/s"),
+        "radius": _number("distance |q_i - q_t| to the true target (m), r_i of (15)"),
+        "phi": _number("bearing phi_i of the robot around the true target (rad)"),
+        "phi_dot": _number("bearing rate phi_i-dot around the true target (rad/s), (16)"),
+        "spacing_error": _number("e_i of (18) from the true bearings (rad)"),
+    }, "one robot")
+    edge = _object({
+        "i": {"type": "string", "description": "first robot id"},
+        "j": {"type": "string", "description": "second robot id"},
+        "delta": _number("desired spacing delta_ij (rad)"),
+        "error": _number("wrap(phi_i - phi_j - delta_ij) into [-pi, pi) (rad), (17)"),
+    }, "one graph edge")
+    schema = _object({
+        "timestamp": _object({
+            "sec": {"type": "integer", "minimum": 0, "description": "seconds"},
+            "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999,
+                     "description": "nanoseconds"},
+        }, "simulated time of this sample, equal to the message's log_time"),
+        "t": _number("simulated time (s)"),
+        "target": _object({"x": _number("x (m)"), "y": _number("y (m)"),
+                           "vx": _number("velocity x (m/s)"), "vy": _number("velocity y (m/s)")},
+                          "the true target state"),
+        "robots": {"type": "array", "description": "every robot, in scenario order",
+                   "items": robot},
+        "edges": {"type": "array", "description": "every graph edge", "items": edge},
+    }, "escortctl simulation state at one logged instant")
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": STATE_SCHEMA_NAME, **schema}

@@ -1,0 +1,276 @@
+"""Write a run to an MCAP log that Foxglove opens, and that ``check`` and ``plot`` read.
+
+Channels (see :mod:`escortctl.logformat`):
+
+- ``/escort/state``: JSON, schema ``escortctl.State`` (``schemas/state.schema.json``): the raw
+  poses, commands, estimates and true target state, plus convenience fields;
+- ``/tf``: ``foxglove.FrameTransforms``, world -> target and world -> robot/<id>;
+- ``/scene``: ``foxglove.SceneUpdate``: robots as arrows with labels, the target, the desired
+  circle of radius R around it, each robot's estimate and a bounded trail per robot;
+- a metadata record ``escortctl`` (versions, scenario name and sha256, dt, duration, seed,
+  status) and ``escortctl.summary`` (peaks and verdicts), and the scenario file's exact bytes as
+  the attachment ``scenario.yaml``.
+
+The writer is foxglove-sdk (typed protobuf channels for the Foxglove schemas): measured 5.6-7x
+faster than JSON through the ``mcap`` package and 17-25 % smaller (``bench/log_writers.py``).
+Times: log_time = publish_time = simulated time in integer ns, and every message timestamp
+equals it exactly (integer arithmetic, never float seconds).
+
+The file is written to ``.<name>.partial-<pid>`` beside the destination and renamed into place
+only when finished, so the destination always holds a complete log or its previous content.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import platform
+from collections import deque
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from escortctl import __version__, logformat, palette
+
+if TYPE_CHECKING:
+    from escortctl.engine import Frame
+    from escortctl.evaluation import Geometry
+    from escortctl.runner import Report
+    from escortctl.validation import Loaded
+
+NS = 1_000_000_000
+#: Points kept in each robot's trail, and the log frames between two trail points.
+TRAIL_POINTS = 100
+CIRCLE_POINTS = 72
+_dumps = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
+
+
+def partial_path(destination: Path) -> Path:
+    """The temporary file a log is written to before it is renamed to ``destination``."""
+    return destination.with_name(f".{destination.name}.partial-{os.getpid()}")
+
+
+def time_ns(step: int, dt: float) -> int:
+    """Simulated time of ``step`` in integer ns (rounded once from k * dt)."""
+    return round(step * dt * NS)
+
+
+class Recorder:
+    """Writes one run's log; call :meth:`write` per frame, then :meth:`finish` or :meth:`abort`."""
+
+    def __init__(self, destination: Path, loaded: Loaded) -> None:
+        import foxglove
+        from foxglove import messages as m
+        from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        self.m = m
+        self.destination = Path(destination)
+        self.temporary = partial_path(self.destination)
+        self.loaded = loaded
+        problem = loaded.problem
+        self.problem = problem
+        self.ids = list(problem.ids)
+        self.context = foxglove.Context()
+        self.writer = foxglove.open_mcap(
+            str(self.temporary), allow_overwrite=True, context=self.context,
+            writer_options=MCAPWriteOptions(compression=MCAPCompression.Zstd))
+        try:
+            schema = json.dumps(logformat.state_schema()).encode()
+            self.state = foxglove.Channel(
+                logformat.STATE_TOPIC, message_encoding="json", context=self.context,
+                schema=foxglove.Schema(name=logformat.STATE_SCHEMA_NAME, encoding="jsonschema",
+                                       data=schema))
+            self.tf = FrameTransformsChannel(logformat.TF_TOPIC, context=self.context)
+            self.scene = SceneUpdateChannel(logformat.SCENE_TOPIC, context=self.context)
+            self.writer.attach(log_time=0, create_time=0, name=logformat.SCENARIO_ATTACHMENT,
+                               media_type="application/yaml", data=loaded.source)
+        except BaseException:
+            self.abort()
+            raise
+        self.edges = [(self.ids[i], self.ids[j], float(d)) for i, j, d in
+                      zip(problem.edges.i, problem.edges.j, problem.delta, strict=True)]
+        self.colors = [m.Color(r=r, g=g, b=b, a=1.0)
+                       for r, g, b in (palette.robot_color(k) for k in range(problem.n))]
+        self.target_color = m.Color(r=palette.TARGET[0], g=palette.TARGET[1],
+                                    b=palette.TARGET[2], a=1.0)
+        self.circle_color = m.Color(r=palette.CIRCLE[0], g=palette.CIRCLE[1],
+                                    b=palette.CIRCLE[2], a=1.0)
+        angles = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS, endpoint=False)
+        radius = problem.radius
+        self.circle = [m.Point3(x=radius * math.cos(a), y=radius * math.sin(a), z=0.0)
+                       for a in angles]
+        self.identity = m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)  # Quaternion() has w = 0
+        self.origin = m.Pose(position=m.Vector3(x=0.0, y=0.0, z=0.0), orientation=self.identity)
+        self.trails: list[deque[Any]] = [deque(maxlen=TRAIL_POINTS) for _ in self.ids]
+        # A trail point every few frames, so the trail spans about 4 s of motion.
+        log_rate = 1.0 / (problem.dt * problem.log_every)
+        self.trail_every = max(1, round(4.0 * log_rate / TRAIL_POINTS))
+        self.frames = 0
+        self.closed = False
+
+    # ------------------------------------------------------------------------------ per frame
+
+    def write(self, frame: Frame, geometry: Geometry) -> None:
+        """Record one frame (batch member 0)."""
+        t_ns = time_ns(frame.step, self.problem.dt)
+        stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+        pose = frame.pose[0]
+        self.state.log(_dumps(self._state(frame, geometry, stamp)).encode(), log_time=t_ns)
+        timestamp = self.m.Timestamp(t_ns // NS, t_ns % NS)
+        self.tf.log(self._transforms(frame, pose, timestamp), log_time=t_ns)
+        self.scene.log(self._scene(frame, pose, timestamp), log_time=t_ns)
+        self.frames += 1
+
+    def _state(self, frame: Frame, g: Geometry, stamp: dict[str, int]) -> dict[str, Any]:
+        pose = frame.pose[0]
+        columns = [pose[:, 0], pose[:, 1], pose[:, 2], frame.v[0], frame.w[0],
+                   frame.estimate[0, :, 0], frame.estimate[0, :, 1],
+                   frame.velocity_estimate[0, :, 0], frame.velocity_estimate[0, :, 1],
+                   g.radius[0], g.bearing[0], g.bearing_rate[0], g.spacing_error[0]]
+        # Convenience fields are 0 where undefined (a robot exactly on the target).
+        rows = zip(self.ids, *(np.nan_to_num(c, nan=0.0).tolist() for c in columns),
+                   strict=True)
+        robots = [{"id": rid, "x": x, "y": y, "theta": th, "v": v, "w": w,
+                   "estimate": {"x": ex, "y": ey}, "velocity_estimate": {"x": ux, "y": uy},
+                   "radius": r, "phi": phi, "phi_dot": rate, "spacing_error": e}
+                  for rid, x, y, th, v, w, ex, ey, ux, uy, r, phi, rate, e in rows]
+        edges = [{"i": i, "j": j, "delta": d, "error": err}
+                 for (i, j, d), err in zip(self.edges, g.edge_error[0].tolist(), strict=True)]
+        target = frame.target.tolist()
+        velocity = frame.target_velocity.tolist()
+        return {"timestamp": stamp, "t": frame.step * self.problem.dt,
+                "target": {"x": target[0], "y": target[1], "vx": velocity[0], "vy": velocity[1]},
+                "robots": robots, "edges": edges}
+
+    def _yaw(self, yaw: float) -> Any:
+        return self.m.Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
+
+    def _transforms(self, frame: Frame, pose: np.ndarray, timestamp: Any) -> Any:
+        m = self.m
+        tx, ty = frame.target.tolist()
+        vx, vy = frame.target_velocity.tolist()
+        heading = math.atan2(vy, vx) if (vx or vy) else 0.0
+        transforms = [m.FrameTransform(
+            timestamp=timestamp, parent_frame_id=logformat.WORLD_FRAME,
+            child_frame_id=logformat.TARGET_FRAME, translation=m.Vector3(x=tx, y=ty, z=0.0),
+            rotation=self._yaw(heading))]
+        for rid, (x, y, th) in zip(self.ids, pose.tolist(), strict=True):
+            transforms.append(m.FrameTransform(
+                timestamp=timestamp, parent_frame_id=logformat.WORLD_FRAME,
+                child_frame_id=logformat.robot_frame(rid), translation=m.Vector3(x=x, y=y, z=0.0),
+                rotation=self._yaw(th)))
+        return m.FrameTransforms(transforms=transforms)
+
+    def _entity(self, timestamp: Any, entity_id: str, **primitives: Any) -> Any:
+        return self.m.SceneEntity(timestamp=timestamp, frame_id=logformat.WORLD_FRAME,
+                                  id=entity_id, lifetime=self.m.Duration(0, 0),
+                                  frame_locked=False, **primitives)
+
+    def _scene(self, frame: Frame, pose: np.ndarray, timestamp: Any) -> Any:
+        m = self.m
+        tx, ty = frame.target.tolist()
+        at_target = m.Pose(position=m.Vector3(x=tx, y=ty, z=0.0), orientation=self.identity)
+        size = 0.12 * self.problem.radius
+        entities = [
+            self._entity(timestamp, "target", spheres=[m.SpherePrimitive(
+                pose=at_target, size=m.Vector3(x=size, y=size, z=size),
+                color=self.target_color)]),
+            self._entity(timestamp, "circle", lines=[m.LinePrimitive(
+                type=m.LinePrimitiveLineType.LineLoop, pose=at_target, thickness=0.03,
+                scale_invariant=False, points=self.circle, color=self.circle_color)]),
+        ]
+        add_trail_point = self.frames % self.trail_every == 0
+        arrow = 0.15 * self.problem.radius
+        estimates = frame.estimate[0].tolist()
+        for k, (rid, (x, y, th)) in enumerate(zip(self.ids, pose.tolist(), strict=True)):
+            color = self.colors[k]
+            here = m.Vector3(x=x, y=y, z=0.0)
+            trail = self.trails[k]
+            if add_trail_point:
+                trail.append(m.Point3(x=x, y=y, z=0.0))
+            ex, ey = estimates[k]
+            entities.append(self._entity(
+                timestamp, f"robot/{rid}",
+                arrows=[m.ArrowPrimitive(pose=m.Pose(position=here, orientation=self._yaw(th)),
+                                         shaft_length=arrow, shaft_diameter=0.25 * arrow,
+                                         head_length=0.5 * arrow, head_diameter=0.5 * arrow,
+                                         color=color)],
+                texts=[m.TextPrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y, z=0.4),
+                                                   orientation=self.identity),
+                                       billboard=True, font_size=14.0, scale_invariant=True,
+                                       color=color, text=rid)]))
+            entities.append(self._entity(
+                timestamp, f"estimate/{rid}", spheres=[m.SpherePrimitive(
+                    pose=m.Pose(position=m.Vector3(x=ex, y=ey, z=0.0),
+                                orientation=self.identity),
+                    size=m.Vector3(x=0.4 * size, y=0.4 * size, z=0.4 * size), color=color)]))
+            lines = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=self.origin,
+                                     thickness=0.02, scale_invariant=False, points=list(trail),
+                                     color=color)] if len(trail) >= 2 else []
+            entities.append(self._entity(timestamp, f"trail/{rid}", lines=lines))
+        return m.SceneUpdate(entities=entities)
+
+    # ------------------------------------------------------------------------------ the end
+
+    def metadata(self, report: Report) -> dict[str, str]:
+        """The ``escortctl`` metadata record (strings only, deterministic: no wall times)."""
+        problem = self.problem
+        robots = self.loaded.scenario.robots
+        seed = str(robots.seed) if hasattr(robots, "seed") else ""
+        return {
+            "version": __version__,
+            "scenario": problem.name,
+            "scenario_file": Path(self.loaded.file).name,
+            "scenario_sha256": hashlib.sha256(self.loaded.source).hexdigest(),
+            "dt": repr(problem.dt),
+            "duration": repr(problem.duration),
+            "log_rate": repr(1.0 / (problem.dt * problem.log_every)),
+            "seed": seed,
+            "robots": str(problem.n),
+            "steps": str(report.steps),
+            "status": report.status,
+            "reason": report.reason,
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+        }
+
+    def summary(self, report: Report) -> dict[str, str]:
+        """The ``escortctl.summary`` record: peaks per robot and the verdicts, as JSON text."""
+        peaks = {rid: {"peak_speed": _finite(s), "peak_turn_rate": _finite(w)} for rid, s, w in
+                 zip(self.ids, report.peak_speed.tolist(), report.peak_turn_rate.tolist(),
+                     strict=True)}
+        verdicts = [{"criterion": v.criterion, "subject": v.subject, "worst": _finite(v.worst),
+                     "settling_time": v.settling_time, "tolerance": v.tolerance,
+                     "passed": v.passed} for v in report.verdicts]
+        return {"peaks": _dumps(peaks), "verdicts": _dumps(verdicts)}
+
+    def finish(self, report: Report) -> None:
+        """Write the metadata, close the file and move it into place."""
+        try:
+            self.writer.write_metadata(logformat.METADATA_NAME, self.metadata(report))
+            self.writer.write_metadata(logformat.SUMMARY_METADATA_NAME, self.summary(report))
+            self._close()
+            os.replace(self.temporary, self.destination)
+        except BaseException:
+            self.abort()
+            raise
+
+    def _close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
+
+    def abort(self) -> None:
+        """Close and delete the temporary file; the destination is left as it was."""
+        try:
+            self._close()
+        finally:
+            self.temporary.unlink(missing_ok=True)
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None
