@@ -122,6 +122,9 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     report_every = max(1, steps // 200)
     frames = 0
     k = 0
+    # Non-finite values are detected and reported below, so numpy need not warn about them.
+    errstate = np.errstate(divide="ignore", invalid="ignore", over="ignore")
+    errstate.__enter__()
     try:
         for k in range(steps + 1):
             t = k * dt
@@ -138,7 +141,7 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
                 velocity = np.broadcast_to(target_velocity, estimate.shape)
                 acceleration = np.broadcast_to(target_acceleration, estimate.shape)
             cmd = controller.commands(pose, estimate, velocity, acceleration, formation, gains)
-            _check_finite(problem, t, pose, estimate, cmd.v, cmd.w)
+            _check_finite(problem, t, pose, estimate, cmd)
             np.maximum(peak_speed, np.abs(cmd.v), out=peak_speed)
             np.maximum(peak_turn, np.abs(cmd.w), out=peak_turn)
             if on_frame is not None and k % problem.log_every == 0:
@@ -159,18 +162,25 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     except KeyboardInterrupt:
         return Result(k, k * dt, peak_speed, peak_turn, frames, "interrupted",
                       "interrupted by the user (SIGINT)")
+    finally:
+        errstate.__exit__(None, None, None)
     return Result(steps, steps * dt, peak_speed, peak_turn, frames)
 
 
 def _check_finite(problem: Problem, t: float, pose: np.ndarray, estimate: np.ndarray,
-                  v: np.ndarray, w: np.ndarray) -> None:
-    if np.isfinite(v).all() and np.isfinite(w).all():
+                  cmd: controller.Commands) -> None:
+    if np.isfinite(cmd.v).all() and np.isfinite(cmd.w).all():
         return
+    # Report the first cause: a bad pose or estimate, then the robot's own bearing rate (which
+    # its neighbours' w inherit through e-dot), then the commands.
     for name, values in (("x", pose[..., 0]), ("y", pose[..., 1]), ("heading", pose[..., 2]),
                          ("target estimate", estimate[..., 0] + estimate[..., 1]),
-                         ("linear velocity v", v), ("angular velocity w", w)):
+                         ("linear velocity v", cmd.v), ("bearing rate phi-dot", cmd.bearing_rate),
+                         ("angular velocity w", cmd.w)):
         bad = np.argwhere(~np.isfinite(values))
         if bad.size:
             b, i = bad[0]
-            raise NonFiniteError(problem.ids[i], name, t, int(b))
+            hint = (" (the robot is exactly on its estimate of the target, r = 0)"
+                    if cmd.radius[b, i] == 0 else "")
+            raise NonFiniteError(problem.ids[i], name + hint, t, int(b))
     raise NonFiniteError("?", "state", t)

@@ -1,0 +1,169 @@
+"""End-to-end: the paper's cases meet their criteria and the log round-trips."""
+
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.decoder import DecoderFactory as BaseDecoderFactory
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from escortctl import logreader, runner, validation
+
+from .conftest import PAPER, ROOT
+
+
+class JsonDecoderFactory(BaseDecoderFactory):
+    def decoder_for(self, message_encoding, schema):
+        return json.loads if message_encoding == "json" else None
+
+
+VERIFIER = ROOT.parent / "shared" / "tools" / "mcap-verify" / "run"
+
+
+@pytest.fixture(scope="module")
+def case4(tmp_path_factory):
+    path = tmp_path_factory.mktemp("case4") / "case-4.mcap"
+    loaded = validation.load(PAPER / "case-4.yaml")
+    return loaded, runner.run(loaded, path), path
+
+
+@pytest.mark.parametrize("name", ["estimation-1", "estimation-2", "case-1", "case-2", "case-3"])
+def test_paper_cases_meet_their_criteria(name, tmp_path):
+    report = runner.run(validation.load(PAPER / f"{name}.yaml"), tmp_path / "log.mcap")
+    assert report.status == "completed"
+    failed = [v for v in report.verdicts if not v.passed]
+    assert report.verdicts and not failed, failed
+
+
+def test_case4_settles_like_an_independent_implementation(case4):
+    _, report, _ = case4
+    assert report.passed
+    settle = {}
+    for v in report.verdicts:
+        settle[v.criterion] = max(settle.get(v.criterion, 0.0), v.settling_time)
+    # Reference: radius ~1.0 s, circular velocity ~5.5 s, spacing ~5.8 s, estimate ~1.2 s.
+    assert settle["radius"] == pytest.approx(1.0, abs=0.25)
+    assert settle["angular_velocity"] == pytest.approx(5.5, abs=0.4)
+    assert settle["spacing"] == pytest.approx(5.8, abs=0.4)
+    assert settle["estimation"] == pytest.approx(1.2, abs=0.1)
+    # The paper's gains ask for about 30 m/s and over 200 rad/s in the first instants.
+    assert 25 < report.peak_speed.max() < 35 and report.peak_turn_rate.max() > 200
+
+
+def test_estimation_error_decays_at_exactly_the_gain(case4):
+    _, report, _ = case4
+    error = report.measures.estimation
+    t = report.samples.t
+    rate = -np.log(error[25] / error[5]) / (t[25] - t[5])
+    np.testing.assert_allclose(rate, 5.0, rtol=1e-9)
+
+
+def test_log_round_trips_every_channel(case4):
+    loaded, report, path = case4
+    n = loaded.problem.n
+    frames = loaded.problem.steps // loaded.problem.log_every + 1
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[JsonDecoderFactory(), DecoderFactory()])
+        summary = reader.get_summary()
+        topics = {c.topic: summary.statistics.channel_message_counts[c.id]
+                  for c in summary.channels.values()}
+        assert topics == {"/escort/state": frames, "/tf": frames, "/scene": frames}
+        schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert schemas == {"/escort/state": "escortctl.State", "/tf": "foxglove.FrameTransforms",
+                           "/scene": "foxglove.SceneUpdate"}
+        state_schema = next(summary.schemas[c.schema_id] for c in summary.channels.values()
+                            if c.topic == "/escort/state")
+        committed = json.loads((ROOT / "schemas" / "state.schema.json").read_text())
+        assert json.loads(state_schema.data) == committed
+        for _, channel, message, decoded in reader.iter_decoded_messages():
+            assert message.publish_time == message.log_time
+            if channel.topic == "/escort/state":
+                stamp = decoded["timestamp"]
+                assert stamp["sec"] * 10**9 + stamp["nsec"] == message.log_time
+                assert len(decoded["robots"]) == n and len(decoded["edges"]) == 2
+                assert set(decoded["robots"][0]) == {
+                    "id", "x", "y", "theta", "v", "w", "estimate", "velocity_estimate", "radius",
+                    "phi", "phi_dot", "spacing_error"}
+            elif channel.topic == "/tf":
+                frames_ = [tf.child_frame_id for tf in decoded.transforms]
+                assert frames_ == ["target", "robot/r1", "robot/r2", "robot/r3"]
+                for tf in decoded.transforms:
+                    assert tf.timestamp.seconds * 10**9 + tf.timestamp.nanos == message.log_time
+                    q = tf.rotation
+                    assert math.isclose(q.x**2 + q.y**2 + q.z**2 + q.w**2, 1.0)
+            else:
+                ids = {e.id for e in decoded.entities}
+                assert {"target", "circle", "robot/r1", "estimate/r3", "trail/r2"} <= ids
+                circle = next(e for e in decoded.entities if e.id == "circle").lines[0]
+                assert circle.type == 1 and len(circle.points) >= 64
+                assert all(e.timestamp.seconds * 10**9 + e.timestamp.nanos == message.log_time
+                           for e in decoded.entities)
+        metadata = {m.name: m.metadata for m in reader.iter_metadata()}
+        assert metadata["escortctl"]["status"] == "completed"
+        assert metadata["escortctl"]["scenario"] == "paper-case-4"
+        (attachment,) = list(reader.iter_attachments())
+        assert attachment.data == (PAPER / "case-4.yaml").read_bytes()
+    log = logreader.read(path)
+    np.testing.assert_array_equal(log.t, report.samples.t)
+    np.testing.assert_array_equal(log.pose, report.samples.pose)
+    assert log.status == "completed" and log.ids == ("r1", "r2", "r3")
+
+
+@pytest.mark.skipif(not VERIFIER.exists() or shutil.which("node") is None,
+                    reason="the shared mcap-verify tool and Node.js are not on this machine")
+def test_log_passes_the_independent_verifier(case4):
+    _, _, path = case4
+    result = subprocess.run([str(VERIFIER), str(path), "--strict"], capture_output=True,
+                            text=True, timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
+    assert "0 errors, 0 warnings" in result.stdout
+
+
+def test_same_scenario_same_log_bit_for_bit(tmp_path):
+    loaded = validation.load(PAPER / "case-1.yaml", ["simulation.duration=2", "criteria.after=1"])
+    runner.run(loaded, tmp_path / "a.mcap")
+    runner.run(loaded, tmp_path / "b.mcap")
+    assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
+
+
+def test_nonfinite_state_stops_the_run_and_names_the_robot(tmp_path):
+    # r2 starts exactly on everyone's initial estimate: its bearing is undefined.
+    loaded = validation.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
+    report = runner.run(loaded, tmp_path / "nan.mcap")
+    assert report.status == "failed"
+    assert "robot r2" in report.reason and "t = 0 s" in report.reason
+    assert "exactly on its estimate" in report.reason
+    with pytest.raises(logreader.LogError, match=r"no samples \(run failed: non-finite bearing"):
+        logreader.read(tmp_path / "nan.mcap")
+
+
+def cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
+                          text=True, cwd=cwd)
+
+
+def test_run_command(tmp_path):
+    scenario = tmp_path / "short.yaml"
+    scenario.write_text((PAPER / "case-4.yaml").read_text()
+                        .replace("duration: 20 ", "duration: 12 "))
+    result = cli("run", str(scenario), cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "runs" / "paper-case-4.mcap").exists()
+    assert "PASS  radius" in result.stdout and "steps/s" in result.stdout
+    assert "log: runs/paper-case-4.mcap" in result.stdout
+    assert not list(tmp_path.rglob(".*partial*"))
+    bad = cli("run", str(scenario), "--set", "control.k1=-1", cwd=tmp_path)
+    assert bad.returncode == 1 and "control.k1: must be > 0" in bad.stderr
+    missing = cli("run", str(scenario), "-o", str(tmp_path / "nope" / "x.mcap"))
+    assert missing.returncode == 1 and "does not exist" in missing.stderr
+    assert "Traceback" not in bad.stderr + missing.stderr
+    failed = cli("run", str(scenario), "--set", "robots.1.x=0", "--set", "robots.1.y=0",
+                 "-o", str(tmp_path / "failed.mcap"))
+    assert failed.returncode == 1 and "non-finite" in failed.stderr
+    assert Path(tmp_path / "failed.mcap").exists()
