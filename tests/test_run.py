@@ -41,6 +41,15 @@ def test_paper_cases_meet_their_criteria(name, tmp_path):
     assert report.verdicts and not failed, failed
 
 
+@pytest.mark.parametrize("path", sorted((ROOT / "scenarios" / "examples").glob("*.yaml")),
+                         ids=lambda p: p.stem)
+def test_examples_meet_their_criteria(path, tmp_path):
+    # dt = 2 ms halves the cost; the criteria hold at either step.
+    report = runner.run(validation.load(path, ["simulation.dt=0.002"]), tmp_path / "log.mcap")
+    failed = [v for v in report.verdicts if not v.passed]
+    assert report.status == "completed" and report.verdicts and not failed, failed
+
+
 def test_case4_settles_like_an_independent_implementation(case4):
     _, report, _ = case4
     assert report.passed

@@ -2,16 +2,18 @@
 name: ring-6
 description: >
   Six robots on a ring graph escort a target on a slow circle; two robots sense the target.
-  A ring has one independent cycle, so "twisted" formations are equilibria too (see analyze).
+  A ring has one independent cycle, so "twisted" formations, in which every edge is off by
+  the same 60 degrees and every e_i is still 0, are equilibria too: from other initial poses
+  the team can settle into one and miss the spacing criterion.
 params:
   orbit: 8
-robots:
-  - {id: r1, x: -6, y: -4, theta: 0}
-  - {id: r2, x: -4, y: -7, theta: pi/4}
-  - {id: r3, x: 1, y: -8, theta: pi/2}
-  - {id: r4, x: 5, y: -6, theta: pi}
-  - {id: r5, x: 7, y: -1, theta: -pi/2}
-  - {id: r6, x: 3, y: 2, theta: 0}
+robots:                     # roughly in slot order around the target (r1 east, then clockwise)
+  - {id: r1, x: 14.0, y: -0.0, theta: pi/2}
+  - {id: r2, x: 10.5, y: -4.3, theta: 0}
+  - {id: r3, x: 4.5, y: -6.1, theta: pi}
+  - {id: r4, x: 2.5, y: -0.0, theta: -pi/2}
+  - {id: r5, x: 4.7, y: 5.6, theta: pi/4}
+  - {id: r6, x: 10.5, y: 4.3, theta: -pi/4}
 graph:
   topology: ring            # r1-r2-r3-r4-r5-r6-r1
 target:

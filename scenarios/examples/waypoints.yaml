@@ -2,13 +2,13 @@
 name: waypoints
 description: >
   A target that follows timed waypoints (a C2 cubic spline), escorted by three robots on a
-  complete graph.
+  path graph.
 robots:
   - {id: r1, x: -3, y: -3, theta: 0}
   - {id: r2, x: 3, y: -3, theta: pi/2}
   - {id: r3, x: 0, y: 4, theta: pi}
 graph:
-  topology: complete
+  topology: path
 target:
   waypoints:                # [t (s), x (m), y (m)]
     - [0, 0, 0]
