@@ -165,7 +165,8 @@ def _print_report(report) -> None:  # type: ignore[no-untyped-def]
 
     from escortctl import summary
 
-    console = Console(highlight=False, soft_wrap=True)
+    # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
+    console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
     console.print(summary.robot_table(report))
     for line in summary.verdict_lines(report):
         console.print(line, markup=False)

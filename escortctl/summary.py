@@ -23,42 +23,42 @@ def _number(value: float) -> str:
 
 
 def robot_table(report: Report) -> Table:
-    """Per robot: final errors, settling times within the scenario's tolerances, peaks."""
+    """Per robot: each error at the end (and when it settled within the scenario's
+    tolerance), then the peak commands over every step."""
     problem = report.loaded.problem
     criteria = problem.criteria
     table = Table(title=f"{problem.name}: {report.status} at t = "
-                  f"{report.steps * problem.dt:.4g} s", title_justify="left")
+                  f"{report.steps * problem.dt:.4g} s; final error (settling time)",
+                  title_justify="left")
     table.add_column("robot")
     for name in CRITERIA:
         table.add_column(_HEADINGS[name], justify="right")
-        if getattr(criteria, name) is not None:
-            table.add_column("settled", justify="right")
     table.add_column("peak |v| m/s", justify="right")
     table.add_column("peak |w| rad/s", justify="right")
     measures = report.measures
-    final = {name: measures.of(name)[-1] if measures.of(name).shape[0] else
-             np.full(measures.of(name).shape[1], np.nan) for name in CRITERIA}
     by_subject = {(v.criterion, v.subject): v for v in report.verdicts}
-    edges = [(problem.ids[i], problem.ids[j]) for i, j in zip(problem.edges.i, problem.edges.j,
-                                                               strict=True)]
+    edges = [f"{problem.ids[i]}-{problem.ids[j]}" for i, j in
+             zip(problem.edges.i, problem.edges.j, strict=True)]
+
+    def cell(name: str, columns: list[int], subjects: list[str]) -> str:
+        values = measures.of(name)
+        if not columns or values.shape[0] == 0:
+            return "-"
+        text = _number(float(np.max(values[-1, columns])))
+        if getattr(criteria, name) is None:
+            return text
+        times = [by_subject[(name, s)].settling_time for s in subjects if (name, s) in by_subject]
+        settled = "never" if None in times else _settled(max(times)) if times else "-"
+        return f"{text} ({settled})"
+
     for k, rid in enumerate(problem.ids):
+        incident = np.flatnonzero((problem.edges.i == k) | (problem.edges.j == k)).tolist()
         row = [rid]
-        incident = [e for e, (a, b) in enumerate(edges) if rid in (a, b)]
         for name in CRITERIA:
             if name == "spacing":
-                values = [final[name][e] for e in incident]
-                row.append(_number(max(values)) if values else "-")
-                if criteria.spacing is not None:
-                    times = [by_subject[("spacing", f"{edges[e][0]}-{edges[e][1]}")].settling_time
-                             for e in incident if ("spacing", f"{edges[e][0]}-{edges[e][1]}")
-                             in by_subject]
-                    row.append("-" if not times else "never" if None in times
-                               else _settled(max(times)))
+                row.append(cell(name, incident, [edges[e] for e in incident]))
             else:
-                row.append(_number(final[name][k]))
-                if getattr(criteria, name) is not None:
-                    verdict = by_subject.get((name, rid))
-                    row.append(_settled(verdict.settling_time) if verdict else "-")
+                row.append(cell(name, [k], [rid]))
         row += [_number(report.peak_speed[k]), _number(report.peak_turn_rate[k])]
         table.add_row(*row)
     return table
