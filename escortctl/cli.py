@@ -179,6 +179,44 @@ def _print_report(report) -> None:  # type: ignore[no-untyped-def]
 
 
 @app.command()
+def plot(
+    log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images.")
+                      ] = Path("runs/plots"),
+    fmt: Annotated[str, typer.Option("--format", help="png, svg or pdf.")] = "png",
+    panels: Annotated[list[str] | None, typer.Option(
+        "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "
+        "spacing, estimation, inputs, sheet. Default: all.")] = None,
+) -> None:
+    """Draw the paper's figures from a log (headless); prints the files written.
+
+    Exit 0 on success, 1 on a bad option, 2 when the log cannot be read.
+    """
+    from escortctl import logreader
+    from escortctl import plot as plotting
+
+    chosen = tuple(p for item in (panels or []) for p in item.split(",") if p) or plotting.PANELS
+    unknown = [p for p in chosen if p not in plotting.PANELS]
+    if unknown or fmt not in plotting.FORMATS:
+        what = (f"unknown panel {unknown[0]!r}; choose from {', '.join(plotting.PANELS)}"
+                if unknown else f"unknown format {fmt!r}; choose from png, svg, pdf")
+        _err(f"escortctl plot: {what}")
+        raise typer.Exit(1)
+    try:
+        data = logreader.read(log)
+    except logreader.LogError as exc:
+        _err(str(exc))
+        raise typer.Exit(2) from None
+    try:
+        written = plotting.render(data, output, chosen, fmt)
+    except OSError as exc:
+        _err(f"{output}: cannot write the images: {exc.strerror or exc}")
+        raise typer.Exit(1) from None
+    for path in written:
+        typer.echo(str(path))
+
+
+@app.command()
 def schema(
     output: Annotated[Path | None, typer.Option("-o", "--output",
                                                 help="Write to this file instead of stdout.")
