@@ -179,6 +179,130 @@ def _print_report(report) -> None:  # type: ignore[no-untyped-def]
 
 
 @app.command()
+def check(
+    targets: Annotated[list[str], typer.Argument(
+        help="Logs (.mcap) or scenarios (.yaml, run first); globs are expanded.",
+        show_default=False)],
+    junit: Annotated[Path | None, typer.Option("--junit", help="Write a JUnit XML report.")
+                     ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON report instead.")
+                       ] = False,
+    jobs: Annotated[int, typer.Option("-j", "--jobs", min=1,
+                                      help="Run scenarios in N parallel processes.")] = 1,
+    set_: SetOption = None,
+) -> None:
+    """Check runs against their scenario's criteria; exit 0 all pass, 1 any fails, 2 any
+    target cannot be read (missing, truncated or corrupt log, invalid scenario)."""
+    import glob
+
+    from escortctl import check as checking
+
+    overrides = list(set_ or [])
+    expanded: list[str] = []
+    for target in targets:
+        matches = sorted(glob.glob(target)) if glob.has_magic(target) else [target]
+        expanded += matches or [target]
+    logs = [t for t in expanded if t.endswith(".mcap")]
+    if logs and overrides:
+        try:
+            checking.check_overrides(overrides)
+        except checking.UsageError as exc:
+            _err(f"escortctl check: {exc}")
+            raise typer.Exit(2) from None
+    results = _check_targets(expanded, overrides, jobs)
+    if as_json:
+        sys.stdout.write(checking.dump_json(results))
+    else:
+        for result in results:
+            _print_check(result)
+        counts = {o: sum(r.outcome == o for r in results) for o in ("pass", "fail", "error")}
+        typer.echo(f"{counts['pass']} passed, {counts['fail']} failed, {counts['error']} "
+                   "unreadable")
+    if junit is not None:
+        try:
+            junit.write_text(checking.junit_xml(results))
+        except OSError as exc:
+            _err(f"{junit}: cannot write the JUnit report: {exc.strerror or exc}")
+            raise typer.Exit(2) from None
+    outcomes = {r.outcome for r in results}
+    raise typer.Exit(2 if "error" in outcomes else 1 if "fail" in outcomes else 0)
+
+
+def _log_names(scenarios: list[str]) -> dict[str, Path]:
+    """runs/<scenario name>.mcap for each scenario, made unique among the targets."""
+    from escortctl import yamlio
+    from escortctl.errors import ScenarioError
+
+    paths: dict[str, Path] = {}
+    taken: set[str] = set()
+    for target in scenarios:
+        name = Path(target).stem
+        try:
+            data = yamlio.parse(yamlio.decode(Path(target).read_bytes(), target), target).data
+            if isinstance(data.get("name"), str) and data["name"].strip():
+                name = data["name"]
+        except (OSError, ScenarioError):
+            pass
+        unique, k = name, 2
+        while unique in taken:
+            unique, k = f"{name}-{k}", k + 1
+        taken.add(unique)
+        paths[target] = Path("runs") / f"{unique}.mcap"
+    return paths
+
+
+def _check_targets(targets: list[str], overrides: list[str], jobs: int):  # type: ignore[no-untyped-def]
+    from concurrent.futures import ProcessPoolExecutor
+
+    from escortctl import check as checking
+
+    scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
+    log_paths = _log_names(scenarios)
+    ran: dict[str, tuple[str | None, str]] = {}
+    if scenarios:
+        arguments = [(t, overrides, str(log_paths[t])) for t in scenarios]
+        if jobs > 1 and len(scenarios) > 1:
+            with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios))) as pool:
+                outputs = list(pool.map(checking.run_scenario, *zip(*arguments, strict=True)))
+        else:
+            outputs = [checking.run_scenario(*a) for a in arguments]
+        ran = dict(zip(scenarios, outputs, strict=True))
+    results = []
+    for target in targets:
+        if target in ran:
+            log_path, error = ran[target]
+            if log_path is None:
+                results.append(checking.TargetResult(target, checking.ERROR, error))
+                continue
+            criteria = [o for o in overrides if o.startswith("criteria.")]
+            results.append(checking.check_log(Path(log_path), criteria, target))
+        elif target.endswith(".mcap"):
+            results.append(checking.check_log(Path(target), overrides, target))
+        else:
+            results.append(checking.TargetResult(
+                target, checking.ERROR, f"{target}: not a log (.mcap) or a scenario (.yaml)"))
+    return results
+
+
+def _print_check(result) -> None:  # type: ignore[no-untyped-def]
+    from escortctl.evaluation import UNITS
+
+    if result.outcome == "error":
+        _err(f"ERROR {result.message}")
+        return
+    typer.echo(f"== {result.target} (log {result.log_path}, run {result.run_status}, criteria "
+               f"after {result.after:g} s)")
+    typer.echo(f"   {'criterion':<17} {'subject':<12} {'worst':>10}  {'settled':>9}  "
+               f"{'tolerance':>9}  result")
+    for v in result.verdicts:
+        settled = "never" if v.settling_time is None else f"{v.settling_time:.2f} s"
+        typer.echo(f"   {v.criterion:<17} {v.subject:<12} {v.worst:>10.3g}  {settled:>9}  "
+                   f"{v.tolerance:>9g}  {'PASS' if v.passed else 'FAIL'}  "
+                   f"({UNITS[v.criterion]})")
+    typer.echo(f"{'PASS' if result.outcome == 'pass' else 'FAIL'} {result.message}")
+
+
+@app.command()
 def plot(
     log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images.")
@@ -203,12 +327,10 @@ def plot(
         _err(f"escortctl plot: {what}")
         raise typer.Exit(1)
     try:
-        data = logreader.read(log)
+        written = plotting.render(logreader.read(log), output, chosen, fmt)
     except logreader.LogError as exc:
         _err(str(exc))
         raise typer.Exit(2) from None
-    try:
-        written = plotting.render(data, output, chosen, fmt)
     except OSError as exc:
         _err(f"{output}: cannot write the images: {exc.strerror or exc}")
         raise typer.Exit(1) from None

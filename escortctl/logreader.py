@@ -12,11 +12,17 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
 
 import numpy as np
 
 from escortctl import logformat
+from escortctl.errors import ScenarioError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from escortctl.scenario import Scenario
 
 
 class LogError(Exception):
@@ -48,6 +54,29 @@ class Log:
     @property
     def status(self) -> str:
         return self.metadata.get("status", "unknown")
+
+    @property
+    def overrides(self) -> list[str]:
+        """The ``--set`` settings the run applied on top of the attached scenario file."""
+        try:
+            value = json.loads(self.metadata.get("overrides", "[]"))
+        except json.JSONDecodeError:
+            return []
+        return [str(v) for v in value] if isinstance(value, list) else []
+
+    def scenario(self, extra: Sequence[str] = ()) -> Scenario:
+        """The run's scenario: the attachment with the run's overrides, then ``extra``."""
+        from escortctl.validation import load_bytes
+
+        if not self.scenario_source:
+            raise LogError(f"{self.path}: the log has no {logformat.SCENARIO_ATTACHMENT} "
+                           "attachment")
+        try:
+            return load_bytes(self.scenario_source, f"{self.path}:{logformat.SCENARIO_ATTACHMENT}",
+                              [*self.overrides, *extra], allow_assumption_violations=True
+                              ).scenario
+        except ScenarioError as exc:
+            raise LogError(str(exc.issues[0])) from None
 
 
 def read(path: str | Path) -> Log:

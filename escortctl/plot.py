@@ -56,10 +56,7 @@ class Context:
 
 def context(log: Log) -> Context:
     """Build the plotting context of ``log`` from its embedded scenario."""
-    from escortctl.validation import load_bytes
-
-    scenario = load_bytes(log.scenario_source, f"{log.path}:scenario.yaml",
-                          allow_assumption_violations=True).scenario
+    scenario = log.scenario()
     samples = evaluation.Samples(log.t, log.pose, log.estimate, log.target)
     measures = evaluation.measure(samples, scenario.mission.radius,
                                   scenario.mission.angular_velocity, log.edge_i, log.edge_j,

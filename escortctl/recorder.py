@@ -230,6 +230,7 @@ class Recorder:
             "duration": repr(problem.duration),
             "log_rate": repr(1.0 / (problem.dt * problem.log_every)),
             "seed": seed,
+            "overrides": _dumps(list(self.loaded.overrides)),
             "robots": str(problem.n),
             "steps": str(report.steps),
             "status": report.status,

@@ -47,6 +47,7 @@ class Loaded:
     problem: Problem
     facts: Facts
     warnings: list[Issue] = field(default_factory=list)
+    overrides: tuple[str, ...] = ()  # the --set settings applied on top of the file
 
 
 def load(path: str | FilePath, overrides: Sequence[str] = (), *,
@@ -101,7 +102,7 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
         raise ScenarioError(_sorted(
             [Issue(i.path, i.message + " (--allow-assumption-violations to run anyway)",
                    i.file, i.line, i.column) for i in found]))
-    return Loaded(file, raw, scenario, problem, facts, found)
+    return Loaded(file, raw, scenario, problem, facts, found, tuple(overrides))
 
 
 def _sorted(issues: list[Issue]) -> list[Issue]:

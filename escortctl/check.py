@@ -1,0 +1,187 @@
+"""``escortctl check``: judge runs against their scenario's criteria, from their logs.
+
+A target is a log, or a scenario that is run first (its log kept under ``runs/``). Every
+measure is recomputed from the raw samples of the log (:mod:`escortctl.evaluation`); the
+criteria come from the scenario embedded in the log, optionally changed with ``--set
+criteria.*``. A run that did not complete (a non-finite state, Ctrl-C) fails the pseudo-
+criterion ``completed``.
+"""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from escortctl import evaluation, logreader
+from escortctl.errors import ScenarioError
+
+PASS, FAIL, ERROR = "pass", "fail", "error"
+
+
+class UsageError(ValueError):
+    """A ``--set`` that cannot apply to a log."""
+
+
+@dataclass
+class TargetResult:
+    """The outcome of one target."""
+
+    target: str
+    outcome: str  # pass | fail | error
+    message: str  # one line
+    log_path: Path | None = None
+    scenario: str = ""
+    run_status: str = ""
+    after: float = 0.0
+    verdicts: list[evaluation.Verdict] = field(default_factory=list)
+
+    @property
+    def failures(self) -> list[evaluation.Verdict]:
+        return [v for v in self.verdicts if not v.passed]
+
+
+def check_overrides(overrides: Sequence[str]) -> None:
+    """On a log only ``criteria.*`` may be changed; raise :class:`UsageError` otherwise."""
+    for text in overrides:
+        path = text.split("=", 1)[0].strip()
+        if not path.startswith("criteria.") or "=" not in text:
+            raise UsageError(f"--set {text}: on a log only criteria.* can be changed (e.g. "
+                             "--set criteria.radius=0.02); to change anything else, check the "
+                             "scenario file")
+
+
+def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = None,
+              ) -> TargetResult:
+    """Judge the log at ``path``; ``overrides`` are ``criteria.*=value`` settings."""
+    name = target or str(path)
+    try:
+        log = logreader.read(path)
+        scenario = log.scenario(overrides)
+    except logreader.LogError as exc:
+        return TargetResult(name, ERROR, str(exc), path)
+    samples = evaluation.Samples(log.t, log.pose, log.estimate, log.target)
+    measures = evaluation.measure(samples, scenario.mission.radius,
+                                  scenario.mission.angular_velocity, log.edge_i, log.edge_j,
+                                  log.delta)
+    criteria = scenario.criteria.model_dump(exclude={"after"})
+    edges = [f"{log.ids[i]}-{log.ids[j]}" for i, j in zip(log.edge_i, log.edge_j, strict=True)]
+    verdicts = evaluation.verdicts(samples, measures, criteria, scenario.criteria.after, log.ids,
+                                   edges)
+    result = TargetResult(name, PASS, "", path, scenario.name, log.status,
+                          scenario.criteria.after, verdicts)
+    problems = []
+    if log.status != "completed":
+        reason = log.metadata.get("reason", "")
+        problems.append(f"the run {log.status}" + (f" ({reason})" if reason else ""))
+    failures = result.failures
+    for v in failures[:3]:
+        settled = "never" if v.settling_time is None else f"{v.settling_time:.3g} s"
+        problems.append(f"{v.criterion} {v.subject} worst {v.worst:.3g} > {v.tolerance:g} "
+                        f"{evaluation.UNITS[v.criterion]} after {result.after:g} s (settled "
+                        f"{settled})")
+    if len(failures) > 3:
+        problems.append(f"and {len(failures) - 3} more")
+    if not verdicts:
+        result.message = f"{name}: no criteria to check (add criteria: to the scenario)"
+    elif problems:
+        result.outcome = FAIL
+        result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed: "
+                          + "; ".join(problems))
+    else:
+        result.message = f"{name}: all {len(verdicts)} criteria met"
+    return result
+
+
+def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[str | None, str]:
+    """Validate and run a scenario, keeping its log at ``log_path``: (log path, error).
+
+    A top-level function, so that ``-j N`` can run it in worker processes.
+    """
+    from escortctl import runner
+    from escortctl.validation import load
+
+    try:
+        loaded = load(path, overrides)
+    except ScenarioError as exc:
+        return None, "; ".join(str(i) for i in exc.issues[:3])
+    destination = Path(log_path)
+    destination.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        runner.run(loaded, destination)
+    except OSError as exc:
+        return None, f"{destination}: cannot write the log: {exc.strerror or exc}"
+    return str(destination), ""
+
+
+# ----------------------------------------------------------------------------- reports
+
+
+def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
+    """The machine-readable report (``--json``)."""
+    return {
+        "passed": all(r.outcome == PASS for r in results),
+        "targets": [{
+            "target": r.target, "outcome": r.outcome, "message": r.message,
+            "log": str(r.log_path) if r.log_path else None, "scenario": r.scenario,
+            "run_status": r.run_status, "after": r.after,
+            "criteria": [{"criterion": v.criterion, "subject": v.subject,
+                          "worst": _json_number(v.worst), "final": _json_number(v.final),
+                          "settling_time": v.settling_time, "tolerance": v.tolerance,
+                          "unit": evaluation.UNITS[v.criterion], "passed": v.passed}
+                         for v in r.verdicts],
+        } for r in results],
+    }
+
+
+def _json_number(value: float) -> float | None:
+    return value if value == value and abs(value) != float("inf") else None
+
+
+def junit_xml(results: Sequence[TargetResult]) -> str:
+    """JUnit XML: one test suite per target, one test case per criterion and robot or edge."""
+    suites = ET.Element("testsuites", name="escortctl check")
+    total = failed = errors = 0
+    for r in results:
+        suite = ET.SubElement(suites, "testsuite", name=r.target)
+        cases = 0
+        if r.outcome == ERROR:
+            case = ET.SubElement(suite, "testcase", name="read", classname=r.target)
+            ET.SubElement(case, "error", message=r.message, type="unreadable").text = r.message
+            cases, errors = 1, errors + 1
+            suite.set("errors", "1")
+        else:
+            if r.run_status != "completed":
+                case = ET.SubElement(suite, "testcase", name="completed", classname=r.target)
+                ET.SubElement(case, "failure", message=f"the run {r.run_status}", type="run")
+                cases += 1
+                failed += 1
+            for v in r.verdicts:
+                case = ET.SubElement(suite, "testcase", name=f"{v.criterion} {v.subject}",
+                                     classname=r.scenario or r.target)
+                settled = "never" if v.settling_time is None else f"{v.settling_time:.6g} s"
+                text = (f"worst {v.worst:.6g} {evaluation.UNITS[v.criterion]} after {r.after:g} "
+                        f"s, tolerance {v.tolerance:g}, settled {settled}")
+                if v.passed:
+                    ET.SubElement(case, "system-out").text = text
+                else:
+                    ET.SubElement(case, "failure", message=text, type="criterion").text = text
+                    failed += 1
+                cases += 1
+            suite.set("failures", str(sum(1 for v in r.verdicts if not v.passed)
+                                      + (r.run_status != "completed")))
+            suite.set("errors", "0")
+        suite.set("tests", str(cases))
+        total += cases
+    suites.set("tests", str(total))
+    suites.set("failures", str(failed))
+    suites.set("errors", str(errors))
+    ET.indent(suites)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, "unicode") + "\n"
+
+
+def dump_json(results: Sequence[TargetResult]) -> str:
+    return json.dumps(to_json(results), indent=2, allow_nan=False) + "\n"
