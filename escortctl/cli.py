@@ -339,6 +339,50 @@ def plot(
 
 
 @app.command()
+def animate(
+    log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
+    output: Annotated[Path, typer.Option("-o", "--output", help="The .gif (or .mp4) to write.")
+                      ] = Path("runs/animation.gif"),
+    speed: Annotated[float, typer.Option("--speed", min=0.01,
+                                         help="Simulated seconds per second of animation.")
+                     ] = 2.0,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Animate the trajectories of a log: robots, fading trails, target, circle, estimates.
+
+    Exit 0 on success, 1 on a bad option or unwritable output, 2 when the log cannot be read.
+    """
+    from escortctl import animation, logreader
+
+    try:
+        data = logreader.read(log)
+        if not output.parent.is_dir():
+            _err(f"{output}: the directory {output.parent} does not exist")
+            raise typer.Exit(1)
+        total = len(animation.frame_indices(data.t, speed))
+        if quiet or not sys.stderr.isatty():
+            animation.animate(data, output, speed=speed)
+        else:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+
+            with Progress("[bold]frames", BarColumn(), MofNCompleteColumn(),
+                          TimeRemainingColumn(), transient=True) as progress:
+                task = progress.add_task("frames", total=total)
+                animation.animate(data, output, speed=speed,
+                                  on_progress=lambda i, n: progress.update(task, completed=i))
+    except logreader.LogError as exc:
+        _err(str(exc))
+        raise typer.Exit(2) from None
+    except animation.AnimationError as exc:
+        _err(str(exc))
+        raise typer.Exit(1) from None
+    except OSError as exc:
+        _err(f"{output}: cannot write the animation: {exc.strerror or exc}")
+        raise typer.Exit(1) from None
+    typer.echo(f"{output} ({total} frames)")
+
+
+@app.command()
 def schema(
     output: Annotated[Path | None, typer.Option("-o", "--output",
                                                 help="Write to this file instead of stdout.")

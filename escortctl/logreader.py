@@ -96,8 +96,8 @@ def read(path: str | Path) -> Log:
     with handle:
         if handle.read(8) != b"\x89MCAP0\r\n":
             raise LogError(f"{path}: not an MCAP file (bad magic bytes)")
-        handle.seek(0)
         _check_data_crc(path, handle)
+        handle.seek(0)
         try:
             reader = make_reader(handle, validate_crcs=True)
             summary = reader.get_summary()
