@@ -187,12 +187,23 @@ def estimation(ax: Axes, ctx: Context) -> None:
 
 
 def inputs(axes: tuple[Axes, Axes], ctx: Context) -> None:
-    """v_i and w_i against t."""
+    """v_i and w_i against t; the first instants' peaks are clipped and given in the titles."""
     speed_ax, turn_ax = axes
     _robot_lines(speed_ax, ctx, ctx.log.v, "$v_i$ (m/s)")
     _robot_lines(turn_ax, ctx, ctx.log.w, "$w_i$ (rad/s)")
-    turn_ax.set_yscale("symlog", linthresh=max(1.0, 2 * abs(ctx.angular_velocity)))
-    speed_ax.set_title("commands (23) and (28)")
+    for ax, values, name, unit in ((speed_ax, ctx.log.v, "v", "m/s"),
+                                   (turn_ax, ctx.log.w, "w", "rad/s")):
+        peak = np.unravel_index(np.argmax(np.abs(values)), values.shape)
+        low, high = np.percentile(values, [1, 99])
+        pad = 0.15 * max(high - low, 1.0)
+        if np.abs(values).max() > max(abs(low), abs(high)) + pad:
+            ax.set_ylim(low - pad, high + pad)
+            clipped = ", clipped"
+        else:
+            clipped = ""
+        ax.set_title(f"{name}_i: peak |{name}| {abs(values[peak]):.3g} {unit} "
+                     f"({ctx.log.ids[peak[1]]}, t = {ctx.log.t[peak[0]]:.2f} s{clipped}); "
+                     "logged samples only", fontsize=9)
     speed_ax.legend(fontsize=7, loc="upper right")
 
 
