@@ -63,7 +63,7 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
         scenario = log.scenario(overrides)
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
-    samples = evaluation.Samples(log.t, log.pose, log.estimate, log.target)
+    samples = log.samples()
     measures = evaluation.measure(samples, scenario.mission.radius,
                                   scenario.mission.angular_velocity, log.edge_i, log.edge_j,
                                   log.delta)

@@ -387,11 +387,16 @@ def schema(
     output: Annotated[Path | None, typer.Option("-o", "--output",
                                                 help="Write to this file instead of stdout.")
                       ] = None,
+    state: Annotated[bool, typer.Option("--state", help="The schema of the log's "
+                                        "/escort/state messages instead.")] = False,
 ) -> None:
     """Print the JSON Schema of scenario files (for editors and other tools)."""
-    from escortctl.scenario import json_schema
+    if state:
+        from escortctl.logformat import state_schema as make
+    else:
+        from escortctl.scenario import json_schema as make
 
-    text = json.dumps(json_schema(), indent=2) + "\n"
+    text = json.dumps(make(), indent=2) + "\n"
     if output is None:
         sys.stdout.write(text)
     else:

@@ -59,6 +59,7 @@ import scipy.sparse as sp
 from escortctl import hfunction
 from escortctl.angles import one_minus_cos_over, sinc, wrap
 from escortctl.graph import EdgeList, incidence
+from escortctl.network import DirectedLinks
 
 
 @dataclass(frozen=True)
@@ -105,12 +106,31 @@ class Commands:
     beta_rate: np.ndarray  # beta_i-dot
 
 
+@dataclass(frozen=True)
+class Neighbours:
+    """What each robot last received from its neighbours over imperfect links: for directed
+    link d (sender -> receiver), the sender's bearing and bearing rate, ``(B, 2m)``."""
+
+    links: DirectedLinks
+    bearing: np.ndarray
+    bearing_rate: np.ndarray
+
+
+def bearing(pose: np.ndarray, estimate: np.ndarray) -> np.ndarray:
+    """phi_i: the bearing of each robot around its own estimate of the target, ``(B, n)``."""
+    return np.arctan2(pose[..., 1] - estimate[..., 1], pose[..., 0] - estimate[..., 0])
+
+
 def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
-             acceleration: np.ndarray, formation: Formation, gains: Gains) -> Commands:
+             acceleration: np.ndarray, formation: Formation, gains: Gains,
+             neighbours: Neighbours | None = None) -> Commands:
     """v_i (23) and w_i (28) for poses ``(B, n, 3)`` and target estimates ``(B, n, 2)``.
 
     ``velocity`` and ``acceleration`` are the robots' estimates of the target's velocity and
-    acceleration, ``(B, n, 2)``.
+    acceleration, ``(B, n, 2)``. With ``neighbours``, e_i and e_i-dot use the neighbours'
+    bearings and rates as last received over the links (each edge term is then wrapped at each
+    end, and the e_i no longer sum to zero exactly); without, every robot sees its neighbours'
+    current values.
     """
     R, w_d = gains.radius, gains.angular_velocity
     dx = pose[..., 0] - estimate[..., 0]
@@ -123,8 +143,13 @@ def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
     psi = ux * cos_phi + uy * sin_phi  # (13)
     big_phi = uy * cos_phi - ux * sin_phi  # (14)
 
-    edge_error = wrap(phi[:, formation.i] - phi[:, formation.j] - formation.delta)
-    e = formation.edge_sum(edge_error)  # (18)
+    if neighbours is None:
+        edge_error = wrap(phi[:, formation.i] - phi[:, formation.j] - formation.delta)
+        e = formation.edge_sum(edge_error)  # (18)
+    else:
+        links = neighbours.links
+        e = links.sum_into_receivers(wrap(phi[:, links.receiver] - neighbours.bearing
+                                          - links.delta))
     h = hfunction.value(gains.h_kind, gains.h_gain, e)
     chi = r - R  # (19)
     big_a = -gains.k1 * chi + psi
@@ -138,7 +163,11 @@ def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
 
     phi_rate = (v * sin_alpha - big_phi) / r  # (14)
     r_rate = v * cos_alpha - psi  # (13)
-    e_rate = formation.edge_sum(phi_rate[:, formation.i] - phi_rate[:, formation.j])
+    if neighbours is None:
+        e_rate = formation.edge_sum(phi_rate[:, formation.i] - phi_rate[:, formation.j])
+    else:
+        e_rate = neighbours.links.sum_into_receivers(
+            phi_rate[:, neighbours.links.receiver] - neighbours.bearing_rate)
     psi_rate = ax * cos_phi + ay * sin_phi + phi_rate * big_phi
     big_phi_rate = ay * cos_phi - ax * sin_phi - phi_rate * psi
     a_rate = -gains.k1 * r_rate + psi_rate

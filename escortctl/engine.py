@@ -2,29 +2,44 @@
 
 Each step k (t = k dt), for every team of the batch at once:
 
-1. the target's true position, velocity and acceleration at t (precomputed in blocks);
-2. each robot's estimate of the target velocity and acceleration, by the scenario's method:
-   the tracking differentiator (8) on q_it, the solve of (5), or the true values (oracle);
-3. the commands v (23) and w (28) from :func:`escortctl.controller.commands`;
-4. a frame for the log every ``log_every`` steps (through a callback: no I/O here);
-5. the robots drive exact arcs under the held commands (:mod:`escortctl.unicycle`), the
-   estimates follow the exact solution of (5) (:mod:`escortctl.estimator`), and the
-   differentiator takes its step.
+1. failures due at this step: the robot stops, its links are cut, the survivors re-space (for
+   ``spacing: even``, evenly over the survivors in their list order, i.e. their order around
+   the circle), and the estimator is rebuilt; events report a disconnected graph or survivors
+   that no longer reach the target;
+2. the target's true position, velocity and acceleration at t (precomputed in blocks), and the
+   robots' measurements: their own pose and, for linked robots, the target, with noise;
+3. messages over the links, when they lose or delay messages (:mod:`escortctl.network`);
+4. each robot's estimate of the target velocity and acceleration, by the scenario's method:
+   the tracking differentiator (8) on q_it, the estimator (5), or the true values (oracle);
+5. the commands v (23) and w (28) from :func:`escortctl.controller.commands`, clipped to the
+   actuator limits;
+6. a frame for the log every ``log_every`` steps (through a callback: no I/O here);
+7. the robots drive exact arcs under the held commands (:mod:`escortctl.unicycle`); the
+   estimates advance (below); the differentiator takes its step.
+
+The estimator advances in one of three ways (:mod:`escortctl.estimator`):
+
+- ``exact``: ideal links and sensing: the exact solution of (5) over the step;
+- ``solved``: ideal links, noisy target measurements: (5) solved for the derivative, Euler step;
+- ``distributed``: links that lose or delay messages, or a part of the graph with no robot
+  linked to the target: every robot evaluates its row of (5) with the values it last received,
+  Euler step. This is what a real team runs; the solve is the ideal it approximates.
 
 State arrays carry a leading batch axis B (1 for one run): poses ``(B, n, 3)``, estimates and
-differentiator states ``(B, n, 2)``. Time is k * dt, never accumulated, so runs are
-reproducible bit for bit.
+differentiator states ``(B, n, 2)``. Time is k * dt, never accumulated; all randomness comes
+from one generator seeded by ``disturbances.seed``, so runs are reproducible bit for bit.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from escortctl import controller, differentiator, unicycle
-from escortctl.estimator import Estimator
+from escortctl import controller, differentiator, graph, unicycle
+from escortctl.estimator import Estimator, distributed_derivative
+from escortctl.network import DirectedLinks, Network
 from escortctl.problem import Problem
 
 #: Target samples are computed this many steps at a time.
@@ -37,13 +52,26 @@ class Frame:
 
     step: int
     t: float
-    pose: np.ndarray  # (B, n, 3)
-    v: np.ndarray  # (B, n)
-    w: np.ndarray  # (B, n)
+    pose: np.ndarray  # (B, n, 3), true
+    v: np.ndarray  # (B, n), applied
+    w: np.ndarray  # (B, n), applied
     estimate: np.ndarray  # (B, n, 2): q_it
     velocity_estimate: np.ndarray  # (B, n, 2): the target velocity the controller used
     target: np.ndarray  # (2,): q_t
     target_velocity: np.ndarray  # (2,)
+    active: np.ndarray | None = None  # (n,): robots that have not failed
+    saturated: np.ndarray | None = None  # (B, n): command clipped at this step
+    delta: np.ndarray | None = None  # (m,): the spacings in force
+    edge_active: np.ndarray | None = None  # (m,): edges not cut by a failure
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened during a run, for the log's ``/escort/events`` and summary."""
+
+    t: float
+    level: str  # info | warning | error
+    message: str
 
 
 class NonFiniteError(RuntimeError):
@@ -61,11 +89,13 @@ class Result:
 
     steps: int  # steps completed
     t: float  # simulated time reached
-    peak_speed: np.ndarray  # (B, n): max |v_i| over every step
-    peak_turn_rate: np.ndarray  # (B, n): max |w_i| over every step
+    peak_speed: np.ndarray  # (B, n): max |v_i| asked for by (23), over every step
+    peak_turn_rate: np.ndarray  # (B, n): max |w_i| asked for by (28), over every step
     frames: int = 0
     status: str = "completed"  # completed | failed (non-finite state) | interrupted (Ctrl-C)
     reason: str = ""
+    saturated_steps: np.ndarray | None = None  # (B, n): steps with a clipped command
+    events: list[Event] = field(default_factory=list)
 
 
 class _TargetSamples:
@@ -93,23 +123,82 @@ def initial_state(problem: Problem, batch: int = 1) -> np.ndarray:
     return np.repeat(problem.initial_pose[None], batch, axis=0)
 
 
+class _Topology:
+    """The graph in force: edge weights and spacings after failures, and what follows."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self.active = np.ones(problem.n, dtype=bool)
+        self.weights = problem.edges.w.copy()
+        self.links = problem.links.copy()
+        self.delta = problem.delta.copy()
+        self.rebuild()
+
+    @property
+    def edge_active(self) -> np.ndarray:
+        return self.weights > 0
+
+    def rebuild(self) -> None:
+        p = self.problem
+        edges = graph.EdgeList(p.n, p.edges.i, p.edges.j, self.weights)
+        self.formation = controller.formation(edges, self.delta)
+        self.directed = DirectedLinks.of(edges, self.delta)
+        labels = graph.components(graph.EdgeList(
+            p.n, p.edges.i[self.edge_active], p.edges.j[self.edge_active],
+            self.weights[self.edge_active]))
+        self.groups = [np.flatnonzero((labels == c) & self.active)
+                       for c in np.unique(labels[self.active])]
+        self.unlinked = [g for g in self.groups if not (self.links[g] > 0).any()]
+        self.estimator = (None if self.unlinked else
+                          Estimator.build(edges, self.links, p.estimator_gain, ~self.active))
+
+    def fail(self, robot: int) -> list[str]:
+        """Cut ``robot`` out; return what to report."""
+        p = self.problem
+        ids = p.ids
+        self.active[robot] = False
+        touching = (p.edges.i == robot) | (p.edges.j == robot)
+        self.weights[touching] = 0.0
+        self.links[robot] = 0.0
+        notes = [f"robot {ids[robot]} failed: it stops, and its links are cut"]
+        survivors = np.flatnonzero(self.active)
+        if p.even_spacing:
+            slots = np.zeros(p.n)
+            slots[survivors] = graph.even_slots(survivors.size)
+            self.delta = np.where(self.edge_active, slots[p.edges.i] - slots[p.edges.j],
+                                  self.delta)
+            notes.append(f"the {survivors.size} survivors re-space evenly, in their order "
+                         f"around the circle ({360 / survivors.size:.4g} degrees apart)")
+        self.rebuild()
+        if len(self.groups) > 1:
+            parts = " | ".join("{" + ", ".join(ids[k] for k in g) + "}" for g in self.groups)
+            notes.append(f"warning: the graph of survivors is disconnected: {parts}")
+        for g in self.unlinked:
+            notes.append("warning: no robot of {" + ", ".join(ids[k] for k in g) + "} is linked "
+                         "to the target; their estimates no longer converge")
+        return notes
+
+
 def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
              on_frame: Callable[[Frame], None] | None = None,
-             on_progress: Callable[[int], None] | None = None) -> Result:
+             on_progress: Callable[[int], None] | None = None,
+             on_event: Callable[[Event], None] | None = None) -> Result:
     """Run ``problem`` from ``initial_pose`` ``(B, n, 3)`` (default: the scenario's, B = 1).
 
-    ``on_frame`` receives every logged :class:`Frame`; ``on_progress`` the number of steps
-    done, about 200 times a run. A NaN or inf ends the run with status ``failed`` and a
-    reason naming the robot, quantity and time; Ctrl-C ends it with status ``interrupted``.
-    Either way the result covers the steps simulated so far.
+    ``on_frame`` receives every logged :class:`Frame`, ``on_event`` every :class:`Event`, and
+    ``on_progress`` the number of steps done, about 200 times a run. A NaN or inf ends the run
+    with status ``failed`` and a reason naming the robot, quantity and time; Ctrl-C ends it
+    with status ``interrupted``. Either way the result covers the steps simulated so far.
     """
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
     batch, n = pose.shape[:2]
-    estimator = Estimator.build(problem.edges, problem.links, problem.estimator_gain)
-    formation = controller.formation(problem.edges, problem.delta)
+    imp = problem.imperfections
+    rng = np.random.default_rng(imp.seed)
+    topology = _Topology(problem)
     gains = controller.Gains(problem.radius, problem.angular_velocity, problem.k1, problem.k2,
                              problem.k3, problem.h_kind, problem.h_gain)
     estimate = np.broadcast_to(problem.initial_estimate, (batch, n, 2)).copy()
+    estimate_rate = np.zeros_like(estimate)  # q_it-dot of the last step (distributed form)
     td_position = estimate.copy()
     td_rate = np.zeros_like(estimate)
     td_step = (differentiator.step_fhan if problem.differentiator_form == "fhan"
@@ -119,8 +208,29 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     samples = _TargetSamples(problem)
     peak_speed = np.zeros((batch, n))
     peak_turn = np.zeros((batch, n))
+    saturated_steps = np.zeros((batch, n), dtype=np.int64)
+    first_saturation = np.zeros(n, dtype=bool)
     report_every = max(1, steps // 200)
+    failures = list(imp.failures)
+    events: list[Event] = []
     frames = 0
+    bearing_rate_sent = np.zeros((batch, n))
+    network = (Network(topology.directed, imp.delay_steps, imp.packet_loss, rng, {
+        "estimate": estimate, "estimate_rate": estimate_rate,
+        "bearing": controller.bearing(pose, estimate), "bearing_rate": bearing_rate_sent})
+        if imp.lossy_links else None)
+
+    def event(t: float, message: str) -> None:
+        level = "warning" if message.startswith("warning: ") else "info"
+        item = Event(t, level, message.removeprefix("warning: "))
+        events.append(item)
+        if on_event is not None:
+            on_event(item)
+
+    def result(k: int, status: str = "completed", reason: str = "") -> Result:
+        return Result(k, k * dt, peak_speed, peak_turn, frames, status, reason, saturated_steps,
+                      events)
+
     k = 0
     # Non-finite values are detected and reported below, so numpy need not warn about them.
     errstate = np.errstate(divide="ignore", invalid="ignore", over="ignore")
@@ -128,48 +238,130 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     try:
         for k in range(steps + 1):
             t = k * dt
+            while failures and failures[0][1] <= k:
+                robot, _ = failures.pop(0)
+                for note in topology.fail(robot):
+                    event(t, note)
+                if network is not None:
+                    network.links = topology.directed
+            active = topology.active
             target, target_velocity, target_acceleration, target_next = samples.at(k)
+
+            measured_pose = pose
+            if imp.position_noise or imp.heading_noise:
+                noise = rng.standard_normal((batch, n, 3)) * np.array(
+                    [imp.position_noise, imp.position_noise, imp.heading_noise])
+                measured_pose = pose + noise
+            measured_target = np.broadcast_to(target, (batch, n, 2))
+            if imp.target_noise:
+                measured_target = target + imp.target_noise * rng.standard_normal((batch, n, 2))
+
+            neighbours = received = None
+            if network is not None:
+                held = network.exchange(k, {
+                    "estimate": estimate, "estimate_rate": estimate_rate,
+                    "bearing": controller.bearing(measured_pose, estimate),
+                    "bearing_rate": bearing_rate_sent})
+                # Messages are time-stamped, and every value is brought forward over its age:
+                # bearings with the sender's rate, a neighbour's estimate with the receiver's
+                # own last rate (both estimates track q_t, and using the sender's delayed rate
+                # there closes a delayed loop through (5) that diverged in our runs). Without
+                # this a delay tau biases every estimate by about
+                # deg_i |q_t-dot| tau / lambda_min(H).
+                age = network.age * dt
+                own_rate = estimate_rate[:, topology.directed.receiver]
+                received = {"estimate": held["estimate"] + age[..., None] * own_rate,
+                            "estimate_rate": held["estimate_rate"]}
+                neighbours = controller.Neighbours(
+                    topology.directed, held["bearing"] + age * held["bearing_rate"],
+                    held["bearing_rate"])
+            mode = ("distributed" if network is not None or topology.estimator is None
+                    else "solved" if imp.target_noise else "exact")
+            if mode == "distributed":
+                if received is None:  # ideal links, but a part of the graph is unlinked
+                    received = {"estimate": estimate[:, topology.directed.sender],
+                                "estimate_rate": estimate_rate[:, topology.directed.sender]}
+                rate_now = distributed_derivative(
+                    topology.directed, topology.links, problem.estimator_gain, estimate,
+                    received["estimate"], received["estimate_rate"], measured_target,
+                    target_velocity)
+            elif mode == "solved" or method == "estimator":
+                rate_now = topology.estimator.derivative(estimate, measured_target,
+                                                         target_velocity)
+            else:
+                rate_now = None
+
             if method == "tracking-differentiator":
                 td_next, td_rate_next, acceleration = td_step(
                     td_position, td_rate, estimate, problem.differentiator_speed, dt)
                 velocity = td_rate
             elif method == "estimator":
-                velocity = estimator.derivative(estimate, target, target_velocity)
-                acceleration = estimator.second_derivative(estimate, target, target_velocity,
-                                                           target_acceleration)
+                velocity = rate_now
+                if mode == "distributed":
+                    acceleration = (rate_now - estimate_rate) / dt if k else 0 * rate_now
+                else:
+                    acceleration = topology.estimator.second_derivative(
+                        estimate, measured_target, target_velocity, target_acceleration)
             else:
                 velocity = np.broadcast_to(target_velocity, estimate.shape)
                 acceleration = np.broadcast_to(target_acceleration, estimate.shape)
-            cmd = controller.commands(pose, estimate, velocity, acceleration, formation, gains)
-            _check_finite(problem, t, pose, estimate, cmd)
-            np.maximum(peak_speed, np.abs(cmd.v), out=peak_speed)
-            np.maximum(peak_turn, np.abs(cmd.w), out=peak_turn)
+
+            cmd = controller.commands(measured_pose, estimate, velocity, acceleration,
+                                      topology.formation, gains, neighbours)
+            _check_finite(problem, t, pose, estimate, cmd, active)
+            v = np.where(active, cmd.v, 0.0)
+            w = np.where(active, cmd.w, 0.0)
+            np.maximum(peak_speed, np.abs(v), out=peak_speed)
+            np.maximum(peak_turn, np.abs(w), out=peak_turn)
+            saturated = None
+            if np.isfinite(imp.v_max) or np.isfinite(imp.w_max):
+                saturated = (np.abs(v) > imp.v_max) | (np.abs(w) > imp.w_max)
+                v = np.clip(v, -imp.v_max, imp.v_max)
+                w = np.clip(w, -imp.w_max, imp.w_max)
+                saturated_steps += saturated
+                new = saturated.any(axis=0) & ~first_saturation
+                for i in np.flatnonzero(new):
+                    event(t, f"robot {problem.ids[i]} saturates for the first time "
+                          f"(asked for v = {cmd.v[0, i]:.3g} m/s, w = {cmd.w[0, i]:.3g} rad/s; "
+                          f"limits {imp.v_max:g}, {imp.w_max:g})")
+                first_saturation |= new
             if on_frame is not None and k % problem.log_every == 0:
-                on_frame(Frame(k, t, pose, cmd.v, cmd.w, estimate, np.asarray(velocity), target,
-                               target_velocity))
+                on_frame(Frame(k, t, pose, v, w, estimate, np.asarray(velocity), target,
+                               target_velocity, active.copy(), saturated,
+                               topology.delta.copy(), topology.edge_active.copy()))
                 frames += 1
             if on_progress is not None and (k % report_every == 0 or k == steps):
                 on_progress(k)
             if k == steps:
                 break
-            pose = unicycle.step(pose, cmd.v, cmd.w, dt)
-            new_estimate = estimator.advance(estimate, target, target_next, dt)
+            pose = unicycle.step(pose, v, w, dt)
+            if mode == "exact":
+                new_estimate = topology.estimator.advance(estimate, target, target_next, dt)
+            else:
+                new_estimate = estimate + dt * rate_now
+            frozen = ~active
+            if frozen.any():
+                new_estimate[:, frozen] = estimate[:, frozen]
+            if rate_now is not None:
+                estimate_rate = np.where(active[None, :, None], rate_now, 0.0)
+            bearing_rate_sent = cmd.bearing_rate
             if method == "tracking-differentiator":
                 td_position, td_rate = td_next, td_rate_next
             estimate = new_estimate
     except NonFiniteError as exc:
-        return Result(k, k * dt, peak_speed, peak_turn, frames, "failed", str(exc))
+        event(k * dt, f"warning: {exc}")
+        return result(k, "failed", str(exc))
     except KeyboardInterrupt:
-        return Result(k, k * dt, peak_speed, peak_turn, frames, "interrupted",
-                      "interrupted by the user (SIGINT)")
+        return result(k, "interrupted", "interrupted by the user (SIGINT)")
     finally:
         errstate.__exit__(None, None, None)
-    return Result(steps, steps * dt, peak_speed, peak_turn, frames)
+    return result(steps)
 
 
 def _check_finite(problem: Problem, t: float, pose: np.ndarray, estimate: np.ndarray,
-                  cmd: controller.Commands) -> None:
-    if np.isfinite(cmd.v).all() and np.isfinite(cmd.w).all():
+                  cmd: controller.Commands, active: np.ndarray) -> None:
+    v, w = cmd.v[:, active], cmd.w[:, active]
+    if np.isfinite(v).all() and np.isfinite(w).all() and np.isfinite(pose).all():
         return
     # Report the first cause: a bad pose or estimate, then the robot's own bearing rate (which
     # its neighbours' w inherit through e-dot), then the commands.
@@ -177,7 +369,7 @@ def _check_finite(problem: Problem, t: float, pose: np.ndarray, estimate: np.nda
                          ("target estimate", estimate[..., 0] + estimate[..., 1]),
                          ("linear velocity v", cmd.v), ("bearing rate phi-dot", cmd.bearing_rate),
                          ("angular velocity w", cmd.w)):
-        bad = np.argwhere(~np.isfinite(values))
+        bad = np.argwhere(~np.isfinite(values) & active)
         if bad.size:
             b, i = bad[0]
             hint = (" (the robot is exactly on its estimate of the target, r = 0)"

@@ -42,6 +42,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from escortctl.graph import EdgeList, pinned_matrix
+from escortctl.network import DirectedLinks
 
 #: Teams up to this size use a dense Cholesky factor; larger ones a sparse LU factor.
 DENSE_LIMIT = 400
@@ -58,8 +59,13 @@ class Estimator:
     _solve: object
 
     @classmethod
-    def build(cls, edges: EdgeList, links: np.ndarray, gain: float) -> Estimator:
+    def build(cls, edges: EdgeList, links: np.ndarray, gain: float,
+              inactive: np.ndarray | None = None) -> Estimator:
+        """Factorise H. ``inactive`` robots (failed, their edges and link cut) get identity
+        rows, so the system stays definite; the engine keeps their estimates frozen."""
         matrix = pinned_matrix(edges, links)
+        if inactive is not None and inactive.any():
+            matrix = (matrix + sp.diags(inactive.astype(float))).tocsr()
         if edges.n <= DENSE_LIMIT:
             from scipy.linalg import cho_factor, cho_solve
 
@@ -119,9 +125,38 @@ class Estimator:
 
 
 def _rows(target: np.ndarray) -> np.ndarray:
-    """Target quantities ``(2,)`` or ``(B, 2)`` as ``(B or 1, 1, 2)``."""
+    """Target quantities ``(2,)``, ``(B, 2)`` or per robot ``(B, n, 2)`` as broadcastable
+    ``(B or 1, 1 or n, 2)``."""
     target = np.asarray(target, dtype=float)
-    return target.reshape(-1, 1, 2)
+    return target if target.ndim == 3 else target.reshape(-1, 1, 2)
+
+
+def distributed_derivative(links: DirectedLinks, target_links: np.ndarray, gain: float,
+                           estimate: np.ndarray, received_estimate: np.ndarray,
+                           received_rate: np.ndarray, target: np.ndarray,
+                           target_velocity: np.ndarray) -> np.ndarray:
+    """q_it-dot of (5) as a real team computes it over imperfect links.
+
+    Each robot uses the estimates q_jt and derivatives q_jt-dot it last received from its
+    neighbours (``(B, 2m, 2)``, per directed link) instead of their current values, so no
+    system is solved: row i of (5) is evaluated on its own. ``target`` is each linked robot's
+    measurement of q_t, ``(B, n, 2)``. A robot with lambda_i = 0 (no neighbour, no link) keeps
+    its estimate.
+    """
+    degree = links.degree()
+    lam = degree + target_links
+    a = target_links[None, :, None]
+
+    def into(values: np.ndarray) -> np.ndarray:
+        return np.stack([links.sum_into_receivers(values[..., c]) for c in (0, 1)], axis=-1)
+
+    error = (degree[None, :, None] * estimate - into(received_estimate)
+             + a * (estimate - _rows(target)))
+    rhs = -gain * error + into(received_rate) + a * _rows(target_velocity)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        derivative = rhs / lam[None, :, None]
+    derivative[:, lam == 0] = 0.0
+    return derivative
 
 
 def _apply(matrix: sp.csr_matrix, values: np.ndarray) -> np.ndarray:

@@ -33,6 +33,9 @@ class Samples:
     pose: np.ndarray  # (F, n, 3)
     estimate: np.ndarray  # (F, n, 2)
     target: np.ndarray  # (F, 2)
+    active: np.ndarray | None = None  # (F, n): robots not failed (None: all)
+    delta: np.ndarray | None = None  # (F, m): spacings in force (None: the scenario's)
+    edge_active: np.ndarray | None = None  # (F, m): edges not cut (None: all)
 
 
 @dataclass(frozen=True)
@@ -47,9 +50,15 @@ class Measures:
     radius_value: np.ndarray  # r_i, (F, n)
     bearing: np.ndarray  # phi_i, (F, n)
     edge_difference: np.ndarray  # wrap(phi_i - phi_j), (F, m)
+    robot_active: np.ndarray  # (F, n)
+    edge_active: np.ndarray  # (F, m)
 
     def of(self, criterion: str) -> np.ndarray:
         return getattr(self, criterion)
+
+    def active(self, criterion: str) -> np.ndarray:
+        """Which samples count for ``criterion``: those of robots (edges) still in the team."""
+        return self.edge_active if criterion == "spacing" else self.robot_active
 
 
 def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np.ndarray,
@@ -63,10 +72,14 @@ def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np
     else:
         phi_rate = np.full_like(phi, np.nan)
     difference = phi[:, edge_i] - phi[:, edge_j]
-    spacing = np.abs(wrap(difference - delta))
+    in_force = samples.delta if samples.delta is not None else delta
+    spacing = np.abs(wrap(difference - in_force))
     estimation = np.linalg.norm(samples.estimate - samples.target[:, None, :], axis=-1)
+    robots = samples.active if samples.active is not None else np.ones(r.shape, bool)
+    edges = (samples.edge_active if samples.edge_active is not None
+             else np.ones(spacing.shape, bool))
     return Measures(np.abs(r - radius), np.abs(phi_rate - angular_velocity), spacing,
-                    estimation, phi_rate, r, phi, wrap(difference))
+                    estimation, phi_rate, r, phi, wrap(difference), robots, edges)
 
 
 @dataclass(frozen=True)
@@ -85,10 +98,14 @@ class Verdict:
         return bool(self.worst <= self.tolerance)
 
 
-def settling_time(t: np.ndarray, values: np.ndarray, tolerance: float) -> np.ndarray:
+def settling_time(t: np.ndarray, values: np.ndarray, tolerance: float,
+                  counted: np.ndarray | None = None) -> np.ndarray:
     """Per column of ``values`` ``(F, k)``: the first time after which it stays within
-    ``tolerance`` for good, or NaN when the last sample is outside."""
+    ``tolerance`` for good, or NaN when the last sample is outside. Samples not ``counted``
+    (a failed robot's) are ignored."""
     outside = ~(values <= tolerance)  # NaN counts as outside
+    if counted is not None:
+        outside &= counted
     any_out = outside.any(axis=0)
     last_out = values.shape[0] - 1 - np.argmax(outside[::-1], axis=0)
     result = np.where(any_out, t[np.minimum(last_out + 1, t.size - 1)], t[0])
@@ -108,10 +125,17 @@ def verdicts(samples: Samples, measures: Measures, criteria: dict[str, float | N
         subjects = edges if name == "spacing" else list(robots)
         if values.shape[1] == 0:
             continue
-        tail = values[window] if window.any() else values[-1:]
-        worst = np.where(np.isnan(tail).any(axis=0), np.inf, np.nanmax(tail, axis=0))
-        settle = settling_time(samples.t, values, tolerance)
+        counted = measures.active(name)
+        if not window.any():
+            window = np.zeros_like(window)
+            window[-1] = True
+        tail = np.where(counted[window], values[window], -np.inf)
+        tail = np.where(np.isnan(tail), np.inf, tail)
+        worst = tail.max(axis=0)
+        settle = settling_time(samples.t, values, tolerance, counted)
         for k, subject in enumerate(subjects):
+            if not counted[window][:, k].any():
+                continue  # the robot or edge left the team before `after`: not judged
             out.append(Verdict(name, subject, float(worst[k]), float(values[-1, k]),
                                None if np.isnan(settle[k]) else float(settle[k]), tolerance))
     return out

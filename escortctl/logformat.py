@@ -52,12 +52,16 @@ def state_schema() -> dict[str, Any]:
         "phi": _number("bearing phi_i of the robot around the true target (rad)"),
         "phi_dot": _number("bearing rate phi_i-dot around the true target (rad/s), (16)"),
         "spacing_error": _number("e_i of (18) from the true bearings (rad)"),
+        "active": {"type": "boolean", "description": "false once the robot has failed"},
+        "saturated": {"type": "boolean",
+                      "description": "a command was clipped to the actuator limits"},
     }, "one robot")
     edge = _object({
         "i": {"type": "string", "description": "first robot id"},
         "j": {"type": "string", "description": "second robot id"},
         "delta": _number("desired spacing delta_ij (rad)"),
         "error": _number("wrap(phi_i - phi_j - delta_ij) into [-pi, pi) (rad), (17)"),
+        "active": {"type": "boolean", "description": "false once a failure has cut the edge"},
     }, "one graph edge")
     schema = _object({
         "timestamp": _object({

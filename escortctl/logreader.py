@@ -22,6 +22,7 @@ from escortctl.errors import ScenarioError
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
+    from escortctl.evaluation import Samples
     from escortctl.scenario import Scenario
 
 
@@ -49,7 +50,18 @@ class Log:
     velocity_estimate: np.ndarray  # (F, n, 2)
     target: np.ndarray  # (F, 2)
     target_velocity: np.ndarray  # (F, 2)
+    active: np.ndarray | None = None  # (F, n)
+    saturated: np.ndarray | None = None  # (F, n)
+    edge_delta: np.ndarray | None = None  # (F, m): spacings in force
+    edge_active: np.ndarray | None = None  # (F, m)
     events: list[str] = field(default_factory=list)
+
+    def samples(self) -> Samples:
+        """The raw samples :mod:`escortctl.evaluation` measures."""
+        from escortctl.evaluation import Samples
+
+        return Samples(self.t, self.pose, self.estimate, self.target, self.active,
+                       self.edge_delta, self.edge_active)
 
     @property
     def status(self) -> str:
@@ -183,8 +195,17 @@ def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenari
                       dtype=float)
     target = np.array([(s["target"]["x"], s["target"]["y"], s["target"]["vx"],
                         s["target"]["vy"]) for s in states], dtype=float)
+    active = np.array([[r.get("active", True) for r in s["robots"]] for s in states], dtype=bool)
+    saturated = np.array([[r.get("saturated", False) for r in s["robots"]] for s in states],
+                         dtype=bool)
+    m = len(edges)
+    edge_delta = np.array([[e["delta"] for e in s["edges"]] for s in states],
+                          dtype=float).reshape(-1, m)
+    edge_active = np.array([[e.get("active", True) for e in s["edges"]] for s in states],
+                           dtype=bool).reshape(-1, m)
     return Log(
         path=path, metadata=metadata, summary=extra, scenario_source=scenario, ids=ids,
+        active=active, saturated=saturated, edge_delta=edge_delta, edge_active=edge_active,
         edge_i=np.array([index[e["i"]] for e in edges], dtype=np.int64),
         edge_j=np.array([index[e["j"]] for e in edges], dtype=np.int64),
         delta=np.array([e["delta"] for e in edges], dtype=float),

@@ -57,7 +57,7 @@ class Context:
 def context(log: Log) -> Context:
     """Build the plotting context of ``log`` from its embedded scenario."""
     scenario = log.scenario()
-    samples = evaluation.Samples(log.t, log.pose, log.estimate, log.target)
+    samples = log.samples()
     measures = evaluation.measure(samples, scenario.mission.radius,
                                   scenario.mission.angular_velocity, log.edge_i, log.edge_j,
                                   log.delta)

@@ -12,7 +12,7 @@ The result holds numpy arrays and callables only; the engine never sees the scen
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -23,6 +23,30 @@ from escortctl.target import TargetMotion, check_grid, from_expressions, from_wa
 
 #: Most graph edges a scenario may have (a complete graph of about 3,000 robots).
 MAX_EDGES = 5_000_000
+
+
+@dataclass(frozen=True)
+class Imperfections:
+    """Disturbances, actuator limits and failures (all zero / infinite / empty: the ideal)."""
+
+    seed: int = 0
+    position_noise: float = 0.0
+    heading_noise: float = 0.0
+    target_noise: float = 0.0
+    packet_loss: float = 0.0
+    delay_steps: int = 0
+    v_max: float = np.inf
+    w_max: float = np.inf
+    failures: tuple[tuple[int, int], ...] = ()  # (robot index, step)
+
+    @property
+    def lossy_links(self) -> bool:
+        """Whether messages between robots can be lost or late."""
+        return self.packet_loss > 0 or self.delay_steps > 0
+
+    @property
+    def noisy(self) -> bool:
+        return bool(self.position_noise or self.heading_noise or self.target_noise)
 
 
 @dataclass(frozen=True)
@@ -53,6 +77,8 @@ class Problem:
     log_every: int
     target: TargetMotion
     criteria: Criteria
+    imperfections: Imperfections = field(default_factory=lambda: Imperfections())
+    even_spacing: bool = True
 
     @property
     def n(self) -> int:
@@ -306,6 +332,8 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
             speed = np.hypot(values[:, 0], values[:, 1])
     out.raise_if_any()
 
+    imperfections = _imperfections(scenario, index, steps, out)
+    out.raise_if_any()
     vel = scenario.estimation.velocity
     problem = Problem(
         name=scenario.name,
@@ -332,6 +360,8 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         log_every=log_every,
         target=motion,
         criteria=scenario.criteria,
+        imperfections=imperfections,
+        even_spacing=scenario.mission.spacing == "even",
     )
     peak = int(np.argmax(speed))
     facts = Facts(
@@ -340,6 +370,40 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         peak_speed_time=float(times[peak]),
     )
     return problem, facts
+
+
+def _imperfections(scenario: Scenario, index: dict[str, int], steps: int, out: _Collector,
+                   ) -> Imperfections:
+    dist, act, dt = scenario.disturbances, scenario.actuators, scenario.simulation.dt
+    delay_steps = round(dist.delay / dt)
+    if abs(delay_steps * dt - dist.delay) > 1e-9 * max(1.0, dist.delay):
+        out.add(("disturbances", "delay"), f"the delay {dist.delay:g} s must be a whole number "
+                f"of steps dt = {dt:g} s (e.g. {delay_steps * dt:g} s)")
+    failures: list[tuple[int, int]] = []
+    seen: set[str] = set()
+    for k, failure in enumerate(scenario.failures):
+        if failure.robot not in index:
+            out.add(("failures", k, "robot"), f"unknown robot {failure.robot!r}"
+                    f"{_suggest(failure.robot, index)}")
+            continue
+        if failure.robot in seen:
+            out.add(("failures", k, "robot"), f"robot {failure.robot!r} already fails earlier "
+                    "in the list")
+            continue
+        if failure.at > scenario.simulation.duration:
+            out.add(("failures", k, "at"), f"{failure.at:g} s is after the end of the run "
+                    f"({scenario.simulation.duration:g} s)")
+            continue
+        seen.add(failure.robot)
+        failures.append((index[failure.robot], round(failure.at / dt)))
+    if len(seen) >= len(index) and index:
+        out.add(("failures",), "every robot fails; at least one must survive")
+    return Imperfections(
+        seed=dist.seed, position_noise=dist.position_noise, heading_noise=dist.heading_noise,
+        target_noise=dist.target_noise, packet_loss=dist.packet_loss, delay_steps=delay_steps,
+        v_max=act.v_max if act.v_max is not None else np.inf,
+        w_max=act.w_max if act.w_max is not None else np.inf,
+        failures=tuple(sorted(failures, key=lambda f: f[1])))
 
 
 def assumption_issues(problem: Problem, facts: Facts) -> list[Issue]:

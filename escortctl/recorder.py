@@ -36,7 +36,7 @@ import numpy as np
 from escortctl import __version__, logformat, palette
 
 if TYPE_CHECKING:
-    from escortctl.engine import Frame
+    from escortctl.engine import Event, Frame
     from escortctl.evaluation import Geometry
     from escortctl.runner import Report
     from escortctl.validation import Loaded
@@ -64,7 +64,7 @@ class Recorder:
     def __init__(self, destination: Path, loaded: Loaded) -> None:
         import foxglove
         from foxglove import messages as m
-        from foxglove.channels import FrameTransformsChannel, SceneUpdateChannel
+        from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         self.m = m
@@ -85,14 +85,16 @@ class Recorder:
                 schema=foxglove.Schema(name=logformat.STATE_SCHEMA_NAME, encoding="jsonschema",
                                        data=schema))
             self.tf = FrameTransformsChannel(logformat.TF_TOPIC, context=self.context)
+            self.events = LogChannel(logformat.EVENTS_TOPIC, context=self.context)
             self.scene = SceneUpdateChannel(logformat.SCENE_TOPIC, context=self.context)
             self.writer.attach(log_time=0, create_time=0, name=logformat.SCENARIO_ATTACHMENT,
                                media_type="application/yaml", data=loaded.source)
         except BaseException:
             self.abort()
             raise
-        self.edges = [(self.ids[i], self.ids[j], float(d)) for i, j, d in
-                      zip(problem.edges.i, problem.edges.j, problem.delta, strict=True)]
+        self.edge_ids = [(self.ids[i], self.ids[j]) for i, j in
+                         zip(problem.edges.i, problem.edges.j, strict=True)]
+        self.delta = problem.delta
         self.colors = [m.Color(r=r, g=g, b=b, a=1.0)
                        for r, g, b in (palette.robot_color(k) for k in range(problem.n))]
         self.target_color = m.Color(r=palette.TARGET[0], g=palette.TARGET[1],
@@ -132,14 +134,23 @@ class Recorder:
                    frame.velocity_estimate[0, :, 0], frame.velocity_estimate[0, :, 1],
                    g.radius[0], g.bearing[0], g.bearing_rate[0], g.spacing_error[0]]
         # Convenience fields are 0 where undefined (a robot exactly on the target).
-        rows = zip(self.ids, *(np.nan_to_num(c, nan=0.0).tolist() for c in columns),
-                   strict=True)
+        n, m = len(self.ids), len(self.edge_ids)
+        active = (frame.active if frame.active is not None else np.ones(n, bool)).tolist()
+        saturated = (frame.saturated[0] if frame.saturated is not None
+                     else np.zeros(n, bool)).tolist()
+        rows = zip(self.ids, *(np.nan_to_num(c, nan=0.0).tolist() for c in columns), active,
+                   saturated, strict=True)
         robots = [{"id": rid, "x": x, "y": y, "theta": th, "v": v, "w": w,
                    "estimate": {"x": ex, "y": ey}, "velocity_estimate": {"x": ux, "y": uy},
-                   "radius": r, "phi": phi, "phi_dot": rate, "spacing_error": e}
-                  for rid, x, y, th, v, w, ex, ey, ux, uy, r, phi, rate, e in rows]
-        edges = [{"i": i, "j": j, "delta": d, "error": err}
-                 for (i, j, d), err in zip(self.edges, g.edge_error[0].tolist(), strict=True)]
+                   "radius": r, "phi": phi, "phi_dot": rate, "spacing_error": e,
+                   "active": on, "saturated": sat}
+                  for rid, x, y, th, v, w, ex, ey, ux, uy, r, phi, rate, e, on, sat in rows]
+        delta = (frame.delta if frame.delta is not None else self.delta).tolist()
+        edge_on = (frame.edge_active if frame.edge_active is not None
+                   else np.ones(m, bool)).tolist()
+        edges = [{"i": i, "j": j, "delta": d, "error": err, "active": on}
+                 for (i, j), d, err, on in zip(self.edge_ids, delta, g.edge_error[0].tolist(),
+                                               edge_on, strict=True)]
         target = frame.target.tolist()
         velocity = frame.target_velocity.tolist()
         return {"timestamp": stamp, "t": frame.step * self.problem.dt,
@@ -214,6 +225,16 @@ class Recorder:
             entities.append(self._entity(timestamp, f"trail/{rid}", lines=lines))
         return m.SceneUpdate(entities=entities)
 
+    def event(self, event: Event) -> None:
+        """Record an :class:`~escortctl.engine.Event` on ``/escort/events`` (foxglove.Log)."""
+        m = self.m
+        t_ns = round(event.t * NS)
+        level = {"info": m.LogLevel.Info, "warning": m.LogLevel.Warning,
+                 "error": m.LogLevel.Error}[event.level]
+        self.events.log(m.Log(timestamp=m.Timestamp(t_ns // NS, t_ns % NS), level=level,
+                              message=event.message, name="escortctl", file="", line=0),
+                        log_time=t_ns)
+
     # ------------------------------------------------------------------------------ the end
 
     def metadata(self, report: Report) -> dict[str, str]:
@@ -241,13 +262,17 @@ class Recorder:
 
     def summary(self, report: Report) -> dict[str, str]:
         """The ``escortctl.summary`` record: peaks per robot and the verdicts, as JSON text."""
-        peaks = {rid: {"peak_speed": _finite(s), "peak_turn_rate": _finite(w)} for rid, s, w in
+        clipped = (report.saturated_steps.tolist() if report.saturated_steps is not None
+                   else [0] * len(self.ids))
+        peaks = {rid: {"peak_speed": _finite(s), "peak_turn_rate": _finite(w),
+                       "saturated_steps": c} for rid, s, w, c in
                  zip(self.ids, report.peak_speed.tolist(), report.peak_turn_rate.tolist(),
-                     strict=True)}
+                     clipped, strict=True)}
         verdicts = [{"criterion": v.criterion, "subject": v.subject, "worst": _finite(v.worst),
                      "settling_time": v.settling_time, "tolerance": v.tolerance,
                      "passed": v.passed} for v in report.verdicts]
-        return {"peaks": _dumps(peaks), "verdicts": _dumps(verdicts)}
+        events = [{"t": e.t, "level": e.level, "message": e.message} for e in report.events]
+        return {"peaks": _dumps(peaks), "verdicts": _dumps(verdicts), "events": _dumps(events)}
 
     def finish(self, report: Report) -> None:
         """Write the metadata, close the file and move it into place."""

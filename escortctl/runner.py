@@ -33,6 +33,8 @@ class Report:
     samples: evaluation.Samples
     measures: evaluation.Measures
     verdicts: list[evaluation.Verdict] = field(default_factory=list)
+    saturated_steps: np.ndarray | None = None  # (n,)
+    events: list[engine.Event] = field(default_factory=list)
 
     @property
     def steps_per_second(self) -> float:
@@ -51,19 +53,27 @@ class _Collector:
         self.pose: list[np.ndarray] = []
         self.estimate: list[np.ndarray] = []
         self.target: list[np.ndarray] = []
+        self.active: list[np.ndarray] = []
+        self.delta: list[np.ndarray] = []
+        self.edge_active: list[np.ndarray] = []
 
     def add(self, frame: engine.Frame) -> None:
         self.t.append(frame.t)
         self.pose.append(frame.pose[0].copy())
         self.estimate.append(frame.estimate[0].copy())
         self.target.append(np.array(frame.target))
+        self.active.append(frame.active)
+        self.delta.append(frame.delta)
+        self.edge_active.append(frame.edge_active)
 
-    def samples(self, n: int) -> evaluation.Samples:
+    def samples(self, n: int, m: int) -> evaluation.Samples:
         if not self.t:
             return evaluation.Samples(np.zeros(0), np.zeros((0, n, 3)), np.zeros((0, n, 2)),
                                       np.zeros((0, 2)))
         return evaluation.Samples(np.array(self.t), np.array(self.pose), np.array(self.estimate),
-                                  np.array(self.target))
+                                  np.array(self.target), np.array(self.active),
+                                  np.array(self.delta).reshape(-1, m),
+                                  np.array(self.edge_active).reshape(-1, m))
 
 
 def edge_names(loaded: Loaded) -> list[str]:
@@ -89,27 +99,31 @@ def run(loaded: Loaded, log_path: Path | None, *,
     def on_frame(frame: engine.Frame) -> None:
         collector.add(frame)
         if recorder is not None:
+            delta = shape.delta if frame.delta is None else frame.delta
             geometry = evaluation.geometry(frame.pose, frame.v, frame.target,
-                                           frame.target_velocity, shape.i, shape.j, shape.delta,
+                                           frame.target_velocity, shape.i, shape.j, delta,
                                            shape.incidence)
             recorder.write(frame, geometry)
 
     start = time.perf_counter()
     try:
-        result = engine.simulate(problem, on_frame=on_frame, on_progress=on_progress)
+        result = engine.simulate(problem, on_frame=on_frame, on_progress=on_progress,
+                                 on_event=recorder.event if recorder is not None else None)
     except BaseException:
         if recorder is not None:
             recorder.abort()
         raise
     wall = time.perf_counter() - start
-    samples = collector.samples(problem.n)
+    samples = collector.samples(problem.n, problem.edges.count)
     measures = evaluation.measure(samples, problem.radius, problem.angular_velocity,
                                   problem.edges.i, problem.edges.j, problem.delta)
     criteria = problem.criteria.model_dump(exclude={"after"})
     verdicts = (evaluation.verdicts(samples, measures, criteria, problem.criteria.after,
                                     problem.ids, edge_names(loaded)) if samples.t.size else [])
     report = Report(loaded, log_path, result.status, result.reason, result.steps, wall,
-                    result.peak_speed[0], result.peak_turn_rate[0], samples, measures, verdicts)
+                    result.peak_speed[0], result.peak_turn_rate[0], samples, measures, verdicts,
+                    None if result.saturated_steps is None else result.saturated_steps[0],
+                    result.events)
     if recorder is not None:
         recorder.finish(report)
     return report

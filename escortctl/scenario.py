@@ -333,6 +333,35 @@ class Criteria(Model):
     estimation: Positive | None = Field(None, description="m, ||q_it - q_t||")
 
 
+class Disturbances(Model):
+    """Imperfect sensing and links; every draw comes from one generator seeded by ``seed``."""
+
+    seed: Annotated[int, Field(ge=0, strict=True)] = 0
+    position_noise: NonNegative = Field(0.0, description="m, std of each robot's measurement "
+                                        "of its own position")
+    heading_noise: NonNegative = Field(0.0, description="rad, std of each robot's heading "
+                                       "measurement")
+    target_noise: NonNegative = Field(0.0, description="m, std of the linked robots' "
+                                      "measurement of the target")
+    packet_loss: Annotated[Number, Field(ge=0, lt=1)] = Field(
+        0.0, description="probability that a message on a link is lost in a step")
+    delay: NonNegative = Field(0.0, description="s, latency on every link (whole steps)")
+
+
+class Actuators(Model):
+    """Actuator limits: commands are clipped to them, and the clipped steps are counted."""
+
+    v_max: Positive | None = Field(None, description="m/s, bound on |v|")
+    w_max: Positive | None = Field(None, description="rad/s, bound on |w|")
+
+
+class Failure(Model):
+    """A robot that stops and drops out of the graph at time ``at``."""
+
+    robot: RobotId
+    at: NonNegative = Field(description="s")
+
+
 class Scenario(Model):
     """A whole scenario file."""
 
@@ -353,6 +382,9 @@ class Scenario(Model):
     estimation: Estimation = Estimation()
     simulation: Simulation = Simulation()
     criteria: Criteria = Criteria()
+    disturbances: Disturbances = Disturbances()
+    actuators: Actuators = Actuators()
+    failures: list[Failure] = Field(default_factory=list)
 
 
 def json_schema() -> dict[str, Any]:

@@ -98,7 +98,7 @@ def test_log_round_trips_every_channel(case4):
                 assert len(decoded["robots"]) == n and len(decoded["edges"]) == 2
                 assert set(decoded["robots"][0]) == {
                     "id", "x", "y", "theta", "v", "w", "estimate", "velocity_estimate", "radius",
-                    "phi", "phi_dot", "spacing_error"}
+                    "phi", "phi_dot", "spacing_error", "active", "saturated"}
             elif channel.topic == "/tf":
                 frames_ = [tf.child_frame_id for tf in decoded.transforms]
                 assert frames_ == ["target", "robot/r1", "robot/r2", "robot/r3"]
