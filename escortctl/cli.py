@@ -168,7 +168,7 @@ def _print_report(report) -> None:  # type: ignore[no-untyped-def]
     # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
     console.print(summary.robot_table(report))
-    for line in summary.verdict_lines(report):
+    for line in summary.event_lines(report) + summary.verdict_lines(report):
         console.print(line, markup=False)
     if report.reason:
         _err(f"{report.loaded.file}: run {report.status}: {report.reason}")

@@ -35,6 +35,11 @@ def robot_table(report: Report) -> Table:
         table.add_column(_HEADINGS[name], justify="right")
     table.add_column("peak |v| m/s", justify="right")
     table.add_column("peak |w| rad/s", justify="right")
+    limits = problem.imperfections
+    clipped = (report.saturated_steps if np.isfinite(limits.v_max) or np.isfinite(limits.w_max)
+               else None)
+    if clipped is not None:
+        table.add_column("clipped steps", justify="right")
     measures = report.measures
     by_subject = {(v.criterion, v.subject): v for v in report.verdicts}
     edges = [f"{problem.ids[i]}-{problem.ids[j]}" for i, j in
@@ -42,6 +47,8 @@ def robot_table(report: Report) -> Table:
 
     def cell(name: str, columns: list[int], subjects: list[str]) -> str:
         values = measures.of(name)
+        if values.shape[0]:
+            columns = [c for c in columns if measures.active(name)[-1, c]]
         if not columns or values.shape[0] == 0:
             return "-"
         text = _number(float(np.max(values[-1, columns])))
@@ -53,15 +60,23 @@ def robot_table(report: Report) -> Table:
 
     for k, rid in enumerate(problem.ids):
         incident = np.flatnonzero((problem.edges.i == k) | (problem.edges.j == k)).tolist()
-        row = [rid]
+        failed = measures.robot_active.shape[0] and not measures.robot_active[-1, k]
+        row = [f"{rid} (failed)" if failed else rid]
         for name in CRITERIA:
             if name == "spacing":
                 row.append(cell(name, incident, [edges[e] for e in incident]))
             else:
                 row.append(cell(name, [k], [rid]))
         row += [_number(report.peak_speed[k]), _number(report.peak_turn_rate[k])]
+        if clipped is not None:
+            row.append(str(int(clipped[k])))
         table.add_row(*row)
     return table
+
+
+def event_lines(report: Report) -> list[str]:
+    """The run's events (failures, first saturations, a disconnected graph, ...)."""
+    return [f"event t = {e.t:.3f} s: {e.level}: {e.message}" for e in report.events]
 
 
 def verdict_lines(report: Report) -> list[str]:
