@@ -61,6 +61,9 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     try:
         log = logreader.read(path)
         scenario = log.scenario(overrides)
+    except logreader.EmptyLogError as exc:  # a run that failed before its first sample
+        return TargetResult(name, FAIL, f"{name}: the run {exc.status}: {exc.reason}", path,
+                            run_status=exc.status)
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
     samples = log.samples()
@@ -76,7 +79,8 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     problems = []
     if log.status != "completed":
         reason = log.metadata.get("reason", "")
-        problems.append(f"the run {log.status}" + (f" ({reason})" if reason else ""))
+        problems.append(f"the run was {log.status}" if log.status == "interrupted" else
+                        f"the run {log.status}" + (f" ({reason})" if reason else ""))
     failures = result.failures
     for v in failures[:3]:
         settled = "never" if v.settling_time is None else f"{v.settling_time:.3g} s"
@@ -85,12 +89,12 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
                         f"{settled})")
     if len(failures) > 3:
         problems.append(f"and {len(failures) - 3} more")
-    if not verdicts:
-        result.message = f"{name}: no criteria to check (add criteria: to the scenario)"
-    elif problems:
+    if problems:
         result.outcome = FAIL
         result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed: "
-                          + "; ".join(problems))
+                          if failures else f"{name}: ") + "; ".join(problems)
+    elif not verdicts:
+        result.message = f"{name}: no criteria to check (add criteria: to the scenario)"
     else:
         result.message = f"{name}: all {len(verdicts)} criteria met"
     return result
@@ -109,8 +113,8 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[st
     except ScenarioError as exc:
         return None, "; ".join(str(i) for i in exc.issues[:3])
     destination = Path(log_path)
-    destination.parent.mkdir(parents=True, exist_ok=True)
     try:
+        destination.parent.mkdir(parents=True, exist_ok=True)
         runner.run(loaded, destination)
     except OSError as exc:
         return None, f"{destination}: cannot write the log: {exc.strerror or exc}"

@@ -43,16 +43,43 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
+def _ignore_file_size_signal() -> None:
+    # Past `ulimit -f` the kernel sends SIGXFSZ, which kills the process mid-write; ignored,
+    # the write fails with EFBIG instead and is reported like a full disk.
+    import signal
+
+    if hasattr(signal, "SIGXFSZ"):
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
 @app.callback()
 def main(
     version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
                                           help="Print the version and exit.")] = False,
 ) -> None:
     """Simulate teams of unicycle robots escorting and patrolling a moving target."""
+    _ignore_file_size_signal()
 
 
 def _err(line: str) -> None:
     typer.echo(line, err=True)
+
+
+def _check_set_syntax(settings: list[str] | None) -> list[str]:
+    """--set PATH=VALUE with a dotted PATH of non-empty parts; otherwise a usage error."""
+    for text in settings or []:
+        path = text.split("=", 1)[0].strip()
+        if "=" not in text or not path or any(not part for part in path.split(".")):
+            _err(f"--set {text}: expected PATH=VALUE with a dotted path, e.g. control.k1=4")
+            raise typer.Exit(2)
+    return list(settings or [])
+
+
+def _refuse_special(path: Path) -> None:
+    """Logs are replaced atomically by renaming; never rename over a device or a link."""
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        _err(f"{path}: is not a regular file; give the path of a file to write")
+        raise typer.Exit(1)
 
 
 @app.command()
@@ -69,10 +96,11 @@ def validate(
     from escortctl.errors import ScenarioError
     from escortctl.validation import load
 
+    settings = _check_set_syntax(set_)
     failed = 0
     for file in files:
         try:
-            loaded = load(file, set_ or (),
+            loaded = load(file, settings,
                           allow_assumption_violations=allow_assumption_violations)
         except ScenarioError as exc:
             failed += 1
@@ -99,6 +127,9 @@ def run(
     set_: SetOption = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
     allow_assumption_violations: AllowOption = False,
+    max_log_size: Annotated[str, typer.Option(
+        "--max-log-size", help="Refuse runs whose log would be larger (e.g. 500MB, 4GB).")
+                            ] = "2GB",
 ) -> None:
     """Validate and simulate a scenario, write its MCAP log and print a summary.
 
@@ -108,8 +139,9 @@ def run(
     from escortctl.errors import ScenarioError
     from escortctl.validation import load
 
+    settings = _check_set_syntax(set_)
     try:
-        loaded = load(scenario, set_ or (),
+        loaded = load(scenario, settings,
                       allow_assumption_violations=allow_assumption_violations)
     except ScenarioError as exc:
         for issue in exc.issues:
@@ -119,18 +151,71 @@ def run(
         _err(str(warning))
     destination = output if output is not None else Path("runs") / f"{loaded.problem.name}.mcap"
     if output is None:
-        destination.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            destination.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            _err(f"{destination.parent}: cannot create the log directory: "
+                 f"{exc.strerror or exc}")
+            raise typer.Exit(1) from None
     elif not destination.parent.is_dir():
-        _err(f"{destination}: the directory {destination.parent} does not exist")
+        problem = "is not a directory" if destination.parent.exists() else "does not exist"
+        _err(f"{destination}: {destination.parent} {problem}")
         raise typer.Exit(1)
     if destination.is_dir():
         _err(f"{destination}: is a directory; give a file name such as run.mcap")
         raise typer.Exit(1)
+    _refuse_special(destination)
+    _check_log_size(loaded, destination, max_log_size)
     report = _simulate(loaded, destination, quiet)
     _print_report(report)
     if report.status == "interrupted":
         raise typer.Exit(130)
     if report.status != "completed":
+        raise typer.Exit(1)
+
+
+def _parse_size(text: str) -> int:
+    import re
+
+    match = re.fullmatch(r"\s*([0-9.]+)\s*([kKmMgGtT]?)(i?)[bB]?\s*", text)
+    if not match:
+        _err(f"--max-log-size {text}: expected a size such as 500MB or 4GB")
+        raise typer.Exit(2)
+    number, unit, binary = match.groups()
+    base = 1024 if binary else 1000
+    return int(float(number) * base ** " kmgt".index(unit.lower() or " "))
+
+
+def _human(size: float) -> str:
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if size < 1000 or unit == "TB":
+            return f"{size:.3g} {unit}"
+        size /= 1000
+    return f"{size:.3g} TB"
+
+
+def _check_log_size(loaded, destination: Path, limit_text: str) -> None:  # type: ignore[no-untyped-def]
+    """Refuse, before simulating, a run whose log would exceed the limit or the free space."""
+    import shutil
+
+    from escortctl.recorder import estimated_size
+
+    p = loaded.problem
+    frames = p.steps // p.log_every + 1
+    size = estimated_size(p.n, frames)
+    limit = _parse_size(limit_text)
+    rate = 1.0 / (p.dt * p.log_every)
+    advice = (f"lower simulation.log_rate (now {rate:g} Hz) or shorten simulation.duration "
+              f"(now {p.duration:g} s)")
+    if size > limit:
+        _err(f"{loaded.file}: the log would hold {frames} frames of {p.n} robots, about "
+             f"{_human(size)} ({p.steps} steps), more than --max-log-size {limit_text}; "
+             f"{advice}, or raise --max-log-size")
+        raise typer.Exit(1)
+    free = shutil.disk_usage(destination.parent).free
+    if size > free:
+        _err(f"{destination}: the log would need about {_human(size)} but only {_human(free)} "
+             f"is free; {advice}")
         raise typer.Exit(1)
 
 
@@ -197,7 +282,7 @@ def check(
 
     from escortctl import check as checking
 
-    overrides = list(set_ or [])
+    overrides = _check_set_syntax(set_)
     expanded: list[str] = []
     for target in targets:
         matches = sorted(glob.glob(target)) if glob.has_magic(target) else [target]
@@ -356,8 +441,12 @@ def animate(
 
     try:
         data = logreader.read(log)
-        if not output.parent.is_dir():
-            _err(f"{output}: the directory {output.parent} does not exist")
+        if not output.parent.is_dir() or output.is_dir():
+            _err(f"{output}: " + ("is a directory; give a file such as case.gif" if
+                                  output.is_dir() else f"{output.parent} does not exist"))
+            raise typer.Exit(1)
+        if data.t.size < 2:
+            _err(f"{log}: the log holds {data.t.size} sample; an animation needs two or more")
             raise typer.Exit(1)
         total = len(animation.frame_indices(data.t, speed))
         if quiet or not sys.stderr.isatty():
@@ -399,5 +488,9 @@ def schema(
     text = json.dumps(make(), indent=2) + "\n"
     if output is None:
         sys.stdout.write(text)
-    else:
+        return
+    try:
         output.write_text(text)
+    except OSError as exc:
+        _err(f"{output}: cannot write the schema: {exc.strerror or exc}")
+        raise typer.Exit(1) from None

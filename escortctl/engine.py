@@ -98,6 +98,20 @@ class Result:
     events: list[Event] = field(default_factory=list)
 
 
+class _BatchRandom:
+    """Independent generators for the members of a batch, spawned from one seed."""
+
+    def __init__(self, seed: int, batch: int) -> None:
+        self.generators = [np.random.default_rng(s)
+                           for s in np.random.SeedSequence(seed).spawn(batch)]
+
+    def normal(self, shape: tuple[int, ...]) -> np.ndarray:
+        return np.stack([g.standard_normal(shape) for g in self.generators])
+
+    def uniform(self, shape: tuple[int, ...]) -> np.ndarray:
+        return np.stack([g.random(shape) for g in self.generators])
+
+
 class _TargetSamples:
     """The target's position, velocity and acceleration at steps, computed a block at a time."""
 
@@ -191,9 +205,12 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     with status ``interrupted``. Either way the result covers the steps simulated so far.
     """
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
+    if pose.ndim != 3 or pose.shape[1:] != (problem.n, 3):
+        raise ValueError(f"initial_pose must have shape (B, {problem.n}, 3), not {pose.shape}")
     batch, n = pose.shape[:2]
     imp = problem.imperfections
-    rng = np.random.default_rng(imp.seed)
+    # One generator per batch member, so member b is the run it would be on its own.
+    rng = _BatchRandom(imp.seed, batch)
     topology = _Topology(problem)
     gains = controller.Gains(problem.radius, problem.angular_velocity, problem.k1, problem.k2,
                              problem.k3, problem.h_kind, problem.h_gain)
@@ -249,12 +266,12 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
 
             measured_pose = pose
             if imp.position_noise or imp.heading_noise:
-                noise = rng.standard_normal((batch, n, 3)) * np.array(
+                noise = rng.normal((n, 3)) * np.array(
                     [imp.position_noise, imp.position_noise, imp.heading_noise])
                 measured_pose = pose + noise
             measured_target = np.broadcast_to(target, (batch, n, 2))
             if imp.target_noise:
-                measured_target = target + imp.target_noise * rng.standard_normal((batch, n, 2))
+                measured_target = target + imp.target_noise * rng.normal((n, 2))
 
             neighbours = received = None
             if network is not None:
@@ -325,7 +342,7 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
                           f"(asked for v = {cmd.v[0, i]:.3g} m/s, w = {cmd.w[0, i]:.3g} rad/s; "
                           f"limits {imp.v_max:g}, {imp.w_max:g})")
                 first_saturation |= new
-            if on_frame is not None and k % problem.log_every == 0:
+            if on_frame is not None and (k % problem.log_every == 0 or k == steps):
                 on_frame(Frame(k, t, pose, v, w, estimate, np.asarray(velocity), target,
                                target_velocity, active.copy(), saturated,
                                topology.delta.copy(), topology.edge_active.copy()))

@@ -30,6 +30,14 @@ class LogError(Exception):
     """A log that cannot be read; the message is one line naming the file."""
 
 
+class EmptyLogError(LogError):
+    """A well-formed log of a run that ended before its first sample."""
+
+    def __init__(self, message: str, status: str, reason: str) -> None:
+        super().__init__(message)
+        self.status, self.reason = status, reason
+
+
 @dataclass(frozen=True)
 class Log:
     """One run's log as arrays: F samples, n robots, m edges."""
@@ -130,12 +138,14 @@ def read(path: str | Path) -> Log:
             topics = {c.topic for c in summary.channels.values()}
             if logformat.STATE_TOPIC not in topics:
                 if metadata:
-                    raise LogError(f"{path}: the log holds no samples (run "
-                                   f"{metadata.get('status', '?')}: "
-                                   f"{metadata.get('reason') or 'no reason given'})")
+                    status = metadata.get("status", "?")
+                    reason = metadata.get("reason") or "no reason given"
+                    raise EmptyLogError(f"{path}: the log holds no samples (run {status}: "
+                                        f"{reason})", status, reason)
                 raise LogError(f"{path}: no {logformat.STATE_TOPIC} channel: not an escortctl log")
             states = [json.loads(message.data) for _, _, message in
                       reader.iter_messages(topics=[logformat.STATE_TOPIC], log_time_order=True)]
+            events = _events(extra)
         except LogError:
             raise
         except (McapError, ValueError, KeyError, EOFError, OSError, AssertionError) as exc:
@@ -144,7 +154,7 @@ def read(path: str | Path) -> Log:
     if not states:
         raise LogError(f"{path}: the {logformat.STATE_TOPIC} channel has no messages")
     try:
-        return _arrays(path, metadata, extra, scenario, states)
+        return _arrays(path, metadata, extra, scenario, states, events)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise LogError(f"{path}: {logformat.STATE_TOPIC} messages do not match "
                        f"{logformat.STATE_SCHEMA_NAME} ({type(exc).__name__}: {exc})") from None
@@ -183,8 +193,18 @@ def _check_data_crc(path: Path, handle: BinaryIO) -> None:
     handle.seek(0)
 
 
+def _events(summary: dict[str, str]) -> list[str]:
+    """The run's events, as 't = ... s: level: message' lines (from the summary record, which
+    holds the same events as the /escort/events channel)."""
+    try:
+        items = json.loads(summary.get("events", "[]"))
+        return [f"t = {e['t']:.3f} s: {e['level']}: {e['message']}" for e in items]
+    except (json.JSONDecodeError, KeyError, TypeError):
+        return []
+
+
 def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenario: bytes,
-            states: list[dict]) -> Log:
+            states: list[dict], events: list[str]) -> Log:
     first = states[0]
     ids = tuple(r["id"] for r in first["robots"])
     index = {rid: k for k, rid in enumerate(ids)}
@@ -206,6 +226,7 @@ def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenari
     return Log(
         path=path, metadata=metadata, summary=extra, scenario_source=scenario, ids=ids,
         active=active, saturated=saturated, edge_delta=edge_delta, edge_active=edge_active,
+        events=events,
         edge_i=np.array([index[e["i"]] for e in edges], dtype=np.int64),
         edge_j=np.array([index[e["j"]] for e in edges], dtype=np.int64),
         delta=np.array([e["delta"] for e in edges], dtype=float),

@@ -12,6 +12,7 @@ Arrays: values sent ``(B, n, ...)``; values received ``(B, 2m, ...)``, one per d
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -31,21 +32,20 @@ class DirectedLinks:
     weight: np.ndarray
     delta: np.ndarray
     n: int
+    matrix: sp.csr_matrix  # (n, 2m): weight[d] at (receiver[d], d)
 
     @classmethod
     def of(cls, edges: EdgeList, delta: np.ndarray) -> DirectedLinks:
-        return cls(np.concatenate([edges.i, edges.j]), np.concatenate([edges.j, edges.i]),
-                   np.concatenate([edges.w, edges.w]), np.concatenate([delta, -delta]),
-                   edges.n)
-
-    def with_weights(self, weight: np.ndarray, delta: np.ndarray) -> DirectedLinks:
-        return DirectedLinks(self.receiver, self.sender, weight, delta, self.n)
+        receiver = np.concatenate([edges.i, edges.j])
+        weight = np.concatenate([edges.w, edges.w])
+        matrix = sp.csr_matrix((weight, (receiver, np.arange(receiver.size))),
+                               shape=(edges.n, receiver.size))
+        return cls(receiver, np.concatenate([edges.j, edges.i]), weight,
+                   np.concatenate([delta, -delta]), edges.n, matrix)
 
     def sum_into_receivers(self, values: np.ndarray) -> np.ndarray:
         """sum over links d into robot receiver[d] of weight[d] * values[..., d]: ``(B, n)``."""
-        matrix = sp.csr_matrix((self.weight, (self.receiver, np.arange(self.receiver.size))),
-                               shape=(self.n, self.receiver.size))
-        return np.asarray(matrix @ values.T).T
+        return np.asarray(self.matrix @ values.T).T
 
     def degree(self) -> np.ndarray:
         """sum_j a_ij per robot, shape ``(n,)``."""
@@ -56,7 +56,7 @@ class Network:
     """Delivers messages over :class:`DirectedLinks` with delay and loss."""
 
     def __init__(self, links: DirectedLinks, delay_steps: int, loss: float,
-                 rng: np.random.Generator, initial: dict[str, np.ndarray]) -> None:
+                 rng: Any, initial: dict[str, np.ndarray]) -> None:
         self.links = links
         self.delay = delay_steps
         self.loss = loss
@@ -76,7 +76,7 @@ class Network:
         if step >= self.delay:
             arriving = (step - self.delay) % (self.delay + 1)
             batch = next(iter(sent.values())).shape[0]
-            delivered = (self.rng.random((batch, self.links.sender.size)) >= self.loss
+            delivered = (self.rng.uniform((self.links.sender.size,)) >= self.loss
                          if self.loss > 0 else np.ones((batch, self.links.sender.size), bool))
             for name in sent:
                 value = self.history[name][arriving][:, self.links.sender]

@@ -12,6 +12,7 @@ The result holds numpy arrays and callables only; the engine never sees the scen
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -276,9 +277,12 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     if sim.dt > sim.duration:
         out.add(("simulation", "dt"), f"dt = {sim.dt:g} s is longer than the duration "
                 f"{sim.duration:g} s")
-    steps = round(sim.duration / sim.dt)
-    if steps > 2_000_000_000:
-        out.add(("simulation", "dt"), f"{steps} steps is too many; use a larger dt")
+    ratio_steps = sim.duration / sim.dt
+    if not ratio_steps < 2e9:
+        out.add(("simulation", "dt"), f"{ratio_steps:.3g} steps is too many (at most 2e9); use "
+                "a larger dt or a shorter duration")
+        out.raise_if_any()
+    steps = round(ratio_steps)
     if sim.log_rate > 1.0 / sim.dt * (1 + 1e-9):
         out.add(("simulation", "log_rate"), f"{sim.log_rate:g} Hz is faster than the step rate "
                 f"1/dt = {1 / sim.dt:g} Hz")
@@ -292,6 +296,18 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
                                                                                   sim.duration):
         out.add(("simulation", "duration"), f"the duration {sim.duration:g} s must be a whole "
                 f"number of steps dt = {sim.dt:g} s")
+    # The bearing must move less than pi between two logged samples, or phi-dot cannot be
+    # recovered from the log (check unwraps it); a factor 2 keeps a margin.
+    slowest = 2.0 * abs(scenario.mission.angular_velocity) / math.pi
+    if out.issues:
+        pass  # dt or log_rate is wrong already
+    elif sim.log_rate < slowest:
+        out.add(("simulation", "log_rate"), f"{sim.log_rate:g} Hz is too slow to follow robots "
+                f"turning at w_d = {scenario.mission.angular_velocity:g} rad/s around the "
+                f"target; log at {slowest:.3g} Hz or more")
+    elif sim.log_rate * sim.duration < 1:
+        out.add(("simulation", "log_rate"), f"{sim.log_rate:g} Hz logs fewer than two samples "
+                f"in {sim.duration:g} s")
     if scenario.criteria.after >= sim.duration:
         out.add(("criteria", "after"), f"after = {scenario.criteria.after:g} s leaves nothing to "
                 f"check in a {sim.duration:g} s run; make it smaller than the duration")
@@ -319,7 +335,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     times = check_grid(sim.duration, sim.dt)
     speed = np.zeros_like(times)
     for order, what in ((0, "position"), (1, "velocity"), (2, "acceleration")):
-        values = motion._eval(order, times)
+        values = (motion.position, motion.velocity, motion.acceleration)[order](times)
         finite = np.isfinite(values)
         if not finite.all():
             k, c = np.argwhere(~finite)[0]
@@ -364,8 +380,16 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         even_spacing=scenario.mission.spacing == "even",
     )
     peak = int(np.argmax(speed))
+    h_matrix = graphs.pinned_matrix(edges, links)
+    smallest = graphs.smallest_eigenvalue(h_matrix)
+    scale = max(1.0, float(abs(h_matrix).max()))
+    if not smallest > 1e-9 * scale:
+        out.add(("graph",), f"H = L + diag(a) is singular to working precision (smallest "
+                f"eigenvalue {smallest:.3g}): a weight or link is too small; Lemma 1 needs H "
+                "positive definite")
+        out.raise_if_any()
     facts = Facts(
-        smallest_eigenvalue=graphs.smallest_eigenvalue(graphs.pinned_matrix(edges, links)),
+        smallest_eigenvalue=smallest,
         peak_target_speed=float(speed[peak]),
         peak_speed_time=float(times[peak]),
     )

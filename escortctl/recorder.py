@@ -48,9 +48,43 @@ CIRCLE_POINTS = 72
 _dumps = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
 
-def partial_path(destination: Path) -> Path:
+def partial_path(destination: Path, pid: int | None = None) -> Path:
     """The temporary file a log is written to before it is renamed to ``destination``."""
-    return destination.with_name(f".{destination.name}.partial-{os.getpid()}")
+    return destination.with_name(f".{destination.name}.partial-{pid or os.getpid()}")
+
+
+def remove_stale_partials(destination: Path) -> list[Path]:
+    """Delete temporary files left beside ``destination`` by runs that were killed (their
+    process no longer exists); return what was removed."""
+    removed = []
+    for candidate in destination.parent.glob(f".{destination.name}.partial-*"):
+        pid_text = candidate.name.rsplit("-", 1)[-1]
+        if not pid_text.isdigit() or int(pid_text) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+            continue  # that run is still going
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        candidate.unlink(missing_ok=True)
+        removed.append(candidate)
+    return removed
+
+
+#: Bytes of log per robot and logged frame, measured (zstd): about 1.4 kB with full trails.
+BYTES_PER_ROBOT_FRAME = 1400
+BYTES_PER_FRAME = 2000
+
+
+def estimated_size(robots: int, frames: int) -> int:
+    """A generous estimate of a log's size in bytes."""
+    return frames * (BYTES_PER_FRAME + robots * BYTES_PER_ROBOT_FRAME)
+
+
+class LogWriteError(OSError):
+    """The log could not be written (disk full, file too large, I/O error)."""
 
 
 def time_ns(step: int, dt: float) -> int:
@@ -67,8 +101,12 @@ class Recorder:
         from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
+        # The SDK would print every failed write to stderr; failures are reported once, by
+        # finish(). Only the first call in a process has an effect.
+        foxglove.set_log_level("CRITICAL")
         self.m = m
         self.destination = Path(destination)
+        self.removed_partials = remove_stale_partials(self.destination)
         self.temporary = partial_path(self.destination)
         self.loaded = loaded
         problem = loaded.problem
@@ -241,7 +279,7 @@ class Recorder:
         """The ``escortctl`` metadata record (strings only, deterministic: no wall times)."""
         problem = self.problem
         robots = self.loaded.scenario.robots
-        seed = str(robots.seed) if hasattr(robots, "seed") else ""
+        robots_seed = str(robots.seed) if hasattr(robots, "seed") else ""
         return {
             "version": __version__,
             "scenario": problem.name,
@@ -250,7 +288,8 @@ class Recorder:
             "dt": repr(problem.dt),
             "duration": repr(problem.duration),
             "log_rate": repr(1.0 / (problem.dt * problem.log_every)),
-            "seed": seed,
+            "seed": str(self.loaded.scenario.disturbances.seed),
+            "robots_seed": robots_seed,
             "overrides": _dumps(list(self.loaded.overrides)),
             "robots": str(problem.n),
             "steps": str(report.steps),
@@ -275,12 +314,21 @@ class Recorder:
         return {"peaks": _dumps(peaks), "verdicts": _dumps(verdicts), "events": _dumps(events)}
 
     def finish(self, report: Report) -> None:
-        """Write the metadata, close the file and move it into place."""
+        """Write the metadata, close the file and move it into place.
+
+        Raises :class:`LogWriteError` if any write failed (the SDK reports failed writes only
+        here); the temporary file is then deleted and the destination left as it was.
+        """
         try:
             self.writer.write_metadata(logformat.METADATA_NAME, self.metadata(report))
             self.writer.write_metadata(logformat.SUMMARY_METADATA_NAME, self.summary(report))
             self._close()
             os.replace(self.temporary, self.destination)
+        except RuntimeError as exc:  # foxglove.FoxgloveError
+            self.abort()
+            detail = str(exc).removeprefix("FoxgloveError: ").splitlines()[0]
+            raise LogWriteError(f"the disk is full, the file is too large or the disk failed "
+                                f"({detail})") from None
         except BaseException:
             self.abort()
             raise
@@ -294,6 +342,8 @@ class Recorder:
         """Close and delete the temporary file; the destination is left as it was."""
         try:
             self._close()
+        except RuntimeError:
+            pass  # the write that failed is being reported already
         finally:
             self.temporary.unlink(missing_ok=True)
 

@@ -48,14 +48,13 @@ def from_expressions(x: str, y: str, params: Mapping[str, float]) -> TargetMotio
 def from_waypoints(points: Sequence[Sequence[float]]) -> TargetMotion:
     """Target motion through timed waypoints ``[[t, x, y], ...]`` (a C2 cubic spline).
 
-    With two points the spline is the straight line between them; with three, a parabola.
+    The end conditions are "not-a-knot": with two points the spline is the straight line
+    between them, with three the parabola through them.
     """
     from scipy.interpolate import CubicSpline
 
     data = np.asarray(points, dtype=float)
-    bc = "not-a-knot" if len(data) >= 4 else "natural"
-    spline = CubicSpline(data[:, 0], data[:, 1:], bc_type=bc if len(data) > 2 else "natural",
-                         extrapolate=True)
+    spline = CubicSpline(data[:, 0], data[:, 1:], bc_type="not-a-knot", extrapolate=True)
     d1, d2 = spline.derivative(1), spline.derivative(2)
 
     def component(f: Callable[[np.ndarray], np.ndarray], k: int) -> Function:

@@ -55,7 +55,9 @@ def load(path: str | FilePath, overrides: Sequence[str] = (), *,
     """Read, validate and compile the scenario at ``path``; raise :class:`ScenarioError`."""
     file = str(path)
     try:
-        raw = FilePath(path).read_bytes()
+        with FilePath(path).open("rb") as handle:
+            # Read at most one byte past the limit (a device such as /dev/zero never ends).
+            raw = handle.read(yamlio.MAX_FILE_BYTES + 1)
     except IsADirectoryError:
         raise ScenarioError([Issue((), "is a directory, not a scenario file", file)]) from None
     except OSError as exc:
@@ -67,6 +69,9 @@ def load(path: str | FilePath, overrides: Sequence[str] = (), *,
 def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = (), *,
                allow_assumption_violations: bool = False) -> Loaded:
     """Validate and compile scenario bytes; ``file`` names them in messages."""
+    if len(raw) > yamlio.MAX_FILE_BYTES:
+        raise ScenarioError([Issue((), f"the file is larger than {yamlio.MAX_FILE_BYTES} bytes; "
+                                   "this is not a scenario", file)])
     doc = yamlio.parse(yamlio.decode(raw, file), file)
     overridden = _apply_overrides(doc, overrides)
 

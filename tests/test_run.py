@@ -141,6 +141,17 @@ def test_same_scenario_same_log_bit_for_bit(tmp_path):
     assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
 
 
+def test_seeded_disturbances_are_reproducible(tmp_path):
+    noise = ROOT / "scenarios" / "robustness" / "noise.yaml"
+    short = ["simulation.duration=2", "criteria.after=1"]
+    for name, seed in (("a", 3), ("b", 3), ("c", 4)):
+        loaded = validation.load(noise, [*short, f"disturbances.seed={seed}"])
+        runner.run(loaded, tmp_path / f"{name}.mcap")
+    a, b, c = ((tmp_path / f"{x}.mcap").read_bytes() for x in "abc")
+    assert a == b and a != c
+    assert logreader.read(tmp_path / "a.mcap").metadata["seed"] == "3"
+
+
 def test_nonfinite_state_stops_the_run_and_names_the_robot(tmp_path):
     # r2 starts exactly on everyone's initial estimate: its bearing is undefined.
     loaded = validation.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
@@ -148,7 +159,7 @@ def test_nonfinite_state_stops_the_run_and_names_the_robot(tmp_path):
     assert report.status == "failed"
     assert "robot r2" in report.reason and "t = 0 s" in report.reason
     assert "exactly on its estimate" in report.reason
-    with pytest.raises(logreader.LogError, match=r"no samples \(run failed: non-finite bearing"):
+    with pytest.raises(logreader.EmptyLogError, match=r"no samples \(run failed: non-finite"):
         logreader.read(tmp_path / "nan.mcap")
 
 
@@ -170,7 +181,7 @@ def test_run_command(tmp_path):
     bad = cli("run", str(scenario), "--set", "control.k1=-1", cwd=tmp_path)
     assert bad.returncode == 1 and "control.k1: must be > 0" in bad.stderr
     missing = cli("run", str(scenario), "-o", str(tmp_path / "nope" / "x.mcap"))
-    assert missing.returncode == 1 and "does not exist" in missing.stderr
+    assert missing.returncode == 1 and "nope does not exist" in missing.stderr
     assert "Traceback" not in bad.stderr + missing.stderr
     failed = cli("run", str(scenario), "--set", "robots.1.x=0", "--set", "robots.1.y=0",
                  "-o", str(tmp_path / "failed.mcap"))
