@@ -66,14 +66,8 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
                             run_status=exc.status)
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
-    samples = log.samples()
-    measures = evaluation.measure(samples, scenario.mission.radius,
-                                  scenario.mission.angular_velocity, log.edge_i, log.edge_j,
-                                  log.delta)
-    criteria = scenario.criteria.model_dump(exclude={"after"})
-    edges = [f"{log.ids[i]}-{log.ids[j]}" for i, j in zip(log.edge_i, log.edge_j, strict=True)]
-    verdicts = evaluation.verdicts(samples, measures, criteria, scenario.criteria.after, log.ids,
-                                   edges)
+    _, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j, log.delta,
+                                    scenario.mission, scenario.criteria)
     result = TargetResult(name, PASS, "", path, scenario.name, log.status,
                           scenario.criteria.after, verdicts)
     problems = []
@@ -119,6 +113,62 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[st
     except OSError as exc:
         return None, f"{destination}: cannot write the log: {exc.strerror or exc}"
     return str(destination), ""
+
+
+def log_paths(scenarios: list[str]) -> dict[str, Path]:
+    """runs/<scenario name>.mcap for each scenario (as ``run`` names it), made unique among
+    the targets so that parallel runs never share a file."""
+    from escortctl import yamlio
+
+    paths: dict[str, Path] = {}
+    taken: set[str] = set()
+    for target in scenarios:
+        name = Path(target).stem
+        try:
+            data = yamlio.parse(yamlio.decode(Path(target).read_bytes(), target), target).data
+            if isinstance(data.get("name"), str) and data["name"].strip():
+                name = data["name"]
+        except (OSError, ScenarioError):
+            pass
+        unique, k = name, 2
+        while unique in taken:
+            unique, k = f"{name}-{k}", k + 1
+        taken.add(unique)
+        paths[target] = Path("runs") / f"{unique}.mcap"
+    return paths
+
+
+def check_targets(targets: list[str], overrides: list[str], jobs: int) -> list[TargetResult]:
+    """Run the scenario targets (``jobs`` at a time, in processes) and judge every target."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
+    paths = log_paths(scenarios)
+    ran: dict[str, tuple[str | None, str]] = {}
+    if scenarios:
+        arguments = [(t, overrides, str(paths[t])) for t in scenarios]
+        if jobs > 1 and len(scenarios) > 1:
+            with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios))) as pool:
+                outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True)))
+        else:
+            outputs = [run_scenario(*a) for a in arguments]
+        ran = dict(zip(scenarios, outputs, strict=True))
+    results = []
+    for target in targets:
+        if target in ran:
+            log_path, error = ran[target]
+            if log_path is None:
+                results.append(TargetResult(target, ERROR, error))
+                continue
+            criteria = [o for o in overrides if o.startswith("criteria.")]
+            results.append(check_log(Path(log_path), criteria, target))
+        elif target.endswith(".mcap"):
+            results.append(check_log(Path(target), overrides, target))
+        else:
+            results.append(TargetResult(
+                target, ERROR, f"{target}: not a log (.mcap) or a scenario (.yaml)"))
+    return results
+
 
 
 # ----------------------------------------------------------------------------- reports

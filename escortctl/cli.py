@@ -294,7 +294,7 @@ def check(
         except checking.UsageError as exc:
             _err(f"escortctl check: {exc}")
             raise typer.Exit(2) from None
-    results = _check_targets(expanded, overrides, jobs)
+    results = checking.check_targets(expanded, overrides, jobs)
     if as_json:
         sys.stdout.write(checking.dump_json(results))
     else:
@@ -311,62 +311,6 @@ def check(
             raise typer.Exit(2) from None
     outcomes = {r.outcome for r in results}
     raise typer.Exit(2 if "error" in outcomes else 1 if "fail" in outcomes else 0)
-
-
-def _log_names(scenarios: list[str]) -> dict[str, Path]:
-    """runs/<scenario name>.mcap for each scenario, made unique among the targets."""
-    from escortctl import yamlio
-    from escortctl.errors import ScenarioError
-
-    paths: dict[str, Path] = {}
-    taken: set[str] = set()
-    for target in scenarios:
-        name = Path(target).stem
-        try:
-            data = yamlio.parse(yamlio.decode(Path(target).read_bytes(), target), target).data
-            if isinstance(data.get("name"), str) and data["name"].strip():
-                name = data["name"]
-        except (OSError, ScenarioError):
-            pass
-        unique, k = name, 2
-        while unique in taken:
-            unique, k = f"{name}-{k}", k + 1
-        taken.add(unique)
-        paths[target] = Path("runs") / f"{unique}.mcap"
-    return paths
-
-
-def _check_targets(targets: list[str], overrides: list[str], jobs: int):  # type: ignore[no-untyped-def]
-    from concurrent.futures import ProcessPoolExecutor
-
-    from escortctl import check as checking
-
-    scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
-    log_paths = _log_names(scenarios)
-    ran: dict[str, tuple[str | None, str]] = {}
-    if scenarios:
-        arguments = [(t, overrides, str(log_paths[t])) for t in scenarios]
-        if jobs > 1 and len(scenarios) > 1:
-            with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios))) as pool:
-                outputs = list(pool.map(checking.run_scenario, *zip(*arguments, strict=True)))
-        else:
-            outputs = [checking.run_scenario(*a) for a in arguments]
-        ran = dict(zip(scenarios, outputs, strict=True))
-    results = []
-    for target in targets:
-        if target in ran:
-            log_path, error = ran[target]
-            if log_path is None:
-                results.append(checking.TargetResult(target, checking.ERROR, error))
-                continue
-            criteria = [o for o in overrides if o.startswith("criteria.")]
-            results.append(checking.check_log(Path(log_path), criteria, target))
-        elif target.endswith(".mcap"):
-            results.append(checking.check_log(Path(target), overrides, target))
-        else:
-            results.append(checking.TargetResult(
-                target, checking.ERROR, f"{target}: not a log (.mcap) or a scenario (.yaml)"))
-    return results
 
 
 def _print_check(result) -> None:  # type: ignore[no-untyped-def]

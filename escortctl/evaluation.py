@@ -16,10 +16,14 @@ settling time is the first sample time after which it stays within tolerance for
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from escortctl.angles import wrap
+
+if TYPE_CHECKING:
+    from escortctl.scenario import Criteria, Mission
 
 CRITERIA = ("radius", "angular_velocity", "spacing", "estimation")
 UNITS = {"radius": "m", "angular_velocity": "rad/s", "spacing": "rad", "estimation": "m"}
@@ -165,3 +169,20 @@ def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocit
     edge_error = wrap(phi[:, edge_i] - phi[:, edge_j] - delta)
     spacing = np.asarray(incidence @ edge_error.T).T  # type: ignore[operator]
     return Geometry(np.sqrt(r2), phi, (dx * vy - dy * vx) / r2, spacing, edge_error)
+
+
+def edge_names(ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:
+    """"i-j" for every edge, the subjects of the spacing criterion."""
+    return [f"{ids[i]}-{ids[j]}" for i, j in zip(edge_i.tolist(), edge_j.tolist(), strict=True)]
+
+
+def assess(samples: Samples, ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray,
+           delta: np.ndarray, mission: Mission, criteria: Criteria,
+           ) -> tuple[Measures, list[Verdict]]:
+    """Measure the samples against the mission and judge them against the criteria."""
+    measures = measure(samples, mission.radius, mission.angular_velocity, edge_i, edge_j, delta)
+    if samples.t.size == 0:
+        return measures, []
+    tolerances = criteria.model_dump(exclude={"after"})
+    return measures, verdicts(samples, measures, tolerances, criteria.after, ids,
+                              edge_names(ids, edge_i, edge_j))

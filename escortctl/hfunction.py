@@ -37,7 +37,3 @@ def derivative(kind: str, gain: float, e: np.ndarray) -> np.ndarray:
         return gain / (1.0 + e * e) ** 1.5
     raise ValueError(f"unknown h kind {kind!r}")
 
-
-def slope_at_zero(kind: str, gain: float) -> float:
-    """h'(0): the gain of the linearised spacing dynamics."""
-    return float(derivative(kind, gain, np.zeros(1))[0])

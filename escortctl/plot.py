@@ -57,16 +57,11 @@ class Context:
 def context(log: Log) -> Context:
     """Build the plotting context of ``log`` from its embedded scenario."""
     scenario = log.scenario()
-    samples = log.samples()
-    measures = evaluation.measure(samples, scenario.mission.radius,
-                                  scenario.mission.angular_velocity, log.edge_i, log.edge_j,
-                                  log.delta)
-    criteria = scenario.criteria.model_dump(exclude={"after"})
-    edges = [f"{log.ids[i]}-{log.ids[j]}" for i, j in zip(log.edge_i, log.edge_j, strict=True)]
-    verdicts = evaluation.verdicts(samples, measures, criteria, scenario.criteria.after, log.ids,
-                                   edges)
+    measures, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j,
+                                           log.delta, scenario.mission, scenario.criteria)
     return Context(log, scenario.name, scenario.mission.radius,
-                   scenario.mission.angular_velocity, criteria, scenario.criteria.after,
+                   scenario.mission.angular_velocity,
+                   scenario.criteria.model_dump(exclude={"after"}), scenario.criteria.after,
                    measures, verdicts)
 
 

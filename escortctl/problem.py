@@ -95,7 +95,7 @@ class Facts:
     peak_speed_time: float
 
 
-class _Collector:
+class _IssueCollector:
     def __init__(self) -> None:
         self.issues: list[Issue] = []
 
@@ -123,7 +123,8 @@ def _robots(scenario: Scenario) -> tuple[list[str], np.ndarray]:
     return ids, pose
 
 
-def _edges(scenario: Scenario, index: dict[str, int], out: _Collector) -> graphs.EdgeList | None:
+def _edges(scenario: Scenario, index: dict[str, int], out: _IssueCollector,
+           ) -> graphs.EdgeList | None:
     n = len(index)
     spec = scenario.graph
     if spec.topology is not None:
@@ -192,7 +193,7 @@ def _suggest(word: str, choices: dict[str, int] | list[str]) -> str:
 
 
 def _deltas(scenario: Scenario, edges: graphs.EdgeList, index: dict[str, int], ids: list[str],
-            out: _Collector) -> np.ndarray:
+            out: _IssueCollector) -> np.ndarray:
     spacing = scenario.mission.spacing
     if spacing == "even":
         slots = graphs.even_slots(edges.n)
@@ -241,7 +242,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
 
     Raises :class:`ScenarioError` (issues carry field paths, no lines) for cross-field errors.
     """
-    out = _Collector()
+    out = _IssueCollector()
     ids, pose = _robots(scenario)
     index: dict[str, int] = {}
     for k, rid in enumerate(ids):
@@ -396,7 +397,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     return problem, facts
 
 
-def _imperfections(scenario: Scenario, index: dict[str, int], steps: int, out: _Collector,
+def _imperfections(scenario: Scenario, index: dict[str, int], steps: int, out: _IssueCollector,
                    ) -> Imperfections:
     dist, act, dt = scenario.disturbances, scenario.actuators, scenario.simulation.dt
     delay_steps = round(dist.delay / dt)

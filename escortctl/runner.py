@@ -45,7 +45,7 @@ class Report:
         return self.status == "completed" and all(v.passed for v in self.verdicts)
 
 
-class _Collector:
+class _SampleCollector:
     """Keeps the logged samples of batch member 0 for the summary."""
 
     def __init__(self) -> None:
@@ -76,11 +76,6 @@ class _Collector:
                                   np.array(self.edge_active).reshape(-1, m))
 
 
-def edge_names(loaded: Loaded) -> list[str]:
-    p = loaded.problem
-    return [f"{p.ids[i]}-{p.ids[j]}" for i, j in zip(p.edges.i, p.edges.j, strict=True)]
-
-
 def run(loaded: Loaded, log_path: Path | None, *,
         on_progress: Callable[[int], None] | None = None) -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and evaluate it.
@@ -92,7 +87,7 @@ def run(loaded: Loaded, log_path: Path | None, *,
     from escortctl.recorder import Recorder
 
     problem = loaded.problem
-    collector = _Collector()
+    collector = _SampleCollector()
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 
@@ -115,11 +110,9 @@ def run(loaded: Loaded, log_path: Path | None, *,
         raise
     wall = time.perf_counter() - start
     samples = collector.samples(problem.n, problem.edges.count)
-    measures = evaluation.measure(samples, problem.radius, problem.angular_velocity,
-                                  problem.edges.i, problem.edges.j, problem.delta)
-    criteria = problem.criteria.model_dump(exclude={"after"})
-    verdicts = (evaluation.verdicts(samples, measures, criteria, problem.criteria.after,
-                                    problem.ids, edge_names(loaded)) if samples.t.size else [])
+    measures, verdicts = evaluation.assess(samples, problem.ids, problem.edges.i,
+                                           problem.edges.j, problem.delta,
+                                           loaded.scenario.mission, problem.criteria)
     report = Report(loaded, log_path, result.status, result.reason, result.steps, wall,
                     result.peak_speed[0], result.peak_turn_rate[0], samples, measures, verdicts,
                     None if result.saturated_steps is None else result.saturated_steps[0],

@@ -7,7 +7,7 @@ import math
 import numpy as np
 from rich.table import Table
 
-from escortctl.evaluation import CRITERIA, UNITS, Verdict
+from escortctl.evaluation import CRITERIA, UNITS, Verdict, edge_names
 from escortctl.runner import Report
 
 _HEADINGS = {"radius": "|r-R| m", "angular_velocity": "|phi'-w_d| rad/s",
@@ -42,8 +42,7 @@ def robot_table(report: Report) -> Table:
         table.add_column("clipped steps", justify="right")
     measures = report.measures
     by_subject = {(v.criterion, v.subject): v for v in report.verdicts}
-    edges = [f"{problem.ids[i]}-{problem.ids[j]}" for i, j in
-             zip(problem.edges.i, problem.edges.j, strict=True)]
+    edges = edge_names(problem.ids, problem.edges.i, problem.edges.j)
 
     def cell(name: str, columns: list[int], subjects: list[str]) -> str:
         values = measures.of(name)

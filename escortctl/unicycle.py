@@ -25,8 +25,3 @@ def step(pose: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float) -> np.ndarra
     return np.stack([x + length * np.cos(mid), y + length * np.sin(mid), wrap(theta + turn)],
                     axis=-1)
 
-
-def velocity(pose: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(x-dot, y-dot) of (3), shape ``(..., 2)``."""
-    theta = pose[..., 2]
-    return np.stack([v * np.cos(theta), v * np.sin(theta)], axis=-1)

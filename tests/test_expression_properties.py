@@ -39,7 +39,7 @@ texts = st.one_of(
     st.integers(1, 12).map(lambda n: "**".join(["9"] * n)),
 )
 
-_ROBUST = settings(max_examples=300, deadline=2000,
+_ROBUST = settings(max_examples=300, deadline=1000,
                    suppress_health_check=[HealthCheck.too_slow])
 
 
