@@ -160,3 +160,27 @@ def test_every_command_rejects_every_bad_file_in_one_line():
                 lines = [s for s in lines if s.startswith("ERROR ")]
             assert len(lines) == 1, (command, path.name, lines)
             assert result.exception is None or isinstance(result.exception, SystemExit)
+
+
+def test_destinations_that_are_not_regular_files(tmp_path):
+    target = tmp_path / "real.mcap"
+    target.write_bytes(b"keep me")
+    link = tmp_path / "link.mcap"
+    link.symlink_to(target)
+    for destination in (link, tmp_path):
+        result = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
+                                 str(destination)], capture_output=True, text=True)
+        assert result.returncode == 1
+        assert len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert link.is_symlink() and target.read_bytes() == b"keep me"
+
+
+def test_animate_and_plot_on_an_unreadable_log(tmp_path):
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 100)
+    for command in (["animate", str(bad), "-o", str(tmp_path / "a.gif")],
+                    ["plot", str(bad), "-o", str(tmp_path)]):
+        result = subprocess.run([sys.executable, "-m", "escortctl", *command],
+                                capture_output=True, text=True)
+        assert result.returncode == 2, result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
