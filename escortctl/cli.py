@@ -9,11 +9,16 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from escortctl import __version__
+
+if TYPE_CHECKING:  # imported lazily at run time, to keep --help fast
+    from escortctl.check import TargetResult
+    from escortctl.runner import Report
+    from escortctl.validation import Loaded
 
 app = typer.Typer(
     name="escortctl",
@@ -194,7 +199,7 @@ def _human(size: float) -> str:
     return f"{size:.3g} TB"
 
 
-def _check_log_size(loaded, destination: Path, limit_text: str) -> None:  # type: ignore[no-untyped-def]
+def _check_log_size(loaded: Loaded, destination: Path, limit_text: str) -> None:
     """Refuse, before simulating, a run whose log would exceed the limit or the free space."""
     import shutil
 
@@ -219,7 +224,7 @@ def _check_log_size(loaded, destination: Path, limit_text: str) -> None:  # type
         raise typer.Exit(1)
 
 
-def _simulate(loaded, destination: Path, quiet: bool):  # type: ignore[no-untyped-def]
+def _simulate(loaded: Loaded, destination: Path, quiet: bool) -> Report:
     from escortctl import runner
 
     steps = loaded.problem.steps
@@ -245,7 +250,7 @@ def _simulate(loaded, destination: Path, quiet: bool):  # type: ignore[no-untype
         raise typer.Exit(1) from None
 
 
-def _print_report(report) -> None:  # type: ignore[no-untyped-def]
+def _print_report(report: Report) -> None:
     from rich.console import Console
 
     from escortctl import summary
@@ -313,7 +318,7 @@ def check(
     raise typer.Exit(2 if "error" in outcomes else 1 if "fail" in outcomes else 0)
 
 
-def _print_check(result) -> None:  # type: ignore[no-untyped-def]
+def _print_check(result: TargetResult) -> None:
     from escortctl.evaluation import UNITS
 
     if result.outcome == "error":

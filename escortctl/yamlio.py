@@ -156,7 +156,12 @@ class _Builder:
                 self.issues.append(Issue(path, "a key must be a plain value, not a list or "
                                          "mapping", self.file, line, column))
                 continue
-            key = self.loader.construct_object(key_node)
+            try:
+                key = self.loader.construct_object(key_node)
+            except yaml.YAMLError as exc:
+                self.issues.append(Issue(path, f"bad key: {getattr(exc, 'problem', exc)}",
+                                         self.file, line, column))
+                continue
             if not isinstance(key, str | int | float | bool) or key is None:
                 key = str(key)
             if key in first_seen:
