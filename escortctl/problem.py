@@ -383,8 +383,9 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     peak = int(np.argmax(speed))
     h_matrix = graphs.pinned_matrix(edges, links)
     smallest = graphs.smallest_eigenvalue(h_matrix)
+    # Below n * eps * |H| the eigenvalue is rounding noise: H is singular in floating point.
     scale = max(1.0, float(abs(h_matrix).max()))
-    if not smallest > 1e-9 * scale:
+    if not smallest > edges.n * np.finfo(float).eps * scale:
         out.add(("graph",), f"H = L + diag(a) is singular to working precision (smallest "
                 f"eigenvalue {smallest:.3g}): a weight or link is too small; Lemma 1 needs H "
                 "positive definite")

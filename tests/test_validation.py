@@ -147,3 +147,15 @@ def test_cli_exit_codes(tmp_path, case4_text):
     assert run("validate", "--no-such-flag", str(good)).returncode == 2
     missing = run("validate", str(tmp_path / "missing.yaml"))
     assert missing.returncode == 1 and "cannot read the file" in missing.stderr
+
+
+def test_a_large_ring_with_one_link_is_valid(tmp_path):
+    # lambda_min(H) ~ 1e-9 here: small but far above rounding, so the graph is fine.
+    scenario = tmp_path / "ring.yaml"
+    scenario.write_text(
+        "name: big\nrobots: {count: 100000, seed: 1, box: [-50, 50, -50, 50]}\n"
+        "graph: {topology: ring}\ntarget:\n  trajectory: {x: 0.5*t, y: 0}\n  links: {r1: 1}\n"
+        "mission: {radius: 40, angular_velocity: 0.5}\ncontrol: {h: {gain: 0.2}}\n"
+        "simulation: {duration: 0.01, dt: 0.001, log_rate: 100}\n")
+    loaded = validation.load(scenario)
+    assert 0 < loaded.facts.smallest_eigenvalue < 1e-8

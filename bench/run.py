@@ -1,0 +1,208 @@
+"""Benchmarks of issue 6's targets: `python bench/run.py [--quick] [--skip-large] [--write]`.
+
+Runs every target on this machine, prints a table, and with --write records it in
+bench/RESULTS.md with the machine, date and commit. Also times a naive per-robot Python loop of
+one step as the baseline, and profiles the engine step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import datetime as dt
+import io
+import math
+import os
+import platform
+import pstats
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+CASE4 = ROOT / "scenarios" / "paper" / "case-4.yaml"
+
+RING = """name: ring-{n}
+robots: {{count: {n}, seed: 1, box: [-50, 50, -50, 50]}}
+graph: {{topology: ring}}
+target:
+  trajectory: {{x: 0.5*t, y: 0}}
+  links: {{r1: 1.0}}
+mission: {{radius: 40, angular_velocity: 0.5, spacing: even}}
+control: {{h: {{kind: tanh, gain: 0.2}}}}
+simulation: {{duration: {duration}, dt: 0.001, log_rate: {rate}}}
+"""
+
+
+def median_time(command: list[str], repeats: int, cwd: Path) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        subprocess.run(command, cwd=cwd, check=True, capture_output=True)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def peak_memory_of(command: list[str], cwd: Path) -> tuple[float, float]:
+    """(wall seconds, peak RSS in GiB) of a child process."""
+    start = time.perf_counter()
+    child = subprocess.Popen(command, cwd=cwd, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(child.pid, 0)
+    if status != 0:
+        raise SystemExit(f"{' '.join(command)} failed: {child.stderr.read().decode()}")
+    return time.perf_counter() - start, usage.ru_maxrss / 2**20
+
+
+def naive_step(pose, estimate, velocity, acceleration, neighbours, delta, gains):
+    """One step of the control law, robot by robot in plain Python: the baseline."""
+    R, w_d, k1, k2, k3, h0 = gains
+    n = len(pose)
+    phi = [math.atan2(pose[i][1] - estimate[i][1], pose[i][0] - estimate[i][0])
+           for i in range(n)]
+    out = []
+    for i in range(n):
+        x, y, th = pose[i]
+        dx, dy = x - estimate[i][0], y - estimate[i][1]
+        r = math.hypot(dx, dy)
+        c, s_ = math.cos(phi[i]), math.sin(phi[i])
+        ux, uy = velocity[i]
+        psi, bphi = ux * c + uy * s_, uy * c - ux * s_
+        e = 0.0
+        for j, d in zip(neighbours[i], delta[i], strict=True):
+            e += (phi[i] - phi[j] - d + math.pi) % (2 * math.pi) - math.pi
+        h = h0 * math.tanh(e)
+        a_ = -k1 * (r - R) + psi
+        b_ = R * (w_d - h) + bphi
+        v = math.hypot(a_, b_)
+        beta = math.atan2(b_, a_)
+        alpha = th - phi[i]
+        sdev = (alpha - beta + math.pi) % (2 * math.pi) - math.pi
+        g = (math.cos(alpha) * (1 - math.cos(sdev)) - math.sin(alpha) * math.sin(sdev)) / (
+            sdev if sdev else 1.0)
+        phi_rate = (v * math.sin(alpha) - bphi) / r
+        out.append((v, phi_rate - k2 * sdev - k3 * v * g * (r - R)))
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="fewer repeats")
+    parser.add_argument("--skip-large", action="store_true", help="skip n = 100,000")
+    parser.add_argument("--write", action="store_true", help="record bench/RESULTS.md")
+    args = parser.parse_args()
+    repeats = 1 if args.quick else 3
+    exe = [sys.executable, "-m", "escortctl"]
+    rows: list[tuple[str, str, str, str]] = []
+    work = Path(tempfile.mkdtemp(prefix="escortctl-bench-"))
+
+    t = median_time([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4.mcap")], repeats, work)
+    rows.append(("1. run case 4 (20 s, dt 1e-3, log 50 Hz), whole process", f"{t:.2f} s",
+                 "<= 1.0 s", "met" if t <= 1.0 else "NOT met"))
+    t = median_time([*exe, "--help"], 5, work)
+    rows.append(("2a. escortctl --help", f"{t:.2f} s", "<= 0.3 s",
+                 "met" if t <= 0.3 else "NOT met"))
+    t = median_time([*exe, "validate", str(CASE4)], 5, work)
+    rows.append(("2b. escortctl validate case-4.yaml", f"{t:.2f} s", "<= 0.3 s",
+                 "met" if t <= 0.3 else "NOT met"))
+
+    from escortctl import engine, runner, validation
+
+    ring = work / "ring-1000.yaml"
+    ring.write_text(RING.format(n=1000, duration=2, rate=10))
+    loaded = validation.load(ring)
+    start = time.perf_counter()
+    runner.run(loaded, work / "ring.mcap")
+    t = time.perf_counter() - start
+    rate = loaded.problem.steps * 1000 / t
+    rows.append(("3. ring n = 1,000, dt 1e-3, log 10 Hz", f"{rate / 1e6:.2f} M robot-steps/s",
+                 ">= 10 M", "met" if rate >= 10e6 else "NOT met"))
+    start = time.perf_counter()
+    engine.simulate(loaded.problem)
+    engine_rate = loaded.problem.steps * 1000 / (time.perf_counter() - start)
+    rows.append(("3'. the same, engine alone (no log)", f"{engine_rate / 1e6:.2f} M robot-steps/s",
+                 "-", "-"))
+
+    if not args.skip_large:
+        big = work / "ring-100000.yaml"
+        big.write_text(RING.format(n=100_000, duration=2, rate=5))
+        wall, memory = peak_memory_of([*exe, "run", "-q", str(big), "-o", str(work / "big.mcap"),
+                                       "--max-log-size", "100GB"], work)
+        rows.append(("4. ring n = 100,000, 2 s, log 5 Hz", f"{wall:.1f} s, {memory:.2f} GiB",
+                     "<= 30 s, <= 8 GiB",
+                     "met" if wall <= 30 and memory <= 8 else "NOT met"))
+
+    case4 = validation.load(CASE4)
+    rng = np.random.default_rng(1)
+    trials = 1000
+    pose = np.concatenate([rng.uniform(-10, 10, (trials, 3, 2)),
+                           rng.uniform(-np.pi, np.pi, (trials, 3, 1))], axis=-1)
+    short = validation.load(CASE4, ["simulation.duration=1", "criteria.after=0.5"])
+    start = time.perf_counter()
+    engine.simulate(short.problem, pose)
+    per_second = time.perf_counter() - start
+    estimate = per_second * case4.problem.duration
+    rows.append((f"5. {trials} trials of case 4 in one batch (1 s simulated, scaled to 20 s)",
+                 f"{estimate:.1f} s (one core)", "<= 30 s (both cores)",
+                 "met" if estimate / 2 <= 30 else "NOT met"))
+
+    # The naive baseline against one vectorised step at n = 1,000.
+    problem = loaded.problem
+    n = problem.n
+    neighbours = [[] for _ in range(n)]
+    deltas = [[] for _ in range(n)]
+    for i, j, d in zip(problem.edges.i, problem.edges.j, problem.delta, strict=True):
+        neighbours[i].append(j)
+        deltas[i].append(d)
+        neighbours[j].append(i)
+        deltas[j].append(-d)
+    poses = problem.initial_pose.tolist()
+    zeros = [[0.0, 0.0]] * n
+    gains = (problem.radius, problem.angular_velocity, problem.k1, problem.k2, problem.k3,
+             problem.h_gain)
+    start = time.perf_counter()
+    for _ in range(5):
+        naive_step(poses, zeros, zeros, zeros, neighbours, deltas, gains)
+    naive = 5 * n / (time.perf_counter() - start)
+    rows.append(("baseline: naive per-robot Python loop of the control law (n = 1,000)",
+                 f"{naive / 1e6:.3f} M robot-steps/s", "-",
+                 f"engine is {rate / naive:.1f}x faster (with estimator, TD and log)"))
+
+    profiled = validation.load(ring, ["simulation.duration=0.3"]).problem
+    profile = cProfile.Profile()
+    profile.enable()
+    engine.simulate(profiled)
+    profile.disable()
+    text = io.StringIO()
+    pstats.Stats(profile, stream=text).sort_stats("tottime").print_stats(12)
+    lines = [line for line in text.getvalue().splitlines() if line.strip()]
+    start_at = next(k for k, line in enumerate(lines) if "ncalls" in line)
+    profile_text = "\n".join(lines[start_at:start_at + 13])
+
+    width = max(len(r[0]) for r in rows)
+    table = [f"| {'target':<{width}} | measured | target | verdict |",
+             f"|{'-' * (width + 2)}|---|---|---|"]
+    table += [f"| {a:<{width}} | {b} | {c} | {d} |" for a, b, c, d in rows]
+    print("\n".join(table))
+    print("\nprofile of the engine step (ring, n = 1,000, 300 steps), by own time:\n")
+    print(profile_text)
+    if args.write:
+        commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
+                                capture_output=True, text=True).stdout.strip()
+        machine = (f"{platform.machine()}, {os.cpu_count()} cores, Python "
+                   f"{platform.python_version()}, numpy {np.__version__}")
+        (ROOT / "bench" / "RESULTS.md").write_text(
+            f"# Benchmark results\n\n`python bench/run.py` on {machine}; "
+            f"{dt.date.today().isoformat()}, commit {commit}.\n\n" + "\n".join(table)
+            + "\n\n## Where the time goes\n\nThe engine step at n = 1,000 (cProfile, 300 steps, "
+            "by own time):\n\n```text\n" + profile_text + "\n```\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
