@@ -22,9 +22,14 @@ def _number(value: float) -> str:
     return "-" if not math.isfinite(value) else f"{value:.3g}"
 
 
+#: Robots listed in the summary table; the verdict lines cover every robot.
+MAX_ROWS = 20
+
+
 def robot_table(report: Report) -> Table:
     """Per robot: each error at the end (and when it settled within the scenario's
-    tolerance), then the peak commands over every step."""
+    tolerance), then the peak commands over every step. Large teams list their first
+    :data:`MAX_ROWS` robots."""
     problem = report.loaded.problem
     criteria = problem.criteria
     table = Table(title=f"{problem.name}: {report.status} at t = "
@@ -57,7 +62,7 @@ def robot_table(report: Report) -> Table:
         settled = "never" if None in times else _settled(max(times)) if times else "-"
         return f"{text} ({settled})"
 
-    for k, rid in enumerate(problem.ids):
+    for k, rid in enumerate(problem.ids[:MAX_ROWS]):
         incident = np.flatnonzero((problem.edges.i == k) | (problem.edges.j == k)).tolist()
         failed = measures.robot_active.shape[0] and not measures.robot_active[-1, k]
         row = [f"{rid} (failed)" if failed else rid]
@@ -70,6 +75,9 @@ def robot_table(report: Report) -> Table:
         if clipped is not None:
             row.append(str(int(clipped[k])))
         table.add_row(*row)
+    if problem.n > MAX_ROWS:
+        table.caption = (f"{problem.n - MAX_ROWS:,} more robots not listed; the lines below "
+                         "judge every robot")
     return table
 
 
