@@ -71,6 +71,11 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     result = TargetResult(name, PASS, "", path, scenario.name, log.status,
                           scenario.criteria.after, verdicts)
     problems = []
+    judged = {v.criterion for v in verdicts}
+    for criterion, tolerance in scenario.criteria.model_dump(exclude={"after"}).items():
+        if tolerance is not None and criterion not in judged:
+            problems.append(f"{criterion}: no robot or edge is left to judge after "
+                            f"{scenario.criteria.after:g} s")
     if log.status != "completed":
         reason = log.metadata.get("reason", "")
         problems.append(f"the run was {log.status}" if log.status == "interrupted" else
@@ -107,11 +112,15 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[st
     except ScenarioError as exc:
         return None, "; ".join(str(i) for i in exc.issues[:3])
     destination = Path(log_path)
+    if destination.is_symlink() or (destination.exists() and not destination.is_file()):
+        return None, f"{destination}: is not a regular file; remove it to let check run {path}"
     try:
         destination.parent.mkdir(parents=True, exist_ok=True)
-        runner.run(loaded, destination)
+        report = runner.run(loaded, destination)
     except OSError as exc:
         return None, f"{destination}: cannot write the log: {exc.strerror or exc}"
+    if report.status == "interrupted":
+        raise KeyboardInterrupt
     return str(destination), ""
 
 
@@ -125,11 +134,14 @@ def log_paths(scenarios: list[str]) -> dict[str, Path]:
     for target in scenarios:
         name = Path(target).stem
         try:
-            data = yamlio.parse(yamlio.decode(Path(target).read_bytes(), target), target).data
-            if isinstance(data.get("name"), str) and data["name"].strip():
-                name = data["name"]
+            with Path(target).open("rb") as handle:
+                raw = handle.read(yamlio.MAX_FILE_BYTES + 1)
+            if len(raw) <= yamlio.MAX_FILE_BYTES:
+                data = yamlio.parse(yamlio.decode(raw, target), target).data
+                if isinstance(data.get("name"), str) and data["name"].strip():
+                    name = data["name"]
         except (OSError, ScenarioError):
-            pass
+            pass  # the run reports the problem; the file name is good enough here
         unique, k = name, 2
         while unique in taken:
             unique, k = f"{name}-{k}", k + 1

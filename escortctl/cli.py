@@ -188,7 +188,11 @@ def _parse_size(text: str) -> int:
         raise typer.Exit(2)
     number, unit, binary = match.groups()
     base = 1024 if binary else 1000
-    return int(float(number) * base ** " kmgt".index(unit.lower() or " "))
+    try:
+        return int(float(number) * base ** " kmgt".index(unit.lower() or " "))
+    except (ValueError, OverflowError):
+        _err(f"--max-log-size {text}: expected a size such as 500MB or 4GB")
+        raise typer.Exit(2) from None
 
 
 def _human(size: float) -> str:
@@ -282,7 +286,8 @@ def check(
     set_: SetOption = None,
 ) -> None:
     """Check runs against their scenario's criteria; exit 0 all pass, 1 any fails, 2 any
-    target cannot be read (missing, truncated or corrupt log, invalid scenario)."""
+    target cannot be read (missing, truncated or corrupt log, invalid scenario), 130 when
+    interrupted."""
     import glob
 
     from escortctl import check as checking
@@ -299,7 +304,11 @@ def check(
         except checking.UsageError as exc:
             _err(f"escortctl check: {exc}")
             raise typer.Exit(2) from None
-    results = checking.check_targets(expanded, overrides, jobs)
+    try:
+        results = checking.check_targets(expanded, overrides, jobs)
+    except KeyboardInterrupt:
+        _err("escortctl check: interrupted; no verdict")
+        raise typer.Exit(130) from None
     if as_json:
         sys.stdout.write(checking.dump_json(results))
     else:

@@ -181,8 +181,9 @@ class _Topology:
             slots[survivors] = graph.even_slots(survivors.size)
             self.delta = np.where(self.edge_active, slots[p.edges.i] - slots[p.edges.j],
                                   self.delta)
-            notes.append(f"the {survivors.size} survivors re-space evenly, in their order "
-                         f"around the circle ({360 / survivors.size:.4g} degrees apart)")
+            if survivors.size > 1:
+                notes.append(f"the {survivors.size} survivors re-space evenly, in their order "
+                             f"around the circle ({360 / survivors.size:.4g} degrees apart)")
         self.rebuild()
         if len(self.groups) > 1:
             parts = " | ".join("{" + ", ".join(ids[k] for k in g) + "}" for g in self.groups)

@@ -306,9 +306,6 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         out.add(("simulation", "log_rate"), f"{sim.log_rate:g} Hz is too slow to follow robots "
                 f"turning at w_d = {scenario.mission.angular_velocity:g} rad/s around the "
                 f"target; log at {slowest:.3g} Hz or more")
-    elif sim.log_rate * sim.duration < 1:
-        out.add(("simulation", "log_rate"), f"{sim.log_rate:g} Hz logs fewer than two samples "
-                f"in {sim.duration:g} s")
     if scenario.criteria.after >= sim.duration:
         out.add(("criteria", "after"), f"after = {scenario.criteria.after:g} s leaves nothing to "
                 f"check in a {sim.duration:g} s run; make it smaller than the duration")
@@ -382,13 +379,17 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     )
     peak = int(np.argmax(speed))
     h_matrix = graphs.pinned_matrix(edges, links)
-    smallest = graphs.smallest_eigenvalue(h_matrix)
+    try:
+        smallest = graphs.smallest_eigenvalue(h_matrix)
+    except (np.linalg.LinAlgError, ArithmeticError, ValueError):
+        smallest = float("nan")
     # Below n * eps * |H| the eigenvalue is rounding noise: H is singular in floating point.
-    scale = max(1.0, float(abs(h_matrix).max()))
-    if not smallest > edges.n * np.finfo(float).eps * scale:
-        out.add(("graph",), f"H = L + diag(a) is singular to working precision (smallest "
-                f"eigenvalue {smallest:.3g}): a weight or link is too small; Lemma 1 needs H "
-                "positive definite")
+    noise = edges.n * np.finfo(float).eps * max(1.0, float(abs(h_matrix).max()))
+    if not smallest > noise:
+        out.add(("graph",), f"H = L + diag(a) is singular or too ill-conditioned to trust "
+                f"(smallest eigenvalue {smallest:.3g}, rounding level {noise:.3g}): the weights "
+                "and links differ by too many orders of magnitude; Lemma 1 needs H positive "
+                "definite")
         out.raise_if_any()
     facts = Facts(
         smallest_eigenvalue=smallest,

@@ -76,8 +76,8 @@ def robot_table(report: Report) -> Table:
             row.append(str(int(clipped[k])))
         table.add_row(*row)
     if problem.n > MAX_ROWS:
-        table.caption = (f"{problem.n - MAX_ROWS:,} more robots not listed; the lines below "
-                         "judge every robot")
+        table.caption = f"{problem.n - MAX_ROWS:,} more robots not listed" + (
+            "; the lines below judge every robot" if report.verdicts else "")
     return table
 
 

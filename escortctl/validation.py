@@ -17,11 +17,13 @@ import difflib
 import re
 import types
 import typing
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path as FilePath
 from typing import Any
 
+import numpy as np
 import yaml
 from pydantic import BaseModel, ValidationError
 
@@ -96,7 +98,11 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
     if issues:
         raise ScenarioError(_sorted(issues))
     try:
-        problem, facts = compile_scenario(scenario)
+        # Extreme numbers (weights of 1e308) overflow inside scipy; the checks below report
+        # them, so the warnings would only add unformatted lines.
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            problem, facts = compile_scenario(scenario)
     except ScenarioError as exc:
         raise ScenarioError(_sorted([issue(i.path, i.message) for i in exc.issues])) from None
     except ExpressionError as exc:  # a derivative that cannot be evaluated

@@ -127,7 +127,7 @@ class _Builder:
         if isinstance(node, yaml.ScalarNode):
             try:
                 return self.loader.construct_object(node, deep=True)
-            except yaml.YAMLError as exc:
+            except (yaml.YAMLError, ValueError, TypeError, OverflowError) as exc:
                 line, column = _mark(node)
                 self.issues.append(Issue(path, f"bad value: {getattr(exc, 'problem', exc)}",
                                          self.file, line, column))
@@ -158,7 +158,7 @@ class _Builder:
                 continue
             try:
                 key = self.loader.construct_object(key_node)
-            except yaml.YAMLError as exc:
+            except (yaml.YAMLError, ValueError, TypeError, OverflowError) as exc:
                 self.issues.append(Issue(path, f"bad key: {getattr(exc, 'problem', exc)}",
                                          self.file, line, column))
                 continue

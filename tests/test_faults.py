@@ -184,3 +184,25 @@ def test_animate_and_plot_on_an_unreadable_log(tmp_path):
                                 capture_output=True, text=True)
         assert result.returncode == 2, result.stderr
         assert len(result.stderr.strip().splitlines()) == 1
+
+
+def test_bad_sizes_are_usage_errors(tmp_path):
+    for size in ("1.5.5GB", ".", "9" * 400 + "GB", "abc"):
+        result = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
+                                 str(tmp_path / "x.mcap"), "--max-log-size", size],
+                                capture_output=True, text=True)
+        assert result.returncode == 2, (size, result.stderr)
+        assert "expected a size" in result.stderr and "Traceback" not in result.stderr
+
+
+def test_sigint_stops_check_with_130(tmp_path):
+    process = subprocess.Popen(
+        [sys.executable, "-m", "escortctl", "check", SCENARIO, str(PAPER / "case-1.yaml")],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    wait_for_partial(tmp_path / "runs" / "paper-case-4.mcap", process, 0.5)
+    process.send_signal(signal.SIGINT)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 130, out + err
+    assert "interrupted" in err and "Traceback" not in err
+    assert not (tmp_path / "runs" / "paper-case-1.mcap").exists()  # the rest did not run

@@ -90,3 +90,13 @@ def test_batch_members_match_their_own_runs_with_randomness(setting):
     alone = []
     engine.simulate(problem, on_frame=lambda f: alone.append(f.pose.copy()))
     np.testing.assert_array_equal(frames[-1][0], alone[-1][0])
+
+
+def test_a_criterion_with_nothing_left_to_judge_fails(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "escortctl", "check", str(PAPER / "case-4.yaml"),
+                             "--set", "simulation.duration=1",
+                             "--set", "failures=[{robot: r2, at: 0.2}]",
+                             "--set", "criteria={after: 0.5, spacing: 0.1}"],
+                            capture_output=True, text=True, cwd=tmp_path)
+    assert result.returncode == 1
+    assert "spacing: no robot or edge is left to judge after 0.5 s" in result.stdout
