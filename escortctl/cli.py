@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -345,6 +347,22 @@ def _print_check(result: TargetResult) -> None:
     typer.echo(f"{'PASS' if result.outcome == 'pass' else 'FAIL'} {result.message}")
 
 
+@contextmanager
+def _reading_log_writing(output: Path, what: str) -> Iterator[None]:
+    """Exit 2 with one line for a log that cannot be read, 1 for output that cannot be
+    written."""
+    from escortctl import logreader
+
+    try:
+        yield
+    except logreader.LogError as exc:
+        _err(str(exc))
+        raise typer.Exit(2) from None
+    except OSError as exc:
+        _err(f"{output}: cannot write {what}: {exc.strerror or exc}")
+        raise typer.Exit(1) from None
+
+
 @app.command()
 def plot(
     log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
@@ -369,14 +387,8 @@ def plot(
                 if unknown else f"unknown format {fmt!r}; choose from png, svg, pdf")
         _err(f"escortctl plot: {what}")
         raise typer.Exit(1)
-    try:
+    with _reading_log_writing(output, "the images"):
         written = plotting.render(logreader.read(log), output, chosen, fmt)
-    except logreader.LogError as exc:
-        _err(str(exc))
-        raise typer.Exit(2) from None
-    except OSError as exc:
-        _err(f"{output}: cannot write the images: {exc.strerror or exc}")
-        raise typer.Exit(1) from None
     for path in written:
         typer.echo(str(path))
 
@@ -397,7 +409,7 @@ def animate(
     """
     from escortctl import animation, logreader
 
-    try:
+    with _reading_log_writing(output, "the animation"):
         data = logreader.read(log)
         if not output.parent.is_dir() or output.is_dir():
             _err(f"{output}: " + ("is a directory; give a file such as case.gif" if
@@ -407,25 +419,25 @@ def animate(
             _err(f"{log}: the log holds {data.t.size} sample; an animation needs two or more")
             raise typer.Exit(1)
         total = len(animation.frame_indices(data.t, speed))
-        if quiet or not sys.stderr.isatty():
-            animation.animate(data, output, speed=speed)
-        else:
-            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
+        try:
+            if quiet or not sys.stderr.isatty():
+                animation.animate(data, output, speed=speed)
+            else:
+                from rich.progress import (
+                    BarColumn,
+                    MofNCompleteColumn,
+                    Progress,
+                    TimeRemainingColumn,
+                )
 
-            with Progress("[bold]frames", BarColumn(), MofNCompleteColumn(),
-                          TimeRemainingColumn(), transient=True) as progress:
-                task = progress.add_task("frames", total=total)
-                animation.animate(data, output, speed=speed,
-                                  on_progress=lambda i, n: progress.update(task, completed=i))
-    except logreader.LogError as exc:
-        _err(str(exc))
-        raise typer.Exit(2) from None
-    except animation.AnimationError as exc:
-        _err(str(exc))
-        raise typer.Exit(1) from None
-    except OSError as exc:
-        _err(f"{output}: cannot write the animation: {exc.strerror or exc}")
-        raise typer.Exit(1) from None
+                with Progress("[bold]frames", BarColumn(), MofNCompleteColumn(),
+                              TimeRemainingColumn(), transient=True) as progress:
+                    task = progress.add_task("frames", total=total)
+                    animation.animate(data, output, speed=speed, on_progress=lambda i, n:
+                                      progress.update(task, completed=i))
+        except animation.AnimationError as exc:
+            _err(str(exc))
+            raise typer.Exit(1) from None
     typer.echo(f"{output} ({total} frames)")
 
 
