@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from escortctl.cache import Cache
 from escortctl.errors import ExpressionError
 
 if TYPE_CHECKING:
@@ -367,67 +368,99 @@ def _SYMPY_FUNCTIONS() -> dict[str, Callable[..., Any]]:
 TimeFunction = Callable[[np.ndarray], np.ndarray]
 
 
-def compile_numpy(expr: sympy.Expr) -> TimeFunction:
-    """A vectorised numpy function ``f(t) -> array`` equal to the sympy expression ``expr``.
+#: A compiled expression as JSON-able nested lists: ``["t"]``, ``["num", value]``,
+#: ``["add", *terms]``, ``["mul", *factors]``, ``["pow", base, exponent]`` and
+#: ``["fn", name, *arguments]``.
+Tree = list
 
-    The sympy tree is walked once into nested closures; evaluating them performs only numpy
-    operations. Nodes that differentiation may introduce are covered too: ``sign`` (from
-    ``abs``), ``Heaviside`` (from ``min``/``max``, value 1/2 at 0) and ``DiracDelta`` (zero
-    almost everywhere).
-    """
+_NUMPY_UNARY: dict[str, Callable[[np.ndarray], np.ndarray]] = {
+    "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos,
+    "atan": np.arctan, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp,
+    "log": np.log, "abs": np.abs, "sign": np.sign,
+    "heaviside": lambda x: np.heaviside(x, 0.5),  # value 1/2 at 0, as sympy's default
+    "dirac": np.zeros_like,  # DiracDelta: zero almost everywhere
+}
+
+
+def to_tree(expr: sympy.Expr) -> Tree:
+    """The :data:`Tree` of a sympy expression, covering what differentiation may introduce:
+    ``sign`` (from ``abs``), ``Heaviside`` (from ``min``/``max``) and ``DiracDelta``."""
     import sympy
 
-    unary = {
-        sympy.sin: np.sin, sympy.cos: np.cos, sympy.tan: np.tan, sympy.asin: np.arcsin,
-        sympy.acos: np.arccos, sympy.atan: np.arctan, sympy.sinh: np.sinh,
-        sympy.cosh: np.cosh, sympy.tanh: np.tanh, sympy.exp: np.exp, sympy.log: np.log,
-        sympy.Abs: np.abs, sympy.sign: np.sign,
+    names = {
+        sympy.sin: "sin", sympy.cos: "cos", sympy.tan: "tan", sympy.asin: "asin",
+        sympy.acos: "acos", sympy.atan: "atan", sympy.sinh: "sinh", sympy.cosh: "cosh",
+        sympy.tanh: "tanh", sympy.exp: "exp", sympy.log: "log", sympy.Abs: "abs",
+        sympy.sign: "sign", sympy.Heaviside: "heaviside", sympy.DiracDelta: "dirac",
+        sympy.atan2: "atan2", sympy.Min: "min", sympy.Max: "max",
     }
 
-    def build(node: sympy.Basic) -> Callable[[np.ndarray], np.ndarray]:
+    def walk(node: sympy.Basic) -> Tree:
         if node.is_Symbol:
-            return lambda t: t
+            return ["t"]
         if node.is_Number or node.is_NumberSymbol:
-            value = float(node)
-            return lambda t: np.full_like(t, value)
-        args = [build(arg) for arg in node.args]
+            return ["num", float(node)]
+        children = [walk(arg) for arg in node.args]
         if node.is_Add:
+            return ["add", *children]
+        if node.is_Mul:
+            return ["mul", *children]
+        if node.is_Pow:
+            return ["pow", *children]
+        if node.func in names:
+            # Heaviside may carry its value at 0 as a second argument; 1/2 is used.
+            return ["fn", names[node.func], *children[: 1 if node.func is sympy.Heaviside
+                                                       else None]]
+        raise ExpressionError(f"cannot evaluate `{node}` numerically ({node.func})")
+
+    return walk(expr)
+
+
+def compile_tree(tree: Tree) -> TimeFunction:
+    """A vectorised numpy function ``f(t) -> array`` of a :data:`Tree`.
+
+    The tree is walked once into nested closures; evaluating them performs only numpy
+    operations (no sympy, no eval).
+    """
+
+    def build(node: Tree) -> Callable[[np.ndarray], np.ndarray]:
+        kind = node[0]
+        if kind == "t":
+            return lambda t: t
+        if kind == "num":
+            value = float(node[1])
+            return lambda t: np.full_like(t, value)
+        if kind == "fn":
+            name, args = node[1], [build(child) for child in node[2:]]
+            if name == "atan2":
+                y, x = args
+                return lambda t: np.arctan2(y(t), x(t))
+            if name in ("min", "max"):
+                reduce = np.minimum.reduce if name == "min" else np.maximum.reduce
+                return lambda t: reduce([a(t) for a in args])
+            f, (a,) = _NUMPY_UNARY[name], args
+            return lambda t: f(a(t))
+        args = [build(child) for child in node[1:]]
+        if kind == "pow":
+            base, exponent = args
+            return lambda t: np.power(base(t), exponent(t))
+        if kind == "add":
             def add(t: np.ndarray) -> np.ndarray:
                 total = args[0](t)
                 for term in args[1:]:
                     total = total + term(t)
                 return total
             return add
-        if node.is_Mul:
+        if kind == "mul":
             def mul(t: np.ndarray) -> np.ndarray:
                 total = args[0](t)
                 for factor in args[1:]:
                     total = total * factor(t)
                 return total
             return mul
-        if node.is_Pow:
-            base, exponent = args
-            return lambda t: np.power(base(t), exponent(t))
-        func = node.func
-        if func in unary:
-            f, (a,) = unary[func], args
-            return lambda t: f(a(t))
-        if func is sympy.atan2:
-            y, x = args
-            return lambda t: np.arctan2(y(t), x(t))
-        if func is sympy.Min:
-            return lambda t: np.minimum.reduce([a(t) for a in args])
-        if func is sympy.Max:
-            return lambda t: np.maximum.reduce([a(t) for a in args])
-        if func is sympy.Heaviside:
-            a = args[0]
-            return lambda t: np.heaviside(a(t), 0.5)
-        if func is sympy.DiracDelta:
-            a = args[0]
-            return lambda t: np.zeros_like(a(t))
-        raise ExpressionError(f"cannot evaluate `{node}` numerically ({func})")
+        raise ExpressionError(f"unknown node {kind!r} in a compiled expression")
 
-    inner = build(expr)
+    inner = build(tree)
 
     def evaluate(t: np.ndarray) -> np.ndarray:
         t = np.asarray(t, dtype=float)
@@ -435,6 +468,11 @@ def compile_numpy(expr: sympy.Expr) -> TimeFunction:
             return np.broadcast_to(inner(t), t.shape).astype(float, copy=False)
 
     return evaluate
+
+
+def compile_numpy(expr: sympy.Expr) -> TimeFunction:
+    """A vectorised numpy function ``f(t) -> array`` equal to the sympy expression ``expr``."""
+    return compile_tree(to_tree(expr))
 
 
 @dataclass(frozen=True)
@@ -446,12 +484,33 @@ class Derivatives:
     second: TimeFunction
 
 
-def derivatives(text: str | float | int, names: Mapping[str, float] | None = None) -> Derivatives:
-    """Compile ``text`` (an expression of ``t``) and its exact first and second derivatives."""
+#: Bump when the tree format or the derivation changes, so old cache entries are not used.
+CACHE_VERSION = 1
+
+
+def derivatives(text: str | float | int, names: Mapping[str, float] | None = None,
+                cache: Cache | None = None) -> Derivatives:
+    """Compile ``text`` (an expression of ``t``) and its exact first and second derivatives.
+
+    With a ``cache``, the three trees are kept on disk, so a second compilation of the same
+    expression (same params) needs no sympy at all: the result is the same to the bit.
+    """
+    names = dict(names or {})
+    key = Cache.key({"version": CACHE_VERSION, "text": str(text),
+                     "params": {k: repr(float(v)) for k, v in sorted(names.items())}})
+    trees = cache.get(key) if cache is not None else None
+    if trees is not None:
+        try:
+            return Derivatives(*(compile_tree(tree) for tree in trees))
+        except (ExpressionError, KeyError, TypeError, ValueError, IndexError):
+            pass  # a damaged entry: derive again
     import sympy
 
     expr = to_sympy(text, names)
     t = time_symbol()
     first = sympy.diff(expr, t)
     second = sympy.diff(first, t)
-    return Derivatives(compile_numpy(expr), compile_numpy(first), compile_numpy(second))
+    trees = [to_tree(expr), to_tree(first), to_tree(second)]
+    if cache is not None:
+        cache.put(key, trees)
+    return Derivatives(*(compile_tree(tree) for tree in trees))

@@ -39,9 +39,13 @@ class TargetMotion:
 
 
 def from_expressions(x: str, y: str, params: Mapping[str, float]) -> TargetMotion:
-    """Target motion from expressions of ``t`` (already checked by the scenario model)."""
-    dx = expressions.derivatives(x, params)
-    dy = expressions.derivatives(y, params)
+    """Target motion from expressions of ``t`` (already checked by the scenario model); the
+    derivatives are cached on disk (:mod:`escortctl.cache`)."""
+    from escortctl import cache
+
+    store = cache.default("derivatives")
+    dx = expressions.derivatives(x, params, store)
+    dy = expressions.derivatives(y, params, store)
     return TargetMotion((dx.value, dx.first, dx.second), (dy.value, dy.first, dy.second))
 
 

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -9,6 +10,9 @@ from hypothesis import settings
 # CI gets the same examples every run (a red CI must mean a change broke something); local
 # runs draw new ones, which is how new bugs are found.
 settings.register_profile("ci", derandomize=True)
+
+# The derivative cache starts empty for every test session (and never touches the user's).
+os.environ["ESCORTCTL_CACHE"] = tempfile.mkdtemp(prefix="escortctl-test-cache-")
 if os.environ.get("CI"):
     settings.load_profile("ci")
 

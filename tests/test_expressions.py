@@ -91,3 +91,41 @@ def test_no_eval_or_exec_anywhere_in_the_package():
                 continue  # re.compile
             if isinstance(node, ast.Name | ast.Attribute) and name in forbidden:
                 raise AssertionError(f"{source.name}:{node.lineno} uses {name}")
+
+
+def test_cached_derivatives_are_identical_and_need_no_sympy(tmp_path):
+    from escortctl.cache import Cache
+
+    cache = Cache(tmp_path)
+    t = np.linspace(0, 20, 2001)
+    text, params = "5*sin(speed*t - pi/8) + abs(t - 3) + max(t, 2)", {"speed": 0.4}
+    fresh = expressions.derivatives(text, params, cache)
+    assert len(list(tmp_path.iterdir())) == 1
+    cached = expressions.derivatives(text, params, cache)
+    for a, b in zip((fresh.value, fresh.first, fresh.second),
+                    (cached.value, cached.first, cached.second), strict=True):
+        np.testing.assert_array_equal(a(t), b(t))
+    # Another value of a param is another entry, not a stale hit.
+    other = expressions.derivatives(text, {"speed": 0.5}, cache)
+    assert not np.array_equal(other.first(t), fresh.first(t))
+    # A damaged entry is derived again; an unusable cache directory is no error.
+    for entry in tmp_path.iterdir():
+        entry.write_text('["garbage"')
+    again = expressions.derivatives(text, params, cache)
+    np.testing.assert_array_equal(again.first(t), fresh.first(t))
+    blocked = tmp_path / "file"
+    blocked.write_text("")
+    expressions.derivatives(text, params, Cache(blocked / "sub"))
+
+
+def test_a_cache_hit_imports_no_sympy(tmp_path):
+    import subprocess
+    import sys
+
+    code = ("import sys; from escortctl import expressions; from escortctl.cache import Cache;"
+            f" expressions.derivatives('2*t + sin(t)', {{}}, Cache(__import__('pathlib')"
+            f".Path({str(tmp_path)!r}))); print('sympy' in sys.modules)")
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert first.stdout.strip() == "True" and second.stdout.strip() == "False", (
+        first.stderr + second.stderr)
