@@ -335,10 +335,11 @@ def _print_check(result: TargetResult) -> None:
     if result.outcome == "error":
         _err(f"ERROR {result.message}")
         return
-    typer.echo(f"== {result.target} (log {result.log_path}, run {result.run_status}, criteria "
-               f"after {result.after:g} s)")
-    typer.echo(f"   {'criterion':<17} {'subject':<12} {'worst':>10}  {'settled':>9}  "
-               f"{'tolerance':>9}  result")
+    typer.echo(f"== {result.target} (log {result.log_path}, run {result.run_status}"
+               + (f", criteria after {result.after:g} s)" if result.verdicts else ")"))
+    if result.verdicts:
+        typer.echo(f"   {'criterion':<17} {'subject':<12} {'worst':>10}  {'settled':>9}  "
+                   f"{'tolerance':>9}  result")
     for v in result.verdicts:
         settled = "never" if v.settling_time is None else f"{v.settling_time:.2f} s"
         typer.echo(f"   {v.criterion:<17} {v.subject:<12} {v.worst:>10.3g}  {settled:>9}  "
