@@ -88,10 +88,8 @@ class Result:
     """How a run ended and what it peaked at, per batch member and robot."""
 
     steps: int  # steps completed
-    t: float  # simulated time reached
     peak_speed: np.ndarray  # (B, n): max |v_i| asked for by (23), over every step
     peak_turn_rate: np.ndarray  # (B, n): max |w_i| asked for by (28), over every step
-    frames: int = 0
     status: str = "completed"  # completed | failed (non-finite state) | interrupted (Ctrl-C)
     reason: str = ""
     saturated_steps: np.ndarray | None = None  # (B, n): steps with a clipped command
@@ -231,7 +229,6 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     report_every = max(1, steps // 200)
     failures = list(imp.failures)
     events: list[Event] = []
-    frames = 0
     bearing_rate_sent = np.zeros((batch, n))
     network = (Network(topology.directed, imp.delay_steps, imp.packet_loss, rng, {
         "estimate": estimate, "estimate_rate": estimate_rate,
@@ -246,133 +243,129 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
             on_event(item)
 
     def result(k: int, status: str = "completed", reason: str = "") -> Result:
-        return Result(k, k * dt, peak_speed, peak_turn, frames, status, reason, saturated_steps,
-                      events)
+        return Result(k, peak_speed, peak_turn, status, reason, saturated_steps, events)
 
     k = 0
     # Non-finite values are detected and reported below, so numpy need not warn about them.
-    errstate = np.errstate(divide="ignore", invalid="ignore", over="ignore")
-    errstate.__enter__()
-    try:
-        for k in range(steps + 1):
-            t = k * dt
-            while failures and failures[0][1] <= k:
-                robot, _ = failures.pop(0)
-                for note in topology.fail(robot):
-                    event(t, note)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        try:
+            for k in range(steps + 1):
+                t = k * dt
+                while failures and failures[0][1] <= k:
+                    robot, _ = failures.pop(0)
+                    for note in topology.fail(robot):
+                        event(t, note)
+                    if network is not None:
+                        network.links = topology.directed
+                active = topology.active
+                target, target_velocity, target_acceleration, target_next = samples.at(k)
+
+                measured_pose = pose
+                if imp.position_noise or imp.heading_noise:
+                    noise = rng.normal((n, 3)) * np.array(
+                        [imp.position_noise, imp.position_noise, imp.heading_noise])
+                    measured_pose = pose + noise
+                measured_target = np.broadcast_to(target, (batch, n, 2))
+                if imp.target_noise:
+                    measured_target = target + imp.target_noise * rng.normal((n, 2))
+
+                neighbours = received = None
                 if network is not None:
-                    network.links = topology.directed
-            active = topology.active
-            target, target_velocity, target_acceleration, target_next = samples.at(k)
-
-            measured_pose = pose
-            if imp.position_noise or imp.heading_noise:
-                noise = rng.normal((n, 3)) * np.array(
-                    [imp.position_noise, imp.position_noise, imp.heading_noise])
-                measured_pose = pose + noise
-            measured_target = np.broadcast_to(target, (batch, n, 2))
-            if imp.target_noise:
-                measured_target = target + imp.target_noise * rng.normal((n, 2))
-
-            neighbours = received = None
-            if network is not None:
-                held = network.exchange(k, {
-                    "estimate": estimate, "estimate_rate": estimate_rate,
-                    "bearing": controller.bearing(measured_pose, estimate),
-                    "bearing_rate": bearing_rate_sent})
-                # Messages are time-stamped, and every value is brought forward over its age:
-                # bearings with the sender's rate, a neighbour's estimate with the receiver's
-                # own last rate (both estimates track q_t, and using the sender's delayed rate
-                # there closes a delayed loop through (5) that diverged in our runs). Without
-                # this a delay tau biases every estimate by about
-                # deg_i |q_t-dot| tau / lambda_min(H).
-                age = network.age * dt
-                own_rate = estimate_rate[:, topology.directed.receiver]
-                received = {"estimate": held["estimate"] + age[..., None] * own_rate,
-                            "estimate_rate": held["estimate_rate"]}
-                neighbours = controller.Neighbours(
-                    topology.directed, held["bearing"] + age * held["bearing_rate"],
-                    held["bearing_rate"])
-            mode = ("distributed" if network is not None or topology.estimator is None
-                    else "solved" if imp.target_noise else "exact")
-            if mode == "distributed":
-                if received is None:  # ideal links, but a part of the graph is unlinked
-                    received = {"estimate": estimate[:, topology.directed.sender],
-                                "estimate_rate": estimate_rate[:, topology.directed.sender]}
-                rate_now = distributed_derivative(
-                    topology.directed, topology.links, problem.estimator_gain, estimate,
-                    received["estimate"], received["estimate_rate"], measured_target,
-                    target_velocity)
-            elif mode == "solved" or method == "estimator":
-                rate_now = topology.estimator.derivative(estimate, measured_target,
-                                                         target_velocity)
-            else:
-                rate_now = None
-
-            if method == "tracking-differentiator":
-                td_next, td_rate_next, acceleration = td_step(
-                    td_position, td_rate, estimate, problem.differentiator_speed, dt)
-                velocity = td_rate
-            elif method == "estimator":
-                velocity = rate_now
+                    held = network.exchange(k, {
+                        "estimate": estimate, "estimate_rate": estimate_rate,
+                        "bearing": controller.bearing(measured_pose, estimate),
+                        "bearing_rate": bearing_rate_sent})
+                    # Messages are time-stamped, and every value is brought forward over its age:
+                    # bearings with the sender's rate, a neighbour's estimate with the receiver's
+                    # own last rate (both estimates track q_t, and using the sender's delayed rate
+                    # there closes a delayed loop through (5) that diverged in our runs). Without
+                    # this a delay tau biases every estimate by about
+                    # deg_i |q_t-dot| tau / lambda_min(H).
+                    age = network.age * dt
+                    own_rate = estimate_rate[:, topology.directed.receiver]
+                    received = {"estimate": held["estimate"] + age[..., None] * own_rate,
+                                "estimate_rate": held["estimate_rate"]}
+                    neighbours = controller.Neighbours(
+                        topology.directed, held["bearing"] + age * held["bearing_rate"],
+                        held["bearing_rate"])
+                mode = ("distributed" if network is not None or topology.estimator is None
+                        else "solved" if imp.target_noise else "exact")
                 if mode == "distributed":
-                    acceleration = (rate_now - estimate_rate) / dt if k else 0 * rate_now
+                    if received is None:  # ideal links, but a part of the graph is unlinked
+                        received = {"estimate": estimate[:, topology.directed.sender],
+                                    "estimate_rate": estimate_rate[:, topology.directed.sender]}
+                    rate_now = distributed_derivative(
+                        topology.directed, topology.links, problem.estimator_gain, estimate,
+                        received["estimate"], received["estimate_rate"], measured_target,
+                        target_velocity)
+                elif mode == "solved" or method == "estimator":
+                    rate_now = topology.estimator.derivative(estimate, measured_target,
+                                                             target_velocity)
                 else:
-                    acceleration = topology.estimator.second_derivative(
-                        estimate, measured_target, target_velocity, target_acceleration)
-            else:
-                velocity = np.broadcast_to(target_velocity, estimate.shape)
-                acceleration = np.broadcast_to(target_acceleration, estimate.shape)
+                    rate_now = None
 
-            cmd = controller.commands(measured_pose, estimate, velocity, acceleration,
-                                      topology.formation, gains, neighbours)
-            _check_finite(problem, t, pose, estimate, cmd, active)
-            v = np.where(active, cmd.v, 0.0)
-            w = np.where(active, cmd.w, 0.0)
-            np.maximum(peak_speed, np.abs(v), out=peak_speed)
-            np.maximum(peak_turn, np.abs(w), out=peak_turn)
-            saturated = None
-            if np.isfinite(imp.v_max) or np.isfinite(imp.w_max):
-                saturated = (np.abs(v) > imp.v_max) | (np.abs(w) > imp.w_max)
-                v = np.clip(v, -imp.v_max, imp.v_max)
-                w = np.clip(w, -imp.w_max, imp.w_max)
-                saturated_steps += saturated
-                new = saturated.any(axis=0) & ~first_saturation
-                for i in np.flatnonzero(new):
-                    event(t, f"robot {problem.ids[i]} saturates for the first time "
-                          f"(asked for v = {cmd.v[0, i]:.3g} m/s, w = {cmd.w[0, i]:.3g} rad/s; "
-                          f"limits {imp.v_max:g}, {imp.w_max:g})")
-                first_saturation |= new
-            if on_frame is not None and (k % problem.log_every == 0 or k == steps):
-                on_frame(Frame(k, t, pose, v, w, estimate, np.asarray(velocity), target,
-                               target_velocity, active.copy(), saturated,
-                               topology.delta.copy(), topology.edge_active.copy()))
-                frames += 1
-            if on_progress is not None and (k % report_every == 0 or k == steps):
-                on_progress(k)
-            if k == steps:
-                break
-            pose = unicycle.step(pose, v, w, dt)
-            if mode == "exact":
-                new_estimate = topology.estimator.advance(estimate, target, target_next, dt)
-            else:
-                new_estimate = estimate + dt * rate_now
-            frozen = ~active
-            if frozen.any():
-                new_estimate[:, frozen] = estimate[:, frozen]
-            if rate_now is not None:
-                estimate_rate = np.where(active[None, :, None], rate_now, 0.0)
-            bearing_rate_sent = cmd.bearing_rate
-            if method == "tracking-differentiator":
-                td_position, td_rate = td_next, td_rate_next
-            estimate = new_estimate
-    except NonFiniteError as exc:
-        event(k * dt, f"warning: {exc}")
-        return result(k, "failed", str(exc))
-    except KeyboardInterrupt:
-        return result(k, "interrupted", "interrupted by the user (SIGINT)")
-    finally:
-        errstate.__exit__(None, None, None)
+                if method == "tracking-differentiator":
+                    td_next, td_rate_next, acceleration = td_step(
+                        td_position, td_rate, estimate, problem.differentiator_speed, dt)
+                    velocity = td_rate
+                elif method == "estimator":
+                    velocity = rate_now
+                    if mode == "distributed":
+                        acceleration = (rate_now - estimate_rate) / dt if k else 0 * rate_now
+                    else:
+                        acceleration = topology.estimator.second_derivative(
+                            estimate, measured_target, target_velocity, target_acceleration)
+                else:
+                    velocity = np.broadcast_to(target_velocity, estimate.shape)
+                    acceleration = np.broadcast_to(target_acceleration, estimate.shape)
+
+                cmd = controller.commands(measured_pose, estimate, velocity, acceleration,
+                                          topology.formation, gains, neighbours)
+                _check_finite(problem, t, pose, estimate, cmd, active)
+                v = np.where(active, cmd.v, 0.0)
+                w = np.where(active, cmd.w, 0.0)
+                np.maximum(peak_speed, np.abs(v), out=peak_speed)
+                np.maximum(peak_turn, np.abs(w), out=peak_turn)
+                saturated = None
+                if np.isfinite(imp.v_max) or np.isfinite(imp.w_max):
+                    saturated = (np.abs(v) > imp.v_max) | (np.abs(w) > imp.w_max)
+                    v = np.clip(v, -imp.v_max, imp.v_max)
+                    w = np.clip(w, -imp.w_max, imp.w_max)
+                    saturated_steps += saturated
+                    new = saturated.any(axis=0) & ~first_saturation
+                    for i in np.flatnonzero(new):
+                        event(t, f"robot {problem.ids[i]} saturates for the first time "
+                              f"(asked for v = {cmd.v[0, i]:.3g} m/s, w = {cmd.w[0, i]:.3g} rad/s; "
+                              f"limits {imp.v_max:g}, {imp.w_max:g})")
+                    first_saturation |= new
+                if on_frame is not None and (k % problem.log_every == 0 or k == steps):
+                    on_frame(Frame(k, t, pose, v, w, estimate, np.asarray(velocity), target,
+                                   target_velocity, active.copy(), saturated,
+                                   topology.delta.copy(), topology.edge_active.copy()))
+                if on_progress is not None and (k % report_every == 0 or k == steps):
+                    on_progress(k)
+                if k == steps:
+                    break
+                pose = unicycle.step(pose, v, w, dt)
+                if mode == "exact":
+                    new_estimate = topology.estimator.advance(estimate, target, target_next, dt)
+                else:
+                    new_estimate = estimate + dt * rate_now
+                frozen = ~active
+                if frozen.any():
+                    new_estimate[:, frozen] = estimate[:, frozen]
+                if rate_now is not None:
+                    estimate_rate = np.where(active[None, :, None], rate_now, 0.0)
+                bearing_rate_sent = cmd.bearing_rate
+                if method == "tracking-differentiator":
+                    td_position, td_rate = td_next, td_rate_next
+                estimate = new_estimate
+        except NonFiniteError as exc:
+            event(k * dt, f"warning: {exc}")
+            return result(k, "failed", str(exc))
+        except KeyboardInterrupt:
+            return result(k, "interrupted", "interrupted by the user (SIGINT)")
+
     return result(steps)
 
 
