@@ -13,8 +13,14 @@ def wrap(angle: np.ndarray | float) -> np.ndarray:
 
 
 def sinc(x: np.ndarray) -> np.ndarray:
-    """sin(x) / x, equal to 1 at x = 0 (numpy's ``sinc`` is normalised by pi)."""
-    return np.sinc(np.asarray(x) / np.pi)
+    """sin(x) / x, equal to 1 at x = 0.
+
+    Computed as written (numpy's ``sinc`` is normalised by pi, and sin(pi (x / pi)) rounds
+    differently), so that the compiled kernel, which evaluates the same expression, agrees.
+    """
+    x = np.asarray(x, dtype=float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(x == 0.0, 1.0, np.sin(x) / x)
 
 
 def one_minus_cos_over(x: np.ndarray) -> np.ndarray:

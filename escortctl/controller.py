@@ -137,7 +137,9 @@ def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
     dy = pose[..., 1] - estimate[..., 1]
     r = np.hypot(dx, dy)
     phi = np.arctan2(dy, dx)
-    cos_phi, sin_phi = np.cos(phi), np.sin(phi)
+    # cos(phi) = dx / r without a round trip through atan2 (NaN at r = 0, where phi-dot is
+    # undefined anyway and the run stops with that reason).
+    cos_phi, sin_phi = dx / r, dy / r
     ux, uy = velocity[..., 0], velocity[..., 1]
     ax, ay = acceleration[..., 0], acceleration[..., 1]
     psi = ux * cos_phi + uy * sin_phi  # (13)

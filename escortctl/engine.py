@@ -298,9 +298,12 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
                         topology.directed, topology.links, problem.estimator_gain, estimate,
                         received["estimate"], received["estimate_rate"], measured_target,
                         target_velocity)
-                elif mode == "solved" or method == "estimator":
+                elif mode == "solved":
                     rate_now = topology.estimator.derivative(estimate, measured_target,
                                                              target_velocity)
+                elif method == "estimator":
+                    rate_now, exact_acceleration = topology.estimator.exact_rates(
+                        estimate, target, target_velocity, target_acceleration)
                 else:
                     rate_now = None
 
@@ -312,6 +315,8 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
                     velocity = rate_now
                     if mode == "distributed":
                         acceleration = (rate_now - estimate_rate) / dt if k else 0 * rate_now
+                    elif mode == "exact":
+                        acceleration = exact_acceleration
                     else:
                         acceleration = topology.estimator.second_derivative(
                             estimate, measured_target, target_velocity, target_acceleration)

@@ -30,6 +30,9 @@ integrates (5) exactly over a step: with c = H^-1 a (= 1, since H 1 = L 1 + a = 
 
 which is the solution of q-dot = -gain (q - c q_t) + c q_t-dot, i.e. of (*), for any target
 motion: the estimation error decays at exactly rate ``gain``, with no discretisation error.
+That same closed form gives q_it-dot and q_it-ddot without a solve when every robot measures
+q_t exactly (:meth:`Estimator.exact_rates`): (*) is H (q-dot - c q_t-dot) = -gain H (q - c q_t)
+because H c = a, and H is invertible.
 
 Arrays: estimates ``(B, n, 2)`` (batch, robots, xy); target quantities ``(2,)`` or ``(B, 2)``.
 """
@@ -115,6 +118,19 @@ class Estimator:
         rhs = (-self.gain * error_rate
                + self.links[None, :, None] * _rows(target_acceleration))
         return self.solve(rhs)
+
+    def exact_rates(self, estimate: np.ndarray, target: np.ndarray,
+                    target_velocity: np.ndarray, target_acceleration: np.ndarray,
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """q_it-dot and q_it-ddot of (5) with exact target measurements, in O(n):
+        q-dot = -gain (q - c q_t) + c q_t-dot and q-ddot = -gain (q-dot - c q_t-dot) + c q_t-ddot
+        (see the module docstring); equal to :meth:`derivative` and
+        :meth:`second_derivative` up to rounding."""
+        c = self.ones_response[None, :, None]
+        velocity = -self.gain * (estimate - c * _rows(target)) + c * _rows(target_velocity)
+        acceleration = (-self.gain * (velocity - c * _rows(target_velocity))
+                        + c * _rows(target_acceleration))
+        return velocity, acceleration
 
     def advance(self, estimate: np.ndarray, target_now: np.ndarray, target_next: np.ndarray,
                 dt: float) -> np.ndarray:
