@@ -192,20 +192,69 @@ class _Topology:
         return notes
 
 
+#: The engines :func:`simulate` can use: ``auto`` takes the compiled kernel when numba is
+#: installed and the scenario is one it covers, else numpy (the reference).
+ENGINES = ("auto", "numpy", "compiled")
+
+
+class EngineUnavailableError(RuntimeError):
+    """The compiled engine was asked for but cannot run this scenario here."""
+
+
+def compiled_engine_gap(problem: Problem) -> str:
+    """Why the compiled kernel cannot run ``problem`` ('' when it can)."""
+    imp = problem.imperfections
+    if imp.lossy_links:
+        return "links that lose or delay messages need the numpy engine"
+    if imp.target_noise:
+        return "noisy target measurements need the numpy engine (a solve of (5) per step)"
+    if imp.failures:
+        topology = _Topology(problem)
+        for robot, _ in imp.failures:
+            topology.fail(robot)
+            if topology.estimator is None:
+                return ("after a failure part of the team has no link to the target; "
+                        "that needs the numpy engine")
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return "numba is not installed (pip install 'escortctl[fast]')"
+    return ""
+
+
+def choose_engine(problem: Problem, engine: str = "auto") -> str:
+    """``numpy`` or ``compiled`` for ``engine`` (one of :data:`ENGINES`)."""
+    if engine not in ENGINES:
+        raise ValueError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
+    if engine == "numpy":
+        return "numpy"
+    gap = compiled_engine_gap(problem)
+    if not gap:
+        return "compiled"
+    if engine == "compiled":
+        raise EngineUnavailableError(f"the compiled engine cannot run this scenario: {gap}")
+    return "numpy"
+
+
 def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
              on_frame: Callable[[Frame], None] | None = None,
              on_progress: Callable[[int], None] | None = None,
-             on_event: Callable[[Event], None] | None = None) -> Result:
+             on_event: Callable[[Event], None] | None = None,
+             engine: str = "auto") -> Result:
     """Run ``problem`` from ``initial_pose`` ``(B, n, 3)`` (default: the scenario's, B = 1).
 
     ``on_frame`` receives every logged :class:`Frame`, ``on_event`` every :class:`Event`, and
     ``on_progress`` the number of steps done, about 200 times a run. A NaN or inf ends the run
     with status ``failed`` and a reason naming the robot, quantity and time; Ctrl-C ends it
     with status ``interrupted``. Either way the result covers the steps simulated so far.
+    ``engine`` picks the numpy reference or the compiled kernel (:func:`choose_engine`); both
+    give the same run up to rounding.
     """
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
     if pose.ndim != 3 or pose.shape[1:] != (problem.n, 3):
         raise ValueError(f"initial_pose must have shape (B, {problem.n}, 3), not {pose.shape}")
+    if choose_engine(problem, engine) == "compiled":
+        return _simulate_compiled(problem, pose, on_frame, on_progress, on_event)
     batch, n = pose.shape[:2]
     imp = problem.imperfections
     # One generator per batch member, so member b is the run it would be on its own.
@@ -228,22 +277,17 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     first_saturation = np.zeros(n, dtype=bool)
     report_every = max(1, steps // 200)
     failures = list(imp.failures)
-    events: list[Event] = []
+    outcome = _Outcome(on_event)
+    event = outcome.event
     bearing_rate_sent = np.zeros((batch, n))
     network = (Network(topology.directed, imp.delay_steps, imp.packet_loss, rng, {
         "estimate": estimate, "estimate_rate": estimate_rate,
         "bearing": controller.bearing(pose, estimate), "bearing_rate": bearing_rate_sent})
         if imp.lossy_links else None)
 
-    def event(t: float, message: str) -> None:
-        level = "warning" if message.startswith("warning: ") else "info"
-        item = Event(t, level, message.removeprefix("warning: "))
-        events.append(item)
-        if on_event is not None:
-            on_event(item)
-
     def result(k: int, status: str = "completed", reason: str = "") -> Result:
-        return Result(k, peak_speed, peak_turn, status, reason, saturated_steps, events)
+        return Result(k, peak_speed, peak_turn, status, reason, saturated_steps,
+                      outcome.events)
 
     k = 0
     # Non-finite values are detected and reported below, so numpy need not warn about them.
@@ -339,9 +383,7 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
                     saturated_steps += saturated
                     new = saturated.any(axis=0) & ~first_saturation
                     for i in np.flatnonzero(new):
-                        event(t, f"robot {problem.ids[i]} saturates for the first time "
-                              f"(asked for v = {cmd.v[0, i]:.3g} m/s, w = {cmd.w[0, i]:.3g} rad/s; "
-                              f"limits {imp.v_max:g}, {imp.w_max:g})")
+                        event(t, _saturation_note(problem, i, cmd.v[0, i], cmd.w[0, i]))
                     first_saturation |= new
                 if on_frame is not None and (k % problem.log_every == 0 or k == steps):
                     on_frame(Frame(k, t, pose, v, w, estimate, np.asarray(velocity), target,
@@ -372,6 +414,176 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
             return result(k, "interrupted", "interrupted by the user (SIGINT)")
 
     return result(steps)
+
+
+class _Outcome:
+    """Events and the end of a run, shared by both engines."""
+
+    def __init__(self, on_event: Callable[[Event], None] | None) -> None:
+        self.events: list[Event] = []
+        self.on_event = on_event
+
+    def event(self, t: float, message: str) -> None:
+        level = "warning" if message.startswith("warning: ") else "info"
+        item = Event(t, level, message.removeprefix("warning: "))
+        self.events.append(item)
+        if self.on_event is not None:
+            self.on_event(item)
+
+
+def _saturation_note(problem: Problem, robot: int, v: float, w: float) -> str:
+    imp = problem.imperfections
+    return (f"robot {problem.ids[robot]} saturates for the first time "
+            f"(asked for v = {v:.3g} m/s, w = {w:.3g} rad/s; "
+            f"limits {imp.v_max:g}, {imp.w_max:g})")
+
+
+#: Teams (batch x robots) at least this large run the kernel's loops on every core.
+PARALLEL_FROM = 2048
+
+
+def _simulate_compiled(problem: Problem, pose: np.ndarray,
+                       on_frame: Callable[[Frame], None] | None,
+                       on_progress: Callable[[int], None] | None,
+                       on_event: Callable[[Event], None] | None) -> Result:
+    """:func:`simulate` with the loop over steps in :mod:`escortctl.kernel`.
+
+    Python runs the kernel a stretch of steps at a time: up to the next failure, progress
+    report or block of target samples. Everything else happens between stretches, in the
+    same order as in the numpy engine: failures before their step, saturation events before
+    the frame of their step, frames in order.
+    """
+    from escortctl import kernel
+
+    batch, n = pose.shape[:2]
+    imp = problem.imperfections
+    rng = _BatchRandom(imp.seed, batch)
+    topology = _Topology(problem)
+    outcome = _Outcome(on_event)
+    estimate = np.broadcast_to(problem.initial_estimate, (batch, n, 2)).copy()
+    td_position = estimate.copy()
+    td_rate = np.zeros_like(estimate)
+    dt, steps, log_every = problem.dt, problem.steps, problem.log_every
+    samples = _TargetSamples(problem)
+    peak_speed = np.zeros((batch, n))
+    peak_turn = np.zeros((batch, n))
+    saturated_steps = np.zeros((batch, n), dtype=np.int64)
+    first_saturation = np.full(n, -1, dtype=np.int64)
+    saturation_v, saturation_w = np.zeros(n), np.zeros(n)
+    limited = bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max))
+    noisy_pose = bool(imp.position_noise or imp.heading_noise)
+    noise_scale = np.array([imp.position_noise, imp.position_noise, imp.heading_noise])
+    report_every = max(1, steps // 200)
+    failures = list(imp.failures)
+    # As in Estimator.advance, so both engines use the very same number.
+    decay = float(np.exp(-problem.estimator_gain * dt))
+    method = kernel.METHODS[problem.velocity_method]
+    h_kind = kernel.H_KINDS[problem.h_kind]
+    td_form = kernel.TD_FORMS[problem.differentiator_form]
+    chunk = kernel.chunk_parallel if batch * n >= PARALLEL_FROM else kernel.chunk_serial
+
+    def wiring() -> tuple[np.ndarray, ...]:
+        shape = topology.formation
+        d = shape.incidence
+        return (shape.i.astype(np.int64), shape.j.astype(np.int64),
+                shape.delta.astype(float), d.indptr.astype(np.int64),
+                d.indices.astype(np.int64), d.data.astype(float), topology.active.copy(),
+                topology.estimator.ones_response.astype(float))
+
+    wires = wiring()
+    k = 0
+    try:
+        while k <= steps:
+            if failures and failures[0][1] <= k:
+                while failures and failures[0][1] <= k:
+                    robot, _ = failures.pop(0)
+                    for note in topology.fail(robot):
+                        outcome.event(k * dt, note)
+                wires = wiring()
+            samples.at(k)
+            next_report = -(-k // report_every) * report_every
+            end = min(steps + 1, samples.start + BLOCK, max(next_report, k) + 1,
+                      failures[0][1] if failures else steps + 1)
+            frame_steps = [s for s in range(k, end) if s % log_every == 0 or s == steps]
+            f = len(frame_steps)
+            frames = (np.empty((f, batch, n, 3)), np.empty((f, batch, n)),
+                      np.empty((f, batch, n)), np.empty((f, batch, n, 2)),
+                      np.empty((f, batch, n, 2)), np.zeros((f, batch, n), dtype=bool))
+            noise = np.zeros((0, batch, n, 3))
+            if noisy_pose:
+                noise = np.ascontiguousarray(
+                    np.moveaxis(rng.normal((end - k, n, 3)), 1, 0) * noise_scale)
+            before = first_saturation.copy()
+            reached = chunk(
+                k, end, steps, dt, pose, estimate, td_position, td_rate, samples.position,
+                samples.velocity, samples.acceleration, samples.start, noise, *wires,
+                problem.radius, problem.angular_velocity, problem.k1, problem.k2, problem.k3,
+                h_kind, problem.h_gain, decay, problem.estimator_gain, method, td_form,
+                problem.differentiator_speed, limited, imp.v_max, imp.w_max, log_every,
+                peak_speed, peak_turn, saturated_steps, first_saturation, saturation_v,
+                saturation_w, *frames)
+            news = sorted((int(first_saturation[i]), i)
+                          for i in np.flatnonzero((before < 0) & (first_saturation >= 0)))
+            for index, s in enumerate(frame_steps):
+                if s >= reached:
+                    break
+                while news and news[0][0] <= s:
+                    _, i = news.pop(0)
+                    outcome.event(s * dt, _saturation_note(problem, i, saturation_v[i],
+                                                           saturation_w[i]))
+                if on_frame is not None:
+                    o = s - samples.start
+                    on_frame(Frame(s, s * dt, frames[0][index], frames[1][index],
+                                   frames[2][index], frames[3][index], frames[4][index],
+                                   samples.position[o], samples.velocity[o],
+                                   topology.active.copy(), frames[5][index] if limited else None,
+                                   topology.delta.copy(), topology.edge_active.copy()))
+            for s, i in news:
+                if s < reached:
+                    outcome.event(s * dt, _saturation_note(problem, i, saturation_v[i],
+                                                           saturation_w[i]))
+            if reached < end:
+                measured = pose + noise[reached - k] if noisy_pose else pose
+                _diagnose(problem, reached, measured, pose, estimate, td_position, td_rate,
+                          samples, topology)
+            k = end
+            if on_progress is not None and ((k - 1) % report_every == 0 or k > steps):
+                on_progress(k - 1)
+    except NonFiniteError as exc:
+        outcome.event(exc.t, f"warning: {exc}")
+        return Result(round(exc.t / dt), peak_speed, peak_turn, "failed", str(exc),
+                      saturated_steps, outcome.events)
+    except KeyboardInterrupt:
+        return Result(k, peak_speed, peak_turn, "interrupted",
+                      "interrupted by the user (SIGINT)", saturated_steps, outcome.events)
+    return Result(steps, peak_speed, peak_turn, "completed", "", saturated_steps,
+                  outcome.events)
+
+
+def _diagnose(problem: Problem, k: int, measured_pose: np.ndarray, pose: np.ndarray,
+              estimate: np.ndarray, td_position: np.ndarray, td_rate: np.ndarray,
+              samples: _TargetSamples, topology: _Topology) -> None:
+    """Raise the :class:`NonFiniteError` the numpy engine would raise at step ``k``."""
+    target, velocity, acceleration, _ = samples.at(k)
+    if problem.velocity_method == "tracking-differentiator":
+        step = (differentiator.step_fhan if problem.differentiator_form == "fhan"
+                else differentiator.step_sign)
+        _, _, estimate_acceleration = step(td_position, td_rate, estimate,
+                                           problem.differentiator_speed, problem.dt)
+        estimate_velocity = td_rate
+    elif problem.velocity_method == "estimator":
+        estimate_velocity, estimate_acceleration = topology.estimator.exact_rates(
+            estimate, target, velocity, acceleration)
+    else:
+        estimate_velocity = np.broadcast_to(velocity, estimate.shape)
+        estimate_acceleration = np.broadcast_to(acceleration, estimate.shape)
+    gains = controller.Gains(problem.radius, problem.angular_velocity, problem.k1, problem.k2,
+                             problem.k3, problem.h_kind, problem.h_gain)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        cmd = controller.commands(measured_pose, estimate, estimate_velocity,
+                                  estimate_acceleration, topology.formation, gains)
+        _check_finite(problem, k * problem.dt, pose, estimate, cmd, topology.active)
+    raise NonFiniteError("?", "state", k * problem.dt)
 
 
 def _check_finite(problem: Problem, t: float, pose: np.ndarray, estimate: np.ndarray,
