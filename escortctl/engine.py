@@ -439,7 +439,10 @@ def _saturation_note(problem: Problem, robot: int, v: float, w: float) -> str:
 
 
 #: Teams (batch x robots) at least this large run the kernel's loops on every core.
-PARALLEL_FROM = 2048
+PARALLEL_FROM = 512
+#: The fewest steps the compiled engine runs between two returns to Python (unless a failure,
+#: a block of target samples or the end comes first).
+STRETCH = 500
 
 
 def _simulate_compiled(problem: Problem, pose: np.ndarray,
@@ -473,7 +476,9 @@ def _simulate_compiled(problem: Problem, pose: np.ndarray,
     limited = bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max))
     noisy_pose = bool(imp.position_noise or imp.heading_noise)
     noise_scale = np.array([imp.position_noise, imp.position_noise, imp.heading_noise])
-    report_every = max(1, steps // 200)
+    # Progress is reported between stretches; each call costs tens of microseconds, so a
+    # stretch is at least STRETCH steps.
+    report_every = max(STRETCH, steps // 200)
     failures = list(imp.failures)
     # As in Estimator.advance, so both engines use the very same number.
     decay = float(np.exp(-problem.estimator_gain * dt))
@@ -491,6 +496,13 @@ def _simulate_compiled(problem: Problem, pose: np.ndarray,
                 topology.estimator.ones_response.astype(float))
 
     wires = wiring()
+    params = (steps, dt, float(problem.radius), float(problem.angular_velocity),
+              float(problem.k1), float(problem.k2), float(problem.k3), h_kind,
+              float(problem.h_gain), decay, float(problem.estimator_gain), method, td_form,
+              float(problem.differentiator_speed), limited, float(imp.v_max), float(imp.w_max),
+              log_every)
+    totals = (peak_speed, peak_turn, saturated_steps, first_saturation, saturation_v,
+              saturation_w)
     k = 0
     try:
         while k <= steps:
@@ -515,13 +527,9 @@ def _simulate_compiled(problem: Problem, pose: np.ndarray,
                     np.moveaxis(rng.normal((end - k, n, 3)), 1, 0) * noise_scale)
             before = first_saturation.copy()
             reached = chunk(
-                k, end, steps, dt, pose, estimate, td_position, td_rate, samples.position,
-                samples.velocity, samples.acceleration, samples.start, noise, *wires,
-                problem.radius, problem.angular_velocity, problem.k1, problem.k2, problem.k3,
-                h_kind, problem.h_gain, decay, problem.estimator_gain, method, td_form,
-                problem.differentiator_speed, limited, imp.v_max, imp.w_max, log_every,
-                peak_speed, peak_turn, saturated_steps, first_saturation, saturation_v,
-                saturation_w, *frames)
+                k, end, (pose, estimate, td_position, td_rate, noise),
+                (samples.position, samples.velocity, samples.acceleration, samples.start),
+                wires, params, totals, frames)
             news = sorted((int(first_saturation[i]), i)
                           for i in np.flatnonzero((before < 0) & (first_saturation >= 0)))
             for index, s in enumerate(frame_steps):

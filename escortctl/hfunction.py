@@ -29,8 +29,8 @@ def value(kind: str, gain: float, e: np.ndarray) -> np.ndarray:
 def derivative(kind: str, gain: float, e: np.ndarray) -> np.ndarray:
     """h'(e), needed for beta-dot in (28)."""
     if kind == "tanh":
-        c = np.cosh(np.clip(e, -350.0, 350.0))
-        return gain / (c * c)
+        t = np.tanh(e)  # sech^2 = 1 - tanh^2: no overflow, and h(e) computed tanh already
+        return gain * (1.0 - t * t)
     if kind == "atan":
         return gain * (2.0 / np.pi) / (1.0 + e * e)
     if kind == "algebraic":

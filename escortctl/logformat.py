@@ -12,6 +12,11 @@ STATE_SCHEMA_NAME = "escortctl.State"
 TF_TOPIC = "/tf"
 SCENE_TOPIC = "/scene"
 EVENTS_TOPIC = "/escort/events"
+#: Teams larger than this are drawn as one point cloud (no per-robot frames, labels or trails):
+#: Foxglove's 3D panel, and the recorder, would otherwise spend their time on 100,000s of
+#: objects per frame.
+ROBOTS_TOPIC = "/robots"
+LARGE_TEAM = 200
 METADATA_NAME = "escortctl"
 SUMMARY_METADATA_NAME = "escortctl.summary"
 SCENARIO_ATTACHMENT = "scenario.yaml"

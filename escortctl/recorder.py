@@ -7,6 +7,10 @@ Channels (see :mod:`escortctl.logformat`):
 - ``/tf``: ``foxglove.FrameTransforms``, world -> target and world -> robot/<id>;
 - ``/scene``: ``foxglove.SceneUpdate``: robots as arrows with labels, the target, the desired
   circle of radius R around it, each robot's estimate and a bounded trail per robot;
+- for teams above :data:`~escortctl.logformat.LARGE_TEAM` robots, ``/robots`` instead
+  (``foxglove.PointCloud``, one coloured point per robot, packed with numpy), ``/tf`` holds
+  the target only and ``/scene`` the target and circle: per-robot objects would cost the
+  recorder about 20 us each per frame, and Foxglove would not draw 100,000 labels anyway;
 - a metadata record ``escortctl`` (versions, scenario name and sha256, dt, duration, seed,
   status) and ``escortctl.summary`` (peaks and verdicts), and the scenario file's exact bytes as
   the attachment ``scenario.yaml``.
@@ -125,6 +129,11 @@ class Recorder:
             self.tf = FrameTransformsChannel(logformat.TF_TOPIC, context=self.context)
             self.events = LogChannel(logformat.EVENTS_TOPIC, context=self.context)
             self.scene = SceneUpdateChannel(logformat.SCENE_TOPIC, context=self.context)
+            self.large = problem.n > logformat.LARGE_TEAM
+            if self.large:
+                from foxglove.channels import PointCloudChannel
+
+                self.cloud = PointCloudChannel(logformat.ROBOTS_TOPIC, context=self.context)
             self.writer.attach(log_time=0, create_time=0, name=logformat.SCENARIO_ATTACHMENT,
                                media_type="application/yaml", data=loaded.source)
         except BaseException:
@@ -133,8 +142,9 @@ class Recorder:
         self.edge_ids = [(self.ids[i], self.ids[j]) for i, j in
                          zip(problem.edges.i, problem.edges.j, strict=True)]
         self.delta = problem.delta
-        self.colors = [m.Color(r=r, g=g, b=b, a=1.0)
-                       for r, g, b in (palette.robot_color(k) for k in range(problem.n))]
+        rgb = [palette.robot_color(k) for k in range(problem.n)]
+        self.colors = [] if self.large else [m.Color(r=r, g=g, b=b, a=1.0) for r, g, b in rgb]
+        self.cloud_colors = np.round(255 * np.array([(*c, 1.0) for c in rgb])).astype(np.uint8)
         self.target_color = m.Color(r=palette.TARGET[0], g=palette.TARGET[1],
                                     b=palette.TARGET[2], a=1.0)
         self.circle_color = m.Color(r=palette.CIRCLE[0], g=palette.CIRCLE[1],
@@ -145,7 +155,8 @@ class Recorder:
                        for a in angles]
         self.identity = m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)  # Quaternion() has w = 0
         self.origin = m.Pose(position=m.Vector3(x=0.0, y=0.0, z=0.0), orientation=self.identity)
-        self.trails: list[deque[Any]] = [deque(maxlen=TRAIL_POINTS) for _ in self.ids]
+        self.trails: list[deque[Any]] = [deque(maxlen=TRAIL_POINTS)
+                                         for _ in ([] if self.large else self.ids)]
         # A trail point every few frames, so the trail spans about 4 s of motion.
         log_rate = 1.0 / (problem.dt * problem.log_every)
         self.trail_every = max(1, round(4.0 * log_rate / TRAIL_POINTS))
@@ -163,6 +174,8 @@ class Recorder:
         timestamp = self.m.Timestamp(t_ns // NS, t_ns % NS)
         self.tf.log(self._transforms(frame, pose, timestamp), log_time=t_ns)
         self.scene.log(self._scene(frame, pose, timestamp), log_time=t_ns)
+        if self.large:
+            self.cloud.log(self._cloud(pose, timestamp), log_time=t_ns)
         self.frames += 1
 
     def _state(self, frame: Frame, g: Geometry, stamp: dict[str, int]) -> dict[str, Any]:
@@ -176,7 +189,7 @@ class Recorder:
         active = (frame.active if frame.active is not None else np.ones(n, bool)).tolist()
         saturated = (frame.saturated[0] if frame.saturated is not None
                      else np.zeros(n, bool)).tolist()
-        rows = zip(self.ids, *(np.nan_to_num(c, nan=0.0).tolist() for c in columns), active,
+        rows = zip(self.ids, *np.nan_to_num(np.stack(columns), nan=0.0).tolist(), active,
                    saturated, strict=True)
         robots = [{"id": rid, "x": x, "y": y, "theta": th, "v": v, "w": w,
                    "estimate": {"x": ex, "y": ey}, "velocity_estimate": {"x": ux, "y": uy},
@@ -207,7 +220,8 @@ class Recorder:
             timestamp=timestamp, parent_frame_id=logformat.WORLD_FRAME,
             child_frame_id=logformat.TARGET_FRAME, translation=m.Vector3(x=tx, y=ty, z=0.0),
             rotation=self._yaw(heading))]
-        for rid, (x, y, th) in zip(self.ids, pose.tolist(), strict=True):
+        robots = [] if self.large else zip(self.ids, pose.tolist(), strict=True)
+        for rid, (x, y, th) in robots:
             transforms.append(m.FrameTransform(
                 timestamp=timestamp, parent_frame_id=logformat.WORLD_FRAME,
                 child_frame_id=logformat.robot_frame(rid), translation=m.Vector3(x=x, y=y, z=0.0),
@@ -232,6 +246,8 @@ class Recorder:
                 type=m.LinePrimitiveLineType.LineLoop, pose=at_target, thickness=0.03,
                 scale_invariant=False, points=self.circle, color=self.circle_color)]),
         ]
+        if self.large:
+            return m.SceneUpdate(entities=entities)
         add_trail_point = self.frames % self.trail_every == 0
         arrow = 0.15 * self.problem.radius
         estimates = frame.estimate[0].tolist()
@@ -262,6 +278,26 @@ class Recorder:
                                      color=color)] if len(trail) >= 2 else []
             entities.append(self._entity(timestamp, f"trail/{rid}", lines=lines))
         return m.SceneUpdate(entities=entities)
+
+    def _cloud(self, pose: np.ndarray, timestamp: Any) -> Any:
+        """Every robot as one point of its colour: x, y, z float32 and r, g, b, a uint8."""
+        m = self.m
+        n = pose.shape[0]
+        packed = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                    ("rgba", "u1", (4,))])
+        packed["x"], packed["y"] = pose[:, 0], pose[:, 1]
+        packed["rgba"] = self.cloud_colors
+        f32, u8 = m.PackedElementFieldNumericType.Float32, m.PackedElementFieldNumericType.Uint8
+        fields = [m.PackedElementField(name="x", offset=0, type=f32),
+                  m.PackedElementField(name="y", offset=4, type=f32),
+                  m.PackedElementField(name="z", offset=8, type=f32),
+                  m.PackedElementField(name="red", offset=12, type=u8),
+                  m.PackedElementField(name="green", offset=13, type=u8),
+                  m.PackedElementField(name="blue", offset=14, type=u8),
+                  m.PackedElementField(name="alpha", offset=15, type=u8)]
+        return m.PointCloud(timestamp=timestamp, frame_id=logformat.WORLD_FRAME,
+                            pose=self.origin, point_stride=16, fields=fields,
+                            data=packed.tobytes())
 
     def event(self, event: Event) -> None:
         """Record an :class:`~escortctl.engine.Event` on ``/escort/events`` (foxglove.Log)."""

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from escortctl import controller, differentiator, graph, unicycle
-from escortctl.angles import one_minus_cos_over, sinc, wrap
+from escortctl.angles import one_minus_cos_over, sin_over, small_cos_sin, wrap
 from escortctl.estimator import Estimator
 
 GAINS = controller.Gains(radius=3.0, angular_velocity=2.5, k1=5.0, k2=5.0, k3=2.0,
@@ -22,11 +22,29 @@ def test_wrap_across_plus_minus_pi():
 
 
 def test_sinc_forms_at_zero_and_away():
-    s = np.array([0.0, 1e-12, 0.3, -2.0])
-    np.testing.assert_allclose(sinc(s)[2:], np.sin(s[2:]) / s[2:])
-    np.testing.assert_allclose(one_minus_cos_over(s)[2:], (1 - np.cos(s[2:])) / s[2:])
-    assert sinc(s)[0] == 1.0 and one_minus_cos_over(s)[0] == 0.0
-    assert one_minus_cos_over(s)[1] == pytest.approx(5e-13)
+    s = np.array([0.0, 1e-12, 0.3, -2.0, 3.0])
+    sin_s, cos_s = np.sin(s), np.cos(s)
+    np.testing.assert_allclose(sin_over(s, sin_s)[2:], np.sin(s[2:]) / s[2:], rtol=1e-15)
+    np.testing.assert_allclose(one_minus_cos_over(s, sin_s, cos_s)[2:],
+                               (1 - np.cos(s[2:])) / s[2:], rtol=1e-14)
+    assert sin_over(s, sin_s)[0] == 1.0 and one_minus_cos_over(s, sin_s, cos_s)[0] == 0.0
+    # The naive 1 - cos(1e-12) is 0; the sin^2 / (1 + cos) form keeps s / 2.
+    assert one_minus_cos_over(s, sin_s, cos_s)[1] == pytest.approx(5e-13, rel=1e-12)
+
+
+def test_small_angle_series_match_cos_and_sin():
+    x = np.array([0.0, 1e-8, -3e-4, 9.99e-4, 1e-3, 0.5, -3.0])
+    cos_x, sin_x = small_cos_sin(x)
+    np.testing.assert_allclose(cos_x, np.cos(x), rtol=2e-16, atol=0)
+    np.testing.assert_allclose(sin_x, np.sin(x), rtol=3e-16, atol=0)
+
+
+def test_wrap_stays_in_range_and_keeps_the_angle():
+    x = np.random.default_rng(0).uniform(-60, 60, 200_000)
+    w = wrap(np.concatenate([x, [np.pi, -np.pi, np.nextafter(np.pi, 0), 3 * np.pi]]))
+    assert (w >= -np.pi).all() and (w < np.pi).all()
+    np.testing.assert_allclose(np.cos(w[:x.size]), np.cos(x), atol=1e-13)
+    np.testing.assert_allclose(np.sin(w[:x.size]), np.sin(x), atol=1e-13)
 
 
 def test_unicycle_arc_is_exact():
