@@ -104,17 +104,57 @@ def _h_derivative(kind: int, gain: float, e: float) -> float:
     return gain / (1.0 + e * e) ** 1.5
 
 
+@njit(cache=True, inline="always", error_model="numpy")
+def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, tx, ty, tvx,
+             tvy, tax, tay, ones_response, method, td_form, td_speed, dt, gain, phi, keep):
+    """Pass 1 for robot i of member b: its bearing phi_i, and into ``keep`` what passes 2
+    and 3 need: r_i, cos and sin of phi_i, the (measured) heading with its cosine and sine,
+    and the target velocity and acceleration estimates u_i, a_i by the scenario's method."""
+    px, py, th = pose[b, i, 0], pose[b, i, 1], pose[b, i, 2]
+    if has_noise:
+        px = px + noise[row, b, i, 0]
+        py = py + noise[row, b, i, 1]
+        th = th + noise[row, b, i, 2]
+    ex, ey = estimate[b, i, 0], estimate[b, i, 1]
+    c = ones_response[i]
+    if method == 0:  # tracking differentiator: its state, and fhan as acceleration
+        ux, uy = td_rate[b, i, 0], td_rate[b, i, 1]
+        if td_form == 0:
+            ax = _fhan(td_position[b, i, 0] - ex, ux, td_speed, dt)
+            ay = _fhan(td_position[b, i, 1] - ey, uy, td_speed, dt)
+        else:
+            ax = -td_speed * _sign(td_position[b, i, 0] - ex
+                                   + ux * abs(ux) / (2.0 * td_speed))
+            ay = -td_speed * _sign(td_position[b, i, 1] - ey
+                                   + uy * abs(uy) / (2.0 * td_speed))
+    elif method == 1:  # the estimator's closed-form rates
+        ux = -gain * (ex - c * tx) + c * tvx
+        uy = -gain * (ey - c * ty) + c * tvy
+        ax = -gain * (ux - c * tvx) + c * tax
+        ay = -gain * (uy - c * tvy) + c * tay
+    else:
+        ux, uy, ax, ay = tvx, tvy, tax, tay
+    dx = px - ex
+    dy = py - ey
+    r = math.sqrt(dx * dx + dy * dy)
+    phi[b, i] = math.atan2(dy, dx)
+    kp = keep[b, i]
+    kp[0], kp[1], kp[2], kp[3] = r, dx / r, dy / r, th
+    kp[19], kp[20] = math.cos(th), math.sin(th)
+    kp[4], kp[5], kp[6], kp[7] = ux, uy, ax, ay
+
+
 def _chunk(k0, k1, state, target, wiring, params, totals, frames):
     """Steps k0 <= k < k1 of :func:`escortctl.engine.simulate`, in place; returns k1, or the
     first step whose commands or pose are not finite (its state is left as it was).
 
-    Three passes over the robots per step, each parallel: (1) bearings phi_i;
-    (2) e_i of (18), v_i (23) and phi_i-dot (14); (3) e_i-dot and w_i (28), limits, peaks, the
-    frame, and the next state, written to a second buffer so that a step that fails leaves the
-    state intact. (Fusing pass 1 of the next step into pass 3 measured slower: 6.6 M against
-    9.1 M robot-steps/s at n = 1,000.)
-    The edge terms of e_i and e_i-dot are evaluated at each end of the edge, with the very
-    same expression, which spares a pass over the edges.
+    Three passes over the robots per step, each parallel: (1) :func:`_observe`, the bearings
+    phi_i; (2) e_i of (18), v_i (23) and phi_i-dot (14); (3) e_i-dot and w_i (28), limits,
+    peaks, the frame, and the next state, written to a second buffer so that a step that
+    fails leaves the state as it was. Pass 1 only needs the robot's own state, so pass 3 ends
+    by observing the next step for its robot: two hand-overs between threads per step, not
+    three. The edge terms of e_i and e_i-dot are evaluated at each end of the edge, with the
+    very same expression, which spares a pass over the edges.
     """
     pose, estimate, td_position, td_rate, noise = state
     target_position, target_velocity, target_acceleration, target_start = target
@@ -143,40 +183,14 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
         tvx, tvy = target_velocity[o, 0], target_velocity[o, 1]
         tax, tay = target_acceleration[o, 0], target_acceleration[o, 1]
         nx, ny = target_position[o + 1, 0], target_position[o + 1, 1]
-        for b in range(batch):
-            for i in prange(n):
-                px, py, th = cur_pose[b, i, 0], cur_pose[b, i, 1], cur_pose[b, i, 2]
-                if has_noise:
-                    px = px + noise[k - k0, b, i, 0]
-                    py = py + noise[k - k0, b, i, 1]
-                    th = th + noise[k - k0, b, i, 2]
-                ex, ey = cur_estimate[b, i, 0], cur_estimate[b, i, 1]
-                c = ones_response[i]
-                if method == 0:  # tracking differentiator: its state, and fhan as acceleration
-                    ux, uy = cur_td_rate[b, i, 0], cur_td_rate[b, i, 1]
-                    if td_form == 0:
-                        ax = _fhan(cur_td_position[b, i, 0] - ex, ux, td_speed, dt)
-                        ay = _fhan(cur_td_position[b, i, 1] - ey, uy, td_speed, dt)
-                    else:
-                        ax = -td_speed * _sign(cur_td_position[b, i, 0] - ex
-                                               + ux * abs(ux) / (2.0 * td_speed))
-                        ay = -td_speed * _sign(cur_td_position[b, i, 1] - ey
-                                               + uy * abs(uy) / (2.0 * td_speed))
-                elif method == 1:  # the estimator's closed-form rates
-                    ux = -gain * (ex - c * tx) + c * tvx
-                    uy = -gain * (ey - c * ty) + c * tvy
-                    ax = -gain * (ux - c * tvx) + c * tax
-                    ay = -gain * (uy - c * tvy) + c * tay
-                else:
-                    ux, uy, ax, ay = tvx, tvy, tax, tay
-                dx = px - ex
-                dy = py - ey
-                r = math.sqrt(dx * dx + dy * dy)
-                phi[b, i] = math.atan2(dy, dx)
-                kp = keep[b, i]
-                kp[0], kp[1], kp[2], kp[3] = r, dx / r, dy / r, th
-                kp[19], kp[20] = math.cos(th), math.sin(th)
-                kp[4], kp[5], kp[6], kp[7] = ux, uy, ax, ay
+        next_vx, next_vy = target_velocity[o + 1, 0], target_velocity[o + 1, 1]
+        next_ax, next_ay = target_acceleration[o + 1, 0], target_acceleration[o + 1, 1]
+        if k == k0:  # later steps are observed at the end of pass 3, robot by robot
+            for b in range(batch):
+                for i in prange(n):
+                    _observe(b, i, k - k0, cur_pose, cur_estimate, cur_td_position,
+                             cur_td_rate, noise, has_noise, tx, ty, tvx, tvy, tax, tay,
+                             ones_response, method, td_form, td_speed, dt, gain, phi, keep)
         for b in range(batch):
             for i in prange(n):
                 kp = keep[b, i]
@@ -281,6 +295,11 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
                         position, td = cur_td_position[b, i, c2], cur_td_rate[b, i, c2]
                         new_td_position[b, i, c2] = position + dt * td
                         new_td_rate[b, i, c2] = td + dt * kp[6 + c2]
+                if k + 1 < k1 and k < steps:  # pass 1 of the next step, for this robot only
+                    _observe(b, i, k + 1 - k0, new_pose, new_estimate, new_td_position,
+                             new_td_rate, noise, has_noise, nx, ny, next_vx, next_vy,
+                             next_ax, next_ay, ones_response, method, td_form, td_speed, dt,
+                             gain, phi, keep)
         if bad > 0:
             _restore(state, pose, estimate, td_position, td_rate)
             return k
