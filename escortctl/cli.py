@@ -10,6 +10,7 @@ import json
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -37,6 +38,21 @@ SetOption = Annotated[
     typer.Option("--set", metavar="PATH=VALUE",
                  help="Override a scenario field, e.g. --set control.k1=4 (repeatable)."),
 ]
+
+
+class Engine(StrEnum):
+    """Which engine simulates (see escortctl.engine.choose_engine)."""
+
+    auto = "auto"
+    numpy = "numpy"
+    compiled = "compiled"
+
+
+EngineOption = Annotated[Engine, typer.Option(
+    "--engine", envvar="ESCORTCTL_ENGINE",
+    help="auto: the compiled kernel when numba is installed and the scenario allows it, else "
+         "numpy; numpy: the reference; compiled: the kernel or an error.")]
+
 AllowOption = Annotated[
     bool,
     typer.Option("--allow-assumption-violations",
@@ -137,6 +153,7 @@ def run(
     max_log_size: Annotated[str, typer.Option(
         "--max-log-size", help="Refuse runs whose log would be larger (e.g. 500MB, 4GB).")
                             ] = "2GB",
+    engine: EngineOption = Engine.auto,
 ) -> None:
     """Validate and simulate a scenario, write its MCAP log and print a summary.
 
@@ -173,7 +190,7 @@ def run(
         raise typer.Exit(1)
     _refuse_special(destination)
     _check_log_size(loaded, destination, max_log_size)
-    report = _simulate(loaded, destination, quiet)
+    report = _simulate(loaded, destination, quiet, engine.value)
     _print_report(report)
     if report.status == "interrupted":
         raise typer.Exit(130)
@@ -230,14 +247,20 @@ def _check_log_size(loaded: Loaded, destination: Path, limit_text: str) -> None:
         raise typer.Exit(1)
 
 
-def _simulate(loaded: Loaded, destination: Path, quiet: bool) -> Report:
+def _simulate(loaded: Loaded, destination: Path, quiet: bool, engine: str) -> Report:
     from escortctl import runner
+    from escortctl.engine import EngineUnavailableError, choose_engine
 
+    try:
+        choose_engine(loaded.problem, engine)
+    except EngineUnavailableError as exc:
+        _err(f"{loaded.file}: --engine compiled: {exc}")
+        raise typer.Exit(1) from None
     steps = loaded.problem.steps
     show = not quiet and sys.stdout.isatty()
     try:
         if not show:
-            return runner.run(loaded, destination)
+            return runner.run(loaded, destination, engine=engine)
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -249,7 +272,7 @@ def _simulate(loaded: Loaded, destination: Path, quiet: bool) -> Report:
         with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                       TimeRemainingColumn(), transient=True) as progress:
             task = progress.add_task(loaded.problem.name, total=steps)
-            return runner.run(loaded, destination,
+            return runner.run(loaded, destination, engine=engine,
                               on_progress=lambda k: progress.update(task, completed=k))
     except OSError as exc:
         _err(f"{destination}: cannot write the log: {exc.strerror or exc}")
@@ -270,7 +293,8 @@ def _print_report(report: Report) -> None:
         _err(f"{report.loaded.file}: run {report.status}: {report.reason}")
     console.print(f"log: {report.log_path}", markup=False)
     console.print(f"wall time {report.wall_time:.2f} s, {report.steps_per_second:,.0f} steps/s "
-                  f"({report.steps_per_second * report.loaded.problem.n:,.0f} robot-steps/s)",
+                  f"({report.steps_per_second * report.loaded.problem.n:,.0f} robot-steps/s, "
+                  f"{report.engine} engine)",
                   markup=False)
 
 

@@ -174,6 +174,11 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
     command_w = np.empty((batch, n))
     state = (pose, estimate, td_position, td_rate)  # swapped with spare each step
     spare = (pose.copy(), estimate.copy(), td_position.copy(), td_rate.copy())
+    # |v|, |w| of the last step, folded into the peaks one step late (by pass 3 of the next
+    # step, or at the end), so that a step that fails does not count, as in numpy.
+    speed_now = np.zeros((batch, n))
+    turn_now = np.zeros((batch, n))
+    pending = False
     frame = 0
     for k in range(k0, k1):
         cur_pose, cur_estimate, cur_td_position, cur_td_rate = state
@@ -244,7 +249,8 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
                 b_rate = -radius * kp[18] * e_rate + big_phi_rate
                 beta_rate = (big_a * b_rate - big_b * a_rate) / (v * v)
                 w = rate + beta_rate - k2_gain * s - k3_gain * v * g * chi  # (28)
-                command_v[b, i], command_w[b, i] = v, w
+                if limited:
+                    command_v[b, i], command_w[b, i] = v, w
                 on = active[i]
                 v_out = v if on else 0.0
                 w_out = w if on else 0.0
@@ -252,8 +258,10 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
                 if ((on and not (math.isfinite(v) and math.isfinite(w)))
                         or not (math.isfinite(x) and math.isfinite(y) and math.isfinite(th))):
                     bad += 1  # a reduction, safe across threads
-                peak_speed[b, i] = max(peak_speed[b, i], abs(v_out))
-                peak_turn[b, i] = max(peak_turn[b, i], abs(w_out))
+                if pending:
+                    peak_speed[b, i] = max(peak_speed[b, i], speed_now[b, i])
+                    peak_turn[b, i] = max(peak_turn[b, i], turn_now[b, i])
+                speed_now[b, i], turn_now[b, i] = abs(v_out), abs(w_out)
                 if limited:
                     clipped = abs(v_out) > v_max or abs(w_out) > w_max
                     saturated[b, i] = clipped
@@ -303,6 +311,7 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
         if bad > 0:
             _restore(state, pose, estimate, td_position, td_rate)
             return k
+        pending = True
         if limited:
             for b in range(batch):
                 for i in range(n):
@@ -317,6 +326,10 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
         if k == steps:
             break
         state, spare = spare, state
+    for b in range(batch):
+        for i in prange(n):
+            peak_speed[b, i] = max(peak_speed[b, i], speed_now[b, i])
+            peak_turn[b, i] = max(peak_turn[b, i], turn_now[b, i])
     _restore(state, pose, estimate, td_position, td_rate)
     return k1
 

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, BinaryIO
 
 import numpy as np
+import orjson
 
 from escortctl import logformat
 from escortctl.errors import ScenarioError
@@ -143,7 +144,7 @@ def read(path: str | Path) -> Log:
                     raise EmptyLogError(f"{path}: the log holds no samples (run {status}: "
                                         f"{reason})", status, reason)
                 raise LogError(f"{path}: no {logformat.STATE_TOPIC} channel: not an escortctl log")
-            states = [json.loads(message.data) for _, _, message in
+            states = [orjson.loads(message.data) for _, _, message in
                       reader.iter_messages(topics=[logformat.STATE_TOPIC], log_time_order=True)]
             events = _events(extra)
         except LogError:

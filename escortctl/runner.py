@@ -13,7 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from escortctl import engine, evaluation
+from escortctl import engine as simulation
+from escortctl import evaluation
 from escortctl.controller import formation
 from escortctl.validation import Loaded
 
@@ -34,7 +35,8 @@ class Report:
     measures: evaluation.Measures
     verdicts: list[evaluation.Verdict] = field(default_factory=list)
     saturated_steps: np.ndarray | None = None  # (n,)
-    events: list[engine.Event] = field(default_factory=list)
+    events: list[simulation.Event] = field(default_factory=list)
+    engine: str = "numpy"  # the engine that ran: numpy | compiled
 
     @property
     def steps_per_second(self) -> float:
@@ -57,7 +59,7 @@ class _SampleCollector:
         self.delta: list[np.ndarray] = []
         self.edge_active: list[np.ndarray] = []
 
-    def add(self, frame: engine.Frame) -> None:
+    def add(self, frame: simulation.Frame) -> None:
         self.t.append(frame.t)
         self.pose.append(frame.pose[0].copy())
         self.estimate.append(frame.estimate[0].copy())
@@ -77,7 +79,7 @@ class _SampleCollector:
 
 
 def run(loaded: Loaded, log_path: Path | None, *,
-        on_progress: Callable[[int], None] | None = None) -> Report:
+        on_progress: Callable[[int], None] | None = None, engine: str = "auto") -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and evaluate it.
 
     The log is written to a temporary file beside ``log_path`` and renamed into place when
@@ -91,7 +93,7 @@ def run(loaded: Loaded, log_path: Path | None, *,
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 
-    def on_frame(frame: engine.Frame) -> None:
+    def on_frame(frame: simulation.Frame) -> None:
         collector.add(frame)
         if recorder is not None:
             delta = shape.delta if frame.delta is None else frame.delta
@@ -102,8 +104,10 @@ def run(loaded: Loaded, log_path: Path | None, *,
 
     start = time.perf_counter()
     try:
-        result = engine.simulate(problem, on_frame=on_frame, on_progress=on_progress,
-                                 on_event=recorder.event if recorder is not None else None)
+        chosen = simulation.choose_engine(problem, engine)
+        result = simulation.simulate(
+            problem, on_frame=on_frame, on_progress=on_progress,
+            on_event=recorder.event if recorder is not None else None, engine=chosen)
     except BaseException:
         if recorder is not None:
             recorder.abort()
@@ -116,7 +120,7 @@ def run(loaded: Loaded, log_path: Path | None, *,
     report = Report(loaded, log_path, result.status, result.reason, result.steps, wall,
                     result.peak_speed[0], result.peak_turn_rate[0], samples, measures, verdicts,
                     None if result.saturated_steps is None else result.saturated_steps[0],
-                    result.events)
+                    result.events, chosen)
     if recorder is not None:
         recorder.finish(report)
     return report

@@ -57,7 +57,8 @@ def synthetic_log(path, radius_settles=2.0, estimate_settles=1.5):
                                                   shape.delta, shape.incidence))
     recorder.finish(SimpleNamespace(status="completed", reason="", steps=steps,
                                     peak_speed=np.zeros(3), peak_turn_rate=np.zeros(3),
-                                    verdicts=[], saturated_steps=None, events=[]))
+                                    verdicts=[], saturated_steps=None, events=[],
+                                    engine="numpy"))
     return path
 
 

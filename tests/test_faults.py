@@ -22,8 +22,10 @@ BAD = sorted((ROOT / "tests" / "bad").glob("*.yaml"))
 
 def start_run(destination: Path, *extra: str) -> subprocess.Popen:
     return subprocess.Popen(
+        # long enough (300 s simulated) to be interrupted mid-run by either engine
         [sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o", str(destination),
-         *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+         "--set", "simulation.duration=300", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         # a child of a non-interactive shell may inherit an ignored SIGINT
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
@@ -50,7 +52,7 @@ def test_sigint_finishes_a_valid_log_marked_interrupted(tmp_path):
     assert "interrupted" in err and "Traceback" not in err
     log = logreader.read(destination)
     assert log.status == "interrupted"
-    assert 0 < log.t[-1] < 20.0
+    assert 0 < log.t[-1] < 300.0
     assert not list(tmp_path.glob(".*partial*"))
 
 

@@ -1,0 +1,152 @@
+"""The compiled engine against the numpy reference (issue 6): same runs to 1e-9, same events,
+same failures, and a compile cache that a second process uses."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from escortctl import engine, runner, validation
+
+from .conftest import PAPER, ROOT, SCENARIOS
+
+pytest.importorskip("numba")
+
+#: Both engines see the first seconds of every bundled scenario: the transient with the
+#: largest commands (hundreds of rad/s), failures, saturation and most of the convergence.
+SHORT = ["simulation.duration=5", "criteria.after=2"]
+TOLERANCE = 1e-9
+
+
+def frames(loaded: validation.Loaded, name: str, pose: np.ndarray | None = None
+           ) -> tuple[engine.Result, list[engine.Frame]]:
+    out: list[engine.Frame] = []
+    result = engine.simulate(loaded.problem, pose, on_frame=out.append, engine=name)
+    return result, out
+
+
+def _relative(x: np.ndarray, y: np.ndarray) -> float:
+    """Largest difference, relative to the frame's largest value of that quantity (or 1)."""
+    return float(np.abs(x - y).max()) / max(1.0, float(np.abs(x).max()))
+
+
+def assert_same_run(a: tuple[engine.Result, list[engine.Frame]],
+                    b: tuple[engine.Result, list[engine.Frame]]) -> float:
+    (ra, fa), (rb, fb) = a, b
+    assert (ra.status, ra.steps, ra.reason) == (rb.status, rb.steps, rb.reason)
+    assert [(e.t, e.level, e.message) for e in ra.events] == \
+        [(e.t, e.level, e.message) for e in rb.events]
+    assert len(fa) == len(fb) and [f.step for f in fa] == [f.step for f in fb]
+    worst = 0.0
+    for x, y in zip(fa, fb, strict=True):
+        heading = np.abs(np.angle(np.exp(1j * (x.pose[..., 2] - y.pose[..., 2]))))
+        worst = max(worst, float(heading.max()), *(
+            _relative(getattr(x, name), getattr(y, name))
+            for name in ("estimate", "velocity_estimate", "v", "w")),
+            _relative(x.pose[..., :2], y.pose[..., :2]))
+        assert (x.active == y.active).all() and (x.edge_active == y.edge_active).all()
+        assert (x.saturated is None) == (y.saturated is None)
+        if x.saturated is not None:
+            assert (x.saturated == y.saturated).all()
+    np.testing.assert_allclose(ra.peak_speed, rb.peak_speed, rtol=TOLERANCE, atol=TOLERANCE)
+    np.testing.assert_allclose(ra.peak_turn_rate, rb.peak_turn_rate, rtol=TOLERANCE,
+                               atol=TOLERANCE)
+    np.testing.assert_array_equal(ra.saturated_steps, rb.saturated_steps)
+    assert worst <= TOLERANCE, f"engines differ by {worst:.3g}"
+    return worst
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: f"{p.parent.name}/{p.stem}")
+def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
+    full = validation.load(path).problem
+    last_failure = max((step * full.dt for _, step in full.imperfections.failures), default=0)
+    duration = min(full.duration, max(5.0, last_failure + 3.0))
+    loaded = validation.load(path, [f"simulation.duration={duration:g}", "criteria.after=2"])
+    gap = engine.compiled_engine_gap(loaded.problem)
+    if gap:
+        # Those run on numpy whatever the user asks for "auto"; "compiled" says why not.
+        assert engine.choose_engine(loaded.problem) == "numpy"
+        with pytest.raises(engine.EngineUnavailableError, match="numpy engine"):
+            engine.choose_engine(loaded.problem, "compiled")
+        return
+    assert engine.choose_engine(loaded.problem) == "compiled"
+    assert_same_run(frames(loaded, "numpy"), frames(loaded, "compiled"))
+
+
+def test_pose_noise_runs_compiled_with_the_same_draws():
+    # Noisy poses only (no target noise): the kernel takes the very same draws, in blocks.
+    loaded = validation.load(ROOT / "scenarios" / "robustness" / "noise.yaml",
+                             [*SHORT, "disturbances.target_noise=0"])
+    assert loaded.problem.imperfections.position_noise > 0
+    assert engine.choose_engine(loaded.problem) == "compiled"
+    assert_same_run(frames(loaded, "numpy"), frames(loaded, "compiled"))
+
+
+@pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
+def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, parallel):
+    monkeypatch.setattr(engine, "PARALLEL_FROM", 1 if parallel else 10**9)
+    loaded = validation.load(ROOT / "scenarios" / "examples" / "ring-6.yaml",
+                             ["simulation.duration=3", "criteria.after=1"])
+    rng = np.random.default_rng(5)
+    pose = np.concatenate([rng.uniform(-8, 8, (4, 6, 2)), rng.uniform(-3, 3, (4, 6, 1))], -1)
+    assert_same_run(frames(loaded, "numpy", pose), frames(loaded, "compiled", pose))
+
+
+def test_the_compiled_engine_reports_a_nonfinite_state_like_numpy(tmp_path):
+    loaded = validation.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
+    a, b = frames(loaded, "numpy"), frames(loaded, "compiled")
+    assert a[0].status == b[0].status == "failed"
+    assert_same_run(a, b)
+    report = runner.run(loaded, tmp_path / "nan.mcap", engine="compiled")
+    assert report.engine == "compiled" and "exactly on its estimate" in report.reason
+
+
+def test_a_nonfinite_state_mid_run_stops_at_the_same_step():
+    # A target that runs away exponentially: v_i overflows near t = 2.9 s.
+    loaded = validation.load(PAPER / "case-4.yaml", [*SHORT, "target.trajectory.x=exp(120*t)"],
+                             allow_assumption_violations=True)
+    a, b = frames(loaded, "numpy"), frames(loaded, "compiled")
+    assert a[0].status == "failed" and 2000 < a[0].steps < 5000
+    # The same step and reason. (Not the same frames: with accelerations growing 120-fold a
+    # second, the differentiator amplifies last-bit differences to 1e-4 within 0.06 s.)
+    assert (a[0].steps, a[0].reason) == (b[0].steps, b[0].reason)
+    assert len(a[1]) == len(b[1])
+
+
+def test_unknown_engine_names_are_refused():
+    loaded = validation.load(PAPER / "case-4.yaml", SHORT)
+    with pytest.raises(ValueError, match="unknown engine 'fortran'"):
+        engine.choose_engine(loaded.problem, "fortran")
+
+
+def test_a_second_process_loads_the_compiled_kernel_from_the_cache():
+    script = (
+        "from escortctl import engine, kernel, validation\n"
+        f"loaded = validation.load({str(PAPER / 'case-4.yaml')!r}, "
+        "['simulation.duration=0.1', 'criteria.after=0.05'])\n"
+        "engine.simulate(loaded.problem, engine='compiled')\n"
+        "stats = kernel.chunk_serial.stats\n"
+        "print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()))\n")
+    for _ in range(2):  # the first may compile (a fresh machine); the second must not
+        done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+    hits, misses = done.stdout.split()
+    assert misses == "0" and int(hits) >= 1, done.stdout
+
+
+def test_cli_engine_option(tmp_path):
+    noise = ROOT / "scenarios" / "robustness" / "lossy-links.yaml"
+    done = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", str(noise),
+                           "--engine", "compiled", "-o", str(tmp_path / "x.mcap")],
+                          capture_output=True, text=True)
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    assert "the compiled engine cannot run this scenario: links that lose" in done.stderr
+    assert not (tmp_path / "x.mcap").exists()
+    done = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q",
+                           str(PAPER / "case-4.yaml"), "--set", "simulation.duration=1",
+                           "--set", "criteria.after=0.5", "--engine", "numpy",
+                           "-o", str(tmp_path / "y.mcap")], capture_output=True, text=True)
+    assert "numpy engine" in done.stdout, done.stdout + done.stderr
