@@ -12,7 +12,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -386,6 +386,104 @@ def _reading_log_writing(output: Path, what: str) -> Iterator[None]:
     except OSError as exc:
         _err(f"{output}: cannot write {what}: {exc.strerror or exc}")
         raise typer.Exit(1) from None
+
+
+@app.command()
+def sweep(
+    sweep_file: Annotated[Path, typer.Argument(help="Sweep file (.yaml).", show_default=False)],
+    output: Annotated[Path | None, typer.Option(
+        "-o", "--output", help="Folder for the results (default: runs/sweep-<name>).")] = None,
+    keep_logs: Annotated[str, typer.Option(
+        "--keep-logs", help="Keep MCAP logs of the failed trials, all or none.")] = "failed",
+    resume: Annotated[bool, typer.Option(
+        "--resume", help="Continue an interrupted sweep in its folder.")] = False,
+    jobs: Annotated[int, typer.Option("-j", "--jobs", min=1,
+                                      help="Run batches in N local processes.")] = 1,
+    scheduler: Annotated[str | None, typer.Option(
+        "--scheduler", help="A Dask distributed scheduler, e.g. tcp://host:8786 "
+                            "(extra escortctl[dask]).")] = None,
+    batch: Annotated[int, typer.Option(
+        "--batch", min=1, help="Most trials per engine call (trials that differ only in "
+                               "initial poses and seed share one).")] = 250,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+    allow_assumption_violations: AllowOption = False,
+    engine: EngineOption = Engine.auto,
+) -> None:
+    """Run many trials of a scenario with drawn parameters or initial poses; write
+    results.csv, summary.md (success rates with 95 % Wilson intervals, settling-time
+    quantiles) and plots.
+
+    Exit 0 when every trial has a row, 1 on an invalid sweep file or folder, 130 when
+    interrupted (finished rows are kept; --resume continues).
+    """
+    from escortctl import sweep as sweeps
+    from escortctl import sweeprun
+    from escortctl.errors import ScenarioError
+
+    if keep_logs not in sweeprun.KEEP:
+        _err(f"--keep-logs {keep_logs}: choose one of {', '.join(sweeprun.KEEP)}")
+        raise typer.Exit(2)
+    try:
+        spec = sweeps.load(sweep_file)
+    except ScenarioError as exc:
+        for issue in exc.issues:
+            _err(str(issue))
+        raise typer.Exit(1) from None
+    folder = output if output is not None else Path("runs") / f"sweep-{sweep_file.stem}"
+    show = not quiet and sys.stdout.isatty()
+    try:
+        if show:
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
+
+            with Progress(TextColumn("[bold]{task.description}"), BarColumn(),
+                          MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
+                          transient=True) as progress:
+                task = progress.add_task(f"sweep {sweep_file.stem}", total=spec.trials)
+                outcome = sweeprun.run(
+                    spec, folder, keep_logs=keep_logs, resume=resume, workers=jobs,
+                    scheduler=scheduler, batch_size=batch, engine=engine.value,
+                    allow_assumption_violations=allow_assumption_violations,
+                    on_progress=lambda done, total: progress.update(task, completed=done))
+        else:
+            outcome = sweeprun.run(
+                spec, folder, keep_logs=keep_logs, resume=resume, workers=jobs,
+                scheduler=scheduler, batch_size=batch, engine=engine.value,
+                allow_assumption_violations=allow_assumption_violations)
+    except (sweeprun.SweepError, RuntimeError, OSError) as exc:
+        _err(f"escortctl sweep: {exc}")
+        raise typer.Exit(1) from None
+    _print_sweep(outcome)
+    if outcome.interrupted:
+        _err(f"interrupted: {len(outcome.rows)} of {spec.trials} trials are in "
+             f"{folder / 'results.csv'}; run again with --resume to finish")
+        raise typer.Exit(130)
+
+
+def _print_sweep(outcome: Any) -> None:
+    from escortctl.sweepreport import wilson
+
+    rows = outcome.rows
+    ran = [r for r in rows if r["status"] != "invalid"]
+    passed = sum(r["passed"] == "true" for r in ran)
+    invalid = len(rows) - len(ran)
+    if ran:
+        low, high = wilson(passed, len(ran))
+        typer.echo(f"success {passed} / {len(ran)} = {100 * passed / len(ran):.1f} % "
+                   f"(95 % Wilson interval {100 * low:.1f} - {100 * high:.1f} %)"
+                   + (f"; {invalid} invalid draws" if invalid else ""))
+    elif rows:
+        typer.echo(f"all {invalid} draws are invalid; first: {rows[0]['error']}")
+    if outcome.done_before:
+        typer.echo(f"resumed: {outcome.done_before} trials were done, {outcome.ran} run now")
+    typer.echo(f"results: {outcome.folder / 'results.csv'}, {outcome.folder / 'summary.md'}"
+               + (f", {len(outcome.plots)} plots" if outcome.plots else ""))
 
 
 @app.command()

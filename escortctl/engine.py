@@ -32,7 +32,7 @@ from one generator seeded by ``disturbances.seed``, so runs are reproducible bit
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -97,11 +97,16 @@ class Result:
 
 
 class _BatchRandom:
-    """Independent generators for the members of a batch, spawned from one seed."""
+    """Independent generators for the members of a batch, spawned from one seed, or one seed
+    per member (a member with seed s then draws exactly what a run alone with seed s draws)."""
 
-    def __init__(self, seed: int, batch: int) -> None:
-        self.generators = [np.random.default_rng(s)
-                           for s in np.random.SeedSequence(seed).spawn(batch)]
+    def __init__(self, seed: int, batch: int, seeds: Sequence[int] | None = None) -> None:
+        if seeds is not None:
+            self.generators = [np.random.default_rng(np.random.SeedSequence(s).spawn(1)[0])
+                               for s in seeds]
+        else:
+            self.generators = [np.random.default_rng(s)
+                               for s in np.random.SeedSequence(seed).spawn(batch)]
 
     def normal(self, shape: tuple[int, ...]) -> np.ndarray:
         return np.stack([g.standard_normal(shape) for g in self.generators])
@@ -240,7 +245,7 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
              on_frame: Callable[[Frame], None] | None = None,
              on_progress: Callable[[int], None] | None = None,
              on_event: Callable[[Event], None] | None = None,
-             engine: str = "auto") -> Result:
+             engine: str = "auto", seeds: Sequence[int] | None = None) -> Result:
     """Run ``problem`` from ``initial_pose`` ``(B, n, 3)`` (default: the scenario's, B = 1).
 
     ``on_frame`` receives every logged :class:`Frame`, ``on_event`` every :class:`Event`, and
@@ -248,17 +253,20 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     with status ``failed`` and a reason naming the robot, quantity and time; Ctrl-C ends it
     with status ``interrupted``. Either way the result covers the steps simulated so far.
     ``engine`` picks the numpy reference or the compiled kernel (:func:`choose_engine`); both
-    give the same run up to rounding.
+    give the same run up to rounding. ``seeds`` gives every batch member its own
+    ``disturbances.seed`` (default: members spawned from the scenario's seed).
     """
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
     if pose.ndim != 3 or pose.shape[1:] != (problem.n, 3):
         raise ValueError(f"initial_pose must have shape (B, {problem.n}, 3), not {pose.shape}")
+    if seeds is not None and len(seeds) != pose.shape[0]:
+        raise ValueError(f"{len(seeds)} seeds for a batch of {pose.shape[0]}")
     if choose_engine(problem, engine) == "compiled":
-        return _simulate_compiled(problem, pose, on_frame, on_progress, on_event)
+        return _simulate_compiled(problem, pose, on_frame, on_progress, on_event, seeds)
     batch, n = pose.shape[:2]
     imp = problem.imperfections
     # One generator per batch member, so member b is the run it would be on its own.
-    rng = _BatchRandom(imp.seed, batch)
+    rng = _BatchRandom(imp.seed, batch, seeds)
     topology = _Topology(problem)
     gains = controller.Gains(problem.radius, problem.angular_velocity, problem.k1, problem.k2,
                              problem.k3, problem.h_kind, problem.h_gain)
@@ -438,7 +446,7 @@ def _saturation_note(problem: Problem, robot: int, v: float, w: float) -> str:
             f"limits {imp.v_max:g}, {imp.w_max:g})")
 
 
-#: Teams (batch x robots) at least this large run the kernel's loops on every core.
+#: Teams of at least this many robots run the kernel's loops on every core.
 PARALLEL_FROM = 512
 #: The fewest steps the compiled engine runs between two returns to Python (unless a failure,
 #: a block of target samples or the end comes first).
@@ -448,7 +456,8 @@ STRETCH = 500
 def _simulate_compiled(problem: Problem, pose: np.ndarray,
                        on_frame: Callable[[Frame], None] | None,
                        on_progress: Callable[[int], None] | None,
-                       on_event: Callable[[Event], None] | None) -> Result:
+                       on_event: Callable[[Event], None] | None,
+                       seeds: Sequence[int] | None) -> Result:
     """:func:`simulate` with the loop over steps in :mod:`escortctl.kernel`.
 
     Python runs the kernel a stretch of steps at a time: up to the next failure, progress
@@ -460,7 +469,7 @@ def _simulate_compiled(problem: Problem, pose: np.ndarray,
 
     batch, n = pose.shape[:2]
     imp = problem.imperfections
-    rng = _BatchRandom(imp.seed, batch)
+    rng = _BatchRandom(imp.seed, batch, seeds)
     topology = _Topology(problem)
     outcome = _Outcome(on_event)
     estimate = np.broadcast_to(problem.initial_estimate, (batch, n, 2)).copy()
@@ -485,7 +494,9 @@ def _simulate_compiled(problem: Problem, pose: np.ndarray,
     method = kernel.METHODS[problem.velocity_method]
     h_kind = kernel.H_KINDS[problem.h_kind]
     td_form = kernel.TD_FORMS[problem.differentiator_form]
-    chunk = kernel.chunk_parallel if batch * n >= PARALLEL_FROM else kernel.chunk_serial
+    # The loops run in parallel over robots, so large teams use every core; a batch of small
+    # teams runs on one (a sweep spreads batches over processes instead).
+    chunk = kernel.chunk_parallel if n >= PARALLEL_FROM else kernel.chunk_serial
 
     def wiring() -> tuple[np.ndarray, ...]:
         shape = topology.formation

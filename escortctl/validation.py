@@ -116,6 +116,13 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
     return Loaded(file, raw, scenario, problem, facts, found, tuple(overrides))
 
 
+def model_issues(exc: ValidationError, doc: yamlio.Document,
+                 root: type[BaseModel]) -> list[Issue]:
+    """One-line issues, with positions, for a pydantic error of another file format."""
+    return [Issue(tuple(p for p in loc if p != "<key>"), message, doc.file, *doc.locate(loc))
+            for loc, message, _ in _pydantic_issues(exc, doc, root)]
+
+
 def _sorted(issues: list[Issue]) -> list[Issue]:
     return sorted(issues, key=lambda i: (i.line or 0, i.column or 0))
 
@@ -200,8 +207,9 @@ def _evaluate_params(raw: Any, issue: Any) -> tuple[dict[str, float], list[Issue
 
 
 def _pydantic_issues(exc: ValidationError, doc: yamlio.Document,
-                     ) -> list[tuple[Path, str, int]]:
-    """(path, message, column offset inside the value) of every pydantic error."""
+                     root: type[BaseModel] = Scenario) -> list[tuple[Path, str, int]]:
+    """(path, message, column offset inside the value) of every pydantic error of a ``root``
+    model (the scenario, or another file format such as a sweep's)."""
     out: list[tuple[Path, str]] = []
     offsets: dict[int, int] = {}
     for err in exc.errors(include_url=False):
@@ -213,7 +221,7 @@ def _pydantic_issues(exc: ValidationError, doc: yamlio.Document,
             offsets[len(out)] = int(column) - 1
         if kind == "extra_forbidden":
             key = str(loc[-1])
-            allowed = sorted(_allowed_keys(loc[:-1]))
+            allowed = sorted(_allowed_keys(loc[:-1], root))
             close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
             hint = (f"did you mean {close[0]!r}?" if close
                     else f"allowed keys here: {', '.join(allowed)}")
@@ -272,9 +280,9 @@ def _show(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def _allowed_keys(path: Path) -> set[str]:
+def _allowed_keys(path: Path, root: type[BaseModel] = Scenario) -> set[str]:
     """The keys the model accepts at ``path`` (for "did you mean" suggestions)."""
-    current: list[Any] = [Scenario]
+    current: list[Any] = [root]
     for part in path:
         current = [nxt for tp in current for nxt in _step(tp, part)]
     keys: set[str] = set()

@@ -1,0 +1,268 @@
+"""escortctl sweep (issue 6): draws, batches, executors, kept logs, resume, summary."""
+
+from __future__ import annotations
+
+import csv
+import math
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from escortctl import check, logreader, sweep, sweepreport, sweeprun
+from escortctl.errors import ScenarioError
+
+from .conftest import PAPER, ROOT
+
+CASE4 = PAPER / "case-4.yaml"
+#: A sweep with passing, failing and invalid trials, short enough for a test: random poses;
+#: k1 drawn partly negative (invalid); a criteria start drawn partly before the spacing
+#: settles (about 5 s), so those fail.
+MIXED = f"""base: {CASE4}
+trials: 16
+seed: 7
+vary:
+  robots: {{random_box: [-10, 10, -10, 10]}}
+  control.k1: {{uniform: [-1, 8]}}
+  criteria.after: {{uniform: [2, 7.5]}}
+  simulation.duration: {{grid: [8]}}
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "sweep.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def rows_of(folder: Path) -> list[dict[str, str]]:
+    with (folder / "results.csv").open() as handle:
+        return list(csv.DictReader(handle))
+
+
+def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
+                          text=True, cwd=cwd)
+
+
+@pytest.mark.parametrize(("vary", "message"), [
+    ("  control.k1: {gaussian: [1, 2]}", "vary.control.k1: give exactly one distribution"),
+    ("  control.k1: {uniform: [3, 1]}", "vary.control.k1.uniform: needs low < high"),
+    ("  control.k1: {uniform: [1, 2], grid: [1]}", "give exactly one distribution"),
+    ("  control.k1: {random_box: [0, 1, 0, 1]}", "use it on 'robots' only"),
+    ("  robots: {uniform: [0, 1]}", "robots takes random_box"),
+    ("  control.k1: {log_uniform: [0, 2]}", "log_uniform needs 0 < low < high"),
+    ("  control.k1: {integer: [1.5, 3]}", "whole numbers"),
+    ("  control.k1: {grid: []}", "non-empty list"),
+])
+def test_bad_sweep_files_get_one_line_with_the_line_number(tmp_path, vary, message):
+    path = write(tmp_path, f"base: {CASE4}\ntrials: 3\nvary:\n{vary}\n")
+    with pytest.raises(ScenarioError) as info:
+        sweep.load(path)
+    text = str(info.value.issues[0])
+    assert message in text and text.startswith(f"{path}:4:"), text
+    done = cli("sweep", str(path), "-o", str(tmp_path / "out"))
+    assert done.returncode == 1 and message in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_sweep_file_structure_and_base_errors(tmp_path):
+    path = write(tmp_path, f"base: {CASE4}\ntrails: 3\n")
+    with pytest.raises(ScenarioError, match=r"sweep.yaml:2:1: trails: unknown key 'trails'; "
+                                            "did you mean 'trials'"):
+        sweep.load(path)
+    path = write(tmp_path, "base: nowhere.yaml\ntrials: 3\n")
+    with pytest.raises(ScenarioError, match=r"sweep.yaml:1:7: base: the base scenario .*"
+                                            "nowhere.yaml is invalid: .*cannot read"):
+        sweep.load(path)
+    path = write(tmp_path, f"base: {CASE4}\ntrials: 0\n")
+    with pytest.raises(ScenarioError, match=r"sweep.yaml:2:9: trials: must be >= 1"):
+        sweep.load(path)
+
+
+def test_draws_depend_only_on_the_file_and_the_trial(tmp_path):
+    spec = sweep.load(write(tmp_path, f"""base: {CASE4}
+trials: 12
+seed: 3
+vary:
+  robots: {{random_box: [-10, 10, -5, 5]}}
+  control.k1: {{uniform: [2, 8]}}
+  mission.radius: {{grid: [2, 3]}}
+  control.k3: {{grid: [1, 2, 3]}}
+  control.h.kind: {{choice: [tanh, atan]}}
+  disturbances.seed: {{integer: [0, 9]}}
+"""))
+    assert spec.cells == 6
+    trials = [sweep.draw(spec, i) for i in range(12)]
+    again = sweep.draw(spec, 7)
+    assert again.values == trials[7].values and (again.pose == trials[7].pose).all()
+    assert [t.cell for t in trials] == [i % 6 for i in range(12)]
+    cells = {(t.values["mission.radius"], t.values["control.k3"]) for t in trials[:6]}
+    assert len(cells) == 6  # every combination of the grids, once per round
+    for t in trials:
+        assert 2 <= t.values["control.k1"] <= 8
+        assert (np.abs(t.pose[:, 0]) <= 10).all() and (np.abs(t.pose[:, 1]) <= 5).all()
+        assert t.seed == t.values["disturbances.seed"] and 0 <= t.seed <= 9
+        assert "control.h.kind=" + ('"tanh"' if t.values["control.h.kind"] == "tanh"
+                                    else '"atan"') in t.overrides
+    assert len({t.values["control.k1"] for t in trials}) == 12
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    """The MIXED sweep run in this process, once, with its logs kept for the failures."""
+    folder = tmp_path_factory.mktemp("mixed")
+    spec = sweep.load(write(folder, MIXED))
+    outcome = sweeprun.run(spec, folder / "out", keep_logs="failed", batch_size=4)
+    return spec, folder / "out", outcome
+
+
+def test_a_mixed_sweep_reports_passes_failures_and_invalid_draws(mixed):
+    _, folder, outcome = mixed
+    rows = rows_of(folder)
+    assert [int(r["trial"]) for r in rows] == list(range(16))
+    status = {r["status"] for r in rows}
+    assert status == {"completed", "invalid"}
+    invalid = [r for r in rows if r["status"] == "invalid"]
+    assert invalid and all(float(r["control.k1"]) <= 0 for r in invalid)
+    assert all("control.k1: must be > 0" in r["error"] for r in invalid)
+    ran = [r for r in rows if r["status"] == "completed"]
+    failed = [r for r in ran if r["passed"] == "false"]
+    assert failed and len(failed) < len(ran)
+    for r in ran:  # a trial passes exactly when each of its criteria passes
+        assert (r["passed"] == "true") == all(r[f"{c}.passed"] == "true" for c in sweep.CRITERIA)
+        assert float(r["peak_speed"]) > 0 and float(r["peak_turn_rate"]) > 0
+    # Logs are kept for the failed trials only.
+    assert all(r["log"] for r in failed) and not any(r["log"] for r in rows if r not in failed)
+    summary = (folder / "summary.md").read_text()
+    passed = sum(r["passed"] == "true" for r in ran)
+    low, high = sweepreport.wilson(passed, len(ran))
+    assert f"| all | {passed} / {len(ran)} | {100 * passed / len(ran):.1f} % | " \
+           f"{100 * low:.1f} - {100 * high:.1f} % |" in summary
+    assert f"{len(invalid)} x invalid:" in summary
+    assert {p.name for p in outcome.plots} >= {"success-control-k1.png", "settling-radius.png",
+                                               "success-criteria-after.png"}
+    assert all(p.stat().st_size > 10_000 for p in outcome.plots)
+
+
+def test_a_kept_log_reproduces_its_row(mixed):
+    _, folder, _ = mixed
+    row = next(r for r in rows_of(folder) if r["log"])
+    assert logreader.read(folder / row["log"]).status == "completed"
+    result = check.check_log(folder / row["log"])
+    assert result.outcome == "fail"
+    by_criterion: dict[str, list] = {}
+    for v in result.verdicts:
+        by_criterion.setdefault(v.criterion, []).append(v)
+    for c, verdicts in by_criterion.items():
+        assert row[f"{c}.passed"] == ("true" if all(v.passed for v in verdicts) else "false")
+        times = [v.settling_time for v in verdicts]
+        expected = "never" if None in times else max(times)
+        assert row[f"{c}.settling_time"] == str(expected)
+        assert float(row[f"{c}.worst"]) == pytest.approx(max(v.worst for v in verdicts),
+                                                         rel=1e-12)
+
+
+def test_wilson_interval_matches_the_formula():
+    k, n, z = 37, 50, 1.959963984540054
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    low, high = sweepreport.wilson(k, n)
+    assert low == pytest.approx(centre - half, abs=1e-12)
+    assert high == pytest.approx(centre + half, abs=1e-12)
+    assert sweepreport.wilson(0, 10)[0] == 0.0 and sweepreport.wilson(10, 10)[1] == 1.0
+
+
+def _without_logs(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    return [{k: v for k, v in r.items() if k != "log"} for r in rows]
+
+
+def test_rows_do_not_depend_on_batching_or_executor(mixed, tmp_path):
+    spec, folder, _ = mixed
+    reference = rows_of(folder)
+    single = sweeprun.run(spec, tmp_path / "single", keep_logs="failed", batch_size=1)
+    assert single.rows == reference  # kept logs land on the same relative paths too
+    processes = sweeprun.run(spec, tmp_path / "processes", keep_logs="none", workers=2,
+                             batch_size=3)
+    assert _without_logs(processes.rows) == _without_logs(reference)
+
+
+def test_the_dask_executor_gives_the_same_rows(mixed, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    spec, folder, _ = mixed
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        outcome = sweeprun.run(spec, tmp_path / "dask", keep_logs="failed", batch_size=3,
+                               scheduler=cluster.scheduler_address)
+    assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+    assert outcome.rows == rows_of(folder)
+
+
+def test_an_interrupted_sweep_keeps_its_rows_and_resumes(mixed, tmp_path):
+    spec, folder, _ = mixed
+    out = tmp_path / "resumed"
+
+    def stop_after_two_batches(done: int, total: int) -> None:
+        if done >= 8:
+            raise KeyboardInterrupt
+
+    first = sweeprun.run(spec, out, keep_logs="failed", batch_size=4,
+                         on_progress=stop_after_two_batches)
+    assert first.interrupted and len(first.rows) == 8
+    assert [int(r["trial"]) for r in rows_of(out)] == list(range(8))
+    # A crash mid-write leaves a cut line: it is dropped, and the trial run again.
+    with (out / "results.csv").open("a") as handle:
+        handle.write("8,0,completed,tr")
+    with pytest.raises(sweeprun.SweepError, match="use --resume"):
+        sweeprun.run(spec, out)
+    second = sweeprun.run(spec, out, keep_logs="failed", batch_size=4, resume=True)
+    assert not second.interrupted and second.done_before == 8 and second.ran == 8
+    assert second.rows == rows_of(folder)
+    # A changed sweep refuses to resume in that folder.
+    other = sweep.load(write(tmp_path, MIXED.replace("seed: 7", "seed: 8"), "other.yaml"))
+    with pytest.raises(sweeprun.SweepError, match="another sweep"):
+        sweeprun.run(other, out, resume=True)
+
+
+def test_sigint_to_a_sweep_process_then_resume(tmp_path):
+    path = write(tmp_path, f"""base: {CASE4}
+trials: 400
+seed: 2
+vary:
+  robots: {{random_box: [-10, 10, -10, 10]}}
+  control.k1: {{uniform: [3, 6]}}
+""")
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "escortctl", "sweep", str(path), "-o", str(out), "-q"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 120
+    while not ((out / "results.csv").exists() and len(rows_of(out)) >= 3):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130, err
+    assert "--resume" in err and "Traceback" not in err
+    kept = rows_of(out)
+    assert 3 <= len(kept) < 400
+    done = cli("sweep", str(path), "-o", str(out), "-q", "--resume", "--keep-logs", "none")
+    assert done.returncode == 0, done.stderr
+    assert f"resumed: {len(kept)} trials were done" in done.stdout
+    rows = rows_of(out)
+    assert [int(r["trial"]) for r in rows] == list(range(400))
+    by_trial = {r["trial"]: r for r in rows}
+    assert all(by_trial[r["trial"]] == r for r in kept)  # finished rows are kept as they were
+
+
+def test_the_bundled_sweeps_validate():
+    for path in sorted((ROOT / "scenarios" / "sweeps").glob("*.yaml")):
+        spec = sweep.load(path)
+        assert spec.trials >= 100 and spec.box_robots
