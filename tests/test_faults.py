@@ -199,7 +199,8 @@ def test_bad_sizes_are_usage_errors(tmp_path):
 
 def test_sigint_stops_check_with_130(tmp_path):
     process = subprocess.Popen(
-        [sys.executable, "-m", "escortctl", "check", SCENARIO, str(PAPER / "case-1.yaml")],
+        [sys.executable, "-m", "escortctl", "check", SCENARIO, str(PAPER / "case-1.yaml"),
+         "--set", "simulation.duration=300"],  # long enough to be interrupted
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     wait_for_partial(tmp_path / "runs" / "paper-case-4.mcap", process, 0.5)

@@ -263,6 +263,6 @@ vary:
 
 
 def test_the_bundled_sweeps_validate():
-    for path in sorted((ROOT / "scenarios" / "sweeps").glob("*.yaml")):
+    for path in sorted((ROOT / "sweeps").glob("*.yaml")):
         spec = sweep.load(path)
         assert spec.trials >= 100 and spec.box_robots

@@ -1,5 +1,5 @@
 # The issue's example: random initial poses, a random k1 and three circle radii.
-base: ../paper/case-4.yaml
+base: ../scenarios/paper/case-4.yaml
 trials: 300
 seed: 1
 vary:
