@@ -90,42 +90,84 @@ def naive_step(pose, estimate, velocity, acceleration, neighbours, delta, gains)
     return out
 
 
+BREAKDOWN = """
+import time
+t0 = time.perf_counter()
+import escortctl.cli
+t1 = time.perf_counter()
+from escortctl import engine, recorder, runner, validation
+import foxglove, rich.console
+t2 = time.perf_counter()
+loaded = validation.load({case4!r})
+t3 = time.perf_counter()
+import numba
+t4 = time.perf_counter()
+engine.simulate(validation.load({case4!r}, ["simulation.duration=0.001",
+                                           "criteria.after=0"]).problem)
+t5 = time.perf_counter()
+import pathlib
+runner.run(loaded, pathlib.Path({log!r}))
+t6 = time.perf_counter()
+print(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
+"""
+
+
+def best_rate(function, work: float, repeats: int) -> float:
+    """Median of ``work`` / seconds over ``repeats`` calls (after one warm-up call)."""
+    function()
+    rates = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        function()
+        rates.append(work / (time.perf_counter() - start))
+    return statistics.median(rates)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repeats")
     parser.add_argument("--skip-large", action="store_true", help="skip n = 100,000")
     parser.add_argument("--write", action="store_true", help="record bench/RESULTS.md")
     args = parser.parse_args()
-    repeats = 1 if args.quick else 3
+    repeats = 1 if args.quick else 5
     exe = [sys.executable, "-m", "escortctl"]
     rows: list[tuple[str, str, str, str]] = []
     work = Path(tempfile.mkdtemp(prefix="escortctl-bench-"))
 
+    def verdict(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    # Warm the caches (derivatives, compiled kernel) once, as a second run would find them.
+    subprocess.run([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4.mcap")], cwd=work,
+                   check=True, capture_output=True)
     t = median_time([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4.mcap")], repeats, work)
     rows.append(("1. run case 4 (20 s, dt 1e-3, log 50 Hz), whole process", f"{t:.2f} s",
-                 "<= 1.0 s", "met" if t <= 1.0 else "NOT met"))
+                 "<= 1.0 s", verdict(t <= 1.0)))
+    t_numpy = median_time([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4n.mcap"),
+                           "--engine", "numpy"], 1 if args.quick else 3, work)
+    rows.append(("1'. the same with --engine numpy (the reference)", f"{t_numpy:.2f} s", "-",
+                 "-"))
     t = median_time([*exe, "--help"], 5, work)
-    rows.append(("2a. escortctl --help", f"{t:.2f} s", "<= 0.3 s",
-                 "met" if t <= 0.3 else "NOT met"))
+    rows.append(("2a. escortctl --help", f"{t:.2f} s", "<= 0.3 s", verdict(t <= 0.3)))
     t = median_time([*exe, "validate", str(CASE4)], 5, work)
     rows.append(("2b. escortctl validate case-4.yaml", f"{t:.2f} s", "<= 0.3 s",
-                 "met" if t <= 0.3 else "NOT met"))
+                 verdict(t <= 0.3)))
 
     from escortctl import engine, runner, validation
 
     ring = work / "ring-1000.yaml"
     ring.write_text(RING.format(n=1000, duration=2, rate=10))
     loaded = validation.load(ring)
-    start = time.perf_counter()
-    runner.run(loaded, work / "ring.mcap")
-    t = time.perf_counter() - start
-    rate = loaded.problem.steps * 1000 / t
-    rows.append(("3. ring n = 1,000, dt 1e-3, log 10 Hz", f"{rate / 1e6:.2f} M robot-steps/s",
-                 ">= 10 M", "met" if rate >= 10e6 else "NOT met"))
-    start = time.perf_counter()
-    engine.simulate(loaded.problem)
-    engine_rate = loaded.problem.steps * 1000 / (time.perf_counter() - start)
+    steps_work = loaded.problem.steps * 1000
+    rate = best_rate(lambda: runner.run(loaded, work / "ring.mcap"), steps_work, repeats)
+    rows.append(("3. ring n = 1,000, dt 1e-3, log 10 Hz (compiled engine)",
+                 f"{rate / 1e6:.2f} M robot-steps/s", ">= 10 M", verdict(rate >= 10e6)))
+    engine_rate = best_rate(lambda: engine.simulate(loaded.problem), steps_work, repeats)
     rows.append(("3'. the same, engine alone (no log)", f"{engine_rate / 1e6:.2f} M robot-steps/s",
+                 "-", "-"))
+    numpy_rate = best_rate(lambda: engine.simulate(loaded.problem, engine="numpy"), steps_work,
+                           1 if args.quick else 2)
+    rows.append(("3''. the same, numpy engine alone", f"{numpy_rate / 1e6:.2f} M robot-steps/s",
                  "-", "-"))
 
     if not args.skip_large:
@@ -133,23 +175,19 @@ def main() -> int:
         big.write_text(RING.format(n=100_000, duration=2, rate=5))
         wall, memory = peak_memory_of([*exe, "run", "-q", str(big), "-o", str(work / "big.mcap"),
                                        "--max-log-size", "100GB"], work)
-        rows.append(("4. ring n = 100,000, 2 s, log 5 Hz", f"{wall:.1f} s, {memory:.2f} GiB",
-                     "<= 30 s, <= 8 GiB",
-                     "met" if wall <= 30 and memory <= 8 else "NOT met"))
+        rows.append(("4. ring n = 100,000, 2 s, log 5 Hz, whole process", f"{wall:.1f} s, "
+                     f"{memory:.2f} GiB", "<= 30 s, <= 8 GiB",
+                     verdict(wall <= 30 and memory <= 8)))
 
-    case4 = validation.load(CASE4)
-    rng = np.random.default_rng(1)
-    trials = 1000
-    pose = np.concatenate([rng.uniform(-10, 10, (trials, 3, 2)),
-                           rng.uniform(-np.pi, np.pi, (trials, 3, 1))], axis=-1)
-    short = validation.load(CASE4, ["simulation.duration=1", "criteria.after=0.5"])
+    sweep_file = ROOT / "sweeps" / "case-4-poses.yaml"
+    out = work / "sweep"
     start = time.perf_counter()
-    engine.simulate(short.problem, pose)
-    per_second = time.perf_counter() - start
-    estimate = per_second * case4.problem.duration
-    rows.append((f"5. {trials} trials of case 4 in one batch (1 s simulated, scaled to 20 s)",
-                 f"{estimate:.1f} s (one core)", "<= 30 s (both cores)",
-                 "met" if estimate / 2 <= 30 else "NOT met"))
+    subprocess.run([*exe, "sweep", str(sweep_file), "-o", str(out), "-q", "-j", "2",
+                    "--keep-logs", "none"], cwd=work, check=True, capture_output=True)
+    wall = time.perf_counter() - start
+    rows.append(("5. 1,000 trials of case 4 (random poses, 20 s each): `escortctl sweep "
+                 "sweeps/case-4-poses.yaml -j 2`, whole process", f"{wall:.1f} s",
+                 "<= 30 s", verdict(wall <= 30)))
 
     # The naive baseline against one vectorised step at n = 1,000.
     problem = loaded.problem
@@ -171,12 +209,13 @@ def main() -> int:
     naive = 5 * n / (time.perf_counter() - start)
     rows.append(("baseline: naive per-robot Python loop of the control law (n = 1,000)",
                  f"{naive / 1e6:.3f} M robot-steps/s", "-",
-                 f"engine is {rate / naive:.1f}x faster (with estimator, TD and log)"))
+                 f"compiled engine {engine_rate / naive:.0f}x, numpy engine "
+                 f"{numpy_rate / naive:.1f}x faster (both with estimator and TD)"))
 
     profiled = validation.load(ring, ["simulation.duration=0.3"]).problem
     profile = cProfile.Profile()
     profile.enable()
-    engine.simulate(profiled)
+    engine.simulate(profiled, engine="numpy")
     profile.disable()
     text = io.StringIO()
     pstats.Stats(profile, stream=text).sort_stats("tottime").print_stats(12)
@@ -184,12 +223,26 @@ def main() -> int:
     start_at = next(k for k, line in enumerate(lines) if "ncalls" in line)
     profile_text = "\n".join(lines[start_at:start_at + 13])
 
+    parts = [subprocess.run([sys.executable, "-c", BREAKDOWN.format(
+        case4=str(CASE4), log=str(work / "b.mcap"))], capture_output=True, text=True,
+        check=True).stdout.split() for _ in range(3)]
+    seconds = [statistics.median(float(p[k]) for p in parts) for k in range(6)]
+    names = ["import the command line (typer)",
+             "import validation, runner, recorder (numpy, pydantic, foxglove, rich)",
+             "validate case 4 (derivatives from the cache)", "import numba",
+             "first kernel call: numba's runtime set-up and its cache load",
+             "simulate 20,000 steps and write 1,001 frames"]
+    breakdown = "\n".join(f"| {name} | {sec:.3f} s |" for name, sec in
+                          zip(names, seconds, strict=True))
+
     width = max(len(r[0]) for r in rows)
     table = [f"| {'target':<{width}} | measured | target | verdict |",
              f"|{'-' * (width + 2)}|---|---|---|"]
     table += [f"| {a:<{width}} | {b} | {c} | {d} |" for a, b, c, d in rows]
     print("\n".join(table))
-    print("\nprofile of the engine step (ring, n = 1,000, 300 steps), by own time:\n")
+    print("\nwhere case 4's whole-process time goes (medians of 3, in one process):\n")
+    print(breakdown)
+    print("\nprofile of the numpy engine step (ring, n = 1,000, 300 steps), by own time:\n")
     print(profile_text)
     if args.write:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
@@ -198,9 +251,13 @@ def main() -> int:
                    f"{platform.python_version()}, numpy {np.__version__}")
         (ROOT / "bench" / "RESULTS.md").write_text(
             f"# Benchmark results\n\n`python bench/run.py` on {machine}; "
-            f"{dt.date.today().isoformat()}, commit {commit}.\n\n" + "\n".join(table)
-            + "\n\n## Where the time goes\n\nThe engine step at n = 1,000 (cProfile, 300 steps, "
-            "by own time):\n\n```text\n" + profile_text + "\n```\n")
+            f"{dt.date.today().isoformat()}, commit {commit}. Medians of {repeats} runs "
+            "(the machine's timings vary by 10-20 % from run to run).\n\n" + "\n".join(table)
+            + "\n\n## Where the time goes\n\nCase 4 as a whole process, in stages (one "
+            "process, medians of 3):\n\n| stage | time |\n|---|---|\n" + breakdown
+            + "\n\nThe numpy engine's step at n = 1,000 (cProfile, 300 steps, by own time); "
+            "the compiled kernel fuses all of it into one loop:\n\n```text\n" + profile_text
+            + "\n```\n")
     return 0
 
 

@@ -61,11 +61,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from escortctl import hfunction
 from escortctl.angles import one_minus_cos_over, sin_over, wrap
-from escortctl.graph import EdgeList, incidence
+from escortctl.graph import EdgeList, RowSums, incidence
 from escortctl.network import DirectedLinks
 
 
@@ -89,11 +88,11 @@ class Formation:
     i: np.ndarray
     j: np.ndarray
     delta: np.ndarray
-    incidence: sp.csr_matrix  # D[i_k, k] = a_k, D[j_k, k] = -a_k
+    incidence: RowSums  # D[i_k, k] = a_k, D[j_k, k] = -a_k
 
     def edge_sum(self, values: np.ndarray) -> np.ndarray:
         """sum over edges of a_k * values[k] into robot i_k, minus into j_k: ``(B, n)``."""
-        return np.asarray(self.incidence @ values.T).T
+        return self.incidence.apply(values)
 
 
 @dataclass(frozen=True)

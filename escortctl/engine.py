@@ -502,8 +502,8 @@ def _simulate_compiled(problem: Problem, pose: np.ndarray,
         shape = topology.formation
         d = shape.incidence
         return (shape.i.astype(np.int64), shape.j.astype(np.int64),
-                shape.delta.astype(float), d.indptr.astype(np.int64),
-                d.indices.astype(np.int64), d.data.astype(float), topology.active.copy(),
+                shape.delta.astype(float), d.row_start.astype(np.int64),
+                d.column.astype(np.int64), d.value.astype(float), topology.active.copy(),
                 topology.estimator.ones_response.astype(float))
 
     wires = wiring()

@@ -39,13 +39,16 @@ Arrays: estimates ``(B, n, 2)`` (batch, robots, xy); target quantities ``(2,)`` 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import scipy.sparse as sp
 
-from escortctl.graph import EdgeList, pinned_matrix
+from escortctl.graph import EdgeList, pinned_dense, pinned_matrix
 from escortctl.network import DirectedLinks
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
 
 #: Teams up to this size use a dense Cholesky factor; larger ones a sparse LU factor.
 DENSE_LIMIT = 400
@@ -53,40 +56,49 @@ DENSE_LIMIT = 400
 
 @dataclass(frozen=True)
 class Estimator:
-    """H = L + diag(a), its factorisation, and the gain Gamma = gain I2."""
+    """H = L + diag(a), c = H^-1 a, the gain Gamma = gain I2, and H's factorisation.
 
-    matrix: sp.csr_matrix  # H
+    Teams up to :data:`DENSE_LIMIT` robots keep H dense (numpy) and find c with a dense
+    solve; H is factorised (Cholesky, scipy) only when a step needs a solve of (*), i.e. with
+    noisy target measurements. Larger teams keep H sparse and factorise it (sparse LU) at once.
+    """
+
+    matrix: np.ndarray | sp.csr_matrix  # H
     links: np.ndarray  # a, shape (n,)
     gain: float
     ones_response: np.ndarray  # c = H^-1 a, shape (n,)
-    _solve: object
+    _factor: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def build(cls, edges: EdgeList, links: np.ndarray, gain: float,
               inactive: np.ndarray | None = None) -> Estimator:
-        """Factorise H. ``inactive`` robots (failed, their edges and link cut) get identity
-        rows, so the system stays definite; the engine keeps their estimates frozen."""
-        matrix = pinned_matrix(edges, links)
-        if inactive is not None and inactive.any():
-            matrix = (matrix + sp.diags(inactive.astype(float))).tocsr()
-        if edges.n <= DENSE_LIMIT:
-            from scipy.linalg import cho_factor, cho_solve
-
-            factor = cho_factor(matrix.toarray(), lower=True)
-
-            def solve(rhs: np.ndarray) -> np.ndarray:
-                return cho_solve(factor, rhs)
-        else:
-            from scipy.sparse.linalg import splu
-
-            lu = splu(matrix.tocsc())
-
-            def solve(rhs: np.ndarray) -> np.ndarray:
-                return lu.solve(np.ascontiguousarray(rhs))
-
+        """H and c. ``inactive`` robots (failed, their edges and link cut) get identity rows,
+        so the system stays definite; the engine keeps their estimates frozen."""
         links = np.asarray(links, dtype=float)
-        ones_response = solve(links[:, None])[:, 0]
-        return cls(matrix, links, float(gain), ones_response, solve)
+        pinned = np.zeros(edges.n) if inactive is None else inactive.astype(float)
+        if edges.n <= DENSE_LIMIT:
+            matrix: Any = pinned_dense(edges, links) + np.diag(pinned)
+            ones_response = np.linalg.solve(matrix, links)
+            return cls(matrix, links, float(gain), ones_response)
+        import scipy.sparse as sparse
+        from scipy.sparse.linalg import splu
+
+        matrix = (pinned_matrix(edges, links) + sparse.diags(pinned)).tocsr()
+        lu = splu(matrix.tocsc())
+        estimator = cls(matrix, links, float(gain), lu.solve(links))
+        estimator._factor["lu"] = lu
+        return estimator
+
+    def _solve(self, rhs: np.ndarray) -> np.ndarray:
+        if "lu" in self._factor:
+            return self._factor["lu"].solve(np.ascontiguousarray(rhs))
+        if "cholesky" not in self._factor:
+            from scipy.linalg import cho_factor
+
+            self._factor["cholesky"] = cho_factor(self.matrix, lower=True)
+        from scipy.linalg import cho_solve
+
+        return cho_solve(self._factor["cholesky"], rhs)
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """H^-1 applied to ``rhs`` of shape ``(B, n, 2)``."""
@@ -175,7 +187,7 @@ def distributed_derivative(links: DirectedLinks, target_links: np.ndarray, gain:
     return derivative
 
 
-def _apply(matrix: sp.csr_matrix, values: np.ndarray) -> np.ndarray:
+def _apply(matrix: np.ndarray | sp.csr_matrix, values: np.ndarray) -> np.ndarray:
     batch, n, _ = values.shape
     stacked = np.moveaxis(values, 1, 0).reshape(n, batch * 2)
     return np.moveaxis(np.asarray(matrix @ stacked).reshape(n, batch, 2), 0, 1)

@@ -23,8 +23,7 @@ import numpy as np
 from escortctl.angles import wrap
 
 if TYPE_CHECKING:
-    import scipy.sparse as sp
-
+    from escortctl.graph import RowSums
     from escortctl.scenario import Criteria, Mission
 
 CRITERIA = ("radius", "angular_velocity", "spacing", "estimation")
@@ -160,7 +159,7 @@ class Geometry:
 
 def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocity: np.ndarray,
              edge_i: np.ndarray, edge_j: np.ndarray, delta: np.ndarray,
-             incidence: sp.csr_matrix) -> Geometry:
+             incidence: RowSums) -> Geometry:
     """The :class:`Geometry` of poses ``(B, n, 3)`` with commands ``v`` ``(B, n)``."""
     dx = pose[..., 0] - target[0]
     dy = pose[..., 1] - target[1]
@@ -169,7 +168,7 @@ def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocit
     vy = v * np.sin(pose[..., 2]) - target_velocity[1]
     phi = np.arctan2(dy, dx)
     edge_error = wrap(phi[:, edge_i] - phi[:, edge_j] - delta)
-    spacing = np.asarray(incidence @ edge_error.T).T
+    spacing = incidence.apply(edge_error)
     return Geometry(np.sqrt(r2), phi, (dx * vy - dy * vx) / r2, spacing, edge_error)
 
 

@@ -2,18 +2,26 @@
 the structural facts the paper relies on (Assumption 1, Lemma 1).
 
 Graphs are edge lists: integer arrays ``i``, ``j`` (each undirected edge once) and weights
-``w`` (a_ij = a_ji). Matrices are scipy sparse, so nothing here is O(n^2) in memory.
+``w`` (a_ij = a_ji). Matrices are scipy sparse, so nothing here is O(n^2) in memory; teams
+up to :data:`DENSE_UP_TO` robots are also checked with dense numpy (a few kB), so that
+``escortctl validate`` need not import scipy (a tenth of a second).
 """
 
 from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import scipy.sparse as sp
 
 from escortctl.angles import TWO_PI, wrap
+
+if TYPE_CHECKING:
+    import scipy.sparse as sp
+
+#: Teams up to this size: dense H and a union-find for the components, no scipy.
+DENSE_UP_TO = 2000
 
 
 @dataclass(frozen=True)
@@ -52,6 +60,8 @@ def topology_edges(kind: str, n: int, weight: float = 1.0) -> EdgeList:
 
 def laplacian(edges: EdgeList) -> sp.csr_matrix:
     """L of (1): l_ii = sum_j a_ij, l_ij = -a_ij."""
+    import scipy.sparse as sp
+
     n = edges.n
     adjacency = sp.coo_matrix(
         (np.concatenate([edges.w, edges.w]),
@@ -64,11 +74,43 @@ def laplacian(edges: EdgeList) -> sp.csr_matrix:
 
 def pinned_matrix(edges: EdgeList, links: np.ndarray) -> sp.csr_matrix:
     """H = L + diag(a) of (2); ``links`` is a = [a_10, ..., a_n0]."""
+    import scipy.sparse as sp
+
     return (laplacian(edges) + sp.diags(np.asarray(links, dtype=float))).tocsr()
 
 
+def pinned_dense(edges: EdgeList, links: np.ndarray) -> np.ndarray:
+    """H of (2) as a dense array (for small teams)."""
+    n = edges.n
+    h = np.zeros((n, n))
+    np.add.at(h, (edges.i, edges.j), -edges.w)
+    np.add.at(h, (edges.j, edges.i), -edges.w)
+    degree = np.zeros(n)
+    np.add.at(degree, edges.i, edges.w)
+    np.add.at(degree, edges.j, edges.w)
+    h[np.diag_indices(n)] += degree + np.asarray(links, dtype=float)
+    return h
+
+
 def components(edges: EdgeList) -> np.ndarray:
-    """Connected-component label of every node (0, 1, ...)."""
+    """Connected-component label of every node (0, 1, ... in order of their lowest node)."""
+    if edges.n <= DENSE_UP_TO:
+        parent = list(range(edges.n))
+
+        def root(x: int) -> int:
+            while parent[x] != x:
+                parent[x] = parent[parent[x]]
+                x = parent[x]
+            return x
+
+        for a, b in zip(edges.i.tolist(), edges.j.tolist(), strict=True):
+            ra, rb = root(a), root(b)
+            if ra != rb:
+                parent[max(ra, rb)] = min(ra, rb)
+        labels: dict[int, int] = {}
+        return np.array([labels.setdefault(root(x), len(labels)) for x in range(edges.n)],
+                        dtype=np.int64)
+    import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
     graph = sp.coo_matrix((np.ones(edges.count), (edges.i, edges.j)), shape=(edges.n, edges.n))
@@ -76,24 +118,66 @@ def components(edges: EdgeList) -> np.ndarray:
     return labels
 
 
-def incidence(edges: EdgeList) -> sp.csr_matrix:
+@dataclass(frozen=True)
+class RowSums:
+    """A sparse n x m matrix that sums edge (or link) values into robots, in numpy alone.
+
+    Entries are sorted by row, then column (the layout of a CSR matrix: ``row_start``,
+    ``column``, ``value``), and :meth:`apply` adds each row's terms one after another in that
+    order, starting from 0, exactly as a CSR product and the compiled kernel do, so the three
+    agree bit for bit.
+    """
+
+    n: int
+    m: int
+    row: np.ndarray  # (nnz,) the row of each entry
+    column: np.ndarray  # (nnz,)
+    value: np.ndarray  # (nnz,)
+
+    @classmethod
+    def of(cls, n: int, m: int, row: np.ndarray, column: np.ndarray, value: np.ndarray,
+           ) -> RowSums:
+        order = np.lexsort((column, row))
+        return cls(n, m, row[order].astype(np.int64), column[order].astype(np.int64),
+                   np.asarray(value, dtype=float)[order])
+
+    @property
+    def row_start(self) -> np.ndarray:
+        """CSR row pointers, ``(n + 1,)``."""
+        return np.concatenate([[0], np.cumsum(np.bincount(self.row, minlength=self.n))])
+
+    def apply(self, values: np.ndarray) -> np.ndarray:
+        """The matrix times ``values`` of shape ``(B, m)``: ``(B, n)``."""
+        batch = values.shape[0]
+        terms = self.value * values[:, self.column]
+        bins = (np.arange(batch)[:, None] * self.n + self.row).ravel()
+        return np.bincount(bins, weights=terms.ravel(), minlength=batch * self.n
+                           ).reshape(batch, self.n)
+
+    def toarray(self) -> np.ndarray:
+        out = np.zeros((self.n, self.m))
+        np.add.at(out, (self.row, self.column), self.value)
+        return out
+
+
+def incidence(edges: EdgeList) -> RowSums:
     """Signed, weighted incidence D (n x m): D[i_k, k] = w_k, D[j_k, k] = -w_k.
 
     ``D @ x`` for edge values x adds each edge's value to its first robot and subtracts it from
     its second, so the node sums add up to zero exactly (used for e_i of (18)).
     """
     m = edges.count
-    cols = np.concatenate([np.arange(m), np.arange(m)])
-    return sp.csr_matrix(
-        (np.concatenate([edges.w, -edges.w]), (np.concatenate([edges.i, edges.j]), cols)),
-        shape=(edges.n, m),
-    )
+    return RowSums.of(edges.n, m, np.concatenate([edges.i, edges.j]),
+                      np.concatenate([np.arange(m), np.arange(m)]),
+                      np.concatenate([edges.w, -edges.w]))
 
 
-def smallest_eigenvalue(matrix: sp.spmatrix) -> float:
+def smallest_eigenvalue(matrix: sp.spmatrix | np.ndarray) -> float:
     """Smallest eigenvalue of a symmetric matrix (Lemma 1: > 0 iff Assumption 1 holds)."""
     n = matrix.shape[0]
-    if n <= 2000:
+    if isinstance(matrix, np.ndarray):
+        return float(np.linalg.eigvalsh(matrix)[0])
+    if n <= DENSE_UP_TO:
         return float(np.linalg.eigvalsh(matrix.toarray())[0])
     from scipy.sparse.linalg import eigsh
 

@@ -15,9 +15,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 
-from escortctl.graph import EdgeList
+from escortctl.graph import EdgeList, RowSums
 
 
 @dataclass(frozen=True)
@@ -32,20 +31,19 @@ class DirectedLinks:
     weight: np.ndarray
     delta: np.ndarray
     n: int
-    matrix: sp.csr_matrix  # (n, 2m): weight[d] at (receiver[d], d)
+    matrix: RowSums  # (n, 2m): weight[d] at (receiver[d], d)
 
     @classmethod
     def of(cls, edges: EdgeList, delta: np.ndarray) -> DirectedLinks:
         receiver = np.concatenate([edges.i, edges.j])
         weight = np.concatenate([edges.w, edges.w])
-        matrix = sp.csr_matrix((weight, (receiver, np.arange(receiver.size))),
-                               shape=(edges.n, receiver.size))
+        matrix = RowSums.of(edges.n, receiver.size, receiver, np.arange(receiver.size), weight)
         return cls(receiver, np.concatenate([edges.j, edges.i]), weight,
                    np.concatenate([delta, -delta]), edges.n, matrix)
 
     def sum_into_receivers(self, values: np.ndarray) -> np.ndarray:
         """sum over links d into robot receiver[d] of weight[d] * values[..., d]: ``(B, n)``."""
-        return np.asarray(self.matrix @ values.T).T
+        return self.matrix.apply(values)
 
     def degree(self) -> np.ndarray:
         """sum_j a_ij per robot, shape ``(n,)``."""

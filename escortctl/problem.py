@@ -378,7 +378,8 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         even_spacing=scenario.mission.spacing == "even",
     )
     peak = int(np.argmax(speed))
-    h_matrix = graphs.pinned_matrix(edges, links)
+    h_matrix = (graphs.pinned_dense(edges, links) if edges.n <= graphs.DENSE_UP_TO
+                else graphs.pinned_matrix(edges, links))
     try:
         smallest = graphs.smallest_eigenvalue(h_matrix)
     except (np.linalg.LinAlgError, ArithmeticError, ValueError):
