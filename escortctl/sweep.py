@@ -27,6 +27,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -159,7 +160,7 @@ def load(path: str | Path) -> Sweep:
             issues.append(doc.issue((*where, kind), problem))
         else:
             variations.append(Variation(key, kind, args))
-    base_file = str(Path(file).parent / spec.base)
+    base_file = os.path.normpath(Path(file).parent / spec.base)
     if issues:
         raise ScenarioError(issues)
     try:
