@@ -7,6 +7,7 @@ them, so that ``escortctl --help`` stays fast.
 from __future__ import annotations
 
 import json
+import math
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -132,6 +133,16 @@ def validate(
             continue
         for warning in loaded.warnings:
             _err(str(warning))
+        from escortctl.analysis import analyze
+
+        imp = loaded.problem.imperfections
+        limited = math.isfinite(imp.v_max) or math.isfinite(imp.w_max)
+        for finding in analyze(loaded, commands=limited):
+            if finding.verdict == "warning":
+                _err(f"{file}: warning: {finding.topic}: {finding.quantity}"
+                     + (f" = {finding.value:.4g}{finding.unit}" if finding.value is not None
+                        else "") + (f"; {finding.note}" if finding.note else "")
+                     + " (escortctl analyze for the rest)")
         p = loaded.problem
         typer.echo(f"{file}: valid ({p.n} robots, {p.edges.count} edges, smallest eigenvalue "
                    f"of H = {loaded.facts.smallest_eigenvalue:.4g}, peak target speed "
@@ -140,6 +151,40 @@ def validate(
         if len(files) > 1:
             _err(f"{failed} of {len(files)} files are invalid")
         raise typer.Exit(1)
+
+
+@app.command()
+def analyze(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead.")] = False,
+    set_: SetOption = None,
+    allow_assumption_violations: AllowOption = False,
+) -> None:
+    """Predict before running: assumptions with their margins, settling times against the
+    tolerances, the graph's cycles (twisted equilibria) and the commands at t = 0.
+
+    Exit 0 (warnings included), 1 on an invalid scenario.
+    """
+    from escortctl.analysis import analyze as findings_of
+    from escortctl.errors import ScenarioError
+    from escortctl.validation import load
+
+    settings = _check_set_syntax(set_)
+    try:
+        loaded = load(scenario, settings,
+                      allow_assumption_violations=allow_assumption_violations)
+    except ScenarioError as exc:
+        for issue in exc.issues:
+            _err(str(issue))
+        raise typer.Exit(1) from None
+    findings = findings_of(loaded)
+    if as_json:
+        typer.echo(json.dumps({"scenario": str(scenario),
+                               "findings": [f.as_dict() for f in findings]}, indent=2))
+        return
+    typer.echo(f"{scenario}: {loaded.problem.n} robots, {loaded.problem.edges.count} edges")
+    for finding in findings:
+        typer.echo(finding.line())
 
 
 @app.command()
