@@ -38,6 +38,7 @@ class TargetResult:
     run_status: str = ""
     after: float = 0.0
     verdicts: list[evaluation.Verdict] = field(default_factory=list)
+    regressions: list[str] = field(default_factory=list)  # against a --baseline
 
     @property
     def failures(self) -> list[evaluation.Verdict]:
@@ -237,8 +238,14 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
                     ET.SubElement(case, "failure", message=text, type="criterion").text = text
                     failed += 1
                 cases += 1
+            for line in r.regressions:
+                case = ET.SubElement(suite, "testcase", name=f"baseline {line.split(':')[0]}",
+                                     classname=r.scenario or r.target)
+                ET.SubElement(case, "failure", message=line, type="regression").text = line
+                cases += 1
+                failed += 1
             suite.set("failures", str(sum(1 for v in r.verdicts if not v.passed)
-                                      + (r.run_status != "completed")))
+                                      + (r.run_status != "completed") + len(r.regressions)))
             suite.set("errors", "0")
         suite.set("tests", str(cases))
         total += cases

@@ -355,10 +355,18 @@ def check(
     jobs: Annotated[int, typer.Option("-j", "--jobs", min=1,
                                       help="Run scenarios in N parallel processes.")] = 1,
     set_: SetOption = None,
+    baseline: Annotated[Path | None, typer.Option(
+        "--baseline", help="Fail when a settling time is later than this baseline's by more "
+                           "than --baseline-tolerance, or a passing criterion now fails.")
+                        ] = None,
+    baseline_tolerance: Annotated[float, typer.Option(
+        "--baseline-tolerance", min=0.0, help="Allowed slow-down, as a fraction.")] = 0.10,
+    write_baseline: Annotated[Path | None, typer.Option(
+        "--write-baseline", help="Record these settling times as a baseline file.")] = None,
 ) -> None:
-    """Check runs against their scenario's criteria; exit 0 all pass, 1 any fails, 2 any
-    target cannot be read (missing, truncated or corrupt log, invalid scenario), 130 when
-    interrupted."""
+    """Check runs against their scenario's criteria; exit 0 all pass, 1 any fails (or regresses
+    against --baseline), 2 any target cannot be read (missing, truncated or corrupt log,
+    invalid scenario), 130 when interrupted."""
     import glob
 
     from escortctl import check as checking
@@ -375,11 +383,33 @@ def check(
         except checking.UsageError as exc:
             _err(f"escortctl check: {exc}")
             raise typer.Exit(2) from None
+    from escortctl import baseline as baselines
+
+    reference = None
+    if baseline is not None:
+        try:
+            reference = baselines.read(baseline)
+        except ValueError as exc:
+            _err(f"escortctl check: {exc}")
+            raise typer.Exit(2) from None
     try:
         results = checking.check_targets(expanded, overrides, jobs)
     except KeyboardInterrupt:
         _err("escortctl check: interrupted; no verdict")
         raise typer.Exit(130) from None
+    if reference is not None:
+        for result in results:
+            result.regressions = baselines.regressions(result, reference, baseline_tolerance)
+            if result.regressions and result.outcome == "pass":
+                result.outcome = "fail"
+                result.message = (f"{len(result.regressions)} regressions against "
+                                  f"{baseline}: {result.regressions[0]}")
+    if write_baseline is not None:
+        try:
+            baselines.write(write_baseline, results)
+        except OSError as exc:
+            _err(f"{write_baseline}: cannot write the baseline: {exc.strerror or exc}")
+            raise typer.Exit(2) from None
     if as_json:
         sys.stdout.write(checking.dump_json(results))
     else:
@@ -414,6 +444,8 @@ def _print_check(result: TargetResult) -> None:
         typer.echo(f"   {v.criterion:<17} {v.subject:<12} {v.worst:>10.3g}  {settled:>9}  "
                    f"{v.tolerance:>9g}  {'PASS' if v.passed else 'FAIL'}  "
                    f"({UNITS[v.criterion]})")
+    for line in result.regressions:
+        typer.echo(f"   REGRESSION {line}")
     typer.echo(f"{'PASS' if result.outcome == 'pass' else 'FAIL'} {result.message}")
 
 
