@@ -153,6 +153,19 @@ def validate(
         raise typer.Exit(1)
 
 
+def _load_or_exit(scenario: Path, settings: list[str], allow: bool) -> Loaded:
+    """The validated scenario, or its problems one per line and exit 1."""
+    from escortctl.errors import ScenarioError
+    from escortctl.validation import load
+
+    try:
+        return load(scenario, settings, allow_assumption_violations=allow)
+    except ScenarioError as exc:
+        for issue in exc.issues:
+            _err(str(issue))
+        raise typer.Exit(1) from None
+
+
 @app.command()
 def analyze(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
@@ -166,17 +179,8 @@ def analyze(
     Exit 0 (warnings included), 1 on an invalid scenario.
     """
     from escortctl.analysis import analyze as findings_of
-    from escortctl.errors import ScenarioError
-    from escortctl.validation import load
 
-    settings = _check_set_syntax(set_)
-    try:
-        loaded = load(scenario, settings,
-                      allow_assumption_violations=allow_assumption_violations)
-    except ScenarioError as exc:
-        for issue in exc.issues:
-            _err(str(issue))
-        raise typer.Exit(1) from None
+    loaded = _load_or_exit(scenario, _check_set_syntax(set_), allow_assumption_violations)
     findings = findings_of(loaded)
     if as_json:
         typer.echo(json.dumps({"scenario": str(scenario),
@@ -205,17 +209,7 @@ def run(
     Exit 0 when the run completed, 1 on invalid input or a failed run (non-finite state),
     130 when interrupted (the log is still finished and valid).
     """
-    from escortctl.errors import ScenarioError
-    from escortctl.validation import load
-
-    settings = _check_set_syntax(set_)
-    try:
-        loaded = load(scenario, settings,
-                      allow_assumption_violations=allow_assumption_violations)
-    except ScenarioError as exc:
-        for issue in exc.issues:
-            _err(str(issue))
-        raise typer.Exit(1) from None
+    loaded = _load_or_exit(scenario, _check_set_syntax(set_), allow_assumption_violations)
     for warning in loaded.warnings:
         _err(str(warning))
     destination = output if output is not None else Path("runs") / f"{loaded.problem.name}.mcap"

@@ -230,11 +230,7 @@ def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Pat
         ax.set_ylabel("success rate (%), 95 % Wilson interval")
         ax.set_title(f"success against {v.path} ({len(ran)} trials)")
         ax.grid(alpha=0.3)
-        path = folder / f"success-{v.path.replace('.', '-')}.png"
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(_save(fig, folder / f"success-{v.path.replace('.', '-')}.png"))
     for c in CRITERIA:
         times = [t for r in ran if (t := _number(r.get(f"{c}.settling_time", ""))) is not None]
         if not times:
@@ -246,9 +242,14 @@ def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Pat
         ax.set_ylabel("trials")
         ax.set_title(f"{c}: {len(times)} settled, {never} never")
         ax.grid(alpha=0.3)
-        path = folder / f"settling-{c}.png"
-        fig.tight_layout()
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        written.append(path)
+        written.append(_save(fig, folder / f"settling-{c}.png"))
     return written
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
