@@ -557,15 +557,33 @@ def _print_sweep(outcome: Any) -> None:
                + (f", {len(outcome.plots)} plots" if outcome.plots else ""))
 
 
+FormatOption = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
+PanelsOption = Annotated[list[str] | None, typer.Option(
+    "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "
+    "spacing, estimation, inputs, sheet. Default: all.")]
+
+
+def _panels_or_exit(command: str, panels: list[str] | None, fmt: str) -> tuple[str, ...]:
+    """The chosen panels (comma lists allowed); exit 1 naming an unknown panel or format."""
+    from escortctl import plot as plotting
+
+    chosen = tuple(p for item in (panels or []) for p in item.split(",") if p) or plotting.PANELS
+    unknown = [p for p in chosen if p not in plotting.PANELS]
+    if unknown or fmt not in plotting.FORMATS:
+        what = (f"unknown panel {unknown[0]!r}; choose from {', '.join(plotting.PANELS)}"
+                if unknown else f"unknown format {fmt!r}; choose from png, svg, pdf")
+        _err(f"escortctl {command}: {what}")
+        raise typer.Exit(1)
+    return chosen
+
+
 @app.command()
 def plot(
     log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images.")
                       ] = Path("runs/plots"),
-    fmt: Annotated[str, typer.Option("--format", help="png, svg or pdf.")] = "png",
-    panels: Annotated[list[str] | None, typer.Option(
-        "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "
-        "spacing, estimation, inputs, sheet. Default: all.")] = None,
+    fmt: FormatOption = "png",
+    panels: PanelsOption = None,
 ) -> None:
     """Draw the paper's figures from a log (headless); prints the files written.
 
@@ -574,17 +592,75 @@ def plot(
     from escortctl import logreader
     from escortctl import plot as plotting
 
-    chosen = tuple(p for item in (panels or []) for p in item.split(",") if p) or plotting.PANELS
-    unknown = [p for p in chosen if p not in plotting.PANELS]
-    if unknown or fmt not in plotting.FORMATS:
-        what = (f"unknown panel {unknown[0]!r}; choose from {', '.join(plotting.PANELS)}"
-                if unknown else f"unknown format {fmt!r}; choose from png, svg, pdf")
-        _err(f"escortctl plot: {what}")
-        raise typer.Exit(1)
+    chosen = _panels_or_exit("plot", panels, fmt)
     with _reading_log_writing(output, "the images"):
         written = plotting.render(logreader.read(log), output, chosen, fmt)
     for path in written:
         typer.echo(str(path))
+
+
+@app.command()
+def compare(
+    log_a: Annotated[Path, typer.Argument(help="The first log (.mcap): solid lines, the "
+                                          "reference of the change column.", show_default=False)],
+    log_b: Annotated[Path, typer.Argument(help="The second log (.mcap): dashed lines.",
+                                          show_default=False)],
+    output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images and "
+                                         "the table (Markdown).")] = Path("runs/compare"),
+    labels: Annotated[list[str] | None, typer.Option(
+        "--label", help="Names of the two runs in the legends and the table, given twice "
+        "(default: the file names, or A and B when they are the same).")] = None,
+    fmt: FormatOption = "png",
+    panels: PanelsOption = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print the table as JSON instead.")
+                       ] = False,
+) -> None:
+    """Overlay two runs on the panels of plot and print their settling times and worst errors
+    side by side; writes <A>-vs-<B>-<panel>.png and <A>-vs-<B>.md.
+
+    Exit 0 on success, 1 on a bad option or unwritable output, 2 when a log cannot be read.
+    """
+    from escortctl import comparison, logreader
+    from escortctl import plot as plotting
+
+    chosen = _panels_or_exit("compare", panels, fmt)
+    if labels is not None and (len(labels) != 2 or labels[0] == labels[1]):
+        _err("escortctl compare: give --label twice, with two different names (one per log)")
+        raise typer.Exit(1)
+    names = labels or ([log_a.stem, log_b.stem] if log_a.stem != log_b.stem else ["A", "B"])
+    stem = f"{names[0]}-vs-{names[1]}".replace("/", "_")
+    with _reading_log_writing(output, "the comparison"):
+        logs = [logreader.read(log_a), logreader.read(log_b)]
+        table = comparison.rows(*(plotting.context(log) for log in logs))
+        written = plotting.render_overlay(logs, names, output, stem, chosen, fmt)
+        summary = output / f"{stem}.md"
+        temporary = summary.with_name(f".{summary.name}.partial")
+        temporary.write_text(f"# {names[0]} vs {names[1]}\n\n{names[0]}: {log_a}  \n"
+                             f"{names[1]}: {log_b}\n\n" + comparison.markdown(table, names))
+        temporary.replace(summary)
+    if as_json:
+        sys.stdout.write(comparison.as_json(table, names, [str(log_a), str(log_b)]))
+        return
+    _print_comparison(table, names)
+    for path in [*written, summary]:
+        typer.echo(str(path))
+
+
+def _print_comparison(table: Any, names: list[str]) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    view = Table(title=f"{names[0]} vs {names[1]} (change: {names[1]} against {names[0]})",
+                 title_justify="left")
+    view.add_column("measure")
+    view.add_column(names[0], justify="right")
+    view.add_column(names[1], justify="right")
+    view.add_column("change", justify="right")
+    for row in table:
+        change = f"[red]{row.change}[/red]" if row.worse else row.change
+        view.add_row(f"{row.metric}{f' ({row.unit})' if row.unit else ''}", row.cell(0),
+                     row.cell(1), change)
+    Console(width=max(100, Console().width)).print(view)
 
 
 @app.command()
