@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -98,25 +97,7 @@ def algebraic_connectivity(edges: graph.EdgeList) -> float:
 
 def spanning_tree(edges: graph.EdgeList) -> list[int]:
     """Indices of the edges of a breadth-first spanning tree (forest) of the graph."""
-    neighbours: list[list[tuple[int, int]]] = [[] for _ in range(edges.n)]
-    for k, (a, b) in enumerate(zip(edges.i.tolist(), edges.j.tolist(), strict=True)):
-        neighbours[a].append((b, k))
-        neighbours[b].append((a, k))
-    seen = [False] * edges.n
-    tree = []
-    for root in range(edges.n):
-        if seen[root]:
-            continue
-        seen[root] = True
-        queue = deque([root])
-        while queue:
-            a = queue.popleft()
-            for b, k in neighbours[a]:
-                if not seen[b]:
-                    seen[b] = True
-                    tree.append(k)
-                    queue.append(b)
-    return sorted(tree)
+    return np.flatnonzero(graph.cycles(edges).tree).tolist()
 
 
 def _ln_ratio(start: float, tolerance: float) -> float:

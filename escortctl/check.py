@@ -39,6 +39,7 @@ class TargetResult:
     after: float = 0.0
     verdicts: list[evaluation.Verdict] = field(default_factory=list)
     regressions: list[str] = field(default_factory=list)  # against a --baseline
+    twists: list[str] = field(default_factory=list)  # twisted cycles at the end
 
     @property
     def failures(self) -> list[evaluation.Verdict]:
@@ -67,10 +68,12 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
                             run_status=exc.status)
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
-    _, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j, log.delta,
-                                    scenario.mission, scenario.criteria)
+    measures, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j,
+                                           log.delta, scenario.mission, scenario.criteria)
     result = TargetResult(name, PASS, "", path, scenario.name, log.status,
-                          scenario.criteria.after, verdicts)
+                          scenario.criteria.after, verdicts,
+                          twists=[str(t) for t in evaluation.twists(measures, log.ids,
+                                                                     log.edge_i, log.edge_j)])
     problems = []
     judged = {v.criterion for v in verdicts}
     for criterion, tolerance in scenario.criteria.model_dump(exclude={"after"}).items():
@@ -200,6 +203,7 @@ def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
                           "settling_time": v.settling_time, "tolerance": v.tolerance,
                           "unit": evaluation.UNITS[v.criterion], "passed": v.passed}
                          for v in r.verdicts],
+            "twists": r.twists,
         } for r in results],
     }
 

@@ -326,7 +326,8 @@ def _print_report(report: Report) -> None:
     # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
     console.print(summary.robot_table(report))
-    for line in summary.event_lines(report) + summary.verdict_lines(report):
+    for line in (summary.event_lines(report) + summary.verdict_lines(report)
+                 + summary.twist_lines(report)):
         console.print(line, markup=False)
     if report.reason:
         _err(f"{report.loaded.file}: run {report.status}: {report.reason}")
@@ -438,6 +439,8 @@ def _print_check(result: TargetResult) -> None:
         typer.echo(f"   {v.criterion:<17} {v.subject:<12} {v.worst:>10.3g}  {settled:>9}  "
                    f"{v.tolerance:>9g}  {'PASS' if v.passed else 'FAIL'}  "
                    f"({UNITS[v.criterion]})")
+    for line in result.twists:
+        typer.echo(f"   TWISTED {line}")
     for line in result.regressions:
         typer.echo(f"   REGRESSION {line}")
     typer.echo(f"{'PASS' if result.outcome == 'pass' else 'FAIL'} {result.message}")

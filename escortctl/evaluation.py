@@ -15,6 +15,7 @@ settling time is the first sample time after which it stays within tolerance for
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -23,7 +24,7 @@ import numpy as np
 from escortctl.angles import wrap
 
 if TYPE_CHECKING:
-    from escortctl.graph import RowSums
+    from escortctl.graph import Cycles, RowSums
     from escortctl.scenario import Criteria, Mission
 
 CRITERIA = ("radius", "angular_velocity", "spacing", "estimation")
@@ -55,6 +56,7 @@ class Measures:
     radius_value: np.ndarray  # r_i, (F, n)
     bearing: np.ndarray  # phi_i, (F, n)
     edge_difference: np.ndarray  # wrap(phi_i - phi_j), (F, m)
+    edge_error: np.ndarray  # wrap(phi_i - phi_j - delta_ij), signed, (F, m)
     robot_active: np.ndarray  # (F, n)
     edge_active: np.ndarray  # (F, m)
 
@@ -78,13 +80,13 @@ def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np
         phi_rate = np.full_like(phi, np.nan)
     difference = phi[:, edge_i] - phi[:, edge_j]
     in_force = samples.delta if samples.delta is not None else delta
-    spacing = np.abs(wrap(difference - in_force))
+    edge_error = wrap(difference - in_force)
     estimation = np.linalg.norm(samples.estimate - samples.target[:, None, :], axis=-1)
     robots = samples.active if samples.active is not None else np.ones(r.shape, bool)
     edges = (samples.edge_active if samples.edge_active is not None
-             else np.ones(spacing.shape, bool))
-    return Measures(np.abs(r - radius), np.abs(phi_rate - angular_velocity), spacing,
-                    estimation, phi_rate, r, phi, wrap(difference), robots, edges)
+             else np.ones(edge_error.shape, bool))
+    return Measures(np.abs(r - radius), np.abs(phi_rate - angular_velocity), np.abs(edge_error),
+                    estimation, phi_rate, r, phi, wrap(difference), edge_error, robots, edges)
 
 
 @dataclass(frozen=True)
@@ -170,6 +172,63 @@ def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocit
     edge_error = wrap(phi[:, edge_i] - phi[:, edge_j] - delta)
     spacing = incidence.apply(edge_error)
     return Geometry(np.sqrt(r2), phi, (dx * vy - dy * vx) / r2, spacing, edge_error)
+
+
+@dataclass(frozen=True)
+class Twist:
+    """A fundamental cycle whose edge errors wind a whole number of turns at the end."""
+
+    cycle: str  # its robots, "r1-r2-...-r6"
+    winding: int  # q: the edge errors around it sum to 2 pi q
+    edges: int  # its length L; in a uniform twist every edge is off by 2 pi q / L
+
+    def __str__(self) -> str:
+        each = math.degrees(2 * math.pi * abs(self.winding) / self.edges)
+        turns = "turn" if abs(self.winding) == 1 else "turns"
+        return (f"cycle {self.cycle}: its edge errors sum to {self.winding:+d} {turns} (about "
+                f"{each:.0f} deg per edge when uniform), so the spacing cannot be met from "
+                "here although every e_i can be 0: an equilibrium outside the paper's proof "
+                "(a tree graph has none)")
+
+
+def windings(measures: Measures, basis: Cycles, sample: int = -1) -> np.ndarray:
+    """The winding number q of every fundamental cycle at one sample; NaN for a cycle with a
+    cut edge.
+
+    Around a cycle the bearing differences phi_i - phi_j sum to exactly zero (see
+    :class:`escortctl.graph.Cycles`) and the spacings delta_ij to 0 mod 2 pi (validation checks
+    it), so the wrapped edge errors wrap(phi_i - phi_j - delta_ij) of (17) sum to 2 pi q for an
+    integer q. q = 0 in the desired formation; q != 0 is a topological obstruction: the
+    errors cannot all reach zero without one of them crossing +-pi. With e_i of (18) a signed
+    sum of h over the edges at robot i, a uniform twist (every error 2 pi q / L on a cycle of
+    length L) makes every e_i = 0, so it is an equilibrium of (28) too.
+    """
+    if basis.count == 0 or measures.edge_error.shape[0] == 0:
+        return np.zeros(basis.count)
+    active = measures.edge_active[sample]
+    values = np.where(active, measures.edge_error[sample], 0.0)
+    q = np.rint(basis.sums(values) / (2 * math.pi))
+    if not active.all():
+        cut = [k for k in range(basis.count) if not active[basis.edges_of(k)].all()]
+        q[cut] = np.nan
+    return q
+
+
+def twists(measures: Measures, ids: tuple[str, ...], edge_i: np.ndarray,
+           edge_j: np.ndarray) -> list[Twist]:
+    """The twisted fundamental cycles at the last sample (none on a tree or in the desired
+    formation)."""
+    from escortctl.graph import EdgeList, cycles
+
+    basis = cycles(EdgeList(len(ids), edge_i, edge_j, np.ones(edge_i.size)))
+    q = windings(measures, basis)
+    out = []
+    for k in np.flatnonzero(np.isfinite(q) & (q != 0)).tolist():
+        nodes = basis.nodes_of(k)
+        start = nodes.index(min(nodes))  # named from its first robot, same direction
+        nodes = nodes[start:] + nodes[:start]
+        out.append(Twist("-".join(ids[v] for v in [*nodes, nodes[0]]), int(q[k]), len(nodes)))
+    return out
 
 
 def edge_names(ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:

@@ -195,52 +195,112 @@ def even_slots(n: int) -> np.ndarray:
     return -TWO_PI * np.arange(n) / n
 
 
+@dataclass(frozen=True)
+class Cycles:
+    """The fundamental cycles of a breadth-first spanning forest: one per edge off the tree.
+
+    The cycle of non-tree edge k = (a, b) runs a -> b along k, then back up and down the tree
+    to a. As a signed edge vector c (c_e = +1 when the cycle crosses edge e = (i, j) from i to
+    j, -1 the other way) it satisfies B c = 0 for the incidence matrix B, so for any angles
+    phi the differences phi_i - phi_j sum to exactly zero around it: c^T B^T phi = 0. The
+    vectors of the |E| - n + 1 cycles (one per component less) are a basis of the cycle space.
+
+    :meth:`sums` gives c^T x for every cycle and any edge values x ``(..., m)`` at once: with
+    U_v the signed sum of x along the tree path from node v to its root (computed level by
+    level), c_k^T x = x_k + U_b - U_a.
+    """
+
+    n: int
+    tree: np.ndarray  # (m,) bool: the edge is in the spanning forest
+    parent: np.ndarray  # (n,) parent node in the forest, -1 at a root
+    parent_edge: np.ndarray  # (n,) the tree edge to the parent, -1 at a root
+    parent_sign: np.ndarray  # (n,) +1 when that edge is (node, parent), -1 when (parent, node)
+    levels: tuple[np.ndarray, ...]  # nodes by depth, roots excluded
+    closing: np.ndarray  # (c,) the non-tree edge of each cycle
+    edge_i: np.ndarray
+    edge_j: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return int(self.closing.size)
+
+    def sums(self, values: np.ndarray) -> np.ndarray:
+        """c^T x for every cycle: ``values`` ``(..., m)`` -> ``(..., c)``."""
+        up = np.zeros((*values.shape[:-1], self.n))
+        for nodes in self.levels:
+            up[..., nodes] = (up[..., self.parent[nodes]]
+                              + self.parent_sign[nodes] * values[..., self.parent_edge[nodes]])
+        a, b = self.edge_i[self.closing], self.edge_j[self.closing]
+        return values[..., self.closing] + up[..., b] - up[..., a]
+
+    def edges_of(self, k: int) -> np.ndarray:
+        """The edges around cycle ``k`` (its closing edge first)."""
+        a, b = int(self.edge_i[self.closing[k]]), int(self.edge_j[self.closing[k]])
+        up_a, up_b = self._to_root(a), self._to_root(b)
+        common = next(x for x in up_b if x in set(up_a))
+        path = up_b[: up_b.index(common)] + up_a[: up_a.index(common)]
+        return np.array([int(self.closing[k])] + [int(self.parent_edge[x]) for x in path])
+
+    def nodes_of(self, k: int) -> list[int]:
+        """The nodes around cycle ``k``: a, b, up to the common ancestor, down to a."""
+        a, b = int(self.edge_i[self.closing[k]]), int(self.edge_j[self.closing[k]])
+        up_a, up_b = self._to_root(a), self._to_root(b)
+        common = next(x for x in up_b if x in set(up_a))
+        back = up_b[: up_b.index(common) + 1] + up_a[: up_a.index(common)][::-1]  # b ... a
+        return [a, *back[:-1]]
+
+    def _to_root(self, node: int) -> list[int]:
+        out = [node]
+        while self.parent[out[-1]] >= 0:
+            out.append(int(self.parent[out[-1]]))
+        return out
+
+
+def cycles(edges: EdgeList) -> Cycles:
+    """The fundamental cycles of ``edges`` relative to a breadth-first spanning forest."""
+    n = edges.n
+    neighbours: list[list[tuple[int, int, int]]] = [[] for _ in range(n)]
+    for k, (a, b) in enumerate(zip(edges.i.tolist(), edges.j.tolist(), strict=True)):
+        neighbours[a].append((b, k, -1))  # reaching b from a: edge (a, b) is (parent, node)
+        neighbours[b].append((a, k, 1))
+    parent = np.full(n, -1, dtype=np.int64)
+    parent_edge = np.full(n, -1, dtype=np.int64)
+    parent_sign = np.zeros(n)
+    depth = np.full(n, -1, dtype=np.int64)
+    tree = np.zeros(edges.count, dtype=bool)
+    for root in range(n):
+        if depth[root] >= 0:
+            continue
+        depth[root] = 0
+        queue = deque([root])
+        while queue:
+            a = queue.popleft()
+            for b, k, sign in neighbours[a]:
+                if depth[b] < 0:
+                    depth[b] = depth[a] + 1
+                    parent[b], parent_edge[b], parent_sign[b] = a, k, sign
+                    tree[k] = True
+                    queue.append(b)
+    order = np.argsort(depth, kind="stable")
+    cuts = np.searchsorted(depth[order], np.arange(1, int(depth.max(initial=0)) + 1))
+    levels = tuple(level for level in np.split(order, cuts)[1:] if level.size)
+    return Cycles(n, tree, parent, parent_edge, parent_sign, levels,
+                  np.flatnonzero(~tree), edges.i, edges.j)
+
+
 def inconsistent_cycle(edges: EdgeList, delta: np.ndarray, tol: float = 1e-9,
                        ) -> tuple[list[int], float] | None:
     """A cycle whose spacings do not sum to 0 mod 2*pi, or None if all are consistent.
 
     (17) asks phi_i - phi_j = delta_ij on every edge; around a cycle the left sides sum to zero
-    (mod 2*pi), so the deltas must too. A BFS spanning tree assigns every node a potential
-    p with p_i - p_j = delta_ij on tree edges; a non-tree edge closes exactly one cycle, which
-    is consistent iff wrap(p_i - p_j - delta_ij) = 0. Returns the cycle's nodes (first node
-    repeated at the end) and its wrapped sum.
+    exactly (:class:`Cycles`), so the deltas must sum to 0 mod 2*pi too, and it suffices to
+    check the fundamental cycles. Returns the cycle's nodes (first node repeated at the end)
+    and its wrapped sum.
     """
-    n = edges.n
-    neighbours: list[list[tuple[int, int, float]]] = [[] for _ in range(n)]
-    for k, (a, b, d) in enumerate(zip(edges.i.tolist(), edges.j.tolist(), delta.tolist(),
-                                      strict=True)):
-        neighbours[a].append((b, k, d))  # p_a - p_b = d
-        neighbours[b].append((a, k, -d))
-    potential = np.full(n, np.nan)
-    parent = np.full(n, -1)
-    tree = np.zeros(edges.count, dtype=bool)
-    for root in range(n):
-        if not np.isnan(potential[root]):
-            continue
-        potential[root] = 0.0
-        queue = deque([root])
-        while queue:
-            a = queue.popleft()
-            for b, k, d in neighbours[a]:
-                if np.isnan(potential[b]):
-                    potential[b] = potential[a] - d
-                    parent[b] = a
-                    tree[k] = True
-                    queue.append(b)
-    residual = wrap(potential[edges.i] - potential[edges.j] - delta)
-    bad = np.flatnonzero(~tree & (np.abs(residual) > tol))
+    basis = cycles(edges)
+    residual = wrap(basis.sums(delta))
+    bad = np.flatnonzero(np.abs(residual) > tol)
     if bad.size == 0:
         return None
     k = int(bad[0])
-    a, b = int(edges.i[k]), int(edges.j[k])
-
-    def to_root(node: int) -> list[int]:
-        out = [node]
-        while parent[out[-1]] >= 0:
-            out.append(int(parent[out[-1]]))
-        return out
-
-    up_a, up_b = to_root(a), to_root(b)
-    common = next(x for x in up_a if x in set(up_b))
-    cycle = up_a[: up_a.index(common) + 1] + up_b[: up_b.index(common)][::-1] + [a]
-    return cycle, float(residual[k])
+    return [*basis.nodes_of(k), basis.nodes_of(k)[0]], float(residual[k])

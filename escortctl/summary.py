@@ -7,7 +7,7 @@ import math
 import numpy as np
 from rich.table import Table
 
-from escortctl.evaluation import CRITERIA, UNITS, Verdict, edge_names
+from escortctl.evaluation import CRITERIA, UNITS, Verdict, edge_names, twists
 from escortctl.runner import Report
 
 _HEADINGS = {"radius": "|r-R| m", "angular_velocity": "|phi'-w_d| rad/s",
@@ -101,3 +101,10 @@ def verdict_lines(report: Report) -> list[str]:
         lines.append(f"{status}  {name}: worst {worst.worst:.3g} {UNITS[name]} ({worst.subject}) "
                      f"after {after:g} s, tolerance {worst.tolerance:g}; settled {settled}")
     return lines
+
+
+def twist_lines(report: Report) -> list[str]:
+    """One line per twisted cycle at the end of the run (:func:`escortctl.evaluation.twists`)."""
+    problem = report.loaded.problem
+    found = twists(report.measures, problem.ids, problem.edges.i, problem.edges.j)
+    return [f"TWISTED  {t}" for t in found]

@@ -269,7 +269,7 @@ def columns(sweep: Sweep) -> list[str]:
     per_criterion = [f"{c}.{what}" for c in CRITERIA for what in ("passed", "settling_time",
                                                                   "worst")]
     return ["trial", "cell", "status", "passed", *sweep.value_columns(), *per_criterion,
-            "peak_speed", "peak_turn_rate", "seed", "error", "log"]
+            "twist", "peak_speed", "peak_turn_rate", "seed", "error", "log"]
 
 
 def run_batch(job: BatchJob) -> list[dict[str, Any]]:
@@ -278,7 +278,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     A batch whose run fails (a non-finite state stops the whole batch) is rerun trial by trial,
     so that every trial gets the row it would get alone.
     """
-    from escortctl import engine, evaluation, validation
+    from escortctl import engine, evaluation, graph, validation
 
     first = job.trials[0]
     try:
@@ -313,6 +313,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
         return rows
     rows = []
     m = problem.edges.count
+    basis = graph.cycles(problem.edges)
     for b, trial in enumerate(job.trials):
         if not times:
             rows.append(_row(job, trial, result.status, error=result.reason))
@@ -321,18 +322,27 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
             np.array(times), np.array([p[b] for p in poses]),
             np.array([e[b] for e in estimates]), np.array(targets), np.array(actives),
             np.array(deltas).reshape(-1, m), np.array(edges_on).reshape(-1, m))
-        _, verdicts = evaluation.assess(samples, problem.ids, problem.edges.i, problem.edges.j,
-                                        problem.delta, loaded.scenario.mission, problem.criteria)
+        measures, verdicts = evaluation.assess(samples, problem.ids, problem.edges.i,
+                                               problem.edges.j, problem.delta,
+                                               loaded.scenario.mission, problem.criteria)
         rows.append(_row(job, trial, result.status, verdicts=verdicts,
+                         twist=_twist(evaluation.windings(measures, basis)),
                          peak_speed=float(result.peak_speed[b].max()),
                          peak_turn=float(result.peak_turn_rate[b].max()),
                          error=result.reason))
     return rows
 
 
+def _twist(windings: np.ndarray) -> int | str:
+    """The column ``twist``: the winding number of the most twisted fundamental cycle at the
+    end (0: none is twisted; blank on a tree graph or when every cycle has a cut edge)."""
+    known = windings[np.isfinite(windings)]
+    return "" if known.size == 0 else int(known[np.argmax(np.abs(known))])
+
+
 def _row(job: BatchJob, trial: Trial, status: str, *, verdicts: Sequence[Any] = (),
-         peak_speed: float | None = None, peak_turn: float | None = None,
-         error: str = "") -> dict[str, Any]:
+         twist: int | str = "", peak_speed: float | None = None,
+         peak_turn: float | None = None, error: str = "") -> dict[str, Any]:
     row: dict[str, Any] = {"trial": trial.index, "cell": trial.cell, "status": status,
                            "seed": trial.seed, "error": error, "log": ""}
     for column in job.value_columns:
@@ -347,6 +357,7 @@ def _row(job: BatchJob, trial: Trial, status: str, *, verdicts: Sequence[Any] = 
         row[f"{c}.settling_time"] = "never" if None in times else max(times)
         row[f"{c}.worst"] = max(v.worst for v in items)
     row["passed"] = status == "completed" and bool(verdicts) and all(v.passed for v in verdicts)
+    row["twist"] = twist
     row["peak_speed"] = "" if peak_speed is None else peak_speed
     row["peak_turn_rate"] = "" if peak_turn is None else peak_turn
     return row

@@ -111,6 +111,42 @@ def _rate(rows: Sequence[dict[str, str]]) -> str:
     return f"{k} / {n} | {100 * k / n:.1f} % | {100 * low:.1f} - {100 * high:.1f} %"
 
 
+def _windings(rows: Sequence[dict[str, str]]) -> dict[int, int]:
+    """Trials per winding number q of the column ``twist`` (completed runs on graphs with
+    cycles), in order of q."""
+    counts: dict[int, int] = {}
+    for r in rows:
+        if r["status"] == "completed" and r.get("twist", "") not in ("", None):
+            counts[int(r["twist"])] = counts.get(int(r["twist"]), 0) + 1
+    return dict(sorted(counts.items()))
+
+
+def _twist_section(rows: Sequence[dict[str, str]]) -> list[str]:
+    counts = _windings(rows)
+    total = sum(counts.values())
+    if not total:
+        return []
+    twisted = total - counts.get(0, 0)
+    low, high = wilson(twisted, total)
+    failed = [r for r in rows if r["status"] == "completed" and r.get("twist", "") != ""
+              and r.get("spacing.passed") == "false"]
+    explained = sum(int(r["twist"]) != 0 for r in failed)
+    lines = ["## Twisted states", "",
+             "`twist` is the winding number q of the most twisted cycle of the graph at the "
+             "end: the wrapped edge errors of (17) sum to 2 pi q around it. q != 0 is an "
+             "equilibrium the paper's proof does not cover, from which the spacing cannot be "
+             "met.", "",
+             f"Twisted at the end: {twisted} / {total} = {100 * twisted / total:.1f} % "
+             f"(95 % interval {100 * low:.1f} - {100 * high:.1f} %). Of the {len(failed)} "
+             f"trials whose spacing failed, {explained} were twisted.", "",
+             "| q | trials | share | 95 % interval |", "|---|---|---|---|"]
+    for q, k in counts.items():
+        low, high = wilson(k, total)
+        lines.append(f"| {q:+d} | {k} | {100 * k / total:.1f} % | {100 * low:.1f} - "
+                     f"{100 * high:.1f} % |")
+    return [*lines, ""]
+
+
 def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] = ()) -> str:
     """summary.md: success rates with 95 % Wilson intervals (overall and per grid cell),
     settling-time quantiles, peaks and the invalid or failed trials."""
@@ -158,6 +194,7 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
         lines.append(f"| {c} | {passed} / {len(judged)} | {times.size} | {never} | "
                      + " | ".join(f"{x:.3g} s" for x in q) + " |")
     lines.append("")
+    lines += _twist_section(rows)
     peaks = [(r["peak_speed"], r["peak_turn_rate"]) for r in ran if r["peak_speed"]]
     if peaks:
         speeds = np.array([float(a) for a, _ in peaks])
@@ -187,8 +224,9 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
 
 
 def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Path]:
-    """success-<path>.png (success rate against each varied number, with Wilson intervals)
-    and settling-<criterion>.png (histograms); return the files written."""
+    """success-<path>.png (success rate against each varied number, with Wilson intervals),
+    twist.png (trials per winding number, on graphs with cycles) and settling-<criterion>.png
+    (histograms); return the files written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -231,6 +269,21 @@ def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Pat
         ax.set_title(f"success against {v.path} ({len(ran)} trials)")
         ax.grid(alpha=0.3)
         written.append(_save(fig, folder / f"success-{v.path.replace('.', '-')}.png"))
+    counts = _windings(rows)
+    if counts:
+        total = sum(counts.values())
+        bounds = [wilson(k, total) for k in counts.values()]
+        shares = np.array([100 * k / total for k in counts.values()])
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.bar([f"{q:+d}" if q else "0 (untwisted)" for q in counts], shares,
+               yerr=[shares - [100 * lo for lo, _ in bounds],
+                     [100 * hi for _, hi in bounds] - shares],
+               capsize=4, color=["tab:green" if q == 0 else "tab:red" for q in counts])
+        ax.set_xlabel("winding number q of the edge errors at the end")
+        ax.set_ylabel("trials (%), 95 % Wilson interval")
+        ax.set_title(f"twisted states: {total - counts.get(0, 0)} of {total} trials")
+        ax.grid(alpha=0.3, axis="y")
+        written.append(_save(fig, folder / "twist.png"))
     for c in CRITERIA:
         times = [t for r in ran if (t := _number(r.get(f"{c}.settling_time", ""))) is not None]
         if not times:
