@@ -236,6 +236,8 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
                 settled = "never" if v.settling_time is None else f"{v.settling_time:.6g} s"
                 text = (f"worst {v.worst:.6g} {evaluation.UNITS[v.criterion]} after {r.after:g} "
                         f"s, tolerance {v.tolerance:g}, settled {settled}")
+                if v.criterion == "spacing" and not v.passed and r.twists:
+                    text += "; twisted: " + " | ".join(r.twists)
                 if v.passed:
                     ET.SubElement(case, "system-out").text = text
                 else:

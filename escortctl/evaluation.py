@@ -7,7 +7,9 @@ log times), never from convenience fields, so ``run``'s summary and ``check`` on
 - angular-velocity error |phi_i-dot - w_d| with phi_i the bearing of robot i around the true
   target, unwrapped over time and differentiated with central differences (16);
 - spacing error |wrap(phi_i - phi_j - delta_ij)| on every edge (17);
-- estimation error |q_it - q_t|.
+- estimation error |q_it - q_t|;
+- on graphs with cycles, the winding number of the edge errors around each fundamental cycle
+  at the end (:func:`windings`): non-zero in a twisted state, from which (17) cannot be met.
 
 A criterion passes when its measure stays within tolerance from ``after`` to the end; its
 settling time is the first sample time after which it stays within tolerance for good.

@@ -111,7 +111,7 @@ def _rate(rows: Sequence[dict[str, str]]) -> str:
     return f"{k} / {n} | {100 * k / n:.1f} % | {100 * low:.1f} - {100 * high:.1f} %"
 
 
-def _windings(rows: Sequence[dict[str, str]]) -> dict[int, int]:
+def winding_counts(rows: Sequence[dict[str, str]]) -> dict[int, int]:
     """Trials per winding number q of the column ``twist`` (completed runs on graphs with
     cycles), in order of q."""
     counts: dict[int, int] = {}
@@ -122,7 +122,7 @@ def _windings(rows: Sequence[dict[str, str]]) -> dict[int, int]:
 
 
 def _twist_section(rows: Sequence[dict[str, str]]) -> list[str]:
-    counts = _windings(rows)
+    counts = winding_counts(rows)
     total = sum(counts.values())
     if not total:
         return []
@@ -269,7 +269,7 @@ def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Pat
         ax.set_title(f"success against {v.path} ({len(ran)} trials)")
         ax.grid(alpha=0.3)
         written.append(_save(fig, folder / f"success-{v.path.replace('.', '-')}.png"))
-    counts = _windings(rows)
+    counts = winding_counts(rows)
     if counts:
         total = sum(counts.values())
         bounds = [wilson(k, total) for k in counts.values()]
