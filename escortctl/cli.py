@@ -652,17 +652,19 @@ def compare(
 def _print_comparison(table: Any, names: list[str]) -> None:
     from rich.console import Console
     from rich.table import Table
+    from rich.text import Text
 
-    view = Table(title=f"{names[0]} vs {names[1]} (change: {names[1]} against {names[0]})",
-                 title_justify="left")
+    # Plain Text cells: labels and file names are the user's, not rich markup.
+    view = Table(title=Text(f"{names[0]} vs {names[1]} (change: {names[1]} against "
+                            f"{names[0]})"), title_justify="left")
     view.add_column("measure")
-    view.add_column(names[0], justify="right")
-    view.add_column(names[1], justify="right")
+    view.add_column(Text(names[0]), justify="right")
+    view.add_column(Text(names[1]), justify="right")
     view.add_column("change", justify="right")
     for row in table:
-        change = f"[red]{row.change}[/red]" if row.worse else row.change
-        view.add_row(f"{row.metric}{f' ({row.unit})' if row.unit else ''}", row.cell(0),
-                     row.cell(1), change)
+        view.add_row(Text(f"{row.metric}{f' ({row.unit})' if row.unit else ''}"),
+                     Text(row.cell(0)), Text(row.cell(1)),
+                     Text(row.change, style="red" if row.worse else ""))
     Console(width=max(100, Console().width)).print(view)
 
 

@@ -24,7 +24,9 @@ from escortctl.plot import Context
 #: worse (settling times move by a sample with the log rate, peaks by round-off).
 RELATIVE = 0.01
 
-Value = float | str | None  # a number, a word (PASS, completed), None: never / not judged
+Value = float | str | None  # a number, a word (PASS, completed), None: never settled
+#: The value of a criterion a run does not judge (no tolerance, or no robot left to judge).
+NOT_JUDGED = "-"
 
 
 @dataclass(frozen=True)
@@ -41,8 +43,8 @@ class Row:
     def cell(self, k: int) -> str:
         value, subject = self.values[k], self.subjects[k]
         if value is None:
-            return "never" if self.metric.endswith("settled") else "-"
-        text = value if isinstance(value, str) else _number(value)
+            return "never" if self.metric.endswith("settled") else NOT_JUDGED
+        text = value if isinstance(value, str) else _number(value, self.unit == "")
         return f"{text} ({subject})" if subject else text
 
     @property
@@ -54,7 +56,9 @@ class Row:
         if isinstance(a, float) and isinstance(b, float):
             text = f"{b - a:+.3g}"
             if a != 0 and math.isfinite(a) and math.isfinite(b):
-                text += f" ({100 * (b / a - 1):+.0f} %)"
+                ratio = b / a
+                text += (f" ({100 * (ratio - 1):+.0f} %)" if abs(ratio - 1) < 10
+                         else f" (x {ratio:.3g})")
         else:
             text = f"{self.cell(0)} -> {self.cell(1)}"
         if self.worse:
@@ -73,7 +77,7 @@ class Row:
 
     def _order(self, a: Value, b: Value) -> bool:
         """Whether ``b`` is worse than ``a``."""
-        if self.lower_is_better is None or a == b:
+        if self.lower_is_better is None or a == b or NOT_JUDGED in (a, b):
             return False
         if isinstance(a, float) and isinstance(b, float):
             if not (math.isfinite(a) and math.isfinite(b)):
@@ -85,8 +89,10 @@ class Row:
         return a in ("PASS", "completed") and b is not None
 
 
-def _number(value: float) -> str:
-    return f"{value:.3g}" if math.isfinite(value) else str(value)
+def _number(value: float, count: bool = False) -> str:
+    if not math.isfinite(value):
+        return str(value)
+    return f"{value:,.0f}" if count and value == int(value) else f"{value:.3g}"
 
 
 def _criterion_rows(ctx: tuple[Context, Context], name: str) -> list[Row]:
@@ -97,21 +103,24 @@ def _criterion_rows(ctx: tuple[Context, Context], name: str) -> list[Row]:
     rows = []
     if tolerances[0] != tolerances[1]:
         rows.append(Row(f"{name} tolerance", unit, tolerances, lower_is_better=None))
-    settled, worst, subjects, verdict = [], [], [], []
+    settled: list[Value] = []
+    worst: list[Value] = []
+    subjects, verdict = [], []
     for c, tolerance in zip(ctx, tolerances, strict=True):
         group = [v for v in c.verdicts if v.criterion == name]
         if tolerance is None or not group:
-            settled.append(None)
-            worst.append(None)
+            settled.append(NOT_JUDGED)
+            worst.append(NOT_JUDGED)
             subjects.append("")
-            verdict.append(None)
+            verdict.append(NOT_JUDGED)
             continue
         settled.append(c.settling(name))
         top = max(group, key=lambda v: v.worst)
         worst.append(float(top.worst))
         subjects.append(top.subject)
         verdict.append("PASS" if all(v.passed for v in group) else "FAIL")
-    after = " / ".join(dict.fromkeys(f"{c.after:g}" for c in ctx))
+    after = " / ".join(dict.fromkeys(f"{c.after:g}" for c, v in zip(ctx, verdict, strict=True)
+                                     if v != NOT_JUDGED))
     # A settling time is known to a log sample; a worst error to a small part of the tolerance.
     sample = max(float(np.diff(c.log.t[:2])[0]) if c.log.t.size > 1 else 0.0 for c in ctx)
     tolerance = min(t for t in tolerances if t is not None)
@@ -169,10 +178,14 @@ def markdown(table: Sequence[Row], labels: Sequence[str]) -> str:
 
 
 def as_json(table: Sequence[Row], labels: Sequence[str], paths: Sequence[str]) -> str:
-    """The table as JSON: per row both values (null: never or not judged) and subjects."""
+    """The table as JSON: per row both values (null: never settled or not a number, "-": not
+    judged) and subjects."""
+    def plain(value: Value) -> Value:
+        return None if isinstance(value, float) and not math.isfinite(value) else value
+
     return json.dumps({
         "runs": [{"label": label, "log": path} for label, path in zip(labels, paths,
                                                                        strict=True)],
-        "rows": [{"measure": r.metric, "unit": r.unit, "values": list(r.values),
+        "rows": [{"measure": r.metric, "unit": r.unit, "values": [plain(v) for v in r.values],
                   "subjects": list(r.subjects), "b_worse": r.worse} for r in table]},
-        indent=2) + "\n"
+        indent=2, allow_nan=False) + "\n"

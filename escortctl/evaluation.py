@@ -185,51 +185,62 @@ class Twist:
     edges: int  # its length L; in a uniform twist every edge is off by 2 pi q / L
 
     def __str__(self) -> str:
-        each = math.degrees(2 * math.pi * abs(self.winding) / self.edges)
+        each = 2 * math.pi * abs(self.winding) / self.edges
         turns = "turn" if abs(self.winding) == 1 else "turns"
-        return (f"cycle {self.cycle}: its edge errors sum to {self.winding:+d} {turns} (about "
-                f"{each:.0f} deg per edge when uniform), so the spacing cannot be met from "
-                "here although every e_i can be 0: an equilibrium outside the paper's proof "
-                "(a tree graph has none)")
+        return (f"cycle {self.cycle} ({self.edges} robots): its edge errors sum to "
+                f"{self.winding:+d} {turns} at the end, so they cannot all reach 0 (one stays "
+                f">= {each:.3g} rad, {math.degrees(each):.0f} deg) although every e_i can be: "
+                "a twisted equilibrium outside the paper's proof (a tree graph has none)")
 
 
-def windings(measures: Measures, basis: Cycles, sample: int = -1) -> np.ndarray:
-    """The winding number q of every fundamental cycle at one sample; NaN for a cycle with a
-    cut edge.
+def windings(measures: Measures, edge_i: np.ndarray, edge_j: np.ndarray, sample: int = -1,
+             ) -> tuple[Cycles, np.ndarray]:
+    """The fundamental cycles of the graph in force at one sample and the winding number q of
+    each.
 
     Around a cycle the bearing differences phi_i - phi_j sum to exactly zero (see
     :class:`escortctl.graph.Cycles`) and the spacings delta_ij to 0 mod 2 pi (validation checks
     it), so the wrapped edge errors wrap(phi_i - phi_j - delta_ij) of (17) sum to 2 pi q for an
     integer q. q = 0 in the desired formation; q != 0 is a topological obstruction: the
-    errors cannot all reach zero without one of them crossing +-pi. With e_i of (18) a signed
-    sum of h over the edges at robot i, a uniform twist (every error 2 pi q / L on a cycle of
-    length L) makes every e_i = 0, so it is an equilibrium of (28) too.
+    errors cannot all reach zero without one of them crossing +-pi, and at least one stays
+    2 pi |q| / L or more on a cycle of length L. With e_i of (18) a signed sum of h over the
+    edges at robot i, a uniform twist (every error 2 pi q / L) makes every e_i = 0, so it is an
+    equilibrium of (28) too.
+
+    Cut edges and the edges of failed robots are left out before the cycles are found, so
+    the cycles that survive a failure are still measured. The cycles index the edges in force
+    (``Cycles.edge_i``); nodes keep their indices.
     """
-    if basis.count == 0 or measures.edge_error.shape[0] == 0:
-        return np.zeros(basis.count)
-    active = measures.edge_active[sample]
-    values = np.where(active, measures.edge_error[sample], 0.0)
-    q = np.rint(basis.sums(values) / (2 * math.pi))
-    if not active.all():
-        cut = [k for k in range(basis.count) if not active[basis.edges_of(k)].all()]
-        q[cut] = np.nan
-    return q
+    from escortctl.graph import EdgeList, cycles
+
+    n = measures.radius.shape[1]
+    if measures.edge_error.shape[0] == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return cycles(EdgeList(n, empty, empty, np.zeros(0))), np.zeros(0)
+    robots = measures.robot_active[sample]
+    kept = np.flatnonzero(measures.edge_active[sample] & robots[edge_i] & robots[edge_j])
+    basis = cycles(EdgeList(n, edge_i[kept], edge_j[kept], np.ones(kept.size)))
+    return basis, np.rint(basis.sums(measures.edge_error[sample, kept]) / (2 * math.pi))
+
+
+#: Cycles longer than this are named by their first and last robots only.
+NAMED_UP_TO = 12
 
 
 def twists(measures: Measures, ids: tuple[str, ...], edge_i: np.ndarray,
            edge_j: np.ndarray) -> list[Twist]:
     """The twisted fundamental cycles at the last sample (none on a tree or in the desired
     formation)."""
-    from escortctl.graph import EdgeList, cycles
-
-    basis = cycles(EdgeList(len(ids), edge_i, edge_j, np.ones(edge_i.size)))
-    q = windings(measures, basis)
+    basis, q = windings(measures, edge_i, edge_j)
     out = []
-    for k in np.flatnonzero(np.isfinite(q) & (q != 0)).tolist():
+    for k in np.flatnonzero(q != 0).tolist():
         nodes = basis.nodes_of(k)
         start = nodes.index(min(nodes))  # named from its first robot, same direction
         nodes = nodes[start:] + nodes[:start]
-        out.append(Twist("-".join(ids[v] for v in [*nodes, nodes[0]]), int(q[k]), len(nodes)))
+        names = [ids[v] for v in [*nodes, nodes[0]]]
+        if len(nodes) > NAMED_UP_TO:
+            names = [*names[:3], "...", *names[-2:]]
+        out.append(Twist("-".join(names), int(q[k]), len(nodes)))
     return out
 
 

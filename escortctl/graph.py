@@ -237,7 +237,8 @@ class Cycles:
         """The edges around cycle ``k`` (its closing edge first)."""
         a, b = int(self.edge_i[self.closing[k]]), int(self.edge_j[self.closing[k]])
         up_a, up_b = self._to_root(a), self._to_root(b)
-        common = next(x for x in up_b if x in set(up_a))
+        ancestors = set(up_a)
+        common = next(x for x in up_b if x in ancestors)
         path = up_b[: up_b.index(common)] + up_a[: up_a.index(common)]
         return np.array([int(self.closing[k])] + [int(self.parent_edge[x]) for x in path])
 
@@ -245,7 +246,8 @@ class Cycles:
         """The nodes around cycle ``k``: a, b, up to the common ancestor, down to a."""
         a, b = int(self.edge_i[self.closing[k]]), int(self.edge_j[self.closing[k]])
         up_a, up_b = self._to_root(a), self._to_root(b)
-        common = next(x for x in up_b if x in set(up_a))
+        ancestors = set(up_a)
+        common = next(x for x in up_b if x in ancestors)
         back = up_b[: up_b.index(common) + 1] + up_a[: up_a.index(common)][::-1]  # b ... a
         return [a, *back[:-1]]
 

@@ -78,6 +78,14 @@ class Run:
     ctx: Context
     label: str | None = None  # None: the only run of the figure
     linestyle: str = "-"
+    colors: dict[str, tuple[float, float, float]] | None = None  # by robot id, in an overlay
+
+    def color(self, k: int) -> tuple[float, float, float]:
+        """The colour of robot ``k`` of this run: the same robot id, the same colour in every
+        run of an overlay."""
+        if self.colors is None:
+            return self.ctx.color(k)
+        return self.colors[self.ctx.log.ids[k]]
 
     def tag(self, text: str) -> str:
         """``text`` prefixed with the run's label in an overlay."""
@@ -168,7 +176,7 @@ def trajectories(ax: Axes, runs: Sequence[Run]) -> None:
                     linestyle=":", linewidth=1.6, zorder=5,
                     label=tag(f"desired circle at the end, R = {ctx.radius:g} m"))
         for k, rid in enumerate(log.ids):
-            color = ctx.color(k)
+            color = run.color(k)
             ax.plot(log.pose[:, k, 0], log.pose[:, k, 1], color=color, linewidth=1.1,
                     linestyle=style, label=_first(labelled, rid))
             ax.plot(log.pose[0, k, 0], log.pose[0, k, 1], marker="o", color=color,
@@ -190,7 +198,7 @@ def _robot_lines(ax: Axes, runs: Sequence[Run], values_of: Callable[[Context], n
     for run in runs:
         values = values_of(run.ctx)
         for k, rid in enumerate(run.ctx.log.ids):
-            ax.plot(run.ctx.log.t, values[:, k], color=run.ctx.color(k), linewidth=1.0,
+            ax.plot(run.ctx.log.t, values[:, k], color=run.color(k), linewidth=1.0,
                     linestyle=run.linestyle, label=_first(labelled, rid))
     ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
@@ -234,7 +242,7 @@ def spacing(ax: Axes, runs: Sequence[Run]) -> None:
     for run in runs:
         ctx, log = run.ctx, run.ctx.log
         for e in range(log.delta.size):
-            color = ctx.color(int(log.edge_i[e]))
+            color = run.color(int(log.edge_i[e]))
             ax.plot(log.t, ctx.measures.edge_difference[:, e], color=color, linewidth=1.0,
                     linestyle=run.linestyle, label=_first(labelled, ctx.edge_label(e)))
             wanted = float(wrap(log.delta[e]))
@@ -353,6 +361,8 @@ def render_overlay(logs: Sequence[Log], labels: Sequence[str], directory: Path, 
                    panels: tuple[str, ...] = PANELS, fmt: str = "png") -> list[Path]:
     """Write each panel with every log of ``logs`` overlaid (solid, dashed) to
     ``directory/<stem>-<panel>.<fmt>``."""
-    runs = [Run(context(log), label, style)
+    ids = list(dict.fromkeys(rid for log in logs for rid in log.ids))
+    colors = {rid: palette.robot_color(k) for k, rid in enumerate(ids)}
+    runs = [Run(context(log), label, style, colors)
             for log, label, style in zip(logs, labels, RUN_STYLES, strict=True)]
     return _write([(f"{stem}-{p}", lambda p=p: draw(p, runs)) for p in panels], directory, fmt)

@@ -278,7 +278,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     A batch whose run fails (a non-finite state stops the whole batch) is rerun trial by trial,
     so that every trial gets the row it would get alone.
     """
-    from escortctl import engine, evaluation, graph, validation
+    from escortctl import engine, evaluation, validation
 
     first = job.trials[0]
     try:
@@ -313,7 +313,6 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
         return rows
     rows = []
     m = problem.edges.count
-    basis = graph.cycles(problem.edges)
     for b, trial in enumerate(job.trials):
         if not times:
             rows.append(_row(job, trial, result.status, error=result.reason))
@@ -326,7 +325,8 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
                                                problem.edges.j, problem.delta,
                                                loaded.scenario.mission, problem.criteria)
         rows.append(_row(job, trial, result.status, verdicts=verdicts,
-                         twist=_twist(evaluation.windings(measures, basis)),
+                         twist=_twist(evaluation.windings(measures, problem.edges.i,
+                                                          problem.edges.j)[1]),
                          peak_speed=float(result.peak_speed[b].max()),
                          peak_turn=float(result.peak_turn_rate[b].max()),
                          error=result.reason))
@@ -335,9 +335,8 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
 
 def _twist(windings: np.ndarray) -> int | str:
     """The column ``twist``: the winding number of the most twisted fundamental cycle at the
-    end (0: none is twisted; blank on a tree graph or when every cycle has a cut edge)."""
-    known = windings[np.isfinite(windings)]
-    return "" if known.size == 0 else int(known[np.argmax(np.abs(known))])
+    end (0: none is twisted; blank when the graph in force is a tree)."""
+    return "" if windings.size == 0 else int(windings[np.argmax(np.abs(windings))])
 
 
 def _row(job: BatchJob, trial: Trial, status: str, *, verdicts: Sequence[Any] = (),

@@ -68,7 +68,8 @@ def main() -> None:
         loaded = sweeps.load(sweep_file)
         rows = sweepreport.ResultsFile(folder / sweepreport.RESULTS,
                                        sweeps.columns(loaded)).read()
-        unsettled = sum(r["twist"] == "0" and r["spacing.passed"] == "false" for r in rows)
+        unsettled = sum(r["status"] == "completed" and r["twist"] == "0"
+                        and r["spacing.passed"] == "false" for r in rows)
         results[n] = (sweepreport.winding_counts(rows), unsettled)
     table, figure = report(results, args.output)
     print(table)
@@ -89,6 +90,9 @@ def report(results: dict[int, tuple[dict[int, int], int]], folder: Path) -> tupl
     sizes, shares, lows, highs, ones = [], [], [], [], []
     for n, (counts, unsettled) in results.items():
         total = sum(counts.values())
+        if total == 0:
+            lines.append(f"| {n} | 0 | - | - | - | - | - | - |")
+            continue
         twisted = total - counts.get(0, 0)
         one = counts.get(1, 0) + counts.get(-1, 0)
         low, high = sweepreport.wilson(twisted, total)

@@ -53,10 +53,12 @@ def test_fundamental_cycles_are_a_basis_of_the_cycle_space(edges):
 
 
 def _measures(bearings: np.ndarray, edges: graph.EdgeList, delta: np.ndarray,
-              edge_active: np.ndarray | None = None) -> evaluation.Measures:
+              edge_active: np.ndarray | None = None, active: np.ndarray | None = None,
+              ) -> evaluation.Measures:
     """Measures of robots on the unit circle at ``bearings`` (one sample)."""
     pose = np.stack([np.cos(bearings), np.sin(bearings), np.zeros_like(bearings)], -1)[None]
     samples = evaluation.Samples(np.zeros(1), pose, pose[..., :2], np.zeros((1, 2)),
+                                 active=None if active is None else active[None],
                                  edge_active=None if edge_active is None else edge_active[None])
     return evaluation.measure(samples, 1.0, 1.0, edges.i, edges.j, delta)
 
@@ -64,28 +66,52 @@ def _measures(bearings: np.ndarray, edges: graph.EdgeList, delta: np.ndarray,
 def test_winding_numbers_of_twisted_and_untwisted_rings():
     n = 6
     ring = graph.topology_edges("ring", n)
+    ids = tuple(f"r{k + 1}" for k in range(n))
     slots = graph.even_slots(n)
     delta = slots[ring.i] - slots[ring.j]
-    basis = graph.cycles(ring)
     rng = np.random.default_rng(3)
     for q in (-2, -1, 0, 1, 2):
         # Each edge off by 2 pi q / n, the whole team turned by a random angle, each robot
         # nudged: the winding number is the same.
         bearings = slots * (1 + q) + rng.uniform(-np.pi, np.pi) + rng.normal(0, 0.1, n)
         measures = _measures(bearings, ring, delta)
-        assert evaluation.windings(measures, basis).tolist() == [q]
-        found = evaluation.twists(measures, tuple(f"r{k + 1}" for k in range(n)), ring.i, ring.j)
+        assert evaluation.windings(measures, ring.i, ring.j)[1].tolist() == [q]
+        found = evaluation.twists(measures, ids, ring.i, ring.j)
         assert [t.winding for t in found] == ([q] if q else [])
         if q:
             assert found[0].cycle == "r1-r2-r3-r4-r5-r6-r1" and f"{q:+d} turn" in str(found[0])
+            assert f">= {2 * np.pi * abs(q) / n:.3g} rad" in str(found[0])
     cut = np.ones(n, dtype=bool)
     cut[2] = False
     measures = _measures(slots * 2, ring, delta, cut)
-    assert np.isnan(evaluation.windings(measures, basis)).all()  # not a cycle any more
+    assert evaluation.windings(measures, ring.i, ring.j)[1].size == 0  # not a cycle any more
     path = graph.topology_edges("path", n)
-    assert graph.cycles(path).count == 0
-    assert sweep._twist(evaluation.windings(_measures(slots, path, delta[:-1]),
-                                            graph.cycles(path))) == ""
+    assert sweep._twist(evaluation.windings(_measures(slots, path, delta[:-1]), path.i,
+                                            path.j)[1]) == ""
+    long_ring = graph.topology_edges("ring", 40)
+    slots = graph.even_slots(40)
+    (twist,) = evaluation.twists(_measures(slots * 2, long_ring, slots[long_ring.i]
+                                           - slots[long_ring.j]),
+                                 tuple(f"r{k + 1}" for k in range(40)), long_ring.i, long_ring.j)
+    assert twist.cycle == "r1-r2-r3-...-r40-r1" and "(40 robots)" in str(twist)
+
+
+def test_a_cycle_that_survives_a_failure_is_still_measured():
+    # Four robots, every pair linked; r1 fails. Every fundamental cycle of the whole graph
+    # runs through r1, but the triangle r2-r3-r4 that is left is twisted.
+    complete = graph.topology_edges("complete", 4)
+    slots = graph.even_slots(4)
+    delta = slots[complete.i] - slots[complete.j]
+    bearings = slots.copy()
+    bearings[1:] = slots[1] + np.array([0.0, 2 * np.pi / 3, 4 * np.pi / 3]) + (
+        slots[1:] - slots[1])  # r2, r3, r4 spread a further 120 degrees apart
+    alive = np.array([False, True, True, True])
+    edges_on = alive[complete.i] & alive[complete.j]
+    measures = _measures(bearings, complete, delta, edges_on, alive)
+    basis, q = evaluation.windings(measures, complete.i, complete.j)
+    assert basis.count == 1 and abs(q[0]) == 1
+    (twist,) = evaluation.twists(measures, ("r1", "r2", "r3", "r4"), complete.i, complete.j)
+    assert twist.cycle in ("r2-r3-r4-r2", "r2-r4-r3-r2")
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess:
