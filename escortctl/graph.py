@@ -300,9 +300,12 @@ def inconsistent_cycle(edges: EdgeList, delta: np.ndarray, tol: float = 1e-9,
     and its wrapped sum.
     """
     basis = cycles(edges)
-    residual = wrap(basis.sums(delta))
+    # Listed against the cycle's orientation (a, then down the tree path, b, back over the
+    # closing edge), so the residual is the sum of -c^T delta.
+    residual = wrap(-basis.sums(delta))
     bad = np.flatnonzero(np.abs(residual) > tol)
     if bad.size == 0:
         return None
     k = int(bad[0])
-    return [*basis.nodes_of(k), basis.nodes_of(k)[0]], float(residual[k])
+    nodes = basis.nodes_of(k)
+    return [nodes[0], *nodes[:0:-1], nodes[0]], float(residual[k])
