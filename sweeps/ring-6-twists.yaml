@@ -2,7 +2,7 @@
 # 20 m x 20 m box around the target's start (8, 0). A ring has one independent cycle: when
 # the wrapped edge errors around it sum to a whole turn (column `twist` != 0), every e_i can
 # be 0 while the spacing is wrong, an equilibrium the paper's proof does not cover.
-# `escortctl sweep sweeps/ring-6-twists.yaml -j 2`
+# `escortctl sweep sweeps/ring-6-twists.yaml -j 2 --keep-logs none` (20 s on 2 cores)
 base: ../scenarios/examples/ring-6.yaml
 trials: 1000
 seed: 1
