@@ -235,21 +235,23 @@ class Cycles:
 
     def edges_of(self, k: int) -> np.ndarray:
         """The edges around cycle ``k`` (its closing edge first)."""
-        a, b = int(self.edge_i[self.closing[k]]), int(self.edge_j[self.closing[k]])
-        up_a, up_b = self._to_root(a), self._to_root(b)
-        ancestors = set(up_a)
-        common = next(x for x in up_b if x in ancestors)
+        up_a, up_b, common = self._paths(k)
         path = up_b[: up_b.index(common)] + up_a[: up_a.index(common)]
         return np.array([int(self.closing[k])] + [int(self.parent_edge[x]) for x in path])
 
     def nodes_of(self, k: int) -> list[int]:
         """The nodes around cycle ``k``: a, b, up to the common ancestor, down to a."""
-        a, b = int(self.edge_i[self.closing[k]]), int(self.edge_j[self.closing[k]])
-        up_a, up_b = self._to_root(a), self._to_root(b)
-        ancestors = set(up_a)
-        common = next(x for x in up_b if x in ancestors)
+        up_a, up_b, common = self._paths(k)
         back = up_b[: up_b.index(common) + 1] + up_a[: up_a.index(common)][::-1]  # b ... a
-        return [a, *back[:-1]]
+        return [up_a[0], *back[:-1]]
+
+    def _paths(self, k: int) -> tuple[list[int], list[int], int]:
+        """The tree paths from the closing edge's ends a and b to the root, and where they
+        meet."""
+        up_a = self._to_root(int(self.edge_i[self.closing[k]]))
+        up_b = self._to_root(int(self.edge_j[self.closing[k]]))
+        ancestors = set(up_a)
+        return up_a, up_b, next(x for x in up_b if x in ancestors)
 
     def _to_root(self, node: int) -> list[int]:
         out = [node]
