@@ -633,14 +633,12 @@ def compare(
     names = labels or ([log_a.stem, log_b.stem] if log_a.stem != log_b.stem else ["A", "B"])
     stem = f"{names[0]}-vs-{names[1]}".replace("/", "_")
     with _reading_log_writing(output, "the comparison"):
-        logs = [logreader.read(log_a), logreader.read(log_b)]
-        table = comparison.rows(*(plotting.context(log) for log in logs))
-        written = plotting.render_overlay(logs, names, output, stem, chosen, fmt)
+        contexts = [plotting.context(logreader.read(log_a)),
+                    plotting.context(logreader.read(log_b))]
+        table = comparison.rows(*contexts)
+        written = plotting.render_overlay(contexts, names, output, stem, chosen, fmt)
         summary = output / f"{stem}.md"
-        temporary = summary.with_name(f".{summary.name}.partial")
-        temporary.write_text(f"# {names[0]} vs {names[1]}\n\n{names[0]}: {log_a}  \n"
-                             f"{names[1]}: {log_b}\n\n" + comparison.markdown(table, names))
-        temporary.replace(summary)
+        comparison.write_markdown(summary, table, names, [log_a, log_b])
     if as_json:
         sys.stdout.write(comparison.as_json(table, names, [str(log_a), str(log_b)]))
         return

@@ -14,6 +14,7 @@ import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -175,6 +176,15 @@ def markdown(table: Sequence[Row], labels: Sequence[str]) -> str:
                    f"{escape(r.cell(0))} | {escape(r.cell(1))} | {escape(r.change)} |\n"
                    for r in table)
     return head + body
+
+
+def write_markdown(path: Path, table: Sequence[Row], labels: Sequence[str],
+                   logs: Sequence[Path]) -> None:
+    """``path``: a title, the two logs and :func:`markdown`'s table, replaced atomically."""
+    temporary = path.with_name(f".{path.name}.partial")
+    temporary.write_text(f"# {labels[0]} vs {labels[1]}\n\n{labels[0]}: {logs[0]}  \n"
+                         f"{labels[1]}: {logs[1]}\n\n" + markdown(table, labels))
+    temporary.replace(path)
 
 
 def as_json(table: Sequence[Row], labels: Sequence[str], paths: Sequence[str]) -> str:

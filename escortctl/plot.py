@@ -45,9 +45,6 @@ class Context:
     measures: evaluation.Measures
     verdicts: list[evaluation.Verdict]
 
-    def color(self, k: int) -> tuple[float, float, float]:
-        return palette.robot_color(k)
-
     def edge_label(self, e: int) -> str:
         ids = self.log.ids
         return f"{ids[self.log.edge_i[e]]}-{ids[self.log.edge_j[e]]}"
@@ -84,7 +81,7 @@ class Run:
         """The colour of robot ``k`` of this run: the same robot id, the same colour in every
         run of an overlay."""
         if self.colors is None:
-            return self.ctx.color(k)
+            return palette.robot_color(k)
         return self.colors[self.ctx.log.ids[k]]
 
     def tag(self, text: str) -> str:
@@ -357,12 +354,12 @@ def render(log: Log, directory: Path, panels: tuple[str, ...] = PANELS, fmt: str
                   directory, fmt)
 
 
-def render_overlay(logs: Sequence[Log], labels: Sequence[str], directory: Path, stem: str,
+def render_overlay(contexts: Sequence[Context], labels: Sequence[str], directory: Path, stem: str,
                    panels: tuple[str, ...] = PANELS, fmt: str = "png") -> list[Path]:
-    """Write each panel with every log of ``logs`` overlaid (solid, dashed) to
+    """Write each panel with every run of ``contexts`` overlaid (solid, dashed) to
     ``directory/<stem>-<panel>.<fmt>``."""
-    ids = list(dict.fromkeys(rid for log in logs for rid in log.ids))
+    ids = list(dict.fromkeys(rid for ctx in contexts for rid in ctx.log.ids))
     colors = {rid: palette.robot_color(k) for k, rid in enumerate(ids)}
-    runs = [Run(context(log), label, style, colors)
-            for log, label, style in zip(logs, labels, RUN_STYLES, strict=True)]
+    runs = [Run(ctx, label, style, colors)
+            for ctx, label, style in zip(contexts, labels, RUN_STYLES, strict=True)]
     return _write([(f"{stem}-{p}", lambda p=p: draw(p, runs)) for p in panels], directory, fmt)
