@@ -95,7 +95,10 @@ import time
 t0 = time.perf_counter()
 import escortctl.cli
 t1 = time.perf_counter()
-from escortctl import engine, recorder, runner, validation
+from escortctl import engine
+from escortctl import run as runner
+from escortctl.log import writer as recorder
+from escortctl.scenario import loader as validation
 import foxglove, rich.console
 t2 = time.perf_counter()
 loaded = validation.load({case4!r})
@@ -153,7 +156,9 @@ def main() -> int:
     rows.append(("2b. escortctl validate case-4.yaml", f"{t:.2f} s", "<= 0.3 s",
                  verdict(t <= 0.3)))
 
-    from escortctl import engine, runner, validation
+    from escortctl import engine
+    from escortctl import run as runner
+    from escortctl.scenario import loader as validation
 
     ring = work / "ring-1000.yaml"
     ring.write_text(RING.format(n=1000, duration=2, rate=10))

@@ -20,9 +20,9 @@ import typer
 from escortctl import __version__
 
 if TYPE_CHECKING:  # imported lazily at run time, to keep --help fast
-    from escortctl.check import TargetResult
-    from escortctl.runner import Report
-    from escortctl.validation import Loaded
+    from escortctl.reports.check import TargetResult
+    from escortctl.run import Report
+    from escortctl.scenario.loader import Loaded
 
 app = typer.Typer(
     name="escortctl",
@@ -117,8 +117,8 @@ def validate(
 
     Exit 0 when every file is valid, 1 when any is not, 2 on usage errors.
     """
-    from escortctl.errors import ScenarioError
-    from escortctl.validation import load
+    from escortctl.scenario.errors import ScenarioError
+    from escortctl.scenario.loader import load
 
     settings = _check_set_syntax(set_)
     failed = 0
@@ -133,7 +133,7 @@ def validate(
             continue
         for warning in loaded.warnings:
             _err(str(warning))
-        from escortctl.analysis import analyze
+        from escortctl.evaluation.predict import analyze
 
         imp = loaded.problem.imperfections
         limited = math.isfinite(imp.v_max) or math.isfinite(imp.w_max)
@@ -155,8 +155,8 @@ def validate(
 
 def _load_or_exit(scenario: Path, settings: list[str], allow: bool) -> Loaded:
     """The validated scenario, or its problems one per line and exit 1."""
-    from escortctl.errors import ScenarioError
-    from escortctl.validation import load
+    from escortctl.scenario.errors import ScenarioError
+    from escortctl.scenario.loader import load
 
     try:
         return load(scenario, settings, allow_assumption_violations=allow)
@@ -178,7 +178,7 @@ def analyze(
 
     Exit 0 (warnings included), 1 on an invalid scenario.
     """
-    from escortctl.analysis import analyze as findings_of
+    from escortctl.evaluation.predict import analyze as findings_of
 
     loaded = _load_or_exit(scenario, _check_set_syntax(set_), allow_assumption_violations)
     findings = findings_of(loaded)
@@ -265,7 +265,7 @@ def _check_log_size(loaded: Loaded, destination: Path, limit_text: str) -> None:
     """Refuse, before simulating, a run whose log would exceed the limit or the free space."""
     import shutil
 
-    from escortctl.recorder import estimated_size
+    from escortctl.log.writer import estimated_size
 
     p = loaded.problem
     frames = p.steps // p.log_every + 1
@@ -287,7 +287,7 @@ def _check_log_size(loaded: Loaded, destination: Path, limit_text: str) -> None:
 
 
 def _simulate(loaded: Loaded, destination: Path, quiet: bool, engine: str) -> Report:
-    from escortctl import runner
+    from escortctl import run as runner
     from escortctl.engine import EngineUnavailableError, choose_engine
 
     try:
@@ -321,7 +321,7 @@ def _simulate(loaded: Loaded, destination: Path, quiet: bool, engine: str) -> Re
 def _print_report(report: Report) -> None:
     from rich.console import Console
 
-    from escortctl import summary
+    from escortctl.reports import summary
 
     # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
@@ -364,7 +364,7 @@ def check(
     invalid scenario), 130 when interrupted."""
     import glob
 
-    from escortctl import check as checking
+    from escortctl.reports import check as checking
 
     overrides = _check_set_syntax(set_)
     expanded: list[str] = []
@@ -378,7 +378,7 @@ def check(
         except checking.UsageError as exc:
             _err(f"escortctl check: {exc}")
             raise typer.Exit(2) from None
-    from escortctl import baseline as baselines
+    from escortctl.reports import baseline as baselines
 
     reference = None
     if baseline is not None:
@@ -424,7 +424,7 @@ def check(
 
 
 def _print_check(result: TargetResult) -> None:
-    from escortctl.evaluation import UNITS
+    from escortctl.evaluation.measures import UNITS
 
     if result.outcome == "error":
         _err(f"ERROR {result.message}")
@@ -450,7 +450,7 @@ def _print_check(result: TargetResult) -> None:
 def _reading_log_writing(output: Path, what: str) -> Iterator[None]:
     """Exit 2 with one line for a log that cannot be read, 1 for output that cannot be
     written."""
-    from escortctl import logreader
+    from escortctl.log import reader as logreader
 
     try:
         yield
@@ -490,9 +490,9 @@ def sweep(
     Exit 0 when every trial has a row, 1 on an invalid sweep file or folder, 130 when
     interrupted (finished rows are kept; --resume continues).
     """
-    from escortctl import sweep as sweeps
-    from escortctl import sweeprun
-    from escortctl.errors import ScenarioError
+    from escortctl.scenario.errors import ScenarioError
+    from escortctl.sweep import run as sweeprun
+    from escortctl.sweep import spec as sweeps
 
     if keep_logs not in sweeprun.KEEP:
         _err(f"--keep-logs {keep_logs}: choose one of {', '.join(sweeprun.KEEP)}")
@@ -541,7 +541,7 @@ def sweep(
 
 
 def _print_sweep(outcome: Any) -> None:
-    from escortctl.sweepreport import wilson
+    from escortctl.sweep.results import wilson
 
     rows = outcome.rows
     ran = [r for r in rows if r["status"] != "invalid"]
@@ -568,7 +568,7 @@ PanelsOption = Annotated[list[str] | None, typer.Option(
 
 def _panels_or_exit(command: str, panels: list[str] | None, fmt: str) -> tuple[str, ...]:
     """The chosen panels (comma lists allowed); exit 1 naming an unknown panel or format."""
-    from escortctl import plot as plotting
+    from escortctl.reports import plot as plotting
 
     chosen = tuple(p for item in (panels or []) for p in item.split(",") if p) or plotting.PANELS
     unknown = [p for p in chosen if p not in plotting.PANELS]
@@ -592,8 +592,8 @@ def plot(
 
     Exit 0 on success, 1 on a bad option, 2 when the log cannot be read.
     """
-    from escortctl import logreader
-    from escortctl import plot as plotting
+    from escortctl.log import reader as logreader
+    from escortctl.reports import plot as plotting
 
     chosen = _panels_or_exit("plot", panels, fmt)
     with _reading_log_writing(output, "the images"):
@@ -623,8 +623,9 @@ def compare(
 
     Exit 0 on success, 1 on a bad option or unwritable output, 2 when a log cannot be read.
     """
-    from escortctl import comparison, logreader
-    from escortctl import plot as plotting
+    from escortctl.log import reader as logreader
+    from escortctl.reports import comparison
+    from escortctl.reports import plot as plotting
 
     chosen = _panels_or_exit("compare", panels, fmt)
     if labels is not None and (len(labels) != 2 or labels[0] == labels[1]):
@@ -680,7 +681,8 @@ def animate(
 
     Exit 0 on success, 1 on a bad option or unwritable output, 2 when the log cannot be read.
     """
-    from escortctl import animation, logreader
+    from escortctl.log import reader as logreader
+    from escortctl.reports import animation
 
     with _reading_log_writing(output, "the animation"):
         data = logreader.read(log)
@@ -724,9 +726,9 @@ def schema(
 ) -> None:
     """Print the JSON Schema of scenario files (for editors and other tools)."""
     if state:
-        from escortctl.logformat import state_schema as make
+        from escortctl.log.format import state_schema as make
     else:
-        from escortctl.scenario import json_schema as make
+        from escortctl.scenario.model import json_schema as make
 
     text = json.dumps(make(), indent=2) + "\n"
     if output is None:

@@ -1,11 +1,11 @@
-"""Compile a validated :class:`~escortctl.scenario.Scenario` into a numeric problem.
+"""Compile a validated :class:`~escortctl.scenario.model.Scenario` into a numeric problem.
 
 This is where the cross-field rules of the format are enforced, because this is where ids
 become indices: robot ids unique, edges between known robots, no self-loops or duplicate
 edges, a connected graph with at least one a_i0 > 0 (Assumption 1, so H is positive definite
 by Lemma 1), a delta on every edge whose sums around every cycle vanish mod 2*pi, a finite
 target trajectory, and step sizes that fit together. Problems are collected with their field
-paths and raised together as one :class:`~escortctl.errors.ScenarioError`.
+paths and raised together as one :class:`~escortctl.scenario.errors.ScenarioError`.
 
 The result holds numpy arrays and callables only; the engine never sees the scenario model.
 """
@@ -17,10 +17,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from escortctl import graph as graphs
-from escortctl.errors import Issue, Path, ScenarioError
-from escortctl.scenario import Criteria, RandomRobots, Scenario
-from escortctl.target import TargetMotion, check_grid, from_expressions, from_waypoints
+from escortctl.method import graph as graphs
+from escortctl.scenario.errors import Issue, Path, ScenarioError
+from escortctl.scenario.model import Criteria, RandomRobots, Scenario
+from escortctl.scenario.target import TargetMotion, check_grid, from_expressions, from_waypoints
 
 #: Most graph edges a scenario may have (a complete graph of about 3,000 robots).
 MAX_EDGES = 5_000_000

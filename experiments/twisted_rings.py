@@ -20,8 +20,8 @@ from pathlib import Path
 
 import yaml
 
-from escortctl import sweep as sweeps
-from escortctl import sweepreport
+from escortctl.sweep import results as sweepreport
+from escortctl.sweep import spec as sweeps
 
 ROOT = Path(__file__).resolve().parent.parent
 RING = ROOT / "scenarios" / "examples" / "ring-6.yaml"

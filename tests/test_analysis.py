@@ -9,7 +9,10 @@ import sys
 import numpy as np
 import pytest
 
-from escortctl import analysis, engine, runner, validation
+from escortctl import engine
+from escortctl import run as runner
+from escortctl.evaluation import predict as analysis
+from escortctl.scenario import loader as validation
 
 from .conftest import PAPER, ROOT, SCENARIOS
 

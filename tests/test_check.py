@@ -10,10 +10,14 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from escortctl import check, engine, evaluation, logreader, plot, validation
-from escortctl.animation import animate, frame_indices
-from escortctl.controller import formation
-from escortctl.recorder import Recorder
+from escortctl import engine
+from escortctl.evaluation import measures as evaluation
+from escortctl.log import reader as logreader
+from escortctl.log.writer import Recorder
+from escortctl.method.controller import formation
+from escortctl.reports import check, plot
+from escortctl.reports.animation import animate, frame_indices
+from escortctl.scenario import loader as validation
 
 from .conftest import PAPER
 

@@ -10,8 +10,9 @@ import sys
 import numpy as np
 import pytest
 
-from escortctl import comparison, logreader, plot
-from escortctl.comparison import Row
+from escortctl.log import reader as logreader
+from escortctl.reports import comparison, plot
+from escortctl.reports.comparison import Row
 from tests.conftest import PAPER, ROOT
 
 

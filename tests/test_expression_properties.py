@@ -1,4 +1,4 @@
-"""Property tests of escortctl.expressions (hypothesis).
+"""Property tests of escortctl.scenario.expressions (hypothesis).
 
 (a) Arbitrary text never crashes the checker or the constant evaluator with anything but an
     ExpressionError, and never hangs.
@@ -15,8 +15,8 @@ import sympy  # noqa: F401  (imported up front so the first example does not pay
 from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 
-from escortctl import expressions
-from escortctl.errors import ExpressionError
+from escortctl.scenario import expressions
+from escortctl.scenario.errors import ExpressionError
 
 # ----------------------------------------------------------------------------- (a) robustness
 

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from escortctl import expressions
-from escortctl.errors import ExpressionError
+from escortctl.scenario import expressions
+from escortctl.scenario.errors import ExpressionError
 
 
 @pytest.mark.parametrize(
@@ -94,7 +94,7 @@ def test_no_eval_or_exec_anywhere_in_the_package():
 
 
 def test_cached_derivatives_are_identical_and_need_no_sympy(tmp_path):
-    from escortctl.cache import Cache
+    from escortctl.scenario.cache import Cache
 
     cache = Cache(tmp_path)
     t = np.linspace(0, 20, 2001)
@@ -122,7 +122,8 @@ def test_a_cache_hit_imports_no_sympy(tmp_path):
     import subprocess
     import sys
 
-    code = ("import sys; from escortctl import expressions; from escortctl.cache import Cache;"
+    code = ("import sys; from escortctl.scenario import expressions;"
+            " from escortctl.scenario.cache import Cache;"
             f" expressions.derivatives('2*t + sin(t)', {{}}, Cache(__import__('pathlib')"
             f".Path({str(tmp_path)!r}))); print('sympy' in sys.modules)")
     first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

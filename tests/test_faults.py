@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from escortctl import logreader
 from escortctl.cli import app
+from escortctl.log import reader as logreader
 
 from .conftest import PAPER, ROOT
 

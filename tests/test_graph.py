@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from escortctl import graph
-from escortctl.angles import wrap
+from escortctl.method import graph
+from escortctl.method.angles import wrap
 
 
 def test_laplacian_and_pinned_matrix_of_the_paper():

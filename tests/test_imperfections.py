@@ -6,8 +6,10 @@ import sys
 import numpy as np
 import pytest
 
-from escortctl import logreader, runner, validation
-from escortctl.network import DirectedLinks, Network
+from escortctl import run as runner
+from escortctl.log import reader as logreader
+from escortctl.method.network import DirectedLinks, Network
+from escortctl.scenario import loader as validation
 
 from .conftest import PAPER, ROOT
 
@@ -54,7 +56,7 @@ def test_saturation_is_clipped_counted_and_logged(tmp_path):
 
 
 def test_network_delivers_late_and_keeps_the_last_value_on_loss():
-    from escortctl.graph import EdgeList
+    from escortctl.method.graph import EdgeList
 
     links = DirectedLinks.of(EdgeList(2, np.array([0]), np.array([1]), np.ones(1)),
                              np.zeros(1))

@@ -9,7 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from escortctl import engine, runner, validation
+from escortctl import engine
+from escortctl import run as runner
+from escortctl.scenario import loader as validation
 
 from .conftest import PAPER, ROOT, SCENARIOS
 
@@ -124,7 +126,8 @@ def test_unknown_engine_names_are_refused():
 
 def test_a_second_process_loads_the_compiled_kernel_from_the_cache():
     script = (
-        "from escortctl import engine, kernel, validation\n"
+        "from escortctl import engine\nfrom escortctl.engine import kernel\n"
+        "from escortctl.scenario import loader as validation\n"
         f"loaded = validation.load({str(PAPER / 'case-4.yaml')!r}, "
         "['simulation.duration=0.1', 'criteria.after=0.05'])\n"
         "engine.simulate(loaded.problem, engine='compiled')\n"

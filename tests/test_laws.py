@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from escortctl import controller, differentiator, graph, unicycle
-from escortctl.angles import one_minus_cos_over, sin_over, small_cos_sin, wrap
-from escortctl.estimator import Estimator
+from escortctl.method import controller, differentiator, graph, unicycle
+from escortctl.method.angles import one_minus_cos_over, sin_over, small_cos_sin, wrap
+from escortctl.method.estimator import Estimator
 
 GAINS = controller.Gains(radius=3.0, angular_velocity=2.5, k1=5.0, k2=5.0, k3=2.0,
                          h_kind="tanh", h_gain=0.8)

@@ -13,7 +13,9 @@ from mcap.decoder import DecoderFactory as BaseDecoderFactory
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from escortctl import logreader, runner, validation
+from escortctl import run as runner
+from escortctl.log import reader as logreader
+from escortctl.scenario import loader as validation
 
 from .conftest import PAPER, ROOT
 

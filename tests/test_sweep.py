@@ -13,8 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from escortctl import check, logreader, sweep, sweepreport, sweeprun
-from escortctl.errors import ScenarioError
+from escortctl.log import reader as logreader
+from escortctl.reports import check
+from escortctl.scenario.errors import ScenarioError
+from escortctl.sweep import results as sweepreport
+from escortctl.sweep import run as sweeprun
+from escortctl.sweep import spec as sweep
 
 from .conftest import PAPER, ROOT
 

@@ -13,7 +13,9 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from escortctl import evaluation, graph, sweep
+from escortctl.evaluation import measures as evaluation
+from escortctl.method import graph
+from escortctl.sweep import spec as sweep
 from tests.conftest import ROOT
 
 RING = ROOT / "scenarios" / "examples" / "ring-6.yaml"

@@ -4,9 +4,9 @@ import sys
 
 import pytest
 
-from escortctl import validation
-from escortctl.errors import ScenarioError
-from escortctl.scenario import json_schema
+from escortctl.scenario import loader as validation
+from escortctl.scenario.errors import ScenarioError
+from escortctl.scenario.model import json_schema
 
 from .conftest import ROOT, SCENARIOS
 

@@ -5,8 +5,9 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from escortctl import validation, yamlio
-from escortctl.errors import ScenarioError
+from escortctl.scenario import loader as validation
+from escortctl.scenario import yamlio
+from escortctl.scenario.errors import ScenarioError
 
 PIECES = [*"abc xyz:{}[]-&*!|>#'\"\n\t,.?%@`019=<", "!!python/object/apply:os.system", "<<",
           "name: ", "robots:", "&a ", "*a", "---\n"]

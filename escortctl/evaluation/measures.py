@@ -1,0 +1,262 @@
+"""Measures of the mission's objectives (15)-(17) and the estimate, and criteria on them.
+
+Everything is computed from raw samples (robot poses, estimates and the true target position at
+log times), never from convenience fields, so ``run``'s summary and ``check`` on the log agree:
+
+- radius error |r_i - R| with r_i = |q_i - q_t| (15);
+- angular-velocity error |phi_i-dot - w_d| with phi_i the bearing of robot i around the true
+  target, unwrapped over time and differentiated with central differences (16);
+- spacing error |wrap(phi_i - phi_j - delta_ij)| on every edge (17);
+- estimation error |q_it - q_t|;
+- on graphs with cycles, the winding number of the edge errors around each fundamental cycle
+  at the end (:func:`windings`): non-zero in a twisted state, from which (17) cannot be met.
+
+A criterion passes when its measure stays within tolerance from ``after`` to the end; its
+settling time is the first sample time after which it stays within tolerance for good.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from escortctl.method.angles import wrap
+
+if TYPE_CHECKING:
+    from escortctl.method.graph import Cycles, RowSums
+    from escortctl.scenario.model import Criteria, Mission
+
+CRITERIA = ("radius", "angular_velocity", "spacing", "estimation")
+UNITS = {"radius": "m", "angular_velocity": "rad/s", "spacing": "rad", "estimation": "m"}
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Logged samples of one run: F times, n robots, m edges."""
+
+    t: np.ndarray  # (F,)
+    pose: np.ndarray  # (F, n, 3)
+    estimate: np.ndarray  # (F, n, 2)
+    target: np.ndarray  # (F, 2)
+    active: np.ndarray | None = None  # (F, n): robots not failed (None: all)
+    delta: np.ndarray | None = None  # (F, m): spacings in force (None: the scenario's)
+    edge_active: np.ndarray | None = None  # (F, m): edges not cut (None: all)
+
+
+@dataclass(frozen=True)
+class Measures:
+    """Each objective's error over time: ``(F, n)`` per robot or ``(F, m)`` per edge."""
+
+    radius: np.ndarray
+    angular_velocity: np.ndarray
+    spacing: np.ndarray
+    estimation: np.ndarray
+    bearing_rate: np.ndarray  # phi_i-dot, (F, n)
+    radius_value: np.ndarray  # r_i, (F, n)
+    bearing: np.ndarray  # phi_i, (F, n)
+    edge_difference: np.ndarray  # wrap(phi_i - phi_j), (F, m)
+    edge_error: np.ndarray  # wrap(phi_i - phi_j - delta_ij), signed, (F, m)
+    robot_active: np.ndarray  # (F, n)
+    edge_active: np.ndarray  # (F, m)
+
+    def of(self, criterion: str) -> np.ndarray:
+        return getattr(self, criterion)
+
+    def active(self, criterion: str) -> np.ndarray:
+        """Which samples count for ``criterion``: those of robots (edges) still in the team."""
+        return self.edge_active if criterion == "spacing" else self.robot_active
+
+
+def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np.ndarray,
+            edge_j: np.ndarray, delta: np.ndarray) -> Measures:
+    """The errors of (15)-(17) and of the estimate at every sample."""
+    offset = samples.pose[..., :2] - samples.target[:, None, :]
+    r = np.hypot(offset[..., 0], offset[..., 1])
+    phi = np.arctan2(offset[..., 1], offset[..., 0])
+    if samples.t.size >= 2:
+        phi_rate = np.gradient(np.unwrap(phi, axis=0), samples.t, axis=0)
+    else:
+        phi_rate = np.full_like(phi, np.nan)
+    difference = phi[:, edge_i] - phi[:, edge_j]
+    in_force = samples.delta if samples.delta is not None else delta
+    edge_error = wrap(difference - in_force)
+    estimation = np.linalg.norm(samples.estimate - samples.target[:, None, :], axis=-1)
+    robots = samples.active if samples.active is not None else np.ones(r.shape, bool)
+    edges = (samples.edge_active if samples.edge_active is not None
+             else np.ones(edge_error.shape, bool))
+    return Measures(np.abs(r - radius), np.abs(phi_rate - angular_velocity), np.abs(edge_error),
+                    estimation, phi_rate, r, phi, wrap(difference), edge_error, robots, edges)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """One criterion for one robot or edge."""
+
+    criterion: str
+    subject: str  # robot id or "i-j"
+    worst: float  # max of the measure from `after` to the end
+    final: float
+    settling_time: float | None  # None: never settles
+    tolerance: float
+
+    @property
+    def passed(self) -> bool:
+        return bool(self.worst <= self.tolerance)
+
+
+def settling_time(t: np.ndarray, values: np.ndarray, tolerance: float,
+                  counted: np.ndarray | None = None) -> np.ndarray:
+    """Per column of ``values`` ``(F, k)``: the first time after which it stays within
+    ``tolerance`` for good, or NaN when the last sample is outside. Samples not ``counted``
+    (a failed robot's) are ignored."""
+    outside = ~(values <= tolerance)  # NaN counts as outside
+    if counted is not None:
+        outside &= counted
+    any_out = outside.any(axis=0)
+    last_out = values.shape[0] - 1 - np.argmax(outside[::-1], axis=0)
+    result = np.where(any_out, t[np.minimum(last_out + 1, t.size - 1)], t[0])
+    return np.where(any_out & (last_out == t.size - 1), np.nan, result)
+
+
+def verdicts(samples: Samples, measures: Measures, criteria: dict[str, float | None],
+             after: float, robots: tuple[str, ...], edges: list[str]) -> list[Verdict]:
+    """The verdict of every criterion that has a tolerance, per robot or edge."""
+    window = samples.t >= after - 1e-9
+    out: list[Verdict] = []
+    for name in CRITERIA:
+        tolerance = criteria.get(name)
+        if tolerance is None:
+            continue
+        values = measures.of(name)
+        subjects = edges if name == "spacing" else list(robots)
+        if values.shape[1] == 0:
+            continue
+        counted = measures.active(name)
+        if not window.any():
+            window = np.zeros_like(window)
+            window[-1] = True
+        tail = np.where(counted[window], values[window], -np.inf)
+        tail = np.where(np.isnan(tail), np.inf, tail)
+        worst = tail.max(axis=0)
+        settle = settling_time(samples.t, values, tolerance, counted)
+        for k, subject in enumerate(subjects):
+            if not counted[window][:, k].any():
+                continue  # the robot or edge left the team before `after`: not judged
+            out.append(Verdict(name, subject, float(worst[k]), float(values[-1, k]),
+                               None if np.isnan(settle[k]) else float(settle[k]), tolerance))
+    return out
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """True geometry of one instant around the true target, for the log's convenience fields."""
+
+    radius: np.ndarray  # (B, n): |q_i - q_t|
+    bearing: np.ndarray  # (B, n): phi_i
+    bearing_rate: np.ndarray  # (B, n): phi_i-dot = (q~ x q~-dot) / r^2
+    spacing_error: np.ndarray  # (B, n): e_i of (18), true bearings
+    edge_error: np.ndarray  # (B, m): wrap(phi_i - phi_j - delta_ij)
+
+
+def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocity: np.ndarray,
+             edge_i: np.ndarray, edge_j: np.ndarray, delta: np.ndarray,
+             incidence: RowSums) -> Geometry:
+    """The :class:`Geometry` of poses ``(B, n, 3)`` with commands ``v`` ``(B, n)``."""
+    dx = pose[..., 0] - target[0]
+    dy = pose[..., 1] - target[1]
+    r2 = dx * dx + dy * dy
+    vx = v * np.cos(pose[..., 2]) - target_velocity[0]
+    vy = v * np.sin(pose[..., 2]) - target_velocity[1]
+    phi = np.arctan2(dy, dx)
+    edge_error = wrap(phi[:, edge_i] - phi[:, edge_j] - delta)
+    spacing = incidence.apply(edge_error)
+    return Geometry(np.sqrt(r2), phi, (dx * vy - dy * vx) / r2, spacing, edge_error)
+
+
+@dataclass(frozen=True)
+class Twist:
+    """A fundamental cycle whose edge errors wind a whole number of turns at the end."""
+
+    cycle: str  # its robots, "r1-r2-...-r6"
+    winding: int  # q: the edge errors around it sum to 2 pi q
+    edges: int  # its length L; in a uniform twist every edge is off by 2 pi q / L
+
+    def __str__(self) -> str:
+        each = 2 * math.pi * abs(self.winding) / self.edges
+        turns = "turn" if abs(self.winding) == 1 else "turns"
+        return (f"cycle {self.cycle} ({self.edges} robots): its edge errors sum to "
+                f"{self.winding:+d} {turns} at the end, so they cannot all reach 0 (one stays "
+                f">= {each:.3g} rad, {math.degrees(each):.0f} deg) although every e_i can be: "
+                "a twisted equilibrium outside the paper's proof (a tree graph has none)")
+
+
+def windings(measures: Measures, edge_i: np.ndarray, edge_j: np.ndarray, sample: int = -1,
+             ) -> tuple[Cycles, np.ndarray]:
+    """The fundamental cycles of the graph in force at one sample and the winding number q of
+    each.
+
+    Around a cycle the bearing differences phi_i - phi_j sum to exactly zero (see
+    :class:`escortctl.method.graph.Cycles`) and the spacings delta_ij to 0 mod 2 pi
+    (validation checks it), so the wrapped edge errors wrap(phi_i - phi_j - delta_ij) of (17)
+    sum to 2 pi q for an integer q. q = 0 in the desired formation; q != 0 is a topological
+    obstruction: the
+    errors cannot all reach zero without one of them crossing +-pi, and at least one stays
+    2 pi |q| / L or more on a cycle of length L. With e_i of (18) a signed sum of h over the
+    edges at robot i, a uniform twist (every error 2 pi q / L) makes every e_i = 0, so it is an
+    equilibrium of (28) too.
+
+    Cut edges and the edges of failed robots are left out before the cycles are found, so
+    the cycles that survive a failure are still measured. The cycles index the edges in force
+    (``Cycles.edge_i``); nodes keep their indices.
+    """
+    from escortctl.method.graph import EdgeList, cycles
+
+    n = measures.radius.shape[1]
+    if measures.edge_error.shape[0] == 0:
+        empty = np.zeros(0, dtype=np.int64)
+        return cycles(EdgeList(n, empty, empty, np.zeros(0))), np.zeros(0)
+    robots = measures.robot_active[sample]
+    kept = np.flatnonzero(measures.edge_active[sample] & robots[edge_i] & robots[edge_j])
+    basis = cycles(EdgeList(n, edge_i[kept], edge_j[kept], np.ones(kept.size)))
+    return basis, np.rint(basis.sums(measures.edge_error[sample, kept]) / (2 * math.pi))
+
+
+#: Cycles longer than this are named by their first and last robots only.
+NAMED_UP_TO = 12
+
+
+def twists(measures: Measures, ids: tuple[str, ...], edge_i: np.ndarray,
+           edge_j: np.ndarray) -> list[Twist]:
+    """The twisted fundamental cycles at the last sample (none on a tree or in the desired
+    formation)."""
+    basis, q = windings(measures, edge_i, edge_j)
+    out = []
+    for k in np.flatnonzero(q != 0).tolist():
+        nodes = basis.nodes_of(k)
+        start = nodes.index(min(nodes))  # named from its first robot, same direction
+        nodes = nodes[start:] + nodes[:start]
+        names = [ids[v] for v in [*nodes, nodes[0]]]
+        if len(nodes) > NAMED_UP_TO:
+            names = [*names[:3], "...", *names[-2:]]
+        out.append(Twist("-".join(names), int(q[k]), len(nodes)))
+    return out
+
+
+def edge_names(ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:
+    """"i-j" for every edge, the subjects of the spacing criterion."""
+    return [f"{ids[i]}-{ids[j]}" for i, j in zip(edge_i.tolist(), edge_j.tolist(), strict=True)]
+
+
+def assess(samples: Samples, ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray,
+           delta: np.ndarray, mission: Mission, criteria: Criteria,
+           ) -> tuple[Measures, list[Verdict]]:
+    """Measure the samples against the mission and judge them against the criteria."""
+    measures = measure(samples, mission.radius, mission.angular_velocity, edge_i, edge_j, delta)
+    if samples.t.size == 0:
+        return measures, []
+    tolerances = criteria.model_dump(exclude={"after"})
+    return measures, verdicts(samples, measures, tolerances, criteria.after, ids,
+                              edge_names(ids, edge_i, edge_j))

@@ -1,0 +1,242 @@
+r"""Predictions before a run: the paper's assumptions with their margins, settling times, the
+graph's cycles (the proof's blind spot) and the commands at t = 0.
+
+Each :class:`Finding` carries its number, the formula it comes from and a verdict (``ok``,
+``info`` or ``warning``). The settling times are first-order predictions from the rates the
+proof exhibits, not bounds:
+
+- estimation: (6) gives e-dot = -gain e, so ||q_it - q_t|| falls from e0 = ||q_t(0) - q_it(0)||
+  to the tolerance in ln(e0 / tol) / gain;
+- radius: with the heading aligned, (13) and (23) give r-dot = -k1 chi, so
+  t_r = ln(chi0 / tol) / k1 with chi0 = max_i |r_i(0) - R| about the target, but not before
+  the estimates (which the robots circle) are within the same tolerance:
+  t_r = max(ln(chi0 / tol) / k1, ln(e0 / tol) / gain);
+- spacing: near the circle every robot turns at w_d - h(e_i), so the bearings obey
+  phi-dot = w_d 1 - h(D delta-error): linearised, the edge errors decay at the rates
+  h'(0) lambda_k(L) and the slowest is h'(0) lambda_2(L), the graph's algebraic connectivity
+  (a 20-robot path graph has lambda_2 = 0.025, the paper's 3-robot path 1: 40x slower). From
+  an initial error of at most pi, t_s = t_r + ln(pi / tol) / (h'(0) lambda_2);
+- angular velocity: |phi_i-dot - w_d| = |h(e_i)| <= h'(0) |e_i|, so it settles with the spacing:
+  t_w = t_r + ln(h'(0) pi / tol) / (h'(0) lambda_2).
+  After a failure the survivors re-space: both count from the last failure instead of t_r.
+
+Assumption 3 asks R (|w_d| - h0) > max ||q_t-dot||. The controller sees the *estimate*, which
+moves at about gain * e0 while the estimator converges; when that exceeds the bound, the
+transient lasts until gain e0 exp(-gain t) falls below the margin left by the target's own
+speed: t = ln(gain e0 / (R (|w_d| - h0) - v_t)) / gain.
+
+Graph cycles: e_i = 0 for every robot does not imply phi_i - phi_j = delta_ij when the graph
+has independent cycles (|E| - n + 1 > 0): the edge errors' cycle-space part is invisible to the
+e_i, and with wrapped angles "twisted" states, whose edge errors around a cycle add up to a
+multiple of 2 pi, are equilibria too. A spanning tree keeps the argument valid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from escortctl.method import graph, hfunction
+from escortctl.scenario.loader import Loaded
+
+#: Predicted settling times are first-order: the tests hold them within this factor of the
+#: simulated ones (measured on the bundled scenarios: 0.6-2.5).
+FACTOR = 3.0
+
+
+@dataclass(frozen=True)
+class Finding:
+    """One line of the report."""
+
+    topic: str
+    quantity: str
+    value: float | None
+    unit: str
+    formula: str
+    verdict: str  # ok | info | warning
+    note: str = ""
+
+    def line(self) -> str:
+        value = "" if self.value is None else f" = {self.value:.4g}{self.unit}"
+        note = f"; {self.note}" if self.note else ""
+        return (f"{self.verdict.upper():<7} {self.topic}: {self.quantity}{value}  "
+                f"[{self.formula}]{note}")
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Predicted settling times (s) per criterion, None where the quantity starts settled."""
+
+    estimation: float | None
+    radius: float | None
+    spacing: float | None
+    angular_velocity: float | None
+
+
+def algebraic_connectivity(edges: graph.EdgeList) -> float:
+    """lambda_2(L), the second smallest eigenvalue of the graph Laplacian (0 if disconnected)."""
+    if edges.n < 2:
+        return 0.0
+    laplacian = graph.pinned_dense(edges, np.zeros(edges.n)) if edges.n <= graph.DENSE_UP_TO \
+        else None
+    if laplacian is not None:
+        return float(np.linalg.eigvalsh(laplacian)[1])
+    from scipy.sparse.linalg import eigsh
+
+    values = eigsh(graph.laplacian(edges).tocsc(), k=2, sigma=-1e-6, which="LM",
+                   return_eigenvectors=False)
+    return float(np.sort(values)[1])
+
+
+def spanning_tree(edges: graph.EdgeList) -> list[int]:
+    """Indices of the edges of a breadth-first spanning tree (forest) of the graph."""
+    return np.flatnonzero(graph.cycles(edges).tree).tolist()
+
+
+def _ln_ratio(start: float, tolerance: float) -> float:
+    return math.log(start / tolerance) if start > tolerance else 0.0
+
+
+def predict(loaded: Loaded) -> Prediction:
+    """The first-order settling times of the module docstring."""
+    p = loaded.problem
+    criteria = p.criteria
+    target0 = p.target.position(np.array([0.0]))[0]
+    e0 = float(np.hypot(*(target0 - p.initial_estimate)))
+    estimation = (_ln_ratio(e0, criteria.estimation) / p.estimator_gain
+                  if criteria.estimation else None)
+    offsets = p.initial_pose[:, :2] - target0
+    chi0 = float(np.max(np.abs(np.hypot(offsets[:, 0], offsets[:, 1]) - p.radius)))
+    radius_tol = criteria.radius or 0.05
+    # The robots circle their estimates: the radius about the target cannot settle before
+    # the estimates are within its tolerance.
+    radius = max(_ln_ratio(chi0, radius_tol) / p.k1,
+                 _ln_ratio(e0, radius_tol) / p.estimator_gain)
+    slope = float(hfunction.derivative(p.h_kind, p.h_gain, np.array(0.0)))
+    rate = slope * algebraic_connectivity(p.edges)
+    # After a failure the survivors re-space from scratch: count from the last one.
+    start = max([radius] + [step * p.dt for _, step in p.imperfections.failures])
+    spacing = angular = None
+    if rate > 0 and p.edges.count:
+        if criteria.spacing:
+            spacing = start + _ln_ratio(math.pi, criteria.spacing) / rate
+        if criteria.angular_velocity:
+            angular = start + _ln_ratio(slope * math.pi, criteria.angular_velocity) / rate
+    return Prediction(estimation, radius if criteria.radius else None, spacing, angular)
+
+
+def initial_commands(loaded: Loaded) -> tuple[np.ndarray, np.ndarray]:
+    """|v_i| (23) and |w_i| (28) at t = 0, as the engine computes them (its first step)."""
+    from escortctl import engine
+
+    problem = dataclasses.replace(loaded.problem, steps=0)
+    result = engine.simulate(problem, engine="numpy")
+    return result.peak_speed[0], result.peak_turn_rate[0]
+
+
+def analyze(loaded: Loaded, commands: bool = True) -> list[Finding]:
+    """Every finding for ``loaded`` (see the module docstring); ``commands=False`` leaves out
+    the commands at t = 0 (which need the engine)."""
+    p, facts = loaded.problem, loaded.facts
+    out: list[Finding] = []
+    out.append(Finding(
+        "assumption 1", "smallest eigenvalue of H = L + diag(a)", facts.smallest_eigenvalue, "",
+        "Lemma 1: H > 0 iff every part of the graph reaches a robot linked to the target",
+        "ok" if facts.smallest_eigenvalue > 0 else "warning"))
+    bound = p.radius * (abs(p.angular_velocity) - p.h_gain)
+    margin = bound - facts.peak_target_speed
+    out.append(Finding(
+        "assumption 3", "margin R (|w_d| - h0) - max ||q_t-dot||", margin, " m/s",
+        f"{p.radius:g} x ({abs(p.angular_velocity):g} - {p.h_gain:g}) - "
+        f"{facts.peak_target_speed:.4g} (peak at t = {facts.peak_speed_time:.3g} s)",
+        "ok" if margin > 0 else "warning"))
+    target0 = p.target.position(np.array([0.0]))[0]
+    e0 = float(np.hypot(*(target0 - p.initial_estimate)))
+    estimate_speed = p.estimator_gain * e0
+    own = float(np.hypot(*p.target.velocity(np.array([0.0]))[0]))
+    if estimate_speed + own > bound:
+        room = bound - own
+        lasts = (math.log(estimate_speed / room) / p.estimator_gain if room > 0
+                 else math.inf)
+        out.append(Finding(
+            "assumption 3", "speed of the estimate at t = 0", estimate_speed + own, " m/s",
+            f"gain x ||q_t(0) - q_it(0)|| + ||q_t-dot(0)|| = {p.estimator_gain:g} x {e0:.3g} "
+            f"+ {own:.3g}", "warning",
+            f"above the bound {bound:.3g} m/s for about {lasts:.3g} s, while the estimator "
+            "converges; start estimation.initial nearer the target or lower estimation.gain "
+            "to stay inside Assumption 3"))
+    prediction = predict(loaded)
+    lam2 = algebraic_connectivity(p.edges)
+    slope = float(hfunction.derivative(p.h_kind, p.h_gain, np.array(0.0)))
+    out.append(Finding("graph", "algebraic connectivity lambda_2(L)", lam2, "",
+                       "second smallest eigenvalue of the Laplacian", "info",
+                       f"the slowest spacing mode decays at h'(0) lambda_2 = {slope * lam2:.3g}"
+                       " /s"))
+    tolerances = {"estimation": p.criteria.estimation, "radius": p.criteria.radius,
+                  "spacing": p.criteria.spacing, "angular_velocity": p.criteria.angular_velocity}
+    formulas = {"estimation": f"ln(e0 / tol) / gain, e0 = {e0:.3g} m",
+                "radius": "max(ln(max |r_i(0) - R| / tol) / k1, ln(e0 / tol) / gain)",
+                "spacing": "t_radius + ln(pi / tol) / (h'(0) lambda_2)",
+                "angular_velocity": "t_radius + ln(h'(0) pi / tol) / (h'(0) lambda_2)"}
+    latest = 0.0
+    for name in ("estimation", "radius", "spacing", "angular_velocity"):
+        value = getattr(prediction, name)
+        if value is None or tolerances[name] is None:
+            continue
+        latest = max(latest, value)
+        out.append(Finding("settling", f"predicted {name} settling time", value, " s",
+                           formulas[name], "info", f"tolerance {tolerances[name]:g}"))
+    after, duration = p.criteria.after, p.duration
+    if latest > after:
+        out.append(Finding(
+            "settling", "criteria.after shorter than the slowest prediction", after, " s",
+            f"predicted {latest:.3g} s", "warning",
+            f"the criteria will likely fail; set criteria.after to about {1.5 * latest:.3g} s "
+            f"and simulation.duration to at least {max(duration, 2 * latest):.3g} s"))
+    elif duration < 1.5 * latest:
+        out.append(Finding(
+            "settling", "duration close to the slowest prediction", duration, " s",
+            f"predicted {latest:.3g} s", "warning",
+            f"little time is left to check the criteria; set simulation.duration to about "
+            f"{2 * latest:.3g} s"))
+    cycles = p.edges.count - p.n + 1
+    if cycles > 0:
+        tree = spanning_tree(p.edges)
+        ids = p.ids
+        listed = ", ".join(f"[{ids[int(p.edges.i[k])]}, {ids[int(p.edges.j[k])]}"
+                           + (f", {p.edges.w[k]:g}" if p.edges.w[k] != 1 else "") + "]"
+                           for k in tree)
+        out.append(Finding(
+            "graph", "independent cycles |E| - n + 1", float(cycles), "",
+            f"{p.edges.count} - {p.n} + 1", "warning",
+            "twisted equilibria exist (e_i = 0 for every robot while the spacings are wrong by "
+            "a whole turn around a cycle) and the paper's convergence argument does not cover "
+            f"them; a spanning tree keeps it valid: graph: {{edges: [{listed}]}}"))
+    else:
+        out.append(Finding("graph", "independent cycles |E| - n + 1", 0.0, "",
+                           f"{p.edges.count} - {p.n} + 1", "ok",
+                           "a tree: e_i = 0 for every robot implies every spacing is met"))
+    if not commands:
+        return out
+    speed, turn = initial_commands(loaded)
+    worst_v, worst_w = int(np.argmax(speed)), int(np.argmax(turn))
+    imp = p.imperfections
+    v_verdict = "warning" if speed[worst_v] > imp.v_max else "info"
+    w_verdict = "warning" if turn[worst_w] > imp.w_max else "info"
+    out.append(Finding("commands", f"|v| at t = 0 (robot {p.ids[worst_v]})",
+                       float(speed[worst_v]), " m/s", "(23): sqrt(A_i^2 + B_i^2)", v_verdict,
+                       f"above actuators.v_max = {imp.v_max:g}" if v_verdict == "warning"
+                       else ""))
+    out.append(Finding("commands", f"|w| at t = 0 (robot {p.ids[worst_w]})",
+                       float(turn[worst_w]), " rad/s",
+                       "(28): phi-dot + beta-dot - k2 s - k3 v g chi", w_verdict,
+                       f"above actuators.w_max = {imp.w_max:g}" if w_verdict == "warning"
+                       else ""))
+    return out

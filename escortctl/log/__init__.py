@@ -1,0 +1,1 @@
+"""The MCAP log: its format (topics, names, the state schema), the writer and the reader."""

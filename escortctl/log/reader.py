@@ -1,0 +1,237 @@
+"""Read an escortctl MCAP log back into arrays: the single source of truth of check and plot.
+
+Only the raw fields of ``/escort/state`` are used (poses, commands, estimates, true target);
+derived measures are recomputed by :mod:`escortctl.evaluation`. The scenario comes from the
+attachment, so a log alone is enough.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, BinaryIO
+
+import numpy as np
+import orjson
+
+from escortctl.log import format as logformat
+from escortctl.scenario.errors import ScenarioError
+
+if TYPE_CHECKING:
+    from collections.abc import Sequence
+
+    from escortctl.evaluation.measures import Samples
+    from escortctl.scenario.model import Scenario
+
+
+class LogError(Exception):
+    """A log that cannot be read; the message is one line naming the file."""
+
+
+class EmptyLogError(LogError):
+    """A well-formed log of a run that ended before its first sample."""
+
+    def __init__(self, message: str, status: str, reason: str) -> None:
+        super().__init__(message)
+        self.status, self.reason = status, reason
+
+
+@dataclass(frozen=True)
+class Log:
+    """One run's log as arrays: F samples, n robots, m edges."""
+
+    path: Path
+    metadata: dict[str, str]
+    summary: dict[str, str]
+    scenario_source: bytes
+    ids: tuple[str, ...]
+    edge_i: np.ndarray  # (m,) robot indices
+    edge_j: np.ndarray
+    delta: np.ndarray  # (m,)
+    t: np.ndarray  # (F,)
+    pose: np.ndarray  # (F, n, 3)
+    v: np.ndarray  # (F, n)
+    w: np.ndarray  # (F, n)
+    estimate: np.ndarray  # (F, n, 2)
+    velocity_estimate: np.ndarray  # (F, n, 2)
+    target: np.ndarray  # (F, 2)
+    target_velocity: np.ndarray  # (F, 2)
+    active: np.ndarray | None = None  # (F, n)
+    saturated: np.ndarray | None = None  # (F, n)
+    edge_delta: np.ndarray | None = None  # (F, m): spacings in force
+    edge_active: np.ndarray | None = None  # (F, m)
+    events: list[str] = field(default_factory=list)
+
+    def samples(self) -> Samples:
+        """The raw samples :mod:`escortctl.evaluation` measures."""
+        from escortctl.evaluation.measures import Samples
+
+        return Samples(self.t, self.pose, self.estimate, self.target, self.active,
+                       self.edge_delta, self.edge_active)
+
+    @property
+    def status(self) -> str:
+        return self.metadata.get("status", "unknown")
+
+    @property
+    def overrides(self) -> list[str]:
+        """The ``--set`` settings the run applied on top of the attached scenario file."""
+        try:
+            value = json.loads(self.metadata.get("overrides", "[]"))
+        except json.JSONDecodeError:
+            return []
+        return [str(v) for v in value] if isinstance(value, list) else []
+
+    def scenario(self, extra: Sequence[str] = ()) -> Scenario:
+        """The run's scenario: the attachment with the run's overrides, then ``extra``."""
+        from escortctl.scenario.loader import load_bytes
+
+        if not self.scenario_source:
+            raise LogError(f"{self.path}: the log has no {logformat.SCENARIO_ATTACHMENT} "
+                           "attachment")
+        try:
+            return load_bytes(self.scenario_source, f"{self.path}:{logformat.SCENARIO_ATTACHMENT}",
+                              [*self.overrides, *extra], allow_assumption_violations=True
+                              ).scenario
+        except ScenarioError as exc:
+            raise LogError(str(exc.issues[0])) from None
+
+
+def read(path: str | Path) -> Log:
+    """Read the log at ``path``; raise :class:`LogError` with a one-line reason if it is bad."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    path = Path(path)
+    try:
+        handle = path.open("rb")
+    except FileNotFoundError:
+        raise LogError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise LogError(f"{path}: is a directory, not a log") from None
+    except OSError as exc:
+        raise LogError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    with handle:
+        if handle.read(8) != b"\x89MCAP0\r\n":
+            raise LogError(f"{path}: not an MCAP file (bad magic bytes)")
+        _check_data_crc(path, handle)
+        handle.seek(0)
+        try:
+            reader = make_reader(handle, validate_crcs=True)
+            summary = reader.get_summary()
+            if summary is None:
+                raise LogError(f"{path}: the log has no summary: it is truncated or its writer "
+                               "never finished")
+            metadata: dict[str, str] = {}
+            extra: dict[str, str] = {}
+            for record in reader.iter_metadata():
+                if record.name == logformat.METADATA_NAME:
+                    metadata = dict(record.metadata)
+                elif record.name == logformat.SUMMARY_METADATA_NAME:
+                    extra = dict(record.metadata)
+            scenario = b""
+            for attachment in reader.iter_attachments():
+                if attachment.name == logformat.SCENARIO_ATTACHMENT:
+                    scenario = bytes(attachment.data)
+            topics = {c.topic for c in summary.channels.values()}
+            if logformat.STATE_TOPIC not in topics:
+                if metadata:
+                    status = metadata.get("status", "?")
+                    reason = metadata.get("reason") or "no reason given"
+                    raise EmptyLogError(f"{path}: the log holds no samples (run {status}: "
+                                        f"{reason})", status, reason)
+                raise LogError(f"{path}: no {logformat.STATE_TOPIC} channel: not an escortctl log")
+            states = [orjson.loads(message.data) for _, _, message in
+                      reader.iter_messages(topics=[logformat.STATE_TOPIC], log_time_order=True)]
+            events = _events(extra)
+        except LogError:
+            raise
+        except (McapError, ValueError, KeyError, EOFError, OSError, AssertionError) as exc:
+            raise LogError(f"{path}: corrupt or unreadable MCAP log ({type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0] if str(exc) else 'no detail'})") from None
+    if not states:
+        raise LogError(f"{path}: the {logformat.STATE_TOPIC} channel has no messages")
+    try:
+        return _arrays(path, metadata, extra, scenario, states, events)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise LogError(f"{path}: {logformat.STATE_TOPIC} messages do not match "
+                       f"{logformat.STATE_SCHEMA_NAME} ({type(exc).__name__}: {exc})") from None
+
+
+def _check_data_crc(path: Path, handle: BinaryIO) -> None:
+    """Compare the data section with DataEnd's CRC (the ``mcap`` reader does not, when it
+    reads through the index, so damage between chunks would go unseen)."""
+    size = handle.seek(0, 2)
+    if size < 8 + 29 + 8:
+        raise LogError(f"{path}: the log is truncated ({size} bytes)")
+    handle.seek(size - 8 - 29)
+    footer = handle.read(29 + 8)
+    if footer[-8:] != b"\x89MCAP0\r\n" or footer[0] != 0x02:
+        raise LogError(f"{path}: the log is truncated or its writer never finished (no footer)")
+    summary_start = struct.unpack_from("<Q", footer, 9)[0]
+    if summary_start < 13 + 8 or summary_start > size:
+        return
+    handle.seek(summary_start - 13)
+    data_end = handle.read(13)
+    if data_end[0] != 0x0F:
+        raise LogError(f"{path}: corrupt MCAP log (no DataEnd record before the summary)")
+    expected = struct.unpack_from("<I", data_end, 9)[0]
+    if expected == 0:
+        return  # not computed by the writer
+    handle.seek(0)
+    crc, remaining = 0, summary_start - 13
+    while remaining:
+        block = handle.read(min(remaining, 1 << 22))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        remaining -= len(block)
+    if crc != expected:
+        raise LogError(f"{path}: corrupt MCAP log (the data section's CRC does not match)")
+    handle.seek(0)
+
+
+def _events(summary: dict[str, str]) -> list[str]:
+    """The run's events, as 't = ... s: level: message' lines (from the summary record, which
+    holds the same events as the /escort/events channel)."""
+    try:
+        items = json.loads(summary.get("events", "[]"))
+        return [f"t = {e['t']:.3f} s: {e['level']}: {e['message']}" for e in items]
+    except (json.JSONDecodeError, KeyError, TypeError):
+        return []
+
+
+def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenario: bytes,
+            states: list[dict], events: list[str]) -> Log:
+    first = states[0]
+    ids = tuple(r["id"] for r in first["robots"])
+    index = {rid: k for k, rid in enumerate(ids)}
+    edges = first["edges"]
+    robots = np.array([[(r["x"], r["y"], r["theta"], r["v"], r["w"], r["estimate"]["x"],
+                         r["estimate"]["y"], r["velocity_estimate"]["x"],
+                         r["velocity_estimate"]["y"]) for r in s["robots"]] for s in states],
+                      dtype=float)
+    target = np.array([(s["target"]["x"], s["target"]["y"], s["target"]["vx"],
+                        s["target"]["vy"]) for s in states], dtype=float)
+    active = np.array([[r.get("active", True) for r in s["robots"]] for s in states], dtype=bool)
+    saturated = np.array([[r.get("saturated", False) for r in s["robots"]] for s in states],
+                         dtype=bool)
+    m = len(edges)
+    edge_delta = np.array([[e["delta"] for e in s["edges"]] for s in states],
+                          dtype=float).reshape(-1, m)
+    edge_active = np.array([[e.get("active", True) for e in s["edges"]] for s in states],
+                           dtype=bool).reshape(-1, m)
+    return Log(
+        path=path, metadata=metadata, summary=extra, scenario_source=scenario, ids=ids,
+        active=active, saturated=saturated, edge_delta=edge_delta, edge_active=edge_active,
+        events=events,
+        edge_i=np.array([index[e["i"]] for e in edges], dtype=np.int64),
+        edge_j=np.array([index[e["j"]] for e in edges], dtype=np.int64),
+        delta=np.array([e["delta"] for e in edges], dtype=float),
+        t=np.array([s["t"] for s in states], dtype=float),
+        pose=robots[..., 0:3], v=robots[..., 3], w=robots[..., 4], estimate=robots[..., 5:7],
+        velocity_estimate=robots[..., 7:9], target=target[:, :2], target_velocity=target[:, 2:],
+    )

@@ -1,0 +1,412 @@
+"""Write a run to an MCAP log that Foxglove opens, and that ``check`` and ``plot`` read.
+
+Channels (see :mod:`escortctl.log.format`):
+
+- ``/escort/state``: JSON, schema ``escortctl.State`` (``schemas/state.schema.json``): the raw
+  poses, commands, estimates and true target state, plus convenience fields;
+- ``/tf``: ``foxglove.FrameTransforms``, world -> target and world -> robot/<id>;
+- ``/scene``: ``foxglove.SceneUpdate``: robots as arrows with labels, the target, the desired
+  circle of radius R around it, each robot's estimate and a bounded trail per robot;
+- for teams above :data:`~escortctl.log.format.LARGE_TEAM` robots, ``/robots`` instead
+  (``foxglove.PointCloud``, one coloured point per robot, packed with numpy), ``/tf`` holds
+  the target only and ``/scene`` the target and circle: per-robot objects would cost the
+  recorder about 20 us each per frame, and Foxglove would not draw 100,000 labels anyway;
+- a metadata record ``escortctl`` (versions, scenario name and sha256, dt, duration, seed,
+  status) and ``escortctl.summary`` (peaks and verdicts), and the scenario file's exact bytes as
+  the attachment ``scenario.yaml``.
+
+The writer is foxglove-sdk (typed protobuf channels for the Foxglove schemas): measured 5.6-7x
+faster than JSON through the ``mcap`` package and 17-25 % smaller (``bench/log_writers.py``).
+Times: log_time = publish_time = simulated time in integer ns, and every message timestamp
+equals it exactly (integer arithmetic, never float seconds).
+
+The file is written to ``.<name>.partial-<pid>`` beside the destination and renamed into place
+only when finished, so the destination always holds a complete log or its previous content.
+"""
+
+from __future__ import annotations
+
+import gc
+import hashlib
+import json
+import math
+import os
+import platform
+from collections import deque
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import orjson
+
+from escortctl import __version__
+from escortctl.log import format as logformat
+from escortctl.log import palette
+
+if TYPE_CHECKING:
+    from escortctl.engine import Event, Frame
+    from escortctl.evaluation.measures import Geometry
+    from escortctl.run import Report
+    from escortctl.scenario.loader import Loaded
+
+NS = 1_000_000_000
+#: Points kept in each robot's trail, and the log frames between two trail points.
+TRAIL_POINTS = 100
+CIRCLE_POINTS = 72
+_dumps = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
+
+
+def partial_path(destination: Path, pid: int | None = None) -> Path:
+    """The temporary file a log is written to before it is renamed to ``destination``."""
+    return destination.with_name(f".{destination.name}.partial-{pid or os.getpid()}")
+
+
+def remove_stale_partials(destination: Path) -> list[Path]:
+    """Delete temporary files left beside ``destination`` by runs that were killed (their
+    process no longer exists); return what was removed."""
+    removed = []
+    for candidate in destination.parent.glob(f".{destination.name}.partial-*"):
+        pid_text = candidate.name.rsplit("-", 1)[-1]
+        if not pid_text.isdigit() or int(pid_text) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid_text), 0)
+            continue  # that run is still going
+        except ProcessLookupError:
+            pass
+        except PermissionError:
+            continue
+        candidate.unlink(missing_ok=True)
+        removed.append(candidate)
+    return removed
+
+
+#: Bytes of log per robot and logged frame, measured (zstd): about 1.4 kB with full trails.
+BYTES_PER_ROBOT_FRAME = 1400
+BYTES_PER_FRAME = 2000
+
+
+def estimated_size(robots: int, frames: int) -> int:
+    """A generous estimate of a log's size in bytes."""
+    return frames * (BYTES_PER_FRAME + robots * BYTES_PER_ROBOT_FRAME)
+
+
+class LogWriteError(OSError):
+    """The log could not be written (disk full, file too large, I/O error)."""
+
+
+def time_ns(step: int, dt: float) -> int:
+    """Simulated time of ``step`` in integer ns (rounded once from k * dt)."""
+    return round(step * dt * NS)
+
+
+class Recorder:
+    """Writes one run's log; call :meth:`write` per frame, then :meth:`finish` or :meth:`abort`."""
+
+    def __init__(self, destination: Path, loaded: Loaded) -> None:
+        import foxglove
+        from foxglove import messages as m
+        from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
+        from foxglove.mcap import MCAPCompression, MCAPWriteOptions
+
+        # The SDK would print every failed write to stderr; failures are reported once, by
+        # finish(). Only the first call in a process has an effect.
+        foxglove.set_log_level("CRITICAL")
+        self.m = m
+        self.destination = Path(destination)
+        self.removed_partials = remove_stale_partials(self.destination)
+        self.temporary = partial_path(self.destination)
+        self.loaded = loaded
+        problem = loaded.problem
+        self.problem = problem
+        self.ids = list(problem.ids)
+        self.context = foxglove.Context()
+        self.writer = foxglove.open_mcap(
+            str(self.temporary), allow_overwrite=True, context=self.context,
+            # zstd level 1 in this thread: at 1,000 robots x 10 Hz its files came out 10 %
+            # smaller than the default level's, and no compression threads compete with the
+            # kernel's.
+            writer_options=MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_level=1,
+                                           compression_threads=0))
+        try:
+            schema = json.dumps(logformat.state_schema()).encode()
+            self.state = foxglove.Channel(
+                logformat.STATE_TOPIC, message_encoding="json", context=self.context,
+                schema=foxglove.Schema(name=logformat.STATE_SCHEMA_NAME, encoding="jsonschema",
+                                       data=schema))
+            self.tf = FrameTransformsChannel(logformat.TF_TOPIC, context=self.context)
+            self.events = LogChannel(logformat.EVENTS_TOPIC, context=self.context)
+            self.scene = SceneUpdateChannel(logformat.SCENE_TOPIC, context=self.context)
+            self.large = problem.n > logformat.LARGE_TEAM
+            if self.large:
+                from foxglove.channels import PointCloudChannel
+
+                self.cloud = PointCloudChannel(logformat.ROBOTS_TOPIC, context=self.context)
+            self.writer.attach(log_time=0, create_time=0, name=logformat.SCENARIO_ATTACHMENT,
+                               media_type="application/yaml", data=loaded.source)
+        except BaseException:
+            self.abort()
+            raise
+        self.edge_ids = [(self.ids[i], self.ids[j]) for i, j in
+                         zip(problem.edges.i, problem.edges.j, strict=True)]
+        self.delta = problem.delta
+        rgb = [palette.robot_color(k) for k in range(problem.n)]
+        self.colors = [] if self.large else [m.Color(r=r, g=g, b=b, a=1.0) for r, g, b in rgb]
+        self.cloud_colors = np.round(255 * np.array([(*c, 1.0) for c in rgb])).astype(np.uint8)
+        self.target_color = m.Color(r=palette.TARGET[0], g=palette.TARGET[1],
+                                    b=palette.TARGET[2], a=1.0)
+        self.circle_color = m.Color(r=palette.CIRCLE[0], g=palette.CIRCLE[1],
+                                    b=palette.CIRCLE[2], a=1.0)
+        angles = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS, endpoint=False)
+        radius = problem.radius
+        self.circle = [m.Point3(x=radius * math.cos(a), y=radius * math.sin(a), z=0.0)
+                       for a in angles]
+        self.identity = m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)  # Quaternion() has w = 0
+        self.origin = m.Pose(position=m.Vector3(x=0.0, y=0.0, z=0.0), orientation=self.identity)
+        self.trails: list[deque[Any]] = [deque(maxlen=TRAIL_POINTS)
+                                         for _ in ([] if self.large else self.ids)]
+        # A trail point every few frames, so the trail spans about 4 s of motion.
+        log_rate = 1.0 / (problem.dt * problem.log_every)
+        self.trail_every = max(1, round(4.0 * log_rate / TRAIL_POINTS))
+        self.frames = 0
+        self.closed = False
+
+    # ------------------------------------------------------------------------------ per frame
+
+    def write(self, frame: Frame, geometry: Geometry) -> None:
+        """Record one frame (batch member 0)."""
+        # Thousands of short-lived dicts per frame would trigger the cyclic garbage collector,
+        # which then walks every object of the process (pydantic, sympy, ...): measured 3x.
+        collecting = gc.isenabled()
+        gc.disable()
+        try:
+            self._write(frame, geometry)
+        finally:
+            if collecting:
+                gc.enable()
+
+    def _write(self, frame: Frame, geometry: Geometry) -> None:
+        t_ns = time_ns(frame.step, self.problem.dt)
+        stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
+        pose = frame.pose[0]
+        # orjson: 17x faster than json here (0.6 ms against 10 ms for 1,000 robots), and the
+        # same numbers (shortest round-trip repr); every float is finite by construction.
+        self.state.log(orjson.dumps(self._state(frame, geometry, stamp)), log_time=t_ns)
+        timestamp = self.m.Timestamp(t_ns // NS, t_ns % NS)
+        self.tf.log(self._transforms(frame, pose, timestamp), log_time=t_ns)
+        self.scene.log(self._scene(frame, pose, timestamp), log_time=t_ns)
+        if self.large:
+            self.cloud.log(self._cloud(pose, timestamp), log_time=t_ns)
+        self.frames += 1
+
+    def _state(self, frame: Frame, g: Geometry, stamp: dict[str, int]) -> dict[str, Any]:
+        pose = frame.pose[0]
+        columns = [pose[:, 0], pose[:, 1], pose[:, 2], frame.v[0], frame.w[0],
+                   frame.estimate[0, :, 0], frame.estimate[0, :, 1],
+                   frame.velocity_estimate[0, :, 0], frame.velocity_estimate[0, :, 1],
+                   g.radius[0], g.bearing[0], g.bearing_rate[0], g.spacing_error[0]]
+        # Convenience fields are 0 where undefined (a robot exactly on the target).
+        n, m = len(self.ids), len(self.edge_ids)
+        active = (frame.active if frame.active is not None else np.ones(n, bool)).tolist()
+        saturated = (frame.saturated[0] if frame.saturated is not None
+                     else np.zeros(n, bool)).tolist()
+        rows = zip(self.ids, *np.nan_to_num(np.stack(columns), nan=0.0).tolist(), active,
+                   saturated, strict=True)
+        robots = [{"id": rid, "x": x, "y": y, "theta": th, "v": v, "w": w,
+                   "estimate": {"x": ex, "y": ey}, "velocity_estimate": {"x": ux, "y": uy},
+                   "radius": r, "phi": phi, "phi_dot": rate, "spacing_error": e,
+                   "active": on, "saturated": sat}
+                  for rid, x, y, th, v, w, ex, ey, ux, uy, r, phi, rate, e, on, sat in rows]
+        delta = (frame.delta if frame.delta is not None else self.delta).tolist()
+        edge_on = (frame.edge_active if frame.edge_active is not None
+                   else np.ones(m, bool)).tolist()
+        edges = [{"i": i, "j": j, "delta": d, "error": err, "active": on}
+                 for (i, j), d, err, on in zip(self.edge_ids, delta,
+                                               np.nan_to_num(g.edge_error[0], nan=0.0).tolist(),
+                                               edge_on, strict=True)]
+        target = frame.target.tolist()
+        velocity = frame.target_velocity.tolist()
+        return {"timestamp": stamp, "t": frame.step * self.problem.dt,
+                "target": {"x": target[0], "y": target[1], "vx": velocity[0], "vy": velocity[1]},
+                "robots": robots, "edges": edges}
+
+    def _yaw(self, yaw: float) -> Any:
+        return self.m.Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
+
+    def _transforms(self, frame: Frame, pose: np.ndarray, timestamp: Any) -> Any:
+        m = self.m
+        tx, ty = frame.target.tolist()
+        vx, vy = frame.target_velocity.tolist()
+        heading = math.atan2(vy, vx) if (vx or vy) else 0.0
+        transforms = [m.FrameTransform(
+            timestamp=timestamp, parent_frame_id=logformat.WORLD_FRAME,
+            child_frame_id=logformat.TARGET_FRAME, translation=m.Vector3(x=tx, y=ty, z=0.0),
+            rotation=self._yaw(heading))]
+        robots = [] if self.large else zip(self.ids, pose.tolist(), strict=True)
+        for rid, (x, y, th) in robots:
+            transforms.append(m.FrameTransform(
+                timestamp=timestamp, parent_frame_id=logformat.WORLD_FRAME,
+                child_frame_id=logformat.robot_frame(rid), translation=m.Vector3(x=x, y=y, z=0.0),
+                rotation=self._yaw(th)))
+        return m.FrameTransforms(transforms=transforms)
+
+    def _entity(self, timestamp: Any, entity_id: str, **primitives: Any) -> Any:
+        return self.m.SceneEntity(timestamp=timestamp, frame_id=logformat.WORLD_FRAME,
+                                  id=entity_id, lifetime=self.m.Duration(0, 0),
+                                  frame_locked=False, **primitives)
+
+    def _scene(self, frame: Frame, pose: np.ndarray, timestamp: Any) -> Any:
+        m = self.m
+        tx, ty = frame.target.tolist()
+        at_target = m.Pose(position=m.Vector3(x=tx, y=ty, z=0.0), orientation=self.identity)
+        size = 0.12 * self.problem.radius
+        entities = [
+            self._entity(timestamp, "target", spheres=[m.SpherePrimitive(
+                pose=at_target, size=m.Vector3(x=size, y=size, z=size),
+                color=self.target_color)]),
+            self._entity(timestamp, "circle", lines=[m.LinePrimitive(
+                type=m.LinePrimitiveLineType.LineLoop, pose=at_target, thickness=0.03,
+                scale_invariant=False, points=self.circle, color=self.circle_color)]),
+        ]
+        if self.large:
+            return m.SceneUpdate(entities=entities)
+        add_trail_point = self.frames % self.trail_every == 0
+        arrow = 0.15 * self.problem.radius
+        estimates = frame.estimate[0].tolist()
+        for k, (rid, (x, y, th)) in enumerate(zip(self.ids, pose.tolist(), strict=True)):
+            color = self.colors[k]
+            here = m.Vector3(x=x, y=y, z=0.0)
+            trail = self.trails[k]
+            if add_trail_point:
+                trail.append(m.Point3(x=x, y=y, z=0.0))
+            ex, ey = estimates[k]
+            entities.append(self._entity(
+                timestamp, f"robot/{rid}",
+                arrows=[m.ArrowPrimitive(pose=m.Pose(position=here, orientation=self._yaw(th)),
+                                         shaft_length=arrow, shaft_diameter=0.25 * arrow,
+                                         head_length=0.5 * arrow, head_diameter=0.5 * arrow,
+                                         color=color)],
+                texts=[m.TextPrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y, z=0.4),
+                                                   orientation=self.identity),
+                                       billboard=True, font_size=14.0, scale_invariant=True,
+                                       color=color, text=rid)]))
+            entities.append(self._entity(
+                timestamp, f"estimate/{rid}", spheres=[m.SpherePrimitive(
+                    pose=m.Pose(position=m.Vector3(x=ex, y=ey, z=0.0),
+                                orientation=self.identity),
+                    size=m.Vector3(x=0.4 * size, y=0.4 * size, z=0.4 * size), color=color)]))
+            lines = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=self.origin,
+                                     thickness=0.02, scale_invariant=False, points=list(trail),
+                                     color=color)] if len(trail) >= 2 else []
+            entities.append(self._entity(timestamp, f"trail/{rid}", lines=lines))
+        return m.SceneUpdate(entities=entities)
+
+    def _cloud(self, pose: np.ndarray, timestamp: Any) -> Any:
+        """Every robot as one point of its colour: x, y, z float32 and r, g, b, a uint8."""
+        m = self.m
+        n = pose.shape[0]
+        packed = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                    ("rgba", "u1", (4,))])
+        packed["x"], packed["y"] = pose[:, 0], pose[:, 1]
+        packed["rgba"] = self.cloud_colors
+        f32, u8 = m.PackedElementFieldNumericType.Float32, m.PackedElementFieldNumericType.Uint8
+        fields = [m.PackedElementField(name="x", offset=0, type=f32),
+                  m.PackedElementField(name="y", offset=4, type=f32),
+                  m.PackedElementField(name="z", offset=8, type=f32),
+                  m.PackedElementField(name="red", offset=12, type=u8),
+                  m.PackedElementField(name="green", offset=13, type=u8),
+                  m.PackedElementField(name="blue", offset=14, type=u8),
+                  m.PackedElementField(name="alpha", offset=15, type=u8)]
+        return m.PointCloud(timestamp=timestamp, frame_id=logformat.WORLD_FRAME,
+                            pose=self.origin, point_stride=16, fields=fields,
+                            data=packed.tobytes())
+
+    def event(self, event: Event) -> None:
+        """Record an :class:`~escortctl.engine.Event` on ``/escort/events`` (foxglove.Log)."""
+        m = self.m
+        t_ns = round(event.t * NS)
+        level = {"info": m.LogLevel.Info, "warning": m.LogLevel.Warning,
+                 "error": m.LogLevel.Error}[event.level]
+        self.events.log(m.Log(timestamp=m.Timestamp(t_ns // NS, t_ns % NS), level=level,
+                              message=event.message, name="escortctl", file="", line=0),
+                        log_time=t_ns)
+
+    # ------------------------------------------------------------------------------ the end
+
+    def metadata(self, report: Report) -> dict[str, str]:
+        """The ``escortctl`` metadata record (strings only, deterministic: no wall times)."""
+        problem = self.problem
+        robots = self.loaded.scenario.robots
+        robots_seed = str(robots.seed) if hasattr(robots, "seed") else ""
+        return {
+            "version": __version__,
+            "scenario": problem.name,
+            "scenario_file": Path(self.loaded.file).name,
+            "scenario_sha256": hashlib.sha256(self.loaded.source).hexdigest(),
+            "dt": repr(problem.dt),
+            "duration": repr(problem.duration),
+            "log_rate": repr(1.0 / (problem.dt * problem.log_every)),
+            "seed": str(self.loaded.scenario.disturbances.seed),
+            "robots_seed": robots_seed,
+            "overrides": _dumps(list(self.loaded.overrides)),
+            "robots": str(problem.n),
+            "steps": str(report.steps),
+            "status": report.status,
+            "engine": report.engine,
+            "reason": report.reason,
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+        }
+
+    def summary(self, report: Report) -> dict[str, str]:
+        """The ``escortctl.summary`` record: peaks per robot and the verdicts, as JSON text."""
+        clipped = (report.saturated_steps.tolist() if report.saturated_steps is not None
+                   else [0] * len(self.ids))
+        peaks = {rid: {"peak_speed": _finite(s), "peak_turn_rate": _finite(w),
+                       "saturated_steps": c} for rid, s, w, c in
+                 zip(self.ids, report.peak_speed.tolist(), report.peak_turn_rate.tolist(),
+                     clipped, strict=True)}
+        verdicts = [{"criterion": v.criterion, "subject": v.subject, "worst": _finite(v.worst),
+                     "settling_time": v.settling_time, "tolerance": v.tolerance,
+                     "passed": v.passed} for v in report.verdicts]
+        events = [{"t": e.t, "level": e.level, "message": e.message} for e in report.events]
+        return {"peaks": orjson.dumps(peaks).decode(), "verdicts": _dumps(verdicts),
+                "events": _dumps(events)}
+
+    def finish(self, report: Report) -> None:
+        """Write the metadata, close the file and move it into place.
+
+        Raises :class:`LogWriteError` if any write failed (the SDK reports failed writes only
+        here); the temporary file is then deleted and the destination left as it was.
+        """
+        try:
+            self.writer.write_metadata(logformat.METADATA_NAME, self.metadata(report))
+            self.writer.write_metadata(logformat.SUMMARY_METADATA_NAME, self.summary(report))
+            self._close()
+            os.replace(self.temporary, self.destination)
+        except RuntimeError as exc:  # foxglove.FoxgloveError
+            self.abort()
+            detail = str(exc).removeprefix("FoxgloveError: ").splitlines()[0]
+            raise LogWriteError(f"the disk is full, the file is too large or the disk failed "
+                                f"({detail})") from None
+        except BaseException:
+            self.abort()
+            raise
+
+    def _close(self) -> None:
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
+
+    def abort(self) -> None:
+        """Close and delete the temporary file; the destination is left as it was."""
+        try:
+            self._close()
+        except RuntimeError:
+            pass  # the write that failed is being reported already
+        finally:
+            self.temporary.unlink(missing_ok=True)
+
+
+def _finite(value: float) -> float | None:
+    return value if math.isfinite(value) else None

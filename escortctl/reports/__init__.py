@@ -1,0 +1,2 @@
+"""Presentation: the run summary, check reports (text, JSON, JUnit), baselines, plots,
+comparisons and animations."""

@@ -1,0 +1,267 @@
+"""``escortctl check``: judge runs against their scenario's criteria, from their logs.
+
+A target is a log, or a scenario that is run first (its log kept under ``runs/``). Every
+measure is recomputed from the raw samples of the log (:mod:`escortctl.evaluation`); the
+criteria come from the scenario embedded in the log, optionally changed with ``--set
+criteria.*``. A run that did not complete (a non-finite state, Ctrl-C) fails the pseudo-
+criterion ``completed``.
+"""
+
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from escortctl.evaluation import measures as evaluation
+from escortctl.log import reader as logreader
+from escortctl.scenario.errors import ScenarioError
+
+PASS, FAIL, ERROR = "pass", "fail", "error"
+
+
+class UsageError(ValueError):
+    """A ``--set`` that cannot apply to a log."""
+
+
+@dataclass
+class TargetResult:
+    """The outcome of one target."""
+
+    target: str
+    outcome: str  # pass | fail | error
+    message: str  # one line
+    log_path: Path | None = None
+    scenario: str = ""
+    run_status: str = ""
+    after: float = 0.0
+    verdicts: list[evaluation.Verdict] = field(default_factory=list)
+    regressions: list[str] = field(default_factory=list)  # against a --baseline
+    twists: list[str] = field(default_factory=list)  # twisted cycles at the end
+
+    @property
+    def failures(self) -> list[evaluation.Verdict]:
+        return [v for v in self.verdicts if not v.passed]
+
+
+def check_overrides(overrides: Sequence[str]) -> None:
+    """On a log only ``criteria.*`` may be changed; raise :class:`UsageError` otherwise."""
+    for text in overrides:
+        path = text.split("=", 1)[0].strip()
+        if not path.startswith("criteria.") or "=" not in text:
+            raise UsageError(f"--set {text}: on a log only criteria.* can be changed (e.g. "
+                             "--set criteria.radius=0.02); to change anything else, check the "
+                             "scenario file")
+
+
+def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = None,
+              ) -> TargetResult:
+    """Judge the log at ``path``; ``overrides`` are ``criteria.*=value`` settings."""
+    name = target or str(path)
+    try:
+        log = logreader.read(path)
+        scenario = log.scenario(overrides)
+    except logreader.EmptyLogError as exc:  # a run that failed before its first sample
+        return TargetResult(name, FAIL, f"{name}: the run {exc.status}: {exc.reason}", path,
+                            run_status=exc.status)
+    except logreader.LogError as exc:
+        return TargetResult(name, ERROR, str(exc), path)
+    measures, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j,
+                                           log.delta, scenario.mission, scenario.criteria)
+    result = TargetResult(name, PASS, "", path, scenario.name, log.status,
+                          scenario.criteria.after, verdicts,
+                          twists=[str(t) for t in evaluation.twists(measures, log.ids,
+                                                                     log.edge_i, log.edge_j)])
+    problems = []
+    judged = {v.criterion for v in verdicts}
+    for criterion, tolerance in scenario.criteria.model_dump(exclude={"after"}).items():
+        if tolerance is not None and criterion not in judged:
+            problems.append(f"{criterion}: no robot or edge is left to judge after "
+                            f"{scenario.criteria.after:g} s")
+    if log.status != "completed":
+        reason = log.metadata.get("reason", "")
+        problems.append(f"the run was {log.status}" if log.status == "interrupted" else
+                        f"the run {log.status}" + (f" ({reason})" if reason else ""))
+    failures = result.failures
+    for v in failures[:3]:
+        settled = "never" if v.settling_time is None else f"{v.settling_time:.3g} s"
+        problems.append(f"{v.criterion} {v.subject} worst {v.worst:.3g} > {v.tolerance:g} "
+                        f"{evaluation.UNITS[v.criterion]} after {result.after:g} s (settled "
+                        f"{settled})")
+    if len(failures) > 3:
+        problems.append(f"and {len(failures) - 3} more")
+    if problems:
+        result.outcome = FAIL
+        result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed: "
+                          if failures else f"{name}: ") + "; ".join(problems)
+    elif not verdicts:
+        result.message = f"{name}: no criteria to check (add criteria: to the scenario)"
+    else:
+        result.message = f"{name}: all {len(verdicts)} criteria met"
+    return result
+
+
+def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[str | None, str]:
+    """Validate and run a scenario, keeping its log at ``log_path``: (log path, error).
+
+    A top-level function, so that ``-j N`` can run it in worker processes.
+    """
+    from escortctl import run as runner
+    from escortctl.scenario.loader import load
+
+    try:
+        loaded = load(path, overrides)
+    except ScenarioError as exc:
+        return None, "; ".join(str(i) for i in exc.issues[:3])
+    destination = Path(log_path)
+    if destination.is_symlink() or (destination.exists() and not destination.is_file()):
+        return None, f"{destination}: is not a regular file; remove it to let check run {path}"
+    try:
+        destination.parent.mkdir(parents=True, exist_ok=True)
+        report = runner.run(loaded, destination)
+    except OSError as exc:
+        return None, f"{destination}: cannot write the log: {exc.strerror or exc}"
+    if report.status == "interrupted":
+        raise KeyboardInterrupt
+    return str(destination), ""
+
+
+def log_paths(scenarios: list[str]) -> dict[str, Path]:
+    """runs/<scenario name>.mcap for each scenario (as ``run`` names it), made unique among
+    the targets so that parallel runs never share a file."""
+    from escortctl.scenario import yamlio
+
+    paths: dict[str, Path] = {}
+    taken: set[str] = set()
+    for target in scenarios:
+        name = Path(target).stem
+        try:
+            with Path(target).open("rb") as handle:
+                raw = handle.read(yamlio.MAX_FILE_BYTES + 1)
+            if len(raw) <= yamlio.MAX_FILE_BYTES:
+                data = yamlio.parse(yamlio.decode(raw, target), target).data
+                if isinstance(data.get("name"), str) and data["name"].strip():
+                    name = data["name"]
+        except (OSError, ScenarioError):
+            pass  # the run reports the problem; the file name is good enough here
+        unique, k = name, 2
+        while unique in taken:
+            unique, k = f"{name}-{k}", k + 1
+        taken.add(unique)
+        paths[target] = Path("runs") / f"{unique}.mcap"
+    return paths
+
+
+def check_targets(targets: list[str], overrides: list[str], jobs: int) -> list[TargetResult]:
+    """Run the scenario targets (``jobs`` at a time, in processes) and judge every target."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
+    paths = log_paths(scenarios)
+    ran: dict[str, tuple[str | None, str]] = {}
+    if scenarios:
+        arguments = [(t, overrides, str(paths[t])) for t in scenarios]
+        if jobs > 1 and len(scenarios) > 1:
+            with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios))) as pool:
+                outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True)))
+        else:
+            outputs = [run_scenario(*a) for a in arguments]
+        ran = dict(zip(scenarios, outputs, strict=True))
+    results = []
+    for target in targets:
+        if target in ran:
+            log_path, error = ran[target]
+            if log_path is None:
+                results.append(TargetResult(target, ERROR, error))
+                continue
+            criteria = [o for o in overrides if o.startswith("criteria.")]
+            results.append(check_log(Path(log_path), criteria, target))
+        elif target.endswith(".mcap"):
+            results.append(check_log(Path(target), overrides, target))
+        else:
+            results.append(TargetResult(
+                target, ERROR, f"{target}: not a log (.mcap) or a scenario (.yaml)"))
+    return results
+
+
+
+# ----------------------------------------------------------------------------- reports
+
+
+def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
+    """The machine-readable report (``--json``)."""
+    return {
+        "passed": all(r.outcome == PASS for r in results),
+        "targets": [{
+            "target": r.target, "outcome": r.outcome, "message": r.message,
+            "log": str(r.log_path) if r.log_path else None, "scenario": r.scenario,
+            "run_status": r.run_status, "after": r.after,
+            "criteria": [{"criterion": v.criterion, "subject": v.subject,
+                          "worst": _json_number(v.worst), "final": _json_number(v.final),
+                          "settling_time": v.settling_time, "tolerance": v.tolerance,
+                          "unit": evaluation.UNITS[v.criterion], "passed": v.passed}
+                         for v in r.verdicts],
+            "twists": r.twists,
+        } for r in results],
+    }
+
+
+def _json_number(value: float) -> float | None:
+    return value if value == value and abs(value) != float("inf") else None
+
+
+def junit_xml(results: Sequence[TargetResult]) -> str:
+    """JUnit XML: one test suite per target, one test case per criterion and robot or edge."""
+    suites = ET.Element("testsuites", name="escortctl check")
+    total = failed = errors = 0
+    for r in results:
+        suite = ET.SubElement(suites, "testsuite", name=r.target)
+        cases = 0
+        if r.outcome == ERROR:
+            case = ET.SubElement(suite, "testcase", name="read", classname=r.target)
+            ET.SubElement(case, "error", message=r.message, type="unreadable").text = r.message
+            cases, errors = 1, errors + 1
+            suite.set("errors", "1")
+        else:
+            if r.run_status != "completed":
+                case = ET.SubElement(suite, "testcase", name="completed", classname=r.target)
+                ET.SubElement(case, "failure", message=f"the run {r.run_status}", type="run")
+                cases += 1
+                failed += 1
+            for v in r.verdicts:
+                case = ET.SubElement(suite, "testcase", name=f"{v.criterion} {v.subject}",
+                                     classname=r.scenario or r.target)
+                settled = "never" if v.settling_time is None else f"{v.settling_time:.6g} s"
+                text = (f"worst {v.worst:.6g} {evaluation.UNITS[v.criterion]} after {r.after:g} "
+                        f"s, tolerance {v.tolerance:g}, settled {settled}")
+                if v.criterion == "spacing" and not v.passed and r.twists:
+                    text += "; twisted: " + " | ".join(r.twists)
+                if v.passed:
+                    ET.SubElement(case, "system-out").text = text
+                else:
+                    ET.SubElement(case, "failure", message=text, type="criterion").text = text
+                    failed += 1
+                cases += 1
+            for line in r.regressions:
+                case = ET.SubElement(suite, "testcase", name=f"baseline {line.split(':')[0]}",
+                                     classname=r.scenario or r.target)
+                ET.SubElement(case, "failure", message=line, type="regression").text = line
+                cases += 1
+                failed += 1
+            suite.set("failures", str(sum(1 for v in r.verdicts if not v.passed)
+                                      + (r.run_status != "completed") + len(r.regressions)))
+            suite.set("errors", "0")
+        suite.set("tests", str(cases))
+        total += cases
+    suites.set("tests", str(total))
+    suites.set("failures", str(failed))
+    suites.set("errors", str(errors))
+    ET.indent(suites)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(suites, "unicode") + "\n"
+
+
+def dump_json(results: Sequence[TargetResult]) -> str:
+    return json.dumps(to_json(results), indent=2, allow_nan=False) + "\n"

@@ -1,0 +1,201 @@
+"""``escortctl compare``: two runs side by side, from their logs alone.
+
+The table has one row per measure: how each run ended, and per criterion of (15)-(17) and the
+estimate the latest settling time over its robots or edges, the worst error after
+``criteria.after`` (with the robot or edge it belongs to) and the verdict; then the peak
+commands over every step (the log's summary record, not only the logged samples). Each run is
+judged by the criteria of its own embedded scenario, so a run with looser tolerances is not
+flattered silently: a row says when the tolerances differ.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from escortctl.evaluation.measures import CRITERIA, UNITS
+from escortctl.reports.plot import Context
+
+#: Changes smaller than this fraction of the first run's value are called neither better nor
+#: worse (settling times move by a sample with the log rate, peaks by round-off).
+RELATIVE = 0.01
+
+Value = float | str | None  # a number, a word (PASS, completed), None: never settled
+#: The value of a criterion a run does not judge (no tolerance, or no robot left to judge).
+NOT_JUDGED = "-"
+
+
+@dataclass(frozen=True)
+class Row:
+    """One measure of both runs; ``subjects`` names the robot or edge behind a worst value."""
+
+    metric: str
+    unit: str
+    values: tuple[Value, Value]
+    subjects: tuple[str, str] = ("", "")
+    lower_is_better: bool | None = True  # None: neither run is better for it
+    resolution: float = 0.0  # differences up to this (or 1 % of A's value) are not a change
+
+    def cell(self, k: int) -> str:
+        value, subject = self.values[k], self.subjects[k]
+        if value is None:
+            return "never" if self.metric.endswith("settled") else NOT_JUDGED
+        text = value if isinstance(value, str) else _number(value, self.unit == "")
+        return f"{text} ({subject})" if subject else text
+
+    @property
+    def change(self) -> str:
+        """B against A: the difference and its ratio for numbers, ``A -> B`` for words."""
+        a, b = self.values
+        if a == b:
+            return "same" if a is not None else ""
+        if isinstance(a, float) and isinstance(b, float):
+            text = f"{b - a:+.3g}"
+            if a != 0 and math.isfinite(a) and math.isfinite(b):
+                ratio = b / a
+                text += (f" ({100 * (ratio - 1):+.0f} %)" if abs(ratio - 1) < 10
+                         else f" (x {ratio:.3g})")
+        else:
+            text = f"{self.cell(0)} -> {self.cell(1)}"
+        if self.worse:
+            return f"{text}, worse"
+        return f"{text}, better" if self.better else text
+
+    @property
+    def worse(self) -> bool:
+        """Whether B is worse than A on this row (a later settling, a larger error, a FAIL)."""
+        return self._order(*self.values)
+
+    @property
+    def better(self) -> bool:
+        """Whether B is better than A on this row."""
+        return self._order(*self.values[::-1])
+
+    def _order(self, a: Value, b: Value) -> bool:
+        """Whether ``b`` is worse than ``a``."""
+        if self.lower_is_better is None or a == b or NOT_JUDGED in (a, b):
+            return False
+        if isinstance(a, float) and isinstance(b, float):
+            if not (math.isfinite(a) and math.isfinite(b)):
+                return math.isfinite(a) and not math.isfinite(b)
+            step = b - a if self.lower_is_better else a - b
+            return step > max(self.resolution, RELATIVE * abs(a))
+        if self.metric.endswith("settled"):
+            return a is not None and b is None
+        return a in ("PASS", "completed") and b is not None
+
+
+def _number(value: float, count: bool = False) -> str:
+    if not math.isfinite(value):
+        return str(value)
+    return f"{value:,.0f}" if count and value == int(value) else f"{value:.3g}"
+
+
+def _criterion_rows(ctx: tuple[Context, Context], name: str) -> list[Row]:
+    tolerances = tuple(c.criteria.get(name) for c in ctx)
+    if tolerances == (None, None):
+        return []
+    unit = UNITS[name]
+    rows = []
+    if tolerances[0] != tolerances[1]:
+        rows.append(Row(f"{name} tolerance", unit, tolerances, lower_is_better=None))
+    settled: list[Value] = []
+    worst: list[Value] = []
+    subjects, verdict = [], []
+    for c, tolerance in zip(ctx, tolerances, strict=True):
+        group = [v for v in c.verdicts if v.criterion == name]
+        if tolerance is None or not group:
+            settled.append(NOT_JUDGED)
+            worst.append(NOT_JUDGED)
+            subjects.append("")
+            verdict.append(NOT_JUDGED)
+            continue
+        settled.append(c.settling(name))
+        top = max(group, key=lambda v: v.worst)
+        worst.append(float(top.worst))
+        subjects.append(top.subject)
+        verdict.append("PASS" if all(v.passed for v in group) else "FAIL")
+    after = " / ".join(dict.fromkeys(f"{c.after:g}" for c, v in zip(ctx, verdict, strict=True)
+                                     if v != NOT_JUDGED))
+    # A settling time is known to a log sample; a worst error to a small part of the tolerance.
+    sample = max(float(np.diff(c.log.t[:2])[0]) if c.log.t.size > 1 else 0.0 for c in ctx)
+    tolerance = min(t for t in tolerances if t is not None)
+    rows.append(Row(f"{name} settled", "s", (settled[0], settled[1]), resolution=sample))
+    rows.append(Row(f"{name} worst after {after} s", unit, (worst[0], worst[1]),
+                    (subjects[0], subjects[1]), resolution=RELATIVE * tolerance))
+    rows.append(Row(f"{name} verdict", "", (verdict[0], verdict[1])))
+    return rows
+
+
+def _peak(ctx: Context, field: str) -> tuple[float, str]:
+    """The peak |v| or |w| over every step from the summary record (over the logged samples
+    when the log has none), and the robot it belongs to."""
+    log = ctx.log
+    try:
+        peaks = json.loads(log.summary.get("peaks", "{}"))
+        values = np.array([peaks[rid][field] for rid in log.ids], dtype=float)
+    except (ValueError, KeyError, TypeError):
+        values = np.abs(log.v if field == "peak_speed" else log.w).max(axis=0, initial=0.0)
+    k = int(np.nanargmax(values)) if values.size and not np.isnan(values).all() else 0
+    return (float(values[k]) if values.size else math.nan), (log.ids[k] if log.ids else "")
+
+
+def _end(ctx: Context) -> float | None:
+    return float(ctx.log.t[-1]) if ctx.log.t.size else None
+
+
+def rows(a: Context, b: Context) -> list[Row]:
+    """The side-by-side table of runs ``a`` and ``b``."""
+    pair = (a, b)
+    out = [Row("scenario", "", (a.name, b.name), lower_is_better=None),
+           Row("status", "", (a.log.status, b.log.status)),
+           Row("robots", "", (float(len(a.log.ids)), float(len(b.log.ids))),
+               lower_is_better=None),
+           Row("simulated", "s", (_end(a), _end(b)), lower_is_better=None)]
+    for name in CRITERIA:
+        out += _criterion_rows(pair, name)
+    for field, label, unit in (("peak_speed", "peak |v|", "m/s"),
+                               ("peak_turn_rate", "peak |w|", "rad/s")):
+        (va, sa), (vb, sb) = _peak(a, field), _peak(b, field)
+        out.append(Row(label, unit, (va, vb), (sa, sb)))
+    return out
+
+
+def markdown(table: Sequence[Row], labels: Sequence[str]) -> str:
+    """The table as GitHub Markdown; the change column is B against A."""
+    head = f"| measure | {labels[0]} | {labels[1]} | change |\n|---|---|---|---|\n"
+    def escape(text: str) -> str:
+        return text.replace("|", "\\|")
+
+    body = "".join(f"| {escape(r.metric)}{f' ({r.unit})' if r.unit else ''} | "
+                   f"{escape(r.cell(0))} | {escape(r.cell(1))} | {escape(r.change)} |\n"
+                   for r in table)
+    return head + body
+
+
+def write_markdown(path: Path, table: Sequence[Row], labels: Sequence[str],
+                   logs: Sequence[Path]) -> None:
+    """``path``: a title, the two logs and :func:`markdown`'s table, replaced atomically."""
+    temporary = path.with_name(f".{path.name}.partial")
+    temporary.write_text(f"# {labels[0]} vs {labels[1]}\n\n{labels[0]}: {logs[0]}  \n"
+                         f"{labels[1]}: {logs[1]}\n\n" + markdown(table, labels))
+    temporary.replace(path)
+
+
+def as_json(table: Sequence[Row], labels: Sequence[str], paths: Sequence[str]) -> str:
+    """The table as JSON: per row both values (null: never settled or not a number, "-": not
+    judged) and subjects."""
+    def plain(value: Value) -> Value:
+        return None if isinstance(value, float) and not math.isfinite(value) else value
+
+    return json.dumps({
+        "runs": [{"label": label, "log": path} for label, path in zip(labels, paths,
+                                                                       strict=True)],
+        "rows": [{"measure": r.metric, "unit": r.unit, "values": [plain(v) for v in r.values],
+                  "subjects": list(r.subjects), "b_worse": r.worse} for r in table]},
+        indent=2, allow_nan=False) + "\n"

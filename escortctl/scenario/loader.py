@@ -1,0 +1,316 @@
+"""Load a scenario file and validate it completely, reporting every problem with its line.
+
+The stages, each reporting ``FILE:LINE:COL: field.path: message`` issues:
+
+1. bytes -> UTF-8 text -> YAML with positions (:mod:`escortctl.scenario.yamlio`);
+2. ``--set path=value`` overrides applied to the data;
+3. ``params`` evaluated in order (each may use the ones before it);
+4. the pydantic model (:mod:`escortctl.scenario.model`): structure, types, ranges, unknown keys
+   with "did you mean" suggestions;
+5. compilation (:mod:`escortctl.problem`): cross-field rules, graph, spacing, trajectory;
+6. Assumption 3, as errors or, with ``allow_assumption_violations``, as warnings.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+import types
+import typing
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path as FilePath
+from typing import Any
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ValidationError
+
+from escortctl.problem import Facts, Problem, assumption_issues, compile_scenario
+from escortctl.scenario import expressions, yamlio
+from escortctl.scenario.errors import ExpressionError, Issue, Path, ScenarioError
+from escortctl.scenario.model import UNION_TAGS, Scenario
+
+_RESERVED = {"t", *expressions.CONSTANTS, *expressions.FUNCTIONS}
+#: Error types raised by escortctl's own validators; their messages are shown as they are.
+_OWN_ERRORS = {"expression", "number", "edge", "spacing", "graph", "target", "mission", "box",
+               "robots"}
+_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+@dataclass
+class Loaded:
+    """A scenario that passed validation, compiled, with what validation found out."""
+
+    file: str
+    source: bytes
+    scenario: Scenario
+    problem: Problem
+    facts: Facts
+    warnings: list[Issue] = field(default_factory=list)
+    overrides: tuple[str, ...] = ()  # the --set settings applied on top of the file
+
+
+def load(path: str | FilePath, overrides: Sequence[str] = (), *,
+         allow_assumption_violations: bool = False) -> Loaded:
+    """Read, validate and compile the scenario at ``path``; raise :class:`ScenarioError`."""
+    file = str(path)
+    try:
+        with FilePath(path).open("rb") as handle:
+            # Read at most one byte past the limit (a device such as /dev/zero never ends).
+            raw = handle.read(yamlio.MAX_FILE_BYTES + 1)
+    except IsADirectoryError:
+        raise ScenarioError([Issue((), "is a directory, not a scenario file", file)]) from None
+    except OSError as exc:
+        raise ScenarioError([Issue((), f"cannot read the file: {exc.strerror or exc}", file)]
+                            ) from None
+    return load_bytes(raw, file, overrides, allow_assumption_violations=allow_assumption_violations)
+
+
+def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = (), *,
+               allow_assumption_violations: bool = False) -> Loaded:
+    """Validate and compile scenario bytes; ``file`` names them in messages."""
+    if len(raw) > yamlio.MAX_FILE_BYTES:
+        raise ScenarioError([Issue((), f"the file is larger than {yamlio.MAX_FILE_BYTES} bytes; "
+                                   "this is not a scenario", file)])
+    doc = yamlio.parse(yamlio.decode(raw, file), file)
+    overridden = _apply_overrides(doc, overrides)
+
+    def issue(path: Path, message: str, warning: bool = False, column_offset: int = 0) -> Issue:
+        shown = tuple(p for p in path if p != "<key>")
+        if any(shown[: len(o)] == o for o in overridden):
+            return Issue(shown, message + " (set with --set)", file, None, None, warning)
+        line, column = doc.locate(path)
+        if column is not None and column_offset:
+            column += column_offset
+        return Issue(shown, message, file, line, column, warning)
+
+    params, issues = _evaluate_params(doc.data.get("params"), issue)
+    data = dict(doc.data)
+    if "params" in data and isinstance(data["params"], dict):
+        data["params"] = params
+    try:
+        scenario = Scenario.model_validate(data, context={"params": params})
+    except ValidationError as exc:
+        issues += [issue(loc, message, column_offset=offset)
+                   for loc, message, offset in _pydantic_issues(exc, doc)]
+    if issues:
+        raise ScenarioError(_sorted(issues))
+    try:
+        # Extreme numbers (weights of 1e308) overflow inside scipy; the checks below report
+        # them, so the warnings would only add unformatted lines.
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore")
+            problem, facts = compile_scenario(scenario)
+    except ScenarioError as exc:
+        raise ScenarioError(_sorted([issue(i.path, i.message) for i in exc.issues])) from None
+    except ExpressionError as exc:  # a derivative that cannot be evaluated
+        raise ScenarioError([issue(("target",), str(exc))]) from None
+    found = [issue(i.path, i.message, warning=allow_assumption_violations)
+             for i in assumption_issues(problem, facts)]
+    if found and not allow_assumption_violations:
+        raise ScenarioError(_sorted(
+            [Issue(i.path, i.message + " (--allow-assumption-violations to run anyway)",
+                   i.file, i.line, i.column) for i in found]))
+    return Loaded(file, raw, scenario, problem, facts, found, tuple(overrides))
+
+
+def model_issues(exc: ValidationError, doc: yamlio.Document,
+                 root: type[BaseModel]) -> list[Issue]:
+    """One-line issues, with positions, for a pydantic error of another file format."""
+    return [Issue(tuple(p for p in loc if p != "<key>"), message, doc.file, *doc.locate(loc))
+            for loc, message, _ in _pydantic_issues(exc, doc, root)]
+
+
+def _sorted(issues: list[Issue]) -> list[Issue]:
+    return sorted(issues, key=lambda i: (i.line or 0, i.column or 0))
+
+
+# ----------------------------------------------------------------------------- overrides
+
+
+def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str]) -> list[Path]:
+    """Apply ``path=value`` overrides to ``doc.data`` in place; return the paths set.
+
+    ``path`` is dotted (``control.k1``, ``robots.0.x``); ``value`` is read as YAML, so numbers,
+    lists and strings work as in the file.
+    """
+    done: list[Path] = []
+    for text in overrides:
+        where = f"--set {text}"
+        if "=" not in text:
+            raise ScenarioError([Issue((), f"{where}: expected path=value, e.g. control.k1=4",
+                                       doc.file)])
+        dotted, value_text = text.split("=", 1)
+        parts: list[str | int] = [int(p) if p.isdigit() else p for p in dotted.strip().split(".")]
+        if not dotted.strip() or any(p == "" for p in parts):
+            raise ScenarioError([Issue((), f"{where}: empty path", doc.file)])
+        try:
+            value = yaml.safe_load(value_text) if value_text.strip() else ""
+        except yaml.YAMLError:
+            raise ScenarioError([Issue((), f"{where}: the value is not valid YAML", doc.file)]
+                                ) from None
+        node: Any = doc.data
+        for k, part in enumerate(parts[:-1]):
+            child = node[part] if _has(node, part) else None
+            if child is None:
+                if not isinstance(node, dict) or isinstance(part, int):
+                    raise ScenarioError([Issue(tuple(parts[: k + 1]), f"{where}: there is no "
+                                               "such element to set", doc.file)])
+                child = node[part] = {}
+            if not isinstance(child, dict | list):
+                raise ScenarioError([Issue(tuple(parts[: k + 1]), f"{where}: is a value, not "
+                                           "a section", doc.file)])
+            node = child
+        last = parts[-1]
+        if isinstance(node, list) and not (isinstance(last, int) and last < len(node)):
+            raise ScenarioError([Issue(tuple(parts), f"{where}: index out of range", doc.file)])
+        node[last] = value
+        done.append(tuple(str(p) if isinstance(p, str) else p for p in parts))
+    return done
+
+
+def _has(node: Any, part: str | int) -> bool:
+    if isinstance(node, dict):
+        return part in node
+    return isinstance(node, list) and isinstance(part, int) and part < len(node)
+
+
+# ----------------------------------------------------------------------------- params
+
+
+def _evaluate_params(raw: Any, issue: Any) -> tuple[dict[str, float], list[Issue]]:
+    params: dict[str, float] = {}
+    issues: list[Issue] = []
+    if raw is None:
+        return params, issues
+    if not isinstance(raw, dict):
+        return params, [issue(("params",), "params must be a mapping of name: value")]
+    for name, value in raw.items():
+        path = ("params", str(name))
+        if not isinstance(name, str) or not _IDENTIFIER.match(name):
+            issues.append(issue(path, "a param name must be an identifier (letters, digits, _)"))
+        elif name in _RESERVED:
+            issues.append(issue(path, f"{name!r} is reserved (t, pi, e and function names); "
+                                "choose another name"))
+        else:
+            try:
+                params[name] = expressions.constant(value, params)
+            except ExpressionError as exc:
+                issues.append(issue(path, str(exc)))
+                params[name] = 1.0  # a stand-in, so uses of it are not reported as unknown
+    return params, issues
+
+
+# ----------------------------------------------------------------------------- pydantic errors
+
+
+def _pydantic_issues(exc: ValidationError, doc: yamlio.Document,
+                     root: type[BaseModel] = Scenario) -> list[tuple[Path, str, int]]:
+    """(path, message, column offset inside the value) of every pydantic error of a ``root``
+    model (the scenario, or another file format such as a sweep's)."""
+    out: list[tuple[Path, str]] = []
+    offsets: dict[int, int] = {}
+    for err in exc.errors(include_url=False):
+        loc = tuple(p for p in err["loc"] if p not in UNION_TAGS)
+        kind = err["type"]
+        got = err.get("input")
+        column = (err.get("ctx") or {}).get("column")
+        if kind == "expression" and column and doc.positions.get(loc) is not None:
+            offsets[len(out)] = int(column) - 1
+        if kind == "extra_forbidden":
+            key = str(loc[-1])
+            allowed = sorted(_allowed_keys(loc[:-1], root))
+            close = difflib.get_close_matches(key, allowed, n=1, cutoff=0.6)
+            hint = (f"did you mean {close[0]!r}?" if close
+                    else f"allowed keys here: {', '.join(allowed)}")
+            out.append(((*loc, "<key>"), f"unknown key {key!r}; {hint}"))
+        elif kind == "missing":
+            out.append((loc, "is required but missing"))
+        elif kind in ("model_type", "model_attributes_type", "dict_type"):
+            out.append((loc, f"expected a mapping of key: value, got {_kind(got)}"))
+        elif kind in ("list_type", "tuple_type"):
+            out.append((loc, f"expected a list, got {_kind(got)}"))
+        elif kind == "literal_error":
+            options = re.findall(r"'([^']*)'", err.get("ctx", {}).get("expected", ""))
+            close = difflib.get_close_matches(str(got), options, n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            also = " or a list of [i, j, delta_ij]" if loc[-1:] == ("spacing",) else ""
+            out.append((loc, f"must be one of {', '.join(options)}{also} (got {_show(got)})"
+                        f"{hint}"))
+        elif kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+            ctx = err.get("ctx", {})
+            bound = next(iter(ctx.values())) if ctx else "?"
+            sign = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<",
+                    "less_than_equal": "<="}[kind]
+            out.append((loc, f"must be {sign} {bound} (got {_show(got)})"))
+        elif kind in ("float_type", "float_parsing", "finite_number"):
+            out.append((loc, f"expected a number or a constant expression, got {_show(got)}"))
+        elif kind in ("too_short", "too_long"):
+            ctx = err.get("ctx", {})
+            bound = ctx.get("min_length") if kind == "too_short" else ctx.get("max_length")
+            if kind == "too_short" and bound == 1:
+                out.append((loc, "must not be empty"))
+            else:
+                word = "at least" if kind == "too_short" else "at most"
+                out.append((loc, f"needs {word} {bound} items (got {ctx.get('actual_length')})"))
+        elif kind == "string_pattern_mismatch":
+            out.append((loc, f"{_show(got)} may only contain letters, digits, '_', '.' and '-'"))
+        elif kind == "value_error" or kind in _OWN_ERRORS:
+            out.append((loc, err["msg"].removeprefix("Value error, ")))
+        else:
+            out.append((loc, f"{err['msg'][0].lower()}{err['msg'][1:]} (got {_show(got)})"))
+    # A typo of a required key gives "unknown key 'raduis'; did you mean 'radius'?" and
+    # "radius is missing": one problem, so keep the first line only.
+    suggested = {(*loc[:-2], m.group(1)) for loc, message in out
+                 if loc[-1:] == ("<key>",) and (m := re.search(r"did you mean '([^']+)'", message))}
+    return [(loc, message, offsets.get(k, 0)) for k, (loc, message) in enumerate(out)
+            if not (message == "is required but missing" and loc in suggested)]
+
+
+def _kind(value: Any) -> str:
+    names = {list: "a list", dict: "a mapping", str: "a string", bool: "a boolean",
+             int: "a number", float: "a number", type(None): "nothing"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _show(value: Any) -> str:
+    text = repr(value) if not isinstance(value, dict | list) else type(value).__name__
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def _allowed_keys(path: Path, root: type[BaseModel] = Scenario) -> set[str]:
+    """The keys the model accepts at ``path`` (for "did you mean" suggestions)."""
+    current: list[Any] = [root]
+    for part in path:
+        current = [nxt for tp in current for nxt in _step(tp, part)]
+    keys: set[str] = set()
+    for tp in current:
+        for base in _unwrap(tp):
+            if isinstance(base, type) and issubclass(base, BaseModel):
+                keys |= set(base.model_fields)
+    return keys
+
+
+def _unwrap(tp: Any) -> list[Any]:
+    origin = typing.get_origin(tp)
+    if origin is typing.Annotated:
+        return _unwrap(typing.get_args(tp)[0])
+    if origin is typing.Union or origin is types.UnionType:
+        return [b for arg in typing.get_args(tp) for b in _unwrap(arg)]
+    return [tp]
+
+
+def _step(tp: Any, part: str | int) -> list[Any]:
+    out = []
+    for base in _unwrap(tp):
+        origin = typing.get_origin(base)
+        if isinstance(base, type) and issubclass(base, BaseModel) and isinstance(part, str):
+            if part in base.model_fields:
+                out.append(base.model_fields[part].annotation)
+        elif origin in (list, tuple) and isinstance(part, int):
+            out.extend(typing.get_args(base)[:1])
+        elif origin is dict and isinstance(part, str):
+            out.append(typing.get_args(base)[1])
+    return out

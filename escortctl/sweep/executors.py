@@ -1,0 +1,74 @@
+"""Where a sweep's batches run: this process, local worker processes, or a Dask cluster.
+
+Every executor runs the same :func:`escortctl.sweep.run_batch` on the same batches, so the
+rows do not depend on the executor (a test checks it); they differ only in where the work
+happens and in the order rows arrive.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from escortctl.sweep.spec import BatchJob, run_batch
+
+Rows = list[dict[str, Any]]
+
+
+def run_in_process(jobs: Sequence[BatchJob], on_rows: Callable[[Rows], None]) -> None:
+    """One batch after another, here."""
+    for job in jobs:
+        on_rows(run_batch(job))
+
+
+def _one_thread() -> None:
+    # Worker processes share the cores between them: each kernel runs on one thread.
+    try:
+        import numba
+    except ImportError:
+        return
+    numba.set_num_threads(1)
+
+
+def run_in_processes(jobs: Sequence[BatchJob], workers: int,
+                     on_rows: Callable[[Rows], None]) -> None:
+    """``workers`` local processes (spawned, so no thread state is forked)."""
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                             initializer=_one_thread) as pool:
+        pending = {pool.submit(run_batch, job) for job in jobs}
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for future in done:
+                    on_rows(future.result())
+        except BaseException:
+            for future in pending:
+                future.cancel()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+
+
+def run_on_dask(jobs: Sequence[BatchJob], scheduler: str,
+                on_rows: Callable[[Rows], None]) -> None:
+    """A running Dask distributed scheduler, e.g. ``tcp://host:8786`` (extra ``dask``).
+
+    Its workers need escortctl installed (the same version); the jobs carry the scenario's
+    bytes, so the workers need no files.
+    """
+    try:
+        from distributed import Client, as_completed
+    except ImportError:
+        raise RuntimeError("--scheduler needs Dask distributed: pip install "
+                           "'escortctl[dask]'") from None
+    with Client(scheduler, timeout="30s") as client:
+        futures = client.map(run_batch, list(jobs), pure=False)
+        try:
+            for future in as_completed(futures):
+                on_rows(future.result())
+        except BaseException:
+            client.cancel(futures)
+            raise

@@ -1,0 +1,308 @@
+"""A sweep's results: ``results.csv`` (written as trials finish), ``summary.md`` and plots.
+
+``results.csv`` is the record: rows are appended and flushed to disk as batches finish, so an
+interrupted sweep keeps every finished trial, and ``--resume`` reads them back; the summary and
+the plots are computed from the file alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from escortctl.sweep.spec import CRITERIA, Sweep
+
+RESULTS = "results.csv"
+SUMMARY = "summary.md"
+MANIFEST = "sweep.json"
+
+
+def _text(value: Any) -> str:
+    if value is True:
+        return "true"
+    if value is False:
+        return "false"
+    if value is None:
+        return ""
+    return str(value)
+
+
+class ResultsFile:
+    """results.csv: append rows durably, read them back, rewrite them sorted at the end."""
+
+    def __init__(self, path: Path, columns: Sequence[str]) -> None:
+        self.path = path
+        self.columns = list(columns)
+
+    def read(self) -> list[dict[str, str]]:
+        """The complete rows on disk (a last line cut off by a crash is dropped and the file
+        repaired); raise ValueError if the header is not this sweep's."""
+        if not self.path.exists():
+            return []
+        data = self.path.read_bytes()
+        if data and not data.endswith(b"\n"):
+            data = data[: data.rfind(b"\n") + 1]
+            self._replace(data)
+        reader = csv.DictReader(io.StringIO(data.decode()))
+        if reader.fieldnames is not None and reader.fieldnames != self.columns:
+            raise ValueError(f"{self.path}: its columns are not this sweep's")
+        return [row for row in reader if row.get("trial", "").isdigit()]
+
+    def append(self, rows: Iterable[dict[str, Any]]) -> None:
+        new = not self.path.exists() or self.path.stat().st_size == 0
+        with self.path.open("a", newline="") as handle:
+            writer = csv.writer(handle)
+            if new:
+                writer.writerow(self.columns)
+            for row in rows:
+                writer.writerow([_text(row.get(c, "")) for c in self.columns])
+            handle.flush()
+            os.fsync(handle.fileno())
+
+    def finish(self) -> list[dict[str, str]]:
+        """Rewrite the file sorted by trial (atomically); return its rows."""
+        rows = sorted(self.read(), key=lambda r: int(r["trial"]))
+        buffer = io.StringIO()
+        writer = csv.writer(buffer, lineterminator="\n")
+        writer.writerow(self.columns)
+        writer.writerows([row.get(c, "") for c in self.columns] for row in rows)
+        self._replace(buffer.getvalue().encode())
+        return rows
+
+    def _replace(self, data: bytes) -> None:
+        temporary = self.path.with_name(f".{self.path.name}.partial-{os.getpid()}")
+        with temporary.open("wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, self.path)
+
+
+def wilson(successes: int, trials: int) -> tuple[float, float]:
+    """The 95 % Wilson score interval of a success rate (scipy's ``binomtest``)."""
+    from scipy.stats import binomtest
+
+    if trials == 0:
+        return math.nan, math.nan
+    interval = binomtest(successes, trials).proportion_ci(0.95, method="wilson")
+    return float(interval.low), float(interval.high)
+
+
+def _number(text: str) -> float | None:
+    try:
+        return float(text)
+    except ValueError:
+        return None
+
+
+def _rate(rows: Sequence[dict[str, str]]) -> str:
+    ran = [r for r in rows if r["status"] != "invalid"]
+    k, n = sum(r["passed"] == "true" for r in ran), len(ran)
+    if n == 0:
+        return "- | - | -"
+    low, high = wilson(k, n)
+    return f"{k} / {n} | {100 * k / n:.1f} % | {100 * low:.1f} - {100 * high:.1f} %"
+
+
+def winding_counts(rows: Sequence[dict[str, str]]) -> dict[int, int]:
+    """Trials per winding number q of the column ``twist`` (completed runs on graphs with
+    cycles), in order of q."""
+    counts: dict[int, int] = {}
+    for r in rows:
+        if r["status"] == "completed" and r.get("twist", "") not in ("", None):
+            counts[int(r["twist"])] = counts.get(int(r["twist"]), 0) + 1
+    return dict(sorted(counts.items()))
+
+
+def _twist_section(rows: Sequence[dict[str, str]]) -> list[str]:
+    counts = winding_counts(rows)
+    total = sum(counts.values())
+    if not total:
+        return []
+    twisted = total - counts.get(0, 0)
+    low, high = wilson(twisted, total)
+    failed = [r for r in rows if r["status"] == "completed" and r.get("twist", "") != ""
+              and r.get("spacing.passed") == "false"]
+    explained = sum(int(r["twist"]) != 0 for r in failed)
+    lines = ["## Twisted states", "",
+             "`twist` is the winding number q of the most twisted cycle of the graph at the "
+             "end: the wrapped edge errors of (17) sum to 2 pi q around it. q != 0 is an "
+             "equilibrium the paper's proof does not cover, from which the spacing cannot be "
+             "met.", "",
+             f"Twisted at the end: {twisted} / {total} = {100 * twisted / total:.1f} % "
+             f"(95 % interval {100 * low:.1f} - {100 * high:.1f} %). Of the {len(failed)} "
+             f"trials whose spacing failed, {explained} were twisted.", "",
+             "| q | trials | share | 95 % interval |", "|---|---|---|---|"]
+    for q, k in counts.items():
+        low, high = wilson(k, total)
+        lines.append(f"| {q:+d} | {k} | {100 * k / total:.1f} % | {100 * low:.1f} - "
+                     f"{100 * high:.1f} % |")
+    return [*lines, ""]
+
+
+def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] = ()) -> str:
+    """summary.md: success rates with 95 % Wilson intervals (overall and per grid cell),
+    settling-time quantiles, peaks and the invalid or failed trials."""
+    lines = [f"# Sweep {Path(sweep.file).name}", "",
+             f"Base scenario `{sweep.base_file}`, {sweep.trials} trials, seed {sweep.seed}; "
+             f"{len(rows)} trials in `results.csv`.", ""]
+    varied = ", ".join(f"`{v.path}` {v.kind} {list(v.args)}" for v in sweep.variations)
+    lines += [f"Varied: {varied or 'nothing'}.", ""]
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("completed", "failed", "invalid")}
+    lines += [f"Runs completed: {counts['completed']}; failed (non-finite state): "
+              f"{counts['failed']}; invalid draws: {counts['invalid']}.", "",
+              "## Success rate", "",
+              "A trial succeeds when its run completed and every criterion passed; invalid "
+              "draws are left out. Intervals are 95 % Wilson score intervals.", "",
+              "| trials | passed / ran | rate | 95 % interval |", "|---|---|---|---|",
+              f"| all | {_rate(rows)} |", ""]
+    if sweep.grid:
+        names = [v.path for v in sweep.grid]
+        lines += ["### Per grid cell", "", "| " + " | ".join(names)
+                  + " | passed / ran | rate | 95 % interval |",
+                  "|" + "---|" * (len(names) + 3)]
+        for cell in range(sweep.cells):
+            members = [r for r in rows if r["cell"] == str(cell)]
+            if not members:
+                continue
+            values = " | ".join(members[0].get(n, "") for n in names)
+            lines.append(f"| {values} | {_rate(members)} |")
+        lines.append("")
+    lines += ["## Settling times", "",
+              "Over the trials that ran; a criterion whose worst subject never settled counts "
+              "as never.", "",
+              "| criterion | passed | settled | never | min | 5 % | 50 % | 95 % | max |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    ran = [r for r in rows if r["status"] != "invalid"]
+    for c in CRITERIA:
+        judged = [r for r in ran if r.get(f"{c}.passed")]
+        if not judged:
+            continue
+        times = np.array([t for r in judged if (t := _number(r[f"{c}.settling_time"]))
+                          is not None])
+        passed = sum(r[f"{c}.passed"] == "true" for r in judged)
+        never = len(judged) - times.size
+        q = (np.quantile(times, [0, 0.05, 0.5, 0.95, 1]) if times.size
+             else [math.nan] * 5)
+        lines.append(f"| {c} | {passed} / {len(judged)} | {times.size} | {never} | "
+                     + " | ".join(f"{x:.3g} s" for x in q) + " |")
+    lines.append("")
+    lines += _twist_section(rows)
+    peaks = [(r["peak_speed"], r["peak_turn_rate"]) for r in ran if r["peak_speed"]]
+    if peaks:
+        speeds = np.array([float(a) for a, _ in peaks])
+        turns = np.array([float(b) for _, b in peaks])
+        lines += ["## Peak commands", "", "| | 50 % | 95 % | max |", "|---|---|---|---|",
+                  "| peak abs(v) (m/s) | " + " | ".join(
+                      f"{x:.3g}" for x in np.quantile(speeds, [0.5, 0.95, 1])) + " |",
+                  "| peak abs(w) (rad/s) | " + " | ".join(
+                      f"{x:.3g}" for x in np.quantile(turns, [0.5, 0.95, 1])) + " |", ""]
+    bad = [r for r in rows if r["status"] in ("invalid", "failed")]
+    if bad:
+        lines += ["## Invalid draws and failed runs", ""]
+        errors: dict[str, list[str]] = {}
+        for r in bad:
+            errors.setdefault(f"{r['status']}: {r['error']}", []).append(r["trial"])
+        for message, trials in sorted(errors.items(), key=lambda kv: -len(kv[1]))[:20]:
+            shown = ", ".join(trials[:10]) + (" ..." if len(trials) > 10 else "")
+            lines.append(f"- {len(trials)} x {message} (trials {shown})")
+        lines.append("")
+    kept = [r for r in rows if r.get("log")]
+    if kept:
+        lines += [f"Logs of {len(kept)} trials are kept (column `log`): open them in Foxglove "
+                  "or run `escortctl check` / `escortctl plot` on them.", ""]
+    if plots:
+        lines += ["## Plots", ""] + [f"![{p.stem}]({p.name})" for p in plots] + [""]
+    return "\n".join(lines)
+
+
+def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Path]:
+    """success-<path>.png (success rate against each varied number, with Wilson intervals),
+    twist.png (trials per winding number, on graphs with cycles) and settling-<criterion>.png
+    (histograms); return the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ran = [r for r in rows if r["status"] != "invalid"]
+    written: list[Path] = []
+    for v in sweep.variations:
+        if v.kind == "random_box" or not ran:
+            continue
+        values = [r.get(v.path, "") for r in ran]
+        success = np.array([r["passed"] == "true" for r in ran])
+        numbers = [_number(x) for x in values]
+        fig, ax = plt.subplots(figsize=(6, 4))
+        if v.kind in ("grid", "choice") or None in numbers:
+            labels = sorted(set(values), key=lambda x: (_number(x) is None, _number(x) or 0, x))
+            groups = [success[[x == label for x in values]] for label in labels]
+            centres: list[Any] = list(range(len(labels)))
+            ax.set_xticks(centres, labels)
+        else:
+            x = np.array(numbers, dtype=float)
+            edges = np.unique(np.quantile(x, np.linspace(0, 1, min(11, len(x) + 1))))
+            which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+            groups = [success[which == k] for k in range(len(edges) - 1)]
+            centres = list(0.5 * (edges[:-1] + edges[1:]))
+        rates, lows, highs, kept_centres = [], [], [], []
+        for centre, g in zip(centres, groups, strict=True):
+            if g.size == 0:
+                continue
+            low, high = wilson(int(g.sum()), int(g.size))
+            rate = g.mean()
+            rates.append(100 * rate)
+            lows.append(100 * (rate - low))
+            highs.append(100 * (high - rate))
+            kept_centres.append(centre)
+        ax.errorbar(kept_centres, rates, yerr=[lows, highs], fmt="o-", capsize=4)
+        ax.set_ylim(-5, 105)
+        ax.set_xlabel(v.path)
+        ax.set_ylabel("success rate (%), 95 % Wilson interval")
+        ax.set_title(f"success against {v.path} ({len(ran)} trials)")
+        ax.grid(alpha=0.3)
+        written.append(_save(fig, folder / f"success-{v.path.replace('.', '-')}.png"))
+    counts = winding_counts(rows)
+    if counts:
+        total = sum(counts.values())
+        bounds = [wilson(k, total) for k in counts.values()]
+        shares = np.array([100 * k / total for k in counts.values()])
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.bar([f"{q:+d}" if q else "0 (untwisted)" for q in counts], shares,
+               yerr=[shares - [100 * lo for lo, _ in bounds],
+                     [100 * hi for _, hi in bounds] - shares],
+               capsize=4, color=["tab:green" if q == 0 else "tab:red" for q in counts])
+        ax.set_xlabel("winding number q of the edge errors at the end")
+        ax.set_ylabel("trials (%), 95 % Wilson interval")
+        ax.set_title(f"twisted states: {total - counts.get(0, 0)} of {total} trials")
+        ax.grid(alpha=0.3, axis="y")
+        written.append(_save(fig, folder / "twist.png"))
+    for c in CRITERIA:
+        times = [t for r in ran if (t := _number(r.get(f"{c}.settling_time", ""))) is not None]
+        if not times:
+            continue
+        never = sum(r.get(f"{c}.settling_time") == "never" for r in ran)
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.hist(times, bins=min(40, max(5, len(times) // 10)), color="tab:blue")
+        ax.set_xlabel(f"{c} settling time (s): the latest of its subjects")
+        ax.set_ylabel("trials")
+        ax.set_title(f"{c}: {len(times)} settled, {never} never")
+        ax.grid(alpha=0.3)
+        written.append(_save(fig, folder / f"settling-{c}.png"))
+    return written
+
+
+def _save(fig: Any, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
