@@ -98,14 +98,14 @@ t1 = time.perf_counter()
 from escortctl import engine
 from escortctl import run as runner
 from escortctl.log import writer as recorder
-from escortctl.scenario import loader as validation
+from escortctl import scenario
 import foxglove, rich.console
 t2 = time.perf_counter()
-loaded = validation.load({case4!r})
+loaded = scenario.load({case4!r})
 t3 = time.perf_counter()
 import numba
 t4 = time.perf_counter()
-engine.simulate(validation.load({case4!r}, ["simulation.duration=0.001",
+engine.simulate(scenario.load({case4!r}, ["simulation.duration=0.001",
                                            "criteria.after=0"]).problem)
 t5 = time.perf_counter()
 import pathlib
@@ -156,13 +156,12 @@ def main() -> int:
     rows.append(("2b. escortctl validate case-4.yaml", f"{t:.2f} s", "<= 0.3 s",
                  verdict(t <= 0.3)))
 
-    from escortctl import engine
+    from escortctl import engine, scenario
     from escortctl import run as runner
-    from escortctl.scenario import loader as validation
 
     ring = work / "ring-1000.yaml"
     ring.write_text(RING.format(n=1000, duration=2, rate=10))
-    loaded = validation.load(ring)
+    loaded = scenario.load(ring)
     steps_work = loaded.problem.steps * 1000
     rate = best_rate(lambda: runner.run(loaded, work / "ring.mcap"), steps_work, repeats)
     rows.append(("3. ring n = 1,000, dt 1e-3, log 10 Hz (compiled engine)",
@@ -206,8 +205,8 @@ def main() -> int:
         deltas[j].append(-d)
     poses = problem.initial_pose.tolist()
     zeros = [[0.0, 0.0]] * n
-    gains = (problem.radius, problem.angular_velocity, problem.k1, problem.k2, problem.k3,
-             problem.h_gain)
+    g = problem.gains
+    gains = (g.radius, g.angular_velocity, g.k1, g.k2, g.k3, g.h_gain)
     start = time.perf_counter()
     for _ in range(5):
         naive_step(poses, zeros, zeros, zeros, neighbours, deltas, gains)
@@ -217,7 +216,7 @@ def main() -> int:
                  f"compiled engine {engine_rate / naive:.0f}x, numpy engine "
                  f"{numpy_rate / naive:.1f}x faster (both with estimator and TD)"))
 
-    profiled = validation.load(ring, ["simulation.duration=0.3"]).problem
+    profiled = scenario.load(ring, ["simulation.duration=0.3"]).problem
     profile = cProfile.Profile()
     profile.enable()
     engine.simulate(profiled, engine="numpy")

@@ -22,7 +22,7 @@ from escortctl import __version__
 if TYPE_CHECKING:  # imported lazily at run time, to keep --help fast
     from escortctl.reports.check import TargetResult
     from escortctl.run import Report
-    from escortctl.scenario.loader import Loaded
+    from escortctl.scenario import LoadedScenario
 
 app = typer.Typer(
     name="escortctl",
@@ -117,8 +117,8 @@ def validate(
 
     Exit 0 when every file is valid, 1 when any is not, 2 on usage errors.
     """
+    from escortctl.scenario import load
     from escortctl.scenario.errors import ScenarioError
-    from escortctl.scenario.loader import load
 
     settings = _check_set_syntax(set_)
     failed = 0
@@ -153,10 +153,10 @@ def validate(
         raise typer.Exit(1)
 
 
-def _load_or_exit(scenario: Path, settings: list[str], allow: bool) -> Loaded:
+def _load_or_exit(scenario: Path, settings: list[str], allow: bool) -> LoadedScenario:
     """The validated scenario, or its problems one per line and exit 1."""
+    from escortctl.scenario import load
     from escortctl.scenario.errors import ScenarioError
-    from escortctl.scenario.loader import load
 
     try:
         return load(scenario, settings, allow_assumption_violations=allow)
@@ -261,7 +261,7 @@ def _human(size: float) -> str:
     return f"{size:.3g} TB"
 
 
-def _check_log_size(loaded: Loaded, destination: Path, limit_text: str) -> None:
+def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) -> None:
     """Refuse, before simulating, a run whose log would exceed the limit or the free space."""
     import shutil
 
@@ -286,7 +286,7 @@ def _check_log_size(loaded: Loaded, destination: Path, limit_text: str) -> None:
         raise typer.Exit(1)
 
 
-def _simulate(loaded: Loaded, destination: Path, quiet: bool, engine: str) -> Report:
+def _simulate(loaded: LoadedScenario, destination: Path, quiet: bool, engine: str) -> Report:
     from escortctl import run as runner
     from escortctl.engine import EngineUnavailableError, choose_engine
 

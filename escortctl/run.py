@@ -16,14 +16,14 @@ import numpy as np
 from escortctl import engine as simulation
 from escortctl.evaluation import measures as evaluation
 from escortctl.method.controller import formation
-from escortctl.scenario.loader import Loaded
+from escortctl.scenario import LoadedScenario
 
 
 @dataclass
 class Report:
     """What a run did: its verdicts, peaks, timing and how it ended."""
 
-    loaded: Loaded
+    loaded: LoadedScenario
     log_path: Path | None
     status: str  # completed | failed | interrupted
     reason: str
@@ -78,7 +78,7 @@ class _SampleCollector:
                                   np.array(self.edge_active).reshape(-1, m))
 
 
-def run(loaded: Loaded, log_path: Path | None, *,
+def run(loaded: LoadedScenario, log_path: Path | None, *,
         on_progress: Callable[[int], None] | None = None, engine: str = "auto") -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and evaluate it.
 
@@ -116,7 +116,8 @@ def run(loaded: Loaded, log_path: Path | None, *,
     samples = collector.samples(problem.n, problem.edges.count)
     measures, verdicts = evaluation.assess(samples, problem.ids, problem.edges.i,
                                            problem.edges.j, problem.delta,
-                                           loaded.scenario.mission, problem.criteria)
+                                           problem.gains.radius,
+                                           problem.gains.angular_velocity, problem.tolerances)
     report = Report(loaded, log_path, result.status, result.reason, result.steps, wall,
                     result.peak_speed[0], result.peak_turn_rate[0], samples, measures, verdicts,
                     None if result.saturated_steps is None else result.saturated_steps[0],

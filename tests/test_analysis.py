@@ -9,15 +9,14 @@ import sys
 import numpy as np
 import pytest
 
-from escortctl import engine
+from escortctl import engine, scenario
 from escortctl import run as runner
 from escortctl.evaluation import predict as analysis
-from escortctl.scenario import loader as validation
 
 from .conftest import PAPER, ROOT, SCENARIOS
 
 
-def measured_settling(loaded: validation.Loaded) -> dict[str, float]:
+def measured_settling(loaded: scenario.LoadedScenario) -> dict[str, float]:
     report = runner.run(loaded, None)
     out: dict[str, float] = {}
     for v in report.verdicts:
@@ -42,7 +41,7 @@ def assert_within_factor(prediction: analysis.Prediction, measured: dict[str, fl
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def test_predicted_settling_times_match_the_simulation(path):
-    loaded = validation.load(path)
+    loaded = scenario.load(path)
     compared = assert_within_factor(analysis.predict(loaded), measured_settling(loaded),
                                     str(path))
     assert compared >= 1 or path.stem == "estimation-1"
@@ -56,7 +55,7 @@ def test_predictions_hold_on_random_path_graphs():
         robots = "[" + ", ".join(
             f"{{id: r{k}, x: {rng.uniform(-8, 8):.3f}, y: {rng.uniform(-8, 8):.3f}, "
             f"theta: {rng.uniform(-3, 3):.3f}}}" for k in range(n)) + "]"
-        loaded = validation.load(PAPER / "case-4.yaml", [
+        loaded = scenario.load(PAPER / "case-4.yaml", [
             f"robots={robots}", "graph={topology: path}", "target.links={r0: 1.0}",
             "simulation.duration=40", "criteria.after=30"])
         checked += assert_within_factor(analysis.predict(loaded), measured_settling(loaded),
@@ -68,7 +67,7 @@ def test_spacing_slows_with_the_graph_as_predicted():
     # A 12-robot path is lambda_2 = 2 - 2 cos(pi / 12) = 0.068: about 15x slower than 3 robots.
     robots = "[" + ", ".join(f"{{id: r{k}, x: {3 * np.cos(k / 2):.4f}, "
                              f"y: {3 * np.sin(k / 2):.4f}}}" for k in range(12)) + "]"
-    loaded = validation.load(PAPER / "case-4.yaml", [
+    loaded = scenario.load(PAPER / "case-4.yaml", [
         f"robots={robots}", "graph={topology: path}", "target.links={r0: 1.0}",
         "simulation.duration=120", "criteria.after=100"])
     assert analysis.algebraic_connectivity(loaded.problem.edges) == pytest.approx(
@@ -78,31 +77,31 @@ def test_spacing_slows_with_the_graph_as_predicted():
 
 def test_the_ring_warns_about_cycles_and_its_spanning_tree_is_a_valid_graph():
     ring = ROOT / "scenarios" / "examples" / "ring-6.yaml"
-    findings = analysis.analyze(validation.load(ring))
+    findings = analysis.analyze(scenario.load(ring))
     cycles = next(f for f in findings if f.quantity.startswith("independent cycles"))
     assert cycles.verdict == "warning" and cycles.value == 1
     assert "twisted equilibria" in cycles.note
     tree = cycles.note.split("graph: ", 1)[1]
-    loaded = validation.load(ring, [f"graph={tree}"])
+    loaded = scenario.load(ring, [f"graph={tree}"])
     assert loaded.problem.edges.count == 5
     after = analysis.analyze(loaded)
     assert next(f for f in after if f.quantity.startswith("independent cycles")).verdict == "ok"
 
 
 def test_the_estimate_transient_against_assumption_3():
-    case4 = validation.load(PAPER / "case-4.yaml")
+    case4 = scenario.load(PAPER / "case-4.yaml")
     transient = [f for f in analysis.analyze(case4) if "speed of the estimate" in f.quantity]
     assert transient and transient[0].verdict == "warning"
     # 5 x ||(-1.913, 3)|| + the target's own speed: far above R (|w_d| - h0).
     assert transient[0].value == pytest.approx(5 * np.hypot(1.913, 3), rel=0.01, abs=2.1)
     start = case4.problem.target.position(np.array([0.0]))[0]
-    near = validation.load(PAPER / "case-4.yaml",
+    near = scenario.load(PAPER / "case-4.yaml",
                            [f"estimation.initial=[{float(start[0])!r}, {float(start[1])!r}]"])
     assert not [f for f in analysis.analyze(near) if "speed of the estimate" in f.quantity]
 
 
 def test_commands_at_t0_are_the_engine_s_first_commands():
-    loaded = validation.load(PAPER / "case-4.yaml")
+    loaded = scenario.load(PAPER / "case-4.yaml")
     speed, turn = analysis.initial_commands(loaded)
     frames: list[engine.Frame] = []
     engine.simulate(loaded.problem, on_frame=frames.append, engine="numpy")
@@ -112,7 +111,7 @@ def test_commands_at_t0_are_the_engine_s_first_commands():
 
 
 def test_short_criteria_windows_are_flagged():
-    loaded = validation.load(PAPER / "case-4.yaml", ["criteria.after=2"])
+    loaded = scenario.load(PAPER / "case-4.yaml", ["criteria.after=2"])
     warning = [f for f in analysis.analyze(loaded, commands=False)
                if f.quantity.startswith("criteria.after")]
     assert warning and "set criteria.after to about" in warning[0].note

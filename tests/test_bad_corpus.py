@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from escortctl.scenario import load
 from escortctl.scenario.errors import ScenarioError
-from escortctl.scenario.loader import load
 
 ROOT = Path(__file__).resolve().parent.parent
 BAD = Path(__file__).resolve().parent / "bad"

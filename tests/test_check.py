@@ -10,14 +10,13 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from escortctl import engine
+from escortctl import engine, scenario
 from escortctl.evaluation import measures as evaluation
 from escortctl.log import reader as logreader
 from escortctl.log.writer import Recorder
 from escortctl.method.controller import formation
 from escortctl.reports import check, plot
 from escortctl.reports.animation import animate, frame_indices
-from escortctl.scenario import loader as validation
 
 from .conftest import PAPER
 
@@ -36,7 +35,7 @@ def synthetic_log(path, radius_settles=2.0, estimate_settles=1.5):
     """A log of case 1 whose robots sit on the exact formation, except that every radius is
     R + 0.5 until ``radius_settles`` and r2's estimate is 0.1 m off until ``estimate_settles``.
     """
-    loaded = validation.load(PAPER / "case-1.yaml", ["simulation.duration=4",
+    loaded = scenario.load(PAPER / "case-1.yaml", ["simulation.duration=4",
                                                      "criteria.after=1"])
     problem = loaded.problem
     shape = formation(problem.edges, problem.delta)
@@ -47,8 +46,8 @@ def synthetic_log(path, radius_settles=2.0, estimate_settles=1.5):
         t = k * problem.dt
         target = np.array([2 * t, 0.5 * t])
         velocity = np.array([2.0, 0.5])
-        phi = slots + problem.angular_velocity * t
-        r = problem.radius + (0.5 if t < radius_settles - 1e-9 else 0.0)
+        phi = slots + problem.gains.angular_velocity * t
+        r = problem.gains.radius + (0.5 if t < radius_settles - 1e-9 else 0.0)
         pose = np.stack([target[0] + r * np.cos(phi), target[1] + r * np.sin(phi),
                          phi + np.pi / 2], axis=-1)[None]
         estimate = np.broadcast_to(target, (1, 3, 2)).copy()

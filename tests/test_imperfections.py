@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from escortctl import run as runner
+from escortctl import scenario
 from escortctl.log import reader as logreader
 from escortctl.method.network import DirectedLinks, Network
-from escortctl.scenario import loader as validation
 
 from .conftest import PAPER, ROOT
 
@@ -26,7 +26,7 @@ def test_robustness_scenarios_pass_check(tmp_path):
 
 def test_failure_that_disconnects_the_graph_is_reported_and_the_run_goes_on(tmp_path):
     # Path r1-r2-r3 with only r1 linked: when r2 fails, r3 is cut off from r1 and the target.
-    loaded = validation.load(PAPER / "case-4.yaml", [
+    loaded = scenario.load(PAPER / "case-4.yaml", [
         "failures=[{robot: r2, at: 5}]", "simulation.duration=8", "criteria.after=7"])
     report = runner.run(loaded, tmp_path / "cut.mcap")
     assert report.status == "completed"
@@ -44,7 +44,7 @@ def test_failure_that_disconnects_the_graph_is_reported_and_the_run_goes_on(tmp_
 
 
 def test_saturation_is_clipped_counted_and_logged(tmp_path):
-    loaded = validation.load(ROBUSTNESS / "saturation.yaml", ["simulation.duration=2",
+    loaded = scenario.load(ROBUSTNESS / "saturation.yaml", ["simulation.duration=2",
                                                               "criteria.after=1"])
     report = runner.run(loaded, tmp_path / "sat.mcap")
     log = logreader.read(tmp_path / "sat.mcap")
@@ -83,7 +83,7 @@ def test_network_delivers_late_and_keeps_the_last_value_on_loss():
 def test_batch_members_match_their_own_runs_with_randomness(setting):
     from escortctl import engine
 
-    loaded = validation.load(PAPER / "case-4.yaml", [setting, "simulation.duration=0.5",
+    loaded = scenario.load(PAPER / "case-4.yaml", [setting, "simulation.duration=0.5",
                                                      "criteria.after=0.1"])
     problem = loaded.problem
     pose = np.repeat(problem.initial_pose[None], 2, axis=0)

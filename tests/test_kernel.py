@@ -9,9 +9,8 @@ import sys
 import numpy as np
 import pytest
 
-from escortctl import engine
+from escortctl import engine, scenario
 from escortctl import run as runner
-from escortctl.scenario import loader as validation
 
 from .conftest import PAPER, ROOT, SCENARIOS
 
@@ -23,7 +22,7 @@ SHORT = ["simulation.duration=5", "criteria.after=2"]
 TOLERANCE = 1e-9
 
 
-def frames(loaded: validation.Loaded, name: str, pose: np.ndarray | None = None
+def frames(loaded: scenario.LoadedScenario, name: str, pose: np.ndarray | None = None
            ) -> tuple[engine.Result, list[engine.Frame]]:
     out: list[engine.Frame] = []
     result = engine.simulate(loaded.problem, pose, on_frame=out.append, engine=name)
@@ -63,10 +62,10 @@ def assert_same_run(a: tuple[engine.Result, list[engine.Frame]],
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
-    full = validation.load(path).problem
+    full = scenario.load(path).problem
     last_failure = max((step * full.dt for _, step in full.imperfections.failures), default=0)
     duration = min(full.duration, max(5.0, last_failure + 3.0))
-    loaded = validation.load(path, [f"simulation.duration={duration:g}", "criteria.after=2"])
+    loaded = scenario.load(path, [f"simulation.duration={duration:g}", "criteria.after=2"])
     gap = engine.compiled_engine_gap(loaded.problem)
     if gap:
         # Those run on numpy whatever the user asks for "auto"; "compiled" says why not.
@@ -80,7 +79,7 @@ def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
 
 def test_pose_noise_runs_compiled_with_the_same_draws():
     # Noisy poses only (no target noise): the kernel takes the very same draws, in blocks.
-    loaded = validation.load(ROOT / "scenarios" / "robustness" / "noise.yaml",
+    loaded = scenario.load(ROOT / "scenarios" / "robustness" / "noise.yaml",
                              [*SHORT, "disturbances.target_noise=0"])
     assert loaded.problem.imperfections.position_noise > 0
     assert engine.choose_engine(loaded.problem) == "compiled"
@@ -90,7 +89,7 @@ def test_pose_noise_runs_compiled_with_the_same_draws():
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
 def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, parallel):
     monkeypatch.setattr(engine, "PARALLEL_FROM", 1 if parallel else 10**9)
-    loaded = validation.load(ROOT / "scenarios" / "examples" / "ring-6.yaml",
+    loaded = scenario.load(ROOT / "scenarios" / "examples" / "ring-6.yaml",
                              ["simulation.duration=3", "criteria.after=1"])
     rng = np.random.default_rng(5)
     pose = np.concatenate([rng.uniform(-8, 8, (4, 6, 2)), rng.uniform(-3, 3, (4, 6, 1))], -1)
@@ -98,7 +97,7 @@ def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, par
 
 
 def test_the_compiled_engine_reports_a_nonfinite_state_like_numpy(tmp_path):
-    loaded = validation.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
+    loaded = scenario.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
     a, b = frames(loaded, "numpy"), frames(loaded, "compiled")
     assert a[0].status == b[0].status == "failed"
     assert_same_run(a, b)
@@ -108,7 +107,7 @@ def test_the_compiled_engine_reports_a_nonfinite_state_like_numpy(tmp_path):
 
 def test_a_nonfinite_state_mid_run_stops_at_the_same_step():
     # A target that runs away exponentially: v_i overflows near t = 2.9 s.
-    loaded = validation.load(PAPER / "case-4.yaml", [*SHORT, "target.trajectory.x=exp(120*t)"],
+    loaded = scenario.load(PAPER / "case-4.yaml", [*SHORT, "target.trajectory.x=exp(120*t)"],
                              allow_assumption_violations=True)
     a, b = frames(loaded, "numpy"), frames(loaded, "compiled")
     assert a[0].status == "failed" and 2000 < a[0].steps < 5000
@@ -119,7 +118,7 @@ def test_a_nonfinite_state_mid_run_stops_at_the_same_step():
 
 
 def test_unknown_engine_names_are_refused():
-    loaded = validation.load(PAPER / "case-4.yaml", SHORT)
+    loaded = scenario.load(PAPER / "case-4.yaml", SHORT)
     with pytest.raises(ValueError, match="unknown engine 'fortran'"):
         engine.choose_engine(loaded.problem, "fortran")
 
@@ -127,8 +126,8 @@ def test_unknown_engine_names_are_refused():
 def test_a_second_process_loads_the_compiled_kernel_from_the_cache():
     script = (
         "from escortctl import engine\nfrom escortctl.engine import kernel\n"
-        "from escortctl.scenario import loader as validation\n"
-        f"loaded = validation.load({str(PAPER / 'case-4.yaml')!r}, "
+        "from escortctl import scenario\n"
+        f"loaded = scenario.load({str(PAPER / 'case-4.yaml')!r}, "
         "['simulation.duration=0.1', 'criteria.after=0.05'])\n"
         "engine.simulate(loaded.problem, engine='compiled')\n"
         "stats = kernel.chunk_serial.stats\n"

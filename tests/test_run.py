@@ -14,8 +14,8 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from escortctl import run as runner
+from escortctl import scenario
 from escortctl.log import reader as logreader
-from escortctl.scenario import loader as validation
 
 from .conftest import PAPER, ROOT
 
@@ -31,13 +31,13 @@ VERIFIER = ROOT.parent / "shared" / "tools" / "mcap-verify" / "run"
 @pytest.fixture(scope="module")
 def case4(tmp_path_factory):
     path = tmp_path_factory.mktemp("case4") / "case-4.mcap"
-    loaded = validation.load(PAPER / "case-4.yaml")
+    loaded = scenario.load(PAPER / "case-4.yaml")
     return loaded, runner.run(loaded, path), path
 
 
 @pytest.mark.parametrize("name", ["estimation-1", "estimation-2", "case-1", "case-2", "case-3"])
 def test_paper_cases_meet_their_criteria(name, tmp_path):
-    report = runner.run(validation.load(PAPER / f"{name}.yaml"), tmp_path / "log.mcap")
+    report = runner.run(scenario.load(PAPER / f"{name}.yaml"), tmp_path / "log.mcap")
     assert report.status == "completed"
     failed = [v for v in report.verdicts if not v.passed]
     assert report.verdicts and not failed, failed
@@ -47,7 +47,7 @@ def test_paper_cases_meet_their_criteria(name, tmp_path):
                          ids=lambda p: p.stem)
 def test_examples_meet_their_criteria(path, tmp_path):
     # dt = 2 ms halves the cost; the criteria hold at either step.
-    report = runner.run(validation.load(path, ["simulation.dt=0.002"]), tmp_path / "log.mcap")
+    report = runner.run(scenario.load(path, ["simulation.dt=0.002"]), tmp_path / "log.mcap")
     failed = [v for v in report.verdicts if not v.passed]
     assert report.status == "completed" and report.verdicts and not failed, failed
 
@@ -137,7 +137,7 @@ def test_log_passes_the_independent_verifier(case4):
 
 
 def test_same_scenario_same_log_bit_for_bit(tmp_path):
-    loaded = validation.load(PAPER / "case-1.yaml", ["simulation.duration=2", "criteria.after=1"])
+    loaded = scenario.load(PAPER / "case-1.yaml", ["simulation.duration=2", "criteria.after=1"])
     runner.run(loaded, tmp_path / "a.mcap")
     runner.run(loaded, tmp_path / "b.mcap")
     assert (tmp_path / "a.mcap").read_bytes() == (tmp_path / "b.mcap").read_bytes()
@@ -147,7 +147,7 @@ def test_seeded_disturbances_are_reproducible(tmp_path):
     noise = ROOT / "scenarios" / "robustness" / "noise.yaml"
     short = ["simulation.duration=2", "criteria.after=1"]
     for name, seed in (("a", 3), ("b", 3), ("c", 4)):
-        loaded = validation.load(noise, [*short, f"disturbances.seed={seed}"])
+        loaded = scenario.load(noise, [*short, f"disturbances.seed={seed}"])
         runner.run(loaded, tmp_path / f"{name}.mcap")
     a, b, c = ((tmp_path / f"{x}.mcap").read_bytes() for x in "abc")
     assert a == b and a != c
@@ -156,7 +156,7 @@ def test_seeded_disturbances_are_reproducible(tmp_path):
 
 def test_nonfinite_state_stops_the_run_and_names_the_robot(tmp_path):
     # r2 starts exactly on everyone's initial estimate: its bearing is undefined.
-    loaded = validation.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
+    loaded = scenario.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
     report = runner.run(loaded, tmp_path / "nan.mcap")
     assert report.status == "failed"
     assert "robot r2" in report.reason and "t = 0 s" in report.reason

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from escortctl.scenario import loader as validation
+from escortctl import scenario
 from escortctl.scenario.errors import ScenarioError
 from escortctl.scenario.model import json_schema
 
@@ -12,7 +12,7 @@ from .conftest import ROOT, SCENARIOS
 
 
 def load_text(text: str, **kw):
-    return validation.load_bytes(text.encode(), "s.yaml", **kw)
+    return scenario.load_bytes(text.encode(), "s.yaml", **kw)
 
 
 def errors_of(text: str, **kw) -> list[str]:
@@ -23,7 +23,7 @@ def errors_of(text: str, **kw) -> list[str]:
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: p.stem)
 def test_bundled_scenarios_validate(path):
-    loaded = validation.load(path)
+    loaded = scenario.load(path)
     assert loaded.problem.n >= 3
     assert loaded.facts.smallest_eigenvalue > 0
     first = path.read_text().splitlines()[0]
@@ -151,11 +151,11 @@ def test_cli_exit_codes(tmp_path, case4_text):
 
 def test_a_large_ring_with_one_link_is_valid(tmp_path):
     # lambda_min(H) ~ 1e-9 here: small but far above rounding, so the graph is fine.
-    scenario = tmp_path / "ring.yaml"
-    scenario.write_text(
+    ring = tmp_path / "ring.yaml"
+    ring.write_text(
         "name: big\nrobots: {count: 100000, seed: 1, box: [-50, 50, -50, 50]}\n"
         "graph: {topology: ring}\ntarget:\n  trajectory: {x: 0.5*t, y: 0}\n  links: {r1: 1}\n"
         "mission: {radius: 40, angular_velocity: 0.5}\ncontrol: {h: {gain: 0.2}}\n"
         "simulation: {duration: 0.01, dt: 0.001, log_rate: 100}\n")
-    loaded = validation.load(scenario)
+    loaded = scenario.load(ring)
     assert 0 < loaded.facts.smallest_eigenvalue < 1e-8

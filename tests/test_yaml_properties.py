@@ -5,7 +5,7 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from escortctl.scenario import loader as validation
+from escortctl import scenario
 from escortctl.scenario import yamlio
 from escortctl.scenario.errors import ScenarioError
 
@@ -29,7 +29,7 @@ def test_loader_raises_only_its_own_error(text):
 @given(st.binary(max_size=400) | YAMLISH.map(str.encode))
 def test_validation_of_arbitrary_bytes_raises_only_its_own_error(raw):
     try:
-        validation.load_bytes(raw, "x.yaml")
+        scenario.load_bytes(raw, "x.yaml")
     except ScenarioError as exc:
         assert exc.issues
 
@@ -40,7 +40,7 @@ def test_python_tags_never_run(tmp_path):
                  f"h: !!python/object/apply:os.system\n  args: ['touch {marker}']\n",
                  "x: !!python/name:os.system\n"):
         try:
-            validation.load_bytes(text.encode(), "x.yaml")
+            scenario.load_bytes(text.encode(), "x.yaml")
         except ScenarioError as exc:
             assert "could not determine a constructor" in str(exc) or "tag" in str(exc)
         else:

@@ -268,8 +268,7 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     # One generator per batch member, so member b is the run it would be on its own.
     rng = _BatchRandom(imp.seed, batch, seeds)
     topology = _Topology(problem)
-    gains = controller.Gains(problem.radius, problem.angular_velocity, problem.k1, problem.k2,
-                             problem.k3, problem.h_kind, problem.h_gain)
+    gains = problem.gains
     estimate = np.broadcast_to(problem.initial_estimate, (batch, n, 2)).copy()
     estimate_rate = np.zeros_like(estimate)  # q_it-dot of the last step (distributed form)
     td_position = estimate.copy()
@@ -492,7 +491,7 @@ def _simulate_compiled(problem: Problem, pose: np.ndarray,
     # As in Estimator.advance, so both engines use the very same number.
     decay = float(np.exp(-problem.estimator_gain * dt))
     method = kernel.METHODS[problem.velocity_method]
-    h_kind = kernel.H_KINDS[problem.h_kind]
+    h_kind = kernel.H_KINDS[problem.gains.h_kind]
     td_form = kernel.TD_FORMS[problem.differentiator_form]
     # The loops run in parallel over robots, so large teams use every core; a batch of small
     # teams runs on one (a sweep spreads batches over processes instead).
@@ -507,9 +506,9 @@ def _simulate_compiled(problem: Problem, pose: np.ndarray,
                 topology.estimator.ones_response.astype(float))
 
     wires = wiring()
-    params = (steps, dt, float(problem.radius), float(problem.angular_velocity),
-              float(problem.k1), float(problem.k2), float(problem.k3), h_kind,
-              float(problem.h_gain), decay, float(problem.estimator_gain), method, td_form,
+    params = (steps, dt, float(problem.gains.radius), float(problem.gains.angular_velocity),
+              float(problem.gains.k1), float(problem.gains.k2), float(problem.gains.k3), h_kind,
+              float(problem.gains.h_gain), decay, float(problem.estimator_gain), method, td_form,
               float(problem.differentiator_speed), limited, float(imp.v_max), float(imp.w_max),
               log_every)
     totals = (peak_speed, peak_turn, saturated_steps, first_saturation, saturation_v,
@@ -596,8 +595,7 @@ def _diagnose(problem: Problem, k: int, measured_pose: np.ndarray, pose: np.ndar
     else:
         estimate_velocity = np.broadcast_to(velocity, estimate.shape)
         estimate_acceleration = np.broadcast_to(acceleration, estimate.shape)
-    gains = controller.Gains(problem.radius, problem.angular_velocity, problem.k1, problem.k2,
-                             problem.k3, problem.h_kind, problem.h_gain)
+    gains = problem.gains
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         cmd = controller.commands(measured_pose, estimate, estimate_velocity,
                                   estimate_acceleration, topology.formation, gains)

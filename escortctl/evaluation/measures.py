@@ -27,7 +27,7 @@ from escortctl.method.angles import wrap
 
 if TYPE_CHECKING:
     from escortctl.method.graph import Cycles, RowSums
-    from escortctl.scenario.model import Criteria, Mission
+    from escortctl.problem import Tolerances
 
 CRITERIA = ("radius", "angular_velocity", "spacing", "estimation")
 UNITS = {"radius": "m", "angular_velocity": "rad/s", "spacing": "rad", "estimation": "m"}
@@ -251,12 +251,11 @@ def edge_names(ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray) -> 
 
 
 def assess(samples: Samples, ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray,
-           delta: np.ndarray, mission: Mission, criteria: Criteria,
+           delta: np.ndarray, radius: float, angular_velocity: float, tolerances: Tolerances,
            ) -> tuple[Measures, list[Verdict]]:
-    """Measure the samples against the mission and judge them against the criteria."""
-    measures = measure(samples, mission.radius, mission.angular_velocity, edge_i, edge_j, delta)
+    """Measure the samples against the mission (R, w_d) and judge them against the tolerances."""
+    measures = measure(samples, radius, angular_velocity, edge_i, edge_j, delta)
     if samples.t.size == 0:
         return measures, []
-    tolerances = criteria.model_dump(exclude={"after"})
-    return measures, verdicts(samples, measures, tolerances, criteria.after, ids,
+    return measures, verdicts(samples, measures, dict(tolerances.bounds), tolerances.after, ids,
                               edge_names(ids, edge_i, edge_j))

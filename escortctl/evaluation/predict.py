@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from escortctl.method import graph, hfunction
-from escortctl.scenario.loader import Loaded
+from escortctl.scenario import LoadedScenario
 
 #: Predicted settling times are first-order: the tests hold them within this factor of the
 #: simulated ones (measured on the bundled scenarios: 0.6-2.5).
@@ -104,35 +104,35 @@ def _ln_ratio(start: float, tolerance: float) -> float:
     return math.log(start / tolerance) if start > tolerance else 0.0
 
 
-def predict(loaded: Loaded) -> Prediction:
+def predict(loaded: LoadedScenario) -> Prediction:
     """The first-order settling times of the module docstring."""
     p = loaded.problem
-    criteria = p.criteria
+    tolerance = p.tolerances.get
     target0 = p.target.position(np.array([0.0]))[0]
     e0 = float(np.hypot(*(target0 - p.initial_estimate)))
-    estimation = (_ln_ratio(e0, criteria.estimation) / p.estimator_gain
-                  if criteria.estimation else None)
+    estimation = (_ln_ratio(e0, tolerance("estimation")) / p.estimator_gain
+                  if tolerance("estimation") else None)
     offsets = p.initial_pose[:, :2] - target0
-    chi0 = float(np.max(np.abs(np.hypot(offsets[:, 0], offsets[:, 1]) - p.radius)))
-    radius_tol = criteria.radius or 0.05
+    chi0 = float(np.max(np.abs(np.hypot(offsets[:, 0], offsets[:, 1]) - p.gains.radius)))
+    radius_tol = tolerance("radius") or 0.05
     # The robots circle their estimates: the radius about the target cannot settle before
     # the estimates are within its tolerance.
-    radius = max(_ln_ratio(chi0, radius_tol) / p.k1,
+    radius = max(_ln_ratio(chi0, radius_tol) / p.gains.k1,
                  _ln_ratio(e0, radius_tol) / p.estimator_gain)
-    slope = float(hfunction.derivative(p.h_kind, p.h_gain, np.array(0.0)))
+    slope = float(hfunction.derivative(p.gains.h_kind, p.gains.h_gain, np.array(0.0)))
     rate = slope * algebraic_connectivity(p.edges)
     # After a failure the survivors re-space from scratch: count from the last one.
     start = max([radius] + [step * p.dt for _, step in p.imperfections.failures])
     spacing = angular = None
     if rate > 0 and p.edges.count:
-        if criteria.spacing:
-            spacing = start + _ln_ratio(math.pi, criteria.spacing) / rate
-        if criteria.angular_velocity:
-            angular = start + _ln_ratio(slope * math.pi, criteria.angular_velocity) / rate
-    return Prediction(estimation, radius if criteria.radius else None, spacing, angular)
+        if tolerance("spacing"):
+            spacing = start + _ln_ratio(math.pi, tolerance("spacing")) / rate
+        if tolerance("angular_velocity"):
+            angular = start + _ln_ratio(slope * math.pi, tolerance("angular_velocity")) / rate
+    return Prediction(estimation, radius if tolerance("radius") else None, spacing, angular)
 
 
-def initial_commands(loaded: Loaded) -> tuple[np.ndarray, np.ndarray]:
+def initial_commands(loaded: LoadedScenario) -> tuple[np.ndarray, np.ndarray]:
     """|v_i| (23) and |w_i| (28) at t = 0, as the engine computes them (its first step)."""
     from escortctl import engine
 
@@ -141,7 +141,7 @@ def initial_commands(loaded: Loaded) -> tuple[np.ndarray, np.ndarray]:
     return result.peak_speed[0], result.peak_turn_rate[0]
 
 
-def analyze(loaded: Loaded, commands: bool = True) -> list[Finding]:
+def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
     """Every finding for ``loaded`` (see the module docstring); ``commands=False`` leaves out
     the commands at t = 0 (which need the engine)."""
     p, facts = loaded.problem, loaded.facts
@@ -150,11 +150,11 @@ def analyze(loaded: Loaded, commands: bool = True) -> list[Finding]:
         "assumption 1", "smallest eigenvalue of H = L + diag(a)", facts.smallest_eigenvalue, "",
         "Lemma 1: H > 0 iff every part of the graph reaches a robot linked to the target",
         "ok" if facts.smallest_eigenvalue > 0 else "warning"))
-    bound = p.radius * (abs(p.angular_velocity) - p.h_gain)
+    bound = p.gains.radius * (abs(p.gains.angular_velocity) - p.gains.h_gain)
     margin = bound - facts.peak_target_speed
     out.append(Finding(
         "assumption 3", "margin R (|w_d| - h0) - max ||q_t-dot||", margin, " m/s",
-        f"{p.radius:g} x ({abs(p.angular_velocity):g} - {p.h_gain:g}) - "
+        f"{p.gains.radius:g} x ({abs(p.gains.angular_velocity):g} - {p.gains.h_gain:g}) - "
         f"{facts.peak_target_speed:.4g} (peak at t = {facts.peak_speed_time:.3g} s)",
         "ok" if margin > 0 else "warning"))
     target0 = p.target.position(np.array([0.0]))[0]
@@ -174,13 +174,13 @@ def analyze(loaded: Loaded, commands: bool = True) -> list[Finding]:
             "to stay inside Assumption 3"))
     prediction = predict(loaded)
     lam2 = algebraic_connectivity(p.edges)
-    slope = float(hfunction.derivative(p.h_kind, p.h_gain, np.array(0.0)))
+    slope = float(hfunction.derivative(p.gains.h_kind, p.gains.h_gain, np.array(0.0)))
     out.append(Finding("graph", "algebraic connectivity lambda_2(L)", lam2, "",
                        "second smallest eigenvalue of the Laplacian", "info",
                        f"the slowest spacing mode decays at h'(0) lambda_2 = {slope * lam2:.3g}"
                        " /s"))
-    tolerances = {"estimation": p.criteria.estimation, "radius": p.criteria.radius,
-                  "spacing": p.criteria.spacing, "angular_velocity": p.criteria.angular_velocity}
+    tolerances = {name: p.tolerances.get(name)
+                  for name in ("estimation", "radius", "spacing", "angular_velocity")}
     formulas = {"estimation": f"ln(e0 / tol) / gain, e0 = {e0:.3g} m",
                 "radius": "max(ln(max |r_i(0) - R| / tol) / k1, ln(e0 / tol) / gain)",
                 "spacing": "t_radius + ln(pi / tol) / (h'(0) lambda_2)",
@@ -193,7 +193,7 @@ def analyze(loaded: Loaded, commands: bool = True) -> list[Finding]:
         latest = max(latest, value)
         out.append(Finding("settling", f"predicted {name} settling time", value, " s",
                            formulas[name], "info", f"tolerance {tolerances[name]:g}"))
-    after, duration = p.criteria.after, p.duration
+    after, duration = p.tolerances.after, p.duration
     if latest > after:
         out.append(Finding(
             "settling", "criteria.after shorter than the slowest prediction", after, " s",

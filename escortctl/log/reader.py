@@ -87,7 +87,7 @@ class Log:
 
     def scenario(self, extra: Sequence[str] = ()) -> Scenario:
         """The run's scenario: the attachment with the run's overrides, then ``extra``."""
-        from escortctl.scenario.loader import load_bytes
+        from escortctl.scenario import load_bytes
 
         if not self.scenario_source:
             raise LogError(f"{self.path}: the log has no {logformat.SCENARIO_ATTACHMENT} "

@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from escortctl.engine import Event, Frame
     from escortctl.evaluation.measures import Geometry
     from escortctl.run import Report
-    from escortctl.scenario.loader import Loaded
+    from escortctl.scenario import LoadedScenario
 
 NS = 1_000_000_000
 #: Points kept in each robot's trail, and the log frames between two trail points.
@@ -103,7 +103,7 @@ def time_ns(step: int, dt: float) -> int:
 class Recorder:
     """Writes one run's log; call :meth:`write` per frame, then :meth:`finish` or :meth:`abort`."""
 
-    def __init__(self, destination: Path, loaded: Loaded) -> None:
+    def __init__(self, destination: Path, loaded: LoadedScenario) -> None:
         import foxglove
         from foxglove import messages as m
         from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
@@ -158,7 +158,7 @@ class Recorder:
         self.circle_color = m.Color(r=palette.CIRCLE[0], g=palette.CIRCLE[1],
                                     b=palette.CIRCLE[2], a=1.0)
         angles = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS, endpoint=False)
-        radius = problem.radius
+        radius = problem.gains.radius
         self.circle = [m.Point3(x=radius * math.cos(a), y=radius * math.sin(a), z=0.0)
                        for a in angles]
         self.identity = m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)  # Quaternion() has w = 0
@@ -259,7 +259,7 @@ class Recorder:
         m = self.m
         tx, ty = frame.target.tolist()
         at_target = m.Pose(position=m.Vector3(x=tx, y=ty, z=0.0), orientation=self.identity)
-        size = 0.12 * self.problem.radius
+        size = 0.12 * self.problem.gains.radius
         entities = [
             self._entity(timestamp, "target", spheres=[m.SpherePrimitive(
                 pose=at_target, size=m.Vector3(x=size, y=size, z=size),
@@ -271,7 +271,7 @@ class Recorder:
         if self.large:
             return m.SceneUpdate(entities=entities)
         add_trail_point = self.frames % self.trail_every == 0
-        arrow = 0.15 * self.problem.radius
+        arrow = 0.15 * self.problem.gains.radius
         estimates = frame.estimate[0].tolist()
         for k, (rid, (x, y, th)) in enumerate(zip(self.ids, pose.tolist(), strict=True)):
             color = self.colors[k]

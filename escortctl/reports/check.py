@@ -18,6 +18,7 @@ from typing import Any
 
 from escortctl.evaluation import measures as evaluation
 from escortctl.log import reader as logreader
+from escortctl.scenario.compile import tolerances
 from escortctl.scenario.errors import ScenarioError
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
@@ -70,7 +71,9 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
     measures, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j,
-                                           log.delta, scenario.mission, scenario.criteria)
+                                           log.delta, scenario.mission.radius,
+                                           scenario.mission.angular_velocity,
+                                           tolerances(scenario.criteria))
     result = TargetResult(name, PASS, "", path, scenario.name, log.status,
                           scenario.criteria.after, verdicts,
                           twists=[str(t) for t in evaluation.twists(measures, log.ids,
@@ -110,7 +113,7 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[st
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
     from escortctl import run as runner
-    from escortctl.scenario.loader import load
+    from escortctl.scenario import load
 
     try:
         loaded = load(path, overrides)

@@ -22,6 +22,7 @@ from escortctl.evaluation import measures as evaluation
 from escortctl.log import palette
 from escortctl.log.reader import Log
 from escortctl.method.angles import wrap
+from escortctl.scenario.compile import tolerances
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -62,7 +63,9 @@ def context(log: Log) -> Context:
     """Build the plotting context of ``log`` from its embedded scenario."""
     scenario = log.scenario()
     measures, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j,
-                                           log.delta, scenario.mission, scenario.criteria)
+                                           log.delta, scenario.mission.radius,
+                                           scenario.mission.angular_velocity,
+                                           tolerances(scenario.criteria))
     return Context(log, scenario.name, scenario.mission.radius,
                    scenario.mission.angular_velocity,
                    scenario.criteria.model_dump(exclude={"after"}), scenario.criteria.after,

@@ -31,7 +31,7 @@ def robot_table(report: Report) -> Table:
     tolerance), then the peak commands over every step. Large teams list their first
     :data:`MAX_ROWS` robots."""
     problem = report.loaded.problem
-    criteria = problem.criteria
+    tolerances = problem.tolerances
     table = Table(title=f"{problem.name}: {report.status} at t = "
                   f"{report.steps * problem.dt:.4g} s; final error (settling time)",
                   title_justify="left")
@@ -56,7 +56,7 @@ def robot_table(report: Report) -> Table:
         if not columns or values.shape[0] == 0:
             return "-"
         text = _number(float(np.max(values[-1, columns])))
-        if getattr(criteria, name) is None:
+        if tolerances.get(name) is None:
             return text
         times = [by_subject[(name, s)].settling_time for s in subjects if (name, s) in by_subject]
         settled = "never" if None in times else _settled(max(times)) if times else "-"
@@ -88,7 +88,7 @@ def event_lines(report: Report) -> list[str]:
 
 def verdict_lines(report: Report) -> list[str]:
     """One line per criterion: worst value after `after` against the tolerance, PASS/FAIL."""
-    after = report.loaded.problem.criteria.after
+    after = report.loaded.problem.tolerances.after
     lines = []
     for name in CRITERIA:
         group: list[Verdict] = [v for v in report.verdicts if v.criterion == name]

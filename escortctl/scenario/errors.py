@@ -8,10 +8,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-Path = tuple[str | int, ...]
+FieldPath = tuple[str | int, ...]
 
 
-def format_path(path: Path) -> str:
+def format_path(path: FieldPath) -> str:
     """``("robots", 1, "theta")`` -> ``robots[1].theta``."""
     out = ""
     for part in path:
@@ -26,7 +26,7 @@ def format_path(path: Path) -> str:
 class Issue:
     """One problem in a scenario: where it is and what is wrong."""
 
-    path: Path
+    path: FieldPath
     message: str
     file: str = "<scenario>"
     line: int | None = None

@@ -20,16 +20,17 @@ import typing
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from pathlib import Path as FilePath
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 from pydantic import BaseModel, ValidationError
 
-from escortctl.problem import Facts, Problem, assumption_issues, compile_scenario
+from escortctl.problem import Facts, Problem
 from escortctl.scenario import expressions, yamlio
-from escortctl.scenario.errors import ExpressionError, Issue, Path, ScenarioError
+from escortctl.scenario.compile import assumption_issues, compile_scenario
+from escortctl.scenario.errors import ExpressionError, FieldPath, Issue, ScenarioError
 from escortctl.scenario.model import UNION_TAGS, Scenario
 
 _RESERVED = {"t", *expressions.CONSTANTS, *expressions.FUNCTIONS}
@@ -40,7 +41,7 @@ _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
 @dataclass
-class Loaded:
+class LoadedScenario:
     """A scenario that passed validation, compiled, with what validation found out."""
 
     file: str
@@ -52,12 +53,12 @@ class Loaded:
     overrides: tuple[str, ...] = ()  # the --set settings applied on top of the file
 
 
-def load(path: str | FilePath, overrides: Sequence[str] = (), *,
-         allow_assumption_violations: bool = False) -> Loaded:
+def load(path: str | Path, overrides: Sequence[str] = (), *,
+         allow_assumption_violations: bool = False) -> LoadedScenario:
     """Read, validate and compile the scenario at ``path``; raise :class:`ScenarioError`."""
     file = str(path)
     try:
-        with FilePath(path).open("rb") as handle:
+        with Path(path).open("rb") as handle:
             # Read at most one byte past the limit (a device such as /dev/zero never ends).
             raw = handle.read(yamlio.MAX_FILE_BYTES + 1)
     except IsADirectoryError:
@@ -69,7 +70,7 @@ def load(path: str | FilePath, overrides: Sequence[str] = (), *,
 
 
 def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = (), *,
-               allow_assumption_violations: bool = False) -> Loaded:
+               allow_assumption_violations: bool = False) -> LoadedScenario:
     """Validate and compile scenario bytes; ``file`` names them in messages."""
     if len(raw) > yamlio.MAX_FILE_BYTES:
         raise ScenarioError([Issue((), f"the file is larger than {yamlio.MAX_FILE_BYTES} bytes; "
@@ -77,7 +78,8 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
     doc = yamlio.parse(yamlio.decode(raw, file), file)
     overridden = _apply_overrides(doc, overrides)
 
-    def issue(path: Path, message: str, warning: bool = False, column_offset: int = 0) -> Issue:
+    def issue(path: FieldPath, message: str, warning: bool = False,
+              column_offset: int = 0) -> Issue:
         shown = tuple(p for p in path if p != "<key>")
         if any(shown[: len(o)] == o for o in overridden):
             return Issue(shown, message + " (set with --set)", file, None, None, warning)
@@ -113,7 +115,7 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
         raise ScenarioError(_sorted(
             [Issue(i.path, i.message + " (--allow-assumption-violations to run anyway)",
                    i.file, i.line, i.column) for i in found]))
-    return Loaded(file, raw, scenario, problem, facts, found, tuple(overrides))
+    return LoadedScenario(file, raw, scenario, problem, facts, found, tuple(overrides))
 
 
 def model_issues(exc: ValidationError, doc: yamlio.Document,
@@ -130,13 +132,13 @@ def _sorted(issues: list[Issue]) -> list[Issue]:
 # ----------------------------------------------------------------------------- overrides
 
 
-def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str]) -> list[Path]:
+def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str]) -> list[FieldPath]:
     """Apply ``path=value`` overrides to ``doc.data`` in place; return the paths set.
 
     ``path`` is dotted (``control.k1``, ``robots.0.x``); ``value`` is read as YAML, so numbers,
     lists and strings work as in the file.
     """
-    done: list[Path] = []
+    done: list[FieldPath] = []
     for text in overrides:
         where = f"--set {text}"
         if "=" not in text:
@@ -207,10 +209,10 @@ def _evaluate_params(raw: Any, issue: Any) -> tuple[dict[str, float], list[Issue
 
 
 def _pydantic_issues(exc: ValidationError, doc: yamlio.Document,
-                     root: type[BaseModel] = Scenario) -> list[tuple[Path, str, int]]:
+                     root: type[BaseModel] = Scenario) -> list[tuple[FieldPath, str, int]]:
     """(path, message, column offset inside the value) of every pydantic error of a ``root``
     model (the scenario, or another file format such as a sweep's)."""
-    out: list[tuple[Path, str]] = []
+    out: list[tuple[FieldPath, str]] = []
     offsets: dict[int, int] = {}
     for err in exc.errors(include_url=False):
         loc = tuple(p for p in err["loc"] if p not in UNION_TAGS)
@@ -280,7 +282,7 @@ def _show(value: Any) -> str:
     return text if len(text) <= 40 else text[:37] + "..."
 
 
-def _allowed_keys(path: Path, root: type[BaseModel] = Scenario) -> set[str]:
+def _allowed_keys(path: FieldPath, root: type[BaseModel] = Scenario) -> set[str]:
     """The keys the model accepts at ``path`` (for "did you mean" suggestions)."""
     current: list[Any] = [root]
     for part in path:

@@ -9,34 +9,11 @@ derivatives are exact for the spline).
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 
+from escortctl.problem import Function, TargetMotion
 from escortctl.scenario import expressions
-
-Function = Callable[[np.ndarray], np.ndarray]
-
-
-@dataclass(frozen=True)
-class TargetMotion:
-    """q_t(t), its velocity and acceleration; each maps times ``(...)`` to ``(..., 2)``."""
-
-    _x: tuple[Function, Function, Function]
-    _y: tuple[Function, Function, Function]
-
-    def _eval(self, order: int, t: np.ndarray | float) -> np.ndarray:
-        t = np.asarray(t, dtype=float)
-        return np.stack([self._x[order](t), self._y[order](t)], axis=-1)
-
-    def position(self, t: np.ndarray | float) -> np.ndarray:
-        return self._eval(0, t)
-
-    def velocity(self, t: np.ndarray | float) -> np.ndarray:
-        return self._eval(1, t)
-
-    def acceleration(self, t: np.ndarray | float) -> np.ndarray:
-        return self._eval(2, t)
 
 
 def from_expressions(x: str, y: str, params: Mapping[str, float]) -> TargetMotion:

@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from escortctl.scenario.errors import Issue, Path, ScenarioError
+from escortctl.scenario.errors import FieldPath, Issue, ScenarioError
 
 _Loader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
@@ -32,10 +32,10 @@ class Document:
     """Parsed YAML data with the (line, column) of every value, both 1-based."""
 
     data: Any
-    positions: dict[Path, tuple[int, int]]
+    positions: dict[FieldPath, tuple[int, int]]
     file: str
 
-    def locate(self, path: Path) -> tuple[int | None, int | None]:
+    def locate(self, path: FieldPath) -> tuple[int | None, int | None]:
         """Position of ``path``; for a missing one, the key of its nearest present ancestor."""
         path = tuple(path)
         if path in self.positions:
@@ -47,7 +47,7 @@ class Document:
                     return self.positions[candidate]
         return None, None
 
-    def issue(self, path: Path, message: str, *, warning: bool = False) -> Issue:
+    def issue(self, path: FieldPath, message: str, *, warning: bool = False) -> Issue:
         line, column = self.locate(path)
         return Issue(tuple(path), message, self.file, line, column, warning)
 
@@ -107,12 +107,12 @@ class _Builder:
     def __init__(self, loader: Any, file: str) -> None:
         self.loader = loader
         self.file = file
-        self.positions: dict[Path, tuple[int, int]] = {}
+        self.positions: dict[FieldPath, tuple[int, int]] = {}
         self.issues: list[Issue] = []
         self.seen: set[int] = set()
         self.repeats = 0
 
-    def build(self, node: yaml.Node, path: Path) -> Any:
+    def build(self, node: yaml.Node, path: FieldPath) -> Any:
         if id(node) in self.seen:  # reached again through an alias
             self.repeats += 1
             if self.repeats > MAX_ALIAS_EXPANSION:
@@ -143,7 +143,7 @@ class _Builder:
             return [self.build(item, (*path, k)) for k, item in enumerate(node.value)]
         return self._mapping(node, path)
 
-    def _mapping(self, node: yaml.MappingNode, path: Path) -> dict[Any, Any]:
+    def _mapping(self, node: yaml.MappingNode, path: FieldPath) -> dict[Any, Any]:
         out: dict[Any, Any] = {}
         first_seen: dict[Any, int] = {}
         for key_node, value_node in node.value:

@@ -122,12 +122,12 @@ def _write_log(sweep: sweeps.Sweep, trial: sweeps.Trial, logs: Path, engine: str
     """Run ``trial`` alone with the recorder into logs/trial-NNNN.mcap; its path, relative to
     the sweep folder."""
     from escortctl import run as runner
-    from escortctl.scenario import loader as validation
+    from escortctl import scenario
 
     logs.mkdir(exist_ok=True)
     width = max(4, len(str(sweep.trials - 1)))
     destination = logs / f"trial-{trial.index:0{width}d}.mcap"
-    loaded = validation.load_bytes(sweep.base_source, sweep.base_file, trial.all_overrides(),
+    loaded = scenario.load_bytes(sweep.base_source, sweep.base_file, trial.all_overrides(),
                                    allow_assumption_violations=allow)
     report = runner.run(loaded, destination, engine=engine)
     if report.status == "interrupted":

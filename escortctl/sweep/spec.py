@@ -129,7 +129,7 @@ class Trial:
 
 def load(path: str | Path) -> Sweep:
     """Read and check a sweep file and its base scenario; raise :class:`ScenarioError`."""
-    from escortctl.scenario import loader as validation
+    from escortctl.scenario import loader
 
     file = str(path)
     try:
@@ -145,7 +145,7 @@ def load(path: str | Path) -> Sweep:
     try:
         spec = SweepFile.model_validate(doc.data)
     except ValidationError as exc:
-        raise ScenarioError(validation.model_issues(exc, doc, SweepFile)) from None
+        raise ScenarioError(loader.model_issues(exc, doc, SweepFile)) from None
     variations, issues = [], []
     for key, entry in spec.vary.items():
         where = ("vary", key)
@@ -164,7 +164,7 @@ def load(path: str | Path) -> Sweep:
     if issues:
         raise ScenarioError(issues)
     try:
-        base = validation.load(base_file)
+        base = loader.load(base_file)
     except ScenarioError as exc:
         first = exc.issues[0]
         line, column = doc.locate(("base",))
@@ -280,11 +280,11 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     """
     from escortctl import engine
     from escortctl.evaluation import measures as evaluation
-    from escortctl.scenario import loader as validation
+    from escortctl.scenario import loader
 
     first = job.trials[0]
     try:
-        loaded = validation.load_bytes(
+        loaded = loader.load_bytes(
             job.base_source, job.base_file, [*first.overrides, f"disturbances.seed={first.seed}"],
             allow_assumption_violations=job.allow_assumption_violations)
     except ScenarioError as exc:
@@ -325,7 +325,8 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
             np.array(deltas).reshape(-1, m), np.array(edges_on).reshape(-1, m))
         measures, verdicts = evaluation.assess(samples, problem.ids, problem.edges.i,
                                                problem.edges.j, problem.delta,
-                                               loaded.scenario.mission, problem.criteria)
+                                               problem.gains.radius,
+                                           problem.gains.angular_velocity, problem.tolerances)
         rows.append(_row(job, trial, result.status, verdicts=verdicts,
                          twist=_twist(evaluation.windings(measures, problem.edges.i,
                                                           problem.edges.j)[1]),
