@@ -15,7 +15,7 @@ import sympy  # noqa: F401  (imported up front so the first example does not pay
 from hypothesis import HealthCheck, given, reject, settings
 from hypothesis import strategies as st
 
-from escortctl.scenario import expressions
+from escortctl.scenario import expressions, symbolic
 from escortctl.scenario.errors import ExpressionError
 
 # ----------------------------------------------------------------------------- (a) robustness
@@ -98,7 +98,7 @@ points = st.lists(st.integers(0, 500).map(lambda k: k / 100), min_size=3, max_si
 @given(trees, points)
 def test_first_derivative_matches_finite_difference(text: str, ts: list[float]) -> None:
     try:
-        d = expressions.derivatives(text)
+        d = symbolic.derivatives(text)
     except ExpressionError:
         reject()  # e.g. a constant sub-tree that divides by zero or overflows
     t = np.array(ts)

@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from escortctl.scenario import expressions
+from escortctl.scenario import expressions, symbolic
 from escortctl.scenario.errors import ExpressionError
 
 
@@ -55,7 +55,7 @@ def test_error_names_the_column():
 
 
 def test_derivatives_are_exact():
-    d = expressions.derivatives("5*sin(speed*t - pi/8)", {"speed": 0.4})
+    d = symbolic.derivatives("5*sin(speed*t - pi/8)", {"speed": 0.4})
     t = np.linspace(0, 20, 101)
     np.testing.assert_allclose(d.value(t), 5 * np.sin(0.4 * t - np.pi / 8), rtol=0, atol=1e-12)
     np.testing.assert_allclose(d.first(t), 2 * np.cos(0.4 * t - np.pi / 8), rtol=0, atol=1e-12)
@@ -63,14 +63,14 @@ def test_derivatives_are_exact():
 
 
 def test_derivative_of_abs_min_max():
-    d = expressions.derivatives("abs(t - 1) + max(t, 2) + min(t, 0.5)")
+    d = symbolic.derivatives("abs(t - 1) + max(t, 2) + min(t, 0.5)")
     t = np.array([0.0, 0.25, 1.5, 3.0])
     np.testing.assert_allclose(d.first(t), [-1 + 0 + 1, -1 + 0 + 1, 1 + 0 + 0, 1 + 1 + 0])
     np.testing.assert_allclose(d.second(t), 0.0)
 
 
 def test_constant_trajectory_has_zero_derivatives():
-    d = expressions.derivatives(3)
+    d = symbolic.derivatives(3)
     t = np.linspace(0, 1, 5)
     np.testing.assert_array_equal(d.value(t), 3.0)
     np.testing.assert_array_equal(d.first(t), 0.0)
@@ -99,32 +99,32 @@ def test_cached_derivatives_are_identical_and_need_no_sympy(tmp_path):
     cache = Cache(tmp_path)
     t = np.linspace(0, 20, 2001)
     text, params = "5*sin(speed*t - pi/8) + abs(t - 3) + max(t, 2)", {"speed": 0.4}
-    fresh = expressions.derivatives(text, params, cache)
+    fresh = symbolic.derivatives(text, params, cache)
     assert len(list(tmp_path.iterdir())) == 1
-    cached = expressions.derivatives(text, params, cache)
+    cached = symbolic.derivatives(text, params, cache)
     for a, b in zip((fresh.value, fresh.first, fresh.second),
                     (cached.value, cached.first, cached.second), strict=True):
         np.testing.assert_array_equal(a(t), b(t))
     # Another value of a param is another entry, not a stale hit.
-    other = expressions.derivatives(text, {"speed": 0.5}, cache)
+    other = symbolic.derivatives(text, {"speed": 0.5}, cache)
     assert not np.array_equal(other.first(t), fresh.first(t))
     # A damaged entry is derived again; an unusable cache directory is no error.
     for entry in tmp_path.iterdir():
         entry.write_text('["garbage"')
-    again = expressions.derivatives(text, params, cache)
+    again = symbolic.derivatives(text, params, cache)
     np.testing.assert_array_equal(again.first(t), fresh.first(t))
     blocked = tmp_path / "file"
     blocked.write_text("")
-    expressions.derivatives(text, params, Cache(blocked / "sub"))
+    symbolic.derivatives(text, params, Cache(blocked / "sub"))
 
 
 def test_a_cache_hit_imports_no_sympy(tmp_path):
     import subprocess
     import sys
 
-    code = ("import sys; from escortctl.scenario import expressions;"
+    code = ("import sys; from escortctl.scenario import symbolic;"
             " from escortctl.scenario.cache import Cache;"
-            f" expressions.derivatives('2*t + sin(t)', {{}}, Cache(__import__('pathlib')"
+            f" symbolic.derivatives('2*t + sin(t)', {{}}, Cache(__import__('pathlib')"
             f".Path({str(tmp_path)!r}))); print('sympy' in sys.modules)")
     first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     second = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

@@ -6,9 +6,11 @@ Every problem found on the way is an :class:`~escortctl.scenario.errors.Issue` t
 return a :class:`LoadedScenario` or raise :class:`~escortctl.scenario.errors.ScenarioError`.
 
 The modules, in the order the bytes pass through them: ``yamlio`` (YAML with positions),
-``model`` (the pydantic model), ``expressions`` (the safe expression language), ``target``
-(target motions), ``compile`` (model -> Problem, cross-field rules), ``loader`` (the stages
-wired together, overrides and messages); ``errors`` and ``cache`` serve them.
+``model`` (the pydantic model, built from ``fields``), ``expressions`` (the safe expression
+language), ``target`` (the registry of target motions), ``symbolic`` (exact derivatives of
+expressions of ``t``), ``compile`` (model -> Problem: cross-field rules, Assumption 3),
+``loader`` (the stages wired together, ``--set`` overrides, messages); ``errors`` and ``cache``
+serve them.
 """
 
 from __future__ import annotations

@@ -22,7 +22,7 @@ from escortctl.method.controller import Gains
 from escortctl.problem import Facts, Imperfections, Problem, Tolerances
 from escortctl.scenario.errors import FieldPath, Issue, ScenarioError
 from escortctl.scenario.model import Criteria, RandomRobots, Scenario
-from escortctl.scenario.target import check_grid, from_expressions, from_waypoints
+from escortctl.scenario.target import TARGET_KINDS, check_grid
 
 #: Most graph edges a scenario may have (a complete graph of about 3,000 robots).
 MAX_EDGES = 5_000_000
@@ -233,9 +233,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     # The bearing must move less than pi between two logged samples, or phi-dot cannot be
     # recovered from the log (check unwraps it); a factor 2 keeps a margin.
     slowest = 2.0 * abs(scenario.mission.angular_velocity) / math.pi
-    if out.issues:
-        pass  # dt or log_rate is wrong already
-    elif sim.log_rate < slowest:
+    if not out.issues and sim.log_rate < slowest:  # else dt or log_rate is wrong already
         out.add(("simulation", "log_rate"), f"{sim.log_rate:g} Hz is too slow to follow robots "
                 f"turning at w_d = {scenario.mission.angular_velocity:g} rad/s around the "
                 f"target; log at {slowest:.3g} Hz or more")
@@ -244,25 +242,14 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
                 f"check in a {sim.duration:g} s run; make it smaller than the duration")
     out.raise_if_any()
 
-    target_spec = scenario.target
-    if target_spec.trajectory is not None:
-        motion = from_expressions(target_spec.trajectory.x, target_spec.trajectory.y,
-                                  scenario.params)
-        where: FieldPath = ("target", "trajectory")
-    else:
-        assert target_spec.waypoints is not None
-        where = ("target", "waypoints")
-        times = [w[0] for w in target_spec.waypoints]
-        for k in range(1, len(times)):
-            if times[k] <= times[k - 1]:
-                out.add((*where, k, 0), f"waypoint times must increase strictly: {times[k]:g} s "
-                        f"comes after {times[k - 1]:g} s")
-                out.raise_if_any()
-        motion = from_waypoints(target_spec.waypoints)
-        t_first, t_last = times[0], times[-1]
-        if t_first > 0 or t_last < sim.duration:
-            out.add(where, f"the waypoints cover [{t_first:g}, {t_last:g}] s but the run needs "
-                    f"[0, {sim.duration:g}] s")
+    key = next(key for key in TARGET_KINDS if getattr(scenario.target, key) is not None)
+    kind, where = TARGET_KINDS[key], ("target", key)
+    motion, problems = kind.build(getattr(scenario.target, key), scenario.params, sim.duration)
+    for path, message in problems:
+        out.add((*where, *path), message)
+    if motion is None:
+        out.raise_if_any()
+    assert motion is not None
     times = check_grid(sim.duration, sim.dt)
     speed = np.zeros_like(times)
     for order, what in ((0, "position"), (1, "velocity"), (2, "acceleration")):
@@ -271,7 +258,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         if not finite.all():
             k, c = np.argwhere(~finite)[0]
             axis = "xy"[c]
-            out.add((*where, axis) if target_spec.trajectory is not None else where,
+            out.add((*where, axis) if kind.per_axis else where,
                     f"the target's {what} ({axis}) is not finite at t = {times[k]:g} s "
                     "(the controller needs position, velocity and acceleration)")
             break

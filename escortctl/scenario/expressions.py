@@ -6,9 +6,7 @@ An expression is parsed with :mod:`ast` and checked against a whitelist: numbers
 :class:`~escortctl.scenario.errors.ExpressionError` that quotes the offending piece and its column.
 
 Constants are evaluated with Python floats (no sympy import on that path). Expressions of ``t``
-are turned into sympy trees *from the checked AST*, never from the raw text, differentiated
-exactly, and compiled into numpy closures by walking the sympy tree (no ``eval``, no
-``lambdify``, no ``exec``).
+are differentiated exactly and compiled for numpy by :mod:`escortctl.scenario.symbolic`.
 
 Guards: the text is at most :data:`MAX_LENGTH` characters, the tree at most :data:`MAX_NODES`
 nodes and :data:`MAX_DEPTH` levels deep; every constant sub-expression is folded with floats,
@@ -24,15 +22,9 @@ import math
 import warnings
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-import numpy as np
-
-from escortctl.scenario.cache import Cache
 from escortctl.scenario.errors import ExpressionError
-
-if TYPE_CHECKING:
-    import sympy
 
 MAX_LENGTH = 1000
 MAX_NODES = 400
@@ -225,19 +217,19 @@ def _real(text: str, node: ast.AST, value: Any) -> float:
     return value
 
 
-def _evaluate(checked: Checked, node: ast.AST, names: Mapping[str, float]) -> float:
+def evaluate_constant(checked: Checked, node: ast.AST, names: Mapping[str, float]) -> float:
     text = checked.text
     if isinstance(node, ast.Constant):
         return _real(text, node, node.value)
     if isinstance(node, ast.Name):
         return float(CONSTANTS[node.id] if node.id in CONSTANTS else names[node.id])
     if isinstance(node, ast.UnaryOp):
-        operand = _evaluate(checked, node.operand, names)
+        operand = evaluate_constant(checked, node.operand, names)
         return -operand if isinstance(node.op, ast.USub) else operand
     try:
         if isinstance(node, ast.BinOp):
-            left = _evaluate(checked, node.left, names)
-            right = _evaluate(checked, node.right, names)
+            left = evaluate_constant(checked, node.left, names)
+            right = evaluate_constant(checked, node.right, names)
             op = type(node.op)
             if op is ast.Add:
                 value: Any = left + right
@@ -251,7 +243,7 @@ def _evaluate(checked: Checked, node: ast.AST, names: Mapping[str, float]) -> fl
                 value = left**right
             return _real(text, node, value)
         assert isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-        args = [_evaluate(checked, arg, names) for arg in node.args]
+        args = [evaluate_constant(checked, arg, names) for arg in node.args]
         return _real(text, node, FUNCTIONS[node.func.id][1](*args))
     except ExpressionError:
         raise
@@ -274,7 +266,7 @@ def constant(text: str | float | int, names: Mapping[str, float] | None = None) 
         return value
     names = names or {}
     checked = check(text, names, allow_time=False)
-    return _evaluate(checked, checked.tree, names)
+    return evaluate_constant(checked, checked.tree, names)
 
 
 def check_time_expression(text: str, names: Mapping[str, float] | None = None) -> str:
@@ -286,231 +278,13 @@ def check_time_expression(text: str, names: Mapping[str, float] | None = None) -
     stack: list[ast.AST] = [checked.tree]
     while stack:
         node = stack.pop()
-        if _uses_time(node):
+        if uses_time(node):
             stack.extend(n for n in ast.iter_child_nodes(node) if isinstance(n, ast.expr))
         elif not (isinstance(node, ast.Name) and node.id in FUNCTIONS):
-            _evaluate(checked, node, names)
+            evaluate_constant(checked, node, names)
     return checked.text
 
 
-# ----------------------------------------------------------------------------- time functions
-
-
-def to_sympy(text: str | float | int, names: Mapping[str, float] | None = None) -> sympy.Expr:
-    """The sympy expression in ``t`` of ``text``, built from the checked tree.
-
-    Every constant sub-tree is folded to a float first, so sympy never sees an exact power
-    tower to expand.
-    """
-
-    names = names or {}
-    if isinstance(text, int | float) and not isinstance(text, bool):
-        return _number(constant(text))
-    checked = check(str(text), names, allow_time=True)
-    t = time_symbol()
-
-    def build(node: ast.AST) -> sympy.Expr:
-        if not _uses_time(node):
-            return _number(_evaluate(checked, node, names))
-        if isinstance(node, ast.Name):
-            return t
-        if isinstance(node, ast.UnaryOp):
-            operand = build(node.operand)
-            return -operand if isinstance(node.op, ast.USub) else operand
-        if isinstance(node, ast.BinOp):
-            left, right = build(node.left), build(node.right)
-            op = type(node.op)
-            if op is ast.Add:
-                return left + right
-            if op is ast.Sub:
-                return left - right
-            if op is ast.Mult:
-                return left * right
-            if op is ast.Div:
-                return left / right
-            return left**right
-        assert isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-        args = [build(arg) for arg in node.args]
-        return _SYMPY_FUNCTIONS()[node.func.id](*args)
-
-    return build(checked.tree)
-
-
-def _uses_time(node: ast.AST) -> bool:
+def uses_time(node: ast.AST) -> bool:
+    """Whether a checked sub-tree depends on the time ``t``."""
     return any(isinstance(n, ast.Name) and n.id == TIME for n in ast.walk(node))
-
-
-def time_symbol() -> sympy.Symbol:
-    import sympy
-
-    return sympy.Symbol(TIME, real=True)
-
-
-def _number(value: float) -> sympy.Expr:
-    import sympy
-
-    if value.is_integer() and abs(value) < 1e6:
-        return sympy.Integer(int(value))
-    return sympy.Float(value)
-
-
-def _SYMPY_FUNCTIONS() -> dict[str, Callable[..., Any]]:
-    import sympy
-
-    return {
-        "sin": sympy.sin, "cos": sympy.cos, "tan": sympy.tan, "asin": sympy.asin,
-        "acos": sympy.acos, "atan": sympy.atan, "atan2": sympy.atan2, "sinh": sympy.sinh,
-        "cosh": sympy.cosh, "tanh": sympy.tanh, "exp": sympy.exp, "log": sympy.log,
-        "sqrt": sympy.sqrt, "abs": sympy.Abs, "min": sympy.Min, "max": sympy.Max,
-    }
-
-
-TimeFunction = Callable[[np.ndarray], np.ndarray]
-
-
-#: A compiled expression as JSON-able nested lists: ``["t"]``, ``["num", value]``,
-#: ``["add", *terms]``, ``["mul", *factors]``, ``["pow", base, exponent]`` and
-#: ``["fn", name, *arguments]``.
-Tree = list
-
-_NUMPY_UNARY: dict[str, Callable[[np.ndarray], np.ndarray]] = {
-    "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos,
-    "atan": np.arctan, "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh, "exp": np.exp,
-    "log": np.log, "abs": np.abs, "sign": np.sign,
-    "heaviside": lambda x: np.heaviside(x, 0.5),  # value 1/2 at 0, as sympy's default
-    "dirac": np.zeros_like,  # DiracDelta: zero almost everywhere
-}
-
-
-def to_tree(expr: sympy.Expr) -> Tree:
-    """The :data:`Tree` of a sympy expression, covering what differentiation may introduce:
-    ``sign`` (from ``abs``), ``Heaviside`` (from ``min``/``max``) and ``DiracDelta``."""
-    import sympy
-
-    names = {
-        sympy.sin: "sin", sympy.cos: "cos", sympy.tan: "tan", sympy.asin: "asin",
-        sympy.acos: "acos", sympy.atan: "atan", sympy.sinh: "sinh", sympy.cosh: "cosh",
-        sympy.tanh: "tanh", sympy.exp: "exp", sympy.log: "log", sympy.Abs: "abs",
-        sympy.sign: "sign", sympy.Heaviside: "heaviside", sympy.DiracDelta: "dirac",
-        sympy.atan2: "atan2", sympy.Min: "min", sympy.Max: "max",
-    }
-
-    def walk(node: sympy.Basic) -> Tree:
-        if node.is_Symbol:
-            return ["t"]
-        if node.is_Number or node.is_NumberSymbol:
-            return ["num", float(node)]
-        children = [walk(arg) for arg in node.args]
-        if node.is_Add:
-            return ["add", *children]
-        if node.is_Mul:
-            return ["mul", *children]
-        if node.is_Pow:
-            return ["pow", *children]
-        if node.func in names:
-            # Heaviside may carry its value at 0 as a second argument; 1/2 is used.
-            return ["fn", names[node.func], *children[: 1 if node.func is sympy.Heaviside
-                                                       else None]]
-        raise ExpressionError(f"cannot evaluate `{node}` numerically ({node.func})")
-
-    return walk(expr)
-
-
-def compile_tree(tree: Tree) -> TimeFunction:
-    """A vectorised numpy function ``f(t) -> array`` of a :data:`Tree`.
-
-    The tree is walked once into nested closures; evaluating them performs only numpy
-    operations (no sympy, no eval).
-    """
-
-    def build(node: Tree) -> Callable[[np.ndarray], np.ndarray]:
-        kind = node[0]
-        if kind == "t":
-            return lambda t: t
-        if kind == "num":
-            value = float(node[1])
-            return lambda t: np.full_like(t, value)
-        if kind == "fn":
-            name, args = node[1], [build(child) for child in node[2:]]
-            if name == "atan2":
-                y, x = args
-                return lambda t: np.arctan2(y(t), x(t))
-            if name in ("min", "max"):
-                reduce = np.minimum.reduce if name == "min" else np.maximum.reduce
-                return lambda t: reduce([a(t) for a in args])
-            f, (a,) = _NUMPY_UNARY[name], args
-            return lambda t: f(a(t))
-        args = [build(child) for child in node[1:]]
-        if kind == "pow":
-            base, exponent = args
-            return lambda t: np.power(base(t), exponent(t))
-        if kind == "add":
-            def add(t: np.ndarray) -> np.ndarray:
-                total = args[0](t)
-                for term in args[1:]:
-                    total = total + term(t)
-                return total
-            return add
-        if kind == "mul":
-            def mul(t: np.ndarray) -> np.ndarray:
-                total = args[0](t)
-                for factor in args[1:]:
-                    total = total * factor(t)
-                return total
-            return mul
-        raise ExpressionError(f"unknown node {kind!r} in a compiled expression")
-
-    inner = build(tree)
-
-    def evaluate(t: np.ndarray) -> np.ndarray:
-        t = np.asarray(t, dtype=float)
-        with np.errstate(all="ignore"):
-            return np.broadcast_to(inner(t), t.shape).astype(float, copy=False)
-
-    return evaluate
-
-
-def compile_numpy(expr: sympy.Expr) -> TimeFunction:
-    """A vectorised numpy function ``f(t) -> array`` equal to the sympy expression ``expr``."""
-    return compile_tree(to_tree(expr))
-
-
-@dataclass(frozen=True)
-class Derivatives:
-    """A function of time and its first two exact derivatives, compiled for numpy."""
-
-    value: TimeFunction
-    first: TimeFunction
-    second: TimeFunction
-
-
-#: Bump when the tree format or the derivation changes, so old cache entries are not used.
-CACHE_VERSION = 1
-
-
-def derivatives(text: str | float | int, names: Mapping[str, float] | None = None,
-                cache: Cache | None = None) -> Derivatives:
-    """Compile ``text`` (an expression of ``t``) and its exact first and second derivatives.
-
-    With a ``cache``, the three trees are kept on disk, so a second compilation of the same
-    expression (same params) needs no sympy at all: the result is the same to the bit.
-    """
-    names = dict(names or {})
-    key = Cache.key({"version": CACHE_VERSION, "text": str(text),
-                     "params": {k: repr(float(v)) for k, v in sorted(names.items())}})
-    trees = cache.get(key) if cache is not None else None
-    if trees is not None:
-        try:
-            return Derivatives(*(compile_tree(tree) for tree in trees))
-        except (ExpressionError, KeyError, TypeError, ValueError, IndexError):
-            pass  # a damaged entry: derive again
-    import sympy
-
-    expr = to_sympy(text, names)
-    t = time_symbol()
-    first = sympy.diff(expr, t)
-    second = sympy.diff(first, t)
-    trees = [to_tree(expr), to_tree(first), to_tree(second)]
-    if cache is not None:
-        cache.put(key, trees)
-    return Derivatives(*(compile_tree(tree) for tree in trees))

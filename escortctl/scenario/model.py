@@ -2,11 +2,12 @@
 
 This module checks structure, types and ranges of each field on its own. Checks that relate
 fields to each other (ids that exist, a connected graph, consistent spacings, Assumption 3)
-need the whole scenario and live in :mod:`escortctl.scenario.loader`.
+need the whole scenario and live in :mod:`escortctl.scenario.compile`.
 
 Numbers may be written as constant expressions (``pi/2``, ``2*speed``); the scenario's
 ``params`` are passed in the validation context under ``"params"``. Trajectory components are
-expressions of ``t`` and are kept as checked text; :mod:`escortctl.scenario.target` compiles them.
+expressions of ``t`` and are kept as checked text; :mod:`escortctl.scenario.target` declares the
+target's sections and compiles them.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from typing import Annotated, Any, Literal
 
 from pydantic import (
     AfterValidator,
-    BaseModel,
     BeforeValidator,
     ConfigDict,
     Discriminator,
@@ -23,81 +23,22 @@ from pydantic import (
     Tag,
     ValidationInfo,
     WithJsonSchema,
+    create_model,
     model_validator,
 )
 from pydantic_core import PydanticCustomError
 
-from escortctl.scenario import expressions
-from escortctl.scenario.errors import ExpressionError
-
-
-def _params(info: ValidationInfo) -> dict[str, float]:
-    return (info.context or {}).get("params", {})
-
-
-def _expression_error(exc: ExpressionError) -> PydanticCustomError:
-    return PydanticCustomError("expression", "{why}", {"why": str(exc), "column": exc.column or 0})
-
-
-def _to_number(value: Any, info: ValidationInfo) -> Any:
-    if isinstance(value, bool):
-        raise PydanticCustomError("number", "expected a number or a constant expression, got "
-                                  "{got}", {"got": str(value)})
-    if isinstance(value, str | int | float):
-        try:
-            return expressions.constant(value, _params(info))
-        except ExpressionError as exc:
-            raise _expression_error(exc) from None
-    return value  # let pydantic report the wrong type
-
-
-def _to_time_expression(value: Any, info: ValidationInfo) -> Any:
-    if isinstance(value, int | float) and not isinstance(value, bool):
-        return repr(float(value))
-    if isinstance(value, str):
-        try:
-            return expressions.check_time_expression(value, _params(info))
-        except ExpressionError as exc:
-            raise _expression_error(exc) from None
-    return value
-
-
-def _to_id(value: Any) -> Any:
-    # Unquoted YAML ids such as 1 arrive as ints; ids are strings.
-    if isinstance(value, int) and not isinstance(value, bool):
-        return str(value)
-    return value
-
-
-_NUMBER_SCHEMA = {
-    "anyOf": [
-        {"type": "number"},
-        {"type": "string", "description": "constant expression, e.g. pi/2 or 2*speed"},
-    ]
-}
-
-#: A number, or a constant expression of ``pi``, ``e`` and the params.
-Number = Annotated[float, BeforeValidator(_to_number), WithJsonSchema(_NUMBER_SCHEMA)]
-Positive = Annotated[Number, Field(gt=0)]
-NonNegative = Annotated[Number, Field(ge=0)]
-#: An expression of time ``t`` (s), kept as checked text.
-TimeExpression = Annotated[
-    str,
-    BeforeValidator(_to_time_expression),
-    WithJsonSchema({"anyOf": [{"type": "number"},
-                              {"type": "string", "description": "expression of t, e.g. 2*t"}]}),
-]
-RobotId = Annotated[
-    str,
-    BeforeValidator(_to_id),
-    Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.\-]+$"),
-]
-
-
-class Model(BaseModel):
-    """Base of every scenario section: unknown keys are errors."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
+from escortctl.scenario.fields import (
+    NUMBER_SCHEMA,
+    Model,
+    NonNegative,
+    Number,
+    Positive,
+    RobotId,
+    to_id,
+    to_number,
+)
+from escortctl.scenario.target import TARGET_KINDS
 
 
 class Robot(Model):
@@ -160,10 +101,10 @@ def _edge(value: Any, info: ValidationInfo) -> Any:
     if not isinstance(value, list | tuple) or len(value) not in (2, 3):
         raise PydanticCustomError(
             "edge", "an edge is [i, j] or [i, j, weight], e.g. [r1, r2] or [r1, r2, 0.5]")
-    i, j = (_to_id(v) for v in value[:2])
+    i, j = (to_id(v) for v in value[:2])
     if not (isinstance(i, str) and isinstance(j, str)):
         raise PydanticCustomError("edge", "the first two items of an edge are robot ids")
-    weight = _to_number(value[2], info) if len(value) == 3 else 1.0
+    weight = to_number(value[2], info) if len(value) == 3 else 1.0
     if not isinstance(weight, float):
         raise PydanticCustomError("edge", "an edge's weight must be a number")
     if weight <= 0:
@@ -176,10 +117,10 @@ def _spacing_edge(value: Any, info: ValidationInfo) -> Any:
     if not isinstance(value, list | tuple) or len(value) != 3:
         raise PydanticCustomError(
             "spacing", "a spacing is [i, j, delta_ij], e.g. [r1, r2, 2*pi/3]")
-    i, j = (_to_id(v) for v in value[:2])
+    i, j = (to_id(v) for v in value[:2])
     if not (isinstance(i, str) and isinstance(j, str)):
         raise PydanticCustomError("spacing", "the first two items of a spacing are robot ids")
-    delta = _to_number(value[2], info)
+    delta = to_number(value[2], info)
     if not isinstance(delta, float):
         raise PydanticCustomError("spacing", "delta_ij must be a number (rad)")
     return (i, j, delta)
@@ -190,7 +131,7 @@ Edge = Annotated[
     BeforeValidator(_edge),
     WithJsonSchema({"type": "array", "minItems": 2, "maxItems": 3,
                     "prefixItems": [{"type": ["string", "integer"]},
-                                    {"type": ["string", "integer"]}, _NUMBER_SCHEMA],
+                                    {"type": ["string", "integer"]}, NUMBER_SCHEMA],
                     "description": "[i, j] or [i, j, weight a_ij]"}),
 ]
 SpacingEdge = Annotated[
@@ -198,7 +139,7 @@ SpacingEdge = Annotated[
     BeforeValidator(_spacing_edge),
     WithJsonSchema({"type": "array", "minItems": 3, "maxItems": 3,
                     "prefixItems": [{"type": ["string", "integer"]},
-                                    {"type": ["string", "integer"]}, _NUMBER_SCHEMA],
+                                    {"type": ["string", "integer"]}, NUMBER_SCHEMA],
                     "description": "[i, j, delta_ij] (rad)"}),
 ]
 
@@ -246,30 +187,30 @@ class Graph(Model):
         return self
 
 
-class Trajectory(Model):
-    """The target's position q_t(t) = (x(t), y(t)) in m, as expressions of t in s."""
-
-    x: TimeExpression
-    y: TimeExpression
-
-
-Waypoint = Annotated[tuple[Number, Number, Number], Field(description="[t, x, y]")]
-
-
-class Target(Model):
+class _TargetBase(Model):
     """The target's motion and which robots sense it (a_i0 > 0)."""
 
-    trajectory: Trajectory | None = None
-    waypoints: Annotated[list[Waypoint], Field(min_length=2)] | None = Field(
-        None, description="[[t, x, y], ...]: a C2 cubic spline through timed points")
-    links: Annotated[dict[RobotId, Positive], Field(min_length=1)] = Field(
-        description="a_i0 > 0 for every robot that receives the target's state")
-
     @model_validator(mode="after")
-    def _one_motion(self) -> Target:
-        if (self.trajectory is None) == (self.waypoints is None):
-            raise PydanticCustomError("target", "give exactly one of trajectory or waypoints")
+    def _one_motion(self) -> _TargetBase:
+        given = [key for key in TARGET_KINDS if getattr(self, key) is not None]
+        if len(given) != 1:
+            raise PydanticCustomError("target", "give exactly one of {kinds}",
+                                      {"kinds": " or ".join(TARGET_KINDS)})
         return self
+
+
+#: One optional section per target-motion kind of :data:`~escortctl.scenario.target.TARGET_KINDS`
+#: (exactly one must be given), then the links.
+Target = create_model(
+    "Target",
+    __base__=_TargetBase,
+    __doc__=_TargetBase.__doc__,
+    __module__=__name__,
+    **{key: (kind.section | None, Field(None, description=kind.description))
+       for key, kind in TARGET_KINDS.items()},
+    links=(Annotated[dict[RobotId, Positive], Field(min_length=1)],
+           Field(description="a_i0 > 0 for every robot that receives the target's state")),
+)
 
 
 class Mission(Model):

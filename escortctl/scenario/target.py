@@ -1,19 +1,100 @@
-"""The target's motion q_t(t) and its exact first and second derivatives.
+"""The target's motion q_t(t) and its exact first and second derivatives: the registry of
+target-motion kinds.
 
-Either expressions of ``t`` (differentiated symbolically, see
-:mod:`escortctl.scenario.expressions`) or
-timed waypoints joined by a C2 cubic spline (:class:`scipy.interpolate.CubicSpline`, whose
-derivatives are exact for the spline).
+Each kind is one section under ``target:`` in a scenario file, declared once in
+:data:`TARGET_KINDS` with :func:`register_target`: the pydantic type of its section (from which
+the scenario model's ``Target`` fields and the JSON Schema are derived), a description, and a
+builder that turns the validated section into a :class:`~escortctl.problem.TargetMotion`.
+Today's kinds:
+
+- ``trajectory``: expressions of ``t`` for x and y, differentiated exactly
+  (:mod:`escortctl.scenario.symbolic`);
+- ``waypoints``: timed points joined by a C2 cubic spline
+  (:class:`scipy.interpolate.CubicSpline`, whose derivatives are exact for the spline).
+
+To add a kind, write its section type and one decorated builder here (or, from outside the
+package, call :func:`register_target` before :mod:`escortctl.scenario.model` is first imported:
+the model is built once, at import); the model, the schema and the compiler (:func:`escortctl.scenario.compile.compile_scenario`, which also checks that
+position, velocity and acceleration are finite over the run) pick it up.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Annotated, Any
 
 import numpy as np
+from pydantic import Field
 
 from escortctl.problem import Function, TargetMotion
-from escortctl.scenario import expressions
+from escortctl.scenario import symbolic
+from escortctl.scenario.errors import FieldPath
+from escortctl.scenario.fields import Model, Number, TimeExpression
+
+#: Problems a builder found, each at a path relative to its section.
+Problems = list[tuple[FieldPath, str]]
+Builder = Callable[[Any, Mapping[str, float], float], tuple[TargetMotion | None, Problems]]
+
+
+@dataclass(frozen=True)
+class TargetKind:
+    """One way of giving the target's motion: the section under ``target:`` and its builder."""
+
+    section: Any  # the pydantic type of the section
+    description: str | None
+    build: Builder  # (section, params, duration) -> (motion or None, problems)
+    per_axis: bool  # a non-finite x or y is reported at the section's ``x`` / ``y`` key
+
+
+#: Target-motion kinds by their key under ``target:``, in the order of the schema.
+TARGET_KINDS: dict[str, TargetKind] = {}
+
+
+def register_target(key: str, section: Any, description: str | None = None, *,
+                    per_axis: bool = False) -> Callable[[Builder], Builder]:
+    """Declare the target-motion kind ``key`` (a decorator on its builder)."""
+
+    def decorate(build: Builder) -> Builder:
+        if key in TARGET_KINDS:
+            raise ValueError(f"target kind {key!r} is already registered")
+        TARGET_KINDS[key] = TargetKind(section, description, build, per_axis)
+        return build
+
+    return decorate
+
+
+class Trajectory(Model):
+    """The target's position q_t(t) = (x(t), y(t)) in m, as expressions of t in s."""
+
+    x: TimeExpression
+    y: TimeExpression
+
+
+Waypoint = Annotated[tuple[Number, Number, Number], Field(description="[t, x, y]")]
+Waypoints = Annotated[list[Waypoint], Field(min_length=2)]
+
+
+@register_target("trajectory", Trajectory, per_axis=True)
+def _trajectory(section: Trajectory, params: Mapping[str, float], duration: float,
+                ) -> tuple[TargetMotion, Problems]:
+    return from_expressions(section.x, section.y, params), []
+
+
+@register_target("waypoints", Waypoints,
+                 "[[t, x, y], ...]: a C2 cubic spline through timed points")
+def _waypoints(section: list[tuple[float, float, float]], params: Mapping[str, float],
+               duration: float) -> tuple[TargetMotion | None, Problems]:
+    times = [w[0] for w in section]
+    for k in range(1, len(times)):
+        if times[k] <= times[k - 1]:
+            return None, [((k, 0), f"waypoint times must increase strictly: {times[k]:g} s "
+                                   f"comes after {times[k - 1]:g} s")]
+    problems: Problems = []
+    if times[0] > 0 or times[-1] < duration:
+        problems.append(((), f"the waypoints cover [{times[0]:g}, {times[-1]:g}] s but the run "
+                             f"needs [0, {duration:g}] s"))
+    return from_waypoints(section), problems
 
 
 def from_expressions(x: str, y: str, params: Mapping[str, float]) -> TargetMotion:
@@ -22,8 +103,8 @@ def from_expressions(x: str, y: str, params: Mapping[str, float]) -> TargetMotio
     from escortctl.scenario import cache
 
     store = cache.default("derivatives")
-    dx = expressions.derivatives(x, params, store)
-    dy = expressions.derivatives(y, params, store)
+    dx = symbolic.derivatives(x, params, store)
+    dy = symbolic.derivatives(y, params, store)
     return TargetMotion((dx.value, dx.first, dx.second), (dy.value, dy.first, dy.second))
 
 
