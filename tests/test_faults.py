@@ -30,22 +30,33 @@ def start_run(destination: Path, *extra: str) -> subprocess.Popen:
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
-def wait_for_partial(destination: Path, process: subprocess.Popen, grace: float) -> Path:
-    """Wait until the run writes its temporary file, then ``grace`` seconds more."""
-    deadline = time.monotonic() + 60
-    pattern = f".{destination.name}.partial-{process.pid}"
-    while not (destination.parent / pattern).exists():
+def wait_until_stepping(destination: Path, process: subprocess.Popen) -> Path:
+    """Wait until the run is in its stepping loop, and return its temporary file.
+
+    The readiness signal is the process's own output, not a sleep: the temporary file exists
+    and has grown after it appeared, so frames are being written (the engine's loop, whose
+    Ctrl-C handling finishes the log, is running; imports and the kernel's compilation, which
+    take long on a loaded machine, are over).
+    """
+    deadline = time.monotonic() + 120
+    partial = destination.parent / f".{destination.name}.partial-{process.pid}"
+    first_size = None
+    while True:
         assert process.poll() is None, process.communicate()
-        assert time.monotonic() < deadline
+        assert time.monotonic() < deadline, "the run never started stepping"
+        if partial.exists():
+            size = partial.stat().st_size
+            if first_size is None:
+                first_size = size
+            elif size > first_size:
+                return partial
         time.sleep(0.02)
-    time.sleep(grace)
-    return destination.parent / pattern
 
 
 def test_sigint_finishes_a_valid_log_marked_interrupted(tmp_path):
     destination = tmp_path / "run.mcap"
     process = start_run(destination)
-    wait_for_partial(destination, process, 1.0)
+    wait_until_stepping(destination, process)
     process.send_signal(signal.SIGINT)
     _out, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
@@ -61,7 +72,7 @@ def test_sigkill_leaves_the_previous_log_and_a_recognisable_partial(tmp_path):
     previous = b"previous log contents"
     destination.write_bytes(previous)
     process = start_run(destination)
-    partial = wait_for_partial(destination, process, 0.5)
+    partial = wait_until_stepping(destination, process)
     process.kill()
     process.communicate(timeout=60)
     assert destination.read_bytes() == previous
@@ -203,7 +214,7 @@ def test_sigint_stops_check_with_130(tmp_path):
          "--set", "simulation.duration=300"],  # long enough to be interrupted
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    wait_for_partial(tmp_path / "runs" / "paper-case-4.mcap", process, 0.5)
+    wait_until_stepping(tmp_path / "runs" / "paper-case-4.mcap", process)
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
     assert process.returncode == 130, out + err
