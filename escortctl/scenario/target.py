@@ -14,8 +14,9 @@ Today's kinds:
 
 To add a kind, write its section type and one decorated builder here (or, from outside the
 package, call :func:`register_target` before :mod:`escortctl.scenario.model` is first imported:
-the model is built once, at import); the model, the schema and the compiler (:func:`escortctl.scenario.compile.compile_scenario`, which also checks that
-position, velocity and acceleration are finite over the run) pick it up.
+the model is built once, at import). The model, the schema and the compiler
+(:func:`escortctl.scenario.compile.compile_scenario`, which also checks that position, velocity
+and acceleration are finite over the run) pick it up.
 """
 
 from __future__ import annotations
