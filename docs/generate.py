@@ -126,7 +126,7 @@ def _arms(annotation: Any) -> list[Any]:
 
 def _type(annotation: Any, meta: list[Any]) -> str:
     """How a scenario file writes a value of this annotation."""
-    from escortctl.scenario import model
+    from escortctl.scenario import fields
 
     annotation, meta = _flatten(annotation, meta)
     arms = _arms(annotation)
@@ -153,9 +153,9 @@ def _type(annotation: Any, meta: list[Any]) -> str:
         return "number" + _bounds(meta)
     if annotation is int:
         return "integer" + _bounds(meta)
-    if any(m in model.TimeExpression.__metadata__ for m in meta):
+    if any(m in fields.TimeExpression.__metadata__ for m in meta):
         return "expression of `t`"
-    if any(m in model.RobotId.__metadata__ for m in meta):
+    if any(m in fields.RobotId.__metadata__ for m in meta):
         return "robot id"
     pattern = next((m.pattern for m in meta if getattr(m, "pattern", None)), None)
     return "string" + (f" matching `{pattern}`" if pattern else "") + _length(meta, "characters")
