@@ -49,7 +49,8 @@ FUNCTIONS: dict[str, tuple[int, Callable[..., float]]] = {
     "min": (2, min),
     "max": (2, max),
 }
-CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e}
+#: Named constants; ``deg`` is one degree in rad, so ``90*deg`` is pi/2.
+CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e, "deg": math.pi / 180.0}
 TIME = "t"
 
 _BINARY = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.Div: "/", ast.Pow: "**"}

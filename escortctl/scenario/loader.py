@@ -14,6 +14,7 @@ The stages, each reporting ``FILE:LINE:COL: field.path: message`` issues:
 from __future__ import annotations
 
 import difflib
+import math
 import re
 import types
 import typing
@@ -99,6 +100,10 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
                    for loc, message, offset in _pydantic_issues(exc, doc)]
     if issues:
         raise ScenarioError(_sorted(issues))
+    # Said with any error below too: degrees typed as rad cause errors (a log rate too slow
+    # for w_d = 90 rad/s) whose real fix is the unit.
+    degrees = [issue(path, message, warning=True) for path, message in
+               _degree_warnings(doc.data, scenario)]
     try:
         # Extreme numbers (weights of 1e308) overflow inside scipy; the checks below report
         # them, so the warnings would only add unformatted lines.
@@ -106,7 +111,8 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
             warnings.simplefilter("ignore")
             problem, facts = compile_scenario(scenario)
     except ScenarioError as exc:
-        raise ScenarioError(_sorted([issue(i.path, i.message) for i in exc.issues])) from None
+        raise ScenarioError(_sorted([issue(i.path, i.message) for i in exc.issues] + degrees)
+                            ) from None
     except ExpressionError as exc:  # a derivative that cannot be evaluated
         raise ScenarioError([issue(("target",), str(exc))]) from None
     found = [issue(i.path, i.message, warning=allow_assumption_violations)
@@ -114,8 +120,53 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
     if found and not allow_assumption_violations:
         raise ScenarioError(_sorted(
             [Issue(i.path, i.message + " (--allow-assumption-violations to run anyway)",
-                   i.file, i.line, i.column) for i in found]))
-    return LoadedScenario(file, raw, scenario, problem, facts, found, tuple(overrides))
+                   i.file, i.line, i.column) for i in found] + degrees))
+    return LoadedScenario(file, raw, scenario, problem, facts, _sorted(degrees + found),
+                          tuple(overrides))
+
+
+#: A bare angle beyond a full turn is almost surely degrees typed by habit (90, 72, 120).
+FULL_TURN = 2.0 * math.pi
+#: A bare |w_d| above one turn per second (2 pi rad/s) is almost surely deg/s: at a radius of
+#: 1 m it already asks 6.3 m/s of a ground robot, and the degree values people type (30, 45,
+#: 60, 90 deg/s) are all above it, while the paper's rates (0.5-2.5 rad/s) are far below.
+FAST_TURN = 2.0 * math.pi
+
+
+def _degree_warnings(data: dict[str, Any], scenario: Scenario) -> list[tuple[FieldPath, str]]:
+    """Bare angles and angular velocities that look like degrees, with the fix."""
+
+    def bare(raw: Any) -> bool:
+        return not (isinstance(raw, str) and "deg" in raw)
+
+    def shown(raw: Any) -> str:
+        return str(raw).strip()
+
+    out: list[tuple[FieldPath, str]] = []
+    robots, mission = data.get("robots"), data.get("mission")
+    if isinstance(robots, list):
+        for k, (entry, robot) in enumerate(zip(robots, scenario.robots, strict=False)):
+            raw = entry.get("theta") if isinstance(entry, dict) else None
+            if raw is not None and bare(raw) and abs(robot.theta) > FULL_TURN:
+                out.append((("robots", k, "theta"), f"{robot.theta:g} rad is more than a full "
+                            f"turn; if you meant degrees, write {shown(raw)}deg"))
+    if isinstance(mission, dict):
+        raw_rate = mission.get("angular_velocity")
+        w_d = scenario.mission.angular_velocity
+        if raw_rate is not None and bare(raw_rate) and abs(w_d) > FAST_TURN:
+            out.append((("mission", "angular_velocity"), f"{w_d:g} rad/s is more than a turn "
+                        f"per second around the target; if you meant degrees per second, "
+                        f"write {shown(raw_rate)}deg/s"))
+        spacing = mission.get("spacing")
+        if isinstance(spacing, list) and isinstance(scenario.mission.spacing, list):
+            for k, (entry, (_, _, delta)) in enumerate(
+                    zip(spacing, scenario.mission.spacing, strict=False)):
+                raw = entry[2] if isinstance(entry, list) and len(entry) == 3 else None
+                if raw is not None and bare(raw) and abs(delta) > FULL_TURN:
+                    out.append((("mission", "spacing", k, 2), f"delta = {delta:g} rad is more "
+                                f"than a full turn; if you meant degrees, write "
+                                f"{shown(raw)}deg"))
+    return out
 
 
 def model_issues(exc: ValidationError, doc: yamlio.Document,

@@ -29,12 +29,16 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from escortctl.scenario.fields import (
+    ANGLE_SCHEMA,
     NUMBER_SCHEMA,
+    Angle,
+    AngularRate,
     Model,
     NonNegative,
     Number,
     Positive,
     RobotId,
+    to_angle,
     to_id,
     to_number,
 )
@@ -47,7 +51,7 @@ class Robot(Model):
     id: RobotId
     x: Number
     y: Number
-    theta: Number = 0.0
+    theta: Angle = 0.0
 
 
 class RandomRobots(Model):
@@ -120,7 +124,7 @@ def _spacing_edge(value: Any, info: ValidationInfo) -> Any:
     i, j = (to_id(v) for v in value[:2])
     if not (isinstance(i, str) and isinstance(j, str)):
         raise PydanticCustomError("spacing", "the first two items of a spacing are robot ids")
-    delta = to_number(value[2], info)
+    delta = to_angle(value[2], info)
     if not isinstance(delta, float):
         raise PydanticCustomError("spacing", "delta_ij must be a number (rad)")
     return (i, j, delta)
@@ -139,8 +143,8 @@ SpacingEdge = Annotated[
     BeforeValidator(_spacing_edge),
     WithJsonSchema({"type": "array", "minItems": 3, "maxItems": 3,
                     "prefixItems": [{"type": ["string", "integer"]},
-                                    {"type": ["string", "integer"]}, NUMBER_SCHEMA],
-                    "description": "[i, j, delta_ij] (rad)"}),
+                                    {"type": ["string", "integer"]}, ANGLE_SCHEMA],
+                    "description": "[i, j, delta_ij] (rad, or degrees as 72deg)"}),
 ]
 
 
@@ -217,8 +221,8 @@ class Mission(Model):
     """Radius R (15), circular velocity w_d (16) and spacings delta_ij (17)."""
 
     radius: Positive = Field(description="R (m)")
-    angular_velocity: Annotated[Number, AfterValidator(_nonzero_rate)] = Field(
-        description="w_d (rad/s); > 0 is counter-clockwise")
+    angular_velocity: Annotated[AngularRate, AfterValidator(_nonzero_rate)] = Field(
+        description="w_d (rad/s, or deg/s as -86deg/s); > 0 is counter-clockwise")
     spacing: Spacing = Field(
         "even", description="'even', or [i, j, delta_ij] for every graph edge")
 
@@ -227,7 +231,8 @@ class HFunction(Model):
     """The spacing function h of (18)-(20), bounded by ``gain`` = h0 (Assumption 2)."""
 
     kind: Literal["tanh", "atan", "algebraic"] = "tanh"
-    gain: Positive = Field(0.8, description="h0, the bound of |h|")
+    gain: Annotated[AngularRate, Field(gt=0)] = Field(
+        0.8, description="h0, the bound of |h| (rad/s)")
 
 
 class Control(Model):
@@ -269,8 +274,10 @@ class Criteria(Model):
 
     after: NonNegative = 0.0
     radius: Positive | None = Field(None, description="m, |r_i - R| (15)")
-    angular_velocity: Positive | None = Field(None, description="rad/s, |phi_i-dot - w_d| (16)")
-    spacing: Positive | None = Field(None, description="rad, |wrap(phi_i - phi_j - delta_ij)| (17)")
+    angular_velocity: Annotated[AngularRate, Field(gt=0)] | None = Field(
+        None, description="rad/s, |phi_i-dot - w_d| (16)")
+    spacing: Annotated[Angle, Field(gt=0)] | None = Field(
+        None, description="rad, |wrap(phi_i - phi_j - delta_ij)| (17)")
     estimation: Positive | None = Field(None, description="m, ||q_it - q_t||")
 
 
@@ -280,8 +287,8 @@ class Disturbances(Model):
     seed: Annotated[int, Field(ge=0, strict=True)] = 0
     position_noise: NonNegative = Field(0.0, description="m, std of each robot's measurement "
                                         "of its own position")
-    heading_noise: NonNegative = Field(0.0, description="rad, std of each robot's heading "
-                                       "measurement")
+    heading_noise: Annotated[Angle, Field(ge=0)] = Field(
+        0.0, description="rad, std of each robot's heading measurement")
     target_noise: NonNegative = Field(0.0, description="m, std of the linked robots' "
                                       "measurement of the target")
     packet_loss: Annotated[Number, Field(ge=0, lt=1)] = Field(
@@ -293,7 +300,8 @@ class Actuators(Model):
     """Actuator limits: commands are clipped to them, and the clipped steps are counted."""
 
     v_max: Positive | None = Field(None, description="m/s, bound on |v|")
-    w_max: Positive | None = Field(None, description="rad/s, bound on |w|")
+    w_max: Annotated[AngularRate, Field(gt=0)] | None = Field(
+        None, description="rad/s, bound on |w|")
 
 
 class Failure(Model):

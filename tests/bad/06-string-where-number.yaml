@@ -1,4 +1,4 @@
-# expect: 23: mission.radius: not a valid expression (invalid syntax)
+# expect: 23: mission.radius: unit 'm' is not accepted here; write a plain number (lengths in m, durations in s, rates in Hz)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,0 +1,79 @@
+"""Angles in degrees (issue 13): ``90deg``, ``72deg`` spacings, ``-86deg/s``, the constant
+``deg``; other unit suffixes refused in one line; bare angles that look like degrees warned."""
+
+import math
+
+import numpy as np
+import pytest
+
+from escortctl import engine, scenario
+from escortctl.scenario.errors import ScenarioError
+
+from .conftest import ROOT
+
+PATROL = (ROOT / "scenarios" / "examples" / "clockwise-patrol.yaml").read_text()
+SHORT = ["simulation.duration=3", "criteria.after=2"]
+
+
+def poses(text: str) -> np.ndarray:
+    loaded = scenario.load_bytes(text.encode(), "patrol.yaml", SHORT)
+    frames: list[np.ndarray] = []
+    engine.simulate(loaded.problem, engine="numpy", on_frame=lambda f: frames.append(f.pose[0]))
+    return np.array(frames)
+
+
+def test_degree_forms_give_the_same_run_as_radian_forms():
+    in_degrees = (PATROL.replace("theta: pi/2}", "theta: 90deg}")
+                  .replace("theta: pi}", "theta: 180 deg}")
+                  .replace("theta: -pi/2}", "theta: -90*deg}")
+                  .replace("[a, b, pi/2]", "[a, b, 90deg]")
+                  .replace("angular_velocity: -1.5 ", "angular_velocity: -1.5*180/pi deg/s "))
+    assert in_degrees.count("deg") >= 5
+    radians, degrees = poses(PATROL), poses(in_degrees)
+    assert radians.shape == degrees.shape and radians.shape[0] > 100
+    assert np.max(np.abs(radians - degrees)) < 1e-12
+
+
+def test_deg_is_a_constant_and_pi_over_2_stays():
+    text = PATROL.replace("theta: pi/2}", "theta: 90*deg}")
+    loaded = scenario.load_bytes(text.encode(), "patrol.yaml", SHORT)
+    assert loaded.problem.initial_pose[1, 2] == pytest.approx(math.pi / 2, abs=1e-15)
+
+
+@pytest.mark.parametrize(("field", "value", "accepted"), [
+    ("radius: 4.0", "4m", "write a plain number (lengths in m"),
+    ("duration: 30", "30 s", "write a plain number"),
+    ("theta: 0}", "0 rad}", "write the angle in rad (pi/2) or in degrees (90deg)"),
+    ("angular_velocity: -1.5 ", "-86deg ", "in degrees per second (-86deg/s)"),
+])
+def test_other_unit_suffixes_are_refused_in_one_line(field, value, accepted):
+    assert field in PATROL
+    text = PATROL.replace(field, field.split(":")[0] + ": " + value, 1)
+    with pytest.raises(ScenarioError) as info:
+        scenario.load_bytes(text.encode(), "patrol.yaml")
+    [issue] = info.value.issues
+    assert "is not accepted here" in issue.message and accepted in issue.message
+    assert issue.line is not None and "\n" not in str(issue)
+
+
+def test_bare_angles_that_look_like_degrees_are_warned_with_the_fix():
+    text = (PATROL.replace("theta: pi/2}", "theta: 90}")
+            .replace("[a, b, pi/2]", "[a, b, 72]"))
+    loaded = scenario.load_bytes(text.encode(), "patrol.yaml", SHORT)
+    lines = [str(w) for w in loaded.warnings]
+    assert any("robots[1].theta: 90 rad is more than a full turn" in line
+               and "write 90deg" in line and line.startswith("patrol.yaml:8:") for line in lines)
+    assert any("mission.spacing[0][2]" in line and "write 72deg" in line for line in lines)
+    # Written in degrees, nothing is said.
+    fixed = text.replace("theta: 90}", "theta: 90deg}").replace("[a, b, 72]", "[a, b, 72deg]")
+    quiet = scenario.load_bytes(fixed.encode(), "patrol.yaml", SHORT)
+    assert not [w for w in quiet.warnings if "deg" in w.message]
+
+
+def test_a_rate_in_degrees_typed_bare_is_named_beside_the_error_it_causes():
+    text = PATROL.replace("angular_velocity: -1.5 ", "angular_velocity: -86 ")
+    with pytest.raises(ScenarioError) as info:
+        scenario.load_bytes(text.encode(), "patrol.yaml")
+    lines = [str(i) for i in info.value.issues]
+    assert any("warning: mission.angular_velocity: -86 rad/s" in line and "write -86deg/s"
+               in line for line in lines), lines
