@@ -149,6 +149,10 @@ def _type(annotation: Any, meta: list[Any]) -> str:
         return "[" + ", ".join(_type(a, []) for a in args) + "]"
     if origin is dict:
         return f"mapping {_type(args[0], [])}: {_type(args[1], [])}" + _length(meta, "entries")
+    if annotation is float and any(m in fields.Angle.__metadata__ for m in meta):
+        return "angle (rad, or degrees as `90deg`)" + _bounds(meta)
+    if annotation is float and any(m in fields.AngularRate.__metadata__ for m in meta):
+        return "angular velocity (rad/s, or `-86deg/s`)" + _bounds(meta)
     if annotation is float:
         return "number" + _bounds(meta)
     if annotation is int:
