@@ -48,17 +48,19 @@ from escortctl.scenario.target import TARGET_KINDS
 class Robot(Model):
     """A robot's id and initial pose q_i(0) = (x, y) in m and heading theta_i(0) in rad."""
 
-    id: RobotId
-    x: Number
-    y: Number
-    theta: Angle = 0.0
+    id: RobotId = Field(description="unique among the robots")
+    x: Number = Field(description="m")
+    y: Number = Field(description="m")
+    theta: Angle = Field(0.0, description="initial heading")
 
 
 class RandomRobots(Model):
     """``count`` robots with ids r1..rN at uniformly random poses in ``box``, from ``seed``."""
 
-    count: Annotated[int, Field(ge=1, le=10_000_000, strict=True)]
-    seed: Annotated[int, Field(ge=0, strict=True)] = 0
+    count: Annotated[int, Field(ge=1, le=10_000_000, strict=True)] = Field(
+        description="robots r1..rN, headings uniform in [-pi, pi)")
+    seed: Annotated[int, Field(ge=0, strict=True)] = Field(
+        0, description="seeds the positions and headings")
     box: Annotated[tuple[Number, Number, Number, Number], AfterValidator(_box_ordered)] = Field(
         description="[xmin, xmax, ymin, ymax] in m")
 
@@ -174,9 +176,13 @@ class Graph(Model):
     ``adjacency`` (an n x n matrix in list order).
     """
 
-    edges: list[Edge] | None = None
-    topology: Literal["path", "ring", "complete", "star"] | None = None
-    adjacency: list[list[NonNegative]] | None = None
+    edges: list[Edge] | None = Field(
+        None, description="undirected edges, a_ij = a_ji = weight (default 1)")
+    topology: Literal["path", "ring", "complete", "star"] | None = Field(
+        None, description="edges over the robots in list order; star: the first robot is the "
+                          "centre")
+    adjacency: list[list[NonNegative]] | None = Field(
+        None, description="the n x n matrix A in robot order: symmetric, zero diagonal")
     weight: Positive = Field(1.0, description="a_ij of every edge of a topology")
 
     @model_validator(mode="after")
@@ -238,16 +244,19 @@ class HFunction(Model):
 class Control(Model):
     """Gains of the control law (19)-(28)."""
 
-    k1: Positive = 5.0
-    k2: Positive = 5.0
-    k3: Positive = 2.0
+    k1: Positive = Field(5.0, description="k1 of (19): the radius error decays at this rate")
+    k2: Positive = Field(5.0, description="k2 of (28): heading-error gain")
+    k3: Positive = Field(2.0, description="k3 of (28): weight of the radius error")
     h: HFunction = HFunction()
 
 
 class Velocity(Model):
     """How each robot obtains the target velocity its controller uses."""
 
-    method: Literal["tracking-differentiator", "estimator", "exact"] = "tracking-differentiator"
+    method: Literal["tracking-differentiator", "estimator", "exact"] = Field(
+        "tracking-differentiator", description="the target velocity the controller uses: the "
+        "tracking differentiator (8) on q_it, q_it-dot from (5), or the true velocity (an "
+        "oracle baseline)")
     speed: Positive = Field(100.0, description="gamma in (8)")
     form: Literal["fhan", "sign"] = Field(
         "fhan", description="fhan: Han's discrete tracking differentiator; sign: (8) literally")
@@ -256,7 +265,8 @@ class Velocity(Model):
 class Estimation(Model):
     """The distributed estimator (4)-(5) and the velocity estimate."""
 
-    gain: Positive = Field(5.0, description="Gamma_i = gain * I2 in (5)")
+    gain: Positive = Field(5.0, description="Gamma_i = gain * I2 in (5); the estimate "
+                                            "converges at this rate")
     initial: tuple[Number, Number] = Field((0.0, 0.0), description="q_it(0) of every robot (m)")
     velocity: Velocity = Velocity()
 
@@ -264,15 +274,17 @@ class Estimation(Model):
 class Simulation(Model):
     """Fixed-step simulation settings."""
 
-    duration: Positive = Field(20.0, description="s")
+    duration: Positive = Field(20.0, description="s; a whole number of steps")
     dt: Positive = Field(0.001, description="s")
-    log_rate: Positive = Field(50.0, description="Hz written to the log")
+    log_rate: Positive = Field(50.0, description="Hz written to the log; 1/dt must be a whole "
+                                                 "multiple of it")
 
 
 class Criteria(Model):
     """Tolerances that must hold from ``after`` to the end of the run; omit one to skip it."""
 
-    after: NonNegative = 0.0
+    after: NonNegative = Field(0.0, description="s; every tolerance must hold from here to "
+                                                "the end")
     radius: Positive | None = Field(None, description="m, |r_i - R| (15)")
     angular_velocity: Annotated[AngularRate, Field(gt=0)] | None = Field(
         None, description="rad/s, |phi_i-dot - w_d| (16)")
@@ -284,7 +296,9 @@ class Criteria(Model):
 class Disturbances(Model):
     """Imperfect sensing and links; every draw comes from one generator seeded by ``seed``."""
 
-    seed: Annotated[int, Field(ge=0, strict=True)] = 0
+    seed: Annotated[int, Field(ge=0, strict=True)] = Field(
+        0, description="seeds the run's random generator (one per batch member); written into "
+                       "the log")
     position_noise: NonNegative = Field(0.0, description="m, std of each robot's measurement "
                                         "of its own position")
     heading_noise: Annotated[Angle, Field(ge=0)] = Field(
@@ -292,7 +306,8 @@ class Disturbances(Model):
     target_noise: NonNegative = Field(0.0, description="m, std of the linked robots' "
                                       "measurement of the target")
     packet_loss: Annotated[Number, Field(ge=0, lt=1)] = Field(
-        0.0, description="probability that a message on a link is lost in a step")
+        0.0, description="probability that a message on a link is lost in a step; the "
+                         "receiver keeps the last value it got")
     delay: NonNegative = Field(0.0, description="s, latency on every link (whole steps)")
 
 
@@ -319,10 +334,12 @@ class Scenario(Model):
         json_schema_extra={"$schema": "https://json-schema.org/draft/2020-12/schema"},
     )
 
-    name: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.\-]+$")]
-    description: str = ""
+    name: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.\-]+$")] = (
+        Field(description="the scenario's name; the default log is runs/<name>.mcap"))
+    description: str = Field("", description="free text")
     params: dict[str, float] = Field(
-        default_factory=dict, description="named constants usable in every expression")
+        default_factory=dict, description="named constants usable in every expression; each "
+        "may use the ones before it; t, pi, e, deg and function names are reserved")
     robots: Robots
     graph: Graph
     target: Target
