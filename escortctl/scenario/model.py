@@ -27,6 +27,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
+from escortctl.method import hfunction
 from escortctl.scenario import expressions
 from escortctl.scenario.errors import ExpressionError
 
@@ -285,7 +286,7 @@ class Mission(Model):
 class HFunction(Model):
     """The spacing function h of (18)-(20), bounded by ``gain`` = h0 (Assumption 2)."""
 
-    kind: Literal["tanh", "atan", "algebraic"] = "tanh"
+    kind: Literal[hfunction.names()] = "tanh"  # type: ignore[valid-type]  # the h registry
     gain: Positive = Field(0.8, description="h0, the bound of |h|")
 
 
