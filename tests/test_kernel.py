@@ -11,10 +11,14 @@ import pytest
 
 from escortctl import engine, scenario
 from escortctl import run as runner
+from escortctl.engine import kernel
+from escortctl.method.estimator import Estimator
 
 from .conftest import PAPER, ROOT, SCENARIOS
 
-pytest.importorskip("numba")
+#: The tests that run the compiled kernel; the others (and tests/test_kernel_primitives.py, the
+#: scalar twins one by one) run without numba too.
+needs_numba = pytest.mark.skipif(not kernel.NUMBA, reason="numba is not installed")
 
 #: Both engines see the first seconds of every bundled scenario: the transient with the
 #: largest commands (hundreds of rad/s), failures, saturation and most of the convergence.
@@ -60,13 +64,14 @@ def assert_same_run(a: tuple[engine.Result, list[engine.Frame]],
     return worst
 
 
+@needs_numba
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
     full = scenario.load(path).problem
     last_failure = max((step * full.dt for _, step in full.imperfections.failures), default=0)
     duration = min(full.duration, max(5.0, last_failure + 3.0))
     loaded = scenario.load(path, [f"simulation.duration={duration:g}", "criteria.after=2"])
-    gap = engine.compiled_engine_gap(loaded.problem)
+    gap = engine.unavailable(loaded.problem, "compiled")
     if gap:
         # Those run on numpy whatever the user asks for "auto"; "compiled" says why not.
         assert engine.choose_engine(loaded.problem) == "numpy"
@@ -77,6 +82,7 @@ def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
     assert_same_run(frames(loaded, "numpy"), frames(loaded, "compiled"))
 
 
+@needs_numba
 def test_pose_noise_runs_compiled_with_the_same_draws():
     # Noisy poses only (no target noise): the kernel takes the very same draws, in blocks.
     loaded = scenario.load(ROOT / "scenarios" / "robustness" / "noise.yaml",
@@ -86,9 +92,10 @@ def test_pose_noise_runs_compiled_with_the_same_draws():
     assert_same_run(frames(loaded, "numpy"), frames(loaded, "compiled"))
 
 
+@needs_numba
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
 def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, parallel):
-    monkeypatch.setattr(engine, "PARALLEL_FROM", 1 if parallel else 10**9)
+    monkeypatch.setattr(engine.compiled, "PARALLEL_FROM", 1 if parallel else 10**9)
     loaded = scenario.load(ROOT / "scenarios" / "examples" / "ring-6.yaml",
                              ["simulation.duration=3", "criteria.after=1"])
     rng = np.random.default_rng(5)
@@ -96,6 +103,7 @@ def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, par
     assert_same_run(frames(loaded, "numpy", pose), frames(loaded, "compiled", pose))
 
 
+@needs_numba
 def test_the_compiled_engine_reports_a_nonfinite_state_like_numpy(tmp_path):
     loaded = scenario.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
     a, b = frames(loaded, "numpy"), frames(loaded, "compiled")
@@ -105,6 +113,7 @@ def test_the_compiled_engine_reports_a_nonfinite_state_like_numpy(tmp_path):
     assert report.engine == "compiled" and "exactly on its estimate" in report.reason
 
 
+@needs_numba
 def test_a_nonfinite_state_mid_run_stops_at_the_same_step():
     # A target that runs away exponentially: v_i overflows near t = 2.9 s.
     loaded = scenario.load(PAPER / "case-4.yaml", [*SHORT, "target.trajectory.x=exp(120*t)"],
@@ -123,6 +132,49 @@ def test_unknown_engine_names_are_refused():
         engine.choose_engine(loaded.problem, "fortran")
 
 
+def test_the_engines_come_from_the_registry():
+    assert engine.ENGINES == ("auto", "numpy", "compiled")
+    assert set(engine.REGISTRY) == set(engine.ENGINES[1:])
+    loaded = scenario.load(PAPER / "case-4.yaml", SHORT)
+    assert engine.choose_engine(loaded.problem, "numpy") == "numpy"
+    assert engine.unavailable(loaded.problem, "numpy") == ""
+
+
+def test_choosing_an_engine_builds_no_estimator(monkeypatch):
+    # The choice is asked by the CLI, the runner and simulate(): it must stay cheap, also for
+    # failures, which it replays on the graph alone.
+    def build(*args: object, **kwargs: object) -> None:
+        raise AssertionError("choose_engine built an estimator")
+
+    monkeypatch.setattr(Estimator, "build", build)
+    dropout = scenario.load(ROOT / "scenarios" / "robustness" / "dropout.yaml").problem
+    assert dropout.imperfections.failures
+    assert engine.choose_engine(dropout) == ("compiled" if kernel.NUMBA else "numpy")
+    # The only robot linked to the target fails: the rest of the team is left unlinked.
+    cut = scenario.load(ROOT / "scenarios" / "robustness" / "dropout.yaml",
+                        ["failures.0.robot=r1"]).problem
+    assert "no link to the target" in engine.unavailable(cut, "compiled")
+    assert engine.choose_engine(cut) == "numpy"
+
+
+def test_without_numba_auto_runs_numpy_and_compiled_says_why():
+    script = (
+        "import sys\nsys.modules['numba'] = None\n"
+        "from escortctl import engine, scenario\n"
+        f"problem = scenario.load({str(PAPER / 'case-4.yaml')!r}, "
+        "['simulation.duration=0.2', 'criteria.after=0.1']).problem\n"
+        "print(engine.choose_engine(problem), engine.simulate(problem).status)\n"
+        "try:\n    engine.choose_engine(problem, 'compiled')\n"
+        "except engine.EngineUnavailableError as exc:\n    print(exc)\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == [
+        "numpy completed",
+        "the compiled engine cannot run this scenario: numba is not installed "
+        "(pip install 'escortctl[fast]')"]
+
+
+@needs_numba
 def test_a_second_process_loads_the_compiled_kernel_from_the_cache():
     script = (
         "from escortctl import engine\nfrom escortctl.engine import kernel\n"

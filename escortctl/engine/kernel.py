@@ -2,9 +2,8 @@ r"""The engine's inner loop compiled with numba: optional (``pip install 'escort
 
 The numpy blocks (:mod:`~escortctl.method.controller`, :mod:`~escortctl.method.unicycle`,
 :mod:`~escortctl.method.estimator`, :mod:`~escortctl.method.differentiator`) stay the
-reference. This module
-evaluates *the same expressions in the same order* robot by robot, fused into one loop over
-steps, so the Python and numpy overhead per step (about 60 array operations) disappears:
+reference. This module evaluates *the same expressions in the same order* robot by robot,
+fused into one loop over steps, so the Python and numpy overhead of every step disappears:
 
 - the law (18)-(28) exactly as :func:`escortctl.method.controller.commands` writes it: every edge
   term of e_i (18) and e_i-dot is wrapped once and summed through the rows of the incidence
@@ -16,32 +15,75 @@ steps, so the Python and numpy overhead per step (about 60 array operations) dis
 - actuator limits, peaks, saturation counts, pose noise drawn by the caller.
 
 Lossy or late links and noisy target measurements (which need a solve of (5) each step) are
-left to the numpy engine; :func:`escortctl.engine.simulate` chooses. Results agree with the
+left to the numpy engine; :func:`escortctl.engine.choose_engine` chooses. Results agree with the
 numpy path to rounding: the transcendental functions come from different libraries, so the
 last bits differ, and the tests bound the difference over whole runs of every bundled scenario
-(1e-9). Compiled code is cached on disk by numba (``cache=True``), so only the first run on a
-machine pays the compile time.
+(1e-9).
 
-Loops over robots use ``prange``: the ``parallel`` variant spreads them over the cores, the
-serial variant (the same code, compiled without ``parallel``) avoids the thread start-up for
-small teams.
+The driver (:mod:`escortctl.engine.compiled`) hands the kernel the named structures of
+:mod:`escortctl.engine.contract`. Each small function of ``method/`` the loop needs has a
+scalar twin below ("as" its original), which ``tests/test_kernel_primitives.py`` compares with
+it; without numba the decorators are no-ops, so this module imports and those tests run as
+plain Python (with numba, through ``.py_func``).
+
+Compiled code is cached on disk by numba (``cache=True``), so only the first run on a machine
+pays the compile time. The cache is keyed on this file alone, and the constants read from
+``method/`` (the h codes, the series threshold) are frozen into it: change one only together
+with an edit here.
+
+Loops over robots use ``prange``: the ``parallel`` variant spreads them over the cores; the
+serial one (the same code, compiled without ``parallel``) spares small teams the threads.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
-from numba import njit, prange
 
+from escortctl.method import hfunction
 from escortctl.method.angles import SERIES_BELOW
 
-METHODS = {"tracking-differentiator": 0, "estimator": 1, "exact": 2}
-H_KINDS = {"tanh": 0, "atan": 1, "algebraic": 2}
-TD_FORMS = {"fhan": 0, "sign": 1}
+try:
+    from numba import njit, prange
+
+    NUMBA = True
+except ImportError:  # the numpy engine and the parity tests need no numba
+    NUMBA = False
+    prange = range
+
+    def njit(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+        """Leave the function as plain Python."""
+        return lambda function: function
+
+
+# Codes of the scenario's choices. numba folds these module constants into the code.
+TRACKING_DIFFERENTIATOR, ESTIMATOR, EXACT = 0, 1, 2
+METHODS = {"tracking-differentiator": TRACKING_DIFFERENTIATOR, "estimator": ESTIMATOR,
+           "exact": EXACT}
+FHAN, SIGN = 0, 1
+TD_FORMS = {"fhan": FHAN, "sign": SIGN}
+# The h kinds with a twin in _h and _dh, by their codes in escortctl.method.hfunction.REGISTRY.
+TANH, ATAN, ALGEBRAIC = (hfunction.REGISTRY[name].code for name in ("tanh", "atan", "algebraic"))
+H_CODES = frozenset((TANH, ATAN, ALGEBRAIC))
+
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 
+# The scratch slots: what pass 3 of a step needs of robot i from passes 1 and 2, in
+# ``keep[b, i, SLOT]``.
+R_I, COS_PHI, SIN_PHI = 0, 1, 2  # r_i and the cosine and sine of phi_i
+UX, UY, AX, AY = 3, 4, 5, 6  # the estimated target velocity u_i and acceleration a_i
+PSI, BIG_PHI, V_I, COS_ALPHA = 7, 8, 9, 10  # Psi_i (13), Phi_i (14), v_i (23), cos alpha_i
+G_I, BIG_A, BIG_B, CHI = 11, 12, 13, 14  # g_i (25), A_i and B_i of (23), chi_i (19)
+S_I, H_SLOPE = 15, 16  # s_i and h'(e_i)
+COS_THETA, SIN_THETA = 17, 18  # of the measured heading
+SLOTS = 19
+
+
+# The scalar twins of method/'s primitives, each "as" its original.
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _wrap(x: float) -> float:
@@ -73,12 +115,12 @@ def _small_cos_sin(x: float) -> tuple[float, float]:
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _sign(x: float) -> float:
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (x if x != x else 0.0))
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (x if x != x else 0.0))  # as np.sign
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _fhan(error: float, rate: float, speed: float, h0: float) -> float:
-    d = speed * h0
+    d = speed * h0  # as escortctl.method.differentiator.fhan
     d0 = h0 * d
     y = error + h0 * rate
     a0 = math.sqrt(d * d + 8.0 * speed * abs(y))
@@ -87,52 +129,88 @@ def _fhan(error: float, rate: float, speed: float, h0: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _h(kind: int, gain: float, e: float) -> float:
-    if kind == 0:
-        return gain * math.tanh(e)
-    if kind == 1:
-        return gain * (2.0 / np.pi) * math.atan(e)
-    return gain * e / math.sqrt(1.0 + e * e)
+def _sign_form(error: float, rate: float, speed: float) -> float:
+    # x2's rate in escortctl.method.differentiator.step_sign, (8) as written
+    return -speed * _sign(error + rate * abs(rate) / (2.0 * speed))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _h_derivative(kind: int, gain: float, e: float) -> float:
-    if kind == 0:
+def _h(code: int, gain: float, e: float) -> float:
+    if code == TANH:  # as the entries of escortctl.method.hfunction.REGISTRY
+        return gain * math.tanh(e)
+    if code == ATAN:
+        return gain * (2.0 / np.pi) * math.atan(e)
+    if code == ALGEBRAIC:
+        return gain * e / math.sqrt(1.0 + e * e)
+    return math.nan  # a code without a twin here: compiled.unavailable declines it first
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _dh(code: int, gain: float, e: float) -> float:
+    if code == TANH:  # shares tanh(e) with _h once inlined
         t = math.tanh(e)
         return gain * (1.0 - t * t)
-    if kind == 1:
+    if code == ATAN:
         return gain * (2.0 / np.pi) / (1.0 + e * e)
-    return gain / (1.0 + e * e) ** 1.5
+    if code == ALGEBRAIC:
+        return gain / (1.0 + e * e) ** 1.5
+    return math.nan
 
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _arc(x: float, y: float, th: float, cos_theta: float, sin_theta: float, v: float, w: float,
+         dt: float) -> tuple[float, float, float]:
+    """The pose after dt, as escortctl.method.unicycle.step, given cos and sin of th."""
+    turn = w * dt
+    half = 0.5 * turn
+    cos_half, sin_half = _small_cos_sin(half)
+    length = v * dt * (1.0 if half == 0.0 else sin_half / half)
+    cos_mid = cos_theta * cos_half - sin_theta * sin_half
+    sin_mid = sin_theta * cos_half + cos_theta * sin_half
+    return x + length * cos_mid, y + length * sin_mid, _wrap(th + turn)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _exact_rates(ex: float, ey: float, c: float, tx: float, ty: float, tvx: float, tvy: float,
+                 tax: float, tay: float, gain: float) -> tuple[float, float, float, float]:
+    """q_it-dot and q_it-ddot, as escortctl.method.estimator.Estimator.exact_rates."""
+    ux = -gain * (ex - c * tx) + c * tvx
+    uy = -gain * (ey - c * ty) + c * tvy
+    return ux, uy, -gain * (ux - c * tvx) + c * tax, -gain * (uy - c * tvy) + c * tay
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _advance(ex: float, ey: float, c: float, tx: float, ty: float, nx: float, ny: float,
+             decay: float) -> tuple[float, float]:
+    """q_it after dt, as escortctl.method.estimator.Estimator.advance."""
+    return decay * (ex - c * tx) + c * nx, decay * (ey - c * ty) + c * ny
+
+
+# The loop.
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, tx, ty, tvx,
-             tvy, tax, tay, ones_response, method, td_form, td_speed, dt, gain, phi, keep):
+             tvy, tax, tay, ones_response, params, phi, keep):
     """Pass 1 for robot i of member b: its bearing phi_i, and into ``keep`` what passes 2
-    and 3 need: r_i, cos and sin of phi_i, the (measured) heading with its cosine and sine,
-    and the target velocity and acceleration estimates u_i, a_i by the scenario's method."""
+    and 3 need: r_i, cos and sin of phi_i and of the (measured) heading, and the target
+    velocity and acceleration estimates u_i, a_i by the scenario's method."""
     px, py, th = pose[b, i, 0], pose[b, i, 1], pose[b, i, 2]
     if has_noise:
         px = px + noise[row, b, i, 0]
         py = py + noise[row, b, i, 1]
         th = th + noise[row, b, i, 2]
     ex, ey = estimate[b, i, 0], estimate[b, i, 1]
-    c = ones_response[i]
-    if method == 0:  # tracking differentiator: its state, and fhan as acceleration
+    if params.velocity_method == TRACKING_DIFFERENTIATOR:  # its state; x2's rate as a_i
         ux, uy = td_rate[b, i, 0], td_rate[b, i, 1]
-        if td_form == 0:
-            ax = _fhan(td_position[b, i, 0] - ex, ux, td_speed, dt)
-            ay = _fhan(td_position[b, i, 1] - ey, uy, td_speed, dt)
+        if params.td_form == FHAN:
+            ax = _fhan(td_position[b, i, 0] - ex, ux, params.td_speed, params.dt)
+            ay = _fhan(td_position[b, i, 1] - ey, uy, params.td_speed, params.dt)
         else:
-            ax = -td_speed * _sign(td_position[b, i, 0] - ex
-                                   + ux * abs(ux) / (2.0 * td_speed))
-            ay = -td_speed * _sign(td_position[b, i, 1] - ey
-                                   + uy * abs(uy) / (2.0 * td_speed))
-    elif method == 1:  # the estimator's closed-form rates
-        ux = -gain * (ex - c * tx) + c * tvx
-        uy = -gain * (ey - c * ty) + c * tvy
-        ax = -gain * (ux - c * tvx) + c * tax
-        ay = -gain * (uy - c * tvy) + c * tay
+            ax = _sign_form(td_position[b, i, 0] - ex, ux, params.td_speed)
+            ay = _sign_form(td_position[b, i, 1] - ey, uy, params.td_speed)
+    elif params.velocity_method == ESTIMATOR:
+        ux, uy, ax, ay = _exact_rates(ex, ey, ones_response[i], tx, ty, tvx, tvy, tax, tay,
+                                      params.estimator_gain)
     else:
         ux, uy, ax, ay = tvx, tvy, tax, tay
     dx = px - ex
@@ -140,14 +218,14 @@ def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, 
     r = math.sqrt(dx * dx + dy * dy)
     phi[b, i] = math.atan2(dy, dx)
     kp = keep[b, i]
-    kp[0], kp[1], kp[2], kp[3] = r, dx / r, dy / r, th
-    kp[19], kp[20] = math.cos(th), math.sin(th)
-    kp[4], kp[5], kp[6], kp[7] = ux, uy, ax, ay
+    kp[R_I], kp[COS_PHI], kp[SIN_PHI] = r, dx / r, dy / r
+    kp[COS_THETA], kp[SIN_THETA] = math.cos(th), math.sin(th)
+    kp[UX], kp[UY], kp[AX], kp[AY] = ux, uy, ax, ay
 
 
-def _chunk(k0, k1, state, target, wiring, params, totals, frames):
-    """Steps k0 <= k < k1 of :func:`escortctl.engine.simulate`, in place; returns k1, or the
-    first step whose commands or pose are not finite (its state is left as it was).
+def _chunk(start, stop, state, target, wiring, params, totals, frames):
+    """Steps start <= k < stop of :func:`escortctl.engine.simulate`, in place; returns stop, or
+    the first step whose commands or pose are not finite (its state is left as it was).
 
     Three passes over the robots per step, each parallel: (1) :func:`_observe`, the bearings
     phi_i; (2) e_i of (18), v_i (23) and phi_i-dot (14); (3) e_i-dot and w_i (28), limits,
@@ -156,12 +234,18 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
     by observing the next step for its robot: two hand-overs between threads per step, not
     three. The edge terms of e_i and e_i-dot are evaluated at each end of the edge, with the
     very same expression, which spares a pass over the edges.
+
+    The arguments are the :mod:`~escortctl.engine.contract`'s :class:`State`,
+    :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals` and
+    :class:`Frames`.
     """
     pose, estimate, td_position, td_rate, noise = state
-    target_position, target_velocity, target_acceleration, target_start = target
     edge_i, edge_j, delta, row_start, row_edge, row_weight, active, ones_response = wiring
-    (steps, dt, radius, angular_velocity, k1_gain, k2_gain, k3_gain, h_kind, h_gain, decay,
-     gain, method, td_form, td_speed, limited, v_max, w_max, log_every) = params
+    steps, dt, log_every = params.steps, params.dt, params.log_every
+    radius, angular_velocity = params.radius, params.angular_velocity
+    k1, k2, k3 = params.k1, params.k2, params.k3
+    h_code, h_gain = params.h_code, params.h_gain
+    limited, v_max, w_max = params.limited, params.v_max, params.w_max
     (peak_speed, peak_turn, saturated_steps, first_saturation, saturation_v,
      saturation_w) = totals
     frame_pose, frame_v, frame_w, frame_estimate, frame_velocity, frame_saturated = frames
@@ -169,11 +253,11 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
     has_noise = noise.shape[0] > 0
     phi = np.empty((batch, n))
     rate_of_phi = np.empty((batch, n))
-    keep = np.empty((batch, n, 21))  # per robot: what pass 3 needs from passes 1 and 2
+    keep = np.empty((batch, n, SLOTS))  # per robot: what pass 3 needs from passes 1 and 2
     saturated = np.zeros((batch, n), dtype=np.bool_)
     command_v = np.empty((batch, n))  # member 0's unclipped commands feed the event
     command_w = np.empty((batch, n))
-    state = (pose, estimate, td_position, td_rate)  # swapped with spare each step
+    current = (pose, estimate, td_position, td_rate)  # swapped with spare each step
     spare = (pose.copy(), estimate.copy(), td_position.copy(), td_rate.copy())
     # |v|, |w| of the last step, folded into the peaks one step late (by pass 3 of the next
     # step, or at the end), so that a step that fails does not count, as in numpy.
@@ -181,40 +265,40 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
     turn_now = np.zeros((batch, n))
     pending = False
     frame = 0
-    for k in range(k0, k1):
-        cur_pose, cur_estimate, cur_td_position, cur_td_rate = state
+    for k in range(start, stop):
+        cur_pose, cur_estimate, cur_td_position, cur_td_rate = current
         new_pose, new_estimate, new_td_position, new_td_rate = spare
-        o = k - target_start
-        tx, ty = target_position[o, 0], target_position[o, 1]
-        tvx, tvy = target_velocity[o, 0], target_velocity[o, 1]
-        tax, tay = target_acceleration[o, 0], target_acceleration[o, 1]
-        nx, ny = target_position[o + 1, 0], target_position[o + 1, 1]
-        next_vx, next_vy = target_velocity[o + 1, 0], target_velocity[o + 1, 1]
-        next_ax, next_ay = target_acceleration[o + 1, 0], target_acceleration[o + 1, 1]
-        if k == k0:  # later steps are observed at the end of pass 3, robot by robot
+        o = k - target.start
+        tx, ty = target.position[o, 0], target.position[o, 1]
+        tvx, tvy = target.velocity[o, 0], target.velocity[o, 1]
+        tax, tay = target.acceleration[o, 0], target.acceleration[o, 1]
+        nx, ny = target.position[o + 1, 0], target.position[o + 1, 1]
+        next_vx, next_vy = target.velocity[o + 1, 0], target.velocity[o + 1, 1]
+        next_ax, next_ay = target.acceleration[o + 1, 0], target.acceleration[o + 1, 1]
+        if k == start:  # later steps are observed at the end of pass 3, robot by robot
             for b in range(batch):
                 for i in prange(n):
-                    _observe(b, i, k - k0, cur_pose, cur_estimate, cur_td_position,
+                    _observe(b, i, k - start, cur_pose, cur_estimate, cur_td_position,
                              cur_td_rate, noise, has_noise, tx, ty, tvx, tvy, tax, tay,
-                             ones_response, method, td_form, td_speed, dt, gain, phi, keep)
+                             ones_response, params, phi, keep)
         for b in range(batch):
             for i in prange(n):
                 kp = keep[b, i]
-                r, cos_phi, sin_phi, th = kp[0], kp[1], kp[2], kp[3]
-                ux, uy = kp[4], kp[5]
+                r, cos_phi, sin_phi = kp[R_I], kp[COS_PHI], kp[SIN_PHI]
+                ux, uy = kp[UX], kp[UY]
                 e = 0.0
                 for p in range(row_start[i], row_start[i + 1]):
                     q = row_edge[p]
                     e += row_weight[p] * _wrap(phi[b, edge_i[q]] - phi[b, edge_j[q]] - delta[q])
                 psi = ux * cos_phi + uy * sin_phi  # (13)
                 big_phi = uy * cos_phi - ux * sin_phi  # (14)
-                h = _h(h_kind, h_gain, e)
+                h = _h(h_code, h_gain, e)
                 chi = r - radius  # (19)
-                big_a = -k1_gain * chi + psi
+                big_a = -k1 * chi + psi
                 big_b = radius * (angular_velocity - h) + big_phi
                 v = math.sqrt(big_a * big_a + big_b * big_b)  # (23)
                 # The angles through their sines and cosines, as escortctl.method.controller does.
-                cos_theta, sin_theta = kp[19], kp[20]
+                cos_theta, sin_theta = kp[COS_THETA], kp[SIN_THETA]
                 cos_alpha = cos_theta * cos_phi + sin_theta * sin_phi  # alpha = theta - phi
                 sin_alpha = sin_theta * cos_phi - cos_theta * sin_phi
                 cos_beta, sin_beta = big_a / v, big_b / v
@@ -224,19 +308,19 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
                 g = (cos_alpha * _one_minus_cos_over(s, sin_s, cos_s)
                      - sin_alpha * _sin_over(s, sin_s))  # (25)
                 rate_of_phi[b, i] = (v * sin_alpha - big_phi) / r  # (14)
-                kp[8], kp[9], kp[10], kp[11] = psi, big_phi, e, v
-                kp[12], kp[13], kp[14], kp[15] = cos_alpha, g, big_a, big_b
-                kp[16], kp[17] = chi, s
-                kp[18] = _h_derivative(h_kind, h_gain, e)  # shares tanh(e) with h
+                kp[PSI], kp[BIG_PHI], kp[V_I], kp[COS_ALPHA] = psi, big_phi, v, cos_alpha
+                kp[G_I], kp[BIG_A], kp[BIG_B], kp[CHI] = g, big_a, big_b, chi
+                kp[S_I] = s
+                kp[H_SLOPE] = _dh(h_code, h_gain, e)
         bad = 0
         is_frame = k % log_every == 0 or k == steps
         for b in range(batch):
             for i in prange(n):
                 kp = keep[b, i]
-                cos_phi, sin_phi = kp[1], kp[2]
-                ax, ay = kp[6], kp[7]
-                psi, big_phi, e, v, cos_alpha, g = kp[8], kp[9], kp[10], kp[11], kp[12], kp[13]
-                big_a, big_b, chi, s = kp[14], kp[15], kp[16], kp[17]
+                cos_phi, sin_phi = kp[COS_PHI], kp[SIN_PHI]
+                ax, ay = kp[AX], kp[AY]
+                psi, big_phi, v, cos_alpha = kp[PSI], kp[BIG_PHI], kp[V_I], kp[COS_ALPHA]
+                g, big_a, big_b, chi, s = kp[G_I], kp[BIG_A], kp[BIG_B], kp[CHI], kp[S_I]
                 rate = rate_of_phi[b, i]
                 e_rate = 0.0
                 for p in range(row_start[i], row_start[i + 1]):
@@ -246,10 +330,10 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
                 r_rate = v * cos_alpha - psi  # (13)
                 psi_rate = ax * cos_phi + ay * sin_phi + rate * big_phi
                 big_phi_rate = ay * cos_phi - ax * sin_phi - rate * psi
-                a_rate = -k1_gain * r_rate + psi_rate
-                b_rate = -radius * kp[18] * e_rate + big_phi_rate
+                a_rate = -k1 * r_rate + psi_rate
+                b_rate = -radius * kp[H_SLOPE] * e_rate + big_phi_rate
                 beta_rate = (big_a * b_rate - big_b * a_rate) / (v * v)
-                w = rate + beta_rate - k2_gain * s - k3_gain * v * g * chi  # (28)
+                w = rate + beta_rate - k2 * s - k3 * v * g * chi  # (28)
                 if limited:
                     command_v[b, i], command_w[b, i] = v, w
                 on = active[i]
@@ -276,41 +360,31 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
                     frame_w[frame, b, i] = w_out
                     frame_estimate[frame, b, i, 0] = cur_estimate[b, i, 0]
                     frame_estimate[frame, b, i, 1] = cur_estimate[b, i, 1]
-                    frame_velocity[frame, b, i, 0] = kp[4]
-                    frame_velocity[frame, b, i, 1] = kp[5]
+                    frame_velocity[frame, b, i, 0] = kp[UX]
+                    frame_velocity[frame, b, i, 1] = kp[UY]
                     frame_saturated[frame, b, i] = saturated[b, i]
                 # The next state (unicycle.step, Estimator.advance, the differentiator).
-                turn = w_out * dt
-                half = 0.5 * turn
-                cos_half, sin_half = _small_cos_sin(half)
-                length = v_out * dt * (1.0 if half == 0.0 else sin_half / half)
                 if has_noise:  # the controller saw a noisy heading; the plant turns the true one
                     cos_theta, sin_theta = math.cos(th), math.sin(th)
                 else:
-                    cos_theta, sin_theta = kp[19], kp[20]
-                cos_mid = cos_theta * cos_half - sin_theta * sin_half
-                sin_mid = sin_theta * cos_half + cos_theta * sin_half
-                new_pose[b, i, 0] = x + length * cos_mid
-                new_pose[b, i, 1] = y + length * sin_mid
-                new_pose[b, i, 2] = _wrap(th + turn)
+                    cos_theta, sin_theta = kp[COS_THETA], kp[SIN_THETA]
+                new_pose[b, i, 0], new_pose[b, i, 1], new_pose[b, i, 2] = _arc(
+                    x, y, th, cos_theta, sin_theta, v_out, w_out, dt)
                 ex, ey = cur_estimate[b, i, 0], cur_estimate[b, i, 1]
                 if on:
-                    c = ones_response[i]
-                    ex = decay * (ex - c * tx) + c * nx
-                    ey = decay * (ey - c * ty) + c * ny
+                    ex, ey = _advance(ex, ey, ones_response[i], tx, ty, nx, ny, params.decay)
                 new_estimate[b, i, 0], new_estimate[b, i, 1] = ex, ey
-                if method == 0:
-                    for c2 in range(2):
-                        position, td = cur_td_position[b, i, c2], cur_td_rate[b, i, c2]
-                        new_td_position[b, i, c2] = position + dt * td
-                        new_td_rate[b, i, c2] = td + dt * kp[6 + c2]
-                if k + 1 < k1 and k < steps:  # pass 1 of the next step, for this robot only
-                    _observe(b, i, k + 1 - k0, new_pose, new_estimate, new_td_position,
+                if params.velocity_method == TRACKING_DIFFERENTIATOR:
+                    for c in range(2):
+                        position, td = cur_td_position[b, i, c], cur_td_rate[b, i, c]
+                        new_td_position[b, i, c] = position + dt * td
+                        new_td_rate[b, i, c] = td + dt * kp[AX + c]  # AY = AX + 1
+                if k + 1 < stop and k < steps:  # pass 1 of the next step, for this robot only
+                    _observe(b, i, k + 1 - start, new_pose, new_estimate, new_td_position,
                              new_td_rate, noise, has_noise, nx, ny, next_vx, next_vy,
-                             next_ax, next_ay, ones_response, method, td_form, td_speed, dt,
-                             gain, phi, keep)
+                             next_ax, next_ay, ones_response, params, phi, keep)
         if bad > 0:
-            _restore(state, pose, estimate, td_position, td_rate)
+            _restore(current, pose, estimate, td_position, td_rate)
             return k
         pending = True
         if limited:
@@ -326,33 +400,33 @@ def _chunk(k0, k1, state, target, wiring, params, totals, frames):
             frame += 1
         if k == steps:
             break
-        state, spare = spare, state
+        current, spare = spare, current
     for b in range(batch):
         for i in prange(n):
             peak_speed[b, i] = max(peak_speed[b, i], speed_now[b, i])
             peak_turn[b, i] = max(peak_turn[b, i], turn_now[b, i])
-    _restore(state, pose, estimate, td_position, td_rate)
-    return k1
+    _restore(current, pose, estimate, td_position, td_rate)
+    return stop
 
 
 @njit(cache=True)
-def _restore(state, pose, estimate, td_position, td_rate):
+def _restore(current, pose, estimate, td_position, td_rate):
     """Copy the final state into the caller's arrays, if it lives in the spare buffers."""
-    if state[0] is not pose:
-        pose[...] = state[0]
-        estimate[...] = state[1]
-        td_position[...] = state[2]
-        td_rate[...] = state[3]
+    if current[0] is not pose:
+        pose[...] = current[0]
+        estimate[...] = current[1]
+        td_position[...] = current[2]
+        td_rate[...] = current[3]
 
 
 _serial = njit(nogil=True, error_model="numpy")(_chunk)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def chunk_serial(k0, k1, state, target, wiring, params, totals, frames):
+def chunk_serial(start, stop, state, target, wiring, params, totals, frames):
     """:func:`_chunk` on one core (a separate cached function: numba keeps one cache entry per
     Python function, so the two variants cannot share ``_chunk``'s)."""
-    return _serial(k0, k1, state, target, wiring, params, totals, frames)
+    return _serial(start, stop, state, target, wiring, params, totals, frames)
 
 
 chunk_parallel = njit(cache=True, nogil=True, parallel=True, error_model="numpy")(_chunk)

@@ -1,0 +1,301 @@
+"""What both drivers share: the run's data types, its set-up and its end.
+
+:class:`Run` is built once per :func:`escortctl.engine.simulate` call, whichever engine then
+steps it: the batch randomness, the initial estimates and differentiator states, the target
+samples, the graph in force (:class:`Topology`), the failures still to come, the running peaks,
+the events, and the :class:`Result` at the end. The numpy loop
+(:mod:`~escortctl.engine.reference`) and the compiled driver
+(:mod:`~escortctl.engine.compiled`) only step it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from escortctl.method import controller, differentiator, graph
+from escortctl.method.estimator import Estimator
+from escortctl.method.network import DirectedLinks
+from escortctl.problem import Problem
+
+#: Target samples are computed this many steps at a time.
+BLOCK = 4096
+
+
+@dataclass(frozen=True)
+class Frame:
+    """What the log records at one instant (arrays keep the batch axis)."""
+
+    step: int
+    t: float
+    pose: np.ndarray  # (B, n, 3), true
+    v: np.ndarray  # (B, n), applied
+    w: np.ndarray  # (B, n), applied
+    estimate: np.ndarray  # (B, n, 2): q_it
+    velocity_estimate: np.ndarray  # (B, n, 2): the target velocity the controller used
+    target: np.ndarray  # (2,): q_t
+    target_velocity: np.ndarray  # (2,)
+    active: np.ndarray | None = None  # (n,): robots that have not failed
+    saturated: np.ndarray | None = None  # (B, n): command clipped at this step
+    delta: np.ndarray | None = None  # (m,): the spacings in force
+    edge_active: np.ndarray | None = None  # (m,): edges not cut by a failure
+
+
+@dataclass(frozen=True)
+class Event:
+    """Something that happened during a run, for the log's ``/escort/events`` and summary."""
+
+    t: float
+    level: str  # info | warning | error
+    message: str
+
+
+class NonFiniteError(RuntimeError):
+    """A NaN or inf appeared; names the robot, the quantity and the time."""
+
+    def __init__(self, robot: str, quantity: str, t: float, batch: int = 0) -> None:
+        where = f" (batch member {batch})" if batch else ""
+        super().__init__(f"non-finite {quantity} of robot {robot} at t = {t:.6g} s{where}")
+        self.robot, self.quantity, self.t = robot, quantity, t
+
+
+@dataclass
+class Result:
+    """How a run ended and what it peaked at, per batch member and robot."""
+
+    steps: int  # steps completed
+    peak_speed: np.ndarray  # (B, n): max |v_i| asked for by (23), over every step
+    peak_turn_rate: np.ndarray  # (B, n): max |w_i| asked for by (28), over every step
+    status: str = "completed"  # completed | failed (non-finite state) | interrupted (Ctrl-C)
+    reason: str = ""
+    saturated_steps: np.ndarray | None = None  # (B, n): steps with a clipped command
+    events: list[Event] = field(default_factory=list)
+
+
+def initial_state(problem: Problem, batch: int = 1) -> np.ndarray:
+    """The scenario's initial poses, repeated over a batch: ``(B, n, 3)``."""
+    return np.repeat(problem.initial_pose[None], batch, axis=0)
+
+
+class BatchRandom:
+    """Independent generators for the members of a batch, spawned from one seed, or one seed
+    per member (a member with seed s then draws exactly what a run alone with seed s draws)."""
+
+    def __init__(self, seed: int, batch: int, seeds: Sequence[int] | None = None) -> None:
+        if seeds is not None:
+            self.generators = [np.random.default_rng(np.random.SeedSequence(s).spawn(1)[0])
+                               for s in seeds]
+        else:
+            self.generators = [np.random.default_rng(s)
+                               for s in np.random.SeedSequence(seed).spawn(batch)]
+
+    def normal(self, shape: tuple[int, ...]) -> np.ndarray:
+        return np.stack([g.standard_normal(shape) for g in self.generators])
+
+    def uniform(self, shape: tuple[int, ...]) -> np.ndarray:
+        return np.stack([g.random(shape) for g in self.generators])
+
+
+class TargetSamples:
+    """The target's position, velocity and acceleration at steps, computed a block at a time:
+    ``position[k - start]`` is q_t at step k, for ``start <= k <= start + BLOCK``."""
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self.start = -(2 * BLOCK)
+        self.position = self.velocity = self.acceleration = np.zeros((0, 2))
+
+    def at(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """q_t, its velocity and acceleration at step k, and q_t at step k + 1."""
+        if not (self.start <= k < self.start + BLOCK):
+            self.start = k
+            t = (k + np.arange(BLOCK + 1)) * self.problem.dt
+            motion = self.problem.target
+            self.position = motion.position(t)
+            self.velocity = motion.velocity(t)
+            self.acceleration = motion.acceleration(t)
+        o = k - self.start
+        return self.position[o], self.velocity[o], self.acceleration[o], self.position[o + 1]
+
+
+class Topology:
+    """The graph in force: edge weights, target links and spacings after failures, and what
+    follows from them, each built when first asked for after a change (so a check that only
+    needs the groups, such as the compiled engine's, never builds an estimator)."""
+
+    _DERIVED = ("groups", "unlinked", "formation", "directed", "estimator")
+
+    def __init__(self, problem: Problem) -> None:
+        self.problem = problem
+        self.active = np.ones(problem.n, dtype=bool)
+        self.weights = problem.edges.w.copy()
+        self.links = problem.links.copy()
+        self.delta = problem.delta.copy()
+
+    @property
+    def edge_active(self) -> np.ndarray:
+        return self.weights > 0
+
+    @property
+    def _edges(self) -> graph.EdgeList:
+        p = self.problem
+        return graph.EdgeList(p.n, p.edges.i, p.edges.j, self.weights)
+
+    @cached_property
+    def groups(self) -> list[np.ndarray]:
+        """The connected parts of the surviving team, each as its robots' indices."""
+        p, on = self.problem, self.edge_active
+        labels = graph.components(graph.EdgeList(p.n, p.edges.i[on], p.edges.j[on],
+                                                 self.weights[on]))
+        return [np.flatnonzero((labels == c) & self.active)
+                for c in np.unique(labels[self.active])]
+
+    @cached_property
+    def unlinked(self) -> list[np.ndarray]:
+        """The parts with no robot linked to the target."""
+        return [g for g in self.groups if not (self.links[g] > 0).any()]
+
+    @cached_property
+    def formation(self) -> controller.Formation:
+        return controller.formation(self._edges, self.delta)
+
+    @cached_property
+    def directed(self) -> DirectedLinks:
+        return DirectedLinks.of(self._edges, self.delta)
+
+    @cached_property
+    def estimator(self) -> Estimator | None:
+        """The estimator (5) of the graph in force; None when a part has no link to the target
+        (then H is singular and every robot runs its row of (5) instead)."""
+        if self.unlinked:
+            return None
+        return Estimator.build(self._edges, self.links, self.problem.estimator_gain,
+                               ~self.active)
+
+    def cut(self, robot: int) -> None:
+        """Cut ``robot`` out: it stops, its edges and its target link are cut, and with
+        ``spacing: even`` the survivors re-space evenly in their list order."""
+        p = self.problem
+        self.active[robot] = False
+        self.weights[(p.edges.i == robot) | (p.edges.j == robot)] = 0.0
+        self.links[robot] = 0.0
+        if p.even_spacing:
+            survivors = np.flatnonzero(self.active)
+            slots = np.zeros(p.n)
+            slots[survivors] = graph.even_slots(survivors.size)
+            self.delta = np.where(self.edge_active, slots[p.edges.i] - slots[p.edges.j],
+                                  self.delta)
+        for name in self._DERIVED:
+            self.__dict__.pop(name, None)
+
+    def fail(self, robot: int) -> list[str]:
+        """:meth:`cut` ``robot`` out; return what to report."""
+        ids = self.problem.ids
+        self.cut(robot)
+        notes = [f"robot {ids[robot]} failed: it stops, and its links are cut"]
+        survivors = int(self.active.sum())
+        if self.problem.even_spacing and survivors > 1:
+            notes.append(f"the {survivors} survivors re-space evenly, in their order "
+                         f"around the circle ({360 / survivors:.4g} degrees apart)")
+        if len(self.groups) > 1:
+            parts = " | ".join("{" + ", ".join(ids[k] for k in g) + "}" for g in self.groups)
+            notes.append(f"warning: the graph of survivors is disconnected: {parts}")
+        for g in self.unlinked:
+            notes.append("warning: no robot of {" + ", ".join(ids[k] for k in g) + "} is linked "
+                         "to the target; their estimates no longer converge")
+        return notes
+
+
+def differentiator_step(problem: Problem) -> Callable[..., tuple[np.ndarray, ...]]:
+    """The tracking differentiator's step of the scenario's form (fhan or sign)."""
+    return (differentiator.step_fhan if problem.differentiator_form == "fhan"
+            else differentiator.step_sign)
+
+
+class Run:
+    """The state one :func:`~escortctl.engine.simulate` call starts from, its events, and its
+    result: set up once here, stepped by either driver."""
+
+    def __init__(self, problem: Problem, pose: np.ndarray,
+                 on_event: Callable[[Event], None] | None,
+                 seeds: Sequence[int] | None) -> None:
+        batch, n = pose.shape[:2]
+        self.problem = problem
+        self.pose = pose
+        # One generator per batch member, so member b is the run it would be on its own.
+        self.rng = BatchRandom(problem.imperfections.seed, batch, seeds)
+        self.topology = Topology(problem)
+        self.samples = TargetSamples(problem)
+        self.estimate = np.broadcast_to(problem.initial_estimate, (batch, n, 2)).copy()
+        self.td_position = self.estimate.copy()
+        self.td_rate = np.zeros_like(self.estimate)
+        self.failures = list(problem.imperfections.failures)  # (robot, step), still to come
+        self.peak_speed = np.zeros((batch, n))
+        self.peak_turn = np.zeros((batch, n))
+        self.saturated_steps = np.zeros((batch, n), dtype=np.int64)
+        self.events: list[Event] = []
+        self.on_event = on_event
+
+    def event(self, t: float, message: str) -> None:
+        """Record ``message`` (a warning when it starts with ``warning: ``) at time t."""
+        level = "warning" if message.startswith("warning: ") else "info"
+        item = Event(t, level, message.removeprefix("warning: "))
+        self.events.append(item)
+        if self.on_event is not None:
+            self.on_event(item)
+
+    def fail_due(self, k: int) -> bool:
+        """Apply the failures due at step k (before its commands) and report them; whether
+        there were any."""
+        due = False
+        while self.failures and self.failures[0][1] <= k:
+            robot, _ = self.failures.pop(0)
+            for note in self.topology.fail(robot):
+                self.event(k * self.problem.dt, note)
+            due = True
+        return due
+
+    def saturation_note(self, robot: int, v: float, w: float) -> str:
+        """The event of a robot's first clipped command (v, w as asked for)."""
+        imp = self.problem.imperfections
+        return (f"robot {self.problem.ids[robot]} saturates for the first time "
+                f"(asked for v = {v:.3g} m/s, w = {w:.3g} rad/s; "
+                f"limits {imp.v_max:g}, {imp.w_max:g})")
+
+    def result(self, steps: int, status: str = "completed", reason: str = "") -> Result:
+        return Result(steps, self.peak_speed, self.peak_turn, status, reason,
+                      self.saturated_steps, self.events)
+
+    def failed(self, k: int, error: NonFiniteError) -> Result:
+        """The run stopped at step k on a non-finite state."""
+        self.event(k * self.problem.dt, f"warning: {error}")
+        return self.result(k, "failed", str(error))
+
+    def interrupted(self, k: int) -> Result:
+        """The run stopped at step k on Ctrl-C."""
+        return self.result(k, "interrupted", "interrupted by the user (SIGINT)")
+
+
+def check_finite(problem: Problem, t: float, pose: np.ndarray, estimate: np.ndarray,
+                 cmd: controller.Commands, active: np.ndarray) -> None:
+    """Raise :class:`NonFiniteError` for the first non-finite pose, estimate or command of an
+    active robot at time t."""
+    v, w = cmd.v[:, active], cmd.w[:, active]
+    if np.isfinite(v).all() and np.isfinite(w).all() and np.isfinite(pose).all():
+        return
+    # Report the first cause: a bad pose or estimate, then the robot's own bearing rate (which
+    # its neighbours' w inherit through e-dot), then the commands.
+    for name, values in (("x", pose[..., 0]), ("y", pose[..., 1]), ("heading", pose[..., 2]),
+                         ("target estimate", estimate[..., 0] + estimate[..., 1]),
+                         ("linear velocity v", cmd.v), ("bearing rate phi-dot", cmd.bearing_rate),
+                         ("angular velocity w", cmd.w)):
+        bad = np.argwhere(~np.isfinite(values) & active)
+        if bad.size:
+            b, i = bad[0]
+            hint = (" (the robot is exactly on its estimate of the target, r = 0)"
+                    if cmd.radius[b, i] == 0 else "")
+            raise NonFiniteError(problem.ids[i], name + hint, t, int(b))
+    raise NonFiniteError("?", "state", t)

@@ -1,0 +1,193 @@
+"""The compiled engine's driver: :mod:`escortctl.engine.kernel` a stretch of steps at a time.
+
+Python runs the kernel up to the next failure, progress report or block of target samples.
+Everything else happens between stretches, in the same order as in the numpy engine: failures
+before their step, saturation events before the frame of their step, frames in order. When the
+kernel stops early on a non-finite state, :func:`_diagnose` evaluates that step with the numpy
+blocks, so the reason names the same robot and quantity as the numpy engine would.
+
+This module imports the kernel (and so numba) only when a run or a check needs it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from escortctl.engine.common import (
+    BLOCK,
+    Frame,
+    NonFiniteError,
+    Result,
+    Run,
+    Topology,
+    check_finite,
+    differentiator_step,
+)
+from escortctl.engine.contract import Frames, KernelParams, State, TargetBlock, Totals, Wiring
+from escortctl.method import controller, hfunction
+from escortctl.problem import Problem
+
+#: Teams of at least this many robots run the kernel's loops on every core.
+PARALLEL_FROM = 512
+#: The fewest steps the compiled engine runs between two returns to Python (unless a failure,
+#: a block of target samples or the end comes first).
+STRETCH = 500
+
+
+def unavailable(problem: Problem) -> str:
+    """Why the kernel cannot run ``problem`` here ('' when it can): cheap, as
+    :func:`escortctl.engine.simulate` asks it on every call with this engine."""
+    imp = problem.imperfections
+    if imp.lossy_links:
+        return "links that lose or delay messages need the numpy engine"
+    if imp.target_noise:
+        return "noisy target measurements need the numpy engine (a solve of (5) per step)"
+    if imp.failures:
+        topology = Topology(problem)
+        for robot, _ in imp.failures:
+            topology.cut(robot)
+            if topology.unlinked:
+                return ("after a failure part of the team has no link to the target; "
+                        "that needs the numpy engine")
+    from escortctl.engine import kernel
+
+    if not kernel.NUMBA:
+        return "numba is not installed (pip install 'escortctl[fast]')"
+    if hfunction.REGISTRY[problem.gains.h_kind].code not in kernel.H_CODES:
+        return f"h kind {problem.gains.h_kind!r} has no compiled twin; it needs the numpy engine"
+    return ""
+
+
+def kernel_params(problem: Problem) -> KernelParams:
+    """The kernel's :class:`~escortctl.engine.contract.KernelParams` of ``problem``."""
+    from escortctl.engine import kernel
+
+    gains, imp = problem.gains, problem.imperfections
+    return KernelParams(
+        steps=problem.steps, dt=problem.dt, log_every=problem.log_every,
+        radius=float(gains.radius), angular_velocity=float(gains.angular_velocity),
+        k1=float(gains.k1), k2=float(gains.k2), k3=float(gains.k3),
+        h_code=hfunction.REGISTRY[gains.h_kind].code, h_gain=float(gains.h_gain),
+        estimator_gain=float(problem.estimator_gain),
+        # As in Estimator.advance, so both engines use the very same number.
+        decay=float(np.exp(-problem.estimator_gain * problem.dt)),
+        velocity_method=kernel.METHODS[problem.velocity_method],
+        td_form=kernel.TD_FORMS[problem.differentiator_form],
+        td_speed=float(problem.differentiator_speed),
+        limited=bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max)),
+        v_max=float(imp.v_max), w_max=float(imp.w_max))
+
+
+def _wiring(topology: Topology) -> Wiring:
+    """The kernel's :class:`~escortctl.engine.contract.Wiring` of the graph in force."""
+    shape = topology.formation
+    d = shape.incidence
+    return Wiring(shape.i.astype(np.int64), shape.j.astype(np.int64),
+                  shape.delta.astype(float), d.row_start.astype(np.int64),
+                  d.column.astype(np.int64), d.value.astype(float), topology.active.copy(),
+                  topology.estimator.ones_response.astype(float))
+
+
+def drive(run: Run, on_frame: Callable[[Frame], None] | None,
+          on_progress: Callable[[int], None] | None) -> Result:
+    """Step ``run`` to its end with the kernel (see the module docstring)."""
+    from escortctl.engine import kernel
+
+    problem, topology, samples = run.problem, run.topology, run.samples
+    pose, estimate = run.pose, run.estimate
+    batch, n = pose.shape[:2]
+    imp = problem.imperfections
+    dt, steps, log_every = problem.dt, problem.steps, problem.log_every
+    first_saturation = np.full(n, -1, dtype=np.int64)
+    saturation_v, saturation_w = np.zeros(n), np.zeros(n)
+    noisy_pose = bool(imp.position_noise or imp.heading_noise)
+    noise_scale = np.array([imp.position_noise, imp.position_noise, imp.heading_noise])
+    # Progress is reported between stretches, and each return to Python has a cost, so a
+    # stretch is at least STRETCH steps.
+    report_every = max(STRETCH, steps // 200)
+    # The loops run in parallel over robots, so large teams use every core; a batch of small
+    # teams runs on one (a sweep spreads batches over processes instead).
+    chunk = kernel.chunk_parallel if n >= PARALLEL_FROM else kernel.chunk_serial
+    settings = kernel_params(problem)
+    wires = _wiring(topology)
+    totals = Totals(run.peak_speed, run.peak_turn, run.saturated_steps, first_saturation,
+                           saturation_v, saturation_w)
+    k = 0
+    try:
+        while k <= steps:
+            if run.fail_due(k):
+                wires = _wiring(topology)
+            samples.at(k)
+            next_report = -(-k // report_every) * report_every
+            end = min(steps + 1, samples.start + BLOCK, max(next_report, k) + 1,
+                      run.failures[0][1] if run.failures else steps + 1)
+            frame_steps = [s for s in range(k, end) if s % log_every == 0 or s == steps]
+            f = len(frame_steps)
+            frames = Frames(np.empty((f, batch, n, 3)), np.empty((f, batch, n)),
+                                   np.empty((f, batch, n)), np.empty((f, batch, n, 2)),
+                                   np.empty((f, batch, n, 2)), np.zeros((f, batch, n), dtype=bool))
+            noise = np.zeros((0, batch, n, 3))
+            if noisy_pose:
+                noise = np.ascontiguousarray(
+                    np.moveaxis(run.rng.normal((end - k, n, 3)), 1, 0) * noise_scale)
+            before = first_saturation.copy()
+            reached = chunk(
+                k, end, State(pose, estimate, run.td_position, run.td_rate, noise),
+                TargetBlock(samples.position, samples.velocity, samples.acceleration,
+                                   samples.start),
+                wires, settings, totals, frames)
+            news = sorted((int(first_saturation[i]), i)
+                          for i in np.flatnonzero((before < 0) & (first_saturation >= 0)))
+            for index, s in enumerate(frame_steps):
+                if s >= reached:
+                    break
+                while news and news[0][0] <= s:
+                    _, i = news.pop(0)
+                    run.event(s * dt, run.saturation_note(i, saturation_v[i], saturation_w[i]))
+                if on_frame is not None:
+                    o = s - samples.start
+                    on_frame(Frame(s, s * dt, frames.pose[index], frames.v[index],
+                                   frames.w[index], frames.estimate[index],
+                                   frames.velocity[index], samples.position[o],
+                                   samples.velocity[o], topology.active.copy(),
+                                   frames.saturated[index] if settings.limited else None,
+                                   topology.delta.copy(), topology.edge_active.copy()))
+            for s, i in news:
+                if s < reached:
+                    run.event(s * dt, run.saturation_note(i, saturation_v[i], saturation_w[i]))
+            if reached < end:
+                measured = pose + noise[reached - k] if noisy_pose else pose
+                k = reached
+                _diagnose(run, k, measured)
+            k = end
+            if on_progress is not None and ((k - 1) % report_every == 0 or k > steps):
+                on_progress(k - 1)
+    except NonFiniteError as exc:
+        return run.failed(k, exc)
+    except KeyboardInterrupt:
+        return run.interrupted(k)
+    return run.result(steps)
+
+
+def _diagnose(run: Run, k: int, measured_pose: np.ndarray) -> None:
+    """Raise the :class:`NonFiniteError` the numpy engine would raise at step ``k``."""
+    problem, topology = run.problem, run.topology
+    estimate, td_position, td_rate = run.estimate, run.td_position, run.td_rate
+    target, velocity, acceleration, _ = run.samples.at(k)
+    if problem.velocity_method == "tracking-differentiator":
+        _, _, estimate_acceleration = differentiator_step(problem)(
+            td_position, td_rate, estimate, problem.differentiator_speed, problem.dt)
+        estimate_velocity = td_rate
+    elif problem.velocity_method == "estimator":
+        estimate_velocity, estimate_acceleration = topology.estimator.exact_rates(
+            estimate, target, velocity, acceleration)
+    else:
+        estimate_velocity = np.broadcast_to(velocity, estimate.shape)
+        estimate_acceleration = np.broadcast_to(acceleration, estimate.shape)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        cmd = controller.commands(measured_pose, estimate, estimate_velocity,
+                                  estimate_acceleration, topology.formation, problem.gains)
+        check_finite(problem, k * problem.dt, run.pose, estimate, cmd, topology.active)
+    raise NonFiniteError("?", "state", k * problem.dt)

@@ -1,0 +1,90 @@
+"""The named contract between the compiled driver and the kernel.
+
+:mod:`escortctl.engine.compiled` fills these from the :class:`~escortctl.problem.Problem` and
+the run's state; :func:`escortctl.engine.kernel.chunk_serial` and ``chunk_parallel`` read them
+by name. numba passes a ``NamedTuple`` as a plain tuple, so the names cost nothing in the loop.
+This module needs no numba.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+
+class KernelParams(NamedTuple):
+    """The numbers of one run: ``Problem.gains``, the timing, the limits, the method codes."""
+
+    steps: int  # the run's last step
+    dt: float
+    log_every: int  # a frame every log_every steps, and at the last
+    radius: float  # R
+    angular_velocity: float  # w_d
+    k1: float
+    k2: float
+    k3: float
+    h_code: int  # the h kind's code (hfunction.REGISTRY)
+    h_gain: float  # h0
+    estimator_gain: float  # Gamma = gain I2 in (5)
+    decay: float  # exp(-gain dt), as in Estimator.advance
+    velocity_method: int  # kernel.METHODS
+    td_form: int  # kernel.TD_FORMS
+    td_speed: float  # gamma in (8)
+    limited: bool  # whether v_max or w_max is finite
+    v_max: float
+    w_max: float
+
+
+class State(NamedTuple):
+    """The state, updated in place, and the pose noise of this stretch's steps."""
+
+    pose: np.ndarray  # (B, n, 3)
+    estimate: np.ndarray  # (B, n, 2): q_it
+    td_position: np.ndarray  # (B, n, 2): the differentiator's x1
+    td_rate: np.ndarray  # (B, n, 2): its x2
+    noise: np.ndarray  # (steps of the stretch, B, n, 3), or (0, B, n, 3) without noise
+
+
+class TargetBlock(NamedTuple):
+    """q_t, its velocity and acceleration at steps ``start``, ``start + 1``, ... (``(K, 2)``)."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    start: int
+
+
+class Wiring(NamedTuple):
+    """The graph in force: the formation's edges, its incidence D row by row, the estimator."""
+
+    edge_i: np.ndarray  # (m,)
+    edge_j: np.ndarray  # (m,)
+    delta: np.ndarray  # (m,)
+    row_start: np.ndarray  # (n + 1,): D's row i is entries row_start[i]:row_start[i + 1]
+    row_edge: np.ndarray  # its edges
+    row_weight: np.ndarray  # and their values (+-a_k)
+    active: np.ndarray  # (n,): robots that have not failed
+    ones_response: np.ndarray  # (n,): c = H^-1 a
+
+
+class Totals(NamedTuple):
+    """What the run accumulates, updated in place."""
+
+    peak_speed: np.ndarray  # (B, n)
+    peak_turn: np.ndarray  # (B, n)
+    saturated_steps: np.ndarray  # (B, n)
+    first_saturation: np.ndarray  # (n,): the step of each robot's first clipped command, or -1
+    saturation_v: np.ndarray  # (n,): member 0's v and w asked for at that step
+    saturation_w: np.ndarray
+
+
+class Frames(NamedTuple):
+    """The frames of the stretch's logged steps, in order, written by the kernel."""
+
+    pose: np.ndarray  # (F, B, n, 3)
+    v: np.ndarray  # (F, B, n)
+    w: np.ndarray  # (F, B, n)
+    estimate: np.ndarray  # (F, B, n, 2)
+    velocity: np.ndarray  # (F, B, n, 2)
+    saturated: np.ndarray  # (F, B, n)
