@@ -16,7 +16,7 @@ def wrap(angle: np.ndarray | float) -> np.ndarray:
     """Wrap angles into [-pi, pi).
 
     x - 2 pi floor((x + pi) / 2 pi), then one correction for the last-bit cases where the
-    rounded quotient lands on the wrong integer. A floor costs a tenth of a float modulo
+    rounded quotient lands on the wrong integer. A floor is much cheaper than a float modulo
     (fmod), and the compiled kernel evaluates this very expression.
     """
     x = np.asarray(angle, dtype=float)

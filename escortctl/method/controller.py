@@ -141,7 +141,7 @@ def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
     R, w_d = gains.radius, gains.angular_velocity
     dx = pose[..., 0] - estimate[..., 0]
     dy = pose[..., 1] - estimate[..., 1]
-    r = np.sqrt(dx * dx + dy * dy)  # not hypot: 4x faster, and no overflow at these scales
+    r = np.sqrt(dx * dx + dy * dy)  # not hypot: faster, and no overflow at these scales
     phi = np.arctan2(dy, dx)
     # cos(phi) = dx / r without a round trip through atan2 (NaN at r = 0, where phi-dot is
     # undefined anyway and the run stops with that reason).

@@ -4,7 +4,7 @@ the structural facts the paper relies on (Assumption 1, Lemma 1).
 Graphs are edge lists: integer arrays ``i``, ``j`` (each undirected edge once) and weights
 ``w`` (a_ij = a_ji). Matrices are scipy sparse, so nothing here is O(n^2) in memory; teams
 up to :data:`DENSE_UP_TO` robots are also checked with dense numpy (a few kB), so that
-``escortctl validate`` need not import scipy (a tenth of a second).
+``escortctl validate`` need not import scipy (slow to import).
 """
 
 from __future__ import annotations
