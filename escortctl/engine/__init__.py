@@ -35,6 +35,7 @@ __all__ = ["ENGINES", "REGISTRY", "Engine", "EngineUnavailableError", "Event", "
 
 
 def _always(problem: Problem) -> str:
+    """The numpy engine runs every problem."""
     return ""
 
 
