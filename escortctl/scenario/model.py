@@ -28,6 +28,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
+from escortctl.method import hfunction
 from escortctl.scenario.fields import (
     ANGLE_SCHEMA,
     NUMBER_SCHEMA,
@@ -236,7 +237,9 @@ class Mission(Model):
 class HFunction(Model):
     """The spacing function h of (18)-(20), bounded by ``gain`` = h0 (Assumption 2)."""
 
-    kind: Literal["tanh", "atan", "algebraic"] = "tanh"
+    kind: Literal[hfunction.names()] = Field(  # type: ignore[valid-type]  # the h registry
+        "tanh", description=hfunction.describe() + "; each bounded by h0, odd, increasing "
+                            "(Assumption 2)")
     gain: Annotated[AngularRate, Field(gt=0)] = Field(
         0.8, description="h0, the bound of |h| (rad/s)")
 
