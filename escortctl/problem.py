@@ -83,6 +83,7 @@ class Problem:
     name: str
     ids: tuple[str, ...]
     initial_pose: np.ndarray  # (n, 3): x, y, theta
+    body_radius: np.ndarray  # (n,): m, the robots' discs (0: a point)
     edges: graphs.EdgeList  # m undirected edges, a_ij = a_ji = w
     links: np.ndarray  # (n,): a_i0
     delta: np.ndarray  # (m,): delta_ij for edge (i[k], j[k])

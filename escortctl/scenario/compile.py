@@ -40,6 +40,16 @@ class _IssueCollector:
             raise ScenarioError(self.issues)
 
 
+def _body_radii(scenario: Scenario, n: int) -> np.ndarray:
+    """Each robot's body radius (m): its own, else the team's."""
+    radius = np.full(n, scenario.team.radius)
+    if not isinstance(scenario.robots, RandomRobots):
+        for k, robot in enumerate(scenario.robots):
+            if robot.radius is not None:
+                radius[k] = robot.radius
+    return radius
+
+
 def _robots(scenario: Scenario) -> tuple[list[str], np.ndarray]:
     spec = scenario.robots
     if isinstance(spec, RandomRobots):
@@ -273,6 +283,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         name=scenario.name,
         ids=tuple(ids),
         initial_pose=pose,
+        body_radius=_body_radii(scenario, len(ids)),
         edges=edges,
         links=links,
         delta=delta,

@@ -53,6 +53,8 @@ class Robot(Model):
     x: Number = Field(description="m")
     y: Number = Field(description="m")
     theta: Angle = Field(0.0, description="initial heading")
+    radius: NonNegative | None = Field(
+        None, description="m, the robot's body (a disc); default: team.radius")
 
 
 class RandomRobots(Model):
@@ -329,6 +331,15 @@ class Failure(Model):
     at: NonNegative = Field(description="s")
 
 
+class Team(Model):
+    """What every robot of the team shares."""
+
+    radius: NonNegative = Field(
+        0.0, description="m, the body radius of every robot that gives none of its own; two "
+                         "robots collide when their centres are closer than the sum of their "
+                         "radii (0: points, whose distance is still measured)")
+
+
 class Scenario(Model):
     """A whole scenario file."""
 
@@ -344,6 +355,7 @@ class Scenario(Model):
         default_factory=dict, description="named constants usable in every expression; each "
         "may use the ones before it; t, pi, e, deg and function names are reserved")
     robots: Robots
+    team: Team = Team()
     graph: Graph
     target: Target
     mission: Mission
