@@ -1,11 +1,15 @@
-"""Run a validated scenario: the engine, wired to the log recorder and the evaluation.
+"""Run a validated scenario: the engine, wired to the log writer and the judgement.
 
-This is the glue between the blocks (engine -> recorder, engine -> evaluation); the engine
-knows nothing of files and the recorder nothing of control.
+This is the glue between the blocks (engine -> log writer, engine -> evaluation); the engine
+knows nothing of files and the writer nothing of control. It also holds the rules for where a
+run's log may go and how large it may be (:func:`prepare_log`), which ``escortctl run`` and
+``escortctl check`` share.
 """
 
 from __future__ import annotations
 
+import re
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -13,17 +17,34 @@ from pathlib import Path
 
 import numpy as np
 
-from escortctl import engine as simulation
-from escortctl.evaluation import measures as evaluation
+from escortctl import engine as engines
+from escortctl.evaluation.judged import Judged, Mission, judge
+from escortctl.evaluation.measures import Measures, Verdict, geometry
+from escortctl.evaluation.samples import Collector, Samples
+from escortctl.log.writer import Recorder, estimated_size
 from escortctl.method.controller import formation
+from escortctl.problem import Problem
 from escortctl.scenario import LoadedScenario
 
+#: Where a run's log goes when no destination is given: runs/<scenario name>.mcap.
+LOG_FOLDER = Path("runs")
 
-@dataclass
+
+class RefusedError(Exception):
+    """A run refused before it starts (its log's destination or size); the message is the one
+    line to print."""
+
+
+class SizeError(ValueError):
+    """A log size limit that is not a size such as 500MB or 4GB (a usage error)."""
+
+
+@dataclass(frozen=True)
 class Report:
-    """What a run did: its verdicts, peaks, timing and how it ended."""
+    """What a run did: how it ended, its peaks and timing, and its judgement."""
 
-    loaded: LoadedScenario
+    file: str  # the scenario file
+    problem: Problem
     log_path: Path | None
     status: str  # completed | failed | interrupted
     reason: str
@@ -31,12 +52,22 @@ class Report:
     wall_time: float
     peak_speed: np.ndarray  # (n,)
     peak_turn_rate: np.ndarray  # (n,)
-    samples: evaluation.Samples
-    measures: evaluation.Measures
-    verdicts: list[evaluation.Verdict] = field(default_factory=list)
+    judged: Judged
     saturated_steps: np.ndarray | None = None  # (n,)
-    events: list[simulation.Event] = field(default_factory=list)
+    events: list[engines.Event] = field(default_factory=list)
     engine: str = "numpy"  # the engine that ran: numpy | compiled
+
+    @property
+    def samples(self) -> Samples:
+        return self.judged.samples
+
+    @property
+    def measures(self) -> Measures:
+        return self.judged.measures
+
+    @property
+    def verdicts(self) -> list[Verdict]:
+        return self.judged.verdicts
 
     @property
     def steps_per_second(self) -> float:
@@ -44,68 +75,114 @@ class Report:
 
     @property
     def passed(self) -> bool:
-        return self.status == "completed" and all(v.passed for v in self.verdicts)
+        return self.status == "completed" and self.judged.passed
 
 
-class _SampleCollector:
-    """Keeps the logged samples of batch member 0 for the summary."""
+def default_log_path(name: str) -> Path:
+    """runs/<name>.mcap: the log of scenario ``name`` when no destination is given."""
+    return LOG_FOLDER / f"{name}.mcap"
 
-    def __init__(self) -> None:
-        self.t: list[float] = []
-        self.pose: list[np.ndarray] = []
-        self.estimate: list[np.ndarray] = []
-        self.target: list[np.ndarray] = []
-        self.active: list[np.ndarray] = []
-        self.delta: list[np.ndarray] = []
-        self.edge_active: list[np.ndarray] = []
 
-    def add(self, frame: simulation.Frame) -> None:
-        self.t.append(frame.t)
-        self.pose.append(frame.pose[0].copy())
-        self.estimate.append(frame.estimate[0].copy())
-        self.target.append(np.array(frame.target))
-        self.active.append(frame.active)
-        self.delta.append(frame.delta)
-        self.edge_active.append(frame.edge_active)
+def refuse_special(path: Path, advice: str = "give the path of a file to write") -> None:
+    """Logs are replaced atomically by renaming; never rename over a device or a link."""
+    if path.is_symlink() or (path.exists() and not path.is_file()):
+        raise RefusedError(f"{path}: is not a regular file; {advice}")
 
-    def samples(self, n: int, m: int) -> evaluation.Samples:
-        if not self.t:
-            return evaluation.Samples(np.zeros(0), np.zeros((0, n, 3)), np.zeros((0, n, 2)),
-                                      np.zeros((0, 2)))
-        return evaluation.Samples(np.array(self.t), np.array(self.pose), np.array(self.estimate),
-                                  np.array(self.target), np.array(self.active),
-                                  np.array(self.delta).reshape(-1, m),
-                                  np.array(self.edge_active).reshape(-1, m))
+
+def parse_size(text: str) -> int:
+    """Bytes in ``text`` such as 500MB, 4GB or 1.5GiB; raise :class:`SizeError`."""
+    match = re.fullmatch(r"\s*([0-9.]+)\s*([kKmMgGtT]?)(i?)[bB]?\s*", text)
+    try:
+        if not match:
+            raise ValueError(text)
+        number, unit, binary = match.groups()
+        base = 1024 if binary else 1000
+        return int(float(number) * base ** " kmgt".index(unit.lower() or " "))
+    except (ValueError, OverflowError):
+        raise SizeError(f"--max-log-size {text}: expected a size such as 500MB or 4GB") from None
+
+
+def human(size: float) -> str:
+    """A byte count with three significant digits and a decimal unit: 2.1 GB."""
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if size < 1000 or unit == "TB":
+            return f"{size:.3g} {unit}"
+        size /= 1000
+    return f"{size:.3g} TB"
+
+
+def prepare_log(loaded: LoadedScenario, output: Path | None, max_size: str = "2GB") -> Path:
+    """The destination of ``loaded``'s log, checked before anything is simulated.
+
+    ``output`` None means :func:`default_log_path`, whose folder is created. Raise
+    :class:`RefusedError` for a destination that is not a file in an existing folder, or a log
+    that would exceed ``max_size`` or the free space, and :class:`SizeError` when ``max_size``
+    is not a size.
+    """
+    destination = output if output is not None else default_log_path(loaded.problem.name)
+    if output is None:
+        try:
+            destination.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise RefusedError(f"{destination.parent}: cannot create the log directory: "
+                               f"{exc.strerror or exc}") from None
+    elif not destination.parent.is_dir():
+        problem = "is not a directory" if destination.parent.exists() else "does not exist"
+        raise RefusedError(f"{destination}: {destination.parent} {problem}")
+    if destination.is_dir():
+        raise RefusedError(f"{destination}: is a directory; give a file name such as run.mcap")
+    refuse_special(destination)
+    _check_log_size(loaded, destination, max_size)
+    return destination
+
+
+def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) -> None:
+    """Refuse a run whose log would exceed the limit or the free space."""
+    p = loaded.problem
+    frames = p.steps // p.log_every + 1
+    size = estimated_size(p.n, frames)
+    limit = parse_size(limit_text)
+    rate = 1.0 / (p.dt * p.log_every)
+    advice = (f"lower simulation.log_rate (now {rate:g} Hz) or shorten simulation.duration "
+              f"(now {p.duration:g} s)")
+    if size > limit:
+        raise RefusedError(f"{loaded.file}: the log would hold {frames} frames of {p.n} robots, "
+                           f"about {human(size)} ({p.steps} steps), more than --max-log-size "
+                           f"{limit_text}; {advice}, or raise --max-log-size")
+    free = shutil.disk_usage(destination.parent).free
+    if size > free:
+        raise RefusedError(f"{destination}: the log would need about {human(size)} but only "
+                           f"{human(free)} is free; {advice}")
 
 
 def run(loaded: LoadedScenario, log_path: Path | None, *,
         on_progress: Callable[[int], None] | None = None, engine: str = "auto") -> Report:
-    """Simulate ``loaded``, write its log to ``log_path`` (if given) and evaluate it.
+    """Simulate ``loaded``, write its log to ``log_path`` (if given) and judge it.
 
-    The log is written to a temporary file beside ``log_path`` and renamed into place when
-    finished, so an existing log is never left half-overwritten. A Ctrl-C or a non-finite
-    state ends the run early; the log is still finished, with that status.
+    The engine is chosen once, here (:func:`escortctl.engine.choose_engine`, which raises
+    :class:`~escortctl.engine.EngineUnavailableError` before any file is touched), and the
+    report says which one ran. The log is written to a temporary file beside ``log_path`` and
+    renamed into place when finished, so an existing log is never left half-overwritten. A
+    Ctrl-C or a non-finite state ends the run early; the log is still finished, with that
+    status.
     """
-    from escortctl.log.writer import Recorder
-
     problem = loaded.problem
-    collector = _SampleCollector()
+    chosen = engines.choose_engine(problem, engine)
+    collector = Collector(problem.n, problem.edges.count)
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 
-    def on_frame(frame: simulation.Frame) -> None:
+    def on_frame(frame: engines.Frame) -> None:
         collector.add(frame)
         if recorder is not None:
             delta = shape.delta if frame.delta is None else frame.delta
-            geometry = evaluation.geometry(frame.pose, frame.v, frame.target,
+            recorder.write(frame, geometry(frame.pose, frame.v, frame.target,
                                            frame.target_velocity, shape.i, shape.j, delta,
-                                           shape.incidence)
-            recorder.write(frame, geometry)
+                                           shape.incidence))
 
     start = time.perf_counter()
     try:
-        chosen = simulation.choose_engine(problem, engine)
-        result = simulation.simulate(
+        result = engines.simulate(
             problem, on_frame=on_frame, on_progress=on_progress,
             on_event=recorder.event if recorder is not None else None, engine=chosen)
     except BaseException:
@@ -113,15 +190,10 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
             recorder.abort()
         raise
     wall = time.perf_counter() - start
-    samples = collector.samples(problem.n, problem.edges.count)
-    measures, verdicts = evaluation.assess(samples, problem.ids, problem.edges.i,
-                                           problem.edges.j, problem.delta,
-                                           problem.gains.radius,
-                                           problem.gains.angular_velocity, problem.tolerances)
-    report = Report(loaded, log_path, result.status, result.reason, result.steps, wall,
-                    result.peak_speed[0], result.peak_turn_rate[0], samples, measures, verdicts,
-                    None if result.saturated_steps is None else result.saturated_steps[0],
-                    result.events, chosen)
+    judged = judge(collector.samples(), Mission.of(problem))
     if recorder is not None:
-        recorder.finish(report)
-    return report
+        recorder.finish(result, judged, chosen)
+    return Report(loaded.file, problem, log_path, result.status, result.reason, result.steps,
+                  wall, result.peak_speed[0], result.peak_turn_rate[0], judged,
+                  None if result.saturated_steps is None else result.saturated_steps[0],
+                  result.events, chosen)

@@ -4,7 +4,6 @@ import json
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -12,6 +11,8 @@ from PIL import Image
 
 from escortctl import engine, scenario
 from escortctl.evaluation import measures as evaluation
+from escortctl.evaluation.judged import Mission, judge
+from escortctl.evaluation.samples import Samples
 from escortctl.log import reader as logreader
 from escortctl.log.writer import Recorder
 from escortctl.method.controller import formation
@@ -58,10 +59,8 @@ def synthetic_log(path, radius_settles=2.0, estimate_settles=1.5):
                              velocity)
         recorder.write(frame, evaluation.geometry(pose, v, target, velocity, shape.i, shape.j,
                                                   shape.delta, shape.incidence))
-    recorder.finish(SimpleNamespace(status="completed", reason="", steps=steps,
-                                    peak_speed=np.zeros(3), peak_turn_rate=np.zeros(3),
-                                    verdicts=[], saturated_steps=None, events=[],
-                                    engine="numpy"))
+    nothing = judge(Samples.empty(problem.n), Mission.of(problem))  # no verdicts recorded
+    recorder.finish(engine.Result(steps, np.zeros((1, 3)), np.zeros((1, 3))), nothing, "numpy")
     return path
 
 
@@ -171,7 +170,7 @@ def test_parallel_check_of_several_scenarios(tmp_path):
 def test_every_panel_renders(short_case4, tmp_path, fmt):
     folder, _ = short_case4
     log = logreader.read(folder / "runs" / "paper-case-4.mcap")
-    panels = plot.PANELS if fmt == "png" else ("sheet",)
+    panels = plot.panels() if fmt == "png" else ("sheet",)
     written = plot.render(log, tmp_path, panels, fmt)
     assert [p.name for p in written] == [f"paper-case-4-{p}.{fmt}" for p in panels]
     assert all(p.stat().st_size > 10_000 for p in written)

@@ -48,7 +48,7 @@ def test_compare_a_detuned_gain(logs):
     assert done.returncode == 0, done.stderr
     assert "tuned vs detuned" in done.stdout and "spacing settled (s)" in done.stdout
     written = [logs / line for line in done.stdout.splitlines() if line.startswith("out/")]
-    assert [p.name for p in written] == ([f"tuned-vs-detuned-{p}.png" for p in plot.PANELS]
+    assert [p.name for p in written] == ([f"tuned-vs-detuned-{p}.png" for p in plot.panels()]
                                          + ["tuned-vs-detuned.md"])
     assert all(p.stat().st_size > 10_000 for p in written[:-1])
     assert not list((logs / "out").glob(".*partial"))
@@ -77,7 +77,7 @@ def test_compare_a_detuned_gain(logs):
 
 
 def test_a_log_against_itself_changes_nothing(logs):
-    a = plot.context(logreader.read(logs / "a.mcap"))
+    a = logreader.read(logs / "a.mcap").judged()
     table = comparison.rows(a, a)
     assert {r.change for r in table} == {"same"}
     assert not any(r.worse or r.better for r in table)
@@ -104,7 +104,7 @@ def test_different_teams_overlay_with_every_robot_in_the_legend(logs, tmp_path):
                "--set", "simulation.duration=3", "--set", "criteria.after=2", "-q")
     assert ring.exists(), done.stderr
     logs_ = [logreader.read(logs / "a.mcap"), logreader.read(ring)]
-    runs = [plot.Run(plot.context(log), label, style)
+    runs = [plot.Run(log.judged(), label, style)
             for log, label, style in zip(logs_, "AB", plot.RUN_STYLES, strict=True)]
     fig = plot.draw("radius", runs)
     labels = [text.get_text() for text in fig.axes[0].get_legend().get_texts()]

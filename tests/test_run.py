@@ -69,7 +69,7 @@ def test_case4_settles_like_an_independent_implementation(case4):
 
 def test_estimation_error_decays_at_exactly_the_gain(case4):
     _, report, _ = case4
-    error = report.measures.estimation
+    error = report.measures.of("estimation")
     t = report.samples.t
     rate = -np.log(error[25] / error[5]) / (t[25] - t[5])
     np.testing.assert_allclose(rate, 5.0, rtol=1e-9)

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from escortctl.evaluation.criteria import CRITERIA
 from escortctl.log import reader as logreader
 from escortctl.reports import check
 from escortctl.scenario.errors import ScenarioError
@@ -138,7 +139,7 @@ def test_a_mixed_sweep_reports_passes_failures_and_invalid_draws(mixed):
     failed = [r for r in ran if r["passed"] == "false"]
     assert failed and len(failed) < len(ran)
     for r in ran:  # a trial passes exactly when each of its criteria passes
-        assert (r["passed"] == "true") == all(r[f"{c}.passed"] == "true" for c in sweep.CRITERIA)
+        assert (r["passed"] == "true") == all(r[f"{c}.passed"] == "true" for c in CRITERIA)
         assert float(r["peak_speed"]) > 0 and float(r["peak_turn_rate"]) > 0
     # Logs are kept for the failed trials only.
     assert all(r["log"] for r in failed) and not any(r["log"] for r in rows if r not in failed)

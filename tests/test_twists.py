@@ -14,6 +14,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from escortctl.evaluation import measures as evaluation
+from escortctl.evaluation.samples import Samples
 from escortctl.method import graph
 from escortctl.sweep import spec as sweep
 from tests.conftest import ROOT
@@ -59,7 +60,7 @@ def _measures(bearings: np.ndarray, edges: graph.EdgeList, delta: np.ndarray,
               ) -> evaluation.Measures:
     """Measures of robots on the unit circle at ``bearings`` (one sample)."""
     pose = np.stack([np.cos(bearings), np.sin(bearings), np.zeros_like(bearings)], -1)[None]
-    samples = evaluation.Samples(np.zeros(1), pose, pose[..., :2], np.zeros((1, 2)),
+    samples = Samples(np.zeros(1), pose, pose[..., :2], np.zeros((1, 2)),
                                  active=None if active is None else active[None],
                                  edge_active=None if edge_active is None else edge_active[None])
     return evaluation.measure(samples, 1.0, 1.0, edges.i, edges.j, delta)

@@ -1,2 +1,3 @@
-"""From samples to judgement: the measures of (15)-(17), criteria, verdicts, twisted states,
-and the predictions made before a run."""
+"""From samples to judgement: the samples a run is judged on (``samples``), the criteria
+registry (``criteria``), the measures of (15)-(17), verdicts and twisted states (``measures``),
+the one judged run (``judged``), and the predictions made before a run (``predict``)."""

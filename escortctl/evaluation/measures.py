@@ -1,7 +1,10 @@
-"""Measures of the mission's objectives (15)-(17) and the estimate, and criteria on them.
+"""Measures of the mission's objectives (15)-(17) and the estimate, verdicts and twisted states.
 
 Everything is computed from raw samples (robot poses, estimates and the true target position at
-log times), never from convenience fields, so ``run``'s summary and ``check`` on the log agree:
+log times), never from convenience fields, so ``run``'s summary and ``check`` on the log agree.
+:func:`measure` computes the run's :class:`~escortctl.evaluation.criteria.Motion` around the
+true target, then each registered criterion's error from it
+(:data:`~escortctl.evaluation.criteria.CRITERIA`):
 
 - radius error |r_i - R| with r_i = |q_i - q_t| (15);
 - angular-velocity error |phi_i-dot - w_d| with phi_i the bearing of robot i around the true
@@ -18,61 +21,39 @@ settling time is the first sample time after which it stays within tolerance for
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from escortctl.evaluation.criteria import CRITERIA, Motion
+from escortctl.evaluation.samples import Samples
 from escortctl.method.angles import wrap
 
 if TYPE_CHECKING:
     from escortctl.method.graph import Cycles, RowSums
     from escortctl.problem import Tolerances
 
-CRITERIA = ("radius", "angular_velocity", "spacing", "estimation")
-UNITS = {"radius": "m", "angular_velocity": "rad/s", "spacing": "rad", "estimation": "m"}
-
 
 @dataclass(frozen=True)
-class Samples:
-    """Logged samples of one run: F times, n robots, m edges."""
+class Measures(Motion):
+    """The run's :class:`Motion` and each criterion's error over time, ``(F, n)`` per robot or
+    ``(F, m)`` per edge."""
 
-    t: np.ndarray  # (F,)
-    pose: np.ndarray  # (F, n, 3)
-    estimate: np.ndarray  # (F, n, 2)
-    target: np.ndarray  # (F, 2)
-    active: np.ndarray | None = None  # (F, n): robots not failed (None: all)
-    delta: np.ndarray | None = None  # (F, m): spacings in force (None: the scenario's)
-    edge_active: np.ndarray | None = None  # (F, m): edges not cut (None: all)
-
-
-@dataclass(frozen=True)
-class Measures:
-    """Each objective's error over time: ``(F, n)`` per robot or ``(F, m)`` per edge."""
-
-    radius: np.ndarray
-    angular_velocity: np.ndarray
-    spacing: np.ndarray
-    estimation: np.ndarray
-    bearing_rate: np.ndarray  # phi_i-dot, (F, n)
-    radius_value: np.ndarray  # r_i, (F, n)
-    bearing: np.ndarray  # phi_i, (F, n)
-    edge_difference: np.ndarray  # wrap(phi_i - phi_j), (F, m)
-    edge_error: np.ndarray  # wrap(phi_i - phi_j - delta_ij), signed, (F, m)
-    robot_active: np.ndarray  # (F, n)
-    edge_active: np.ndarray  # (F, m)
+    errors: Mapping[str, np.ndarray]
 
     def of(self, criterion: str) -> np.ndarray:
-        return getattr(self, criterion)
+        return self.errors[criterion]
 
     def active(self, criterion: str) -> np.ndarray:
         """Which samples count for ``criterion``: those of robots (edges) still in the team."""
-        return self.edge_active if criterion == "spacing" else self.robot_active
+        return self.edge_active if CRITERIA[criterion].subject == "edge" else self.robot_active
 
 
-def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np.ndarray,
-            edge_j: np.ndarray, delta: np.ndarray) -> Measures:
-    """The errors of (15)-(17) and of the estimate at every sample."""
+def motion(samples: Samples, radius: float, angular_velocity: float, edge_i: np.ndarray,
+           edge_j: np.ndarray, delta: np.ndarray) -> Motion:
+    """The geometry of (15)-(17) around the true target at every sample."""
     offset = samples.pose[..., :2] - samples.target[:, None, :]
     r = np.hypot(offset[..., 0], offset[..., 1])
     phi = np.arctan2(offset[..., 1], offset[..., 0])
@@ -83,12 +64,19 @@ def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np
     difference = phi[:, edge_i] - phi[:, edge_j]
     in_force = samples.delta if samples.delta is not None else delta
     edge_error = wrap(difference - in_force)
-    estimation = np.linalg.norm(samples.estimate - samples.target[:, None, :], axis=-1)
     robots = samples.active if samples.active is not None else np.ones(r.shape, bool)
     edges = (samples.edge_active if samples.edge_active is not None
              else np.ones(edge_error.shape, bool))
-    return Measures(np.abs(r - radius), np.abs(phi_rate - angular_velocity), np.abs(edge_error),
-                    estimation, phi_rate, r, phi, wrap(difference), edge_error, robots, edges)
+    return Motion(samples, radius, angular_velocity, r, phi, phi_rate, wrap(difference),
+                  edge_error, robots, edges)
+
+
+def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np.ndarray,
+            edge_j: np.ndarray, delta: np.ndarray) -> Measures:
+    """The :class:`Motion` of the samples and the error of every registered criterion."""
+    moved = motion(samples, radius, angular_velocity, edge_i, edge_j, delta)
+    errors = {name: criterion.measure(moved) for name, criterion in CRITERIA.items()}
+    return Measures(*(getattr(moved, f.name) for f in fields(Motion)), errors)
 
 
 @dataclass(frozen=True)
@@ -121,17 +109,19 @@ def settling_time(t: np.ndarray, values: np.ndarray, tolerance: float,
     return np.where(any_out & (last_out == t.size - 1), np.nan, result)
 
 
-def verdicts(samples: Samples, measures: Measures, criteria: dict[str, float | None],
-             after: float, robots: tuple[str, ...], edges: list[str]) -> list[Verdict]:
-    """The verdict of every criterion that has a tolerance, per robot or edge."""
-    window = samples.t >= after - 1e-9
+def verdicts(measures: Measures, tolerances: Tolerances, robots: Sequence[str],
+             edges: Sequence[str]) -> list[Verdict]:
+    """The verdict of every criterion that has a tolerance, per robot or edge (in
+    registration order), judged from ``tolerances.after`` to the end."""
+    t = measures.samples.t
+    window = t >= tolerances.after - 1e-9
     out: list[Verdict] = []
-    for name in CRITERIA:
-        tolerance = criteria.get(name)
-        if tolerance is None:
+    for name, criterion in CRITERIA.items():
+        tolerance = tolerances.get(name)
+        if tolerance is None or name not in measures.errors:
             continue
         values = measures.of(name)
-        subjects = edges if name == "spacing" else list(robots)
+        subjects = edges if criterion.subject == "edge" else robots
         if values.shape[1] == 0:
             continue
         counted = measures.active(name)
@@ -141,7 +131,7 @@ def verdicts(samples: Samples, measures: Measures, criteria: dict[str, float | N
         tail = np.where(counted[window], values[window], -np.inf)
         tail = np.where(np.isnan(tail), np.inf, tail)
         worst = tail.max(axis=0)
-        settle = settling_time(samples.t, values, tolerance, counted)
+        settle = settling_time(t, values, tolerance, counted)
         for k, subject in enumerate(subjects):
             if not counted[window][:, k].any():
                 continue  # the robot or edge left the team before `after`: not judged
@@ -193,7 +183,7 @@ class Twist:
                 "a twisted equilibrium outside the paper's proof (a tree graph has none)")
 
 
-def windings(measures: Measures, edge_i: np.ndarray, edge_j: np.ndarray, sample: int = -1,
+def windings(moved: Motion, edge_i: np.ndarray, edge_j: np.ndarray, sample: int = -1,
              ) -> tuple[Cycles, np.ndarray]:
     """The fundamental cycles of the graph in force at one sample and the winding number q of
     each.
@@ -202,11 +192,10 @@ def windings(measures: Measures, edge_i: np.ndarray, edge_j: np.ndarray, sample:
     :class:`escortctl.method.graph.Cycles`) and the spacings delta_ij to 0 mod 2 pi
     (validation checks it), so the wrapped edge errors wrap(phi_i - phi_j - delta_ij) of (17)
     sum to 2 pi q for an integer q. q = 0 in the desired formation; q != 0 is a topological
-    obstruction: the
-    errors cannot all reach zero without one of them crossing +-pi, and at least one stays
-    2 pi |q| / L or more on a cycle of length L. With e_i of (18) a signed sum of h over the
-    edges at robot i, a uniform twist (every error 2 pi q / L) makes every e_i = 0, so it is an
-    equilibrium of (28) too.
+    obstruction: the errors cannot all reach zero without one of them crossing +-pi, and at
+    least one stays 2 pi |q| / L or more on a cycle of length L. With e_i of (18) a signed sum
+    of h over the edges at robot i, a uniform twist (every error 2 pi q / L) makes every
+    e_i = 0, so it is an equilibrium of (28) too.
 
     Cut edges and the edges of failed robots are left out before the cycles are found, so
     the cycles that survive a failure are still measured. The cycles index the edges in force
@@ -214,25 +203,29 @@ def windings(measures: Measures, edge_i: np.ndarray, edge_j: np.ndarray, sample:
     """
     from escortctl.method.graph import EdgeList, cycles
 
-    n = measures.radius.shape[1]
-    if measures.edge_error.shape[0] == 0:
+    n = moved.distance.shape[1]
+    if moved.edge_error.shape[0] == 0:
         empty = np.zeros(0, dtype=np.int64)
         return cycles(EdgeList(n, empty, empty, np.zeros(0))), np.zeros(0)
-    robots = measures.robot_active[sample]
-    kept = np.flatnonzero(measures.edge_active[sample] & robots[edge_i] & robots[edge_j])
+    robots = moved.robot_active[sample]
+    kept = np.flatnonzero(moved.edge_active[sample] & robots[edge_i] & robots[edge_j])
     basis = cycles(EdgeList(n, edge_i[kept], edge_j[kept], np.ones(kept.size)))
-    return basis, np.rint(basis.sums(measures.edge_error[sample, kept]) / (2 * math.pi))
+    return basis, np.rint(basis.sums(moved.edge_error[sample, kept]) / (2 * math.pi))
 
 
 #: Cycles longer than this are named by their first and last robots only.
 NAMED_UP_TO = 12
 
 
-def twists(measures: Measures, ids: tuple[str, ...], edge_i: np.ndarray,
+def twists(moved: Motion, ids: Sequence[str], edge_i: np.ndarray,
            edge_j: np.ndarray) -> list[Twist]:
     """The twisted fundamental cycles at the last sample (none on a tree or in the desired
     formation)."""
-    basis, q = windings(measures, edge_i, edge_j)
+    return twisted(*windings(moved, edge_i, edge_j), ids)
+
+
+def twisted(basis: Cycles, q: np.ndarray, ids: Sequence[str]) -> list[Twist]:
+    """The cycles of ``basis`` whose winding number ``q`` is not zero, named by their robots."""
     out = []
     for k in np.flatnonzero(q != 0).tolist():
         nodes = basis.nodes_of(k)
@@ -245,17 +238,6 @@ def twists(measures: Measures, ids: tuple[str, ...], edge_i: np.ndarray,
     return out
 
 
-def edge_names(ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:
+def edge_names(ids: Sequence[str], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:
     """"i-j" for every edge, the subjects of the spacing criterion."""
     return [f"{ids[i]}-{ids[j]}" for i, j in zip(edge_i.tolist(), edge_j.tolist(), strict=True)]
-
-
-def assess(samples: Samples, ids: tuple[str, ...], edge_i: np.ndarray, edge_j: np.ndarray,
-           delta: np.ndarray, radius: float, angular_velocity: float, tolerances: Tolerances,
-           ) -> tuple[Measures, list[Verdict]]:
-    """Measure the samples against the mission (R, w_d) and judge them against the tolerances."""
-    measures = measure(samples, radius, angular_velocity, edge_i, edge_j, delta)
-    if samples.t.size == 0:
-        return measures, []
-    return measures, verdicts(samples, measures, dict(tolerances.bounds), tolerances.after, ids,
-                              edge_names(ids, edge_i, edge_j))

@@ -34,6 +34,7 @@ multiple of 2 pi, are equilibria too. A spanning tree keeps the argument valid.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -72,7 +73,8 @@ class Finding:
 
 @dataclass(frozen=True)
 class Prediction:
-    """Predicted settling times (s) per criterion, None where the quantity starts settled."""
+    """Predicted settling times (s) per criterion, None where the quantity starts settled;
+    the fields are criteria names, in the order each prediction builds on the ones before."""
 
     estimation: float | None
     radius: float | None
@@ -179,20 +181,18 @@ def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
                        "second smallest eigenvalue of the Laplacian", "info",
                        f"the slowest spacing mode decays at h'(0) lambda_2 = {slope * lam2:.3g}"
                        " /s"))
-    tolerances = {name: p.tolerances.get(name)
-                  for name in ("estimation", "radius", "spacing", "angular_velocity")}
     formulas = {"estimation": f"ln(e0 / tol) / gain, e0 = {e0:.3g} m",
                 "radius": "max(ln(max |r_i(0) - R| / tol) / k1, ln(e0 / tol) / gain)",
                 "spacing": "t_radius + ln(pi / tol) / (h'(0) lambda_2)",
                 "angular_velocity": "t_radius + ln(h'(0) pi / tol) / (h'(0) lambda_2)"}
     latest = 0.0
-    for name in ("estimation", "radius", "spacing", "angular_velocity"):
-        value = getattr(prediction, name)
-        if value is None or tolerances[name] is None:
+    for name, value in dataclasses.asdict(prediction).items():  # in the order they build up
+        tolerance = p.tolerances.get(name)
+        if value is None or tolerance is None:
             continue
         latest = max(latest, value)
         out.append(Finding("settling", f"predicted {name} settling time", value, " s",
-                           formulas[name], "info", f"tolerance {tolerances[name]:g}"))
+                           formulas[name], "info", f"tolerance {tolerance:g}"))
     after, duration = p.tolerances.after, p.duration
     if latest > after:
         out.append(Finding(
@@ -240,3 +240,16 @@ def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
                        f"above actuators.w_max = {imp.w_max:g}" if w_verdict == "warning"
                        else ""))
     return out
+
+
+
+def report(file: str, loaded: LoadedScenario, as_json: bool = False) -> str:
+    """What ``escortctl analyze`` prints about ``file``: a line on the team, then a line per
+    finding, or all of it as JSON."""
+    findings = analyze(loaded)
+    if as_json:
+        return json.dumps({"scenario": file, "findings": [f.as_dict() for f in findings]},
+                          indent=2)
+    p = loaded.problem
+    return "\n".join([f"{file}: {p.n} robots, {p.edges.count} edges",
+                      *(f.line() for f in findings)])

@@ -1,8 +1,9 @@
 """Read an escortctl MCAP log back into arrays: the single source of truth of check and plot.
 
 Only the raw fields of ``/escort/state`` are used (poses, commands, estimates, true target);
-derived measures are recomputed by :mod:`escortctl.evaluation`. The scenario comes from the
-attachment, so a log alone is enough.
+derived measures are recomputed by :mod:`escortctl.evaluation`, which :meth:`Log.judged` calls
+exactly as ``escortctl run`` does. The scenario comes from the attachment, so a log alone is
+enough.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from escortctl.scenario.errors import ScenarioError
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from escortctl.evaluation.measures import Samples
+    from escortctl.evaluation.judged import Judged
+    from escortctl.evaluation.samples import Samples
+    from escortctl.scenario import LoadedScenario
     from escortctl.scenario.model import Scenario
 
 
@@ -67,7 +70,7 @@ class Log:
 
     def samples(self) -> Samples:
         """The raw samples :mod:`escortctl.evaluation` measures."""
-        from escortctl.evaluation.measures import Samples
+        from escortctl.evaluation.samples import Samples
 
         return Samples(self.t, self.pose, self.estimate, self.target, self.active,
                        self.edge_delta, self.edge_active)
@@ -85,8 +88,9 @@ class Log:
             return []
         return [str(v) for v in value] if isinstance(value, list) else []
 
-    def scenario(self, extra: Sequence[str] = ()) -> Scenario:
-        """The run's scenario: the attachment with the run's overrides, then ``extra``."""
+    def loaded(self, extra: Sequence[str] = ()) -> LoadedScenario:
+        """The run's scenario, compiled: the attachment with the run's overrides, then
+        ``extra``."""
         from escortctl.scenario import load_bytes
 
         if not self.scenario_source:
@@ -94,10 +98,41 @@ class Log:
                            "attachment")
         try:
             return load_bytes(self.scenario_source, f"{self.path}:{logformat.SCENARIO_ATTACHMENT}",
-                              [*self.overrides, *extra], allow_assumption_violations=True
-                              ).scenario
+                              [*self.overrides, *extra], allow_assumption_violations=True)
         except ScenarioError as exc:
             raise LogError(str(exc.issues[0])) from None
+
+    def scenario(self, extra: Sequence[str] = ()) -> Scenario:
+        """The run's scenario model (see :meth:`loaded`)."""
+        return self.loaded(extra).scenario
+
+    def judged(self, extra: Sequence[str] = ()) -> JudgedLog:
+        """The log judged against its scenario (with ``extra`` settings, e.g. other
+        ``criteria.*``), on the team and graph it recorded."""
+        from escortctl.evaluation.judged import Mission, judge
+
+        problem = self.loaded(extra).problem
+        mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
+                          problem.gains.radius, problem.gains.angular_velocity,
+                          problem.tolerances)
+        return JudgedLog(self, judge(self.samples(), mission))
+
+
+@dataclass(frozen=True)
+class JudgedLog:
+    """A log with its judgement: what ``check``, ``plot`` and ``compare`` report on."""
+
+    log: Log
+    judged: Judged
+
+    @property
+    def name(self) -> str:
+        """The scenario's name."""
+        return self.judged.mission.name
+
+    def edge_label(self, e: int) -> str:
+        ids = self.log.ids
+        return f"{ids[self.log.edge_i[e]]}-{ids[self.log.edge_j[e]]}"
 
 
 def read(path: str | Path) -> Log:

@@ -9,14 +9,14 @@ Channels (see :mod:`escortctl.log.format`):
   circle of radius R around it, each robot's estimate and a bounded trail per robot;
 - for teams above :data:`~escortctl.log.format.LARGE_TEAM` robots, ``/robots`` instead
   (``foxglove.PointCloud``, one coloured point per robot, packed with numpy), ``/tf`` holds
-  the target only and ``/scene`` the target and circle: per-robot objects would cost the
-  recorder about 20 us each per frame, and Foxglove would not draw 100,000 labels anyway;
+  the target only and ``/scene`` the target and circle: per-robot objects would dominate the
+  recorder's time per frame, and Foxglove would not draw 100,000 labels anyway;
 - a metadata record ``escortctl`` (versions, scenario name and sha256, dt, duration, seed,
   status) and ``escortctl.summary`` (peaks and verdicts), and the scenario file's exact bytes as
   the attachment ``scenario.yaml``.
 
-The writer is foxglove-sdk (typed protobuf channels for the Foxglove schemas): measured 5.6-7x
-faster than JSON through the ``mcap`` package and 17-25 % smaller (``bench/log_writers.py``).
+The writer is foxglove-sdk (typed protobuf channels for the Foxglove schemas): faster than JSON
+through the ``mcap`` package and smaller files (``bench/log_writers.py`` compares them).
 Times: log_time = publish_time = simulated time in integer ns, and every message timestamp
 equals it exactly (integer arithmetic, never float seconds).
 
@@ -44,9 +44,9 @@ from escortctl.log import format as logformat
 from escortctl.log import palette
 
 if TYPE_CHECKING:
-    from escortctl.engine import Event, Frame
+    from escortctl.engine import Event, Frame, Result
+    from escortctl.evaluation.judged import Judged
     from escortctl.evaluation.measures import Geometry
-    from escortctl.run import Report
     from escortctl.scenario import LoadedScenario
 
 NS = 1_000_000_000
@@ -81,7 +81,7 @@ def remove_stale_partials(destination: Path) -> list[Path]:
     return removed
 
 
-#: Bytes of log per robot and logged frame, measured (zstd): about 1.4 kB with full trails.
+#: Bytes of log per robot and logged frame (zstd, full trails), rounded up from measured logs.
 BYTES_PER_ROBOT_FRAME = 1400
 BYTES_PER_FRAME = 2000
 
@@ -123,9 +123,8 @@ class Recorder:
         self.context = foxglove.Context()
         self.writer = foxglove.open_mcap(
             str(self.temporary), allow_overwrite=True, context=self.context,
-            # zstd level 1 in this thread: at 1,000 robots x 10 Hz its files came out 10 %
-            # smaller than the default level's, and no compression threads compete with the
-            # kernel's.
+            # zstd level 1 in this thread: on large teams its files came out smaller than the
+            # default level's, and no compression threads compete with the kernel's.
             writer_options=MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_level=1,
                                            compression_threads=0))
         try:
@@ -176,7 +175,7 @@ class Recorder:
     def write(self, frame: Frame, geometry: Geometry) -> None:
         """Record one frame (batch member 0)."""
         # Thousands of short-lived dicts per frame would trigger the cyclic garbage collector,
-        # which then walks every object of the process (pydantic, sympy, ...): measured 3x.
+        # which then walks every object of the process (pydantic, sympy, ...) again and again.
         collecting = gc.isenabled()
         gc.disable()
         try:
@@ -189,8 +188,8 @@ class Recorder:
         t_ns = time_ns(frame.step, self.problem.dt)
         stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
         pose = frame.pose[0]
-        # orjson: 17x faster than json here (0.6 ms against 10 ms for 1,000 robots), and the
-        # same numbers (shortest round-trip repr); every float is finite by construction.
+        # orjson: much faster than json on large teams, and the same numbers (shortest
+        # round-trip repr); every float is finite by construction.
         self.state.log(orjson.dumps(self._state(frame, geometry, stamp)), log_time=t_ns)
         timestamp = self.m.Timestamp(t_ns // NS, t_ns % NS)
         self.tf.log(self._transforms(frame, pose, timestamp), log_time=t_ns)
@@ -333,7 +332,7 @@ class Recorder:
 
     # ------------------------------------------------------------------------------ the end
 
-    def metadata(self, report: Report) -> dict[str, str]:
+    def metadata(self, result: Result, engine: str) -> dict[str, str]:
         """The ``escortctl`` metadata record (strings only, deterministic: no wall times)."""
         problem = self.problem
         robots = self.loaded.scenario.robots
@@ -350,38 +349,41 @@ class Recorder:
             "robots_seed": robots_seed,
             "overrides": _dumps(list(self.loaded.overrides)),
             "robots": str(problem.n),
-            "steps": str(report.steps),
-            "status": report.status,
-            "engine": report.engine,
-            "reason": report.reason,
+            "steps": str(result.steps),
+            "status": result.status,
+            "engine": engine,
+            "reason": result.reason,
             "python": platform.python_version(),
             "numpy": np.__version__,
         }
 
-    def summary(self, report: Report) -> dict[str, str]:
-        """The ``escortctl.summary`` record: peaks per robot and the verdicts, as JSON text."""
-        clipped = (report.saturated_steps.tolist() if report.saturated_steps is not None
+    def summary(self, result: Result, judged: Judged) -> dict[str, str]:
+        """The ``escortctl.summary`` record: peaks per robot (batch member 0), the verdicts and
+        the events, as JSON text."""
+        clipped = (result.saturated_steps[0].tolist() if result.saturated_steps is not None
                    else [0] * len(self.ids))
         peaks = {rid: {"peak_speed": _finite(s), "peak_turn_rate": _finite(w),
                        "saturated_steps": c} for rid, s, w, c in
-                 zip(self.ids, report.peak_speed.tolist(), report.peak_turn_rate.tolist(),
+                 zip(self.ids, result.peak_speed[0].tolist(), result.peak_turn_rate[0].tolist(),
                      clipped, strict=True)}
         verdicts = [{"criterion": v.criterion, "subject": v.subject, "worst": _finite(v.worst),
                      "settling_time": v.settling_time, "tolerance": v.tolerance,
-                     "passed": v.passed} for v in report.verdicts]
-        events = [{"t": e.t, "level": e.level, "message": e.message} for e in report.events]
+                     "passed": v.passed} for v in judged.verdicts]
+        events = [{"t": e.t, "level": e.level, "message": e.message} for e in result.events]
         return {"peaks": orjson.dumps(peaks).decode(), "verdicts": _dumps(verdicts),
                 "events": _dumps(events)}
 
-    def finish(self, report: Report) -> None:
-        """Write the metadata, close the file and move it into place.
+    def finish(self, result: Result, judged: Judged, engine: str) -> None:
+        """Write the metadata of the engine's ``result`` (run by ``engine``) and ``judged``,
+        close the file and move it into place.
 
         Raises :class:`LogWriteError` if any write failed (the SDK reports failed writes only
         here); the temporary file is then deleted and the destination left as it was.
         """
         try:
-            self.writer.write_metadata(logformat.METADATA_NAME, self.metadata(report))
-            self.writer.write_metadata(logformat.SUMMARY_METADATA_NAME, self.summary(report))
+            self.writer.write_metadata(logformat.METADATA_NAME, self.metadata(result, engine))
+            self.writer.write_metadata(logformat.SUMMARY_METADATA_NAME,
+                                       self.summary(result, judged))
             self._close()
             os.replace(self.temporary, self.destination)
         except RuntimeError as exc:  # foxglove.FoxgloveError

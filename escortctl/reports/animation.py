@@ -32,6 +32,20 @@ def frame_indices(t: np.ndarray, speed: float, fps: int = FPS) -> np.ndarray:
     return np.unique(np.clip(np.searchsorted(t, times - 1e-9), 0, t.size - 1))
 
 
+def plan(log: Log, output: Path, speed: float, fps: int = FPS) -> int:
+    """The number of frames an animation of ``log`` will have; raise :class:`AnimationError`
+    when ``output`` is not a file in an existing folder or the log has fewer than two
+    samples."""
+    if output.is_dir() or not output.parent.is_dir():
+        raise AnimationError(f"{output}: " + ("is a directory; give a file such as case.gif"
+                                              if output.is_dir()
+                                              else f"{output.parent} does not exist"))
+    if log.t.size < 2:
+        raise AnimationError(f"{log.path}: the log holds {log.t.size} sample; an animation "
+                             "needs two or more")
+    return len(frame_indices(log.t, speed, fps))
+
+
 def animate(log: Log, output: Path, *, speed: float = 2.0, fps: int = FPS,
             on_progress: Callable[[int, int], None] | None = None) -> Path:
     """Render the animation of ``log`` to ``output`` (.gif or .mp4)."""

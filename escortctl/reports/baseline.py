@@ -9,6 +9,7 @@ longer settles at all.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,8 +36,9 @@ def record(results: Sequence[TargetResult]) -> dict[str, Any]:
     return {"escortctl_baseline": VERSION, "targets": targets}
 
 
-def write(path: Path, results: Sequence[TargetResult]) -> None:
-    path.write_text(json.dumps(record(results), indent=2) + "\n")
+def dumps(results: Sequence[TargetResult]) -> str:
+    """The baseline file of ``results`` (``--write-baseline``)."""
+    return json.dumps(record(results), indent=2) + "\n"
 
 
 def read(path: Path) -> dict[str, Any]:
@@ -73,3 +75,17 @@ def regressions(result: TargetResult, baseline: dict[str, Any], tolerance: float
             out.append(f"{name}: settles at {now:.3g} s, {100 * (now / then - 1):.0f} % later "
                        f"than the baseline's {then:.3g} s (tolerance {100 * tolerance:.0f} %)")
     return out
+
+
+def apply(results: Sequence[TargetResult], baseline: dict[str, Any], tolerance: float,
+          source: Path) -> list[TargetResult]:
+    """``results`` gated by ``baseline`` (read from ``source``): each with its regressions, and
+    a passing target that regressed turned into a failure that names the first one."""
+    gated = []
+    for result in results:
+        found = regressions(result, baseline, tolerance)
+        if found and result.outcome == "pass":
+            result = dataclasses.replace(result, outcome="fail", message=(
+                f"{len(found)} regressions against {source}: {found[0]}"))
+        gated.append(dataclasses.replace(result, regressions=found))
+    return gated

@@ -16,9 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from escortctl.evaluation import measures as evaluation
+from escortctl.evaluation.criteria import CRITERIA
+from escortctl.evaluation.measures import Verdict
 from escortctl.log import reader as logreader
-from escortctl.scenario.compile import tolerances
+from escortctl.reports import Line
 from escortctl.scenario.errors import ScenarioError
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
@@ -39,17 +40,31 @@ class TargetResult:
     scenario: str = ""
     run_status: str = ""
     after: float = 0.0
-    verdicts: list[evaluation.Verdict] = field(default_factory=list)
+    verdicts: list[Verdict] = field(default_factory=list)
     regressions: list[str] = field(default_factory=list)  # against a --baseline
     twists: list[str] = field(default_factory=list)  # twisted cycles at the end
 
     @property
-    def failures(self) -> list[evaluation.Verdict]:
+    def failures(self) -> list[Verdict]:
         return [v for v in self.verdicts if not v.passed]
 
 
-def check_overrides(overrides: Sequence[str]) -> None:
+def expand(targets: Sequence[str]) -> list[str]:
+    """The targets with their globs expanded (a glob that matches nothing stays, to be
+    reported as missing)."""
+    import glob
+
+    expanded: list[str] = []
+    for target in targets:
+        matches = sorted(glob.glob(target)) if glob.has_magic(target) else [target]
+        expanded += matches or [target]
+    return expanded
+
+
+def check_overrides(targets: Sequence[str], overrides: Sequence[str]) -> None:
     """On a log only ``criteria.*`` may be changed; raise :class:`UsageError` otherwise."""
+    if not any(t.endswith(".mcap") for t in targets):
+        return
     for text in overrides:
         path = text.split("=", 1)[0].strip()
         if not path.startswith("criteria.") or "=" not in text:
@@ -64,26 +79,21 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     name = target or str(path)
     try:
         log = logreader.read(path)
-        scenario = log.scenario(overrides)
+        judged = log.judged(overrides).judged
     except logreader.EmptyLogError as exc:  # a run that failed before its first sample
         return TargetResult(name, FAIL, f"{name}: the run {exc.status}: {exc.reason}", path,
                             run_status=exc.status)
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
-    measures, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j,
-                                           log.delta, scenario.mission.radius,
-                                           scenario.mission.angular_velocity,
-                                           tolerances(scenario.criteria))
-    result = TargetResult(name, PASS, "", path, scenario.name, log.status,
-                          scenario.criteria.after, verdicts,
-                          twists=[str(t) for t in evaluation.twists(measures, log.ids,
-                                                                     log.edge_i, log.edge_j)])
+    after = judged.mission.tolerances.after
+    verdicts = judged.verdicts
+    result = TargetResult(name, PASS, "", path, judged.mission.name, log.status, after, verdicts,
+                          twists=[str(t) for t in judged.twists])
     problems = []
-    judged = {v.criterion for v in verdicts}
-    for criterion, tolerance in scenario.criteria.model_dump(exclude={"after"}).items():
-        if tolerance is not None and criterion not in judged:
-            problems.append(f"{criterion}: no robot or edge is left to judge after "
-                            f"{scenario.criteria.after:g} s")
+    for criterion in CRITERIA:
+        if judged.mission.tolerances.get(criterion) is not None and (
+                criterion not in judged.by_criterion):
+            problems.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
     if log.status != "completed":
         reason = log.metadata.get("reason", "")
         problems.append(f"the run was {log.status}" if log.status == "interrupted" else
@@ -92,8 +102,7 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     for v in failures[:3]:
         settled = "never" if v.settling_time is None else f"{v.settling_time:.3g} s"
         problems.append(f"{v.criterion} {v.subject} worst {v.worst:.3g} > {v.tolerance:g} "
-                        f"{evaluation.UNITS[v.criterion]} after {result.after:g} s (settled "
-                        f"{settled})")
+                        f"{CRITERIA[v.criterion].unit} after {after:g} s (settled {settled})")
     if len(failures) > 3:
         problems.append(f"and {len(failures) - 3} more")
     if problems:
@@ -112,7 +121,7 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[st
 
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
-    from escortctl import run as runner
+    from escortctl import run
     from escortctl.scenario import load
 
     try:
@@ -120,11 +129,13 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[st
     except ScenarioError as exc:
         return None, "; ".join(str(i) for i in exc.issues[:3])
     destination = Path(log_path)
-    if destination.is_symlink() or (destination.exists() and not destination.is_file()):
-        return None, f"{destination}: is not a regular file; remove it to let check run {path}"
+    try:
+        run.refuse_special(destination, f"remove it to let check run {path}")
+    except run.RefusedError as exc:
+        return None, str(exc)
     try:
         destination.parent.mkdir(parents=True, exist_ok=True)
-        report = runner.run(loaded, destination)
+        report = run.run(loaded, destination)
     except OSError as exc:
         return None, f"{destination}: cannot write the log: {exc.strerror or exc}"
     if report.status == "interrupted":
@@ -133,8 +144,9 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[st
 
 
 def log_paths(scenarios: list[str]) -> dict[str, Path]:
-    """runs/<scenario name>.mcap for each scenario (as ``run`` names it), made unique among
-    the targets so that parallel runs never share a file."""
+    """The log of each scenario where ``run`` puts it (:func:`escortctl.run.default_log_path`),
+    made unique among the targets so that parallel runs never share a file."""
+    from escortctl.run import default_log_path
     from escortctl.scenario import yamlio
 
     paths: dict[str, Path] = {}
@@ -154,7 +166,7 @@ def log_paths(scenarios: list[str]) -> dict[str, Path]:
         while unique in taken:
             unique, k = f"{name}-{k}", k + 1
         taken.add(unique)
-        paths[target] = Path("runs") / f"{unique}.mcap"
+        paths[target] = default_log_path(unique)
     return paths
 
 
@@ -190,8 +202,40 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int) -> list[T
     return results
 
 
-
 # ----------------------------------------------------------------------------- reports
+
+
+def text_lines(result: TargetResult) -> list[Line]:
+    """The text report of one target: its criteria table, twisted cycles, regressions and a
+    PASS or FAIL line (an unreadable target is one ERROR line, on stderr)."""
+    if result.outcome == ERROR:
+        return [Line(f"ERROR {result.message}", error=True)]
+    lines = [f"== {result.target} (log {result.log_path}, run {result.run_status}"
+             + (f", criteria after {result.after:g} s)" if result.verdicts else ")")]
+    if result.verdicts:
+        lines.append(f"   {'criterion':<17} {'subject':<12} {'worst':>10}  {'settled':>9}  "
+                     f"{'tolerance':>9}  result")
+    for v in result.verdicts:
+        settled = "never" if v.settling_time is None else f"{v.settling_time:.2f} s"
+        lines.append(f"   {v.criterion:<17} {v.subject:<12} {v.worst:>10.3g}  {settled:>9}  "
+                     f"{v.tolerance:>9g}  {'PASS' if v.passed else 'FAIL'}  "
+                     f"({CRITERIA[v.criterion].unit})")
+    lines += [f"   TWISTED {line}" for line in result.twists]
+    lines += [f"   REGRESSION {line}" for line in result.regressions]
+    lines.append(f"{'PASS' if result.outcome == PASS else 'FAIL'} {result.message}")
+    return [Line(text) for text in lines]
+
+
+def count_line(results: Sequence[TargetResult]) -> str:
+    """The last line of the text report: how many targets passed, failed and were unreadable."""
+    counts = {o: sum(r.outcome == o for r in results) for o in (PASS, FAIL, ERROR)}
+    return f"{counts[PASS]} passed, {counts[FAIL]} failed, {counts[ERROR]} unreadable"
+
+
+def exit_code(results: Sequence[TargetResult]) -> int:
+    """2 when a target could not be read, else 1 when one failed, else 0."""
+    outcomes = {r.outcome for r in results}
+    return 2 if ERROR in outcomes else 1 if FAIL in outcomes else 0
 
 
 def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
@@ -205,7 +249,7 @@ def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
             "criteria": [{"criterion": v.criterion, "subject": v.subject,
                           "worst": _json_number(v.worst), "final": _json_number(v.final),
                           "settling_time": v.settling_time, "tolerance": v.tolerance,
-                          "unit": evaluation.UNITS[v.criterion], "passed": v.passed}
+                          "unit": CRITERIA[v.criterion].unit, "passed": v.passed}
                          for v in r.verdicts],
             "twists": r.twists,
         } for r in results],
@@ -238,8 +282,8 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
                 case = ET.SubElement(suite, "testcase", name=f"{v.criterion} {v.subject}",
                                      classname=r.scenario or r.target)
                 settled = "never" if v.settling_time is None else f"{v.settling_time:.6g} s"
-                text = (f"worst {v.worst:.6g} {evaluation.UNITS[v.criterion]} after {r.after:g} "
-                        f"s, tolerance {v.tolerance:g}, settled {settled}")
+                text = (f"worst {v.worst:.6g} {CRITERIA[v.criterion].unit} after {r.after:g} s, "
+                        f"tolerance {v.tolerance:g}, settled {settled}")
                 if v.criterion == "spacing" and not v.passed and r.twists:
                     text += "; twisted: " + " | ".join(r.twists)
                 if v.passed:

@@ -15,11 +15,12 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from escortctl.evaluation.measures import CRITERIA, UNITS
-from escortctl.reports.plot import Context
+from escortctl.evaluation.criteria import CRITERIA
+from escortctl.log.reader import JudgedLog
 
 #: Changes smaller than this fraction of the first run's value are called neither better nor
 #: worse (settling times move by a sample with the log rate, peaks by round-off).
@@ -96,11 +97,11 @@ def _number(value: float, count: bool = False) -> str:
     return f"{value:,.0f}" if count and value == int(value) else f"{value:.3g}"
 
 
-def _criterion_rows(ctx: tuple[Context, Context], name: str) -> list[Row]:
-    tolerances = tuple(c.criteria.get(name) for c in ctx)
+def _criterion_rows(ctx: tuple[JudgedLog, JudgedLog], name: str) -> list[Row]:
+    tolerances = tuple(c.judged.mission.tolerances.get(name) for c in ctx)
     if tolerances == (None, None):
         return []
-    unit = UNITS[name]
+    unit = CRITERIA[name].unit
     rows = []
     if tolerances[0] != tolerances[1]:
         rows.append(Row(f"{name} tolerance", unit, tolerances, lower_is_better=None))
@@ -108,19 +109,19 @@ def _criterion_rows(ctx: tuple[Context, Context], name: str) -> list[Row]:
     worst: list[Value] = []
     subjects, verdict = [], []
     for c, tolerance in zip(ctx, tolerances, strict=True):
-        group = [v for v in c.verdicts if v.criterion == name]
-        if tolerance is None or not group:
+        overall = c.judged.by_criterion.get(name)
+        if tolerance is None or overall is None:
             settled.append(NOT_JUDGED)
             worst.append(NOT_JUDGED)
             subjects.append("")
             verdict.append(NOT_JUDGED)
             continue
-        settled.append(c.settling(name))
-        top = max(group, key=lambda v: v.worst)
-        worst.append(float(top.worst))
-        subjects.append(top.subject)
-        verdict.append("PASS" if all(v.passed for v in group) else "FAIL")
-    after = " / ".join(dict.fromkeys(f"{c.after:g}" for c, v in zip(ctx, verdict, strict=True)
+        settled.append(overall.settling_time)
+        worst.append(float(overall.worst.worst))
+        subjects.append(overall.worst.subject)
+        verdict.append("PASS" if overall.passed else "FAIL")
+    after = " / ".join(dict.fromkeys(f"{c.judged.mission.tolerances.after:g}"
+                                     for c, v in zip(ctx, verdict, strict=True)
                                      if v != NOT_JUDGED))
     # A settling time is known to a log sample; a worst error to a small part of the tolerance.
     sample = max(float(np.diff(c.log.t[:2])[0]) if c.log.t.size > 1 else 0.0 for c in ctx)
@@ -132,7 +133,7 @@ def _criterion_rows(ctx: tuple[Context, Context], name: str) -> list[Row]:
     return rows
 
 
-def _peak(ctx: Context, field: str) -> tuple[float, str]:
+def _peak(ctx: JudgedLog, field: str) -> tuple[float, str]:
     """The peak |v| or |w| over every step from the summary record (over the logged samples
     when the log has none), and the robot it belongs to."""
     log = ctx.log
@@ -145,12 +146,13 @@ def _peak(ctx: Context, field: str) -> tuple[float, str]:
     return (float(values[k]) if values.size else math.nan), (log.ids[k] if log.ids else "")
 
 
-def _end(ctx: Context) -> float | None:
+def _end(ctx: JudgedLog) -> float | None:
     return float(ctx.log.t[-1]) if ctx.log.t.size else None
 
 
-def rows(a: Context, b: Context) -> list[Row]:
-    """The side-by-side table of runs ``a`` and ``b``."""
+def rows(a: JudgedLog, b: JudgedLog) -> list[Row]:
+    """The side-by-side table of runs ``a`` and ``b``: a group of rows per registered
+    criterion that either judges."""
     pair = (a, b)
     out = [Row("scenario", "", (a.name, b.name), lower_is_better=None),
            Row("status", "", (a.log.status, b.log.status)),
@@ -199,3 +201,32 @@ def as_json(table: Sequence[Row], labels: Sequence[str], paths: Sequence[str]) -
         "rows": [{"measure": r.metric, "unit": r.unit, "values": [plain(v) for v in r.values],
                   "subjects": list(r.subjects), "b_worse": r.worse} for r in table]},
         indent=2, allow_nan=False) + "\n"
+
+
+def labels(log_a: Path, log_b: Path, given: Sequence[str] | None) -> list[str]:
+    """The names of the two runs: ``given`` (two different ones), else the file names, or A
+    and B when those are the same; ValueError for any other ``given``."""
+    if given is not None:
+        if len(given) != 2 or given[0] == given[1]:
+            raise ValueError("give --label twice, with two different names (one per log)")
+        return list(given)
+    return [log_a.stem, log_b.stem] if log_a.stem != log_b.stem else ["A", "B"]
+
+
+def rich_table(table: Sequence[Row], names: Sequence[str]) -> Any:
+    """The table for a terminal (a rich Table; the change column red where B is worse)."""
+    from rich.table import Table
+    from rich.text import Text
+
+    # Plain Text cells: labels and file names are the user's, not rich markup.
+    view = Table(title=Text(f"{names[0]} vs {names[1]} (change: {names[1]} against "
+                            f"{names[0]})"), title_justify="left")
+    view.add_column("measure")
+    view.add_column(Text(names[0]), justify="right")
+    view.add_column(Text(names[1]), justify="right")
+    view.add_column("change", justify="right")
+    for row in table:
+        view.add_row(Text(f"{row.metric}{f' ({row.unit})' if row.unit else ''}"),
+                     Text(row.cell(0)), Text(row.cell(1)),
+                     Text(row.change, style="red" if row.worse else ""))
+    return view

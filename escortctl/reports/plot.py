@@ -2,8 +2,10 @@
 
 Panels: ``trajectories`` (Figs. 4a-7a), ``radius`` (4b-7b), ``angular-velocity`` (4c-7c),
 ``spacing`` (4d-7d), ``estimation`` (Fig. 3), ``inputs`` (v_i and w_i) and ``sheet`` (the four
-panels of Fig. 4 on one figure). Every measure is recomputed from the log's raw samples by
-:mod:`escortctl.evaluation`; the scenario comes from the log's attachment.
+panels of Fig. 4 on one figure); a registered criterion that names a panel of its own gets
+its error drawn per robot or edge (:func:`criterion_errors`). Every measure is recomputed from
+the log's raw samples by :mod:`escortctl.evaluation` (:meth:`escortctl.log.reader.Log.judged`);
+the scenario comes from the log's attachment.
 
 Each panel draws one or more :class:`Run` objects on the same axes: ``plot`` draws one log,
 ``compare`` two, told apart by line style (solid, dashed) while a robot keeps its colour.
@@ -18,65 +20,45 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from escortctl.evaluation import measures as evaluation
+from escortctl.evaluation.criteria import CRITERIA
 from escortctl.log import palette
-from escortctl.log.reader import Log
+from escortctl.log.reader import JudgedLog, Log
 from escortctl.method.angles import wrap
-from escortctl.scenario.compile import tolerances
+from escortctl.reports import comparison
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
-PANELS = ("trajectories", "radius", "angular-velocity", "spacing", "estimation", "inputs",
-          "sheet")
 FORMATS = ("png", "svg", "pdf")
 #: Line styles of the runs of an overlay, in order.
 RUN_STYLES = ("-", "--")
 
 
-@dataclass(frozen=True)
-class Context:
-    """A log with what its panels need: the scenario's numbers and the recomputed measures."""
-
-    log: Log
-    name: str
-    radius: float
-    angular_velocity: float
-    criteria: dict[str, float | None]
-    after: float
-    measures: evaluation.Measures
-    verdicts: list[evaluation.Verdict]
-
-    def edge_label(self, e: int) -> str:
-        ids = self.log.ids
-        return f"{ids[self.log.edge_i[e]]}-{ids[self.log.edge_j[e]]}"
-
-    def settling(self, criterion: str) -> float | None:
-        """The latest settling time of a criterion over its robots or edges (None: never)."""
-        times = [v.settling_time for v in self.verdicts if v.criterion == criterion]
-        if not times:
-            return None
-        return None if None in times else max(t for t in times if t is not None)
+def panels() -> tuple[str, ...]:
+    """Every panel: the trajectories, one per registered criterion that names a panel (in
+    registration order), the commands, and the sheet of Fig. 4."""
+    return ("trajectories", *(c.panel for c in CRITERIA.values() if c.panel), "inputs",
+            "sheet")
 
 
-def context(log: Log) -> Context:
-    """Build the plotting context of ``log`` from its embedded scenario."""
-    scenario = log.scenario()
-    measures, verdicts = evaluation.assess(log.samples(), log.ids, log.edge_i, log.edge_j,
-                                           log.delta, scenario.mission.radius,
-                                           scenario.mission.angular_velocity,
-                                           tolerances(scenario.criteria))
-    return Context(log, scenario.name, scenario.mission.radius,
-                   scenario.mission.angular_velocity,
-                   scenario.criteria.model_dump(exclude={"after"}), scenario.criteria.after,
-                   measures, verdicts)
+def choose_panels(asked: Sequence[str] | None, fmt: str) -> tuple[str, ...]:
+    """The panels asked for (comma lists allowed; none: all); ValueError naming an unknown
+    panel or format."""
+    every = panels()
+    chosen = tuple(p for item in (asked or []) for p in item.split(",") if p) or every
+    unknown = [p for p in chosen if p not in every]
+    if unknown:
+        raise ValueError(f"unknown panel {unknown[0]!r}; choose from {', '.join(every)}")
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown format {fmt!r}; choose from png, svg, pdf")
+    return chosen
 
 
 @dataclass(frozen=True)
 class Run:
-    """One log as a panel draws it: its context, and in an overlay its label and line style."""
+    """One judged log as a panel draws it, and in an overlay its label and line style."""
 
-    ctx: Context
+    ctx: JudgedLog
     label: str | None = None  # None: the only run of the figure
     linestyle: str = "-"
     colors: dict[str, tuple[float, float, float]] | None = None  # by robot id, in an overlay
@@ -93,15 +75,15 @@ class Run:
         return f"{self.label}: {text}" if self.label else text
 
 
-def _alone(ctx: Context) -> list[Run]:
+def _alone(ctx: JudgedLog) -> list[Run]:
     return [Run(ctx)]
 
 
 def _mark_settling(ax: Axes, runs: Sequence[Run], criterion: str) -> None:
     for slot, run in enumerate(runs):
         ctx, y = run.ctx, 0.97 - 0.07 * slot
-        settle = ctx.settling(criterion)
-        if ctx.criteria.get(criterion) is None:
+        settle = ctx.judged.settling(criterion)
+        if _tolerance(ctx, criterion) is None:
             continue
         if settle is None:
             ax.text(0.99, y, run.tag("never settles"), transform=ax.transAxes, ha="right",
@@ -112,6 +94,10 @@ def _mark_settling(ax: Axes, runs: Sequence[Run], criterion: str) -> None:
         ax.text(settle, y, " " + run.tag(f"settled {settle:.2f} s"),
                 transform=ax.get_xaxis_transform(), ha="left", va="top", fontsize=8,
                 color="0.3")
+
+
+def _tolerance(ctx: JudgedLog, criterion: str) -> float | None:
+    return ctx.judged.mission.tolerances.get(criterion)
 
 
 def _first(labelled: set[str], name: str) -> str | None:
@@ -136,8 +122,8 @@ def _legend(ax: Axes, runs: Sequence[Run], loc: str = "upper right", ncols: int 
 
 
 def _reference(ax: Axes, runs: Sequence[Run], symbol: str,
-               value_of: Callable[[Context], float | None],
-               tolerance_of: Callable[[Context], float | None] | None = None) -> None:
+               value_of: Callable[[JudgedLog], float | None],
+               tolerance_of: Callable[[JudgedLog], float | None] | None = None) -> None:
     """A horizontal reference (R, w_d, a tolerance) with its tolerance band, once per distinct
     value among the runs."""
     seen: set[tuple[float | None, float | None]] = set()
@@ -161,7 +147,8 @@ def trajectories(ax: Axes, runs: Sequence[Run]) -> None:
     angle = np.linspace(0, 2 * np.pi, 200)
     labelled: set[str] = set()
     same_target = all(np.array_equal(r.ctx.log.target, runs[0].ctx.log.target)
-                      and r.ctx.radius == runs[0].ctx.radius for r in runs)
+                      and r.ctx.judged.mission.radius == runs[0].ctx.judged.mission.radius
+                      for r in runs)
     for slot, run in enumerate(runs):
         ctx, log, style = run.ctx, run.ctx.log, run.linestyle
         if slot == 0 or not same_target:  # one target and circle when the runs share them
@@ -172,10 +159,10 @@ def trajectories(ax: Axes, runs: Sequence[Run]) -> None:
             ax.plot(*log.target[0], marker="s", color="k", markersize=5, linestyle="none")
             final = log.target[-1]
             ax.plot(*final, marker="*", color="k", markersize=10, linestyle="none")
-            ax.plot(final[0] + ctx.radius * np.cos(angle),
-                    final[1] + ctx.radius * np.sin(angle), color="k" if slot == 0 else "0.5",
-                    linestyle=":", linewidth=1.6, zorder=5,
-                    label=tag(f"desired circle at the end, R = {ctx.radius:g} m"))
+            circle = ctx.judged.mission.radius
+            ax.plot(final[0] + circle * np.cos(angle), final[1] + circle * np.sin(angle),
+                    color="k" if slot == 0 else "0.5", linestyle=":", linewidth=1.6, zorder=5,
+                    label=tag(f"desired circle at the end, R = {circle:g} m"))
         for k, rid in enumerate(log.ids):
             color = run.color(k)
             ax.plot(log.pose[:, k, 0], log.pose[:, k, 1], color=color, linewidth=1.1,
@@ -193,7 +180,7 @@ def trajectories(ax: Axes, runs: Sequence[Run]) -> None:
     _legend(ax, runs, loc="best", ncols=2 if len(runs[0].ctx.log.ids) > 4 else 1)
 
 
-def _robot_lines(ax: Axes, runs: Sequence[Run], values_of: Callable[[Context], np.ndarray],
+def _robot_lines(ax: Axes, runs: Sequence[Run], values_of: Callable[[JudgedLog], np.ndarray],
                  ylabel: str) -> None:
     labelled: set[str] = set()
     for run in runs:
@@ -207,9 +194,10 @@ def _robot_lines(ax: Axes, runs: Sequence[Run], values_of: Callable[[Context], n
 
 def radius(ax: Axes, runs: Sequence[Run]) -> None:
     """r_i against t with R and the tolerance band (15)."""
-    _robot_lines(ax, runs, lambda c: c.measures.radius_value,
+    _robot_lines(ax, runs, lambda c: c.judged.measures.distance,
                  r"$\tilde{x}_i^r = \|q_i - q_t\|$ (m)")
-    _reference(ax, runs, "R", lambda c: c.radius, lambda c: c.criteria.get("radius"))
+    _reference(ax, runs, "R", lambda c: c.judged.mission.radius,
+               lambda c: _tolerance(c, "radius"))
     _mark_settling(ax, runs, "radius")
     ax.set_title("distance to the target (15)")
     _legend(ax, runs)
@@ -225,11 +213,12 @@ def _robust_limits(values: np.ndarray, centre: float, margin: float) -> tuple[fl
 
 def angular_velocity(ax: Axes, runs: Sequence[Run]) -> None:
     """phi_i-dot against t with w_d (16)."""
-    _robot_lines(ax, runs, lambda c: c.measures.bearing_rate, r"$\dot\phi_i$ (rad/s)")
-    _reference(ax, runs, "$w_d$", lambda c: c.angular_velocity,
-               lambda c: c.criteria.get("angular_velocity"))
-    limits = [_robust_limits(r.ctx.measures.bearing_rate, r.ctx.angular_velocity,
-                             1.5 * abs(r.ctx.angular_velocity)) for r in runs]
+    _robot_lines(ax, runs, lambda c: c.judged.measures.bearing_rate, r"$\dot\phi_i$ (rad/s)")
+    _reference(ax, runs, "$w_d$", lambda c: c.judged.mission.angular_velocity,
+               lambda c: _tolerance(c, "angular_velocity"))
+    limits = [_robust_limits(r.ctx.judged.measures.bearing_rate,
+                             r.ctx.judged.mission.angular_velocity,
+                             1.5 * abs(r.ctx.judged.mission.angular_velocity)) for r in runs]
     ax.set_ylim(min(low for low, _ in limits), max(high for _, high in limits))
     _mark_settling(ax, runs, "angular_velocity")
     ax.set_title("circular velocity (16)")
@@ -244,7 +233,7 @@ def spacing(ax: Axes, runs: Sequence[Run]) -> None:
         ctx, log = run.ctx, run.ctx.log
         for e in range(log.delta.size):
             color = run.color(int(log.edge_i[e]))
-            ax.plot(log.t, ctx.measures.edge_difference[:, e], color=color, linewidth=1.0,
+            ax.plot(log.t, ctx.judged.measures.edge_difference[:, e], color=color, linewidth=1.0,
                     linestyle=run.linestyle, label=_first(labelled, ctx.edge_label(e)))
             wanted = float(wrap(log.delta[e]))
             if (int(log.edge_i[e]), wanted) not in drawn:
@@ -264,12 +253,34 @@ def spacing(ax: Axes, runs: Sequence[Run]) -> None:
 
 def estimation(ax: Axes, runs: Sequence[Run]) -> None:
     """||q_it - q_t|| on a log scale (Fig. 3)."""
-    _robot_lines(ax, runs, lambda c: np.maximum(c.measures.estimation, 1e-16),
+    _robot_lines(ax, runs, lambda c: np.maximum(c.judged.measures.of("estimation"), 1e-16),
                  r"$\|q_{it} - q_t\|$ (m)")
     ax.set_yscale("log")
-    _reference(ax, runs, "tolerance", lambda c: c.criteria.get("estimation"))
+    _reference(ax, runs, "tolerance", lambda c: _tolerance(c, "estimation"))
     _mark_settling(ax, runs, "estimation")
     ax.set_title("estimation error")
+    _legend(ax, runs)
+
+
+def criterion_errors(ax: Axes, runs: Sequence[Run], criterion: str) -> None:
+    """A criterion's error per robot or edge against t, with its tolerance and settling time:
+    the panel of a registered criterion that has no drawing of its own."""
+    unit = CRITERIA[criterion].unit
+    labelled: set[str] = set()
+    for run in runs:
+        ctx = run.ctx
+        values = ctx.judged.measures.of(criterion)
+        edges = CRITERIA[criterion].subject == "edge"
+        for k in range(values.shape[1]):
+            name = ctx.edge_label(k) if edges else ctx.log.ids[k]
+            ax.plot(ctx.log.t, values[:, k], linewidth=1.0, linestyle=run.linestyle,
+                    color=run.color(int(ctx.log.edge_i[k]) if edges else k),
+                    label=_first(labelled, name))
+    _reference(ax, runs, "tolerance", lambda c: _tolerance(c, criterion))
+    _mark_settling(ax, runs, criterion)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel(f"{criterion} ({unit})")
+    ax.set_title(f"{criterion} error")
     _legend(ax, runs)
 
 
@@ -314,9 +325,15 @@ def _figure(size: tuple[float, float], rows: int = 1, cols: int = 1) -> tuple[An
     return fig, fig.subplots(rows, cols, squeeze=False)
 
 
-def draw(panel: str, runs: Context | Sequence[Run]) -> Any:
-    """The matplotlib Figure of one panel, of one log's context or of several runs overlaid."""
-    runs = _alone(runs) if isinstance(runs, Context) else list(runs)
+#: The panels drawn by a function of their own; other criteria's panels by criterion_errors.
+_DRAWN: dict[str, Callable[[Axes, Sequence[Run]], None]] = {
+    "trajectories": trajectories, "radius": radius, "angular-velocity": angular_velocity,
+    "spacing": spacing, "estimation": estimation}
+
+
+def draw(panel: str, runs: JudgedLog | Sequence[Run]) -> Any:
+    """The matplotlib Figure of one panel, of one judged log or of several runs overlaid."""
+    runs = _alone(runs) if isinstance(runs, JudgedLog) else list(runs)
     if panel == "sheet":
         fig, axes = _figure((11, 8.5), 2, 2)
         trajectories(axes[0, 0], runs)
@@ -331,8 +348,11 @@ def draw(panel: str, runs: Context | Sequence[Run]) -> Any:
         inputs((axes[0, 0], axes[1, 0]), runs)
         return fig
     fig, axes = _figure((7, 6) if panel == "trajectories" else (7, 4))
-    {"trajectories": trajectories, "radius": radius, "angular-velocity": angular_velocity,
-     "spacing": spacing, "estimation": estimation}[panel](axes[0, 0], runs)
+    if panel in _DRAWN:
+        _DRAWN[panel](axes[0, 0], runs)
+    else:
+        criterion = next(name for name, c in CRITERIA.items() if c.panel == panel)
+        criterion_errors(axes[0, 0], runs, criterion)
     return fig
 
 
@@ -350,20 +370,41 @@ def _write(figures: Sequence[tuple[str, Callable[[], Any]]], directory: Path, fm
     return written
 
 
-def render(log: Log, directory: Path, panels: tuple[str, ...] = PANELS, fmt: str = "png",
+def render(log: Log, directory: Path, chosen: Sequence[str] | None = None, fmt: str = "png",
            ) -> list[Path]:
-    """Write each panel of ``log`` to ``directory/<log name>-<panel>.<fmt>``."""
-    runs = _alone(context(log))
-    return _write([(f"{log.path.stem}-{p}", lambda p=p: draw(p, runs)) for p in panels],
+    """Write each panel of ``log`` (``chosen``, default all) to
+    ``directory/<log name>-<panel>.<fmt>``."""
+    runs = _alone(log.judged())
+    return _write([(f"{log.path.stem}-{p}", lambda p=p: draw(p, runs))
+                   for p in chosen or panels()], directory, fmt)
+
+
+def render_overlay(judged: Sequence[JudgedLog], labels: Sequence[str], directory: Path,
+                   stem: str, chosen: Sequence[str] | None = None, fmt: str = "png",
+                   ) -> list[Path]:
+    """Write each panel (``chosen``, default all) with every run of ``judged`` overlaid
+    (solid, dashed) to ``directory/<stem>-<panel>.<fmt>``."""
+    ids = list(dict.fromkeys(rid for ctx in judged for rid in ctx.log.ids))
+    colors = {rid: palette.robot_color(k) for k, rid in enumerate(ids)}
+    runs = [Run(ctx, label, style, colors)
+            for ctx, label, style in zip(judged, labels, RUN_STYLES, strict=True)]
+    return _write([(f"{stem}-{p}", lambda p=p: draw(p, runs)) for p in chosen or panels()],
                   directory, fmt)
 
 
-def render_overlay(contexts: Sequence[Context], labels: Sequence[str], directory: Path, stem: str,
-                   panels: tuple[str, ...] = PANELS, fmt: str = "png") -> list[Path]:
-    """Write each panel with every run of ``contexts`` overlaid (solid, dashed) to
-    ``directory/<stem>-<panel>.<fmt>``."""
-    ids = list(dict.fromkeys(rid for ctx in contexts for rid in ctx.log.ids))
-    colors = {rid: palette.robot_color(k) for k, rid in enumerate(ids)}
-    runs = [Run(ctx, label, style, colors)
-            for ctx, label, style in zip(contexts, labels, RUN_STYLES, strict=True)]
-    return _write([(f"{stem}-{p}", lambda p=p: draw(p, runs)) for p in panels], directory, fmt)
+def compare(logs: Sequence[Path], names: Sequence[str], directory: Path,
+            chosen: Sequence[str] | None = None, fmt: str = "png",
+            ) -> tuple[list[comparison.Row], list[Path]]:
+    """What ``escortctl compare`` writes: both logs judged and overlaid on the panels, and the
+    side-by-side table (:mod:`escortctl.reports.comparison`), as ``<A>-vs-<B>-<panel>.<fmt>``
+    and ``<A>-vs-<B>.md`` in ``directory``. Returns the table and the files written; raises
+    :class:`escortctl.log.reader.LogError` or OSError."""
+    from escortctl.log import reader
+
+    stem = f"{names[0]}-vs-{names[1]}".replace("/", "_")
+    judged = [reader.read(path).judged() for path in logs]
+    table = comparison.rows(*judged)
+    written = render_overlay(judged, names, directory, stem, chosen, fmt)
+    summary = directory / f"{stem}.md"
+    comparison.write_markdown(summary, table, names, logs)
+    return table, [*written, summary]

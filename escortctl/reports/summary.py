@@ -7,11 +7,10 @@ import math
 import numpy as np
 from rich.table import Table
 
-from escortctl.evaluation.measures import CRITERIA, UNITS, Verdict, edge_names, twists
+from escortctl.evaluation.criteria import CRITERIA
+from escortctl.evaluation.measures import edge_names
+from escortctl.reports import Line
 from escortctl.run import Report
-
-_HEADINGS = {"radius": "|r-R| m", "angular_velocity": "|phi'-w_d| rad/s",
-             "spacing": "spacing rad", "estimation": "|q_it-q_t| m"}
 
 
 def _settled(value: float | None) -> str:
@@ -30,14 +29,14 @@ def robot_table(report: Report) -> Table:
     """Per robot: each error at the end (and when it settled within the scenario's
     tolerance), then the peak commands over every step. Large teams list their first
     :data:`MAX_ROWS` robots."""
-    problem = report.loaded.problem
-    tolerances = problem.tolerances
+    problem = report.problem
+    tolerances = report.judged.mission.tolerances
     table = Table(title=f"{problem.name}: {report.status} at t = "
                   f"{report.steps * problem.dt:.4g} s; final error (settling time)",
                   title_justify="left")
     table.add_column("robot")
-    for name in CRITERIA:
-        table.add_column(_HEADINGS[name], justify="right")
+    for criterion in CRITERIA.values():
+        table.add_column(criterion.heading, justify="right")
     table.add_column("peak |v| m/s", justify="right")
     table.add_column("peak |w| rad/s", justify="right")
     limits = problem.imperfections
@@ -66,8 +65,8 @@ def robot_table(report: Report) -> Table:
         incident = np.flatnonzero((problem.edges.i == k) | (problem.edges.j == k)).tolist()
         failed = measures.robot_active.shape[0] and not measures.robot_active[-1, k]
         row = [f"{rid} (failed)" if failed else rid]
-        for name in CRITERIA:
-            if name == "spacing":
+        for name, criterion in CRITERIA.items():
+            if criterion.subject == "edge":
                 row.append(cell(name, incident, [edges[e] for e in incident]))
             else:
                 row.append(cell(name, [k], [rid]))
@@ -88,23 +87,31 @@ def event_lines(report: Report) -> list[str]:
 
 def verdict_lines(report: Report) -> list[str]:
     """One line per criterion: worst value after `after` against the tolerance, PASS/FAIL."""
-    after = report.loaded.problem.tolerances.after
+    after = report.judged.mission.tolerances.after
     lines = []
-    for name in CRITERIA:
-        group: list[Verdict] = [v for v in report.verdicts if v.criterion == name]
-        if not group:
-            continue
-        worst = max(group, key=lambda v: v.worst)
-        settle = [v.settling_time for v in group]
-        settled = "never" if None in settle else f"{max(settle):.2f} s"
-        status = "PASS" if all(v.passed for v in group) else "FAIL"
-        lines.append(f"{status}  {name}: worst {worst.worst:.3g} {UNITS[name]} ({worst.subject}) "
-                     f"after {after:g} s, tolerance {worst.tolerance:g}; settled {settled}")
+    for name, overall in report.judged.by_criterion.items():
+        worst = overall.worst
+        settled = _settled(overall.settling_time)
+        lines.append(f"{'PASS' if overall.passed else 'FAIL'}  {name}: worst {worst.worst:.3g} "
+                     f"{CRITERIA[name].unit} ({worst.subject}) after {after:g} s, tolerance "
+                     f"{worst.tolerance:g}; settled {settled}")
     return lines
 
 
 def twist_lines(report: Report) -> list[str]:
     """One line per twisted cycle at the end of the run (:func:`escortctl.evaluation.twists`)."""
-    problem = report.loaded.problem
-    found = twists(report.measures, problem.ids, problem.edges.i, problem.edges.j)
-    return [f"TWISTED  {t}" for t in found]
+    return [f"TWISTED  {t}" for t in report.judged.twists]
+
+
+def run_lines(report: Report) -> list[Line]:
+    """What ``escortctl run`` prints below the table: events, verdicts, twisted cycles, how an
+    unfinished run ended (stderr), the log and the timing."""
+    lines = [Line(text) for text in event_lines(report) + verdict_lines(report)
+             + twist_lines(report)]
+    if report.reason:
+        lines.append(Line(f"{report.file}: run {report.status}: {report.reason}", error=True))
+    lines.append(Line(f"log: {report.log_path}"))
+    lines.append(Line(f"wall time {report.wall_time:.2f} s, {report.steps_per_second:,.0f} "
+                      f"steps/s ({report.steps_per_second * report.problem.n:,.0f} robot-steps/s, "
+                      f"{report.engine} engine)"))
+    return lines

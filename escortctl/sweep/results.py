@@ -12,12 +12,15 @@ import io
 import math
 import os
 from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from escortctl.sweep.spec import CRITERIA, Sweep
+from escortctl.evaluation.criteria import CRITERIA
+from escortctl.reports import Line
+from escortctl.sweep.spec import Sweep
 
 RESULTS = "results.csv"
 SUMMARY = "summary.md"
@@ -93,6 +96,46 @@ def wilson(successes: int, trials: int) -> tuple[float, float]:
         return math.nan, math.nan
     interval = binomtest(successes, trials).proportion_ci(0.95, method="wilson")
     return float(interval.low), float(interval.high)
+
+
+@dataclass
+class Outcome:
+    """What a sweep run did."""
+
+    folder: Path
+    trials: int  # in the sweep
+    done_before: int  # rows found by --resume
+    ran: int  # trials run now
+    rows: list[dict[str, str]]
+    plots: list[Path]
+    interrupted: bool = False
+
+
+def summary_lines(outcome: Outcome) -> list[Line]:
+    """What ``escortctl sweep`` prints: the success rate with its 95 % Wilson interval, what
+    a resume did, where the results are, and (stderr) how to finish an interrupted sweep."""
+    rows = outcome.rows
+    ran = [r for r in rows if r["status"] != "invalid"]
+    passed = sum(r["passed"] == "true" for r in ran)
+    invalid = len(rows) - len(ran)
+    lines = []
+    if ran:
+        low, high = wilson(passed, len(ran))
+        lines.append(Line(f"success {passed} / {len(ran)} = {100 * passed / len(ran):.1f} % "
+                          f"(95 % Wilson interval {100 * low:.1f} - {100 * high:.1f} %)"
+                          + (f"; {invalid} invalid draws" if invalid else "")))
+    elif rows:
+        lines.append(Line(f"all {invalid} draws are invalid; first: {rows[0]['error']}"))
+    if outcome.done_before:
+        lines.append(Line(f"resumed: {outcome.done_before} trials were done, {outcome.ran} run "
+                          "now"))
+    lines.append(Line(f"results: {outcome.folder / RESULTS}, {outcome.folder / SUMMARY}"
+                      + (f", {len(outcome.plots)} plots" if outcome.plots else "")))
+    if outcome.interrupted:
+        lines.append(Line(f"interrupted: {len(rows)} of {outcome.trials} trials are in "
+                          f"{outcome.folder / RESULTS}; run again with --resume to finish",
+                          error=True))
+    return lines
 
 
 def _number(text: str) -> float | None:

@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from escortctl.sweep import results as sweepreport
+from escortctl.sweep import results
 from escortctl.sweep import spec as sweeps
-from escortctl.sweep.results import MANIFEST, RESULTS, SUMMARY, ResultsFile
+from escortctl.sweep.results import MANIFEST, RESULTS, SUMMARY, Outcome, ResultsFile
 
 KEEP = ("failed", "all", "none")
 
@@ -27,16 +26,11 @@ class SweepError(RuntimeError):
     """A sweep that cannot start (a folder in use, a resume that does not match)."""
 
 
-@dataclass
-class Outcome:
-    """What a sweep run did."""
+def default_folder(sweep_file: Path) -> Path:
+    """runs/sweep-<name>: the folder of a sweep when none is given."""
+    from escortctl.run import LOG_FOLDER
 
-    folder: Path
-    done_before: int  # rows found by --resume
-    ran: int  # trials run now
-    rows: list[dict[str, str]]
-    plots: list[Path]
-    interrupted: bool = False
+    return LOG_FOLDER / f"sweep-{sweep_file.stem}"
 
 
 def run(sweep: sweeps.Sweep, folder: Path, *, keep_logs: str = "failed", resume: bool = False,
@@ -54,12 +48,12 @@ def run(sweep: sweeps.Sweep, folder: Path, *, keep_logs: str = "failed", resume:
         raise ValueError(f"keep_logs must be one of {KEEP}")
     folder.mkdir(parents=True, exist_ok=True)
     columns = sweeps.columns(sweep)
-    results = ResultsFile(folder / RESULTS, columns)
+    written = ResultsFile(folder / RESULTS, columns)
     manifest = {"sweep": str(sweep.file), "fingerprint": sweep.fingerprint,
                 "trials": sweep.trials, "columns": columns}
     manifest_path = folder / MANIFEST
     existing: list[dict[str, str]] = []
-    if results.path.exists() and results.path.stat().st_size > 0:
+    if written.path.exists() and written.path.stat().st_size > 0:
         if not resume:
             raise SweepError(f"{folder}: holds the results of a sweep already; use --resume to "
                              "continue it, or another -o folder")
@@ -68,7 +62,7 @@ def run(sweep: sweeps.Sweep, folder: Path, *, keep_logs: str = "failed", resume:
             raise SweepError(f"{folder}: was written by another sweep (or the sweep file or "
                              "its base scenario changed since); use another -o folder")
         try:
-            existing = results.read()
+            existing = written.read()
         except ValueError as exc:
             raise SweepError(str(exc)) from None
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
@@ -88,7 +82,7 @@ def run(sweep: sweeps.Sweep, folder: Path, *, keep_logs: str = "failed", resume:
             if _keep(row, keep_logs):
                 row["log"] = _write_log(sweep, trials[row["trial"]], logs, engine,
                                         allow_assumption_violations)
-        results.append(rows)
+        written.append(rows)
         count += len(rows)
         if on_progress is not None:
             on_progress(count, sweep.trials)
@@ -105,10 +99,11 @@ def run(sweep: sweeps.Sweep, folder: Path, *, keep_logs: str = "failed", resume:
             executors.run_in_process(jobs, on_rows)
     except KeyboardInterrupt:
         interrupted = True
-    rows = results.finish() if results.path.exists() else []
-    plots = [] if interrupted else sweepreport.plot(sweep, rows, folder)
-    (folder / SUMMARY).write_text(sweepreport.summary(sweep, rows, plots))
-    return Outcome(folder, len(existing), count - len(existing), rows, plots, interrupted)
+    rows = written.finish() if written.path.exists() else []
+    plots = [] if interrupted else results.plot(sweep, rows, folder)
+    (folder / SUMMARY).write_text(results.summary(sweep, rows, plots))
+    return Outcome(folder, sweep.trials, len(existing), count - len(existing), rows, plots,
+                   interrupted)
 
 
 def _keep(row: dict[str, Any], policy: str) -> bool:
@@ -121,7 +116,7 @@ def _write_log(sweep: sweeps.Sweep, trial: sweeps.Trial, logs: Path, engine: str
                allow: bool) -> str:
     """Run ``trial`` alone with the recorder into logs/trial-NNNN.mcap; its path, relative to
     the sweep folder."""
-    from escortctl import run as runner
+    import escortctl.run
     from escortctl import scenario
 
     logs.mkdir(exist_ok=True)
@@ -129,7 +124,7 @@ def _write_log(sweep: sweeps.Sweep, trial: sweeps.Trial, logs: Path, engine: str
     destination = logs / f"trial-{trial.index:0{width}d}.mcap"
     loaded = scenario.load_bytes(sweep.base_source, sweep.base_file, trial.all_overrides(),
                                    allow_assumption_violations=allow)
-    report = runner.run(loaded, destination, engine=engine)
+    report = escortctl.run.run(loaded, destination, engine=engine)
     if report.status == "interrupted":
         raise KeyboardInterrupt
     return f"logs/{destination.name}"

@@ -31,21 +31,24 @@ import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
 from pydantic import Field, ValidationError
 
+from escortctl.evaluation.criteria import CRITERIA
 from escortctl.scenario import yamlio
 from escortctl.scenario.errors import Issue, ScenarioError
 from escortctl.scenario.model import Model
+
+if TYPE_CHECKING:
+    from escortctl.evaluation.judged import Judged
 
 #: The distributions of ``vary`` and how many arguments each takes (None: a list of values).
 DISTRIBUTIONS = {"uniform": 2, "log_uniform": 2, "normal": 2, "integer": 2, "choice": None,
                  "grid": None, "random_box": 4}
 #: Pose columns in results.csv are written for teams up to this size.
 POSE_COLUMNS_UP_TO = 20
-CRITERIA = ("radius", "angular_velocity", "spacing", "estimation")
 
 
 class SweepFile(Model):
@@ -265,7 +268,7 @@ class BatchJob:
 
 
 def columns(sweep: Sweep) -> list[str]:
-    """The columns of results.csv, in order."""
+    """The columns of results.csv, in order: three per registered criterion."""
     per_criterion = [f"{c}.{what}" for c in CRITERIA for what in ("passed", "settling_time",
                                                                   "worst")]
     return ["trial", "cell", "status", "passed", *sweep.value_columns(), *per_criterion,
@@ -279,7 +282,8 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     so that every trial gets the row it would get alone.
     """
     from escortctl import engine
-    from escortctl.evaluation import measures as evaluation
+    from escortctl.evaluation.judged import Mission, judge
+    from escortctl.evaluation.samples import Collector
     from escortctl.scenario import loader
 
     first = job.trials[0]
@@ -292,18 +296,8 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
         return [_row(job, t, "invalid", error=message) for t in job.trials]
     problem = loaded.problem
     pose = np.stack([problem.initial_pose if t.pose is None else t.pose for t in job.trials])
-    poses, estimates, times, targets, actives, deltas, edges_on = [], [], [], [], [], [], []
-
-    def keep(frame: engine.Frame) -> None:
-        times.append(frame.t)
-        poses.append(frame.pose.copy())
-        estimates.append(frame.estimate.copy())
-        targets.append(np.array(frame.target))
-        actives.append(frame.active)
-        deltas.append(frame.delta)
-        edges_on.append(frame.edge_active)
-
-    result = engine.simulate(problem, pose, on_frame=keep, engine=job.engine,
+    collector = Collector(problem.n, problem.edges.count, len(job.trials))
+    result = engine.simulate(problem, pose, on_frame=collector.add, engine=job.engine,
                              seeds=[t.seed for t in job.trials])
     if result.status == "interrupted":
         raise KeyboardInterrupt
@@ -314,22 +308,12 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
                                        job.allow_assumption_violations, job.value_columns))
         return rows
     rows = []
-    m = problem.edges.count
+    mission = Mission.of(problem)
     for b, trial in enumerate(job.trials):
-        if not times:
+        if not collector.t:
             rows.append(_row(job, trial, result.status, error=result.reason))
             continue
-        samples = evaluation.Samples(
-            np.array(times), np.array([p[b] for p in poses]),
-            np.array([e[b] for e in estimates]), np.array(targets), np.array(actives),
-            np.array(deltas).reshape(-1, m), np.array(edges_on).reshape(-1, m))
-        measures, verdicts = evaluation.assess(samples, problem.ids, problem.edges.i,
-                                               problem.edges.j, problem.delta,
-                                               problem.gains.radius,
-                                           problem.gains.angular_velocity, problem.tolerances)
-        rows.append(_row(job, trial, result.status, verdicts=verdicts,
-                         twist=_twist(evaluation.windings(measures, problem.edges.i,
-                                                          problem.edges.j)[1]),
+        rows.append(_row(job, trial, result.status, judged=judge(collector.samples(b), mission),
                          peak_speed=float(result.peak_speed[b].max()),
                          peak_turn=float(result.peak_turn_rate[b].max()),
                          error=result.reason))
@@ -342,24 +326,26 @@ def _twist(windings: np.ndarray) -> int | str:
     return "" if windings.size == 0 else int(windings[np.argmax(np.abs(windings))])
 
 
-def _row(job: BatchJob, trial: Trial, status: str, *, verdicts: Sequence[Any] = (),
-         twist: int | str = "", peak_speed: float | None = None,
-         peak_turn: float | None = None, error: str = "") -> dict[str, Any]:
+def _row(job: BatchJob, trial: Trial, status: str, *, judged: Judged | None = None,
+         peak_speed: float | None = None, peak_turn: float | None = None, error: str = "",
+         ) -> dict[str, Any]:
     row: dict[str, Any] = {"trial": trial.index, "cell": trial.cell, "status": status,
                            "seed": trial.seed, "error": error, "log": ""}
     for column in job.value_columns:
         row[column] = trial.values.get(column, "")
-    judged = {c: [v for v in verdicts if v.criterion == c] for c in CRITERIA}
-    for c, items in judged.items():
-        if not items:
+    by_criterion = judged.by_criterion if judged is not None else {}
+    for c in CRITERIA:
+        overall = by_criterion.get(c)
+        if overall is None:
             row[f"{c}.passed"] = row[f"{c}.settling_time"] = row[f"{c}.worst"] = ""
             continue
-        row[f"{c}.passed"] = all(v.passed for v in items)
-        times = [v.settling_time for v in items]
-        row[f"{c}.settling_time"] = "never" if None in times else max(times)
-        row[f"{c}.worst"] = max(v.worst for v in items)
-    row["passed"] = status == "completed" and bool(verdicts) and all(v.passed for v in verdicts)
-    row["twist"] = twist
+        row[f"{c}.passed"] = overall.passed
+        row[f"{c}.settling_time"] = ("never" if overall.settling_time is None
+                                     else overall.settling_time)
+        row[f"{c}.worst"] = overall.worst.worst
+    row["passed"] = (status == "completed" and judged is not None and bool(judged.verdicts)
+                     and judged.passed)
+    row["twist"] = "" if judged is None else _twist(judged.windings)
     row["peak_speed"] = "" if peak_speed is None else peak_speed
     row["peak_turn_rate"] = "" if peak_turn is None else peak_turn
     return row

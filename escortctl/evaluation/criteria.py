@@ -1,0 +1,121 @@
+"""The check criteria, each declared once: the registry every report reads.
+
+A :class:`Criterion` names what it measures and how to show it: its unit, the heading of its
+column in ``escortctl run``'s table, whether it judges each robot or each edge, the function
+that measures it from the run's :class:`Motion`, and the plot panel that draws it. The run
+summary's columns and verdict lines, ``check``'s text, JSON and JUnit reports, a sweep's
+``results.csv`` columns and ``summary.md``, ``compare``'s rows, the settling marks of the plot
+panels and ``analyze``'s predictions all iterate :data:`CRITERIA`, in registration order.
+
+The four criteria of the paper are registered below: the radius error (15), the angular-velocity
+error (16), the spacing error (17) and the estimation error. To add one, register it::
+
+    from escortctl.evaluation import criteria
+
+    criteria.register(criteria.Criterion(
+        "heading_error", "rad", "heading rad", "robot",
+        lambda m: np.abs(wrap(m.samples.pose[..., 2] - m.bearing - np.pi / 2)),
+        tolerance=0.3))
+
+Its tolerance: a scenario gives tolerances in its ``criteria:`` section, whose pydantic model
+(:class:`escortctl.scenario.model.Criteria`) forbids unknown keys, so a criterion that is not
+a field there takes its tolerance from ``tolerance=`` here (None: not checked unless the
+scenario gives one). :func:`tolerances` merges the two; a scenario's value wins. To make a
+criterion settable from scenario files, add a field of the same name to ``Criteria`` as well
+(a test holds the registry's built-in names equal to its fields).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+
+from escortctl.problem import Tolerances
+
+if TYPE_CHECKING:
+    from escortctl.evaluation.samples import Samples
+
+
+@dataclass(frozen=True)
+class Motion:
+    """What the criteria measure: the run's geometry around the true target at every sample.
+
+    Arrays are ``(F, n)`` per robot or ``(F, m)`` per edge; ``desired_*`` are R and w_d.
+    """
+
+    samples: Samples
+    desired_radius: float  # R
+    desired_angular_velocity: float  # w_d
+    distance: np.ndarray  # r_i = |q_i - q_t|, (F, n)
+    bearing: np.ndarray  # phi_i, (F, n)
+    bearing_rate: np.ndarray  # phi_i-dot, (F, n)
+    edge_difference: np.ndarray  # wrap(phi_i - phi_j), (F, m)
+    edge_error: np.ndarray  # wrap(phi_i - phi_j - delta_ij), signed, (F, m)
+    robot_active: np.ndarray  # (F, n): robots still in the team
+    edge_active: np.ndarray  # (F, m): edges still in force
+
+
+Subject = Literal["robot", "edge"]
+
+
+@dataclass(frozen=True)
+class Criterion:
+    """One check criterion: a non-negative error per robot or edge and sample."""
+
+    name: str  # as in the scenario's criteria: and in every report
+    unit: str
+    heading: str  # its column in the run summary's table
+    subject: Subject  # judged per robot or per edge ("i-j")
+    measure: Callable[[Motion], np.ndarray]  # (F, n) or (F, m)
+    panel: str | None = None  # the plot panel that draws it (None: none)
+    tolerance: float | None = None  # when the scenario gives none (None: not checked)
+
+
+_REGISTRY: dict[str, Criterion] = {}
+#: Every registered criterion by name, in registration order (read-only; see :func:`register`).
+CRITERIA: Mapping[str, Criterion] = MappingProxyType(_REGISTRY)
+
+
+def register(criterion: Criterion) -> Criterion:
+    """Add ``criterion`` to :data:`CRITERIA`; a name can be registered once."""
+    if criterion.name in _REGISTRY:
+        raise ValueError(f"a criterion named {criterion.name!r} is registered already")
+    if criterion.subject not in ("robot", "edge"):
+        raise ValueError(f"criterion {criterion.name!r}: subject must be 'robot' or 'edge'")
+    _REGISTRY[criterion.name] = criterion
+    return criterion
+
+
+def unregister(name: str) -> None:
+    """Remove a criterion added with :func:`register` (tests that add a toy one use it)."""
+    del _REGISTRY[name]
+
+
+def tolerances(given: Tolerances) -> Tolerances:
+    """The tolerances a run is judged by: the scenario's, then each registered criterion's own
+    ``tolerance`` where the scenario gives none."""
+    bounds = dict(given.bounds)
+    for name, criterion in _REGISTRY.items():
+        if bounds.get(name) is None and criterion.tolerance is not None:
+            bounds[name] = criterion.tolerance
+    return Tolerances(given.after, bounds)
+
+
+def _estimation_error(m: Motion) -> np.ndarray:
+    s = m.samples
+    return np.linalg.norm(s.estimate - s.target[:, None, :], axis=-1)
+
+
+register(Criterion("radius", "m", "|r-R| m", "robot",
+                   lambda m: np.abs(m.distance - m.desired_radius), panel="radius"))
+register(Criterion("angular_velocity", "rad/s", "|phi'-w_d| rad/s", "robot",
+                   lambda m: np.abs(m.bearing_rate - m.desired_angular_velocity),
+                   panel="angular-velocity"))
+register(Criterion("spacing", "rad", "spacing rad", "edge", lambda m: np.abs(m.edge_error),
+                   panel="spacing"))
+register(Criterion("estimation", "m", "|q_it-q_t| m", "robot", _estimation_error,
+                   panel="estimation"))

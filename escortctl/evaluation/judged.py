@@ -1,0 +1,106 @@
+"""One judged run: samples -> measures -> verdicts -> twists, built in this one place.
+
+``escortctl run`` (:mod:`escortctl.run`), a sweep's batches, and ``check``, ``plot`` and
+``compare`` on a log (:meth:`escortctl.log.reader.Log.judged`) all call :func:`judge`, so a
+run is judged the same way wherever it is judged. It takes numbers only: the
+:class:`Mission` (the team, its graph and spacings, R and w_d of (15)-(17), the tolerances),
+never the scenario model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from escortctl.evaluation import criteria as registry
+from escortctl.evaluation.measures import (
+    Measures,
+    Twist,
+    Verdict,
+    edge_names,
+    measure,
+    twisted,
+    verdicts,
+    windings,
+)
+from escortctl.evaluation.samples import Samples
+from escortctl.problem import Problem, Tolerances
+
+
+@dataclass(frozen=True)
+class Mission:
+    """What a run is judged against: its team and graph, the circle and the tolerances."""
+
+    name: str  # the scenario's
+    ids: tuple[str, ...]
+    edge_i: np.ndarray  # (m,) robot indices
+    edge_j: np.ndarray
+    delta: np.ndarray  # (m,): delta_ij of (17)
+    radius: float  # R of (15)
+    angular_velocity: float  # w_d of (16)
+    tolerances: Tolerances
+
+    @classmethod
+    def of(cls, problem: Problem) -> Mission:
+        """The mission of a compiled scenario."""
+        return cls(problem.name, problem.ids, problem.edges.i, problem.edges.j, problem.delta,
+                   problem.gains.radius, problem.gains.angular_velocity, problem.tolerances)
+
+
+@dataclass(frozen=True)
+class CriterionVerdict:
+    """One criterion over all the robots or edges it judges."""
+
+    criterion: str
+    passed: bool  # by every subject
+    settling_time: float | None  # the latest of its subjects' (None: one never settles)
+    worst: Verdict  # the subject with the largest error after ``after``
+
+
+@dataclass(frozen=True)
+class Judged:
+    """A run's judgement: its measures, a verdict per criterion and subject, and the twisted
+    cycles at the end. ``mission.tolerances`` are the ones judged by (the registry's defaults
+    included)."""
+
+    mission: Mission
+    samples: Samples
+    measures: Measures
+    verdicts: list[Verdict]
+    by_criterion: dict[str, CriterionVerdict]  # the criteria judged, in registration order
+    windings: np.ndarray  # q of each fundamental cycle in force at the end (empty: a tree)
+    twists: list[Twist]  # the cycles with q != 0
+
+    @property
+    def passed(self) -> bool:
+        return all(v.passed for v in self.verdicts)
+
+    def settling(self, criterion: str) -> float | None:
+        """The latest settling time of ``criterion`` over its robots or edges (None: never, or
+        not judged)."""
+        overall = self.by_criterion.get(criterion)
+        return None if overall is None else overall.settling_time
+
+
+def judge(samples: Samples, mission: Mission) -> Judged:
+    """Measure ``samples`` against ``mission``, judge every criterion that has a tolerance
+    (:func:`escortctl.evaluation.criteria.tolerances`) and find the twisted cycles."""
+    tolerances = registry.tolerances(mission.tolerances)
+    mission = dataclasses.replace(mission, tolerances=tolerances)
+    measures = measure(samples, mission.radius, mission.angular_velocity, mission.edge_i,
+                       mission.edge_j, mission.delta)
+    found = [] if samples.t.size == 0 else verdicts(
+        measures, tolerances, mission.ids, edge_names(mission.ids, mission.edge_i, mission.edge_j))
+    by_criterion = {}
+    for name in registry.CRITERIA:
+        group = [v for v in found if v.criterion == name]
+        if group:
+            times = [v.settling_time for v in group]
+            latest = None if None in times else max(t for t in times if t is not None)
+            by_criterion[name] = CriterionVerdict(name, all(v.passed for v in group), latest,
+                                                  max(group, key=lambda v: v.worst))
+    basis, q = windings(measures, mission.edge_i, mission.edge_j)
+    return Judged(mission, samples, measures, found, by_criterion, q,
+                  twisted(basis, q, mission.ids))

@@ -1,0 +1,80 @@
+"""The samples a run is judged on, and the one collector that keeps them.
+
+A run's judgement is computed from the raw logged samples only (robot poses, estimates, the
+true target and which robots and edges were still in the team), never from convenience
+fields. The same :class:`Samples` come from three places, so that ``run``'s summary, a sweep's
+row and ``check`` on the log agree: the :class:`Collector` fed by the engine's ``on_frame``
+(``escortctl run`` and a sweep's batches) and :meth:`escortctl.log.reader.Log.samples`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from escortctl.engine import Frame
+
+
+@dataclass(frozen=True)
+class Samples:
+    """Logged samples of one run: F times, n robots, m edges."""
+
+    t: np.ndarray  # (F,)
+    pose: np.ndarray  # (F, n, 3)
+    estimate: np.ndarray  # (F, n, 2)
+    target: np.ndarray  # (F, 2)
+    active: np.ndarray | None = None  # (F, n): robots not failed (None: all)
+    delta: np.ndarray | None = None  # (F, m): spacings in force (None: the scenario's)
+    edge_active: np.ndarray | None = None  # (F, m): edges not cut (None: all)
+
+    @classmethod
+    def empty(cls, n: int) -> Samples:
+        """No samples (a run that ended before its first log frame)."""
+        return cls(np.zeros(0), np.zeros((0, n, 3)), np.zeros((0, n, 2)), np.zeros((0, 2)))
+
+
+class Collector:
+    """Keeps the logged frames of the first ``members`` members of a batch.
+
+    Pass :meth:`add` as the engine's ``on_frame``; :meth:`samples` then gives each member's
+    :class:`Samples`. ``escortctl run`` keeps member 0 only; a sweep batch keeps every member.
+    """
+
+    def __init__(self, n: int, m: int, members: int = 1) -> None:
+        self.n, self.m, self.members = n, m, members
+        self.t: list[float] = []
+        self.pose: list[np.ndarray] = []
+        self.estimate: list[np.ndarray] = []
+        self.target: list[np.ndarray] = []
+        self.active: list[np.ndarray | None] = []
+        self.delta: list[np.ndarray | None] = []
+        self.edge_active: list[np.ndarray | None] = []
+
+    def add(self, frame: Frame) -> None:
+        """Keep one frame (the engine reuses its arrays, so the batch rows are copied)."""
+        self.t.append(frame.t)
+        self.pose.append(frame.pose[: self.members].copy())
+        self.estimate.append(frame.estimate[: self.members].copy())
+        self.target.append(np.array(frame.target))
+        self.active.append(frame.active)
+        self.delta.append(frame.delta)
+        self.edge_active.append(frame.edge_active)
+
+    def samples(self, member: int = 0) -> Samples:
+        """The samples of batch member ``member``."""
+        if not self.t:
+            return Samples.empty(self.n)
+        return Samples(np.array(self.t), np.array([p[member] for p in self.pose]),
+                       np.array([e[member] for e in self.estimate]), np.array(self.target),
+                       _stacked(self.active, self.n), _stacked(self.delta, self.m),
+                       _stacked(self.edge_active, self.m))
+
+
+def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:
+    """``(F, width)`` from one row per frame; None when the engine did not give them."""
+    if any(row is None for row in rows):
+        return None
+    return np.array(rows).reshape(-1, width)
