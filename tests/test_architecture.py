@@ -1,0 +1,106 @@
+"""The package's shape: no import cycles (lazy and TYPE_CHECKING imports included), no module
+over 500 lines, a command line of at most 400, and ``escortctl --help`` without the heavy
+dependencies."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from .conftest import ROOT
+
+PACKAGE = ROOT / "escortctl"
+MODULES = {(".".join(p.relative_to(ROOT).with_suffix("").parts)).removesuffix(".__init__"): p
+           for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def imports(name: str, path: Path) -> set[str]:
+    """The escortctl modules ``name`` imports anywhere in its file: at the top, inside
+    functions and under ``if TYPE_CHECKING``. ``from a import b`` counts as ``a.b`` when that
+    is a module, else as ``a``."""
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:  # relative: from . import x, from ..a import b
+                parent = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join([*parent, *([base] if base else [])])
+            for alias in node.names:
+                found.add(f"{base}.{alias.name}" if f"{base}.{alias.name}" in MODULES else base)
+    return {m for m in found if m in MODULES and m != name}
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Every strongly connected set of more than one module (Tarjan), as sorted lists."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_the_import_graph_has_no_cycles():
+    graph = {name: imports(name, path) for name, path in MODULES.items()}
+    assert graph["escortctl.log.writer"] >= {"escortctl.evaluation.judged"}  # the graph is seen
+    assert cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_module_size(name):
+    lines = len(MODULES[name].read_text().splitlines())
+    assert lines <= (400 if name == "escortctl.cli" else 500), f"{name}: {lines} lines"
+
+
+def test_help_does_not_import_the_heavy_dependencies():
+    code = ("import sys; sys.argv = ['escortctl', '--help']\n"
+            "from escortctl.cli import app\n"
+            "try:\n    app()\nexcept SystemExit:\n    pass\n"
+            "heavy = {'numpy', 'pydantic', 'matplotlib', 'scipy'} & set(sys.modules)\n"
+            "print(sorted(heavy), file=sys.stderr)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.stderr.strip().splitlines()[-1] == "[]", done.stderr
+
+
+def test_the_engine_option_lists_the_engine_registry():
+    from escortctl import engine
+    from escortctl.cli import Engine
+
+    assert [member.value for member in Engine] == list(engine.ENGINES)
+    assert len(Engine) == len(engine.ENGINES)

@@ -1,0 +1,183 @@
+"""The rules behind the commands, tested as library functions (no subprocess): where a log may
+go and how large it may be, baseline gating, and the lines check, run and sweep print."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from escortctl import run, scenario
+from escortctl.evaluation.measures import Verdict
+from escortctl.reports import Line, animation, baseline, check, comparison, plot, summary
+from escortctl.sweep import results
+
+from .conftest import PAPER
+
+
+@pytest.fixture(scope="module")
+def case4():
+    return scenario.load(PAPER / "case-4.yaml")
+
+
+@pytest.mark.parametrize(("text", "size"), [
+    ("500MB", 500_000_000), ("4GB", 4_000_000_000), ("2 gb", 2_000_000_000),
+    ("1.5GiB", int(1.5 * 1024**3)), ("10k", 10_000), ("123", 123), (" 7 TB ", 7 * 10**12)])
+def test_sizes(text, size):
+    assert run.parse_size(text) == size
+
+
+@pytest.mark.parametrize("text", ["1.5.5GB", ".", "9" * 400 + "GB", "abc", "5PB", ""])
+def test_bad_sizes(text):
+    with pytest.raises(run.SizeError) as refused:
+        run.parse_size(text)
+    assert str(refused.value) == f"--max-log-size {text}: expected a size such as 500MB or 4GB"
+
+
+def test_human_sizes():
+    assert [run.human(x) for x in (999, 1500, 2.1e9, 5e15)] == [
+        "999 B", "1.5 kB", "2.1 GB", "5e+03 TB"]
+
+
+def test_the_default_log_is_made_room_for(case4, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run.default_log_path("x") == Path("runs/x.mcap")
+    assert run.prepare_log(case4, None) == Path("runs/paper-case-4.mcap")
+    assert (tmp_path / "runs").is_dir()
+    (tmp_path / "runs").rmdir()
+    (tmp_path / "runs").write_text("a file")
+    with pytest.raises(run.RefusedError, match=r"^runs: cannot create the log directory: "):
+        run.prepare_log(case4, None)
+
+
+def test_destinations(case4, tmp_path):
+    assert run.prepare_log(case4, tmp_path / "a.mcap") == tmp_path / "a.mcap"
+    (tmp_path / "file").write_text("")
+    (tmp_path / "real.mcap").write_text("keep me")
+    (tmp_path / "link.mcap").symlink_to(tmp_path / "real.mcap")
+    for output, message in [
+            (tmp_path / "nope" / "x.mcap", f"{tmp_path}/nope/x.mcap: {tmp_path}/nope does not "
+                                           "exist"),
+            (tmp_path / "file" / "x.mcap", f"{tmp_path}/file/x.mcap: {tmp_path}/file is not a "
+                                           "directory"),
+            (tmp_path, f"{tmp_path}: is a directory; give a file name such as run.mcap"),
+            (tmp_path / "link.mcap", f"{tmp_path}/link.mcap: is not a regular file; give the "
+                                     "path of a file to write")]:
+        with pytest.raises(run.RefusedError) as refused:
+            run.prepare_log(case4, output)
+        assert str(refused.value) == message
+    if os.path.exists("/dev/null"):
+        with pytest.raises(run.RefusedError, match="not a regular file; remove it"):
+            run.refuse_special(Path("/dev/null"), "remove it")
+
+
+def test_log_size_limits(case4, tmp_path):
+    with pytest.raises(run.RefusedError) as refused:
+        run.prepare_log(case4, tmp_path / "x.mcap", "1MB")
+    assert str(refused.value) == (
+        f"{case4.file}: the log would hold 1001 frames of 3 robots, about 6.21 MB (20000 "
+        "steps), more than --max-log-size 1MB; lower simulation.log_rate (now 50 Hz) or shorten "
+        "simulation.duration (now 20 s), or raise --max-log-size")
+    with pytest.raises(run.SizeError):
+        run.prepare_log(case4, tmp_path / "x.mcap", "lots")
+
+
+def _result(outcome: str = check.PASS, settled: float | None = 2.0, passed: bool = True,
+            ) -> check.TargetResult:
+    verdicts = [Verdict("radius", "r1", 0.01 if passed else 0.2, 0.01, settled, 0.05)]
+    message = "t.mcap: all 1 criteria met" if outcome == check.PASS else "t.mcap: failed"
+    return check.TargetResult("t.mcap", outcome, message, Path("t.mcap"), "case", "completed",
+                              1.0, verdicts)
+
+
+def test_baseline_gating():
+    reference = baseline.record([_result()])
+    slower = baseline.apply([_result(settled=2.5)], reference, 0.1, Path("base.json"))[0]
+    assert slower.outcome == check.FAIL and slower.regressions == [
+        "radius r1: settles at 2.5 s, 25 % later than the baseline's 2 s (tolerance 10 %)"]
+    assert slower.message.startswith("1 regressions against base.json: radius r1: settles")
+    same = baseline.apply([_result(settled=2.1)], reference, 0.1, Path("base.json"))[0]
+    assert same.outcome == check.PASS and same.regressions == []
+    failing = baseline.apply([_result(check.FAIL, passed=False)], reference, 0.1,
+                             Path("b.json"))[0]
+    assert failing.message == "t.mcap: failed"  # a failure keeps its own message
+    assert failing.regressions == ["radius r1: passed in the baseline, fails now"]
+
+
+def test_check_text_lines():
+    lines = check.text_lines(_result())
+    assert [line.error for line in lines] == [False] * 4
+    assert lines[0].text == "== t.mcap (log t.mcap, run completed, criteria after 1 s)"
+    assert lines[2].text.split() == ["radius", "r1", "0.01", "2.00", "s", "0.05", "PASS", "(m)"]
+    assert lines[-1].text == "PASS t.mcap: all 1 criteria met"
+    unreadable = check.TargetResult("x.mcap", check.ERROR, "x.mcap: no such file")
+    assert check.text_lines(unreadable) == [Line("ERROR x.mcap: no such file", error=True)]
+    everything = [_result(), _result(check.FAIL), unreadable]
+    assert check.count_line(everything) == "1 passed, 1 failed, 1 unreadable"
+    assert [check.exit_code(everything[:k]) for k in (1, 2, 3)] == [0, 1, 2]
+
+
+def test_check_targets_and_overrides(tmp_path):
+    (tmp_path / "a.mcap").write_text("")
+    (tmp_path / "b.mcap").write_text("")
+    assert check.expand([str(tmp_path / "*.mcap"), "missing-*.yaml"]) == [
+        str(tmp_path / "a.mcap"), str(tmp_path / "b.mcap"), "missing-*.yaml"]
+    check.check_overrides(["a.yaml"], ["control.k1=3"])  # a scenario may change anything
+    check.check_overrides(["a.mcap"], ["criteria.after=3"])
+    with pytest.raises(check.UsageError, match=r"only criteria\.\* can be changed"):
+        check.check_overrides(["a.mcap"], ["control.k1=3"])
+
+
+def _outcome(rows: list[dict[str, str]], **kwargs) -> results.Outcome:
+    return results.Outcome(Path("out"), kwargs.pop("trials", len(rows)), kwargs.pop("done", 0),
+                           len(rows), rows, [], **kwargs)
+
+
+def test_sweep_summary_lines():
+    rows = [{"status": "completed", "passed": "true"}] * 7 + [
+        {"status": "completed", "passed": "false"}] * 3 + [
+        {"status": "invalid", "passed": "", "error": "bad"}]
+    assert results.summary_lines(_outcome(rows)) == [
+        Line("success 7 / 10 = 70.0 % (95 % Wilson interval 39.7 - 89.2 %); 1 invalid draws"),
+        Line("results: out/results.csv, out/summary.md")]
+    invalid = [{"status": "invalid", "passed": "", "error": "control.k1: must be > 0"}]
+    stopped = results.summary_lines(_outcome(invalid, trials=5, done=1, interrupted=True))
+    assert stopped == [
+        Line("all 1 draws are invalid; first: control.k1: must be > 0"),
+        Line("resumed: 1 trials were done, 1 run now"),
+        Line("results: out/results.csv, out/summary.md"),
+        Line("interrupted: 1 of 5 trials are in out/results.csv; run again with --resume to "
+             "finish", error=True)]
+
+
+def test_run_lines():
+    short = scenario.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
+    report = run.run(short, None)
+    lines = summary.run_lines(report)
+    (reason,) = [line for line in lines if line.error]
+    assert reason.text.startswith(f"{short.file}: run failed: non-finite")
+    assert lines[-2:] == [Line("log: None"), lines[-1]]
+    assert lines[-1].text.startswith("wall time ") and lines[-1].text.endswith(" engine)")
+    assert lines.index(reason) == len(lines) - 3  # after the verdicts, before the log
+
+
+def test_option_rules(tmp_path):
+    assert plot.choose_panels(["radius,spacing", "inputs"], "svg") == (
+        "radius", "spacing", "inputs")
+    assert plot.choose_panels(None, "png") == plot.panels()
+    with pytest.raises(ValueError, match="unknown panel 'nope'; choose from trajectories, "
+                                         "radius, angular-velocity"):
+        plot.choose_panels(["nope"], "png")
+    with pytest.raises(ValueError, match="unknown format 'bmp'; choose from png, svg, pdf"):
+        plot.choose_panels(None, "bmp")
+    assert comparison.labels(Path("x/a.mcap"), Path("y/b.mcap"), None) == ["a", "b"]
+    assert comparison.labels(Path("x/a.mcap"), Path("y/a.mcap"), None) == ["A", "B"]
+    assert comparison.labels(Path("a.mcap"), Path("b.mcap"), ["one", "two"]) == ["one", "two"]
+    for given in (["one"], ["same", "same"]):
+        with pytest.raises(ValueError, match="give --label twice"):
+            comparison.labels(Path("a.mcap"), Path("b.mcap"), given)
+    with pytest.raises(animation.AnimationError, match="is a directory; give a file such as"):
+        animation.plan(None, tmp_path, 2.0)  # type: ignore[arg-type]
+    with pytest.raises(animation.AnimationError, match="nope does not exist"):
+        animation.plan(None, tmp_path / "nope" / "a.gif", 2.0)  # type: ignore[arg-type]

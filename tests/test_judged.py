@@ -1,0 +1,133 @@
+"""One judged run (issue 12): a run, its log and a sweep's row are judged by the one
+evaluation.judge, and a criterion registered once reaches every report."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from escortctl import engine, scenario
+from escortctl import run as runs
+from escortctl.cli import app
+from escortctl.evaluation import criteria
+from escortctl.evaluation.judged import Mission, judge
+from escortctl.evaluation.samples import Samples
+from escortctl.log import reader
+from escortctl.method.angles import wrap
+from escortctl.reports import check, summary
+from escortctl.scenario.model import Criteria
+from escortctl.sweep import spec
+
+from .conftest import PAPER
+
+SHORT = ["simulation.duration=2", "criteria.after=1"]
+
+
+@pytest.fixture(scope="module")
+def case1(tmp_path_factory):
+    """Case 1 for 2 s: its run report and its log."""
+    path = tmp_path_factory.mktemp("judged") / "case-1.mcap"
+    loaded = scenario.load(PAPER / "case-1.yaml", SHORT)
+    return loaded, runs.run(loaded, path), path
+
+
+def test_the_registry_holds_the_scenario_criteria():
+    assert list(criteria.CRITERIA) == [f for f in Criteria.model_fields if f != "after"]
+    assert [c.panel for c in criteria.CRITERIA.values()] == [
+        "radius", "angular-velocity", "spacing", "estimation"]
+    with pytest.raises(ValueError, match="registered already"):
+        criteria.register(criteria.CRITERIA["radius"])
+    with pytest.raises(ValueError, match="subject must be"):
+        criteria.register(criteria.Criterion("x", "m", "x m", "team", lambda m: m.distance))
+
+
+def test_a_run_and_its_log_are_judged_alike(case1):
+    _, report, path = case1
+    again = reader.read(path).judged().judged
+    assert again.verdicts == report.verdicts and report.verdicts
+    assert again.by_criterion == report.judged.by_criterion
+    assert [str(t) for t in again.twists] == [str(t) for t in report.judged.twists]
+    np.testing.assert_array_equal(again.windings, report.judged.windings)
+
+
+def test_a_sweep_row_is_the_judgement_of_its_run(case1):
+    loaded, report, _ = case1
+    trial = spec.Trial(0, 0, {}, tuple(SHORT), loaded.scenario.disturbances.seed)
+    job = spec.BatchJob(loaded.file, loaded.source, [trial])
+    (row,) = spec.run_batch(job)
+    for name, overall in report.judged.by_criterion.items():
+        assert row[f"{name}.passed"] == overall.passed
+        settled = overall.settling_time
+        assert row[f"{name}.settling_time"] == ("never" if settled is None else settled)
+        assert row[f"{name}.worst"] == overall.worst.worst
+    assert row["passed"] == report.passed
+
+
+def test_no_samples_no_verdicts(case1):
+    loaded, _, _ = case1
+    judged = judge(Samples.empty(loaded.problem.n), Mission.of(loaded.problem))
+    assert judged.verdicts == [] and judged.by_criterion == {} and judged.twists == []
+    assert judged.settling("radius") is None
+
+
+def test_the_engine_is_chosen_once_per_run(monkeypatch, case1):
+    loaded, _, _ = case1
+    choices, asked = [], []
+    choose, simulate = engine.choose_engine, engine.simulate
+
+    def counting_choose(problem, name="auto"):
+        if not asked:  # calls from inside simulate are the engine's own business
+            choices.append(name)
+        return choose(problem, name)
+
+    def recording_simulate(problem, *args, **kwargs):
+        asked.append(kwargs["engine"])
+        return simulate(problem, *args, **kwargs)
+
+    monkeypatch.setattr(engine, "choose_engine", counting_choose)
+    monkeypatch.setattr(engine, "simulate", recording_simulate)
+    report = runs.run(loaded, None)
+    assert choices == ["auto"] and asked == [report.engine]
+    assert report.engine in ("numpy", "compiled")
+
+
+@pytest.fixture
+def heading_error():
+    """A toy criterion registered through the public registry, with its own tolerance (the
+    scenario's criteria: cannot name it: the model forbids unknown keys)."""
+    toy = criteria.register(criteria.Criterion(
+        "heading_error", "rad", "heading rad", "robot",
+        lambda m: np.abs(wrap(m.samples.pose[..., 2] - m.bearing
+                              - np.sign(m.desired_angular_velocity) * np.pi / 2)),
+        tolerance=np.pi))
+    yield toy
+    criteria.unregister(toy.name)
+
+
+def test_a_registered_criterion_is_in_check_json(case1, heading_error):
+    # In-process, through typer's runner: the registry is this process's, so the toy is
+    # registered (and removed) around the very `escortctl check --json` the CLI runs.
+    _, _, path = case1
+    done = CliRunner().invoke(app, ["check", str(path), "--json"])
+    assert done.exit_code in (0, 1), done.output
+    judged = json.loads(done.stdout)["targets"][0]["criteria"]
+    toy = [c for c in judged if c["criterion"] == "heading_error"]
+    assert [c["subject"] for c in toy] == ["r1", "r2", "r3"]
+    assert all(c["unit"] == "rad" and c["tolerance"] == np.pi and c["passed"] for c in toy)
+    assert {c["criterion"] for c in judged} == {*criteria.CRITERIA}
+    text = [line.text for line in check.text_lines(check.check_log(path))]
+    assert any(line.split()[:2] == ["heading_error", "r1"] for line in text)
+
+
+def test_a_registered_criterion_is_in_the_run_summary(case1, heading_error):
+    loaded, _, _ = case1
+    report = runs.run(loaded, None)
+    assert "heading rad" in [c.header for c in summary.robot_table(report).columns]
+    assert any(line.text.startswith("PASS  heading_error: worst")
+               for line in summary.run_lines(report))
+    columns = spec.columns(spec.Sweep("s.yaml", b"", loaded.file, loaded.source, 1, 0, (),
+                                      loaded.problem.ids, False))
+    assert "heading_error.settling_time" in columns
