@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from escortctl import __version__, terminal
-from escortctl.terminal import echo, err, exit_on, exit_on_issues, fail, progress
 
 if TYPE_CHECKING:  # imported lazily at run time, to keep --help fast
     from escortctl.scenario import LoadedScenario
@@ -82,7 +81,8 @@ def _check_set_syntax(settings: list[str] | None) -> list[str]:
     for text in settings or []:
         path = text.split("=", 1)[0].strip()
         if "=" not in text or not path or any(not part for part in path.split(".")):
-            fail(f"--set {text}: expected PATH=VALUE with a dotted path, e.g. control.k1=4", 2)
+            terminal.fail(f"--set {text}: expected PATH=VALUE with a dotted path, e.g. "
+                          "control.k1=4", 2)
     return list(settings or [])
 
 
@@ -91,14 +91,14 @@ def _load_or_exit(scenario: Path, set_: list[str] | None, allow: bool) -> Loaded
     from escortctl.scenario import load
 
     settings = _check_set_syntax(set_)
-    with exit_on_issues():
+    with terminal.exit_on_issues():
         return load(scenario, settings, allow_assumption_violations=allow)
 
 
 def _panels_or_exit(command: str, panels: list[str] | None, fmt: str) -> tuple[str, ...]:
     from escortctl.reports import plot
 
-    with exit_on(ValueError, 1, lambda exc: f"escortctl {command}: {exc}"):
+    with terminal.exit_on(ValueError, 1, lambda exc: f"escortctl {command}: {exc}"):
         return plot.choose_panels(panels, fmt)
 
 
@@ -120,9 +120,9 @@ def validate_command(
     for file in files:
         valid, lines = validate(file, settings, allow_assumption_violations)
         failed += not valid
-        echo(lines)
+        terminal.echo(lines)
     if failed and len(files) > 1:
-        err(f"{failed} of {len(files)} files are invalid")
+        terminal.err(f"{failed} of {len(files)} files are invalid")
     if failed:
         raise typer.Exit(1)
 
@@ -171,19 +171,19 @@ def run_command(
 
     loaded = _load_or_exit(scenario, set_, allow_assumption_violations)
     for warning in loaded.warnings:
-        err(str(warning))
-    with exit_on(run.SizeError, 2), exit_on(run.RefusedError, 1):
+        terminal.err(str(warning))
+    with terminal.exit_on(run.SizeError, 2), terminal.exit_on(run.RefusedError, 1):
         log = run.prepare_log(loaded, output, max_log_size)
-    with (exit_on(OSError, 1, lambda exc: terminal.cannot_write(log, "the log", exc)),
-          exit_on(EngineUnavailableError, 1, lambda exc: f"{loaded.file}: --engine compiled: "
-                  f"{exc}"),
-          progress(loaded.problem.name, loaded.problem.steps, not quiet and sys.stdout.isatty())
-          as update):
+    show = not quiet and sys.stdout.isatty()
+    with (terminal.exit_on(OSError, 1, lambda exc: terminal.cannot_write(log, "the log", exc)),
+          terminal.exit_on(EngineUnavailableError, 1,
+                           lambda exc: f"{loaded.file}: --engine compiled: {exc}"),
+          terminal.progress(loaded.problem.name, loaded.problem.steps, show) as update):
         report = run.run(loaded, log, engine=engine.value, on_progress=update)
     # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
     console.print(summary.robot_table(report))
-    echo(summary.run_lines(report), console)
+    terminal.echo(summary.run_lines(report), console)
     if report.status != "completed":
         raise typer.Exit(130 if report.status == "interrupted" else 1)
 
@@ -216,10 +216,12 @@ def check_command(
 
     overrides = _check_set_syntax(set_)
     expanded = check.expand(targets)
-    with exit_on(ValueError, 2, lambda exc: f"escortctl check: {exc}"):  # or not a baseline
+    # A --set a log cannot take (check.UsageError), or a file that is not a baseline.
+    with terminal.exit_on(ValueError, 2, lambda exc: f"escortctl check: {exc}"):
         check.check_overrides(expanded, overrides)
         reference = None if baseline_file is None else baseline.read(baseline_file)
-    with exit_on(KeyboardInterrupt, 130, lambda _: "escortctl check: interrupted; no verdict"):
+    with terminal.exit_on(KeyboardInterrupt, 130,
+                          lambda _: "escortctl check: interrupted; no verdict"):
         results = check.check_targets(expanded, overrides, jobs)
     if reference is not None:
         results = baseline.apply(results, reference, baseline_tolerance, baseline_file)
@@ -229,7 +231,7 @@ def check_command(
         sys.stdout.write(check.dump_json(results))
     else:
         for result in results:
-            echo(check.text_lines(result))
+            terminal.echo(check.text_lines(result))
         typer.echo(check.count_line(results))
     if junit is not None:
         terminal.write_or_exit(junit, "the JUnit report", check.junit_xml(results))
@@ -267,18 +269,20 @@ def sweep_command(
     from escortctl.sweep import results, run, spec
 
     if keep_logs not in run.KEEP:
-        fail(f"--keep-logs {keep_logs}: choose one of {', '.join(run.KEEP)}", 2)
-    with exit_on_issues():
+        terminal.fail(f"--keep-logs {keep_logs}: choose one of {', '.join(run.KEEP)}", 2)
+    with terminal.exit_on_issues():
         sweep = spec.load(sweep_file)
-    with (exit_on((run.SweepError, RuntimeError, OSError), 1, lambda e: f"escortctl sweep: {e}"),
-          progress(f"sweep {sweep_file.stem}", sweep.trials, not quiet and sys.stdout.isatty(),
-                   elapsed=True) as update):
+    show = not quiet and sys.stdout.isatty()
+    with (terminal.exit_on((run.SweepError, RuntimeError, OSError), 1,
+                           lambda exc: f"escortctl sweep: {exc}"),
+          terminal.progress(f"sweep {sweep_file.stem}", sweep.trials, show, elapsed=True)
+          as update):
         outcome = run.run(
             sweep, output or run.default_folder(sweep_file), keep_logs=keep_logs, resume=resume,
             workers=jobs, scheduler=scheduler, batch_size=batch, engine=engine.value,
             allow_assumption_violations=allow_assumption_violations,
             on_progress=None if update is None else lambda done, _total: update(done))
-    echo(results.summary_lines(outcome))
+    terminal.echo(results.summary_lines(outcome))
     if outcome.interrupted:
         raise typer.Exit(130)
 
@@ -331,7 +335,7 @@ def compare_command(
     from escortctl.reports import comparison, plot
 
     chosen = _panels_or_exit("compare", panels, fmt)
-    with exit_on(ValueError, 1, lambda exc: f"escortctl compare: {exc}"):
+    with terminal.exit_on(ValueError, 1, lambda exc: f"escortctl compare: {exc}"):
         names = comparison.labels(log_a, log_b, labels)
     with terminal.reading_log_writing(output, "the comparison"):
         table, written = plot.compare([log_a, log_b], names, output, chosen, fmt)
@@ -360,11 +364,11 @@ def animate_command(
     from escortctl.log import reader
     from escortctl.reports import animation
 
-    with terminal.reading_log_writing(output, "the animation"), exit_on(
-            animation.AnimationError, 1):
+    with (terminal.reading_log_writing(output, "the animation"),
+          terminal.exit_on(animation.AnimationError, 1)):
         data = reader.read(log)
         total = animation.plan(data, output, speed)
-        with progress("frames", total, not quiet and sys.stderr.isatty()) as update:
+        with terminal.progress("frames", total, not quiet and sys.stderr.isatty()) as update:
             animation.animate(data, output, speed=speed, on_progress=None if update is None
                               else lambda done, _total: update(done))
     typer.echo(f"{output} ({total} frames)")

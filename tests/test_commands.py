@@ -181,3 +181,14 @@ def test_option_rules(tmp_path):
         animation.plan(None, tmp_path, 2.0)  # type: ignore[arg-type]
     with pytest.raises(animation.AnimationError, match="nope does not exist"):
         animation.plan(None, tmp_path / "nope" / "a.gif", 2.0)  # type: ignore[arg-type]
+
+
+def test_the_panels_help_names_every_panel():
+    import typer
+
+    from escortctl.cli import app
+
+    commands = typer.main.get_command(app).commands
+    for name in ("plot", "compare"):
+        (option,) = [p for p in commands[name].params if p.name == "panels"]
+        assert option.help.split(": ")[1].split(". ")[0] == ", ".join(plot.panels())

@@ -131,3 +131,19 @@ def test_a_registered_criterion_is_in_the_run_summary(case1, heading_error):
     columns = spec.columns(spec.Sweep("s.yaml", b"", loaded.file, loaded.source, 1, 0, (),
                                       loaded.problem.ids, False))
     assert "heading_error.settling_time" in columns
+
+
+def test_a_registered_criterion_with_a_panel_is_drawn(case1):
+    from escortctl.reports import plot
+
+    toy = criteria.register(criteria.Criterion(
+        "spread", "m", "spread m", "edge", lambda m: np.abs(m.edge_difference) * 0 + 0.01,
+        panel="spread", tolerance=0.05))
+    try:
+        assert plot.panels()[-3:] == ("spread", "inputs", "sheet")
+        figure = plot.draw("spread", reader.read(case1[2]).judged())
+        (axes,) = figure.axes
+        assert axes.get_title() == "spread error" and axes.get_ylabel() == "spread (m)"
+        assert [t.get_text() for t in axes.get_legend().get_texts()][:2] == ["r1-r2", "r2-r3"]
+    finally:
+        criteria.unregister(toy.name)
