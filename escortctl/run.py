@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from escortctl import engine as engines
+from escortctl.engine import Event, Frame, choose_engine, simulate
 from escortctl.evaluation.judged import Judged, Mission, judge
 from escortctl.evaluation.measures import Measures, Verdict, geometry
 from escortctl.evaluation.samples import Collector, Samples
@@ -54,7 +54,7 @@ class Report:
     peak_turn_rate: np.ndarray  # (n,)
     judged: Judged
     saturated_steps: np.ndarray | None = None  # (n,)
-    events: list[engines.Event] = field(default_factory=list)
+    events: list[Event] = field(default_factory=list)
     engine: str = "numpy"  # the engine that ran: numpy | compiled
 
     @property
@@ -167,12 +167,12 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     status.
     """
     problem = loaded.problem
-    chosen = engines.choose_engine(problem, engine)
+    chosen = choose_engine(problem, engine)
     collector = Collector(problem.n, problem.edges.count)
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 
-    def on_frame(frame: engines.Frame) -> None:
+    def on_frame(frame: Frame) -> None:
         collector.add(frame)
         if recorder is not None:
             delta = shape.delta if frame.delta is None else frame.delta
@@ -182,7 +182,7 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
 
     start = time.perf_counter()
     try:
-        result = engines.simulate(
+        result = simulate(
             problem, on_frame=on_frame, on_progress=on_progress,
             on_event=recorder.event if recorder is not None else None, engine=chosen)
     except BaseException:

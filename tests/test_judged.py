@@ -3,17 +3,18 @@ evaluation.judge, and a criterion registered once reaches every report."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from escortctl import engine, scenario
-from escortctl import run as runs
+from escortctl import run, scenario
 from escortctl.cli import app
 from escortctl.evaluation import criteria
 from escortctl.evaluation.judged import Mission, judge
+from escortctl.evaluation.predict import Prediction
 from escortctl.evaluation.samples import Samples
 from escortctl.log import reader
 from escortctl.method.angles import wrap
@@ -31,11 +32,14 @@ def case1(tmp_path_factory):
     """Case 1 for 2 s: its run report and its log."""
     path = tmp_path_factory.mktemp("judged") / "case-1.mcap"
     loaded = scenario.load(PAPER / "case-1.yaml", SHORT)
-    return loaded, runs.run(loaded, path), path
+    return loaded, run.run(loaded, path), path
 
 
 def test_the_registry_holds_the_scenario_criteria():
+    # The scenario model's Criteria is written by hand (scenario/ is its own stage): the
+    # built-in criteria and its fields must name the same things, in the same order.
     assert list(criteria.CRITERIA) == [f for f in Criteria.model_fields if f != "after"]
+    assert {f.name for f in dataclasses.fields(Prediction)} <= set(criteria.CRITERIA)
     assert [c.panel for c in criteria.CRITERIA.values()] == [
         "radius", "angular-velocity", "spacing", "estimation"]
     with pytest.raises(ValueError, match="registered already"):
@@ -76,20 +80,19 @@ def test_no_samples_no_verdicts(case1):
 def test_the_engine_is_chosen_once_per_run(monkeypatch, case1):
     loaded, _, _ = case1
     choices, asked = [], []
-    choose, simulate = engine.choose_engine, engine.simulate
+    choose, simulate = run.choose_engine, run.simulate
 
     def counting_choose(problem, name="auto"):
-        if not asked:  # calls from inside simulate are the engine's own business
-            choices.append(name)
+        choices.append(name)
         return choose(problem, name)
 
     def recording_simulate(problem, *args, **kwargs):
         asked.append(kwargs["engine"])
         return simulate(problem, *args, **kwargs)
 
-    monkeypatch.setattr(engine, "choose_engine", counting_choose)
-    monkeypatch.setattr(engine, "simulate", recording_simulate)
-    report = runs.run(loaded, None)
+    monkeypatch.setattr(run, "choose_engine", counting_choose)  # where run looks them up
+    monkeypatch.setattr(run, "simulate", recording_simulate)
+    report = run.run(loaded, None)
     assert choices == ["auto"] and asked == [report.engine]
     assert report.engine in ("numpy", "compiled")
 
@@ -109,7 +112,7 @@ def heading_error():
 
 def test_a_registered_criterion_is_in_check_json(case1, heading_error):
     # In-process, through typer's runner: the registry is this process's, so the toy is
-    # registered (and removed) around the very `escortctl check --json` the CLI runs.
+    # registered (and removed) around the very `escortctl check --json` the CLI run.
     _, _, path = case1
     done = CliRunner().invoke(app, ["check", str(path), "--json"])
     assert done.exit_code in (0, 1), done.output
@@ -124,7 +127,7 @@ def test_a_registered_criterion_is_in_check_json(case1, heading_error):
 
 def test_a_registered_criterion_is_in_the_run_summary(case1, heading_error):
     loaded, _, _ = case1
-    report = runs.run(loaded, None)
+    report = run.run(loaded, None)
     assert "heading rad" in [c.header for c in summary.robot_table(report).columns]
     assert any(line.text.startswith("PASS  heading_error: worst")
                for line in summary.run_lines(report))

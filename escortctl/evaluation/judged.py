@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from escortctl.evaluation import criteria as registry
+from escortctl.evaluation import criteria
 from escortctl.evaluation.measures import (
     Measures,
     Twist,
@@ -87,14 +87,14 @@ class Judged:
 def judge(samples: Samples, mission: Mission) -> Judged:
     """Measure ``samples`` against ``mission``, judge every criterion that has a tolerance
     (:func:`escortctl.evaluation.criteria.tolerances`) and find the twisted cycles."""
-    tolerances = registry.tolerances(mission.tolerances)
+    tolerances = criteria.tolerances(mission.tolerances)
     mission = dataclasses.replace(mission, tolerances=tolerances)
     measures = measure(samples, mission.radius, mission.angular_velocity, mission.edge_i,
                        mission.edge_j, mission.delta)
     found = [] if samples.t.size == 0 else verdicts(
         measures, tolerances, mission.ids, edge_names(mission.ids, mission.edge_i, mission.edge_j))
     by_criterion = {}
-    for name in registry.CRITERIA:
+    for name in criteria.CRITERIA:
         group = [v for v in found if v.criterion == name]
         if group:
             times = [v.settling_time for v in group]

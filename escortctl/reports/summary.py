@@ -99,7 +99,8 @@ def verdict_lines(report: Report) -> list[str]:
 
 
 def twist_lines(report: Report) -> list[str]:
-    """One line per twisted cycle at the end of the run (:func:`escortctl.evaluation.twists`)."""
+    """One line per twisted cycle at the end of the run
+    (:attr:`escortctl.evaluation.judged.Judged.twists`)."""
     return [f"TWISTED  {t}" for t in report.judged.twists]
 
 

@@ -1,6 +1,6 @@
 """Where a sweep's batches run: this process, local worker processes, or a Dask cluster.
 
-Every executor runs the same :func:`escortctl.sweep.run_batch` on the same batches, so the
+Every executor runs the same :func:`escortctl.sweep.spec.run_batch` on the same batches, so the
 rows do not depend on the executor (a test checks it); they differ only in where the work
 happens and in the order rows arrive.
 """

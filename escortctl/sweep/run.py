@@ -15,8 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from escortctl.sweep import results
-from escortctl.sweep import spec as sweeps
+from escortctl.sweep import results, spec
 from escortctl.sweep.results import MANIFEST, RESULTS, SUMMARY, Outcome, ResultsFile
 
 KEEP = ("failed", "all", "none")
@@ -33,7 +32,7 @@ def default_folder(sweep_file: Path) -> Path:
     return LOG_FOLDER / f"sweep-{sweep_file.stem}"
 
 
-def run(sweep: sweeps.Sweep, folder: Path, *, keep_logs: str = "failed", resume: bool = False,
+def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: bool = False,
         workers: int = 1, scheduler: str | None = None, batch_size: int = 250,
         engine: str = "auto", allow_assumption_violations: bool = False,
         on_progress: Callable[[int, int], None] | None = None) -> Outcome:
@@ -47,7 +46,7 @@ def run(sweep: sweeps.Sweep, folder: Path, *, keep_logs: str = "failed", resume:
     if keep_logs not in KEEP:
         raise ValueError(f"keep_logs must be one of {KEEP}")
     folder.mkdir(parents=True, exist_ok=True)
-    columns = sweeps.columns(sweep)
+    columns = spec.columns(sweep)
     written = ResultsFile(folder / RESULTS, columns)
     manifest = {"sweep": str(sweep.file), "fingerprint": sweep.fingerprint,
                 "trials": sweep.trials, "columns": columns}
@@ -67,11 +66,11 @@ def run(sweep: sweeps.Sweep, folder: Path, *, keep_logs: str = "failed", resume:
             raise SweepError(str(exc)) from None
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
     done = {int(r["trial"]) for r in existing}
-    todo = [sweeps.draw(sweep, i) for i in range(sweep.trials) if i not in done]
+    todo = [spec.draw(sweep, i) for i in range(sweep.trials) if i not in done]
     value_columns = sweep.value_columns()
-    jobs = [sweeps.BatchJob(sweep.base_file, sweep.base_source, members, engine,
+    jobs = [spec.BatchJob(sweep.base_file, sweep.base_source, members, engine,
                             allow_assumption_violations, value_columns)
-            for members in sweeps.batches(todo, batch_size)]
+            for members in spec.batches(todo, batch_size)]
     trials = {t.index: t for t in todo}
     count = len(existing)
     logs = folder / "logs"
@@ -112,7 +111,7 @@ def _keep(row: dict[str, Any], policy: str) -> bool:
     return policy == "all" or not row["passed"]
 
 
-def _write_log(sweep: sweeps.Sweep, trial: sweeps.Trial, logs: Path, engine: str,
+def _write_log(sweep: spec.Sweep, trial: spec.Trial, logs: Path, engine: str,
                allow: bool) -> str:
     """Run ``trial`` alone with the recorder into logs/trial-NNNN.mcap; its path, relative to
     the sweep folder."""
