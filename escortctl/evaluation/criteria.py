@@ -4,18 +4,24 @@ A :class:`Criterion` names what it measures and how to show it: its unit, the he
 column in ``escortctl run``'s table, whether it judges each robot or each edge, the function
 that measures it from the run's :class:`Motion`, and the plot panel that draws it. The run
 summary's columns and verdict lines, ``check``'s text, JSON and JUnit reports, a sweep's
-``results.csv`` columns and ``summary.md``, ``compare``'s rows, the settling marks of the plot
-panels and ``analyze``'s predictions all iterate :data:`CRITERIA`, in registration order.
+``results.csv`` columns and ``summary.md``, ``compare``'s rows and the plot panels all iterate
+:data:`CRITERIA`, in registration order (``analyze`` predicts the paper's four, by name).
 
 The four criteria of the paper are registered below: the radius error (15), the angular-velocity
-error (16), the spacing error (17) and the estimation error. To add one, register it::
+error (16), the spacing error (17) and the estimation error. To add one, register it (here the
+heading's angle to the circle's tangent, for w_d > 0)::
 
+    import numpy as np
     from escortctl.evaluation import criteria
+    from escortctl.method.angles import wrap
 
     criteria.register(criteria.Criterion(
         "heading_error", "rad", "heading rad", "robot",
         lambda m: np.abs(wrap(m.samples.pose[..., 2] - m.bearing - np.pi / 2)),
         tolerance=0.3))
+
+Give it ``panel="heading"`` for a plot panel of its own (its error per robot or edge, the
+tolerance and the settling time, drawn by :func:`escortctl.reports.plot.criterion_errors`).
 
 Its tolerance: a scenario gives tolerances in its ``criteria:`` section, whose pydantic model
 (:class:`escortctl.scenario.model.Criteria`) forbids unknown keys, so a criterion that is not
