@@ -36,8 +36,8 @@ def case1(tmp_path_factory):
 
 
 def test_the_registry_holds_the_scenario_criteria():
-    # The scenario model's Criteria is written by hand (scenario/ is its own stage): the
-    # built-in criteria and its fields must name the same things, in the same order.
+    # The scenario model's Criteria is built from the registry: its fields are the
+    # registered criteria, in the same order.
     assert list(criteria.CRITERIA) == [f for f in Criteria.model_fields if f != "after"]
     assert {f.name for f in dataclasses.fields(Prediction)} <= set(criteria.CRITERIA)
     assert [c.panel for c in criteria.CRITERIA.values()] == [

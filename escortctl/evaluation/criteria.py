@@ -24,11 +24,11 @@ Give it ``panel="heading"`` for a plot panel of its own (its error per robot or 
 tolerance and the settling time, drawn by :func:`escortctl.reports.plot.criterion_errors`).
 
 Its tolerance: a scenario gives tolerances in its ``criteria:`` section, whose pydantic model
-(:class:`escortctl.scenario.model.Criteria`) forbids unknown keys, so a criterion that is not
-a field there takes its tolerance from ``tolerance=`` here (None: not checked unless the
-scenario gives one). :func:`tolerances` merges the two; a scenario's value wins. To make a
-criterion settable from scenario files, add a field of the same name to ``Criteria`` as well
-(a test holds the registry's built-in names equal to its fields).
+(:class:`escortctl.scenario.model.Criteria`) has one optional field per criterion registered
+when the model is built (at its first import; ``description`` and ``quantity`` give the field's
+text and units). A criterion registered later is not a field there and takes its tolerance
+from ``tolerance=`` here (None: not checked unless the scenario gives one). :func:`tolerances`
+merges the two; a scenario's value wins.
 """
 
 from __future__ import annotations
@@ -66,6 +66,8 @@ class Motion:
 
 
 Subject = Literal["robot", "edge"]
+#: The kind of the tolerance's value, for the units a scenario may write it in.
+Quantity = Literal["number", "angle", "angular rate"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +81,8 @@ class Criterion:
     measure: Callable[[Motion], np.ndarray]  # (F, n) or (F, m)
     panel: str | None = None  # the plot panel that draws it (None: none)
     tolerance: float | None = None  # when the scenario gives none (None: not checked)
+    description: str = ""  # its tolerance field in a scenario's criteria: (the schema's text)
+    quantity: Quantity = "number"  # how a scenario may write the tolerance (deg for angles)
 
 
 _REGISTRY: dict[str, Criterion] = {}
@@ -117,11 +121,14 @@ def _estimation_error(m: Motion) -> np.ndarray:
 
 
 register(Criterion("radius", "m", "|r-R| m", "robot",
-                   lambda m: np.abs(m.distance - m.desired_radius), panel="radius"))
+                   lambda m: np.abs(m.distance - m.desired_radius), panel="radius",
+                   description="m, |r_i - R| (15)"))
 register(Criterion("angular_velocity", "rad/s", "|phi'-w_d| rad/s", "robot",
                    lambda m: np.abs(m.bearing_rate - m.desired_angular_velocity),
-                   panel="angular-velocity"))
+                   panel="angular-velocity", description="rad/s, |phi_i-dot - w_d| (16)",
+                   quantity="angular rate"))
 register(Criterion("spacing", "rad", "spacing rad", "edge", lambda m: np.abs(m.edge_error),
-                   panel="spacing"))
+                   panel="spacing", description="rad, |wrap(phi_i - phi_j - delta_ij)| (17)",
+                   quantity="angle"))
 register(Criterion("estimation", "m", "|q_it-q_t| m", "robot", _estimation_error,
-                   panel="estimation"))
+                   panel="estimation", description="m, ||q_it - q_t||"))

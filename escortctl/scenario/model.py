@@ -28,6 +28,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
+from escortctl.evaluation.criteria import CRITERIA
 from escortctl.method import hfunction
 from escortctl.scenario.fields import (
     ANGLE_SCHEMA,
@@ -285,17 +286,21 @@ class Simulation(Model):
                                                  "multiple of it")
 
 
-class Criteria(Model):
-    """Tolerances that must hold from ``after`` to the end of the run; omit one to skip it."""
+_TOLERANCE_TYPES = {"number": Number, "angle": Angle, "angular rate": AngularRate}
 
-    after: NonNegative = Field(0.0, description="s; every tolerance must hold from here to "
-                                                "the end")
-    radius: Positive | None = Field(None, description="m, |r_i - R| (15)")
-    angular_velocity: Annotated[AngularRate, Field(gt=0)] | None = Field(
-        None, description="rad/s, |phi_i-dot - w_d| (16)")
-    spacing: Annotated[Angle, Field(gt=0)] | None = Field(
-        None, description="rad, |wrap(phi_i - phi_j - delta_ij)| (17)")
-    estimation: Positive | None = Field(None, description="m, ||q_it - q_t||")
+#: Tolerances that must hold from ``after`` to the end of the run: one optional field per
+#: criterion of the registry (:data:`escortctl.evaluation.criteria.CRITERIA`).
+Criteria = create_model(
+    "Criteria",
+    __base__=Model,
+    __doc__="Tolerances that must hold from ``after`` to the end of the run; omit one to skip it.",
+    __module__=__name__,
+    after=(NonNegative, Field(0.0, description="s; every tolerance must hold from here to the "
+                                               "end")),
+    **{name: (Annotated[_TOLERANCE_TYPES[c.quantity], Field(gt=0)] | None,
+              Field(None, description=c.description or None))
+       for name, c in CRITERIA.items()},
+)
 
 
 class Disturbances(Model):
