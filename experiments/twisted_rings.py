@@ -5,7 +5,8 @@ them sensing the target) and a sweep file of random initial poses in the same 20
 under runs/twisted-rings/, runs ``escortctl sweep`` on it, and reads the column ``twist`` (the
 winding number of the edge errors at the end) back from each results.csv. It then draws the
 share of twisted endings against n, with 95 % Wilson intervals, split by |q|, and writes a
-Markdown table; ``--figure`` also copies the figure (the README's is docs/twisted-rings.png).
+Markdown table; ``--figure`` also copies the figure (docs/twisted-states.md shows
+docs/img/twisted-rings.png).
 
 Everything comes from escortctl's own commands and files: rerun it and you get the same rows.
 """

@@ -13,9 +13,6 @@ import pytest
 from .conftest import ROOT
 
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
-#: Pages linked before they exist: docs/development.md is written separately in issue 12. A
-#: pending page is exempt only while it is absent; once written, its links are checked too.
-PENDING = {ROOT / "docs" / "development.md"}
 LINK = re.compile(r"!?\[[^\]]*\]\(([^)\s]+)\)")
 
 
@@ -60,8 +57,6 @@ def test_relative_links_and_anchors_exist(page: Path) -> None:
             continue  # http(s), mailto: not this test's business
         path_text, _, anchor = target.partition("#")
         path = (page.parent / path_text).resolve() if path_text else page
-        if path in PENDING and not path.exists():
-            continue
         if not path.exists():
             broken.append(f"{target}: no such file")
         elif anchor and path.suffix == ".md" and anchor not in _anchors(path):
