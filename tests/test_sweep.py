@@ -235,16 +235,21 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(mixed, tmp_path):
 
 
 def test_sigint_to_a_sweep_process_then_resume(tmp_path):
+    # Short trials, one engine call each (k1 differs): the interrupt lands mid-sweep, after
+    # the first rows, and the resume has little left to run.
     path = write(tmp_path, f"""base: {CASE4}
-trials: 400
+trials: 150
 seed: 2
 vary:
   robots: {{random_box: [-10, 10, -10, 10]}}
   control.k1: {{uniform: [3, 6]}}
+  simulation.duration: {{grid: [6]}}
+  criteria.after: {{grid: [4]}}
 """)
     out = tmp_path / "out"
     process = subprocess.Popen(
-        [sys.executable, "-m", "escortctl", "sweep", str(path), "-o", str(out), "-q"],
+        [sys.executable, "-m", "escortctl", "sweep", str(path), "-o", str(out), "-q",
+         "--keep-logs", "none"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
@@ -257,12 +262,12 @@ vary:
     assert process.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
     kept = rows_of(out)
-    assert 3 <= len(kept) < 400
+    assert 3 <= len(kept) < 150
     done = cli("sweep", str(path), "-o", str(out), "-q", "--resume", "--keep-logs", "none")
     assert done.returncode == 0, done.stderr
     assert f"resumed: {len(kept)} trials were done" in done.stdout
     rows = rows_of(out)
-    assert [int(r["trial"]) for r in rows] == list(range(400))
+    assert [int(r["trial"]) for r in rows] == list(range(150))
     by_trial = {r["trial"]: r for r in rows}
     assert all(by_trial[r["trial"]] == r for r in kept)  # finished rows are kept as they were
 
