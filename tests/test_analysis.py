@@ -39,6 +39,9 @@ def assert_within_factor(prediction: analysis.Prediction, measured: dict[str, fl
     return compared
 
 
+# slow: every bundled scenario at its full duration (settling times need the whole run);
+# the lossy-links and noise ones run on the numpy engine, and the first compiles the kernel.
+@pytest.mark.slow
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: f"{p.parent.name}/{p.stem}")
 def test_predicted_settling_times_match_the_simulation(path):
     loaded = scenario.load(path)

@@ -7,6 +7,8 @@ import subprocess
 import sys
 import xml.etree.ElementTree as ET
 
+import pytest
+
 from .conftest import PAPER
 
 CASE4 = str(PAPER / "case-4.yaml")
@@ -17,6 +19,8 @@ def check(*args: str, cwd) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=cwd)
 
 
+# slow: five real `escortctl check` processes, each a full 20 s case-4 run.
+@pytest.mark.slow
 def test_a_baseline_gate_catches_a_detuned_gain(tmp_path):
     done = check("--write-baseline", "base.json", cwd=tmp_path)
     assert done.returncode == 0, done.stderr

@@ -42,6 +42,8 @@ def _logged_settling(path, criterion: str) -> float | None:
     return None if None in times else max(times)
 
 
+# slow: draws every panel of an overlay of two full runs.
+@pytest.mark.slow
 def test_compare_a_detuned_gain(logs):
     done = cli("compare", "a.mcap", "b.mcap", "-o", "out", "--label", "tuned", "--label",
                "detuned", cwd=logs)

@@ -162,6 +162,8 @@ def test_log_size_limit(tmp_path):
     assert not list(tmp_path.iterdir())
 
 
+# slow: every bad corpus file through validate, run and check as real processes.
+@pytest.mark.slow
 def test_every_command_rejects_every_bad_file_in_one_line():
     runner = CliRunner()
     for path in BAD:

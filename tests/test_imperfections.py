@@ -16,6 +16,8 @@ from .conftest import PAPER, ROOT
 ROBUSTNESS = ROOT / "scenarios" / "robustness"
 
 
+# slow: four full robustness runs (lossy links run on the numpy engine).
+@pytest.mark.slow
 def test_robustness_scenarios_pass_check(tmp_path):
     result = subprocess.run([sys.executable, "-m", "escortctl", "check",
                              str(ROBUSTNESS / "*.yaml"), "-j", "2"], capture_output=True,

@@ -92,6 +92,8 @@ def test_pose_noise_runs_compiled_with_the_same_draws():
     assert_same_run(frames(loaded, "numpy"), frames(loaded, "compiled"))
 
 
+# slow: the parallel variant is compiled here on a fresh machine (numba, about 15 s).
+@pytest.mark.slow
 @needs_numba
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
 def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, parallel):

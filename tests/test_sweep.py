@@ -197,6 +197,8 @@ def test_rows_do_not_depend_on_batching_or_executor(mixed, tmp_path):
     assert _without_logs(processes.rows) == _without_logs(reference)
 
 
+# slow: starts a local Dask cluster.
+@pytest.mark.slow
 def test_the_dask_executor_gives_the_same_rows(mixed, tmp_path):
     distributed = pytest.importorskip("distributed")
     spec, folder, _ = mixed
@@ -234,6 +236,8 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(mixed, tmp_path):
         sweeprun.run(other, out, resume=True)
 
 
+# slow: two real sweep processes, a real SIGINT between them.
+@pytest.mark.slow
 def test_sigint_to_a_sweep_process_then_resume(tmp_path):
     # Short trials, one engine call each (k1 differs): the interrupt lands mid-sweep, after
     # the first rows, and the resume has little left to run.

@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -134,6 +135,8 @@ def _twisted_start() -> list[str]:
     return [*out, "--set", "estimation.initial=[8, 0]", "--set", "simulation.dt=0.002"]
 
 
+# slow: two real runs of a six-robot ring long enough for the twist to settle.
+@pytest.mark.slow
 def test_a_twisted_start_stays_twisted_on_the_ring_and_untwists_on_a_path(tmp_path):
     ring = tmp_path / "ring.mcap"
     done = _cli("run", str(RING), *_twisted_start(), "--set", "simulation.duration=8",
@@ -157,6 +160,8 @@ def test_a_twisted_start_stays_twisted_on_the_ring_and_untwists_on_a_path(tmp_pa
     assert "PASS  spacing" in done.stdout and "TWISTED" not in done.stdout
 
 
+# slow: a real sweep of ring runs.
+@pytest.mark.slow
 def test_a_sweep_on_the_ring_records_the_winding(tmp_path):
     (tmp_path / "ring.yaml").write_text(
         f"base: {RING}\ntrials: 12\nseed: 4\nvary:\n  robots: {{random_box: [-2, 18, -10, 10]}}\n"
