@@ -142,6 +142,8 @@ def analyze_command(
     from escortctl.evaluation.predict import report
 
     loaded = _load_or_exit(scenario, set_, allow_assumption_violations)
+    for warning in loaded.warnings:
+        terminal.err(str(warning))
     typer.echo(report(str(scenario), loaded, as_json))
 
 
