@@ -152,7 +152,7 @@ def test_sweep_summary_lines():
 
 
 def test_run_lines():
-    short = scenario.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
+    short = scenario.load(PAPER / "case-4.yaml", ["control.k1=1e300"])
     report = run.run(short, None)
     lines = summary.run_lines(report)
     (reason,) = [line for line in lines if line.error]

@@ -107,12 +107,13 @@ def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, par
 
 @needs_numba
 def test_the_compiled_engine_reports_a_nonfinite_state_like_numpy(tmp_path):
-    loaded = scenario.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
+    loaded = scenario.load(PAPER / "case-4.yaml", ["control.k1=1e300"])
     a, b = frames(loaded, "numpy"), frames(loaded, "compiled")
     assert a[0].status == b[0].status == "failed"
     assert_same_run(a, b)
     report = runner.run(loaded, tmp_path / "nan.mcap", engine="compiled")
-    assert report.engine == "compiled" and "exactly on its estimate" in report.reason
+    assert report.engine == "compiled"
+    assert "non-finite linear velocity v of robot r1" in report.reason
 
 
 @needs_numba

@@ -155,12 +155,12 @@ def test_seeded_disturbances_are_reproducible(tmp_path):
 
 
 def test_nonfinite_state_stops_the_run_and_names_the_robot(tmp_path):
-    # r2 starts exactly on everyone's initial estimate: its bearing is undefined.
-    loaded = scenario.load(PAPER / "case-4.yaml", ["robots.1.x=0", "robots.1.y=0"])
+    # k1 = 1e300: the radius term of (23) overflows at the first step.
+    loaded = scenario.load(PAPER / "case-4.yaml", ["control.k1=1e300"])
     report = runner.run(loaded, tmp_path / "nan.mcap")
     assert report.status == "failed"
-    assert "robot r2" in report.reason and "t = 0 s" in report.reason
-    assert "exactly on its estimate" in report.reason
+    assert "robot r1" in report.reason and "t = 0 s" in report.reason
+    assert "non-finite linear velocity v" in report.reason
     with pytest.raises(logreader.EmptyLogError, match=r"no samples \(run failed: non-finite"):
         logreader.read(tmp_path / "nan.mcap")
 
@@ -185,7 +185,7 @@ def test_run_command(tmp_path):
     missing = cli("run", str(scenario), "-o", str(tmp_path / "nope" / "x.mcap"))
     assert missing.returncode == 1 and "nope does not exist" in missing.stderr
     assert "Traceback" not in bad.stderr + missing.stderr
-    failed = cli("run", str(scenario), "--set", "robots.1.x=0", "--set", "robots.1.y=0",
+    failed = cli("run", str(scenario), "--set", "control.k1=1e300",
                  "-o", str(tmp_path / "failed.mcap"))
     assert failed.returncode == 1 and "non-finite" in failed.stderr
     assert Path(tmp_path / "failed.mcap").exists()

@@ -70,6 +70,7 @@ class Judged:
     measures: Measures
     verdicts: list[Verdict]
     by_criterion: dict[str, CriterionVerdict]  # the criteria judged, in registration order
+    not_judged: dict[str, str]  # criteria with a tolerance that cannot apply: the reason
     windings: np.ndarray  # q of each fundamental cycle in force at the end (empty: a tree)
     twists: list[Twist]  # the cycles with q != 0
 
@@ -101,6 +102,13 @@ def judge(samples: Samples, mission: Mission) -> Judged:
             latest = None if None in times else max(t for t in times if t is not None)
             by_criterion[name] = CriterionVerdict(name, all(v.passed for v in group), latest,
                                                   max(group, key=lambda v: v.worst))
+    # A team without edges (a single robot, or robots on their own) has no spacing: that is
+    # said, not failed. Edges or robots all lost to failures stay a failure (check says so).
+    not_judged = {name: f"the team has no {c.subject}s" + (" (a single robot has no spacing)"
+                                                        if len(mission.ids) == 1 else "")
+                  for name, c in criteria.CRITERIA.items()
+                  if tolerances.get(name) is not None and c.subject == "edge"
+                  and mission.edge_i.size == 0}
     basis, q = windings(measures, mission.edge_i, mission.edge_j)
-    return Judged(mission, samples, measures, found, by_criterion, q,
+    return Judged(mission, samples, measures, found, by_criterion, not_judged, q,
                   twisted(basis, q, mission.ids))

@@ -77,4 +77,4 @@ def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:
     """``(F, width)`` from one row per frame; None when the engine did not give them."""
     if any(row is None for row in rows):
         return None
-    return np.array(rows).reshape(-1, width)
+    return np.array(rows).reshape(len(rows), width)  # width 0: a team without edges

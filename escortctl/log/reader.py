@@ -256,9 +256,9 @@ def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenari
                          dtype=bool)
     m = len(edges)
     edge_delta = np.array([[e["delta"] for e in s["edges"]] for s in states],
-                          dtype=float).reshape(-1, m)
+                          dtype=float).reshape(len(states), m)
     edge_active = np.array([[e.get("active", True) for e in s["edges"]] for s in states],
-                           dtype=bool).reshape(-1, m)
+                           dtype=bool).reshape(len(states), m)
     return Log(
         path=path, metadata=metadata, summary=extra, scenario_source=scenario, ids=ids,
         active=active, saturated=saturated, edge_delta=edge_delta, edge_active=edge_active,

@@ -43,6 +43,7 @@ class TargetResult:
     verdicts: list[Verdict] = field(default_factory=list)
     regressions: list[str] = field(default_factory=list)  # against a --baseline
     twists: list[str] = field(default_factory=list)  # twisted cycles at the end
+    not_judged: dict[str, str] = field(default_factory=dict)  # criterion -> why it cannot apply
 
     @property
     def failures(self) -> list[Verdict]:
@@ -88,11 +89,12 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     after = judged.mission.tolerances.after
     verdicts = judged.verdicts
     result = TargetResult(name, PASS, "", path, judged.mission.name, log.status, after, verdicts,
-                          twists=[str(t) for t in judged.twists])
+                          twists=[str(t) for t in judged.twists],
+                          not_judged=dict(judged.not_judged))
     problems = []
     for criterion in CRITERIA:
         if judged.mission.tolerances.get(criterion) is not None and (
-                criterion not in judged.by_criterion):
+                criterion not in judged.by_criterion) and criterion not in judged.not_judged:
             problems.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
     if log.status != "completed":
         reason = log.metadata.get("reason", "")
@@ -220,6 +222,7 @@ def text_lines(result: TargetResult) -> list[Line]:
         lines.append(f"   {v.criterion:<17} {v.subject:<12} {v.worst:>10.3g}  {settled:>9}  "
                      f"{v.tolerance:>9g}  {'PASS' if v.passed else 'FAIL'}  "
                      f"({CRITERIA[v.criterion].unit})")
+    lines += [f"   NOT JUDGED {name}: {why}" for name, why in result.not_judged.items()]
     lines += [f"   TWISTED {line}" for line in result.twists]
     lines += [f"   REGRESSION {line}" for line in result.regressions]
     lines.append(f"{'PASS' if result.outcome == PASS else 'FAIL'} {result.message}")
@@ -252,6 +255,7 @@ def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
                           "unit": CRITERIA[v.criterion].unit, "passed": v.passed}
                          for v in r.verdicts],
             "twists": r.twists,
+            "not_judged": r.not_judged,
         } for r in results],
     }
 

@@ -95,6 +95,7 @@ def verdict_lines(report: Report) -> list[str]:
         lines.append(f"{'PASS' if overall.passed else 'FAIL'}  {name}: worst {worst.worst:.3g} "
                      f"{CRITERIA[name].unit} ({worst.subject}) after {after:g} s, tolerance "
                      f"{worst.tolerance:g}; settled {settled}")
+    lines += [f"-     {name}: not judged: {why}" for name, why in report.judged.not_judged.items()]
     return lines
 
 

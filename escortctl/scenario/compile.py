@@ -277,6 +277,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     out.raise_if_any()
 
     imperfections = _imperfections(scenario, index, steps, out)
+    _start_off_the_estimate(scenario, ids, pose, out)
     out.raise_if_any()
     vel = scenario.estimation.velocity
     problem = Problem(
@@ -326,6 +327,25 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         peak_speed_time=float(times[peak]),
     )
     return problem, facts
+
+
+#: A robot closer than this to its initial estimate has no bearing around it (m).
+ON_THE_ESTIMATE = 1e-9
+
+
+def _start_off_the_estimate(scenario: Scenario, ids: list[str], pose: np.ndarray,
+                            out: _IssueCollector) -> None:
+    """The bearing phi_i around the estimate q_it, and so (13)-(28), is undefined for a robot
+    that starts on it: the first step would divide by r_i = 0."""
+    start = np.array(scenario.estimation.initial, dtype=float)
+    distance = np.hypot(*(pose[:, :2] - start).T)
+    listed = not isinstance(scenario.robots, RandomRobots)
+    for k in np.flatnonzero(distance < ON_THE_ESTIMATE)[:5]:
+        x = pose[k, 0]
+        out.add(("robots", int(k)) if listed else ("robots",),
+                f"robot {ids[k]} starts on its initial estimate of the target "
+                f"(estimation.initial = [{start[0]:g}, {start[1]:g}]), where its bearing is "
+                f"undefined; move it (e.g. x: {x + 1:g}) or set estimation.initial elsewhere")
 
 
 def _imperfections(scenario: Scenario, index: dict[str, int], steps: int, out: _IssueCollector,
