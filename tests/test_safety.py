@@ -5,10 +5,13 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from escortctl import scenario
 from escortctl.scenario.errors import ScenarioError
+
+from .conftest import PAPER
 
 SOLO = """name: solo
 robots:
@@ -60,3 +63,38 @@ def test_a_robot_starting_on_its_estimate_is_refused_with_its_line(where):
     assert "set estimation.initial elsewhere" in issue.message
     # A millimetre off is fine: the bearing is defined.
     scenario.load_bytes(SOLO.replace("x: -2, y: -6", "x: 0.001, y: 0").encode(), "solo.yaml")
+
+
+def test_the_steady_state_demand_is_what_the_robots_do_in_formation(tmp_path):
+    from escortctl import run
+    from escortctl.evaluation.predict import steady_demand
+    from escortctl.log import reader
+
+    loaded = scenario.load(PAPER / "case-4.yaml")
+    run.run(loaded, tmp_path / "c4.mcap")
+    log = reader.read(tmp_path / "c4.mcap")
+    settled = log.t >= 10.0
+    # In formation each robot's v is |q_t-dot + R w_d (-sin phi, cos phi)| at its own bearing.
+    offset = log.pose[settled, :, :2] - log.target[settled, None, :]
+    phi = np.arctan2(offset[..., 1], offset[..., 0])
+    radius, w_d = loaded.problem.gains.radius, loaded.problem.gains.angular_velocity
+    u = log.target_velocity[settled, None, :] + radius * w_d * np.stack(
+        [-np.sin(phi), np.cos(phi)], axis=-1)
+    np.testing.assert_allclose(log.v[settled], np.hypot(u[..., 0], u[..., 1]), rtol=0.01)
+    demand = steady_demand(loaded.problem)
+    assert log.v[settled].max() <= demand.speed * 1.001
+    assert np.abs(log.w[settled]).max() <= demand.turn_rate * 1.01
+    # About |w_d| R plus the target's speed, and w_d plus the target's turning.
+    assert abs(w_d) * radius < demand.speed <= abs(w_d) * radius + loaded.facts.peak_target_speed
+
+
+def test_analyze_and_validate_say_when_the_actuators_cannot_follow_the_formation():
+    limits = ["--set", "actuators.v_max=8", "--set", "actuators.w_max=50"]
+    done = cli("validate", str(PAPER / "case-4.yaml"), *limits)
+    assert done.returncode == 0
+    assert ("warning: commands: |v| in formation on the circle = 9.509 m/s; at t = 0.97 s the "
+            "mission needs |v| = 9.51 m/s, more than actuators.v_max = 8") in done.stderr
+    assert "|w| in formation" not in done.stderr  # 3.4 rad/s is within 50
+    plain = cli("analyze", str(PAPER / "case-4.yaml"))
+    assert "INFO    commands: |v| in formation on the circle = 9.509 m/s" in plain.stdout
+    assert "(no actuator limits given)" in plain.stdout

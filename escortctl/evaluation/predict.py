@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 
 from escortctl.method import graph, hfunction
+from escortctl.problem import Problem
 from escortctl.scenario import LoadedScenario
 
 #: Predicted settling times are first-order: the tests hold them within this factor of the
@@ -143,6 +144,63 @@ def initial_commands(loaded: LoadedScenario) -> tuple[np.ndarray, np.ndarray]:
     return result.peak_speed[0], result.peak_turn_rate[0]
 
 
+@dataclass(frozen=True)
+class Demand:
+    """The commands the mission needs once the team is in formation on the circle."""
+
+    speed: float  # peak |v| (m/s)
+    speed_time: float  # when (s)
+    turn_rate: float  # peak |w| (rad/s)
+    turn_time: float
+
+
+def steady_demand(problem: Problem, times: int = 2001, phases: int = 72) -> Demand:
+    """Peak |v| and |w| of a robot riding the desired circle, over the run and every phase.
+
+    In formation (15)-(17) hold, so e_i = 0, h(e_i) = 0 and phi_i-dot = w_d: robot i sits at
+    q_t + R (cos phi, sin phi) with phi = phi_0 + w_d t. Its velocity is
+    u = q_t-dot + R w_d (-sin phi, cos phi), so |v| = |u| (about |w_d| R plus the target's
+    speed), and its heading turns at w = (u x u-dot) / |u|^2 with
+    u-dot = q_t-ddot - R w_d^2 (cos phi, sin phi) (about w_d plus the target's own turning).
+    Every phase is taken, since the formation turns and any robot passes every phase.
+    """
+    t = np.linspace(0.0, problem.duration, times)
+    phi = np.linspace(0.0, 2.0 * np.pi, phases, endpoint=False)
+    radius, w_d = problem.gains.radius, problem.gains.angular_velocity
+    velocity = problem.target.velocity(t)[:, None, :]  # (T, 1, 2)
+    acceleration = problem.target.acceleration(t)[:, None, :]
+    c, s = np.cos(phi)[None, :], np.sin(phi)[None, :]
+    ux, uy = velocity[..., 0] - radius * w_d * s, velocity[..., 1] + radius * w_d * c
+    ax = acceleration[..., 0] - radius * w_d**2 * c
+    ay = acceleration[..., 1] - radius * w_d**2 * s
+    speed = np.hypot(ux, uy)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        turn = np.abs((ux * ay - uy * ax) / (speed * speed))
+    turn = np.where(np.isfinite(turn), turn, 0.0)
+    kv, kw = np.unravel_index(np.argmax(speed), speed.shape), np.unravel_index(
+        np.argmax(turn), turn.shape)
+    return Demand(float(speed[kv]), float(t[kv[0]]), float(turn[kw]), float(t[kw[0]]))
+
+
+def _demand_findings(problem: Problem) -> list[Finding]:
+    demand, imp = steady_demand(problem), problem.imperfections
+    out = []
+    for what, value, when, unit, limit, name, formula in (
+            ("|v|", demand.speed, demand.speed_time, " m/s", imp.v_max, "actuators.v_max",
+             "max over t and phi of |q_t-dot + R w_d (-sin phi, cos phi)|"),
+            ("|w|", demand.turn_rate, demand.turn_time, " rad/s", imp.w_max, "actuators.w_max",
+             "max over t and phi of |u x u-dot| / |u|^2 on the circle")):
+        above = value > limit
+        note = (f"at t = {when:.3g} s the mission needs {what} = {value:.3g}{unit}, more than "
+                f"{name} = {limit:g}: in formation the robots cannot follow it; lower "
+                f"mission.radius or |mission.angular_velocity|, or slow the target"
+                if above else f"peak demand at t = {when:.3g} s"
+                + ("" if math.isfinite(limit) else " (no actuator limits given)"))
+        out.append(Finding("commands", f"{what} in formation on the circle", value, unit,
+                           formula, "warning" if above else "info", note))
+    return out
+
+
 def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
     """Every finding for ``loaded`` (see the module docstring); ``commands=False`` leaves out
     the commands at t = 0 (which need the engine)."""
@@ -223,6 +281,7 @@ def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
         out.append(Finding("graph", "independent cycles |E| - n + 1", 0.0, "",
                            f"{p.edges.count} - {p.n} + 1", "ok",
                            "a tree: e_i = 0 for every robot implies every spacing is met"))
+    out += _demand_findings(p)
     if not commands:
         return out
     speed, turn = initial_commands(loaded)
