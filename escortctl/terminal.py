@@ -74,7 +74,7 @@ def echo(lines: Iterable[Line], console: Console | None = None) -> None:
         if line.error:
             err(line.text)
         elif console is not None:
-            console.print(line.text, markup=False)
+            console.print(line.text, markup=False, soft_wrap=True)  # one line, for grep
         else:
             typer.echo(line.text)
 

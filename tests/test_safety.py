@@ -98,3 +98,46 @@ def test_analyze_and_validate_say_when_the_actuators_cannot_follow_the_formation
     plain = cli("analyze", str(PAPER / "case-4.yaml"))
     assert "INFO    commands: |v| in formation on the circle = 9.509 m/s" in plain.stdout
     assert "(no actuator limits given)" in plain.stdout
+
+
+K5 = """name: k5
+robots: {count: 5, seed: 4, box: [-10, 10, -10, 10]}
+graph: {topology: complete}
+target:
+  trajectory: {x: 0.3*t, y: 0}
+  links: {r1: 1}
+mission: {radius: 2, angular_velocity: -1.5}
+simulation: {duration: 20, dt: 0.002}
+criteria: {after: 15, spacing: 0.05}
+"""
+
+
+def test_a_twisted_complete_graph_names_the_robots_it_put_on_one_point(tmp_path):
+    path, log = tmp_path / "k5.yaml", tmp_path / "k5.mcap"
+    path.write_text(K5)
+    done = cli("run", "-q", str(path), "-o", str(log))
+    line = "robots on the same point at the end (they collided): r1 = r2; r3 = r5"
+    assert f"TWISTED  {line}" in done.stdout
+    checked = cli("check", str(log))
+    assert checked.returncode == 1 and f"TWISTED {line}" in checked.stdout
+    (target,) = json.loads(cli("check", "--json", str(log)).stdout)["targets"]
+    assert target["collocated"] == [["r1", "r2"], ["r3", "r5"]]
+    # On the trajectories panel the robots under others still show, and the legend says so.
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from escortctl.log import reader
+    from escortctl.reports import plot
+
+    figure = plot.draw("trajectories", reader.read(log).judged())
+    labels = [t.get_text() for t in figure.axes[0].get_legend().get_texts()]
+    assert "r2 (ends on r1)" in labels and "r5 (ends on r3)" in labels
+    names = {t.get_text() for t in figure.axes[0].texts}
+    assert {"r2", "r5"} <= names
+
+
+def test_hidden_under_finds_the_robot_beneath():
+    from escortctl.reports.plot import hidden_under
+
+    final = np.array([[0.0, 0.0], [5.0, 0.0], [0.001, 0.0], [5.0, 0.002], [9.0, 9.0]])
+    assert hidden_under(final, 0.01) == {2: 0, 3: 1}

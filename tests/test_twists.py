@@ -145,6 +145,8 @@ def test_a_twisted_start_stays_twisted_on_the_ring_and_untwists_on_a_path(tmp_pa
     assert "+1 turn" in done.stdout
     checked = _cli("check", str(ring), "--junit", str(tmp_path / "report.xml"))
     assert checked.returncode == 1 and "TWISTED cycle r1-r2-r3-r4-r5-r6-r1" in checked.stdout
+    assert ("TWISTED robots on the same point at the end (they collided): r1 = r4; r2 = r5; "
+            "r3 = r6") in checked.stdout
     assert "twisted: cycle r1-r2-r3-r4-r5-r6-r1" in (tmp_path / "report.xml").read_text()
     # Every edge ends 60 degrees off: the uniform twist, an equilibrium of (28).
     report = _cli("check", str(ring), "--json")

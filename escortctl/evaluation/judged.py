@@ -19,6 +19,7 @@ from escortctl.evaluation.measures import (
     Measures,
     Twist,
     Verdict,
+    collocated,
     edge_names,
     measure,
     twisted,
@@ -73,6 +74,11 @@ class Judged:
     not_judged: dict[str, str]  # criteria with a tolerance that cannot apply: the reason
     windings: np.ndarray  # q of each fundamental cycle in force at the end (empty: a tree)
     twists: list[Twist]  # the cycles with q != 0
+    collocated: list[tuple[str, ...]]  # in a twisted state: robots that ended on one point
+
+    def twist_lines(self) -> list[str]:
+        """The twisted cycles, then which robots the twist put on one point."""
+        return [str(t) for t in self.twists] + collocated_lines(self.collocated)
 
     @property
     def passed(self) -> bool:
@@ -83,6 +89,14 @@ class Judged:
         not judged)."""
         overall = self.by_criterion.get(criterion)
         return None if overall is None else overall.settling_time
+
+
+def collocated_lines(groups: list[tuple[str, ...]] | list[list[str]]) -> list[str]:
+    """The line that names the robots a twisted state put on one point (none: no line)."""
+    if not groups:
+        return []
+    return ["robots on the same point at the end (they collided): "
+            + "; ".join(" = ".join(group) for group in groups)]
 
 
 def judge(samples: Samples, mission: Mission) -> Judged:
@@ -110,5 +124,9 @@ def judge(samples: Samples, mission: Mission) -> Judged:
                   if tolerances.get(name) is not None and c.subject == "edge"
                   and mission.edge_i.size == 0}
     basis, q = windings(measures, mission.edge_i, mission.edge_j)
+    groups = [] if samples.t.size == 0 or not q.any() else collocated(
+        samples.pose[-1, :, :2], mission.radius,
+        active=None if samples.active is None else samples.active[-1])
     return Judged(mission, samples, measures, found, by_criterion, not_judged, q,
-                  twisted(basis, q, mission.ids))
+                  twisted(basis, q, mission.ids),
+                  [tuple(mission.ids[v] for v in group) for group in groups])

@@ -238,6 +238,42 @@ def twisted(basis: Cycles, q: np.ndarray, ids: Sequence[str]) -> list[Twist]:
     return out
 
 
+def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = None,
+               active: np.ndarray | None = None) -> list[list[int]]:
+    """Groups of robots on one point: closer than 1 % of the circle's radius R (or than their
+    bodies' radii summed, when they have bodies), at one sample. ``position`` is ``(n, 2)``.
+
+    Twisted states with q = -1 put a whole ring on one point, and others pairs and triples:
+    the winding says the spacing cannot be met, this says what the robots physically did.
+    """
+    n = position.shape[0]
+    keep = np.ones(n, bool) if active is None else np.asarray(active, bool)
+    index = np.flatnonzero(keep)
+    if index.size < 2:
+        return []
+    reach = 0.01 * radius + (0.0 if body is None else 2.0 * float(np.max(body)))
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(position[index]).query_pairs(reach, output_type="ndarray")
+    parent = list(range(index.size))
+
+    def root(a: int) -> int:
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a, b in pairs.tolist():
+        gap = float(np.hypot(*(position[index[a]] - position[index[b]])))
+        limit = 0.01 * radius + (0.0 if body is None else body[index[a]] + body[index[b]])
+        if gap < limit:
+            parent[root(a)] = root(b)
+    groups: dict[int, list[int]] = {}
+    for a in range(index.size):
+        groups.setdefault(root(a), []).append(int(index[a]))
+    return sorted((g for g in groups.values() if len(g) > 1), key=lambda g: g[0])
+
+
 def edge_names(ids: Sequence[str], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:
     """"i-j" for every edge, the subjects of the spacing criterion."""
     return [f"{ids[i]}-{ids[j]}" for i, j in zip(edge_i.tolist(), edge_j.tolist(), strict=True)]

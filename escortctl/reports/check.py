@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from escortctl.evaluation.criteria import CRITERIA
+from escortctl.evaluation.judged import collocated_lines
 from escortctl.evaluation.measures import Verdict
 from escortctl.log import reader as logreader
 from escortctl.reports import Line
@@ -44,6 +45,7 @@ class TargetResult:
     regressions: list[str] = field(default_factory=list)  # against a --baseline
     twists: list[str] = field(default_factory=list)  # twisted cycles at the end
     not_judged: dict[str, str] = field(default_factory=dict)  # criterion -> why it cannot apply
+    collocated: list[list[str]] = field(default_factory=list)  # robots a twist put on one point
 
     @property
     def failures(self) -> list[Verdict]:
@@ -90,6 +92,7 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     verdicts = judged.verdicts
     result = TargetResult(name, PASS, "", path, judged.mission.name, log.status, after, verdicts,
                           twists=[str(t) for t in judged.twists],
+                          collocated=[list(g) for g in judged.collocated],
                           not_judged=dict(judged.not_judged))
     problems = []
     for criterion in CRITERIA:
@@ -223,7 +226,8 @@ def text_lines(result: TargetResult) -> list[Line]:
                      f"{v.tolerance:>9g}  {'PASS' if v.passed else 'FAIL'}  "
                      f"({CRITERIA[v.criterion].unit})")
     lines += [f"   NOT JUDGED {name}: {why}" for name, why in result.not_judged.items()]
-    lines += [f"   TWISTED {line}" for line in result.twists]
+    lines += [f"   TWISTED {line}" for line in
+              result.twists + collocated_lines(result.collocated)]
     lines += [f"   REGRESSION {line}" for line in result.regressions]
     lines.append(f"{'PASS' if result.outcome == PASS else 'FAIL'} {result.message}")
     return [Line(text) for text in lines]
@@ -255,6 +259,7 @@ def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
                           "unit": CRITERIA[v.criterion].unit, "passed": v.passed}
                          for v in r.verdicts],
             "twists": r.twists,
+            "collocated": r.collocated,
             "not_judged": r.not_judged,
         } for r in results],
     }
@@ -289,7 +294,8 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
                 text = (f"worst {v.worst:.6g} {CRITERIA[v.criterion].unit} after {r.after:g} s, "
                         f"tolerance {v.tolerance:g}, settled {settled}")
                 if v.criterion == "spacing" and not v.passed and r.twists:
-                    text += "; twisted: " + " | ".join(r.twists)
+                    text += "; twisted: " + " | ".join(r.twists + collocated_lines(
+                        r.collocated))
                 if v.passed:
                     ET.SubElement(case, "system-out").text = text
                 else:

@@ -163,13 +163,23 @@ def trajectories(ax: Axes, runs: Sequence[Run]) -> None:
             ax.plot(final[0] + circle * np.cos(angle), final[1] + circle * np.sin(angle),
                     color="k" if slot == 0 else "0.5", linestyle=":", linewidth=1.6, zorder=5,
                     label=tag(f"desired circle at the end, R = {circle:g} m"))
+        under = hidden_under(log.pose[-1, :, :2], 0.25 * arrow)
         for k, rid in enumerate(log.ids):
             color = run.color(k)
+            name = rid if k not in under else f"{rid} (ends on {log.ids[under[k]]})"
             ax.plot(log.pose[:, k, 0], log.pose[:, k, 1], color=color, linewidth=1.1,
-                    linestyle=style, label=_first(labelled, rid))
+                    linestyle=style, label=_first(labelled, name))
             ax.plot(log.pose[0, k, 0], log.pose[0, k, 1], marker="o", color=color,
                     markersize=5, markerfacecolor="white", linestyle="none")
             x, y, th = log.pose[-1, k]
+            if k in under:  # drawn beside the robot it sits on, with its name, so it shows
+                shift = 0.35 * arrow * (1 + sum(1 for v in under.values() if v == under[k]
+                                                and v < k))
+                ax.plot([x, x + shift * np.cos(th + np.pi / 2)],
+                        [y, y + shift * np.sin(th + np.pi / 2)], color=color, linewidth=0.8)
+                x, y = x + shift * np.cos(th + np.pi / 2), y + shift * np.sin(th + np.pi / 2)
+                ax.annotate(rid, (x, y), color=color, fontsize=8, xytext=(3, 3),
+                            textcoords="offset points")
             ax.annotate("", xy=(x + arrow * np.cos(th), y + arrow * np.sin(th)), xytext=(x, y),
                         arrowprops={"arrowstyle": "-|>", "color": color, "linewidth": 2.0,
                                     "mutation_scale": 18, "linestyle": style})
@@ -178,6 +188,21 @@ def trajectories(ax: Axes, runs: Sequence[Run]) -> None:
     ax.set_ylabel("y (m)")
     ax.set_title("trajectories (o start, arrow: final heading)")
     _legend(ax, runs, loc="best", ncols=2 if len(runs[0].ctx.log.ids) > 4 else 1)
+
+
+def hidden_under(final: np.ndarray, reach: float) -> dict[int, int]:
+    """Robots whose final marker would hide under an earlier robot's: robot -> that robot.
+
+    ``final`` is ``(n, 2)``; robots closer than ``reach`` at the end (a twisted state puts
+    several on one point) would draw one arrow, and the legend would list robots not seen.
+    """
+    under: dict[int, int] = {}
+    for k in range(1, final.shape[0]):
+        near = np.flatnonzero(np.hypot(*(final[:k] - final[k]).T) < reach)
+        near = [j for j in near.tolist() if j not in under]
+        if near:
+            under[k] = near[0]
+    return under
 
 
 def _robot_lines(ax: Axes, runs: Sequence[Run], values_of: Callable[[JudgedLog], np.ndarray],

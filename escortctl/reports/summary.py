@@ -102,7 +102,7 @@ def verdict_lines(report: Report) -> list[str]:
 def twist_lines(report: Report) -> list[str]:
     """One line per twisted cycle at the end of the run
     (:attr:`escortctl.evaluation.judged.Judged.twists`)."""
-    return [f"TWISTED  {t}" for t in report.judged.twists]
+    return [f"TWISTED  {line}" for line in report.judged.twist_lines()]
 
 
 def run_lines(report: Report) -> list[Line]:
