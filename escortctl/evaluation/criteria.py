@@ -68,6 +68,7 @@ class Motion:
 Subject = Literal["robot", "edge"]
 #: The kind of the tolerance's value, for the units a scenario may write it in.
 Quantity = Literal["number", "angle", "angular rate"]
+Bound = Literal["at most", "at least"]
 
 
 @dataclass(frozen=True)
@@ -83,6 +84,14 @@ class Criterion:
     tolerance: float | None = None  # when the scenario gives none (None: not checked)
     description: str = ""  # its tolerance field in a scenario's criteria: (the schema's text)
     quantity: Quantity = "number"  # how a scenario may write the tolerance (deg for angles)
+    #: "at most": the measure must stay <= the tolerance (an error); "at least": >= it (a
+    #: clearance, such as the gap between robots).
+    bound: Bound = "at most"
+    #: Judged over the whole run (a collision in the transient is a collision), not only from
+    #: ``criteria.after`` on.
+    whole_run: bool = False
+    #: For a measure between two robots: the other robot of each value, ``(F, n)`` indices.
+    partner: Callable[[Motion], np.ndarray] | None = None
 
 
 _REGISTRY: dict[str, Criterion] = {}

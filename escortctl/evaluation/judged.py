@@ -114,8 +114,10 @@ def judge(samples: Samples, mission: Mission) -> Judged:
         if group:
             times = [v.settling_time for v in group]
             latest = None if None in times else max(t for t in times if t is not None)
+            worst = (min(group, key=lambda v: v.worst) if group[0].at_least
+                     else max(group, key=lambda v: v.worst))
             by_criterion[name] = CriterionVerdict(name, all(v.passed for v in group), latest,
-                                                  max(group, key=lambda v: v.worst))
+                                                  worst)
     # A team without edges (a single robot, or robots on their own) has no spacing: that is
     # said, not failed. Edges or robots all lost to failures stay a failure (check says so).
     not_judged = {name: f"the team has no {c.subject}s" + (" (a single robot has no spacing)"

@@ -85,14 +85,33 @@ class Verdict:
 
     criterion: str
     subject: str  # robot id or "i-j"
-    worst: float  # max of the measure from `after` to the end
+    worst: float  # the measure's worst value over the judged window (max, or min "at least")
     final: float
     settling_time: float | None  # None: never settles
     tolerance: float
+    at_least: bool = False  # the measure must stay >= the tolerance (a clearance)
+    whole_run: bool = False  # judged from t = 0, not from criteria.after
+    time: float | None = None  # when the worst value was reached
+    partner: str = ""  # the other robot, for a measure between two robots
 
     @property
     def passed(self) -> bool:
+        if self.at_least:
+            return bool(self.worst >= self.tolerance)
         return bool(self.worst <= self.tolerance)
+
+    def describe(self, unit: str, after: float) -> str:
+        """The worst value against the tolerance, in words: what a failure message says."""
+        settled = "never" if self.settling_time is None else f"{self.settling_time:.3g} s"
+        if self.at_least:
+            where = f" to {self.partner}" if self.partner else ""
+            when = f" at t = {self.time:.3g} s" if self.time is not None else ""
+            sign = "<" if not self.passed else ">="
+            return (f"{self.criterion} {self.subject}{where} closest {self.worst:.3g} {sign} "
+                    f"{self.tolerance:g} {unit}{when}"
+                    + (" over the whole run" if self.whole_run else f" after {after:g} s"))
+        return (f"{self.criterion} {self.subject} worst {self.worst:.3g} > {self.tolerance:g} "
+                f"{unit} after {after:g} s (settled {settled})")
 
 
 def settling_time(t: np.ndarray, values: np.ndarray, tolerance: float,
@@ -112,9 +131,13 @@ def settling_time(t: np.ndarray, values: np.ndarray, tolerance: float,
 def verdicts(measures: Measures, tolerances: Tolerances, robots: Sequence[str],
              edges: Sequence[str]) -> list[Verdict]:
     """The verdict of every criterion that has a tolerance, per robot or edge (in
-    registration order), judged from ``tolerances.after`` to the end."""
+    registration order), judged from ``tolerances.after`` to the end (from the start for a
+    criterion judged over the whole run)."""
     t = measures.samples.t
-    window = t >= tolerances.after - 1e-9
+    after = t >= tolerances.after - 1e-9
+    if not after.any():
+        after = np.zeros_like(after)
+        after[-1] = True
     out: list[Verdict] = []
     for name, criterion in CRITERIA.items():
         tolerance = tolerances.get(name)
@@ -124,19 +147,27 @@ def verdicts(measures: Measures, tolerances: Tolerances, robots: Sequence[str],
         subjects = edges if criterion.subject == "edge" else robots
         if values.shape[1] == 0:
             continue
+        at_least = criterion.bound == "at least"
+        window = np.ones_like(after) if criterion.whole_run else after
         counted = measures.active(name)
-        if not window.any():
-            window = np.zeros_like(window)
-            window[-1] = True
-        tail = np.where(counted[window], values[window], -np.inf)
+        # An error must stay <= the tolerance, a clearance >= it: judge -clearance <= -tol.
+        signed = -values if at_least else values
+        tail = np.where(counted[window], signed[window], -np.inf)
         tail = np.where(np.isnan(tail), np.inf, tail)
+        worst_at = tail.argmax(axis=0)
         worst = tail.max(axis=0)
-        settle = settling_time(t, values, tolerance, counted)
+        settle = settling_time(t, signed, -tolerance if at_least else tolerance, counted)
+        times = t[window][worst_at]
+        partners = criterion.partner(measures) if criterion.partner is not None else None
+        rows = np.flatnonzero(window)[worst_at]
         for k, subject in enumerate(subjects):
             if not counted[window][:, k].any():
                 continue  # the robot or edge left the team before `after`: not judged
-            out.append(Verdict(name, subject, float(worst[k]), float(values[-1, k]),
-                               None if np.isnan(settle[k]) else float(settle[k]), tolerance))
+            partner = "" if partners is None else robots[int(partners[rows[k], k])]
+            out.append(Verdict(name, subject, float(-worst[k] if at_least else worst[k]),
+                               float(values[-1, k]),
+                               None if np.isnan(settle[k]) else float(settle[k]), tolerance,
+                               at_least, criterion.whole_run, float(times[k]), partner))
     return out
 
 

@@ -104,10 +104,7 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
         problems.append(f"the run was {log.status}" if log.status == "interrupted" else
                         f"the run {log.status}" + (f" ({reason})" if reason else ""))
     failures = result.failures
-    for v in failures[:3]:
-        settled = "never" if v.settling_time is None else f"{v.settling_time:.3g} s"
-        problems.append(f"{v.criterion} {v.subject} worst {v.worst:.3g} > {v.tolerance:g} "
-                        f"{CRITERIA[v.criterion].unit} after {after:g} s (settled {settled})")
+    problems += [v.describe(CRITERIA[v.criterion].unit, after) for v in failures[:3]]
     if len(failures) > 3:
         problems.append(f"and {len(failures) - 3} more")
     if problems:
@@ -256,7 +253,10 @@ def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
             "criteria": [{"criterion": v.criterion, "subject": v.subject,
                           "worst": _json_number(v.worst), "final": _json_number(v.final),
                           "settling_time": v.settling_time, "tolerance": v.tolerance,
-                          "unit": CRITERIA[v.criterion].unit, "passed": v.passed}
+                          "unit": CRITERIA[v.criterion].unit, "passed": v.passed,
+                          "bound": "at least" if v.at_least else "at most",
+                          "window": "whole run" if v.whole_run else "after",
+                          "time": v.time, **({"partner": v.partner} if v.partner else {})}
                          for v in r.verdicts],
             "twists": r.twists,
             "collocated": r.collocated,
@@ -291,7 +291,8 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
                 case = ET.SubElement(suite, "testcase", name=f"{v.criterion} {v.subject}",
                                      classname=r.scenario or r.target)
                 settled = "never" if v.settling_time is None else f"{v.settling_time:.6g} s"
-                text = (f"worst {v.worst:.6g} {CRITERIA[v.criterion].unit} after {r.after:g} s, "
+                text = (v.describe(CRITERIA[v.criterion].unit, r.after) if v.at_least else
+                        f"worst {v.worst:.6g} {CRITERIA[v.criterion].unit} after {r.after:g} s, "
                         f"tolerance {v.tolerance:g}, settled {settled}")
                 if v.criterion == "spacing" and not v.passed and r.twists:
                     text += "; twisted: " + " | ".join(r.twists + collocated_lines(

@@ -118,7 +118,8 @@ def _criterion_rows(ctx: tuple[JudgedLog, JudgedLog], name: str) -> list[Row]:
             continue
         settled.append(overall.settling_time)
         worst.append(float(overall.worst.worst))
-        subjects.append(overall.worst.subject)
+        w = overall.worst
+        subjects.append(f"{w.subject}-{w.partner}" if w.partner else w.subject)
         verdict.append("PASS" if overall.passed else "FAIL")
     after = " / ".join(dict.fromkeys(f"{c.judged.mission.tolerances.after:g}"
                                      for c, v in zip(ctx, verdict, strict=True)
@@ -126,6 +127,14 @@ def _criterion_rows(ctx: tuple[JudgedLog, JudgedLog], name: str) -> list[Row]:
     # A settling time is known to a log sample; a worst error to a small part of the tolerance.
     sample = max(float(np.diff(c.log.t[:2])[0]) if c.log.t.size > 1 else 0.0 for c in ctx)
     tolerance = min(t for t in tolerances if t is not None)
+    criterion = CRITERIA[name]
+    if criterion.bound == "at least":  # a clearance: the closest value, and larger is better
+        window = "over the whole run" if criterion.whole_run else f"after {after} s"
+        rows.append(Row(f"{name} closest {window}", unit, (worst[0], worst[1]),
+                        (subjects[0], subjects[1]), lower_is_better=False,
+                        resolution=RELATIVE * tolerance))
+        rows.append(Row(f"{name} verdict", "", (verdict[0], verdict[1])))
+        return rows
     rows.append(Row(f"{name} settled", "s", (settled[0], settled[1]), resolution=sample))
     rows.append(Row(f"{name} worst after {after} s", unit, (worst[0], worst[1]),
                     (subjects[0], subjects[1]), resolution=RELATIVE * tolerance))

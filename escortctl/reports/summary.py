@@ -92,7 +92,15 @@ def verdict_lines(report: Report) -> list[str]:
     for name, overall in report.judged.by_criterion.items():
         worst = overall.worst
         settled = _settled(overall.settling_time)
-        lines.append(f"{'PASS' if overall.passed else 'FAIL'}  {name}: worst {worst.worst:.3g} "
+        verdict = "PASS" if overall.passed else "FAIL"
+        if worst.at_least:
+            pair = f"{worst.subject}-{worst.partner}" if worst.partner else worst.subject
+            window = "over the whole run" if worst.whole_run else f"after {after:g} s"
+            lines.append(f"{verdict}  {name}: closest {worst.worst:.3g} {CRITERIA[name].unit} "
+                         f"({pair} at t = {worst.time:.3g} s) {window}, at least "
+                         f"{worst.tolerance:g}")
+            continue
+        lines.append(f"{verdict}  {name}: worst {worst.worst:.3g} "
                      f"{CRITERIA[name].unit} ({worst.subject}) after {after:g} s, tolerance "
                      f"{worst.tolerance:g}; settled {settled}")
     lines += [f"-     {name}: not judged: {why}" for name, why in report.judged.not_judged.items()]
