@@ -58,7 +58,7 @@ QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress ba
 FormatOption = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
 PanelsOption = Annotated[list[str] | None, typer.Option(
     "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "
-    "spacing, estimation, inputs, sheet. Default: all.")]
+    "spacing, estimation, separation, inputs, sheet. Default: all.")]
 
 
 def _version(value: bool) -> None:

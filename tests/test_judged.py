@@ -41,7 +41,7 @@ def test_the_registry_holds_the_scenario_criteria():
     assert list(criteria.CRITERIA) == [f for f in Criteria.model_fields if f != "after"]
     assert {f.name for f in dataclasses.fields(Prediction)} <= set(criteria.CRITERIA)
     assert [c.panel for c in criteria.CRITERIA.values()] == [
-        "radius", "angular-velocity", "spacing", "estimation"]
+        "radius", "angular-velocity", "spacing", "estimation", "separation"]
     with pytest.raises(ValueError, match="registered already"):
         criteria.register(criteria.CRITERIA["radius"])
     with pytest.raises(ValueError, match="subject must be"):
@@ -120,7 +120,9 @@ def test_a_registered_criterion_is_in_check_json(case1, heading_error):
     toy = [c for c in judged if c["criterion"] == "heading_error"]
     assert [c["subject"] for c in toy] == ["r1", "r2", "r3"]
     assert all(c["unit"] == "rad" and c["tolerance"] == np.pi and c["passed"] for c in toy)
-    assert {c["criterion"] for c in judged} == {*criteria.CRITERIA}
+    # case 1 gives the paper's four tolerances (no separation floor); the toy has its own.
+    assert {c["criterion"] for c in judged} == {"radius", "angular_velocity", "spacing",
+                                                "estimation", "heading_error"}
     text = [line.text for line in check.text_lines(check.check_log(path))]
     assert any(line.split()[:2] == ["heading_error", "r1"] for line in text)
 

@@ -138,8 +138,9 @@ def test_a_mixed_sweep_reports_passes_failures_and_invalid_draws(mixed):
     ran = [r for r in rows if r["status"] == "completed"]
     failed = [r for r in ran if r["passed"] == "false"]
     assert failed and len(failed) < len(ran)
-    for r in ran:  # a trial passes exactly when each of its criteria passes
-        assert (r["passed"] == "true") == all(r[f"{c}.passed"] == "true" for c in CRITERIA)
+    for r in ran:  # a trial passes exactly when each criterion it judges passes
+        assert (r["passed"] == "true") == all(r[f"{c}.passed"] == "true" for c in CRITERIA
+                                              if r[f"{c}.passed"] != "")
         assert float(r["peak_speed"]) > 0 and float(r["peak_turn_rate"]) > 0
     # Logs are kept for the failed trials only.
     assert all(r["log"] for r in failed) and not any(r["log"] for r in rows if r not in failed)

@@ -79,7 +79,7 @@ class Criterion:
     unit: str
     heading: str  # its column in the run summary's table
     subject: Subject  # judged per robot or per edge ("i-j")
-    measure: Callable[[Motion], np.ndarray]  # (F, n) or (F, m)
+    measure: Callable[[Motion], np.ndarray | None]  # (F, n) or (F, m); None: not measured
     panel: str | None = None  # the plot panel that draws it (None: none)
     tolerance: float | None = None  # when the scenario gives none (None: not checked)
     description: str = ""  # its tolerance field in a scenario's criteria: (the schema's text)
@@ -141,3 +141,9 @@ register(Criterion("spacing", "rad", "spacing rad", "edge", lambda m: np.abs(m.e
                    quantity="angle"))
 register(Criterion("estimation", "m", "|q_it-q_t| m", "robot", _estimation_error,
                    panel="estimation", description="m, ||q_it - q_t||"))
+register(Criterion("separation", "m", "closest m", "robot", lambda m: m.samples.clearance,
+                   panel="separation", bound="at least", whole_run=True,
+                   partner=lambda m: m.samples.nearest,
+                   description="m, the smallest gap between two robots' bodies (centre "
+                               "distance minus both radii; the centre distance for points) "
+                               "over the whole run, every step: a floor, not an error"))

@@ -42,12 +42,19 @@ class Mission:
     radius: float  # R of (15)
     angular_velocity: float  # w_d of (16)
     tolerances: Tolerances
+    body_radius: np.ndarray | None = None  # (n,) m; None or zeros: points
 
     @classmethod
     def of(cls, problem: Problem) -> Mission:
         """The mission of a compiled scenario."""
         return cls(problem.name, problem.ids, problem.edges.i, problem.edges.j, problem.delta,
-                   problem.gains.radius, problem.gains.angular_velocity, problem.tolerances)
+                   problem.gains.radius, problem.gains.angular_velocity, problem.tolerances,
+                   problem.body_radius)
+
+    @property
+    def bodies(self) -> bool:
+        """Whether the robots have bodies (a radius > 0)."""
+        return self.body_radius is not None and bool(np.any(self.body_radius > 0))
 
 
 @dataclass(frozen=True)
@@ -125,10 +132,17 @@ def judge(samples: Samples, mission: Mission) -> Judged:
                   for name, c in criteria.CRITERIA.items()
                   if tolerances.get(name) is not None and c.subject == "edge"
                   and mission.edge_i.size == 0}
+    not_judged.update({name: "the log holds no measure of it (written by an older escortctl)"
+                       for name in criteria.CRITERIA
+                       if tolerances.get(name) is not None and name not in measures.errors
+                       and samples.t.size})
+    not_judged.update({name: "a single robot has no other robot" for name, c
+                       in criteria.CRITERIA.items() if tolerances.get(name) is not None
+                       and c.partner is not None and len(mission.ids) < 2})
     basis, q = windings(measures, mission.edge_i, mission.edge_j)
     groups = [] if samples.t.size == 0 or not q.any() else collocated(
-        samples.pose[-1, :, :2], mission.radius,
-        active=None if samples.active is None else samples.active[-1])
+        samples.pose[-1, :, :2], mission.radius, mission.body_radius,
+        None if samples.active is None else samples.active[-1])
     return Judged(mission, samples, measures, found, by_criterion, not_judged, q,
                   twisted(basis, q, mission.ids),
                   [tuple(mission.ids[v] for v in group) for group in groups])

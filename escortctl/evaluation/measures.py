@@ -76,7 +76,8 @@ def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np
     """The :class:`Motion` of the samples and the error of every registered criterion."""
     moved = motion(samples, radius, angular_velocity, edge_i, edge_j, delta)
     errors = {name: criterion.measure(moved) for name, criterion in CRITERIA.items()}
-    return Measures(*(getattr(moved, f.name) for f in fields(Motion)), errors)
+    return Measures(*(getattr(moved, f.name) for f in fields(Motion)),
+                    {name: values for name, values in errors.items() if values is not None})
 
 
 @dataclass(frozen=True)

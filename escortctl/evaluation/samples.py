@@ -29,6 +29,11 @@ class Samples:
     active: np.ndarray | None = None  # (F, n): robots not failed (None: all)
     delta: np.ndarray | None = None  # (F, m): spacings in force (None: the scenario's)
     edge_active: np.ndarray | None = None  # (F, m): edges not cut (None: all)
+    #: Each robot's clearance, the smallest gap |q_i - q_j| - r_i - r_j to any other robot
+    #: over the steps since the previous sample (every step, not only the logged ones), and
+    #: the robot it was to (None: not measured, e.g. a log written before it was).
+    clearance: np.ndarray | None = None  # (F, n), m; +inf for a robot alone
+    nearest: np.ndarray | None = None  # (F, n) robot indices; -1 for a robot alone
 
     @classmethod
     def empty(cls, n: int) -> Samples:

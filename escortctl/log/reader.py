@@ -114,7 +114,7 @@ class Log:
         problem = self.loaded(extra).problem
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
-                          problem.tolerances)
+                          problem.tolerances, problem.body_radius)
         return JudgedLog(self, judge(self.samples(), mission))
 
 

@@ -309,6 +309,31 @@ def criterion_errors(ax: Axes, runs: Sequence[Run], criterion: str) -> None:
     _legend(ax, runs)
 
 
+def separation(ax: Axes, runs: Sequence[Run]) -> None:
+    """The smallest gap between any two robots against t (each point: the minimum over every
+    step since the previous sample), the worst pair named, contact (0) and the floor D."""
+    for run in runs:
+        s = run.ctx.judged.samples
+        if s.clearance is None or s.clearance.shape[1] < 2:
+            continue
+        team = s.clearance.min(axis=1)
+        ax.plot(s.t, team, color="k" if len(runs) == 1 else "0.3", linestyle=run.linestyle,
+                linewidth=1.2, label=run.tag("closest pair"))
+        f = int(np.argmin(team))
+        k = int(np.argmin(s.clearance[f]))
+        ids = run.ctx.log.ids
+        ax.plot(s.t[f], team[f], marker="o", color="tab:red", linestyle="none")
+        ax.annotate(run.tag(f"{ids[k]}-{ids[int(s.nearest[f, k])]}: {team[f]:.3g} m at "
+                            f"t = {s.t[f]:.3g} s"), (s.t[f], team[f]), xytext=(6, 6),
+                    textcoords="offset points", fontsize=8, color="tab:red")
+    ax.axhline(0.0, color="tab:red", linestyle="--", linewidth=1.0, label="contact (gap 0)")
+    _reference(ax, runs, "floor D", lambda c: _tolerance(c, "separation"))
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("gap between bodies (m)")
+    ax.set_title("separation: the closest pair of robots")
+    _legend(ax, runs)
+
+
 def _peak_text(run: Run, values: np.ndarray, name: str, unit: str) -> str:
     peak = np.unravel_index(np.argmax(np.abs(values)), values.shape)
     log = run.ctx.log
@@ -353,18 +378,29 @@ def _figure(size: tuple[float, float], rows: int = 1, cols: int = 1) -> tuple[An
 #: The panels drawn by a function of their own; other criteria's panels by criterion_errors.
 _DRAWN: dict[str, Callable[[Axes, Sequence[Run]], None]] = {
     "trajectories": trajectories, "radius": radius, "angular-velocity": angular_velocity,
-    "spacing": spacing, "estimation": estimation}
+    "spacing": spacing, "estimation": estimation, "separation": separation}
+
+
+def _with_separation(runs: Sequence[Run]) -> bool:
+    """The sheet shows separation when a run has bodies or a separation criterion."""
+    return any(r.ctx.judged.samples.clearance is not None and (
+        _tolerance(r.ctx, "separation") is not None or r.ctx.judged.mission.bodies)
+               for r in runs)
 
 
 def draw(panel: str, runs: JudgedLog | Sequence[Run]) -> Any:
     """The matplotlib Figure of one panel, of one judged log or of several runs overlaid."""
     runs = _alone(runs) if isinstance(runs, JudgedLog) else list(runs)
     if panel == "sheet":
-        fig, axes = _figure((11, 8.5), 2, 2)
+        bodies = _with_separation(runs)
+        fig, axes = _figure((11, 11.5) if bodies else (11, 8.5), 3 if bodies else 2, 2)
         trajectories(axes[0, 0], runs)
         radius(axes[0, 1], runs)
         angular_velocity(axes[1, 0], runs)
         spacing(axes[1, 1], runs)
+        if bodies:
+            axes[2, 1].remove()
+            separation(axes[2, 0], runs)
         fig.suptitle(" vs ".join(r.tag(f"{r.ctx.name} ({r.ctx.log.status})") for r in runs)
                      if len(runs) > 1 else f"{runs[0].ctx.name}: {runs[0].ctx.log.status}")
         return fig

@@ -49,7 +49,12 @@ def robot_table(report: Report) -> Table:
     edges = edge_names(problem.ids, problem.edges.i, problem.edges.j)
 
     def cell(name: str, columns: list[int], subjects: list[str]) -> str:
+        if name not in measures.errors:
+            return "-"
         values = measures.of(name)
+        if CRITERIA[name].bound == "at least":  # a clearance: the closest over the whole run
+            closest = values[:, columns].min() if values.size and columns else np.inf
+            return "-" if not np.isfinite(closest) else _number(float(closest))
         if values.shape[0]:
             columns = [c for c in columns if measures.active(name)[-1, c]]
         if not columns or values.shape[0] == 0:
