@@ -11,14 +11,11 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
 import typer
 
 from escortctl import __version__, terminal
-
-if TYPE_CHECKING:  # imported lazily at run time, to keep --help fast
-    from escortctl.scenario import LoadedScenario
 
 app = typer.Typer(
     name="escortctl",
@@ -28,6 +25,7 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
+    cls=terminal.OneLineUsage,  # usage errors in one line; SIGTERM like Ctrl-C
 )
 
 
@@ -42,7 +40,7 @@ Engine = terminal.deferred_enum("Engine", _engines)
 
 SetOption = Annotated[
     list[str] | None,
-    typer.Option("--set", metavar="PATH=VALUE",
+    typer.Option("--set", metavar="PATH=VALUE", callback=terminal.check_settings,
                  help="Override a scenario field, e.g. --set control.k1=4 (repeatable)."),
 ]
 EngineOption = Annotated[Engine, typer.Option(
@@ -55,6 +53,10 @@ AllowOption = Annotated[
                  help="Report violations of Assumption 3 as warnings instead of errors."),
 ]
 QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
+NoLogOption = Annotated[bool, typer.Option(
+    "--no-log", help="Simulate and judge without writing a log.")]
+MaxWorkOption = Annotated[float, typer.Option("--max-work", min=0, help="Refuse runs of more "
+                          "robot-steps, steps x (robots + 100): 1e10 is ~15 min compiled.")]
 FormatOption = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
 PanelsOption = Annotated[list[str] | None, typer.Option(
     "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "
@@ -76,32 +78,6 @@ def main(
     terminal.ignore_file_size_signal()
 
 
-def _check_set_syntax(settings: list[str] | None) -> list[str]:
-    """--set PATH=VALUE with a dotted PATH of non-empty parts; otherwise a usage error."""
-    for text in settings or []:
-        path = text.split("=", 1)[0].strip()
-        if "=" not in text or not path or any(not part for part in path.split(".")):
-            terminal.fail(f"--set {text}: expected PATH=VALUE with a dotted path, e.g. "
-                          "control.k1=4", 2)
-    return list(settings or [])
-
-
-def _load_or_exit(scenario: Path, set_: list[str] | None, allow: bool) -> LoadedScenario:
-    """The validated scenario, or its problems one per line and exit 1."""
-    from escortctl.scenario import load
-
-    settings = _check_set_syntax(set_)
-    with terminal.exit_on_issues():
-        return load(scenario, settings, allow_assumption_violations=allow)
-
-
-def _panels_or_exit(command: str, panels: list[str] | None, fmt: str) -> tuple[str, ...]:
-    from escortctl.reports import plot
-
-    with terminal.exit_on(ValueError, 1, lambda exc: f"escortctl {command}: {exc}"):
-        return plot.choose_panels(panels, fmt)
-
-
 @app.command("validate")
 def validate_command(
     files: Annotated[list[Path], typer.Argument(help="Scenario files (.yaml).",
@@ -115,10 +91,9 @@ def validate_command(
     """
     from escortctl.reports.validation import validate
 
-    settings = _check_set_syntax(set_)
     failed = 0
     for file in files:
-        valid, lines = validate(file, settings, allow_assumption_violations)
+        valid, lines = validate(file, set_ or [], allow_assumption_violations)
         failed += not valid
         terminal.echo(lines)
     if failed and len(files) > 1:
@@ -141,7 +116,7 @@ def analyze_command(
     """
     from escortctl.evaluation.predict import report
 
-    loaded = _load_or_exit(scenario, set_, allow_assumption_violations)
+    loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations)
     for warning in loaded.warnings:
         terminal.err(str(warning))
     typer.echo(report(str(scenario), loaded, as_json))
@@ -159,11 +134,15 @@ def run_command(
         "--max-log-size", help="Refuse runs whose log would be larger (e.g. 500MB, 4GB).")
                             ] = "2GB",
     engine: EngineOption = "auto",
+    no_log: NoLogOption = False,
+    max_work: MaxWorkOption = 1e10,
 ) -> None:
-    """Validate and simulate a scenario, write its MCAP log and print a summary.
+    """Validate and simulate a scenario, write its MCAP log (default runs/<name>.mcap, with
+    --set runs/<name>-<hash>.mcap; it says when it replaces one) and print a summary.
 
-    Exit 0 when the run completed, 1 on invalid input or a failed run (non-finite state),
-    130 when interrupted (the log is still finished and valid).
+    Exit 0 when the run completed, 1 on invalid input, a refused run (--max-work, log size)
+    or a failed one (non-finite state), 2 on a usage error (-o the scenario), 130 when
+    interrupted by Ctrl-C, 143 by SIGTERM (the log is still finished and valid).
     """
     from rich.console import Console
 
@@ -171,11 +150,11 @@ def run_command(
     from escortctl.engine import EngineUnavailableError
     from escortctl.reports import summary
 
-    loaded = _load_or_exit(scenario, set_, allow_assumption_violations)
+    loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations)
     for warning in loaded.warnings:
         terminal.err(str(warning))
-    with terminal.exit_on(run.SizeError, 2), terminal.exit_on(run.RefusedError, 1):
-        log = run.prepare_log(loaded, output, max_log_size)
+    with terminal.usage_errors(), terminal.exit_on(run.RefusedError, 1):
+        log = run.prepare_log(loaded, output, max_log_size, log=not no_log, max_work=max_work)
     show = not quiet and sys.stdout.isatty()
     with (terminal.exit_on(OSError, 1, lambda exc: terminal.cannot_write(log, "the log", exc)),
           terminal.exit_on(EngineUnavailableError, 1,
@@ -210,21 +189,29 @@ def check_command(
         "--baseline-tolerance", min=0.0, help="Allowed slow-down, as a fraction.")] = 0.10,
     write_baseline: Annotated[Path | None, typer.Option(
         "--write-baseline", help="Record these settling times as a baseline file.")] = None,
+    no_log: NoLogOption = False,
+    max_work: MaxWorkOption = 1e10,
 ) -> None:
-    """Check runs against their scenario's criteria; exit 0 all pass, 1 any fails (or regresses
+    """Check runs against their scenario's criteria (a scenario is run first, into
+    runs/<name>[-<hash of --set>].check.mcap); exit 0 all pass, 1 any fails (or regresses
     against --baseline), 2 any target cannot be read (missing, truncated or corrupt log,
-    invalid scenario), 130 when interrupted."""
+    invalid or refused scenario) or a usage error (an output that is an input), 130 when
+    interrupted by Ctrl-C, 143 by SIGTERM."""
     from escortctl.reports import baseline, check
 
-    overrides = _check_set_syntax(set_)
+    overrides = set_ or []
     expanded = check.expand(targets)
     # A --set a log cannot take (check.UsageError), or a file that is not a baseline.
-    with terminal.exit_on(ValueError, 2, lambda exc: f"escortctl check: {exc}"):
+    with terminal.exit_on(ValueError, 2, terminal.usage):
         check.check_overrides(expanded, overrides)
+        check.refuse_same_files(expanded, overrides, baseline_file,
+                                [("--junit", junit), ("--write-baseline", write_baseline)],
+                                log=not no_log)
         reference = None if baseline_file is None else baseline.read(baseline_file)
     with terminal.exit_on(KeyboardInterrupt, 130,
                           lambda _: "escortctl check: interrupted; no verdict"):
-        results = check.check_targets(expanded, overrides, jobs)
+        results = check.check_targets(expanded, overrides, jobs, log=not no_log,
+                                      max_work=max_work)
     if reference is not None:
         results = baseline.apply(results, reference, baseline_tolerance, baseline_file)
     if write_baseline is not None:
@@ -249,6 +236,9 @@ def sweep_command(
         "--keep-logs", help="Keep MCAP logs of the failed trials, all or none.")] = "failed",
     resume: Annotated[bool, typer.Option(
         "--resume", help="Continue an interrupted sweep in its folder.")] = False,
+    overwrite: Annotated[bool, typer.Option(
+        "--overwrite", help="Run again into a folder that holds a sweep's results, replacing "
+                            "them (only the files a sweep writes are removed).")] = False,
     jobs: Annotated[int, typer.Option("-j", "--jobs", min=1,
                                       help="Run batches in N local processes.")] = 1,
     scheduler: Annotated[str | None, typer.Option(
@@ -260,28 +250,32 @@ def sweep_command(
     quiet: QuietOption = False,
     allow_assumption_violations: AllowOption = False,
     engine: EngineOption = "auto",
+    max_work: MaxWorkOption = 1e10,
 ) -> None:
     """Run many trials of a scenario with drawn parameters or initial poses; write
     results.csv, summary.md (success rates with 95 % Wilson intervals, settling-time
     quantiles) and plots.
 
-    Exit 0 when every trial has a row, 1 on an invalid sweep file or folder, 130 when
-    interrupted (finished rows are kept; --resume continues).
+    Exit 0 when every trial has a row, 1 on an invalid sweep file or folder or a refused
+    sweep (--max-work), 2 on a usage error, 130 when interrupted by Ctrl-C, 143 by SIGTERM
+    (finished rows are kept; --resume continues).
     """
     from escortctl.sweep import results, run, spec
 
-    if keep_logs not in run.KEEP:
-        terminal.fail(f"--keep-logs {keep_logs}: choose one of {', '.join(run.KEEP)}", 2)
+    with terminal.usage_errors():
+        run.check_options(keep_logs, resume, overwrite)
     with terminal.exit_on_issues():
         sweep = spec.load(sweep_file)
     show = not quiet and sys.stdout.isatty()
-    with (terminal.exit_on((run.SweepError, RuntimeError, OSError), 1,
+    with (terminal.usage_errors(),
+          terminal.exit_on((run.SweepError, RuntimeError, OSError), 1,
                            lambda exc: f"escortctl sweep: {exc}"),
           terminal.progress(f"sweep {sweep_file.stem}", sweep.trials, show, elapsed=True)
           as update):
         outcome = run.run(
             sweep, output or run.default_folder(sweep_file), keep_logs=keep_logs, resume=resume,
-            workers=jobs, scheduler=scheduler, batch_size=batch, engine=engine.value,
+            overwrite=overwrite, max_work=max_work, workers=jobs, scheduler=scheduler,
+            batch_size=batch, engine=engine.value,
             allow_assumption_violations=allow_assumption_violations,
             on_progress=None if update is None else lambda done, _total: update(done))
     terminal.echo(results.summary_lines(outcome))
@@ -299,12 +293,14 @@ def plot_command(
 ) -> None:
     """Draw the paper's figures from a log (headless); prints the files written.
 
-    Exit 0 on success, 1 on a bad option, 2 when the log cannot be read.
+    Exit 0 on success, 1 when the images cannot be written, 2 on a usage error (a bad option,
+    an image that would be written over the log) or when the log cannot be read.
     """
     from escortctl.log import reader
     from escortctl.reports import plot
 
-    chosen = _panels_or_exit("plot", panels, fmt)
+    chosen = terminal.panels_or_exit(panels, fmt)
+    terminal.distinct([("the log", log)], plot.render_paths(log, output, chosen, fmt))
     with terminal.reading_log_writing(output, "the images"):
         written = plot.render(reader.read(log), output, chosen, fmt)
     for path in written:
@@ -330,15 +326,18 @@ def compare_command(
     """Overlay two runs on the panels of plot and print their settling times and worst errors
     side by side; writes <A>-vs-<B>-<panel>.png and <A>-vs-<B>.md.
 
-    Exit 0 on success, 1 on a bad option or unwritable output, 2 when a log cannot be read.
+    Exit 0 on success, 1 on an unwritable output, 2 on a usage error (a bad option, an output
+    that is one of the logs) or when a log cannot be read.
     """
     from rich.console import Console
 
     from escortctl.reports import comparison, plot
 
-    chosen = _panels_or_exit("compare", panels, fmt)
-    with terminal.exit_on(ValueError, 1, lambda exc: f"escortctl compare: {exc}"):
+    chosen = terminal.panels_or_exit(panels, fmt)
+    with terminal.exit_on(ValueError, 2, terminal.usage):
         names = comparison.labels(log_a, log_b, labels)
+    terminal.distinct([("LOG_A", log_a), ("LOG_B", log_b)],
+                      plot.compare_paths(names, output, chosen, fmt))
     with terminal.reading_log_writing(output, "the comparison"):
         table, written = plot.compare([log_a, log_b], names, output, chosen, fmt)
     if as_json:
@@ -361,11 +360,13 @@ def animate_command(
 ) -> None:
     """Animate the trajectories of a log: robots, fading trails, target, circle, estimates.
 
-    Exit 0 on success, 1 on a bad option or unwritable output, 2 when the log cannot be read.
+    Exit 0 on success, 1 on a bad option or unwritable output, 2 on a usage error (-o the log
+    itself) or when the log cannot be read.
     """
     from escortctl.log import reader
     from escortctl.reports import animation
 
+    terminal.distinct([("the log", log)], [("-o", output)])
     with (terminal.reading_log_writing(output, "the animation"),
           terminal.exit_on(animation.AnimationError, 1)):
         data = reader.read(log)

@@ -1,22 +1,26 @@
 """Run a validated scenario: the engine, wired to the log writer and the judgement.
 
 This is the glue between the blocks (engine -> log writer, engine -> evaluation); the engine
-knows nothing of files and the writer nothing of control. It also holds the rules for where a
-run's log may go and how large it may be (:func:`prepare_log`), which ``escortctl run`` and
-``escortctl check`` share.
+knows nothing of files and the writer nothing of control. It also holds the rules checked
+before a run starts (:func:`prepare_log`), which ``escortctl run``, ``check`` and ``sweep``
+share: where a run's log may go (never over its scenario: :mod:`escortctl.files`), how large
+it may be, and how much work the run is (:func:`work`, bounded by ``--max-work``).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import re
 import shutil
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from escortctl import files, interrupts
 from escortctl.engine import Event, Frame, choose_engine, simulate
 from escortctl.evaluation.judged import Judged, Mission, judge
 from escortctl.evaluation.measures import Measures, Verdict, geometry
@@ -28,6 +32,15 @@ from escortctl.scenario import LoadedScenario
 
 #: Where a run's log goes when no destination is given: runs/<scenario name>.mcap.
 LOG_FOLDER = Path("runs")
+#: Most work a run (or a sweep) may be without ``--max-work``, in robot-steps (:func:`work`):
+#: about 15 minutes on the compiled engine (10 million robot-steps per second), an hour on
+#: numpy.
+MAX_WORK = 1e10
+#: A step costs at least what this many robots do (the per-step overhead of either engine):
+#: 2e9 steps of 3 robots are hours of work, not 6e9 robot-steps' worth of seconds.
+STEP_COST = 100
+#: Robot-steps per second of the compiled engine, for the time in a refusal (bench/RESULTS.md).
+WORK_RATE = 1e7
 
 
 class RefusedError(Exception):
@@ -35,7 +48,11 @@ class RefusedError(Exception):
     line to print."""
 
 
-class SizeError(ValueError):
+class OptionError(files.UsageError):
+    """Options that do not fit together or a value that is not one (a usage error)."""
+
+
+class SizeError(OptionError):
     """A log size limit that is not a size such as 500MB or 4GB (a usage error)."""
 
 
@@ -56,6 +73,7 @@ class Report:
     saturated_steps: np.ndarray | None = None  # (n,)
     events: list[Event] = field(default_factory=list)
     engine: str = "numpy"  # the engine that ran: numpy | compiled
+    replaced: bool = False  # the log was written over an earlier file
 
     @property
     def samples(self) -> Samples:
@@ -78,9 +96,51 @@ class Report:
         return self.status == "completed" and self.judged.passed
 
 
-def default_log_path(name: str) -> Path:
-    """runs/<name>.mcap: the log of scenario ``name`` when no destination is given."""
-    return LOG_FOLDER / f"{name}.mcap"
+def overrides_tag(overrides: Sequence[str]) -> str:
+    """Eight hex digits naming a list of ``--set`` settings ("" for none): runs with different
+    overrides get different default logs."""
+    if not overrides:
+        return ""
+    settings = [f"{a.strip()}={b.strip()}" for a, _, b in (o.partition("=") for o in overrides)]
+    return hashlib.sha256("\n".join(settings).encode()).hexdigest()[:8]
+
+
+def default_log_path(name: str, overrides: Sequence[str] = (), kind: str = "") -> Path:
+    """runs/<name>.mcap, the log of scenario ``name`` when no destination is given; with
+    ``--set`` overrides runs/<name>-<tag>.mcap (:func:`overrides_tag`). ``kind`` goes before
+    the suffix (``check`` writes runs/<name>.check.mcap, never over a log of ``run``)."""
+    tag = overrides_tag(overrides)
+    return LOG_FOLDER / (name + (f"-{tag}" if tag else "") + (f".{kind}" if kind else "")
+                         + ".mcap")
+
+
+def work(problem: Problem, runs: int = 1, calls: int = 1) -> float:
+    """The work of simulating ``problem`` ``runs`` times in ``calls`` engine calls (a sweep
+    batches trials), in robot-steps: steps x (runs x robots + calls x :data:`STEP_COST`)."""
+    return float(problem.steps) * (runs * problem.n + calls * STEP_COST)
+
+
+def _duration(seconds: float) -> str:
+    for unit, size in (("days", 86400.0), ("hours", 3600.0), ("minutes", 60.0)):
+        if seconds >= 2 * size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.2g} s"
+
+
+def check_work(file: str, problem: Problem, limit: float, runs: int = 1, calls: int = 1,
+               ) -> None:
+    """Raise :class:`RefusedError` when :func:`work` is above ``limit`` (``--max-work``)."""
+    amount = work(problem, runs, calls)
+    if amount <= limit:
+        return
+    what = (f"{problem.steps:.3g} steps of {problem.n} robots" if runs == 1 else
+            f"{runs} trials of {problem.steps:.3g} steps of {problem.n} robots")
+    raise RefusedError(
+        f"{file}: {what} is about {amount:.2g} robot-steps of work (roughly "
+        f"{_duration(amount / WORK_RATE)} on the compiled engine), more than --max-work "
+        f"{limit:.3g}; use {'fewer trials, ' if runs > 1 else ''}a larger simulation.dt (now "
+        f"{problem.dt:g} s) or a shorter simulation.duration (now {problem.duration:g} s), or "
+        "raise --max-work")
 
 
 def refuse_special(path: Path, advice: str = "give the path of a file to write") -> None:
@@ -111,15 +171,28 @@ def human(size: float) -> str:
     return f"{size:.3g} TB"
 
 
-def prepare_log(loaded: LoadedScenario, output: Path | None, max_size: str = "2GB") -> Path:
-    """The destination of ``loaded``'s log, checked before anything is simulated.
+def prepare_log(loaded: LoadedScenario, output: Path | None, max_size: str = "2GB", *,
+                log: bool = True, max_work: float = MAX_WORK) -> Path | None:
+    """The destination of ``loaded``'s log (None with ``log=False``: ``--no-log``), checked
+    before anything is simulated or written.
 
-    ``output`` None means :func:`default_log_path`, whose folder is created. Raise
-    :class:`RefusedError` for a destination that is not a file in an existing folder, or a log
-    that would exceed ``max_size`` or the free space, and :class:`SizeError` when ``max_size``
-    is not a size.
+    ``output`` None means :func:`default_log_path` (with the scenario's overrides), whose
+    folder is created. Raise :class:`RefusedError` for a run of more than ``max_work``
+    (:func:`check_work`), a destination that is not a file in an existing folder, or a log
+    that would exceed ``max_size`` or the free space; :class:`SizeError` when ``max_size`` is
+    not a size, :class:`OptionError` for ``output`` with ``log=False`` and
+    :class:`~escortctl.files.SameFileError` for a destination that is the scenario itself.
     """
-    destination = output if output is not None else default_log_path(loaded.problem.name)
+    parse_size(max_size)
+    if not log and output is not None:
+        raise OptionError(f"-o {output} and --no-log: choose one (--no-log writes no log)")
+    check_work(loaded.file, loaded.problem, max_work)
+    if not log:
+        return None
+    destination = output if output is not None else default_log_path(loaded.problem.name,
+                                                                      loaded.overrides)
+    files.refuse_same_files([("the scenario", Path(loaded.file))],
+                            [("-o" if output is not None else "the log", destination)])
     if output is None:
         try:
             destination.parent.mkdir(parents=True, exist_ok=True)
@@ -180,6 +253,7 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
                                            frame.target_velocity, shape.i, shape.j, delta,
                                            shape.incidence))
 
+    replaced = log_path is not None and log_path.exists()
     start = time.perf_counter()
     try:
         result = simulate(
@@ -190,10 +264,12 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
             recorder.abort()
         raise
     wall = time.perf_counter() - start
+    if result.status == "interrupted" and interrupts.received_sigterm():
+        result = dataclasses.replace(result, reason=interrupts.SIGTERM_REASON)
     judged = judge(collector.samples(), Mission.of(problem))
     if recorder is not None:
         recorder.finish(result, judged, chosen)
     return Report(loaded.file, problem, log_path, result.status, result.reason, result.steps,
                   wall, result.peak_speed[0], result.peak_turn_rate[0], judged,
                   None if result.saturated_steps is None else result.saturated_steps[0],
-                  result.events, chosen)
+                  result.events, chosen, replaced)

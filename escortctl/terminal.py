@@ -1,6 +1,12 @@
 """The command line's side of the terminal: lines to the right stream, progress bars, the
 library's errors turned into one line on stderr and an exit code, and the process set-up.
 
+Every usage error is one line, ``escortctl COMMAND: OPTION: what is wrong (what is
+accepted)``, exit 2: click's own (an unknown option, a missing argument, a value of the wrong
+type) through :class:`OneLineUsage`, the app's group, and the library's through
+:func:`usage`. SIGTERM is handled like Ctrl-C in every command (:mod:`escortctl.interrupts`),
+and exits 143 where Ctrl-C exits 130.
+
 :mod:`escortctl.cli` declares the commands and their options; these are the few mechanics they
 share, so that each command is its options, one library call and the lines it gets back. Only
 typer is imported here at load time (rich when a bar is shown), to keep ``escortctl --help``
@@ -10,18 +16,30 @@ fast.
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Iterable, Iterator
+import sys
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from enum import EnumType, StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import typer
+from typer.core import TyperGroup
+
+from escortctl import files, interrupts
+
+try:  # typer >= 0.20 carries its own copy of click
+    from typer._click import exceptions as click_errors
+    from typer._click.globals import get_current_context
+except ImportError:  # pragma: no cover - older typer on click
+    from click import exceptions as click_errors  # type: ignore[no-redef]
+    from click import get_current_context  # type: ignore[no-redef]
 
 if TYPE_CHECKING:
     from rich.console import Console
 
     from escortctl.reports import Line
+    from escortctl.scenario import LoadedScenario
 
 
 def deferred_enum(name: str, members: Callable[[], Iterable[str]]) -> type[StrEnum]:
@@ -55,6 +73,140 @@ def ignore_file_size_signal() -> None:
 
     if hasattr(signal, "SIGXFSZ"):
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+
+class OneLineUsage(TyperGroup):
+    """The app's group: a usage error anywhere (click's parsing or a callback) is one line on
+    stderr and exit 2, instead of typer's boxed usage text; under SIGTERM the command ends as
+    under Ctrl-C (:mod:`escortctl.interrupts`) and exits 143."""
+
+    #: The (name, command) being parsed: the parser's errors carry no context.
+    resolved: tuple[str, Any] | None = None
+
+    def resolve_command(self, ctx: Any, args: list[str]) -> Any:
+        name, command, rest = super().resolve_command(ctx, args)
+        self.resolved = (name, command) if command is not None else None
+        return name, command, rest
+
+    def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,
+             complete_var: str | None = None, standalone_mode: bool = True,
+             **extra: Any) -> Any:
+        if not standalone_mode:
+            return super().main(args, prog_name, complete_var, False, **extra)
+        with interrupts.sigterm_as_interrupt():
+            try:
+                code = super().main(args, prog_name, complete_var, False, **extra)
+            except click_errors.NoArgsIsHelpError as exc:  # bare `escortctl`: the help
+                if exc.message:
+                    exc.show()
+                code = 2
+            except click_errors.UsageError as exc:
+                err(usage_line(exc, self.resolved))
+                code = 2
+            except click_errors.ClickException as exc:
+                exc.show()
+                code = exc.exit_code
+            except typer.Abort:
+                err("Aborted!")
+                code = 1
+            if code == 130 and interrupts.received_sigterm():
+                code = 143
+        sys.exit(code if isinstance(code, int) else 0)
+
+
+def _command(ctx: Any) -> str:
+    """``escortctl`` or ``escortctl run``, whatever the program was called."""
+    name = getattr(ctx, "info_name", None) if getattr(ctx, "parent", None) else None
+    return "escortctl" + (f" {name}" if name else "")
+
+
+def _lower(text: str) -> str:
+    text = text.rstrip(".").removeprefix("Value error, ")
+    return text[:1].lower() + text[1:]
+
+
+#: Pydantic's words for a value of the wrong type (typer >= 0.20 converts with pydantic).
+_EXPECTED = {"int_parsing": "expected a whole number", "int_from_float": "expected a whole "
+             "number", "float_parsing": "expected a number", "bool_parsing": "expected true or "
+             "false", "finite_number": "expected a finite number"}
+_SIGNS = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<",
+          "less_than_equal": "<="}
+
+
+def _bad_value(exc: Any) -> str:
+    """``VALUE: what is wrong`` of a BadParameter."""
+    errors = getattr(exc.__cause__, "errors", None)
+    first = errors()[0] if callable(errors) and errors() else None
+    if first is None:
+        return _lower(exc.message)
+    kind, bounds = first.get("type", ""), first.get("ctx") or {}
+    if kind in _SIGNS and bounds:
+        what = f"must be {_SIGNS[kind]} {next(iter(bounds.values()))}"
+    else:
+        what = _EXPECTED.get(kind) or _lower(str(first.get("msg", exc.message)))
+    return f"{first.get('input')}: {what}"
+
+
+def _option(param: Any) -> str:
+    opts = getattr(param, "opts", None) or []
+    if opts and str(opts[0]).startswith("-"):
+        return "/".join(sorted(opts, key=len))
+    return str(getattr(param, "name", "") or "").upper().rstrip("_")
+
+
+def usage_line(exc: Any, resolved: tuple[str, Any] | None = None) -> str:
+    """The one line of a click usage error: command, option, what is wrong, what is
+    accepted. ``resolved`` is the command being parsed, for errors without a context."""
+    ctx = exc.ctx
+    where = _command(ctx)
+    params = list(ctx.command.params) if ctx is not None else []
+    if ctx is None and resolved is not None:
+        where, params = f"escortctl {resolved[0]}", list(resolved[1].params)
+    if isinstance(exc, click_errors.NoSuchOption):
+        known = sorted({o for p in params for o in p.opts if o.startswith("--")})
+        hint = (f"did you mean {', '.join(sorted(exc.possibilities))}? " if exc.possibilities
+                else "")
+        return (f"{where}: {exc.option_name}: no such option; {hint}the options are "
+                f"{', '.join(known)} (see {where} -h)")
+    if isinstance(exc, click_errors.MissingParameter):
+        param = exc.param
+        what = "argument" if getattr(param, "param_type_name", "") == "argument" else "option"
+        help_text = (getattr(param, "help", None) or "").rstrip(".")
+        return (f"{where}: missing {what} {_option(param)}"
+                + (f": {help_text[0].lower()}{help_text[1:]}" if help_text else ""))
+    if isinstance(exc, click_errors.BadParameter):
+        return f"{where}: {_option(exc.param) if exc.param else 'a value'} {_bad_value(exc)}"
+    if isinstance(exc, click_errors.BadOptionUsage):
+        param = next((p for p in params if exc.option_name in p.opts), None)
+        help_text = (getattr(param, "help", None) or "").rstrip(".")
+        needs = "needs a value" if "requires" in exc.message else exc.message.rstrip(".")
+        return (f"{where}: {exc.option_name}: {needs}"
+                + (f" ({help_text[0].lower()}{help_text[1:]})" if help_text else ""))
+    message = exc.format_message().rstrip(".")
+    if message.startswith("No such command") and ctx is not None:
+        names = ", ".join(ctx.command.list_commands(ctx))
+        return f"{where}: {message[0].lower()}{message[1:]}; the commands are {names}"
+    if message.startswith("Got unexpected extra argument"):
+        extra = message.rsplit("(", 1)[-1].rstrip(")")
+        return f"{where}: unexpected extra argument {extra} (see {where} -h)"
+    return f"{where}: {message[0].lower()}{message[1:]}"
+
+
+def usage(problem: BaseException | str) -> str:
+    """A usage error of the library (``--set x``, ``--max-log-size lots``) as the one line of
+    the command being run: ``escortctl run: --set x: ...``."""
+    return f"{_command(get_current_context(silent=True))}: {problem}"
+
+
+def check_settings(settings: list[str] | None) -> list[str]:
+    """The ``--set`` callback: PATH=VALUE with a dotted PATH of non-empty parts, else a usage
+    error (click prints it as one line)."""
+    for text in settings or []:
+        path = text.split("=", 1)[0].strip()
+        if "=" not in text or not path or any(not part for part in path.split(".")):
+            raise typer.BadParameter(f"{text}: expected PATH=VALUE with a dotted path, e.g. "
+                                     "control.k1=4")
+    return list(settings or [])
 
 
 def err(line: str) -> None:
@@ -106,6 +258,22 @@ def exit_on_issues() -> Iterator[None]:
         yield
 
 
+def load_or_exit(scenario: Path, settings: list[str] | None, allow: bool) -> LoadedScenario:
+    """The validated scenario, or its problems one per line and exit 1."""
+    from escortctl.scenario import load
+
+    with exit_on_issues():
+        return load(scenario, settings or [], allow_assumption_violations=allow)
+
+
+def panels_or_exit(panels: list[str] | None, fmt: str) -> tuple[str, ...]:
+    """The panels and format of ``plot`` and ``compare``, or a usage error."""
+    from escortctl.reports import plot
+
+    with exit_on(ValueError, 2, usage):
+        return plot.choose_panels(panels, fmt)
+
+
 @contextmanager
 def reading_log_writing(output: Path, what: str) -> Iterator[None]:
     """Exit 2 with one line for a log that cannot be read, 1 for ``what`` that cannot be
@@ -121,9 +289,26 @@ def cannot_write(path: Path, what: str, exc: BaseException) -> str:
 
 
 def write_or_exit(path: Path, what: str, text: str, code: int = 2) -> None:
-    """Write ``text`` to ``path``, or say why not and exit with ``code``."""
+    """Write ``text`` to ``path`` (whole or not at all: :func:`escortctl.files.write_atomic`),
+    or say why not and exit with ``code``."""
     with exit_on(OSError, code, lambda exc: cannot_write(path, what, exc)):
-        path.write_text(text)
+        files.write_atomic(path, text)
+
+
+def distinct(inputs: Iterable[tuple[str, Path]], outputs: Iterable[tuple[str, Path | None]],
+             ) -> None:
+    """Exit 2 with one line when an output is the same file as an input or another output
+    (:func:`escortctl.files.refuse_same_files`); outputs that are None are not written."""
+    with usage_errors():
+        files.refuse_same_files(inputs, [(w, p) for w, p in outputs if p is not None])
+
+
+@contextmanager
+def usage_errors() -> Iterator[None]:
+    """Exit 2 with the command's one line on a usage error of the library
+    (:class:`escortctl.files.UsageError`)."""
+    with exit_on(files.UsageError, 2, usage):
+        yield
 
 
 @contextmanager

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from escortctl import engine, scenario
+from escortctl import engine, run, scenario
 from escortctl.evaluation import measures as evaluation
 from escortctl.evaluation.judged import Mission, judge
 from escortctl.evaluation.samples import Samples
@@ -99,6 +99,17 @@ def short_case4(tmp_path_factory):
     return folder, result
 
 
+SHORT = ["simulation.duration=6", "criteria.after=5"]
+
+
+def short_log(folder):
+    """Where check kept the log of the short run: runs/<name>-<tag of the overrides>.check.mcap,
+    never the runs/<name>.mcap of escortctl run."""
+    path = folder / run.default_log_path("paper-case-4", SHORT, "check")
+    assert path.name == f"paper-case-4-{run.overrides_tag(SHORT)}.check.mcap"
+    return path
+
+
 def test_failing_run_exits_1_with_the_reason_in_one_line(short_case4):
     folder, result = short_case4
     assert result.returncode == 1, result.stderr
@@ -114,7 +125,7 @@ def test_failing_run_exits_1_with_the_reason_in_one_line(short_case4):
 
 def test_criteria_can_be_changed_on_a_log_only(short_case4):
     folder, _ = short_case4
-    log = folder / "runs" / "paper-case-4.mcap"
+    log = short_log(folder)
     assert logreader.read(log).overrides == ["simulation.duration=6", "criteria.after=5"]
     relaxed = cli("check", str(log), "--set", "criteria.after=5.9", cwd=folder)
     assert relaxed.returncode == 0, relaxed.stdout
@@ -128,7 +139,7 @@ def test_criteria_can_be_changed_on_a_log_only(short_case4):
 
 def test_unreadable_targets_exit_2(short_case4, tmp_path):
     folder, _ = short_case4
-    data = (folder / "runs" / "paper-case-4.mcap").read_bytes()
+    data = (short_log(folder)).read_bytes()
     (tmp_path / "truncated.mcap").write_bytes(data[: len(data) // 2])
     damaged = bytearray(data)
     damaged[len(data) // 3: len(data) // 3 + 64] = b"\0" * 64
@@ -162,26 +173,27 @@ def test_parallel_check_of_several_scenarios(tmp_path):
                  "simulation.duration=3", "--set", "criteria.after=2", cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     assert result.stdout.strip().endswith("2 passed, 0 failed, 0 unreadable")
+    settings = ["simulation.duration=3", "criteria.after=2"]
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == [
-        "paper-estimation-1.mcap", "paper-estimation-2.mcap"]
+        run.default_log_path(f"paper-estimation-{k}", settings, "check").name for k in (1, 2)]
 
 
 @pytest.mark.parametrize("fmt", ["png", "svg", "pdf"])
 def test_every_panel_renders(short_case4, tmp_path, fmt):
     folder, _ = short_case4
-    log = logreader.read(folder / "runs" / "paper-case-4.mcap")
+    log = logreader.read(short_log(folder))
     panels = plot.panels() if fmt == "png" else ("sheet",)
     written = plot.render(log, tmp_path, panels, fmt)
-    assert [p.name for p in written] == [f"paper-case-4-{p}.{fmt}" for p in panels]
+    assert [p.name for p in written] == [f"{log.path.stem}-{p}.{fmt}" for p in panels]
     assert all(p.stat().st_size > 10_000 for p in written)
     if fmt == "png":
-        with Image.open(tmp_path / "paper-case-4-sheet.png") as image:
+        with Image.open(tmp_path / f"{log.path.stem}-sheet.png") as image:
             assert image.size[0] > 1000
 
 
 def test_animation_frames(short_case4, tmp_path):
     folder, _ = short_case4
-    log = logreader.read(folder / "runs" / "paper-case-4.mcap")
+    log = logreader.read(short_log(folder))
     short = logreader.Log(**{**log.__dict__, **{k: getattr(log, k)[:51] for k in (
         "t", "pose", "v", "w", "estimate", "velocity_estimate", "target", "target_velocity")}})
     assert len(frame_indices(short.t, speed=2.0)) == 11  # 1 s at 0.1 s per frame

@@ -3,6 +3,7 @@ go and how large it may be, baseline gating, and the lines check, run and sweep 
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -157,7 +158,7 @@ def test_run_lines():
     lines = summary.run_lines(report)
     (reason,) = [line for line in lines if line.error]
     assert reason.text.startswith(f"{short.file}: run failed: non-finite")
-    assert lines[-2:] == [Line("log: None"), lines[-1]]
+    assert lines[-2:] == [Line("log: none (--no-log)"), lines[-1]]
     assert lines[-1].text.startswith("wall time ") and lines[-1].text.endswith(" engine)")
     assert lines.index(reason) == len(lines) - 3  # after the verdicts, before the log
 
@@ -192,3 +193,133 @@ def test_the_panels_help_names_every_panel():
     for name in ("plot", "compare"):
         (option,) = [p for p in commands[name].params if p.name == "panels"]
         assert option.help.split(": ")[1].split(". ")[0] == ", ".join(plot.panels())
+
+
+# ------------------------------------------------------------------ usage errors, one line
+
+#: A usage error of every command: (argv, the start of its one line).
+USAGE = [
+    (["validate", "--bogus", "x.yaml"], "escortctl validate: --bogus: no such option; the "
+                                        "options are --allow-assumption-violations, --set"),
+    (["validate"], "escortctl validate: missing argument FILES: scenario files (.yaml)"),
+    (["analyze", "x.yaml", "--json", "--set", "k1"], "escortctl analyze: --set k1: expected "
+                                                     "PATH=VALUE with a dotted path"),
+    (["run"], "escortctl run: missing argument SCENARIO"),
+    (["run", "x.yaml", "--max-log-size"], "escortctl run: --max-log-size: needs a value "
+                                          "(refuse runs whose log would be larger"),
+    (["run", "x.yaml", "--enigne", "numpy"], "escortctl run: --enigne: no such option; did "
+                                             "you mean --engine?"),
+    (["run", "x.yaml", "--engine", "fast"], "escortctl run: --engine fast: 'fast' is not one "
+                                            "of 'auto', 'numpy', 'compiled'"),
+    (["run", "x.yaml", "extra"], "escortctl run: unexpected extra argument extra"),
+    (["run", "x.yaml", "--max-work", "lots"], "escortctl run: --max-work lots: expected a "
+                                              "number"),
+    (["check", "x.mcap", "-j", "0"], "escortctl check: -j/--jobs 0: must be >= 1"),
+    (["check", "x.mcap", "-j", "two"], "escortctl check: -j/--jobs two: expected a whole "
+                                       "number"),
+    (["check", "x.mcap", "--set", "control.k1=3"], "escortctl check: --set control.k1=3: on a "
+                                                   "log only criteria.* can be changed"),
+    (["sweep", "x.yaml", "--keep-logs", "some"], "escortctl sweep: --keep-logs some: choose "
+                                                 "one of failed, all, none"),
+    (["sweep", "x.yaml", "--resume", "--overwrite"], "escortctl sweep: --resume and "
+                                                     "--overwrite: choose one"),
+    (["plot", "x.mcap", "--panels", "nope"], "escortctl plot: unknown panel 'nope'; choose "
+                                             "from trajectories"),
+    (["compare", "a.mcap"], "escortctl compare: missing argument LOG_B"),
+    (["compare", "a.mcap", "b.mcap", "--label", "one"], "escortctl compare: give --label "
+                                                        "twice"),
+    (["animate", "x.mcap", "--speed", "0"], "escortctl animate: --speed 0: must be >= 0.01"),
+    (["schema", "--stat"], "escortctl schema: --stat: no such option; did you mean --state?"),
+    (["nope"], "escortctl: no such command 'nope'; the commands are validate, analyze, run"),
+    (["--bogus"], "escortctl: --bogus: no such option"),
+]
+
+
+@pytest.mark.parametrize(("argv", "start"), USAGE, ids=[" ".join(a) for a, _ in USAGE])
+def test_every_usage_error_is_one_line(argv, start):
+    from typer.testing import CliRunner
+
+    from escortctl.cli import app
+
+    result = CliRunner().invoke(app, argv)
+    assert result.exit_code == 2, result.output
+    (line,) = result.stderr.strip().splitlines()
+    assert line.startswith(start), line
+    assert result.stdout == ""
+
+
+def test_the_max_work_default_is_the_library_s():
+    import typer
+
+    from escortctl.cli import app
+
+    for command in typer.main.get_command(app).commands.values():
+        for param in command.params:
+            if param.name == "max_work":
+                assert param.default == run.MAX_WORK, command.name
+
+
+# ------------------------------------------------------------------ logs: names, none, work
+
+
+def test_default_logs_are_named_after_the_overrides(case4, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run.overrides_tag([]) == ""
+    tag = run.overrides_tag(["control.k1=4"])
+    assert len(tag) == 8 and tag == run.overrides_tag([" control.k1 = 4 "])
+    assert tag != run.overrides_tag(["control.k1=5"])
+    assert run.default_log_path("x", ["control.k1=4"]) == Path(f"runs/x-{tag}.mcap")
+    assert run.default_log_path("x", [], "check") == Path("runs/x.check.mcap")
+    assert check.log_paths(["a.yaml", "b.yaml"], ["control.k1=4"]) == {
+        "a.yaml": Path(f"runs/a-{tag}.check.mcap"), "b.yaml": Path(f"runs/b-{tag}.check.mcap")}
+    changed = scenario.load(PAPER / "case-4.yaml", ["control.k1=4"])
+    assert run.prepare_log(changed, None) == Path(f"runs/paper-case-4-{tag}.mcap")
+
+
+def test_a_run_says_when_it_replaces_a_log(tmp_path):
+    short = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=1", "criteria.after=0.5"])
+    first = run.run(short, tmp_path / "x.mcap", engine="numpy")
+    again = run.run(short, tmp_path / "x.mcap", engine="numpy")
+    assert not first.replaced and again.replaced
+    assert Line(f"log: {tmp_path / 'x.mcap'} (replaced the earlier log there)") in (
+        summary.run_lines(again))
+    assert Line(f"log: {tmp_path / 'x.mcap'}") in summary.run_lines(first)
+
+
+def test_no_log(case4, tmp_path):
+    assert run.prepare_log(case4, None, log=False) is None
+    with pytest.raises(run.OptionError, match=r"-o .*x.mcap and --no-log: choose one"):
+        run.prepare_log(case4, tmp_path / "x.mcap", log=False)
+    with pytest.raises(run.SizeError):  # a bad size is a usage error, log or not
+        run.prepare_log(case4, None, "lots", log=False)
+
+
+def test_a_run_of_too_much_work_is_refused_before_anything_is_written(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    # 2e9 steps of 3 robots: hours, at the step cap, accepted by validation.
+    long = scenario.load(PAPER / "case-4.yaml", ["simulation.dt=1e-9", "simulation.duration=2",
+                                                 "criteria.after=1"])
+    assert run.work(long.problem) == pytest.approx(2e9 * (3 + run.STEP_COST))
+    with pytest.raises(run.RefusedError) as refused:
+        run.prepare_log(long, None)
+    assert str(refused.value) == (
+        f"{long.file}: 2e+09 steps of 3 robots is about 2.1e+11 robot-steps of work (roughly "
+        "5.72 hours on the compiled engine), more than --max-work 1e+10; use a larger "
+        "simulation.dt (now 1e-09 s) or a shorter simulation.duration (now 2 s), or raise "
+        "--max-work")
+    assert not (tmp_path / "runs").exists()
+    assert run.prepare_log(long, None, max_work=math.inf, log=False) is None
+    result = check.run_scenario(str(PAPER / "case-4.yaml"), ["simulation.dt=1e-9",
+                                "simulation.duration=2", "criteria.after=1"], "x.mcap")
+    assert result.outcome == check.ERROR and "--max-work" in result.message
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_check_without_a_log(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    settings = ["simulation.duration=12", "criteria.after=11"]
+    (result,) = check.check_targets([str(PAPER / "case-4.yaml")], settings, 1, log=False)
+    assert result.outcome == check.PASS and result.log_path is None
+    assert check.text_lines(result)[0].text.startswith(f"== {PAPER / 'case-4.yaml'} (no log, "
+                                                       "run completed")
+    assert not list(tmp_path.iterdir())

@@ -127,12 +127,13 @@ def test_bad_input_is_one_line(logs, tmp_path):
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
     occupied = tmp_path / "file"
     occupied.write_text("keep me")
-    for args, reason in (([], "cannot write the comparison"),
-                         (["--label", "x"], "give --label twice"),
-                         (["--panels", "nope"], "unknown panel 'nope'"),
-                         (["--format", "bmp"], "unknown format 'bmp'")):
+    # An output that cannot be written exits 1; a usage error (a bad option) exits 2.
+    for args, reason, code in (([], "cannot write the comparison", 1),
+                               (["--label", "x"], "give --label twice", 2),
+                               (["--panels", "nope"], "unknown panel 'nope'", 2),
+                               (["--format", "bmp"], "unknown format 'bmp'", 2)):
         done = cli("compare", str(logs / "a.mcap"), str(logs / "b.mcap"), "-o", str(occupied),
                    *args)
         lines = done.stderr.strip().splitlines()
-        assert done.returncode == 1 and len(lines) == 1 and reason in lines[0], done.stderr
+        assert done.returncode == code and len(lines) == 1 and reason in lines[0], done.stderr
     assert occupied.read_text() == "keep me"

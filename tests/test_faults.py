@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
+from escortctl import run
 from escortctl.cli import app
 from escortctl.log import reader as logreader
 
@@ -34,9 +35,10 @@ def wait_until_stepping(destination: Path, process: subprocess.Popen) -> Path:
     """Wait until the run is in its stepping loop, and return its temporary file.
 
     The readiness signal is the process's own output, not a sleep: the temporary file exists
-    and has grown after it appeared, so frames are being written (the engine's loop, whose
-    Ctrl-C handling finishes the log, is running; imports and the kernel's compilation, which
-    take long on a loaded machine, are over).
+    and has grown by several frames after it appeared, so frames are being written (the
+    engine's loop, whose Ctrl-C handling finishes the log, is running; imports and the kernel's
+    compilation, which take long on a loaded machine, are over). One small write (the first
+    frame, before the kernel is loaded) is not enough.
     """
     deadline = time.monotonic() + 120
     partial = destination.parent / f".{destination.name}.partial-{process.pid}"
@@ -48,21 +50,28 @@ def wait_until_stepping(destination: Path, process: subprocess.Popen) -> Path:
             size = partial.stat().st_size
             if first_size is None:
                 first_size = size
-            elif size > first_size:
+            elif size > first_size + 8192:
                 return partial
         time.sleep(0.02)
 
 
-def test_sigint_finishes_a_valid_log_marked_interrupted(tmp_path):
+#: The signals that stop a run cleanly, the exit code of each and the reason the log gives:
+#: Ctrl-C, and SIGTERM (timeout, CI cancellation, container stops) handled the same way.
+STOPS = [pytest.param(signal.SIGINT, 130, "SIGINT", id="SIGINT"),
+         pytest.param(signal.SIGTERM, 143, "SIGTERM", id="SIGTERM")]
+
+
+@pytest.mark.parametrize(("stop", "code", "name"), STOPS)
+def test_a_stop_signal_finishes_a_valid_log_marked_interrupted(tmp_path, stop, code, name):
     destination = tmp_path / "run.mcap"
     process = start_run(destination)
     wait_until_stepping(destination, process)
-    process.send_signal(signal.SIGINT)
+    process.send_signal(stop)
     _out, err = process.communicate(timeout=60)
-    assert process.returncode == 130, err
-    assert "interrupted" in err and "Traceback" not in err
+    assert process.returncode == code, err
+    assert "interrupted" in err and name in err and "Traceback" not in err
     log = logreader.read(destination)
-    assert log.status == "interrupted"
+    assert log.status == "interrupted" and name in log.metadata["reason"]
     assert 0 < log.t[-1] < 300.0
     assert not list(tmp_path.glob(".*partial*"))
 
@@ -211,14 +220,163 @@ def test_bad_sizes_are_usage_errors(tmp_path):
 
 
 def test_sigint_stops_check_with_130(tmp_path):
+    settings = ["simulation.duration=300"]  # long enough to be interrupted
     process = subprocess.Popen(
         [sys.executable, "-m", "escortctl", "check", SCENARIO, str(PAPER / "case-1.yaml"),
-         "--set", "simulation.duration=300"],  # long enough to be interrupted
+         "--set", settings[0]],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    wait_until_stepping(tmp_path / "runs" / "paper-case-4.mcap", process)
+    log = tmp_path / run.default_log_path("paper-case-4", settings, "check")
+    wait_until_stepping(log, process)
     process.send_signal(signal.SIGINT)
     out, err = process.communicate(timeout=120)
     assert process.returncode == 130, out + err
     assert "interrupted" in err and "Traceback" not in err
-    assert not (tmp_path / "runs" / "paper-case-1.mcap").exists()  # the rest did not run
+    assert "SIGINT" in logreader.read(log).metadata["reason"]
+    # The rest did not run.
+    assert not (tmp_path / run.default_log_path("paper-case-1", settings, "check")).exists()
+
+
+def test_sigterm_stops_check_and_its_workers_with_143(tmp_path):
+    # SIGTERM reaches the main process only (as from timeout or CI): it passes it on to the
+    # two worker processes, each of which finishes its log as interrupted.
+    settings = ["simulation.duration=300"]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "escortctl", "check", SCENARIO, str(PAPER / "case-1.yaml"),
+         "-j", "2", "--set", settings[0]],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    logs = [tmp_path / run.default_log_path(name, settings, "check")
+            for name in ("paper-case-4", "paper-case-1")]
+    deadline = time.monotonic() + 120
+    while not all(any(p.stat().st_size > 10_000 for p in log.parent.glob(f".{log.name}.*"))
+                  for log in logs):  # both workers are stepping
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline, "the runs never started stepping"
+        time.sleep(0.02)
+    process.send_signal(signal.SIGTERM)
+    out, err = process.communicate(timeout=120)
+    assert process.returncode == 143, out + err
+    assert "interrupted" in err and "Traceback" not in err
+    for log in logs:
+        read = logreader.read(log)
+        assert read.status == "interrupted" and read.metadata["reason"] == "stopped by SIGTERM"
+
+
+# ------------------------------------------------------------------ outputs over inputs
+
+
+@pytest.fixture(scope="module")
+def small_log(tmp_path_factory):
+    """A real, short log of case 4 (1 s simulated)."""
+    from escortctl import scenario
+
+    path = tmp_path_factory.mktemp("small") / "g.mcap"
+    loaded = scenario.load(SCENARIO, ["simulation.duration=1", "criteria.after=0.5"])
+    assert run.run(loaded, path, engine="numpy").status == "completed"
+    return path
+
+
+@pytest.fixture
+def files_of_a_user(tmp_path, small_log, monkeypatch):
+    """A folder with a scenario, two logs, a baseline, a report and a sweep file, as cwd."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.yaml").write_text(Path(SCENARIO).read_text())
+    (tmp_path / "g.mcap").write_bytes(small_log.read_bytes())
+    (tmp_path / "h.mcap").write_bytes(small_log.read_bytes())
+    (tmp_path / "b.json").write_text('{"escortctl_baseline": 1, "targets": {}}\n')
+    (tmp_path / "r.xml").write_text("<keep/>\n")
+    (tmp_path / "sw.yaml").write_text("base: s.yaml\ntrials: 2\n")
+    (tmp_path / "out").mkdir()
+    (tmp_path / "runs").mkdir()
+    return tmp_path
+
+
+def alias(target: str, name: str, how: str) -> str:
+    """``name`` made the same file as ``target``: ``target`` itself, a symlink or a hard link."""
+    if how == "same":
+        return target
+    (Path(name).symlink_to if how == "symlink" else Path(name).hardlink_to)(Path(target).resolve())
+    return name
+
+
+#: Every command and output option that can be aimed at an input: (id, the input that must
+#: survive, argv given a function that aliases that input, the ways it can be aliased).
+SAME_FILES = [
+    ("run -o", "s.yaml", lambda a: ["run", "-q", "s.yaml", "-o", a("s.yaml", "x.mcap")], 3),
+    ("run, its default log", "s.yaml",
+     lambda a: (a("s.yaml", "runs/paper-case-4.mcap"), ["run", "-q", "s.yaml"])[1], 2),
+    ("check --junit", "g.mcap", lambda a: ["check", "g.mcap", "--junit", a("g.mcap", "j.xml")],
+     3),
+    ("check --write-baseline", "g.mcap",
+     lambda a: ["check", "g.mcap", "--write-baseline", a("g.mcap", "w.json")], 3),
+    ("check --baseline and --write-baseline", "b.json",
+     lambda a: ["check", "g.mcap", "--baseline", "b.json", "--write-baseline",
+                a("b.json", "w.json")], 3),
+    ("check --junit and --write-baseline", "r.xml",
+     lambda a: ["check", "g.mcap", "--junit", "r.xml", "--write-baseline",
+                a("r.xml", "w.json")], 3),
+    ("check, the log of a scenario", "s.yaml",
+     lambda a: (a("s.yaml", "runs/paper-case-4.check.mcap"), ["check", "s.yaml"])[1], 2),
+    ("check --junit over a scenario", "s.yaml",
+     lambda a: ["check", "s.yaml", "--junit", a("s.yaml", "j.xml")], 3),
+    ("plot -o, an image", "g.mcap",
+     lambda a: (a("g.mcap", "out/g-radius.png"), ["plot", "g.mcap", "-o", "out", "--panels",
+                                                  "radius"])[1], 2),
+    ("plot -o, the folder", "g.mcap", lambda a: ["plot", "g.mcap", "-o", a("g.mcap", "p")], 1),
+    ("compare -o, the table", "h.mcap",
+     lambda a: (a("h.mcap", "out/g-vs-h.md"), ["compare", "g.mcap", "h.mcap", "-o", "out"])[1],
+     2),
+    ("animate -o", "g.mcap", lambda a: ["animate", "g.mcap", "-o", a("g.mcap", "a.gif")], 3),
+    ("sweep -o, results.csv", "sw.yaml",
+     lambda a: (a("sw.yaml", "out/results.csv"), ["sweep", "sw.yaml", "-o", "out"])[1], 2),
+    ("sweep -o, the base scenario", "s.yaml",
+     lambda a: (a("s.yaml", "out/summary.md"), ["sweep", "sw.yaml", "-o", "out"])[1], 2),
+    ("sweep -o, the folder", "sw.yaml", lambda a: ["sweep", "sw.yaml", "-o", a("sw.yaml", "d")],
+     1),
+]
+HOWS = ("hardlink", "symlink", "same")
+
+
+@pytest.mark.parametrize(("case", "protected", "argv", "how"), [
+    pytest.param(case, protected, argv, how, id=f"{case} ({how})")
+    for case, protected, argv, ways in SAME_FILES for how in HOWS[:ways]])
+def test_no_output_is_written_over_an_input(files_of_a_user, case, protected, argv, how):
+    before = Path(protected).read_bytes()
+    args = argv(lambda target, name: alias(target, name, how))
+    result = CliRunner().invoke(app, args)
+    lines = result.stderr.strip().splitlines()
+    assert result.exit_code == 2, (case, result.output)
+    assert len(lines) == 1 and lines[0].startswith(f"escortctl {args[0]}: "), lines
+    assert "is the same file as" in lines[0], lines
+    assert Path(protected).read_bytes() == before
+    assert not list(files_of_a_user.rglob(".*partial*"))
+
+
+def test_two_outputs_of_a_command_are_two_files(files_of_a_user):
+    result = CliRunner().invoke(app, ["check", "g.mcap", "--junit", "n.xml",
+                                      "--write-baseline", "n.xml"])
+    assert result.exit_code == 2 and not Path("n.xml").exists()
+    assert result.stderr.strip() == ("escortctl check: --write-baseline n.xml is the same file "
+                                     "as --junit n.xml; give each output its own file")
+
+
+# ------------------------------------------------------------------ inputs that never end
+
+
+def test_a_fifo_is_refused_before_it_is_opened(tmp_path):
+    fifos = [tmp_path / name for name in ("s.yaml", "g.mcap", "b.json")]
+    for fifo in fifos:
+        os.mkfifo(fifo)  # no writer: opening one to read would block for ever
+    commands = [(["validate", str(fifos[0])], 1, 1),
+                (["check", str(fifos[1]), str(fifos[0])], 2, 2),
+                (["check", SCENARIO, "--baseline", str(fifos[2])], 2, 1),
+                (["plot", str(fifos[1]), "-o", str(tmp_path / "p")], 2, 1),
+                (["sweep", str(fifos[0])], 1, 1)]
+    for argv, code, count in commands:
+        result = subprocess.run([sys.executable, "-m", "escortctl", *argv], capture_output=True,
+                                text=True, timeout=60)
+        lines = [line for line in result.stderr.splitlines() if line.strip()]
+        assert result.returncode == code, (argv, result.stderr)
+        assert len(lines) == count and all("is a FIFO (named pipe), not a regular file" in line
+                                           for line in lines), (argv, lines)
+    assert not (tmp_path / "p").exists()

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from escortctl import files
 from escortctl.evaluation.criteria import CRITERIA
 from escortctl.log import reader as logreader
 from escortctl.reports import check
@@ -281,3 +282,68 @@ def test_the_bundled_sweeps_validate():
     for path in sorted((ROOT / "sweeps").glob("*.yaml")):
         spec = sweep.load(path)
         assert spec.trials >= 100 and spec.box_robots
+
+
+def test_overwrite_runs_a_finished_sweep_again_and_removes_only_its_own_files(tmp_path):
+    spec = sweep.load(write(tmp_path, f"""base: {CASE4}
+trials: 3
+seed: 1
+vary:
+  control.k1: {{grid: [2, 4, 6]}}
+  simulation.duration: {{grid: [2]}}
+  criteria.after: {{grid: [1]}}
+"""))
+    out = tmp_path / "out"
+    first = sweeprun.run(spec, out, keep_logs="all")
+    assert len(first.rows) == 3 and len(list((out / "logs").glob("trial-*.mcap"))) == 3
+    (out / "notes.txt").write_text("mine")
+    with pytest.raises(sweeprun.SweepError, match="--overwrite to run it again"):
+        sweeprun.run(spec, out)
+    with pytest.raises(files.UsageError, match="--resume and --overwrite: choose one"):
+        sweeprun.run(spec, out, resume=True, overwrite=True)
+    again = sweeprun.run(spec, out, keep_logs="none", overwrite=True)
+    assert again.done_before == 0 and again.ran == 3
+    assert [r["log"] for r in rows_of(out)] == ["", "", ""]
+    assert not (out / "logs").exists()  # the kept logs were the sweep's, and it kept none now
+    assert (out / "notes.txt").read_text() == "mine"
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        ["notes.txt", "results.csv", "summary.md", "sweep.json",
+         *(p.name for p in again.plots)])
+
+
+def test_a_sweep_of_too_much_work_is_refused_before_anything_is_written(tmp_path):
+    spec = sweep.load(write(tmp_path, f"base: {CASE4}\ntrials: 10000000\n"))
+    with pytest.raises(sweeprun.SweepError) as refused:
+        sweeprun.run(spec, tmp_path / "out", max_work=1e10)
+    assert "10000000 trials of 2e+04 steps of 3 robots is about 6.8e+11 robot-steps" in str(
+        refused.value) and "use fewer trials, a larger simulation.dt" in str(refused.value)
+    assert not (tmp_path / "out").exists()
+
+
+# slow: a real sweep process on two worker processes, and a real SIGTERM.
+@pytest.mark.slow
+def test_sigterm_to_a_sweep_on_workers_keeps_its_rows(tmp_path):
+    path = write(tmp_path, f"""base: {CASE4}
+trials: 150
+seed: 2
+vary:
+  robots: {{random_box: [-10, 10, -10, 10]}}
+  control.k1: {{uniform: [3, 6]}}
+  simulation.duration: {{grid: [6]}}
+  criteria.after: {{grid: [4]}}
+""")
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "escortctl", "sweep", str(path), "-o", str(out), "-q",
+         "--keep-logs", "none", "-j", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        text=True)
+    deadline = time.monotonic() + 120
+    while not ((out / "results.csv").exists() and len(rows_of(out)) >= 3):
+        assert process.poll() is None, process.communicate()
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    process.send_signal(signal.SIGTERM)  # to the main process only, as timeout and CI do
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 143, err
+    assert "--resume" in err and "Traceback" not in err and "Exception" not in err
+    assert 3 <= len(rows_of(out)) < 150

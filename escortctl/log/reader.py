@@ -140,13 +140,17 @@ def read(path: str | Path) -> Log:
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
+    from escortctl import files
+
     path = Path(path)
     try:
-        handle = path.open("rb")
+        handle = files.open_regular(path)  # a FIFO with no writer would block for ever
     except FileNotFoundError:
         raise LogError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise LogError(f"{path}: is a directory, not a log") from None
+    except files.NotRegularError as exc:
+        raise LogError(f"{path}: {exc.strerror}") from None
     except OSError as exc:
         raise LogError(f"{path}: cannot read: {exc.strerror or exc}") from None
     with handle:

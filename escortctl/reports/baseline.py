@@ -43,9 +43,13 @@ def dumps(results: Sequence[TargetResult]) -> str:
 
 def read(path: Path) -> dict[str, Any]:
     """A baseline file; ValueError with a one-line reason if it is not one."""
+    from escortctl import files
+
     try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
+        data = json.loads(files.read_regular(path, 64 * 1024 * 1024))
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read the baseline: {exc.strerror or exc}") from None
+    except ValueError as exc:
         raise ValueError(f"{path}: cannot read the baseline ({exc})") from None
     if not isinstance(data, dict) or data.get("escortctl_baseline") != VERSION:
         raise ValueError(f"{path}: not an escortctl baseline (write one with --write-baseline)")

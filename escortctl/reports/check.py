@@ -1,10 +1,12 @@
 """``escortctl check``: judge runs against their scenario's criteria, from their logs.
 
-A target is a log, or a scenario that is run first (its log kept under ``runs/``). Every
-measure is recomputed from the raw samples of the log (:mod:`escortctl.evaluation`); the
-criteria come from the scenario embedded in the log, optionally changed with ``--set
-criteria.*``. A run that did not complete (a non-finite state, Ctrl-C) fails the pseudo-
-criterion ``completed``.
+A target is a log, or a scenario that is run first (its log kept as
+``runs/<name>.check.mcap``, ``runs/<name>-<tag>.check.mcap`` with ``--set`` overrides
+(:func:`escortctl.run.default_log_path`): never over a log of ``escortctl run``; with
+``--no-log`` none is written and the run is judged from its samples in memory). Every measure
+is recomputed from the raw samples of the log (:mod:`escortctl.evaluation`); the criteria come
+from the scenario embedded in the log, optionally changed with ``--set criteria.*``. A run that
+did not complete (a non-finite state, Ctrl-C) fails the pseudo-criterion ``completed``.
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from escortctl import files
 from escortctl.evaluation.criteria import CRITERIA
-from escortctl.evaluation.judged import collocated_lines
+from escortctl.evaluation.judged import Judged, collocated_lines
 from escortctl.evaluation.measures import Verdict
 from escortctl.log import reader as logreader
 from escortctl.reports import Line
@@ -26,7 +29,7 @@ from escortctl.scenario.errors import ScenarioError
 PASS, FAIL, ERROR = "pass", "fail", "error"
 
 
-class UsageError(ValueError):
+class UsageError(files.UsageError):
     """A ``--set`` that cannot apply to a log."""
 
 
@@ -76,6 +79,21 @@ def check_overrides(targets: Sequence[str], overrides: Sequence[str]) -> None:
                              "scenario file")
 
 
+def refuse_same_files(targets: Sequence[str], overrides: Sequence[str],
+                      baseline: Path | None, reports: Sequence[tuple[str, Path | None]],
+                      log: bool = True) -> None:
+    """Raise :class:`escortctl.files.SameFileError` when a file ``check`` would write (a
+    report, a baseline, the log of a scenario target) is one of its inputs (a target, the
+    baseline) or another of its outputs."""
+    inputs = [("the target", Path(t)) for t in targets]
+    if baseline is not None:
+        inputs.append(("--baseline", baseline))
+    scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
+    logs = [(f"the log of {t}", p) for t, p in log_paths(scenarios, overrides).items()] if log \
+        else []
+    files.refuse_same_files(inputs, [(w, p) for w, p in reports if p is not None] + logs)
+
+
 def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = None,
               ) -> TargetResult:
     """Judge the log at ``path``; ``overrides`` are ``criteria.*=value`` settings."""
@@ -88,9 +106,15 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
                             run_status=exc.status)
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
+    return judged_result(name, judged, log.status, log.metadata.get("reason", ""), path)
+
+
+def judged_result(name: str, judged: Judged, status: str, reason: str, path: Path | None,
+                  ) -> TargetResult:
+    """The outcome of a run that ended with ``status`` (and ``reason``), judged."""
     after = judged.mission.tolerances.after
     verdicts = judged.verdicts
-    result = TargetResult(name, PASS, "", path, judged.mission.name, log.status, after, verdicts,
+    result = TargetResult(name, PASS, "", path, judged.mission.name, status, after, verdicts,
                           twists=[str(t) for t in judged.twists],
                           collocated=[list(g) for g in judged.collocated],
                           not_judged=dict(judged.not_judged))
@@ -99,10 +123,9 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
         if judged.mission.tolerances.get(criterion) is not None and (
                 criterion not in judged.by_criterion) and criterion not in judged.not_judged:
             problems.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
-    if log.status != "completed":
-        reason = log.metadata.get("reason", "")
-        problems.append(f"the run was {log.status}" if log.status == "interrupted" else
-                        f"the run {log.status}" + (f" ({reason})" if reason else ""))
+    if status != "completed":
+        problems.append(f"the run was {status}" if status == "interrupted" else
+                        f"the run {status}" + (f" ({reason})" if reason else ""))
     failures = result.failures
     problems += [v.describe(CRITERIA[v.criterion].unit, after) for v in failures[:3]]
     if len(failures) > 3:
@@ -118,36 +141,53 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
     return result
 
 
-def run_scenario(path: str, overrides: Sequence[str], log_path: str) -> tuple[str | None, str]:
-    """Validate and run a scenario, keeping its log at ``log_path``: (log path, error).
+def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
+                 max_work: float | None = None) -> TargetResult:
+    """Validate and run a scenario, keeping its log at ``log_path`` (None: no log), and judge
+    it: from the log when there is one (as a log target is), else from the run's samples.
 
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
+    from escortctl import interrupts
+
+    with interrupts.armed():
+        return _run_scenario(path, overrides, log_path, max_work)
+
+
+def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
+                  max_work: float | None) -> TargetResult:
     from escortctl import run
     from escortctl.scenario import load
 
     try:
         loaded = load(path, overrides)
+        run.check_work(path, loaded.problem, run.MAX_WORK if max_work is None else max_work)
     except ScenarioError as exc:
-        return None, "; ".join(str(i) for i in exc.issues[:3])
-    destination = Path(log_path)
-    try:
-        run.refuse_special(destination, f"remove it to let check run {path}")
+        return TargetResult(path, ERROR, "; ".join(str(i) for i in exc.issues[:3]))
     except run.RefusedError as exc:
-        return None, str(exc)
+        return TargetResult(path, ERROR, str(exc))
+    destination = None if log_path is None else Path(log_path)
     try:
-        destination.parent.mkdir(parents=True, exist_ok=True)
+        if destination is not None:
+            run.refuse_special(destination, f"remove it to let check run {path}")
+            destination.parent.mkdir(parents=True, exist_ok=True)
         report = run.run(loaded, destination)
+    except run.RefusedError as exc:
+        return TargetResult(path, ERROR, str(exc))
     except OSError as exc:
-        return None, f"{destination}: cannot write the log: {exc.strerror or exc}"
+        return TargetResult(path, ERROR, f"{destination}: cannot write the log: "
+                            f"{exc.strerror or exc}")
     if report.status == "interrupted":
         raise KeyboardInterrupt
-    return str(destination), ""
+    if destination is None:
+        return judged_result(path, report.judged, report.status, report.reason, None)
+    return check_log(destination, [o for o in overrides if o.startswith("criteria.")], path)
 
 
-def log_paths(scenarios: list[str]) -> dict[str, Path]:
-    """The log of each scenario where ``run`` puts it (:func:`escortctl.run.default_log_path`),
-    made unique among the targets so that parallel runs never share a file."""
+def log_paths(scenarios: list[str], overrides: Sequence[str] = ()) -> dict[str, Path]:
+    """The log of each scenario target: runs/<name>.check.mcap, or with overrides
+    runs/<name>-<tag>.check.mcap (:func:`escortctl.run.default_log_path`), made unique among
+    the targets so that parallel runs never share a file."""
     from escortctl.run import default_log_path
     from escortctl.scenario import yamlio
 
@@ -156,8 +196,7 @@ def log_paths(scenarios: list[str]) -> dict[str, Path]:
     for target in scenarios:
         name = Path(target).stem
         try:
-            with Path(target).open("rb") as handle:
-                raw = handle.read(yamlio.MAX_FILE_BYTES + 1)
+            raw = files.read_regular(target, yamlio.MAX_FILE_BYTES)
             if len(raw) <= yamlio.MAX_FILE_BYTES:
                 data = yamlio.parse(yamlio.decode(raw, target), target).data
                 if isinstance(data.get("name"), str) and data["name"].strip():
@@ -168,21 +207,27 @@ def log_paths(scenarios: list[str]) -> dict[str, Path]:
         while unique in taken:
             unique, k = f"{name}-{k}", k + 1
         taken.add(unique)
-        paths[target] = default_log_path(unique)
+        paths[target] = default_log_path(unique, overrides, "check")
     return paths
 
 
-def check_targets(targets: list[str], overrides: list[str], jobs: int) -> list[TargetResult]:
-    """Run the scenario targets (``jobs`` at a time, in processes) and judge every target."""
+def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: bool = True,
+                  max_work: float | None = None) -> list[TargetResult]:
+    """Run the scenario targets (``jobs`` at a time, in processes; with their logs unless not
+    ``log``; each refused above ``max_work`` robot-steps) and judge every target."""
     from concurrent.futures import ProcessPoolExecutor
 
+    from escortctl import interrupts
+
     scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
-    paths = log_paths(scenarios)
-    ran: dict[str, tuple[str | None, str]] = {}
+    paths = log_paths(scenarios, overrides)
+    ran: dict[str, TargetResult] = {}
     if scenarios:
-        arguments = [(t, overrides, str(paths[t])) for t in scenarios]
+        arguments = [(t, overrides, str(paths[t]) if log else None, max_work)
+                     for t in scenarios]
         if jobs > 1 and len(scenarios) > 1:
-            with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios))) as pool:
+            with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios)),
+                                     initializer=interrupts.worker_init) as pool:
                 outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True)))
         else:
             outputs = [run_scenario(*a) for a in arguments]
@@ -190,12 +235,7 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int) -> list[T
     results = []
     for target in targets:
         if target in ran:
-            log_path, error = ran[target]
-            if log_path is None:
-                results.append(TargetResult(target, ERROR, error))
-                continue
-            criteria = [o for o in overrides if o.startswith("criteria.")]
-            results.append(check_log(Path(log_path), criteria, target))
+            results.append(ran[target])
         elif target.endswith(".mcap"):
             results.append(check_log(Path(target), overrides, target))
         else:
@@ -212,7 +252,8 @@ def text_lines(result: TargetResult) -> list[Line]:
     PASS or FAIL line (an unreadable target is one ERROR line, on stderr)."""
     if result.outcome == ERROR:
         return [Line(f"ERROR {result.message}", error=True)]
-    lines = [f"== {result.target} (log {result.log_path}, run {result.run_status}"
+    log = f"log {result.log_path}" if result.log_path is not None else "no log"
+    lines = [f"== {result.target} ({log}, run {result.run_status}"
              + (f", criteria after {result.after:g} s)" if result.verdicts else ")")]
     if result.verdicts:
         lines.append(f"   {'criterion':<17} {'subject':<12} {'worst':>10}  {'settled':>9}  "

@@ -440,6 +440,13 @@ def render(log: Log, directory: Path, chosen: Sequence[str] | None = None, fmt: 
                    for p in chosen or panels()], directory, fmt)
 
 
+def render_paths(log: Path, directory: Path, chosen: Sequence[str] | None = None,
+                 fmt: str = "png") -> list[tuple[str, Path]]:
+    """What :func:`render` writes, named for a same-file check: the directory and its images."""
+    return [("-o", directory), *(("an image", directory / f"{log.stem}-{p}.{fmt}")
+                                 for p in chosen or panels())]
+
+
 def render_overlay(judged: Sequence[JudgedLog], labels: Sequence[str], directory: Path,
                    stem: str, chosen: Sequence[str] | None = None, fmt: str = "png",
                    ) -> list[Path]:
@@ -451,6 +458,14 @@ def render_overlay(judged: Sequence[JudgedLog], labels: Sequence[str], directory
             for ctx, label, style in zip(judged, labels, RUN_STYLES, strict=True)]
     return _write([(f"{stem}-{p}", lambda p=p: draw(p, runs)) for p in chosen or panels()],
                   directory, fmt)
+
+
+def compare_paths(names: Sequence[str], directory: Path, chosen: Sequence[str] | None = None,
+                  fmt: str = "png") -> list[tuple[str, Path]]:
+    """What :func:`compare` writes, named for a same-file check."""
+    stem = f"{names[0]}-vs-{names[1]}".replace("/", "_")
+    return [("-o", directory), ("the table", directory / f"{stem}.md"),
+            *(("an image", directory / f"{stem}-{p}.{fmt}") for p in chosen or panels())]
 
 
 def compare(logs: Sequence[Path], names: Sequence[str], directory: Path,

@@ -125,7 +125,11 @@ def run_lines(report: Report) -> list[Line]:
              + twist_lines(report)]
     if report.reason:
         lines.append(Line(f"{report.file}: run {report.status}: {report.reason}", error=True))
-    lines.append(Line(f"log: {report.log_path}"))
+    if report.log_path is None:
+        lines.append(Line("log: none (--no-log)"))
+    else:
+        lines.append(Line(f"log: {report.log_path}"
+                          + (" (replaced the earlier log there)" if report.replaced else "")))
     lines.append(Line(f"wall time {report.wall_time:.2f} s, {report.steps_per_second:,.0f} "
                       f"steps/s ({report.steps_per_second * report.problem.n:,.0f} robot-steps/s, "
                       f"{report.engine} engine)"))

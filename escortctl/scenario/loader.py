@@ -57,13 +57,18 @@ class LoadedScenario:
 def load(path: str | Path, overrides: Sequence[str] = (), *,
          allow_assumption_violations: bool = False) -> LoadedScenario:
     """Read, validate and compile the scenario at ``path``; raise :class:`ScenarioError`."""
+    from escortctl import files
+
     file = str(path)
     try:
-        with Path(path).open("rb") as handle:
-            # Read at most one byte past the limit (a device such as /dev/zero never ends).
-            raw = handle.read(yamlio.MAX_FILE_BYTES + 1)
+        # A FIFO, a device or a socket is refused before it is read (a FIFO with no writer
+        # would block for ever, /dev/zero never ends); at most one byte past the limit is read.
+        raw = files.read_regular(path, yamlio.MAX_FILE_BYTES)
     except IsADirectoryError:
         raise ScenarioError([Issue((), "is a directory, not a scenario file", file)]) from None
+    except files.NotRegularError as exc:
+        raise ScenarioError([Issue((), f"{exc.strerror}; give the path of a scenario file",
+                                   file)]) from None
     except OSError as exc:
         raise ScenarioError([Issue((), f"cannot read the file: {exc.strerror or exc}", file)]
                             ) from None

@@ -21,8 +21,20 @@ def run_in_process(jobs: Sequence[BatchJob], on_rows: Callable[[Rows], None]) ->
         on_rows(run_batch(job))
 
 
+def _run_batch_armed(job: BatchJob) -> Rows:
+    """:func:`run_batch` in a worker process, where SIGTERM stops it (and only it)."""
+    from escortctl import interrupts
+
+    with interrupts.armed():
+        return run_batch(job)
+
+
 def _one_thread() -> None:
-    # Worker processes share the cores between them: each kernel runs on one thread.
+    # Worker processes share the cores between them: each kernel runs on one thread. SIGTERM
+    # stops a worker's batch as Ctrl-C does (escortctl.interrupts).
+    from escortctl import interrupts
+
+    interrupts.worker_init()
     try:
         import numba
     except ImportError:
@@ -39,7 +51,7 @@ def run_in_processes(jobs: Sequence[BatchJob], workers: int,
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context,
                              initializer=_one_thread) as pool:
-        pending = {pool.submit(run_batch, job) for job in jobs}
+        pending = {pool.submit(_run_batch_armed, job) for job in jobs}
         try:
             while pending:
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)

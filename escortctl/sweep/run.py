@@ -2,7 +2,8 @@
 resume, summarise. The command ``escortctl sweep`` is a thin layer over :func:`run`.
 
 The folder holds ``sweep.json`` (the sweep's fingerprint, so that ``--resume`` refuses a changed
-sweep), ``results.csv``, ``summary.md``, the plots and ``logs/trial-NNNN.mcap``. Logs are
+sweep), ``results.csv``, ``summary.md``, the plots and ``logs/trial-NNNN.mcap``; ``--overwrite``
+removes exactly those files (never anything else in the folder) and runs the sweep afresh. Logs are
 written here, by this process, after a trial's row arrives: a trial is run again alone, with
 the recorder, from the settings in its row (``escortctl check`` on the log reproduces the row;
 a test checks it), so a Dask worker never needs this folder.
@@ -11,18 +12,54 @@ a test checks it), so a Dask worker never needs this folder.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from escortctl import files
 from escortctl.sweep import results, spec
 from escortctl.sweep.results import MANIFEST, RESULTS, SUMMARY, Outcome, ResultsFile
 
 KEEP = ("failed", "all", "none")
+#: The plots a sweep writes into its folder (:func:`escortctl.sweep.results.plot`).
+PLOTS = ("success-*.png", "twist.png", "settling-*.png")
 
 
 class SweepError(RuntimeError):
-    """A sweep that cannot start (a folder in use, a resume that does not match)."""
+    """A sweep that cannot start (a folder in use, a resume that does not match, too much
+    work)."""
+
+
+def check_options(keep_logs: str, resume: bool, overwrite: bool) -> None:
+    """Raise :class:`escortctl.files.UsageError` for options that are not choices or do not
+    fit together."""
+    if keep_logs not in KEEP:
+        raise files.UsageError(f"--keep-logs {keep_logs}: choose one of {', '.join(KEEP)}")
+    if resume and overwrite:
+        raise files.UsageError("--resume and --overwrite: choose one (--resume continues the "
+                               "sweep in the folder, --overwrite starts it again)")
+
+
+def outputs(folder: Path) -> list[tuple[str, Path]]:
+    """The files of a sweep folder whose names are fixed (plots and logs are named after
+    the sweep's variations and trials)."""
+    return [("the output", folder / name) for name in (MANIFEST, RESULTS, SUMMARY)]
+
+
+def clear(folder: Path) -> None:
+    """Remove what a sweep wrote into ``folder``, and nothing else (``--overwrite``)."""
+    for name in (MANIFEST, RESULTS, SUMMARY):
+        (folder / name).unlink(missing_ok=True)
+    for pattern in PLOTS:
+        for path in folder.glob(pattern):
+            path.unlink()
+    logs = folder / "logs"
+    if logs.is_dir():
+        for path in logs.glob("trial-*.mcap"):
+            path.unlink()
+        if not any(logs.iterdir()):
+            logs.rmdir()
 
 
 def default_folder(sweep_file: Path) -> Path:
@@ -33,29 +70,35 @@ def default_folder(sweep_file: Path) -> Path:
 
 
 def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: bool = False,
-        workers: int = 1, scheduler: str | None = None, batch_size: int = 250,
-        engine: str = "auto", allow_assumption_violations: bool = False,
+        overwrite: bool = False, max_work: float = math.inf, workers: int = 1,
+        scheduler: str | None = None, batch_size: int = 250, engine: str = "auto",
+        allow_assumption_violations: bool = False,
         on_progress: Callable[[int, int], None] | None = None) -> Outcome:
     """Run the trials of ``sweep`` not yet in ``folder``; see the module docstring.
 
-    ``on_progress(done, total)`` is called as rows arrive. Ctrl-C stops the executors; the rows
-    already written stay, and the outcome says ``interrupted``.
+    ``on_progress(done, total)`` is called as rows arrive. Ctrl-C (or SIGTERM) stops the
+    executors; the rows already written stay, and the outcome says ``interrupted``. Before
+    anything is written: :class:`escortctl.files.UsageError` for options that do not fit or an
+    output that is the sweep file or its base, :class:`SweepError` for a sweep of more than
+    ``max_work`` robot-steps (:func:`escortctl.run.work`, from the base scenario).
     """
+    import escortctl.run
     from escortctl.sweep import executors
 
-    if keep_logs not in KEEP:
-        raise ValueError(f"keep_logs must be one of {KEEP}")
-    folder.mkdir(parents=True, exist_ok=True)
+    check_options(keep_logs, resume, overwrite)
+    files.refuse_same_files([("the sweep file", Path(sweep.file)),
+                             ("its base scenario", Path(sweep.base_file))],
+                            [("-o", folder), *outputs(folder)])
     columns = spec.columns(sweep)
     written = ResultsFile(folder / RESULTS, columns)
     manifest = {"sweep": str(sweep.file), "fingerprint": sweep.fingerprint,
                 "trials": sweep.trials, "columns": columns}
     manifest_path = folder / MANIFEST
     existing: list[dict[str, str]] = []
-    if written.path.exists() and written.path.stat().st_size > 0:
+    if not overwrite and written.path.exists() and written.path.stat().st_size > 0:
         if not resume:
             raise SweepError(f"{folder}: holds the results of a sweep already; use --resume to "
-                             "continue it, or another -o folder")
+                             "continue it, --overwrite to run it again, or another -o folder")
         previous = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
         if previous.get("fingerprint") != sweep.fingerprint:
             raise SweepError(f"{folder}: was written by another sweep (or the sweep file or "
@@ -64,6 +107,16 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
             existing = written.read()
         except ValueError as exc:
             raise SweepError(str(exc)) from None
+    if sweep.base is not None:  # before drawing: ten million draws take minutes
+        left = sweep.trials - len(existing)
+        try:
+            escortctl.run.check_work(sweep.file, sweep.base, max_work, left,
+                                     math.ceil(left / batch_size))
+        except escortctl.run.RefusedError as exc:
+            raise SweepError(str(exc)) from None
+    folder.mkdir(parents=True, exist_ok=True)
+    if overwrite:
+        clear(folder)
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
     done = {int(r["trial"]) for r in existing}
     todo = [spec.draw(sweep, i) for i in range(sweep.trials) if i not in done]

@@ -43,6 +43,7 @@ from escortctl.scenario.model import Model
 
 if TYPE_CHECKING:
     from escortctl.evaluation.judged import Judged
+    from escortctl.problem import Problem
 
 #: The distributions of ``vary`` and how many arguments each takes (None: a list of values).
 DISTRIBUTIONS = {"uniform": 2, "log_uniform": 2, "normal": 2, "integer": 2, "choice": None,
@@ -82,6 +83,7 @@ class Sweep:
     variations: tuple[Variation, ...]
     robot_ids: tuple[str, ...]
     box_robots: bool  # initial poses are drawn (random_box)
+    base: Problem | None = None  # the base scenario, compiled (for the work estimate)
 
     @property
     def grid(self) -> list[Variation]:
@@ -132,13 +134,17 @@ class Trial:
 
 def load(path: str | Path) -> Sweep:
     """Read and check a sweep file and its base scenario; raise :class:`ScenarioError`."""
+    from escortctl import files
     from escortctl.scenario import loader
 
     file = str(path)
     try:
-        raw = Path(path).read_bytes()
+        raw = files.read_regular(path, yamlio.MAX_FILE_BYTES)
     except IsADirectoryError:
         raise ScenarioError([Issue((), "is a directory, not a sweep file", file)]) from None
+    except files.NotRegularError as exc:
+        raise ScenarioError([Issue((), f"{exc.strerror}; give the path of a sweep file", file)]
+                            ) from None
     except OSError as exc:
         raise ScenarioError([Issue((), f"cannot read the file: {exc.strerror or exc}", file)]
                             ) from None
@@ -174,7 +180,8 @@ def load(path: str | Path) -> Sweep:
         raise ScenarioError([Issue(("base",), f"the base scenario {base_file} is invalid: "
                                    f"{first}", file, line, column)]) from None
     return Sweep(file, raw, base_file, base.source, spec.trials, spec.seed, tuple(variations),
-                 base.problem.ids, any(v.kind == "random_box" for v in variations))
+                 base.problem.ids, any(v.kind == "random_box" for v in variations),
+                 base.problem)
 
 
 def _check_arguments(kind: str, args: Any, path: str) -> tuple[str, tuple[Any, ...]]:

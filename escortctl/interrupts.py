@@ -1,0 +1,90 @@
+"""SIGTERM handled like SIGINT: what ``timeout``, CI cancellation and container stops send.
+
+Python turns SIGINT into :class:`KeyboardInterrupt`, which the engines catch to finish the log
+with status ``interrupted``, and which ``check`` and ``sweep`` turn into a clean stop. SIGTERM
+would kill the process outright (exit -15, nothing saved). Inside
+:func:`sigterm_as_interrupt` it raises :class:`Terminated`, a KeyboardInterrupt, so every path
+that handles Ctrl-C handles it too; :func:`received_sigterm` then tells the command line to
+exit with 143 (128 + 15) instead of 130, and the run's reason says SIGTERM.
+
+The handler acts once: a second SIGTERM while the log is being finished is ignored (SIGKILL
+still kills at once). It also passes the signal on to this process's worker processes
+(``check -j``, ``sweep -j``), which a Ctrl-C at a terminal reaches through the process group
+but a SIGTERM to the main process does not. A worker installs the handler too
+(:func:`worker_init`, the pools' initializer) but acts on it only inside a task
+(:func:`armed`): a busy worker finishes its run as interrupted, an idle one waits for the pool
+to stop it, and neither dies with a traceback.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
+from types import FrameType
+
+#: The reason a run stopped by SIGTERM gives (the engine's says SIGINT).
+SIGTERM_REASON = "stopped by SIGTERM"
+
+_received: list[int] = []
+_armed = [True]  # False in an idle worker process
+
+
+class Terminated(KeyboardInterrupt):
+    """Raised by SIGTERM inside :func:`sigterm_as_interrupt`."""
+
+
+def received_sigterm() -> bool:
+    """Whether a SIGTERM arrived since :func:`sigterm_as_interrupt` was entered."""
+    return bool(_received)
+
+
+def _handler(signum: int, frame: FrameType | None) -> None:
+    first = not _received
+    _received.append(signum)
+    if not first or not _armed[0]:
+        return  # the first one is being handled (let the log be finished), or no task runs
+    multiprocessing = sys.modules.get("multiprocessing")
+    if multiprocessing is not None:
+        for child in multiprocessing.active_children():
+            child.terminate()  # SIGTERM: a forked worker raises Terminated in turn
+    raise Terminated
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM raises :class:`Terminated` inside the block (in the main thread; elsewhere, where
+    signals cannot be handled, nothing changes). The previous handler comes back after it."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    _received.clear()
+    previous = signal.signal(signal.SIGTERM, _handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def worker_init() -> None:
+    """The initializer of a worker process: SIGTERM is handled as in the main process, but
+    only inside :func:`armed` (a forked worker would otherwise inherit an armed handler)."""
+    _received.clear()
+    _armed[0] = False
+    signal.signal(signal.SIGTERM, _handler)
+
+
+@contextmanager
+def armed() -> Iterator[None]:
+    """A task of a worker: SIGTERM raises :class:`Terminated` inside it (at once when one came
+    while the worker was idle). In the main process this changes nothing."""
+    before = _armed[0]
+    _armed[0] = True
+    try:
+        if _received and not before:
+            raise Terminated
+        yield
+    finally:
+        _armed[0] = before
