@@ -35,7 +35,7 @@ def _expectation(path: Path) -> tuple[int | None, str]:
 def test_corpus_is_large_enough() -> None:
     assert len(CORPUS) >= 30
     names = [p.name for p in CORPUS]
-    assert all(re.match(r"^\d\d-[a-z0-9-]+\.yaml$", n) for n in names), names
+    assert all(re.match(r"^\d{2,3}-[a-z0-9-]+\.yaml$", n) for n in names), names
 
 
 @pytest.mark.parametrize("path", CORPUS, ids=[p.stem for p in CORPUS])

@@ -159,3 +159,20 @@ def test_a_large_ring_with_one_link_is_valid(tmp_path):
         "simulation: {duration: 0.01, dt: 0.001, log_rate: 100}\n")
     loaded = scenario.load(ring)
     assert 0 < loaded.facts.smallest_eigenvalue < 1e-8
+
+
+BIG = "1" + "0" * 400
+
+
+@pytest.mark.parametrize(("setting", "message"), [
+    ("control.k1=&a [*a]", "--set control.k1=&a [*a]: this alias refers to a list or mapping "
+                           "that contains it"),
+    ("control.k1=" + "[" * 80 + "]" * 80, ": nested deeper than 64 levels"),
+    (f"control.k1={BIG}", "control.k1: the number is out of range (401 digits"),
+    (f"params.speed={BIG}", "params.speed: the number is out of range (401 digits"),
+    (f"target.trajectory.x={BIG}", "target.trajectory.x: the number is out of range"),
+    ("control.k1=: [", "--set control.k1=: [: the value is not valid YAML"),
+])
+def test_a_hostile_setting_is_one_line(case4_text, setting, message):
+    (line,) = errors_of(case4_text, overrides=[setting])
+    assert message in line and len(line) < 300, line

@@ -256,15 +256,25 @@ def evaluate_constant(checked: Checked, node: ast.AST, names: Mapping[str, float
         raise _fail(text, node, "is outside the function's domain") from None
 
 
+def number(value: int | float) -> float:
+    """A YAML number as a float: an integer too large for a float (hundreds of digits) is out
+    of range, like 1e400, instead of an OverflowError."""
+    try:
+        result = float(value)
+    except OverflowError:
+        raise ExpressionError(f"the number is out of range ({len(str(abs(value)))} digits; a "
+                              "number must be below about 1.8e308)") from None
+    if not math.isfinite(result):
+        raise ExpressionError("the number is not finite")
+    return result
+
+
 def constant(text: str | float | int, names: Mapping[str, float] | None = None) -> float:
     """Value of a constant expression such as ``pi/2`` or ``2*speed``."""
     if isinstance(text, bool):
         raise ExpressionError("expected a number, got a boolean")
     if isinstance(text, int | float):
-        value = float(text)
-        if not math.isfinite(value):
-            raise ExpressionError("the number is not finite")
-        return value
+        return number(text)
     names = names or {}
     checked = check(text, names, allow_time=False)
     return evaluate_constant(checked, checked.tree, names)
@@ -284,6 +294,21 @@ def check_time_expression(text: str, names: Mapping[str, float] | None = None) -
         elif not (isinstance(node, ast.Name) and node.id in FUNCTIONS):
             evaluate_constant(checked, node, names)
     return checked.text
+
+
+def names_in(text: Any) -> list[str]:
+    """The names an expression uses, in order of first use ([] for a number, or for text that
+    is not an expression: :func:`check` reports that)."""
+    if not isinstance(text, str) or len(text) > MAX_LENGTH:
+        return []
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tree = ast.parse(text.strip(), mode="eval")
+    except (SyntaxError, RecursionError, MemoryError, ValueError):
+        return []
+    found = [n.id for n in ast.walk(tree) if isinstance(n, ast.Name)]
+    return list(dict.fromkeys(found))
 
 
 def uses_time(node: ast.AST) -> bool:

@@ -101,7 +101,10 @@ def to_angular_rate(value: Any, info: ValidationInfo) -> Any:
 
 def _to_time_expression(value: Any, info: ValidationInfo) -> Any:
     if isinstance(value, int | float) and not isinstance(value, bool):
-        return repr(float(value))
+        try:
+            return repr(expressions.number(value))
+        except ExpressionError as exc:
+            raise _expression_error(exc) from None
     if isinstance(value, str):
         try:
             return expressions.check_time_expression(value, _params(info))

@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ValidationError
 
 from escortctl.problem import Facts, Problem
@@ -196,7 +195,7 @@ def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str]) -> list[Fie
     """
     done: list[FieldPath] = []
     for text in overrides:
-        where = f"--set {text}"
+        where = f"--set {text if len(text) <= 60 else text[:57] + '...'}"
         if "=" not in text:
             raise ScenarioError([Issue((), f"{where}: expected path=value, e.g. control.k1=4",
                                        doc.file)])
@@ -204,11 +203,7 @@ def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str]) -> list[Fie
         parts: list[str | int] = [int(p) if p.isdigit() else p for p in dotted.strip().split(".")]
         if not dotted.strip() or any(p == "" for p in parts):
             raise ScenarioError([Issue((), f"{where}: empty path", doc.file)])
-        try:
-            value = yaml.safe_load(value_text) if value_text.strip() else ""
-        except yaml.YAMLError:
-            raise ScenarioError([Issue((), f"{where}: the value is not valid YAML", doc.file)]
-                                ) from None
+        value = yamlio.parse_value(value_text, doc.file, where) if value_text.strip() else ""
         node: Any = doc.data
         for k, part in enumerate(parts[:-1]):
             child = node[part] if _has(node, part) else None
@@ -253,12 +248,51 @@ def _evaluate_params(raw: Any, issue: Any) -> tuple[dict[str, float], list[Issue
             issues.append(issue(path, f"{name!r} is reserved (t, pi, e and function names); "
                                 "choose another name"))
         else:
+            early = _not_yet_defined(name, raw, params, issue)
+            if early is not None:
+                issues.append(early)
+                params[name] = 1.0
+                continue
             try:
                 params[name] = expressions.constant(value, params)
             except ExpressionError as exc:
                 issues.append(issue(path, str(exc)))
                 params[name] = 1.0  # a stand-in, so uses of it are not reported as unknown
     return params, issues
+
+
+def _not_yet_defined(name: str, raw: dict[Any, Any], params: dict[str, float], issue: Any,
+                     ) -> Issue | None:
+    """The issue of a param that uses a param defined after it (or itself): params are
+    evaluated in order, each from the ones before it. A cycle is named as one."""
+
+    def pending(x: str) -> list[str]:
+        return [u for u in expressions.names_in(raw[x]) if u in raw and u not in params]
+
+    later = pending(name)
+    if not later:
+        return None
+    stack, seen = [(name, [name])], {name}
+    while stack:  # a path of pending names back to ``name`` is a cycle
+        node, trail = stack.pop()
+        for used in pending(node):
+            if used == name and trail == [name]:
+                return issue(("params", name), f"`{name}` refers to itself; give it a number")
+            if used == name:
+                return issue(("params", name), "params refer to each other: "
+                             f"{' -> '.join([*trail, name])}; give one of them a number")
+            if used not in seen:
+                seen.add(used)
+                stack.append((used, [*trail, used]))
+    line, _ = _param_line(issue, later[0])
+    where = f" (line {line})" if line else ""
+    return issue(("params", name), f"`{later[0]}` is defined later in params{where}; params "
+                 f"are read in order, so move {later[0]} above {name}")
+
+
+def _param_line(issue: Any, name: str) -> tuple[int | None, int | None]:
+    found = issue(("params", name), "")
+    return found.line, found.column
 
 
 # ----------------------------------------------------------------------------- pydantic errors

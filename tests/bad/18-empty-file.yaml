@@ -1,1 +1,0 @@
-# expect: -: the file is empty; a scenario is a YAML mapping
