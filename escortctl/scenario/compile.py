@@ -262,7 +262,10 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     assert motion is not None
     times = check_grid(sim.duration, sim.dt)
     speed = np.zeros_like(times)
-    for order, what in ((0, "position"), (1, "velocity"), (2, "acceleration")):
+    # A problem the builder found (a pole of the trajectory) is the cause of what the samples
+    # would show: reported once.
+    for order, what in () if problems else ((0, "position"), (1, "velocity"),
+                                            (2, "acceleration")):
         values = (motion.position, motion.velocity, motion.acceleration)[order](times)
         finite = np.isfinite(values)
         if not finite.all():

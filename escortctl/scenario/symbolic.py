@@ -196,11 +196,13 @@ def compile_tree(tree: Tree) -> TimeFunction:
 
 @dataclass(frozen=True)
 class Derivatives:
-    """A function of time and its first two exact derivatives, compiled for numpy."""
+    """A function of time and its first two exact derivatives, compiled for numpy, with the
+    trees they were compiled from (where they can fail: :mod:`escortctl.scenario.singular`)."""
 
     value: TimeFunction
     first: TimeFunction
     second: TimeFunction
+    trees: tuple[Tree, ...] = ()
 
 
 #: Bump when the tree format or the derivation changes, so old cache entries are not used.
@@ -220,7 +222,7 @@ def derivatives(text: str | float | int, names: Mapping[str, float] | None = Non
     trees = cache.get(key) if cache is not None else None
     if trees is not None:
         try:
-            return Derivatives(*(compile_tree(tree) for tree in trees))
+            return Derivatives(*(compile_tree(tree) for tree in trees), tuple(trees))
         except (ExpressionError, KeyError, TypeError, ValueError, IndexError):
             pass  # a damaged entry: derive again
     import sympy
@@ -232,4 +234,4 @@ def derivatives(text: str | float | int, names: Mapping[str, float] | None = Non
     trees = [to_tree(expr), to_tree(first), to_tree(second)]
     if cache is not None:
         cache.put(key, trees)
-    return Derivatives(*(compile_tree(tree) for tree in trees))
+    return Derivatives(*(compile_tree(tree) for tree in trees), tuple(trees))

@@ -29,7 +29,7 @@ import numpy as np
 from pydantic import Field
 
 from escortctl.problem import Function, TargetMotion
-from escortctl.scenario import symbolic
+from escortctl.scenario import singular, symbolic
 from escortctl.scenario.errors import FieldPath
 from escortctl.scenario.fields import Model, Number, TimeExpression
 
@@ -76,10 +76,26 @@ Waypoint = Annotated[tuple[Number, Number, Number], Field(description="[t, x, y]
 Waypoints = Annotated[list[Waypoint], Field(min_length=2)]
 
 
+#: What the trees of :class:`~escortctl.scenario.symbolic.Derivatives` are, in order.
+ORDERS = ("position", "velocity", "acceleration")
+
+
 @register_target("trajectory", Trajectory, per_axis=True)
 def _trajectory(section: Trajectory, params: Mapping[str, float], duration: float,
                 ) -> tuple[TargetMotion, Problems]:
-    return from_expressions(section.x, section.y, params), []
+    dx, dy = _derive(section.x, params), _derive(section.y, params)
+    # Poles and domain edges from the expressions' form, between the samples too; the
+    # compiler's sampled check stays for what has no such form (exp(t**3) overflowing).
+    found = [(failure.t, order, axis, failure) for axis, d in (("x", dx), ("y", dy))
+             if (hit := singular.first_failure(d.trees, duration)) is not None
+             for order, failure in [hit]]
+    problems: Problems = []
+    if found:
+        _, order, axis, failure = min(found, key=lambda f: f[:2])
+        problems.append(((axis,), f"the target's {ORDERS[order]} ({axis}) is not finite at "
+                                  f"t = {failure.when} s: {failure.describe()} (the controller "
+                                  "needs position, velocity and acceleration)"))
+    return _motion(dx, dy), problems
 
 
 @register_target("waypoints", Waypoints,
@@ -98,15 +114,20 @@ def _waypoints(section: list[tuple[float, float, float]], params: Mapping[str, f
     return from_waypoints(section), problems
 
 
+def _derive(text: str, params: Mapping[str, float]) -> symbolic.Derivatives:
+    from escortctl.scenario import cache
+
+    return symbolic.derivatives(text, params, cache.default("derivatives"))
+
+
+def _motion(dx: symbolic.Derivatives, dy: symbolic.Derivatives) -> TargetMotion:
+    return TargetMotion((dx.value, dx.first, dx.second), (dy.value, dy.first, dy.second))
+
+
 def from_expressions(x: str, y: str, params: Mapping[str, float]) -> TargetMotion:
     """Target motion from expressions of ``t`` (already checked by the scenario model); the
     derivatives are cached on disk (:mod:`escortctl.scenario.cache`)."""
-    from escortctl.scenario import cache
-
-    store = cache.default("derivatives")
-    dx = symbolic.derivatives(x, params, store)
-    dy = symbolic.derivatives(y, params, store)
-    return TargetMotion((dx.value, dx.first, dx.second), (dy.value, dy.first, dy.second))
+    return _motion(_derive(x, params), _derive(y, params))
 
 
 def from_waypoints(points: Sequence[Sequence[float]]) -> TargetMotion:

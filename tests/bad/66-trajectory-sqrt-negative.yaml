@@ -1,4 +1,4 @@
-# expect: 19: target.trajectory.y: the target's position (y) is not finite at t = 5.001 s
+# expect: 19: target.trajectory.y: the target's velocity (y) is not finite at t = 5 s: `5 - t` reaches 0 there, under sqrt
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >
