@@ -182,6 +182,18 @@ def main() -> int:
         rows.append(("4. ring n = 100,000, 2 s, log 5 Hz, whole process", f"{wall:.1f} s, "
                      f"{memory:.2f} GiB", "<= 30 s, <= 8 GiB",
                      verdict(wall <= 30 and memory <= 8)))
+        # Issue 14: a large team validates quickly (the Lemma-1 check and lambda_2 sparse), an
+        # oversized one is refused at its line before any matrix is built.
+        t = median_time([*exe, "validate", str(big)], repeats, work)
+        rows.append(("4'. escortctl validate, ring n = 100,000", f"{t:.2f} s", "<= 2 s",
+                     verdict(t <= 2)))
+        huge = work / "ring-10000000.yaml"
+        huge.write_text(RING.format(n=10_000_000, duration=2, rate=5))
+        start = time.perf_counter()
+        refused = subprocess.run([*exe, "validate", str(huge)], cwd=work, capture_output=True)
+        t = time.perf_counter() - start
+        rows.append(("4''. escortctl validate, ring n = 10,000,000 (refused: above 1,000,000)",
+                     f"{t:.2f} s", "<= 1 s", verdict(t <= 1 and refused.returncode == 1)))
 
     sweep_file = ROOT / "sweeps" / "case-4-poses.yaml"
     out = work / "sweep"

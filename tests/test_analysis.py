@@ -140,3 +140,12 @@ def test_analyze_and_validate_commands():
     assert all(line.startswith(f"{ring}: warning: ") for line in warnings)
     bad = cli("analyze", ring, "--set", "control.k1=-1")
     assert bad.returncode == 1 and "control.k1: must be > 0" in bad.stderr
+
+
+def test_a_large_ring_is_told_which_edge_to_drop_in_a_short_line():
+    loaded = scenario.load(ROOT / "scenarios" / "examples" / "random-team.yaml",
+                           ["robots.count=200", "graph.topology=ring"])
+    cycles = next(f for f in analysis.analyze(loaded, commands=False)
+                  if f.quantity.startswith("independent cycles"))
+    assert cycles.verdict == "warning" and len(cycles.note) < 400
+    assert cycles.note.endswith("a spanning tree keeps it valid: drop [r101, r102]")

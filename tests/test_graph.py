@@ -59,3 +59,15 @@ def test_sparse_eigenvalue_for_large_graphs():
     value = graph.smallest_eigenvalue(graph.pinned_matrix(edges, links))
     # path pinned at one end: lambda_min = 2 - 2 cos(pi / (2n + 1))
     assert value == pytest.approx(2 - 2 * np.cos(np.pi / 6001), rel=1e-6)
+
+
+@pytest.mark.parametrize(("kind", "n", "exact"), [
+    ("ring", 3000, 2 - 2 * np.cos(2 * np.pi / 3000)),
+    ("path", 2500, 2 - 2 * np.cos(np.pi / 2500)),
+    ("ring", 12, 2 - 2 * np.cos(2 * np.pi / 12))])
+def test_algebraic_connectivity_sparse_and_dense(kind, n, exact):
+    # Above DENSE_UP_TO lambda_2 comes from the grounded Laplacian's pseudo-inverse.
+    edges = graph.topology_edges(kind, n)
+    assert graph.algebraic_connectivity(edges) == pytest.approx(exact, rel=1e-5)
+    apart = graph.EdgeList(n, edges.i[1:-1], edges.j[1:-1], edges.w[1:-1])
+    assert graph.algebraic_connectivity(apart) == pytest.approx(0.0, abs=1e-9)

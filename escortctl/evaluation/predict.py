@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -48,6 +49,9 @@ from escortctl.scenario import LoadedScenario
 #: Predicted settling times are first-order: the tests hold them within this factor of the
 #: simulated ones (measured on the bundled scenarios: 0.6-2.5).
 FACTOR = 3.0
+#: A spanning tree is suggested edge by edge up to this size (a larger one would be a line of
+#: megabytes: the edges to drop are named instead).
+LISTED_EDGES = 50
 
 
 @dataclass(frozen=True)
@@ -83,19 +87,8 @@ class Prediction:
     angular_velocity: float | None
 
 
-def algebraic_connectivity(edges: graph.EdgeList) -> float:
-    """lambda_2(L), the second smallest eigenvalue of the graph Laplacian (0 if disconnected)."""
-    if edges.n < 2:
-        return 0.0
-    laplacian = graph.pinned_dense(edges, np.zeros(edges.n)) if edges.n <= graph.DENSE_UP_TO \
-        else None
-    if laplacian is not None:
-        return float(np.linalg.eigvalsh(laplacian)[1])
-    from scipy.sparse.linalg import eigsh
-
-    values = eigsh(graph.laplacian(edges).tocsc(), k=2, sigma=-1e-6, which="LM",
-                   return_eigenvectors=False)
-    return float(np.sort(values)[1])
+#: lambda_2(L), the second smallest eigenvalue of the graph Laplacian (0 if disconnected).
+algebraic_connectivity = graph.algebraic_connectivity
 
 
 def spanning_tree(edges: graph.EdgeList) -> list[int]:
@@ -268,15 +261,23 @@ def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
     if cycles > 0:
         tree = spanning_tree(p.edges)
         ids = p.ids
-        listed = ", ".join(f"[{ids[int(p.edges.i[k])]}, {ids[int(p.edges.j[k])]}"
-                           + (f", {p.edges.w[k]:g}" if p.edges.w[k] != 1 else "") + "]"
-                           for k in tree)
+
+        def listed(edges: Sequence[int]) -> str:
+            return ", ".join(f"[{ids[int(p.edges.i[k])]}, {ids[int(p.edges.j[k])]}"
+                             + (f", {p.edges.w[k]:g}" if p.edges.w[k] != 1 else "") + "]"
+                             for k in edges)
+
+        # A large team's tree would make a line of megabytes: name the edges to drop instead.
+        off = sorted(set(range(p.edges.count)) - set(tree))
+        fix = (f"graph: {{edges: [{listed(tree)}]}}" if len(tree) <= LISTED_EDGES else
+               f"drop {listed(off)}" if len(off) <= 5 else
+               f"drop {len(off)} edges, e.g. graph: {{topology: path}}")
         out.append(Finding(
             "graph", "independent cycles |E| - n + 1", float(cycles), "",
             f"{p.edges.count} - {p.n} + 1", "warning",
             "twisted equilibria exist (e_i = 0 for every robot while the spacings are wrong by "
             "a whole turn around a cycle) and the paper's convergence argument does not cover "
-            f"them; a spanning tree keeps it valid: graph: {{edges: [{listed}]}}"))
+            f"them; a spanning tree keeps it valid: {fix}"))
     else:
         out.append(Finding("graph", "independent cycles |E| - n + 1", 0.0, "",
                            f"{p.edges.count} - {p.n} + 1", "ok",

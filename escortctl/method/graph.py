@@ -182,12 +182,61 @@ def smallest_eigenvalue(matrix: sp.spmatrix | np.ndarray) -> float:
     from scipy.sparse.linalg import eigsh
 
     # Shift-invert around 0 converges in a few iterations for the smallest eigenvalue of an
-    # SPD matrix; fall back to plain Lanczos if the factorisation fails (singular H).
+    # SPD matrix; fall back to plain Lanczos if the factorisation fails (singular H). Six
+    # Lanczos vectors and a relative accuracy of 1e-6 are plenty for a number printed with
+    # four digits and compared with the rounding level, and three times faster than
+    # ARPACK's defaults (a 100,000-robot ring: 0.15 s).
     try:
-        return float(eigsh(matrix.tocsc(), k=1, sigma=0.0, which="LM",
-                           return_eigenvectors=False)[0])
+        return float(eigsh(matrix.tocsc(), k=1, sigma=0.0, which="LM", ncv=min(6, n - 1),
+                           tol=1e-6, return_eigenvectors=False)[0])
     except RuntimeError:
         return float(eigsh(matrix, k=1, which="SA", return_eigenvectors=False)[0])
+
+
+_connectivity: dict[int, tuple[EdgeList, float]] = {}
+
+
+def algebraic_connectivity(edges: EdgeList) -> float:
+    """lambda_2(L), the second smallest eigenvalue of the graph Laplacian (0 if disconnected).
+
+    A large connected graph's is the largest eigenvalue of the pseudo-inverse L+ (the
+    smallest, 0, belongs to the constant vector, which L+ maps to 0): each product with L+ is
+    one solve with the grounded Laplacian (L without node 0's row and column, positive
+    definite), factorised once. Shift-invert around a small negative shift, which was used
+    before, separates 0 from a lambda_2 of 4e-9 (a 100,000-robot ring) so badly that ARPACK
+    needed 600 iterations; this takes a few. The last graph's value is kept (prediction and
+    analysis both ask for it).
+    """
+    kept = _connectivity.get(id(edges))
+    if kept is not None and kept[0] is edges:
+        return kept[1]
+    value = _algebraic_connectivity(edges)
+    _connectivity.clear()
+    _connectivity[id(edges)] = (edges, value)
+    return value
+
+
+def _algebraic_connectivity(edges: EdgeList) -> float:
+    n = edges.n
+    if n < 2:
+        return 0.0
+    if n <= DENSE_UP_TO:
+        return float(np.linalg.eigvalsh(pinned_dense(edges, np.zeros(n)))[1])
+    if components(edges).max() > 0:
+        return 0.0
+    from scipy.sparse.linalg import LinearOperator, eigsh, splu
+
+    grounded = splu(laplacian(edges)[1:, 1:].tocsc())
+
+    def pseudo_inverse(b: np.ndarray) -> np.ndarray:
+        b = np.ravel(b) - np.mean(b)
+        x = np.zeros_like(b)
+        x[1:] = grounded.solve(b[1:])
+        return x - x.mean()
+
+    top = eigsh(LinearOperator((n, n), matvec=pseudo_inverse, dtype=float), k=1, which="LA",
+                ncv=6, tol=1e-6, return_eigenvectors=False)[0]
+    return float(1.0 / top)
 
 
 def even_slots(n: int) -> np.ndarray:

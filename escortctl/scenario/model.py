@@ -58,10 +58,15 @@ class Robot(Model):
         None, description="m, the robot's body (a disc); default: team.radius")
 
 
+#: The largest team: refused at its line before any matrix is built (validating a ring of a
+#: million robots takes about 4 s and 0.8 GB; ten million took 45 s before this bound).
+MAX_ROBOTS = 1_000_000
+
+
 class RandomRobots(Model):
     """``count`` robots with ids r1..rN at uniformly random poses in ``box``, from ``seed``."""
 
-    count: Annotated[int, Field(ge=1, le=10_000_000, strict=True)] = Field(
+    count: Annotated[int, Field(ge=1, le=MAX_ROBOTS, strict=True)] = Field(
         description="robots r1..rN, headings uniform in [-pi, pi)")
     seed: Annotated[int, Field(ge=0, strict=True)] = Field(
         0, description="seeds the positions and headings")
@@ -96,7 +101,7 @@ def _robots_kind(value: Any) -> str | None:
 UNION_TAGS = {"robot list", "random robots", "even spacing", "spacing list"}
 
 Robots = Annotated[
-    Annotated[list[Robot], Tag("robot list"), Field(min_length=1)]
+    Annotated[list[Robot], Tag("robot list"), Field(min_length=1, max_length=MAX_ROBOTS)]
     | Annotated[RandomRobots, Tag("random robots")],
     Discriminator(
         _robots_kind,
