@@ -56,7 +56,7 @@ QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress ba
 NoLogOption = Annotated[bool, typer.Option(
     "--no-log", help="Simulate and judge without writing a log.")]
 MaxWorkOption = Annotated[float, typer.Option("--max-work", min=0, help="Refuse runs of more "
-                          "robot-steps, steps x (robots + 100): 1e10 is ~15 min compiled.")]
+                          "robot-steps, steps x (robots + 100): 1e10 is ~17 min compiled.")]
 FormatOption = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
 PanelsOption = Annotated[list[str] | None, typer.Option(
     "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "

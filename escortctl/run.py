@@ -33,7 +33,7 @@ from escortctl.scenario import LoadedScenario
 #: Where a run's log goes when no destination is given: runs/<scenario name>.mcap.
 LOG_FOLDER = Path("runs")
 #: Most work a run (or a sweep) may be without ``--max-work``, in robot-steps (:func:`work`):
-#: about 15 minutes on the compiled engine (10 million robot-steps per second), an hour on
+#: about 17 minutes on the compiled engine (10 million robot-steps per second), an hour on
 #: numpy.
 MAX_WORK = 1e10
 #: A step costs at least what this many robots do (the per-step overhead of either engine):
