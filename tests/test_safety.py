@@ -141,3 +141,15 @@ def test_hidden_under_finds_the_robot_beneath():
 
     final = np.array([[0.0, 0.0], [5.0, 0.0], [0.001, 0.0], [5.0, 0.002], [9.0, 9.0]])
     assert hidden_under(final, 0.01) == {2: 0, 3: 1}
+
+
+def test_a_separation_floor_that_was_not_measured_fails(tmp_path):
+    # A floor the run did not measure is never reported as met.
+    path = tmp_path / "solo.yaml"
+    path.write_text(SOLO.replace("- {id: r1, x: -2, y: -6, theta: 0}",
+                                 "- {id: r1, x: -2, y: -6, theta: 0}\n  - {id: r2, x: 4, y: 4}")
+                    .replace("graph: {edges: []}", "graph: {edges: [[r1, r2]]}")
+                    .replace("estimation: 0.01}", "estimation: 0.01, separation: 0.1}"))
+    done = cli("check", str(path), "--no-log")
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "separation: not measured in this run or log, so it cannot be verified" in done.stdout

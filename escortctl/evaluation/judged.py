@@ -79,6 +79,7 @@ class Judged:
     verdicts: list[Verdict]
     by_criterion: dict[str, CriterionVerdict]  # the criteria judged, in registration order
     not_judged: dict[str, str]  # criteria with a tolerance that cannot apply: the reason
+    unmeasured: dict[str, str]  # criteria with a tolerance and no measure: they fail
     windings: np.ndarray  # q of each fundamental cycle in force at the end (empty: a tree)
     twists: list[Twist]  # the cycles with q != 0
     collocated: list[tuple[str, ...]]  # in a twisted state: robots that ended on one point
@@ -89,7 +90,7 @@ class Judged:
 
     @property
     def passed(self) -> bool:
-        return all(v.passed for v in self.verdicts)
+        return not self.unmeasured and all(v.passed for v in self.verdicts)
 
     def settling(self, criterion: str) -> float | None:
         """The latest settling time of ``criterion`` over its robots or edges (None: never, or
@@ -132,10 +133,11 @@ def judge(samples: Samples, mission: Mission) -> Judged:
                   for name, c in criteria.CRITERIA.items()
                   if tolerances.get(name) is not None and c.subject == "edge"
                   and mission.edge_i.size == 0}
-    not_judged.update({name: "the log holds no measure of it (written by an older escortctl)"
-                       for name in criteria.CRITERIA
-                       if tolerances.get(name) is not None and name not in measures.errors
-                       and samples.t.size})
+    # A tolerance given but not measured cannot be promised: that is a failure, not a pass.
+    unmeasured = {name: "not measured in this run or log, so it cannot be verified"
+                  for name in criteria.CRITERIA
+                  if tolerances.get(name) is not None and name not in measures.errors
+                  and samples.t.size}
     not_judged.update({name: "a single robot has no other robot" for name, c
                        in criteria.CRITERIA.items() if tolerances.get(name) is not None
                        and c.partner is not None and len(mission.ids) < 2})
@@ -143,6 +145,6 @@ def judge(samples: Samples, mission: Mission) -> Judged:
     groups = [] if samples.t.size == 0 or not q.any() else collocated(
         samples.pose[-1, :, :2], mission.radius, mission.body_radius,
         None if samples.active is None else samples.active[-1])
-    return Judged(mission, samples, measures, found, by_criterion, not_judged, q,
+    return Judged(mission, samples, measures, found, by_criterion, not_judged, unmeasured, q,
                   twisted(basis, q, mission.ids),
                   [tuple(mission.ids[v] for v in group) for group in groups])

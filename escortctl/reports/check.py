@@ -122,6 +122,9 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
     for criterion in CRITERIA:
         if judged.mission.tolerances.get(criterion) is not None and (
                 criterion not in judged.by_criterion) and criterion not in judged.not_judged:
+            if criterion in judged.unmeasured:
+                problems.append(f"{criterion}: {judged.unmeasured[criterion]}")
+                continue
             problems.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
     if status != "completed":
         problems.append(f"the run was {status}" if status == "interrupted" else

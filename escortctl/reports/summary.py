@@ -109,6 +109,7 @@ def verdict_lines(report: Report) -> list[str]:
                      f"{CRITERIA[name].unit} ({worst.subject}) after {after:g} s, tolerance "
                      f"{worst.tolerance:g}; settled {settled}")
     lines += [f"-     {name}: not judged: {why}" for name, why in report.judged.not_judged.items()]
+    lines += [f"FAIL  {name}: {why}" for name, why in report.judged.unmeasured.items()]
     return lines
 
 
