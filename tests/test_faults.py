@@ -237,6 +237,8 @@ def test_sigint_stops_check_with_130(tmp_path):
     assert not (tmp_path / run.default_log_path("paper-case-1", settings, "check")).exists()
 
 
+# slow: a real check process on two worker processes, and a real SIGTERM.
+@pytest.mark.slow
 def test_sigterm_stops_check_and_its_workers_with_143(tmp_path):
     # SIGTERM reaches the main process only (as from timeout or CI): it passes it on to the
     # two worker processes, each of which finishes its log as interrupted.
@@ -363,6 +365,8 @@ def test_two_outputs_of_a_command_are_two_files(files_of_a_user):
 # ------------------------------------------------------------------ inputs that never end
 
 
+# slow: five real processes (a hang would show here as a timeout, not a stuck test run).
+@pytest.mark.slow
 def test_a_fifo_is_refused_before_it_is_opened(tmp_path):
     fifos = [tmp_path / name for name in ("s.yaml", "g.mcap", "b.json")]
     for fifo in fifos:

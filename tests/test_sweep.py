@@ -284,6 +284,8 @@ def test_the_bundled_sweeps_validate():
         assert spec.trials >= 100 and spec.box_robots
 
 
+# slow: two sweeps with their plots and kept logs.
+@pytest.mark.slow
 def test_overwrite_runs_a_finished_sweep_again_and_removes_only_its_own_files(tmp_path):
     spec = sweep.load(write(tmp_path, f"""base: {CASE4}
 trials: 3
