@@ -107,9 +107,13 @@ class TargetSamples:
         self.problem = problem
         self.start = -(2 * BLOCK)
         self.position = self.velocity = self.acceleration = np.zeros((0, 2))
+        #: The first step that cannot be taken (it would use a bad sample), and why.
+        self.stop: int | None = None
+        self.why = ""
 
     def at(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """q_t, its velocity and acceleration at step k, and q_t at step k + 1."""
+        """q_t, its velocity and acceleration at step k, and q_t at step k + 1; raise
+        :class:`TargetError` at the first step that would use a bad sample."""
         if not (self.start <= k < self.start + BLOCK):
             self.start = k
             t = (k + np.arange(BLOCK + 1)) * self.problem.dt
@@ -117,8 +121,50 @@ class TargetSamples:
             self.position = motion.position(t)
             self.velocity = motion.velocity(t)
             self.acceleration = motion.acceleration(t)
+            self._inspect()
+        if self.stop is not None and k >= self.stop:
+            raise TargetError(self.why, (self.stop + 1) * self.problem.dt)
         o = k - self.start
         return self.position[o], self.velocity[o], self.acceleration[o], self.position[o + 1]
+
+
+    def _inspect(self) -> None:
+        """Find the block's first bad sample: not finite, or a jump.
+
+        Validation finds poles and domain edges from the trajectory's form; this is the
+        engine's own guard. A jump is a step whose displacement opposes the velocity at both
+        of its ends: a smooth motion cannot do that (where its velocity turns, one end agrees),
+        but crossing a pole such as 1/(t - c) between two samples does.
+        """
+        bad = ~(np.isfinite(self.position).all(axis=1) & np.isfinite(self.velocity).all(axis=1)
+                & np.isfinite(self.acceleration).all(axis=1))
+        step = np.diff(self.position, axis=0)
+        with np.errstate(invalid="ignore"):
+            against = ((np.einsum("ij,ij->i", step, self.velocity[:-1]) < 0)
+                       & (np.einsum("ij,ij->i", step, self.velocity[1:]) < 0))
+        jumps = np.flatnonzero(against & ~bad[:-1] & ~bad[1:]) + 1
+        first_bad = int(np.argmax(bad)) if bad.any() else None
+        first_jump = int(jumps[0]) if jumps.size else None
+        found = min((o for o in (first_bad, first_jump) if o is not None), default=None)
+        if found is None or (self.stop is not None and self.stop <= self.start + found - 1):
+            return
+        # Step start + found - 1 would use sample ``found`` as its next target position.
+        self.stop = self.start + found - 1
+        if found == first_bad:
+            self.why = "the target's position, velocity or acceleration is not finite"
+        else:
+            a, b = self.position[found - 1], self.position[found]
+            self.why = (f"the target jumps from ({a[0]:.4g}, {a[1]:.4g}) to ({b[0]:.4g}, "
+                        f"{b[1]:.4g}) m in one step, against its own velocity: a pole or "
+                        "a discontinuity of its trajectory")
+
+
+class TargetError(RuntimeError):
+    """The target's motion cannot be followed at time ``t``: the run fails there."""
+
+    def __init__(self, why: str, t: float) -> None:
+        super().__init__(f"{why}, at t = {t:.6g} s")
+        self.t = t
 
 
 class Topology:
@@ -269,7 +315,7 @@ class Run:
         return Result(steps, self.peak_speed, self.peak_turn, status, reason,
                       self.saturated_steps, self.events)
 
-    def failed(self, k: int, error: NonFiniteError) -> Result:
+    def failed(self, k: int, error: NonFiniteError | TargetError) -> Result:
         """The run stopped at step k on a non-finite state."""
         self.event(k * self.problem.dt, f"warning: {error}")
         return self.result(k, "failed", str(error))

@@ -21,6 +21,7 @@ from escortctl.engine.common import (
     NonFiniteError,
     Result,
     Run,
+    TargetError,
     Topology,
     check_finite,
     differentiator_step,
@@ -122,7 +123,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
             samples.at(k)
             next_report = -(-k // report_every) * report_every
             end = min(steps + 1, samples.start + BLOCK, max(next_report, k) + 1,
-                      run.failures[0][1] if run.failures else steps + 1)
+                      run.failures[0][1] if run.failures else steps + 1,
+                      samples.stop if samples.stop is not None else steps + 1)
             frame_steps = [s for s in range(k, end) if s % log_every == 0 or s == steps]
             f = len(frame_steps)
             frames = Frames(np.empty((f, batch, n, 3)), np.empty((f, batch, n)),
@@ -164,7 +166,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
             k = end
             if on_progress is not None and ((k - 1) % report_every == 0 or k > steps):
                 on_progress(k - 1)
-    except NonFiniteError as exc:
+    except (NonFiniteError, TargetError) as exc:
         return run.failed(k, exc)
     except KeyboardInterrupt:
         return run.interrupted(k)

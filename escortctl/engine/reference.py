@@ -37,6 +37,7 @@ from escortctl.engine.common import (
     NonFiniteError,
     Result,
     Run,
+    TargetError,
     check_finite,
     differentiator_step,
 )
@@ -180,7 +181,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 if method == "tracking-differentiator":
                     td_position, td_rate = td_next, td_rate_next
                 estimate = new_estimate
-        except NonFiniteError as exc:
+        except (NonFiniteError, TargetError) as exc:
             return run.failed(k, exc)
         except KeyboardInterrupt:
             return run.interrupted(k)
