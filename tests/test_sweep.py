@@ -238,12 +238,9 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(mixed, tmp_path):
         sweeprun.run(other, out, resume=True)
 
 
-# slow: two real sweep processes, a real SIGINT between them.
-@pytest.mark.slow
-def test_sigint_to_a_sweep_process_then_resume(tmp_path):
-    # Short trials, one engine call each (k1 differs): the interrupt lands mid-sweep, after
-    # the first rows, and the resume has little left to run.
-    path = write(tmp_path, f"""base: {CASE4}
+def _short_trials(tmp_path: Path) -> Path:
+    """150 short trials, one engine call each (k1 differs): a signal lands mid-sweep."""
+    return write(tmp_path, f"""base: {CASE4}
 trials: 150
 seed: 2
 vary:
@@ -252,6 +249,14 @@ vary:
   simulation.duration: {{grid: [6]}}
   criteria.after: {{grid: [4]}}
 """)
+
+
+# slow: two real sweep processes, a real SIGINT between them.
+@pytest.mark.slow
+def test_sigint_to_a_sweep_process_then_resume(tmp_path):
+    # Short trials, one engine call each (k1 differs): the interrupt lands mid-sweep, after
+    # the first rows, and the resume has little left to run.
+    path = _short_trials(tmp_path)
     out = tmp_path / "out"
     process = subprocess.Popen(
         [sys.executable, "-m", "escortctl", "sweep", str(path), "-o", str(out), "-q",
@@ -325,15 +330,7 @@ def test_a_sweep_of_too_much_work_is_refused_before_anything_is_written(tmp_path
 # slow: a real sweep process on two worker processes, and a real SIGTERM.
 @pytest.mark.slow
 def test_sigterm_to_a_sweep_on_workers_keeps_its_rows(tmp_path):
-    path = write(tmp_path, f"""base: {CASE4}
-trials: 150
-seed: 2
-vary:
-  robots: {{random_box: [-10, 10, -10, 10]}}
-  control.k1: {{uniform: [3, 6]}}
-  simulation.duration: {{grid: [6]}}
-  criteria.after: {{grid: [4]}}
-""")
+    path = _short_trials(tmp_path)
     out = tmp_path / "out"
     process = subprocess.Popen(
         [sys.executable, "-m", "escortctl", "sweep", str(path), "-o", str(out), "-q",

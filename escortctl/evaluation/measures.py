@@ -30,6 +30,7 @@ import numpy as np
 from escortctl.evaluation.criteria import CRITERIA, Motion
 from escortctl.evaluation.samples import Samples
 from escortctl.method.angles import wrap
+from escortctl.method.graph import EdgeList, components
 
 if TYPE_CHECKING:
     from escortctl.method.graph import Cycles, RowSums
@@ -287,22 +288,15 @@ def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = No
     from scipy.spatial import cKDTree
 
     pairs = cKDTree(position[index]).query_pairs(reach, output_type="ndarray")
-    parent = list(range(index.size))
-
-    def root(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
-    for a, b in pairs.tolist():
-        gap = float(np.hypot(*(position[index[a]] - position[index[b]])))
-        limit = 0.01 * radius + (0.0 if body is None else body[index[a]] + body[index[b]])
-        if gap < limit:
-            parent[root(a)] = root(b)
+    a, b = pairs[:, 0], pairs[:, 1]
+    gap = np.hypot(*(position[index[a]] - position[index[b]]).T)
+    limit = 0.01 * radius + (0.0 if body is None else body[index[a]] + body[index[b]])
+    close = gap < limit
+    labels = components(EdgeList(index.size, a[close].astype(np.int64),
+                                 b[close].astype(np.int64), np.ones(int(close.sum()))))
     groups: dict[int, list[int]] = {}
-    for a in range(index.size):
-        groups.setdefault(root(a), []).append(int(index[a]))
+    for k, label in enumerate(labels.tolist()):
+        groups.setdefault(label, []).append(int(index[k]))
     return sorted((g for g in groups.values() if len(g) > 1), key=lambda g: g[0])
 
 
