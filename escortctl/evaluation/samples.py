@@ -50,32 +50,26 @@ class Collector:
 
     def __init__(self, n: int, m: int, members: int = 1) -> None:
         self.n, self.m, self.members = n, m, members
-        self.t: list[float] = []
-        self.pose: list[np.ndarray] = []
-        self.estimate: list[np.ndarray] = []
-        self.target: list[np.ndarray] = []
-        self.active: list[np.ndarray | None] = []
-        self.delta: list[np.ndarray | None] = []
-        self.edge_active: list[np.ndarray | None] = []
+        # One tuple per frame, appended in one call: a Ctrl-C or SIGTERM between two
+        # appends to parallel lists would leave them of different lengths.
+        self.frames: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
+                                np.ndarray | None, np.ndarray | None]] = []
 
     def add(self, frame: Frame) -> None:
         """Keep one frame (the engine reuses its arrays, so the batch rows are copied)."""
-        self.t.append(frame.t)
-        self.pose.append(frame.pose[: self.members].copy())
-        self.estimate.append(frame.estimate[: self.members].copy())
-        self.target.append(np.array(frame.target))
-        self.active.append(frame.active)
-        self.delta.append(frame.delta)
-        self.edge_active.append(frame.edge_active)
+        self.frames.append((frame.t, frame.pose[: self.members].copy(),
+                            frame.estimate[: self.members].copy(), np.array(frame.target),
+                            frame.active, frame.delta, frame.edge_active))
 
     def samples(self, member: int = 0) -> Samples:
         """The samples of batch member ``member``."""
-        if not self.t:
+        if not self.frames:
             return Samples.empty(self.n)
-        return Samples(np.array(self.t), np.array([p[member] for p in self.pose]),
-                       np.array([e[member] for e in self.estimate]), np.array(self.target),
-                       _stacked(self.active, self.n), _stacked(self.delta, self.m),
-                       _stacked(self.edge_active, self.m))
+        t, pose, estimate, target, active, delta, edge_active = zip(*self.frames, strict=True)
+        return Samples(np.array(t), np.array([p[member] for p in pose]),
+                       np.array([e[member] for e in estimate]), np.array(target),
+                       _stacked(list(active), self.n), _stacked(list(delta), self.m),
+                       _stacked(list(edge_active), self.m))
 
 
 def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:

@@ -317,7 +317,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     rows = []
     mission = Mission.of(problem)
     for b, trial in enumerate(job.trials):
-        if not collector.t:
+        if not collector.frames:
             rows.append(_row(job, trial, result.status, error=result.reason))
             continue
         rows.append(_row(job, trial, result.status, judged=judge(collector.samples(b), mission),
