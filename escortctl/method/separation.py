@@ -1,0 +1,158 @@
+"""Separation: how close the robots' bodies come to each other (issue 13).
+
+The paper treats robots as points; real ones are discs. Robot i has a body radius r_i (0: a
+point), and the **gap** of robots i and j is
+
+    gap_ij = |q_i - q_j| - r_i - r_j    (m),
+
+the free distance between their discs (their centre distance for points). A pair is in
+**contact** (a collision) when gap_ij < 0. Each robot's **nearest-neighbour gap** is
+min_j gap_ij, and the team's **minimum gap** is the smallest over all pairs, attained by its
+**pair**.
+
+This module is the reference: arrays in, arrays out, no state and no I/O. Positions carry a
+leading batch axis, ``(B, n, 2)``, radii are ``(n,)``. Small teams are measured over all
+pairs at once (:func:`all_pairs`); larger ones with a k-d tree per batch member
+(:func:`nearest`), O(n log n), which returns exactly what :func:`all_pairs` returns.
+The compiled engine measures the same with a neighbour list (:mod:`escortctl.engine.proximity`).
+
+Every gap is computed by one expression, :func:`gap`, on the pair in index order (lower index
+first), so a pair's gap is the same number whichever robot asks. Ties are broken towards
+lower indices: a robot's partner is the lowest-indexed robot at its nearest gap, and the
+team's pair is the lexicographically smallest (i, j), i < j, at the minimum gap.
+A lone robot has no neighbour: its gap is +inf and its partner -1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+#: Teams of at most this many robots are measured over all pairs at once.
+ALL_PAIRS_UP_TO = 64
+#: Neighbours asked of the k-d tree per robot before falling back to a ball query.
+_ASK = 4
+
+
+def gap(lower: np.ndarray, upper: np.ndarray, radius_sum: np.ndarray) -> np.ndarray:
+    """The gap |q_upper - q_lower| - (r_lower + r_upper) of pairs given lower index first:
+    positions ``(..., 2)``, the radius sums ``(...)``. Always this expression, in this order
+    (the compiled engine's twin writes the very same), so both engines agree bit for bit on
+    equal positions."""
+    dx = upper[..., 0] - lower[..., 0]
+    dy = upper[..., 1] - lower[..., 1]
+    return np.sqrt(dx * dx + dy * dy) - radius_sum
+
+
+@dataclass(frozen=True)
+class Nearest:
+    """Each robot's nearest neighbour at one instant, per batch member."""
+
+    gap: np.ndarray  # (B, n): m, each robot's nearest-neighbour gap (+inf alone)
+    partner: np.ndarray  # (B, n): the neighbour at that gap (-1 alone)
+
+    @property
+    def robot(self) -> np.ndarray:
+        """(B,): the lower robot of the team's pair: the first robot at the minimum gap."""
+        return np.argmin(self.gap, axis=1) if self.gap.shape[1] else np.zeros(0, int)
+
+    @property
+    def min_gap(self) -> np.ndarray:
+        """(B,): m, the smallest gap over all pairs (+inf for fewer than two robots)."""
+        return np.min(self.gap, axis=1, initial=np.inf)
+
+    @property
+    def pair(self) -> np.ndarray:
+        """(B, 2): the pair (i, j), i < j, at the minimum gap ((-1, -1) for a lone robot)."""
+        batch = self.gap.shape[0]
+        if self.gap.shape[1] < 2:
+            return np.full((batch, 2), -1)
+        i = self.robot
+        j = self.partner[np.arange(batch), i]
+        return np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)
+
+
+def _pair_gaps(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(B, n, n): every pair's gap by :func:`gap`, lower index first, +inf on the diagonal."""
+    n = points.shape[1]
+    i, j = np.triu_indices(n, 1)
+    out = np.full((points.shape[0], n, n), np.inf)
+    values = gap(points[:, i], points[:, j], radii[i] + radii[j])
+    out[:, i, j] = values
+    out[:, j, i] = values
+    return out
+
+
+def all_pairs(points: np.ndarray, radii: np.ndarray) -> Nearest:
+    """Each robot's nearest neighbour over all pairs (the definition), O(B n^2) memory."""
+    gaps = _pair_gaps(points, radii)
+    if points.shape[1] < 2:
+        return Nearest(np.full(points.shape[:2], np.inf), np.full(points.shape[:2], -1))
+    partner = np.argmin(gaps, axis=2)  # the first, so the lowest index, at a tie
+    return Nearest(np.take_along_axis(gaps, partner[..., None], 2)[..., 0], partner)
+
+
+def _nearest_one(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`nearest` for one team ``(n, 2)``, n > :data:`ALL_PAIRS_UP_TO`, with a k-d tree.
+
+    The tree's nearest centre j0 gives an upper bound u_i = gap_ij0 on robot i's nearest gap,
+    and every j with gap_ij <= u_i has |q_i - q_j| <= u_i + r_i + max r. When the tree's
+    :data:`_ASK` nearest centres include one farther than that, they include every robot that
+    can be nearest (and every tie); otherwise all robots within it are fetched.
+    """
+    n = len(points)
+    tree = cKDTree(points)
+    ask = min(_ASK, n)
+    distance, index = tree.query(points, k=ask)
+    me = np.arange(n)[:, None]
+    others = index != me  # drop the robot itself (not always first: robots may coincide)
+    lower, upper = np.minimum(me, index), np.maximum(me, index)
+    gaps = np.where(others, gap(points[lower], points[upper], radii[lower] + radii[upper]),
+                    np.inf)
+    bound = gaps.min(axis=1) + radii + radii.max()
+    # Float slack: a robot exactly at the bound must not be missed by rounding.
+    bound += 1e-12 * (1.0 + bound + np.abs(points).max())
+    partner = np.where(gaps == gaps.min(axis=1, keepdims=True), index, n).min(axis=1)
+    best = gaps.min(axis=1)
+    unsure = np.flatnonzero((distance[:, -1] <= bound) & (ask < n))
+    for i in unsure:
+        near = np.array(tree.query_ball_point(points[i], bound[i]), dtype=int)
+        near = near[near != i]
+        lo, hi = np.minimum(i, near), np.maximum(i, near)
+        values = gap(points[lo], points[hi], radii[lo] + radii[hi])
+        best[i] = values.min()
+        partner[i] = near[values == best[i]].min()
+    return best, partner
+
+
+def nearest(points: np.ndarray, radii: np.ndarray) -> Nearest:
+    """Each robot's nearest neighbour, per batch member: :func:`all_pairs` for teams of at
+    most :data:`ALL_PAIRS_UP_TO`, else a k-d tree per member (the same values, O(n log n))."""
+    points = np.asarray(points, dtype=float)
+    batch, n = points.shape[:2]
+    if n <= ALL_PAIRS_UP_TO:
+        return all_pairs(points, radii)
+    found = [_nearest_one(points[b], radii) for b in range(batch)]
+    return Nearest(np.stack([g for g, _ in found]), np.stack([p for _, p in found]))
+
+
+def contacts(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(K, 3): every pair in contact (gap < 0) as rows (b, i, j), i < j, in that order."""
+    points = np.asarray(points, dtype=float)
+    batch, n = points.shape[:2]
+    reach = 2.0 * float(radii.max(initial=0.0))
+    if n < 2 or reach == 0.0:  # points never overlap
+        return np.zeros((0, 3), dtype=int)
+    rows = []
+    for b in range(batch):
+        if n <= ALL_PAIRS_UP_TO:
+            i, j = np.triu_indices(n, 1)
+        else:  # only pairs within the largest radius sum can overlap
+            found = cKDTree(points[b]).query_pairs(reach * (1 + 1e-12), output_type="ndarray")
+            i, j = found.min(axis=1), found.max(axis=1)
+        touching = gap(points[b, i], points[b, j], radii[i] + radii[j]) < 0
+        rows.append(np.stack([np.full(touching.sum(), b), i[touching], j[touching]], 1))
+    out = np.concatenate(rows).astype(int)
+    return out[np.lexsort((out[:, 2], out[:, 1], out[:, 0]))]
