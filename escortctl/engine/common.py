@@ -16,6 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
+from escortctl.engine import bodies
 from escortctl.method import controller, differentiator, graph
 from escortctl.method.estimator import Estimator
 from escortctl.method.network import DirectedLinks
@@ -42,6 +43,10 @@ class Frame:
     saturated: np.ndarray | None = None  # (B, n): command clipped at this step
     delta: np.ndarray | None = None  # (m,): the spacings in force
     edge_active: np.ndarray | None = None  # (m,): edges not cut by a failure
+    # The smallest gap |q_i - q_j| - r_i - r_j (m) over every step since the previous frame,
+    # this one included, and its pair (i, j), i < j: a pass-by between frames still shows.
+    min_gap: np.ndarray | None = None  # (B,): +inf for fewer than two robots
+    min_gap_pair: np.ndarray | None = None  # (B, 2): -1 for fewer than two robots
 
 
 @dataclass(frozen=True)
@@ -73,6 +78,15 @@ class Result:
     reason: str = ""
     saturated_steps: np.ndarray | None = None  # (B, n): steps with a clipped command
     events: list[Event] = field(default_factory=list)
+    # Separation over every step (escortctl.method.separation; +inf, -1 and nan without a
+    # pair): the smallest gap |q_i - q_j| - r_i - r_j (m), its pair (i, j), i < j, the first
+    # time (s) it was reached, each robot's smallest nearest-neighbour gap (m), and how many
+    # times a pair came into contact (gap < 0).
+    min_gap: np.ndarray | None = None  # (B,)
+    min_gap_pair: np.ndarray | None = None  # (B, 2)
+    min_gap_time: np.ndarray | None = None  # (B,)
+    closest_approach: np.ndarray | None = None  # (B, n)
+    contacts: np.ndarray | None = None  # (B,)
 
 
 def initial_state(problem: Problem, batch: int = 1) -> np.ndarray:
@@ -236,6 +250,7 @@ class Run:
         self.peak_speed = np.zeros((batch, n))
         self.peak_turn = np.zeros((batch, n))
         self.saturated_steps = np.zeros((batch, n), dtype=np.int64)
+        self.bodies = bodies.allocate(problem.body_radius, batch)
         self.events: list[Event] = []
         self.on_event = on_event
 
@@ -265,9 +280,28 @@ class Run:
                 f"(asked for v = {v:.3g} m/s, w = {w:.3g} rad/s; "
                 f"limits {imp.v_max:g}, {imp.w_max:g})")
 
+    def measure(self, k: int, pose: np.ndarray) -> None:
+        """Measure the separation of step k (the numpy engine) and report new contacts."""
+        seen = int(self.bodies.entered_count[0])
+        bodies.measure(self.bodies, k, pose[..., :2])
+        for entry in range(seen, min(int(self.bodies.entered_count[0]), bodies.LISTED_CONTACTS)):
+            self.collision(entry)
+
+    def collision(self, entry: int) -> None:
+        """Report contact entry number ``entry`` of :attr:`bodies` as an event."""
+        k, b, i, j = (int(x) for x in self.bodies.entered[entry])
+        self.event(k * self.problem.dt, bodies.collision_note(
+            self.problem.ids, self.bodies.radius, b, i, j, float(self.bodies.entered_gap[entry])))
+
     def result(self, steps: int, status: str = "completed", reason: str = "") -> Result:
+        totals = self.bodies
+        unlisted = bodies.unlisted_note(totals)
+        if unlisted:
+            self.event(steps * self.problem.dt, unlisted)
+        time = np.where(totals.step >= 0, totals.step * self.problem.dt, np.nan)
         return Result(steps, self.peak_speed, self.peak_turn, status, reason,
-                      self.saturated_steps, self.events)
+                      self.saturated_steps, self.events, totals.minimum.copy(),
+                      totals.pair.copy(), time, totals.closest.copy(), totals.contacts.copy())
 
     def failed(self, k: int, error: NonFiniteError) -> Result:
         """The run stopped at step k on a non-finite state."""

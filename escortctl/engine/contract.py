@@ -88,3 +88,25 @@ class Frames(NamedTuple):
     estimate: np.ndarray  # (F, B, n, 2)
     velocity: np.ndarray  # (F, B, n, 2)
     saturated: np.ndarray  # (F, B, n)
+    min_gap: np.ndarray  # (F, B): m, the smallest gap since the previous frame
+    min_pair: np.ndarray  # (F, B, 2): its pair
+
+
+class Bodies(NamedTuple):
+    """The separation measure of every step (:mod:`escortctl.method.separation`): the robots'
+    radii and what the run accumulates, updated in place by either engine."""
+
+    radius: np.ndarray  # (n,): m, r_i
+    closest: np.ndarray  # (B, n): m, each robot's smallest nearest-neighbour gap so far
+    minimum: np.ndarray  # (B,): m, the smallest gap so far
+    pair: np.ndarray  # (B, 2): its pair (i, j), i < j (-1: none yet)
+    step: np.ndarray  # (B,): the first step it was reached (-1: none yet)
+    window: np.ndarray  # (B,): m, the smallest gap since the last frame
+    window_pair: np.ndarray  # (B, 2): its pair
+    last_pair: np.ndarray  # (B, 2): the closest pair of the last step (-1: none yet)
+    previous: np.ndarray  # (B, n, 2): the positions of the last step (to see pairs touch)
+    contacts: np.ndarray  # (B,): how many times a pair came into contact
+    entered: np.ndarray  # (E, 4): the first E of those: step, member, i, j (i < j)
+    entered_gap: np.ndarray  # (E,): m, their gaps
+    entered_count: np.ndarray  # (1,): all of them so far, over the batch
+    tuning: np.ndarray  # (B, 4): the compiled engine's neighbour lists (proximity.retune)

@@ -1,0 +1,105 @@
+"""The separation a run accumulates, step by step: closest approaches, the smallest gap and its
+pair, the gap of each frame's interval, and pairs coming into contact (issue 13).
+
+Both engines measure every step (not only the logged ones) into the same
+:class:`~escortctl.engine.contract.Bodies` arrays: the numpy engine through :func:`measure`,
+with :mod:`escortctl.method.separation`; the compiled kernel with its twin
+(:mod:`escortctl.engine.proximity`). A step counts once its state is known to be finite: a
+run that fails at step k has measured steps 0 .. k - 1, like its peaks.
+
+Failed robots (``imperfections.failures``) stop and drop out of the graph, but their bodies
+stay where they stopped: they keep counting, and a robot can run into one.
+
+A pair *enters* contact at step k when its gap is < 0 at k and was not at k - 1 (every pair
+in contact at step 0 enters then); one that separates and touches again enters again. Each
+entry is counted (:attr:`Bodies.contacts`), and the first :data:`LISTED_CONTACTS` of a run
+become events; a run with more ends with one event saying how many more there were, so that
+a pile-up cannot flood the log.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from escortctl.engine.contract import Bodies
+from escortctl.method import separation
+
+#: Contact entries per run reported as events, one by one (the rest are counted).
+LISTED_CONTACTS = 50
+
+
+def allocate(radius: np.ndarray, batch: int) -> Bodies:
+    """Empty totals for ``batch`` teams of robots with these body radii (m)."""
+    n = len(radius)
+    return Bodies(np.ascontiguousarray(radius, dtype=float), np.full((batch, n), np.inf),
+                  np.full(batch, np.inf), np.full((batch, 2), -1, np.int64),
+                  np.full(batch, -1, np.int64), np.full(batch, np.inf),
+                  np.full((batch, 2), -1, np.int64), np.full((batch, 2), -1, np.int64),
+                  np.zeros((batch, n, 2)), np.zeros(batch, np.int64),
+                  np.zeros((LISTED_CONTACTS, 4), np.int64), np.zeros(LISTED_CONTACTS),
+                  np.zeros(1, np.int64), np.array([[4.0, 0.0, 0.0, 0.0]] * batch))
+
+
+def enter(bodies: Bodies, k: int, b: int, i: int, j: int, gap: float) -> None:
+    """Count pair (i, j) of member b coming into contact at step k, and keep the first."""
+    bodies.contacts[b] += 1
+    count = int(bodies.entered_count[0])
+    if count < LISTED_CONTACTS:
+        bodies.entered[count] = (k, b, i, j)
+        bodies.entered_gap[count] = gap
+    bodies.entered_count[0] = count + 1
+
+
+def measure(bodies: Bodies, k: int, points: np.ndarray) -> None:
+    """Fold step k, robots at ``points`` ``(B, n, 2)``, into ``bodies`` (the numpy engine)."""
+    if points.shape[1] < 2:
+        return
+    radius = bodies.radius
+    near = separation.nearest(points, radius)
+    np.minimum(bodies.closest, near.gap, out=bodies.closest)
+    gap, pair = near.min_gap, near.pair
+    closer = gap < bodies.window
+    bodies.window[closer] = gap[closer]
+    bodies.window_pair[closer] = pair[closer]
+    closer = gap < bodies.minimum
+    bodies.minimum[closer] = gap[closer]
+    bodies.pair[closer] = pair[closer]
+    bodies.step[closer] = k
+    bodies.last_pair[...] = pair
+    if radius.max(initial=0.0) > 0.0:
+        touching = separation.contacts(points, radius)
+        if len(touching):
+            b, i, j = touching.T
+            now = separation.gap(points[b, i], points[b, j], radius[i] + radius[j])
+            before = separation.gap(bodies.previous[b, i], bodies.previous[b, j],
+                                    radius[i] + radius[j])
+            for row in np.flatnonzero((before >= 0) | (k == 0)):
+                enter(bodies, k, int(b[row]), int(i[row]), int(j[row]), float(now[row]))
+        bodies.previous[...] = points
+
+
+def take_window(bodies: Bodies) -> tuple[np.ndarray, np.ndarray]:
+    """The smallest gap since the last frame and its pair, ``(B,)`` and ``(B, 2)``; the next
+    frame's interval starts empty."""
+    gap, pair = bodies.window.copy(), bodies.window_pair.copy()
+    bodies.window[...] = np.inf
+    bodies.window_pair[...] = -1
+    return gap, pair
+
+
+def collision_note(ids: tuple[str, ...], radius: np.ndarray, b: int, i: int, j: int,
+                   gap: float) -> str:
+    """The event of pair (i, j) of member b coming into contact with this gap."""
+    where = f" (batch member {b})" if b else ""
+    return (f"warning: collision {ids[i]}-{ids[j]}: gap {gap:.3g} m (centres "
+            f"{gap + radius[i] + radius[j]:.3g} m apart, radii {radius[i]:g} + "
+            f"{radius[j]:g}){where}")
+
+
+def unlisted_note(bodies: Bodies) -> str:
+    """The closing event of a run with more contact entries than were listed ('' if none)."""
+    more = int(bodies.entered_count[0]) - LISTED_CONTACTS
+    if more <= 0:
+        return ""
+    return (f"warning: {more} more collisions after the first {LISTED_CONTACTS} are not "
+            f"listed one by one ({more + LISTED_CONTACTS} in all)")
