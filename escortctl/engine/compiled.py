@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from escortctl.engine import bodies
 from escortctl.engine.common import (
     BLOCK,
     Frame,
@@ -126,26 +127,33 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
             frame_steps = [s for s in range(k, end) if s % log_every == 0 or s == steps]
             f = len(frame_steps)
             frames = Frames(np.empty((f, batch, n, 3)), np.empty((f, batch, n)),
-                                   np.empty((f, batch, n)), np.empty((f, batch, n, 2)),
-                                   np.empty((f, batch, n, 2)), np.zeros((f, batch, n), dtype=bool))
+                            np.empty((f, batch, n)), np.empty((f, batch, n, 2)),
+                            np.empty((f, batch, n, 2)), np.zeros((f, batch, n), dtype=bool),
+                            np.empty((f, batch)), np.empty((f, batch, 2), dtype=np.int64))
             noise = np.zeros((0, batch, n, 3))
             if noisy_pose:
                 noise = np.ascontiguousarray(
                     np.moveaxis(run.rng.normal((end - k, n, 3)), 1, 0) * noise_scale)
             before = first_saturation.copy()
+            seen = int(run.bodies.entered_count[0])
             reached = chunk(
                 k, end, State(pose, estimate, run.td_position, run.td_rate, noise),
                 TargetBlock(samples.position, samples.velocity, samples.acceleration,
-                                   samples.start),
-                wires, settings, totals, frames)
-            news = sorted((int(first_saturation[i]), i)
-                          for i in np.flatnonzero((before < 0) & (first_saturation >= 0)))
+                            samples.start),
+                wires, settings, totals, frames, run.bodies)
+            # The stretch's events, in the numpy engine's order: by step, a step's first
+            # saturations (by robot) before its collisions (as the kernel found them).
+            news = sorted([(int(first_saturation[i]), 0, i) for i in
+                           np.flatnonzero((before < 0) & (first_saturation >= 0))] +
+                          [(int(run.bodies.entered[e, 0]), 1, e) for e in
+                           range(seen, min(int(run.bodies.entered_count[0]),
+                                           bodies.LISTED_CONTACTS))])
+            news = [item for item in news if item[0] < reached]
             for index, s in enumerate(frame_steps):
                 if s >= reached:
                     break
                 while news and news[0][0] <= s:
-                    _, i = news.pop(0)
-                    run.event(s * dt, run.saturation_note(i, saturation_v[i], saturation_w[i]))
+                    _report(run, *news.pop(0), saturation_v, saturation_w)
                 if on_frame is not None:
                     o = s - samples.start
                     on_frame(Frame(s, s * dt, frames.pose[index], frames.v[index],
@@ -153,10 +161,10 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                                    frames.velocity[index], samples.position[o],
                                    samples.velocity[o], topology.active.copy(),
                                    frames.saturated[index] if settings.limited else None,
-                                   topology.delta.copy(), topology.edge_active.copy()))
-            for s, i in news:
-                if s < reached:
-                    run.event(s * dt, run.saturation_note(i, saturation_v[i], saturation_w[i]))
+                                   topology.delta.copy(), topology.edge_active.copy(),
+                                   frames.min_gap[index], frames.min_pair[index]))
+            for item in news:
+                _report(run, *item, saturation_v, saturation_w)
             if reached < end:
                 measured = pose + noise[reached - k] if noisy_pose else pose
                 k = reached
@@ -169,6 +177,16 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     except KeyboardInterrupt:
         return run.interrupted(k)
     return run.result(steps)
+
+
+def _report(run: Run, step: int, kind: int, which: int, saturation_v: np.ndarray,
+            saturation_w: np.ndarray) -> None:
+    """Report a robot's first saturation (kind 0) or a collision entry (kind 1) as an event."""
+    if kind == 0:
+        run.event(step * run.problem.dt,
+                  run.saturation_note(which, saturation_v[which], saturation_w[which]))
+    else:
+        run.collision(which)
 
 
 def _diagnose(run: Run, k: int, measured_pose: np.ndarray) -> None:

@@ -38,26 +38,15 @@ serial one (the same code, compiled without ``parallel``) spares small teams the
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 
+from escortctl.engine import proximity, tally
+from escortctl.engine.jit import NUMBA, njit, prange
 from escortctl.method import hfunction
 from escortctl.method.angles import SERIES_BELOW
 
-try:
-    from numba import njit, prange
-
-    NUMBA = True
-except ImportError:  # the numpy engine and the parity tests need no numba
-    NUMBA = False
-    prange = range
-
-    def njit(**options: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-        """Leave the function as plain Python."""
-        return lambda function: function
-
+__all__ = ["H_CODES", "METHODS", "NUMBA", "TD_FORMS", "chunk_parallel", "chunk_serial"]
 
 # Codes of the scenario's choices. numba folds these module constants into the code.
 TRACKING_DIFFERENTIATOR, ESTIMATOR, EXACT = 0, 1, 2
@@ -223,7 +212,7 @@ def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, 
     kp[UX], kp[UY], kp[AX], kp[AY] = ux, uy, ax, ay
 
 
-def _chunk(start, stop, state, target, wiring, params, totals, frames):
+def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
     """Steps start <= k < stop of :func:`escortctl.engine.simulate`, in place; returns stop, or
     the first step whose commands or pose are not finite (its state is left as it was).
 
@@ -235,9 +224,15 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames):
     three. The edge terms of e_i and e_i-dot are evaluated at each end of the edge, with the
     very same expression, which spares a pass over the edges.
 
+    Pass 3 also measures the separation of the step (:mod:`~escortctl.engine.proximity`):
+    each robot scans its neighbour list and checks that it stays within its allowance; the
+    step's smallest gap, the closest approaches and the contacts are then folded in serially
+    (:func:`escortctl.engine.tally.fold`), and lists a robot has outgrown are rebuilt before
+    the next step.
+
     The arguments are the :mod:`~escortctl.engine.contract`'s :class:`State`,
-    :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals` and
-    :class:`Frames`.
+    :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals`,
+    :class:`Frames` and :class:`Bodies`.
     """
     pose, estimate, td_position, td_rate, noise = state
     edge_i, edge_j, delta, row_start, row_edge, row_weight, active, ones_response = wiring
@@ -248,8 +243,24 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames):
     limited, v_max, w_max = params.limited, params.v_max, params.w_max
     (peak_speed, peak_turn, saturated_steps, first_saturation, saturation_v,
      saturation_w) = totals
-    frame_pose, frame_v, frame_w, frame_estimate, frame_velocity, frame_saturated = frames
+    (frame_pose, frame_v, frame_w, frame_estimate, frame_velocity, frame_saturated,
+     frame_gap, frame_pair) = frames
+    body, closest, window, window_pair = (bodies.radius, bodies.closest, bodies.window,
+                                          bodies.window_pair)
     batch, n = pose.shape[0], pose.shape[1]
+    listed = n > proximity.ALL_PAIRS_UP_TO  # else: all pairs, in _fold
+    search = proximity.allocate(batch if listed else 0, n if listed else 0)
+    (order, runs, run_count, listing, length, reference, allowance,
+     cutoff) = (search.order, search.runs, search.run_count, search.listing, search.length,
+                search.reference, search.allowance, search.cutoff)
+    direct = search.direct
+    near = np.full((batch, n), np.inf)  # each robot's nearest gap found, at most T_i
+    partner = np.full((batch, n), -1, np.int64)
+    touching = np.zeros((batch, n), np.int64)  # its partners above it in contact
+    level = np.zeros(batch)  # G(k): the gap now of the last step's closest pair
+    outgrown = np.zeros(batch, np.int64)  # robots beyond their allowance, by member
+    step_least = np.full(batch, np.inf)  # the step's smallest gap, by member
+    step_touched = np.zeros(batch, np.int64)  # and the pairs found in contact
     has_noise = noise.shape[0] > 0
     phi = np.empty((batch, n))
     rate_of_phi = np.empty((batch, n))
@@ -265,6 +276,12 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames):
     turn_now = np.zeros((batch, n))
     pending = False
     frame = 0
+    if listed:
+        o = start - target.start
+        for b in range(batch):
+            proximity.build(b, start, pose, body, closest, bodies.last_pair, speed_now,
+                            dt, bodies.tuning[b, 0], target.position[o, 0],
+                            target.position[o, 1], search)
     for k in range(start, stop):
         cur_pose, cur_estimate, cur_td_position, cur_td_rate = current
         new_pose, new_estimate, new_td_position, new_td_rate = spare
@@ -314,7 +331,10 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames):
                 kp[H_SLOPE] = _dh(h_code, h_gain, e)
         bad = 0
         is_frame = k % log_every == 0 or k == steps
+        if listed:
+            tally.level(cur_pose, body, bodies.last_pair, search.limit, level)
         for b in range(batch):
+            moved, least, touched = 0, np.inf, 0
             for i in prange(n):
                 kp = keep[b, i]
                 cos_phi, sin_phi = kp[COS_PHI], kp[SIN_PHI]
@@ -370,6 +390,21 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames):
                     cos_theta, sin_theta = kp[COS_THETA], kp[SIN_THETA]
                 new_pose[b, i, 0], new_pose[b, i, 1], new_pose[b, i, 2] = _arc(
                     x, y, th, cos_theta, sin_theta, v_out, w_out, dt)
+                if listed:  # the separation of this step, and whether the list still holds
+                    # The last step's nearest gap, folded in one step late, as the peaks are.
+                    closest[b, i] = min(closest[b, i], near[b, i])
+                    if not direct[b]:  # (else: after this pass, proximity.probe)
+                        found, partner[b, i], touch = proximity.scan(
+                            b, i, cur_pose, body,
+                            max(min(closest[b, i], cutoff[b, i]), level[b], 0.0),
+                            listing, length, order, runs, run_count)
+                        near[b, i], touching[b, i] = found, touch
+                        least = min(least, found)  # reductions, safe across threads
+                        touched += touch
+                        gone_x = new_pose[b, i, 0] - reference[b, i, 0]
+                        gone_y = new_pose[b, i, 1] - reference[b, i, 1]
+                        if gone_x * gone_x + gone_y * gone_y > allowance[b, i] ** 2:
+                            moved += 1
                 ex, ey = cur_estimate[b, i, 0], cur_estimate[b, i, 1]
                 if on:
                     ex, ey = _advance(ex, ey, ones_response[i], tx, ty, nx, ny, params.decay)
@@ -383,6 +418,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames):
                     _observe(b, i, k + 1 - start, new_pose, new_estimate, new_td_position,
                              new_td_rate, noise, has_noise, nx, ny, next_vx, next_vy,
                              next_ax, next_ay, ones_response, params, phi, keep)
+            outgrown[b], step_least[b], step_touched[b] = moved, least, touched
         if bad > 0:
             _restore(current, pose, estimate, td_position, td_rate)
             return k
@@ -396,15 +432,36 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames):
                             first_saturation[i] = k
                             saturation_v[i] = command_v[0, i]
                             saturation_w[i] = command_w[0, i]
+        for b in range(batch):  # the members without lists: a search of this step's index
+            if listed and direct[b]:
+                step_least[b], step_touched[b] = proximity.probe(
+                    b, body, closest, level[b], search, near, partner, touching)
+        tally.fold(k, cur_pose, listed, near, partner, touching, step_least, step_touched,
+                   search, bodies)
         if is_frame:
+            for b in range(batch):
+                frame_gap[frame, b] = window[b]
+                frame_pair[frame, b, 0] = window_pair[b, 0]
+                frame_pair[frame, b, 1] = window_pair[b, 1]
+                window[b] = np.inf
+                window_pair[b, 0] = window_pair[b, 1] = -1
             frame += 1
         if k == steps:
             break
         current, spare = spare, current
+        for b in range(batch):  # lists a robot has outgrown, rebuilt for step k + 1
+            if listed and (direct[b] or outgrown[b] > 0):
+                for i in range(n):  # this step's nearest gaps, for the cutoffs
+                    closest[b, i] = min(closest[b, i], near[b, i])
+                theta = proximity.retune(bodies.tuning, b, k + 1 - search.built[b], search)
+                proximity.build(b, k + 1, current[0], body, closest,
+                                bodies.last_pair, speed_now, dt, theta, nx, ny, search)
     for b in range(batch):
         for i in prange(n):
             peak_speed[b, i] = max(peak_speed[b, i], speed_now[b, i])
             peak_turn[b, i] = max(peak_turn[b, i], turn_now[b, i])
+            if listed:
+                closest[b, i] = min(closest[b, i], near[b, i])
     _restore(current, pose, estimate, td_position, td_rate)
     return stop
 
@@ -423,10 +480,10 @@ _serial = njit(nogil=True, error_model="numpy")(_chunk)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def chunk_serial(start, stop, state, target, wiring, params, totals, frames):
+def chunk_serial(start, stop, state, target, wiring, params, totals, frames, bodies):
     """:func:`_chunk` on one core (a separate cached function: numba keeps one cache entry per
     Python function, so the two variants cannot share ``_chunk``'s)."""
-    return _serial(start, stop, state, target, wiring, params, totals, frames)
+    return _serial(start, stop, state, target, wiring, params, totals, frames, bodies)
 
 
 chunk_parallel = njit(cache=True, nogil=True, parallel=True, error_model="numpy")(_chunk)

@@ -1,0 +1,171 @@
+r"""The cell index of the compiled engine's separation measure (:mod:`~escortctl.engine.proximity`).
+
+Cells in polar coordinates about the target, which the formation circles: bands of width h in
+the distance rho from it, and in each band as many cells as it has robots, evenly over the
+band's range of a pseudo-angle (:func:`pseudo_angle`: monotone in the bearing, and changing
+no faster than it). :func:`index` sorts the robots by cell (a counting sort, O(n)), with
+copies of their positions in that order, so a search reads memory in sequence.
+
+**A query never misses a robot.** A disc of radius R about a point at distance rho_i from the
+centre lies in the bands rho_i - R .. rho_i + R and, seen from the centre, within a bearing
+of asin(R / rho_i) <= (pi / 2) R / rho_i of the point, so within that pseudo-angle too (the
+disc contains the centre, or the bearing reaches pi, when R >= rho_i: then whole bands).
+:func:`query` returns the cells of that region as a few runs [a, z) of the sorted robots: a
+superset of the disc. A band and a cell are computed by the same monotone expressions for
+the robots and for the bounds of a query, so rounding cannot put a robot outside its query;
+the bearing bound carries a slack of :data:`SLACK`.
+
+Cells follow the robots' density: a ring of 100,000 robots 2 mm apart and a scattered team
+are both a few robots per cell, where a square grid over their bounding box would need
+billions of cells.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from escortctl.engine.jit import njit
+
+#: Runs of sorted robots a query returns (beyond, the last runs are merged: a superset).
+RUNS = 8
+#: Relative and absolute slack against rounding in bounds and thresholds (m): far above the
+#: few units in the last place of the expressions involved.
+SLACK = 1e-12
+PI = math.pi
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def pseudo_angle(dx: float, dy: float) -> float:
+    """A pseudo-angle in [0, 4) of the direction (dx, dy), increasing with atan2(dy, dx) from
+    0 at +x; its derivative by the bearing is 1 / (|cos| + |sin|)^2 <= 1."""
+    s = abs(dx) + abs(dy)
+    if s == 0.0:
+        return 0.0
+    if dy >= 0.0:
+        return 1.0 - dx / s
+    return 3.0 + dx / s
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def sector(p: float, low: float, scale: float, cells: int) -> int:
+    """The cell of pseudo-angle p in a band of ``cells`` cells from ``low`` on, ``scale``
+    cells per unit: monotone in p, and the same expression for the robots and the queries,
+    so a query never misses a robot."""
+    return min(cells - 1, max(0, int((p - low) * scale)))
+
+
+@njit(cache=True, error_model="numpy")
+def sample(values: np.ndarray, fraction: float) -> float:
+    """The ``fraction`` quantile of up to 64 evenly spaced entries of ``values``."""
+    picked = np.sort(values[::max(1, values.size // 64)])
+    return picked[min(picked.size - 1, int(fraction * picked.size))]
+
+
+@njit(cache=True, error_model="numpy")
+def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
+           search: tuple) -> None:
+    """Sort member b's robots into cells of about h by their ``rho`` and ``angle`` (a
+    counting sort), with copies of their positions and ``extra`` in that order."""
+    rho, angle, cell = search.rho[b], search.angle[b], search.cell
+    base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
+    start, order, ordered = search.start[b], search.order[b], search.sorted[b]
+    rho_min = rho.min()
+    span = rho.max() - rho_min
+    h = max(h, span / n, 1e-300)  # at most n + 1 bands
+    per_band = 1.0 / h
+    bands = min(int(span * per_band) + 1, n + 1)
+    base[:bands + 2] = 0
+    low[:bands] = np.inf
+    scale[:bands] = -np.inf  # the largest pseudo-angle, until it becomes the scale
+    for i in range(n):
+        j = min(int((rho[i] - rho_min) * per_band), bands - 1)
+        cell[i] = j
+        base[j + 1] += 1
+        low[j] = min(low[j], angle[i])
+        scale[j] = max(scale[j], angle[i])
+    total = 0
+    for j in range(bands):  # counts to offsets: as many cells as robots
+        cells = max(1, base[j + 1])
+        base[j] = total
+        total += cells
+        scale[j] = cells / (scale[j] - low[j]) if scale[j] > low[j] else 0.0
+    base[bands] = total
+    start[:total + 1] = 0
+    for i in range(n):
+        j = cell[i]
+        c = base[j] + sector(angle[i], low[j], scale[j], base[j + 1] - base[j])
+        cell[i] = c
+        start[c + 1] += 1
+    for c in range(total):
+        start[c + 1] += start[c]
+    for i in range(n):
+        s = start[cell[i]]
+        start[cell[i]] = s + 1
+        order[s] = i
+        ordered[s, 0], ordered[s, 1], ordered[s, 2] = pose[b, i, 0], pose[b, i, 1], extra[i]
+    for c in range(total, 0, -1):
+        start[c] = start[c - 1]
+    start[0] = 0
+    search.frame[b, 2] = rho_min
+    search.frame[b, 3] = per_band
+    search.bands[b] = bands
+
+
+@njit(cache=True, inline="always")
+def _add(runs: np.ndarray, count: int, a: int, z: int) -> int:
+    """Append the run [a, z) (ascending) to ``runs``, merging it into the last when they touch
+    or when all :data:`RUNS` are taken (their hull: a superset)."""
+    if z <= a:
+        return count
+    if count > 0 and (a <= runs[count - 1, 1] or count == RUNS):
+        runs[count - 1, 1] = max(runs[count - 1, 1], z)
+        return count
+    runs[count, 0] = a
+    runs[count, 1] = z
+    return count + 1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def span(rho_i: float, p: float, reach: float, geometry: np.ndarray,
+          bands: int) -> tuple[int, int, bool, float, float, float, float]:
+    """The bands a disc of radius ``reach`` about the point at (``rho_i``, ``p``) crosses,
+    whether it covers them whole, and its bearing interval in at most two pieces
+    [u0, v0], [u1, v1] of [0, 4), ascending (the second empty when v1 < u1)."""
+    rho_min, per_band = geometry[2], geometry[3]
+    first = int((rho_i - reach - rho_min) * per_band) if rho_i - reach > rho_min else 0
+    last = min(int((rho_i + reach - rho_min) * per_band), bands - 1)
+    whole = reach >= rho_i
+    w = 4.0
+    if not whole:
+        w = 0.5 * PI * reach / rho_i * (1.0 + SLACK) + SLACK  # >= asin(reach / rho_i)
+        whole = w >= 2.0
+    u0, v0, u1, v1 = p - w, p + w, 1.0, 0.0
+    if u0 < 0.0:
+        u0, v0, u1, v1 = 0.0, p + w, p - w + 4.0, 4.0
+    elif v0 >= 4.0:
+        u0, v0, u1, v1 = 0.0, p + w - 4.0, p - w, 4.0
+    return first, last, whole, u0, v0, u1, v1
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def query(rho_i: float, p: float, reach: float, geometry: np.ndarray, bands: int,
+           base: np.ndarray, low: np.ndarray, scale: np.ndarray, start: np.ndarray,
+           runs: np.ndarray) -> int:
+    """Write into ``runs`` the cells of one member's index (``geometry`` its ``frame`` row,
+    ``base`` .. ``start`` its rows) that may hold a robot within ``reach`` of the point at
+    distance ``rho_i`` and pseudo-angle ``p`` from the centre; return how many runs."""
+    first, last, whole, u0, v0, u1, v1 = span(rho_i, p, reach, geometry, bands)
+    count = 0
+    for j in range(first, last + 1):
+        cells = base[j + 1] - base[j]
+        if whole:
+            count = _add(runs, count, start[base[j]], start[base[j] + cells])
+            continue
+        for u, v in ((u0, v0), (u1, v1)):
+            if v >= u:
+                s0 = sector(u, low[j], scale[j], cells)
+                s1 = sector(v, low[j], scale[j], cells)
+                count = _add(runs, count, start[base[j] + s0], start[base[j] + s1 + 1])
+    return count
