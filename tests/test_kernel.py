@@ -56,6 +56,15 @@ def assert_same_run(a: tuple[engine.Result, list[engine.Frame]],
         assert (x.saturated is None) == (y.saturated is None)
         if x.saturated is not None:
             assert (x.saturated == y.saturated).all()
+        # The smallest gap of every step since the last frame, and its pair (issue 13).
+        worst = max(worst, _relative(x.min_gap, y.min_gap))
+        assert (x.min_gap_pair == y.min_gap_pair).all()
+    np.testing.assert_allclose(ra.min_gap, rb.min_gap, rtol=TOLERANCE, atol=TOLERANCE)
+    np.testing.assert_array_equal(ra.min_gap_pair, rb.min_gap_pair)
+    np.testing.assert_array_equal(ra.min_gap_time, rb.min_gap_time)
+    np.testing.assert_allclose(ra.closest_approach, rb.closest_approach, rtol=TOLERANCE,
+                               atol=TOLERANCE)
+    np.testing.assert_array_equal(ra.contacts, rb.contacts)
     np.testing.assert_allclose(ra.peak_speed, rb.peak_speed, rtol=TOLERANCE, atol=TOLERANCE)
     np.testing.assert_allclose(ra.peak_turn_rate, rb.peak_turn_rate, rtol=TOLERANCE,
                                atol=TOLERANCE)
@@ -101,6 +110,35 @@ def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, par
     rng = np.random.default_rng(5)
     pose = np.concatenate([rng.uniform(-8, 8, (4, 6, 2)), rng.uniform(-3, 3, (4, 6, 1))], -1)
     assert_same_run(frames(loaded, "numpy", pose), frames(loaded, "compiled", pose))
+
+
+def circle_team(n: int) -> str:
+    """n robots near their slots on a circle of 5 m about a slow target, 0.8 m apart."""
+    turn = 2 * np.pi / n
+    rows = "\n".join(f"  - {{id: r{k + 1}, x: {5.2 * np.cos(turn * k):.4f}, "
+                     f"y: {4.9 * np.sin(turn * k):.4f}, theta: {turn * k:.4f}}}"
+                     for k in range(n))
+    return (f"name: circle-{n}\nrobots:\n{rows}\ngraph: {{topology: ring}}\n"
+            "target:\n  trajectory: {x: 0.2*t, y: 0}\n  links: {r1: 1.0}\n"
+            "mission: {radius: 5, angular_velocity: 1.0, spacing: even}\n"
+            "control: {h: {kind: tanh, gain: 0.2}}\n"
+            "simulation: {duration: 2, dt: 0.001}\n")
+
+
+@needs_numba
+@pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
+def test_bodies_and_collisions_agree_on_the_neighbour_lists(monkeypatch, parallel):
+    # 40 robots: the compiled engine measures them through neighbour lists (more than
+    # proximity.ALL_PAIRS_UP_TO), on every core or on one; bodies 0.4 m wide touch.
+    monkeypatch.setattr(engine.compiled, "PARALLEL_FROM", 1 if parallel else 10**9)
+    loaded = scenario.load_bytes(circle_team(40).encode(), "circle.yaml", ["team.radius=0.4"])
+    rng = np.random.default_rng(8)
+    nudge = np.concatenate([rng.uniform(-0.2, 0.2, (2, 40, 2)), np.zeros((2, 40, 1))], -1)
+    pose = engine.initial_state(loaded.problem, 2) + nudge
+    a = frames(loaded, "numpy", pose)
+    assert_same_run(a, frames(loaded, "compiled", pose))
+    assert (a[0].contacts > 0).all()
+    assert any("(batch member 1)" in e.message for e in a[0].events)
 
 
 @needs_numba
