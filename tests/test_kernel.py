@@ -245,3 +245,12 @@ def test_cli_engine_option(tmp_path):
                            "--set", "criteria.after=0.5", "--engine", "numpy",
                            "-o", str(tmp_path / "y.mcap")], capture_output=True, text=True)
     assert "numpy engine" in done.stdout, done.stdout + done.stderr
+
+
+def test_the_kernel_names_the_digest_of_the_code_compiled_into_it():
+    # numba keys its cache on kernel.py's text alone: an edit of proximity.py (say) that left
+    # kernel.py unchanged would run the stale compiled search. Updating the digest changes
+    # kernel.py, so numba compiles afresh.
+    assert kernel.FROZEN_SOURCES == kernel.frozen_sources_digest(), (
+        f"update FROZEN_SOURCES in escortctl/engine/kernel.py to "
+        f"{kernel.frozen_sources_digest()!r}")

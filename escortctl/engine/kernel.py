@@ -27,9 +27,12 @@ it; without numba the decorators are no-ops, so this module imports and those te
 plain Python (with numba, through ``.py_func``).
 
 Compiled code is cached on disk by numba (``cache=True``), so only the first run on a machine
-pays the compile time. The cache is keyed on this file alone, and the constants read from
-``method/`` (the h codes, the series threshold) are frozen into it: change one only together
-with an edit here.
+pays the compile time. numba keys that cache on the text of this file alone, yet the compiled
+code also freezes in the separation search (``proximity``, ``cells``, ``tally``) and the
+constants read from ``method/`` (the h codes, the series threshold). So this file carries
+:data:`FROZEN_SOURCES`, a digest of those files: ``tests/test_kernel.py`` fails until it is
+updated after an edit of any of them, and updating it changes this file, which makes numba
+compile afresh instead of running stale code.
 
 Loops over robots use ``prange``: the ``parallel`` variant spreads them over the cores; the
 serial one (the same code, compiled without ``parallel``) spares small teams the threads.
@@ -54,6 +57,26 @@ METHODS = {"tracking-differentiator": TRACKING_DIFFERENTIATOR, "estimator": ESTI
            "exact": EXACT}
 FHAN, SIGN = 0, 1
 TD_FORMS = {"fhan": FHAN, "sign": SIGN}
+#: sha256 of the files whose code or constants are compiled into the kernel, in the order of
+#: :data:`FROZEN_FILES` (see the module's docstring; ``tests/test_kernel.py`` checks it).
+FROZEN_SOURCES = "145fccb9d1275f31d83fc2cd10e8fdc3d94ad018732091187e11a50f7d2e3129"
+#: Those files, relative to the package.
+FROZEN_FILES = ("engine/proximity.py", "engine/cells.py", "engine/tally.py", "engine/jit.py",
+                "method/hfunction.py", "method/angles.py")
+
+
+def frozen_sources_digest() -> str:
+    """The digest :data:`FROZEN_SOURCES` must hold for the files as they are now."""
+    import hashlib
+    from pathlib import Path
+
+    package = Path(__file__).resolve().parent.parent
+    digest = hashlib.sha256()
+    for name in FROZEN_FILES:
+        digest.update((package / name).read_bytes())
+    return digest.hexdigest()
+
+
 # The h kinds with a twin in _h and _dh, by their codes in escortctl.method.hfunction.REGISTRY.
 TANH, ATAN, ALGEBRAIC = (hfunction.REGISTRY[name].code for name in ("tanh", "atan", "algebraic"))
 H_CODES = frozenset((TANH, ATAN, ALGEBRAIC))
