@@ -241,7 +241,7 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     """
     problem = loaded.problem
     chosen = choose_engine(problem, engine)
-    collector = Collector(problem.n, problem.edges.count)
+    collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 

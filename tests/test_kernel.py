@@ -11,7 +11,7 @@ import pytest
 
 from escortctl import engine, scenario
 from escortctl import run as runner
-from escortctl.engine import kernel
+from escortctl.engine import jit, kernel
 from escortctl.method.estimator import Estimator
 
 from .conftest import PAPER, ROOT, SCENARIOS
@@ -251,6 +251,6 @@ def test_the_kernel_names_the_digest_of_the_code_compiled_into_it():
     # numba keys its cache on kernel.py's text alone: an edit of proximity.py (say) that left
     # kernel.py unchanged would run the stale compiled search. Updating the digest changes
     # kernel.py, so numba compiles afresh.
-    assert kernel.FROZEN_SOURCES == kernel.frozen_sources_digest(), (
+    assert jit.frozen_sources_digest() == kernel.FROZEN_SOURCES, (
         f"update FROZEN_SOURCES in escortctl/engine/kernel.py to "
-        f"{kernel.frozen_sources_digest()!r}")
+        f"{jit.frozen_sources_digest()!r}")

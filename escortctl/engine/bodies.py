@@ -37,16 +37,20 @@ def allocate(radius: np.ndarray, batch: int) -> Bodies:
                   np.full((batch, 2), -1, np.int64), np.full((batch, 2), -1, np.int64),
                   np.zeros((batch, n, 2)), np.zeros(batch, np.int64),
                   np.zeros((LISTED_CONTACTS, 4), np.int64), np.zeros(LISTED_CONTACTS),
+                  np.zeros((LISTED_CONTACTS, 2)),
                   np.zeros(1, np.int64), np.array([[4.0, 0.0, 0.0, 0.0]] * batch))
 
 
-def enter(bodies: Bodies, k: int, b: int, i: int, j: int, gap: float) -> None:
-    """Count pair (i, j) of member b coming into contact at step k, and keep the first."""
+def enter(bodies: Bodies, k: int, b: int, i: int, j: int, gap: float,
+          where: np.ndarray) -> None:
+    """Count pair (i, j) of member b coming into contact at step k (gap m, the midpoint of
+    their centres ``where``), and keep the first."""
     bodies.contacts[b] += 1
     count = int(bodies.entered_count[0])
     if count < LISTED_CONTACTS:
         bodies.entered[count] = (k, b, i, j)
         bodies.entered_gap[count] = gap
+        bodies.entered_where[count] = where
     bodies.entered_count[0] = count + 1
 
 
@@ -74,7 +78,8 @@ def measure(bodies: Bodies, k: int, points: np.ndarray) -> None:
             before = separation.gap(bodies.previous[b, i], bodies.previous[b, j],
                                     radius[i] + radius[j])
             for row in np.flatnonzero((before >= 0) | (k == 0)):
-                enter(bodies, k, int(b[row]), int(i[row]), int(j[row]), float(now[row]))
+                enter(bodies, k, int(b[row]), int(i[row]), int(j[row]), float(now[row]),
+                      0.5 * (points[b[row], i[row]] + points[b[row], j[row]]))
         bodies.previous[...] = points
 
 

@@ -56,6 +56,9 @@ class Event:
     t: float
     level: str  # info | warning | error
     message: str
+    #: A collision's pair (robot indices, i < j) and the midpoint of their centres (m).
+    pair: tuple[int, int] | None = None
+    where: tuple[float, float] | None = None
 
 
 class NonFiniteError(RuntimeError):
@@ -300,10 +303,11 @@ class Run:
         self.events: list[Event] = []
         self.on_event = on_event
 
-    def event(self, t: float, message: str) -> None:
+    def event(self, t: float, message: str, pair: tuple[int, int] | None = None,
+              where: tuple[float, float] | None = None) -> None:
         """Record ``message`` (a warning when it starts with ``warning: ``) at time t."""
         level = "warning" if message.startswith("warning: ") else "info"
-        item = Event(t, level, message.removeprefix("warning: "))
+        item = Event(t, level, message.removeprefix("warning: "), pair, where)
         self.events.append(item)
         if self.on_event is not None:
             self.on_event(item)
@@ -336,8 +340,10 @@ class Run:
     def collision(self, entry: int) -> None:
         """Report contact entry number ``entry`` of :attr:`bodies` as an event."""
         k, b, i, j = (int(x) for x in self.bodies.entered[entry])
+        x, y = (float(c) for c in self.bodies.entered_where[entry])
         self.event(k * self.problem.dt, bodies.collision_note(
-            self.problem.ids, self.bodies.radius, b, i, j, float(self.bodies.entered_gap[entry])))
+            self.problem.ids, self.bodies.radius, b, i, j, float(self.bodies.entered_gap[entry])),
+            (i, j) if b == 0 else None, (x, y) if b == 0 else None)
 
     def result(self, steps: int, status: str = "completed", reason: str = "") -> Result:
         totals = self.bodies

@@ -108,5 +108,6 @@ class Bodies(NamedTuple):
     contacts: np.ndarray  # (B,): how many times a pair came into contact
     entered: np.ndarray  # (E, 4): the first E of those: step, member, i, j (i < j)
     entered_gap: np.ndarray  # (E,): m, their gaps
+    entered_where: np.ndarray  # (E, 2): m, the midpoints of their centres
     entered_count: np.ndarray  # (1,): all of them so far, over the batch
     tuning: np.ndarray  # (B, 4): the compiled engine's neighbour lists (proximity.retune)

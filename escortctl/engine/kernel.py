@@ -57,25 +57,9 @@ METHODS = {"tracking-differentiator": TRACKING_DIFFERENTIATOR, "estimator": ESTI
            "exact": EXACT}
 FHAN, SIGN = 0, 1
 TD_FORMS = {"fhan": FHAN, "sign": SIGN}
-#: sha256 of the files whose code or constants are compiled into the kernel, in the order of
-#: :data:`FROZEN_FILES` (see the module's docstring; ``tests/test_kernel.py`` checks it).
-FROZEN_SOURCES = "145fccb9d1275f31d83fc2cd10e8fdc3d94ad018732091187e11a50f7d2e3129"
-#: Those files, relative to the package.
-FROZEN_FILES = ("engine/proximity.py", "engine/cells.py", "engine/tally.py", "engine/jit.py",
-                "method/hfunction.py", "method/angles.py")
-
-
-def frozen_sources_digest() -> str:
-    """The digest :data:`FROZEN_SOURCES` must hold for the files as they are now."""
-    import hashlib
-    from pathlib import Path
-
-    package = Path(__file__).resolve().parent.parent
-    digest = hashlib.sha256()
-    for name in FROZEN_FILES:
-        digest.update((package / name).read_bytes())
-    return digest.hexdigest()
-
+#: sha256 of the files compiled into this kernel (:data:`~escortctl.engine.jit.FROZEN_FILES`;
+#: see the module's docstring; ``tests/test_kernel.py`` checks it).
+FROZEN_SOURCES = "697080e917643da4e6817179658f8fca24a3695c8a945a1be1b68c10dd746f70"
 
 # The h kinds with a twin in _h and _dh, by their codes in escortctl.method.hfunction.REGISTRY.
 TANH, ATAN, ALGEBRAIC = (hfunction.REGISTRY[name].code for name in ("tanh", "atan", "algebraic"))

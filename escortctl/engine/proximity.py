@@ -53,8 +53,9 @@ their searches' reach. The choice changes speed, never the result.
 
 The kernel's compiled cache is keyed on kernel.py alone and freezes this module's code into it
 (numba does not follow the calls): after editing this file, cells.py or tally.py, update
-``kernel.FROZEN_SOURCES`` (a test says to what). Without numba the decorators are no-ops, so ``tests/test_separation.py`` runs
-these functions as plain Python against :mod:`escortctl.method.separation`.
+``kernel.FROZEN_SOURCES`` (a test says to what). Without numba the decorators are no-ops,
+so ``tests/test_separation.py`` runs these functions as plain Python against
+:mod:`escortctl.method.separation`.
 """
 
 from __future__ import annotations

@@ -32,8 +32,9 @@ def level(pose: np.ndarray, radius: np.ndarray, last_pair: np.ndarray, limit: np
 
 
 @njit(cache=True)
-def _enter(k: int, b: int, i: int, j: int, gap: float, contacts: np.ndarray,
-           entered: np.ndarray, entered_gap: np.ndarray, entered_count: np.ndarray) -> None:
+def _enter(k: int, b: int, i: int, j: int, gap: float, x: float, y: float,
+           contacts: np.ndarray, entered: np.ndarray, entered_gap: np.ndarray,
+           entered_where: np.ndarray, entered_count: np.ndarray) -> None:
     """As escortctl.engine.bodies.enter."""
     contacts[b] += 1
     count = entered_count[0]
@@ -41,6 +42,7 @@ def _enter(k: int, b: int, i: int, j: int, gap: float, contacts: np.ndarray,
         entered[count, 0], entered[count, 1], entered[count, 2] = k, b, i
         entered[count, 3] = j
         entered_gap[count] = gap
+        entered_where[count, 0], entered_where[count, 1] = x, y
     entered_count[0] = count + 1
 
 
@@ -91,8 +93,9 @@ def _touch(k: int, b: int, i: int, j: int, pose: np.ndarray, bodies: tuple) -> N
                   rs)
     if k == 0 or before >= 0.0:
         _enter(k, b, i, j, _gap(pose[b, i, 0], pose[b, i, 1], pose[b, j, 0], pose[b, j, 1],
-                                rs), bodies.contacts, bodies.entered, bodies.entered_gap,
-               bodies.entered_count)
+                                rs), 0.5 * (pose[b, i, 0] + pose[b, j, 0]),
+               0.5 * (pose[b, i, 1] + pose[b, j, 1]), bodies.contacts, bodies.entered,
+               bodies.entered_gap, bodies.entered_where, bodies.entered_count)
 
 
 @njit(cache=True, inline="always", error_model="numpy")

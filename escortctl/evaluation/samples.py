@@ -10,6 +10,7 @@ row and ``check`` on the log agree: the :class:`Collector` fed by the engine's `
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -29,11 +30,37 @@ class Samples:
     active: np.ndarray | None = None  # (F, n): robots not failed (None: all)
     delta: np.ndarray | None = None  # (F, m): spacings in force (None: the scenario's)
     edge_active: np.ndarray | None = None  # (F, m): edges not cut (None: all)
-    #: Each robot's clearance, the smallest gap |q_i - q_j| - r_i - r_j to any other robot
-    #: over the steps since the previous sample (every step, not only the logged ones), and
-    #: the robot it was to (None: not measured, e.g. a log written before it was).
-    clearance: np.ndarray | None = None  # (F, n), m; +inf for a robot alone
-    nearest: np.ndarray | None = None  # (F, n) robot indices; -1 for a robot alone
+    #: The separation the engine measured at every step (not only the logged ones): the
+    #: smallest gap |q_i - q_j| - r_i - r_j over the steps since the previous sample, this one
+    #: included, and its pair (i, j), i < j (None: not measured, e.g. an older log).
+    min_gap: np.ndarray | None = None  # (F,), m; +inf for a robot alone
+    min_gap_pair: np.ndarray | None = None  # (F, 2) robot indices; -1 for a robot alone
+    body_radius: np.ndarray | None = None  # (n,), m: r_i (None: points)
+
+    @cached_property
+    def _separation(self) -> tuple[np.ndarray, np.ndarray] | None:
+        if self.min_gap is None or self.min_gap_pair is None:
+            return None
+        return clearance(self.pose[..., :2], self.radii, self.min_gap, self.min_gap_pair)
+
+    @property
+    def radii(self) -> np.ndarray:
+        """(n,) m: the body radii (zeros for points)."""
+        n = self.pose.shape[1]
+        return np.zeros(n) if self.body_radius is None else np.asarray(self.body_radius, float)
+
+    @property
+    def clearance(self) -> np.ndarray | None:
+        """(F, n) m: each robot's clearance at each sample (see :func:`clearance`); None when
+        the separation was not measured."""
+        found = self._separation
+        return None if found is None else found[0]
+
+    @property
+    def nearest(self) -> np.ndarray | None:
+        """(F, n): the robot each clearance is to (-1 for a robot alone)."""
+        found = self._separation
+        return None if found is None else found[1]
 
     @classmethod
     def empty(cls, n: int) -> Samples:
@@ -48,28 +75,38 @@ class Collector:
     :class:`Samples`. ``escortctl run`` keeps member 0 only; a sweep batch keeps every member.
     """
 
-    def __init__(self, n: int, m: int, members: int = 1) -> None:
+    def __init__(self, n: int, m: int, members: int = 1,
+                 body_radius: np.ndarray | None = None) -> None:
         self.n, self.m, self.members = n, m, members
+        self.body_radius = body_radius
         # One tuple per frame, appended in one call: a Ctrl-C or SIGTERM between two
         # appends to parallel lists would leave them of different lengths.
         self.frames: list[tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
-                                np.ndarray | None, np.ndarray | None]] = []
+                                np.ndarray | None, np.ndarray | None, np.ndarray | None,
+                                np.ndarray | None]] = []
 
     def add(self, frame: Frame) -> None:
         """Keep one frame (the engine reuses its arrays, so the batch rows are copied)."""
         self.frames.append((frame.t, frame.pose[: self.members].copy(),
                             frame.estimate[: self.members].copy(), np.array(frame.target),
-                            frame.active, frame.delta, frame.edge_active))
+                            frame.active, frame.delta, frame.edge_active,
+                            _rows(frame.min_gap, self.members),
+                            _rows(frame.min_gap_pair, self.members)))
 
     def samples(self, member: int = 0) -> Samples:
         """The samples of batch member ``member``."""
         if not self.frames:
             return Samples.empty(self.n)
-        t, pose, estimate, target, active, delta, edge_active = zip(*self.frames, strict=True)
+        (t, pose, estimate, target, active, delta, edge_active, gap,
+         pair) = zip(*self.frames, strict=True)
+        measured = all(g is not None for g in gap)
         return Samples(np.array(t), np.array([p[member] for p in pose]),
                        np.array([e[member] for e in estimate]), np.array(target),
                        _stacked(list(active), self.n), _stacked(list(delta), self.m),
-                       _stacked(list(edge_active), self.m))
+                       _stacked(list(edge_active), self.m),
+                       np.array([g[member] for g in gap]) if measured else None,
+                       np.array([p[member] for p in pair]).reshape(-1, 2) if measured else None,
+                       self.body_radius)
 
 
 def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:
@@ -77,3 +114,36 @@ def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:
     if any(row is None for row in rows):
         return None
     return np.array(rows).reshape(len(rows), width)  # width 0: a team without edges
+
+
+def _rows(values: np.ndarray | None, members: int) -> np.ndarray | None:
+    return None if values is None else np.array(values[:members])
+
+
+def clearance(points: np.ndarray, radius: np.ndarray, min_gap: np.ndarray,
+              min_gap_pair: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each robot's clearance at each sample, ``(F, n)`` m, and the robot it is to.
+
+    A robot's clearance at sample f is its nearest-neighbour gap at that instant (from the
+    logged positions ``points`` ``(F, n, 2)``, :func:`escortctl.method.separation.nearest`),
+    except for the two robots of the interval's closest pair (``min_gap_pair``, the engine's
+    measure over every step since sample f - 1): theirs is that interval's smallest gap
+    ``min_gap``. So the team's smallest clearance over the samples is the run's smallest gap
+    over every step, exactly, and a robot's smallest is its closest approach whenever it was
+    in the closest pair of an interval (otherwise its closest at the logged instants, which
+    can only be larger: the team's worst is never missed).
+    """
+    from escortctl.method import separation
+
+    frames, n = points.shape[:2]
+    if n < 2:
+        return np.full((frames, n), np.inf), np.full((frames, n), -1)
+    found = separation.nearest(points, radius)
+    gap, partner = found.gap.copy(), found.partner.copy()
+    rows = np.flatnonzero((min_gap_pair[:, 0] >= 0) & np.isfinite(min_gap))
+    for a, b in ((0, 1), (1, 0)):
+        robot, other = min_gap_pair[rows, a], min_gap_pair[rows, b]
+        closer = min_gap[rows] < gap[rows, robot]
+        gap[rows[closer], robot[closer]] = min_gap[rows[closer]]
+        partner[rows[closer], robot[closer]] = other[closer]
+    return gap, partner

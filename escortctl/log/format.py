@@ -82,5 +82,13 @@ def state_schema() -> dict[str, Any]:
                    "items": robot},
         "edges": {"type": "array", "description": "every graph edge", "items": edge},
     }, "escortctl simulation state at one logged instant")
+    # Optional (absent for a lone robot, and in logs written before it was measured).
+    schema["properties"]["separation"] = _object({
+        "gap": _number("the smallest gap |q_i - q_j| - r_i - r_j between two robots' bodies "
+                       "over every engine step since the previous message, this one "
+                       "included (m); negative: a collision"),
+        "robots": {"type": "array", "items": {"type": "string"},
+                   "description": "the pair at that gap, lower index first"},
+    }, "how close the robots came since the previous message (issue 13)")
     return {"$schema": "https://json-schema.org/draft/2020-12/schema",
             "title": STATE_SCHEMA_NAME, **schema}

@@ -9,6 +9,8 @@ TAB10 = (
 )
 TARGET = (0.0, 0.0, 0.0)
 CIRCLE = (0.45, 0.45, 0.45)
+#: Collision markers: pure red, brighter than tab10's red robots.
+COLLISION = (1.0, 0.0, 0.0)
 
 
 def robot_color(index: int) -> tuple[float, float, float]:

@@ -13,7 +13,7 @@ import struct
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, BinaryIO
+from typing import TYPE_CHECKING, Any, BinaryIO
 
 import numpy as np
 import orjson
@@ -67,13 +67,30 @@ class Log:
     edge_delta: np.ndarray | None = None  # (F, m): spacings in force
     edge_active: np.ndarray | None = None  # (F, m)
     events: list[str] = field(default_factory=list)
+    #: The separation of every step since the previous sample (``separation`` of
+    #: ``/escort/state``): the smallest gap (m) and its pair; None in a log without it.
+    min_gap: np.ndarray | None = None  # (F,)
+    min_gap_pair: np.ndarray | None = None  # (F, 2) robot indices
 
-    def samples(self) -> Samples:
-        """The raw samples :mod:`escortctl.evaluation` measures."""
+    def samples(self, body_radius: np.ndarray | None = None) -> Samples:
+        """The raw samples :mod:`escortctl.evaluation` measures (``body_radius`` (n,) m: the
+        robots' discs, for their clearances)."""
         from escortctl.evaluation.samples import Samples
 
         return Samples(self.t, self.pose, self.estimate, self.target, self.active,
-                       self.edge_delta, self.edge_active)
+                       self.edge_delta, self.edge_active, self.min_gap, self.min_gap_pair,
+                       body_radius)
+
+    @property
+    def separation(self) -> dict[str, Any]:
+        """The run's separation as the engine measured it over every step (the
+        ``escortctl.summary`` record): ``min_gap`` (m), ``pair`` (ids), ``time`` (s),
+        ``contacts`` and each robot's ``closest_approach`` (m); {} in a log without it."""
+        try:
+            value = json.loads(self.summary.get("separation", "{}"))
+        except json.JSONDecodeError:
+            return {}
+        return value if isinstance(value, dict) else {}
 
     @property
     def status(self) -> str:
@@ -115,7 +132,7 @@ class Log:
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
                           problem.tolerances, problem.body_radius)
-        return JudgedLog(self, judge(self.samples(), mission))
+        return JudgedLog(self, judge(self.samples(problem.body_radius), mission))
 
 
 @dataclass(frozen=True)
@@ -263,8 +280,10 @@ def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenari
                           dtype=float).reshape(len(states), m)
     edge_active = np.array([[e.get("active", True) for e in s["edges"]] for s in states],
                            dtype=bool).reshape(len(states), m)
+    min_gap, min_gap_pair = _separation(states, index)
     return Log(
-        path=path, metadata=metadata, summary=extra, scenario_source=scenario, ids=ids,
+        min_gap=min_gap, min_gap_pair=min_gap_pair, path=path, metadata=metadata,
+        summary=extra, scenario_source=scenario, ids=ids,
         active=active, saturated=saturated, edge_delta=edge_delta, edge_active=edge_active,
         events=events,
         edge_i=np.array([index[e["i"]] for e in edges], dtype=np.int64),
@@ -274,3 +293,16 @@ def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenari
         pose=robots[..., 0:3], v=robots[..., 3], w=robots[..., 4], estimate=robots[..., 5:7],
         velocity_estimate=robots[..., 7:9], target=target[:, :2], target_velocity=target[:, 2:],
     )
+
+
+def _separation(states: list[dict], index: dict[str, int]) -> tuple[np.ndarray | None,
+                                                                    np.ndarray | None]:
+    """The messages' ``separation`` as arrays; (None, None) when no message has one (a log
+    written before it was measured, or a lone robot)."""
+    found = [s.get("separation") for s in states]
+    if all(item is None for item in found):
+        return None, None
+    gap = np.array([np.inf if item is None else float(item["gap"]) for item in found])
+    pair = np.array([(-1, -1) if item is None else tuple(index[r] for r in item["robots"])
+                     for item in found], dtype=np.int64).reshape(len(states), 2)
+    return gap, pair

@@ -169,6 +169,13 @@ class Recorder:
         self.trail_every = max(1, round(4.0 * log_rate / TRAIL_POINTS))
         self.frames = 0
         self.closed = False
+        self.collisions = 0
+        self.body = problem.body_radius
+        # Each body's outline, about the robot's centre (none for points).
+        self.outlines = [[m.Point3(x=r * math.cos(a), y=r * math.sin(a), z=0.0) for a in angles]
+                         if r > 0 else None for r in self.body.tolist()]
+        self.collision_color = m.Color(r=palette.COLLISION[0], g=palette.COLLISION[1],
+                                       b=palette.COLLISION[2], a=1.0)
 
     # ------------------------------------------------------------------------------ per frame
 
@@ -225,9 +232,16 @@ class Recorder:
                                                edge_on, strict=True)]
         target = frame.target.tolist()
         velocity = frame.target_velocity.tolist()
-        return {"timestamp": stamp, "t": frame.step * self.problem.dt,
-                "target": {"x": target[0], "y": target[1], "vx": velocity[0], "vy": velocity[1]},
-                "robots": robots, "edges": edges}
+        state = {"timestamp": stamp, "t": frame.step * self.problem.dt,
+                 "target": {"x": target[0], "y": target[1], "vx": velocity[0],
+                            "vy": velocity[1]},
+                 "robots": robots, "edges": edges}
+        if frame.min_gap is not None and frame.min_gap_pair is not None and n >= 2:
+            i, j = frame.min_gap_pair[0].tolist()
+            if i >= 0 and math.isfinite(frame.min_gap[0]):
+                state["separation"] = {"gap": float(frame.min_gap[0]),
+                                       "robots": [self.ids[i], self.ids[j]]}
+        return state
 
     def _yaw(self, yaw: float) -> Any:
         return self.m.Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
@@ -289,6 +303,12 @@ class Recorder:
                                                    orientation=self.identity),
                                        billboard=True, font_size=14.0, scale_invariant=True,
                                        color=color, text=rid)]))
+            outline = self.outlines[k]
+            if outline is not None:  # the body, so that a collision shows as discs touching
+                entities.append(self._entity(timestamp, f"body/{rid}", lines=[m.LinePrimitive(
+                    type=m.LinePrimitiveLineType.LineLoop,
+                    pose=m.Pose(position=here, orientation=self.identity), thickness=0.02,
+                    scale_invariant=False, points=outline, color=color)]))
             entities.append(self._entity(
                 timestamp, f"estimate/{rid}", spheres=[m.SpherePrimitive(
                     pose=m.Pose(position=m.Vector3(x=ex, y=ey, z=0.0),
@@ -329,6 +349,33 @@ class Recorder:
         self.events.log(m.Log(timestamp=m.Timestamp(t_ns // NS, t_ns % NS), level=level,
                               message=event.message, name="escortctl", file="", line=0),
                         log_time=t_ns)
+        if event.pair is not None and event.where is not None:
+            self.scene.log(self._collision(event, m.Timestamp(t_ns // NS, t_ns % NS)),
+                           log_time=t_ns)
+
+    def _collision(self, event: Event, timestamp: Any) -> Any:
+        """A lasting /scene marker where a pair came into contact: a red ring around the
+        midpoint of their centres, and the pair and time as its label."""
+        m = self.m
+        assert event.pair is not None and event.where is not None
+        i, j = event.pair
+        x, y = event.where
+        size = max(float(self.body[i] + self.body[j]), 0.02 * self.problem.gains.radius)
+        at = m.Pose(position=m.Vector3(x=x, y=y, z=0.0), orientation=self.identity)
+        ring = [m.Point3(x=size * math.cos(a), y=size * math.sin(a), z=0.0)
+                for a in np.linspace(0.0, 2 * math.pi, 32, endpoint=False).tolist()]
+        self.collisions += 1
+        return m.SceneUpdate(entities=[self._entity(
+            timestamp, f"collision/{self.collisions}",
+            lines=[m.LinePrimitive(type=m.LinePrimitiveLineType.LineLoop, pose=at,
+                                   thickness=0.04, scale_invariant=False, points=ring,
+                                   color=self.collision_color)],
+            texts=[m.TextPrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y - size, z=0.3),
+                                               orientation=self.identity),
+                                   billboard=True, font_size=12.0, scale_invariant=True,
+                                   color=self.collision_color,
+                                   text=f"collision {self.ids[i]}-{self.ids[j]} "
+                                        f"t={event.t:.3f}s")])])
 
     # ------------------------------------------------------------------------------ the end
 
@@ -370,8 +417,20 @@ class Recorder:
                      "settling_time": v.settling_time, "tolerance": v.tolerance,
                      "passed": v.passed} for v in judged.verdicts]
         events = [{"t": e.t, "level": e.level, "message": e.message} for e in result.events]
-        return {"peaks": orjson.dumps(peaks).decode(), "verdicts": _dumps(verdicts),
-                "events": _dumps(events)}
+        record = {"peaks": orjson.dumps(peaks).decode(), "verdicts": _dumps(verdicts),
+                  "events": _dumps(events)}
+        if result.min_gap is not None and result.min_gap_pair is not None and len(self.ids) > 1:
+            i, j = result.min_gap_pair[0].tolist()
+            closest = result.closest_approach[0] if result.closest_approach is not None else []
+            record["separation"] = _dumps({
+                "min_gap": _finite(float(result.min_gap[0])),
+                "pair": [self.ids[i], self.ids[j]] if i >= 0 else None,
+                "time": _finite(float(result.min_gap_time[0]))
+                if result.min_gap_time is not None else None,
+                "contacts": int(result.contacts[0]) if result.contacts is not None else 0,
+                "closest_approach": {rid: _finite(c) for rid, c in
+                                     zip(self.ids, np.asarray(closest).tolist(), strict=False)}})
+        return record
 
     def finish(self, result: Result, judged: Judged, engine: str) -> None:
         """Write the metadata of the engine's ``result`` (run by ``engine``) and ``judged``,

@@ -130,9 +130,13 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
         problems.append(f"the run was {status}" if status == "interrupted" else
                         f"the run {status}" + (f" ({reason})" if reason else ""))
     failures = result.failures
-    problems += [v.describe(CRITERIA[v.criterion].unit, after) for v in failures[:3]]
-    if len(failures) > 3:
-        problems.append(f"and {len(failures) - 3} more")
+    # A pair too close fails both its robots: name it once.
+    named = [v for k, v in enumerate(failures) if not v.partner or not any(
+        u.criterion == v.criterion and (u.subject, u.partner) == (v.partner, v.subject)
+        for u in failures[:k])]
+    problems += [v.describe(CRITERIA[v.criterion].unit, after) for v in named[:3]]
+    if len(named) > 3:
+        problems.append(f"and {len(named) - 3} more")
     if problems:
         result.outcome = FAIL
         result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed: "

@@ -190,6 +190,21 @@ def _twist_section(rows: Sequence[dict[str, str]]) -> list[str]:
     return [*lines, ""]
 
 
+def _separation_section(ran: Sequence[dict[str, str]]) -> list[str]:
+    """The smallest gap between two robots over every step of each trial (``min_separation``),
+    and the trials in which a pair came into contact."""
+    gaps = np.array([g for r in ran if (g := _number(r.get("min_separation", ""))) is not None])
+    if not gaps.size:
+        return []
+    collided = sum(int(r.get("contacts") or 0) > 0 for r in ran)
+    return ["## Separation", "",
+            f"The smallest gap between two robots' bodies over every step (m), over "
+            f"{gaps.size} trials; {collided} of them had a collision (a gap below 0).", "",
+            "| min | 5 % | 50 % | 95 % | max |", "|---|---|---|---|---|",
+            "| " + " | ".join(f"{x:.3g}" for x in np.quantile(gaps, [0, 0.05, 0.5, 0.95, 1]))
+            + " |", ""]
+
+
 def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] = ()) -> str:
     """summary.md: success rates with 95 % Wilson intervals (overall and per grid cell),
     settling-time quantiles, peaks and the invalid or failed trials."""
@@ -247,6 +262,7 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
                       f"{x:.3g}" for x in np.quantile(speeds, [0.5, 0.95, 1])) + " |",
                   "| peak abs(w) (rad/s) | " + " | ".join(
                       f"{x:.3g}" for x in np.quantile(turns, [0.5, 0.95, 1])) + " |", ""]
+    lines += _separation_section(ran)
     bad = [r for r in rows if r["status"] in ("invalid", "failed")]
     if bad:
         lines += ["## Invalid draws and failed runs", ""]

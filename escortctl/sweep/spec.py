@@ -42,6 +42,7 @@ from escortctl.scenario.errors import Issue, ScenarioError
 from escortctl.scenario.model import Model
 
 if TYPE_CHECKING:
+    from escortctl.engine import Result
     from escortctl.evaluation.judged import Judged
     from escortctl.problem import Problem
 
@@ -279,7 +280,8 @@ def columns(sweep: Sweep) -> list[str]:
     per_criterion = [f"{c}.{what}" for c in CRITERIA for what in ("passed", "settling_time",
                                                                   "worst")]
     return ["trial", "cell", "status", "passed", *sweep.value_columns(), *per_criterion,
-            "twist", "peak_speed", "peak_turn_rate", "seed", "error", "log"]
+            "twist", "peak_speed", "peak_turn_rate", "min_separation", "contacts", "seed",
+            "error", "log"]
 
 
 def run_batch(job: BatchJob) -> list[dict[str, Any]]:
@@ -303,7 +305,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
         return [_row(job, t, "invalid", error=message) for t in job.trials]
     problem = loaded.problem
     pose = np.stack([problem.initial_pose if t.pose is None else t.pose for t in job.trials])
-    collector = Collector(problem.n, problem.edges.count, len(job.trials))
+    collector = Collector(problem.n, problem.edges.count, len(job.trials), problem.body_radius)
     result = engine.simulate(problem, pose, on_frame=collector.add, engine=job.engine,
                              seeds=[t.seed for t in job.trials])
     if result.status == "interrupted":
@@ -323,8 +325,16 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
         rows.append(_row(job, trial, result.status, judged=judge(collector.samples(b), mission),
                          peak_speed=float(result.peak_speed[b].max()),
                          peak_turn=float(result.peak_turn_rate[b].max()),
-                         error=result.reason))
+                         separation=_separation(result, b), error=result.reason))
     return rows
+
+
+def _separation(result: Result, b: int) -> tuple[float, int] | None:
+    """Member b's smallest gap between two robots over every step (m) and its contacts; None
+    for a lone robot."""
+    if result.min_gap is None or result.contacts is None or not np.isfinite(result.min_gap[b]):
+        return None
+    return float(result.min_gap[b]), int(result.contacts[b])
 
 
 def _twist(windings: np.ndarray) -> int | str:
@@ -334,8 +344,8 @@ def _twist(windings: np.ndarray) -> int | str:
 
 
 def _row(job: BatchJob, trial: Trial, status: str, *, judged: Judged | None = None,
-         peak_speed: float | None = None, peak_turn: float | None = None, error: str = "",
-         ) -> dict[str, Any]:
+         peak_speed: float | None = None, peak_turn: float | None = None,
+         separation: tuple[float, int] | None = None, error: str = "") -> dict[str, Any]:
     row: dict[str, Any] = {"trial": trial.index, "cell": trial.cell, "status": status,
                            "seed": trial.seed, "error": error, "log": ""}
     for column in job.value_columns:
@@ -355,6 +365,7 @@ def _row(job: BatchJob, trial: Trial, status: str, *, judged: Judged | None = No
     row["twist"] = "" if judged is None else _twist(judged.windings)
     row["peak_speed"] = "" if peak_speed is None else peak_speed
     row["peak_turn_rate"] = "" if peak_turn is None else peak_turn
+    row["min_separation"], row["contacts"] = ("", "") if separation is None else separation
     return row
 
 
