@@ -124,3 +124,15 @@ def write_atomic(path: Path, data: str | bytes) -> None:
     except BaseException:
         temporary.unlink(missing_ok=True)
         raise
+
+
+def cache_root() -> Path | None:
+    """Where escortctl keeps what is slow to redo (derivatives, the compiled engine):
+    ``$ESCORTCTL_CACHE``, else ``$XDG_CACHE_HOME/escortctl``, else ``~/.cache/escortctl``;
+    None without a home."""
+    root = os.environ.get("ESCORTCTL_CACHE")
+    if root is None:
+        base = os.environ.get("XDG_CACHE_HOME") or (Path.home() / ".cache"
+                                                    if Path.home().exists() else None)
+        root = str(Path(base) / "escortctl") if base else None
+    return Path(root) if root else None

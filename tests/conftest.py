@@ -11,7 +11,16 @@ from hypothesis import settings
 # runs draw new ones, which is how new bugs are found.
 settings.register_profile("ci", derandomize=True)
 
-# The derivative cache starts empty for every test session (and never touches the user's).
+# The derivative cache starts empty for every test session (and never touches the user's),
+# but the compiled engine is kept across sessions (it takes a minute to compile, and its folder
+# is keyed on its sources, so it cannot be stale): under NUMBA_CACHE_DIR, set before numba
+# is imported, in the user's cache.
+if "NUMBA_CACHE_DIR" not in os.environ:
+    from escortctl.files import cache_root
+
+    _root = cache_root()
+    if _root is not None:
+        os.environ["NUMBA_CACHE_DIR"] = str(_root / "tests")
 os.environ["ESCORTCTL_CACHE"] = tempfile.mkdtemp(prefix="escortctl-test-cache-")
 if os.environ.get("CI"):
     settings.load_profile("ci")

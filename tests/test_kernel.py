@@ -5,13 +5,14 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from escortctl import engine, scenario
 from escortctl import run as runner
-from escortctl.engine import jit, kernel
+from escortctl.engine import jit, kernel, proximity, tally
 from escortctl.method.estimator import Estimator
 
 from .conftest import PAPER, ROOT, SCENARIOS
@@ -247,10 +248,13 @@ def test_cli_engine_option(tmp_path):
     assert "numpy engine" in done.stdout, done.stdout + done.stderr
 
 
-def test_the_kernel_names_the_digest_of_the_code_compiled_into_it():
-    # numba keys its cache on kernel.py's text alone: an edit of proximity.py (say) that left
-    # kernel.py unchanged would run the stale compiled search. Updating the digest changes
-    # kernel.py, so numba compiles afresh.
-    assert jit.frozen_sources_digest() == kernel.FROZEN_SOURCES, (
-        f"update FROZEN_SOURCES in escortctl/engine/kernel.py to "
-        f"{jit.frozen_sources_digest()!r}")
+
+@needs_numba
+def test_the_compiled_code_is_cached_under_a_digest_of_every_file_compiled_into_it():
+    # numba keys a cache on the defining file alone; the kernel freezes in proximity.py's code
+    # (say), so an edit there with kernel.py unchanged must not load the old machine code.
+    folder = jit.cache_directory()
+    assert folder is not None and folder.name == jit.sources_digest()[:16]
+    for function in (kernel.chunk_serial, kernel.chunk_parallel, proximity.build, tally.fold):
+        assert Path(function._cache._cache_path).is_relative_to(folder)
+    assert jit.cache_directory("/elsewhere").is_relative_to("/elsewhere")  # NUMBA_CACHE_DIR

@@ -27,12 +27,10 @@ it; without numba the decorators are no-ops, so this module imports and those te
 plain Python (with numba, through ``.py_func``).
 
 Compiled code is cached on disk by numba (``cache=True``), so only the first run on a machine
-pays the compile time. numba keys that cache on the text of this file alone, yet the compiled
-code also freezes in the separation search (``proximity``, ``cells``, ``tally``) and the
-constants read from ``method/`` (the h codes, the series threshold). So this file carries
-:data:`FROZEN_SOURCES`, a digest of those files: ``tests/test_kernel.py`` fails until it is
-updated after an edit of any of them, and updating it changes this file, which makes numba
-compile afresh instead of running stale code.
+pays the compile time. The compiled code also freezes in the separation search
+(``proximity``, ``cells``, ``tally``) and the constants read from ``method/`` (the h codes,
+the series threshold), so it is cached in a folder keyed on all of those files
+(:mod:`escortctl.engine.jit`): an edit of any of them compiles afresh.
 
 Loops over robots use ``prange``: the ``parallel`` variant spreads them over the cores; the
 serial one (the same code, compiled without ``parallel``) spares small teams the threads.
@@ -57,10 +55,6 @@ METHODS = {"tracking-differentiator": TRACKING_DIFFERENTIATOR, "estimator": ESTI
            "exact": EXACT}
 FHAN, SIGN = 0, 1
 TD_FORMS = {"fhan": FHAN, "sign": SIGN}
-#: sha256 of the files compiled into this kernel (:data:`~escortctl.engine.jit.FROZEN_FILES`;
-#: see the module's docstring; ``tests/test_kernel.py`` checks it).
-FROZEN_SOURCES = "697080e917643da4e6817179658f8fca24a3695c8a945a1be1b68c10dd746f70"
-
 # The h kinds with a twin in _h and _dh, by their codes in escortctl.method.hfunction.REGISTRY.
 TANH, ATAN, ALGEBRAIC = (hfunction.REGISTRY[name].code for name in ("tanh", "atan", "algebraic"))
 H_CODES = frozenset((TANH, ATAN, ALGEBRAIC))

@@ -51,11 +51,10 @@ steps. theta adapts to what the lists cost (their length against the rebuilds,
 :func:`retune`), down to 0, no lists, when the robots move farther in a step than a quarter of
 their searches' reach. The choice changes speed, never the result.
 
-The kernel's compiled cache is keyed on kernel.py alone and freezes this module's code into it
-(numba does not follow the calls): after editing this file, cells.py or tally.py, update
-``kernel.FROZEN_SOURCES`` (a test says to what). Without numba the decorators are no-ops,
-so ``tests/test_separation.py`` runs these functions as plain Python against
-:mod:`escortctl.method.separation`.
+The kernel's compiled code freezes this module's in (numba does not follow the calls); its
+cache folder is keyed on this file too (:mod:`escortctl.engine.jit`). Without numba the
+decorators are no-ops, so ``tests/test_separation.py`` runs these functions as plain Python
+against :mod:`escortctl.method.separation`.
 """
 
 from __future__ import annotations

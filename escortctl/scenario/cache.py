@@ -47,9 +47,7 @@ class Cache:
 
 def default(kind: str) -> Cache:
     """The cache for ``kind`` (a sub-folder), or a cache that never hits if there is no home."""
-    root = os.environ.get("ESCORTCTL_CACHE")
-    if root is None:
-        base = os.environ.get("XDG_CACHE_HOME") or (Path.home() / ".cache"
-                                                    if Path.home().exists() else None)
-        root = str(Path(base) / "escortctl") if base else None
-    return Cache(Path(root) / kind if root else None)
+    from escortctl.files import cache_root
+
+    root = cache_root()
+    return Cache(root / kind if root else None)
