@@ -253,7 +253,9 @@ def test_cli_engine_option(tmp_path):
 def test_the_compiled_code_is_cached_under_a_digest_of_every_file_compiled_into_it():
     # numba keys a cache on the defining file alone; the kernel freezes in proximity.py's code
     # (say), so an edit there with kernel.py unchanged must not load the old machine code.
-    folder = jit.cache_directory()
+    import numba
+
+    folder = jit.cache_directory(numba.config.CACHE_DIR)
     assert folder is not None and folder.name == jit.sources_digest()[:16]
     for function in (kernel.chunk_serial, kernel.chunk_parallel, proximity.build, tally.fold):
         assert Path(function._cache._cache_path).is_relative_to(folder)

@@ -144,12 +144,22 @@ def test_hidden_under_finds_the_robot_beneath():
 
 
 def test_a_separation_floor_that_was_not_measured_fails(tmp_path):
-    # A floor the run did not measure is never reported as met.
-    path = tmp_path / "solo.yaml"
+    # A floor the run did not measure (a log written before separation was, say) is never
+    # reported as met.
+    from escortctl.evaluation.judged import Mission, judge
+    from escortctl.evaluation.samples import Samples
+
+    path = tmp_path / "pair.yaml"
     path.write_text(SOLO.replace("- {id: r1, x: -2, y: -6, theta: 0}",
                                  "- {id: r1, x: -2, y: -6, theta: 0}\n  - {id: r2, x: 4, y: 4}")
                     .replace("graph: {edges: []}", "graph: {edges: [[r1, r2]]}")
                     .replace("estimation: 0.01}", "estimation: 0.01, separation: 0.1}"))
-    done = cli("check", str(path), "--no-log")
-    assert done.returncode == 1, done.stdout + done.stderr
-    assert "separation: not measured in this run or log, so it cannot be verified" in done.stdout
+    problem = scenario.load(path).problem
+    pose = np.tile(problem.initial_pose, (3, 1, 1))
+    samples = Samples(np.arange(3.0), pose, pose[..., :2], np.zeros((3, 2)))
+    judged = judge(samples, Mission.of(problem))
+    assert judged.unmeasured == {
+        "separation": "not measured in this run or log, so it cannot be verified"}
+    assert not judged.passed
+    done = cli("check", str(path), "--no-log")  # a run measures it: judged, not unmeasured
+    assert "not measured" not in done.stdout, done.stdout

@@ -1,0 +1,162 @@
+"""Collisions and separation from end to end (issue 13): a run's bodies and collisions in the
+log, in check (text, JSON, JUnit), in the scene, in a sweep, and the clearances of a log."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from escortctl import engine, scenario
+from escortctl import run as runner
+from escortctl.evaluation.samples import clearance
+from escortctl.log import reader
+from escortctl.method import separation
+from escortctl.sweep import run as sweeprun
+from escortctl.sweep import spec as sweep
+
+from .conftest import ROOT
+
+STAR = ROOT / "scenarios" / "examples" / "star-bodies.yaml"
+VERIFIER = ROOT.parent / "shared" / "tools" / "mcap-verify" / "run"
+#: Short enough for a test, long enough to settle (about 1 s) and be judged after it.
+SHORT = ["simulation.duration=4", "criteria.after=2", "simulation.dt=0.002"]
+#: Discs of 1.3 m do not fit five to a circle of 2 m (the chord is 2.35 m).
+TOO_LARGE = [*SHORT, "team.radius=1.3"]
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
+                          text=True)
+
+
+@pytest.fixture(scope="module")
+def star_logs(tmp_path_factory):
+    """The bundled star with bodies, as given, with discs too large, and with those discs on a
+    circle large enough for them."""
+    folder = tmp_path_factory.mktemp("star")
+    out = {}
+    for name, settings in (("fits", SHORT), ("too-large", TOO_LARGE),
+                           ("wider", [*TOO_LARGE, "mission.radius=4"])):
+        path = folder / f"{name}.mcap"
+        out[name] = (runner.run(scenario.load(STAR, settings), path), path)
+    return out
+
+
+def test_the_log_carries_every_steps_separation_and_check_judges_it_like_the_run(star_logs):
+    report, path = star_logs["fits"]
+    log = reader.read(path)
+    assert log.min_gap is not None and log.min_gap.shape == log.t.shape
+    record = log.separation
+    # The log's per-interval minima contain the run's minimum (every step), at its pair.
+    assert log.min_gap.min() == pytest.approx(record["min_gap"], abs=0)
+    k = int(np.argmin(log.min_gap))
+    assert [log.ids[i] for i in log.min_gap_pair[k]] == record["pair"]
+    assert record["contacts"] == 0 and record["min_gap"] > 0.5
+    assert set(record["closest_approach"]) == set(log.ids)
+    run_verdict = report.judged.by_criterion["separation"]
+    log_verdict = log.judged().judged.by_criterion["separation"]
+    assert run_verdict.worst.worst == log_verdict.worst.worst == record["min_gap"]
+    done = cli("check", str(path))
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert "separation" in done.stdout
+
+
+def test_bodies_too_large_fail_check_naming_the_pair_the_gap_and_the_time(star_logs, tmp_path):
+    _, path = star_logs["too-large"]
+    done = cli("check", str(path))
+    assert done.returncode == 1
+    line = done.stdout.splitlines()[-2]
+    assert "separation r" in line and " to r" in line and "at t = " in line, line
+    assert "over the whole run" in line
+    done = cli("check", str(path), "--json")
+    rows = [c for c in json.loads(done.stdout)["targets"][0]["criteria"]
+            if c["criterion"] == "separation"]
+    assert rows and all(r["bound"] == "at least" and r["window"] == "whole run" for r in rows)
+    assert min(r["worst"] for r in rows) < 0 and all(r["partner"] for r in rows)
+    junit = tmp_path / "junit.xml"
+    done = cli("check", str(path), "--junit", str(junit))
+    assert done.returncode == 1 and "separation" in junit.read_text()
+
+
+def test_a_collision_is_an_event_and_a_lasting_marker_in_the_scene(star_logs):
+    _, path = star_logs["too-large"]
+    log = reader.read(path)
+    assert log.separation["contacts"] >= 1
+    collisions = [e for e in log.events if "collision" in e]
+    assert collisions and " m (centres " in collisions[0]
+    markers, outlines = [], 0
+    with path.open("rb") as handle:  # protobuf keeps the entities' ids as plain bytes
+        for _, _, message in make_reader(handle).iter_messages(topics=["/scene"]):
+            if b"collision/" in message.data:
+                markers.append(message.log_time)
+            outlines += b"body/r1" in message.data
+    assert markers and outlines  # the marker, and each robot's body outline
+    first = min(markers) / 1e9
+    assert any(f"t = {first:.3f} s" in e for e in collisions)
+
+
+def test_the_same_discs_on_a_wider_circle_pass(star_logs):
+    _, path = star_logs["wider"]
+    done = cli("check", str(path))
+    assert done.returncode == 0, done.stdout
+
+
+@pytest.mark.skipif(not VERIFIER.exists() or shutil.which("node") is None,
+                    reason="the shared mcap-verify tool and Node.js are not on this machine")
+def test_a_log_with_collisions_passes_the_independent_verifier(star_logs):
+    _, path = star_logs["too-large"]
+    result = subprocess.run([str(VERIFIER), str(path), "--strict"], capture_output=True,
+                            text=True, timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
+
+
+def test_a_sweep_reports_each_trials_smallest_gap_and_its_collisions(tmp_path):
+    spec_file = tmp_path / "sweep.yaml"
+    spec_file.write_text(f"base: {STAR}\ntrials: 2\nseed: 1\nvary:\n"
+                         "  team.radius: {grid: [0.3, 1.3]}\n"
+                         "  simulation.duration: {grid: [3]}\n"
+                         "  simulation.dt: {grid: [0.002]}\n"
+                         "  criteria.after: {grid: [2]}\n")
+    sweeprun.run(sweep.load(spec_file), tmp_path / "out", keep_logs="none")
+    with (tmp_path / "out" / "results.csv").open() as handle:
+        rows = list(csv.DictReader(handle))
+    by_radius = {r["team.radius"]: r for r in rows}
+    assert float(by_radius["0.3"]["min_separation"]) > 0.5
+    assert by_radius["0.3"]["contacts"] == "0"
+    assert float(by_radius["1.3"]["min_separation"]) < 0
+    assert int(by_radius["1.3"]["contacts"]) >= 1
+    summary = (tmp_path / "out" / "summary.md").read_text()
+    assert "## Separation" in summary and "1 of them had a collision" in summary
+
+
+def test_clearances_hold_every_steps_closest_pair_and_the_instant_nearest_otherwise():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-3, 3, (6, 9, 2))
+    radius = rng.uniform(0, 0.2, 9)
+    instant = separation.nearest(points, radius)
+    gap = instant.min_gap - rng.uniform(0, 0.5, 6)  # a closer pass between the samples
+    pair = np.sort(np.stack([rng.permutation(9)[:2] for _ in range(6)]), axis=1)
+    found, partner = clearance(points, radius, gap, pair)
+    np.testing.assert_array_equal(found.min(axis=1), gap)  # the team's worst is never missed
+    for f in range(6):
+        i, j = pair[f]
+        assert found[f, i] == found[f, j] == gap[f]
+        assert partner[f, i] == j and partner[f, j] == i
+        others = np.setdiff1d(np.arange(9), pair[f])
+        np.testing.assert_array_equal(found[f, others], instant.gap[f, others])
+
+
+def test_a_lone_robot_has_no_separation_in_its_log(tmp_path):
+    loaded = scenario.load(STAR, [*SHORT, "graph.topology=null", "graph.edges=[]",
+                                  "robots=[{id: r1, x: 5, y: 0, theta: 0}]",
+                                  "mission.spacing=[]", "criteria.spacing=null",
+                                  "criteria.separation=null"])
+    result = engine.simulate(loaded.problem)
+    assert np.isinf(result.min_gap).all()
