@@ -91,15 +91,17 @@ def test_a_collision_is_an_event_and_a_lasting_marker_in_the_scene(star_logs):
     assert log.separation["contacts"] >= 1
     collisions = [e for e in log.events if "collision" in e]
     assert collisions and " m (centres " in collisions[0]
-    markers, outlines = [], 0
+    times, marked, outlines = [], [], 0
     with path.open("rb") as handle:  # protobuf keeps the entities' ids as plain bytes
         for _, _, message in make_reader(handle).iter_messages(topics=["/scene"]):
-            if b"collision/" in message.data:
-                markers.append(message.log_time)
+            times.append(message.log_time / 1e9)
+            marked.append(b"collision/1" in message.data)
             outlines += b"body/r1" in message.data
-    assert markers and outlines  # the marker, and each robot's body outline
-    first = min(markers) / 1e9
-    assert any(f"t = {first:.3f} s" in e for e in collisions)
+    first = float(collisions[0].split(" s:")[0].removeprefix("t = "))
+    # From the first frame at or after the contact on, every /scene message carries the marker
+    # (after a seek Foxglove shows only the latest message of a topic).
+    assert marked == [t >= first - 1e-9 for t in times]
+    assert outlines == len(times)  # each robot's body outline, in every message
 
 
 def test_the_same_discs_on_a_wider_circle_pass(star_logs):

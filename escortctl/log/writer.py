@@ -169,7 +169,9 @@ class Recorder:
         self.trail_every = max(1, round(4.0 * log_rate / TRAIL_POINTS))
         self.frames = 0
         self.closed = False
-        self.collisions = 0
+        # The collision markers so far, (id, primitives): every /scene message resends them,
+        # since after a seek Foxglove restores only the latest message of a topic.
+        self.collisions: list[tuple[str, dict[str, Any]]] = []
         self.body = problem.body_radius
         # Each body's outline, about the robot's centre (none for points).
         self.outlines = [[m.Point3(x=r * math.cos(a), y=r * math.sin(a), z=0.0) for a in angles]
@@ -281,6 +283,7 @@ class Recorder:
                 type=m.LinePrimitiveLineType.LineLoop, pose=at_target, thickness=0.03,
                 scale_invariant=False, points=self.circle, color=self.circle_color)]),
         ]
+        entities += [self._entity(timestamp, name, **marker) for name, marker in self.collisions]
         if self.large:
             return m.SceneUpdate(entities=entities)
         add_trail_point = self.frames % self.trail_every == 0
@@ -350,10 +353,9 @@ class Recorder:
                               message=event.message, name="escortctl", file="", line=0),
                         log_time=t_ns)
         if event.pair is not None and event.where is not None:
-            self.scene.log(self._collision(event, m.Timestamp(t_ns // NS, t_ns % NS)),
-                           log_time=t_ns)
+            self.collisions.append(self._collision(event))
 
-    def _collision(self, event: Event, timestamp: Any) -> Any:
+    def _collision(self, event: Event) -> tuple[str, dict[str, Any]]:
         """A lasting /scene marker where a pair came into contact: a red ring around the
         midpoint of their centres, and the pair and time as its label."""
         m = self.m
@@ -364,18 +366,16 @@ class Recorder:
         at = m.Pose(position=m.Vector3(x=x, y=y, z=0.0), orientation=self.identity)
         ring = [m.Point3(x=size * math.cos(a), y=size * math.sin(a), z=0.0)
                 for a in np.linspace(0.0, 2 * math.pi, 32, endpoint=False).tolist()]
-        self.collisions += 1
-        return m.SceneUpdate(entities=[self._entity(
-            timestamp, f"collision/{self.collisions}",
-            lines=[m.LinePrimitive(type=m.LinePrimitiveLineType.LineLoop, pose=at,
-                                   thickness=0.04, scale_invariant=False, points=ring,
-                                   color=self.collision_color)],
-            texts=[m.TextPrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y - size, z=0.3),
-                                               orientation=self.identity),
-                                   billboard=True, font_size=12.0, scale_invariant=True,
-                                   color=self.collision_color,
-                                   text=f"collision {self.ids[i]}-{self.ids[j]} "
-                                        f"t={event.t:.3f}s")])])
+        return f"collision/{len(self.collisions) + 1}", {
+            "lines": [m.LinePrimitive(type=m.LinePrimitiveLineType.LineLoop, pose=at,
+                                      thickness=0.04, scale_invariant=False, points=ring,
+                                      color=self.collision_color)],
+            "texts": [m.TextPrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y - size, z=0.3),
+                                                  orientation=self.identity),
+                                      billboard=True, font_size=12.0, scale_invariant=True,
+                                      color=self.collision_color,
+                                      text=f"collision {self.ids[i]}-{self.ids[j]} "
+                                           f"t={event.t:.3f}s")]}
 
     # ------------------------------------------------------------------------------ the end
 
