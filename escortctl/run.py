@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from escortctl import files, interrupts
-from escortctl.engine import Event, Frame, choose_engine, simulate
+from escortctl.engine import Event, Frame, Result, choose_engine, simulate
 from escortctl.evaluation.judged import Judged, Mission, judge
 from escortctl.evaluation.measures import Measures, Verdict, geometry
 from escortctl.evaluation.samples import Collector, Samples
@@ -57,6 +57,27 @@ class SizeError(OptionError):
 
 
 @dataclass(frozen=True)
+class Separation:
+    """How close two robots came over every step of the run (the engine's own measure)."""
+
+    gap: float  # m, |q_i - q_j| - r_i - r_j at the closest
+    pair: tuple[str, str]
+    time: float  # s, the first step it was reached
+    contacts: int  # times a pair came into contact (gap < 0)
+
+    @classmethod
+    def of(cls, result: Result, ids: Sequence[str]) -> Separation | None:
+        """Batch member 0's, from the engine's result (None for a lone robot)."""
+        if (result.min_gap is None or result.min_gap_pair is None or result.min_gap_time is None
+                or not np.isfinite(result.min_gap[0])):
+            return None
+        i, j = result.min_gap_pair[0].tolist()
+        contacts = 0 if result.contacts is None else int(result.contacts[0])
+        return cls(float(result.min_gap[0]), (ids[i], ids[j]), float(result.min_gap_time[0]),
+                   contacts)
+
+
+@dataclass(frozen=True)
 class Report:
     """What a run did: how it ended, its peaks and timing, and its judgement."""
 
@@ -74,6 +95,7 @@ class Report:
     events: list[Event] = field(default_factory=list)
     engine: str = "numpy"  # the engine that ran: numpy | compiled
     replaced: bool = False  # the log was written over an earlier file
+    separation: Separation | None = None  # over every step; None for a lone robot
 
     @property
     def samples(self) -> Samples:
@@ -272,4 +294,4 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     return Report(loaded.file, problem, log_path, result.status, result.reason, result.steps,
                   wall, result.peak_speed[0], result.peak_turn_rate[0], judged,
                   None if result.saturated_steps is None else result.saturated_steps[0],
-                  result.events, chosen, replaced)
+                  result.events, chosen, replaced, Separation.of(result, problem.ids))

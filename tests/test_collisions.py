@@ -25,10 +25,15 @@ from .conftest import ROOT
 
 STAR = ROOT / "scenarios" / "examples" / "star-bodies.yaml"
 VERIFIER = ROOT.parent / "shared" / "tools" / "mcap-verify" / "run"
-#: Short enough for a test, long enough to settle (about 1 s) and be judged after it.
-SHORT = ["simulation.duration=4", "criteria.after=2", "simulation.dt=0.002"]
+#: Short enough for a test, long enough to settle (about 5 s) and be judged after it.
+SHORT = ["simulation.duration=8", "criteria.after=6", "simulation.dt=0.002"]
 #: Discs of 1.3 m do not fit five to a circle of 2 m (the chord is 2.35 m).
 TOO_LARGE = [*SHORT, "team.radius=1.3"]
+#: They fit on a circle of 6 m (slower, so that v_max = 6 m/s still allows it; judged on
+#: separation alone: the spacing takes longer than this run to settle).
+WIDER = [*TOO_LARGE, "mission.radius=6", "mission.angular_velocity=-0.9",
+         "control.h.gain=0.5", "criteria.radius=null", "criteria.angular_velocity=null",
+         "criteria.spacing=null"]
 
 
 def cli(*args: str) -> subprocess.CompletedProcess:
@@ -43,7 +48,7 @@ def star_logs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("star")
     out = {}
     for name, settings in (("fits", SHORT), ("too-large", TOO_LARGE),
-                           ("wider", [*TOO_LARGE, "mission.radius=4"])):
+                           ("wider", WIDER)):
         path = folder / f"{name}.mcap"
         out[name] = (runner.run(scenario.load(STAR, settings), path), path)
     return out
@@ -162,3 +167,22 @@ def test_a_lone_robot_has_no_separation_in_its_log(tmp_path):
                                   "criteria.separation=null"])
     result = engine.simulate(loaded.problem)
     assert np.isinf(result.min_gap).all()
+
+
+def test_the_run_summary_names_the_closest_pass_of_case_4_even_without_a_floor():
+    # The observation: the paper's own case 4 has r2 and r3 pass 0.21 m apart at about
+    # t = 0.65 s; real robots of 0.2 m radius would have collided there.
+    from escortctl.reports.summary import verdict_lines
+
+    loaded = scenario.load(ROOT / "scenarios" / "paper" / "case-4.yaml",
+                           ["simulation.duration=1", "criteria.after=0.5"])
+    report = runner.run(loaded, None)
+    assert report.separation is not None
+    assert report.separation.pair == ("r2", "r3") and 0.2 < report.separation.gap < 0.22
+    assert report.separation.time == pytest.approx(0.645, abs=0.01)
+    line = next(x for x in verdict_lines(report) if "separation" in x)
+    assert line.startswith("-     separation: closest 0.214 m (r2-r3 at t = 0.645 s, every step)")
+    floor = scenario.load(ROOT / "scenarios" / "paper" / "case-4.yaml",
+                          ["simulation.duration=1", "criteria.after=0.5", "team.radius=0.2"])
+    report = runner.run(floor, None)
+    assert report.separation is not None and report.separation.contacts == 1

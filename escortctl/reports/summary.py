@@ -101,13 +101,23 @@ def verdict_lines(report: Report) -> list[str]:
         if worst.at_least:
             pair = f"{worst.subject}-{worst.partner}" if worst.partner else worst.subject
             window = "over the whole run" if worst.whole_run else f"after {after:g} s"
+            when = f"t = {worst.time:.3g} s"
+            exact = report.separation
+            if name == "separation" and exact is not None and exact.gap == worst.worst:
+                pair, when = "-".join(exact.pair), f"t = {exact.time:.4g} s, every step"
             lines.append(f"{verdict}  {name}: closest {worst.worst:.3g} {CRITERIA[name].unit} "
-                         f"({pair} at t = {worst.time:.3g} s) {window}, at least "
-                         f"{worst.tolerance:g}")
+                         f"({pair} at {when}) {window}, at least {worst.tolerance:g}")
             continue
         lines.append(f"{verdict}  {name}: worst {worst.worst:.3g} "
                      f"{CRITERIA[name].unit} ({worst.subject}) after {after:g} s, tolerance "
                      f"{worst.tolerance:g}; settled {settled}")
+    exact = report.separation
+    if exact is not None and "separation" not in report.judged.by_criterion and (
+            "separation" not in report.judged.unmeasured):
+        contacts = f"; {exact.contacts} contacts" if exact.contacts else ""
+        lines.append(f"-     separation: closest {exact.gap:.3g} m ({'-'.join(exact.pair)} at "
+                     f"t = {exact.time:.4g} s, every step{contacts}); no floor set "
+                     f"(criteria.separation)")
     lines += [f"-     {name}: not judged: {why}" for name, why in report.judged.not_judged.items()]
     lines += [f"FAIL  {name}: {why}" for name, why in report.judged.unmeasured.items()]
     return lines
