@@ -24,8 +24,8 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from escortctl import __version__
 from escortctl.files import cache_root
+from escortctl.version import __version__
 
 #: The files, relative to the package, whose code or constants numba compiles into the engine.
 COMPILED_FILES = ("engine/kernel.py", "engine/proximity.py", "engine/cells.py",

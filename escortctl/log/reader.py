@@ -8,9 +8,12 @@ enough.
 
 from __future__ import annotations
 
+import gc
 import json
 import struct
 import zlib
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, BinaryIO
@@ -200,8 +203,8 @@ def read(path: str | Path) -> Log:
                     raise EmptyLogError(f"{path}: the log holds no samples (run {status}: "
                                         f"{reason})", status, reason)
                 raise LogError(f"{path}: no {logformat.STATE_TOPIC} channel: not an escortctl log")
-            states = [orjson.loads(message.data) for _, _, message in
-                      reader.iter_messages(topics=[logformat.STATE_TOPIC], log_time_order=True)]
+            states = _decoded(reader.iter_messages(topics=[logformat.STATE_TOPIC],
+                                                   log_time_order=True))
             events = _events(extra)
         except LogError:
             raise
@@ -211,7 +214,8 @@ def read(path: str | Path) -> Log:
     if not states:
         raise LogError(f"{path}: the {logformat.STATE_TOPIC} channel has no messages")
     try:
-        return _arrays(path, metadata, extra, scenario, states, events)
+        with _no_gc():
+            return _arrays(path, metadata, extra, scenario, states, events)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise LogError(f"{path}: {logformat.STATE_TOPIC} messages do not match "
                        f"{logformat.STATE_SCHEMA_NAME} ({type(exc).__name__}: {exc})") from None
@@ -260,21 +264,64 @@ def _events(summary: dict[str, str]) -> list[str]:
         return []
 
 
+@contextmanager
+def _no_gc() -> Iterator[None]:
+    """The cyclic garbage collector off: decoding a large log makes millions of dicts and
+    floats, and each collection would walk them all again (2x the decoding time at 1,000
+    robots)."""
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if collecting:
+            gc.enable()
+
+
+def _decoded(messages: Iterable[tuple[Any, Any, Any]]) -> list[dict]:
+    """The JSON of every message, in order."""
+    with _no_gc():
+        return [orjson.loads(message.data) for _, _, message in messages]
+
+
+#: The numbers of a robot in a state message, in the order of the Log's arrays.
+_ROBOT_FIELDS = 11
+
+
+def _robot_numbers(states: list[dict]) -> Iterator[float]:
+    """Every robot's x, y, theta, v, w, estimate, velocity estimate, active and saturated, one
+    message after another (one stream for :func:`numpy.fromiter`: no nested lists)."""
+    for s in states:
+        for r in s["robots"]:
+            estimate, velocity = r["estimate"], r["velocity_estimate"]
+            yield r["x"]
+            yield r["y"]
+            yield r["theta"]
+            yield r["v"]
+            yield r["w"]
+            yield estimate["x"]
+            yield estimate["y"]
+            yield velocity["x"]
+            yield velocity["y"]
+            yield r.get("active", True)
+            yield r.get("saturated", False)
+
+
 def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenario: bytes,
             states: list[dict], events: list[str]) -> Log:
     first = states[0]
     ids = tuple(r["id"] for r in first["robots"])
     index = {rid: k for k, rid in enumerate(ids)}
     edges = first["edges"]
-    robots = np.array([[(r["x"], r["y"], r["theta"], r["v"], r["w"], r["estimate"]["x"],
-                         r["estimate"]["y"], r["velocity_estimate"]["x"],
-                         r["velocity_estimate"]["y"]) for r in s["robots"]] for s in states],
-                      dtype=float)
+    frames, n = len(states), len(ids)
+    if any(len(s["robots"]) != n for s in states):
+        raise ValueError("the messages hold different numbers of robots")
+    robots = np.fromiter(_robot_numbers(states), dtype=float,
+                         count=frames * n * _ROBOT_FIELDS).reshape(frames, n, _ROBOT_FIELDS)
     target = np.array([(s["target"]["x"], s["target"]["y"], s["target"]["vx"],
                         s["target"]["vy"]) for s in states], dtype=float)
-    active = np.array([[r.get("active", True) for r in s["robots"]] for s in states], dtype=bool)
-    saturated = np.array([[r.get("saturated", False) for r in s["robots"]] for s in states],
-                         dtype=bool)
+    active = robots[..., 9] != 0
+    saturated = robots[..., 10] != 0
     m = len(edges)
     edge_delta = np.array([[e["delta"] for e in s["edges"]] for s in states],
                           dtype=float).reshape(len(states), m)

@@ -39,9 +39,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import orjson
 
-from escortctl import __version__
 from escortctl.log import format as logformat
 from escortctl.log import palette
+from escortctl.version import __version__
 
 if TYPE_CHECKING:
     from escortctl.engine import Event, Frame, Result
