@@ -251,8 +251,12 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
 
 
 def run(loaded: LoadedScenario, log_path: Path | None, *,
-        on_progress: Callable[[int], None] | None = None, engine: str = "auto") -> Report:
+        on_progress: Callable[[int], None] | None = None, engine: str = "auto",
+        on_frame: Callable[[Frame], None] | None = None) -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and judge it.
+
+    ``on_frame`` also receives every logged frame (after the log and the judgement have
+    theirs; the engine reuses the arrays, so copy what you keep: :mod:`escortctl.api.runs`).
 
     The engine is chosen once, here (:func:`escortctl.engine.choose_engine`, which raises
     :class:`~escortctl.engine.EngineUnavailableError` before any file is touched), and the
@@ -267,19 +271,21 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 
-    def on_frame(frame: Frame) -> None:
+    def each_frame(frame: Frame) -> None:
         collector.add(frame)
         if recorder is not None:
             delta = shape.delta if frame.delta is None else frame.delta
             recorder.write(frame, geometry(frame.pose, frame.v, frame.target,
                                            frame.target_velocity, shape.i, shape.j, delta,
                                            shape.incidence))
+        if on_frame is not None:
+            on_frame(frame)
 
     replaced = log_path is not None and log_path.exists()
     start = time.perf_counter()
     try:
         result = simulate(
-            problem, on_frame=on_frame, on_progress=on_progress,
+            problem, on_frame=each_frame, on_progress=on_progress,
             on_event=recorder.event if recorder is not None else None, engine=chosen)
     except BaseException:
         if recorder is not None:

@@ -180,14 +180,18 @@ class Geometry:
     radius: np.ndarray  # (B, n): |q_i - q_t|
     bearing: np.ndarray  # (B, n): phi_i
     bearing_rate: np.ndarray  # (B, n): phi_i-dot = (q~ x q~-dot) / r^2
-    spacing_error: np.ndarray  # (B, n): e_i of (18), true bearings
+    spacing_error: np.ndarray | None  # (B, n): e_i of (18), true bearings (None: no incidence)
     edge_error: np.ndarray  # (B, m): wrap(phi_i - phi_j - delta_ij)
 
 
 def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocity: np.ndarray,
              edge_i: np.ndarray, edge_j: np.ndarray, delta: np.ndarray,
-             incidence: RowSums) -> Geometry:
-    """The :class:`Geometry` of poses ``(B, n, 3)`` with commands ``v`` ``(B, n)``."""
+             incidence: RowSums | None) -> Geometry:
+    """The :class:`Geometry` of poses ``(B, n, 3)`` with commands ``v`` ``(B, n)``.
+
+    ``target`` and ``target_velocity`` are ``(2,)``, or ``(2, B, 1)`` for a target of its own
+    per row (:class:`escortctl.api.runs.Run` passes a run's frames as the rows); without the
+    graph's ``incidence`` the spacing errors e_i are not computed (None)."""
     dx = pose[..., 0] - target[0]
     dy = pose[..., 1] - target[1]
     r2 = dx * dx + dy * dy
@@ -195,7 +199,7 @@ def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocit
     vy = v * np.sin(pose[..., 2]) - target_velocity[1]
     phi = np.arctan2(dy, dx)
     edge_error = wrap(phi[:, edge_i] - phi[:, edge_j] - delta)
-    spacing = incidence.apply(edge_error)
+    spacing = None if incidence is None else incidence.apply(edge_error)
     return Geometry(np.sqrt(r2), phi, (dx * vy - dy * vx) / r2, spacing, edge_error)
 
 

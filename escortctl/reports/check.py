@@ -54,6 +54,11 @@ class TargetResult:
     def failures(self) -> list[Verdict]:
         return [v for v in self.verdicts if not v.passed]
 
+    @property
+    def passed(self) -> bool:
+        """Whether the target passed: every criterion met by a run that completed."""
+        return self.outcome == PASS
+
 
 def expand(targets: Sequence[str]) -> list[str]:
     """The targets with their globs expanded (a glob that matches nothing stays, to be
@@ -81,16 +86,19 @@ def check_overrides(targets: Sequence[str], overrides: Sequence[str]) -> None:
 
 def refuse_same_files(targets: Sequence[str], overrides: Sequence[str],
                       baseline: Path | None, reports: Sequence[tuple[str, Path | None]],
-                      log: bool = True) -> None:
+                      log: bool = True, folder: Path | None = None) -> None:
     """Raise :class:`escortctl.files.SameFileError` when a file ``check`` would write (a
     report, a baseline, the log of a scenario target) is one of its inputs (a target, the
-    baseline) or another of its outputs."""
+    baseline) or another of its outputs; :class:`UsageError` for a log ``folder`` without a
+    ``log``."""
+    if not log and folder is not None:
+        raise UsageError(f"-o {folder} and --no-log: choose one (--no-log writes no log)")
     inputs = [("the target", Path(t)) for t in targets]
     if baseline is not None:
         inputs.append(("--baseline", baseline))
     scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
-    logs = [(f"the log of {t}", p) for t, p in log_paths(scenarios, overrides).items()] if log \
-        else []
+    logs = [(f"the log of {t}", p) for t, p in log_paths(scenarios, overrides, folder).items()
+            ] if log else []
     files.refuse_same_files(inputs, [(w, p) for w, p in reports if p is not None] + logs)
 
 
@@ -149,25 +157,30 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
 
 
 def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
-                 max_work: float | None = None) -> TargetResult:
-    """Validate and run a scenario, keeping its log at ``log_path`` (None: no log), and judge
-    it: from the log when there is one (as a log target is), else from the run's samples.
+                 max_work: float | None = None, engine: str = "auto",
+                 allow_assumption_violations: bool = False) -> TargetResult:
+    """Validate and run a scenario (on ``engine``; Assumption 3's violations as warnings
+    with ``allow_assumption_violations``), keeping its log at ``log_path`` (None: no log),
+    and judge it: from the log when there is one (as a log target is), else from the run's
+    samples.
 
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
     from escortctl import interrupts
 
     with interrupts.armed():
-        return _run_scenario(path, overrides, log_path, max_work)
+        return _run_scenario(path, overrides, log_path, max_work, engine,
+                             allow_assumption_violations)
 
 
 def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
-                  max_work: float | None) -> TargetResult:
+                  max_work: float | None, engine: str, allow: bool) -> TargetResult:
     from escortctl import run
+    from escortctl.engine import EngineUnavailableError
     from escortctl.scenario import load
 
     try:
-        loaded = load(path, overrides)
+        loaded = load(path, overrides, allow_assumption_violations=allow)
         run.check_work(path, loaded.problem, run.MAX_WORK if max_work is None else max_work)
     except ScenarioError as exc:
         return TargetResult(path, ERROR, "; ".join(str(i) for i in exc.issues[:3]))
@@ -178,9 +191,11 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
         if destination is not None:
             run.refuse_special(destination, f"remove it to let check run {path}")
             destination.parent.mkdir(parents=True, exist_ok=True)
-        report = run.run(loaded, destination)
+        report = run.run(loaded, destination, engine=engine)
     except run.RefusedError as exc:
         return TargetResult(path, ERROR, str(exc))
+    except EngineUnavailableError as exc:
+        return TargetResult(path, ERROR, f"{path}: --engine {engine}: {exc}")
     except OSError as exc:
         return TargetResult(path, ERROR, f"{destination}: cannot write the log: "
                             f"{exc.strerror or exc}")
@@ -191,10 +206,12 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
     return check_log(destination, [o for o in overrides if o.startswith("criteria.")], path)
 
 
-def log_paths(scenarios: list[str], overrides: Sequence[str] = ()) -> dict[str, Path]:
+def log_paths(scenarios: list[str], overrides: Sequence[str] = (), folder: Path | None = None,
+              ) -> dict[str, Path]:
     """The log of each scenario target: runs/<name>.check.mcap, or with overrides
-    runs/<name>-<tag>.check.mcap (:func:`escortctl.run.default_log_path`), made unique among
-    the targets so that parallel runs never share a file."""
+    runs/<name>-<tag>.check.mcap (:func:`escortctl.run.default_log_path`; in ``folder``
+    instead of runs/ when given), made unique among the targets so that parallel runs never
+    share a file."""
     from escortctl.run import default_log_path
     from escortctl.scenario import yamlio
 
@@ -214,24 +231,28 @@ def log_paths(scenarios: list[str], overrides: Sequence[str] = ()) -> dict[str, 
         while unique in taken:
             unique, k = f"{name}-{k}", k + 1
         taken.add(unique)
-        paths[target] = default_log_path(unique, overrides, "check")
+        path = default_log_path(unique, overrides, "check")
+        paths[target] = path if folder is None else folder / path.name
     return paths
 
 
 def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: bool = True,
-                  max_work: float | None = None) -> list[TargetResult]:
-    """Run the scenario targets (``jobs`` at a time, in processes; with their logs unless not
-    ``log``; each refused above ``max_work`` robot-steps) and judge every target."""
+                  max_work: float | None = None, engine: str = "auto",
+                  allow_assumption_violations: bool = False, folder: Path | None = None,
+                  ) -> list[TargetResult]:
+    """Run the scenario targets (``jobs`` at a time, in processes; with their logs, in
+    ``folder`` if given, unless not ``log``; each refused above ``max_work`` robot-steps; on
+    ``engine``) and judge every target."""
     from concurrent.futures import ProcessPoolExecutor
 
     from escortctl import interrupts
 
     scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
-    paths = log_paths(scenarios, overrides)
+    paths = log_paths(scenarios, overrides, folder)
     ran: dict[str, TargetResult] = {}
     if scenarios:
-        arguments = [(t, overrides, str(paths[t]) if log else None, max_work)
-                     for t in scenarios]
+        arguments = [(t, overrides, str(paths[t]) if log else None, max_work, engine,
+                      allow_assumption_violations) for t in scenarios]
         if jobs > 1 and len(scenarios) > 1:
             with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios)),
                                      initializer=interrupts.worker_init) as pool:

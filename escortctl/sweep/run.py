@@ -73,10 +73,11 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
         overwrite: bool = False, max_work: float = math.inf, workers: int = 1,
         scheduler: str | None = None, batch_size: int = 250, engine: str = "auto",
         allow_assumption_violations: bool = False,
-        on_progress: Callable[[int, int], None] | None = None) -> Outcome:
+        on_progress: Callable[[int, int], None] | None = None, plots: bool = True) -> Outcome:
     """Run the trials of ``sweep`` not yet in ``folder``; see the module docstring.
 
-    ``on_progress(done, total)`` is called as rows arrive. Ctrl-C (or SIGTERM) stops the
+    ``on_progress(done, total)`` is called as rows arrive; ``plots=False`` draws none
+    (:func:`escortctl.sweep` into a temporary folder). Ctrl-C (or SIGTERM) stops the
     executors; the rows already written stay, and the outcome says ``interrupted``. Before
     anything is written: :class:`escortctl.files.UsageError` for options that do not fit or an
     output that is the sweep file or its base, :class:`SweepError` for a sweep of more than
@@ -152,9 +153,9 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
     except KeyboardInterrupt:
         interrupted = True
     rows = written.finish() if written.path.exists() else []
-    plots = [] if interrupted else results.plot(sweep, rows, folder)
-    (folder / SUMMARY).write_text(results.summary(sweep, rows, plots))
-    return Outcome(folder, sweep.trials, len(existing), count - len(existing), rows, plots,
+    drawn = [] if interrupted or not plots else results.plot(sweep, rows, folder)
+    (folder / SUMMARY).write_text(results.summary(sweep, rows, drawn))
+    return Outcome(folder, sweep.trials, len(existing), count - len(existing), rows, drawn,
                    interrupted)
 
 

@@ -85,6 +85,7 @@ class Sweep:
     robot_ids: tuple[str, ...]
     box_robots: bool  # initial poses are drawn (random_box)
     base: Problem | None = None  # the base scenario, compiled (for the work estimate)
+    overrides: tuple[str, ...] = ()  # --set settings applied to the base before every trial's
 
     @property
     def grid(self) -> list[Variation]:
@@ -96,8 +97,10 @@ class Sweep:
 
     @property
     def fingerprint(self) -> str:
-        """sha256 of the sweep file and its base: a resumed sweep must match it."""
-        return hashlib.sha256(self.source + b"\0" + self.base_source).hexdigest()
+        """sha256 of the sweep file, its base and the ``--set`` settings: a resumed sweep must
+        match it."""
+        settings = b"".join(b"\0" + o.encode() for o in self.overrides)
+        return hashlib.sha256(self.source + b"\0" + self.base_source + settings).hexdigest()
 
     def value_columns(self) -> list[str]:
         columns = [v.path for v in self.variations if v.kind != "random_box"]
@@ -133,8 +136,9 @@ class Trial:
         return out
 
 
-def load(path: str | Path) -> Sweep:
-    """Read and check a sweep file and its base scenario; raise :class:`ScenarioError`."""
+def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
+    """Read and check a sweep file and its base scenario, with ``overrides`` (``--set``)
+    applied to the base before each trial's values; raise :class:`ScenarioError`."""
     from escortctl import files
     from escortctl.scenario import loader
 
@@ -174,7 +178,7 @@ def load(path: str | Path) -> Sweep:
     if issues:
         raise ScenarioError(issues)
     try:
-        base = loader.load(base_file)
+        base = loader.load(base_file, overrides)
     except ScenarioError as exc:
         first = exc.issues[0]
         line, column = doc.locate(("base",))
@@ -182,7 +186,7 @@ def load(path: str | Path) -> Sweep:
                                    f"{first}", file, line, column)]) from None
     return Sweep(file, raw, base_file, base.source, spec.trials, spec.seed, tuple(variations),
                  base.problem.ids, any(v.kind == "random_box" for v in variations),
-                 base.problem)
+                 base.problem, tuple(overrides))
 
 
 def _check_arguments(kind: str, args: Any, path: str) -> tuple[str, tuple[Any, ...]]:
@@ -226,7 +230,7 @@ def draw(sweep: Sweep, index: int) -> Trial:
         rest, k = divmod(rest, len(v.args))
         grid_value[v.path] = v.args[k]
     values: dict[str, Any] = {}
-    overrides: list[str] = []
+    overrides: list[str] = list(sweep.overrides)
     pose = None
     for v in sweep.variations:
         if v.kind == "random_box":

@@ -1,0 +1,177 @@
+"""Simulation from Python: :func:`simulate` (in memory, optionally with a log; one scenario or
+a batch on the engine's batch axis), as ``escortctl run`` does.
+
+One scenario goes through :func:`escortctl.run.run`, the command line's own runner, with a
+:class:`~escortctl.api.runs.Frames` keeping every logged frame: the same numbers as ``escortctl
+run``, and with ``log=`` the same log. A batch of scenarios that differ only in their initial
+poses and ``disturbances.seed`` is one engine call along the batch axis (as a sweep's trials
+are), each member judged on its own.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from escortctl.api.runs import Frames, Run, only_criteria
+from escortctl.api.scenarios import Scenario, load_scenario
+from escortctl.engine import Frame
+
+if TYPE_CHECKING:
+    from escortctl.evaluation.judged import Judged
+    from escortctl.evaluation.samples import Samples
+    from escortctl.run import Report
+
+__all__ = ["simulate"]
+
+
+def simulate(scenario: Scenario | str | Path | Sequence[Scenario], *,
+             log: str | Path | Sequence[str | Path] | None = None, engine: str = "auto",
+             on_progress: Callable[[int], None] | None = None, max_log_size: str = "2GB",
+             max_work: float | None = None) -> Any:
+    """Simulate a scenario in memory, as ``escortctl run`` does (the same numbers), or a batch.
+
+    Parameters
+    ----------
+    scenario : Scenario, path, or sequence of Scenario
+        One scenario (a path is loaded with :func:`load_scenario`), or a batch: scenarios
+        that differ only in their initial poses and ``disturbances.seed`` share one engine
+        call along the batch axis (as a sweep's trials do); the others run one by one.
+    log : path or sequence of paths, optional
+        Also write the MCAP log there (one path per scenario for a batch; each is then run
+        on its own). No file is written without it.
+    engine : {"auto", "numpy", "compiled"}
+        As ``--engine``.
+    on_progress : callable, optional
+        Called with the number of steps done, about 200 times a run (one scenario only).
+    max_log_size, max_work
+        As ``--max-log-size`` and ``--max-work`` (default 1e10 robot-steps).
+
+    Returns
+    -------
+    Run or list of Run
+        A list, in order, for a sequence of scenarios.
+
+    Raises
+    ------
+    ScenarioError
+        A path to an invalid scenario.
+    escortctl.run.RefusedError
+        A run above ``max_work``, or a log that cannot go where asked (one-line message).
+    KeyboardInterrupt
+        Ctrl-C (a log being written is still finished, as interrupted).
+    """
+    import escortctl.run as running
+
+    limit = running.MAX_WORK if max_work is None else max_work
+    if isinstance(scenario, Scenario | str | Path):
+        if log is not None and not isinstance(log, str | Path):
+            raise TypeError("log: give one path for one scenario")
+        one = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        return _one(one, None if log is None else Path(log), engine, on_progress, max_log_size,
+                    limit)
+    batch = list(scenario)
+    if log is not None:
+        paths = [log] if isinstance(log, str | Path) else list(log)
+        if len(paths) != len(batch):
+            raise ValueError(f"log: {len(paths)} paths for {len(batch)} scenarios")
+        return [_one(s, Path(p), engine, None, max_log_size, limit)
+                for s, p in zip(batch, paths, strict=True)]
+    runs: dict[int, Run] = {}
+    for group in _groups(batch):
+        for k, made in zip(group, _batch([batch[k] for k in group], engine, limit), strict=True):
+            runs[k] = made
+    return [runs[k] for k in range(len(batch))]
+
+
+def _one(scenario: Scenario, log: Path | None, engine: str,
+         on_progress: Callable[[int], None] | None, max_log_size: str, max_work: float) -> Run:
+    import escortctl.run as running
+
+    loaded = scenario.loaded
+    destination = running.prepare_log(loaded, log, max_log_size, log=log is not None,
+                                      max_work=max_work)
+    frames = Frames(loaded.problem)
+    report = running.run(loaded, destination, engine=engine, on_progress=on_progress,
+                         on_frame=frames.add)
+    if report.status == "interrupted":
+        raise KeyboardInterrupt
+    return frames.run(0, **_outcome(report, scenario))
+
+
+def _outcome(report: Report, scenario: Scenario) -> dict[str, Any]:
+    def judge(extra: Sequence[str]) -> Judged:
+        return report.judged if not extra else _rejudged(report.judged.samples, scenario, extra)
+
+    return {"status": report.status, "reason": report.reason, "engine": report.engine,
+            "events": tuple(report.events), "log": report.log_path,
+            "_scenario": lambda: scenario, "_judge": judge}
+
+
+def _rejudged(samples: Samples, scenario: Scenario, extra: Sequence[str]) -> Judged:
+    from escortctl.evaluation.judged import Mission, judge
+
+    only_criteria(extra)
+    return judge(samples, Mission.of(scenario.with_overrides(list(extra)).problem))
+
+
+def _batch_key(scenario: Scenario) -> str:
+    """What must be equal for scenarios to share an engine call: all but the initial poses and
+    ``disturbances.seed``."""
+    resolved = scenario.to_dict()
+    resolved["disturbances"].pop("seed", None)
+    robots = resolved["robots"]
+    if isinstance(robots, list):
+        resolved["robots"] = [{**r, "x": None, "y": None, "theta": None} for r in robots]
+    else:
+        resolved["robots"] = {"count": robots["count"]}
+    return json.dumps(resolved, sort_keys=True)
+
+
+def _groups(batch: Sequence[Scenario]) -> list[list[int]]:
+    groups: dict[str, list[int]] = {}
+    for k, member in enumerate(batch):
+        groups.setdefault(_batch_key(member), []).append(k)
+    return list(groups.values())
+
+
+def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
+    """Scenarios of one group in one engine call, judged one by one."""
+    import escortctl.run as running
+    from escortctl.engine import choose_engine
+    from escortctl.engine import simulate as engine_simulate
+    from escortctl.evaluation.judged import Mission, judge
+    from escortctl.evaluation.samples import Collector
+
+    problem = members[0].problem
+    running.check_work(members[0].file, problem, max_work, len(members))
+    chosen = choose_engine(problem, engine)
+    frames = Frames(problem, len(members))
+    collector = Collector(problem.n, problem.edges.count, len(members), problem.body_radius)
+
+    def on_frame(frame: Frame) -> None:
+        collector.add(frame)
+        frames.add(frame)
+
+    result = engine_simulate(problem, np.stack([s.problem.initial_pose for s in members]),
+                             on_frame=on_frame, engine=chosen,
+                             seeds=[s.problem.imperfections.seed for s in members])
+    if result.status == "interrupted":
+        raise KeyboardInterrupt
+    mission = Mission.of(problem)
+    runs = []
+    for b, member in enumerate(members):
+        judged = judge(collector.samples(b), mission)
+
+        def judge_member(extra: Sequence[str], judged: Judged = judged,
+                         member: Scenario = member) -> Judged:
+            return judged if not extra else _rejudged(judged.samples, member, extra)
+
+        runs.append(frames.run(b, status=result.status, reason=result.reason, engine=chosen,
+                               events=tuple(result.events), log=None,
+                               _scenario=lambda member=member: member, _judge=judge_member))
+    return runs
