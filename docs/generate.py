@@ -289,14 +289,15 @@ def _metavar(param: Any) -> str:
 
 
 def _synopsis(name: str, command: Any) -> str:
-    """``escortctl NAME ARGUMENT... [--option VALUE] ...`` in declaration order."""
+    """``escortctl NAME ARGUMENT... [--option VALUE] [--many VALUE]...`` in declaration
+    order: ``[...]...`` is an option given again for each value (``--set a=1 --set b=2``)."""
     words = ["escortctl", name]
     for p in command.params:
         if p.param_type_name == "argument":
             words.append(p.name.upper() + ("..." if p.nargs == -1 else ""))
         else:
             opt = p.opts[0] if getattr(p, "is_flag", False) else f"{p.opts[0]} {_metavar(p)}"
-            words.append(f"[{opt}{' ...' if p.multiple else ''}]")
+            words.append(f"[{opt}]{'...' if p.multiple else ''}")
     return " ".join(words)
 
 

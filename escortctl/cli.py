@@ -15,7 +15,11 @@ from typing import Annotated
 
 import typer
 
-from escortctl import __version__, terminal
+from escortctl import options, terminal
+from escortctl.version import __version__
+
+#: Which engine simulates (escortctl.options.Engine).
+Engine = options.Engine
 
 app = typer.Typer(
     name="escortctl",
@@ -25,42 +29,9 @@ app = typer.Typer(
     add_completion=False,
     pretty_exceptions_enable=False,
     context_settings={"help_option_names": ["-h", "--help"]},
+    rich_markup_mode=None,  # help text is plain: "escortctl[dask]" is not markup
     cls=terminal.OneLineUsage,  # usage errors in one line; SIGTERM like Ctrl-C
 )
-
-
-def _engines() -> tuple[str, ...]:
-    from escortctl.engine import ENGINES
-
-    return ENGINES
-
-
-#: Which engine simulates: escortctl.engine.ENGINES (see escortctl.engine.choose_engine).
-Engine = terminal.deferred_enum("Engine", _engines)
-
-SetOption = Annotated[
-    list[str] | None,
-    typer.Option("--set", metavar="PATH=VALUE", callback=terminal.check_settings,
-                 help="Override a scenario field, e.g. --set control.k1=4 (repeatable)."),
-]
-EngineOption = Annotated[Engine, typer.Option(
-    "--engine", envvar="ESCORTCTL_ENGINE",
-    help="auto: the compiled kernel when numba is installed and the scenario allows it, else "
-         "numpy; numpy: the reference; compiled: the kernel or an error.")]
-AllowOption = Annotated[
-    bool,
-    typer.Option("--allow-assumption-violations",
-                 help="Report violations of Assumption 3 as warnings instead of errors."),
-]
-QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")]
-NoLogOption = Annotated[bool, typer.Option(
-    "--no-log", help="Simulate and judge without writing a log.")]
-MaxWorkOption = Annotated[float, typer.Option("--max-work", min=0, help="Refuse runs of more "
-                          "robot-steps, steps x (robots + 100): 1e10 is ~17 min compiled.")]
-FormatOption = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
-PanelsOption = Annotated[list[str] | None, typer.Option(
-    "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "
-    "spacing, estimation, separation, inputs, sheet. Default: all.")]
 
 
 def _version(value: bool) -> None:
@@ -82,8 +53,8 @@ def main(
 def validate_command(
     files: Annotated[list[Path], typer.Argument(help="Scenario files (.yaml).",
                                                 show_default=False)],
-    set_: SetOption = None,
-    allow_assumption_violations: AllowOption = False,
+    set_: options.SetOption = None,
+    allow_assumption_violations: options.AllowOption = False,
 ) -> None:
     """Check scenario files; print every problem as FILE:LINE:COL: field: message.
 
@@ -105,9 +76,9 @@ def validate_command(
 @app.command("analyze")
 def analyze_command(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead.")] = False,
-    set_: SetOption = None,
-    allow_assumption_violations: AllowOption = False,
+    as_json: options.JsonOption = False,
+    set_: options.SetOption = None,
+    allow_assumption_violations: options.AllowOption = False,
 ) -> None:
     """Predict before running: assumptions with their margins, settling times against the
     tolerances, the graph's cycles (twisted equilibria) and the commands at t = 0.
@@ -116,26 +87,40 @@ def analyze_command(
     """
     from escortctl.evaluation.predict import report
 
-    loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations)
-    for warning in loaded.warnings:
-        terminal.err(str(warning))
+    loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations, warn=True)
     typer.echo(report(str(scenario), loaded, as_json))
+
+
+@app.command("show")
+def show_command(
+    scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
+    set_: options.SetOption = None,
+    as_json: options.JsonOption = False,
+    allow_assumption_violations: options.AllowOption = False,
+) -> None:
+    """Print the resolved scenario as YAML: every default filled in, --set applied, numbers
+    evaluated (angles in rad); what actually runs. It validates like run.
+
+    Exit 0 (warnings on stderr), 1 on an invalid scenario.
+    """
+    from escortctl.api.scenarios import Scenario
+
+    loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations, warn=True)
+    resolved = Scenario._of(loaded, allow_assumption_violations)
+    sys.stdout.write(resolved.to_json() if as_json else resolved.to_yaml())
 
 
 @app.command("run")
 def run_command(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
-    output: Annotated[Path | None, typer.Option(
-        "-o", "--output", help="Log file to write (default: runs/<name>.mcap).")] = None,
-    set_: SetOption = None,
-    quiet: QuietOption = False,
-    allow_assumption_violations: AllowOption = False,
-    max_log_size: Annotated[str, typer.Option(
-        "--max-log-size", help="Refuse runs whose log would be larger (e.g. 500MB, 4GB).")
-                            ] = "2GB",
-    engine: EngineOption = "auto",
-    no_log: NoLogOption = False,
-    max_work: MaxWorkOption = 1e10,
+    output: options.LogFileOption = None,
+    set_: options.SetOption = None,
+    quiet: options.QuietOption = False,
+    allow_assumption_violations: options.AllowOption = False,
+    max_log_size: options.MaxLogSizeOption = "2GB",
+    engine: options.EngineOption = "auto",
+    no_log: options.NoLogOption = False,
+    max_work: options.MaxWorkOption = 1e10,
 ) -> None:
     """Validate and simulate a scenario, write its MCAP log (default runs/<name>.mcap, with
     --set runs/<name>-<hash>.mcap; it says when it replaces one) and print a summary.
@@ -150,9 +135,7 @@ def run_command(
     from escortctl.engine import EngineUnavailableError
     from escortctl.reports import summary
 
-    loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations)
-    for warning in loaded.warnings:
-        terminal.err(str(warning))
+    loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations, warn=True)
     with terminal.usage_errors(), terminal.exit_on(run.RefusedError, 1):
         log = run.prepare_log(loaded, output, max_log_size, log=not no_log, max_work=max_work)
     show = not quiet and sys.stdout.isatty()
@@ -174,44 +157,42 @@ def check_command(
     targets: Annotated[list[str], typer.Argument(
         help="Logs (.mcap) or scenarios (.yaml, run first); globs are expanded.",
         show_default=False)],
-    junit: Annotated[Path | None, typer.Option("--junit", help="Write a JUnit XML report.")
-                     ] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print a JSON report instead.")
-                       ] = False,
+    junit: options.JunitOption = None,
+    as_json: options.JsonOption = False,
     jobs: Annotated[int, typer.Option("-j", "--jobs", min=1,
                                       help="Run scenarios in N parallel processes.")] = 1,
-    set_: SetOption = None,
-    baseline_file: Annotated[Path | None, typer.Option(
-        "--baseline", help="Fail when a settling time is later than this baseline's by more "
-                           "than --baseline-tolerance, or a passing criterion now fails.")
-                             ] = None,
-    baseline_tolerance: Annotated[float, typer.Option(
-        "--baseline-tolerance", min=0.0, help="Allowed slow-down, as a fraction.")] = 0.10,
-    write_baseline: Annotated[Path | None, typer.Option(
-        "--write-baseline", help="Record these settling times as a baseline file.")] = None,
-    no_log: NoLogOption = False,
-    max_work: MaxWorkOption = 1e10,
+    output: options.LogFolderOption = None,
+    set_: options.SetOption = None,
+    quiet: options.BriefOption = False,
+    allow_assumption_violations: options.AllowOption = False,
+    engine: options.EngineOption = "auto",
+    baseline_file: options.BaselineOption = None,
+    baseline_tolerance: options.BaselineToleranceOption = 0.10,
+    write_baseline: options.WriteBaselineOption = None,
+    no_log: options.NoLogOption = False,
+    max_work: options.MaxWorkOption = 1e10,
 ) -> None:
     """Check runs against their scenario's criteria (a scenario is run first, into
-    runs/<name>[-<hash of --set>].check.mcap); exit 0 all pass, 1 any fails (or regresses
-    against --baseline), 2 any target cannot be read (missing, truncated or corrupt log,
-    invalid or refused scenario) or a usage error (an output that is an input), 130 when
-    interrupted by Ctrl-C, 143 by SIGTERM."""
+    runs/<name>[-<hash of --set>].check.mcap, or the -o folder); exit 0 all pass, 1 any fails
+    (or regresses against --baseline), 2 any target cannot be read (missing, truncated or
+    corrupt log, invalid or refused scenario) or a usage error (an output that is an input),
+    130 when interrupted by Ctrl-C, 143 by SIGTERM."""
     from escortctl.reports import baseline, check
 
     overrides = set_ or []
     expanded = check.expand(targets)
+    how = {"log": not no_log, "folder": output}
+    running = {**how, "max_work": max_work, "engine": engine.value,
+               "allow_assumption_violations": allow_assumption_violations}
     # A --set a log cannot take (check.UsageError), or a file that is not a baseline.
     with terminal.exit_on(ValueError, 2, terminal.usage):
         check.check_overrides(expanded, overrides)
         check.refuse_same_files(expanded, overrides, baseline_file,
-                                [("--junit", junit), ("--write-baseline", write_baseline)],
-                                log=not no_log)
+                                [("--junit", junit), ("--write-baseline", write_baseline)], **how)
         reference = None if baseline_file is None else baseline.read(baseline_file)
     with terminal.exit_on(KeyboardInterrupt, 130,
                           lambda _: "escortctl check: interrupted; no verdict"):
-        results = check.check_targets(expanded, overrides, jobs, log=not no_log,
-                                      max_work=max_work)
+        results = check.check_targets(expanded, overrides, jobs, **running)
     if reference is not None:
         results = baseline.apply(results, reference, baseline_tolerance, baseline_file)
     if write_baseline is not None:
@@ -220,7 +201,7 @@ def check_command(
         sys.stdout.write(check.dump_json(results))
     else:
         for result in results:
-            terminal.echo(check.text_lines(result))
+            terminal.echo(check.text_lines(result)[-1:] if quiet else check.text_lines(result))
         typer.echo(check.count_line(results))
     if junit is not None:
         terminal.write_or_exit(junit, "the JUnit report", check.junit_xml(results))
@@ -232,29 +213,22 @@ def sweep_command(
     sweep_file: Annotated[Path, typer.Argument(help="Sweep file (.yaml).", show_default=False)],
     output: Annotated[Path | None, typer.Option(
         "-o", "--output", help="Folder for the results (default: runs/sweep-<name>).")] = None,
-    keep_logs: Annotated[str, typer.Option(
-        "--keep-logs", help="Keep MCAP logs of the failed trials, all or none.")] = "failed",
-    resume: Annotated[bool, typer.Option(
-        "--resume", help="Continue an interrupted sweep in its folder.")] = False,
-    overwrite: Annotated[bool, typer.Option(
-        "--overwrite", help="Run again into a folder that holds a sweep's results, replacing "
-                            "them (only the files a sweep writes are removed).")] = False,
+    keep_logs: options.KeepLogsOption = "failed",
+    resume: options.ResumeOption = False,
+    overwrite: options.OverwriteOption = False,
     jobs: Annotated[int, typer.Option("-j", "--jobs", min=1,
                                       help="Run batches in N local processes.")] = 1,
-    scheduler: Annotated[str | None, typer.Option(
-        "--scheduler", help="A Dask distributed scheduler, e.g. tcp://host:8786 "
-                            "(extra escortctl[dask]).")] = None,
-    batch: Annotated[int, typer.Option(
-        "--batch", min=1, help="Most trials per engine call (trials that differ only in "
-                               "initial poses and seed share one).")] = 250,
-    quiet: QuietOption = False,
-    allow_assumption_violations: AllowOption = False,
-    engine: EngineOption = "auto",
-    max_work: MaxWorkOption = 1e10,
+    scheduler: options.SchedulerOption = None,
+    batch: options.BatchOption = 250,
+    set_: options.SetOption = None,
+    quiet: options.QuietOption = False,
+    allow_assumption_violations: options.AllowOption = False,
+    engine: options.EngineOption = "auto",
+    max_work: options.MaxWorkOption = 1e10,
 ) -> None:
-    """Run many trials of a scenario with drawn parameters or initial poses; write
-    results.csv, summary.md (success rates with 95 % Wilson intervals, settling-time
-    quantiles) and plots.
+    """Run many trials of a scenario with drawn parameters or initial poses (--set changes
+    the base scenario first); write results.csv, summary.md (success rates with 95 % Wilson
+    intervals, settling-time quantiles) and plots.
 
     Exit 0 when every trial has a row, 1 on an invalid sweep file or folder or a refused
     sweep (--max-work), 2 on a usage error, 130 when interrupted by Ctrl-C, 143 by SIGTERM
@@ -265,7 +239,7 @@ def sweep_command(
     with terminal.usage_errors():
         run.check_options(keep_logs, resume, overwrite)
     with terminal.exit_on_issues():
-        sweep = spec.load(sweep_file)
+        sweep = spec.load(sweep_file, set_ or [])
     show = not quiet and sys.stdout.isatty()
     with (terminal.usage_errors(),
           terminal.exit_on((run.SweepError, RuntimeError, OSError), 1,
@@ -288,8 +262,8 @@ def plot_command(
     log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images.")
                       ] = Path("runs/plots"),
-    fmt: FormatOption = "png",
-    panels: PanelsOption = None,
+    fmt: options.FormatOption = "png",
+    panels: options.PanelsOption = None,
 ) -> None:
     """Draw the paper's figures from a log (headless); prints the files written.
 
@@ -318,8 +292,8 @@ def compare_command(
     labels: Annotated[list[str] | None, typer.Option(
         "--label", help="Names of the two runs in the legends and the table, given twice "
         "(default: the file names, or A and B when they are the same).")] = None,
-    fmt: FormatOption = "png",
-    panels: PanelsOption = None,
+    fmt: options.FormatOption = "png",
+    panels: options.PanelsOption = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the table as JSON instead.")
                        ] = False,
 ) -> None:
@@ -356,7 +330,7 @@ def animate_command(
     speed: Annotated[float, typer.Option("--speed", min=0.01,
                                          help="Simulated seconds per second of animation.")
                      ] = 2.0,
-    quiet: QuietOption = False,
+    quiet: options.QuietOption = False,
 ) -> None:
     """Animate the trajectories of a log: robots, fading trails, target, circle, estimates.
 
@@ -375,6 +349,30 @@ def animate_command(
             animation.animate(data, output, speed=speed, on_progress=None if update is None
                               else lambda done, _total: update(done))
     typer.echo(f"{output} ({total} frames)")
+
+
+@app.command("export")
+def export_command(
+    log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
+    output: options.ExportOutputOption = None,
+    fmt: options.TableFormatOption = None,
+    what: options.WhatOption = "robots",
+) -> None:
+    """Write a log's time series as a table a spreadsheet, pandas, polars, MATLAB or R reads
+    directly (units in the column names: t_s, x_m, v_m_per_s); prints the file written.
+
+    Exit 0 on success, 1 when the file cannot be written or pyarrow is missing, 2 on a usage
+    error (a bad option, -o the log itself) or when the log cannot be read.
+    """
+    from escortctl.api import writing as export
+
+    with terminal.usage_errors(), terminal.exit_on(ValueError, 2, terminal.usage):
+        fmt, output = export.choose(log, output, fmt, what)
+    with (terminal.reading_log_writing(output, "the export"),
+          terminal.exit_on(export.MissingExtraError, 1, lambda exc: f"{output}: {exc}")):
+        export.write(log, output, fmt, what)
+    if output != export.STDOUT:
+        typer.echo(str(output))
 
 
 @app.command("schema")

@@ -258,12 +258,17 @@ def exit_on_issues() -> Iterator[None]:
         yield
 
 
-def load_or_exit(scenario: Path, settings: list[str] | None, allow: bool) -> LoadedScenario:
-    """The validated scenario, or its problems one per line and exit 1."""
+def load_or_exit(scenario: Path, settings: list[str] | None, allow: bool, warn: bool = False,
+                 ) -> LoadedScenario:
+    """The validated scenario (its warnings on stderr with ``warn``), or its problems one per
+    line and exit 1."""
     from escortctl.scenario import load
 
     with exit_on_issues():
-        return load(scenario, settings or [], allow_assumption_violations=allow)
+        loaded = load(scenario, settings or [], allow_assumption_violations=allow)
+    for warning in loaded.warnings if warn else []:
+        err(str(warning))
+    return loaded
 
 
 def panels_or_exit(panels: list[str] | None, fmt: str) -> tuple[str, ...]:
