@@ -1,0 +1,299 @@
+"""The Python API (issue 15): the same numbers as the command line, logs read back exactly,
+scenarios from dicts and overrides, batches on the batch axis, tables and their exports
+round-tripping, and ``escortctl show`` / ``export``."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+import escortctl as ec
+from escortctl.api import writing
+from escortctl.reports import check as checking
+
+from .conftest import PAPER, ROOT
+
+#: Case 4, short: 2,000 numpy steps (a fraction of a second).
+SHORT = {"simulation.duration": 2, "criteria.after": 1}
+#: Shorter still, for the tests that run several.
+SHORTER = {"simulation.duration": 1, "criteria.after": 0.5}
+ARRAYS = ("t", "pose", "v", "w", "estimate", "velocity_estimate", "target", "target_velocity",
+          "active", "saturated", "edge_index", "edge_delta", "edge_active", "min_separation",
+          "min_separation_pair", "radius", "bearing", "bearing_rate", "edge_error",
+          "spacing_error")
+
+
+def cli(*args: str, cwd=ROOT) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
+                          text=True, cwd=cwd)
+
+
+def same_run(a: ec.Run, b: ec.Run) -> None:
+    for name in ARRAYS:
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and np.array_equal(x, y), name
+    assert a.robot_ids == b.robot_ids and a.edges == b.edges
+    assert (a.status, a.reason, a.engine) == (b.status, b.reason, b.engine)
+    assert [(e.t, e.level, e.message) for e in a.events] == [
+        (e.t, e.level, e.message) for e in b.events]
+
+
+@pytest.fixture(scope="module")
+def case4() -> ec.Scenario:
+    return ec.load_scenario(PAPER / "case-4.yaml", SHORT)
+
+
+@pytest.fixture(scope="module")
+def logged(case4, tmp_path_factory) -> ec.Run:
+    """Case 4, short, simulated in memory with its log written too."""
+    return ec.simulate(case4, log=tmp_path_factory.mktemp("api") / "c4.mcap")
+
+
+def test_import_is_cheap_and_the_names_are_there():
+    code = ("import sys, escortctl as ec\n"
+            "assert not {'numpy', 'pydantic', 'pandas'} & set(sys.modules), sys.modules\n"
+            "names = [n for n in ec.__all__ if n != '__version__']\n"
+            "assert all(callable(getattr(ec, n)) for n in names)\n"
+            "print(sorted(names))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert "load_scenario" in done.stdout and "read_log" in done.stdout
+    import escortctl.sweep.spec  # noqa: F401  # binds ec.sweep to the subpackage: still callable
+
+    assert callable(ec.sweep)
+
+
+def test_simulate_gives_the_numbers_of_escortctl_run(logged, tmp_path):
+    """``escortctl run`` with the same --set, read back; and the API's own log read back."""
+    settings = [f"--set={k}={v}" for k, v in SHORT.items()]
+    done = cli("run", str(PAPER / "case-4.yaml"), *settings, "-o", str(tmp_path / "cli.mcap"))
+    assert done.returncode == 0, done.stderr
+    from_cli = ec.read_log(tmp_path / "cli.mcap")
+    same_run(logged, from_cli)
+    same_run(logged, ec.read_log(logged.log))
+    memory = ec.simulate(ec.load_scenario(PAPER / "case-4.yaml", SHORT))
+    same_run(memory, logged)
+    assert memory.log is None
+    assert ec.check(memory).verdicts == ec.check(from_cli).verdicts
+    assert ec.check(from_cli).message == checking.check_log(from_cli.log).message
+
+
+def test_read_log_equals_the_frames_and_the_logs_own_fields(logged):
+    from escortctl.log import reader
+
+    raw = reader.read(logged.log)
+    assert np.array_equal(logged.pose, raw.pose) and np.array_equal(logged.t, raw.t)
+    assert logged.x.shape == (101, 3) and logged.estimate.shape == (101, 3, 2)
+    assert logged.target.shape == (2 * 50 + 1, 2) and logged.edge_error.shape == (101, 2)
+    # The convenience fields the recorder wrote are what the Run computes.
+    from mcap.reader import make_reader
+
+    with open(logged.log, "rb") as handle:
+        states = [json.loads(m.data) for _, _, m in make_reader(handle).iter_messages(
+            topics=["/escort/state"])]
+    for name, key in (("radius", "radius"), ("bearing", "phi"), ("bearing_rate", "phi_dot"),
+                      ("spacing_error", "spacing_error")):
+        field = np.array([[r[key] for r in s["robots"]] for s in states])
+        np.testing.assert_allclose(getattr(logged, name), field, rtol=1e-12, atol=1e-12)
+    edge = np.array([[e["error"] for e in s["edges"]] for s in states])
+    np.testing.assert_allclose(logged.edge_error, edge, rtol=1e-12, atol=1e-12)
+    assert logged.min_separation.shape == (101,) and np.isfinite(logged.min_separation).all()
+
+
+def test_scenarios_overrides_and_errors(case4):
+    wider = case4.with_overrides({"mission.radius": 4, "robots.0.theta": "90deg"})
+    assert case4.model.mission.radius == 3.0 and wider.model.mission.radius == 4.0
+    assert wider.model.robots[0].theta == pytest.approx(np.pi / 2)
+    assert wider.overrides[-2:] == ("mission.radius=4", "robots.0.theta=90deg")
+    assert case4.with_overrides(["mission.radius=4"]).model == wider.with_overrides(
+        {"robots.0.theta": "pi/2"}).model
+    with pytest.raises(ec.ScenarioError) as bad:
+        ec.load_scenario(PAPER / "case-4.yaml", {"control.k1": -1})
+    from escortctl.reports.validation import validate
+
+    _, lines = validate(PAPER / "case-4.yaml", ["control.k1=-1"], False)
+    assert str(bad.value) == lines[0].text  # the command line's line
+    assert bad.value.issues[0].path == ("control", "k1")
+    with pytest.raises(ec.ScenarioError) as typo:
+        ec.load_scenario(ROOT / "tests" / "bad" / "71-h-kind-typo.yaml")
+    issue = typo.value.issues[0]
+    assert issue.file.endswith("71-h-kind-typo.yaml") and issue.line and issue.column
+
+
+def test_a_scenario_from_dicts_and_back_to_yaml(case4):
+    again = ec.Scenario(yaml.safe_load(case4.to_yaml()))
+    assert again.model == case4.model
+    assert np.array_equal(again.problem.initial_pose, case4.problem.initial_pose)
+    assert json.loads(case4.to_json()) == case4.to_dict()
+    resolved = case4.to_dict()
+    assert resolved["disturbances"]["seed"] == 0 and resolved["control"]["k1"] == 5.0
+    assert ec.Scenario(resolved, name="renamed").name == "renamed"
+    with pytest.raises(ec.ScenarioError) as bad:
+        ec.Scenario({**resolved, "mission": {**resolved["mission"], "radius": -2}})
+    assert str(bad.value) == "<Scenario>: mission.radius: must be > 0 (got -2)"
+
+
+def test_a_batch_runs_in_one_engine_call_and_equals_the_runs_alone(case4, monkeypatch):
+    import escortctl.engine
+
+    case4 = case4.with_overrides(SHORTER)
+    members = [case4.with_overrides({"robots.0.x": x, "disturbances.seed": s})
+               for x, s in ((-2, 0), (1, 5), (4, 9))]
+    other = case4.with_overrides({"control.k1": 4})
+    calls = []
+    real = escortctl.engine.simulate
+
+    def counted(problem, pose=None, **kw):
+        calls.append(None if pose is None else pose.shape[0])
+        return real(problem, pose, **kw)
+
+    monkeypatch.setattr(escortctl.engine, "simulate", counted)
+    runs = ec.simulate([*members, other])
+    assert sorted(calls) == [1, 3]  # the three poses together, the other gain alone
+    monkeypatch.setattr(escortctl.engine, "simulate", real)
+    for batched, member in zip(runs, [*members, other], strict=True):
+        alone = ec.simulate(member)
+        for name in ("pose", "v", "w", "estimate", "radius", "min_separation"):
+            np.testing.assert_allclose(getattr(batched, name), getattr(alone, name),
+                                       rtol=1e-12, atol=1e-12, err_msg=name)
+        assert ec.check(batched).passed == ec.check(alone).passed
+        assert batched.scenario is member
+
+
+def test_tables_exports_round_trip(logged, tmp_path):
+    pd = pytest.importorskip("pandas")
+    robots = logged.to_pandas(units=True)
+    assert len(robots) == 101 * 3 and robots.columns[:4].tolist() == ["t_s", "robot", "x_m",
+                                                                        "y_m"]
+    assert logged.to_pandas().attrs["units"]["phi_dot"] == "rad/s"
+    assert logged.edges_to_pandas().columns.tolist() == ["t", "i", "j", "delta", "error",
+                                                         "active"]
+    for what in ("robots", "edges", "target", "summary"):
+        expected = logged.to_pandas(what, units=True)
+        path = ec.export(logged, tmp_path / f"{what}.csv", what=what)
+        read = pd.read_csv(path, keep_default_na=False, na_values=["nan"])
+        pd.testing.assert_frame_equal(read, expected, check_dtype=False, rtol=0, atol=0)
+        data = np.load(ec.export(logged, tmp_path / f"{what}.npz", what=what))
+        assert list(data) == list(expected.columns)
+        assert all(np.array_equal(data[c], expected[c].to_numpy(), equal_nan=True)
+                   for c in expected.columns if expected[c].dtype.kind == "f")
+        columns = json.loads((ec.export(logged, tmp_path / f"{what}.json", what=what))
+                             .read_text())
+        assert list(columns) == list(expected.columns) and len(columns["t_s" if what !=
+                                                                      "summary" else
+                                                                      "criterion"]) == len(
+            expected)
+    events = ec.export(logged, tmp_path / "events.csv", what="events")
+    assert events.read_text().startswith("t_s,level,message\n")
+
+
+def test_parquet_round_trips(logged, tmp_path):
+    pd = pytest.importorskip("pandas")
+    pytest.importorskip("pyarrow")
+    for what in ("robots", "edges", "target"):
+        path = ec.export(logged, tmp_path / f"{what}.parquet", what=what)
+        pd.testing.assert_frame_equal(pd.read_parquet(path), logged.to_pandas(what, units=True),
+                                      check_dtype=False, rtol=0, atol=0)
+
+
+def test_missing_extras_say_what_to_install(logged, tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pandas", None)
+    monkeypatch.setitem(sys.modules, "pyarrow", None)
+    with pytest.raises(ec.MissingExtraError, match=r"pip install 'escortctl\[data\]'"):
+        logged.to_pandas()
+    with pytest.raises(ec.MissingExtraError, match=r"^--format parquet needs pyarrow"):
+        ec.export(logged, tmp_path / "x.parquet")
+    assert not (tmp_path / "x.parquet").exists()
+    done = invoke("export", str(logged.log), "-o", str(tmp_path / "y.pq"), "--format", "parquet")
+    assert done.exit_code == 1
+    assert done.output.strip().splitlines()[-1] == (
+        f"{tmp_path / 'y.pq'}: --format parquet needs pyarrow, which is not installed; "
+        "pip install 'escortctl[data]'")
+
+
+def invoke(*args: str):
+    """The app in this process (a subprocess costs half a second)."""
+    from typer.testing import CliRunner
+
+    from escortctl.cli import app
+
+    return CliRunner().invoke(app, list(args))
+
+
+def test_escortctl_export(logged, tmp_path):
+    log = tmp_path / "run.mcap"
+    log.write_bytes(logged.log.read_bytes())
+    done = cli("export", str(log))
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == f"{tmp_path / 'run-robots.csv'}\n"
+    lines = (tmp_path / "run-robots.csv").read_text().splitlines()
+    assert len(lines) == 1 + 101 * 3 and lines[0].startswith("t_s,robot,x_m,y_m,theta_rad")
+    refused = invoke("export", str(log), "-o", str(log))
+    assert refused.exit_code == 2 and refused.stderr.startswith("escortctl export: -o ")
+    assert log.read_bytes() == logged.log.read_bytes()
+    missing = invoke("export", str(tmp_path / "none.mcap"))
+    assert missing.exit_code == 2 and missing.stderr == f"{tmp_path / 'none.mcap'}: no such file\n"
+    assert invoke("export", str(log), "--what", "nope").exit_code == 2
+    assert invoke("export", str(log), "--format", "npz", "-o", "-").exit_code == 2
+    stdout = invoke("export", str(log), "--what", "target", "-o", "-")
+    assert stdout.stdout.startswith("t_s,x_m,y_m,vx_m_per_s,vy_m_per_s,min_gap_m,min_gap_i,")
+    assert writing.encode(logged.table("target", units=True), "csv").decode() == stdout.stdout
+    unwritable = invoke("export", str(log), "-o", str(tmp_path / "no" / "x.csv"))
+    assert unwritable.exit_code == 1 and "cannot write the export" in unwritable.stderr
+
+
+def test_escortctl_show():
+    done = invoke("show", str(PAPER / "case-4.yaml"), "--set", "control.k1=3")
+    assert done.exit_code == 0, done.stderr
+    assert ec.Scenario(yaml.safe_load(done.stdout)).model == ec.load_scenario(
+        PAPER / "case-4.yaml", {"control.k1": 3}).model
+    as_json = invoke("show", str(PAPER / "case-4.yaml"), "--json")
+    assert json.loads(as_json.stdout)["control"]["k1"] == 5.0
+    bad = invoke("show", str(PAPER / "case-4.yaml"), "--set", "mission.radius=-1")
+    assert bad.exit_code == 1 and "mission.radius: must be > 0" in bad.stderr
+
+
+def test_check_a_path_and_only_criteria_on_a_run(logged):
+    assert ec.check(logged.log).message == ec.check(logged).message.replace(
+        str(logged.log), str(logged.log))
+    assert not ec.check(logged, {"criteria.radius": 1e-9}).passed
+    with pytest.raises(ValueError, match="only criteria"):
+        ec.check(logged, {"control.k1": 3})
+    assert ec.check("nothing.txt").outcome == checking.ERROR
+
+
+def test_sweep_returns_results_csv(tmp_path):
+    pd = pytest.importorskip("pandas")
+    (tmp_path / "s.yaml").write_text(f"base: {PAPER / 'case-4.yaml'}\ntrials: 2\nseed: 1\n"
+                                     "vary:\n  robots: {random_box: [-10, 10, -10, 10]}\n")
+    frame = ec.sweep(tmp_path / "s.yaml", overrides=SHORTER)
+    kept = ec.sweep(tmp_path / "s.yaml", tmp_path / "out", overrides=SHORTER,
+                    keep_logs="none")
+    pd.testing.assert_frame_equal(frame, pd.read_csv(tmp_path / "out" / "results.csv"))
+    pd.testing.assert_frame_equal(frame, kept)
+    runs = ec.simulate(ec.load_sweep(tmp_path / "s.yaml", SHORTER))
+    assert [ec.check(r).passed for r in runs] == frame["passed"].tolist()
+    assert [r.scenario.model.disturbances.seed for r in runs] == frame["seed"].tolist()
+    # sweep --set: the base changed first, and a sweep of its own (--resume refuses it).
+    from escortctl.sweep import spec
+
+    plain = spec.load(tmp_path / "s.yaml")
+    changed = spec.load(tmp_path / "s.yaml", ["control.k1=4"])
+    assert plain.fingerprint != changed.fingerprint
+    assert spec.draw(changed, 0).overrides[:1] == ("control.k1=4",)
+    done = invoke("sweep", str(tmp_path / "s.yaml"), "-o", str(tmp_path / "out"), "--resume",
+                  "--set", "simulation.duration=3", "--set", "criteria.after=1")
+    assert done.exit_code == 1 and "was written by another sweep" in done.stderr
+
+
+def test_a_log_run_knows_its_scenario(logged):
+    again = ec.read_log(logged.log)
+    assert again.scenario.overrides == logged.scenario.overrides
+    assert np.array_equal(again.body_radius, logged.body_radius)
+    assert again.name == "paper-case-4" and repr(again).startswith("<Run of 3 robots, 101 ")
+    assert again.table("events").columns.keys() == {"t", "level", "message"}
