@@ -230,7 +230,8 @@ USAGE = [
                                                         "twice"),
     (["animate", "x.mcap", "--speed", "0"], "escortctl animate: --speed 0: must be >= 0.01"),
     (["schema", "--stat"], "escortctl schema: --stat: no such option; did you mean --state?"),
-    (["nope"], "escortctl: no such command 'nope'; the commands are validate, analyze, run"),
+    (["nope"], "escortctl: no such command 'nope'; the commands are validate, analyze, show, "
+                "run"),
     (["--bogus"], "escortctl: --bogus: no such option"),
 ]
 
