@@ -110,7 +110,7 @@ class Run:
     def edges(self) -> tuple[tuple[str, str, float], ...]:
         """The graph's edges as (i, j, delta_ij) with robot ids and the spacing (rad) in force
         at the first frame."""
-        first = self.edge_delta[0] if len(self.t) else np.zeros(len(self.edge_index))
+        first = self.edge_delta[0] if len(self.t) else self.scenario.problem.delta
         return tuple((self.robot_ids[i], self.robot_ids[j], float(d))
                      for (i, j), d in zip(self.edge_index.tolist(), first.tolist(), strict=True))
 
@@ -188,7 +188,8 @@ class Run:
         return self.to_pandas("edges", units)
 
     def __repr__(self) -> str:
-        return (f"<Run of {len(self.robot_ids)} robots, {len(self.t)} frames, {self.status}"
+        n = len(self.robot_ids)
+        return (f"<Run of {n} robot{'s' * (n != 1)}, {len(self.t)} frames, {self.status}"
                 + (f", log {self.log}" if self.log is not None else "") + ">")
 
     def judged(self, overrides: Overrides | None = None) -> Judged:

@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
@@ -29,10 +29,22 @@ if TYPE_CHECKING:
 __all__ = ["simulate"]
 
 
+@overload
+def simulate(scenario: Scenario | str | Path, *, log: str | Path | None = None,
+             engine: str = "auto", on_progress: Callable[[int], None] | None = None,
+             max_log_size: str = "2GB", max_work: float | None = None) -> Run: ...
+
+
+@overload
+def simulate(scenario: Sequence[Scenario], *, log: Sequence[str | Path] | None = None,
+             engine: str = "auto", on_progress: Callable[[int], None] | None = None,
+             max_log_size: str = "2GB", max_work: float | None = None) -> list[Run]: ...
+
+
 def simulate(scenario: Scenario | str | Path | Sequence[Scenario], *,
              log: str | Path | Sequence[str | Path] | None = None, engine: str = "auto",
              on_progress: Callable[[int], None] | None = None, max_log_size: str = "2GB",
-             max_work: float | None = None) -> Any:
+             max_work: float | None = None) -> Run | list[Run]:
     """Simulate a scenario in memory, as ``escortctl run`` does (the same numbers), or a batch.
 
     Parameters
