@@ -228,8 +228,8 @@ def invoke(*args: str):
 def test_escortctl_export(logged, tmp_path):
     log = tmp_path / "run.mcap"
     log.write_bytes(logged.log.read_bytes())
-    done = cli("export", str(log))
-    assert done.returncode == 0, done.stderr
+    done = invoke("export", str(log))
+    assert done.exit_code == 0, done.stderr
     assert done.stdout == f"{tmp_path / 'run-robots.csv'}\n"
     lines = (tmp_path / "run-robots.csv").read_text().splitlines()
     assert len(lines) == 1 + 101 * 3 and lines[0].startswith("t_s,robot,x_m,y_m,theta_rad")

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import re
 import shlex
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -156,6 +154,12 @@ def test_commands_that_draw_take_the_same_figure_options() -> None:
 
 
 def test_help_text_is_not_rich_markup() -> None:
-    done = subprocess.run([sys.executable, "-m", "escortctl", "sweep", "--help"],
-                          capture_output=True, text=True, cwd=ROOT, check=True)
+    from typer.testing import CliRunner
+
+    from escortctl.cli import app
+
+    done = CliRunner().invoke(app, ["sweep", "--help"])
+    assert done.exit_code == 0
     assert "escortctl[dask]" in " ".join(done.stdout.split())
+    assert "[-<hash of --set>]" in " ".join(CliRunner().invoke(app, ["check", "-h"]).stdout
+                                             .split())
