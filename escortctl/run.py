@@ -96,6 +96,7 @@ class Report:
     engine: str = "numpy"  # the engine that ran: numpy | compiled
     replaced: bool = False  # the log was written over an earlier file
     separation: Separation | None = None  # over every step; None for a lone robot
+    compile_time: float = 0.0  # s of wall_time spent compiling the engine (a first run)
 
     @property
     def samples(self) -> Samples:
@@ -111,7 +112,9 @@ class Report:
 
     @property
     def steps_per_second(self) -> float:
-        return self.steps / self.wall_time if self.wall_time > 0 else float("inf")
+        """Steps per second of the simulation alone (not the engine's compilation)."""
+        simulating = self.wall_time - self.compile_time
+        return self.steps / simulating if simulating > 0 else float("inf")
 
     @property
     def passed(self) -> bool:
@@ -251,7 +254,8 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
 
 
 def run(loaded: LoadedScenario, log_path: Path | None, *,
-        on_progress: Callable[[int], None] | None = None, engine: str = "auto") -> Report:
+        on_progress: Callable[[int], None] | None = None, engine: str = "auto",
+        on_notice: Callable[[str], None] | None = None) -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and judge it.
 
     The engine is chosen once, here (:func:`escortctl.engine.choose_engine`, which raises
@@ -259,10 +263,18 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     report says which one ran. The log is written to a temporary file beside ``log_path`` and
     renamed into place when finished, so an existing log is never left half-overwritten. A
     Ctrl-C or a non-finite state ends the run early; the log is still finished, with that
-    status.
+    status. ``on_notice`` is told, before it starts, when the compiled engine must first be
+    compiled on this machine (a first run takes that much longer, once).
     """
     problem = loaded.problem
     chosen = choose_engine(problem, engine)
+    if chosen == "compiled" and on_notice is not None:
+        from escortctl.engine import compiled
+
+        if compiled.needs_compiling(problem):
+            on_notice(f"compiling the engine for this machine, once (about 15 s idle, up to a "
+                      f"minute on a busy machine); later runs load it from "
+                      f"{compiled.cache_folder(problem)}")
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
@@ -294,4 +306,5 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     return Report(loaded.file, problem, log_path, result.status, result.reason, result.steps,
                   wall, result.peak_speed[0], result.peak_turn_rate[0], judged,
                   None if result.saturated_steps is None else result.saturated_steps[0],
-                  result.events, chosen, replaced, Separation.of(result, problem.ids))
+                  result.events, chosen, replaced, Separation.of(result, problem.ids),
+                  result.compile_time)

@@ -260,3 +260,42 @@ def test_the_compiled_code_is_cached_under_a_digest_of_every_file_compiled_into_
     for function in (kernel.chunk_serial, kernel.chunk_parallel, proximity.build, tally.fold):
         assert Path(function._cache._cache_path).is_relative_to(folder)
     assert jit.cache_directory("/elsewhere").is_relative_to("/elsewhere")  # NUMBA_CACHE_DIR
+
+
+def test_a_first_run_is_told_the_engine_compiles_and_its_rate_counts_the_simulation(
+        monkeypatch, tmp_path):
+    from types import SimpleNamespace
+
+    from escortctl.engine import compiled
+    from escortctl.reports.summary import run_lines
+
+    never_compiled = SimpleNamespace(signatures=[], _cache=SimpleNamespace(
+        _index_path=str(tmp_path / "none.nbi"), _cache_path=str(tmp_path)))
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.2",
+                                                   "criteria.after=0.1"])
+    monkeypatch.setattr(compiled, "variant", lambda n: never_compiled)
+    assert compiled.needs_compiling(loaded.problem)
+    told: list[str] = []
+    report = runner.run(loaded, None, engine="numpy", on_notice=told.append)
+    assert told == []  # the numpy engine compiles nothing
+    monkeypatch.setattr(runner, "choose_engine", lambda problem, engine: "compiled")
+    monkeypatch.setattr(runner, "simulate", lambda problem, **kw: engine.simulate(
+        problem, **{**kw, "engine": "numpy"}))
+    runner.run(loaded, None, on_notice=told.append)
+    assert len(told) == 1 and "compiling the engine" in told[0] and str(tmp_path) in told[0]
+    import dataclasses
+
+    slow = dataclasses.replace(report, wall_time=10.0, compile_time=9.0)
+    assert slow.steps_per_second == pytest.approx(report.steps / 1.0)
+    assert "(9.0 s of it compiling the engine, once)" in run_lines(slow)[-1].text
+
+
+@needs_numba
+def test_a_compiled_run_reports_its_compile_time_apart():
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.1",
+                                                   "criteria.after=0.05"])
+    result = engine.simulate(loaded.problem, engine="compiled")
+    assert result.compile_time >= 0.0
+    from escortctl.engine import compiled
+
+    assert not compiled.needs_compiling(loaded.problem)  # compiled (or loaded) by now

@@ -90,6 +90,9 @@ class Result:
     min_gap_time: np.ndarray | None = None  # (B,)
     closest_approach: np.ndarray | None = None  # (B, n)
     contacts: np.ndarray | None = None  # (B,)
+    #: s spent compiling the engine before the first step (a first run on a machine), so that
+    #: a steps/s figure can count the simulation alone.
+    compile_time: float = 0.0
 
 
 def initial_state(problem: Problem, batch: int = 1) -> np.ndarray:
@@ -300,6 +303,7 @@ class Run:
         self.peak_turn = np.zeros((batch, n))
         self.saturated_steps = np.zeros((batch, n), dtype=np.int64)
         self.bodies = bodies.allocate(problem.body_radius, batch)
+        self.compile_time = 0.0
         self.events: list[Event] = []
         self.on_event = on_event
 
@@ -353,7 +357,8 @@ class Run:
         time = np.where(totals.step >= 0, totals.step * self.problem.dt, np.nan)
         return Result(steps, self.peak_speed, self.peak_turn, status, reason,
                       self.saturated_steps, self.events, totals.minimum.copy(),
-                      totals.pair.copy(), time, totals.closest.copy(), totals.contacts.copy())
+                      totals.pair.copy(), time, totals.closest.copy(), totals.contacts.copy(),
+                      self.compile_time)
 
     def failed(self, k: int, error: NonFiniteError | TargetError) -> Result:
         """The run stopped at step k on a non-finite state."""

@@ -11,7 +11,10 @@ This module imports the kernel (and so numba) only when a run or a check needs i
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -92,10 +95,34 @@ def _wiring(topology: Topology) -> Wiring:
                   topology.estimator.ones_response.astype(float))
 
 
+def variant(n: int) -> Any:
+    """The kernel variant that runs a team of n robots (see :func:`drive`)."""
+    from escortctl.engine import kernel
+
+    return kernel.chunk_parallel if n >= PARALLEL_FROM else kernel.chunk_serial
+
+
+def needs_compiling(problem: Problem) -> bool:
+    """Whether running ``problem`` compiles the kernel first (nothing in the cache yet: a
+    first run on this machine, or after an upgrade), so that the user can be told why the
+    first run takes long (:func:`cache_folder` says where it will be kept)."""
+    chunk = variant(problem.n)
+    if chunk.signatures:  # compiled in this process already
+        return False
+    cache = getattr(chunk, "_cache", None)
+    index = getattr(cache, "_index_path", None)
+    return index is None or not Path(index).exists()
+
+
+def cache_folder(problem: Problem) -> str:
+    """Where the compiled kernel is kept between runs."""
+    cache = getattr(variant(problem.n), "_cache", None)
+    return str(getattr(cache, "_cache_path", "") or "")
+
+
 def drive(run: Run, on_frame: Callable[[Frame], None] | None,
           on_progress: Callable[[int], None] | None) -> Result:
     """Step ``run`` to its end with the kernel (see the module docstring)."""
-    from escortctl.engine import kernel
 
     problem, topology, samples = run.problem, run.topology, run.samples
     pose, estimate = run.pose, run.estimate
@@ -111,11 +138,20 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     report_every = max(STRETCH, steps // 200)
     # The loops run in parallel over robots, so large teams use every core; a batch of small
     # teams runs on one (a sweep spreads batches over processes instead).
-    chunk = kernel.chunk_parallel if n >= PARALLEL_FROM else kernel.chunk_serial
+    chunk = variant(n)
     settings = kernel_params(problem)
     wires = _wiring(topology)
     totals = Totals(run.peak_speed, run.peak_turn, run.saturated_steps, first_saturation,
                            saturation_v, saturation_w)
+    if not chunk.signatures:  # compile (or load) before the clock of the simulation starts
+        started = time.perf_counter()
+        samples.at(0)
+        chunk(0, 0, State(pose, estimate, run.td_position, run.td_rate,
+                          np.zeros((0, batch, n, 3))),
+              TargetBlock(samples.position, samples.velocity, samples.acceleration,
+                          samples.start),
+              wires, settings, totals, _frames(0, batch, n), run.bodies)
+        run.compile_time = time.perf_counter() - started
     k = 0
     try:
         while k <= steps:
@@ -128,10 +164,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                       samples.stop if samples.stop is not None else steps + 1)
             frame_steps = [s for s in range(k, end) if s % log_every == 0 or s == steps]
             f = len(frame_steps)
-            frames = Frames(np.empty((f, batch, n, 3)), np.empty((f, batch, n)),
-                            np.empty((f, batch, n)), np.empty((f, batch, n, 2)),
-                            np.empty((f, batch, n, 2)), np.zeros((f, batch, n), dtype=bool),
-                            np.empty((f, batch)), np.empty((f, batch, 2), dtype=np.int64))
+            frames = _frames(f, batch, n)
             noise = np.zeros((0, batch, n, 3))
             if noisy_pose:
                 noise = np.ascontiguousarray(
@@ -179,6 +212,14 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     except KeyboardInterrupt:
         return run.interrupted(k)
     return run.result(steps)
+
+
+def _frames(f: int, batch: int, n: int) -> Frames:
+    """Room for f frames of ``batch`` teams of n robots."""
+    return Frames(np.empty((f, batch, n, 3)), np.empty((f, batch, n)), np.empty((f, batch, n)),
+                  np.empty((f, batch, n, 2)), np.empty((f, batch, n, 2)),
+                  np.zeros((f, batch, n), dtype=bool), np.empty((f, batch)),
+                  np.empty((f, batch, 2), dtype=np.int64))
 
 
 def _report(run: Run, step: int, kind: int, which: int, saturation_v: np.ndarray,

@@ -141,7 +141,9 @@ def run_lines(report: Report) -> list[Line]:
     else:
         lines.append(Line(f"log: {report.log_path}"
                           + (" (replaced the earlier log there)" if report.replaced else "")))
-    lines.append(Line(f"wall time {report.wall_time:.2f} s, {report.steps_per_second:,.0f} "
-                      f"steps/s ({report.steps_per_second * report.problem.n:,.0f} robot-steps/s, "
-                      f"{report.engine} engine)"))
+    compiling = (f" ({report.compile_time:.1f} s of it compiling the engine, once)"
+                 if report.compile_time >= 0.5 else "")
+    rate = report.steps_per_second
+    lines.append(Line(f"wall time {report.wall_time:.2f} s{compiling}, {rate:,.0f} steps/s "
+                      f"({rate * report.problem.n:,.0f} robot-steps/s, {report.engine} engine)"))
     return lines
