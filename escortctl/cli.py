@@ -161,7 +161,8 @@ def run_command(
                            lambda exc: f"{loaded.file}: --engine compiled: {exc}"),
           terminal.progress(loaded.problem.name, loaded.problem.steps, show) as update):
         report = run.run(loaded, log, engine=engine.value, on_progress=update,
-                         on_notice=None if quiet else terminal.err)
+                         on_notice=None if quiet else terminal.err,
+                         compile_in_background=True)
     # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
     console.print(summary.robot_table(report))

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 import re
 import shutil
 import time
@@ -253,9 +254,31 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
                            f"{human(free)} is free; {advice}")
 
 
+def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
+                     background: bool) -> str:
+    """The engine for a run that chose the compiled one, and what to tell the user when the
+    kernel is not compiled on this machine yet."""
+    from escortctl.engine import compiled, warm
+
+    if not compiled.needs_compiling(problem):
+        return "compiled"
+    folder = compiled.cache_folder(problem)
+    if (background and engine == "auto" and warm.numpy_is_quicker(problem)
+            and os.environ.get("ESCORTCTL_BACKGROUND_COMPILE", "1") != "0"
+            and warm.start(folder)):
+        notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
+               f"engine (about {warm.numpy_seconds(problem):.0f} s) while it builds in the "
+               f"background for the next runs (into {folder})")
+        return "numpy"
+    notice(f"compiling the engine for this machine, once (about 15 s idle, up to a minute on "
+           f"a busy machine); later runs load it from {folder}")
+    return "compiled"
+
+
 def run(loaded: LoadedScenario, log_path: Path | None, *,
         on_progress: Callable[[int], None] | None = None, engine: str = "auto",
-        on_notice: Callable[[str], None] | None = None) -> Report:
+        on_notice: Callable[[str], None] | None = None,
+        compile_in_background: bool = False) -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and judge it.
 
     The engine is chosen once, here (:func:`escortctl.engine.choose_engine`, which raises
@@ -264,17 +287,16 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     renamed into place when finished, so an existing log is never left half-overwritten. A
     Ctrl-C or a non-finite state ends the run early; the log is still finished, with that
     status. ``on_notice`` is told, before it starts, when the compiled engine must first be
-    compiled on this machine (a first run takes that much longer, once).
+    compiled on this machine (a first run takes that much longer, once). With
+    ``compile_in_background`` and ``engine="auto"``, a run that is quicker on numpy than that
+    compile runs there while the kernel compiles in a background process for the next runs
+    (:mod:`escortctl.engine.warm`).
     """
     problem = loaded.problem
     chosen = choose_engine(problem, engine)
-    if chosen == "compiled" and on_notice is not None:
-        from escortctl.engine import compiled
-
-        if compiled.needs_compiling(problem):
-            on_notice(f"compiling the engine for this machine, once (about 15 s idle, up to a "
-                      f"minute on a busy machine); later runs load it from "
-                      f"{compiled.cache_folder(problem)}")
+    if chosen == "compiled":
+        chosen = _while_compiling(problem, engine, on_notice or (lambda text: None),
+                                  compile_in_background)
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None

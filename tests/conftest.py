@@ -22,6 +22,9 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     if _root is not None:
         os.environ["NUMBA_CACHE_DIR"] = str(_root / "tests")
 os.environ["ESCORTCTL_CACHE"] = tempfile.mkdtemp(prefix="escortctl-test-cache-")
+# A first `escortctl run` on a machine without the compiled kernel runs on numpy while the
+# kernel compiles in the background; tests that run the CLI expect the engine they ask for.
+os.environ["ESCORTCTL_BACKGROUND_COMPILE"] = "0"
 if os.environ.get("CI"):
     settings.load_profile("ci")
 

@@ -299,3 +299,26 @@ def test_a_compiled_run_reports_its_compile_time_apart():
     from escortctl.engine import compiled
 
     assert not compiled.needs_compiling(loaded.problem)  # compiled (or loaded) by now
+
+
+def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_background(
+        monkeypatch):
+    from escortctl.engine import compiled, warm
+
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem: True)
+    monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
+    started: list[str] = []
+    monkeypatch.setattr(warm, "start", lambda folder: started.append(folder) or True)
+    told: list[str] = []
+    short = scenario.load(PAPER / "case-4.yaml").problem  # about 6 s on numpy
+    assert runner._while_compiling(short, "auto", told.append, True) == "numpy"
+    assert started == ["/cache/here"] and "builds in the background" in told[-1]
+    # Asked for by name, or too long for numpy: compiled, after saying it compiles.
+    assert runner._while_compiling(short, "compiled", told.append, True) == "compiled"
+    long = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=600"]).problem
+    assert not warm.numpy_is_quicker(long)
+    assert runner._while_compiling(long, "auto", told.append, True) == "compiled"
+    assert "compiling the engine for this machine, once" in told[-1] and len(started) == 1
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")  # CI: the engine asked for
+    assert runner._while_compiling(short, "auto", told.append, True) == "compiled"

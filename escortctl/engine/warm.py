@@ -1,0 +1,88 @@
+"""Compile the kernel in the background, so that a first run need not wait for it (issue 17).
+
+On a machine where the compiled engine has never run, compiling it takes 15 s idle and a
+minute or more on a busy machine, longer than many whole runs take on the numpy engine. So a
+single ``escortctl run`` with ``--engine auto`` whose numpy run is short
+(:func:`numpy_is_quicker`) runs on numpy and starts ``python -m escortctl.engine.warm``: a
+detached process that compiles both kernel variants into the cache, for the next runs. A
+lock file beside the cache (holding the warmer's pid) keeps a second run from starting
+another.
+
+Runs that would take long on numpy (large teams, sweeps) compile in the foreground as before:
+they win the compile time back.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+from escortctl.problem import Problem
+
+#: Seconds per step and per robot-step of the numpy engine (measured on case 4 and on a
+#: 1,000-robot ring on this project's 2-core machine), for :func:`numpy_is_quicker`.
+NUMPY_STEP = 3.0e-4
+NUMPY_ROBOT_STEP = 1.2e-6
+#: A run expected to take at most this long on numpy runs there while the kernel compiles.
+QUICK = 20.0
+
+
+def numpy_seconds(problem: Problem) -> float:
+    """About how long ``problem`` takes on the numpy engine."""
+    return problem.steps * (NUMPY_STEP + NUMPY_ROBOT_STEP * problem.n)
+
+
+def numpy_is_quicker(problem: Problem) -> bool:
+    """Whether running ``problem`` on numpy is quicker than compiling the kernel first."""
+    return numpy_seconds(problem) <= QUICK
+
+
+def lock_path(cache_folder: str) -> Path:
+    return Path(cache_folder).parent / "warming.pid"
+
+
+def warming(cache_folder: str) -> bool:
+    """Whether a background compile into ``cache_folder`` is running now."""
+    try:
+        pid = int(lock_path(cache_folder).read_text())
+        os.kill(pid, 0)
+    except (OSError, ValueError):
+        return False
+    return True
+
+
+def start(cache_folder: str) -> bool:
+    """Start the background compile (unless one runs already); False when it cannot start."""
+    if warming(cache_folder):
+        return True
+    try:
+        lock_path(cache_folder).parent.mkdir(parents=True, exist_ok=True)
+        child = subprocess.Popen([sys.executable, "-m", "escortctl.engine.warm"],
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.DEVNULL, start_new_session=True)
+        lock_path(cache_folder).write_text(str(child.pid))
+    except OSError:
+        return False
+    return True
+
+
+def main() -> None:
+    """Compile (or load) both kernel variants by running a tiny team of each size."""
+    from escortctl import engine, scenario
+    from escortctl.engine import compiled
+
+    for n in (5, compiled.PARALLEL_FROM):  # the serial variant first: small teams are common
+        ring = ("name: warm\nrobots: {count: " + str(n) + ", seed: 1, box: [-50, 50, -50, 50]}\n"
+                "graph: {topology: ring}\ntarget:\n  trajectory: {x: 0, y: 0}\n"
+                "  links: {r1: 1.0}\n"
+                "mission: {radius: 40, angular_velocity: 0.5, spacing: even}\n"
+                "control: {h: {kind: tanh, gain: 0.2}}\n"
+                "simulation: {duration: 0.002, dt: 0.001}\n")
+        loaded = scenario.load_bytes(ring.encode(), "warm.yaml")
+        engine.simulate(loaded.problem, engine="compiled")
+
+
+if __name__ == "__main__":
+    main()
