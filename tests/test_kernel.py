@@ -230,6 +230,12 @@ def test_a_second_process_loads_the_compiled_kernel_from_the_cache():
         done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
     hits, misses = done.stdout.split()
+    # ... and a new process knows, before it runs, that it need not compile.
+    probe = ("from escortctl import scenario\nfrom escortctl.engine import compiled\n"
+             f"loaded = scenario.load({str(PAPER / 'case-4.yaml')!r})\n"
+             "print(compiled.needs_compiling(loaded.problem))\n")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.stdout.strip() == "False", done.stdout + done.stderr
     assert misses == "0" and int(hits) >= 1, done.stdout
 
 
@@ -270,7 +276,8 @@ def test_a_first_run_is_told_the_engine_compiles_and_its_rate_counts_the_simulat
     from escortctl.reports.summary import run_lines
 
     never_compiled = SimpleNamespace(signatures=[], _cache=SimpleNamespace(
-        _index_path=str(tmp_path / "none.nbi"), _cache_path=str(tmp_path)))
+        _cache_file=SimpleNamespace(_index_path=str(tmp_path / "none.nbi")),
+        _cache_path=str(tmp_path)))
     loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.2",
                                                    "criteria.after=0.1"])
     monkeypatch.setattr(compiled, "variant", lambda n: never_compiled)

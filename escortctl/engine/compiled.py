@@ -109,8 +109,9 @@ def needs_compiling(problem: Problem) -> bool:
     chunk = variant(problem.n)
     if chunk.signatures:  # compiled in this process already
         return False
-    cache = getattr(chunk, "_cache", None)
-    index = getattr(cache, "_index_path", None)
+    # numba's FunctionCache keeps its index file here (no public API says whether it exists).
+    index = getattr(getattr(getattr(chunk, "_cache", None), "_cache_file", None),
+                    "_index_path", None)
     return index is None or not Path(index).exists()
 
 

@@ -28,7 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 #: Teams of at most this many robots are measured over all pairs at once.
 ALL_PAIRS_UP_TO = 64
@@ -102,6 +101,8 @@ def _nearest_one(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.
     :data:`_ASK` nearest centres include one farther than that, they include every robot that
     can be nearest (and every tie); otherwise all robots within it are fetched.
     """
+    from scipy.spatial import cKDTree  # here: importing scipy.spatial costs a run 0.2-0.4 s
+
     n = len(points)
     tree = cKDTree(points)
     ask = min(_ASK, n)
@@ -145,6 +146,8 @@ def contacts(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
     reach = 2.0 * float(radii.max(initial=0.0))
     if n < 2 or reach == 0.0:  # points never overlap
         return np.zeros((0, 3), dtype=int)
+    from scipy.spatial import cKDTree
+
     rows = []
     for b in range(batch):
         if n <= ALL_PAIRS_UP_TO:
