@@ -186,3 +186,14 @@ def test_the_run_summary_names_the_closest_pass_of_case_4_even_without_a_floor()
                           ["simulation.duration=1", "criteria.after=0.5", "team.radius=0.2"])
     report = runner.run(floor, None)
     assert report.separation is not None and report.separation.contacts == 1
+
+
+def test_bodies_that_overlap_at_the_start_are_warned_with_their_line(tmp_path):
+    path = tmp_path / "overlap.yaml"
+    path.write_text(STAR.read_text().replace("{id: r2, x: 3.83, y: -3.21",
+                                             "{id: r2, x: 4.7, y: -0.2"))
+    done = cli("validate", str(path))
+    assert done.returncode == 0, done.stderr
+    line = next(x for x in done.stderr.splitlines() if "overlapping" in x)
+    assert line.startswith(f"{path}:13:5: warning: robots[1]: robots r1 and r2 start overlapping")
+    assert "radii 0.3 + 0.3 (a collision at t = 0)" in line

@@ -121,12 +121,38 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
         raise ScenarioError([issue(("target",), str(exc))]) from None
     found = [issue(i.path, i.message, warning=allow_assumption_violations)
              for i in assumption_issues(problem, facts)]
+    degrees += [issue(path, message, warning=True) for path, message in _overlaps(problem)]
     if found and not allow_assumption_violations:
         raise ScenarioError(_sorted(
             [Issue(i.path, i.message + " (--allow-assumption-violations to run anyway)",
                    i.file, i.line, i.column) for i in found] + degrees))
     return LoadedScenario(file, raw, scenario, problem, facts, _sorted(degrees + found),
                           tuple(overrides))
+
+
+#: Overlapping start bodies are named one by one up to this many pairs.
+OVERLAPS_LISTED = 3
+
+
+def _overlaps(problem: Problem) -> list[tuple[FieldPath, str]]:
+    """Robots whose bodies overlap at t = 0: a collision before the first step."""
+    radius = problem.body_radius
+    if problem.n < 2 or not radius.max() > 0:
+        return []
+    from escortctl.method import separation
+
+    points = problem.initial_pose[None, :, :2]
+    pairs = separation.contacts(points, radius)
+    out: list[tuple[FieldPath, str]] = []
+    for _, i, j in pairs[:OVERLAPS_LISTED].tolist():
+        apart = float(np.hypot(*(points[0, j] - points[0, i])))
+        out.append((("robots", j), f"robots {problem.ids[i]} and {problem.ids[j]} start "
+                    f"overlapping: centres {apart:.3g} m apart, radii {radius[i]:g} + "
+                    f"{radius[j]:g} (a collision at t = 0)"))
+    if len(pairs) > OVERLAPS_LISTED:
+        out.append((("robots",), f"{len(pairs) - OVERLAPS_LISTED} more pairs of robots start "
+                    f"overlapping"))
+    return out
 
 
 #: A bare angle beyond a full turn is almost surely degrees typed by habit (90, 72, 120).
