@@ -57,10 +57,6 @@ NoLogOption = Annotated[bool, typer.Option(
     "--no-log", help="Simulate and judge without writing a log.")]
 MaxWorkOption = Annotated[float, typer.Option("--max-work", min=0, help="Refuse runs of more "
                           "robot-steps, steps x (robots + 100): 1e10 is ~17 min compiled.")]
-FormatOption = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
-PanelsOption = Annotated[list[str] | None, typer.Option(
-    "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "
-    "spacing, estimation, separation, inputs, sheet. Default: all.")]
 
 
 def _version(value: bool) -> None:
@@ -284,12 +280,14 @@ def sweep_command(
 
 
 @app.command("plot")
+@terminal.figure_options
 def plot_command(
     log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images.")
                       ] = Path("runs/plots"),
-    fmt: FormatOption = "png",
-    panels: PanelsOption = None,
+    fmt: terminal.FormatOption = "png",
+    panels: terminal.PanelsOption = None,
+    figure: terminal.FigureOptions | None = None,
 ) -> None:
     """Draw the paper's figures from a log (headless); prints the files written.
 
@@ -302,29 +300,30 @@ def plot_command(
     chosen = terminal.panels_or_exit(panels, fmt)
     terminal.distinct([("the log", log)], plot.render_paths(log, output, chosen, fmt))
     with terminal.reading_log_writing(output, "the images"):
-        written = plot.render(reader.read(log), output, chosen, fmt)
-    for path in written:
-        typer.echo(str(path))
+        written = plot.render(reader.read(log), output, chosen, fmt, figure)
+    typer.echo("\n".join(map(str, written)))
 
 
 @app.command("compare")
+@terminal.figure_options
 def compare_command(
-    log_a: Annotated[Path, typer.Argument(help="The first log (.mcap): solid lines, the "
+    log_a: Annotated[Path, typer.Argument(help="The first log (.mcap): blue solid lines, the "
                                           "reference of the change column.", show_default=False)],
-    log_b: Annotated[Path, typer.Argument(help="The second log (.mcap): dashed lines.",
-                                          show_default=False)],
+    log_b: Annotated[Path, typer.Argument(help="The second log (.mcap): orange dashed "
+                                          "lines.", show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images and "
                                          "the table (Markdown).")] = Path("runs/compare"),
     labels: Annotated[list[str] | None, typer.Option(
         "--label", help="Names of the two runs in the legends and the table, given twice "
         "(default: the file names, or A and B when they are the same).")] = None,
-    fmt: FormatOption = "png",
-    panels: PanelsOption = None,
+    fmt: terminal.FormatOption = "png",
+    panels: terminal.PanelsOption = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the table as JSON instead.")
                        ] = False,
+    figure: terminal.FigureOptions | None = None,
 ) -> None:
-    """Overlay two runs on the panels of plot and print their settling times and worst errors
-    side by side; writes <A>-vs-<B>-<panel>.png and <A>-vs-<B>.md.
+    """Overlay two runs on the panels of plot; print the parameters that differ, then the
+    settling times and worst errors side by side; writes <A>-vs-<B>-<panel>.png, <A>-vs-<B>.md.
 
     Exit 0 on success, 1 on an unwritable output, 2 on a usage error (a bad option, an output
     that is one of the logs) or when a log cannot be read.
@@ -339,20 +338,19 @@ def compare_command(
     terminal.distinct([("LOG_A", log_a), ("LOG_B", log_b)],
                       plot.compare_paths(names, output, chosen, fmt))
     with terminal.reading_log_writing(output, "the comparison"):
-        table, written = plot.compare([log_a, log_b], names, output, chosen, fmt)
+        table, written = plot.compare([log_a, log_b], names, output, chosen, fmt, figure)
     if as_json:
         sys.stdout.write(comparison.as_json(table, names, [str(log_a), str(log_b)]))
         return
     Console(width=max(100, Console().width)).print(comparison.rich_table(table, names))
-    for path in written:
-        typer.echo(str(path))
+    typer.echo("\n".join(map(str, written)))
 
 
 @app.command("animate")
 def animate_command(
     log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
-    output: Annotated[Path, typer.Option("-o", "--output", help="The .gif (or .mp4) to write.")
-                      ] = Path("runs/animation.gif"),
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="The .gif (or .mp4) to "
+                                                "write (default: runs/<log name>.gif).")] = None,
     speed: Annotated[float, typer.Option("--speed", min=0.01,
                                          help="Simulated seconds per second of animation.")
                      ] = 2.0,
@@ -366,15 +364,16 @@ def animate_command(
     from escortctl.log import reader
     from escortctl.reports import animation
 
-    terminal.distinct([("the log", log)], [("-o", output)])
-    with (terminal.reading_log_writing(output, "the animation"),
+    target = output or animation.default_output(log)
+    terminal.distinct([("the log", log)], [("-o" if output else "the animation", target)])
+    with (terminal.reading_log_writing(target, "the animation"),
           terminal.exit_on(animation.AnimationError, 1)):
         data = reader.read(log)
-        total = animation.plan(data, output, speed)
+        total = animation.plan(data, target, speed, make_folder=output is None)
         with terminal.progress("frames", total, not quiet and sys.stderr.isatty()) as update:
-            animation.animate(data, output, speed=speed, on_progress=None if update is None
+            animation.animate(data, target, speed=speed, on_progress=None if update is None
                               else lambda done, _total: update(done))
-    typer.echo(f"{output} ({total} frames)")
+    typer.echo(f"{target} ({total} frames)")
 
 
 @app.command("schema")

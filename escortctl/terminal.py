@@ -16,12 +16,13 @@ fast.
 from __future__ import annotations
 
 import functools
+import inspect
 import sys
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from enum import EnumType, StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn
 
 import typer
 from typer.core import TyperGroup
@@ -39,6 +40,7 @@ if TYPE_CHECKING:
     from rich.console import Console
 
     from escortctl.reports import Line
+    from escortctl.reports.figure import FigureOptions  # noqa: F401 (cli's figure parameters)
     from escortctl.scenario import LoadedScenario
 
 
@@ -276,11 +278,13 @@ def panels_or_exit(panels: list[str] | None, fmt: str) -> tuple[str, ...]:
 
 @contextmanager
 def reading_log_writing(output: Path, what: str) -> Iterator[None]:
-    """Exit 2 with one line for a log that cannot be read, 1 for ``what`` that cannot be
-    written to ``output``."""
+    """Exit 2 with one line for a log that cannot be read or a figure option that does not
+    fit it (a window outside the log), 1 for ``what`` that cannot be written to ``output``."""
     from escortctl.log.reader import LogError
+    from escortctl.reports.figure import FigureError
 
-    with exit_on(OSError, 1, lambda exc: cannot_write(output, what, exc)), exit_on(LogError, 2):
+    with (exit_on(OSError, 1, lambda exc: cannot_write(output, what, exc)), exit_on(LogError, 2),
+          exit_on(FigureError, 2, usage)):
         yield
 
 
@@ -333,3 +337,60 @@ def progress(label: str, total: int, show: bool, elapsed: bool = False,
     with Progress(*columns, transient=True) as bar:
         task = bar.add_task(label, total=total)
         yield lambda done: bar.update(task, completed=done)
+
+
+#: The image format and the panels of ``plot`` and ``compare``.
+FormatOption = Annotated[str, typer.Option("--format", help="png, svg or pdf.")]
+PanelsOption = Annotated[list[str] | None, typer.Option(
+    "--panels", help="Panels to draw (repeatable): trajectories, radius, angular-velocity, "
+    "spacing, estimation, separation, inputs, sheet. Default: all.")]
+#: The options every figure of ``plot`` and ``compare`` takes (:func:`figure_options`); their
+#: names are those of :func:`escortctl.reports.figure.options`.
+FIGURE_OPTIONS = (
+    ("window", Annotated[str | None, typer.Option(
+        "--window", metavar="T0:T1", help="Draw only the samples from T0 to T1 (s) on every "
+        "panel, e.g. 0:10 (T0: or :T1 for an open end).")], None),
+    ("snapshots", Annotated[str | None, typer.Option(
+        "--snapshots", metavar="T,T,...", help="Draw the formation at these times (s) on the "
+        "trajectories panel: robots as oriented triangles, the target and the desired circle, "
+        "labelled with t; e.g. 0,5,20.")], None),
+    ("size", Annotated[str | None, typer.Option(
+        "--size", metavar="W,H", help="Figure size in inches, e.g. 3.5,2.6 (default: each "
+        "panel's own; the sheet keeps its grid).")], None),
+    ("dpi", Annotated[float, typer.Option("--dpi", help="Resolution of PNG images.")], 120.0),
+    ("font_size", Annotated[float | None, typer.Option(
+        "--font-size", help="Base font size in points (legends and notes scale with it).")],
+     None),
+    ("style", Annotated[str | None, typer.Option(
+        "--style", help="A matplotlib style sheet: a name (e.g. seaborn-v0_8-paper, "
+        "grayscale) or a .mplstyle file.")], None),
+)
+
+
+def figure_options(command: Callable[..., Any]) -> Callable[..., Any]:
+    """Give a typer command the options of :data:`FIGURE_OPTIONS` in place of its parameter
+    ``figure``, which receives them as one :class:`escortctl.reports.figure.FigureOptions` (a
+    bad value is a usage error, exit 2). The options are declared once, for both commands."""
+    signature = inspect.signature(command)
+    # The command's own annotations are strings (postponed evaluation) of its module's names;
+    # ``figure``'s may name a type imported only for type checkers, and is not evaluated.
+    own = [p.replace(annotation=eval(p.annotation, command.__globals__)
+                     if isinstance(p.annotation, str) else p.annotation)
+           for p in signature.parameters.values() if p.name != "figure"]
+    added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default,
+                               annotation=annotation)
+             for name, annotation, default in FIGURE_OPTIONS]
+
+    @functools.wraps(command)
+    def with_options(**given: Any) -> Any:
+        from escortctl.reports.figure import options
+
+        chosen = {name: given.pop(name) for name, _, _ in FIGURE_OPTIONS}
+        with exit_on(ValueError, 2, usage):
+            figure = options(**chosen)
+        return command(**given, figure=figure)
+
+    parameters = [*own, *added]
+    with_options.__signature__ = signature.replace(parameters=parameters)  # type: ignore[attr-defined]
+    with_options.__annotations__ = {p.name: p.annotation for p in parameters}
+    return with_options

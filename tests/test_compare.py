@@ -9,9 +9,10 @@ import sys
 
 import numpy as np
 import pytest
+from matplotlib.colors import to_rgb
 
 from escortctl.log import reader as logreader
-from escortctl.reports import comparison, plot
+from escortctl.reports import comparison, figure, plot
 from escortctl.reports.comparison import Row
 from tests.conftest import PAPER, ROOT
 
@@ -83,6 +84,30 @@ def test_a_log_against_itself_changes_nothing(logs):
     table = comparison.rows(a, a)
     assert {r.change for r in table} == {"same"}
     assert not any(r.worse or r.better for r in table)
+    assert (table[0].metric, table[0].values, table[0].parameter) == ("scenario",
+                                                                      ("same", "same"), True)
+    assert comparison.markdown(table, ["A", "B"]).splitlines()[2] == "| scenario | same | same " \
+                                                                    "| same |"
+
+
+def test_the_table_starts_with_the_parameters_that_differ(logs):
+    a, b = (logreader.read(logs / f"{name}.mcap") for name in "ab")
+    # Both runs set simulation.duration and criteria.after; only b sets control.h.gain.
+    assert comparison.differences(a, b) == [("control.h.gain", 0.8, 0.6)]
+    first, second = comparison.rows(a.judged(), b.judged())[:2]
+    assert (first.metric, first.cell(0), first.cell(1), first.change) == (
+        "control.h.gain", "0.8", "0.6", "0.8 -> 0.6")
+    assert not first.worse and second.metric == "status"
+    data = json.loads(comparison.as_json([first, second], ["a", "b"], ["a.mcap", "b.mcap"]))
+    assert data["parameters"] == [{"path": "control.h.gain", "values": ["0.8", "0.6"]}]
+    # Lists of records are walked by index (as --set takes them), plain lists are one value.
+    leaves: dict = {}
+    comparison._leaves({"robots": [{"id": "r1", "x": 1.0}], "initial": [0, 0]}, "", leaves)
+    assert leaves == {"robots.0.id": "r1", "robots.0.x": 1.0, "initial": [0, 0]}
+    many = [comparison.Row(f"p{k}", "", ("1", "2"), lower_is_better=None, parameter=True)
+            for k in range(30)]
+    shown = comparison.shown(many)
+    assert len(shown) == comparison.MAX_PARAMETERS + 1 and shown[-1].metric.startswith("... 5 more")
 
 
 def test_rows_judge_changes():
@@ -100,24 +125,33 @@ def test_rows_judge_changes():
     assert not worst.worse and worst.cell(1) == "4e-14 (r2)"  # round-off is not a change
 
 
-def test_different_teams_overlay_with_every_robot_in_the_legend(logs, tmp_path):
+def test_different_teams_overlay_told_apart_by_colour_and_legend(logs, tmp_path):
     ring = tmp_path / "ring.mcap"
     done = cli("run", str(ROOT / "scenarios" / "examples" / "ring-6.yaml"), "-o", str(ring),
                "--set", "simulation.duration=3", "--set", "criteria.after=2", "-q")
     assert ring.exists(), done.stderr
     logs_ = [logreader.read(logs / "a.mcap"), logreader.read(ring)]
-    runs = [plot.Run(log.judged(), label, style)
-            for log, label, style in zip(logs_, "AB", plot.RUN_STYLES, strict=True)]
+    runs = figure.overlay([log.judged() for log in logs_], ["A", "B"])
     fig = plot.draw("radius", runs)
-    labels = [text.get_text() for text in fig.axes[0].get_legend().get_texts()]
-    assert [x for x in labels if x.startswith("r")][:6] == [f"r{k}" for k in range(1, 7)]
+    ax = fig.axes[0]
+    legend = ax.get_legend()
+    labels = [text.get_text() for text in legend.get_texts()]
     assert labels[-2:] == ["A: a.mcap", "B: ring.mcap"]
-    line_styles = {line.get_linestyle() for line in fig.axes[0].lines if
-                   np.size(line.get_xdata()) > 2}
-    assert {"-", "--"} <= line_styles
+    # Each run's entry has its colour and line style, and so has every line of the run.
+    entries = legend.legend_handles[-2:]
+    assert [to_rgb(h.get_color()) for h in entries] == list(figure.RUN_COLORS)
+    assert [h.get_linestyle() for h in entries] == ["-", "--"]
+    drawn = [line for line in ax.lines if np.size(line.get_xdata()) > 2]
+    by_run = {(to_rgb(line.get_color()), line.get_linestyle()) for line in drawn}
+    assert by_run == {(figure.RUN_COLORS[0], "-"), (figure.RUN_COLORS[1], "--")}
+    assert len(drawn) == 3 + 6
+    # The references (R) are dotted, never dashed like run B.
+    flat = [line for line in ax.lines if np.size(line.get_xdata()) <= 2]
+    assert flat and all(line.get_linestyle() == ":" for line in flat)
     table = {r.metric: r for r in comparison.rows(*(r.ctx for r in runs))}
     assert table["robots"].values == (3.0, 6.0)
     assert table["status"].change == "same"
+    assert table["name"].values == ("paper-case-4", "ring-6")  # parameters that differ
 
 
 def test_bad_input_is_one_line(logs, tmp_path):

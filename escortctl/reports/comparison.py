@@ -1,6 +1,9 @@
 """``escortctl compare``: two runs side by side, from their logs alone.
 
-The table has one row per measure: how each run ended, and per criterion of (15)-(17) and the
+The table starts with the scenario parameters that differ between the two runs (each log
+carries its scenario file and its ``--set`` overrides; both are resolved and compared field by
+field, :func:`differences`), or one row ``scenario: same``. Then one row per measure: how each
+run ended, and per criterion of (15)-(17) and the
 estimate the latest settling time over its robots or edges, the worst error after
 ``criteria.after`` (with the robot or edge it belongs to) and the verdict; then the peak
 commands over every step (the log's summary record, not only the logged samples). Each run is
@@ -20,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from escortctl.evaluation.criteria import CRITERIA
-from escortctl.log.reader import JudgedLog
+from escortctl.log.reader import JudgedLog, Log
 
 #: Changes smaller than this fraction of the first run's value are called neither better nor
 #: worse (settling times move by a sample with the log rate, peaks by round-off).
@@ -41,6 +44,7 @@ class Row:
     subjects: tuple[str, str] = ("", "")
     lower_is_better: bool | None = True  # None: neither run is better for it
     resolution: float = 0.0  # differences up to this (or 1 % of A's value) are not a change
+    parameter: bool = False  # a scenario parameter that differs (or "scenario: same")
 
     def cell(self, k: int) -> str:
         value, subject = self.values[k], self.subjects[k]
@@ -159,11 +163,80 @@ def _end(ctx: JudgedLog) -> float | None:
     return float(ctx.log.t[-1]) if ctx.log.t.size else None
 
 
+#: A leaf of a scenario: a number, a word, a list of them, or absent (None).
+Leaf = Any
+#: At most this many differing parameters are rows of the table (JSON lists them all).
+MAX_PARAMETERS = 25
+
+
+def _leaves(value: Any, path: str, out: dict[str, Leaf]) -> None:
+    """The scenario dump ``value`` as {dotted path: leaf}, paths as ``--set`` takes them
+    (``control.h.gain``, ``robots.0.x``); a list of plain values is one leaf."""
+    if isinstance(value, dict):
+        for key, item in value.items():
+            _leaves(item, f"{path}.{key}" if path else str(key), out)
+    elif isinstance(value, list) and any(isinstance(v, dict | list) for v in value):
+        for k, item in enumerate(value):
+            _leaves(item, f"{path}.{k}", out)
+    else:
+        out[path] = value
+
+
+def differences(a: Log, b: Log) -> list[tuple[str, Leaf, Leaf]]:
+    """The scenario parameters of ``a`` and ``b`` that differ, as (dotted path, value in A,
+    value in B), in the order of the scenario format; each log's scenario file with its
+    ``--set`` overrides, resolved by the loader (defaults filled in, degrees in rad)."""
+    found: list[dict[str, Leaf]] = []
+    for log in (a, b):
+        leaves: dict[str, Leaf] = {}
+        _leaves(log.scenario().model_dump(mode="json"), "", leaves)
+        found.append(leaves)
+    paths = list(dict.fromkeys([*found[0], *found[1]]))
+    return [(p, found[0].get(p), found[1].get(p)) for p in paths
+            if found[0].get(p) != found[1].get(p)]
+
+
+def leaf_text(value: Leaf) -> str:
+    """A parameter's value in a cell: numbers as briefly as they print, text on one line and
+    cut at 40 characters, ``absent`` for a field one scenario does not have."""
+    if value is None:
+        return "absent"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    if isinstance(value, list):
+        return "[" + ", ".join(leaf_text(v) for v in value) + "]"
+    text = " ".join(str(value).split())
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def parameter_rows(a: Log, b: Log) -> list[Row]:
+    """The rows of the parameters that differ (``control.h.gain | 0.8 | 0.4 | 0.8 -> 0.4``),
+    or the one row ``scenario | same``."""
+    found = differences(a, b)
+    if not found:
+        return [Row("scenario", "", ("same", "same"), lower_is_better=None, parameter=True)]
+    return [Row(path, "", (leaf_text(va), leaf_text(vb)), lower_is_better=None, parameter=True)
+            for path, va, vb in found]
+
+
+def shown(table: Sequence[Row]) -> list[Row]:
+    """The rows a reader sees: at most :data:`MAX_PARAMETERS` parameters, then a row saying
+    how many more differ (``--json`` lists every one)."""
+    parameters = [r for r in table if r.parameter]
+    if len(parameters) <= MAX_PARAMETERS:
+        return list(table)
+    more = Row(f"... {len(parameters) - MAX_PARAMETERS} more parameters differ (--json lists "
+               "them)", "", (None, None), lower_is_better=None, parameter=True)
+    return [*parameters[:MAX_PARAMETERS], more, *(r for r in table if not r.parameter)]
+
+
 def rows(a: JudgedLog, b: JudgedLog) -> list[Row]:
-    """The side-by-side table of runs ``a`` and ``b``: a group of rows per registered
-    criterion that either judges."""
+    """The side-by-side table of runs ``a`` and ``b``: the parameters that differ, then how
+    each run ended and a group of rows per registered criterion that either judges."""
     pair = (a, b)
-    out = [Row("scenario", "", (a.name, b.name), lower_is_better=None),
+    out = [*parameter_rows(a.log, b.log),
            Row("status", "", (a.log.status, b.log.status)),
            Row("robots", "", (float(len(a.log.ids)), float(len(b.log.ids))),
                lower_is_better=None),
@@ -185,7 +258,7 @@ def markdown(table: Sequence[Row], labels: Sequence[str]) -> str:
 
     body = "".join(f"| {escape(r.metric)}{f' ({r.unit})' if r.unit else ''} | "
                    f"{escape(r.cell(0))} | {escape(r.cell(1))} | {escape(r.change)} |\n"
-                   for r in table)
+                   for r in shown(table))
     return head + body
 
 
@@ -199,14 +272,17 @@ def write_markdown(path: Path, table: Sequence[Row], labels: Sequence[str],
 
 
 def as_json(table: Sequence[Row], labels: Sequence[str], paths: Sequence[str]) -> str:
-    """The table as JSON: per row both values (null: never settled or not a number, "-": not
-    judged) and subjects."""
+    """The table as JSON: the parameters that differ (path, both values as the table shows
+    them), and per row both values (null: never settled or not a number, "-": not judged) and
+    subjects."""
     def plain(value: Value) -> Value:
         return None if isinstance(value, float) and not math.isfinite(value) else value
 
     return json.dumps({
         "runs": [{"label": label, "log": path} for label, path in zip(labels, paths,
                                                                        strict=True)],
+        "parameters": [{"path": r.metric, "values": list(r.values)} for r in table
+                       if r.parameter and r.metric != "scenario"],
         "rows": [{"measure": r.metric, "unit": r.unit, "values": [plain(v) for v in r.values],
                   "subjects": list(r.subjects), "b_worse": r.worse} for r in table]},
         indent=2, allow_nan=False) + "\n"
@@ -234,8 +310,10 @@ def rich_table(table: Sequence[Row], names: Sequence[str]) -> Any:
     view.add_column(Text(names[0]), justify="right")
     view.add_column(Text(names[1]), justify="right")
     view.add_column("change", justify="right")
-    for row in table:
+    rows_ = shown(table)
+    for k, row in enumerate(rows_):
+        last = row.parameter and (k + 1 == len(rows_) or not rows_[k + 1].parameter)
         view.add_row(Text(f"{row.metric}{f' ({row.unit})' if row.unit else ''}"),
                      Text(row.cell(0)), Text(row.cell(1)),
-                     Text(row.change, style="red" if row.worse else ""))
+                     Text(row.change, style="red" if row.worse else ""), end_section=last)
     return view

@@ -1,37 +1,41 @@
 """The paper's figures from a log alone (headless, matplotlib's Agg backend).
 
-Panels: ``trajectories`` (Figs. 4a-7a), ``radius`` (4b-7b), ``angular-velocity`` (4c-7c),
-``spacing`` (4d-7d), ``estimation`` (Fig. 3), ``inputs`` (v_i and w_i) and ``sheet`` (the four
-panels of Fig. 4 on one figure); a registered criterion that names a panel of its own gets
-its error drawn per robot or edge (:func:`criterion_errors`). Every measure is recomputed from
-the log's raw samples by :mod:`escortctl.evaluation` (:meth:`escortctl.log.reader.Log.judged`);
-the scenario comes from the log's attachment.
+Panels: ``trajectories`` (Figs. 4a-7a, :mod:`escortctl.reports.trajectories`), ``radius``
+(4b-7b), ``angular-velocity`` (4c-7c), ``spacing`` (4d-7d), ``estimation`` (Fig. 3),
+``inputs`` (v_i and w_i) and ``sheet`` (the four panels of Fig. 4 on one figure); a registered
+criterion that names a panel of its own gets its error drawn per robot or edge
+(:func:`criterion_errors`). Every measure is recomputed from the log's raw samples by
+:mod:`escortctl.evaluation` (:meth:`escortctl.log.reader.Log.judged`); the scenario comes from
+the log's attachment. Sizes, fonts, the style sheet, a time window and snapshot times are the
+:class:`~escortctl.reports.figure.FigureOptions`.
 
-Each panel draws one or more :class:`Run` objects on the same axes: ``plot`` draws one log,
-``compare`` two, told apart by line style (solid, dashed) while a robot keeps its colour.
+Each panel draws one or more :class:`~escortctl.reports.figure.Run` objects on the same axes:
+``plot`` draws one log (a colour per robot, a colour and line style per edge), ``compare`` two,
+told apart by colour and line style (blue solid, orange dashed) with a legend entry each.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from escortctl.evaluation.criteria import CRITERIA
-from escortctl.log import palette
 from escortctl.log.reader import JudgedLog, Log
 from escortctl.method.angles import wrap
-from escortctl.reports import comparison
+from escortctl.reports import comparison, figure
+from escortctl.reports.figure import REFERENCE, RUN_STYLES, FigureOptions, Run
+from escortctl.reports.trajectories import hidden_under, trajectories
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
 
+__all__ = ["FORMATS", "RUN_STYLES", "Run", "choose_panels", "compare", "draw", "hidden_under",
+           "panels", "render", "render_overlay", "trajectories"]
+
 FORMATS = ("png", "svg", "pdf")
-#: Line styles of the runs of an overlay, in order.
-RUN_STYLES = ("-", "--")
 
 
 def panels() -> tuple[str, ...]:
@@ -54,78 +58,50 @@ def choose_panels(asked: Sequence[str] | None, fmt: str) -> tuple[str, ...]:
     return chosen
 
 
-@dataclass(frozen=True)
-class Run:
-    """One judged log as a panel draws it, and in an overlay its label and line style."""
-
-    ctx: JudgedLog
-    label: str | None = None  # None: the only run of the figure
-    linestyle: str = "-"
-    colors: dict[str, tuple[float, float, float]] | None = None  # by robot id, in an overlay
-
-    def color(self, k: int) -> tuple[float, float, float]:
-        """The colour of robot ``k`` of this run: the same robot id, the same colour in every
-        run of an overlay."""
-        if self.colors is None:
-            return palette.robot_color(k)
-        return self.colors[self.ctx.log.ids[k]]
-
-    def tag(self, text: str) -> str:
-        """``text`` prefixed with the run's label in an overlay."""
-        return f"{self.label}: {text}" if self.label else text
-
-
-def _alone(ctx: JudgedLog) -> list[Run]:
-    return [Run(ctx)]
+def _alone(ctx: JudgedLog, options: FigureOptions | None = None) -> list[Run]:
+    return [Run(ctx, window=None if options is None else options.window)]
 
 
 def _mark_settling(ax: Axes, runs: Sequence[Run], criterion: str) -> None:
+    """Each run's settling time of ``criterion``: a vertical line inside the window (in the
+    run's colour in an overlay), else a note of when it settled."""
     for slot, run in enumerate(runs):
-        ctx, y = run.ctx, 0.97 - 0.07 * slot
-        settle = ctx.judged.settling(criterion)
+        ctx, y = run.ctx, 0.97 - 0.08 * slot
         if _tolerance(ctx, criterion) is None:
             continue
-        if settle is None:
-            ax.text(0.99, y, run.tag("never settles"), transform=ax.transAxes, ha="right",
-                    va="top", color="tab:red", fontsize=8)
+        settle = ctx.judged.settling(criterion)
+        color = "0.3" if run.hue is None else run.hue
+        t = run.t
+        if settle is not None and t[0] - 1e-9 <= settle <= t[-1] + 1e-9:
+            ax.axvline(settle, color=color, linestyle=REFERENCE, linewidth=1.0)
+            ax.text(settle, y, " " + run.tag(f"settled {settle:.2f} s"),
+                    transform=ax.get_xaxis_transform(), ha="left", va="top",
+                    fontsize="x-small", color=color)
             continue
-        ax.axvline(settle, color="0.3", linestyle=":" if run.label is None else run.linestyle,
-                   linewidth=1.0)
-        ax.text(settle, y, " " + run.tag(f"settled {settle:.2f} s"),
-                transform=ax.get_xaxis_transform(), ha="left", va="top", fontsize=8,
-                color="0.3")
+        text = ("never settles" if settle is None else f"settled {settle:.2f} s "
+                + ("(before the window)" if settle < t[0] else "(after the window)"))
+        ax.text(0.99, y, run.tag(text), transform=ax.transAxes, ha="right", va="top",
+                color="tab:red" if settle is None else color, fontsize="x-small")
 
 
 def _tolerance(ctx: JudgedLog, criterion: str) -> float | None:
     return ctx.judged.mission.tolerances.get(criterion)
 
 
-def _first(labelled: set[str], name: str) -> str | None:
-    """``name`` the first time a robot or edge is drawn on the axes, so that it is in the
-    legend once even when both runs have it (and a robot only the second run has is there)."""
-    if name in labelled:
-        return None
-    labelled.add(name)
-    return name
-
-
-def _legend(ax: Axes, runs: Sequence[Run], loc: str = "upper right", ncols: int = 1) -> None:
-    """The labelled lines, then in an overlay one black line per run in its style."""
-    from matplotlib.lines import Line2D
-
+def _legend(ax: Axes, runs: Sequence[Run], loc: str = "upper right", ncols: int = 1,
+            title: str | None = None) -> None:
+    """The labelled lines, then in an overlay one entry per run in its colour and style."""
     handles, labels = ax.get_legend_handles_labels()
-    if len(runs) > 1:
-        for run in runs:
-            handles.append(Line2D([], [], color="k", linestyle=run.linestyle, linewidth=1.2))
-            labels.append(run.tag(run.ctx.log.path.name))
-    ax.legend(handles, labels, fontsize=7, loc=loc, ncols=ncols)
+    more, names = figure.run_handles(runs)
+    ax.legend(handles + more, labels + names, fontsize="x-small", loc=loc, ncols=ncols,
+              title=title, title_fontsize="x-small")
 
 
 def _reference(ax: Axes, runs: Sequence[Run], symbol: str,
                value_of: Callable[[JudgedLog], float | None],
                tolerance_of: Callable[[JudgedLog], float | None] | None = None) -> None:
-    """A horizontal reference (R, w_d, a tolerance) with its tolerance band, once per distinct
-    value among the runs."""
+    """A horizontal reference (R, w_d, a tolerance), dotted, with its tolerance band, once per
+    distinct value among the runs."""
     seen: set[tuple[float | None, float | None]] = set()
     for run in runs:
         value = value_of(run.ctx)
@@ -133,86 +109,22 @@ def _reference(ax: Axes, runs: Sequence[Run], symbol: str,
         if value is None or (value, band) in seen:
             continue
         seen.add((value, band))
-        ax.axhline(value, color="k", linestyle="--", linewidth=1.0, label=f"{symbol} = {value:g}")
+        ax.axhline(value, color="k", linestyle=REFERENCE, linewidth=1.2,
+                   label=f"{symbol} = {value:g}")
         if band is not None:
             ax.axhspan(value - band, value + band, color="0.85", zorder=0, alpha=0.7,
                        label=f"{symbol} ± {band:g}")
 
 
-def trajectories(ax: Axes, runs: Sequence[Run]) -> None:
-    """Robot paths, the target's path, start markers, final headings, the desired circle."""
-    everything = np.concatenate([np.concatenate([r.ctx.log.pose[..., :2].reshape(-1, 2),
-                                                 r.ctx.log.target]) for r in runs])
-    arrow = 0.08 * max(float(np.ptp(everything, axis=0).max()), 1.0)
-    angle = np.linspace(0, 2 * np.pi, 200)
-    labelled: set[str] = set()
-    same_target = all(np.array_equal(r.ctx.log.target, runs[0].ctx.log.target)
-                      and r.ctx.judged.mission.radius == runs[0].ctx.judged.mission.radius
-                      for r in runs)
-    for slot, run in enumerate(runs):
-        ctx, log, style = run.ctx, run.ctx.log, run.linestyle
-        if slot == 0 or not same_target:  # one target and circle when the runs share them
-            tag = (lambda text: text) if same_target else run.tag
-            ax.plot(log.target[:, 0], log.target[:, 1], color="k",
-                    linestyle="--" if same_target else style, linewidth=1.2,
-                    label=tag("target $q_t$"))
-            ax.plot(*log.target[0], marker="s", color="k", markersize=5, linestyle="none")
-            final = log.target[-1]
-            ax.plot(*final, marker="*", color="k", markersize=10, linestyle="none")
-            circle = ctx.judged.mission.radius
-            ax.plot(final[0] + circle * np.cos(angle), final[1] + circle * np.sin(angle),
-                    color="k" if slot == 0 else "0.5", linestyle=":", linewidth=1.6, zorder=5,
-                    label=tag(f"desired circle at the end, R = {circle:g} m"))
-        under = hidden_under(log.pose[-1, :, :2], 0.25 * arrow)
-        for k, rid in enumerate(log.ids):
-            color = run.color(k)
-            name = rid if k not in under else f"{rid} (ends on {log.ids[under[k]]})"
-            ax.plot(log.pose[:, k, 0], log.pose[:, k, 1], color=color, linewidth=1.1,
-                    linestyle=style, label=_first(labelled, name))
-            ax.plot(log.pose[0, k, 0], log.pose[0, k, 1], marker="o", color=color,
-                    markersize=5, markerfacecolor="white", linestyle="none")
-            x, y, th = log.pose[-1, k]
-            if k in under:  # drawn beside the robot it sits on, with its name, so it shows
-                shift = 0.35 * arrow * (1 + sum(1 for v in under.values() if v == under[k]
-                                                and v < k))
-                ax.plot([x, x + shift * np.cos(th + np.pi / 2)],
-                        [y, y + shift * np.sin(th + np.pi / 2)], color=color, linewidth=0.8)
-                x, y = x + shift * np.cos(th + np.pi / 2), y + shift * np.sin(th + np.pi / 2)
-                ax.annotate(rid, (x, y), color=color, fontsize=8, xytext=(3, 3),
-                            textcoords="offset points")
-            ax.annotate("", xy=(x + arrow * np.cos(th), y + arrow * np.sin(th)), xytext=(x, y),
-                        arrowprops={"arrowstyle": "-|>", "color": color, "linewidth": 2.0,
-                                    "mutation_scale": 18, "linestyle": style})
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_title("trajectories (o start, arrow: final heading)")
-    _legend(ax, runs, loc="best", ncols=2 if len(runs[0].ctx.log.ids) > 4 else 1)
-
-
-def hidden_under(final: np.ndarray, reach: float) -> dict[int, int]:
-    """Robots whose final marker would hide under an earlier robot's: robot -> that robot.
-
-    ``final`` is ``(n, 2)``; robots closer than ``reach`` at the end (a twisted state puts
-    several on one point) would draw one arrow, and the legend would list robots not seen.
-    """
-    under: dict[int, int] = {}
-    for k in range(1, final.shape[0]):
-        near = np.flatnonzero(np.hypot(*(final[:k] - final[k]).T) < reach)
-        near = [j for j in near.tolist() if j not in under]
-        if near:
-            under[k] = near[0]
-    return under
-
-
 def _robot_lines(ax: Axes, runs: Sequence[Run], values_of: Callable[[JudgedLog], np.ndarray],
                  ylabel: str) -> None:
-    labelled: set[str] = set()
+    """One line per robot against t inside the window: named by robot alone, by run in an
+    overlay (where a run's robots share its colour)."""
     for run in runs:
-        values = values_of(run.ctx)
+        values = values_of(run.ctx)[run.span]
         for k, rid in enumerate(run.ctx.log.ids):
-            ax.plot(run.ctx.log.t, values[:, k], color=run.color(k), linewidth=1.0,
-                    linestyle=run.linestyle, label=_first(labelled, rid))
+            ax.plot(run.t, values[:, k], color=run.color(k), linewidth=1.0,
+                    linestyle=run.linestyle, label=rid if len(runs) == 1 else None)
     ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
 
@@ -241,7 +153,7 @@ def angular_velocity(ax: Axes, runs: Sequence[Run]) -> None:
     _robot_lines(ax, runs, lambda c: c.judged.measures.bearing_rate, r"$\dot\phi_i$ (rad/s)")
     _reference(ax, runs, "$w_d$", lambda c: c.judged.mission.angular_velocity,
                lambda c: _tolerance(c, "angular_velocity"))
-    limits = [_robust_limits(r.ctx.judged.measures.bearing_rate,
+    limits = [_robust_limits(r.ctx.judged.measures.bearing_rate[r.span],
                              r.ctx.judged.mission.angular_velocity,
                              1.5 * abs(r.ctx.judged.mission.angular_velocity)) for r in runs]
     ax.set_ylim(min(low for low, _ in limits), max(high for _, high in limits))
@@ -250,30 +162,94 @@ def angular_velocity(ax: Axes, runs: Sequence[Run]) -> None:
     _legend(ax, runs)
 
 
-def spacing(ax: Axes, runs: Sequence[Run]) -> None:
-    """wrap(phi_i - phi_j) per edge with delta_ij (17)."""
-    drawn: set[tuple[int, float]] = set()
-    labelled: set[str] = set()
-    for run in runs:
-        ctx, log = run.ctx, run.ctx.log
-        for e in range(log.delta.size):
-            color = run.color(int(log.edge_i[e]))
-            ax.plot(log.t, ctx.judged.measures.edge_difference[:, e], color=color, linewidth=1.0,
-                    linestyle=run.linestyle, label=_first(labelled, ctx.edge_label(e)))
-            wanted = float(wrap(log.delta[e]))
-            if (int(log.edge_i[e]), wanted) not in drawn:
-                drawn.add((int(log.edge_i[e]), wanted))
-                ax.axhline(wanted, color=color, linestyle="--" if run.label is None else ":",
-                           linewidth=0.9)
+def _cut(values: np.ndarray, active: np.ndarray | None) -> np.ndarray:
+    """``values`` with the samples of cut edges (or failed robots) as NaN: not drawn."""
+    return values if active is None else np.where(active, values, np.nan)
+
+
+def _unjump(values: np.ndarray) -> np.ndarray:
+    """Wrapped angles (F, m) with a NaN where they jump by more than pi between two samples,
+    so that a wrap from pi to -pi is not drawn as a vertical line."""
+    out = values.copy()
+    out[1:][np.abs(np.diff(values, axis=0)) > np.pi] = np.nan
+    return out
+
+
+def _worst_edges(run: Run) -> list[int]:
+    """The edges of ``run`` from the largest spacing error after ``criteria.after`` (over the
+    whole run when none is after it) down."""
+    ctx = run.ctx
+    error = np.abs(_cut(ctx.judged.measures.edge_error, ctx.log.edge_active))
+    late = ctx.log.t >= ctx.judged.mission.tolerances.after
+    judged = error[late] if late.any() else error
+    worst = np.nan_to_num(np.nanmax(np.where(np.isnan(judged), -1.0, judged), axis=0), nan=-1)
+    return sorted(range(error.shape[1]), key=lambda e: (-worst[e], e))
+
+
+def _pi_axis(ax: Axes, ylabel: str) -> None:
     ax.set_ylim(-np.pi - 0.2, np.pi + 0.2)
     ax.set_yticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi],
                   [r"$-\pi$", r"$-\pi/2$", "0", r"$\pi/2$", r"$\pi$"])
     ax.set_xlabel("t (s)")
-    ax.set_ylabel(r"$\phi_i - \phi_j$ (rad, wrapped)")
+    ax.set_ylabel(ylabel)
+
+
+def spacing(ax: Axes, runs: Sequence[Run]) -> None:
+    """wrap(phi_i - phi_j) per edge with delta_ij (17): each edge its own colour and line
+    style, with its delta_ij dotted in the same colour. On graphs of more than
+    :data:`~escortctl.reports.figure.MAX_EDGES` edges the errors wrap(phi_i - phi_j -
+    delta_ij) instead: the worst few by name, the others as a grey band (min to max)."""
+    edges = max(r.ctx.log.delta.size for r in runs)
+    if edges > figure.MAX_EDGES:
+        _many_edges(ax, runs)
+        return
+    styles = figure.edge_styles(edges)
+    drawn: set[tuple[float, ...]] = set()
+    for run in runs:
+        ctx, log, span = run.ctx, run.ctx.log, run.span
+        difference = _unjump(_cut(ctx.judged.measures.edge_difference, log.edge_active)[span])
+        wanted = wrap(log.edge_delta if log.edge_delta is not None
+                      else np.broadcast_to(log.delta, difference.shape))
+        for e in range(log.delta.size):
+            color, style = styles[e] if run.hue is None else (run.hue, run.linestyle)
+            ax.plot(run.t, difference[:, e], color=color, linewidth=1.1, linestyle=style,
+                    label=ctx.edge_label(e) if len(runs) == 1 else None)
+            reference = tuple(np.round(wanted[span, e], 9).tolist())
+            if run.hue is None or reference not in drawn:  # alone: each edge's own delta
+                drawn.add(reference)
+                ax.plot(run.t, wanted[span, e], color=color if run.hue is None else "k",
+                        linestyle=REFERENCE, linewidth=1.0)
+    _pi_axis(ax, r"$\phi_i - \phi_j$ (rad, wrapped)")
     _mark_settling(ax, runs, "spacing")
-    reference = "dashed" if len(runs) == 1 else "dotted"
-    ax.set_title(rf"inter-robot spacing (17), {reference}: $\delta_{{ij}}$")
-    _legend(ax, runs, loc="lower right")
+    ax.set_title(r"inter-robot spacing (17), dotted: $\delta_{ij}$")
+    _legend(ax, runs, loc="lower right", ncols=2 if edges > 5 else 1)
+
+
+def _many_edges(ax: Axes, runs: Sequence[Run]) -> None:
+    """The spacing errors of a large graph: the worst edges named, the rest as a band."""
+    styles = figure.edge_styles(figure.WORST_EDGES)
+    named = figure.WORST_EDGES if len(runs) == 1 else 1
+    for run in runs:
+        ctx, span = run.ctx, run.span
+        error = _unjump(_cut(ctx.judged.measures.edge_error, ctx.log.edge_active)[span])
+        order = _worst_edges(run)
+        worst, rest = order[:named], order[named:]
+        band = "0.6" if run.hue is None else run.hue
+        with np.errstate(all="ignore"):
+            low, high = np.nanmin(error[:, rest], axis=1), np.nanmax(error[:, rest], axis=1)
+        ax.fill_between(run.t, low, high, color=band, alpha=0.35, linewidth=0,
+                        label=run.tag(f"the other {len(rest)} edges (min to max)"))
+        for rank, e in enumerate(worst):
+            color, style = styles[rank] if run.hue is None else (run.hue, run.linestyle)
+            ax.plot(run.t, error[:, e], color=color, linestyle=style, linewidth=1.1,
+                    label=run.tag(ctx.edge_label(e)))
+    ax.axhline(0.0, color="k", linestyle=REFERENCE, linewidth=1.0)
+    _pi_axis(ax, r"$\mathrm{wrap}(\phi_i - \phi_j - \delta_{ij})$ (rad)")
+    _mark_settling(ax, runs, "spacing")
+    total = max(r.ctx.log.delta.size for r in runs)
+    ax.set_title(f"spacing errors (17) of {total} edges")
+    _legend(ax, runs, loc="upper right", title=f"worst {named} after "
+            f"{runs[0].ctx.judged.mission.tolerances.after:g} s by name, the rest grey")
 
 
 def estimation(ax: Axes, runs: Sequence[Run]) -> None:
@@ -291,16 +267,17 @@ def criterion_errors(ax: Axes, runs: Sequence[Run], criterion: str) -> None:
     """A criterion's error per robot or edge against t, with its tolerance and settling time:
     the panel of a registered criterion that has no drawing of its own."""
     unit = CRITERIA[criterion].unit
-    labelled: set[str] = set()
+    edges = CRITERIA[criterion].subject == "edge"
     for run in runs:
         ctx = run.ctx
-        values = ctx.judged.measures.of(criterion)
-        edges = CRITERIA[criterion].subject == "edge"
+        values = ctx.judged.measures.of(criterion)[run.span]
+        styles = figure.edge_styles(values.shape[1])
         for k in range(values.shape[1]):
             name = ctx.edge_label(k) if edges else ctx.log.ids[k]
-            ax.plot(ctx.log.t, values[:, k], linewidth=1.0, linestyle=run.linestyle,
-                    color=run.color(int(ctx.log.edge_i[k]) if edges else k),
-                    label=_first(labelled, name))
+            color, style = ((styles[k] if edges else (run.color(k), "-")) if run.hue is None
+                            else (run.hue, run.linestyle))
+            ax.plot(run.t, values[:, k], linewidth=1.0, linestyle=style, color=color,
+                    label=name if len(runs) == 1 else None)
     _reference(ax, runs, "tolerance", lambda c: _tolerance(c, criterion))
     _mark_settling(ax, runs, criterion)
     ax.set_xlabel("t (s)")
@@ -316,17 +293,19 @@ def separation(ax: Axes, runs: Sequence[Run]) -> None:
         s = run.ctx.judged.samples
         if s.clearance is None or s.clearance.shape[1] < 2:
             continue
-        team = s.clearance.min(axis=1)
-        ax.plot(s.t, team, color="k" if len(runs) == 1 else "0.3", linestyle=run.linestyle,
+        span = run.span
+        t, clearance, nearest = s.t[span], s.clearance[span], s.nearest[span]
+        team = clearance.min(axis=1)
+        ax.plot(t, team, color="k" if run.hue is None else run.hue, linestyle=run.linestyle,
                 linewidth=1.2, label=run.tag("closest pair"))
         f = int(np.argmin(team))
-        k = int(np.argmin(s.clearance[f]))
+        k = int(np.argmin(clearance[f]))
         ids = run.ctx.log.ids
-        ax.plot(s.t[f], team[f], marker="o", color="tab:red", linestyle="none")
-        ax.annotate(run.tag(f"{ids[k]}-{ids[int(s.nearest[f, k])]}: {team[f]:.3g} m at "
-                            f"t = {s.t[f]:.3g} s"), (s.t[f], team[f]), xytext=(6, 6),
-                    textcoords="offset points", fontsize=8, color="tab:red")
-    ax.axhline(0.0, color="tab:red", linestyle="--", linewidth=1.0, label="contact (gap 0)")
+        ax.plot(t[f], team[f], marker="o", color="tab:red", linestyle="none")
+        ax.annotate(run.tag(f"{ids[k]}-{ids[int(nearest[f, k])]}: {team[f]:.3g} m at "
+                            f"t = {t[f]:.3g} s"), (t[f], team[f]), xytext=(6, 6),
+                    textcoords="offset points", fontsize="small", color="tab:red")
+    ax.axhline(0.0, color="tab:red", linestyle=REFERENCE, linewidth=1.0, label="contact (gap 0)")
     _reference(ax, runs, "floor D", lambda c: _tolerance(c, "separation"))
     ax.set_xlabel("t (s)")
     ax.set_ylabel("gap between bodies (m)")
@@ -336,9 +315,8 @@ def separation(ax: Axes, runs: Sequence[Run]) -> None:
 
 def _peak_text(run: Run, values: np.ndarray, name: str, unit: str) -> str:
     peak = np.unravel_index(np.argmax(np.abs(values)), values.shape)
-    log = run.ctx.log
     return run.tag(f"peak |{name}| {abs(values[peak]):.3g} {unit} "
-                   f"({log.ids[peak[1]]}, t = {log.t[peak[0]]:.2f} s)")
+                   f"({run.ctx.log.ids[peak[1]]}, t = {run.t[peak[0]]:.2f} s)")
 
 
 def inputs(axes: tuple[Axes, Axes], runs: Sequence[Run]) -> None:
@@ -347,7 +325,7 @@ def inputs(axes: tuple[Axes, Axes], runs: Sequence[Run]) -> None:
     _robot_lines(speed_ax, runs, lambda c: c.log.v, "$v_i$ (m/s)")
     _robot_lines(turn_ax, runs, lambda c: c.log.w, "$w_i$ (rad/s)")
     for ax, field, name, unit in ((speed_ax, "v", "v", "m/s"), (turn_ax, "w", "w", "rad/s")):
-        every = [getattr(r.ctx.log, field) for r in runs]
+        every = [getattr(r.ctx.log, field)[r.span] for r in runs]
         joined = np.concatenate([values.ravel() for values in every])
         low, high = np.percentile(joined, [1, 99])
         pad = 0.15 * max(high - low, 1.0)
@@ -358,27 +336,18 @@ def inputs(axes: tuple[Axes, Axes], runs: Sequence[Run]) -> None:
         peaks = [_peak_text(r, values, name, unit) for r, values in
                  zip(runs, every, strict=True)]
         if len(runs) == 1:
-            ax.set_title(f"{name}_i: {peaks[0]}{clipped}; logged samples only", fontsize=9)
+            ax.set_title(f"{name}_i: {peaks[0]}{clipped}; logged samples only",
+                         fontsize="medium")
         else:
             ax.set_title(f"{name}_i (logged samples only{clipped})\n" + "\n".join(peaks),
-                         fontsize=9)
+                         fontsize="medium")
     _legend(speed_ax, runs)
-
-
-def _figure(size: tuple[float, float], rows: int = 1, cols: int = 1) -> tuple[Any, Any]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=size, layout="constrained")
-    return fig, fig.subplots(rows, cols, squeeze=False)
 
 
 #: The panels drawn by a function of their own; other criteria's panels by criterion_errors.
 _DRAWN: dict[str, Callable[[Axes, Sequence[Run]], None]] = {
-    "trajectories": trajectories, "radius": radius, "angular-velocity": angular_velocity,
-    "spacing": spacing, "estimation": estimation, "separation": separation}
+    "radius": radius, "angular-velocity": angular_velocity, "spacing": spacing,
+    "estimation": estimation, "separation": separation}
 
 
 def _with_separation(runs: Sequence[Run]) -> bool:
@@ -388,13 +357,18 @@ def _with_separation(runs: Sequence[Run]) -> bool:
                for r in runs)
 
 
-def draw(panel: str, runs: JudgedLog | Sequence[Run]) -> Any:
-    """The matplotlib Figure of one panel, of one judged log or of several runs overlaid."""
-    runs = _alone(runs) if isinstance(runs, JudgedLog) else list(runs)
+def draw(panel: str, runs: JudgedLog | Sequence[Run], options: FigureOptions | None = None,
+         ) -> Any:
+    """The matplotlib Figure of one panel, of one judged log or of several runs overlaid
+    (call it inside :func:`escortctl.reports.figure.context` for the options' style)."""
+    options = options or FigureOptions()
+    runs = _alone(runs, options) if isinstance(runs, JudgedLog) else list(runs)
+    snapshots = options.snapshots
     if panel == "sheet":
         bodies = _with_separation(runs)
-        fig, axes = _figure((11, 11.5) if bodies else (11, 8.5), 3 if bodies else 2, 2)
-        trajectories(axes[0, 0], runs)
+        fig, axes = figure.figure((11, 11.5) if bodies else (11, 8.5), 3 if bodies else 2, 2,
+                                options)
+        trajectories(axes[0, 0], runs, snapshots)
         radius(axes[0, 1], runs)
         angular_velocity(axes[1, 0], runs)
         spacing(axes[1, 1], runs)
@@ -405,11 +379,13 @@ def draw(panel: str, runs: JudgedLog | Sequence[Run]) -> Any:
                      if len(runs) > 1 else f"{runs[0].ctx.name}: {runs[0].ctx.log.status}")
         return fig
     if panel == "inputs":
-        fig, axes = _figure((7, 6 if len(runs) == 1 else 7), 2, 1)
+        fig, axes = figure.figure((7, 6 if len(runs) == 1 else 7), 2, 1, options)
         inputs((axes[0, 0], axes[1, 0]), runs)
         return fig
-    fig, axes = _figure((7, 6) if panel == "trajectories" else (7, 4))
-    if panel in _DRAWN:
+    fig, axes = figure.figure((7, 6) if panel == "trajectories" else (7, 4), options=options)
+    if panel == "trajectories":
+        trajectories(axes[0, 0], runs, snapshots)
+    elif panel in _DRAWN:
         _DRAWN[panel](axes[0, 0], runs)
     else:
         criterion = next(name for name, c in CRITERIA.items() if c.panel == panel)
@@ -417,27 +393,29 @@ def draw(panel: str, runs: JudgedLog | Sequence[Run]) -> Any:
     return fig
 
 
-def _write(figures: Sequence[tuple[str, Callable[[], Any]]], directory: Path, fmt: str,
-           ) -> list[Path]:
-    """Save each (file stem, figure maker) as ``directory/<stem>.<fmt>``, atomically."""
+def _write(panels_: Sequence[tuple[str, str]], runs: Sequence[Run], directory: Path, fmt: str,
+           options: FigureOptions) -> list[Path]:
+    """Draw each (file stem, panel) of ``runs`` and save it as ``directory/<stem>.<fmt>``,
+    atomically, in the options' style."""
+    for run in runs:
+        figure.check_times(options, run.ctx.log.t)
     directory.mkdir(parents=True, exist_ok=True)
     written = []
-    for stem, make in figures:
-        path = directory / f"{stem}.{fmt}"
-        temporary = path.with_name(f".{path.name}.partial")
-        make().savefig(temporary, dpi=120, format=fmt)
-        temporary.replace(path)
-        written.append(path)
+    with figure.context(options):
+        for stem, panel in panels_:
+            written.append(figure.save(draw(panel, runs, options), directory / f"{stem}.{fmt}",
+                                     fmt, options.dpi))
     return written
 
 
 def render(log: Log, directory: Path, chosen: Sequence[str] | None = None, fmt: str = "png",
-           ) -> list[Path]:
+           options: FigureOptions | None = None) -> list[Path]:
     """Write each panel of ``log`` (``chosen``, default all) to
-    ``directory/<log name>-<panel>.<fmt>``."""
-    runs = _alone(log.judged())
-    return _write([(f"{log.path.stem}-{p}", lambda p=p: draw(p, runs))
-                   for p in chosen or panels()], directory, fmt)
+    ``directory/<log name>-<panel>.<fmt>``; ValueError for a window or snapshot outside the
+    log."""
+    options = options or FigureOptions()
+    return _write([(f"{log.path.stem}-{p}", p) for p in chosen or panels()],
+                  _alone(log.judged(), options), directory, fmt, options)
 
 
 def render_paths(log: Path, directory: Path, chosen: Sequence[str] | None = None,
@@ -449,15 +427,13 @@ def render_paths(log: Path, directory: Path, chosen: Sequence[str] | None = None
 
 def render_overlay(judged: Sequence[JudgedLog], labels: Sequence[str], directory: Path,
                    stem: str, chosen: Sequence[str] | None = None, fmt: str = "png",
-                   ) -> list[Path]:
+                   options: FigureOptions | None = None) -> list[Path]:
     """Write each panel (``chosen``, default all) with every run of ``judged`` overlaid
-    (solid, dashed) to ``directory/<stem>-<panel>.<fmt>``."""
-    ids = list(dict.fromkeys(rid for ctx in judged for rid in ctx.log.ids))
-    colors = {rid: palette.robot_color(k) for k, rid in enumerate(ids)}
-    runs = [Run(ctx, label, style, colors)
-            for ctx, label, style in zip(judged, labels, RUN_STYLES, strict=True)]
-    return _write([(f"{stem}-{p}", lambda p=p: draw(p, runs)) for p in chosen or panels()],
-                  directory, fmt)
+    (blue solid, orange dashed) to ``directory/<stem>-<panel>.<fmt>``."""
+    options = options or FigureOptions()
+    runs = figure.overlay(judged, labels, options.window)
+    return _write([(f"{stem}-{p}", p) for p in chosen or panels()], runs, directory, fmt,
+                  options)
 
 
 def compare_paths(names: Sequence[str], directory: Path, chosen: Sequence[str] | None = None,
@@ -470,17 +446,19 @@ def compare_paths(names: Sequence[str], directory: Path, chosen: Sequence[str] |
 
 def compare(logs: Sequence[Path], names: Sequence[str], directory: Path,
             chosen: Sequence[str] | None = None, fmt: str = "png",
+            options: FigureOptions | None = None,
             ) -> tuple[list[comparison.Row], list[Path]]:
     """What ``escortctl compare`` writes: both logs judged and overlaid on the panels, and the
-    side-by-side table (:mod:`escortctl.reports.comparison`), as ``<A>-vs-<B>-<panel>.<fmt>``
-    and ``<A>-vs-<B>.md`` in ``directory``. Returns the table and the files written; raises
-    :class:`escortctl.log.reader.LogError` or OSError."""
+    side-by-side table (:mod:`escortctl.reports.comparison`: the parameters that differ first),
+    as ``<A>-vs-<B>-<panel>.<fmt>`` and ``<A>-vs-<B>.md`` in ``directory``. Returns the table
+    and the files written; raises :class:`escortctl.log.reader.LogError`, OSError, or
+    ValueError for a window or snapshot outside a log."""
     from escortctl.log import reader
 
     stem = f"{names[0]}-vs-{names[1]}".replace("/", "_")
     judged = [reader.read(path).judged() for path in logs]
     table = comparison.rows(*judged)
-    written = render_overlay(judged, names, directory, stem, chosen, fmt)
+    written = render_overlay(judged, names, directory, stem, chosen, fmt, options)
     summary = directory / f"{stem}.md"
     comparison.write_markdown(summary, table, names, logs)
     return table, [*written, summary]

@@ -1,0 +1,173 @@
+"""Figures for a paper (issue 16): a colour and line style per edge, the worst edges of a large
+graph by name, time windows, snapshots, sizes, fonts and styles, text kept as text, and
+animate's default output."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from matplotlib.colors import to_rgb
+from PIL import Image
+
+from escortctl import run as runner
+from escortctl import scenario
+from escortctl.log import reader
+from escortctl.reports import figure, plot
+from escortctl.reports.animation import default_output
+
+from .conftest import ROOT
+
+EXAMPLES = ROOT / "scenarios" / "examples"
+SHORT = ["simulation.duration=4", "criteria.after=3", "simulation.log_rate=25"]
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory):
+    """Short runs of 5 robots on a star (4 edges) and a complete graph (10 edges), and of 6 on
+    a complete graph (15 edges)."""
+    folder = tmp_path_factory.mktemp("figures")
+    made = {}
+    for name, path, extra in (
+            ("star", EXAMPLES / "star-bodies.yaml", []),
+            ("complete", EXAMPLES / "star-bodies.yaml", ["graph.topology=complete"]),
+            ("big", EXAMPLES / "ring-6.yaml", ["graph.topology=complete"])):
+        runner.run(scenario.load(path, [*SHORT, *extra]), folder / f"{name}.mcap")
+        made[name] = reader.read(folder / f"{name}.mcap")
+    return made
+
+
+def _curves(ax) -> list:
+    """The lines of the axes that are drawn against time (not the flat references)."""
+    return [line for line in ax.lines if np.size(line.get_xdata()) > 2
+            and np.ptp(np.nan_to_num(np.asarray(line.get_ydata(), float))) > 1e-6]
+
+
+@pytest.mark.parametrize(("name", "edges"), [("star", 4), ("complete", 10)])
+def test_every_edge_has_its_own_colour_and_line_style(logs, name, edges):
+    fig = plot.draw("spacing", logs[name].judged())
+    (ax,) = fig.axes
+    curves = _curves(ax)
+    assert len(curves) == edges
+    colors = [to_rgb(line.get_color()) for line in curves]
+    # The dash pattern as drawn (matplotlib reports every custom pattern as "--").
+    dashes = [str(line._unscaled_dash_pattern) for line in curves]
+    assert len(set(colors)) == edges  # every edge its own colour
+    assert len(set(zip(colors, dashes, strict=True))) == edges
+    assert len(set(dashes)) == min(edges, len(figure.EDGE_STYLES))  # and the styles vary
+    # Each edge's delta_ij is dotted, in the edge's colour, at the wrapped spacing.
+    log = logs[name]
+    references = [line for line in ax.lines if line.get_linestyle() == ":"
+                  and line not in curves]
+    for e, color in enumerate(colors):
+        wanted = float(np.angle(np.exp(1j * log.delta[e])))
+        assert any(to_rgb(r.get_color()) == color
+                   and np.allclose(r.get_ydata(), wanted, atol=1e-9) for r in references), e
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert labels == [logs[name].judged().edge_label(e) for e in range(edges)]
+    # The legend's entries carry the same colours as the lines.
+    assert [to_rgb(h.get_color()) for h in ax.get_legend().legend_handles] == colors
+
+
+def test_a_large_graph_names_its_worst_edges_and_bands_the_rest(logs):
+    judged = logs["big"].judged()
+    assert judged.log.delta.size == 15
+    (ax,) = plot.draw("spacing", judged).axes
+    legend = ax.get_legend()
+    labels = [t.get_text() for t in legend.get_texts()]
+    assert labels[0] == "the other 9 edges (min to max)"
+    assert len(labels) == 1 + figure.WORST_EDGES and "by name, the rest grey" in \
+        legend.get_title().get_text()
+    named = _curves(ax)
+    assert len(named) == figure.WORST_EDGES
+    assert len({to_rgb(line.get_color()) for line in named}) == figure.WORST_EDGES
+    assert len(ax.collections) == 1  # the band
+    # The named edges are the worst after criteria.after, in order.
+    error = np.abs(judged.judged.measures.edge_error)[judged.log.t >= 3.0].max(axis=0)
+    worst = [judged.edge_label(e) for e in np.argsort(-error)[:figure.WORST_EDGES]]
+    assert labels[1:] == worst
+
+
+def test_a_window_limits_every_panel(logs):
+    options = figure.options(window="1:2.4")
+    judged = logs["star"].judged()
+    for panel in ("radius", "spacing", "angular-velocity", "separation"):
+        (ax,) = plot.draw(panel, judged, options).axes
+        for line in ax.lines:
+            x = np.asarray(line.get_xdata(), float)
+            if x.size > 2:
+                assert 1.0 - 1e-9 <= x.min() and x.max() <= 2.4 + 1e-9, panel
+    (ax,) = plot.draw("trajectories", judged, options).axes
+    log = logs["star"]
+    inside = (log.t >= 1.0 - 1e-9) & (log.t <= 2.4 + 1e-9)
+    r1 = next(line for line in ax.lines if line.get_label() == "r1")
+    np.testing.assert_array_equal(r1.get_xdata(), log.pose[inside, 0, 0])
+    assert "1 - 2.4 s" in ax.get_title()
+
+
+def test_snapshots_draw_the_formation_at_each_time(logs):
+    options = figure.options(snapshots="0,2")
+    (ax,) = plot.draw("trajectories", logs["star"].judged(), options).axes
+    texts = [t.get_text() for t in ax.texts]
+    assert "t = 0 s" in texts and "t = 2 s" in texts
+    triangles = [line for line in ax.lines if isinstance(line.get_marker(), tuple)]
+    assert len(triangles) == 2 * 5  # every robot at each snapshot, oriented
+    k = int(np.argmin(np.abs(logs["star"].t - 2.0)))
+    heading = np.degrees(logs["star"].pose[k, 0, 2]) - 90.0
+    assert triangles[5].get_marker() == (3, 0, pytest.approx(heading))
+    with pytest.raises(ValueError, match="--snapshots 9: outside the log"):
+        plot.render(logs["star"], ROOT / "never", ["trajectories"], "png",
+                    figure.options(snapshots="9"))
+
+
+def test_size_dpi_font_and_text_kept_as_text(logs, tmp_path):
+    options = figure.options(size="3.5,2.6", dpi=200, font_size=7, style="grayscale")
+    (png,) = plot.render(logs["star"], tmp_path, ["radius"], "png", options)
+    with Image.open(png) as image:
+        assert image.size == (700, 520)
+    (svg,) = plot.render(logs["star"], tmp_path, ["sheet"], "svg", options)
+    text = svg.read_text()
+    assert "<text" in text and "distance to the target (15)" in text
+    with figure.context(options):
+        fig = plot.draw("radius", logs["star"].judged(), options)
+        assert fig.get_size_inches().tolist() == [3.5, 2.6]
+        assert fig.axes[0].xaxis.label.get_fontsize() == 7
+    (pdf,) = plot.render(logs["star"], tmp_path, ["radius"], "pdf", options)
+    assert b"/FontFile2" in pdf.read_bytes()  # TrueType (Type 42) fonts: text stays text
+
+
+@pytest.mark.parametrize(("given", "message"), [
+    (dict(window="5"), "expected T0:T1"), (dict(window="3:1"), "needs 0 <= T0 < T1"),
+    (dict(size="3"), "expected W,H"), (dict(snapshots="a"), "expected numbers"),
+    (dict(style="no-such-style"), "not a matplotlib style"), (dict(dpi=1), "--dpi 1")])
+def test_bad_figure_options_name_the_option(given, message):
+    with pytest.raises(ValueError, match=message):
+        figure.options(**given)
+
+
+def test_figure_options_on_the_command_line(logs, tmp_path):
+    done = subprocess.run([sys.executable, "-m", "escortctl", "plot", str(logs["star"].path),
+                           "-o", str(tmp_path), "--panels", "radius", "--size", "4,3", "--dpi",
+                           "50", "--window", ":2"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    with Image.open(tmp_path / "star-radius.png") as image:
+        assert image.size == (200, 150)
+    bad = subprocess.run([sys.executable, "-m", "escortctl", "plot", str(logs["star"].path),
+                          "-o", str(tmp_path), "--window", "9:"], capture_output=True, text=True)
+    assert bad.returncode == 2 and bad.stderr.strip() == (
+        "escortctl plot: --window 9:: the log ends at 4 s")
+
+
+def test_animate_writes_runs_log_name_gif_and_makes_the_folder(logs, tmp_path):
+    assert default_output(logs["star"].path).as_posix() == "runs/star.gif"
+    short = tmp_path / "short.mcap"
+    runner.run(scenario.load(EXAMPLES / "star-bodies.yaml", ["simulation.duration=1", "criteria.after=0.5"]), short)
+    done = subprocess.run([sys.executable, "-m", "escortctl", "animate", str(short), "-q",
+                           "--speed", "5"], capture_output=True, text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "runs/short.gif (5 frames)"
+    with Image.open(tmp_path / "runs" / "short.gif") as gif:
+        assert gif.n_frames == 5 and gif.size == (512, 480)
+    assert short.exists()
