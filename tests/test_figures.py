@@ -98,7 +98,7 @@ def test_a_window_limits_every_panel(logs):
         for line in ax.lines:
             x = np.asarray(line.get_xdata(), float)
             if x.size > 2:
-                assert 1.0 - 1e-9 <= x.min() and x.max() <= 2.4 + 1e-9, panel
+                assert x.min() >= 1.0 - 1e-9 and x.max() <= 2.4 + 1e-9, panel
     (ax,) = plot.draw("trajectories", judged, options).axes
     log = logs["star"]
     inside = (log.t >= 1.0 - 1e-9) & (log.t <= 2.4 + 1e-9)
@@ -163,7 +163,8 @@ def test_figure_options_on_the_command_line(logs, tmp_path):
 def test_animate_writes_runs_log_name_gif_and_makes_the_folder(logs, tmp_path):
     assert default_output(logs["star"].path).as_posix() == "runs/star.gif"
     short = tmp_path / "short.mcap"
-    runner.run(scenario.load(EXAMPLES / "star-bodies.yaml", ["simulation.duration=1", "criteria.after=0.5"]), short)
+    runner.run(scenario.load(EXAMPLES / "star-bodies.yaml",
+                             ["simulation.duration=1", "criteria.after=0.5"]), short)
     done = subprocess.run([sys.executable, "-m", "escortctl", "animate", str(short), "-q",
                            "--speed", "5"], capture_output=True, text=True, cwd=tmp_path)
     assert done.returncode == 0, done.stderr

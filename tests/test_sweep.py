@@ -152,8 +152,18 @@ def test_a_mixed_sweep_reports_passes_failures_and_invalid_draws(mixed):
            f"{100 * low:.1f} - {100 * high:.1f} % |" in summary
     assert f"{len(invalid)} x invalid:" in summary
     assert {p.name for p in outcome.plots} >= {"success-control-k1.png", "settling-radius.png",
-                                               "success-criteria-after.png"}
+                                               "success-criteria-after.png",
+                                               "success-simulation-duration.png"}
     assert all(p.stat().st_size > 10_000 for p in outcome.plots)
+
+
+def test_sweep_plots_bin_random_draws_and_keep_grids_as_they_are():
+    rows = [{"k": str(x), "g": g} for x, g in zip(np.linspace(-1, 8, 40), "ab" * 20,
+                                                     strict=True)]
+    centres, labels, which = sweepreport._groups(sweep.Variation("k", "uniform", (-1, 8)), rows)
+    assert labels == [] and len(centres) == 10 and np.bincount(which).tolist() == [4] * 10
+    centres, labels, which = sweepreport._groups(sweep.Variation("g", "grid", ("a", "b")), rows)
+    assert labels == ["a", "b"] and which.tolist() == [0, 1] * 20
 
 
 def test_a_kept_log_reproduces_its_row(mixed):

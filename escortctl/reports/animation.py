@@ -14,6 +14,7 @@ measures it.
 
 from __future__ import annotations
 
+import itertools
 import shutil
 import subprocess
 from collections.abc import Callable
@@ -228,7 +229,7 @@ class Scene:
             if active[r] and len(path) > 1:  # a failed robot's trail stops
                 # A few pieces of the trail, each a polyline, fading towards its tail.
                 cuts = np.unique(np.linspace(0, len(path) - 1, TRAIL_PIECES + 1).astype(int))
-                for piece, (a, b) in enumerate(zip(cuts[:-1], cuts[1:], strict=True)):
+                for piece, (a, b) in enumerate(itertools.pairwise(cuts.tolist())):
                     segments.append(path[a: b + 1])
                     colors.append((*color, (piece + 1) / (len(cuts) - 1)))
         self.trails.set_segments(segments)

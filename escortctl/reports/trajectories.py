@@ -94,18 +94,24 @@ def _robots(ax: Axes, run: Run, arrow: float, labelled: set[str], alone: bool,
                                 "mutation_scale": 18, "linestyle": style})
 
 
-def snapshot(ax: Axes, run: Run, time: float, first: bool) -> None:
+def snapshot(ax: Axes, run: Run, time: float, first: bool, frame: bool = True,
+             tagged: bool = False) -> None:
     """The formation of ``run`` at the sample nearest ``time``: each robot an oriented triangle
-    in its colour (grey once failed), the target (black dot) and the desired circle
-    around it (dotted), labelled with t above the circle."""
+    in its colour (grey once failed) and, with ``frame``, the target (black dot) and the desired
+    circle around it (dotted), labelled with t above the circle (``tagged``: and the run)."""
     log = run.ctx.log
     k = run.at(time)
-    tx, ty = log.target[k]
-    radius = run.ctx.judged.mission.radius
-    ax.plot(tx + radius * np.cos(_ANGLE), ty + radius * np.sin(_ANGLE), color="0.35",
-            linestyle=REFERENCE, linewidth=0.9, zorder=6)
-    ax.plot([tx], [ty], marker="o", color="k", markersize=5, linestyle="none", zorder=7,
-            label="target and desired circle at a snapshot" if first else None)
+    if frame:
+        tx, ty = log.target[k]
+        radius = run.ctx.judged.mission.radius
+        ax.plot(tx + radius * np.cos(_ANGLE), ty + radius * np.sin(_ANGLE), color="0.35",
+                linestyle=REFERENCE, linewidth=0.9, zorder=6)
+        ax.plot([tx], [ty], marker="o", color="k", markersize=5, linestyle="none", zorder=7,
+                label="target and desired circle at a snapshot" if first else None)
+        when = f"t = {log.t[k]:.3g} s"
+        ax.annotate(run.tag(when) if tagged else when,
+                    (tx, ty + radius), xytext=(0, 3), textcoords="offset points", ha="center",
+                    va="bottom", fontsize="small", zorder=9)
     active = log.active[k] if log.active is not None else np.ones(len(log.ids), bool)
     for r in range(len(log.ids)):
         x, y, th = log.pose[k, r]
@@ -113,9 +119,6 @@ def snapshot(ax: Axes, run: Run, time: float, first: bool) -> None:
         ax.plot([x], [y], marker=(3, 0, np.degrees(th) - 90.0), markersize=9,
                 color=run.color(r) if active[r] else "0.6", markeredgecolor="k",
                 markeredgewidth=0.6, linestyle="none", zorder=8)
-    ax.annotate(run.tag(f"t = {log.t[k]:.3g} s"), (tx, ty + radius), xytext=(0, 3),
-                textcoords="offset points", ha="center", va="bottom", fontsize="small",
-                zorder=9, color="k" if run.hue is None else run.hue)
 
 
 def trajectories(ax: Axes, runs: Sequence[Run], snapshots: Sequence[float] = ()) -> None:
@@ -130,8 +133,9 @@ def trajectories(ax: Axes, runs: Sequence[Run], snapshots: Sequence[float] = ())
     for run in runs:
         _robots(ax, run, arrow, labelled, len(runs) == 1, bool(snapshots))
     for n, time in enumerate(snapshots):
-        for slot, run in enumerate(runs):
-            snapshot(ax, run, time, n == 0 and slot == 0)
+        for slot, run in enumerate(runs):  # one target and circle when the runs share them
+            snapshot(ax, run, time, n == 0 and slot == 0, frame=slot == 0 or not same,
+                     tagged=not same)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")

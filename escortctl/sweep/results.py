@@ -282,10 +282,112 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
     return "\n".join(lines)
 
 
+def _groups(v: Any, rows: Sequence[dict[str, str]]) -> tuple[list[Any], list[str], np.ndarray]:
+    """The x position of each row for variation ``v``, the tick labels (categories) or [] for
+    a numeric axis, and each row's bin: a grid, a choice or a few whole numbers are
+    categories; random numbers are cut into up to 10 bins of equal counts."""
+    values = [r.get(v.path, "") for r in rows]
+    numbers = [_number(x) for x in values]
+    few = len(set(values)) <= 12 and v.kind == "integer"
+    if v.kind in ("grid", "choice") or few or None in numbers:
+        labels = sorted(set(values), key=lambda x: (_number(x) is None, _number(x) or 0, x))
+        which = np.array([labels.index(x) for x in values], dtype=int)
+        return list(range(len(labels))), labels, which
+    x = np.array(numbers, dtype=float)
+    edges = np.unique(np.quantile(x, np.linspace(0, 1, min(11, len(x) + 1))))
+    if edges.size < 2:
+        edges = np.array([x.min() - 0.5, x.max() + 0.5])
+    which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+    return list(0.5 * (edges[:-1] + edges[1:])), [], which
+
+
+def _parameter_plot(v: Any, rows: Sequence[dict[str, str]], folder: Path) -> Path:
+    """success-<path>.png: above, the success rate per value (per bin of random draws) with
+    its 95 % Wilson interval and the refused draws (invalid scenarios) as grey crosses below
+    0 %; below, each criterion's settling time per trial against the value, with the median
+    per bin, and the trials that never settled as triangles along the top."""
+    import matplotlib.pyplot as plt
+
+    centres, labels, which = _groups(v, rows)
+    values = np.array([_number(r.get(v.path, "")) if not labels else 0.0 for r in rows],
+                      dtype=float)
+    x = np.array([centres[k] for k in which], dtype=float) if labels else values
+    ran = np.array([r["status"] != "invalid" for r in rows])
+    success = np.array([r["passed"] == "true" for r in rows])
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(6.4, 6.4), sharex=True)
+    points = []
+    for k, centre in enumerate(centres):
+        members = ran & (which == k)
+        if members.any():
+            low, high = wilson(int(success[members].sum()), int(members.sum()))
+            points.append((centre, 100 * success[members].mean(), 100 * low, 100 * high))
+    if points:
+        c, rate, low, high = (np.array(column) for column in zip(*points, strict=True))
+        top.errorbar(c, rate, yerr=[rate - low, high - rate], fmt="o-", capsize=4,
+                     color="tab:blue", label="success rate, 95 % Wilson interval")
+    refused = ~ran
+    if refused.any():
+        jitter = 0.08 * (np.arange(refused.sum()) % 5 - 2) if labels else 0.0
+        top.plot(x[refused] + jitter, np.full(refused.sum(), -8.0), marker="x",
+                 linestyle="none", color="0.45",
+                 label=f"refused draws (invalid scenario): {int(refused.sum())}")
+    top.set_ylim(-14, 105)
+    top.set_ylabel("success rate (%)")
+    top.grid(alpha=0.3)
+    top.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=2,
+               frameon=False)
+    fig.suptitle(f"{v.path}: {int(ran.sum())} trials ran"
+                 + (f", {int(refused.sum())} refused" if refused.any() else "")
+                 + ("" if labels else f", in {len(centres)} bins of equal counts"))
+    _settling_against(bottom, rows, x, which, centres, ran, bool(labels))
+    bottom.set_xlabel(v.path)
+    if labels:
+        bottom.set_xticks(centres, labels)
+    return _save(fig, folder / f"success-{v.path.replace('.', '-')}.png")
+
+
+def _settling_against(ax: Any, rows: Sequence[dict[str, str]], x: np.ndarray,
+                      which: np.ndarray, centres: Sequence[Any], ran: np.ndarray,
+                      categories: bool) -> None:
+    """Each criterion's settling time per trial against the varied value (below the success
+    rate), with the median per group; never settled: triangles along the top."""
+    highest = 0.0
+    never_at: list[tuple[str, np.ndarray]] = []
+    for n, c in enumerate(CRITERIA):
+        column = [r.get(f"{c}.settling_time", "") for r in rows]
+        times = np.array([_number(t) if t not in ("", "never") else np.nan for t in column])
+        never = ran & np.array([t == "never" for t in column])
+        if not (ran & np.isfinite(times)).any() and not never.any():
+            continue
+        color = f"C{n}"
+        shift = (n - 1.5) * 0.06 if categories else 0.0
+        keep = ran & np.isfinite(times)
+        ax.plot(x[keep] + shift, times[keep], marker=".", linestyle="none", alpha=0.35,
+                color=color, markersize=4)
+        medians = [(centre + shift, float(np.median(times[keep & (which == k)])))
+                   for k, centre in enumerate(centres) if (keep & (which == k)).any()]
+        if medians:
+            ax.plot(*zip(*medians, strict=True), marker="o", color=color, linewidth=1.2,
+                    label=f"{c} (median)")
+        highest = max(highest, float(np.nanmax(times[keep])) if keep.any() else 0.0)
+        if never.any():
+            never_at.append((color, x[never] + shift))
+    for color, where in never_at:
+        ax.plot(where, np.full(where.size, 1.08 * highest + 0.1), marker="^", linestyle="none",
+                color=color, markersize=5)
+    if never_at:
+        ax.plot([], [], marker="^", linestyle="none", color="0.3", label="never settled")
+    ax.set_ylabel("settling time (s)")
+    ax.grid(alpha=0.3)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, loc="upper right", ncols=2)
+
+
 def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Path]:
-    """success-<path>.png (success rate against each varied number, with Wilson intervals),
-    twist.png (trials per winding number, on graphs with cycles) and settling-<criterion>.png
-    (histograms); return the files written."""
+    """success-<path>.png per varied value (success rate with Wilson intervals, binned for
+    random draws, the refused draws, and the settling times against it), twist.png (trials
+    per winding number, on graphs with cycles) and settling-<criterion>.png (histograms);
+    return the files written."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -294,40 +396,8 @@ def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Pat
     ran = [r for r in rows if r["status"] != "invalid"]
     written: list[Path] = []
     for v in sweep.variations:
-        if v.kind == "random_box" or not ran:
-            continue
-        values = [r.get(v.path, "") for r in ran]
-        success = np.array([r["passed"] == "true" for r in ran])
-        numbers = [_number(x) for x in values]
-        fig, ax = plt.subplots(figsize=(6, 4))
-        if v.kind in ("grid", "choice") or None in numbers:
-            labels = sorted(set(values), key=lambda x: (_number(x) is None, _number(x) or 0, x))
-            groups = [success[[x == label for x in values]] for label in labels]
-            centres: list[Any] = list(range(len(labels)))
-            ax.set_xticks(centres, labels)
-        else:
-            x = np.array(numbers, dtype=float)
-            edges = np.unique(np.quantile(x, np.linspace(0, 1, min(11, len(x) + 1))))
-            which = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
-            groups = [success[which == k] for k in range(len(edges) - 1)]
-            centres = list(0.5 * (edges[:-1] + edges[1:]))
-        rates, lows, highs, kept_centres = [], [], [], []
-        for centre, g in zip(centres, groups, strict=True):
-            if g.size == 0:
-                continue
-            low, high = wilson(int(g.sum()), int(g.size))
-            rate = g.mean()
-            rates.append(100 * rate)
-            lows.append(100 * (rate - low))
-            highs.append(100 * (high - rate))
-            kept_centres.append(centre)
-        ax.errorbar(kept_centres, rates, yerr=[lows, highs], fmt="o-", capsize=4)
-        ax.set_ylim(-5, 105)
-        ax.set_xlabel(v.path)
-        ax.set_ylabel("success rate (%), 95 % Wilson interval")
-        ax.set_title(f"success against {v.path} ({len(ran)} trials)")
-        ax.grid(alpha=0.3)
-        written.append(_save(fig, folder / f"success-{v.path.replace('.', '-')}.png"))
+        if v.kind != "random_box" and rows:
+            written.append(_parameter_plot(v, rows, folder))
     counts = winding_counts(rows)
     if counts:
         total = sum(counts.values())
