@@ -84,10 +84,12 @@ def test_log_round_trips_every_channel(case4):
         summary = reader.get_summary()
         topics = {c.topic: summary.statistics.channel_message_counts[c.id]
                   for c in summary.channels.values()}
-        assert topics == {"/escort/state": frames, "/tf": frames, "/scene": frames}
+        # /escort/events opens with one message, so that it is there in a run without events.
+        assert topics == {"/escort/state": frames, "/tf": frames, "/scene": frames,
+                          "/escort/events": 1}
         schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
         assert schemas == {"/escort/state": "escortctl.State", "/tf": "foxglove.FrameTransforms",
-                           "/scene": "foxglove.SceneUpdate"}
+                           "/scene": "foxglove.SceneUpdate", "/escort/events": "foxglove.Log"}
         state_schema = next(summary.schemas[c.schema_id] for c in summary.channels.values()
                             if c.topic == "/escort/state")
         committed = json.loads((ROOT / "schemas" / "state.schema.json").read_text())
@@ -103,12 +105,12 @@ def test_log_round_trips_every_channel(case4):
                     "phi", "phi_dot", "spacing_error", "active", "saturated"}
             elif channel.topic == "/tf":
                 frames_ = [tf.child_frame_id for tf in decoded.transforms]
-                assert frames_ == ["target", "robot/r1", "robot/r2", "robot/r3"]
+                assert frames_ == ["target_fixed", "target", "robot/r1", "robot/r2", "robot/r3"]
                 for tf in decoded.transforms:
                     assert tf.timestamp.seconds * 10**9 + tf.timestamp.nanos == message.log_time
                     q = tf.rotation
                     assert math.isclose(q.x**2 + q.y**2 + q.z**2 + q.w**2, 1.0)
-            else:
+            elif channel.topic == "/scene":
                 ids = {e.id for e in decoded.entities}
                 assert {"target", "circle", "robot/r1", "estimate/r3", "trail/r2"} <= ids
                 circle = next(e for e in decoded.entities if e.id == "circle").lines[0]

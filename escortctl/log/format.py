@@ -22,6 +22,8 @@ SUMMARY_METADATA_NAME = "escortctl.summary"
 SCENARIO_ATTACHMENT = "scenario.yaml"
 WORLD_FRAME = "world"
 TARGET_FRAME = "target"
+#: Follows the target without turning: the parent of the target's and the robots' frames.
+TARGET_FIXED_FRAME = "target_fixed"
 
 
 def robot_frame(robot_id: str) -> str:
@@ -65,9 +67,11 @@ def state_schema() -> dict[str, Any]:
         "i": {"type": "string", "description": "first robot id"},
         "j": {"type": "string", "description": "second robot id"},
         "delta": _number("desired spacing delta_ij (rad)"),
-        "error": _number("wrap(phi_i - phi_j - delta_ij) into [-pi, pi) (rad), (17)"),
+        "error": _number("wrap(phi_i - phi_j - delta_ij) into [-pi, pi) (rad), (17); absent "
+                         "once a failure has cut the edge"),
         "active": {"type": "boolean", "description": "false once a failure has cut the edge"},
     }, "one graph edge")
+    edge["required"].remove("error")
     schema = _object({
         "timestamp": _object({
             "sec": {"type": "integer", "minimum": 0, "description": "seconds"},

@@ -4,13 +4,17 @@ Channels (see :mod:`escortctl.log.format`):
 
 - ``/escort/state``: JSON, schema ``escortctl.State`` (``schemas/state.schema.json``): the raw
   poses, commands, estimates and true target state, plus convenience fields;
-- ``/tf``: ``foxglove.FrameTransforms``, world -> target and world -> robot/<id>;
+- ``/tf``: ``foxglove.FrameTransforms``, world -> target_fixed -> {target, robot/<id>};
 - ``/scene``: ``foxglove.SceneUpdate``: robots as arrows with labels, the target, the desired
-  circle of radius R around it, each robot's estimate and a bounded trail per robot;
+  circle of radius R around it, each robot's estimate and a bounded trail per robot
+  (:mod:`escortctl.log.scene` builds both);
+- ``/escort/events``: ``foxglove.Log``, the run's events, opened by one message at t = 0 (so
+  the channel is there when nothing else happens);
 - for teams above :data:`~escortctl.log.format.LARGE_TEAM` robots, ``/robots`` instead
-  (``foxglove.PointCloud``, one coloured point per robot, packed with numpy), ``/tf`` holds
-  the target only and ``/scene`` the target and circle: per-robot objects would dominate the
-  recorder's time per frame, and Foxglove would not draw 100,000 labels anyway;
+  (``foxglove.PointCloud``, one coloured point per robot with its index, packed with numpy),
+  ``/tf`` holds the target's frames only and ``/scene`` the target and circle: per-robot
+  objects would dominate the recorder's time per frame, and Foxglove would not draw 100,000
+  labels anyway;
 - a metadata record ``escortctl`` (versions, scenario name and sha256, dt, duration, seed,
   status) and ``escortctl.summary`` (peaks and verdicts), and the scenario file's exact bytes as
   the attachment ``scenario.yaml``.
@@ -32,7 +36,6 @@ import json
 import math
 import os
 import platform
-from collections import deque
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -41,7 +44,7 @@ import orjson
 
 from escortctl import __version__
 from escortctl.log import format as logformat
-from escortctl.log import palette
+from escortctl.log.scene import Scene
 
 if TYPE_CHECKING:
     from escortctl.engine import Event, Frame, Result
@@ -50,9 +53,6 @@ if TYPE_CHECKING:
     from escortctl.scenario import LoadedScenario
 
 NS = 1_000_000_000
-#: Points kept in each robot's trail, and the log frames between two trail points.
-TRAIL_POINTS = 100
-CIRCLE_POINTS = 72
 _dumps = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
 
@@ -143,41 +143,21 @@ class Recorder:
                 self.cloud = PointCloudChannel(logformat.ROBOTS_TOPIC, context=self.context)
             self.writer.attach(log_time=0, create_time=0, name=logformat.SCENARIO_ATTACHMENT,
                                media_type="application/yaml", data=loaded.source)
+            # The events channel is written with its first message: one at the start, so that
+            # a layout's Log panel finds the topic in a run without events.
+            self.events.log(m.Log(timestamp=m.Timestamp(0, 0), level=m.LogLevel.Info,
+                                  message=f"escortctl {__version__}: {problem.name}, "
+                                          f"{problem.n} robots, {problem.duration:g} s",
+                                  name="escortctl", file="", line=0), log_time=0)
         except BaseException:
             self.abort()
             raise
         self.edge_ids = [(self.ids[i], self.ids[j]) for i, j in
                          zip(problem.edges.i, problem.edges.j, strict=True)]
         self.delta = problem.delta
-        rgb = [palette.robot_color(k) for k in range(problem.n)]
-        self.colors = [] if self.large else [m.Color(r=r, g=g, b=b, a=1.0) for r, g, b in rgb]
-        self.cloud_colors = np.round(255 * np.array([(*c, 1.0) for c in rgb])).astype(np.uint8)
-        self.target_color = m.Color(r=palette.TARGET[0], g=palette.TARGET[1],
-                                    b=palette.TARGET[2], a=1.0)
-        self.circle_color = m.Color(r=palette.CIRCLE[0], g=palette.CIRCLE[1],
-                                    b=palette.CIRCLE[2], a=1.0)
-        angles = np.linspace(0.0, 2 * math.pi, CIRCLE_POINTS, endpoint=False)
-        radius = problem.gains.radius
-        self.circle = [m.Point3(x=radius * math.cos(a), y=radius * math.sin(a), z=0.0)
-                       for a in angles]
-        self.identity = m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)  # Quaternion() has w = 0
-        self.origin = m.Pose(position=m.Vector3(x=0.0, y=0.0, z=0.0), orientation=self.identity)
-        self.trails: list[deque[Any]] = [deque(maxlen=TRAIL_POINTS)
-                                         for _ in ([] if self.large else self.ids)]
-        # A trail point every few frames, so the trail spans about 4 s of motion.
-        log_rate = 1.0 / (problem.dt * problem.log_every)
-        self.trail_every = max(1, round(4.0 * log_rate / TRAIL_POINTS))
+        self.scene_of = Scene(m, problem, self.large)
         self.frames = 0
         self.closed = False
-        # The collision markers so far, (id, primitives): every /scene message resends them,
-        # since after a seek Foxglove restores only the latest message of a topic.
-        self.collisions: list[tuple[str, dict[str, Any]]] = []
-        self.body = problem.body_radius
-        # Each body's outline, about the robot's centre (none for points).
-        self.outlines = [[m.Point3(x=r * math.cos(a), y=r * math.sin(a), z=0.0) for a in angles]
-                         if r > 0 else None for r in self.body.tolist()]
-        self.collision_color = m.Color(r=palette.COLLISION[0], g=palette.COLLISION[1],
-                                       b=palette.COLLISION[2], a=1.0)
 
     # ------------------------------------------------------------------------------ per frame
 
@@ -201,10 +181,10 @@ class Recorder:
         # round-trip repr); every float is finite by construction.
         self.state.log(orjson.dumps(self._state(frame, geometry, stamp)), log_time=t_ns)
         timestamp = self.m.Timestamp(t_ns // NS, t_ns % NS)
-        self.tf.log(self._transforms(frame, pose, timestamp), log_time=t_ns)
-        self.scene.log(self._scene(frame, pose, timestamp), log_time=t_ns)
+        self.tf.log(self.scene_of.transforms(frame, pose, timestamp), log_time=t_ns)
+        self.scene.log(self.scene_of.update(frame, pose, timestamp), log_time=t_ns)
         if self.large:
-            self.cloud.log(self._cloud(pose, timestamp), log_time=t_ns)
+            self.cloud.log(self.scene_of.cloud(pose, timestamp), log_time=t_ns)
         self.frames += 1
 
     def _state(self, frame: Frame, g: Geometry, stamp: dict[str, int]) -> dict[str, Any]:
@@ -228,7 +208,9 @@ class Recorder:
         delta = (frame.delta if frame.delta is not None else self.delta).tolist()
         edge_on = (frame.edge_active if frame.edge_active is not None
                    else np.ones(m, bool)).tolist()
-        edges = [{"i": i, "j": j, "delta": d, "error": err, "active": on}
+        # A cut edge's error means nothing (its robots no longer keep a spacing): absent.
+        edges = [{"i": i, "j": j, "delta": d, "error": err, "active": on} if on else
+                 {"i": i, "j": j, "delta": d, "active": on}
                  for (i, j), d, err, on in zip(self.edge_ids, delta,
                                                np.nan_to_num(g.edge_error[0], nan=0.0).tolist(),
                                                edge_on, strict=True)]
@@ -245,104 +227,6 @@ class Recorder:
                                        "robots": [self.ids[i], self.ids[j]]}
         return state
 
-    def _yaw(self, yaw: float) -> Any:
-        return self.m.Quaternion(x=0.0, y=0.0, z=math.sin(0.5 * yaw), w=math.cos(0.5 * yaw))
-
-    def _transforms(self, frame: Frame, pose: np.ndarray, timestamp: Any) -> Any:
-        m = self.m
-        tx, ty = frame.target.tolist()
-        vx, vy = frame.target_velocity.tolist()
-        heading = math.atan2(vy, vx) if (vx or vy) else 0.0
-        transforms = [m.FrameTransform(
-            timestamp=timestamp, parent_frame_id=logformat.WORLD_FRAME,
-            child_frame_id=logformat.TARGET_FRAME, translation=m.Vector3(x=tx, y=ty, z=0.0),
-            rotation=self._yaw(heading))]
-        robots = [] if self.large else zip(self.ids, pose.tolist(), strict=True)
-        for rid, (x, y, th) in robots:
-            transforms.append(m.FrameTransform(
-                timestamp=timestamp, parent_frame_id=logformat.WORLD_FRAME,
-                child_frame_id=logformat.robot_frame(rid), translation=m.Vector3(x=x, y=y, z=0.0),
-                rotation=self._yaw(th)))
-        return m.FrameTransforms(transforms=transforms)
-
-    def _entity(self, timestamp: Any, entity_id: str, **primitives: Any) -> Any:
-        return self.m.SceneEntity(timestamp=timestamp, frame_id=logformat.WORLD_FRAME,
-                                  id=entity_id, lifetime=self.m.Duration(0, 0),
-                                  frame_locked=False, **primitives)
-
-    def _scene(self, frame: Frame, pose: np.ndarray, timestamp: Any) -> Any:
-        m = self.m
-        tx, ty = frame.target.tolist()
-        at_target = m.Pose(position=m.Vector3(x=tx, y=ty, z=0.0), orientation=self.identity)
-        size = 0.12 * self.problem.gains.radius
-        entities = [
-            self._entity(timestamp, "target", spheres=[m.SpherePrimitive(
-                pose=at_target, size=m.Vector3(x=size, y=size, z=size),
-                color=self.target_color)]),
-            self._entity(timestamp, "circle", lines=[m.LinePrimitive(
-                type=m.LinePrimitiveLineType.LineLoop, pose=at_target, thickness=0.03,
-                scale_invariant=False, points=self.circle, color=self.circle_color)]),
-        ]
-        entities += [self._entity(timestamp, name, **marker) for name, marker in self.collisions]
-        if self.large:
-            return m.SceneUpdate(entities=entities)
-        add_trail_point = self.frames % self.trail_every == 0
-        arrow = 0.15 * self.problem.gains.radius
-        estimates = frame.estimate[0].tolist()
-        for k, (rid, (x, y, th)) in enumerate(zip(self.ids, pose.tolist(), strict=True)):
-            color = self.colors[k]
-            here = m.Vector3(x=x, y=y, z=0.0)
-            trail = self.trails[k]
-            if add_trail_point:
-                trail.append(m.Point3(x=x, y=y, z=0.0))
-            ex, ey = estimates[k]
-            entities.append(self._entity(
-                timestamp, f"robot/{rid}",
-                arrows=[m.ArrowPrimitive(pose=m.Pose(position=here, orientation=self._yaw(th)),
-                                         shaft_length=arrow, shaft_diameter=0.25 * arrow,
-                                         head_length=0.5 * arrow, head_diameter=0.5 * arrow,
-                                         color=color)],
-                texts=[m.TextPrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y, z=0.4),
-                                                   orientation=self.identity),
-                                       billboard=True, font_size=14.0, scale_invariant=True,
-                                       color=color, text=rid)]))
-            outline = self.outlines[k]
-            if outline is not None:  # the body, so that a collision shows as discs touching
-                entities.append(self._entity(timestamp, f"body/{rid}", lines=[m.LinePrimitive(
-                    type=m.LinePrimitiveLineType.LineLoop,
-                    pose=m.Pose(position=here, orientation=self.identity), thickness=0.02,
-                    scale_invariant=False, points=outline, color=color)]))
-            entities.append(self._entity(
-                timestamp, f"estimate/{rid}", spheres=[m.SpherePrimitive(
-                    pose=m.Pose(position=m.Vector3(x=ex, y=ey, z=0.0),
-                                orientation=self.identity),
-                    size=m.Vector3(x=0.4 * size, y=0.4 * size, z=0.4 * size), color=color)]))
-            lines = [m.LinePrimitive(type=m.LinePrimitiveLineType.LineStrip, pose=self.origin,
-                                     thickness=0.02, scale_invariant=False, points=list(trail),
-                                     color=color)] if len(trail) >= 2 else []
-            entities.append(self._entity(timestamp, f"trail/{rid}", lines=lines))
-        return m.SceneUpdate(entities=entities)
-
-    def _cloud(self, pose: np.ndarray, timestamp: Any) -> Any:
-        """Every robot as one point of its colour: x, y, z float32 and r, g, b, a uint8."""
-        m = self.m
-        n = pose.shape[0]
-        packed = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
-                                    ("rgba", "u1", (4,))])
-        packed["x"], packed["y"] = pose[:, 0], pose[:, 1]
-        packed["rgba"] = self.cloud_colors
-        f32, u8 = m.PackedElementFieldNumericType.Float32, m.PackedElementFieldNumericType.Uint8
-        fields = [m.PackedElementField(name="x", offset=0, type=f32),
-                  m.PackedElementField(name="y", offset=4, type=f32),
-                  m.PackedElementField(name="z", offset=8, type=f32),
-                  m.PackedElementField(name="red", offset=12, type=u8),
-                  m.PackedElementField(name="green", offset=13, type=u8),
-                  m.PackedElementField(name="blue", offset=14, type=u8),
-                  m.PackedElementField(name="alpha", offset=15, type=u8)]
-        return m.PointCloud(timestamp=timestamp, frame_id=logformat.WORLD_FRAME,
-                            pose=self.origin, point_stride=16, fields=fields,
-                            data=packed.tobytes())
-
     def event(self, event: Event) -> None:
         """Record an :class:`~escortctl.engine.Event` on ``/escort/events`` (foxglove.Log)."""
         m = self.m
@@ -353,29 +237,7 @@ class Recorder:
                               message=event.message, name="escortctl", file="", line=0),
                         log_time=t_ns)
         if event.pair is not None and event.where is not None:
-            self.collisions.append(self._collision(event))
-
-    def _collision(self, event: Event) -> tuple[str, dict[str, Any]]:
-        """A lasting /scene marker where a pair came into contact: a red ring around the
-        midpoint of their centres, and the pair and time as its label."""
-        m = self.m
-        assert event.pair is not None and event.where is not None
-        i, j = event.pair
-        x, y = event.where
-        size = max(float(self.body[i] + self.body[j]), 0.02 * self.problem.gains.radius)
-        at = m.Pose(position=m.Vector3(x=x, y=y, z=0.0), orientation=self.identity)
-        ring = [m.Point3(x=size * math.cos(a), y=size * math.sin(a), z=0.0)
-                for a in np.linspace(0.0, 2 * math.pi, 32, endpoint=False).tolist()]
-        return f"collision/{len(self.collisions) + 1}", {
-            "lines": [m.LinePrimitive(type=m.LinePrimitiveLineType.LineLoop, pose=at,
-                                      thickness=0.04, scale_invariant=False, points=ring,
-                                      color=self.collision_color)],
-            "texts": [m.TextPrimitive(pose=m.Pose(position=m.Vector3(x=x, y=y - size, z=0.3),
-                                                  orientation=self.identity),
-                                      billboard=True, font_size=12.0, scale_invariant=True,
-                                      color=self.collision_color,
-                                      text=f"collision {self.ids[i]}-{self.ids[j]} "
-                                           f"t={event.t:.3f}s")]}
+            self.scene_of.collision(event)
 
     # ------------------------------------------------------------------------------ the end
 
