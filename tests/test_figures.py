@@ -4,9 +4,6 @@ animate's default output."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 from matplotlib.colors import to_rgb
@@ -127,7 +124,7 @@ def test_size_dpi_font_and_text_kept_as_text(logs, tmp_path):
     (png,) = plot.render(logs["star"], tmp_path, ["radius"], "png", options)
     with Image.open(png) as image:
         assert image.size == (700, 520)
-    (svg,) = plot.render(logs["star"], tmp_path, ["sheet"], "svg", options)
+    (svg,) = plot.render(logs["star"], tmp_path, ["radius"], "svg", options)
     text = svg.read_text()
     assert "<text" in text and "distance to the target (15)" in text
     with figure.context(options):
@@ -148,26 +145,38 @@ def test_bad_figure_options_name_the_option(given, message):
 
 
 def test_figure_options_on_the_command_line(logs, tmp_path):
-    done = subprocess.run([sys.executable, "-m", "escortctl", "plot", str(logs["star"].path),
-                           "-o", str(tmp_path), "--panels", "radius", "--size", "4,3", "--dpi",
-                           "50", "--window", ":2"], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
+    from typer.testing import CliRunner
+
+    from escortctl.cli import app
+
+    done = CliRunner().invoke(app, ["plot", str(logs["star"].path), "-o", str(tmp_path),
+                                    "--panels", "radius", "--size", "4,3", "--dpi", "50",
+                                    "--window", ":2"])
+    assert done.exit_code == 0, done.output
     with Image.open(tmp_path / "star-radius.png") as image:
         assert image.size == (200, 150)
-    bad = subprocess.run([sys.executable, "-m", "escortctl", "plot", str(logs["star"].path),
-                          "-o", str(tmp_path), "--window", "9:"], capture_output=True, text=True)
-    assert bad.returncode == 2 and bad.stderr.strip() == (
+    bad = CliRunner().invoke(app, ["plot", str(logs["star"].path), "-o", str(tmp_path),
+                                   "--window", "9:"])
+    assert bad.exit_code == 2 and bad.stderr.strip() == (
         "escortctl plot: --window 9:: the log ends at 4 s")
+    bad = CliRunner().invoke(app, ["compare", str(logs["star"].path), str(logs["big"].path),
+                                   "--style", "nope"])
+    assert bad.exit_code == 2 and bad.stderr.startswith(
+        "escortctl compare: --style nope: not a matplotlib style")
 
 
-def test_animate_writes_runs_log_name_gif_and_makes_the_folder(logs, tmp_path):
+def test_animate_writes_runs_log_name_gif_and_makes_the_folder(logs, tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from escortctl.cli import app
+
     assert default_output(logs["star"].path).as_posix() == "runs/star.gif"
     short = tmp_path / "short.mcap"
     runner.run(scenario.load(EXAMPLES / "star-bodies.yaml",
                              ["simulation.duration=1", "criteria.after=0.5"]), short)
-    done = subprocess.run([sys.executable, "-m", "escortctl", "animate", str(short), "-q",
-                           "--speed", "5"], capture_output=True, text=True, cwd=tmp_path)
-    assert done.returncode == 0, done.stderr
+    monkeypatch.chdir(tmp_path)
+    done = CliRunner().invoke(app, ["animate", str(short), "-q", "--speed", "5"])
+    assert done.exit_code == 0, done.output
     assert done.stdout.strip() == "runs/short.gif (5 frames)"
     with Image.open(tmp_path / "runs" / "short.gif") as gif:
         assert gif.n_frames == 5 and gif.size == (512, 480)

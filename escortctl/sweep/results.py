@@ -20,7 +20,7 @@ import numpy as np
 
 from escortctl.evaluation.criteria import CRITERIA
 from escortctl.reports import Line
-from escortctl.sweep.spec import Sweep
+from escortctl.sweep.spec import Sweep, Variation
 
 RESULTS = "results.csv"
 SUMMARY = "summary.md"
@@ -282,7 +282,8 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
     return "\n".join(lines)
 
 
-def _groups(v: Any, rows: Sequence[dict[str, str]]) -> tuple[list[Any], list[str], np.ndarray]:
+def _groups(v: Variation, rows: Sequence[dict[str, str]],
+            ) -> tuple[list[Any], list[str], np.ndarray]:
     """The x position of each row for variation ``v``, the tick labels (categories) or [] for
     a numeric axis, and each row's bin: a grid, a choice or a few whole numbers are
     categories; random numbers are cut into up to 10 bins of equal counts."""
@@ -301,7 +302,7 @@ def _groups(v: Any, rows: Sequence[dict[str, str]]) -> tuple[list[Any], list[str
     return list(0.5 * (edges[:-1] + edges[1:])), [], which
 
 
-def _parameter_plot(v: Any, rows: Sequence[dict[str, str]], folder: Path) -> Path:
+def _parameter_plot(v: Variation, rows: Sequence[dict[str, str]], folder: Path) -> Path:
     """success-<path>.png: above, the success rate per value (per bin of random draws) with
     its 95 % Wilson interval and the refused draws (invalid scenarios) as grey crosses below
     0 %; below, each criterion's settling time per trial against the value, with the median
