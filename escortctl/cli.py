@@ -16,7 +16,6 @@ from typing import Annotated
 import typer
 
 from escortctl import options, terminal
-from escortctl.version import __version__
 
 #: Which engine simulates (escortctl.options.Engine).
 Engine = options.Engine
@@ -34,16 +33,9 @@ app = typer.Typer(
 )
 
 
-def _version(value: bool) -> None:
-    if value:
-        typer.echo(f"escortctl {__version__}")
-        raise typer.Exit()
-
-
 @app.callback()
 def main(
-    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
-                                          help="Print the version and exit.")] = False,
+    version: options.VersionOption = False,
 ) -> None:
     """Simulate teams of unicycle robots escorting and patrolling a moving target."""
     terminal.ignore_file_size_signal()
@@ -143,7 +135,9 @@ def run_command(
           terminal.exit_on(EngineUnavailableError, 1,
                            lambda exc: f"{loaded.file}: --engine compiled: {exc}"),
           terminal.progress(loaded.problem.name, loaded.problem.steps, show) as update):
-        report = run.run(loaded, log, engine=engine.value, on_progress=update)
+        report = run.run(loaded, log, engine=engine.value, on_progress=update,
+                         on_notice=None if quiet else terminal.err,
+                         compile_in_background=True)
     # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
     console.print(summary.robot_table(report))
@@ -258,12 +252,14 @@ def sweep_command(
 
 
 @app.command("plot")
+@terminal.figure_options
 def plot_command(
     log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images.")
                       ] = Path("runs/plots"),
-    fmt: options.FormatOption = "png",
-    panels: options.PanelsOption = None,
+    fmt: terminal.FormatOption = "png",
+    panels: terminal.PanelsOption = None,
+    figure: terminal.FigureOptions | None = None,
 ) -> None:
     """Draw the paper's figures from a log (headless); prints the files written.
 
@@ -276,29 +272,30 @@ def plot_command(
     chosen = terminal.panels_or_exit(panels, fmt)
     terminal.distinct([("the log", log)], plot.render_paths(log, output, chosen, fmt))
     with terminal.reading_log_writing(output, "the images"):
-        written = plot.render(reader.read(log), output, chosen, fmt)
-    for path in written:
-        typer.echo(str(path))
+        written = plot.render(reader.read(log), output, chosen, fmt, figure)
+    typer.echo("\n".join(map(str, written)))
 
 
 @app.command("compare")
+@terminal.figure_options
 def compare_command(
-    log_a: Annotated[Path, typer.Argument(help="The first log (.mcap): solid lines, the "
+    log_a: Annotated[Path, typer.Argument(help="The first log (.mcap): blue solid lines, the "
                                           "reference of the change column.", show_default=False)],
-    log_b: Annotated[Path, typer.Argument(help="The second log (.mcap): dashed lines.",
-                                          show_default=False)],
+    log_b: Annotated[Path, typer.Argument(help="The second log (.mcap): orange dashed "
+                                          "lines.", show_default=False)],
     output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images and "
                                          "the table (Markdown).")] = Path("runs/compare"),
     labels: Annotated[list[str] | None, typer.Option(
         "--label", help="Names of the two runs in the legends and the table, given twice "
         "(default: the file names, or A and B when they are the same).")] = None,
-    fmt: options.FormatOption = "png",
-    panels: options.PanelsOption = None,
+    fmt: terminal.FormatOption = "png",
+    panels: terminal.PanelsOption = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print the table as JSON instead.")
                        ] = False,
+    figure: terminal.FigureOptions | None = None,
 ) -> None:
-    """Overlay two runs on the panels of plot and print their settling times and worst errors
-    side by side; writes <A>-vs-<B>-<panel>.png and <A>-vs-<B>.md.
+    """Overlay two runs on the panels of plot; print the parameters that differ, then the
+    settling times and worst errors side by side; writes <A>-vs-<B>-<panel>.png, <A>-vs-<B>.md.
 
     Exit 0 on success, 1 on an unwritable output, 2 on a usage error (a bad option, an output
     that is one of the logs) or when a log cannot be read.
@@ -313,20 +310,19 @@ def compare_command(
     terminal.distinct([("LOG_A", log_a), ("LOG_B", log_b)],
                       plot.compare_paths(names, output, chosen, fmt))
     with terminal.reading_log_writing(output, "the comparison"):
-        table, written = plot.compare([log_a, log_b], names, output, chosen, fmt)
+        table, written = plot.compare([log_a, log_b], names, output, chosen, fmt, figure)
     if as_json:
         sys.stdout.write(comparison.as_json(table, names, [str(log_a), str(log_b)]))
         return
     Console(width=max(100, Console().width)).print(comparison.rich_table(table, names))
-    for path in written:
-        typer.echo(str(path))
+    typer.echo("\n".join(map(str, written)))
 
 
 @app.command("animate")
 def animate_command(
     log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
-    output: Annotated[Path, typer.Option("-o", "--output", help="The .gif (or .mp4) to write.")
-                      ] = Path("runs/animation.gif"),
+    output: Annotated[Path | None, typer.Option("-o", "--output", help="The .gif (or .mp4) to "
+                                                "write (default: runs/<log name>.gif).")] = None,
     speed: Annotated[float, typer.Option("--speed", min=0.01,
                                          help="Simulated seconds per second of animation.")
                      ] = 2.0,
@@ -340,15 +336,16 @@ def animate_command(
     from escortctl.log import reader
     from escortctl.reports import animation
 
-    terminal.distinct([("the log", log)], [("-o", output)])
-    with (terminal.reading_log_writing(output, "the animation"),
+    target = output or animation.default_output(log)
+    terminal.distinct([("the log", log)], [("-o" if output else "the animation", target)])
+    with (terminal.reading_log_writing(target, "the animation"),
           terminal.exit_on(animation.AnimationError, 1)):
         data = reader.read(log)
-        total = animation.plan(data, output, speed)
+        total = animation.plan(data, target, speed, make_folder=output is None)
         with terminal.progress("frames", total, not quiet and sys.stderr.isatty()) as update:
-            animation.animate(data, output, speed=speed, on_progress=None if update is None
+            animation.animate(data, target, speed=speed, on_progress=None if update is None
                               else lambda done, _total: update(done))
-    typer.echo(f"{output} ({total} frames)")
+    typer.echo(f"{target} ({total} frames)")
 
 
 @app.command("export")

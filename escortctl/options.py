@@ -3,8 +3,10 @@
 Every command that runs a scenario (``run``, ``check``, ``sweep``) takes ``--set``,
 ``--engine``, ``--allow-assumption-violations``, ``-q`` and ``-o``; those that only read one
 (``validate``, ``analyze``, ``show``) take ``--set`` and ``--allow-assumption-violations``;
-those that draw (``plot``, ``compare``) take ``--format`` and ``--panels``. Only typer is
-imported here (``--engine``'s names are looked up when a command's help or options need them).
+those that draw (``plot``, ``compare``) take ``--format``, ``--panels`` and the figure options
+(declared in :mod:`escortctl.terminal`, with :func:`~escortctl.terminal.figure_options`).
+Only typer is imported here (``--engine``'s names are looked up when a command's help or
+options need them).
 """
 
 from __future__ import annotations
@@ -15,6 +17,18 @@ from typing import Annotated
 import typer
 
 from escortctl import terminal
+
+
+def _version(value: bool) -> None:
+    if value:
+        from escortctl.version import __version__
+
+        typer.echo(f"escortctl {__version__}")
+        raise typer.Exit()
+
+
+VersionOption = Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                             help="Print the version and exit.")]
 
 
 def _engines() -> tuple[str, ...]:
@@ -45,12 +59,6 @@ NoLogOption = Annotated[bool, typer.Option(
     "--no-log", help="Simulate and judge without writing a log.")]
 MaxWorkOption = Annotated[float, typer.Option("--max-work", min=0, help="Refuse runs of more "
                           "robot-steps, steps x (robots + 100): 1e10 is ~17 min compiled.")]
-FormatOption = Annotated[str, typer.Option("--format", metavar="png|svg|pdf",
-                                           help="png, svg or pdf.")]
-PanelsOption = Annotated[list[str] | None, typer.Option(
-    "--panels", metavar="PANEL", help="A panel to draw, given once per panel (--panels radius "
-    "--panels spacing): trajectories, radius, angular-velocity, spacing, estimation, "
-    "separation, inputs, sheet. Default: all.")]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print JSON instead.")]
 
 # run

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import os
 import re
 import shutil
 import time
@@ -96,6 +97,7 @@ class Report:
     engine: str = "numpy"  # the engine that ran: numpy | compiled
     replaced: bool = False  # the log was written over an earlier file
     separation: Separation | None = None  # over every step; None for a lone robot
+    compile_time: float = 0.0  # s of wall_time spent compiling the engine (a first run)
 
     @property
     def samples(self) -> Samples:
@@ -111,7 +113,9 @@ class Report:
 
     @property
     def steps_per_second(self) -> float:
-        return self.steps / self.wall_time if self.wall_time > 0 else float("inf")
+        """Steps per second of the simulation alone (not the engine's compilation)."""
+        simulating = self.wall_time - self.compile_time
+        return self.steps / simulating if simulating > 0 else float("inf")
 
     @property
     def passed(self) -> bool:
@@ -250,8 +254,31 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
                            f"{human(free)} is free; {advice}")
 
 
+def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
+                     background: bool) -> str:
+    """The engine for a run that chose the compiled one, and what to tell the user when the
+    kernel is not compiled on this machine yet."""
+    from escortctl.engine import compiled, warm
+
+    if not compiled.needs_compiling(problem):
+        return "compiled"
+    folder = compiled.cache_folder(problem)
+    if (background and engine == "auto" and warm.numpy_is_quicker(problem)
+            and os.environ.get("ESCORTCTL_BACKGROUND_COMPILE", "1") != "0"
+            and warm.start(folder)):
+        notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
+               f"engine (about {warm.numpy_seconds(problem):.0f} s) while it builds in the "
+               f"background for the next runs (into {folder})")
+        return "numpy"
+    notice(f"compiling the engine for this machine, once (about 15 s idle, up to a minute on "
+           f"a busy machine); later runs load it from {folder}")
+    return "compiled"
+
+
 def run(loaded: LoadedScenario, log_path: Path | None, *,
         on_progress: Callable[[int], None] | None = None, engine: str = "auto",
+        on_notice: Callable[[str], None] | None = None,
+        compile_in_background: bool = False,
         on_frame: Callable[[Frame], None] | None = None) -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and judge it.
 
@@ -263,10 +290,17 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     report says which one ran. The log is written to a temporary file beside ``log_path`` and
     renamed into place when finished, so an existing log is never left half-overwritten. A
     Ctrl-C or a non-finite state ends the run early; the log is still finished, with that
-    status.
+    status. ``on_notice`` is told, before it starts, when the compiled engine must first be
+    compiled on this machine (a first run takes that much longer, once). With
+    ``compile_in_background`` and ``engine="auto"``, a run that is quicker on numpy than that
+    compile runs there while the kernel compiles in a background process for the next runs
+    (:mod:`escortctl.engine.warm`).
     """
     problem = loaded.problem
     chosen = choose_engine(problem, engine)
+    if chosen == "compiled":
+        chosen = _while_compiling(problem, engine, on_notice or (lambda text: None),
+                                  compile_in_background)
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
@@ -300,4 +334,5 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     return Report(loaded.file, problem, log_path, result.status, result.reason, result.steps,
                   wall, result.peak_speed[0], result.peak_turn_rate[0], judged,
                   None if result.saturated_steps is None else result.saturated_steps[0],
-                  result.events, chosen, replaced, Separation.of(result, problem.ids))
+                  result.events, chosen, replaced, Separation.of(result, problem.ids),
+                  result.compile_time)

@@ -32,10 +32,16 @@ def forms(page: Path) -> list[tuple[int, str]]:
     found = []
     for block in FENCE.finditer(text):
         start = text.count("\n", 0, block.start()) + 2
-        for k, line in enumerate(block.group(1).splitlines()):
+        lines, k = block.group(1).splitlines(), 0
+        while k < len(lines):
+            line, first = lines[k], k
+            while line.endswith("\\") and k + 1 < len(lines):  # a command that goes on
+                k += 1
+                line = line[:-1] + " " + lines[k].strip()
             match = re.match(r"^\s*(?:\$ )?(?:[A-Z_]+=\S+ )*(escortctl(?: .*)?)$", line)
             if match:
-                found.append((start + k, match.group(1)))
+                found.append((start + first, match.group(1)))
+            k += 1
     prose = FENCE.sub(lambda m: "\n" * m.group(0).count("\n"), text)
     found += [(prose.count("\n", 0, m.start()) + 1, " ".join(m.group(1).split()))
               for m in SPAN.finditer(prose)]
@@ -44,15 +50,16 @@ def forms(page: Path) -> list[tuple[int, str]]:
 
 def words(form: str) -> list[str]:
     """The arguments a synopsis or an example stands for: comments and redirections dropped,
-    ``[X]...`` as X twice, ``[X]`` as X, ``A...`` as A twice, ``a|b`` as a, numbers for
-    number placeholders."""
+    ``[X]...`` as X twice, ``[X]`` as X, ``A...`` as A twice (``T,T,...`` is one value),
+    ``a|b`` as a, numbers for number placeholders."""
     form = re.split(r"\s+#|\s+>|\s+\|\s+|\s+&&", form)[0]
     while re.search(r"\[[^\[\]]*\]", form):
         form = re.sub(r"\[([^\[\]]*)\]\.\.\.", r"\1 \1", form)
         form = re.sub(r"\[([^\[\]]*)\]", r"\1", form)
     out = []
     for word in shlex.split(form)[1:]:
-        repeat = 2 if word.endswith("...") and word != "..." else 1
+        # FILES... is one or more; T,T,... is one value, a list.
+        repeat = 2 if word.endswith("...") and not word.endswith(",...") and word != "..." else 1
         word = word.removesuffix("...") if repeat == 2 else word
         if "|" in word and not word.startswith("-"):
             word = word.split("|")[0]

@@ -230,6 +230,12 @@ def test_a_second_process_loads_the_compiled_kernel_from_the_cache():
         done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
         assert done.returncode == 0, done.stderr
     hits, misses = done.stdout.split()
+    # ... and a new process knows, before it runs, that it need not compile.
+    probe = ("from escortctl import scenario\nfrom escortctl.engine import compiled\n"
+             f"loaded = scenario.load({str(PAPER / 'case-4.yaml')!r})\n"
+             "print(compiled.needs_compiling(loaded.problem))\n")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.stdout.strip() == "False", done.stdout + done.stderr
     assert misses == "0" and int(hits) >= 1, done.stdout
 
 
@@ -260,3 +266,66 @@ def test_the_compiled_code_is_cached_under_a_digest_of_every_file_compiled_into_
     for function in (kernel.chunk_serial, kernel.chunk_parallel, proximity.build, tally.fold):
         assert Path(function._cache._cache_path).is_relative_to(folder)
     assert jit.cache_directory("/elsewhere").is_relative_to("/elsewhere")  # NUMBA_CACHE_DIR
+
+
+def test_a_first_run_is_told_the_engine_compiles_and_its_rate_counts_the_simulation(
+        monkeypatch, tmp_path):
+    from types import SimpleNamespace
+
+    from escortctl.engine import compiled
+    from escortctl.reports.summary import run_lines
+
+    never_compiled = SimpleNamespace(signatures=[], _cache=SimpleNamespace(
+        _cache_file=SimpleNamespace(_index_path=str(tmp_path / "none.nbi")),
+        _cache_path=str(tmp_path)))
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.2",
+                                                   "criteria.after=0.1"])
+    monkeypatch.setattr(compiled, "variant", lambda n: never_compiled)
+    assert compiled.needs_compiling(loaded.problem)
+    told: list[str] = []
+    report = runner.run(loaded, None, engine="numpy", on_notice=told.append)
+    assert told == []  # the numpy engine compiles nothing
+    monkeypatch.setattr(runner, "choose_engine", lambda problem, engine: "compiled")
+    monkeypatch.setattr(runner, "simulate", lambda problem, **kw: engine.simulate(
+        problem, **{**kw, "engine": "numpy"}))
+    runner.run(loaded, None, on_notice=told.append)
+    assert len(told) == 1 and "compiling the engine" in told[0] and str(tmp_path) in told[0]
+    import dataclasses
+
+    slow = dataclasses.replace(report, wall_time=10.0, compile_time=9.0)
+    assert slow.steps_per_second == pytest.approx(report.steps / 1.0)
+    assert "(9.0 s of it compiling the engine, once)" in run_lines(slow)[-1].text
+
+
+@needs_numba
+def test_a_compiled_run_reports_its_compile_time_apart():
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.1",
+                                                   "criteria.after=0.05"])
+    result = engine.simulate(loaded.problem, engine="compiled")
+    assert result.compile_time >= 0.0
+    from escortctl.engine import compiled
+
+    assert not compiled.needs_compiling(loaded.problem)  # compiled (or loaded) by now
+
+
+def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_background(
+        monkeypatch):
+    from escortctl.engine import compiled, warm
+
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem: True)
+    monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
+    started: list[str] = []
+    monkeypatch.setattr(warm, "start", lambda folder: started.append(folder) or True)
+    told: list[str] = []
+    short = scenario.load(PAPER / "case-4.yaml").problem  # about 6 s on numpy
+    assert runner._while_compiling(short, "auto", told.append, True) == "numpy"
+    assert started == ["/cache/here"] and "builds in the background" in told[-1]
+    # Asked for by name, or too long for numpy: compiled, after saying it compiles.
+    assert runner._while_compiling(short, "compiled", told.append, True) == "compiled"
+    long = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=600"]).problem
+    assert not warm.numpy_is_quicker(long)
+    assert runner._while_compiling(long, "auto", told.append, True) == "compiled"
+    assert "compiling the engine for this machine, once" in told[-1] and len(started) == 1
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")  # CI: the engine asked for
+    assert runner._while_compiling(short, "auto", told.append, True) == "compiled"

@@ -109,10 +109,17 @@ def _one(scenario: Scenario, log: Path | None, engine: str,
                                       max_work=max_work)
     frames = Frames(loaded.problem)
     report = running.run(loaded, destination, engine=engine, on_progress=on_progress,
-                         on_frame=frames.add)
+                         on_frame=frames.add, on_notice=_notice)
     if report.status == "interrupted":
         raise KeyboardInterrupt
     return frames.run(0, **_outcome(report, scenario))
+
+
+def _notice(text: str) -> None:
+    """What ``escortctl run`` says before a long first compile, on stderr."""
+    import sys
+
+    print(f"escortctl: {text}", file=sys.stderr)
 
 
 def _outcome(report: Report, scenario: Scenario) -> dict[str, Any]:
