@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import inspect
 import sys
+import typing
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from enum import EnumType, StrEnum
@@ -381,9 +382,13 @@ def figure_options(command: Callable[..., Any]) -> Callable[..., Any]:
     signature = inspect.signature(command)
     # The command's own annotations are strings (postponed evaluation) of its module's names;
     # ``figure``'s may name a type imported only for type checkers, and is not evaluated.
-    own = [p.replace(annotation=eval(p.annotation, command.__globals__)
-                     if isinstance(p.annotation, str) else p.annotation)
-           for p in signature.parameters.values() if p.name != "figure"]
+    kept = [p for p in signature.parameters.values() if p.name != "figure"]
+
+    def stub() -> None: ...
+
+    stub.__annotations__ = {p.name: p.annotation for p in kept}
+    hints = typing.get_type_hints(stub, globalns=command.__globals__, include_extras=True)
+    own = [p.replace(annotation=hints[p.name]) for p in kept]
     added = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default,
                                annotation=annotation)
              for name, annotation, default in FIGURE_OPTIONS]
