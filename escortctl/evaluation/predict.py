@@ -11,14 +11,13 @@ proof exhibits, not bounds:
   t_r = ln(chi0 / tol) / k1 with chi0 = max_i |r_i(0) - R| about the target, but not before
   the estimates (which the robots circle) are within the same tolerance:
   t_r = max(ln(chi0 / tol) / k1, ln(e0 / tol) / gain);
-- spacing: near the circle every robot turns at w_d - h(e_i), so the bearings obey
-  phi-dot = w_d 1 - h(D delta-error): linearised, the edge errors decay at the rates
-  h'(0) lambda_k(L) and the slowest is h'(0) lambda_2(L), the graph's algebraic connectivity
-  (a 20-robot path graph has lambda_2 = 0.025, the paper's 3-robot path 1: 40x slower). From
-  an initial error of at most pi, t_s = t_r + ln(pi / tol) / (h'(0) lambda_2);
-- angular velocity: |phi_i-dot - w_d| = |h(e_i)| <= h'(0) |e_i|, so it settles with the spacing:
-  t_w = t_r + ln(h'(0) pi / tol) / (h'(0) lambda_2).
-  After a failure the survivors re-space: both count from the last failure instead of t_r.
+- spacing and angular velocity, from this team's own initial poses
+  (:mod:`escortctl.evaluation.forecast`): the transient stepped with the law until the radius,
+  headings and estimate have converged, then the reduced phase dynamics phi_i-dot =
+  w_d - h(e_i) of (33) on the circle (:mod:`escortctl.evaluation.phase`), read off like the
+  criteria read a run; on graphs with cycles the same run says whether this start ends
+  twisted (its winding numbers) and which robots would then sit on one point.
+  After a failure the graph in force changes at the failure's time.
 
 Assumption 3 asks R (|w_d| - h0) > max ||q_t-dot||. The controller sees the *estimate*, which
 moves at about gain * e0 while the estimator converges; when that exceeds the bound, the
@@ -36,9 +35,10 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -46,9 +46,14 @@ from escortctl.method import graph, hfunction
 from escortctl.problem import Problem
 from escortctl.scenario import LoadedScenario
 
-#: Predicted settling times are first-order: the tests hold them within this factor of the
-#: simulated ones (measured on the bundled scenarios: 0.6-2.5).
+if TYPE_CHECKING:
+    from escortctl.evaluation.forecast import Forecast
+
+#: The estimation and radius predictions are first-order: the tests hold them within this
+#: factor of the simulated ones (measured on the bundled scenarios: 0.6-2.5).
 FACTOR = 3.0
+#: The spacing and angular-velocity forecasts: within 25 % and a factor 2 (tests/test_analysis.py).
+SPACING_ACCURACY = 0.25
 #: A spanning tree is suggested edge by edge up to this size (a larger one would be a line of
 #: megabytes: the edges to drop are named instead).
 LISTED_EDGES = 50
@@ -65,15 +70,25 @@ class Finding:
     formula: str
     verdict: str  # ok | info | warning
     note: str = ""
+    method: str = ""  # a prediction's method, in a few words ("closed form", ...)
+    assumptions: str = ""  # what the prediction assumes
+    seconds: float | None = None  # how long computing it took
 
     def line(self) -> str:
-        value = "" if self.value is None else f" = {self.value:.4g}{self.unit}"
+        value = ("" if self.value is None else " = never" if self.value == math.inf
+                 else f" = {self.value:.4g}{self.unit}")
         note = f"; {self.note}" if self.note else ""
+        method = f"{self.method}: " if self.method else ""
+        assumes = f"; {self.assumptions}" if self.assumptions else ""
         return (f"{self.verdict.upper():<7} {self.topic}: {self.quantity}{value}  "
-                f"[{self.formula}]{note}")
+                f"[{method}{self.formula}]{note}{assumes}")
 
     def as_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        """The finding for JSON: a value that is never reached is null with ``never: true``."""
+        out = dataclasses.asdict(self)
+        if self.value == math.inf:
+            out["value"], out["never"] = None, True
+        return out
 
 
 @dataclass(frozen=True)
@@ -100,8 +115,10 @@ def _ln_ratio(start: float, tolerance: float) -> float:
     return math.log(start / tolerance) if start > tolerance else 0.0
 
 
-def predict(loaded: LoadedScenario) -> Prediction:
-    """The first-order settling times of the module docstring."""
+def predict(loaded: LoadedScenario, ahead: Forecast | None = None,
+            use_forecast: bool = True) -> Prediction:
+    """The settling times of the module docstring (``ahead``: the forecast, when made;
+    ``use_forecast=False``: no spacing and angular velocity)."""
     p = loaded.problem
     tolerance = p.tolerances.get
     target0 = p.target.position(np.array([0.0]))[0]
@@ -115,17 +132,20 @@ def predict(loaded: LoadedScenario) -> Prediction:
     # the estimates are within its tolerance.
     radius = max(_ln_ratio(chi0, radius_tol) / p.gains.k1,
                  _ln_ratio(e0, radius_tol) / p.estimator_gain)
-    slope = float(hfunction.derivative(p.gains.h_kind, p.gains.h_gain, np.array(0.0)))
-    rate = slope * algebraic_connectivity(p.edges)
-    # After a failure the survivors re-space from scratch: count from the last one.
-    start = max([radius] + [step * p.dt for _, step in p.imperfections.failures])
     spacing = angular = None
-    if rate > 0 and p.edges.count:
-        if tolerance("spacing"):
-            spacing = start + _ln_ratio(math.pi, tolerance("spacing")) / rate
-        if tolerance("angular_velocity"):
-            angular = start + _ln_ratio(slope * math.pi, tolerance("angular_velocity")) / rate
+    if use_forecast and p.edges.count and (tolerance("spacing")
+                                           or tolerance("angular_velocity")):
+        ahead = ahead or forecast(loaded)
+        spacing, angular = ahead.spacing, ahead.angular_velocity
     return Prediction(estimation, radius if tolerance("radius") else None, spacing, angular)
+
+
+def forecast(loaded: LoadedScenario) -> Forecast:
+    """The forecast of ``loaded``'s run against its spacing and angular-velocity tolerances."""
+    from escortctl.evaluation.forecast import forecast as ahead
+
+    p = loaded.problem
+    return ahead(p, p.tolerances.get("spacing"), p.tolerances.get("angular_velocity"))
 
 
 def initial_commands(loaded: LoadedScenario) -> tuple[np.ndarray, np.ndarray]:
@@ -194,9 +214,11 @@ def _demand_findings(problem: Problem) -> list[Finding]:
     return out
 
 
-def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
+def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = True,
+            ) -> list[Finding]:
     """Every finding for ``loaded`` (see the module docstring); ``commands=False`` leaves out
-    the commands at t = 0 (which need the engine)."""
+    the commands at t = 0 (which need the engine), ``use_forecast=False`` the spacing,
+    angular-velocity and twist predictions (which step the transient)."""
     p, facts = loaded.problem, loaded.facts
     out: list[Finding] = []
     out.append(Finding(
@@ -225,63 +247,15 @@ def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
             f"above the bound {bound:.3g} m/s for about {lasts:.3g} s, while the estimator "
             "converges; start estimation.initial nearer the target or lower estimation.gain "
             "to stay inside Assumption 3"))
-    prediction = predict(loaded)
+    ahead = forecast(loaded) if use_forecast and p.edges.count else None
     lam2 = algebraic_connectivity(p.edges)
     slope = float(hfunction.derivative(p.gains.h_kind, p.gains.h_gain, np.array(0.0)))
     out.append(Finding("graph", "algebraic connectivity lambda_2(L)", lam2, "",
                        "second smallest eigenvalue of the Laplacian", "info",
                        f"the slowest spacing mode decays at h'(0) lambda_2 = {slope * lam2:.3g}"
                        " /s"))
-    formulas = {"estimation": f"ln(e0 / tol) / gain, e0 = {e0:.3g} m",
-                "radius": "max(ln(max |r_i(0) - R| / tol) / k1, ln(e0 / tol) / gain)",
-                "spacing": "t_radius + ln(pi / tol) / (h'(0) lambda_2)",
-                "angular_velocity": "t_radius + ln(h'(0) pi / tol) / (h'(0) lambda_2)"}
-    latest = 0.0
-    for name, value in dataclasses.asdict(prediction).items():  # in the order they build up
-        tolerance = p.tolerances.get(name)
-        if value is None or tolerance is None:
-            continue
-        latest = max(latest, value)
-        out.append(Finding("settling", f"predicted {name} settling time", value, " s",
-                           formulas[name], "info", f"tolerance {tolerance:g}"))
-    after, duration = p.tolerances.after, p.duration
-    if latest > after:
-        out.append(Finding(
-            "settling", "criteria.after shorter than the slowest prediction", after, " s",
-            f"predicted {latest:.3g} s", "warning",
-            f"the criteria will likely fail; set criteria.after to about {1.5 * latest:.3g} s "
-            f"and simulation.duration to at least {max(duration, 2 * latest):.3g} s"))
-    elif duration < 1.5 * latest:
-        out.append(Finding(
-            "settling", "duration close to the slowest prediction", duration, " s",
-            f"predicted {latest:.3g} s", "warning",
-            f"little time is left to check the criteria; set simulation.duration to about "
-            f"{2 * latest:.3g} s"))
-    cycles = p.edges.count - p.n + 1
-    if cycles > 0:
-        tree = spanning_tree(p.edges)
-        ids = p.ids
-
-        def listed(edges: Sequence[int]) -> str:
-            return ", ".join(f"[{ids[int(p.edges.i[k])]}, {ids[int(p.edges.j[k])]}"
-                             + (f", {p.edges.w[k]:g}" if p.edges.w[k] != 1 else "") + "]"
-                             for k in edges)
-
-        # A large team's tree would make a line of megabytes: name the edges to drop instead.
-        off = sorted(set(range(p.edges.count)) - set(tree))
-        fix = (f"graph: {{edges: [{listed(tree)}]}}" if len(tree) <= LISTED_EDGES else
-               f"drop {listed(off)}" if len(off) <= 5 else
-               f"drop {len(off)} edges, e.g. graph: {{topology: path}}")
-        out.append(Finding(
-            "graph", "independent cycles |E| - n + 1", float(cycles), "",
-            f"{p.edges.count} - {p.n} + 1", "warning",
-            "twisted equilibria exist (e_i = 0 for every robot while the spacings are wrong by "
-            "a whole turn around a cycle) and the paper's convergence argument does not cover "
-            f"them; a spanning tree keeps it valid: {fix}"))
-    else:
-        out.append(Finding("graph", "independent cycles |E| - n + 1", 0.0, "",
-                           f"{p.edges.count} - {p.n} + 1", "ok",
-                           "a tree: e_i = 0 for every robot implies every spacing is met"))
+    out += _settling_findings(loaded, ahead, e0)
+    out += _cycle_findings(p, ahead)
     out += _demand_findings(p)
     if not commands:
         return out
@@ -302,14 +276,109 @@ def analyze(loaded: LoadedScenario, commands: bool = True) -> list[Finding]:
     return out
 
 
+def _settling_findings(loaded: LoadedScenario, ahead: Forecast | None,
+                       e0: float) -> list[Finding]:
+    """A line per predicted settling time, then a warning when one comes after
+    ``criteria.after`` (the criteria would fail)."""
+    from escortctl.evaluation.forecast import ASSUMES
+
+    p = loaded.problem
+    prediction = predict(loaded, ahead, use_forecast=ahead is not None)
+    closed = "closed form"
+    stage = "" if ahead is None else f"{ahead.transient}; then {ahead.method}"
+    how = {"estimation": (closed, f"ln(e0 / tol) / gain, e0 = {e0:.3g} m (6)",
+                          "assumes every robot linked or reached through the graph (H > 0)"),
+           "radius": (closed, "max(ln(max |r_i(0) - R| / tol) / k1, ln(e0 / tol) / gain)",
+                      "assumes the heading aligned (s_i = 0 in (25))"),
+           "spacing": ("forecast", stage, ASSUMES),
+           "angular_velocity": ("forecast", stage, ASSUMES)}
+    out, latest = [], 0.0
+    for name, value in dataclasses.asdict(prediction).items():  # in the order they build up
+        tolerance = p.tolerances.get(name)
+        if value is None or tolerance is None:
+            continue
+        method, formula, assumes = how[name]
+        note = f"tolerance {tolerance:g}"
+        seconds = None
+        if method == "forecast" and ahead is not None:
+            method, seconds = ahead.kind, ahead.seconds.get("total")
+            if value == math.inf:
+                note += ("; this start ends twisted (below)" if ahead.is_twisted else
+                         "; not within the tolerance where the forecast stopped")
+            elif ahead.balances:
+                note += ("; passes a balance at +-pi on the way, where the run lingers for a "
+                         "time the forecast cannot say")
+        if math.isfinite(value):
+            latest = max(latest, value)
+        out.append(Finding("settling", f"predicted {name} settling time", value, " s",
+                           formula, "info", note, method, assumes, seconds))
+    after = p.tolerances.after
+    if latest > after:
+        out.append(Finding(
+            "settling", "criteria.after shorter than the slowest prediction", after, " s",
+            f"predicted {latest:.3g} s", "warning",
+            f"the criteria will likely fail; set criteria.after to about "
+            f"{(1 + SPACING_ACCURACY) * latest:.3g} s and simulation.duration to at least "
+            f"{max(p.duration, (1 + 2 * SPACING_ACCURACY) * latest):.3g} s"))
+    elif latest and after < (1 + SPACING_ACCURACY) * latest:
+        out.append(Finding(
+            "settling", "criteria.after close to the slowest prediction", after, " s",
+            f"predicted {latest:.3g} s", "info",
+            f"within the forecasts' accuracy ({100 * SPACING_ACCURACY:.0f} %): about "
+            f"{(1 + SPACING_ACCURACY) * latest:.3g} s leaves a margin"))
+    return out
+
+
+def _cycle_findings(p: Problem, ahead: Forecast | None) -> list[Finding]:
+    """The graph's independent cycles, and whether this start ends twisted."""
+    cycles = p.edges.count - p.n + 1
+    if cycles <= 0:
+        return [Finding("graph", "independent cycles |E| - n + 1", 0.0, "",
+                        f"{p.edges.count} - {p.n} + 1", "ok",
+                        "a tree: e_i = 0 for every robot implies every spacing is met")]
+    tree = spanning_tree(p.edges)
+    ids = p.ids
+
+    def listed(edges: Sequence[int]) -> str:
+        return ", ".join(f"[{ids[int(p.edges.i[k])]}, {ids[int(p.edges.j[k])]}"
+                         + (f", {p.edges.w[k]:g}" if p.edges.w[k] != 1 else "") + "]"
+                         for k in edges)
+
+    # A large team's tree would make a line of megabytes: name the edges to drop instead.
+    off = sorted(set(range(p.edges.count)) - set(tree))
+    fix = (f"graph: {{edges: [{listed(tree)}]}}" if len(tree) <= LISTED_EDGES else
+           f"drop {listed(off)}" if len(off) <= 5 else
+           f"drop {len(off)} edges, e.g. graph: {{topology: path}}")
+    out = [Finding(
+        "graph", "independent cycles |E| - n + 1", float(cycles), "",
+        f"{p.edges.count} - {p.n} + 1", "warning",
+        "twisted equilibria exist (e_i = 0 for every robot while the spacings are wrong by "
+        "a whole turn around a cycle) and the paper's convergence argument does not cover "
+        f"them; a spanning tree keeps it valid: {fix}")]
+    if ahead is None:
+        return out
+    from escortctl.evaluation.forecast import ASSUMES
+    from escortctl.evaluation.judged import collocated_lines
+
+    notes = collocated_lines(ahead.collocated) if ahead.is_twisted else []
+    if ahead.is_twisted and p.tolerances.get("spacing"):
+        notes.append("the spacing criterion cannot pass")
+    out.append(Finding(
+        "graph", "this start: " + ahead.twist_line(), None, "",
+        "winding numbers of the edge errors around the fundamental cycles at the end of the "
+        "forecast run", "warning" if ahead.is_twisted else "ok", "; ".join(notes), ahead.kind,
+        ASSUMES, ahead.seconds.get("total")))
+    return out
+
 
 def report(file: str, loaded: LoadedScenario, as_json: bool = False) -> str:
     """What ``escortctl analyze`` prints about ``file``: a line on the team, then a line per
     finding, or all of it as JSON."""
+    start = time.perf_counter()
     findings = analyze(loaded)
     if as_json:
-        return json.dumps({"scenario": file, "findings": [f.as_dict() for f in findings]},
-                          indent=2)
+        return json.dumps({"scenario": file, "seconds": time.perf_counter() - start,
+                           "findings": [f.as_dict() for f in findings]}, indent=2)
     p = loaded.problem
     return "\n".join([f"{file}: {p.n} robots, {p.edges.count} edges",
                       *(f.line() for f in findings)])

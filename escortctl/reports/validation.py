@@ -29,7 +29,8 @@ def validate(file: Path, settings: Sequence[str], allow_assumption_violations: b
     imp = loaded.problem.imperfections
     # The commands at t = 0 need the engine; they can only be a problem under actuator limits.
     limited = math.isfinite(imp.v_max) or math.isfinite(imp.w_max)
-    for f in analyze(loaded, commands=limited):
+    # The forecast steps the transient: analyze gives it (validate stays fast).
+    for f in analyze(loaded, commands=limited, use_forecast=False):
         if f.verdict == "warning":
             value = "" if f.value is None else f" = {f.value:.4g}{f.unit}"
             note = f"; {f.note}" if f.note else ""
