@@ -22,6 +22,9 @@ if TYPE_CHECKING:
 
 #: Teams up to this size: dense H and a union-find for the components, no scipy.
 DENSE_UP_TO = 2000
+#: lambda_2 densely up to this size: a dense eigvalsh of 1,000 robots takes 0.2-0.5 s, the
+#: sparse route below 10 ms (``escortctl analyze`` asks for it).
+DENSE_CONNECTIVITY_UP_TO = 300
 
 
 @dataclass(frozen=True)
@@ -220,7 +223,7 @@ def _algebraic_connectivity(edges: EdgeList) -> float:
     n = edges.n
     if n < 2:
         return 0.0
-    if n <= DENSE_UP_TO:
+    if n <= DENSE_CONNECTIVITY_UP_TO:
         return float(np.linalg.eigvalsh(pinned_dense(edges, np.zeros(n)))[1])
     if components(edges).max() > 0:
         return 0.0
