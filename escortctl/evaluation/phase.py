@@ -39,8 +39,9 @@ because the rates are known in advance; an adaptive one would spend its effort o
 fastest mode. When the team enters the linear regime (b) after the last failure, (L) takes
 over: its modal solution above for small graphs (n m <= :data:`MODAL_WORK`, a dense
 eigendecomposition), else implicit (backward) Euler on (L) with a factorised sparse
-I + c dt L, the step doubling every :data:`LEVEL` steps up to 0.02 / (c lambda_2) (the slow
-modes, which decide the settling, then err by 1 %; the fast ones it damps, as they are). RK4
+I + c dt L, the step growing fourfold every :data:`LEVEL` steps up to 0.02 / (c lambda_2) (the
+slow modes, which decide the settling, then err by 1 %; the fast ones it damps, as they are,
+and at each step size the modes fast enough to be damped wrongly have decayed by e^-20). RK4
 there would need lambda_max / lambda_2 steps per time constant: 4 10^5 on a 1,000-robot path.
 
 The settling times are read off as the criteria read them
@@ -59,14 +60,15 @@ import numpy as np
 
 from escortctl.method import hfunction
 from escortctl.method.angles import wrap
-from escortctl.method.graph import EdgeList, RowSums, cycles, incidence
+from escortctl.method.graph import Cycles, EdgeList, cycles
 
 #: The linear regime: |e_i| up to where h(e) stays within this fraction of h'(0) e.
 LINEARITY = 0.02
 #: The modal solution is used when n x m (dense eigenvectors times edges) is at most this.
 MODAL_WORK = 200_000
-#: Implicit Euler: steps at each step size before it doubles.
-LEVEL = 16
+#: Implicit Euler: steps at each step size before it grows by GROWTH.
+LEVEL = 24
+GROWTH = 4.0
 #: Work limits: RK4 node-steps (n x steps), implicit Euler steps.
 RK4_WORK = 30_000_000
 IMPLICIT_STEPS = 4000
@@ -117,16 +119,28 @@ class Graph:
 
     def __post_init__(self) -> None:
         self.on = self.w > 0
-        self.weighted: RowSums = incidence(EdgeList(self.n, self.i, self.j, self.w))
         self.modes: tuple[np.ndarray, np.ndarray] | None = None  # eigh(L), once asked for
+        self._cycles: Cycles | None = None
+
+    def differences(self, psi: np.ndarray) -> np.ndarray:
+        """psi_i - psi_j - delta_ij, unwrapped, every edge."""
+        return psi[self.i] - psi[self.j] - self.delta
 
     def errors(self, psi: np.ndarray) -> np.ndarray:
         """x = wrap(psi_i - psi_j - delta_ij) of (17), every edge."""
-        return wrap(psi[self.i] - psi[self.j] - self.delta)
+        return wrap(self.differences(psi))
 
     def spacing_error(self, x: np.ndarray) -> np.ndarray:
-        """e = D x of (18)."""
-        return self.weighted.apply(x[None])[0]
+        """e = D x of (18): each edge's a_ij x_ij added to robot i, subtracted from j."""
+        weighted = self.w * x
+        return (np.bincount(self.i, weighted, self.n)
+                - np.bincount(self.j, weighted, self.n))
+
+    def cycles(self) -> Cycles:
+        """The fundamental cycles of the edges in force (built once)."""
+        if self._cycles is None:
+            self._cycles = cycles(self.in_force())
+        return self._cycles
 
     def in_force(self) -> EdgeList:
         k = np.flatnonzero(self.on)
@@ -325,9 +339,9 @@ def _first_false(need: Callable[[float], bool], scale: float) -> float:
 def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
              tolerance: tuple[float, float], dt: float, connectivity: float) -> Tail:
     """Backward Euler on (L) from ``psi`` at ``t1``: (I + c dt L) psi' = psi + c dt D b, the
-    branch b = B^T psi - x read off each step (a wrap is followed), the step doubling every
-    :data:`LEVEL` steps up to 0.02 / (c lambda_2), until the bounds say both criteria stay
-    where they are."""
+    branch b = B^T psi - x read off each step (a wrap is followed), the step growing every
+    :data:`LEVEL` steps by :data:`GROWTH` up to 0.02 / (c lambda_2), until the bounds say both
+    criteria stay where they are."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 
@@ -337,23 +351,28 @@ def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
     edges = graph.in_force()
     on = graph.on
     lap = laplacian(edges).tocsc()
-    eye = sp.identity(graph.n, format="csc")
-    largest = 0.02 / (c * connectivity) if connectivity > 0 else dt * 2.0**40
+    eye = sp.identity(graph.n, format="csc")  # csc + csc stays csc: no conversion per level
+    largest = 0.02 / (c * connectivity) if connectivity > 0 else dt * GROWTH**20
     tol_s, tol_w = tolerance
     floor = float(edges.w.min(initial=1.0))
-    basis = cycles(edges)
+    basis = graph.cycles()
     times, spacing, angular = [], [], []
     t, step, taken, complete = t1, dt, 0, False
-    factor = None
+    factor, branch, twisted = None, None, False
     while taken <= IMPLICIT_STEPS:
-        x = graph.errors(psi)
+        raw = graph.differences(psi)
+        x = wrap(raw)
         e = graph.spacing_error(x)
         times.append(t)
         spacing.append(float(np.abs(x[on]).max(initial=0.0)))
         angular.append(c * float(np.abs(e[graph.active]).max(initial=0.0)))
-        norm_e = float(np.linalg.norm(e))
-        if basis.count and np.any(np.rint(basis.sums(x[on]) / (2 * math.pi)) != 0):
-            # Twisted: x -> x*, and |x - x*|^2 <= |e|^2 / (lambda_2 min a).
+        norm_e = math.sqrt(float(np.sum(e * e)))  # not np.linalg.norm: BLAS threads, 100x
+        wound = raw - x
+        if branch is None or np.any(wound != branch):  # the windings change only on a wrap
+            branch = wound
+            twisted = bool(basis.count) and bool(np.any(np.rint(
+                basis.sums(x[on]) / (2 * math.pi)) != 0))
+        if twisted:  # x -> x*, and |x - x*|^2 <= |e|^2 / (lambda_2 min a)
             close = connectivity > 0 and norm_e / math.sqrt(connectivity * floor) <= 0.01 * tol_s
         else:  # x -> 0, and max |x_k| <= sqrt(sum a x^2 / min a), which never increases
             close = math.sqrt(float(np.sum(edges.w * x[on] ** 2)) / floor) <= tol_s
@@ -361,9 +380,10 @@ def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
             complete = True
             break
         if factor is None or (taken % LEVEL == 0 and step < largest):
-            step = dt if factor is None else min(2.0 * step, largest)
-            factor = splu((eye + (c * step) * lap).tocsc())
-        pushed = graph.spacing_error(psi[graph.i] - psi[graph.j] - x)  # D b
+            step = dt if factor is None else min(GROWTH * step, largest)
+            # A symmetric ordering: COLAMD fills a ring's factor, and its solves take 7x as long.
+            factor = splu(eye + (c * step) * lap, permc_spec="MMD_AT_PLUS_A")
+        pushed = graph.spacing_error(raw + graph.delta - x)  # D b, b = delta + 2 pi k
         psi = factor.solve(psi + c * step * pushed)
         t += step
         taken += 1
