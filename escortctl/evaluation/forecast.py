@@ -91,12 +91,16 @@ def _cuts_after(problem: Problem, handover: float) -> list[tuple[float, phase.Gr
 
 
 def forecast(problem: Problem, spacing_tolerance: float | None,
-             angular_tolerance: float | None) -> Forecast:
+             angular_tolerance: float | None, stepped: bool | None = None) -> Forecast:
     """Predict the run of ``problem`` (module docstring); a tolerance of None is not
-    reported (the run is integrated to :data:`DEFAULT_TOLERANCE` instead)."""
+    reported (the run is integrated to :data:`DEFAULT_TOLERANCE` instead). ``stepped``
+    forces the transient to be stepped (True) or not (False: the radial lag); None leaves it
+    to :func:`escortctl.evaluation.transient.affordable`."""
     p, g = problem, problem.gains
     start = time.perf_counter()
-    first = transient.predict(p)
+    if stepped is None:
+        stepped = transient.affordable(p)
+    first = transient.simulate(p) if stepped else transient.radial_lag(p)
     stage1 = time.perf_counter()
     shape = phase.Shape.of(g.h_kind, g.h_gain)
     graph = phase.Graph(p.n, p.edges.i, p.edges.j, first.weights, first.delta, first.active)

@@ -72,7 +72,7 @@ GROWTH = 4.0
 #: Work limits: RK4 node-steps (n x steps), implicit Euler steps.
 RK4_WORK = 30_000_000
 IMPLICIT_STEPS = 4000
-#: An edge error within this of pi with every |e_i| below it is a balance (see integrate).
+#: An edge error within this of pi, in the linear regime, is a balance (see integrate).
 BALANCE = 1e-2
 #: RK4 steps before (L) is tried again when it would have wrapped.
 RETRY = 20
@@ -225,9 +225,11 @@ def integrate(psi: np.ndarray, t0: float, graph: Graph, shape: Shape,
                          " linearised there)")
             break
         edge = np.flatnonzero(graph.on & (np.abs(x) >= math.pi - BALANCE))
-        if largest_e <= BALANCE and edge.size:
-            # A balance: every e_i = 0 with an edge error at the wrap point pi, an
-            # equilibrium only of the discontinuous (P). The run leaves it; cross over.
+        if largest_e <= shape.linear and edge.size:
+            # A balance: an edge error at the wrap point pi in the linear regime, where (L)
+            # would carry it past pi (the modal tail said so) and (P), whose push reverses
+            # there, holds it: an equilibrium only of the discontinuous (P). The run leaves
+            # it, after a while and by perturbations (P) leaves out; cross over at once.
             k = int(edge[0])
             psi[graph.i[k]] += math.copysign(math.pi - abs(x[k]) + 1e-3, x[k])
             nudged.append(k)
@@ -380,7 +382,9 @@ def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
             complete = True
             break
         if factor is None or (taken % LEVEL == 0 and step < largest):
-            step = dt if factor is None else min(GROWTH * step, largest)
+            # The first steps a sixteenth of RK4's: backward Euler errs by about c lambda dt / 2
+            # on a mode's rate, and the fastest still count right after the switch.
+            step = dt / GROWTH**2 if factor is None else min(GROWTH * step, largest)
             # A symmetric ordering: COLAMD fills a ring's factor, and its solves take 7x as long.
             factor = splu(eye + (c * step) * lap, permc_spec="MMD_AT_PLUS_A")
         pushed = graph.spacing_error(raw + graph.delta - x)  # D b, b = delta + 2 pi k

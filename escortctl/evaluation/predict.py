@@ -358,9 +358,10 @@ def _cycle_findings(p: Problem, ahead: Forecast | None) -> list[Finding]:
     if ahead is None:
         return out
     from escortctl.evaluation.forecast import ASSUMES
-    from escortctl.evaluation.judged import collocated_lines
 
-    notes = collocated_lines(ahead.collocated) if ahead.is_twisted else []
+    notes = (["robots that would end on one point (a collision): "
+              + "; ".join(" = ".join(group) for group in ahead.collocated)]
+             if ahead.is_twisted and ahead.collocated else [])
     if ahead.is_twisted and p.tolerances.get("spacing"):
         notes.append("the spacing criterion cannot pass")
     out.append(Finding(

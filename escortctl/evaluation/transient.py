@@ -180,7 +180,9 @@ def simulate(problem: Problem) -> Transient:
                 pose = unicycle.step(pose, v, w, p.dt)
     if not np.isfinite(pose).all():
         raise FloatingPointError("the predicted transient left the finite numbers")
-    how = (f"the law (23), (28) stepped at dt = {p.dt:g} s to t = {k * p.dt:.3g} s"
+    how = ("the robots start on the circle, heading along the field (no transient)"
+           if settled and k == 0 else
+           f"the law (23), (28) stepped at dt = {p.dt:g} s to t = {k * p.dt:.3g} s"
            + ("" if settled else f" (the cap; max |r - R| = {chi.max(initial=0.0):.3g} m there)"))
     return Transient(k * p.dt, phi, topology.active.copy(), topology.weights.copy(),
                      topology.delta.copy(), np.array(times), np.array(spacing),
@@ -200,11 +202,7 @@ def radial_lag(problem: Problem) -> Transient:
     none = np.zeros(0)
     return Transient(0.0, wrap(phi), np.ones(p.n, bool), p.edges.w.copy(), p.delta.copy(),
                      none, none, none, False,
-                     f"not stepped ({p.n} robots x {expected_duration(p):.3g} s / dt is above "
-                     f"{BUDGET:.0e} robot-steps): bearings at t = 0 with the radial lag "
-                     "-(w_d / k1) ln(r_i(0) / R)")
-
-
-def predict(problem: Problem) -> Transient:
-    """:func:`simulate` when :func:`affordable`, else :func:`radial_lag`."""
-    return simulate(problem) if affordable(problem) else radial_lag(problem)
+                     "not stepped" + ("" if affordable(p) else
+                                      f" ({p.n} robots x {expected_duration(p):.3g} s / dt is "
+                                      f"above {BUDGET:.0e} robot-steps)")
+                     + ": bearings at t = 0 with the radial lag -(w_d / k1) ln(r_i(0) / R)")
