@@ -105,12 +105,12 @@ def validate_command(
 @app.command("analyze")
 def analyze_command(
     scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON (methods, seconds).")] = False,
     set_: SetOption = None,
     allow_assumption_violations: AllowOption = False,
 ) -> None:
-    """Predict before running: assumptions with their margins, settling times against the
-    tolerances, the graph's cycles (twisted equilibria) and the commands at t = 0.
+    """Predict before running: assumptions with their margins, this start's settling times
+    against the tolerances and whether it ends twisted, and the commands at t = 0.
 
     Exit 0 (warnings included), 1 on an invalid scenario.
     """

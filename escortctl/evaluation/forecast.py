@@ -131,8 +131,6 @@ def forecast(problem: Problem, spacing_tolerance: float | None,
 
     spacing = (read(np.concatenate([first.spacing, run.spacing]), spacing_tolerance)
                if p.edges.count else None)
-    if spacing is not None and q.any():
-        spacing = math.inf
     angular = read(np.concatenate([first.angular, run.angular]), angular_tolerance)
     tail = ("modal" if "modes" in run.method else "implicit Euler"
             if "implicit" in run.method else "")

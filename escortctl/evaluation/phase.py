@@ -55,6 +55,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -66,7 +67,9 @@ from escortctl.method.graph import Cycles, EdgeList, cycles
 LINEARITY = 0.02
 #: The modal solution is used when n x m (dense eigenvectors times edges) is at most this.
 MODAL_WORK = 200_000
-#: Implicit Euler: steps at each step size before it grows by GROWTH.
+#: Implicit Euler: its largest step is CAP / (c lambda_2), where the slowest mode's rate errs
+#: by CAP / 2 (1 %); it takes LEVEL steps at each step size before it grows by GROWTH.
+CAP = 0.02
 LEVEL = 24
 GROWTH = 4.0
 #: Work limits: RK4 node-steps (n x steps), implicit Euler steps.
@@ -342,8 +345,10 @@ def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
              tolerance: tuple[float, float], dt: float, connectivity: float) -> Tail:
     """Backward Euler on (L) from ``psi`` at ``t1``: (I + c dt L) psi' = psi + c dt D b, the
     branch b = B^T psi - x read off each step (a wrap is followed), the step growing every
-    :data:`LEVEL` steps by :data:`GROWTH` up to 0.02 / (c lambda_2), until the bounds say both
-    criteria stay where they are."""
+    :data:`LEVEL` steps by :data:`GROWTH` up to :data:`CAP` / (c lambda_2), until the bounds say
+    both criteria stay where they are: sum a (x - x*)^2 within the spacing tolerance left
+    above max |x*| (x* = 0 untwisted, else x - B^T L^+ e, :func:`_gradient`), or max |x*| above
+    it (never), and |e|_2 h'(0) within the angular-velocity one."""
     import scipy.sparse as sp
     from scipy.sparse.linalg import splu
 
@@ -354,13 +359,14 @@ def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
     on = graph.on
     lap = laplacian(edges).tocsc()
     eye = sp.identity(graph.n, format="csc")  # csc + csc stays csc: no conversion per level
-    largest = 0.02 / (c * connectivity) if connectivity > 0 else dt * GROWTH**20
+    largest = CAP / (c * connectivity) if connectivity > 0 else dt * GROWTH**20
     tol_s, tol_w = tolerance
     floor = float(edges.w.min(initial=1.0))
     basis = graph.cycles()
     times, spacing, angular = [], [], []
     t, step, taken, complete = t1, dt, 0, False
-    factor, branch, twisted = None, None, False
+    factor, branch, pushed = None, None, np.zeros(graph.n)
+    twisted, residual, grounded = False, 0.0, None
     while taken <= IMPLICIT_STEPS:
         raw = graph.differences(psi)
         x = wrap(raw)
@@ -368,26 +374,32 @@ def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
         times.append(t)
         spacing.append(float(np.abs(x[on]).max(initial=0.0)))
         angular.append(c * float(np.abs(e[graph.active]).max(initial=0.0)))
-        norm_e = math.sqrt(float(np.sum(e * e)))  # not np.linalg.norm: BLAS threads, 100x
         wound = raw - x
-        if branch is None or np.any(wound != branch):  # the windings change only on a wrap
-            branch = wound
+        if branch is None or np.any(wound != branch):  # b, x* and the windings change only
+            branch = wound                              # on a wrap
+            pushed = graph.spacing_error(raw + graph.delta - x)  # D b, b = delta + 2 pi k
             twisted = bool(basis.count) and bool(np.any(np.rint(
                 basis.sums(x[on]) / (2 * math.pi)) != 0))
-        if twisted:  # x -> x*, and |x - x*|^2 <= |e|^2 / (lambda_2 min a)
-            close = connectivity > 0 and norm_e / math.sqrt(connectivity * floor) <= 0.01 * tol_s
-        else:  # x -> 0, and max |x_k| <= sqrt(sum a x^2 / min a), which never increases
-            close = math.sqrt(float(np.sum(edges.w * x[on] ** 2)) / floor) <= tol_s
-        if close and c * norm_e <= tol_w:
-            complete = True
-            break
+            if twisted:
+                grounded = grounded or _grounded(lap, edges)
+                residual = float(np.abs((x - _gradient(grounded, graph, e))[on]).max())
+        if taken % LEVEL == 0 or step >= largest:
+            done_w = c * math.sqrt(float(np.sum(e * e))) <= tol_w  # |h(e)| <= c |e|_2
+            if twisted and residual > tol_s:
+                done_s = True  # x -> x*, beyond the tolerance: never settles
+            else:  # max |x - x*| <= sqrt(sum a (x - x*)^2 / min a), which never increases
+                away = _gradient(grounded, graph, e) if twisted else x  # x - x*
+                done_s = math.sqrt(float(np.sum(edges.w * away[on] ** 2)) / floor) <= (
+                    tol_s - residual)
+            if done_s and done_w:
+                complete = True
+                break
         if factor is None or (taken % LEVEL == 0 and step < largest):
             # The first steps a sixteenth of RK4's: backward Euler errs by about c lambda dt / 2
             # on a mode's rate, and the fastest still count right after the switch.
             step = dt / GROWTH**2 if factor is None else min(GROWTH * step, largest)
             # A symmetric ordering: COLAMD fills a ring's factor, and its solves take 7x as long.
             factor = splu(eye + (c * step) * lap, permc_spec="MMD_AT_PLUS_A")
-        pushed = graph.spacing_error(raw + graph.delta - x)  # D b, b = delta + 2 pi k
         psi = factor.solve(psi + c * step * pushed)
         t += step
         taken += 1
@@ -395,6 +407,33 @@ def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
            + ("" if complete else ", stopped before the bounds held"))
     return (np.array(times), np.array(spacing), np.array(angular), graph.errors(psi), psi,
             how, complete)
+
+
+#: A grounded Laplacian: the robots kept, and the factor (scipy's SuperLU).
+Grounded = tuple[np.ndarray, Any]
+
+
+def _grounded(lap: Any, edges: EdgeList) -> Grounded:
+    """L with one robot of each connected part left out, factorised: L y = e is solved there
+    (e sums to 0 over each part)."""
+    from scipy.sparse.linalg import splu
+
+    from escortctl.method.graph import components
+
+    labels = components(edges)
+    first = np.unique(labels, return_index=True)[1]
+    keep = np.setdiff1d(np.arange(edges.n), first)
+    return keep, splu(lap[keep][:, keep].tocsc(), permc_spec="MMD_AT_PLUS_A")
+
+
+def _gradient(grounded: Grounded | None, graph: Graph, e: np.ndarray) -> np.ndarray:
+    """B^T y with L y = e: the part of x that (L) removes (x - B^T y = x*, the twisted limit,
+    since D x* = 0 and the cycle sums of B^T y are 0)."""
+    assert grounded is not None
+    keep, factor = grounded
+    y = np.zeros(graph.n)
+    y[keep] = factor.solve(e[keep])
+    return y[graph.i] - y[graph.j]
 
 
 def settling(t: np.ndarray, error: np.ndarray, tolerance: float) -> float:
