@@ -357,18 +357,23 @@ def _cycle_findings(p: Problem, ahead: Forecast | None) -> list[Finding]:
         f"them; a spanning tree keeps it valid: {fix}")]
     if ahead is None:
         return out
-    from escortctl.evaluation.forecast import ASSUMES
+    from escortctl.evaluation.forecast import ASSUMES, DEFAULT_TOLERANCE
 
     notes = (["robots that would end on one point (a collision): "
               + "; ".join(" = ".join(group) for group in ahead.collocated)]
              if ahead.is_twisted and ahead.collocated else [])
-    if ahead.is_twisted and p.tolerances.get("spacing"):
+    tolerance = p.tolerances.get("spacing") or DEFAULT_TOLERANCE
+    fails = ahead.is_twisted and ahead.final_spacing > tolerance
+    if fails and p.tolerances.get("spacing"):
         notes.append("the spacing criterion cannot pass")
+    elif ahead.is_twisted:  # a long cycle: 2 pi q / L per edge can be within the tolerance
+        notes.append(f"every edge ends within {ahead.final_spacing:.3g} rad of its spacing, "
+                     f"within the tolerance {tolerance:g}")
     out.append(Finding(
         "graph", "this start: " + ahead.twist_line(), None, "",
         "winding numbers of the edge errors around the fundamental cycles at the end of the "
-        "forecast run", "warning" if ahead.is_twisted else "ok", "; ".join(notes), ahead.kind,
-        ASSUMES, ahead.seconds.get("total")))
+        "forecast run", "warning" if fails else "info" if ahead.is_twisted else "ok",
+        "; ".join(notes), ahead.kind, ASSUMES, ahead.seconds.get("total")))
     return out
 
 
