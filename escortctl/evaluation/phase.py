@@ -44,6 +44,12 @@ slow modes, which decide the settling, then err by 1 %; the fast ones it damps, 
 and at each step size the modes fast enough to be damped wrongly have decayed by e^-20). RK4
 there would need lambda_max / lambda_2 steps per time constant: 4 10^5 on a 1,000-robot path.
 
+**Balances at pi.** On dense graphs (P) can stall with an edge error at exactly the wrap point
+pi and every e_i = 0: its push on that edge reverses as the edge wraps, so the discontinuous
+(P) holds it there, where (L) would carry it across. The run leaves such a balance after a
+while, through the small terms (P) leaves out; :func:`integrate` crosses over as soon as it
+arrives and counts it (the report says the time is then a guess).
+
 The settling times are read off as the criteria read them
 (:func:`escortctl.evaluation.measures.settling_time`): the first time after which the largest
 error stays within the tolerance for good, between two samples at the exponential
