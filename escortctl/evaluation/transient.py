@@ -7,10 +7,11 @@ target: (33) reads phi_i-dot = w_d - h(e_i) + xi_i with xi_i -> 0 only as chi_i 
 robot has when they have decayed decides everything after: on random starts the robots turn
 by up to a radian while they reach the circle (a robot far out lags, one inside leads, one that
 starts heading away swings round), and from the bearings at t = 0 the reduced dynamics name the
-wrong twisted state on most random ring starts (see docs/analyze.md). So the transient is
-stepped with the law itself, (23) and (28) from :func:`escortctl.method.controller.commands`
-and the exact arcs of (3), at the scenario's own step ``dt`` (the discrete loop is what the run
-does: a coarser step moves single robots by a radian), with:
+wrong twist on half of random ring-6 starts and two thirds of ring-12 ones (docs/analyze.md;
+stepped, on none of 400). So the transient is stepped with the law itself, (23) and (28) from
+:func:`escortctl.method.controller.commands` and the exact arcs of (3), at the scenario's own
+step ``dt`` (the discrete loop is what the run does: a coarser step moves single robots by a
+radian), with:
 
 - every estimate in the closed form of (5): q_it(t) = q_t(t) + (q_it(0) - q_t(0)) e^{-gain t}
   (H c = a gives c = 1, so every estimate converges at exactly rate ``gain``, as in the
