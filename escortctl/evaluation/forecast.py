@@ -92,10 +92,25 @@ def _cuts_after(problem: Problem, handover: float) -> list[tuple[float, phase.Gr
 
 def forecast(problem: Problem, spacing_tolerance: float | None,
              angular_tolerance: float | None, stepped: bool | None = None) -> Forecast:
-    """Predict the run of ``problem`` (module docstring); a tolerance of None is not
-    reported (the run is integrated to :data:`DEFAULT_TOLERANCE` instead). ``stepped``
-    forces the transient to be stepped (True) or not (False: the radial lag); None leaves it
-    to :func:`escortctl.evaluation.transient.affordable`."""
+    """Predict the run of ``problem``: the transient, then the phase dynamics (P) of
+    :mod:`escortctl.evaluation.phase` for (16) and (17).
+
+    Parameters
+    ----------
+    problem
+        The compiled scenario; its initial poses are the start forecast.
+    spacing_tolerance, angular_tolerance
+        The criteria's tolerances of (17) (rad) and (16) (rad/s); None: not reported (the
+        run is integrated to :data:`DEFAULT_TOLERANCE` instead).
+    stepped
+        Step the transient (True) or take the radial lag (False); None leaves it to
+        :func:`escortctl.evaluation.transient.affordable`.
+
+    Returns
+    -------
+    Forecast
+        Settling times (inf: never), the windings at the end, the methods and the seconds.
+    """
     p, g = problem, problem.gains
     start = time.perf_counter()
     if stepped is None:

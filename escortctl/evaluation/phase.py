@@ -195,10 +195,32 @@ def rk4_step(f: Callable[[np.ndarray], np.ndarray], psi: np.ndarray, dt: float) 
 def integrate(psi: np.ndarray, t0: float, graph: Graph, shape: Shape,
               tolerance: tuple[float, float], cuts: list[tuple[float, Graph]],
               connectivity: float) -> PhaseRun:
-    """(P) from ``psi`` at ``t0`` (RK4), applying each graph of ``cuts`` (failures) from its
-    time on, then (L) once linear after the last one (modal or implicit Euler).
-    ``tolerance`` is (spacing, angular velocity); ``connectivity`` lambda_2 of the final graph
-    (the implicit step's limit)."""
+    """Integrate (P), then (L) once it holds (module docstring).
+
+    Parameters
+    ----------
+    psi
+        (n,) bearings in the rotating frame, phi_i - w_d t0, at the hand-over.
+    t0
+        The hand-over time (s).
+    graph
+        The graph in force at ``t0``.
+    shape
+        h of (18).
+    tolerance
+        (spacing (rad), angular velocity (rad/s)): the run stops when the bounds say both
+        stay within them (or the spacing never will).
+    cuts
+        (time, graph in force from then on) of each later failure, in order; (L) takes over
+        only after the last.
+    connectivity
+        lambda_2 of the final graph (the implicit step's limit).
+
+    Returns
+    -------
+    PhaseRun
+        The largest errors at sample times, the state at the end and how it was integrated.
+    """
     rate = shape.steepest * max(max(g.degree_bound() for g in [graph, *(c for _, c in cuts)]),
                                 1e-12)
     dt = 1.0 / rate
@@ -443,9 +465,22 @@ def _gradient(grounded: Grounded | None, graph: Graph, e: np.ndarray) -> np.ndar
 
 
 def settling(t: np.ndarray, error: np.ndarray, tolerance: float) -> float:
-    """The first time after which ``error`` stays within ``tolerance`` for good, as
-    :func:`escortctl.evaluation.measures.settling_time` reads it, refined between the last
-    sample above and the next by exponential interpolation; inf when the last is above."""
+    """The first time after which ``error`` stays within ``tolerance`` for good.
+
+    Parameters
+    ----------
+    t, error
+        (K,) sample times and the largest error over the robots or edges there.
+    tolerance
+        The criterion's.
+
+    Returns
+    -------
+    float
+        As :func:`escortctl.evaluation.measures.settling_time` reads it, refined between the
+        last sample above and the next by exponential interpolation; inf when the last
+        sample is above.
+    """
     from escortctl.evaluation.measures import settling_time
 
     found = float(settling_time(t, error[:, None], tolerance)[0])

@@ -27,7 +27,9 @@ estimate is within 1 % of R of the target (:data:`SETTLED`), or at :func:`cap`. 
 to step for that long within :data:`BUDGET` robot-steps (about a second) is not stepped: its
 bearings about the target are advanced by the radial lag of the aligned field instead,
 r_i-dot = -k1 chi_i and r_i phi_i-dot = R w_d give phi_i(t) - w_d t -> phi_i(0) - (w_d / k1)
-ln(r_i(0) / R) (:func:`radial_lag`).
+ln(r_i(0) / R) (:func:`radial_lag`). About the target, not the initial estimate: the estimate
+converges at rate ``gain``, as fast as the radius (5 /s each by default), so the robots reach
+the circle about the target.
 """
 
 from __future__ import annotations
@@ -126,7 +128,24 @@ class EstimateSignals:
 
 def simulate(problem: Problem) -> Transient:
     """Step the law (23), (28) and the plant (3) from the initial poses until the hand-over
-    condition holds (see the module docstring)."""
+    condition holds (module docstring).
+
+    Parameters
+    ----------
+    problem
+        The compiled scenario (its dt, gains, target, estimator, failures, actuators).
+
+    Returns
+    -------
+    Transient
+        The hand-over state and the largest spacing and angular-velocity errors of (17) and
+        (16) about the true target, every :data:`SAMPLE` seconds.
+
+    Raises
+    ------
+    FloatingPointError
+        When the state leaves the finite numbers (the engine stops the run there too).
+    """
     from escortctl.engine.common import TargetSamples, Topology
 
     p, g = problem, problem.gains
