@@ -72,8 +72,8 @@ def analyze_command(
     set_: options.SetOption = None,
     allow_assumption_violations: options.AllowOption = False,
 ) -> None:
-    """Predict before running: assumptions with their margins, settling times against the
-    tolerances, the graph's cycles (twisted equilibria) and the commands at t = 0.
+    """Predict before running: assumptions with their margins, this start's settling times
+    against the tolerances and whether it ends twisted, and the commands at t = 0.
 
     Exit 0 (warnings included), 1 on an invalid scenario.
     """
