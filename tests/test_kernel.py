@@ -108,8 +108,10 @@ def test_pose_noise_runs_compiled_with_the_same_draws():
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
 def test_a_batch_of_random_teams_agrees_in_both_kernel_variants(monkeypatch, parallel):
     monkeypatch.setattr(engine.compiled, "PARALLEL_FROM", 1 if parallel else 10**9)
+    # Short: the parallel variant syncs its threads several times a step, which on a team of 6
+    # costs more than the step itself (and far more on a loaded machine).
     loaded = scenario.load(ROOT / "scenarios" / "examples" / "ring-6.yaml",
-                             ["simulation.duration=3", "criteria.after=1"])
+                             ["simulation.duration=0.6", "criteria.after=0.3"])
     rng = np.random.default_rng(5)
     pose = np.concatenate([rng.uniform(-8, 8, (4, 6, 2)), rng.uniform(-3, 3, (4, 6, 1))], -1)
     assert_same_run(frames(loaded, "numpy", pose), frames(loaded, "compiled", pose))
@@ -134,7 +136,8 @@ def test_bodies_and_collisions_agree_on_the_neighbour_lists(monkeypatch, paralle
     # 40 robots: the compiled engine measures them through neighbour lists (more than
     # proximity.ALL_PAIRS_UP_TO), on every core or on one; bodies 0.4 m wide touch.
     monkeypatch.setattr(engine.compiled, "PARALLEL_FROM", 1 if parallel else 10**9)
-    loaded = scenario.load_bytes(circle_team(40).encode(), "circle.yaml", ["team.radius=0.4"])
+    loaded = scenario.load_bytes(circle_team(40).encode(), "circle.yaml",
+                                 ["team.radius=0.4", "simulation.duration=0.6"])
     rng = np.random.default_rng(8)
     nudge = np.concatenate([rng.uniform(-0.2, 0.2, (2, 40, 2)), np.zeros((2, 40, 1))], -1)
     pose = engine.initial_state(loaded.problem, 2) + nudge
