@@ -4,7 +4,8 @@ On a machine where the compiled engine has never run, compiling it takes 15 s id
 minute or more on a busy machine, longer than many whole runs take on the numpy engine. So a
 single ``escortctl run`` with ``--engine auto`` whose numpy run is short
 (:func:`numpy_is_quicker`) runs on numpy and starts ``python -m escortctl.engine.warm``: a
-detached process that compiles both kernel variants into the cache, for the next runs. A
+detached process that compiles the kernel (its one-core variant) into the cache, for the next
+runs. A
 lock file beside the cache (holding the warmer's pid) keeps a second run from starting
 another.
 
@@ -69,11 +70,14 @@ def start(cache_folder: str) -> bool:
 
 
 def main() -> None:
-    """Compile (or load) both kernel variants by running a tiny team of each size."""
+    """Compile (or load) the one-core kernel variant by running a tiny team."""
     from escortctl import engine, scenario
-    from escortctl.engine import compiled
 
-    for n in (5, compiled.PARALLEL_FROM):  # the serial variant first: small teams are common
+    # The serial variant only: the one the short runs that start a warmer need (a large team
+    # compiles the parallel one in the foreground). A cache in which one fresh process had
+    # compiled both variants made later processes crash on loading it (seen once, cause not
+    # found); one variant per process is the path every other run takes.
+    for n in (5,):
         ring = ("name: warm\nrobots: {count: " + str(n) + ", seed: 1, box: [-50, 50, -50, 50]}\n"
                 "graph: {topology: ring}\ntarget:\n  trajectory: {x: 0, y: 0}\n"
                 "  links: {r1: 1.0}\n"
