@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from escortctl import engine, scenario
-from escortctl.engine import bodies, cells, kernel, proximity
+from escortctl.engine import bodies, cells, kernel, probing, proximity, tally
 from escortctl.method import separation
 
 from .conftest import PAPER, ROOT
@@ -37,16 +37,14 @@ simulation: {duration: 1, dt: 0.001, log_rate: 10}
 
 
 def brute(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """(B, n, n): every pair's gap, written out independently of the module (+inf at i = j)."""
-    batch, n = points.shape[:2]
-    out = np.full((batch, n, n), np.inf)
-    for i in range(n):
-        for j in range(n):
-            if i != j:
-                lo, hi = min(i, j), max(i, j)
-                dx = points[:, hi, 0] - points[:, lo, 0]
-                dy = points[:, hi, 1] - points[:, lo, 1]
-                out[:, i, j] = np.sqrt(dx * dx + dy * dy) - (radii[lo] + radii[hi])
+    """(B, n, n): every pair's gap, written out independently of the module (+inf at i = j).
+    (Broadcast: q_j - q_i is exactly -(q_i - q_j), and the sum of two radii commutes, so each
+    pair's gap is the same number both ways round.)"""
+    dx = points[:, None, :, 0] - points[:, :, None, 0]
+    dy = points[:, None, :, 1] - points[:, :, None, 1]
+    out = np.sqrt(dx * dx + dy * dy) - (radii[:, None] + radii[None, :])
+    n = points.shape[1]
+    out[:, np.arange(n), np.arange(n)] = np.inf
     return out
 
 
@@ -80,35 +78,81 @@ def test_the_reference_is_brute_force_at_every_size(n, ties):
                                   np.array(rows, dtype=int).reshape(-1, 3))
 
 
-def search_check(seed: int, n: int, theta: float) -> None:
+def rotation(angle: float) -> np.ndarray:
+    """The matrix of the rotation by ``angle``, to apply on the right of row vectors."""
+    return np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
+
+
+def search_check(seed: int, n: int, theta: float, spin: float = 0.0) -> None:
     """Build the compiled search on a random team, move every robot within its allowance,
     and check that each robot finds exactly its nearest gap whenever it is at most its
-    threshold T_i (and nothing below T_i otherwise), as the kernel uses it."""
+    threshold T_i (and nothing below T_i otherwise), as the kernel uses it. With ``spin``,
+    the team turns at that rate about a moving target, give or take, so the lists take the
+    target's frame: 40 steps later each robot is anywhere within its allowance of where the
+    frame takes it."""
     rng = np.random.default_rng(seed)
     points, radii = team(rng, 1, n, ties=seed % 2 == 1)
     pose = np.concatenate([points, np.zeros((1, n, 1))], axis=2)
     truth = brute(points, radii).min(axis=2)
-    closest = truth * rng.uniform(0.5, 1.5, (1, n))  # some robots will set new minima
-    pair = np.array([[-1, -1]]) if seed % 3 == 0 else np.array([[0, 1]])
-    speed = rng.uniform(0, 50, (1, n))
+    totals = bodies.allocate(radii, 1)
+    totals.closest[...] = truth * rng.uniform(0.5, 1.5, (1, n))  # some set new minima
+    totals.last_pair[0] = (-1, -1) if seed % 3 == 0 else (0, 1)
+    heading = rng.uniform(-np.pi, np.pi, n)
+    velocity = rng.uniform(0, 50, n)[:, None] * np.stack([np.cos(heading), np.sin(heading)], 1)
+    centre, drift, dt, later = np.array([0.3, -0.2]), np.array([3.0, -1.0]), 1e-3, 40
+    if spin:  # the frame's velocity field, and a little each robot's own
+        relative = points[0] - centre
+        velocity = drift + spin * relative @ rotation(np.pi / 2) + 0.01 * velocity
     search = proximity.allocate(1, n)
-    proximity.build(0, 0, pose, radii, closest, pair, speed, 1e-3, theta, 0.3, -0.2, search)
+    proximity.build(0, 0, pose, radii, totals.closest, totals.last_pair, velocity[None], dt,
+                    theta, (*centre, *(drift if spin else 0 * drift), spin), search)
+    assert search.carried[0] == (spin != 0) and search.direct[0] == (theta == 0)
     if theta > 0:  # later steps: every robot anywhere within its allowance
+        there = centre + drift * later * dt if spin else centre
+        if spin:
+            pose[0, :, :2] = there + (points[0] - centre) @ rotation(spin * later * dt)
         direction = rng.normal(size=(n, 2))
         direction /= np.linalg.norm(direction, axis=1, keepdims=True)
         pose[0, :, :2] += (search.allowance[0] * rng.uniform(0, 1, n))[:, None] * direction
+        assert proximity.carry(0, later if spin else 1, *there, dt, search)
+        assert outgrown(pose, search) == 0
+        if proximity.due(0, pose, 0, totals, search):  # the pair (0, 1) is above U: rebuilt
+            assert gaps_now(pose, radii, 0, 1) > search.limit[0]
+            proximity.build(0, later, pose, radii, totals.closest, totals.last_pair,
+                            velocity[None], dt, theta, (*there, *drift, spin), search)
+    measure_and_check(pose, radii, totals, search)
+
+
+def gaps_now(pose: np.ndarray, radii: np.ndarray, i: int, j: int) -> float:
+    """The gap of robots i and j of member 0 (the expression of the kernel)."""
+    return proximity._gap(*pose[0, i, :2], *pose[0, j, :2], radii[i] + radii[j])
+
+
+def outgrown(pose: np.ndarray, search: proximity.Search) -> int:
+    """How many robots of member 0 the lists' check finds beyond their allowances."""
+    return sum(bool(proximity.outgrown(*pose[0, i, :2], search.motion[0],
+                                       *search.reference[0, i], search.allowance[0, i]))
+               for i in range(pose.shape[1]))
+
+
+def measure_and_check(pose: np.ndarray, radii: np.ndarray, totals, search) -> tuple[int, int]:
+    """Measure member 0 at ``pose`` as the kernel does (a scan of each robot's list, or a
+    direct search without lists, within T_i) and check it against brute force: each robot's
+    nearest gap whenever it is at most T_i (and nothing below T_i otherwise), its partner and
+    the contacts. Returns the step's closest pair (the one the kernel reports)."""
+    n = pose.shape[1]
     gaps = brute(pose[..., :2], radii)[0]
     nearest = gaps.min(axis=1)
-    level = search.limit[0]
-    if pair[0, 0] >= 0:
-        level = min(level, gaps[0, 1])
-    assert level >= nearest.min()  # G(k) bounds the step's smallest gap
-    threshold = np.maximum(np.minimum(closest[0], search.cutoff[0]), max(level, 0.0))
+    level = np.zeros(1)
+    tally.level(pose, radii, totals.last_pair, search.limit, level)
+    assert level[0] >= nearest.min()  # G(k) bounds the step's smallest gap
+    closest = totals.closest
+    threshold = np.maximum(np.minimum(closest[0], search.cutoff[0]), max(level[0], 0.0))
     near = np.full((1, n), np.inf)
     partner = np.full((1, n), -1)
     touching = np.zeros((1, n), dtype=np.int64)
-    if theta == 0:
-        proximity.probe(0, radii, closest, level, search, near, partner, touching)
+    if search.direct[0]:
+        probing.probe(0, radii, closest, level[0], search, near, partner, touching)
     else:
         for i in range(n):
             near[0, i], partner[0, i], touching[0, i] = proximity.scan(
@@ -120,24 +164,131 @@ def search_check(seed: int, n: int, theta: float) -> None:
     assert (gaps[np.arange(n)[due], partner[0, due]] == nearest[due]).all()
     assert (partner[0, due] == np.argmin(gaps[due], axis=1)).all()
     above = np.triu(gaps < 0, 1).sum(axis=1)
-    if theta > 0:
-        np.testing.assert_array_equal(touching[0], above)
-    else:  # a direct search may meet a robot twice: only "any" is used
+    if search.direct[0]:  # a direct search may meet a robot twice: only "any" is used
         np.testing.assert_array_equal(touching[0] > 0, above > 0)
+    else:
+        np.testing.assert_array_equal(touching[0], above)
+    first = int(np.flatnonzero(near[0] == near[0].min())[0])  # as tally.fold finds it
+    pair = min(first, int(partner[0, first])), max(first, int(partner[0, first]))
+    assert pair == min(zip(*np.nonzero(np.triu(gaps == nearest.min(), 1)), strict=True))
+    np.minimum(closest, near, out=closest)
+    return pair
 
 
+def follow(path, velocity, target, radii: np.ndarray, steps: int, spin: float,
+           dt: float = 1e-3) -> int:
+    """Run member 0's lists over ``steps`` steps as the kernel does, checking every step
+    against brute force (:func:`measure_and_check`): the robots at ``path(k)`` (n, 2) with
+    velocities ``velocity(k)`` (what the allowances are built from: a guess, right or wrong),
+    the target at and moving at ``target(k)``, the lists' frame turning at ``spin``. Returns
+    how many times the lists were built."""
+    n = len(radii)
+    totals = bodies.allocate(radii, 1)
+    search = proximity.allocate(1, n)
+    near = np.full((1, n), np.inf)  # (folded by measure_and_check already)
+    for k in range(steps):
+        pose = np.concatenate([path(k), np.zeros((n, 1))], axis=1)[None]
+        (cx, cy), (vx, vy) = target(k)
+        frame, guess = (cx, cy, vx, vy, spin), velocity(k)[None]
+        if k == 0:
+            proximity.rebuild(0, 0, pose, near, guess, dt, frame, search, totals, True)
+        else:
+            out = 1
+            if not search.direct[0] and proximity.carry(0, k, cx, cy, dt, search):
+                out = outgrown(pose, search)
+            if proximity.due(0, pose, out, totals, search):
+                proximity.rebuild(0, k, pose, near, guess, dt, frame, search, totals, False)
+        totals.last_pair[0] = measure_and_check(pose, radii, totals, search)
+    return int(totals.tuning[0, 1])
+
+
+#: The team of the rigid-frame tests: robots 0.26 m apart on a circle of 5 m about a target
+#: moving at (2, 0.5) m/s, turning about it at 2 rad/s (10 m/s), each drifting a little.
+RING_N, RING_R, RING_SPIN, TARGET_V = 120, 5.0, 2.0, np.array([2.0, 0.5])
+
+
+def ring(k: int, spin: float = RING_SPIN, wobble: float = 0.002, dt: float = 1e-3
+         ) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities (n, 2) of the ring's robots at step k: angles 2 pi i / n +
+    spin t + wobble sin(3 t + i), distances R + wobble sin(2 t + i / 2) from the target."""
+    t, i = k * dt, np.arange(RING_N)
+    phi = 2 * np.pi * i / RING_N + spin * t + wobble * np.sin(3 * t + i)
+    rho = RING_R + wobble * np.sin(2 * t + i / 2)
+    out, along = np.stack([np.cos(phi), np.sin(phi)], 1), np.stack([-np.sin(phi), np.cos(phi)], 1)
+    phi_rate = spin + 3 * wobble * np.cos(3 * t + i)
+    rho_rate = 2 * wobble * np.cos(2 * t + i / 2)
+    velocity = (TARGET_V + rho_rate[:, None] * out + (rho * phi_rate)[:, None] * along)
+    return target_of(k, dt)[0] + rho[:, None] * out, velocity
+
+
+def target_of(k: int, dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """The rigid-frame tests' target at step k: its position and velocity."""
+    return np.array([1.0, -1.0]) + TARGET_V * k * dt, TARGET_V
+
+
+def test_the_lists_last_in_the_targets_frame():
+    # The team moves at 10 m/s, but the gaps change by 2 cm/s at most: in the target's frame
+    # the lists last (theta doubles, and they last about as many steps); in a frame that
+    # does not turn (the identity, or the target's translation alone) far less. Exact at
+    # every step either way.
+    radii = np.full(RING_N, 0.1)
+    turning = follow(lambda k: ring(k)[0], lambda k: ring(k)[1], target_of, radii, 1000,
+                     RING_SPIN)
+    fixed = follow(lambda k: ring(k)[0], lambda k: ring(k)[1], target_of, radii, 1000, 0.0)
+    assert turning <= 12 and fixed >= 3 * turning  # (11 and 43: theta starts at 4)
+
+
+def test_a_robot_leaving_the_formation_at_speed_is_measured_exactly():
+    # Robot 120 crosses the ring at 30 m/s through the target, touching robots on its way
+    # in and out (bodies 0.1 m); every step exact, whatever the lists' frame.
+    def path(k: int) -> np.ndarray:
+        crossing = target_of(k)[0] + np.array([-8.0 + 0.03 * k, 0.013])
+        return np.vstack([ring(k)[0], crossing])
+
+    def velocity(k: int) -> np.ndarray:
+        return np.vstack([ring(k)[1], TARGET_V + np.array([30.0, 0.0])])
+
+    radii = np.full(RING_N + 1, 0.1)
+    assert min(brute(path(k)[None], radii)[0, RING_N].min() for k in range(0, 600, 5)) < 0
+    follow(path, velocity, target_of, radii, 600, RING_SPIN)
+
+
+@pytest.mark.parametrize("case", ["wrong turn", "transient"])
+def test_a_wrong_frame_costs_rebuilds_never_exactness(case):
+    # The allowances are built from velocities that say the team turns rigidly at 2 rad/s:
+    # it turns at 3 ("wrong turn"), or it is still converging onto the circle from a
+    # scatter ("transient"): the lists end early and often, and every step is still exact.
+    assert wrong_frame(case, 300) >= 10
+
+
+def wrong_frame(case: str, steps: int) -> int:
+    """The lists' builds over ``steps`` steps of a case of the test above (checked)."""
+    radii = np.full(RING_N, 0.05)
+    scatter = np.random.default_rng(7).uniform(-8, 8, (RING_N, 2))
+
+    def path(k: int) -> np.ndarray:
+        if case == "wrong turn":
+            return ring(k, spin=3.0)[0]
+        settled = np.exp(-k / 150)
+        return settled * (target_of(k)[0] + scatter) + (1 - settled) * ring(k)[0]
+
+    return follow(path, lambda k: ring(k)[1], target_of, radii, steps, RING_SPIN)
+
+
+@pytest.mark.parametrize("spin", [0.0, 2.0])
 @pytest.mark.parametrize("theta", [0.0, 1.0, 8.0])
 @pytest.mark.parametrize("seed", range(6))
-def test_the_compiled_search_finds_every_partner_within_the_threshold(seed, theta):
-    search_check(seed, 40 + 37 * seed, theta)
+def test_the_compiled_search_finds_every_partner_within_the_threshold(seed, theta, spin):
+    search_check(seed, 40 + 37 * seed, theta, spin)
 
 
 def test_the_compiled_search_runs_without_numba():
     # The same checks with numba blocked: kernel, proximity and tally run as plain Python.
     script = ("import sys\nsys.modules['numba'] = None\n"
-              "from tests.test_separation import search_check\n"
+              "from tests.test_separation import search_check, wrong_frame\n"
               "for theta in (0.0, 4.0):\n"
-              "    search_check(4, 60, theta)\n    search_check(5, 45, theta)\n"
+              "    search_check(4, 60, theta)\n    search_check(5, 45, theta, 2.0)\n"
+              "assert wrong_frame('transient', 60) >= 5\n"
               "from escortctl.engine import jit\nprint(jit.NUMBA)\n")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           cwd=ROOT)

@@ -91,6 +91,7 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
         base[j] = total
         total += cells
         scale[j] = cells / (scale[j] - low[j]) if scale[j] > low[j] else 0.0
+        low[j] = min(low[j], 4.0)  # an empty band: sector 0, not int(nan) (-inf times 0)
     base[bands] = total
     start[:total + 1] = 0
     for i in range(n):

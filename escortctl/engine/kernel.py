@@ -28,8 +28,8 @@ plain Python (with numba, through ``.py_func``).
 
 Compiled code is cached on disk by numba (``cache=True``), so only the first run on a machine
 pays the compile time. The compiled code also freezes in the separation search
-(``proximity``, ``cells``, ``tally``) and the constants read from ``method/`` (the h codes,
-the series threshold), so it is cached in a folder keyed on all of those files
+(``proximity``, ``probing``, ``cells``, ``tally``) and the constants read from ``method/``
+(the h codes, the series threshold), so it is cached in a folder keyed on all of those files
 (:mod:`escortctl.engine.jit`): an edit of any of them compiles afresh.
 
 Loops over robots use ``prange``: the ``parallel`` variant spreads them over the cores; the
@@ -42,7 +42,7 @@ import math
 
 import numpy as np
 
-from escortctl.engine import proximity, tally
+from escortctl.engine import probing, proximity, tally
 from escortctl.engine.jit import NUMBA, njit, prange
 from escortctl.method import hfunction
 from escortctl.method.angles import SERIES_BELOW
@@ -226,10 +226,11 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
     very same expression, which spares a pass over the edges.
 
     Pass 3 also measures the separation of the step (:mod:`~escortctl.engine.proximity`):
-    each robot scans its neighbour list and checks that it stays within its allowance; the
-    step's smallest gap, the closest approaches and the contacts are then folded in serially
-    (:func:`escortctl.engine.tally.fold`), and lists a robot has outgrown are rebuilt before
-    the next step.
+    each robot scans its neighbour list and checks that it stays within its allowance of
+    where the lists' frame takes it; the step's smallest gap, the closest approaches and the
+    contacts are then folded in serially (:func:`escortctl.engine.tally.fold`), and lists a
+    robot has outgrown are rebuilt before the next step (the first, once pass 2 has the
+    speeds).
 
     The arguments are the :mod:`~escortctl.engine.contract`'s :class:`State`,
     :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals`,
@@ -251,10 +252,11 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
     batch, n = pose.shape[0], pose.shape[1]
     listed = n > proximity.ALL_PAIRS_UP_TO  # else: all pairs, in _fold
     search = proximity.allocate(batch if listed else 0, n if listed else 0)
-    (order, runs, run_count, listing, length, reference, allowance,
-     cutoff) = (search.order, search.runs, search.run_count, search.listing, search.length,
-                search.reference, search.allowance, search.cutoff)
-    direct = search.direct
+    order, runs, run_count, listing, length, cutoff, direct = (
+        search.order, search.runs, search.run_count, search.listing, search.length,
+        search.cutoff, search.direct)
+    reference, allowance, motion = search.reference, search.allowance, search.motion
+    velocity = np.zeros((batch, n, 2))  # v_i (cos, sin) of the heading: for the allowances
     near = np.full((batch, n), np.inf)  # each robot's nearest gap found, at most T_i
     partner = np.full((batch, n), -1, np.int64)
     touching = np.zeros((batch, n), np.int64)  # its partners above it in contact
@@ -263,26 +265,17 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
     step_least = np.full(batch, np.inf)  # the step's smallest gap, by member
     step_touched = np.zeros(batch, np.int64)  # and the pairs found in contact
     has_noise = noise.shape[0] > 0
-    phi = np.empty((batch, n))
-    rate_of_phi = np.empty((batch, n))
+    phi, rate_of_phi = np.empty((batch, n)), np.empty((batch, n))
     keep = np.empty((batch, n, SLOTS))  # per robot: what pass 3 needs from passes 1 and 2
     saturated = np.zeros((batch, n), dtype=np.bool_)
-    command_v = np.empty((batch, n))  # member 0's unclipped commands feed the event
-    command_w = np.empty((batch, n))
+    command_v, command_w = np.empty((batch, n)), np.empty((batch, n))  # unclipped: the event
     current = (pose, estimate, td_position, td_rate)  # swapped with spare each step
     spare = (pose.copy(), estimate.copy(), td_position.copy(), td_rate.copy())
     # |v|, |w| of the last step, folded into the peaks one step late (by pass 3 of the next
     # step, or at the end), so that a step that fails does not count, as in numpy.
-    speed_now = np.zeros((batch, n))
-    turn_now = np.zeros((batch, n))
+    speed_now, turn_now = np.zeros((batch, n)), np.zeros((batch, n))
     pending = False
     frame = 0
-    if listed:
-        o = start - target.start
-        for b in range(batch):
-            proximity.build(b, start, pose, body, closest, bodies.last_pair, speed_now,
-                            dt, bodies.tuning[b, 0], target.position[o, 0],
-                            target.position[o, 1], search)
     for k in range(start, stop):
         cur_pose, cur_estimate, cur_td_position, cur_td_rate = current
         new_pose, new_estimate, new_td_position, new_td_rate = spare
@@ -328,14 +321,19 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
                 rate_of_phi[b, i] = (v * sin_alpha - big_phi) / r  # (14)
                 kp[PSI], kp[BIG_PHI], kp[V_I], kp[COS_ALPHA] = psi, big_phi, v, cos_alpha
                 kp[G_I], kp[BIG_A], kp[BIG_B], kp[CHI] = g, big_a, big_b, chi
-                kp[S_I] = s
-                kp[H_SLOPE] = _dh(h_code, h_gain, e)
+                kp[S_I], kp[H_SLOPE] = s, _dh(h_code, h_gain, e)
+                speed = min(v, v_max) if active[i] else 0.0  # as applied, or about
+                velocity[b, i, 0], velocity[b, i, 1] = speed * cos_theta, speed * sin_theta
         bad = 0
         is_frame = k % log_every == 0 or k == steps
         if listed:
+            for b in range(batch if k == start else 0):  # the stretch's first lists
+                proximity.rebuild(b, k, cur_pose, near, velocity, dt,
+                                  (tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
             tally.level(cur_pose, body, bodies.last_pair, search.limit, level)
-        for b in range(batch):
-            moved, least, touched = 0, np.inf, 0
+        for b in range(batch):  # (the frame's map for the check: proximity.carry)
+            holds = not listed or direct[b] or proximity.carry(b, k + 1, nx, ny, dt, search)
+            moved, least, touched = 0 if holds else 1, np.inf, 0
             for i in prange(n):
                 kp = keep[b, i]
                 cos_phi, sin_phi = kp[COS_PHI], kp[SIN_PHI]
@@ -374,15 +372,11 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
                     v_out = min(max(v_out, -v_max), v_max)
                     w_out = min(max(w_out, -w_max), w_max)
                 if is_frame:
-                    frame_pose[frame, b, i, 0] = x
-                    frame_pose[frame, b, i, 1] = y
-                    frame_pose[frame, b, i, 2] = th
-                    frame_v[frame, b, i] = v_out
-                    frame_w[frame, b, i] = w_out
-                    frame_estimate[frame, b, i, 0] = cur_estimate[b, i, 0]
-                    frame_estimate[frame, b, i, 1] = cur_estimate[b, i, 1]
-                    frame_velocity[frame, b, i, 0] = kp[UX]
-                    frame_velocity[frame, b, i, 1] = kp[UY]
+                    fp = frame_pose[frame, b, i]
+                    fp[0], fp[1], fp[2] = x, y, th
+                    frame_v[frame, b, i], frame_w[frame, b, i] = v_out, w_out
+                    frame_estimate[frame, b, i] = cur_estimate[b, i]
+                    frame_velocity[frame, b, i, 0], frame_velocity[frame, b, i, 1] = kp[UX], kp[UY]
                     frame_saturated[frame, b, i] = saturated[b, i]
                 # The next state (unicycle.step, Estimator.advance, the differentiator).
                 if has_noise:  # the controller saw a noisy heading; the plant turns the true one
@@ -394,7 +388,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
                 if listed:  # the separation of this step, and whether the list still holds
                     # The last step's nearest gap, folded in one step late, as the peaks are.
                     closest[b, i] = min(closest[b, i], near[b, i])
-                    if not direct[b]:  # (else: after this pass, proximity.probe)
+                    if not direct[b]:  # (else: after this pass, probing.probe)
                         found, partner[b, i], touch = proximity.scan(
                             b, i, cur_pose, body,
                             max(min(closest[b, i], cutoff[b, i]), level[b], 0.0),
@@ -402,9 +396,9 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
                         near[b, i], touching[b, i] = found, touch
                         least = min(least, found)  # reductions, safe across threads
                         touched += touch
-                        gone_x = new_pose[b, i, 0] - reference[b, i, 0]
-                        gone_y = new_pose[b, i, 1] - reference[b, i, 1]
-                        if gone_x * gone_x + gone_y * gone_y > allowance[b, i] ** 2:
+                        if proximity.outgrown(new_pose[b, i, 0], new_pose[b, i, 1], motion[b],
+                                              reference[b, i, 0], reference[b, i, 1],
+                                              allowance[b, i]):
                             moved += 1
                 ex, ey = cur_estimate[b, i, 0], cur_estimate[b, i, 1]
                 if on:
@@ -431,19 +425,17 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
                         saturated_steps[b, i] += 1
                         if first_saturation[i] < 0:
                             first_saturation[i] = k
-                            saturation_v[i] = command_v[0, i]
-                            saturation_w[i] = command_w[0, i]
+                            saturation_v[i], saturation_w[i] = command_v[0, i], command_w[0, i]
         for b in range(batch):  # the members without lists: a search of this step's index
             if listed and direct[b]:
-                step_least[b], step_touched[b] = proximity.probe(
+                step_least[b], step_touched[b] = probing.probe(
                     b, body, closest, level[b], search, near, partner, touching)
         tally.fold(k, cur_pose, listed, near, partner, touching, step_least, step_touched,
                    search, bodies)
         if is_frame:
             for b in range(batch):
                 frame_gap[frame, b] = window[b]
-                frame_pair[frame, b, 0] = window_pair[b, 0]
-                frame_pair[frame, b, 1] = window_pair[b, 1]
+                frame_pair[frame, b] = window_pair[b]
                 window[b] = np.inf
                 window_pair[b, 0] = window_pair[b, 1] = -1
             frame += 1
@@ -451,12 +443,9 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
             break
         current, spare = spare, current
         for b in range(batch):  # lists a robot has outgrown, rebuilt for step k + 1
-            if listed and (direct[b] or outgrown[b] > 0):
-                for i in range(n):  # this step's nearest gaps, for the cutoffs
-                    closest[b, i] = min(closest[b, i], near[b, i])
-                theta = proximity.retune(bodies.tuning, b, k + 1 - search.built[b], search)
-                proximity.build(b, k + 1, current[0], body, closest,
-                                bodies.last_pair, speed_now, dt, theta, nx, ny, search)
+            if listed and proximity.due(b, current[0], outgrown[b], bodies, search):
+                proximity.rebuild(b, k + 1, current[0], near, velocity, dt, (
+                    nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
     for b in range(batch):
         for i in prange(n):
             peak_speed[b, i] = max(peak_speed[b, i], speed_now[b, i])

@@ -15,46 +15,83 @@ is exact: a robot's nearest gap when it is a new closest approach, the step's pa
 from its lower robot, since g(k) <= G(k) <= T_i), every contact.
 
 **The lists and why they are exact.** At a build (step b) each robot gets an allowance
-D_i >= 0 and a cutoff C_i = max(m_i(b), U, 0), where U = gap_pq(b) + D_p + D_q for some
-pair (p, q) (the last closest one). The list of robot i holds every robot j with
+D_i > 0 and a cutoff C_i = max(m_i(b), U, 0), where U = G(b) + :data:`MARGIN` D (D the
+median allowance) + s, with s the slack of "Rounding" below. The list of robot i holds every
+robot j with
 
-    gap_ij(b) <= C_i + D_i + D_j,                                             (L)
+    gap_ij(b) <= C_i + D_i + D_j + s,                                         (L)
 
-found among the cells within C_i + D_i + max_l D_l + r_i + max_l r_l of it. The lists stay
-valid while every robot is within its allowance of where it was at the build,
-|q_l(k) - q_l(b)| <= D_l; each step checks that, and the first step at which a robot is
-farther rebuilds before it is measured. While valid, a gap moves by at most D_i + D_j (each
-centre moves at most its allowance), so
+found among the cells within C_i + D_i + max_l D_l + r_i + max_l r_l + s of it. Gaps do not
+change under a rigid motion (a rotation and a translation) of the whole team: for any rigid
+map T of the plane |T x - T y| = |x - y|. So whatever rigid map T_k is chosen at step k, with
+e_l(k) = |q_l(k) - T_k q_l(b)| how far robot l is from where T_k carries it from the build,
 
-- U >= g(k) for every valid step: g(k) <= gap_pq(k) <= gap_pq(b) + D_p + D_q = U, and so
-  T_i(k) <= C_i (m_i only decreases, and G is taken no larger than U);
-- any j with gap_ij(k) <= T_i(k) <= C_i has gap_ij(b) <= C_i + D_i + D_j: it meets (L), and
-  is in the list.
+    |gap_ij(k) - gap_ij(b)| <= e_i(k) + e_j(k)                                 (M)
+
+(the triangle inequality: |q_i(k) - q_j(k)| is within e_i + e_j of
+|T_k q_i(b) - T_k q_j(b)| = |q_i(b) - q_j(b)|). The lists are valid at step k while every
+robot is within its allowance, e_l(k) <= D_l, and G(k) <= U; once step k - 1 is measured
+both are checked for step k, and lists that fail are rebuilt before step k is. While valid,
+
+- T_i(k) = max(m_i(k-1), G(k), 0) <= max(m_i(b), U, 0) = C_i (m_i only decreases);
+- any j with gap_ij(k) <= T_i(k) <= C_i has gap_ij(b) <= C_i + D_i + D_j by (M): it meets
+  (L), and is in the list.
 
 So every partner robot i looks for at step k is in its list: the reported values are the true
-ones, not an approximation. Floating-point rounding is covered by a slack
-(:data:`~escortctl.engine.cells.SLACK`) in the radii and thresholds, far above the few units
-in the last place of the expressions involved, so a partner on a boundary is never lost. At
-the run's first step m_i is unknown; it is then bounded by the gap to any robot found in the
-index near i, and U by the smallest of those gaps.
+ones, not an approximation. U is a budget, not a bound: the closest pair's gap is small and
+changes slowly (0.2 mm, a few mm in 64 steps, on the benchmark's ring), so a margin far below
+the allowances keeps the cutoffs, and the lists, short. At the run's first step m_i and G are
+unknown; m_i is then bounded by the gap to any robot found in the index near i, and U by the
+smallest of those gaps plus twice the largest allowance (a bound on g(0), and G is taken no
+larger than U).
 
-**Without lists.** An index built at the very step it is searched needs no allowance: robot
-i's search covers the cells within T_i + r_i + max_l r_l of it, which hold every partner within
-T_i (:func:`probe`). The robots are searched in the index's order, so neighbours' searches
-share the cache: what makes 100,000 robots, which pass each other farther in a step than they
-are apart, affordable.
+**The frame.** (M) needs one map for all robots at a step, and nothing more: any rigid map,
+and another at each step. The build picks one of two: the identity (e_l: how far robot l
+moved since the build), or the target's frame: the rotation by w_d (k - b) dt about the
+target's position c_b at the build, then the translation by its displacement since, T_k x =
+c_k + R(w_d (k - b) dt) (x - c_b). A team escorting the target moves with it and circles it
+at w_d, so in that frame a robot moves only as much as it drifts within the formation (the
+benchmark's ring, R = 40 m, w_d = 0.5 rad/s: 20 m/s, drifts a few m/s while it forms, less
+once formed). The build takes the one in which the team's median speed is the smaller: |v_i|
+or |u_i|, u_i = v_i - (v_t + w_d x (q_i - c_b)), with v_i = v_i (cos theta_i, sin theta_i)
+and v_t the target's velocity. A bad choice (a transient, a robot leaving the formation)
+costs rebuilds, never exactness: the check measures what each robot did, whatever the frame.
 
-**Allowances.** D_i = theta dt |v_i|, with |v_i| taken at least the team's median speed (a
-robot about to speed up does not end the lists early) and at most :data:`FAST` times it (one
-fast robot does not widen every search by its allowance): most allowances last about theta
-steps. theta adapts to what the lists cost (their length against the rebuilds,
-:func:`retune`), down to 0, no lists, when the robots move farther in a step than a quarter of
-their searches' reach. The choice changes speed, never the result.
+**Rounding.** The build keeps rho_l = fl(q_l(b) - c_b), and the check computes, in floating
+point, ~e_l = |q_l(k) - (o + ~R rho_l)|: o = c_k and ~R from the computed cosine and sine in
+the target's frame, o = c_b and ~R = I in the identity. Take for T_k the exact map x -> o +
+R (x - c_b), R the exact rotation by the angle of the computed (cos, sin): ~e_l differs from
+e_l(k) by less than d_l = 10 eps (|o| + 2 |rho_l| + |q_l(k)| + 1), eps = 2^-53 (a few
+roundings in each term, and |(cos, sin)| within 2 eps of 1). A robot that passes the check
+has |q_l(k) - o| <= |rho_l| + D_l (+ d_l); with S = 1 + |c_b|_1 + max_l rho_l + max_l D_l
+(at the build) and |o|_1 <= 64 S (checked every step, else a rebuild), d_i + d_j < 3e-13 S,
+below the slack s = :data:`~escortctl.engine.cells.SLACK` S = 1e-12 S of (L) and the search
+radius. So ~e_l <= D_l gives e_l <= D_l + d_l, and the second bullet holds with D + d for D,
+which s covers (G and U are compared as computed, and T_i takes that G). The build's and the
+scans' expressions carry a relative slack of SLACK too, far above the few units in the last
+place they involve, so a partner on a boundary is never lost. Each D_l is at least s: a
+robot at rest (~e_l a rounding error) keeps its list.
 
-The kernel's compiled code freezes this module's in (numba does not follow the calls); its
-cache folder is keyed on this file too (:mod:`escortctl.engine.jit`). Without numba the
-decorators are no-ops, so ``tests/test_separation.py`` runs these functions as plain Python
-against :mod:`escortctl.method.separation`.
+**Without lists.** An index built at the very step it is searched needs no allowance
+(:mod:`~escortctl.engine.probing`): what makes 100,000 robots, which pass each other farther
+in a step than they are apart, affordable.
+
+**Allowances.** D_i = theta dt |u_i| in the frame chosen (|v_i| in the identity), with |u_i|
+taken at least the team's median (a robot about to speed up does not end the lists early) and
+at most :data:`FAST` times it (one fast robot does not widen every search by its allowance):
+most allowances last about theta steps. Beyond the entries the cutoffs alone bring in (few:
+U is a budget, and the closest approaches shrink), a list grows about linearly with theta,
+and lasts about theta steps; so the scans plus the rebuilds (:data:`BUILD_COST` entries per
+robot) cost least per step when the entries the allowances bring in equal BUILD_COST /
+period: :func:`retune` doubles theta while they are fewer and halves it while they are
+more, down to 0, no lists, when lists cost more per step than searching a new index
+(:data:`DIRECT_COST`); lists are tried again once the robots move less in a step than a
+quarter of their searches' reach. The choice changes speed, never the result.
+
+The kernel's compiled code freezes this module's in, and probing's (numba does not follow the
+calls); its cache folder is keyed on these files too (:mod:`escortctl.engine.jit`). Without
+numba the decorators are no-ops, so ``tests/test_separation.py`` runs these functions as
+plain Python against :mod:`escortctl.method.separation`.
 """
 
 from __future__ import annotations
@@ -64,17 +101,27 @@ from typing import NamedTuple
 
 import numpy as np
 
-from escortctl.engine.cells import RUNS, SLACK, index, pseudo_angle, query, sample, sector, span
+from escortctl.engine.cells import RUNS, SLACK, index, pseudo_angle, query, sample
 from escortctl.engine.jit import njit, prange
 
 #: Teams of at most this many robots are measured over all pairs each step.
 ALL_PAIRS_UP_TO = 16
 #: Robots listed per robot; a longer list is scanned through its runs instead.
 LISTED = 32
-#: A rebuild costs about this many list entries scanned, per robot (for :func:`retune`).
-BUILD_COST = 24.0
+#: A rebuild costs about this many list entries scanned, per robot, and a step without lists
+#: (a new index, searched directly) about DIRECT_COST (for :func:`retune`; measured in the
+#: kernel on the benchmark's rings, bench/separation.py and bench/RESULTS.md).
+BUILD_COST = 100.0
+DIRECT_COST = 40.0
 #: The allowances' speeds lie between the team's median speed and this many times it.
 FAST = 4.0
+#: theta, the allowances in steps, is at most this (:func:`retune`).
+LONGEST = 1024.0
+#: The target's frame holds while its origin stays within this many S of 0 (the rounding the
+#: slack covers; see "Rounding").
+GROWTH = 64.0
+#: U exceeds the last closest pair's gap at the build by this many median allowances.
+MARGIN = 0.25
 #: Teams of at least this many robots build their lists on every core.
 PARALLEL_FROM = 512
 
@@ -96,17 +143,23 @@ class Search(NamedTuple):
     run_count: np.ndarray  # (B, n)
     listing: np.ndarray  # (B, n, LISTED): each robot's list (the robots meeting (L))
     length: np.ndarray  # (B, n): its length, or -1 when not below LISTED (then: the runs)
-    reference: np.ndarray  # (B, n, 2): the positions at the build
+    reference: np.ndarray  # (B, n, 2): rho_l, the positions at the build less c_b
     allowance: np.ndarray  # (B, n): D_i
     cutoff: np.ndarray  # (B, n): C_i
     limit: np.ndarray  # (B,): U
     built: np.ndarray  # (B,): the step of the build
     listed: np.ndarray  # (B,): the lists' mean length
     direct: np.ndarray  # (B,): no lists: each step rebuilds the index, scanned directly
-    moving: np.ndarray  # (B,): m, the median distance a robot moved in the last step
+    moving: np.ndarray  # (B,): m, the median distance a robot moves in a step, in the frame
     reach: np.ndarray  # (B,): m, the median reach of a robot's search
     disc: np.ndarray  # (n,): scratch, the radii (L)
     cell: np.ndarray  # (n,): scratch
+    core: np.ndarray  # (B,): of the lists' mean length, the entries within the cutoffs alone
+    spin: np.ndarray  # (B,): rad/s, the frame's rate of turn (0: the identity)
+    carried: np.ndarray  # (B,): whether the frame is the target's (else: the identity)
+    bound: np.ndarray  # (B,): the largest |o|_1 of the target's frame the slack covers
+    motion: np.ndarray  # (B, 4): o (x, y), cos and sin of the frame's map at the step checked
+    drift: np.ndarray  # (2, n): scratch, each robot's speed in either frame
 
 
 @njit(cache=True)
@@ -121,7 +174,9 @@ def allocate(batch: int, n: int) -> Search:
                   np.zeros((batch, n, 2)), np.zeros((batch, n)), np.zeros((batch, n)),
                   np.zeros(batch), np.full(batch, -1, np.int64), np.zeros(batch),
                   np.zeros(batch, np.bool_), np.zeros(batch), np.zeros(batch), np.zeros(n),
-                  np.zeros(n, np.int64))
+                  np.zeros(n, np.int64), np.zeros(batch), np.zeros(batch),
+                  np.zeros(batch, np.bool_), np.full(batch, np.inf), np.zeros((batch, 4)),
+                  np.zeros((2, n)))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -156,77 +211,111 @@ def _seed(b: int, i: int, pose: np.ndarray, radius: np.ndarray, search: Search) 
 
 
 def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.ndarray,
-           pair: np.ndarray, speed: np.ndarray, dt: float, theta: float, cx: float, cy: float,
-           search: Search) -> None:
-    """Build member b's index and lists at step k (positions ``pose[b]``, centre (cx, cy)),
-    for allowances of ``theta`` steps at each robot's ``speed``; ``closest`` holds m_i and
-    ``pair`` the last closest pair (-1: none yet). With theta = 0 there are no lists: the
-    index alone, to be searched at this very step (:func:`probe`). Non-finite positions
-    leave nothing to search (the step fails on them anyway)."""
+           pair: np.ndarray, velocity: np.ndarray, dt: float, theta: float,
+           target: tuple[float, float, float, float, float], search: Search) -> None:
+    """Build member b's index and lists at step k (positions ``pose[b]``; ``target`` holds
+    the target's position c_b, its velocity and w_d), for allowances of ``theta`` steps at
+    each robot's speed in the frame chosen (from ``velocity``, (B, n, 2)); ``closest`` holds
+    m_i and ``pair`` the last closest pair (-1: none yet). With theta = 0 there are no lists:
+    the index alone, to be searched at this very step (:mod:`~escortctl.engine.probing`).
+    Non-finite positions leave nothing to search (the step fails on them anyway)."""
     n = pose.shape[1]
+    cx, cy, vx, vy, spin = target
     allowance, cutoff, disc = search.allowance[b], search.cutoff[b], search.disc
     rho, angle, run_count = search.rho[b], search.angle[b], search.run_count[b]
     runs, reference, order = search.runs[b], search.reference[b], search.order[b]
     listing, length, ordered = search.listing[b], search.length[b], search.sorted[b]
+    drift = search.drift
     direct = theta == 0.0
-    typical = sample(speed[b], 0.5)
-    for i in range(n):
-        allowance[i] = theta * dt * min(max(speed[b, i], typical), FAST * typical)
+    # No array expressions here: with parallel=True each would be a loop on every core of
+    # its own, and their starts cost more than the work (a build has 2 such loops, not 9).
+    rho_min, rho_max, finite = np.inf, 0.0, 0
     for i in prange(n):
         dx, dy = pose[b, i, 0] - cx, pose[b, i, 1] - cy
-        rho[i] = math.sqrt(dx * dx + dy * dy)
-        angle[i] = pseudo_angle(dx, dy)
+        r = math.sqrt(dx * dx + dy * dy)
+        rho[i], angle[i] = r, pseudo_angle(dx, dy)
+        reference[i, 0], reference[i, 1] = dx, dy
+        rho_min = min(rho_min, r)  # reductions, safe across threads
+        rho_max = max(rho_max, r)
+        finite += 1 if r < np.inf else 0
+        # The robot's speed in the identity, and relative to the target's frame:
+        # u_i = v_i - (v_t + w_d x (q_i - c_b)). (Not finite: 0; the step fails anyway.)
+        ux, uy = velocity[b, i, 0], velocity[b, i, 1]
+        still = math.sqrt(ux * ux + uy * uy)
+        ux, uy = ux - vx + spin * dy, uy - vy - spin * dx
+        turning = math.sqrt(ux * ux + uy * uy)
+        drift[0, i] = still if still < np.inf else 0.0
+        drift[1, i] = turning if turning < np.inf else 0.0
+    still, turning = sample(drift[0], 0.5), sample(drift[1], 0.5)
+    carried = turning < still
+    typical = turning if carried else still
+    speed = drift[1] if carried else drift[0]
+    largest, widest = 0.0, 0.0  # max_l D_l, max_l r_l
+    for i in range(n):
+        allowance[i] = theta * dt * min(max(speed[i], typical), FAST * typical)
+        largest, widest = max(largest, allowance[i]), max(widest, radius[i])
     search.built[b] = k
     search.direct[b] = direct
     search.moving[b] = typical * dt
-    if not np.isfinite(rho.sum()):
+    search.carried[b] = carried
+    search.spin[b] = spin if carried else 0.0
+    if finite < n:
         run_count[:] = 0
         length[:] = 0
         search.bands[b] = 0
         return
+    size = 1.0 + abs(cx) + abs(cy) + rho_max + largest  # S
+    slack = SLACK * size
+    search.bound[b] = GROWTH * size if carried else np.inf
+    if not direct:  # (without lists, allowance + radius is the radius: see probing)
+        largest = max(largest, slack)
     search.frame[b, 0], search.frame[b, 1] = cx, cy
     p, q = pair[b, 0], pair[b, 1]
     if p >= 0:
-        if direct:
-            cutoff[:] = np.inf
-        else:
-            cutoff[:] = closest[b]
         limit = (_gap(pose[b, p, 0], pose[b, p, 1], pose[b, q, 0], pose[b, q, 1],
-                      radius[p] + radius[q]) + allowance[p] + allowance[q])
+                      radius[p] + radius[q]) + MARGIN * theta * dt * typical + slack)
     else:  # the run's first step: m_i unknown, bounded by a gap to a robot nearby
-        index(b, n, (rho.max() - rho.min()) / math.sqrt(n), pose, radius, search)
+        index(b, n, (rho_max - rho_min) / math.sqrt(n), pose, radius, search)
+        limit = np.inf
         for i in prange(n):
             disc[i] = _seed(b, i, pose, radius, search)  # a gap: U bounds the smallest
             cutoff[i] = min(closest[b, i], disc[i])
-        limit = disc.min() + 2.0 * allowance.max()
-    slack = SLACK * (1.0 + abs(cx) + abs(cy) + rho.max())
-    farthest = allowance.max() + radius.max() + slack
+            limit = min(limit, disc[i])
+        limit += 2.0 * largest + slack
+    farthest = largest + widest + slack
     for i in range(n):
-        if direct:  # the reach of this step's search (see probe)
+        if not direct:
+            allowance[i] = max(allowance[i], slack)
+        if p >= 0:
+            cutoff[i] = np.inf if direct else closest[b, i]
+        if direct:  # the reach of this step's search (see probing)
             disc[i] = max(min(closest[b, i], cutoff[i]), limit, 0.0) + radius[i] + farthest
         else:
             cutoff[i] = max(cutoff[i], limit, 0.0)
             disc[i] = (cutoff[i] + allowance[i] + radius[i] + farthest) * (1.0 + SLACK)
+        drift[0, i] = allowance[i] + radius[i]  # (the index's third column)
     search.limit[b] = limit
     search.reach[b] = sample(disc, 0.5)
-    index(b, n, search.reach[b], pose, allowance + radius, search)
+    index(b, n, search.reach[b], pose, drift[0], search)
     if direct:
         return
     geometry, bands, base, low, scale, start = (search.frame[b], search.bands[b],
                                                 search.band_base[b], search.band_low[b],
                                                 search.band_scale[b], search.start[b])
-    listed = 0
-    for i in prange(n):
+    listed, core = 0, 0  # the entries a scan reads (the list, or its runs when it is long),
+    for i in prange(n):  # and those within the cutoffs alone (with the largest radius)
         count = query(rho[i], angle[i], disc[i], geometry, bands, base, low, scale, start,
                        runs[i])
         run_count[i] = count
         # The list: the robots of those cells that meet (L) with their own allowance.
         x, y = pose[b, i, 0], pose[b, i, 1]
         own = (cutoff[i] + allowance[i] + radius[i] + slack) * (1.0 + SLACK)
-        m, row = 0, listing[i]
+        bare = (cutoff[i] + radius[i] + widest) ** 2  # (L) without the allowances, about
+        m, row, candidates, inner = 0, listing[i], 0, 0
         for r in range(count):
             # Slices, so that numba knows the indices are not negative (no wrap-around).
             a, z = runs[i, r, 0], runs[i, r, 1]
+            candidates += z - a
             robots, near = order[a:z], ordered[a:z]
             for t in range(z - a):
                 dx, dy = near[t, 0] - x, near[t, 1] - y
@@ -235,12 +324,13 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
                 # every candidate is written, and kept by counting it; beyond LISTED the
                 # row wraps around, and the list is not used.
                 row[m % LISTED] = robots[t]
-                m += (dx * dx + dy * dy <= reach * reach) & (robots[t] != i)
+                d2 = dx * dx + dy * dy
+                m += (d2 <= reach * reach) & (robots[t] != i)
+                inner += (d2 <= bare) & (robots[t] != i)
         length[i] = m if m < LISTED else -1  # a full list may have lost its last entry
-        listed += m
-        reference[i, 0] = pose[b, i, 0]
-        reference[i, 1] = pose[b, i, 1]
-    search.listed[b] = listed / n
+        listed += m if m < LISTED else candidates
+        core += inner
+    search.listed[b], search.core[b] = listed / n, core / n
 
 
 _serial = njit(error_model="numpy")(_build)
@@ -249,31 +339,88 @@ _parallel = njit(parallel=True, error_model="numpy")(_build)
 
 @njit(cache=True, error_model="numpy")
 def build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.ndarray,
-          pair: np.ndarray, speed: np.ndarray, dt: float, theta: float, cx: float, cy: float,
-          search: Search) -> None:
+          pair: np.ndarray, velocity: np.ndarray, dt: float, theta: float,
+          target: tuple[float, float, float, float, float], search: Search) -> None:
     """:func:`_build`, on every core for teams of at least :data:`PARALLEL_FROM` robots."""
     if pose.shape[1] >= PARALLEL_FROM:
-        _parallel(b, k, pose, radius, closest, pair, speed, dt, theta, cx, cy, search)
+        _parallel(b, k, pose, radius, closest, pair, velocity, dt, theta, target, search)
     else:
-        _serial(b, k, pose, radius, closest, pair, speed, dt, theta, cx, cy, search)
+        _serial(b, k, pose, radius, closest, pair, velocity, dt, theta, target, search)
 
 
 @njit(cache=True)
 def retune(tuning: np.ndarray, b: int, period: int, search: Search) -> float:
     """theta for member b's next lists, from its last ones (they lasted ``period`` steps):
-    doubled while rebuilds cost more than scans, halved while scans cost more, and 0 (no
-    lists, a new index every step) below 0.5. Lists are tried again (theta = 1) once the
-    robots move less in a step than a quarter of the reach of their searches. ``tuning[b]``
-    holds theta."""
-    theta = tuning[b, 0]
+    doubled while the entries the allowances brought in cost less per step than the
+    rebuilds, halved while they cost more (see "Allowances"), and 0 (no lists, a new index
+    every step) once lists at theta = 1 cost more than that. Lists are tried again (theta =
+    1) once the robots move less in a step than a quarter of the reach of their searches.
+    ``tuning[b, 0]`` holds theta."""
+    theta, rebuilds = tuning[b, 0], BUILD_COST / max(period, 1)
     if search.direct[b]:
         theta = 1.0 if search.moving[b] < 0.25 * search.reach[b] else 0.0
-    elif search.listed[b] > BUILD_COST / max(period, 1):
-        theta = 0.0 if theta <= 0.5 else theta / 2.0
+    elif search.listed[b] + rebuilds > DIRECT_COST:  # lists cost more than none
+        theta = 0.0 if theta <= 1.0 else theta / 2.0
+    elif search.listed[b] - search.core[b] > rebuilds:
+        theta = max(1.0, theta / 2.0)
     else:
-        theta = min(64.0, 2.0 * theta)
+        theta = min(LONGEST, 2.0 * theta)
     tuning[b, 0] = theta
     return theta
+
+
+@njit(cache=True, error_model="numpy")
+def carry(b: int, k: int, x: float, y: float, dt: float, search: Search) -> bool:
+    """The frame's map T_k for member b's check at step k, the target then at (x, y), into
+    ``search.motion[b]``: o and the cosine and sine of R (see "Rounding"). False when the
+    lists no longer hold for it (the target's frame beyond :attr:`Search.bound`)."""
+    motion = search.motion[b]
+    if not search.carried[b]:
+        motion[0], motion[1], motion[2], motion[3] = (search.frame[b, 0], search.frame[b, 1],
+                                                      1.0, 0.0)
+        return True
+    turn = search.spin[b] * ((k - search.built[b]) * dt)
+    motion[0], motion[1], motion[2], motion[3] = x, y, math.cos(turn), math.sin(turn)
+    return abs(x) + abs(y) <= search.bound[b]
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def outgrown(x: float, y: float, motion: np.ndarray, rx: float, ry: float,
+             allowance: float) -> bool:
+    """Whether a robot now at (x, y), at rho_l = (rx, ry) at the build, is farther than its
+    ``allowance`` from where the frame's map (``motion[b]``, :func:`carry`) takes it:
+    ~e_l > D_l. (Arrays, not the Search: numba's parallel loops cannot take it inlined.)"""
+    dx = x - (motion[0] + (motion[2] * rx - motion[3] * ry))  # o + R rho, R = [[c, -s], [s, c]]
+    dy = y - (motion[1] + (motion[3] * rx + motion[2] * ry))
+    return dx * dx + dy * dy > allowance * allowance
+
+
+@njit(cache=True, error_model="numpy")
+def due(b: int, pose: np.ndarray, outgrown: int, bodies: tuple, search: Search) -> bool:
+    """Whether member b's lists cannot serve the step of ``pose``: there are none, a robot
+    has outgrown its allowance, or the last closest pair's gap G is above U."""
+    p, q = bodies.last_pair[b, 0], bodies.last_pair[b, 1]
+    return search.direct[b] or outgrown > 0 or (p >= 0 and _gap(
+        pose[b, p, 0], pose[b, p, 1], pose[b, q, 0], pose[b, q, 1],
+        bodies.radius[p] + bodies.radius[q]) > search.limit[b])
+
+
+@njit(cache=True, error_model="numpy")
+def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
+            dt: float, target: tuple[float, float, float, float, float], search: Search,
+            bodies: tuple, fresh: bool) -> None:
+    """Build member b's lists at step k (:func:`build`), counting builds in
+    ``bodies.tuning[b, 1]``: ``fresh``, the first of a stretch, with the last theta; else
+    after the lists were outgrown, with this step's nearest gaps ``near`` folded into the
+    closest approaches first (for the cutoffs) and theta retuned."""
+    theta = bodies.tuning[b, 0]
+    if not fresh:
+        for i in range(pose.shape[1]):
+            bodies.closest[b, i] = min(bodies.closest[b, i], near[b, i])
+        theta = retune(bodies.tuning, b, k - search.built[b], search)
+    bodies.tuning[b, 1] += 1.0
+    build(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt, theta,
+          target, search)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -315,69 +462,3 @@ def scan(b: int, i: int, pose: np.ndarray, radius: np.ndarray, threshold: float,
                                                 threshold, ri, radius[j], best, partner,
                                                 touching)
     return best, partner, touching
-
-
-@njit(cache=True, error_model="numpy")
-def _probe(b: int, s: int, i: int, threshold: float, radius: np.ndarray, farthest: float,
-           search: Search) -> tuple[float, int, int]:
-    """As :func:`scan`, without lists: a search of an index built at this very step, within
-    ``threshold`` + r_i + ``farthest`` (the largest radius) of robot i, the robot at
-    position s of the index's order."""
-    order, ordered, start = search.order[b], search.sorted[b], search.start[b]
-    base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
-    x, y, ri = ordered[s, 0], ordered[s, 1], radius[i]
-    threshold = threshold * (1.0 + SLACK) + SLACK
-    reach = (threshold + ri + farthest) * (1.0 + SLACK)
-    first, last, whole, u0, v0, u1, v1 = span(search.rho[b, i], search.angle[b, i], reach,
-                                               search.frame[b], search.bands[b])
-    best, partner, touching = np.inf, -1, 0
-    for j in range(first, last + 1):
-        cell, cells = base[j], base[j + 1] - base[j]
-        for piece in range(1 if whole else 2):
-            a, z = start[cell], start[cell + cells]
-            if not whole:
-                u, v = (u0, v0) if piece == 0 else (u1, v1)
-                if v < u:
-                    continue
-                a = start[cell + sector(u, low[j], scale[j], cells)]
-                z = start[cell + sector(v, low[j], scale[j], cells) + 1]
-            robots, near = order[a:z], ordered[a:z]
-            for t in range(z - a):
-                best, partner, touching = _consider(i, robots[t], near[t, 0] - x,
-                                                    near[t, 1] - y, threshold, ri,
-                                                    near[t, 2], best, partner, touching)
-    return best, partner, touching
-
-
-def _probe_all(b: int, radius: np.ndarray, closest: np.ndarray, level: float,
-               search: Search, near: np.ndarray, partner: np.ndarray,
-               touching: np.ndarray) -> tuple[float, int]:
-    """:func:`_probe` every robot of member b, in the index's order (neighbouring robots
-    share cells, so their searches share the cache): ``near``, ``partner`` and
-    ``touching`` as :func:`scan` gives them, with their reductions (the smallest gap, the
-    contacts)."""
-    order, cutoff = search.order[b], search.cutoff[b]
-    farthest = radius.max()
-    least, touched = np.inf, 0
-    for s in prange(order.size):
-        i = order[s]
-        threshold = max(min(closest[b, i], cutoff[i]), level, 0.0)
-        found, partner[b, i], touch = _probe(b, s, i, threshold, radius, farthest, search)
-        near[b, i], touching[b, i] = found, touch
-        least = min(least, found)
-        touched += touch
-    return least, touched
-
-
-#: :func:`_probe_all` on one core, and on every core (for teams from :data:`PARALLEL_FROM`).
-_probe_serial = njit(error_model="numpy")(_probe_all)
-_probe_parallel = njit(parallel=True, error_model="numpy")(_probe_all)
-
-
-@njit(cache=True, error_model="numpy")
-def probe(b: int, radius: np.ndarray, closest: np.ndarray, level: float, search: Search,
-          near: np.ndarray, partner: np.ndarray, touching: np.ndarray) -> tuple[float, int]:
-    """Member b's separation at the step of its index, without lists (:func:`_probe_all`)."""
-    if search.order.shape[1] >= PARALLEL_FROM:
-        return _probe_parallel(b, radius, closest, level, search, near, partner, touching)
-    return _probe_serial(b, radius, closest, level, search, near, partner, touching)
