@@ -159,13 +159,23 @@ def main() -> int:
     from escortctl import engine, scenario
     from escortctl import run as runner
 
+    # Issue 17's figure: a whole process over a 20 s simulation (20 M robot-steps), log 10 Hz.
+    long_ring = work / "ring-1000-20s.yaml"
+    long_ring.write_text(RING.format(n=1000, duration=20, rate=10))
+    run_ring = [*exe, "run", "-q", str(long_ring), "-o", str(work / "ring20.mcap")]
+    subprocess.run(run_ring, cwd=work, check=True, capture_output=True)  # warm the caches
+    t = median_time(run_ring, 1 if args.quick else 3, work)
+    rate = 20_000 * 1000 / t
+    rows.append(("3. ring n = 1,000, 20 s, dt 1e-3, log 10 Hz: `escortctl run`, whole process",
+                 f"{rate / 1e6:.2f} M robot-steps/s ({t:.2f} s)", ">= 10 M",
+                 verdict(rate >= 10e6)))
     ring = work / "ring-1000.yaml"
     ring.write_text(RING.format(n=1000, duration=2, rate=10))
     loaded = scenario.load(ring)
     steps_work = loaded.problem.steps * 1000
-    rate = best_rate(lambda: runner.run(loaded, work / "ring.mcap"), steps_work, repeats)
-    rows.append(("3. ring n = 1,000, dt 1e-3, log 10 Hz (compiled engine)",
-                 f"{rate / 1e6:.2f} M robot-steps/s", ">= 10 M", verdict(rate >= 10e6)))
+    in_process = best_rate(lambda: runner.run(loaded, work / "ring.mcap"), steps_work, repeats)
+    rows.append(("3*. ring n = 1,000, 2 s, log 10 Hz, in one process (`run.run`: no start-up)",
+                 f"{in_process / 1e6:.2f} M robot-steps/s", "-", "-"))
     engine_rate = best_rate(lambda: engine.simulate(loaded.problem), steps_work, repeats)
     rows.append(("3'. the same, engine alone (no log)", f"{engine_rate / 1e6:.2f} M robot-steps/s",
                  "-", "-"))
