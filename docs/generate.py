@@ -12,7 +12,12 @@ the hand-written prose around it is kept as it is:
 - ``cli.md``: every command of the typer app :data:`escortctl.cli.app` (synopsis, docstring,
   exit codes, each argument and option with its type, default and help);
 - ``log-format.md``: every field of the ``/escort/state`` messages, from
-  :func:`escortctl.log.format.state_schema`.
+  :func:`escortctl.log.format.state_schema`, with its protobuf type from
+  :data:`escortctl.log.stateproto.MESSAGES`.
+
+Two files are generated whole (:data:`FILES`): ``schemas/state.schema.json`` (the JSON
+Schema of JSON logs) and ``schemas/state.proto`` (the protobuf declaration, the source of
+the FileDescriptorSet protobuf logs embed).
 
 ``tests/test_docs.py`` calls :func:`stale` in-process and fails when a page is out of date.
 """
@@ -363,14 +368,41 @@ def _state_rows(schema: dict[str, Any], prefix: str) -> Iterator[tuple[str, str,
             yield from _state_rows(prop, f"{path}.")
 
 
+def proto_kind(path: str) -> str:
+    """The protobuf type of the state field at ``path`` (``robots[].estimate.x``)."""
+    from escortctl.log.stateproto import MESSAGES, ROOT_MESSAGE
+
+    message, kind = ROOT_MESSAGE, ""
+    for name in path.replace("[]", "").split("."):
+        field = next(f for f in MESSAGES[message] if f.name == name)
+        kind = " ".join(filter(None, [field.label, field.kind]))
+        message = field.kind
+    return kind
+
+
 def state_table() -> str:
     """The Markdown table of every field of a ``/escort/state`` message."""
     from escortctl.log.format import state_schema
 
-    lines = ["| field | type | description |", "|---|---|---|"]
+    lines = ["| field | JSON | protobuf | description |", "|---|---|---|---|"]
     for path, kind, about in _state_rows(state_schema(), ""):
-        lines.append(f"| `{path}` | {kind} | {cell(about)} |")
+        lines.append(f"| `{path}` | {kind} | {proto_kind(path)} | {cell(about)} |")
     return "\n".join(lines)
+
+
+def state_json_schema() -> str:
+    import json
+
+    from escortctl.log.format import state_schema
+
+    return json.dumps(state_schema(), indent=2) + "\n"
+
+
+def state_proto() -> str:
+    from escortctl.log.format import state_descriptions
+    from escortctl.log.stateproto import proto_text
+
+    return proto_text(state_descriptions())
 
 
 # ------------------------------------------------------------------------------ the pages
@@ -380,6 +412,13 @@ GENERATED: dict[str, Callable[[], str]] = {
     "scenario-format.md": field_table,
     "cli.md": cli_reference,
     "log-format.md": state_table,
+}
+
+
+#: Files generated whole, relative to the repository.
+FILES: dict[str, Callable[[], str]] = {
+    "schemas/state.schema.json": state_json_schema,
+    "schemas/state.proto": state_proto,
 }
 
 
@@ -399,6 +438,9 @@ def pages() -> dict[Path, tuple[str, str]]:
         path = DOCS / page
         old = path.read_text(encoding="utf-8")
         found[path] = (old, spliced(old, make(), page))
+    for name, make in FILES.items():
+        path = ROOT / name
+        found[path] = (path.read_text(encoding="utf-8") if path.exists() else "", make())
     return found
 
 

@@ -37,3 +37,34 @@ PAPER = ROOT / "scenarios" / "paper"
 def case4_text() -> str:
     """The scenario example of the format's specification (issue #2), exactly as written."""
     return (ROOT / "tests" / "data" / "issue-example.yaml").read_text()
+
+
+def state_dict(message: bytes, encoding: str, schema_data: bytes = b"") -> dict:
+    """An ``/escort/state`` message as the JSON contract's dict, from either encoding (a
+    protobuf one through ``google.protobuf``'s own parser, not escortctl's decoder)."""
+    import json
+
+    if encoding == "json":
+        return json.loads(message)
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    from google.protobuf.json_format import MessageToDict
+
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema_data).file:
+        pool.Add(file)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName("escortctl.State"))
+    return MessageToDict(cls.FromString(message), preserving_proto_field_name=True,
+                         always_print_fields_with_no_presence=True)
+
+
+class StateDecoderFactory:
+    """An ``mcap`` decoder factory: ``/escort/state`` (schema ``escortctl.State``, JSON or
+    protobuf) as dicts; put it before ``mcap_protobuf``'s, which decodes the rest."""
+
+    def decoder_for(self, message_encoding: str, schema: object) -> object:
+        name = getattr(schema, "name", "")
+        if message_encoding == "json" or (message_encoding == "protobuf"
+                                          and name == "escortctl.State"):
+            data = getattr(schema, "data", b"")
+            return lambda message: state_dict(message, message_encoding, data)
+        return None

@@ -16,7 +16,7 @@ import escortctl as ec
 from escortctl.api import writing
 from escortctl.reports import check as checking
 
-from .conftest import PAPER, ROOT
+from .conftest import PAPER, ROOT, state_dict
 
 #: Case 4, short: 2,000 numpy steps (a fraction of a second).
 SHORT = {"simulation.duration": 2, "criteria.after": 1}
@@ -94,14 +94,16 @@ def test_read_log_equals_the_frames_and_the_logs_own_fields(logged):
     from mcap.reader import make_reader
 
     with open(logged.log, "rb") as handle:
-        states = [json.loads(m.data) for _, _, m in make_reader(handle).iter_messages(
-            topics=["/escort/state"])]
+        states = [state_dict(m.data, c.message_encoding, s.data)
+                  for s, c, m in make_reader(handle).iter_messages(topics=["/escort/state"])]
+    # The log has them as float32 (issue 17: derived, for plots), which protobuf's JSON
+    # mapping prints to 7 digits.
     for name, key in (("radius", "radius"), ("bearing", "phi"), ("bearing_rate", "phi_dot"),
                       ("spacing_error", "spacing_error")):
         field = np.array([[r[key] for r in s["robots"]] for s in states])
-        np.testing.assert_allclose(getattr(logged, name), field, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(getattr(logged, name), field, rtol=3e-7, atol=1e-30)
     edge = np.array([[e["error"] for e in s["edges"]] for s in states])
-    np.testing.assert_allclose(logged.edge_error, edge, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(logged.edge_error, edge, rtol=3e-7, atol=1e-30)
     assert logged.min_separation.shape == (101,) and np.isfinite(logged.min_separation).all()
 
 

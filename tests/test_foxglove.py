@@ -10,7 +10,6 @@ import shutil
 import subprocess
 
 import pytest
-from mcap.decoder import DecoderFactory as BaseDecoderFactory
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -18,15 +17,11 @@ from escortctl import run as runner
 from escortctl import scenario
 from escortctl.log import scene as logscene
 
-from .conftest import PAPER, ROOT
+from .conftest import PAPER, ROOT, StateDecoderFactory
 
 VERIFIER = ROOT.parent / "shared" / "tools" / "mcap-verify" / "run"
 LAYOUT = ROOT / "docs" / "foxglove-layout.json"
 
-
-class JsonDecoderFactory(BaseDecoderFactory):
-    def decoder_for(self, message_encoding, schema):
-        return json.loads if message_encoding == "json" else None
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +31,7 @@ def failed(tmp_path_factory):
     runner.run(scenario.load(PAPER / "case-4.yaml", [
         "simulation.duration=1", "criteria.after=0.5", "failures=[{robot: r2, at: 0.4}]"]), path)
     with path.open("rb") as handle:
-        reader = make_reader(handle, decoder_factories=[JsonDecoderFactory(), DecoderFactory()])
+        reader = make_reader(handle, decoder_factories=[StateDecoderFactory(), DecoderFactory()])
         messages = [(channel.topic, message.log_time / 1e9, decoded)
                     for _, channel, message, decoded in reader.iter_decoded_messages()]
     return path, messages

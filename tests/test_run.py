@@ -1,6 +1,5 @@
 """End-to-end: the paper's cases meet their criteria and the log round-trips."""
 
-import json
 import math
 import shutil
 import subprocess
@@ -9,21 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.decoder import DecoderFactory as BaseDecoderFactory
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from escortctl import run as runner
 from escortctl import scenario
 from escortctl.log import reader as logreader
+from escortctl.log import stateproto
 
-from .conftest import PAPER, ROOT
-
-
-class JsonDecoderFactory(BaseDecoderFactory):
-    def decoder_for(self, message_encoding, schema):
-        return json.loads if message_encoding == "json" else None
-
+from .conftest import PAPER, ROOT, StateDecoderFactory
 
 VERIFIER = ROOT.parent / "shared" / "tools" / "mcap-verify" / "run"
 
@@ -80,7 +73,7 @@ def test_log_round_trips_every_channel(case4):
     n = loaded.problem.n
     frames = loaded.problem.steps // loaded.problem.log_every + 1
     with path.open("rb") as f:
-        reader = make_reader(f, decoder_factories=[JsonDecoderFactory(), DecoderFactory()])
+        reader = make_reader(f, decoder_factories=[StateDecoderFactory(), DecoderFactory()])
         summary = reader.get_summary()
         topics = {c.topic: summary.statistics.channel_message_counts[c.id]
                   for c in summary.channels.values()}
@@ -90,10 +83,11 @@ def test_log_round_trips_every_channel(case4):
         schemas = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
         assert schemas == {"/escort/state": "escortctl.State", "/tf": "foxglove.FrameTransforms",
                            "/scene": "foxglove.SceneUpdate", "/escort/events": "foxglove.Log"}
-        state_schema = next(summary.schemas[c.schema_id] for c in summary.channels.values()
-                            if c.topic == "/escort/state")
-        committed = json.loads((ROOT / "schemas" / "state.schema.json").read_text())
-        assert json.loads(state_schema.data) == committed
+        state = next(c for c in summary.channels.values() if c.topic == "/escort/state")
+        state_schema = summary.schemas[state.schema_id]
+        # protobuf (issue 17): the FileDescriptorSet of the one declaration, stateproto.
+        assert (state.message_encoding, state_schema.encoding) == ("protobuf", "protobuf")
+        assert state_schema.data == stateproto.file_descriptor_set()
         for _, channel, message, decoded in reader.iter_decoded_messages():
             assert message.publish_time == message.log_time
             if channel.topic == "/escort/state":

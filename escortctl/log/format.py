@@ -26,6 +26,43 @@ TARGET_FRAME = "target"
 TARGET_FIXED_FRAME = "target_fixed"
 
 
+#: The encodings of ``/escort/state``, the same fields and names: JSON (schema
+#: ``schemas/state.schema.json``, every log before issue 17) and protobuf
+#: (``schemas/state.proto``, :mod:`escortctl.log.stateproto`). The reader reads both.
+STATE_ENCODINGS = ("json", "protobuf")
+#: What the writer writes: protobuf, for every team. Measured (bench/state_encoding.py,
+#: bench/RESULTS.md): as fast as JSON at 3 robots and 19x faster at 1,000 (0.15 ms a frame
+#: instead of 2.9 ms), a third of the bytes (147 per robot instead of 474), and logs 24-35 %
+#: smaller; one encoding for every new log is one thing for a raw-MCAP reader to handle.
+STATE_ENCODING = "protobuf"
+
+
+def state_descriptions() -> dict[str, dict[str, str]]:
+    """The JSON schema's description of each protobuf field, by message and field (for the
+    comments of ``schemas/state.proto``); a message used in several places (Vector2) has
+    none, its uses differ in units."""
+    from escortctl.log import stateproto
+
+    uses: dict[str, int] = {}
+    for fields in stateproto.MESSAGES.values():
+        for f in fields:
+            uses[f.kind] = uses.get(f.kind, 0) + 1
+    found: dict[str, dict[str, str]] = {}
+
+    def visit(message: str, node: dict[str, Any]) -> None:
+        if uses.get(message, 1) > 1 or message in found:
+            return
+        found[message] = {}
+        for f in stateproto.MESSAGES[message]:
+            prop = node["properties"][f.name]
+            found[message][f.name] = prop.get("description", "")
+            if f.kind in stateproto.MESSAGES:
+                visit(f.kind, prop["items"] if f.label == "repeated" else prop)
+
+    visit(stateproto.ROOT_MESSAGE, state_schema())
+    return found
+
+
 def robot_frame(robot_id: str) -> str:
     return f"robot/{robot_id}"
 

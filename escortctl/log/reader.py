@@ -3,7 +3,8 @@
 Only the raw fields of ``/escort/state`` are used (poses, commands, estimates, true target);
 derived measures are recomputed by :mod:`escortctl.evaluation`, which :meth:`Log.judged` calls
 exactly as ``escortctl run`` does. The scenario comes from the attachment, so a log alone is
-enough.
+enough. ``/escort/state`` is protobuf (every log since issue 17) or JSON (the logs before, and
+``Recorder(encoding="json")``); both give the same :class:`Log`.
 """
 
 from __future__ import annotations
@@ -203,8 +204,12 @@ def read(path: str | Path) -> Log:
                     raise EmptyLogError(f"{path}: the log holds no samples (run {status}: "
                                         f"{reason})", status, reason)
                 raise LogError(f"{path}: no {logformat.STATE_TOPIC} channel: not an escortctl log")
-            states = _decoded(reader.iter_messages(topics=[logformat.STATE_TOPIC],
-                                                   log_time_order=True))
+            channel = next(c for c in summary.channels.values()
+                           if c.topic == logformat.STATE_TOPIC)
+            encoding = _state_encoding(path, channel, summary.schemas.get(channel.schema_id))
+            messages = reader.iter_messages(topics=[logformat.STATE_TOPIC], log_time_order=True)
+            states: list[Any] = ([m.data for _, _, m in messages] if encoding == "protobuf"
+                                 else _decoded(messages))
             events = _events(extra)
         except LogError:
             raise
@@ -215,10 +220,25 @@ def read(path: str | Path) -> Log:
         raise LogError(f"{path}: the {logformat.STATE_TOPIC} channel has no messages")
     try:
         with _no_gc():
+            if encoding == "protobuf":
+                return _protobuf_arrays(path, metadata, extra, scenario, states, events)
             return _arrays(path, metadata, extra, scenario, states, events)
     except (KeyError, TypeError, ValueError, IndexError) as exc:
         raise LogError(f"{path}: {logformat.STATE_TOPIC} messages do not match "
                        f"{logformat.STATE_SCHEMA_NAME} ({type(exc).__name__}: {exc})") from None
+
+
+def _state_encoding(path: Path, channel: Any, schema: Any) -> str:
+    """``json`` or ``protobuf``: how the log's ``/escort/state`` channel is encoded (a
+    protobuf channel must carry escortctl's own schema)."""
+    if channel.message_encoding == "json":
+        return "json"
+    if channel.message_encoding == "protobuf" and schema is not None and (
+            schema.encoding == "protobuf" and schema.name == logformat.STATE_SCHEMA_NAME):
+        return "protobuf"
+    found = f"{schema.encoding} schema {schema.name!r}" if schema is not None else "no schema"
+    raise LogError(f"{path}: {logformat.STATE_TOPIC} is {channel.message_encoding!r} with "
+                   f"{found}: not an escortctl log")
 
 
 def _check_data_crc(path: Path, handle: BinaryIO) -> None:
@@ -340,6 +360,36 @@ def _arrays(path: Path, metadata: dict[str, str], extra: dict[str, str], scenari
         pose=robots[..., 0:3], v=robots[..., 3], w=robots[..., 4], estimate=robots[..., 5:7],
         velocity_estimate=robots[..., 7:9], target=target[:, :2], target_velocity=target[:, 2:],
     )
+
+
+def _protobuf_arrays(path: Path, metadata: dict[str, str], extra: dict[str, str],
+                     scenario: bytes, states: list[bytes], events: list[str]) -> Log:
+    """:func:`_arrays` of a protobuf log (:mod:`escortctl.log.statecodec`)."""
+    from escortctl.log.statecodec import StateDecoder
+
+    decoder = StateDecoder(states[0])
+    c = decoder.decode(states)
+    ids = tuple(decoder.team.ids)
+    index = {rid: k for k, rid in enumerate(ids)}
+    frames, n, m = len(states), len(ids), len(decoder.team.edges)
+
+    def xy(name: str) -> np.ndarray:
+        return np.stack([c[f"{name}.x"], c[f"{name}.y"]], axis=-1).reshape(frames, n, 2)
+
+    return Log(
+        path=path, metadata=metadata, summary=extra, scenario_source=scenario, ids=ids,
+        edge_i=np.array([index[i] for i, _ in decoder.team.edges], dtype=np.int64),
+        edge_j=np.array([index[j] for _, j in decoder.team.edges], dtype=np.int64),
+        delta=c["edge.delta"][0].copy(), t=c["t"].astype(float),
+        pose=np.stack([c["x"], c["y"], c["theta"]], axis=-1).reshape(frames, n, 3),
+        v=c["v"].astype(float), w=c["w"].astype(float), estimate=xy("estimate"),
+        velocity_estimate=xy("velocity_estimate"),
+        target=np.column_stack([c["target.x"], c["target.y"]]).reshape(frames, 2),
+        target_velocity=np.column_stack([c["target.vx"], c["target.vy"]]).reshape(frames, 2),
+        active=c["active"] != 0, saturated=c["saturated"] != 0,
+        edge_delta=c["edge.delta"].astype(float).reshape(frames, m),
+        edge_active=c["edge_active"].reshape(frames, m), events=events,
+        min_gap=c.get("min_gap"), min_gap_pair=c.get("min_gap_pair"))
 
 
 def _separation(states: list[dict], index: dict[str, int]) -> tuple[np.ndarray | None,

@@ -2,8 +2,10 @@
 
 Channels (see :mod:`escortctl.log.format`):
 
-- ``/escort/state``: JSON, schema ``escortctl.State`` (``schemas/state.schema.json``): the raw
-  poses, commands, estimates and true target state, plus convenience fields;
+- ``/escort/state``: protobuf, schema ``escortctl.State`` (``schemas/state.proto``, encoded
+  with numpy by :mod:`escortctl.log.statecodec`; JSON on request, ``schemas/state.schema.json``,
+  the same fields and names): the raw poses, commands, estimates and true target state, plus
+  convenience fields;
 - ``/tf``: ``foxglove.FrameTransforms``, world -> target_fixed -> {target, robot/<id>};
 - ``/scene``: ``foxglove.SceneUpdate``: robots as arrows with labels, the target, the desired
   circle of radius R around it, each robot's estimate and a bounded trail per robot
@@ -103,7 +105,11 @@ def time_ns(step: int, dt: float) -> int:
 class Recorder:
     """Writes one run's log; call :meth:`write` per frame, then :meth:`finish` or :meth:`abort`."""
 
-    def __init__(self, destination: Path, loaded: LoadedScenario) -> None:
+    def __init__(self, destination: Path, loaded: LoadedScenario,
+                 encoding: str | None = None) -> None:
+        """``encoding`` of ``/escort/state``: ``protobuf`` (what every run writes,
+        :data:`~escortctl.log.format.STATE_ENCODING`) or ``json`` (the logs before it, the
+        same fields: kept for tools that want text, and to test that both read the same)."""
         import foxglove
         from foxglove import messages as m
         from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
@@ -127,12 +133,11 @@ class Recorder:
             # default level's, and no compression threads compete with the kernel's.
             writer_options=MCAPWriteOptions(compression=MCAPCompression.Zstd, compression_level=1,
                                            compression_threads=0))
+        self.edge_ids = [(self.ids[i], self.ids[j]) for i, j in
+                         zip(problem.edges.i, problem.edges.j, strict=True)]
+        self.encoding = encoding or logformat.STATE_ENCODING
         try:
-            schema = json.dumps(logformat.state_schema()).encode()
-            self.state = foxglove.Channel(
-                logformat.STATE_TOPIC, message_encoding="json", context=self.context,
-                schema=foxglove.Schema(name=logformat.STATE_SCHEMA_NAME, encoding="jsonschema",
-                                       data=schema))
+            self.state = self._state_channel(foxglove)
             self.tf = FrameTransformsChannel(logformat.TF_TOPIC, context=self.context)
             self.events = LogChannel(logformat.EVENTS_TOPIC, context=self.context)
             self.scene = SceneUpdateChannel(logformat.SCENE_TOPIC, context=self.context)
@@ -152,12 +157,26 @@ class Recorder:
         except BaseException:
             self.abort()
             raise
-        self.edge_ids = [(self.ids[i], self.ids[j]) for i, j in
-                         zip(problem.edges.i, problem.edges.j, strict=True)]
         self.delta = problem.delta
         self.scene_of = Scene(m, problem, self.large)
         self.frames = 0
         self.closed = False
+
+    def _state_channel(self, foxglove: Any) -> Any:
+        """The ``/escort/state`` channel in :attr:`encoding`."""
+        if self.encoding == "json":
+            schema = foxglove.Schema(name=logformat.STATE_SCHEMA_NAME, encoding="jsonschema",
+                                     data=json.dumps(logformat.state_schema()).encode())
+        elif self.encoding == "protobuf":
+            from escortctl.log import statecodec, stateproto
+
+            self.encoder = statecodec.StateEncoder(self.ids, self.edge_ids)
+            schema = foxglove.Schema(name=stateproto.full_name(), encoding="protobuf",
+                                     data=stateproto.file_descriptor_set())
+        else:
+            raise ValueError(f"unknown /escort/state encoding {self.encoding!r}")
+        return foxglove.Channel(logformat.STATE_TOPIC, message_encoding=self.encoding,
+                                context=self.context, schema=schema)
 
     # ------------------------------------------------------------------------------ per frame
 
@@ -177,9 +196,12 @@ class Recorder:
         t_ns = time_ns(frame.step, self.problem.dt)
         stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
         pose = frame.pose[0]
-        # orjson: much faster than json on large teams, and the same numbers (shortest
-        # round-trip repr); every float is finite by construction.
-        self.state.log(orjson.dumps(self._state(frame, geometry, stamp)), log_time=t_ns)
+        if self.encoding == "protobuf":
+            self.state.log(self._state_protobuf(frame, geometry, t_ns), log_time=t_ns)
+        else:
+            # orjson: much faster than json, and the same numbers (shortest round-trip repr);
+            # every float is finite by construction.
+            self.state.log(orjson.dumps(self._state(frame, geometry, stamp)), log_time=t_ns)
         timestamp = self.m.Timestamp(t_ns // NS, t_ns % NS)
         self.tf.log(self.scene_of.transforms(frame, pose, timestamp), log_time=t_ns)
         self.scene.log(self.scene_of.update(frame, pose, timestamp), log_time=t_ns)
@@ -226,6 +248,38 @@ class Recorder:
                 state["separation"] = {"gap": float(frame.min_gap[0]),
                                        "robots": [self.ids[i], self.ids[j]]}
         return state
+
+    def _state_protobuf(self, frame: Frame, g: Geometry, t_ns: int) -> bytes:
+        """The protobuf message of :meth:`_state`: the same numbers (non-finite values as the
+        JSON has them), the convenience fields as float32."""
+        pose = frame.pose[0]
+        n, m = len(self.ids), len(self.edge_ids)
+        robots = {"x": pose[:, 0], "y": pose[:, 1], "theta": pose[:, 2], "v": frame.v[0],
+                  "w": frame.w[0], "estimate.x": frame.estimate[0, :, 0],
+                  "estimate.y": frame.estimate[0, :, 1],
+                  "velocity_estimate.x": frame.velocity_estimate[0, :, 0],
+                  "velocity_estimate.y": frame.velocity_estimate[0, :, 1],
+                  "radius": g.radius[0], "phi": g.bearing[0], "phi_dot": g.bearing_rate[0],
+                  "spacing_error": g.spacing_error[0]}
+        robots = {name: _finite(column) for name, column in robots.items()}
+        robots["active"] = frame.active if frame.active is not None else np.ones(n, bool)
+        robots["saturated"] = (frame.saturated[0] if frame.saturated is not None
+                               else np.zeros(n, bool))
+        edge_on = frame.edge_active if frame.edge_active is not None else np.ones(m, bool)
+        edges = {"delta": _finite(frame.delta if frame.delta is not None else self.delta),
+                 "error": _finite(g.edge_error[0]), "active": edge_on}
+        target, velocity = frame.target, frame.target_velocity
+        header = {"timestamp.sec": t_ns // NS, "timestamp.nsec": t_ns % NS,
+                  "t": frame.step * self.problem.dt, "target.x": target[0],
+                  "target.y": target[1], "target.vx": velocity[0], "target.vy": velocity[1]}
+        separation = None
+        if frame.min_gap is not None and frame.min_gap_pair is not None and n >= 2:
+            i, j = frame.min_gap_pair[0].tolist()
+            if i >= 0 and math.isfinite(frame.min_gap[0]):
+                separation = (float(frame.min_gap[0]), i, j)
+        with np.errstate(over="ignore"):  # a huge convenience value is inf as a float32
+            return self.encoder.encode(header, robots, edges, np.asarray(edge_on, bool),
+                                       separation)
 
     def event(self, event: Event) -> None:
         """Record an :class:`~escortctl.engine.Event` on ``/escort/events`` (foxglove.Log)."""
@@ -331,5 +385,9 @@ class Recorder:
             self.temporary.unlink(missing_ok=True)
 
 
-def _finite(value: float) -> float | None:
+def _finite(value: Any) -> Any:
+    """A float as the summary's JSON has it (None if not finite); an array as the state's
+    JSON has it (NaN 0, +-inf the largest floats, as :func:`numpy.nan_to_num` makes them)."""
+    if isinstance(value, np.ndarray):
+        return value if np.isfinite(value).all() else np.nan_to_num(value, nan=0.0)
     return value if math.isfinite(value) else None
