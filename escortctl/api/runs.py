@@ -3,10 +3,11 @@ return, its tables, and :func:`check`.
 
 A :class:`Run` holds a run's logged frames as arrays, T frames of n robots and m edges: from
 :func:`simulate` the frames the engine gave the log (``escortctl run``'s, the same numbers),
-from :func:`read_log` those of ``/escort/state`` (equal to them: the log keeps every float's
-shortest round-trip text). Derived series (radius, bearing, bearing rate, edge errors) are
-computed from those arrays the same way for both, as the recorder computes the log's
-convenience fields (:func:`escortctl.evaluation.measures.geometry`).
+from :func:`read_log` those of ``/escort/state`` (equal to them: the log keeps every raw float
+exactly, as a protobuf double, or in JSON logs as its shortest round-trip text). Derived
+series (radius, bearing, bearing rate, edge errors) are computed from those arrays the same
+way for both, as the recorder computes the log's convenience fields
+(:func:`escortctl.evaluation.measures.geometry`).
 """
 
 from __future__ import annotations

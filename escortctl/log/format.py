@@ -31,8 +31,8 @@ TARGET_FIXED_FRAME = "target_fixed"
 #: (``schemas/state.proto``, :mod:`escortctl.log.stateproto`). The reader reads both.
 STATE_ENCODINGS = ("json", "protobuf")
 #: What the writer writes: protobuf, for every team. Measured (bench/state_encoding.py,
-#: bench/RESULTS.md): as fast as JSON at 3 robots and 19x faster at 1,000 (0.15 ms a frame
-#: instead of 2.9 ms), a third of the bytes (147 per robot instead of 474), and logs 24-35 %
+#: bench/RESULTS.md): as fast as JSON at 3 robots and 24x faster at 1,000 (0.085 ms a frame
+#: instead of 2.1 ms), a third of the bytes (147 per robot instead of 475), and logs 24-35 %
 #: smaller; one encoding for every new log is one thing for a raw-MCAP reader to handle.
 STATE_ENCODING = "protobuf"
 

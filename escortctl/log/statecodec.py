@@ -329,7 +329,10 @@ class StateDecoder:
     """Decodes every ``/escort/state`` message of one protobuf log into arrays."""
 
     def __init__(self, first: bytes) -> None:
-        self.team, active, _ = walk(first)
+        try:
+            self.team, active, _ = walk(first)
+        except LayoutError as exc:
+            raise LayoutError(f"message 1: {exc} (not the layout escortctl writes)") from None
         n, m = len(self.team.ids), len(self.team.edges)
         self.robots = Region([robot_prefix(r) for r in self.team.ids], [ROBOT.size] * n, ROBOT)
         self.index = {r: k for k, r in enumerate(self.team.ids)}
@@ -350,8 +353,9 @@ class StateDecoder:
 
     def decode(self, messages: Sequence[bytes]) -> dict[str, np.ndarray]:
         """Every field of ``messages`` by path (``x``, ``estimate.x``, ``edge.delta``,
-        ``target.x``, ...): (F, n) per robot, (F, m) per edge, (F,) per message; plus
-        ``edge_active`` and the separation (``min_gap`` (F,), ``min_gap_pair`` (F, 2))."""
+        ``target.x``, ...): (F, n) per robot, (F, m) per edge (``edge.error`` 0 where cut),
+        (F,) per message; plus ``edge_active`` and, when any message has one, the separation
+        (``min_gap`` (F,), +inf where absent; ``min_gap_pair`` (F, 2), -1 where absent)."""
         frames, n, m = len(messages), self.n, self.m
         header = np.empty(frames, dtype=HEADER.dtype)
         robots = np.empty((frames, n), dtype=ROBOT.dtype)
