@@ -229,7 +229,9 @@ class StateEncoder:
                separation: tuple[float, int, int] | None = None) -> bytes:
         """One message: ``header`` by path (``timestamp.sec``, ``t``, ``target.x``, ...),
         ``robots`` and ``edges`` columns by path (every field of :data:`ROBOT`,
-        :data:`EDGE`), the edges in force, and the separation (gap, robot indices)."""
+        :data:`EDGE`), the edges in force (a cut edge's record has no ``error``), and the
+        separation (gap, robot indices)."""
+        edge_active = np.asarray(edge_active, dtype=bool)
         if edge_active.tobytes() != self.mask:
             self._layout(edge_active)
         for name, value in header.items():
