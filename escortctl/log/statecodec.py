@@ -24,6 +24,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -53,6 +54,7 @@ def _field(message: str, name: str) -> stateproto.Field:
     return next(f for f in MESSAGES[message] if f.name == name)
 
 
+@cache
 def tag(message: str, name: str) -> bytes:
     """The key (field number and wire type) of ``message.name``, as it precedes its value."""
     f = _field(message, name)
@@ -128,20 +130,41 @@ SEPARATION_TAG = tag("State", "separation")
 
 
 def _string(message: str, name: str, text: str) -> bytes:
+    return tag(message, name) + _counted(text)
+
+
+def _counted(text: str) -> bytes:
+    """``text`` as a string field's value: its UTF-8 length, then its bytes."""
     data = text.encode()
-    return tag(message, name) + varint(len(data)) + data
+    return varint(len(data)) + data
 
 
 def robot_prefix(robot_id: str) -> bytes:
     """A robot record's constant start: its tag, its length and its id field."""
-    body = _string("Robot", "id", robot_id)
+    return _robot_prefix(_counted(robot_id))
+
+
+def _robot_prefix(counted_id: bytes) -> bytes:
+    body = tag("Robot", "id") + counted_id
     return ROBOTS_TAG + varint(len(body) + ROBOT.size) + body
 
 
 def edge_prefix(i: str, j: str, active: bool) -> bytes:
     """An edge record's constant start; a cut edge's record is shorter (no error)."""
-    body = _string("Edge", "i", i) + _string("Edge", "j", j)
+    return _edge_prefix(_counted(i), _counted(j), active)
+
+
+def _edge_prefix(counted_i: bytes, counted_j: bytes, active: bool) -> bytes:
+    body = tag("Edge", "i") + counted_i + tag("Edge", "j") + counted_j
     return EDGES_TAG + varint(len(body) + (EDGE.size if active else CUT_EDGE)) + body
+
+
+def _edge_prefixes(ids: Sequence[str], edges: Sequence[tuple[str, str]],
+                   active: np.ndarray) -> list[bytes]:
+    """Every edge's prefix (each id encoded once: a team may have 100,000 robots)."""
+    counted = {r: _counted(r) for r in ids}
+    return [_edge_prefix(counted.get(i) or _counted(i), counted.get(j) or _counted(j), a)
+            for (i, j), a in zip(edges, active.tolist(), strict=True)]
 
 
 class Region:
@@ -205,22 +228,20 @@ class StateEncoder:
     """Encodes the ``/escort/state`` messages of one run (its robot ids and edges)."""
 
     def __init__(self, ids: Sequence[str], edges: Sequence[tuple[str, str]]) -> None:
-        self.edge_ids = list(edges)
-        self.robots = Region([robot_prefix(r) for r in ids], [ROBOT.size] * len(ids), ROBOT)
+        self.ids, self.edge_ids = list(ids), list(edges)
+        self.robots = Region([_robot_prefix(_counted(r)) for r in ids],
+                             [ROBOT.size] * len(ids), ROBOT)
         self.robot_records = _records(ROBOT, len(ids))
         self.edge_records = _records(EDGE, len(self.edge_ids))
         self.header = _records(HEADER, 1)
-        self.separation_ids = [_string("Separation", "robots", r) for r in ids]
         self.mask: bytes | None = None
         self._layout(np.ones(len(self.edge_ids), bool))
 
     def _layout(self, edge_active: np.ndarray) -> None:
         """The edges' region and the message buffer for this set of edges in force."""
-        on = edge_active.tolist()
         self.mask = edge_active.tobytes()
-        self.edges = Region([edge_prefix(i, j, a) for (i, j), a in zip(self.edge_ids, on,
-                                                                        strict=True)],
-                            [EDGE.size if a else CUT_EDGE for a in on], EDGE)
+        self.edges = Region(_edge_prefixes(self.ids, self.edge_ids, edge_active),
+                            np.where(edge_active, EDGE.size, CUT_EDGE).tolist(), EDGE)
         self.out = np.concatenate([np.frombuffer(HEADER.template, dtype=U1),
                                    self.robots.template, self.edges.template])
 
@@ -247,8 +268,9 @@ class StateEncoder:
         if separation is None:
             return out.tobytes()
         gap, i, j = separation
-        body = (tag("Separation", "gap") + struct.pack("<d", gap) + self.separation_ids[i]
-                + self.separation_ids[j])
+        body = (tag("Separation", "gap") + struct.pack("<d", gap)
+                + _string("Separation", "robots", self.ids[i])
+                + _string("Separation", "robots", self.ids[j]))
         return b"".join((out, SEPARATION_TAG, varint(len(body)), body))
 
 
@@ -336,7 +358,8 @@ class StateDecoder:
         except LayoutError as exc:
             raise LayoutError(f"message 1: {exc} (not the layout escortctl writes)") from None
         n, m = len(self.team.ids), len(self.team.edges)
-        self.robots = Region([robot_prefix(r) for r in self.team.ids], [ROBOT.size] * n, ROBOT)
+        self.robots = Region([_robot_prefix(_counted(r)) for r in self.team.ids],
+                             [ROBOT.size] * n, ROBOT)
         self.index = {r: k for k, r in enumerate(self.team.ids)}
         self.regions: dict[bytes, Region] = {}
         self.active = active
@@ -348,9 +371,8 @@ class StateDecoder:
         key = active.tobytes()
         if key not in self.regions:
             self.regions[key] = Region(
-                [edge_prefix(i, j, a) for (i, j), a in zip(self.team.edges, active.tolist(),
-                                                            strict=True)],
-                [EDGE.size if a else CUT_EDGE for a in active.tolist()], EDGE)
+                _edge_prefixes(self.team.ids, self.team.edges, active),
+                np.where(active, EDGE.size, CUT_EDGE).tolist(), EDGE)
         return self.regions[key]
 
     def decode(self, messages: Sequence[bytes]) -> dict[str, np.ndarray]:
