@@ -44,7 +44,8 @@ control: {h: {kind: tanh, gain: 0.2}}
 simulation: {duration: 3.98, dt: 0.01, log_rate: 50}
 """
 HEADING = "## Reading a log from Python (issue 15)"
-NOTES = """Where the reader's time goes (cProfile, same log): decoding the 95 MB of JSON of the 200
+NOTES = """Where the reader's time went on a JSON log (before issue 17; logs are protobuf since,
+decoded with numpy: bench/state_encoding.py's section): decoding the 95 MB of JSON of the 200
 `/escort/state` messages (orjson, about 0.35 s CPU), building the arrays (0.15 s), reading and
 decompressing the MCAP chunks (0.15 s), the CRC of the data section (0.04 s). Before issue 15
 the reader took 1.3 s CPU and 2.6 s wall on this log in a process that had loaded a scenario

@@ -63,8 +63,10 @@ rather than these with other sections' figures):
   and the log now costs 0.25 s over `--no-log` instead of 0.67 s; the rest is the engine
   (issue 17's 10 M robot-steps/s is the engine's part of the issue, not this one's). Case 4 is
   unchanged, its log 24 % smaller.
-- **Reading** (not in the table): `ec.read_log` of this ring's log took 0.27 s instead of
-  0.80 s in one measurement (numpy decoding of the fixed layout, no JSON)."""
+- **Reading** (not in the table): `python bench/read_log.py --repeats 5` (issue 15's
+  1,000-robot, 200-frame log, now protobuf) gave `ec.read_log` 0.09 s (CPU 0.09 s) instead of
+  the 1.22 s (CPU 0.80 s) recorded there for JSON: the fixed layout decodes with a few numpy
+  copies per message."""
 #: escortctl run with the state in JSON: the writer's other encoding, chosen in the process.
 JSON_RUN = ("import sys; from escortctl.log import format as f; f.STATE_ENCODING = 'json'; "
             "from escortctl.cli import app; sys.argv = ['escortctl', *sys.argv[1:]]; app()")
