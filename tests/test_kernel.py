@@ -332,3 +332,33 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     assert "compiling the engine for this machine, once" in told[-1] and len(started) == 1
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")  # CI: the engine asked for
     assert runner._while_compiling(short, "auto", told.append, True) == "compiled"
+
+
+@needs_numba
+def test_a_process_waits_for_another_compiling_or_loading_the_kernel(tmp_path):
+    # numba's cache segfaults when processes write and read it at once (numba #4807, #10128):
+    # while one process holds the cache's lock, a run in another waits for it, then loads.
+    import fcntl
+
+    from escortctl.engine import compiled
+
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.1",
+                                                   "criteria.after=0.05"])
+    engine.simulate(loaded.problem, engine="compiled")  # the cache holds the kernel now
+    folder = Path(compiled.cache_folder(loaded.problem))
+    with open(folder / "compile.lock", "a") as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        child = subprocess.Popen(
+            [sys.executable, "-m", "escortctl", "run", "-q", str(PAPER / "case-4.yaml"),
+             "--set", "simulation.duration=0.1", "--set", "criteria.after=0.05",
+             "--engine", "compiled", "--no-log"], stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True)
+        try:
+            child.wait(timeout=6)
+            waited = False
+        except subprocess.TimeoutExpired:
+            waited = True
+        fcntl.flock(held, fcntl.LOCK_UN)
+    out, err = child.communicate(timeout=120)
+    assert waited, out + err
+    assert child.returncode == 0, out + err
