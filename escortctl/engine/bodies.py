@@ -54,24 +54,45 @@ def enter(bodies: Bodies, k: int, b: int, i: int, j: int, gap: float,
     bodies.entered_count[0] = count + 1
 
 
-def measure(bodies: Bodies, k: int, points: np.ndarray) -> None:
-    """Fold step k, robots at ``points`` ``(B, n, 2)``, into ``bodies`` (the numpy engine)."""
-    if points.shape[1] < 2:
+def pairs(radius: np.ndarray) -> separation.Pairs | None:
+    """The team's pairs for :func:`measure`, built once per run; None for teams measured with
+    a k-d tree instead (more than :data:`~escortctl.method.separation.ALL_PAIRS_UP_TO`)."""
+    return separation.Pairs.of(radius) if len(radius) <= separation.ALL_PAIRS_UP_TO else None
+
+
+def measure(bodies: Bodies, k: int, points: np.ndarray,
+            team: separation.Pairs | None = None) -> None:
+    """Fold step k, robots at ``points`` ``(B, n, 2)``, into ``bodies`` (the numpy engine);
+    ``team`` is :func:`pairs` of the run, kept by the caller (small teams: built each call
+    without it)."""
+    n = points.shape[1]
+    if n < 2:
         return
     radius = bodies.radius
-    near = separation.nearest(points, radius)
-    np.minimum(bodies.closest, near.gap, out=bodies.closest)
-    gap, pair = near.min_gap, near.pair
+    if team is None and n <= separation.ALL_PAIRS_UP_TO:
+        team = separation.Pairs.of(radius)
+    if team is not None:
+        gaps = team.gaps(points)
+        nearest_gap = team.nearest_gap(gaps)
+        gap, pair = team.closest(gaps)
+        bodies_of_size = team.bodies
+    else:
+        near = separation.nearest(points, radius)
+        nearest_gap, gap, pair = near.gap, near.min_gap, near.pair
+        bodies_of_size = bool(radius.max(initial=0.0) > 0.0)
+    np.minimum(bodies.closest, nearest_gap, out=bodies.closest)
+    # copyto with where= is the masked assignment a[m] = b[m], without the temporaries.
     closer = gap < bodies.window
-    bodies.window[closer] = gap[closer]
-    bodies.window_pair[closer] = pair[closer]
+    np.copyto(bodies.window, gap, where=closer)
+    np.copyto(bodies.window_pair, pair, where=closer[:, None])
     closer = gap < bodies.minimum
-    bodies.minimum[closer] = gap[closer]
-    bodies.pair[closer] = pair[closer]
-    bodies.step[closer] = k
+    np.copyto(bodies.minimum, gap, where=closer)
+    np.copyto(bodies.pair, pair, where=closer[:, None])
+    np.copyto(bodies.step, k, where=closer)
     bodies.last_pair[...] = pair
-    if radius.max(initial=0.0) > 0.0:
-        touching = separation.contacts(points, radius)
+    if bodies_of_size:
+        touching = (team.contacts(gaps) if team is not None
+                    else separation.contacts(points, radius))
         if len(touching):
             b, i, j = touching.T
             now = separation.gap(points[b, i], points[b, j], radius[i] + radius[j])

@@ -303,6 +303,7 @@ class Run:
         self.peak_turn = np.zeros((batch, n))
         self.saturated_steps = np.zeros((batch, n), dtype=np.int64)
         self.bodies = bodies.allocate(problem.body_radius, batch)
+        self.pairs = bodies.pairs(problem.body_radius)  # the numpy engine's, once per run
         self.compile_time = 0.0
         self.events: list[Event] = []
         self.on_event = on_event
@@ -337,7 +338,7 @@ class Run:
     def measure(self, k: int, pose: np.ndarray) -> None:
         """Measure the separation of step k (the numpy engine) and report new contacts."""
         seen = int(self.bodies.entered_count[0])
-        bodies.measure(self.bodies, k, pose[..., :2])
+        bodies.measure(self.bodies, k, pose[..., :2], self.pairs)
         for entry in range(seen, min(int(self.bodies.entered_count[0]), bodies.LISTED_CONTACTS)):
             self.collision(entry)
 

@@ -40,9 +40,9 @@ def gap(lower: np.ndarray, upper: np.ndarray, radius_sum: np.ndarray) -> np.ndar
     positions ``(..., 2)``, the radius sums ``(...)``. Always this expression, in this order
     (the compiled engine's twin writes the very same), so both engines agree bit for bit on
     equal positions."""
-    dx = upper[..., 0] - lower[..., 0]
-    dy = upper[..., 1] - lower[..., 1]
-    return np.sqrt(dx * dx + dy * dy) - radius_sum
+    offset = upper - lower  # (dx, dy) in one call: the same numbers as one per component
+    squares = offset * offset
+    return np.sqrt(squares[..., 0] + squares[..., 1]) - radius_sum
 
 
 @dataclass(frozen=True)
@@ -73,24 +73,80 @@ class Nearest:
         return np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)
 
 
-def _pair_gaps(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """(B, n, n): every pair's gap by :func:`gap`, lower index first, +inf on the diagonal."""
-    n = points.shape[1]
-    i, j = np.triu_indices(n, 1)
-    out = np.full((points.shape[0], n, n), np.inf)
-    values = gap(points[:, i], points[:, j], radii[i] + radii[j])
-    out[:, i, j] = values
-    out[:, j, i] = values
-    return out
+@dataclass(frozen=True)
+class Pairs:
+    """Every pair (i, j), i < j, of a team of n robots in lexicographic order, with the index
+    arrays that the all-pairs measure needs.
+
+    A team is fixed for a run, so the engine builds this once (:meth:`of`) and measures every
+    step with it: making these arrays anew each step (``np.triu_indices`` and friends) was a
+    third of the numpy engine's step for 3 robots. The measure is the same either way:
+    :func:`gap` on each pair, lower index first, and the same order of the candidates.
+    """
+
+    n: int
+    lower: np.ndarray  # (P,): i of each pair
+    upper: np.ndarray  # (P,): j of each pair
+    ends: np.ndarray  # (P, 2): (i, j) of each pair
+    both: np.ndarray  # (2P,): lower then upper, to take both ends in one call
+    radius_sum: np.ndarray  # (P,): r_i + r_j, m
+    #: (n, n - 1): robot i's pairs, in the order of its partners (ascending j != i), and those
+    #: partners: row i of the (n, n) matrix of gaps without its diagonal.
+    robot_pairs: np.ndarray
+    robot_partners: np.ndarray
+    bodies: bool  # any r_i > 0: only then can two robots touch
+
+    @classmethod
+    def of(cls, radii: np.ndarray) -> Pairs:
+        """The pairs of a team with these body radii, ``(n,)`` m."""
+        radii = np.asarray(radii, dtype=float)
+        n = len(radii)
+        lower, upper = np.triu_indices(n, 1)
+        index = np.zeros((n, n), dtype=np.int64)
+        index[lower, upper] = index[upper, lower] = np.arange(lower.size)
+        others = ~np.eye(n, dtype=bool)
+        shape = (n, max(n - 1, 0))
+        partners = np.broadcast_to(np.arange(n), (n, n))[others].reshape(shape)
+        return cls(n, lower, upper, np.stack([lower, upper], axis=1),
+                   np.concatenate([lower, upper]), radii[lower] + radii[upper],
+                   index[others].reshape(shape), partners, bool(radii.max(initial=0.0) > 0.0))
+
+    def gaps(self, points: np.ndarray) -> np.ndarray:
+        """(B, P): every pair's gap by :func:`gap`, lower index first."""
+        ends = points.take(self.both, axis=1)  # take: a third of the cost of points[:, i]
+        count = self.lower.size
+        return gap(ends[:, :count], ends[:, count:], self.radius_sum)
+
+    def nearest_gap(self, gaps: np.ndarray) -> np.ndarray:
+        """(B, n): each robot's nearest-neighbour gap, from :meth:`gaps`."""
+        return gaps.take(self.robot_pairs, axis=1).min(axis=2)
+
+    def nearest(self, gaps: np.ndarray) -> Nearest:
+        """Each robot's nearest neighbour, from :meth:`gaps`: the first partner, so the
+        lowest index, at a tie."""
+        per_robot = gaps.take(self.robot_pairs, axis=1)
+        column = np.argmin(per_robot, axis=2)
+        return Nearest(np.take_along_axis(per_robot, column[..., None], 2)[..., 0],
+                       self.robot_partners[np.arange(self.n), column])
+
+    def closest(self, gaps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The team's smallest gap ``(B,)`` and its pair ``(B, 2)``, from :meth:`gaps`: the
+        first pair at the minimum in lexicographic order, which is :attr:`Nearest.pair`."""
+        return gaps.min(axis=1), self.ends.take(gaps.argmin(axis=1), axis=0)
+
+    def contacts(self, gaps: np.ndarray) -> np.ndarray:
+        """(K, 3): the pairs in contact (gap < 0), rows (b, i, j), as :func:`contacts`."""
+        b, k = np.nonzero(gaps < 0)
+        return np.stack([b, self.lower[k], self.upper[k]], axis=1)
 
 
-def all_pairs(points: np.ndarray, radii: np.ndarray) -> Nearest:
-    """Each robot's nearest neighbour over all pairs (the definition), O(B n^2) memory."""
-    gaps = _pair_gaps(points, radii)
+def all_pairs(points: np.ndarray, radii: np.ndarray, pairs: Pairs | None = None) -> Nearest:
+    """Each robot's nearest neighbour over all pairs (the definition), O(B n^2) memory;
+    ``pairs``, the team's :class:`Pairs`, when the caller keeps them."""
     if points.shape[1] < 2:
         return Nearest(np.full(points.shape[:2], np.inf), np.full(points.shape[:2], -1))
-    partner = np.argmin(gaps, axis=2)  # the first, so the lowest index, at a tie
-    return Nearest(np.take_along_axis(gaps, partner[..., None], 2)[..., 0], partner)
+    pairs = Pairs.of(radii) if pairs is None else pairs
+    return pairs.nearest(pairs.gaps(points))
 
 
 def _nearest_one(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -128,13 +184,14 @@ def _nearest_one(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.
     return best, partner
 
 
-def nearest(points: np.ndarray, radii: np.ndarray) -> Nearest:
+def nearest(points: np.ndarray, radii: np.ndarray, pairs: Pairs | None = None) -> Nearest:
     """Each robot's nearest neighbour, per batch member: :func:`all_pairs` for teams of at
-    most :data:`ALL_PAIRS_UP_TO`, else a k-d tree per member (the same values, O(n log n))."""
+    most :data:`ALL_PAIRS_UP_TO` (with the team's :class:`Pairs` when given), else a k-d tree
+    per member (the same values, O(n log n))."""
     points = np.asarray(points, dtype=float)
     batch, n = points.shape[:2]
     if n <= ALL_PAIRS_UP_TO:
-        return all_pairs(points, radii)
+        return all_pairs(points, radii, pairs)
     found = [_nearest_one(points[b], radii) for b in range(batch)]
     return Nearest(np.stack([g for g, _ in found]), np.stack([p for _, p in found]))
 
