@@ -375,8 +375,11 @@ def check_finite(problem: Problem, t: float, pose: np.ndarray, estimate: np.ndar
                  cmd: controller.Commands, active: np.ndarray) -> None:
     """Raise :class:`NonFiniteError` for the first non-finite pose, estimate or command of an
     active robot at time t."""
-    v, w = cmd.v[:, active], cmd.w[:, active]
-    if np.isfinite(v).all() and np.isfinite(w).all() and np.isfinite(pose).all():
+    v, w = cmd.v, cmd.w
+    if np.count_nonzero(active) < active.size:  # (count_nonzero: far cheaper than all())
+        v, w = v[:, active], w[:, active]
+    if (np.count_nonzero(np.isfinite(v)) == v.size and np.count_nonzero(np.isfinite(w)) == w.size
+            and np.count_nonzero(np.isfinite(pose)) == pose.size):
         return
     # Report the first cause: a bad pose or estimate, then the robot's own bearing rate (which
     # its neighbours' w inherit through e-dot), then the commands.

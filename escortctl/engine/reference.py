@@ -63,6 +63,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     peak_speed, peak_turn, saturated_steps = run.peak_speed, run.peak_turn, run.saturated_steps
     first_saturation = np.zeros(n, dtype=bool)
     report_every = max(1, steps // 200)
+    limited = bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max))
+    all_active = bool(topology.active.all())  # robots that failed (below) change it
     bearing_rate_sent = np.zeros((batch, n))
     network = (Network(topology.directed, imp.delay_steps, imp.packet_loss, rng, {
         "estimate": estimate, "estimate_rate": estimate_rate,
@@ -75,8 +77,10 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
         try:
             for k in range(steps + 1):
                 t = k * dt
-                if run.fail_due(k) and network is not None:
-                    network.links = topology.directed
+                if run.fail_due(k):
+                    all_active = bool(topology.active.all())
+                    if network is not None:
+                        network.links = topology.directed
                 active = topology.active
                 target, target_velocity, target_acceleration, target_next = run.samples.at(k)
 
@@ -85,7 +89,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                     noise = rng.normal((n, 3)) * np.array(
                         [imp.position_noise, imp.position_noise, imp.heading_noise])
                     measured_pose = pose + noise
-                measured_target = np.broadcast_to(target, (batch, n, 2))
+                measured_target = None  # every robot's measurement of the target, if needed
                 if imp.target_noise:
                     measured_target = target + imp.target_noise * rng.normal((n, 2))
 
@@ -110,6 +114,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                         held["bearing_rate"])
                 mode = ("distributed" if network is not None or topology.estimator is None
                         else "solved" if imp.target_noise else "exact")
+                if mode != "exact" and measured_target is None:
+                    measured_target = np.broadcast_to(target, (batch, n, 2))
                 if mode == "distributed":
                     if received is None:  # ideal links, but a part of the graph is unlinked
                         received = {"estimate": estimate[:, topology.directed.sender],
@@ -144,15 +150,20 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                     velocity = np.broadcast_to(target_velocity, estimate.shape)
                     acceleration = np.broadcast_to(target_acceleration, estimate.shape)
 
+                # cos and sin of the headings, for the law and the robots' step alike (when
+                # the law sees the true poses).
+                direction = unicycle.heading(pose)
                 cmd = controller.commands(measured_pose, estimate, velocity, acceleration,
-                                          topology.formation, gains, neighbours)
+                                          topology.formation, gains, neighbours,
+                                          direction if measured_pose is pose else None)
                 check_finite(problem, t, pose, estimate, cmd, active)
-                v = np.where(active, cmd.v, 0.0)
-                w = np.where(active, cmd.w, 0.0)
+                v, w = cmd.v, cmd.w
+                if not all_active:
+                    v, w = np.where(active, v, 0.0), np.where(active, w, 0.0)
                 np.maximum(peak_speed, np.abs(v), out=peak_speed)
                 np.maximum(peak_turn, np.abs(w), out=peak_turn)
                 saturated = None
-                if np.isfinite(imp.v_max) or np.isfinite(imp.w_max):
+                if limited:
                     saturated = (np.abs(v) > imp.v_max) | (np.abs(w) > imp.w_max)
                     v = np.clip(v, -imp.v_max, imp.v_max)
                     w = np.clip(w, -imp.w_max, imp.w_max)
@@ -173,13 +184,13 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                     on_progress(k)
                 if k == steps:
                     break
-                pose = unicycle.step(pose, v, w, dt)
+                pose = unicycle.step(pose, v, w, dt, direction)
                 if mode == "exact":
                     new_estimate = topology.estimator.advance(estimate, target, target_next, dt)
                 else:
                     new_estimate = estimate + dt * rate_now
-                frozen = ~active
-                if frozen.any():
+                if not all_active:
+                    frozen = ~active
                     new_estimate[:, frozen] = estimate[:, frozen]
                 if rate_now is not None:
                     estimate_rate = np.where(active[None, :, None], rate_now, 0.0)

@@ -59,10 +59,12 @@ check numerically.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 
-from escortctl.method import hfunction
+from escortctl.method import hfunction, unicycle
 from escortctl.method.angles import one_minus_cos_over, sin_over, wrap
 from escortctl.method.graph import EdgeList, RowSums, incidence
 from escortctl.method.network import DirectedLinks
@@ -90,14 +92,28 @@ class Formation:
     delta: np.ndarray
     incidence: RowSums  # D[i_k, k] = a_k, D[j_k, k] = -a_k
 
+    @cached_property
+    def ends(self) -> np.ndarray:
+        """(2m,): i then j of every edge, so that both ends are taken in one call."""
+        return np.concatenate([self.i, self.j])
+
+    def differences(self, values: np.ndarray) -> np.ndarray:
+        """values[i_k] - values[j_k] on every edge: ``(B, m)`` from ``(B, n)``."""
+        ends = values.take(self.ends, axis=1)  # take: a third of the cost of values[:, ends]
+        m = self.i.size
+        return ends[:, :m] - ends[:, m:]
+
     def edge_sum(self, values: np.ndarray) -> np.ndarray:
         """sum over edges of a_k * values[k] into robot i_k, minus into j_k: ``(B, n)``."""
         return self.incidence.apply(values)
 
 
-@dataclass(frozen=True)
-class Commands:
-    """The commands and the intermediate quantities of the law, each ``(B, n)``."""
+class Commands(NamedTuple):
+    """The commands and the intermediate quantities of the law, each ``(B, n)``.
+
+    A named tuple rather than a frozen dataclass: the numpy engine makes one every step, and
+    a frozen dataclass's ``__init__`` (11 ``object.__setattr__`` calls) cost 1.5 µs of it.
+    """
 
     v: np.ndarray
     w: np.ndarray
@@ -129,31 +145,37 @@ def bearing(pose: np.ndarray, estimate: np.ndarray) -> np.ndarray:
 
 def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
              acceleration: np.ndarray, formation: Formation, gains: Gains,
-             neighbours: Neighbours | None = None) -> Commands:
+             neighbours: Neighbours | None = None,
+             heading: np.ndarray | None = None) -> Commands:
     """v_i (23) and w_i (28) for poses ``(B, n, 3)`` and target estimates ``(B, n, 2)``.
 
     ``velocity`` and ``acceleration`` are the robots' estimates of the target's velocity and
     acceleration, ``(B, n, 2)``. With ``neighbours``, e_i and e_i-dot use the neighbours'
     bearings and rates as last received over the links (each edge term is then wrapped at each
     end, and the e_i no longer sum to zero exactly); without, every robot sees its neighbours'
-    current values.
+    current values. ``heading`` is :func:`~escortctl.method.unicycle.heading` of ``pose``
+    when the caller has it (the numpy engine shares it with the robots' step).
+
+    Vectors are held component-major, ``(2, B, n)``, and rotated with
+    :func:`~escortctl.method.angles.frame` and :func:`~escortctl.method.angles.rotate`: for
+    small teams a step costs its number of numpy calls, not their arithmetic, and each
+    formula for two components is then one call. Every element is the very number the
+    written-out formulas give.
     """
     R, w_d = gains.radius, gains.angular_velocity
-    dx = pose[..., 0] - estimate[..., 0]
-    dy = pose[..., 1] - estimate[..., 1]
+    offset = pose.transpose(2, 0, 1)[:2] - estimate.transpose(2, 0, 1)  # q~_i (9)
+    dx, dy = offset
     r = np.sqrt(dx * dx + dy * dy)  # not hypot: faster, and no overflow at these scales
     phi = np.arctan2(dy, dx)
     # cos(phi) = dx / r without a round trip through atan2 (NaN at r = 0, where phi-dot is
     # undefined anyway and the run stops with that reason).
-    cos_phi, sin_phi = dx / r, dy / r
-    ux, uy = velocity[..., 0], velocity[..., 1]
-    ax, ay = acceleration[..., 0], acceleration[..., 1]
+    cos_phi, sin_phi = offset / r
+    ux, uy = velocity.transpose(2, 0, 1).copy()
     psi = ux * cos_phi + uy * sin_phi  # (13)
     big_phi = uy * cos_phi - ux * sin_phi  # (14)
 
     if neighbours is None:
-        edge_error = wrap(phi[:, formation.i] - phi[:, formation.j] - formation.delta)
-        e = formation.edge_sum(edge_error)  # (18)
+        e = formation.edge_sum(wrap(formation.differences(phi) - formation.delta))  # (18)
     else:
         links = neighbours.links
         e = links.sum_into_receivers(wrap(phi[:, links.receiver] - neighbours.bearing
@@ -164,7 +186,7 @@ def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
     big_b = R * (w_d - h) + big_phi
     v = np.sqrt(big_a * big_a + big_b * big_b)  # (23)
     beta = np.arctan2(big_b, big_a)  # (24)
-    cos_theta, sin_theta = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    cos_theta, sin_theta = unicycle.heading(pose) if heading is None else heading
     cos_alpha = cos_theta * cos_phi + sin_theta * sin_phi  # alpha = theta - phi
     sin_alpha = sin_theta * cos_phi - cos_theta * sin_phi
     cos_beta, sin_beta = big_a / v, big_b / v
@@ -176,10 +198,11 @@ def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
     phi_rate = (v * sin_alpha - big_phi) / r  # (14)
     r_rate = v * cos_alpha - psi  # (13)
     if neighbours is None:
-        e_rate = formation.edge_sum(phi_rate[:, formation.i] - phi_rate[:, formation.j])
+        e_rate = formation.edge_sum(formation.differences(phi_rate))
     else:
         e_rate = neighbours.links.sum_into_receivers(
             phi_rate[:, neighbours.links.receiver] - neighbours.bearing_rate)
+    ax, ay = acceleration.transpose(2, 0, 1).copy()
     psi_rate = ax * cos_phi + ay * sin_phi + phi_rate * big_phi
     big_phi_rate = ay * cos_phi - ax * sin_phi - phi_rate * psi
     a_rate = -gains.k1 * r_rate + psi_rate

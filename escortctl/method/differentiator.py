@@ -35,9 +35,13 @@ def fhan(error: np.ndarray, rate: np.ndarray, speed: float, h0: float) -> np.nda
     d = speed * h0
     d0 = h0 * d
     y = error + h0 * rate
-    a0 = np.sqrt(d * d + 8.0 * speed * np.abs(y))
-    a = np.where(np.abs(y) > d0, rate + 0.5 * (a0 - d) * np.sign(y), rate + y / h0)
-    return np.where(np.abs(a) > d, -speed * np.sign(a), -speed * a / d)
+    abs_y = np.abs(y)
+    a0 = np.sqrt(d * d + 8.0 * speed * abs_y)
+    a = np.where(abs_y > d0, rate + 0.5 * (a0 - d) * np.sign(y), rate + y / h0)
+    outside = np.abs(a) > d
+    if np.count_nonzero(outside) == 0:  # the usual case once tracking: the linear zone only
+        return -speed * a / d
+    return np.where(outside, -speed * np.sign(a), -speed * a / d)
 
 
 def step_fhan(position: np.ndarray, rate: np.ndarray, signal: np.ndarray, speed: float,

@@ -67,7 +67,10 @@ class Estimator:
     links: np.ndarray  # a, shape (n,)
     gain: float
     ones_response: np.ndarray  # c = H^-1 a, shape (n,)
-    _factor: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    #: What is made once and kept: H's factorisation ("lu", "cholesky") and the decay
+    #: exp(-gain dt) of :meth:`advance`, by ("decay", dt).
+    _factor: dict[str | tuple[str, float], Any] = field(default_factory=dict, compare=False,
+                                                        repr=False)
 
     @classmethod
     def build(cls, edges: EdgeList, links: np.ndarray, gain: float,
@@ -148,7 +151,9 @@ class Estimator:
                 dt: float) -> np.ndarray:
         """The exact solution of (5) over one step (see the module docstring)."""
         c = self.ones_response[None, :, None]
-        decay = np.exp(-self.gain * dt)
+        decay = self._factor.get(("decay", dt))  # the same number every step: made once
+        if decay is None:
+            decay = self._factor[("decay", dt)] = np.exp(-self.gain * dt)
         return decay * (estimate - c * _rows(target_now)) + c * _rows(target_next)
 
 

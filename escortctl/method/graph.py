@@ -10,7 +10,7 @@ up to :data:`DENSE_UP_TO` robots are also checked with dense numpy (a few kB), s
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -136,6 +136,9 @@ class RowSums:
     row: np.ndarray  # (nnz,) the row of each entry
     column: np.ndarray  # (nnz,)
     value: np.ndarray  # (nnz,)
+    #: :meth:`apply`'s bins by batch size, made once: the engine applies the same matrix to a
+    #: batch of the same size every step.
+    _bins: dict[int, np.ndarray] = field(default_factory=dict, compare=False, repr=False)
 
     @classmethod
     def of(cls, n: int, m: int, row: np.ndarray, column: np.ndarray, value: np.ndarray,
@@ -152,8 +155,12 @@ class RowSums:
     def apply(self, values: np.ndarray) -> np.ndarray:
         """The matrix times ``values`` of shape ``(B, m)``: ``(B, n)``."""
         batch = values.shape[0]
-        terms = self.value * values[:, self.column]
-        bins = (np.arange(batch)[:, None] * self.n + self.row).ravel()
+        bins = self._bins.get(batch)
+        if bins is None:
+            if len(self._bins) > 8:  # a few batch sizes at a time
+                self._bins.clear()
+            bins = self._bins[batch] = (np.arange(batch)[:, None] * self.n + self.row).ravel()
+        terms = self.value * values.take(self.column, axis=1)
         return np.bincount(bins, weights=terms.ravel(), minlength=batch * self.n
                            ).reshape(batch, self.n)
 

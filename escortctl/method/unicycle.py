@@ -18,19 +18,34 @@ from __future__ import annotations
 
 import numpy as np
 
-from escortctl.method.angles import small_cos_sin, wrap
+from escortctl.method.angles import sin_over, small_cos_sin, wrap
 
 
-def step(pose: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float) -> np.ndarray:
-    """Poses ``(..., 3)`` after ``dt`` under constant commands ``v``, ``w`` (shape ``(...)``)."""
-    x, y, theta = pose[..., 0], pose[..., 1], pose[..., 2]
+def heading(pose: np.ndarray) -> np.ndarray:
+    """(cos theta, sin theta) of poses ``(..., 3)``, component-major: ``(2, ...)``."""
+    theta = pose[..., 2]
+    out = np.empty((2, *theta.shape))
+    np.cos(theta, out=out[0, ...])
+    np.sin(theta, out=out[1, ...])
+    return out
+
+
+def step(pose: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float,
+         direction: np.ndarray | None = None) -> np.ndarray:
+    """Poses ``(..., 3)`` after ``dt`` under constant commands ``v``, ``w`` (shape ``(...)``);
+    ``direction`` is :func:`heading` of ``pose`` when the caller has it."""
     turn = w * dt
     half = 0.5 * turn
     cos_half, sin_half = small_cos_sin(half)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sinc_half = np.where(half == 0.0, 1.0, sin_half / half)
-    length = v * dt * sinc_half
-    cos_theta, sin_theta = np.cos(theta), np.sin(theta)
+    length = v * dt * sin_over(half, sin_half)  # v dt sinc(w dt / 2), v dt at w = 0
+    if direction is None:
+        direction = heading(pose)
+    cos_theta, sin_theta = direction
     cos_mid = cos_theta * cos_half - sin_theta * sin_half
     sin_mid = sin_theta * cos_half + cos_theta * sin_half
-    return np.stack([x + length * cos_mid, y + length * sin_mid, wrap(theta + turn)], axis=-1)
+    # Written into one array rather than stacked (np.stack costs more than the arithmetic).
+    out = np.empty_like(pose)
+    np.add(pose[..., 0], length * cos_mid, out=out[..., 0])
+    np.add(pose[..., 1], length * sin_mid, out=out[..., 1])
+    out[..., 2] = wrap(pose[..., 2] + turn)
+    return out
