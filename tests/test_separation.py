@@ -80,6 +80,30 @@ def test_the_reference_is_brute_force_at_every_size(n, ties):
                                   np.array(rows, dtype=int).reshape(-1, 3))
 
 
+@pytest.mark.parametrize("n", [2, 3, 9])
+def test_a_stretch_of_steps_measures_as_its_steps_one_by_one(n):
+    # The numpy engine measures a team of points a stretch at a time (bodies.measure_steps).
+    # Rounded positions repeat gaps, so the first step at a minimum must be kept, as the
+    # step-by-step strict comparisons keep it.
+    rng = np.random.default_rng(n)
+    radii = np.zeros(n)
+    team = bodies.pairs(radii)
+    one, many = bodies.allocate(radii, 3), bodies.allocate(radii, 3)
+    k = 0
+    for stretch in (1, 5, 2, 17):
+        points = np.round(rng.uniform(-3, 3, (stretch, 3, n, 2)))
+        for s in range(stretch):
+            bodies.measure(one, k + s, points[s], team)
+        bodies.measure_steps(many, k, points, team)
+        k += stretch
+        for name in ("closest", "minimum", "pair", "step", "window", "window_pair",
+                     "last_pair"):
+            np.testing.assert_array_equal(getattr(many, name), getattr(one, name), name)
+        if stretch == 5:
+            for totals in (one, many):
+                bodies.take_window(totals)
+
+
 def search_check(seed: int, n: int, theta: float) -> None:
     """Build the compiled search on a random team, move every robot within its allowance,
     and check that each robot finds exactly its nearest gap whenever it is at most its

@@ -104,6 +104,36 @@ def measure(bodies: Bodies, k: int, points: np.ndarray,
         bodies.previous[...] = points
 
 
+def measure_steps(bodies: Bodies, first: int, points: np.ndarray,
+                  team: separation.Pairs) -> None:
+    """Fold steps ``first``, ``first + 1``, ... with robots at ``points`` ``(K, B, n, 2)`` into
+    ``bodies``, for a team of points (no body radius, so no contact between the steps to
+    report): what K calls of :func:`measure` do, in one pass over all K steps (the numpy
+    engine's step costs its number of numpy calls, so measuring a stretch at once saves most
+    of the measure's cost).
+
+    Each minimum over the stretch is taken at its first step, as the step-by-step strict
+    comparisons keep the first: the same gaps, pairs and steps.
+    """
+    steps, batch, n = points.shape[:3]
+    gaps = team.gaps(points.reshape(steps * batch, n, 2))
+    np.minimum(bodies.closest, team.nearest_gap(gaps).reshape(steps, batch, n).min(axis=0),
+               out=bodies.closest)
+    gap, pair = team.closest(gaps)
+    gap, pair = gap.reshape(steps, batch), pair.reshape(steps, batch, 2)
+    at = gap.argmin(axis=0)  # (B,): the first step of each member's smallest gap
+    members = np.arange(batch)
+    gap, last, pair = gap[at, members], pair[-1], pair[at, members]
+    closer = gap < bodies.window
+    np.copyto(bodies.window, gap, where=closer)
+    np.copyto(bodies.window_pair, pair, where=closer[:, None])
+    closer = gap < bodies.minimum
+    np.copyto(bodies.minimum, gap, where=closer)
+    np.copyto(bodies.pair, pair, where=closer[:, None])
+    np.copyto(bodies.step, first + at, where=closer)
+    bodies.last_pair[...] = last
+
+
 def take_window(bodies: Bodies) -> tuple[np.ndarray, np.ndarray]:
     """The smallest gap since the last frame and its pair, ``(B,)`` and ``(B, 2)``; the next
     frame's interval starts empty."""

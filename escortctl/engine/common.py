@@ -24,6 +24,8 @@ from escortctl.problem import Problem
 
 #: Target samples are computed this many steps at a time.
 BLOCK = 4096
+#: The most steps of a team of points measured at once by the numpy engine (Run.measure).
+STRETCH = 64
 
 
 @dataclass(frozen=True)
@@ -304,6 +306,12 @@ class Run:
         self.saturated_steps = np.zeros((batch, n), dtype=np.int64)
         self.bodies = bodies.allocate(problem.body_radius, batch)
         self.pairs = bodies.pairs(problem.body_radius)  # the numpy engine's, once per run
+        # A team of points is measured a stretch of steps at a time (bodies.measure_steps):
+        # their positions wait here until the next frame, the end, or a full stretch.
+        self.waiting = (np.empty((max(1, min(STRETCH, 2**16 // (batch * n))), batch, n, 2))
+                        if n >= 2 and self.pairs is not None and not self.pairs.bodies
+                        else None)
+        self.waiting_from = self.waited = 0
         self.compile_time = 0.0
         self.events: list[Event] = []
         self.on_event = on_event
@@ -336,11 +344,33 @@ class Run:
                 f"limits {imp.v_max:g}, {imp.w_max:g})")
 
     def measure(self, k: int, pose: np.ndarray) -> None:
-        """Measure the separation of step k (the numpy engine) and report new contacts."""
+        """Measure the separation of step k (the numpy engine) and report new contacts; a
+        team of points, which has none, only later (:meth:`window`, :meth:`result`)."""
+        if self.waiting is not None:
+            if self.waited == 0:
+                self.waiting_from = k
+            self.waiting[self.waited] = pose[..., :2]
+            self.waited += 1
+            if self.waited == len(self.waiting):
+                self.measure_waiting()
+            return
         seen = int(self.bodies.entered_count[0])
         bodies.measure(self.bodies, k, pose[..., :2], self.pairs)
         for entry in range(seen, min(int(self.bodies.entered_count[0]), bodies.LISTED_CONTACTS)):
             self.collision(entry)
+
+    def measure_waiting(self) -> None:
+        """Measure the steps whose positions wait (see :meth:`measure`)."""
+        if self.waited and self.pairs is not None:
+            bodies.measure_steps(self.bodies, self.waiting_from, self.waiting[:self.waited],
+                                 self.pairs)
+        self.waited = 0
+
+    def window(self) -> tuple[np.ndarray, np.ndarray]:
+        """The smallest gap since the last frame and its pair (:func:`bodies.take_window`),
+        every step measured."""
+        self.measure_waiting()
+        return bodies.take_window(self.bodies)
 
     def collision(self, entry: int) -> None:
         """Report contact entry number ``entry`` of :attr:`bodies` as an event."""
@@ -351,6 +381,7 @@ class Run:
             (i, j) if b == 0 else None, (x, y) if b == 0 else None)
 
     def result(self, steps: int, status: str = "completed", reason: str = "") -> Result:
+        self.measure_waiting()
         totals = self.bodies
         unlisted = bodies.unlisted_note(totals)
         if unlisted:

@@ -13,7 +13,8 @@ Each step k (t = k dt), for every team of the batch at once:
    the tracking differentiator (8) on q_it, the estimator (5), or the true values (oracle);
 5. the commands v (23) and w (28) from :func:`escortctl.method.controller.commands`, clipped to the
    actuator limits;
-6. the separation of the robots' bodies (:mod:`escortctl.engine.bodies`), and a frame for
+6. the separation of the robots' bodies (:mod:`escortctl.engine.bodies`; a team of points,
+   which cannot touch, a stretch of steps at a time, before each frame), and a frame for
    the log every ``log_every`` steps (through a callback: no I/O here);
 7. the robots drive exact arcs under the held commands (:mod:`escortctl.method.unicycle`); the
    estimates advance (below); the differentiator takes its step.
@@ -33,7 +34,6 @@ from collections.abc import Callable
 
 import numpy as np
 
-from escortctl.engine import bodies
 from escortctl.engine.common import (
     Frame,
     NonFiniteError,
@@ -174,7 +174,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                     first_saturation |= new
                 run.measure(k, pose)
                 if k % problem.log_every == 0 or k == steps:
-                    min_gap, min_pair = bodies.take_window(run.bodies)
+                    min_gap, min_pair = run.window()
                     if on_frame is not None:
                         on_frame(Frame(k, t, pose, v, w, estimate, np.asarray(velocity),
                                        target, target_velocity, active.copy(), saturated,
