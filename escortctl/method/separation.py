@@ -166,13 +166,15 @@ def _nearest_one(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.
     me = np.arange(n)[:, None]
     others = index != me  # drop the robot itself (not always first: robots may coincide)
     lower, upper = np.minimum(me, index), np.maximum(me, index)
-    gaps = np.where(others, gap(points[lower], points[upper], radii[lower] + radii[upper]),
-                    np.inf)
-    bound = gaps.min(axis=1) + radii + radii.max()
+    # take, and minima column by column: 20 and 10 times faster here than points[lower] and
+    # min(axis=1) over rows of 4 (the same values).
+    gaps = np.where(others, gap(points.take(lower, axis=0), points.take(upper, axis=0),
+                                radii.take(lower) + radii.take(upper)), np.inf)
+    best = _row_minimum(gaps)
+    bound = best + radii + radii.max()
     # Float slack: a robot exactly at the bound must not be missed by rounding.
     bound += 1e-12 * (1.0 + bound + np.abs(points).max())
-    partner = np.where(gaps == gaps.min(axis=1, keepdims=True), index, n).min(axis=1)
-    best = gaps.min(axis=1)
+    partner = _row_minimum(np.where(gaps == best[:, None], index, n))
     unsure = np.flatnonzero((distance[:, -1] <= bound) & (ask < n))
     for i in unsure:
         near = np.array(tree.query_ball_point(points[i], bound[i]), dtype=int)
@@ -182,6 +184,14 @@ def _nearest_one(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.
         best[i] = values.min()
         partner[i] = near[values == best[i]].min()
     return best, partner
+
+
+def _row_minimum(values: np.ndarray) -> np.ndarray:
+    """The smallest of each row of ``(rows, k)`` values, k >= 1: ``values.min(axis=1)``."""
+    out = values[:, 0].copy()
+    for column in range(1, values.shape[1]):
+        np.minimum(out, values[:, column], out=out)
+    return out
 
 
 def nearest(points: np.ndarray, radii: np.ndarray, pairs: Pairs | None = None) -> Nearest:
