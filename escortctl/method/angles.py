@@ -9,6 +9,7 @@ import numpy as np
 
 TWO_PI = 2.0 * np.pi
 _PI, _TWO_PI = np.array(np.pi), np.array(TWO_PI)  # as arrays, for wrap
+_AS_THEY_ARE = 3.0  # wrap returns angles all below this as they are
 #: small_cos_sin switches to the series below this |x|.
 SERIES_BELOW = 1e-3
 
@@ -21,15 +22,20 @@ def wrap(angle: np.ndarray | float) -> np.ndarray:
     (fmod), and the compiled kernel evaluates this very expression.
 
     The numpy engine wraps a few angles per step, where the cost of a numpy call, not its
-    arithmetic, is the cost: so the constants are arrays already (a Python float is converted
-    on every call), and the corrections, which are rare, are made only when an angle may need
-    one: the largest |wrapped| (by argmax, cheaper than max; a NaN counts as largest) is not
-    below pi.
+    arithmetic, is the cost. So angles all within |x| < 3 are returned as they are: there the
+    floor is 0 and the expression gives x itself, exactly (x - 0.0 is x; 3 keeps (x + pi) /
+    2 pi clear of 1 by far more than a rounding). Else the constants are arrays already (a
+    Python float is converted on every call), and the corrections, which are rare, are made
+    only when an angle may need one. The largest |x| is found by argmax, cheaper than max; a
+    NaN counts as largest, so it takes the full expression, as before.
     """
     x = np.asarray(angle, dtype=float)
+    size = np.abs(x)
+    if size.size == 0 or size.flat[size.argmax()] < _AS_THEY_ARE:
+        return x.copy() if x is angle else x  # a new array, as the expression's
     wrapped = x - _TWO_PI * np.floor((x + _PI) / _TWO_PI)
     size = np.abs(wrapped)
-    if size.size == 0 or size.flat[size.argmax()] < np.pi:
+    if size.flat[size.argmax()] < np.pi:
         return np.asarray(wrapped)
     return np.where(wrapped < -np.pi, wrapped + TWO_PI,
                     np.where(wrapped >= np.pi, wrapped - TWO_PI, wrapped))
