@@ -280,7 +280,11 @@ def _settling_findings(loaded: LoadedScenario, ahead: Forecast | None,
                        e0: float) -> list[Finding]:
     """A line per predicted settling time, then a warning when one comes after
     ``criteria.after`` (the criteria would fail)."""
-    from escortctl.evaluation.forecast import ASSUMES
+    # Only a forecast predicts spacing and angular velocity; without one (validate) its
+    # module, and the transient and phase models it imports, are not needed.
+    ASSUMES = ""
+    if ahead is not None:
+        from escortctl.evaluation.forecast import ASSUMES
 
     p = loaded.problem
     prediction = predict(loaded, ahead, use_forecast=ahead is not None)
