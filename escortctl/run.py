@@ -254,21 +254,43 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
                            f"{human(free)} is free; {advice}")
 
 
-def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
-                     background: bool) -> str:
-    """The engine for a run that chose the compiled one, and what to tell the user when the
-    kernel is not compiled on this machine yet."""
-    from escortctl.engine import compiled, warm
+def _in_background(problem: Problem, folder: str, notice: Callable[[str], None]) -> bool:
+    """Start compiling the kernel in the background for the next runs, when ``problem`` is
+    quicker on numpy and background compiles are on; whether this run takes numpy."""
+    from escortctl.engine import warm
 
-    if not compiled.needs_compiling(problem):
-        return "compiled"
-    folder = compiled.cache_folder(problem)
-    if (background and engine == "auto" and warm.numpy_is_quicker(problem)
+    if (warm.numpy_is_quicker(problem)
             and os.environ.get("ESCORTCTL_BACKGROUND_COMPILE", "1") != "0"
             and warm.start(folder)):
         notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
                f"engine (about {warm.numpy_seconds(problem):.0f} s) while it builds in the "
                f"background for the next runs (into {folder})")
+        return True
+    return False
+
+
+def _first_run(problem: Problem, notice: Callable[[str], None]) -> str | None:
+    """"numpy" for a short run on a machine where the kernel was surely never compiled (a
+    first run after an install: :func:`escortctl.engine.compiled.never_compiled`), with the
+    kernel compiling in the background; decided without importing numba, which this run
+    does not need. None: decide as usual (:func:`_while_compiling`)."""
+    from escortctl.engine import compiled, digest
+
+    if not compiled.never_compiled(problem):
+        return None
+    return "numpy" if _in_background(problem, str(digest.cache_directory()), notice) else None
+
+
+def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
+                     background: bool) -> str:
+    """The engine for a run that chose the compiled one, and what to tell the user when the
+    kernel is not compiled on this machine yet."""
+    from escortctl.engine import compiled
+
+    if not compiled.needs_compiling(problem):
+        return "compiled"
+    folder = compiled.cache_folder(problem)
+    if background and engine == "auto" and _in_background(problem, folder, notice):
         return "numpy"
     notice(f"compiling the engine for this machine, once (about 15 s idle, up to a minute on "
            f"a busy machine); later runs load it from {folder}")
@@ -297,10 +319,13 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     (:mod:`escortctl.engine.warm`).
     """
     problem = loaded.problem
-    chosen = choose_engine(problem, engine)
-    if chosen == "compiled":
-        chosen = _while_compiling(problem, engine, on_notice or (lambda text: None),
-                                  compile_in_background)
+    notice = on_notice or (lambda text: None)
+    chosen = (_first_run(problem, notice) if engine == "auto" and compile_in_background
+              else None)
+    if chosen is None:
+        chosen = choose_engine(problem, engine)
+        if chosen == "compiled":
+            chosen = _while_compiling(problem, engine, notice, compile_in_background)
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None

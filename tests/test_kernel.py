@@ -3,6 +3,7 @@ same failures, and a compile cache that a second process uses."""
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
@@ -309,6 +310,41 @@ def test_a_compiled_run_reports_its_compile_time_apart():
     from escortctl.engine import compiled
 
     assert not compiled.needs_compiling(loaded.problem)  # compiled (or loaded) by now
+
+
+def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_path):
+    # An empty cache folder: the kernel was never compiled here. The run takes numpy and
+    # starts the background compile without choose_engine or needs_compiling, which import
+    # numba (0.3 s this run does not need).
+    from escortctl.engine import compiled, digest, warm
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.05",
+                                                   "criteria.after=0"])
+    assert compiled.never_compiled(loaded.problem) == (
+        importlib.util.find_spec("numba") is not None)
+    lossy = scenario.load(ROOT / "scenarios" / "robustness" / "lossy-links.yaml").problem
+    assert not compiled.never_compiled(lossy)  # numpy anyway: nothing to compile for it
+    if not compiled.never_compiled(loaded.problem):
+        return
+
+    def numba_needed(*args: object) -> None:
+        raise AssertionError("the first run imported the kernel")
+
+    monkeypatch.setattr(runner, "choose_engine", numba_needed)
+    monkeypatch.setattr(compiled, "needs_compiling", numba_needed)
+    started: list[str] = []
+    monkeypatch.setattr(warm, "start", lambda folder: started.append(folder) or True)
+    told: list[str] = []
+    report = runner.run(loaded, None, on_notice=told.append, compile_in_background=True)
+    assert report.engine == "numpy" and started == [str(digest.cache_directory())]
+    assert "builds in the background" in told[0]
+    assert warm.lock_path("elsewhere").parent == digest.cache_directory()  # one lock
+    index = digest.cache_directory() / "some" / "kernel.chunk_serial-1.py311.nbi"
+    index.parent.mkdir(parents=True)
+    index.write_bytes(b"")
+    assert not compiled.never_compiled(loaded.problem)  # perhaps compiled: ask numba
 
 
 def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_background(

@@ -41,9 +41,9 @@ PARALLEL_FROM = 512
 STRETCH = 500
 
 
-def unavailable(problem: Problem) -> str:
-    """Why the kernel cannot run ``problem`` here ('' when it can): cheap, as
-    :func:`escortctl.engine.simulate` asks it on every call with this engine."""
+def declines(problem: Problem) -> str:
+    """Why the kernel does not cover ``problem`` ('' when it does), whatever is installed:
+    the part of :func:`unavailable` that needs neither numba nor the kernel."""
     imp = problem.imperfections
     if imp.lossy_links:
         return "links that lose or delay messages need the numpy engine"
@@ -56,6 +56,15 @@ def unavailable(problem: Problem) -> str:
             if topology.unlinked:
                 return ("after a failure part of the team has no link to the target; "
                         "that needs the numpy engine")
+    return ""
+
+
+def unavailable(problem: Problem) -> str:
+    """Why the kernel cannot run ``problem`` here ('' when it can): cheap, as
+    :func:`escortctl.engine.simulate` asks it on every call with this engine."""
+    gap = declines(problem)
+    if gap:
+        return gap
     from escortctl.engine import kernel
 
     if not kernel.NUMBA:
@@ -113,6 +122,28 @@ def needs_compiling(problem: Problem) -> bool:
     index = getattr(getattr(getattr(chunk, "_cache", None), "_cache_file", None),
                     "_index_path", None)
     return index is None or not Path(index).exists()
+
+
+def never_compiled(problem: Problem) -> bool:
+    """Whether the kernel has surely never been compiled on this machine for this version of
+    escortctl (a first run after an install or an upgrade), for a problem it covers: numba is
+    installed, and no numba index file is in the engine's cache folder
+    (:func:`escortctl.engine.digest.cache_directory`).
+
+    Found without importing numba (0.3 s, which a first run that takes the numpy engine
+    while the kernel compiles elsewhere would pay for nothing). False means only "perhaps
+    compiled": :func:`needs_compiling` then asks numba.
+    """
+    import importlib.util
+
+    from escortctl.engine import digest
+
+    if declines(problem) or hfunction.REGISTRY[problem.gains.h_kind].code is None:
+        return False
+    folder = digest.cache_directory()
+    if folder is None or importlib.util.find_spec("numba") is None:
+        return False
+    return not any(folder.rglob("*.nbi"))
 
 
 def cache_folder(problem: Problem) -> str:

@@ -41,7 +41,14 @@ def numpy_is_quicker(problem: Problem) -> bool:
 
 
 def lock_path(cache_folder: str) -> Path:
-    return Path(cache_folder).parent / "warming.pid"
+    """The lock file of a background compile: in the engine's digest folder
+    (:func:`escortctl.engine.digest.cache_directory`), so that every run finds the same one
+    whichever folder it names (numba's own, or the digest folder before numba is imported);
+    beside ``cache_folder`` when there is no digest folder."""
+    from escortctl.engine import digest
+
+    folder = digest.cache_directory()
+    return (folder if folder is not None else Path(cache_folder).parent) / "warming.pid"
 
 
 def warming(cache_folder: str) -> bool:
