@@ -15,6 +15,7 @@ import math
 import os
 import platform
 import pstats
+import signal
 import statistics
 import subprocess
 import sys
@@ -57,6 +58,49 @@ def peak_memory_of(command: list[str], cwd: Path) -> tuple[float, float]:
     if status != 0:
         raise SystemExit(f"{' '.join(command)} failed: {child.stderr.read().decode()}")
     return time.perf_counter() - start, usage.ru_maxrss / 2**20
+
+
+def stop_warmer(cache: Path) -> None:
+    """Stop the background compile a first run started under ``cache`` (its pid is in the lock
+    file, :func:`escortctl.engine.warm.lock_path`), and wait for it, so that it does not load
+    the next measurement."""
+    for lock in cache.rglob("warming.pid"):
+        try:
+            pid = int(lock.read_text())
+            os.killpg(pid, signal.SIGTERM)  # its own session (start_new_session)
+        except (OSError, ValueError):
+            continue
+        for _ in range(200):
+            try:
+                os.kill(pid, 0)
+            except OSError:
+                break
+            time.sleep(0.05)
+
+
+def first_runs(command: list[str], cwd: Path, repeats: int,
+               env: dict[str, str] | None = None) -> list[tuple[float, float]]:
+    """(wall s, CPU s of the process) of ``command`` run as the first run after a fresh
+    install, ``repeats`` times: empty derivative and kernel caches (``ESCORTCTL_CACHE``,
+    ``NUMBA_CACHE_DIR``), background compiles on (the detached compile is stopped after each
+    run; its CPU is not counted, its share of the cores is)."""
+    runs = []
+    for k in range(repeats):
+        fresh = Path(tempfile.mkdtemp(prefix=f"escortctl-fresh-{k}-"))
+        first = {**(env or os.environ), "ESCORTCTL_CACHE": str(fresh / "escortctl"),
+                 "NUMBA_CACHE_DIR": str(fresh / "numba"), "ESCORTCTL_BACKGROUND_COMPILE": "1"}
+        start = time.perf_counter()
+        try:
+            child = subprocess.Popen(command, cwd=cwd, env=first, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.PIPE)
+            _, status, usage = os.wait4(child.pid, 0)
+            wall = time.perf_counter() - start
+            if status != 0:
+                raise SystemExit(f"{' '.join(command)} failed: {child.stderr.read().decode()}")
+            runs.append((wall, usage.ru_utime + usage.ru_stime))
+        finally:
+            stop_warmer(fresh)
+    return runs
 
 
 def naive_step(pose, estimate, velocity, acceleration, neighbours, delta, gains):
@@ -150,6 +194,13 @@ def main() -> int:
                            "--engine", "numpy"], 1 if args.quick else 3, work)
     rows.append(("1'. the same with --engine numpy (the reference)", f"{t_numpy:.2f} s", "-",
                  "-"))
+    firsts = first_runs([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4f.mcap")], work,
+                        1 if args.quick else 3)
+    t = statistics.median(w for w, _ in firsts)
+    rows.append(("1''. the first run of case 4 after a fresh install (empty caches: the numpy "
+                 "engine while the kernel compiles in the background), whole process",
+                 f"{t:.2f} s (CPU {statistics.median(c for _, c in firsts):.2f} s)", "<= 4 s",
+                 verdict(t <= 4)))
     t = median_time([*exe, "--help"], 5, work)
     rows.append(("2a. escortctl --help", f"{t:.2f} s", "<= 0.3 s", verdict(t <= 0.3)))
     t = median_time([*exe, "validate", str(CASE4)], 5, work)
