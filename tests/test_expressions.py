@@ -1,10 +1,13 @@
 import math
+import os
 
 import numpy as np
 import pytest
 
 from escortctl.scenario import expressions, symbolic
 from escortctl.scenario.errors import ExpressionError
+
+from .conftest import ROOT
 
 
 @pytest.mark.parametrize(
@@ -116,6 +119,22 @@ def test_cached_derivatives_are_identical_and_need_no_sympy(tmp_path):
     blocked = tmp_path / "file"
     blocked.write_text("")
     symbolic.derivatives(text, params, Cache(blocked / "sub"))
+
+
+def test_the_bundled_scenarios_derivatives_ship_with_the_package(tmp_path):
+    # A first run of a bundled scenario after an install needs no sympy (0.3-0.5 s).
+    import subprocess
+    import sys
+
+    from escortctl.scenario import shipped
+
+    assert shipped.missing() == {}, "run python -m escortctl.scenario.shipped"
+    code = ("import sys; from escortctl import scenario;"
+            f" scenario.load({str(ROOT / 'scenarios' / 'paper' / 'case-4.yaml')!r});"
+            " print('sympy' in sys.modules)")
+    fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           env={**os.environ, "ESCORTCTL_CACHE": str(tmp_path)})
+    assert fresh.stdout.strip() == "False", fresh.stderr
 
 
 def test_a_cache_hit_imports_no_sympy(tmp_path):
