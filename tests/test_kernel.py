@@ -357,7 +357,7 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     started: list[str] = []
     monkeypatch.setattr(warm, "start", lambda folder: started.append(folder) or True)
     told: list[str] = []
-    short = scenario.load(PAPER / "case-4.yaml").problem  # about 6 s on numpy
+    short = scenario.load(PAPER / "case-4.yaml").problem  # about 2 s on numpy
     assert runner._while_compiling(short, "auto", told.append, True) == "numpy"
     assert started == ["/cache/here"] and "builds in the background" in told[-1]
     # Asked for by name, or too long for numpy: compiled, after saying it compiles.

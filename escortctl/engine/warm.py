@@ -22,10 +22,11 @@ from pathlib import Path
 
 from escortctl.problem import Problem
 
-#: Seconds per step and per robot-step of the numpy engine (measured on case 4 and on a
-#: 1,000-robot ring on this project's 2-core machine), for :func:`numpy_is_quicker`.
-NUMPY_STEP = 3.0e-4
-NUMPY_ROBOT_STEP = 1.2e-6
+#: Seconds per step and per robot-step of the numpy engine, for :func:`numpy_is_quicker`:
+#: fitted to case 4 (3 robots, 106 us a step) and the 1,000-robot ring (1.2 ms a step) on
+#: this project's 2-core machine (bench/numpy_engine.py, bench/RESULTS.md, 2026-12-16).
+NUMPY_STEP = 1.0e-4
+NUMPY_ROBOT_STEP = 1.1e-6
 #: A run expected to take at most this long on numpy runs there while the kernel compiles.
 QUICK = 20.0
 
