@@ -8,11 +8,14 @@ Times, for this tree and (with ``--git-ref``) that commit's ``escortctl``, expor
 - the numpy engine alone on case 4 (3 robots, 20,000 steps), in µs per step, and on the
   1,000-robot ring of ``bench/run.py`` (2 s, 2,000 steps), in robot-steps per second: each in
   a fresh process, ``engine.simulate`` timed inside it;
-- as whole processes: ``escortctl run case-4 --engine numpy`` (derivatives cached), the *first
-  run after a fresh install* (``escortctl run case-4`` with ``--engine auto``, an empty
-  ``ESCORTCTL_CACHE`` and ``NUMBA_CACHE_DIR``, ``ESCORTCTL_BACKGROUND_COMPILE=1``: it runs on
-  numpy while a detached process compiles the kernel, which is stopped after each run so
-  that it does not load the next), ``escortctl validate case-4`` and ``escortctl --help``.
+- as whole processes: ``escortctl run case-4 --engine numpy`` (derivatives cached), the warm
+  path ``escortctl run case-4`` (the kernel compiled once into ``~/.cache/escortctl-bench``,
+  unless ``NUMBA_CACHE_DIR`` says elsewhere), the *first run after a fresh install*
+  (``escortctl run case-4`` with ``--engine auto``, an empty ``ESCORTCTL_CACHE`` and
+  ``NUMBA_CACHE_DIR``, ``ESCORTCTL_BACKGROUND_COMPILE=1``: it runs on numpy while a detached
+  process compiles the kernel, which is stopped after each run so that it does not load the
+  next), ``escortctl validate case-4`` and ``escortctl --help``. The children write and use
+  their bytecode (``PYTHONDONTWRITEBYTECODE`` unset), as an installed package has it.
 
 Every figure is the best of ``--repeats`` runs, in wall time and in CPU time (user + system of
 the process, from ``wait4``; ``time.process_time`` inside it): the 2 cores are shared, and
@@ -115,13 +118,17 @@ class Tree:
         self.scratch = scratch
         # Derivatives of case 4 cached by the warm-up below; the bytecode written (a user's
         # install has it: pip compiles it; without it every run compiles escortctl again).
+        # The compiled kernel in a lasting folder (keyed on its sources: a tree compiles once).
+        kernels = str(Path.home() / ".cache" / "escortctl-bench")
         self.env = {**os.environ, "PYTHONPATH": str(source), "ESCORTCTL_BACKGROUND_COMPILE": "0",
-                    "ESCORTCTL_CACHE": str(scratch / "cache")}
+                    "ESCORTCTL_CACHE": str(scratch / "cache"),
+                    "NUMBA_CACHE_DIR": os.environ.get("NUMBA_CACHE_DIR", kernels)}
         self.env.pop("PYTHONDONTWRITEBYTECODE", None)
-        subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", str(CASE4), "-o",
-                        str(scratch / "c4.mcap"), "--engine", "numpy", "--set",
-                        "simulation.duration=0.01"], env=self.env, capture_output=True,
-                       cwd=scratch)  # exit 1: its criteria fail, so short
+        for engine in ("numpy", "compiled"):  # exit 1: its criteria fail, so short
+            subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", str(CASE4), "-o",
+                            str(scratch / "c4.mcap"), "--engine", engine, "--set",
+                            "simulation.duration=0.01"], env=self.env, capture_output=True,
+                           cwd=scratch)
 
 
 def rows_of(trees: list[Tree], repeats: int, first_run: bool, ring: Path) -> list[list[str]]:
@@ -139,7 +146,9 @@ def rows_of(trees: list[Tree], repeats: int, first_run: bool, ring: Path) -> lis
     log = ["-o", "c4.mcap"]
     kinds = [engine_alone(CASE4, "case 4"), engine_alone(ring, "ring n = 1,000"),
              ("`escortctl run case-4 --engine numpy`, whole process",
-              process("run", "-q", str(CASE4), *log, "--engine", "numpy"), best)]
+              process("run", "-q", str(CASE4), *log, "--engine", "numpy"), best),
+             ("`escortctl run case-4`, the warm path (the kernel compiled and cached), whole "
+              "process", process("run", "-q", str(CASE4), *log), best)]
     if first_run:
         kinds.append(("the first `escortctl run case-4` after a fresh install (empty caches), "
                       "whole process", fresh, best))
