@@ -39,6 +39,7 @@ def main(
 ) -> None:
     """Simulate teams of unicycle robots escorting and patrolling a moving target."""
     terminal.ignore_file_size_signal()
+    terminal.one_blas_thread()
 
 
 @app.command("validate")

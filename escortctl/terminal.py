@@ -69,6 +69,28 @@ def deferred_enum(name: str, members: Callable[[], Iterable[str]]) -> type[StrEn
     return Choices
 
 
+#: What OpenBLAS (numpy's BLAS) reads for its number of threads, in its order.
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
+
+
+def one_blas_thread() -> None:
+    """One BLAS thread, unless the user chose a number: set before numpy is first imported
+    (the commands import it), since OpenBLAS reads it when it loads.
+
+    Starting its thread pool cost every command 50 ms of its start-up on this project's
+    2-core machine (of validate's 0.3 s), and while another process kept a core busy its
+    threads made the dense eigenvalue problem of validating a ring of 300, 1,000 or 2,000
+    robots take 0.87, 2.7 and 4.7 s instead of 0.004, 0.08 and 0.63 s with one thread; with
+    the cores free, two threads took 0.05 and 0.39 s at 1,000 and 2,000. Most of escortctl's
+    numerics are elementwise or small, and the compiled engine has threads of its own
+    (numba's), which this leaves alone; ``OPENBLAS_NUM_THREADS=2`` gives the two back.
+    """
+    import os
+
+    if not any(os.environ.get(name) for name in BLAS_THREADS):
+        os.environ["OPENBLAS_NUM_THREADS"] = "1"
+
+
 def ignore_file_size_signal() -> None:
     """Past ``ulimit -f`` the kernel sends SIGXFSZ, which kills the process mid-write; ignored,
     the write fails with EFBIG instead and is reported like a full disk."""
