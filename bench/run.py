@@ -184,9 +184,11 @@ def main() -> int:
     def verdict(ok: bool) -> str:
         return "met" if ok else "NOT met"
 
-    # Warm the caches (derivatives, compiled kernel) once, as a second run would find them.
-    subprocess.run([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4.mcap")], cwd=work,
-                   check=True, capture_output=True)
+    # Warm the caches (derivatives, compiled kernel) once, as a second run would find them:
+    # with --engine compiled, which compiles in the foreground (auto would take numpy on a
+    # machine without the kernel and leave it compiling in the background).
+    subprocess.run([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4.mcap"), "--engine",
+                    "compiled"], cwd=work, check=True, capture_output=True)
     t = median_time([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4.mcap")], repeats, work)
     rows.append(("1. run case 4 (20 s, dt 1e-3, log 50 Hz), whole process", f"{t:.2f} s",
                  "<= 1.0 s", verdict(t <= 1.0)))
