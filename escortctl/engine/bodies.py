@@ -54,24 +54,45 @@ def enter(bodies: Bodies, k: int, b: int, i: int, j: int, gap: float,
     bodies.entered_count[0] = count + 1
 
 
-def measure(bodies: Bodies, k: int, points: np.ndarray) -> None:
-    """Fold step k, robots at ``points`` ``(B, n, 2)``, into ``bodies`` (the numpy engine)."""
-    if points.shape[1] < 2:
+def pairs(radius: np.ndarray) -> separation.Pairs | None:
+    """The team's pairs for :func:`measure`, built once per run; None for teams measured with
+    a k-d tree instead (more than :data:`~escortctl.method.separation.ALL_PAIRS_UP_TO`)."""
+    return separation.Pairs.of(radius) if len(radius) <= separation.ALL_PAIRS_UP_TO else None
+
+
+def measure(bodies: Bodies, k: int, points: np.ndarray,
+            team: separation.Pairs | None = None) -> None:
+    """Fold step k, robots at ``points`` ``(B, n, 2)``, into ``bodies`` (the numpy engine);
+    ``team`` is :func:`pairs` of the run, kept by the caller (small teams: built each call
+    without it)."""
+    n = points.shape[1]
+    if n < 2:
         return
     radius = bodies.radius
-    near = separation.nearest(points, radius)
-    np.minimum(bodies.closest, near.gap, out=bodies.closest)
-    gap, pair = near.min_gap, near.pair
+    if team is None and n <= separation.ALL_PAIRS_UP_TO:
+        team = separation.Pairs.of(radius)
+    if team is not None:
+        gaps = team.gaps(points)
+        nearest_gap = team.nearest_gap(gaps)
+        gap, pair = team.closest(gaps)
+        bodies_of_size = team.bodies
+    else:
+        near = separation.nearest(points, radius)
+        nearest_gap, gap, pair = near.gap, near.min_gap, near.pair
+        bodies_of_size = bool(radius.max(initial=0.0) > 0.0)
+    np.minimum(bodies.closest, nearest_gap, out=bodies.closest)
+    # copyto with where= is the masked assignment a[m] = b[m], without the temporaries.
     closer = gap < bodies.window
-    bodies.window[closer] = gap[closer]
-    bodies.window_pair[closer] = pair[closer]
+    np.copyto(bodies.window, gap, where=closer)
+    np.copyto(bodies.window_pair, pair, where=closer[:, None])
     closer = gap < bodies.minimum
-    bodies.minimum[closer] = gap[closer]
-    bodies.pair[closer] = pair[closer]
-    bodies.step[closer] = k
+    np.copyto(bodies.minimum, gap, where=closer)
+    np.copyto(bodies.pair, pair, where=closer[:, None])
+    np.copyto(bodies.step, k, where=closer)
     bodies.last_pair[...] = pair
-    if radius.max(initial=0.0) > 0.0:
-        touching = separation.contacts(points, radius)
+    if bodies_of_size:
+        touching = (team.contacts(gaps) if team is not None
+                    else separation.contacts(points, radius))
         if len(touching):
             b, i, j = touching.T
             now = separation.gap(points[b, i], points[b, j], radius[i] + radius[j])
@@ -81,6 +102,36 @@ def measure(bodies: Bodies, k: int, points: np.ndarray) -> None:
                 enter(bodies, k, int(b[row]), int(i[row]), int(j[row]), float(now[row]),
                       0.5 * (points[b[row], i[row]] + points[b[row], j[row]]))
         bodies.previous[...] = points
+
+
+def measure_steps(bodies: Bodies, first: int, points: np.ndarray,
+                  team: separation.Pairs) -> None:
+    """Fold steps ``first``, ``first + 1``, ... with robots at ``points`` ``(K, B, n, 2)`` into
+    ``bodies``, for a team of points (no body radius, so no contact between the steps to
+    report): what K calls of :func:`measure` do, in one pass over all K steps (the numpy
+    engine's step costs its number of numpy calls, so measuring a stretch at once saves most
+    of the measure's cost).
+
+    Each minimum over the stretch is taken at its first step, as the step-by-step strict
+    comparisons keep the first: the same gaps, pairs and steps.
+    """
+    steps, batch, n = points.shape[:3]
+    gaps = team.gaps(points.reshape(steps * batch, n, 2))
+    np.minimum(bodies.closest, team.nearest_gap(gaps).reshape(steps, batch, n).min(axis=0),
+               out=bodies.closest)
+    gap, pair = team.closest(gaps)
+    gap, pair = gap.reshape(steps, batch), pair.reshape(steps, batch, 2)
+    at = gap.argmin(axis=0)  # (B,): the first step of each member's smallest gap
+    members = np.arange(batch)
+    gap, last, pair = gap[at, members], pair[-1], pair[at, members]
+    closer = gap < bodies.window
+    np.copyto(bodies.window, gap, where=closer)
+    np.copyto(bodies.window_pair, pair, where=closer[:, None])
+    closer = gap < bodies.minimum
+    np.copyto(bodies.minimum, gap, where=closer)
+    np.copyto(bodies.pair, pair, where=closer[:, None])
+    np.copyto(bodies.step, first + at, where=closer)
+    bodies.last_pair[...] = last
 
 
 def take_window(bodies: Bodies) -> tuple[np.ndarray, np.ndarray]:
