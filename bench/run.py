@@ -328,7 +328,12 @@ def main() -> int:
                                 capture_output=True, text=True).stdout.strip()
         machine = (f"{platform.machine()}, {os.cpu_count()} cores, Python "
                    f"{platform.python_version()}, numpy {np.__version__}")
-        (ROOT / "bench" / "RESULTS.md").write_text(
+        results = ROOT / "bench" / "RESULTS.md"
+        # The other benchmarks' sections (each "## ..." after "Where the time goes") stay.
+        old = results.read_text() if results.exists() else ""
+        head_end = old.find("\n## ", old.find("## Where the time goes") + 1)
+        kept = old[head_end:] if "## Where the time goes" in old and head_end >= 0 else ""
+        results.write_text(
             f"# Benchmark results\n\n`python bench/run.py` on {machine}; "
             f"{dt.date.today().isoformat()}, commit {commit}. Medians of {repeats} runs "
             "(the machine's timings vary by 10-20 % from run to run).\n\n" + "\n".join(table)
@@ -336,7 +341,7 @@ def main() -> int:
             "process, medians of 3):\n\n| stage | time |\n|---|---|\n" + breakdown
             + "\n\nThe numpy engine's step at n = 1,000 (cProfile, 300 steps, by own time); "
             "the compiled kernel fuses all of it into one loop:\n\n```text\n" + profile_text
-            + "\n```\n")
+            + "\n```\n" + kept)
     return 0
 
 
