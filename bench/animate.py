@@ -17,8 +17,9 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
+
+from common import child_cost  # bench/: run as a script
 
 ROOT = Path(__file__).resolve().parent.parent
 STAR = ROOT / "scenarios" / "examples" / "star-bodies.yaml"
@@ -26,15 +27,8 @@ STAR = ROOT / "scenarios" / "examples" / "star-bodies.yaml"
 
 def measure(command: list[str], cwd: Path, env: dict[str, str]) -> tuple[float, float]:
     """(wall seconds, peak RSS in MB) of one run of ``command``."""
-    start = time.perf_counter()
-    child = subprocess.Popen(command, cwd=cwd, env=env, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(child.pid, 0)
-    wall = time.perf_counter() - start
-    if status != 0:
-        error = child.stderr.read().decode() if child.stderr else ""
-        raise SystemExit(f"{' '.join(command)} failed: {error}")
-    return wall, usage.ru_maxrss / 1024
+    wall, _, peak = child_cost(command, cwd, env)
+    return wall, peak
 
 
 def animate(source: Path, log: Path, folder: Path, repeats: int) -> tuple[float, float, int]:

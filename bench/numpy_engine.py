@@ -31,24 +31,16 @@ import platform
 import subprocess
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 
+from common import child_cost
+from run import RING as RUN_RING
 from run import first_runs  # bench/run.py: the project's one place for the issue's targets
 
 ROOT = Path(__file__).resolve().parent.parent
 CASE4 = ROOT / "scenarios" / "paper" / "case-4.yaml"
-RING = """name: ring-1000
-robots: {count: 1000, seed: 1, box: [-50, 50, -50, 50]}
-graph: {topology: ring}
-target:
-  trajectory: {x: 0.5*t, y: 0}
-  links: {r1: 1.0}
-mission: {radius: 40, angular_velocity: 0.5, spacing: even}
-control: {h: {kind: tanh, gain: 0.2}}
-simulation: {duration: 2, dt: 0.001, log_rate: 10}
-"""
+RING = RUN_RING.format(n=1000, duration=2, rate=10)
 #: Run in a child: load a scenario, warm up on a short run, then time the numpy engine.
 ENGINE = """
 import sys, time
@@ -73,15 +65,7 @@ def child(command: list[str], env: dict[str, str], cwd: Path) -> str:
 
 def timed(command: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float]:
     """(wall s, CPU s) of one run, the CPU time of this child alone (``wait4``)."""
-    start = time.perf_counter()
-    process = subprocess.Popen(command, cwd=cwd, env=env, stdout=subprocess.DEVNULL,
-                               stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(process.pid, 0)
-    wall = time.perf_counter() - start
-    if status != 0:
-        error = process.stderr.read().decode() if process.stderr else ""
-        raise SystemExit(f"{' '.join(command)} failed: {error}")
-    return wall, usage.ru_utime + usage.ru_stime
+    return child_cost(command, cwd, env)[:2]
 
 
 def best(pairs: list[tuple[float, float]]) -> str:

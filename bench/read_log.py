@@ -31,6 +31,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from common import record_section  # noqa: E402
+
 import escortctl as ec  # noqa: E402
 
 RING = """name: ring-1000
@@ -128,15 +130,7 @@ def main() -> int:
     text = "\n".join(lines)
     print(text)
     if options.write:
-        results = ROOT / "bench" / "RESULTS.md"
-        old = results.read_text()
-        if HEADING in old:
-            head, _, rest = old.partition(HEADING)
-            tail = rest[rest.find("\n## "):] if "\n## " in rest else ""
-            old = head.rstrip() + "\n\n" + text + tail
-        else:
-            old = old.rstrip() + "\n\n" + text
-        results.write_text(old.rstrip() + "\n")
+        record_section(HEADING, text)
     return 0
 
 

@@ -37,6 +37,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
+from common import record_section  # noqa: E402
 from run import CASE4, RING  # noqa: E402
 
 HEADING = "## State encoding (issue 17), 2026-12-16"
@@ -249,15 +250,7 @@ def main() -> int:
     text = "\n".join(lines)
     print(text)
     if options.write:
-        results = ROOT / "bench" / "RESULTS.md"
-        old = results.read_text()
-        if HEADING in old:
-            head, _, rest = old.partition(HEADING)
-            tail = rest[rest.find("\n## "):] if "\n## " in rest else ""
-            old = head.rstrip() + "\n\n" + text + tail
-        else:
-            old = old.rstrip() + "\n\n" + text
-        results.write_text(old.rstrip() + "\n")
+        record_section(HEADING, text)
     return 0
 
 

@@ -81,15 +81,7 @@ def measure(bodies: Bodies, k: int, points: np.ndarray,
         nearest_gap, gap, pair = near.gap, near.min_gap, near.pair
         bodies_of_size = bool(radius.max(initial=0.0) > 0.0)
     np.minimum(bodies.closest, nearest_gap, out=bodies.closest)
-    # copyto with where= is the masked assignment a[m] = b[m], without the temporaries.
-    closer = gap < bodies.window
-    np.copyto(bodies.window, gap, where=closer)
-    np.copyto(bodies.window_pair, pair, where=closer[:, None])
-    closer = gap < bodies.minimum
-    np.copyto(bodies.minimum, gap, where=closer)
-    np.copyto(bodies.pair, pair, where=closer[:, None])
-    np.copyto(bodies.step, k, where=closer)
-    bodies.last_pair[...] = pair
+    _fold_smallest(bodies, gap, pair, k, pair)
     if bodies_of_size:
         touching = (team.contacts(gaps) if team is not None
                     else separation.contacts(points, radius))
@@ -124,14 +116,7 @@ def measure_steps(bodies: Bodies, first: int, points: np.ndarray,
     at = gap.argmin(axis=0)  # (B,): the first step of each member's smallest gap
     members = np.arange(batch)
     gap, last, pair = gap[at, members], pair[-1], pair[at, members]
-    closer = gap < bodies.window
-    np.copyto(bodies.window, gap, where=closer)
-    np.copyto(bodies.window_pair, pair, where=closer[:, None])
-    closer = gap < bodies.minimum
-    np.copyto(bodies.minimum, gap, where=closer)
-    np.copyto(bodies.pair, pair, where=closer[:, None])
-    np.copyto(bodies.step, first + at, where=closer)
-    bodies.last_pair[...] = last
+    _fold_smallest(bodies, gap, pair, first + at, last)
 
 
 def take_window(bodies: Bodies) -> tuple[np.ndarray, np.ndarray]:
@@ -159,3 +144,19 @@ def unlisted_note(bodies: Bodies) -> str:
         return ""
     return (f"warning: {more} more collisions after the first {LISTED_CONTACTS} are not "
             f"listed one by one ({more + LISTED_CONTACTS} in all)")
+
+
+def _fold_smallest(bodies: Bodies, gap: np.ndarray, pair: np.ndarray, step: np.ndarray | int,
+                   last: np.ndarray) -> None:
+    """Fold each member's smallest gap (B,), its pair (B, 2) and its step into the frame's
+    window and the run's minimum, where smaller (ties keep the earlier step); ``last`` is the
+    closest pair of the latest step. (copyto with where= is the masked assignment a[m] = b[m],
+    without the temporaries.)"""
+    closer = gap < bodies.window
+    np.copyto(bodies.window, gap, where=closer)
+    np.copyto(bodies.window_pair, pair, where=closer[:, None])
+    closer = gap < bodies.minimum
+    np.copyto(bodies.minimum, gap, where=closer)
+    np.copyto(bodies.pair, pair, where=closer[:, None])
+    np.copyto(bodies.step, step, where=closer)
+    bodies.last_pair[...] = last
