@@ -223,7 +223,7 @@ def read(path: str | Path) -> Log:
             if encoding == "protobuf":
                 return _protobuf_arrays(path, metadata, extra, scenario, states, events)
             return _arrays(path, metadata, extra, scenario, states, events)
-    except (KeyError, TypeError, ValueError, IndexError) as exc:
+    except (KeyError, TypeError, ValueError, IndexError, struct.error) as exc:
         raise LogError(f"{path}: {logformat.STATE_TOPIC} messages do not match "
                        f"{logformat.STATE_SCHEMA_NAME} ({type(exc).__name__}: {exc})") from None
 

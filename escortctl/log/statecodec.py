@@ -447,6 +447,8 @@ class StateDecoder:
         if end != len(data):
             raise LayoutError(f"byte {pos}: the separation does not end the message")
         at = _expect(data, start, end, tag("Separation", "gap"), "the separation's gap")
+        if at + 8 > end:
+            raise LayoutError(f"byte {at}: the separation's gap is cut short")
         (value,) = struct.unpack_from("<d", data, at)
         at += 8
         first, at = _string_at(data, at, end, tag("Separation", "robots"), "a robot id")
