@@ -15,7 +15,8 @@ is exact: a robot's nearest gap when it is a new closest approach, the step's pa
 from its lower robot, since g(k) <= G(k) <= T_i), every contact.
 
 **The lists and why they are exact.** At a build (step b) each robot gets an allowance
-D_i > 0 and a cutoff C_i = max(m_i(b), U, 0), where U = G(b) + :data:`MARGIN` D (D the
+D_i > 0 and a cutoff C_i = max(m_i(b-1), U, 0) (m_i as it stands when step b is measured:
+through step b - 1), where U = G(b) + :data:`MARGIN` D (D the
 median allowance) + s, with s the slack of "Rounding" below. The list of robot i holds every
 robot j with
 
@@ -33,7 +34,8 @@ e_l(k) = |q_l(k) - T_k q_l(b)| how far robot l is from where T_k carries it from
 robot is within its allowance, e_l(k) <= D_l, and G(k) <= U; once step k - 1 is measured
 both are checked for step k, and lists that fail are rebuilt before step k is. While valid,
 
-- T_i(k) = max(m_i(k-1), G(k), 0) <= max(m_i(b), U, 0) = C_i (m_i only decreases);
+- T_i(k) = max(m_i(k-1), G(k), 0) <= max(m_i(b-1), U, 0) = C_i (k >= b, and m_i only
+  decreases);
 - any j with gap_ij(k) <= T_i(k) <= C_i has gap_ij(b) <= C_i + D_i + D_j by (M): it meets
   (L), and is in the list.
 
