@@ -398,3 +398,16 @@ def test_a_process_waits_for_another_compiling_or_loading_the_kernel(tmp_path):
     out, err = child.communicate(timeout=120)
     assert waited, out + err
     assert child.returncode == 0, out + err
+
+
+def test_the_background_compile_removes_its_lock_file_when_it_ends(tmp_path):
+    # Else a pid the system reuses later reads as a compile still running.
+    from escortctl.engine import warm
+
+    lock = tmp_path / "warming.pid"
+    lock.write_text("4242")
+    warm.done(4243, lock)  # another compile's file: kept
+    assert lock.exists()
+    warm.done(4242, lock)
+    assert not lock.exists()
+    warm.done(4242, lock)  # already gone: nothing to do

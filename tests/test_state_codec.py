@@ -212,7 +212,7 @@ def test_a_message_in_another_layout_is_a_one_line_error(tmp_path):
         assert "\n" not in str(error.value) and "not the layout escortctl writes" in str(
             error.value)
     # A separation cut short after its gap's tag: a layout error, not struct's own.
-    team, _, end = statecodec.walk(good)
+    *_, end = statecodec.walk(good)
     cut = (good[:end] + statecodec.SEPARATION_TAG + bytes([3])
            + statecodec.tag("Separation", "gap") + b"\x00\x00")
     with pytest.raises(statecodec.LayoutError, match="cut short"):

@@ -93,7 +93,21 @@ def main() -> None:
                 "control: {h: {kind: tanh, gain: 0.2}}\n"
                 "simulation: {duration: 0.002, dt: 0.001}\n")
         loaded = scenario.load_bytes(ring.encode(), "warm.yaml")
-        engine.simulate(loaded.problem, engine="compiled")
+        try:
+            engine.simulate(loaded.problem, engine="compiled")
+        finally:
+            # Gone with this process: a pid the system later gives another process must not
+            # read as a compile still running (runs would keep taking numpy for nothing).
+            done(os.getpid(), lock_path(""))
+
+
+def done(pid: int, path: Path) -> None:
+    """Remove the background compile's lock file ``path`` if it names ``pid``."""
+    try:
+        if int(path.read_text()) == pid:
+            path.unlink()
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":
