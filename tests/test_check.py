@@ -1,6 +1,7 @@
 """check, plot and animate, all from logs: known settling times, failures, unreadable logs."""
 
 import json
+import struct
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
@@ -145,6 +146,12 @@ def test_unreadable_targets_exit_2(short_case4, tmp_path):
     damaged[len(data) // 3: len(data) // 3 + 64] = b"\0" * 64
     (tmp_path / "corrupt.mcap").write_bytes(bytes(damaged))
     (tmp_path / "empty.mcap").write_bytes(b"")
+    # A byte of the summary (the indexes) flipped: the footer's CRC says so, where reading
+    # through the index would return wrong data without a word.
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)[0]
+    flipped = bytearray(data)
+    flipped[summary_start + 40] ^= 0x01
+    (tmp_path / "summary.mcap").write_bytes(bytes(flipped))
     from mcap.writer import Writer
 
     with (tmp_path / "foreign.mcap").open("wb") as f:
@@ -157,7 +164,8 @@ def test_unreadable_targets_exit_2(short_case4, tmp_path):
     bad_scenario = tmp_path / "bad.yaml"
     bad_scenario.write_text((PAPER / "case-4.yaml").read_text().replace("k1: 5", "k1: -5"))
     for name, reason in [("truncated.mcap", "truncated"), ("corrupt.mcap", "corrupt"),
-                         ("empty.mcap", "not an MCAP file"), ("foreign.mcap", "no /escort/state"),
+                         ("empty.mcap", "not an MCAP file"), ("summary.mcap", "summary's CRC"),
+                         ("foreign.mcap", "no /escort/state"),
                          ("missing.mcap", "no such file"), ("bad.yaml", "control.k1")]:
         result = cli("check", str(tmp_path / name), cwd=tmp_path)
         assert result.returncode == 2, (name, result.stdout, result.stderr)

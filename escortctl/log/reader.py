@@ -242,8 +242,9 @@ def _state_encoding(path: Path, channel: Any, schema: Any) -> str:
 
 
 def _check_data_crc(path: Path, handle: BinaryIO) -> None:
-    """Compare the data section with DataEnd's CRC (the ``mcap`` reader does not, when it
-    reads through the index, so damage between chunks would go unseen)."""
+    """Compare the summary with the footer's CRC and the data section with DataEnd's (the
+    ``mcap`` reader checks neither when it reads through the index, so damage between chunks
+    or in the index would go unseen)."""
     size = handle.seek(0, 2)
     if size < 8 + 29 + 8:
         raise LogError(f"{path}: the log is truncated ({size} bytes)")
@@ -254,6 +255,14 @@ def _check_data_crc(path: Path, handle: BinaryIO) -> None:
     summary_start = struct.unpack_from("<Q", footer, 9)[0]
     if summary_start < 13 + 8 or summary_start > size:
         return
+    # The footer's CRC covers the summary section and the footer up to the CRC itself (MCAP
+    # spec): damage there (an index pointing at the wrong chunk, say) would otherwise read as
+    # a valid log with wrong data.
+    summary_crc = struct.unpack_from("<I", footer, 25)[0]
+    if summary_crc:
+        handle.seek(summary_start)
+        if zlib.crc32(handle.read(size - 12 - summary_start)) != summary_crc:
+            raise LogError(f"{path}: corrupt MCAP log (the summary's CRC does not match)")
     handle.seek(summary_start - 13)
     data_end = handle.read(13)
     if data_end[0] != 0x0F:
