@@ -19,7 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from common import child_cost  # bench/: run as a script
+from common import child_cost, tree_at  # bench/: run as a script
 
 ROOT = Path(__file__).resolve().parent.parent
 STAR = ROOT / "scenarios" / "examples" / "star-bodies.yaml"
@@ -53,11 +53,7 @@ def main() -> None:
                        capture_output=True, env={**os.environ, "PYTHONPATH": str(ROOT)})
         sources = [("this tree", ROOT)]
         if args.git_ref:
-            before = folder / "before"
-            before.mkdir()
-            archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.git_ref,
-                                      "escortctl"], check=True, capture_output=True).stdout
-            subprocess.run(["tar", "-x", "-C", str(before)], input=archive, check=True)
+            before = tree_at(args.git_ref, folder)
             sources.append((args.git_ref, before))
         print(f"{platform.machine()}, {os.cpu_count()} cores, Python "
               f"{platform.python_version()}; star-bodies, 5 robots, 30 s at 50 Hz, --speed 2 "

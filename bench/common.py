@@ -40,3 +40,14 @@ def record_section(heading: str, text: str) -> None:
     else:
         old = old.rstrip() + "\n\n" + text
     RESULTS.write_text(old.rstrip() + "\n")
+
+
+def tree_at(ref: str, folder: Path) -> Path:
+    """The ``escortctl`` package as it was at git ``ref``, extracted under ``folder/before``
+    (put that folder first on PYTHONPATH to run the older code)."""
+    before = folder / "before"
+    before.mkdir()
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "escortctl"],
+                             check=True, capture_output=True).stdout
+    subprocess.run(["tar", "-x", "-C", str(before)], input=archive, check=True)
+    return before

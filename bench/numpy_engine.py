@@ -34,7 +34,7 @@ import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
-from common import child_cost
+from common import child_cost, tree_at
 from run import RING as RUN_RING
 from run import first_runs  # bench/run.py: the project's one place for the targets
 
@@ -162,11 +162,7 @@ def main() -> None:
         folder = Path(scratch)
         sources = [("this tree", ROOT)]
         if args.git_ref:
-            before = folder / "before"
-            before.mkdir()
-            archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.git_ref,
-                                      "escortctl"], check=True, capture_output=True).stdout
-            subprocess.run(["tar", "-x", "-C", str(before)], input=archive, check=True)
+            before = tree_at(args.git_ref, folder)
             sources.insert(0, (args.git_ref, before))
         trees = []
         for k, (_, source) in enumerate(sources):
