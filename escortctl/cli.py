@@ -68,7 +68,7 @@ def validate_command(
 
 @app.command("analyze")
 def analyze_command(
-    scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
+    scenario: options.ScenarioArgument,
     as_json: options.JsonOption = False,
     set_: options.SetOption = None,
     allow_assumption_violations: options.AllowOption = False,
@@ -86,7 +86,7 @@ def analyze_command(
 
 @app.command("show")
 def show_command(
-    scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
+    scenario: options.ScenarioArgument,
     set_: options.SetOption = None,
     as_json: options.JsonOption = False,
     allow_assumption_violations: options.AllowOption = False,
@@ -105,7 +105,7 @@ def show_command(
 
 @app.command("run")
 def run_command(
-    scenario: Annotated[Path, typer.Argument(help="Scenario file (.yaml).", show_default=False)],
+    scenario: options.ScenarioArgument,
     output: options.LogFileOption = None,
     set_: options.SetOption = None,
     quiet: options.QuietOption = False,
@@ -255,7 +255,7 @@ def sweep_command(
 @app.command("plot")
 @terminal.figure_options
 def plot_command(
-    log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
+    log: options.LogArgument,
     output: Annotated[Path, typer.Option("-o", "--output", help="Directory for the images.")
                       ] = Path("runs/plots"),
     fmt: terminal.FormatOption = "png",
@@ -321,7 +321,7 @@ def compare_command(
 
 @app.command("animate")
 def animate_command(
-    log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
+    log: options.LogArgument,
     output: Annotated[Path | None, typer.Option("-o", "--output", help="The .gif (or .mp4) to "
                                                 "write (default: runs/<log name>.gif).")] = None,
     speed: Annotated[float, typer.Option("--speed", min=0.01,
@@ -351,7 +351,7 @@ def animate_command(
 
 @app.command("export")
 def export_command(
-    log: Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)],
+    log: options.LogArgument,
     output: options.ExportOutputOption = None,
     fmt: options.TableFormatOption = None,
     what: options.WhatOption = "robots",

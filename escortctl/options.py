@@ -27,6 +27,11 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
+#: The one scenario a command reads, and the one log.
+ScenarioArgument = Annotated[Path, typer.Argument(help="Scenario file (.yaml).",
+                                                  show_default=False)]
+LogArgument = Annotated[Path, typer.Argument(help="Log file (.mcap).", show_default=False)]
+
 VersionOption = Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
                                              help="Print the version and exit.")]
 
