@@ -3,6 +3,7 @@ same failures, and a compile cache that a second process uses."""
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import subprocess
 import sys
@@ -13,7 +14,7 @@ import pytest
 
 from escortctl import engine, scenario
 from escortctl import run as runner
-from escortctl.engine import jit, kernel, proximity, tally
+from escortctl.engine import jit, kernel, probing, proximity, tally
 from escortctl.method.estimator import Estimator
 
 from .conftest import PAPER, ROOT, SCENARIOS
@@ -372,25 +373,26 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
 
 @needs_numba
 def test_a_process_waits_for_another_compiling_or_loading_the_kernel(tmp_path):
-    # numba's cache segfaults when processes write and read it at once (numba #4807, #10128):
-    # while one process holds the cache's lock, a run in another waits for it, then loads.
+    # numba's cache segfaults when processes compile into it at once (numba #4807, #10128):
+    # while one process holds the kernel's lock, a run in another waits for it, then loads.
     import fcntl
 
-    from escortctl.engine import compiled
+    from escortctl.engine import compiled, jit
 
     loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.1",
                                                    "criteria.after=0.05"])
     engine.simulate(loaded.problem, engine="compiled")  # the cache holds the kernel now
-    folder = Path(compiled.cache_folder(loaded.problem))
-    with open(folder / "compile.lock", "a") as held:
+    lock = jit.lock_path(compiled.variant(loaded.problem.n))
+    assert Path(lock).parent == Path(compiled.cache_folder(loaded.problem))
+    with open(lock, "a") as held:
         fcntl.flock(held, fcntl.LOCK_EX)
         child = subprocess.Popen(
             [sys.executable, "-m", "escortctl", "run", "-q", str(PAPER / "case-4.yaml"),
              "--set", "simulation.duration=0.1", "--set", "criteria.after=0.05",
              "--engine", "compiled", "--no-log"], stdout=subprocess.PIPE,
             stderr=subprocess.PIPE, text=True)
-        try:
-            child.wait(timeout=6)
+        try:  # (the run takes about 1.5 s when it need not wait)
+            child.wait(timeout=4)
             waited = False
         except subprocess.TimeoutExpired:
             waited = True
@@ -398,6 +400,36 @@ def test_a_process_waits_for_another_compiling_or_loading_the_kernel(tmp_path):
     out, err = child.communicate(timeout=120)
     assert waited, out + err
     assert child.returncode == 0, out + err
+
+
+@needs_numba
+def test_every_cached_function_compiles_holding_its_own_lock(monkeypatch):
+    # Two processes compiling new specialisations of one function both write its cache
+    # entry 1 (the segfault of numba #4807): a cached function compiles, or loads from the
+    # disk cache, holding the lock beside its own index; once in memory, it takes no lock.
+    from escortctl.engine import bodies
+
+    held: list[str] = []
+    real = jit.hold
+
+    @contextlib.contextmanager
+    def spy(path: str):
+        held.append(path)
+        with real(path):
+            yield
+
+    monkeypatch.setattr(jit, "hold", spy)
+    due = proximity.due
+    # float32 poses: a specialisation the engine never makes, so new to this process.
+    pose = np.zeros((1, 3, 3), np.float32)
+    args = (0, pose, 0, bodies.allocate(np.zeros(3), 1), proximity.allocate(1, 3))
+    due(*args)
+    assert held.count(jit.lock_path(due)) == 1, held
+    assert jit.lock_path(due).endswith(".nbi.lock")
+    assert Path(jit.lock_path(due)).is_file()
+    held.clear()
+    due(*args)
+    assert held == []
 
 
 def test_the_background_compile_removes_its_lock_file_when_it_ends(tmp_path):
@@ -411,3 +443,69 @@ def test_the_background_compile_removes_its_lock_file_when_it_ends(tmp_path):
     warm.done(4242, lock)
     assert not lock.exists()
     warm.done(4242, lock)  # already gone: nothing to do
+
+
+@needs_numba
+def test_no_cached_function_but_the_kernel_reaches_a_parallel_one():
+    # A cached function that calls a parallel one, loaded from the disk cache by the process
+    # that compiles a cached caller, makes that caller's cache entry segfault when loaded
+    # (numba #8578, #10128; seen: probing.probe cached by one test, then the kernel). So only
+    # the kernel's entry points, compiled with all they call in one process, may reach one.
+    import types
+
+    from numba.core.caching import NullCache
+    from numba.core.registry import CPUDispatcher
+
+    from escortctl.engine import cells
+
+    def callees(dispatcher: CPUDispatcher) -> list[CPUDispatcher]:
+        function = dispatcher.py_func
+        names, codes = set(), [function.__code__]
+        while codes:
+            code = codes.pop()
+            names |= set(code.co_names)
+            codes += [c for c in code.co_consts if isinstance(c, types.CodeType)]
+        found = []
+        for name in names:
+            value = function.__globals__.get(name)
+            values = [value] + ([getattr(value, n, None) for n in names]
+                                if isinstance(value, types.ModuleType) else [])
+            found += [v for v in values if isinstance(v, CPUDispatcher)]
+        return found
+
+    def reaches_parallel(dispatcher: CPUDispatcher) -> bool:
+        seen, todo = set(), callees(dispatcher)
+        while todo:
+            d = todo.pop()
+            if id(d) in seen:
+                continue
+            seen.add(id(d))
+            if getattr(d.targetoptions.get("parallel"), "enabled", False):
+                return True
+            todo += callees(d)
+        return False
+
+    entry = {id(kernel.chunk_serial), id(kernel.chunk_parallel)}
+    cached = [d for module in (kernel, proximity, probing, cells, tally)
+              for d in vars(module).values()
+              if isinstance(d, CPUDispatcher) and not isinstance(d._cache, NullCache)]
+    assert len(cached) > 20 and entry <= {id(d) for d in cached}
+    assert reaches_parallel(kernel.chunk_serial)  # (the check sees through the calls)
+    offenders = [d.py_func.__qualname__ for d in cached
+                 if id(d) not in entry and reaches_parallel(d)]
+    assert offenders == []
+
+
+@needs_numba
+def test_the_parallel_variants_run_their_prange_loops_only():
+    # numba pops the keys of a dict given as ``parallel``: shared by several functions, the
+    # options would be lost after the first compile (and every array expression then run as
+    # a loop over the threads). Each compile reads its own copy.
+    from numba.core.cpu import ParallelOptions
+
+    for function in (kernel.chunk_parallel, probing.probe_parallel, proximity.build_parallel):
+        options = function.targetoptions["parallel"]
+        assert isinstance(options, ParallelOptions)
+        copy = ParallelOptions(options)
+        assert copy.prange and not (copy.numpy or copy.setitem or copy.fusion)
+        assert options.prange and not options.numpy  # (unchanged by the copy)

@@ -12,8 +12,7 @@ This module imports the kernel (and so numba) only when a run or a check needs i
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -153,36 +152,6 @@ def cache_folder(problem: Problem) -> str:
     return str(getattr(cache, "_cache_path", "") or "")
 
 
-@contextmanager
-def cache_lock(folder: str) -> Iterator[None]:
-    """Hold the compiled engine's cache folder for this process while it compiles or loads the
-    kernel. numba's cache is not safe for processes that write and read it at once (numba
-    issues #4807 and #10128: segfaults on load), which a sweep's workers on a fresh machine,
-    or a run beside the background compile (:mod:`~escortctl.engine.warm`), would do; one at a
-    time, the others then load what the first wrote. An exclusive ``flock`` on
-    ``compile.lock`` in the folder, released with the process if it dies; a no-op where
-    ``fcntl`` is missing (Windows) or the folder cannot be written."""
-    try:
-        import fcntl
-    except ImportError:
-        fcntl = None
-    if fcntl is None or not folder:
-        yield
-        return
-    try:
-        Path(folder).mkdir(parents=True, exist_ok=True)
-        handle = open(Path(folder) / "compile.lock", "a")  # noqa: SIM115 (held across the yield)
-    except OSError:
-        yield
-        return
-    with handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(handle, fcntl.LOCK_UN)
-
-
 def drive(run: Run, on_frame: Callable[[Frame], None] | None,
           on_progress: Callable[[int], None] | None) -> Result:
     """Step ``run`` to its end with the kernel (see the module docstring)."""
@@ -209,12 +178,12 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     if not chunk.signatures:  # compile (or load) before the clock of the simulation starts
         started = time.perf_counter()
         samples.at(0)
-        with cache_lock(cache_folder(problem)):
-            chunk(0, 0, State(pose, estimate, run.td_position, run.td_rate,
-                              np.zeros((0, batch, n, 3))),
-                  TargetBlock(samples.position, samples.velocity, samples.acceleration,
-                              samples.start),
-                  wires, settings, totals, _frames(0, batch, n), run.bodies)
+        # (each cached function compiles or loads holding its lock: escortctl.engine.jit)
+        chunk(0, 0, State(pose, estimate, run.td_position, run.td_rate,
+                          np.zeros((0, batch, n, 3))),
+              TargetBlock(samples.position, samples.velocity, samples.acceleration,
+                          samples.start),
+              wires, settings, totals, _frames(0, batch, n), run.bodies)
         run.compile_time = time.perf_counter() - started
     k = 0
     try:

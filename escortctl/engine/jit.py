@@ -6,21 +6,44 @@ they import and run as plain Python (the parity tests do), and the numpy engine 
 
 Every cached function is cached in the folder of :func:`escortctl.engine.digest.cache_directory`,
 keyed on a digest of every file compiled into the engine (why: that module's docstring).
+
+numba's disk cache is not safe for processes that compile into it at once (numba issues #4807
+and #10128: segmentation faults). A function's index numbers its entries, so two processes
+that each compile a new specialisation of one function both write its entry 1, and one index
+then points at the other's machine code. Each cached function therefore compiles, and loads,
+holding an exclusive ``flock`` on a lock file beside its index (:func:`hold`): a sweep's
+workers on a fresh machine, a run beside the background compile, or the test suite's workers
+take turns per function, and the later ones load what the first wrote.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import os
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from escortctl.engine.digest import COMPILED_FILES, cache_directory, sources_digest
+
+#: numba's ``parallel`` option for the variants that spread robots over the cores: the
+#: ``prange`` loops only. With ``parallel=True`` numba also turns every array expression
+#: (``np.zeros``, ``.copy()``, ...) into a loop over the threads, each compiled as a function
+#: of its own, for allocations made once a chunk. (A ``ParallelOptions``, not a dict: numba
+#: pops the keys of a dict as it reads them, so a dict shared by several functions, or read
+#: by a second compile, would mean ``parallel=True`` from then on.) None without numba.
+PRANGE_ONLY: Any = None
 
 try:
     import numba
     from numba import njit as _njit
     from numba import prange
+    from numba.core.cpu import ParallelOptions
 
     NUMBA = True
+    PRANGE_ONLY = ParallelOptions({"prange": True, "comprehension": False, "reduction": False,
+                                   "inplace_binop": False, "setitem": False, "numpy": False,
+                                   "stencil": False, "fusion": False})
 
     def njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:
         """numba's ``njit``; with ``cache=True``, cached in :func:`cache_directory`."""
@@ -35,11 +58,36 @@ try:
             if directory is not None:
                 numba.config.CACHE_DIR = str(directory)
             try:
-                return decorate(function)
+                dispatcher = decorate(function)
             finally:
                 numba.config.CACHE_DIR = previous
+            _compile_holding_lock(dispatcher)
+            return dispatcher
 
         return cached
+
+    def _compile_holding_lock(dispatcher: Any) -> None:
+        """Make ``dispatcher`` compile (or load from the disk cache) holding its lock file.
+
+        numba compiles through ``Dispatcher.compile``, from a call and from the type
+        inference of a caller alike, so the instance's own ``compile`` replaces it. numba's
+        compiler lock is taken first: compiles in one process are serial anyway, and a flock
+        taken under it cannot wait on another thread of this process. Across processes the
+        locks are taken along the call graph (a caller's, then its callees'), which has no
+        cycles, so no two processes wait on each other."""
+        from numba.core import sigutils
+        from numba.core.compiler_lock import global_compiler_lock
+
+        compile_now = dispatcher.compile
+
+        def compile_holding_lock(sig: Any) -> Any:
+            args, _ = sigutils.normalize_signature(sig)
+            if tuple(args) in dispatcher.overloads:  # compiled in this process already
+                return compile_now(sig)
+            with global_compiler_lock, hold(lock_path(dispatcher)):
+                return compile_now(sig)
+
+        dispatcher.compile = compile_holding_lock
 
 except ImportError:  # the numpy engine and the parity tests need no numba
     NUMBA = False
@@ -50,4 +98,63 @@ except ImportError:  # the numpy engine and the parity tests need no numba
         return lambda function: function
 
 
-__all__ = ["COMPILED_FILES", "NUMBA", "cache_directory", "njit", "prange", "sources_digest"]
+def lock_path(dispatcher: Any) -> str:
+    """The lock file of a cached numba function: beside its index (``<index>.lock``); "" when
+    numba keeps no disk cache for it. (numba has no public API for the index's path.)"""
+    index = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None),
+                    "_index_path", None)
+    return f"{index}.lock" if index else ""
+
+
+#: The lock files this process holds: how many times over (:func:`hold` is re-entrant), and
+#: the open file that holds the lock (None when it could not be locked).
+_HELD: dict[str, list[Any]] = {}
+_HELD_GUARD = threading.Lock()
+
+
+@contextmanager
+def hold(path: str) -> Iterator[None]:
+    """Hold an exclusive ``flock`` on the file ``path`` (created if missing) for the body;
+    released with the process if it dies. Re-entrant within a process: a second ``flock``
+    on a new descriptor of a file this process holds would wait for itself. A no-op where
+    ``fcntl`` is missing (Windows), when ``path`` is "", or when the file cannot be opened or
+    locked (a read-only cache, a file system without locks): the cache then works as numba's
+    own does."""
+    try:
+        import fcntl
+    except ImportError:
+        fcntl = None
+    if fcntl is None or not path:
+        yield
+        return
+    with _HELD_GUARD:
+        held = _HELD.get(path)
+        if held is not None:
+            held[0] += 1
+    if held is None:
+        handle = None
+        try:
+            os.makedirs(os.path.dirname(path), exist_ok=True)
+            handle = open(path, "a")  # noqa: SIM115 (held across the yield)
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        except OSError:
+            if handle is not None:
+                handle.close()
+            handle = None
+        with _HELD_GUARD:
+            held = _HELD.setdefault(path, [0, handle])
+            held[0] += 1
+    try:
+        yield
+    finally:
+        with _HELD_GUARD:
+            held[0] -= 1
+            last = held[0] == 0
+            if last:
+                del _HELD[path]
+        if last and held[1] is not None:
+            held[1].close()  # (closing releases the lock)
+
+
+__all__ = ["COMPILED_FILES", "NUMBA", "PRANGE_ONLY", "cache_directory", "hold", "lock_path",
+           "njit", "prange", "sources_digest"]

@@ -43,7 +43,7 @@ import math
 import numpy as np
 
 from escortctl.engine import probing, proximity, tally
-from escortctl.engine.jit import NUMBA, njit, prange
+from escortctl.engine.jit import NUMBA, PRANGE_ONLY, njit, prange
 from escortctl.method import hfunction
 from escortctl.method.angles import SERIES_BELOW
 
@@ -213,6 +213,11 @@ def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, 
     kp[UX], kp[UY], kp[AX], kp[AY] = ux, uy, ax, ay
 
 
+# The first step of a chunk calls _observe out of line: once a chunk, and inlining its body a
+# second time would cost compile time for nothing.
+_observe_first = njit(error_model="numpy")(_observe.py_func if NUMBA else _observe)
+
+
 def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
     """Steps start <= k < stop of :func:`escortctl.engine.simulate`, in place; returns stop, or
     the first step whose commands or pose are not finite (its state is left as it was).
@@ -289,7 +294,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
         if k == start:  # later steps are observed at the end of pass 3, robot by robot
             for b in range(batch):
                 for i in prange(n):
-                    _observe(b, i, k - start, cur_pose, cur_estimate, cur_td_position,
+                    _observe_first(b, i, k - start, cur_pose, cur_estimate, cur_td_position,
                              cur_td_rate, noise, has_noise, tx, ty, tvx, tvy, tax, tay,
                              ones_response, params, phi, keep)
         for b in range(batch):
@@ -328,8 +333,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
         is_frame = k % log_every == 0 or k == steps
         if listed:
             for b in range(batch if k == start else 0):  # the stretch's first lists
-                proximity.rebuild(b, k, cur_pose, near, velocity, dt,
-                                  (tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
+                proximity.rebuild_any(b, k, cur_pose, near, velocity, dt,
+                                      (tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
             tally.level(cur_pose, body, bodies.last_pair, search.limit, level)
         for b in range(batch):  # (the frame's map for the check: proximity.carry)
             holds = not listed or direct[b] or proximity.carry(b, k + 1, nx, ny, dt, search)
@@ -428,8 +433,12 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
                             saturation_v[i], saturation_w[i] = command_v[0, i], command_w[0, i]
         for b in range(batch):  # the members without lists: a search of this step's index
             if listed and direct[b]:
-                step_least[b], step_touched[b] = probing.probe(
-                    b, body, closest, level[b], search, near, partner, touching)
+                if n >= proximity.PARALLEL_FROM:
+                    step_least[b], step_touched[b] = probing.probe_parallel(
+                        b, body, closest, level[b], search, near, partner, touching)
+                else:
+                    step_least[b], step_touched[b] = probing.probe(
+                        b, body, closest, level[b], search, near, partner, touching)
         tally.fold(k, cur_pose, listed, near, partner, touching, step_least, step_touched,
                    search, bodies)
         if is_frame:
@@ -444,7 +453,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
         current, spare = spare, current
         for b in range(batch):  # lists a robot has outgrown, rebuilt for step k + 1
             if listed and proximity.due(b, current[0], outgrown[b], bodies, search):
-                proximity.rebuild(b, k + 1, current[0], near, velocity, dt, (
+                proximity.rebuild_any(b, k + 1, current[0], near, velocity, dt, (
                     nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
     for b in range(batch):
         for i in prange(n):
@@ -476,4 +485,4 @@ def chunk_serial(start, stop, state, target, wiring, params, totals, frames, bod
     return _serial(start, stop, state, target, wiring, params, totals, frames, bodies)
 
 
-chunk_parallel = njit(cache=True, nogil=True, parallel=True, error_model="numpy")(_chunk)
+chunk_parallel = njit(cache=True, nogil=True, parallel=PRANGE_ONLY, error_model="numpy")(_chunk)

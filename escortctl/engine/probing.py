@@ -15,8 +15,8 @@ from __future__ import annotations
 import numpy as np
 
 from escortctl.engine.cells import SLACK, sector, span
-from escortctl.engine.jit import njit, prange
-from escortctl.engine.proximity import PARALLEL_FROM, Search, _consider
+from escortctl.engine.jit import PRANGE_ONLY, njit, prange
+from escortctl.engine.proximity import Search, _consider
 
 
 @njit(cache=True, error_model="numpy")
@@ -71,15 +71,8 @@ def _probe_all(b: int, radius: np.ndarray, closest: np.ndarray, level: float,
     return least, touched
 
 
-#: :func:`_probe_all` on one core, and on every core (for teams from :data:`PARALLEL_FROM`).
-_probe_serial = njit(error_model="numpy")(_probe_all)
-_probe_parallel = njit(parallel=True, error_model="numpy")(_probe_all)
-
-
-@njit(cache=True, error_model="numpy")
-def probe(b: int, radius: np.ndarray, closest: np.ndarray, level: float, search: Search,
-          near: np.ndarray, partner: np.ndarray, touching: np.ndarray) -> tuple[float, int]:
-    """Member b's separation at the step of its index, without lists (:func:`_probe_all`)."""
-    if search.order.shape[1] >= PARALLEL_FROM:
-        return _probe_parallel(b, radius, closest, level, search, near, partner, touching)
-    return _probe_serial(b, radius, closest, level, search, near, partner, touching)
+#: :func:`_probe_all` on one core, and on every core (for teams from
+#: :data:`~escortctl.engine.proximity.PARALLEL_FROM`).
+#: Only the first is cached on its own (why: :data:`escortctl.engine.proximity.build`).
+probe = njit(cache=True, error_model="numpy")(_probe_all)
+probe_parallel = njit(parallel=PRANGE_ONLY, error_model="numpy")(_probe_all)

@@ -104,7 +104,7 @@ from typing import NamedTuple
 import numpy as np
 
 from escortctl.engine.cells import RUNS, SLACK, index, pseudo_angle, query, sample
-from escortctl.engine.jit import njit, prange
+from escortctl.engine.jit import PRANGE_ONLY, njit, prange
 
 #: Teams of at most this many robots are measured over all pairs each step.
 ALL_PAIRS_UP_TO = 16
@@ -335,19 +335,13 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
     search.listed[b], search.core[b] = listed / n, core / n
 
 
-_serial = njit(error_model="numpy")(_build)
-_parallel = njit(parallel=True, error_model="numpy")(_build)
-
-
-@njit(cache=True, error_model="numpy")
-def build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.ndarray,
-          pair: np.ndarray, velocity: np.ndarray, dt: float, theta: float,
-          target: tuple[float, float, float, float, float], search: Search) -> None:
-    """:func:`_build`, on every core for teams of at least :data:`PARALLEL_FROM` robots."""
-    if pose.shape[1] >= PARALLEL_FROM:
-        _parallel(b, k, pose, radius, closest, pair, velocity, dt, theta, target, search)
-    else:
-        _serial(b, k, pose, radius, closest, pair, velocity, dt, theta, target, search)
+#: :func:`_build` on one core, and on every core (for teams from :data:`PARALLEL_FROM`). Only
+#: the first is cached on its own: a cached function that calls a parallel one, loaded from
+#: the disk cache by a process that compiles a cached caller, makes the caller's cache entry
+#: segfault when it is loaded (numba #8578, #10128). The parallel one is compiled into the
+#: kernel's cached code, in the kernel's process (``tests/test_kernel.py`` checks the rule).
+build = njit(cache=True, error_model="numpy")(_build)
+build_parallel = njit(parallel=PRANGE_ONLY, error_model="numpy")(_build)
 
 
 @njit(cache=True)
@@ -408,21 +402,46 @@ def due(b: int, pose: np.ndarray, outgrown: int, bodies: tuple, search: Search) 
 
 
 @njit(cache=True, error_model="numpy")
-def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
-            dt: float, target: tuple[float, float, float, float, float], search: Search,
-            bodies: tuple, fresh: bool) -> None:
-    """Build member b's lists at step k (:func:`build`), counting builds in
-    ``bodies.tuning[b, 1]``: ``fresh``, the first of a stretch, with the last theta; else
-    after the lists were outgrown, with this step's nearest gaps ``near`` folded into the
-    closest approaches first (for the cutoffs) and theta retuned."""
+def relist(b: int, k: int, pose: np.ndarray, near: np.ndarray, search: Search, bodies: tuple,
+           fresh: bool) -> float:
+    """theta for member b's lists built at step k, counting the build in
+    ``bodies.tuning[b, 1]``: ``fresh``, the first of a stretch, the last theta; else after the
+    lists were outgrown, with this step's nearest gaps ``near`` folded into the closest
+    approaches first (for the cutoffs), theta retuned."""
     theta = bodies.tuning[b, 0]
     if not fresh:
         for i in range(pose.shape[1]):
             bodies.closest[b, i] = min(bodies.closest[b, i], near[b, i])
         theta = retune(bodies.tuning, b, k - search.built[b], search)
     bodies.tuning[b, 1] += 1.0
+    return theta
+
+
+@njit(cache=True, error_model="numpy")
+def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
+            dt: float, target: tuple[float, float, float, float, float], search: Search,
+            bodies: tuple, fresh: bool) -> None:
+    """Build member b's lists at step k on one core (:func:`build`, theta by :func:`relist`);
+    the kernel builds them on every core for teams from :data:`PARALLEL_FROM`
+    (:func:`build_parallel`)."""
+    theta = relist(b, k, pose, near, search, bodies, fresh)
     build(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt, theta,
           target, search)
+
+
+@njit(error_model="numpy")
+def rebuild_any(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
+                dt: float, target: tuple[float, float, float, float, float], search: Search,
+                bodies: tuple, fresh: bool) -> None:
+    """:func:`rebuild`, on every core for teams from :data:`PARALLEL_FROM` robots: the
+    kernel's. (Not cached on its own: it calls a parallel function; see :data:`build`.)"""
+    theta = relist(b, k, pose, near, search, bodies, fresh)
+    if pose.shape[1] >= PARALLEL_FROM:
+        build_parallel(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity,
+                       dt, theta, target, search)
+    else:
+        build(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt,
+              theta, target, search)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
