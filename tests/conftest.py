@@ -1,6 +1,9 @@
 from __future__ import annotations
 
+import importlib.util
 import os
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
@@ -29,6 +32,30 @@ if os.environ.get("CI"):
     settings.load_profile("ci")
 
 ROOT = Path(__file__).resolve().parent.parent
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Compile both kernel variants in one background process as the session starts (the
+    controller's only, not each xdist worker's): on a fresh machine that is about 90 s of CPU,
+    against about 135 s when the tests that first need each variant compile them in two
+    processes (``python -m escortctl.engine.warm --every-variant``); with the cache warm it
+    only loads them. Tests that need the kernel meanwhile wait for its lock, then load it."""
+    if hasattr(config, "workerinput") or importlib.util.find_spec("numba") is None:
+        return
+    config.stash[_WARMER] = subprocess.Popen(
+        [sys.executable, "-m", "escortctl.engine.warm", "--every-variant"],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    """Stop the background compile if it still runs (a short selection of tests)."""
+    warmer = config.stash.get(_WARMER, None)
+    if warmer is not None and warmer.poll() is None:
+        warmer.terminate()
+        warmer.wait()
+
+
+_WARMER = pytest.StashKey[subprocess.Popen]()
 SCENARIOS = sorted((ROOT / "scenarios").rglob("*.yaml"))
 PAPER = ROOT / "scenarios" / "paper"
 

@@ -15,10 +15,12 @@ they win the compile time back.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 from escortctl.problem import Problem
 
@@ -77,28 +79,46 @@ def start(cache_folder: str) -> bool:
     return True
 
 
-def main() -> None:
-    """Compile (or load) the one-core kernel variant by running a tiny team."""
-    from escortctl import engine, scenario
+def main(argv: list[str] | None = None) -> None:
+    """Compile (or load) the one-core kernel variant by running a tiny team; with
+    ``--every-variant``, then the every-core one (a team of :data:`PARALLEL_FROM
+    <escortctl.engine.compiled.PARALLEL_FROM>`), in the same process.
 
-    # The serial variant only: the one the short runs that start a warmer need (a large team
-    # compiles the parallel one in the foreground). A cache in which one fresh process had
-    # compiled both variants made later processes crash on loading it (seen once, cause not
-    # found); one variant per process is the path every other run takes.
-    for n in (5,):
-        ring = ("name: warm\nrobots: {count: " + str(n) + ", seed: 1, box: [-50, 50, -50, 50]}\n"
-                "graph: {topology: ring}\ntarget:\n  trajectory: {x: 0, y: 0}\n"
-                "  links: {r1: 1.0}\n"
-                "mission: {radius: 40, angular_velocity: 0.5, spacing: even}\n"
-                "control: {h: {kind: tanh, gain: 0.2}}\n"
-                "simulation: {duration: 0.002, dt: 0.001}\n")
-        loaded = scenario.load_bytes(ring.encode(), "warm.yaml")
-        try:
-            engine.simulate(loaded.problem, engine="compiled")
-        finally:
-            # Gone with this process: a pid the system later gives another process must not
-            # read as a compile still running (runs would keep taking numpy for nothing).
-            done(os.getpid(), lock_path(""))
+    The short runs that start a warmer need the one-core variant only (a large team compiles
+    the other in the foreground). The test suite compiles both here, at its start: callees
+    compiled once serve both variants (about 90 s of CPU for the two, against about 135 s in
+    two processes), and the every-core variant's lock is taken first, so that a test that
+    needs it waits for this process rather than compiling it a second time."""
+    from escortctl import engine
+    from escortctl.engine import compiled, jit
+
+    args = sys.argv[1:] if argv is None else argv
+    sizes = (5, compiled.PARALLEL_FROM) if "--every-variant" in args else (5,)
+    try:
+        with contextlib.ExitStack() as held:
+            if len(sizes) > 1:
+                from escortctl.engine import kernel
+
+                held.enter_context(jit.hold(jit.lock_path(kernel.chunk_parallel)))
+            for n in sizes:
+                engine.simulate(_ring(n).problem, engine="compiled")
+    finally:
+        # Gone with this process: a pid the system later gives another process must not
+        # read as a compile still running (runs would keep taking numpy for nothing).
+        done(os.getpid(), lock_path(""))
+
+
+def _ring(n: int) -> Any:
+    """A ring of n robots for two steps: the smallest run that needs the kernel."""
+    from escortctl import scenario
+
+    ring = ("name: warm\nrobots: {count: " + str(n) + ", seed: 1, box: [-50, 50, -50, 50]}\n"
+            "graph: {topology: ring}\ntarget:\n  trajectory: {x: 0, y: 0}\n"
+            "  links: {r1: 1.0}\n"
+            "mission: {radius: 40, angular_velocity: 0.5, spacing: even}\n"
+            "control: {h: {kind: tanh, gain: 0.2}}\n"
+            "simulation: {duration: 0.002, dt: 0.001}\n")
+    return scenario.load_bytes(ring.encode(), "warm.yaml")
 
 
 def done(pid: int, path: Path) -> None:
