@@ -292,8 +292,9 @@ def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None
     folder = compiled.cache_folder(problem)
     if background and engine == "auto" and _in_background(problem, folder, notice):
         return "numpy"
-    notice(f"compiling the engine for this machine, once (about 15 s idle, up to a minute on "
-           f"a busy machine); later runs load it from {folder}")
+    minutes = "about a minute" if problem.n < compiled.PARALLEL_FROM else "about 80 s"
+    notice(f"compiling the engine for this machine, once ({minutes} idle, longer on a busy "
+           f"machine); later runs load it from {folder}")
     return "compiled"
 
 

@@ -104,7 +104,8 @@ def test_pose_noise_runs_compiled_with_the_same_draws():
     assert_same_run(frames(loaded, "numpy"), frames(loaded, "compiled"))
 
 
-# slow: the parallel variant is compiled here on a fresh machine (numba, about 15 s).
+# slow on a fresh machine: the parallel variant is compiled here unless the session's
+# background compile (conftest.py) has it already (numba, 70-80 s).
 @pytest.mark.slow
 @needs_numba
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
