@@ -183,7 +183,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                           np.zeros((0, batch, n, 3))),
               TargetBlock(samples.position, samples.velocity, samples.acceleration,
                           samples.start),
-              wires, settings, totals, _frames(0, batch, n), run.bodies)
+              wires, settings, totals, _frames(0, batch, n), run.bodies, True)
         run.compile_time = time.perf_counter() - started
     k = 0
     try:
@@ -208,7 +208,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 k, end, State(pose, estimate, run.td_position, run.td_rate, noise),
                 TargetBlock(samples.position, samples.velocity, samples.acceleration,
                             samples.start),
-                wires, settings, totals, frames, run.bodies)
+                wires, settings, totals, frames, run.bodies, True)
             # The stretch's events, in the numpy engine's order: by step, a step's first
             # saturations (by robot) before its collisions (as the kernel found them).
             news = sorted([(int(first_saturation[i]), 0, i) for i in

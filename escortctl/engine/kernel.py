@@ -218,7 +218,7 @@ def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, 
 _observe_first = njit(error_model="numpy")(_observe.py_func if NUMBA else _observe)
 
 
-def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
+def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, cores):
     """Steps start <= k < stop of :func:`escortctl.engine.simulate`, in place; returns stop, or
     the first step whose commands or pose are not finite (its state is left as it was).
 
@@ -239,7 +239,10 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
 
     The arguments are the :mod:`~escortctl.engine.contract`'s :class:`State`,
     :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals`,
-    :class:`Frames` and :class:`Bodies`.
+    :class:`Frames` and :class:`Bodies`, and ``cores``: None in the one-core variant, whose
+    teams are smaller than :data:`~escortctl.engine.proximity.PARALLEL_FROM`; numba then
+    prunes the branches that build and search on every core before it types them (``cores
+    is None`` on an argument of type none), so that variant never compiles them.
     """
     pose, estimate, td_position, td_rate, noise = state
     edge_i, edge_j, delta, row_start, row_edge, row_weight, active, ones_response = wiring
@@ -333,8 +336,12 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
         is_frame = k % log_every == 0 or k == steps
         if listed:
             for b in range(batch if k == start else 0):  # the stretch's first lists
-                proximity.rebuild_any(b, k, cur_pose, near, velocity, dt,
+                if cores is None:
+                    proximity.rebuild(b, k, cur_pose, near, velocity, dt,
                                       (tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
+                else:
+                    proximity.rebuild_any(b, k, cur_pose, near, velocity, dt, (
+                        tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
             tally.level(cur_pose, body, bodies.last_pair, search.limit, level)
         for b in range(batch):  # (the frame's map for the check: proximity.carry)
             holds = not listed or direct[b] or proximity.carry(b, k + 1, nx, ny, dt, search)
@@ -433,7 +440,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
                             saturation_v[i], saturation_w[i] = command_v[0, i], command_w[0, i]
         for b in range(batch):  # the members without lists: a search of this step's index
             if listed and direct[b]:
-                if n >= proximity.PARALLEL_FROM:
+                if cores is not None and n >= proximity.PARALLEL_FROM:
                     step_least[b], step_touched[b] = probing.probe_parallel(
                         b, body, closest, level[b], search, near, partner, touching)
                 else:
@@ -453,8 +460,12 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies):
         current, spare = spare, current
         for b in range(batch):  # lists a robot has outgrown, rebuilt for step k + 1
             if listed and proximity.due(b, current[0], outgrown[b], bodies, search):
-                proximity.rebuild_any(b, k + 1, current[0], near, velocity, dt, (
-                    nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
+                if cores is None:
+                    proximity.rebuild(b, k + 1, current[0], near, velocity, dt, (
+                        nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
+                else:
+                    proximity.rebuild_any(b, k + 1, current[0], near, velocity, dt, (
+                        nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
     for b in range(batch):
         for i in prange(n):
             peak_speed[b, i] = max(peak_speed[b, i], speed_now[b, i])
@@ -479,10 +490,10 @@ _serial = njit(nogil=True, error_model="numpy")(_chunk)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def chunk_serial(start, stop, state, target, wiring, params, totals, frames, bodies):
+def chunk_serial(start, stop, state, target, wiring, params, totals, frames, bodies, cores):
     """:func:`_chunk` on one core (a separate cached function: numba keeps one cache entry per
-    Python function, so the two variants cannot share ``_chunk``'s)."""
-    return _serial(start, stop, state, target, wiring, params, totals, frames, bodies)
+    Python function, so the two variants cannot share ``_chunk``'s); ``cores`` is ignored."""
+    return _serial(start, stop, state, target, wiring, params, totals, frames, bodies, None)
 
 
 chunk_parallel = njit(cache=True, nogil=True, parallel=PRANGE_ONLY, error_model="numpy")(_chunk)
