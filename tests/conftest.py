@@ -35,27 +35,28 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Compile both kernel variants in one background process as the session starts (the
-    controller's only, not each xdist worker's): on a fresh machine that is about 90 s of CPU,
-    against about 135 s when the tests that first need each variant compile them in two
-    processes (``python -m escortctl.engine.warm --every-variant``); with the cache warm it
-    only loads them. Tests that need the kernel meanwhile wait for its lock, then load it."""
+    """Compile the kernel's two variants in two background processes as the session starts
+    (the controller's, not each xdist worker's): on a fresh machine they compile on the two
+    cores while the first tests that need the kernel wait for its lock, then load it
+    (``python -m escortctl.engine.warm [--every-core]``); with the cache warm they only load
+    it."""
     if hasattr(config, "workerinput") or importlib.util.find_spec("numba") is None:
         return
-    config.stash[_WARMER] = subprocess.Popen(
-        [sys.executable, "-m", "escortctl.engine.warm", "--every-variant"],
+    config.stash[_WARMER] = [subprocess.Popen(
+        [sys.executable, "-m", "escortctl.engine.warm", *variant],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        for variant in ([], ["--every-core"])]
 
 
 def pytest_unconfigure(config: pytest.Config) -> None:
-    """Stop the background compile if it still runs (a short selection of tests)."""
-    warmer = config.stash.get(_WARMER, None)
-    if warmer is not None and warmer.poll() is None:
-        warmer.terminate()
-        warmer.wait()
+    """Stop the background compiles if they still run (a short selection of tests)."""
+    for warmer in config.stash.get(_WARMER, []):
+        if warmer.poll() is None:
+            warmer.terminate()
+            warmer.wait()
 
 
-_WARMER = pytest.StashKey[subprocess.Popen]()
+_WARMER = pytest.StashKey[list[subprocess.Popen]]()
 SCENARIOS = sorted((ROOT / "scenarios").rglob("*.yaml"))
 PAPER = ROOT / "scenarios" / "paper"
 

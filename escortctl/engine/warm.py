@@ -82,27 +82,28 @@ def start(cache_folder: str) -> bool:
 
 def main(argv: list[str] | None = None) -> None:
     """Compile (or load) the one-core kernel variant by running a tiny team; with
-    ``--every-variant``, then the every-core one (a team of :data:`PARALLEL_FROM
-    <escortctl.engine.compiled.PARALLEL_FROM>`), in the same process.
+    ``--every-core``, the every-core variant instead (a team of :data:`PARALLEL_FROM
+    <escortctl.engine.compiled.PARALLEL_FROM>`).
 
     The short runs that start a warmer need the one-core variant only (a large team compiles
-    the other in the foreground). The test suite compiles both here, at its start: callees
-    compiled once serve both variants (about 90 s of CPU for the two, against about 135 s in
-    two processes), and the every-core variant's lock is taken first, so that a test that
-    needs it waits for this process rather than compiling it a second time."""
+    the other in the foreground). The test suite starts one of each as it begins, so that
+    the two compile on the two cores while its first tests wait for them; the every-core
+    one takes its variant's lock before anything else, so that a test that needs that
+    variant waits for it rather than compiling it a second time. (The functions both
+    variants call are cached: the second process to need one loads it.)"""
     from escortctl import engine
     from escortctl.engine import compiled, jit
 
     args = sys.argv[1:] if argv is None else argv
-    sizes = (5, compiled.PARALLEL_FROM) if "--every-variant" in args else (5,)
+    every_core = "--every-core" in args
     try:
         with contextlib.ExitStack() as held:
-            if len(sizes) > 1:
+            if every_core:
                 from escortctl.engine import kernel
 
                 held.enter_context(jit.hold(jit.lock_path(kernel.chunk_parallel)))
-            for n in sizes:
-                engine.simulate(_ring(n).problem, engine="compiled")
+            n = compiled.PARALLEL_FROM if every_core else 5
+            engine.simulate(_ring(n).problem, engine="compiled")
     finally:
         # Gone with this process: a pid the system later gives another process must not
         # read as a compile still running (runs would keep taking numpy for nothing).
