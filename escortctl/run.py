@@ -292,7 +292,7 @@ def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None
     folder = compiled.cache_folder(problem)
     if background and engine == "auto" and _in_background(problem, folder, notice):
         return "numpy"
-    minutes = "about a minute" if problem.n < compiled.PARALLEL_FROM else "about 80 s"
+    minutes = "about 45 s" if problem.n < compiled.PARALLEL_FROM else "about 80 s"
     notice(f"compiling the engine for this machine, once ({minutes} idle, longer on a busy "
            f"machine); later runs load it from {folder}")
     return "compiled"

@@ -105,7 +105,7 @@ def test_pose_noise_runs_compiled_with_the_same_draws():
 
 
 # slow on a fresh machine: the parallel variant is compiled here unless the session's
-# background compile (conftest.py) has it already (numba, 70-80 s).
+# background compile (conftest.py) has it already (numba, 70-80 s idle).
 @pytest.mark.slow
 @needs_numba
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])

@@ -1,7 +1,7 @@
 """Compile the kernel in the background, so that a first run need not wait for it (issue 17).
 
-On a machine where the compiled engine has never run, compiling it takes about a minute idle
-(55-65 s for the one-core variant on this project's machine) and more on a busy one, longer
+On a machine where the compiled engine has never run, compiling it takes about 45 s idle
+(the one-core variant, on this project's machine) and more on a busy one, longer
 than many whole runs take on the numpy engine. So a single ``escortctl run`` with ``--engine
 auto`` whose numpy run is short (:func:`numpy_is_quicker`) runs on numpy and starts ``python
 -m escortctl.engine.warm``: a detached process that compiles the kernel (its one-core
@@ -29,9 +29,9 @@ from escortctl.problem import Problem
 NUMPY_STEP = 1.0e-4
 NUMPY_ROBOT_STEP = 1.1e-6
 #: A run expected to take at most this long on numpy runs there while the kernel compiles:
-#: about the one-core variant's compile time (55-65 s idle, 2026-12-16), which such a run
+#: about the one-core variant's compile time (43-45 s idle, 2026-12-16), which such a run
 #: would otherwise wait for first.
-QUICK = 60.0
+QUICK = 45.0
 
 
 def numpy_seconds(problem: Problem) -> float:
