@@ -241,8 +241,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
     :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals`,
     :class:`Frames` and :class:`Bodies`, and ``cores``: None in the one-core variant, whose
     teams are smaller than :data:`~escortctl.engine.proximity.PARALLEL_FROM`; numba then
-    prunes the branches that build and search on every core before it types them (``cores
-    is None`` on an argument of type none), so that variant never compiles them.
+    prunes the branches that build and search on every core before it types them (``cores is
+    not None and ...``, on an argument of type none), so that variant never compiles them.
     """
     pose, estimate, td_position, td_rate, noise = state
     edge_i, edge_j, delta, row_start, row_edge, row_weight, active, ones_response = wiring
@@ -336,12 +336,12 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         is_frame = k % log_every == 0 or k == steps
         if listed:
             for b in range(batch if k == start else 0):  # the stretch's first lists
-                if cores is None:
+                if cores is not None and n >= proximity.PARALLEL_FROM:
+                    proximity.rebuild_parallel(b, k, cur_pose, near, velocity, dt, (
+                        tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
+                else:
                     proximity.rebuild(b, k, cur_pose, near, velocity, dt,
                                       (tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
-                else:
-                    proximity.rebuild_any(b, k, cur_pose, near, velocity, dt, (
-                        tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
             tally.level(cur_pose, body, bodies.last_pair, search.limit, level)
         for b in range(batch):  # (the frame's map for the check: proximity.carry)
             holds = not listed or direct[b] or proximity.carry(b, k + 1, nx, ny, dt, search)
@@ -460,11 +460,11 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         current, spare = spare, current
         for b in range(batch):  # lists a robot has outgrown, rebuilt for step k + 1
             if listed and proximity.due(b, current[0], outgrown[b], bodies, search):
-                if cores is None:
-                    proximity.rebuild(b, k + 1, current[0], near, velocity, dt, (
+                if cores is not None and n >= proximity.PARALLEL_FROM:
+                    proximity.rebuild_parallel(b, k + 1, current[0], near, velocity, dt, (
                         nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
                 else:
-                    proximity.rebuild_any(b, k + 1, current[0], near, velocity, dt, (
+                    proximity.rebuild(b, k + 1, current[0], near, velocity, dt, (
                         nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
     for b in range(batch):
         for i in prange(n):

@@ -430,18 +430,15 @@ def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.nda
 
 
 @njit(error_model="numpy")
-def rebuild_any(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
-                dt: float, target: tuple[float, float, float, float, float], search: Search,
-                bodies: tuple, fresh: bool) -> None:
-    """:func:`rebuild`, on every core for teams from :data:`PARALLEL_FROM` robots: the
-    kernel's. (Not cached on its own: it calls a parallel function; see :data:`build`.)"""
+def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
+                     dt: float, target: tuple[float, float, float, float, float],
+                     search: Search, bodies: tuple, fresh: bool) -> None:
+    """:func:`rebuild` on every core (:func:`build_parallel`), for the kernel's teams from
+    :data:`PARALLEL_FROM` robots. (Not cached on its own: it calls a parallel function; see
+    :data:`build`.)"""
     theta = relist(b, k, pose, near, search, bodies, fresh)
-    if pose.shape[1] >= PARALLEL_FROM:
-        build_parallel(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity,
-                       dt, theta, target, search)
-    else:
-        build(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt,
-              theta, target, search)
+    build_parallel(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt,
+                   theta, target, search)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
