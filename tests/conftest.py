@@ -40,7 +40,8 @@ def pytest_configure(config: pytest.Config) -> None:
     cores while the first tests that need the kernel wait for its lock, then load it
     (``python -m escortctl.engine.warm [--every-core]``); with the cache warm they only load
     it."""
-    if hasattr(config, "workerinput") or importlib.util.find_spec("numba") is None:
+    if (hasattr(config, "workerinput") or importlib.util.find_spec("numba") is None
+            or config.option.collectonly or config.option.help):
         return
     config.stash[_WARMER] = [subprocess.Popen(
         [sys.executable, "-m", "escortctl.engine.warm", *variant],

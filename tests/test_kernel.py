@@ -481,7 +481,8 @@ def test_no_cached_function_but_the_kernel_reaches_a_parallel_one():
             if id(d) in seen:
                 continue
             seen.add(id(d))
-            if getattr(d.targetoptions.get("parallel"), "enabled", False):
+            options = d.targetoptions.get("parallel")
+            if options is True or getattr(options, "enabled", False):
                 return True
             todo += callees(d)
         return False
@@ -502,7 +503,7 @@ def test_the_parallel_variants_run_their_prange_loops_only():
     # numba pops the keys of a dict given as ``parallel``: shared by several functions, the
     # options would be lost after the first compile (and every array expression then run as
     # a loop over the threads). Each compile reads its own copy.
-    from numba.core.cpu import ParallelOptions
+    from numba.core.cpu_options import ParallelOptions
 
     for function in (kernel.chunk_parallel, probing.probe_parallel, proximity.build_parallel):
         options = function.targetoptions["parallel"]

@@ -38,12 +38,17 @@ try:
     import numba
     from numba import njit as _njit
     from numba import prange
-    from numba.core.cpu import ParallelOptions
 
     NUMBA = True
-    PRANGE_ONLY = ParallelOptions({"prange": True, "comprehension": False, "reduction": False,
-                                   "inplace_binop": False, "setitem": False, "numpy": False,
-                                   "stencil": False, "fusion": False})
+    try:  # (where numba 0.68 keeps the class; should a later one move it: parallel=True)
+        from numba.core.cpu_options import ParallelOptions
+
+        PRANGE_ONLY = ParallelOptions({
+            "prange": True, "comprehension": False, "reduction": False,
+            "inplace_binop": False, "setitem": False, "numpy": False, "stencil": False,
+            "fusion": False})
+    except ImportError:
+        PRANGE_ONLY = True
 
     def njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:
         """numba's ``njit``; with ``cache=True``, cached in :func:`cache_directory`."""
