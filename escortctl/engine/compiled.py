@@ -118,10 +118,10 @@ def needs_compiling(problem: Problem) -> bool:
     chunk = variant(problem.n)
     if chunk.signatures:  # compiled in this process already
         return False
-    # numba's FunctionCache keeps its index file here (no public API says whether it exists).
-    index = getattr(getattr(getattr(chunk, "_cache", None), "_cache_file", None),
-                    "_index_path", None)
-    return index is None or not Path(index).exists()
+    from escortctl.engine import jit
+
+    index = jit.index_path(chunk)
+    return not index or not Path(index).exists()
 
 
 def never_compiled(problem: Problem) -> bool:

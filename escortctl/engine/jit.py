@@ -103,11 +103,18 @@ except ImportError:  # the numpy engine and the parity tests need no numba
         return lambda function: function
 
 
-def lock_path(dispatcher: Any) -> str:
-    """The lock file of a cached numba function: beside its index (``<index>.lock``); "" when
-    numba keeps no disk cache for it. (numba has no public API for the index's path.)"""
+def index_path(dispatcher: Any) -> str:
+    """The index file of a cached numba function's disk cache (it exists once an entry is
+    saved); "" when numba keeps no disk cache for it. (numba has no public API for it.)"""
     index = getattr(getattr(getattr(dispatcher, "_cache", None), "_cache_file", None),
                     "_index_path", None)
+    return str(index) if index else ""
+
+
+def lock_path(dispatcher: Any) -> str:
+    """The lock file of a cached numba function: beside its index (``<index>.lock``); "" when
+    numba keeps no disk cache for it."""
+    index = index_path(dispatcher)
     return f"{index}.lock" if index else ""
 
 
@@ -161,5 +168,5 @@ def hold(path: str) -> Iterator[None]:
             held[1].close()  # (closing releases the lock)
 
 
-__all__ = ["COMPILED_FILES", "NUMBA", "PRANGE_ONLY", "cache_directory", "hold", "lock_path",
-           "njit", "prange", "sources_digest"]
+__all__ = ["COMPILED_FILES", "NUMBA", "PRANGE_ONLY", "cache_directory", "hold", "index_path",
+           "lock_path", "njit", "prange", "sources_digest"]
