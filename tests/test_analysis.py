@@ -8,7 +8,6 @@ import dataclasses
 import importlib.util
 import json
 import math
-import subprocess
 import sys
 
 import numpy as np
@@ -20,6 +19,7 @@ from escortctl.evaluation import forecast, phase, transient
 from escortctl.evaluation import predict as analysis
 from escortctl.method import graph
 
+from .commandline import cli
 from .conftest import PAPER, ROOT, SCENARIOS
 
 
@@ -35,8 +35,14 @@ def _family():  # experiments/analyze_family.py: the family the docs' table is m
 family = _family()
 
 
-def measured_settling(loaded: scenario.LoadedScenario) -> dict[str, float]:
+def measured_settling(loaded: scenario.LoadedScenario, passes: bool = False
+                      ) -> dict[str, float]:
+    """Each criterion's settling time in a run of ``loaded``; with ``passes``, also that the
+    run meets every criterion (the verdicts ``escortctl check`` prints)."""
     report = runner.run(loaded, None)
+    if passes:
+        failed = [f"{v.criterion} {v.subject}" for v in report.verdicts if not v.passed]
+        assert report.status == "completed" and not failed, (report.status, failed)
     out: dict[str, float] = {}
     for v in report.verdicts:
         t = v.settling_time if v.settling_time is not None else float("inf")
@@ -60,12 +66,13 @@ def assert_within_factor(prediction: analysis.Prediction, measured: dict[str, fl
 
 # slow: every bundled scenario at its full duration (settling times need the whole run);
 # the lossy-links and noise ones run on the numpy engine, and the first compiles the kernel.
+# The same run shows that each bundled scenario, as shipped, meets its own criteria.
 @pytest.mark.slow
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: f"{p.parent.name}/{p.stem}")
-def test_predicted_settling_times_match_the_simulation(path):
+def test_bundled_scenarios_pass_and_settle_as_predicted(path):
     loaded = scenario.load(path)
-    compared = assert_within_factor(analysis.predict(loaded), measured_settling(loaded),
-                                    str(path))
+    compared = assert_within_factor(analysis.predict(loaded),
+                                    measured_settling(loaded, passes=True), str(path))
     assert compared >= 1 or path.stem == "estimation-1"
 
 
@@ -139,9 +146,6 @@ def test_short_criteria_windows_are_flagged():
     assert warning and "set criteria.after to about" in warning[0].note
 
 
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                          text=True)
 
 
 def test_analyze_and_validate_commands():

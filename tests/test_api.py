@@ -16,6 +16,7 @@ import escortctl as ec
 from escortctl.api import writing
 from escortctl.reports import check as checking
 
+from .commandline import cli
 from .conftest import PAPER, ROOT, state_dict
 
 #: Case 4, short: 2,000 numpy steps (a fraction of a second).
@@ -28,9 +29,6 @@ ARRAYS = ("t", "pose", "v", "w", "estimate", "velocity_estimate", "target", "tar
           "spacing_error")
 
 
-def cli(*args: str, cwd=ROOT) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                          text=True, cwd=cwd)
 
 
 def same_run(a: ec.Run, b: ec.Run) -> None:
@@ -211,53 +209,44 @@ def test_missing_extras_say_what_to_install(logged, tmp_path, monkeypatch):
     with pytest.raises(ec.MissingExtraError, match=r"^--format parquet needs pyarrow"):
         ec.export(logged, tmp_path / "x.parquet")
     assert not (tmp_path / "x.parquet").exists()
-    done = invoke("export", str(logged.log), "-o", str(tmp_path / "y.pq"), "--format", "parquet")
-    assert done.exit_code == 1
-    assert done.output.strip().splitlines()[-1] == (
+    done = cli("export", str(logged.log), "-o", str(tmp_path / "y.pq"), "--format", "parquet")
+    assert done.returncode == 1
+    assert done.stderr.strip().splitlines()[-1] == (
         f"{tmp_path / 'y.pq'}: --format parquet needs pyarrow, which is not installed; "
         "pip install 'escortctl[data]'")
-
-
-def invoke(*args: str):
-    """The app in this process (a subprocess costs half a second)."""
-    from typer.testing import CliRunner
-
-    from escortctl.cli import app
-
-    return CliRunner().invoke(app, list(args))
 
 
 def test_escortctl_export(logged, tmp_path):
     log = tmp_path / "run.mcap"
     log.write_bytes(logged.log.read_bytes())
-    done = invoke("export", str(log))
-    assert done.exit_code == 0, done.stderr
+    done = cli("export", str(log))
+    assert done.returncode == 0, done.stderr
     assert done.stdout == f"{tmp_path / 'run-robots.csv'}\n"
     lines = (tmp_path / "run-robots.csv").read_text().splitlines()
     assert len(lines) == 1 + 101 * 3 and lines[0].startswith("t_s,robot,x_m,y_m,theta_rad")
-    refused = invoke("export", str(log), "-o", str(log))
-    assert refused.exit_code == 2 and refused.stderr.startswith("escortctl export: -o ")
+    refused = cli("export", str(log), "-o", str(log))
+    assert refused.returncode == 2 and refused.stderr.startswith("escortctl export: -o ")
     assert log.read_bytes() == logged.log.read_bytes()
-    missing = invoke("export", str(tmp_path / "none.mcap"))
-    assert missing.exit_code == 2 and missing.stderr == f"{tmp_path / 'none.mcap'}: no such file\n"
-    assert invoke("export", str(log), "--what", "nope").exit_code == 2
-    assert invoke("export", str(log), "--format", "npz", "-o", "-").exit_code == 2
-    stdout = invoke("export", str(log), "--what", "target", "-o", "-")
+    missing = cli("export", str(tmp_path / "none.mcap"))
+    assert missing.returncode == 2 and missing.stderr == f"{tmp_path / 'none.mcap'}: no such file\n"
+    assert cli("export", str(log), "--what", "nope").returncode == 2
+    assert cli("export", str(log), "--format", "npz", "-o", "-").returncode == 2
+    stdout = cli("export", str(log), "--what", "target", "-o", "-")
     assert stdout.stdout.startswith("t_s,x_m,y_m,vx_m_per_s,vy_m_per_s,min_gap_m,min_gap_i,")
     assert writing.encode(logged.table("target", units=True), "csv").decode() == stdout.stdout
-    unwritable = invoke("export", str(log), "-o", str(tmp_path / "no" / "x.csv"))
-    assert unwritable.exit_code == 1 and "cannot write the export" in unwritable.stderr
+    unwritable = cli("export", str(log), "-o", str(tmp_path / "no" / "x.csv"))
+    assert unwritable.returncode == 1 and "cannot write the export" in unwritable.stderr
 
 
 def test_escortctl_show():
-    done = invoke("show", str(PAPER / "case-4.yaml"), "--set", "control.k1=3")
-    assert done.exit_code == 0, done.stderr
+    done = cli("show", str(PAPER / "case-4.yaml"), "--set", "control.k1=3")
+    assert done.returncode == 0, done.stderr
     assert ec.Scenario(yaml.safe_load(done.stdout)).model == ec.load_scenario(
         PAPER / "case-4.yaml", {"control.k1": 3}).model
-    as_json = invoke("show", str(PAPER / "case-4.yaml"), "--json")
+    as_json = cli("show", str(PAPER / "case-4.yaml"), "--json")
     assert json.loads(as_json.stdout)["control"]["k1"] == 5.0
-    bad = invoke("show", str(PAPER / "case-4.yaml"), "--set", "mission.radius=-1")
-    assert bad.exit_code == 1 and "mission.radius: must be > 0" in bad.stderr
+    bad = cli("show", str(PAPER / "case-4.yaml"), "--set", "mission.radius=-1")
+    assert bad.returncode == 1 and "mission.radius: must be > 0" in bad.stderr
 
 
 def test_check_a_path_and_only_criteria_on_a_run(logged):
@@ -288,9 +277,9 @@ def test_sweep_returns_results_csv(tmp_path):
     changed = spec.load(tmp_path / "s.yaml", ["control.k1=4"])
     assert plain.fingerprint != changed.fingerprint
     assert spec.draw(changed, 0).overrides[:1] == ("control.k1=4",)
-    done = invoke("sweep", str(tmp_path / "s.yaml"), "-o", str(tmp_path / "out"), "--resume",
+    done = cli("sweep", str(tmp_path / "s.yaml"), "-o", str(tmp_path / "out"), "--resume",
                   "--set", "simulation.duration=3", "--set", "criteria.after=1")
-    assert done.exit_code == 1 and "was written by another sweep" in done.stderr
+    assert done.returncode == 1 and "was written by another sweep" in done.stderr
 
 
 def test_a_log_run_knows_its_scenario(logged):

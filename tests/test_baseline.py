@@ -4,22 +4,21 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 import xml.etree.ElementTree as ET
 
 import pytest
 
+from .commandline import cli
 from .conftest import PAPER
 
 CASE4 = str(PAPER / "case-4.yaml")
 
 
 def check(*args: str, cwd) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "escortctl", "check", CASE4, *args],
-                          capture_output=True, text=True, cwd=cwd)
+    return cli("check", CASE4, *args, cwd=cwd)
 
 
-# slow: five real `escortctl check` processes, each a full 20 s case-4 run.
+# slow: five `escortctl check` commands, each a full 20 s case-4 run.
 @pytest.mark.slow
 def test_a_baseline_gate_catches_a_detuned_gain(tmp_path):
     done = check("--write-baseline", "base.json", cwd=tmp_path)

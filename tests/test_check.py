@@ -2,8 +2,6 @@
 
 import json
 import struct
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -20,6 +18,7 @@ from escortctl.method.controller import formation
 from escortctl.reports import check, plot
 from escortctl.reports.animation import animate, frame_indices
 
+from .commandline import cli
 from .conftest import PAPER
 
 
@@ -85,9 +84,6 @@ def test_known_settling_times_from_a_synthetic_log(tmp_path):
     assert later.outcome == check.PASS, later.message
 
 
-def cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                          text=True, cwd=cwd)
 
 
 @pytest.fixture(scope="module")

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 import typer
 
+from .commandline import cli
 from .conftest import ROOT
 
 try:  # typer >= 0.20 carries its own copy of click
@@ -161,12 +162,7 @@ def test_commands_that_draw_take_the_same_figure_options() -> None:
 
 
 def test_help_text_is_not_rich_markup() -> None:
-    from typer.testing import CliRunner
-
-    from escortctl.cli import app
-
-    done = CliRunner().invoke(app, ["sweep", "--help"])
-    assert done.exit_code == 0
+    done = cli("sweep", "--help")
+    assert done.returncode == 0
     assert "escortctl[dask]" in " ".join(done.stdout.split())
-    assert "[-<hash of --set>]" in " ".join(CliRunner().invoke(app, ["check", "-h"]).stdout
-                                             .split())
+    assert "[-<hash of --set>]" in " ".join(cli("check", "-h").stdout.split())

@@ -7,7 +7,6 @@ import csv
 import json
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -21,6 +20,7 @@ from escortctl.method import separation
 from escortctl.sweep import run as sweeprun
 from escortctl.sweep import spec as sweep
 
+from .commandline import cli
 from .conftest import ROOT
 
 STAR = ROOT / "scenarios" / "examples" / "star-bodies.yaml"
@@ -36,9 +36,6 @@ WIDER = [*TOO_LARGE, "mission.radius=6", "mission.angular_velocity=-0.9",
          "criteria.spacing=null"]
 
 
-def cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                          text=True)
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,7 @@ from escortctl.evaluation.measures import Verdict
 from escortctl.reports import Line, animation, baseline, check, comparison, plot, summary
 from escortctl.sweep import results
 
+from .commandline import cli
 from .conftest import PAPER
 
 
@@ -238,12 +239,8 @@ USAGE = [
 
 @pytest.mark.parametrize(("argv", "start"), USAGE, ids=[" ".join(a) for a, _ in USAGE])
 def test_every_usage_error_is_one_line(argv, start):
-    from typer.testing import CliRunner
-
-    from escortctl.cli import app
-
-    result = CliRunner().invoke(app, argv)
-    assert result.exit_code == 2, result.output
+    result = cli(*argv)
+    assert result.returncode == 2, result.stdout + result.stderr
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith(start), line
     assert result.stdout == ""

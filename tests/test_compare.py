@@ -4,8 +4,6 @@ and worst errors side by side."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,12 +12,9 @@ from matplotlib.colors import to_rgb
 from escortctl.log import reader as logreader
 from escortctl.reports import comparison, figure, plot
 from escortctl.reports.comparison import Row
-from tests.conftest import PAPER, ROOT
 
-
-def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                          text=True, cwd=cwd)
+from .commandline import cli
+from .conftest import PAPER, ROOT
 
 
 @pytest.fixture(scope="module")

@@ -9,12 +9,11 @@ import time
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
 from escortctl import run
-from escortctl.cli import app
 from escortctl.log import reader as logreader
 
+from .commandline import cli, process
 from .conftest import PAPER, ROOT
 
 SCENARIO = str(PAPER / "case-4.yaml")
@@ -87,9 +86,7 @@ def test_sigkill_leaves_the_previous_log_and_a_recognisable_partial(tmp_path):
     assert destination.read_bytes() == previous
     assert partial.exists() and partial.name == f".run.mcap.partial-{process.pid}"
     # The next run to the same destination cleans it up.
-    done = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
-                           str(destination), "--set", "simulation.duration=11"],
-                          capture_output=True, text=True)
+    done = cli("run", "-q", SCENARIO, "-o", str(destination), "--set", "simulation.duration=11")
     assert done.returncode == 0, done.stderr
     assert not partial.exists()
     assert logreader.read(destination).status == "completed"
@@ -125,8 +122,7 @@ def tiny_disk(tmp_path):
 
 
 def test_full_disk_is_refused_before_the_run(tiny_disk):
-    result = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
-                             str(tiny_disk / "run.mcap")], capture_output=True, text=True)
+    result = cli("run", "-q", SCENARIO, "-o", str(tiny_disk / "run.mcap"))
     assert result.returncode == 1
     assert "is free; lower simulation.log_rate" in result.stderr
     assert list(tiny_disk.iterdir()) == []
@@ -137,10 +133,9 @@ def test_full_disk_during_the_run(tiny_disk):
     filler = tiny_disk / "filler"
     with filler.open("wb") as f, contextlib.suppress(OSError):
         f.write(b"\0" * (250 * 1024))
-    result = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
-                             str(tiny_disk / "run.mcap"), "--set", "simulation.duration=1",
-                             "--set", "criteria.after=0.5", "--set", "simulation.log_rate=1"],
-                            capture_output=True, text=True)
+    result = cli("run", "-q", SCENARIO, "-o", str(tiny_disk / "run.mcap"),
+                 "--set", "simulation.duration=1", "--set", "criteria.after=0.5",
+                 "--set", "simulation.log_rate=1")
     assert result.returncode == 1, result.stdout + result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert sorted(p.name for p in tiny_disk.iterdir()) == ["filler"]
@@ -151,9 +146,8 @@ def test_read_only_directory(tmp_path):
     if os.geteuid() != 0 or not mount_tmpfs(where, "size=64m,ro"):
         pytest.skip("mounting a tmpfs needs root and a kernel that allows it")
     try:
-        result = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
-                                 str(where / "run.mcap"), "--set", "simulation.duration=1",
-                                 "--set", "criteria.after=0.5"], capture_output=True, text=True)
+        result = cli("run", "-q", SCENARIO, "-o", str(where / "run.mcap"),
+                     "--set", "simulation.duration=1", "--set", "criteria.after=0.5")
     finally:
         subprocess.run(["umount", str(where)], check=False)
     assert result.returncode == 1
@@ -162,28 +156,25 @@ def test_read_only_directory(tmp_path):
 
 
 def test_log_size_limit(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
-                             str(tmp_path / "x.mcap"), "--max-log-size", "1MB"],
-                            capture_output=True, text=True)
+    result = cli("run", "-q", SCENARIO, "-o", str(tmp_path / "x.mcap"), "--max-log-size", "1MB")
     assert result.returncode == 1
     assert "more than --max-log-size 1MB; lower simulation.log_rate (now 50 Hz)" in (
         result.stderr)
     assert not list(tmp_path.iterdir())
 
 
-# slow: every bad corpus file through validate, run and check as real processes.
+# slow: every bad corpus file through validate, run and check.
 @pytest.mark.slow
 def test_every_command_rejects_every_bad_file_in_one_line():
-    runner = CliRunner()
     for path in BAD:
         for command, code in (("validate", 1), ("run", 1), ("check", 2)):
-            result = runner.invoke(app, [command, str(path)])
-            assert result.exit_code == code, (command, path.name, result.output)
+            result = cli(command, str(path))
+            assert result.returncode == code, (command, path.name, result.stdout + result.stderr)
             lines = [s for s in result.stderr.splitlines() if s.strip()]
             if command == "check":
                 lines = [s for s in lines if s.startswith("ERROR ")]
             assert len(lines) == 1, (command, path.name, lines)
-            assert result.exception is None or isinstance(result.exception, SystemExit)
+            assert "Traceback" not in result.stderr, (command, path.name)
 
 
 def test_destinations_that_are_not_regular_files(tmp_path):
@@ -192,8 +183,7 @@ def test_destinations_that_are_not_regular_files(tmp_path):
     link = tmp_path / "link.mcap"
     link.symlink_to(target)
     for destination in (link, tmp_path):
-        result = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
-                                 str(destination)], capture_output=True, text=True)
+        result = cli("run", "-q", SCENARIO, "-o", str(destination))
         assert result.returncode == 1
         assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert link.is_symlink() and target.read_bytes() == b"keep me"
@@ -204,17 +194,14 @@ def test_animate_and_plot_on_an_unreadable_log(tmp_path):
     bad.write_bytes(b"\x89MCAP0\r\n" + b"\0" * 100)
     for command in (["animate", str(bad), "-o", str(tmp_path / "a.gif")],
                     ["plot", str(bad), "-o", str(tmp_path)]):
-        result = subprocess.run([sys.executable, "-m", "escortctl", *command],
-                                capture_output=True, text=True)
+        result = cli(*command)
         assert result.returncode == 2, result.stderr
         assert len(result.stderr.strip().splitlines()) == 1
 
 
 def test_bad_sizes_are_usage_errors(tmp_path):
     for size in ("1.5.5GB", ".", "9" * 400 + "GB", "abc"):
-        result = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", SCENARIO, "-o",
-                                 str(tmp_path / "x.mcap"), "--max-log-size", size],
-                                capture_output=True, text=True)
+        result = cli("run", "-q", SCENARIO, "-o", str(tmp_path / "x.mcap"), "--max-log-size", size)
         assert result.returncode == 2, (size, result.stderr)
         assert "expected a size" in result.stderr and "Traceback" not in result.stderr
 
@@ -345,9 +332,9 @@ HOWS = ("hardlink", "symlink", "same")
 def test_no_output_is_written_over_an_input(files_of_a_user, case, protected, argv, how):
     before = Path(protected).read_bytes()
     args = argv(lambda target, name: alias(target, name, how))
-    result = CliRunner().invoke(app, args)
+    result = cli(*args)
     lines = result.stderr.strip().splitlines()
-    assert result.exit_code == 2, (case, result.output)
+    assert result.returncode == 2, (case, result.stdout + result.stderr)
     assert len(lines) == 1 and lines[0].startswith(f"escortctl {args[0]}: "), lines
     assert "is the same file as" in lines[0], lines
     assert Path(protected).read_bytes() == before
@@ -355,9 +342,8 @@ def test_no_output_is_written_over_an_input(files_of_a_user, case, protected, ar
 
 
 def test_two_outputs_of_a_command_are_two_files(files_of_a_user):
-    result = CliRunner().invoke(app, ["check", "g.mcap", "--junit", "n.xml",
-                                      "--write-baseline", "n.xml"])
-    assert result.exit_code == 2 and not Path("n.xml").exists()
+    result = cli("check", "g.mcap", "--junit", "n.xml", "--write-baseline", "n.xml")
+    assert result.returncode == 2 and not Path("n.xml").exists()
     assert result.stderr.strip() == ("escortctl check: --write-baseline n.xml is the same file "
                                      "as --junit n.xml; give each output its own file")
 
@@ -377,8 +363,7 @@ def test_a_fifo_is_refused_before_it_is_opened(tmp_path):
                 (["plot", str(fifos[1]), "-o", str(tmp_path / "p")], 2, 1),
                 (["sweep", str(fifos[0])], 1, 1)]
     for argv, code, count in commands:
-        result = subprocess.run([sys.executable, "-m", "escortctl", *argv], capture_output=True,
-                                text=True, timeout=60)
+        result = process(*argv, timeout=60)
         lines = [line for line in result.stderr.splitlines() if line.strip()]
         assert result.returncode == code, (argv, result.stderr)
         assert len(lines) == count and all("is a FIFO (named pipe), not a regular file" in line

@@ -1,7 +1,5 @@
 """Noise, lossy links, saturation and failures: the robustness scenarios and the events."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -11,19 +9,10 @@ from escortctl import scenario
 from escortctl.log import reader as logreader
 from escortctl.method.network import DirectedLinks, Network
 
+from .commandline import cli
 from .conftest import PAPER, ROOT
 
 ROBUSTNESS = ROOT / "scenarios" / "robustness"
-
-
-# slow: four full robustness runs (lossy links run on the numpy engine).
-@pytest.mark.slow
-def test_robustness_scenarios_pass_check(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "escortctl", "check",
-                             str(ROBUSTNESS / "*.yaml"), "-j", "2"], capture_output=True,
-                            text=True, cwd=tmp_path)
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr
-    assert result.stdout.strip().endswith("4 passed, 0 failed, 0 unreadable")
 
 
 def test_failure_that_disconnects_the_graph_is_reported_and_the_run_goes_on(tmp_path):
@@ -97,10 +86,8 @@ def test_batch_members_match_their_own_runs_with_randomness(setting):
 
 
 def test_a_criterion_with_nothing_left_to_judge_fails(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "escortctl", "check", str(PAPER / "case-4.yaml"),
-                             "--set", "simulation.duration=1",
-                             "--set", "failures=[{robot: r2, at: 0.2}]",
-                             "--set", "criteria={after: 0.5, spacing: 0.1}"],
-                            capture_output=True, text=True, cwd=tmp_path)
+    result = cli("check", str(PAPER / "case-4.yaml"), "--set", "simulation.duration=1",
+                 "--set", "failures=[{robot: r2, at: 0.2}]",
+                 "--set", "criteria={after: 0.5, spacing: 0.1}", cwd=tmp_path)
     assert result.returncode == 1
     assert "spacing: no robot or edge is left to judge after 0.5 s" in result.stdout

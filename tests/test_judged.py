@@ -8,10 +8,8 @@ import json
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
 from escortctl import run, scenario
-from escortctl.cli import app
 from escortctl.evaluation import criteria
 from escortctl.evaluation.judged import Mission, judge
 from escortctl.evaluation.predict import Prediction
@@ -22,6 +20,7 @@ from escortctl.reports import check, summary
 from escortctl.scenario.model import Criteria
 from escortctl.sweep import spec
 
+from .commandline import cli
 from .conftest import PAPER
 
 SHORT = ["simulation.duration=2", "criteria.after=1"]
@@ -114,8 +113,8 @@ def test_a_registered_criterion_is_in_check_json(case1, heading_error):
     # In-process, through typer's runner: the registry is this process's, so the toy is
     # registered (and removed) around the very `escortctl check --json` the CLI run.
     _, _, path = case1
-    done = CliRunner().invoke(app, ["check", str(path), "--json"])
-    assert done.exit_code in (0, 1), done.output
+    done = cli("check", str(path), "--json")
+    assert done.returncode in (0, 1), done.stdout + done.stderr
     judged = json.loads(done.stdout)["targets"][0]["criteria"]
     toy = [c for c in judged if c["criterion"] == "heading_error"]
     assert [c["subject"] for c in toy] == ["r1", "r2", "r3"]

@@ -17,6 +17,7 @@ from escortctl import run as runner
 from escortctl.engine import jit, kernel, probing, proximity, tally
 from escortctl.method.estimator import Estimator
 
+from .commandline import cli
 from .conftest import PAPER, ROOT, SCENARIOS
 
 #: The tests that run the compiled kernel; the others (and tests/test_kernel_primitives.py, the
@@ -247,16 +248,12 @@ def test_a_second_process_loads_the_compiled_kernel_from_the_cache():
 
 def test_cli_engine_option(tmp_path):
     noise = ROOT / "scenarios" / "robustness" / "lossy-links.yaml"
-    done = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", str(noise),
-                           "--engine", "compiled", "-o", str(tmp_path / "x.mcap")],
-                          capture_output=True, text=True)
+    done = cli("run", "-q", str(noise), "--engine", "compiled", "-o", str(tmp_path / "x.mcap"))
     assert done.returncode == 1 and "Traceback" not in done.stderr
     assert "the compiled engine cannot run this scenario: links that lose" in done.stderr
     assert not (tmp_path / "x.mcap").exists()
-    done = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q",
-                           str(PAPER / "case-4.yaml"), "--set", "simulation.duration=1",
-                           "--set", "criteria.after=0.5", "--engine", "numpy",
-                           "-o", str(tmp_path / "y.mcap")], capture_output=True, text=True)
+    done = cli("run", "-q", str(PAPER / "case-4.yaml"), "--set", "simulation.duration=1",
+               "--set", "criteria.after=0.5", "--engine", "numpy", "-o", str(tmp_path / "y.mcap"))
     assert "numpy engine" in done.stdout, done.stdout + done.stderr
 
 

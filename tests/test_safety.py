@@ -2,8 +2,6 @@
 starts on its estimate."""
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -11,6 +9,7 @@ import pytest
 from escortctl import scenario
 from escortctl.scenario.errors import ScenarioError
 
+from .commandline import cli
 from .conftest import PAPER
 
 SOLO = """name: solo
@@ -26,9 +25,6 @@ criteria: {after: 4, radius: 0.05, angular_velocity: 0.05, spacing: 0.05, estima
 """
 
 
-def cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                          text=True, cwd=cwd)
 
 
 def test_a_single_robot_runs_and_is_judged_without_spacing(tmp_path):

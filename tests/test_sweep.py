@@ -22,6 +22,7 @@ from escortctl.sweep import results as sweepreport
 from escortctl.sweep import run as sweeprun
 from escortctl.sweep import spec as sweep
 
+from .commandline import cli
 from .conftest import PAPER, ROOT
 
 CASE4 = PAPER / "case-4.yaml"
@@ -50,9 +51,6 @@ def rows_of(folder: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                          text=True, cwd=cwd)
 
 
 @pytest.mark.parametrize(("vary", "message"), [

@@ -6,8 +6,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -19,6 +17,8 @@ from escortctl.evaluation.samples import Samples
 from escortctl.method import graph
 from escortctl.sweep import spec as sweep
 from tests.conftest import ROOT
+
+from .commandline import cli
 
 RING = ROOT / "scenarios" / "examples" / "ring-6.yaml"
 
@@ -118,10 +118,6 @@ def test_a_cycle_that_survives_a_failure_is_still_measured():
     assert twist.cycle in ("r2-r3-r4-r2", "r2-r4-r3-r2")
 
 
-def _cli(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                          text=True)
-
 
 def _twisted_start() -> list[str]:
     """Ring-6's robots on the circle around the target with every edge a further 60 degrees
@@ -139,23 +135,23 @@ def _twisted_start() -> list[str]:
 @pytest.mark.slow
 def test_a_twisted_start_stays_twisted_on_the_ring_and_untwists_on_a_path(tmp_path):
     ring = tmp_path / "ring.mcap"
-    done = _cli("run", str(RING), *_twisted_start(), "--set", "simulation.duration=8",
+    done = cli("run", str(RING), *_twisted_start(), "--set", "simulation.duration=8",
                 "--set", "criteria.after=6", "-o", str(ring), "-q")
     assert "FAIL  spacing" in done.stdout and "TWISTED  cycle r1-r2-r3-r4-r5-r6-r1" in done.stdout
     assert "+1 turn" in done.stdout
-    checked = _cli("check", str(ring), "--junit", str(tmp_path / "report.xml"))
+    checked = cli("check", str(ring), "--junit", str(tmp_path / "report.xml"))
     assert checked.returncode == 1 and "TWISTED cycle r1-r2-r3-r4-r5-r6-r1" in checked.stdout
     assert ("TWISTED robots on the same point at the end (they collided): r1 = r4; r2 = r5; "
             "r3 = r6") in checked.stdout
     assert "twisted: cycle r1-r2-r3-r4-r5-r6-r1" in (tmp_path / "report.xml").read_text()
     # Every edge ends 60 degrees off: the uniform twist, an equilibrium of (28).
-    report = _cli("check", str(ring), "--json")
+    report = cli("check", str(ring), "--json")
     spacing = [c for c in json.loads(report.stdout)["targets"][0]["criteria"]
                if c["criterion"] == "spacing"]
     assert all(abs(c["final"] - math.pi / 3) < 0.01 for c in spacing)
     # The same start on a spanning tree of the ring (a path): nothing to twist around.
     path = tmp_path / "path.mcap"
-    done = _cli("run", str(RING), *_twisted_start(), "--set", "graph.topology=path",
+    done = cli("run", str(RING), *_twisted_start(), "--set", "graph.topology=path",
                 "--set", "simulation.duration=30", "--set", "criteria.after=25",
                 "-o", str(path), "-q")
     assert done.returncode == 0, done.stdout + done.stderr
@@ -169,7 +165,7 @@ def test_a_sweep_on_the_ring_records_the_winding(tmp_path):
         f"base: {RING}\ntrials: 12\nseed: 4\nvary:\n  robots: {{random_box: [-2, 18, -10, 10]}}\n"
         "  simulation.dt: {choice: [0.002]}\n  simulation.duration: {choice: [12]}\n"
         "  criteria.after: {choice: [10]}\n")
-    done = _cli("sweep", str(tmp_path / "ring.yaml"), "-o", str(tmp_path / "out"), "-q")
+    done = cli("sweep", str(tmp_path / "ring.yaml"), "-o", str(tmp_path / "out"), "-q")
     assert done.returncode == 0, done.stderr
     rows = list(csv.DictReader((tmp_path / "out" / "results.csv").open()))
     assert len(rows) == 12 and all(r["twist"].lstrip("-").isdigit() for r in rows)

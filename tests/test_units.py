@@ -9,6 +9,7 @@ import pytest
 from escortctl import engine, scenario
 from escortctl.scenario.errors import ScenarioError
 
+from .commandline import cli
 from .conftest import ROOT
 
 PATROL = (ROOT / "scenarios" / "examples" / "clockwise-patrol.yaml").read_text()
@@ -80,15 +81,12 @@ def test_a_rate_in_degrees_typed_bare_is_named_beside_the_error_it_causes():
 
 
 def test_validate_analyze_and_run_say_the_warning(tmp_path):
-    import subprocess
-    import sys
 
     path = tmp_path / "patrol.yaml"
     path.write_text(PATROL.replace("theta: pi/2}", "theta: 90}"))
     for command in (["validate"], ["analyze"], ["run", "-q", "-o", str(tmp_path / "p.mcap"),
                                                 "--set", "simulation.duration=3",
                                                 "--set", "criteria.after=2"]):
-        done = subprocess.run([sys.executable, "-m", "escortctl", *command, str(path)],
-                              capture_output=True, text=True)
+        done = cli(*command, str(path))
         assert done.returncode == 0, done.stderr
         assert "robots[1].theta: 90 rad is more than a full turn" in done.stderr, command

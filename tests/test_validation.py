@@ -1,6 +1,4 @@
 import json
-import subprocess
-import sys
 
 import pytest
 
@@ -8,6 +6,7 @@ from escortctl import scenario
 from escortctl.scenario.errors import ScenarioError
 from escortctl.scenario.model import json_schema
 
+from .commandline import cli
 from .conftest import ROOT, SCENARIOS
 
 
@@ -46,9 +45,9 @@ def test_committed_schema_equals_the_model():
 
 
 def test_schema_command_prints_the_schema():
-    out = subprocess.run([sys.executable, "-m", "escortctl", "schema"], capture_output=True,
-                         text=True, check=True).stdout
-    assert json.loads(out) == json_schema()
+    done = cli("schema")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == json_schema()
 
 
 def test_unknown_key_suggests_the_right_one(case4_text):
@@ -134,18 +133,14 @@ def test_cli_exit_codes(tmp_path, case4_text):
     bad = tmp_path / "bad.yaml"
     bad.write_text(case4_text.replace("k1: 5", "k1: -5"))
 
-    def run(*args):
-        return subprocess.run([sys.executable, "-m", "escortctl", *args], capture_output=True,
-                              text=True)
-
-    ok = run("validate", str(good))
+    ok = cli("validate", str(good))
     assert ok.returncode == 0 and "valid (3 robots" in ok.stdout
-    both = run("validate", str(good), str(bad))
+    both = cli("validate", str(good), str(bad))
     assert both.returncode == 1 and "control.k1: must be > 0" in both.stderr
     assert "Traceback" not in both.stderr
-    assert run("validate").returncode == 2
-    assert run("validate", "--no-such-flag", str(good)).returncode == 2
-    missing = run("validate", str(tmp_path / "missing.yaml"))
+    assert cli("validate").returncode == 2
+    assert cli("validate", "--no-such-flag", str(good)).returncode == 2
+    missing = cli("validate", str(tmp_path / "missing.yaml"))
     assert missing.returncode == 1 and "cannot read the file" in missing.stderr
 
 

@@ -1,0 +1,44 @@
+"""Running escortctl's commands from the tests: in this process, or in a new one.
+
+:func:`cli` runs a command in the test's own process through typer's ``CliRunner`` (the way
+typer's documentation tests an app): the command's output, exit code and files are those of
+``python -m escortctl``, but it costs only the command's own work. A new process pays about
+0.6 s of imports and numba's set-up before its first line (about 120 commands in the suite:
+some 70 s of its CPU, half its time on 2 cores). An exception that escapes the command is
+written to ``stderr`` as Python would print it, with exit code 1, so that a test asserting
+"no traceback" still catches one.
+
+:func:`process` runs ``python -m escortctl`` in a new process, for what only a process shows:
+signals, what a command imports, the real entry point, an environment of its own.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import subprocess
+import sys
+import traceback
+from pathlib import Path
+
+
+def cli(*args: str, cwd: Path | str | None = None) -> subprocess.CompletedProcess[str]:
+    """``escortctl ARGS`` run in this process, from ``cwd`` if given."""
+    from typer.testing import CliRunner
+
+    from escortctl.cli import app
+
+    argv = [str(arg) for arg in args]
+    with contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext():
+        result = CliRunner().invoke(app, argv, prog_name="python -m escortctl")
+    stderr = result.stderr
+    if result.exc_info is not None and not issubclass(result.exc_info[0], SystemExit):
+        stderr += "".join(traceback.format_exception(*result.exc_info))
+    return subprocess.CompletedProcess(["escortctl", *argv], result.exit_code, result.stdout,
+                                       stderr)
+
+
+def process(*args: str, cwd: Path | str | None = None,
+            **options: object) -> subprocess.CompletedProcess[str]:
+    """``python -m escortctl ARGS`` in a new process (``options`` go to ``subprocess.run``)."""
+    return subprocess.run([sys.executable, "-m", "escortctl", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd, **options)
