@@ -3,8 +3,10 @@
 :func:`cli` runs a command in the test's own process through typer's ``CliRunner`` (the way
 typer's documentation tests an app): the command's output, exit code and files are those of
 ``python -m escortctl``, but it costs only the command's own work. A new process pays about
-0.6 s of imports and numba's set-up before its first line (about 120 commands in the suite:
-some 70 s of its CPU, half its time on 2 cores). An exception that escapes the command is
+0.6 s of imports and numba's set-up before its first line: run as processes, the suite's
+110-odd commands took about 75 s of CPU, and take about 20 s in the tests' own processes
+(2026-12-17, on this project's 2 cores). What a command sets for its process (the
+environment, signal handlers) is undone after it. An exception that escapes the command is
 written to ``stderr`` as Python would print it, with exit code 1, so that a test asserting
 "no traceback" still catches one.
 
@@ -15,9 +17,12 @@ signals, what a command imports, the real entry point, an environment of its own
 from __future__ import annotations
 
 import contextlib
+import os
+import signal
 import subprocess
 import sys
 import traceback
+from collections.abc import Iterator
 from pathlib import Path
 
 
@@ -28,13 +33,33 @@ def cli(*args: str, cwd: Path | str | None = None) -> subprocess.CompletedProces
     from escortctl.cli import app
 
     argv = [str(arg) for arg in args]
-    with contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext():
+    with _as_it_was(), contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext():
         result = CliRunner().invoke(app, argv, prog_name="python -m escortctl")
     stderr = result.stderr
     if result.exc_info is not None and not issubclass(result.exc_info[0], SystemExit):
         stderr += "".join(traceback.format_exception(*result.exc_info))
     return subprocess.CompletedProcess(["escortctl", *argv], result.exit_code, result.stdout,
                                        stderr)
+
+
+@contextlib.contextmanager
+def _as_it_was() -> Iterator[None]:
+    """Undo what a command sets for its process, for the next test in this one: the
+    environment (``OPENBLAS_NUM_THREADS``, which subprocesses would inherit) and the
+    handlers of SIGXFSZ and SIGTERM (an ignored signal stays ignored across ``exec``)."""
+    environment = dict(os.environ)
+    handlers = {number: signal.getsignal(number) for number in _SIGNALS}
+    try:
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(environment)
+        for number, handler in handlers.items():
+            if handler is not None:  # (None: set outside Python, and not by the command)
+                signal.signal(number, handler)
+
+
+_SIGNALS = [getattr(signal, name) for name in ("SIGXFSZ", "SIGTERM") if hasattr(signal, name)]
 
 
 def process(*args: str, cwd: Path | str | None = None,
