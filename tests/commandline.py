@@ -6,9 +6,11 @@ typer's documentation tests an app): the command's output, exit code and files a
 0.6 s of imports and numba's set-up before its first line: run as processes, the suite's
 110-odd commands took about 75 s of CPU, and take about 20 s in the tests' own processes
 (2026-12-17, on this project's 2 cores). What a command sets for its process (the
-environment, signal handlers) is undone after it. An exception that escapes the command is
-written to ``stderr`` as Python would print it, with exit code 1, so that a test asserting
-"no traceback" still catches one.
+environment, signal handlers) is undone after it. What Python would print on ``stderr`` is
+there: the warnings it shows by default, an exception that escapes the command (with exit
+code 1, so that a test asserting "no traceback" still catches one), a ``sys.exit`` message.
+What only a process shows (output at exit, a hang at exit, ``-j``'s forked workers) needs
+:func:`process`.
 
 :func:`process` runs ``python -m escortctl`` in a new process, for what only a process shows:
 signals, what a command imports, the real entry point, an environment of its own.
@@ -22,6 +24,7 @@ import signal
 import subprocess
 import sys
 import traceback
+import warnings
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -33,20 +36,33 @@ def cli(*args: str, cwd: Path | str | None = None) -> subprocess.CompletedProces
     from escortctl.cli import app
 
     argv = [str(arg) for arg in args]
-    with _as_it_was(), contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext():
+    with (_as_it_was(), warnings.catch_warnings(record=True) as caught,
+          contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext()):
+        warnings.simplefilter("default")  # (pytest's own filters would record them apart)
         result = CliRunner().invoke(app, argv, prog_name="python -m escortctl")
-    stderr = result.stderr
-    if result.exc_info is not None and not issubclass(result.exc_info[0], SystemExit):
-        stderr += "".join(traceback.format_exception(*result.exc_info))
-    return subprocess.CompletedProcess(["escortctl", *argv], result.exit_code, result.stdout,
-                                       stderr)
+    stdout, stderr = result.stdout, result.stderr
+    stderr += "".join(warnings.formatwarning(w.message, w.category, w.filename, w.lineno, w.line)
+                      for w in caught if not issubclass(w.category, _HIDDEN))
+    if result.exc_info is not None:
+        error = result.exc_info[1]
+        if not isinstance(error, SystemExit):
+            stderr += "".join(traceback.format_exception(*result.exc_info))
+        elif error.code is not None and not isinstance(error.code, int):
+            # Python prints such a code on stderr; the runner puts it on stdout.
+            stdout = stdout.removesuffix(f"{error.code}\n")
+            stderr += f"{error.code}\n"
+    return subprocess.CompletedProcess(["escortctl", *argv], result.exit_code, stdout, stderr)
+
+
+#: The warnings Python does not show by default (outside ``__main__``).
+_HIDDEN = (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning)
 
 
 @contextlib.contextmanager
 def _as_it_was() -> Iterator[None]:
     """Undo what a command sets for its process, for the next test in this one: the
     environment (``OPENBLAS_NUM_THREADS``, which subprocesses would inherit) and the
-    handlers of SIGXFSZ and SIGTERM (an ignored signal stays ignored across ``exec``)."""
+    handlers of SIGXFSZ and SIGTERM."""
     environment = dict(os.environ)
     handlers = {number: signal.getsignal(number) for number in _SIGNALS}
     try:

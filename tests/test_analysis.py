@@ -9,6 +9,7 @@ import importlib.util
 import json
 import math
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from escortctl import run as runner
 from escortctl.evaluation import forecast, phase, transient
 from escortctl.evaluation import predict as analysis
 from escortctl.method import graph
+from escortctl.reports import check
 
 from .commandline import cli
 from .conftest import PAPER, ROOT, SCENARIOS
@@ -35,16 +37,22 @@ def _family():  # experiments/analyze_family.py: the family the docs' table is m
 family = _family()
 
 
-def measured_settling(loaded: scenario.LoadedScenario, passes: bool = False
-                      ) -> dict[str, float]:
-    """Each criterion's settling time in a run of ``loaded``; with ``passes``, also that the
-    run meets every criterion (the verdicts ``escortctl check`` prints)."""
-    report = runner.run(loaded, None)
-    if passes:
-        failed = [f"{v.criterion} {v.subject}" for v in report.verdicts if not v.passed]
-        assert report.status == "completed" and not failed, (report.status, failed)
+def measured_settling(loaded: scenario.LoadedScenario) -> dict[str, float]:
+    """Each criterion's latest settling time in a run of ``loaded``."""
+    return _latest_settling(runner.run(loaded, None).verdicts)
+
+
+def checked_settling(path: Path, log: Path) -> dict[str, float]:
+    """As :func:`measured_settling`, judged as ``escortctl check PATH`` judges it (from its
+    log, read back), and asserting that check passes it."""
+    result = check.run_scenario(str(path), [], str(log))
+    assert result.outcome == check.PASS, result.message
+    return _latest_settling(result.verdicts)
+
+
+def _latest_settling(verdicts) -> dict[str, float]:
     out: dict[str, float] = {}
-    for v in report.verdicts:
+    for v in verdicts:
         t = v.settling_time if v.settling_time is not None else float("inf")
         out[v.criterion] = max(out.get(v.criterion, 0.0), t)
     return out
@@ -66,13 +74,14 @@ def assert_within_factor(prediction: analysis.Prediction, measured: dict[str, fl
 
 # slow: every bundled scenario at its full duration (settling times need the whole run);
 # the lossy-links and noise ones run on the numpy engine, and the first compiles the kernel.
-# The same run shows that each bundled scenario, as shipped, meets its own criteria.
+# The same run, through `escortctl check`'s own judgement from the log, shows that each
+# bundled scenario, as shipped, passes check.
 @pytest.mark.slow
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: f"{p.parent.name}/{p.stem}")
-def test_bundled_scenarios_pass_and_settle_as_predicted(path):
+def test_bundled_scenarios_pass_check_and_settle_as_predicted(path, tmp_path):
     loaded = scenario.load(path)
     compared = assert_within_factor(analysis.predict(loaded),
-                                    measured_settling(loaded, passes=True), str(path))
+                                    checked_settling(path, tmp_path / "check.mcap"), str(path))
     assert compared >= 1 or path.stem == "estimation-1"
 
 
@@ -144,8 +153,6 @@ def test_short_criteria_windows_are_flagged():
     warning = [f for f in analysis.analyze(loaded, commands=False)
                if f.quantity.startswith("criteria.after")]
     assert warning and "set criteria.after to about" in warning[0].note
-
-
 
 
 def test_analyze_and_validate_commands():

@@ -29,8 +29,6 @@ ARRAYS = ("t", "pose", "v", "w", "estimate", "velocity_estimate", "target", "tar
           "spacing_error")
 
 
-
-
 def same_run(a: ec.Run, b: ec.Run) -> None:
     for name in ARRAYS:
         x, y = getattr(a, name), getattr(b, name)

@@ -7,8 +7,6 @@ at line LINE (``-`` for an issue without a line), whose text contains SUBSTRING.
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
@@ -16,6 +14,8 @@ import pytest
 
 from escortctl.scenario import load
 from escortctl.scenario.errors import ScenarioError
+
+from .commandline import process
 
 ROOT = Path(__file__).resolve().parent.parent
 BAD = Path(__file__).resolve().parent / "bad"
@@ -61,10 +61,7 @@ def test_bad_file_gives_one_precise_issue(path: Path) -> None:
 
 def test_cli_reports_every_bad_file() -> None:
     files = [str(p.relative_to(ROOT)) for p in CORPUS]
-    result = subprocess.run(
-        [sys.executable, "-m", "escortctl", "validate", *files],
-        cwd=ROOT, capture_output=True, text=True, timeout=600,
-    )
+    result = process("validate", *files, cwd=ROOT, timeout=600)
     assert result.returncode == 1, result.stderr[-2000:]
     assert "Traceback" not in result.stderr, result.stderr[-4000:]
     lines = result.stderr.splitlines()

@@ -18,7 +18,7 @@ from escortctl.method.controller import formation
 from escortctl.reports import check, plot
 from escortctl.reports.animation import animate, frame_indices
 
-from .commandline import cli
+from .commandline import cli, process
 from .conftest import PAPER
 
 
@@ -82,8 +82,6 @@ def test_known_settling_times_from_a_synthetic_log(tmp_path):
         result.message)
     later = check.check_log(path, ["criteria.after=2"])
     assert later.outcome == check.PASS, later.message
-
-
 
 
 @pytest.fixture(scope="module")
@@ -173,8 +171,9 @@ def test_unreadable_targets_exit_2(short_case4, tmp_path):
 
 
 def test_parallel_check_of_several_scenarios(tmp_path):
-    result = cli("check", str(PAPER / "estimation-*.yaml"), "-j", "2", "--set",
-                 "simulation.duration=3", "--set", "criteria.after=2", cwd=tmp_path)
+    # A process of its own: -j forks its workers, which should not be pytest's.
+    result = process("check", str(PAPER / "estimation-*.yaml"), "-j", "2", "--set",
+                     "simulation.duration=3", "--set", "criteria.after=2", cwd=tmp_path)
     assert result.returncode == 0, result.stdout + result.stderr
     assert result.stdout.strip().endswith("2 passed, 0 failed, 0 unreadable")
     settings = ["simulation.duration=3", "criteria.after=2"]

@@ -36,8 +36,6 @@ WIDER = [*TOO_LARGE, "mission.radius=6", "mission.angular_velocity=-0.9",
          "criteria.spacing=null"]
 
 
-
-
 @pytest.fixture(scope="module")
 def star_logs(tmp_path_factory):
     """The bundled star with bodies, as given, with discs too large, and with those discs on a

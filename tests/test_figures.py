@@ -15,6 +15,7 @@ from escortctl.log import reader
 from escortctl.reports import figure, plot
 from escortctl.reports.animation import default_output
 
+from .commandline import cli
 from .conftest import ROOT
 
 EXAMPLES = ROOT / "scenarios" / "examples"
@@ -145,38 +146,26 @@ def test_bad_figure_options_name_the_option(given, message):
 
 
 def test_figure_options_on_the_command_line(logs, tmp_path):
-    from typer.testing import CliRunner
-
-    from escortctl.cli import app
-
-    done = CliRunner().invoke(app, ["plot", str(logs["star"].path), "-o", str(tmp_path),
-                                    "--panels", "radius", "--size", "4,3", "--dpi", "50",
-                                    "--window", ":2"])
-    assert done.exit_code == 0, done.output
+    done = cli("plot", str(logs["star"].path), "-o", str(tmp_path), "--panels", "radius",
+               "--size", "4,3", "--dpi", "50", "--window", ":2")
+    assert done.returncode == 0, done.stderr
     with Image.open(tmp_path / "star-radius.png") as image:
         assert image.size == (200, 150)
-    bad = CliRunner().invoke(app, ["plot", str(logs["star"].path), "-o", str(tmp_path),
-                                   "--window", "9:"])
-    assert bad.exit_code == 2 and bad.stderr.strip() == (
+    bad = cli("plot", str(logs["star"].path), "-o", str(tmp_path), "--window", "9:")
+    assert bad.returncode == 2 and bad.stderr.strip() == (
         "escortctl plot: --window 9:: the log ends at 4 s")
-    bad = CliRunner().invoke(app, ["compare", str(logs["star"].path), str(logs["big"].path),
-                                   "--style", "nope"])
-    assert bad.exit_code == 2 and bad.stderr.startswith(
+    bad = cli("compare", str(logs["star"].path), str(logs["big"].path), "--style", "nope")
+    assert bad.returncode == 2 and bad.stderr.startswith(
         "escortctl compare: --style nope: not a matplotlib style")
 
 
-def test_animate_writes_runs_log_name_gif_and_makes_the_folder(logs, tmp_path, monkeypatch):
-    from typer.testing import CliRunner
-
-    from escortctl.cli import app
-
+def test_animate_writes_runs_log_name_gif_and_makes_the_folder(logs, tmp_path):
     assert default_output(logs["star"].path).as_posix() == "runs/star.gif"
     short = tmp_path / "short.mcap"
     runner.run(scenario.load(EXAMPLES / "star-bodies.yaml",
                              ["simulation.duration=1", "criteria.after=0.5"]), short)
-    monkeypatch.chdir(tmp_path)
-    done = CliRunner().invoke(app, ["animate", str(short), "-q", "--speed", "5"])
-    assert done.exit_code == 0, done.output
+    done = cli("animate", str(short), "-q", "--speed", "5", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "runs/short.gif (5 frames)"
     with Image.open(tmp_path / "runs" / "short.gif") as gif:
         assert gif.n_frames == 5 and gif.size == (512, 480)

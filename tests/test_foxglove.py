@@ -23,7 +23,6 @@ VERIFIER = ROOT.parent / "shared" / "tools" / "mcap-verify" / "run"
 LAYOUT = ROOT / "docs" / "foxglove-layout.json"
 
 
-
 @pytest.fixture(scope="module")
 def failed(tmp_path_factory):
     """Case 4 for 1 s with r2 failing at 0.4 s: both edges are cut."""

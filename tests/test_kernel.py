@@ -257,7 +257,6 @@ def test_cli_engine_option(tmp_path):
     assert "numpy engine" in done.stdout, done.stdout + done.stderr
 
 
-
 @needs_numba
 def test_the_compiled_code_is_cached_under_a_digest_of_every_file_compiled_into_it():
     # numba keys a cache on the defining file alone; the kernel freezes in proximity.py's code

@@ -3,6 +3,7 @@
 import math
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from escortctl import scenario
 from escortctl.log import reader as logreader
 from escortctl.log import stateproto
 
-from .commandline import cli, process
+from .commandline import cli
 from .conftest import PAPER, ROOT, StateDecoderFactory
 
 VERIFIER = ROOT.parent / "shared" / "tools" / "mcap-verify" / "run"
@@ -161,13 +162,13 @@ def test_nonfinite_state_stops_the_run_and_names_the_robot(tmp_path):
         logreader.read(tmp_path / "nan.mcap")
 
 
-
-
 def test_run_command(tmp_path):
     scenario = tmp_path / "short.yaml"
     scenario.write_text((PAPER / "case-4.yaml").read_text()
                         .replace("duration: 20 ", "duration: 12 "))
-    result = process("run", str(scenario), cwd=tmp_path)  # the README's command, as typed
+    # The README's command as typed: the installed `escortctl` script, in a process.
+    result = subprocess.run([str(Path(sys.executable).with_name("escortctl")), "run",
+                             str(scenario)], capture_output=True, text=True, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "runs" / "paper-case-4.mcap").exists()
     assert "PASS  radius" in result.stdout and "steps/s" in result.stdout

@@ -25,8 +25,6 @@ criteria: {after: 4, radius: 0.05, angular_velocity: 0.05, spacing: 0.05, estima
 """
 
 
-
-
 def test_a_single_robot_runs_and_is_judged_without_spacing(tmp_path):
     path = tmp_path / "solo.yaml"
     path.write_text(SOLO)

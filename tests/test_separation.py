@@ -102,7 +102,6 @@ def test_a_stretch_of_steps_measures_as_its_steps_one_by_one(n):
                 bodies.take_window(totals)
 
 
-
 def rotation(angle: float) -> np.ndarray:
     """The matrix of the rotation by ``angle``, to apply on the right of row vectors."""
     return np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])

@@ -51,8 +51,6 @@ def rows_of(folder: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-
-
 @pytest.mark.parametrize(("vary", "message"), [
     ("  control.k1: {gaussian: [1, 2]}", "vary.control.k1: give exactly one distribution"),
     ("  control.k1: {uniform: [3, 1]}", "vary.control.k1.uniform: needs low < high"),
@@ -259,7 +257,7 @@ vary:
 """)
 
 
-# slow: two real sweep processes, a real SIGINT between them.
+# slow: a real sweep process and a real SIGINT, then the resume.
 @pytest.mark.slow
 def test_sigint_to_a_sweep_process_then_resume(tmp_path):
     # Short trials, one engine call each (k1 differs): the interrupt lands mid-sweep, after

@@ -118,7 +118,6 @@ def test_a_cycle_that_survives_a_failure_is_still_measured():
     assert twist.cycle in ("r2-r3-r4-r2", "r2-r4-r3-r2")
 
 
-
 def _twisted_start() -> list[str]:
     """Ring-6's robots on the circle around the target with every edge a further 60 degrees
     apart (winding +1: r1 and r4, r2 and r5, r3 and r6 share a bearing), slightly nudged."""

@@ -1,0 +1,81 @@
+"""The tests' way of running commands (tests/commandline.py) against the real thing: every
+command, on a success and on a failure, gives the same exit code, stdout and stderr in a
+test's process (``cli``) as in a fresh ``python -m escortctl`` process (``process``). The
+fresh processes also show that each command's own imports suffice (the tests' processes have
+imported much more by the time they run one)."""
+
+from __future__ import annotations
+
+import shutil
+import warnings
+from pathlib import Path
+
+import pytest
+
+from escortctl import run as runner
+from escortctl import scenario
+
+from .commandline import cli, process
+from .conftest import PAPER
+
+SHORT = ["simulation.duration=2", "criteria.after=1"]
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> Path:
+    """A folder with a 2 s case-4 log (a.mcap), a copy (b.mcap), a scenario and a sweep."""
+    folder = tmp_path_factory.mktemp("commands")
+    runner.run(scenario.load(PAPER / "case-4.yaml", SHORT), folder / "a.mcap")
+    shutil.copy(folder / "a.mcap", folder / "b.mcap")
+    (folder / "bad.yaml").write_text((PAPER / "case-4.yaml").read_text()
+                                     .replace("k1: 5", "k1: -5"))
+    return folder
+
+
+CASE4 = str(PAPER / "case-4.yaml")
+# Each command's output here is deterministic (no timings), so the two can be compared
+# byte for byte. Each case runs in a folder of its own (outputs land beside the inputs).
+COMMANDS = {
+    "validate": ["validate", CASE4],
+    "validate, bad": ["validate", "bad.yaml"],
+    "analyze": ["analyze", CASE4],
+    "show": ["show", CASE4, "--set", SHORT[0]],
+    "check a log": ["check", "a.mcap", "--json"],
+    "check, bad": ["check", "bad.yaml"],
+    "plot": ["plot", "a.mcap", "-o", "figures", "--panels", "radius"],
+    "compare": ["compare", "a.mcap", "b.mcap", "-o", "out", "--panels", "radius"],
+    "export": ["export", "a.mcap", "--what", "target", "-o", "-"],
+    "schema": ["schema"],
+    "usage error": ["run", CASE4, "--bogus"],
+    "missing file": ["plot", "none.mcap"],
+}
+
+
+@pytest.mark.parametrize("argv", COMMANDS.values(), ids=COMMANDS.keys())
+def test_a_command_in_the_tests_process_is_the_command_in_a_process_of_its_own(
+        logs, tmp_path, argv):
+    runs = []
+    for name, way in (("here", cli), ("process", process)):
+        folder = tmp_path / name
+        shutil.copytree(logs, folder)
+        runs.append(way(*argv, cwd=folder))
+    here, alone = runs
+    assert alone.returncode == here.returncode, (alone.stderr, here.stderr)
+    assert alone.stdout == here.stdout
+    assert alone.stderr == here.stderr
+    assert "Traceback" not in alone.stderr
+
+
+def test_what_python_would_print_reaches_stderr(monkeypatch):
+    from escortctl.reports import validation
+
+    def warns_then_fails(*args, **kwargs):
+        warnings.warn("a warning a process would print", RuntimeWarning, stacklevel=1)
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(validation, "validate", warns_then_fails)
+    done = cli("validate", CASE4)
+    assert done.returncode == 1
+    assert "RuntimeWarning: a warning a process would print" in done.stderr
+    assert done.stderr.rstrip().endswith("ZeroDivisionError: a bug")
+    assert "Traceback (most recent call last):" in done.stderr
