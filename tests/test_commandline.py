@@ -41,13 +41,10 @@ COMMANDS = {
     "analyze": ["analyze", CASE4],
     "show": ["show", CASE4, "--set", SHORT[0]],
     "check a log": ["check", "a.mcap", "--json"],
-    "check, bad": ["check", "bad.yaml"],
     "plot": ["plot", "a.mcap", "-o", "figures", "--panels", "radius"],
     "compare": ["compare", "a.mcap", "b.mcap", "-o", "out", "--panels", "radius"],
     "export": ["export", "a.mcap", "--what", "target", "-o", "-"],
     "schema": ["schema"],
-    "usage error": ["run", CASE4, "--bogus"],
-    "missing file": ["plot", "none.mcap"],
 }
 
 

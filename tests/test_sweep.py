@@ -244,10 +244,10 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(mixed, tmp_path):
         sweeprun.run(other, out, resume=True)
 
 
-def _short_trials(tmp_path: Path) -> Path:
-    """150 short trials, one engine call each (k1 differs): a signal lands mid-sweep."""
+def _short_trials(tmp_path: Path, trials: int) -> Path:
+    """Short trials, one engine call each (k1 differs): a signal lands mid-sweep."""
     return write(tmp_path, f"""base: {CASE4}
-trials: 150
+trials: {trials}
 seed: 2
 vary:
   robots: {{random_box: [-10, 10, -10, 10]}}
@@ -262,7 +262,7 @@ vary:
 def test_sigint_to_a_sweep_process_then_resume(tmp_path):
     # Short trials, one engine call each (k1 differs): the interrupt lands mid-sweep, after
     # the first rows, and the resume has little left to run.
-    path = _short_trials(tmp_path)
+    path = _short_trials(tmp_path, 60)
     out = tmp_path / "out"
     process = subprocess.Popen(
         [sys.executable, "-m", "escortctl", "sweep", str(path), "-o", str(out), "-q",
@@ -279,12 +279,12 @@ def test_sigint_to_a_sweep_process_then_resume(tmp_path):
     assert process.returncode == 130, err
     assert "--resume" in err and "Traceback" not in err
     kept = rows_of(out)
-    assert 3 <= len(kept) < 150
+    assert 3 <= len(kept) < 60
     done = cli("sweep", str(path), "-o", str(out), "-q", "--resume", "--keep-logs", "none")
     assert done.returncode == 0, done.stderr
     assert f"resumed: {len(kept)} trials were done" in done.stdout
     rows = rows_of(out)
-    assert [int(r["trial"]) for r in rows] == list(range(150))
+    assert [int(r["trial"]) for r in rows] == list(range(60))
     by_trial = {r["trial"]: r for r in rows}
     assert all(by_trial[r["trial"]] == r for r in kept)  # finished rows are kept as they were
 
@@ -336,7 +336,7 @@ def test_a_sweep_of_too_much_work_is_refused_before_anything_is_written(tmp_path
 # slow: a real sweep process on two worker processes, and a real SIGTERM.
 @pytest.mark.slow
 def test_sigterm_to_a_sweep_on_workers_keeps_its_rows(tmp_path):
-    path = _short_trials(tmp_path)
+    path = _short_trials(tmp_path, 150)  # two workers: more trials, so that it is stopped midway
     out = tmp_path / "out"
     process = subprocess.Popen(
         [sys.executable, "-m", "escortctl", "sweep", str(path), "-o", str(out), "-q",

@@ -6,7 +6,7 @@ from escortctl import scenario
 from escortctl.scenario.errors import ScenarioError
 from escortctl.scenario.model import json_schema
 
-from .commandline import cli, process
+from .commandline import cli
 from .conftest import ROOT, SCENARIOS
 
 
@@ -45,7 +45,7 @@ def test_committed_schema_equals_the_model():
 
 
 def test_schema_command_prints_the_schema():
-    done = process("schema")  # a fresh process builds the same schema
+    done = cli("schema")  # (and in a process of its own: tests/test_commandline.py)
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout) == json_schema()
 
