@@ -64,7 +64,7 @@ def stop_warmer(cache: Path) -> None:
     """Stop the background compile a first run started under ``cache`` (its pid is in the lock
     file, :func:`escortctl.engine.warm.lock_path`), and wait for it, so that it does not load
     the next measurement."""
-    for lock in cache.rglob("warming.pid"):
+    for lock in cache.rglob("warming*.pid"):
         try:
             pid = int(lock.read_text())
             os.killpg(pid, signal.SIGTERM)  # its own session (start_new_session)

@@ -333,10 +333,11 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
     monkeypatch.setattr(runner, "choose_engine", numba_needed)
     monkeypatch.setattr(compiled, "needs_compiling", numba_needed)
     started: list[str] = []
-    monkeypatch.setattr(warm, "start", lambda folder: started.append(folder) or True)
+    monkeypatch.setattr(warm, "start",
+                        lambda folder, wide=False: started.append((folder, wide)) or True)
     told: list[str] = []
     report = runner.run(loaded, None, on_notice=told.append, compile_in_background=True)
-    assert report.engine == "numpy" and started == [str(digest.cache_directory())]
+    assert report.engine == "numpy" and started == [(str(digest.cache_directory()), False)]
     assert "builds in the background" in told[0]
     assert warm.lock_path("elsewhere").parent == digest.cache_directory()  # one lock
     index = digest.cache_directory() / "some" / "kernel.chunk_serial-1.py311.nbi"
@@ -352,18 +353,30 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
     monkeypatch.setattr(compiled, "needs_compiling", lambda problem: True)
     monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
-    started: list[str] = []
-    monkeypatch.setattr(warm, "start", lambda folder: started.append(folder) or True)
+    started: list[tuple[str, bool]] = []
+    monkeypatch.setattr(warm, "start",
+                        lambda folder, wide=False: started.append((folder, wide)) or True)
     told: list[str] = []
     short = scenario.load(PAPER / "case-4.yaml").problem  # about 2 s on numpy
     assert runner._while_compiling(short, "auto", told.append, True) == "numpy"
-    assert started == ["/cache/here"] and "builds in the background" in told[-1]
+    assert started == [("/cache/here", False)] and "builds in the background" in told[-1]
+    # A large team's short run builds the variant it runs on: the every-core one (before,
+    # it built the one-core variant, and every later run of the team took numpy again).
+    wide = warm._ring(compiled.PARALLEL_FROM).problem
+    assert warm.every_core(wide) and not warm.every_core(short)
+    assert runner._while_compiling(wide, "auto", told.append, True) == "numpy"
+    assert started[-1] == ("/cache/here", True)
+    assert warm.lock_path("/cache/here", True) != warm.lock_path("/cache/here")
+    with monkeypatch.context() as patched:  # a 60 s run on numpy: quicker than its compile
+        patched.setattr(warm, "numpy_seconds", lambda problem: 60.0)
+        assert warm.numpy_is_quicker(wide) and not warm.numpy_is_quicker(short)
+    started.clear()
     # Asked for by name, or too long for numpy: compiled, after saying it compiles.
     assert runner._while_compiling(short, "compiled", told.append, True) == "compiled"
     long = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=600"]).problem
     assert not warm.numpy_is_quicker(long)
     assert runner._while_compiling(long, "auto", told.append, True) == "compiled"
-    assert "compiling the engine for this machine, once" in told[-1] and len(started) == 1
+    assert "compiling the engine for this machine, once" in told[-1] and started == []
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")  # CI: the engine asked for
     assert runner._while_compiling(short, "auto", told.append, True) == "compiled"
 

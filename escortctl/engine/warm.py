@@ -1,15 +1,16 @@
 """Compile the kernel in the background, so that a first run need not wait for it (issue 17).
 
 On a machine where the compiled engine has never run, compiling it takes about 45 s idle
-(the one-core variant, on this project's machine) and more on a busy one, longer
-than many whole runs take on the numpy engine. So a single ``escortctl run`` with ``--engine
-auto`` whose numpy run is short (:func:`numpy_is_quicker`) runs on numpy and starts ``python
--m escortctl.engine.warm``: a detached process that compiles the kernel (its one-core
-variant) into the cache, for the next runs. A lock file beside the cache (holding the
-warmer's pid) keeps a second run from starting another.
+(its one-core variant, on this project's machine; 70-80 s for the every-core one, which teams
+of 512 robots or more run on) and more on a busy one, longer than many whole runs take on the
+numpy engine. So a single ``escortctl run`` with ``--engine auto`` whose numpy run is short
+(:func:`numpy_is_quicker`) runs on numpy and starts ``python -m escortctl.engine.warm
+[--every-core]``: a detached process that compiles the variant that run needs into the
+cache, for the next runs. A lock file per variant beside the cache (holding the warmer's pid)
+keeps a second run from starting another.
 
-Runs that would take long on numpy (large teams, sweeps) compile in the foreground as before:
-they win the compile time back.
+Runs that would take long on numpy (long runs of large teams, sweeps) compile in the
+foreground: they win the compile time back.
 """
 
 from __future__ import annotations
@@ -29,9 +30,19 @@ from escortctl.problem import Problem
 NUMPY_STEP = 1.0e-4
 NUMPY_ROBOT_STEP = 1.1e-6
 #: A run expected to take at most this long on numpy runs there while the kernel compiles:
-#: about the one-core variant's compile time (43-45 s idle, 2026-12-16), which such a run
-#: would otherwise wait for first.
+#: about the compile time of the variant it needs (the one-core one 43-45 s idle, the
+#: every-core one, for teams of PARALLEL_FROM robots or more, 70-80 s; 2026-12-16), which
+#: such a run would otherwise wait for first.
 QUICK = 45.0
+QUICK_EVERY_CORE = 75.0
+
+
+def every_core(problem: Problem) -> bool:
+    """Whether ``problem`` runs on the kernel's every-core variant
+    (:func:`escortctl.engine.compiled.variant`)."""
+    from escortctl.engine.compiled import PARALLEL_FROM
+
+    return problem.n >= PARALLEL_FROM
 
 
 def numpy_seconds(problem: Problem) -> float:
@@ -40,41 +51,48 @@ def numpy_seconds(problem: Problem) -> float:
 
 
 def numpy_is_quicker(problem: Problem) -> bool:
-    """Whether running ``problem`` on numpy is quicker than compiling the kernel first."""
-    return numpy_seconds(problem) <= QUICK
+    """Whether running ``problem`` on numpy is quicker than compiling the kernel's variant
+    it needs first."""
+    return numpy_seconds(problem) <= (QUICK_EVERY_CORE if every_core(problem) else QUICK)
 
 
-def lock_path(cache_folder: str) -> Path:
-    """The lock file of a background compile: in the engine's digest folder
+def lock_path(cache_folder: str, wide: bool = False) -> Path:
+    """The lock file of a background compile of the one-core variant (with ``wide``, of the
+    every-core one): in the engine's digest folder
     (:func:`escortctl.engine.digest.cache_directory`), so that every run finds the same one
     whichever folder it names (numba's own, or the digest folder before numba is imported);
     beside ``cache_folder`` when there is no digest folder."""
     from escortctl.engine import digest
 
     folder = digest.cache_directory()
-    return (folder if folder is not None else Path(cache_folder).parent) / "warming.pid"
+    return ((folder if folder is not None else Path(cache_folder).parent)
+            / ("warming-every-core.pid" if wide else "warming.pid"))
 
 
-def warming(cache_folder: str) -> bool:
-    """Whether a background compile into ``cache_folder`` is running now."""
+def warming(cache_folder: str, wide: bool = False) -> bool:
+    """Whether a background compile of the variant (``wide``: the every-core one) into
+    ``cache_folder`` is running now."""
     try:
-        pid = int(lock_path(cache_folder).read_text())
+        pid = int(lock_path(cache_folder, wide).read_text())
         os.kill(pid, 0)
     except (OSError, ValueError):
         return False
     return True
 
 
-def start(cache_folder: str) -> bool:
-    """Start the background compile (unless one runs already); False when it cannot start."""
-    if warming(cache_folder):
+def start(cache_folder: str, wide: bool = False) -> bool:
+    """Start the background compile of the one-core variant (``wide``: of the every-core
+    one), unless one runs already; False when it cannot start."""
+    if warming(cache_folder, wide):
         return True
     try:
-        lock_path(cache_folder).parent.mkdir(parents=True, exist_ok=True)
-        child = subprocess.Popen([sys.executable, "-m", "escortctl.engine.warm"],
-                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.DEVNULL, start_new_session=True)
-        lock_path(cache_folder).write_text(str(child.pid))
+        lock = lock_path(cache_folder, wide)
+        lock.parent.mkdir(parents=True, exist_ok=True)
+        child = subprocess.Popen(
+            [sys.executable, "-m", "escortctl.engine.warm", *(["--every-core"] if wide else [])],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            start_new_session=True)
+        lock.write_text(str(child.pid))
     except OSError:
         return False
     return True
@@ -85,12 +103,12 @@ def main(argv: list[str] | None = None) -> None:
     ``--every-core``, the every-core variant instead (a team of :data:`PARALLEL_FROM
     <escortctl.engine.compiled.PARALLEL_FROM>`).
 
-    The short runs that start a warmer need the one-core variant only (a large team compiles
-    the other in the foreground). The test suite starts one of each as it begins, so that
-    the two compile on the two cores while its first tests wait for them; the every-core
-    one takes its variant's lock before anything else, so that a test that needs that
-    variant waits for it rather than compiling it a second time. (The functions both
-    variants call are cached: the second process to need one loads it.)"""
+    A short run starts the warmer of the variant it needs (:func:`start`). The test suite
+    starts one of each as it begins, so that the two compile on the two cores while its
+    first tests wait for them; the every-core one takes its variant's lock before anything
+    else, so that a test that needs that variant waits for it rather than compiling it a
+    second time. (The functions both variants call are cached: the second process to need
+    one loads it.)"""
     from escortctl import engine
     from escortctl.engine import compiled, jit
 
@@ -107,7 +125,7 @@ def main(argv: list[str] | None = None) -> None:
     finally:
         # Gone with this process: a pid the system later gives another process must not
         # read as a compile still running (runs would keep taking numpy for nothing).
-        done(os.getpid(), lock_path(""))
+        done(os.getpid(), lock_path("", every_core))
 
 
 def _ring(n: int) -> Any:
