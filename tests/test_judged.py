@@ -151,3 +151,18 @@ def test_a_registered_criterion_with_a_panel_is_drawn(case1):
         assert [t.get_text() for t in axes.get_legend().get_texts()][:2] == ["r1-r2", "r2-r3"]
     finally:
         criteria.unregister(toy.name)
+
+
+def test_the_line_of_robots_on_one_point_stays_readable_for_a_large_team():
+    from escortctl.evaluation.judged import collocated_lines
+
+    assert collocated_lines([]) == []
+    assert collocated_lines([("r1", "r4"), ("r2", "r5")]) == [
+        "robots on the same point at the end (they collided): r1 = r4; r2 = r5"]
+    big = tuple(f"r{k}" for k in range(1, 11))  # 10 robots on one point
+    groups = [big] + [(f"a{k}", f"b{k}") for k in range(13)]
+    (line,) = collocated_lines(groups)
+    assert line.startswith("robots on the same point at the end (they collided): "
+                           "r1 = r2 = r3 = r4 = r5 = r6 = r7 = r8 = ... (10 robots); a0 = b0; ")
+    assert "a8 = b8;" in line and "a9" not in line
+    assert line.endswith("; and 4 more groups (8 robots; check --json lists them all)")

@@ -99,12 +99,29 @@ class Judged:
         return None if overall is None else overall.settling_time
 
 
+#: How many groups of robots on one point the line names, and how many robots of a group: a
+#: large team can end with hundreds (all of them are in ``check --json``'s ``collocated``).
+SHOWN_GROUPS, SHOWN_MEMBERS = 10, 8
+
+
 def collocated_lines(groups: list[tuple[str, ...]] | list[list[str]]) -> list[str]:
-    """The line that names the robots a twisted state put on one point (none: no line)."""
+    """The line that names the robots a twisted state put on one point (none: no line); past
+    :data:`SHOWN_GROUPS` groups, or :data:`SHOWN_MEMBERS` robots in a group, it counts the
+    rest."""
     if not groups:
         return []
-    return ["robots on the same point at the end (they collided): "
-            + "; ".join(" = ".join(group) for group in groups)]
+
+    def named(group: tuple[str, ...] | list[str]) -> str:
+        if len(group) <= SHOWN_MEMBERS:
+            return " = ".join(group)
+        return " = ".join(group[:SHOWN_MEMBERS]) + f" = ... ({len(group)} robots)"
+
+    line = "; ".join(named(group) for group in groups[:SHOWN_GROUPS])
+    rest = groups[SHOWN_GROUPS:]
+    if rest:
+        line += (f"; and {len(rest)} more groups ({sum(len(g) for g in rest)} robots; "
+                 "check --json lists them all)")
+    return ["robots on the same point at the end (they collided): " + line]
 
 
 def judge(samples: Samples, mission: Mission) -> Judged:
