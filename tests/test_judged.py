@@ -165,4 +165,6 @@ def test_the_line_of_robots_on_one_point_stays_readable_for_a_large_team():
     assert line.startswith("robots on the same point at the end (they collided): "
                            "r1 = r2 = r3 = r4 = r5 = r6 = r7 = r8 = ... (10 robots); a0 = b0; ")
     assert "a8 = b8;" in line and "a9" not in line
-    assert line.endswith("; and 4 more groups (8 robots; check --json lists them all)")
+    assert line.endswith("; and 4 more groups (8 robots; `escortctl check --json` lists them all)")
+    (line,) = collocated_lines(groups[:11])
+    assert line.endswith("; and 1 more group (2 robots; `escortctl check --json` lists them all)")

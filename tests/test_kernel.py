@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import importlib.util
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -453,6 +454,38 @@ def test_the_background_compile_removes_its_lock_file_when_it_ends(tmp_path):
     warm.done(4242, lock)
     assert not lock.exists()
     warm.done(4242, lock)  # already gone: nothing to do
+
+
+def test_each_variant_s_background_compile_has_its_command_and_its_own_pid_file(
+        tmp_path, monkeypatch):
+    from escortctl.engine import digest, warm
+
+    monkeypatch.setattr(digest, "cache_directory", lambda *args: tmp_path)
+    commands: list[list[str]] = []
+
+    class Child:  # what subprocess.Popen returns, with a live pid: it reads as running
+        pid = os.getpid()
+
+        def __init__(self, command: list[str], **options: object) -> None:
+            commands.append(command)
+
+    monkeypatch.setattr(warm.subprocess, "Popen", Child)
+    for wide, flag, name in ((False, [], "warming.pid"),
+                             (True, ["--every-core"], "warming-every-core.pid")):
+        assert warm.start("elsewhere", wide)
+        assert commands[-1] == [sys.executable, "-m", "escortctl.engine.warm", *flag]
+        assert warm.lock_path("elsewhere", wide) == tmp_path / name
+        assert (tmp_path / name).read_text() == str(os.getpid())
+        assert warm.warming("elsewhere", wide)
+    assert warm.start("elsewhere", True) and len(commands) == 2  # one runs: no second
+    # Each warmer removes its own variant's pid file as it ends, and only that one.
+    monkeypatch.setattr(engine, "simulate", lambda *args, **options: None)
+    monkeypatch.setattr(jit, "hold", lambda path: contextlib.nullcontext())
+    monkeypatch.setattr(jit, "lock_path", lambda dispatcher: "")
+    warm.main(["--every-core"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["warming.pid"]
+    warm.main([])
+    assert list(tmp_path.iterdir()) == []
 
 
 @needs_numba

@@ -10,6 +10,7 @@ never the scenario model.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -104,24 +105,29 @@ class Judged:
 SHOWN_GROUPS, SHOWN_MEMBERS = 10, 8
 
 
-def collocated_lines(groups: list[tuple[str, ...]] | list[list[str]]) -> list[str]:
-    """The line that names the robots a twisted state put on one point (none: no line); past
-    :data:`SHOWN_GROUPS` groups, or :data:`SHOWN_MEMBERS` robots in a group, it counts the
-    rest."""
+def collocated_lines(groups: Sequence[Sequence[str]]) -> list[str]:
+    """The line that names the robots a twisted state put on one point (none: no line)."""
     if not groups:
         return []
+    return ["robots on the same point at the end (they collided): " + named_groups(groups)]
 
-    def named(group: tuple[str, ...] | list[str]) -> str:
+
+def named_groups(groups: Sequence[Sequence[str]]) -> str:
+    """``r1 = r4; r2 = r5``: groups of robots on one point; past :data:`SHOWN_GROUPS` groups,
+    or :data:`SHOWN_MEMBERS` robots in a group, it counts the rest."""
+
+    def named(group: Sequence[str]) -> str:
         if len(group) <= SHOWN_MEMBERS:
             return " = ".join(group)
         return " = ".join(group[:SHOWN_MEMBERS]) + f" = ... ({len(group)} robots)"
 
-    line = "; ".join(named(group) for group in groups[:SHOWN_GROUPS])
+    text = "; ".join(named(group) for group in groups[:SHOWN_GROUPS])
     rest = groups[SHOWN_GROUPS:]
     if rest:
-        line += (f"; and {len(rest)} more groups ({sum(len(g) for g in rest)} robots; "
-                 "check --json lists them all)")
-    return ["robots on the same point at the end (they collided): " + line]
+        more = "1 more group" if len(rest) == 1 else f"{len(rest)} more groups"
+        text += (f"; and {more} ({sum(len(g) for g in rest)} robots; "
+                 "`escortctl check --json` lists them all)")
+    return text
 
 
 def judge(samples: Samples, mission: Mission) -> Judged:

@@ -362,10 +362,10 @@ def _cycle_findings(p: Problem, ahead: Forecast | None) -> list[Finding]:
     if ahead is None:
         return out
     from escortctl.evaluation.forecast import ASSUMES, DEFAULT_TOLERANCE
+    from escortctl.evaluation.judged import named_groups
 
     notes = (["robots that would end on one point (a collision): "
-              + "; ".join(" = ".join(group) for group in ahead.collocated)]
-             if ahead.is_twisted and ahead.collocated else [])
+              + named_groups(ahead.collocated)] if ahead.is_twisted and ahead.collocated else [])
     tolerance = p.tolerances.get("spacing") or DEFAULT_TOLERANCE
     fails = ahead.is_twisted and ahead.final_spacing > tolerance
     if fails and p.tolerances.get("spacing"):
