@@ -261,7 +261,7 @@ def _in_background(problem: Problem, folder: str, notice: Callable[[str], None])
 
     if (warm.numpy_is_quicker(problem)
             and os.environ.get("ESCORTCTL_BACKGROUND_COMPILE", "1") != "0"
-            and warm.start(folder, warm.every_core(problem))):
+            and warm.start(folder, warm.runs_every_core(problem))):
         notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
                f"engine (about {warm.numpy_seconds(problem):.0f} s) while it builds in the "
                f"background for the next runs (into {folder})")

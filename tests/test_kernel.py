@@ -334,8 +334,8 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
     monkeypatch.setattr(runner, "choose_engine", numba_needed)
     monkeypatch.setattr(compiled, "needs_compiling", numba_needed)
     started: list[str] = []
-    monkeypatch.setattr(warm, "start",
-                        lambda folder, wide=False: started.append((folder, wide)) or True)
+    monkeypatch.setattr(warm, "start", lambda folder, every_core=False: started.append(
+        (folder, every_core)) or True)
     told: list[str] = []
     report = runner.run(loaded, None, on_notice=told.append, compile_in_background=True)
     assert report.engine == "numpy" and started == [(str(digest.cache_directory()), False)]
@@ -355,8 +355,8 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     monkeypatch.setattr(compiled, "needs_compiling", lambda problem: True)
     monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
     started: list[tuple[str, bool]] = []
-    monkeypatch.setattr(warm, "start",
-                        lambda folder, wide=False: started.append((folder, wide)) or True)
+    monkeypatch.setattr(warm, "start", lambda folder, every_core=False: started.append(
+        (folder, every_core)) or True)
     told: list[str] = []
     short = scenario.load(PAPER / "case-4.yaml").problem  # about 2 s on numpy
     assert runner._while_compiling(short, "auto", told.append, True) == "numpy"
@@ -364,7 +364,7 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     # A large team's short run builds the variant it runs on: the every-core one (before,
     # it built the one-core variant, and every later run of the team took numpy again).
     wide = warm._ring(compiled.PARALLEL_FROM).problem
-    assert warm.every_core(wide) and not warm.every_core(short)
+    assert warm.runs_every_core(wide) and not warm.runs_every_core(short)
     assert runner._while_compiling(wide, "auto", told.append, True) == "numpy"
     assert started[-1] == ("/cache/here", True)
     assert warm.lock_path("/cache/here", True) != warm.lock_path("/cache/here")
@@ -470,13 +470,13 @@ def test_each_variant_s_background_compile_has_its_command_and_its_own_pid_file(
             commands.append(command)
 
     monkeypatch.setattr(warm.subprocess, "Popen", Child)
-    for wide, flag, name in ((False, [], "warming.pid"),
-                             (True, ["--every-core"], "warming-every-core.pid")):
-        assert warm.start("elsewhere", wide)
+    for every_core, flag, name in ((False, [], "warming.pid"),
+                                   (True, ["--every-core"], "warming-every-core.pid")):
+        assert warm.start("elsewhere", every_core)
         assert commands[-1] == [sys.executable, "-m", "escortctl.engine.warm", *flag]
-        assert warm.lock_path("elsewhere", wide) == tmp_path / name
+        assert warm.lock_path("elsewhere", every_core) == tmp_path / name
         assert (tmp_path / name).read_text() == str(os.getpid())
-        assert warm.warming("elsewhere", wide)
+        assert warm.warming("elsewhere", every_core)
     assert warm.start("elsewhere", True) and len(commands) == 2  # one runs: no second
     # Each warmer removes its own variant's pid file as it ends, and only that one.
     monkeypatch.setattr(engine, "simulate", lambda *args, **options: None)

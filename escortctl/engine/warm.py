@@ -37,7 +37,7 @@ QUICK = 45.0
 QUICK_EVERY_CORE = 75.0
 
 
-def every_core(problem: Problem) -> bool:
+def runs_every_core(problem: Problem) -> bool:
     """Whether ``problem`` runs on the kernel's every-core variant
     (:func:`escortctl.engine.compiled.variant`)."""
     from escortctl.engine.compiled import PARALLEL_FROM
@@ -53,12 +53,12 @@ def numpy_seconds(problem: Problem) -> float:
 def numpy_is_quicker(problem: Problem) -> bool:
     """Whether running ``problem`` on numpy is quicker than compiling the kernel's variant
     it needs first."""
-    return numpy_seconds(problem) <= (QUICK_EVERY_CORE if every_core(problem) else QUICK)
+    return numpy_seconds(problem) <= (QUICK_EVERY_CORE if runs_every_core(problem) else QUICK)
 
 
-def lock_path(cache_folder: str, wide: bool = False) -> Path:
-    """The lock file of a background compile of the one-core variant (with ``wide``, of the
-    every-core one): in the engine's digest folder
+def lock_path(cache_folder: str, every_core: bool = False) -> Path:
+    """The lock file of a background compile of the one-core variant (with ``every_core``, of
+    the every-core one): in the engine's digest folder
     (:func:`escortctl.engine.digest.cache_directory`), so that every run finds the same one
     whichever folder it names (numba's own, or the digest folder before numba is imported);
     beside ``cache_folder`` when there is no digest folder."""
@@ -66,30 +66,31 @@ def lock_path(cache_folder: str, wide: bool = False) -> Path:
 
     folder = digest.cache_directory()
     return ((folder if folder is not None else Path(cache_folder).parent)
-            / ("warming-every-core.pid" if wide else "warming.pid"))
+            / ("warming-every-core.pid" if every_core else "warming.pid"))
 
 
-def warming(cache_folder: str, wide: bool = False) -> bool:
-    """Whether a background compile of the variant (``wide``: the every-core one) into
-    ``cache_folder`` is running now."""
+def warming(cache_folder: str, every_core: bool = False) -> bool:
+    """Whether a background compile of the one-core variant (``every_core``: of the
+    every-core one) into ``cache_folder`` is running now."""
     try:
-        pid = int(lock_path(cache_folder, wide).read_text())
+        pid = int(lock_path(cache_folder, every_core).read_text())
         os.kill(pid, 0)
     except (OSError, ValueError):
         return False
     return True
 
 
-def start(cache_folder: str, wide: bool = False) -> bool:
-    """Start the background compile of the one-core variant (``wide``: of the every-core
-    one), unless one runs already; False when it cannot start."""
-    if warming(cache_folder, wide):
+def start(cache_folder: str, every_core: bool = False) -> bool:
+    """Start the background compile of the one-core variant (``every_core``: of the
+    every-core one), unless one runs already; False when it cannot start."""
+    if warming(cache_folder, every_core):
         return True
     try:
-        lock = lock_path(cache_folder, wide)
+        lock = lock_path(cache_folder, every_core)
         lock.parent.mkdir(parents=True, exist_ok=True)
         child = subprocess.Popen(
-            [sys.executable, "-m", "escortctl.engine.warm", *(["--every-core"] if wide else [])],
+            [sys.executable, "-m", "escortctl.engine.warm",
+             *(["--every-core"] if every_core else [])],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             start_new_session=True)
         lock.write_text(str(child.pid))
