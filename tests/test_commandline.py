@@ -23,7 +23,7 @@ SHORT = ["simulation.duration=2", "criteria.after=1"]
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory) -> Path:
-    """A folder with a 2 s case-4 log (a.mcap), a copy (b.mcap), a scenario and a sweep."""
+    """A folder with a 2 s case-4 log (a.mcap), a copy (b.mcap) and a bad scenario."""
     folder = tmp_path_factory.mktemp("commands")
     runner.run(scenario.load(PAPER / "case-4.yaml", SHORT), folder / "a.mcap")
     shutil.copy(folder / "a.mcap", folder / "b.mcap")
