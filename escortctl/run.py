@@ -257,11 +257,11 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
 def _in_background(problem: Problem, folder: str, notice: Callable[[str], None]) -> bool:
     """Start compiling the kernel in the background for the next runs, when ``problem`` is
     quicker on numpy and background compiles are on; whether this run takes numpy."""
-    from escortctl.engine import warm
+    from escortctl.engine import compiled, warm
 
     if (warm.numpy_is_quicker(problem)
             and os.environ.get("ESCORTCTL_BACKGROUND_COMPILE", "1") != "0"
-            and warm.start(folder, warm.runs_every_core(problem))):
+            and warm.start(folder, compiled.every_core(problem.n))):
         notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
                f"engine (about {warm.numpy_seconds(problem):.0f} s) while it builds in the "
                f"background for the next runs (into {folder})")
@@ -285,16 +285,16 @@ def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None
                      background: bool) -> str:
     """The engine for a run that chose the compiled one, and what to tell the user when the
     kernel is not compiled on this machine yet."""
-    from escortctl.engine import compiled
+    from escortctl.engine import compiled, warm
 
     if not compiled.needs_compiling(problem):
         return "compiled"
     folder = compiled.cache_folder(problem)
     if background and engine == "auto" and _in_background(problem, folder, notice):
         return "numpy"
-    minutes = "about 45 s" if problem.n < compiled.PARALLEL_FROM else "about 80 s"
-    notice(f"compiling the engine for this machine, once ({minutes} idle, longer on a busy "
-           f"machine); later runs load it from {folder}")
+    notice(f"compiling the engine for this machine, once (about "
+           f"{warm.compile_seconds(problem):.0f} s idle, longer on a busy machine); later runs "
+           f"load it from {folder}")
     return "compiled"
 
 

@@ -364,7 +364,7 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     # A large team's short run builds the variant it runs on: the every-core one (before,
     # it built the one-core variant, and every later run of the team took numpy again).
     wide = warm._ring(compiled.PARALLEL_FROM).problem
-    assert warm.runs_every_core(wide) and not warm.runs_every_core(short)
+    assert compiled.every_core(wide.n) and not compiled.every_core(short.n)
     assert runner._while_compiling(wide, "auto", told.append, True) == "numpy"
     assert started[-1] == ("/cache/here", True)
     assert warm.lock_path("/cache/here", True) != warm.lock_path("/cache/here")

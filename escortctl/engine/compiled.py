@@ -104,11 +104,17 @@ def _wiring(topology: Topology) -> Wiring:
                   topology.estimator.ones_response.astype(float))
 
 
+def every_core(n: int) -> bool:
+    """Whether a team of n robots runs on the kernel's every-core variant (:func:`variant`);
+    decided without importing the kernel."""
+    return n >= PARALLEL_FROM
+
+
 def variant(n: int) -> Any:
     """The kernel variant that runs a team of n robots (see :func:`drive`)."""
     from escortctl.engine import kernel
 
-    return kernel.chunk_parallel if n >= PARALLEL_FROM else kernel.chunk_serial
+    return kernel.chunk_parallel if every_core(n) else kernel.chunk_serial
 
 
 def needs_compiling(problem: Problem) -> bool:

@@ -37,12 +37,11 @@ QUICK = 45.0
 QUICK_EVERY_CORE = 75.0
 
 
-def runs_every_core(problem: Problem) -> bool:
-    """Whether ``problem`` runs on the kernel's every-core variant
-    (:func:`escortctl.engine.compiled.variant`)."""
-    from escortctl.engine.compiled import PARALLEL_FROM
+def compile_seconds(problem: Problem) -> float:
+    """About how long compiling the kernel's variant that runs ``problem`` takes, idle."""
+    from escortctl.engine.compiled import every_core
 
-    return problem.n >= PARALLEL_FROM
+    return QUICK_EVERY_CORE if every_core(problem.n) else QUICK
 
 
 def numpy_seconds(problem: Problem) -> float:
@@ -53,7 +52,7 @@ def numpy_seconds(problem: Problem) -> float:
 def numpy_is_quicker(problem: Problem) -> bool:
     """Whether running ``problem`` on numpy is quicker than compiling the kernel's variant
     it needs first."""
-    return numpy_seconds(problem) <= (QUICK_EVERY_CORE if runs_every_core(problem) else QUICK)
+    return numpy_seconds(problem) <= compile_seconds(problem)
 
 
 def lock_path(cache_folder: str, every_core: bool = False) -> Path:
