@@ -168,3 +168,30 @@ def test_the_line_of_robots_on_one_point_stays_readable_for_a_large_team():
     assert line.endswith("; and 4 more groups (8 robots; `escortctl check --json` lists them all)")
     (line,) = collocated_lines(groups[:11])
     assert line.endswith("; and 1 more group (2 robots; `escortctl check --json` lists them all)")
+
+
+def test_robots_on_one_point_are_close_to_their_group_s_first_robot_not_chained():
+    from escortctl.evaluation.measures import collocated, one_point
+
+    radius = 40.0
+    assert one_point(radius, 3) == pytest.approx(0.4)  # 1 % of R for small teams
+    assert one_point(radius, 1000) == pytest.approx(0.1 * 2 * radius * np.sin(np.pi / 1000))
+    # A crowded ring, 2.5 mm apart: neighbours are within 1 % of R, yet no two are on one point.
+    angle = np.linspace(0, 2 * np.pi, 100_000, endpoint=False)
+    ring = radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    assert collocated(ring, radius) == []
+    # A row of 30 robots 10 cm apart (within 1 % of R of the next, as in a chain): groups no
+    # wider than twice the distance, each robot in one group at most.
+    row = np.stack([0.1 * np.arange(30), np.zeros(30)], axis=1)
+    groups = collocated(row, radius)
+    assert len(groups) > 1 and sorted(r for g in groups for r in g) == list(range(30))
+    assert all(np.ptp(row[g, 0]) <= 2 * one_point(radius, 30) for g in groups)
+    # The whole team on one point is one group, robots far apart are in none, failed robots
+    # are left out, and bodies add their radii.
+    assert collocated(np.zeros((500, 2)), radius) == [list(range(500))]
+    pairs = np.array([[0, 0], [10, 0], [0, 1e-6], [10, 1e-3], [-10, 0]])
+    assert collocated(pairs, radius) == [[0, 2], [1, 3]]
+    assert collocated(pairs, radius, active=np.array([1, 1, 0, 1, 1], bool)) == [[1, 3]]
+    far = np.array([[0.0, 0.0], [1.0, 0.0]])
+    assert collocated(far, radius) == []
+    assert collocated(far, radius, body=np.array([0.35, 0.35])) == [[0, 1]]

@@ -32,10 +32,6 @@ from escortctl.problem import Problem
 #: (the twist prediction still needs a run that has settled).
 DEFAULT_TOLERANCE = 0.05
 
-#: Robots that would sit on one point are named up to this team size (on a larger circle even
-#: the desired formation puts neighbours within the 1 % of R that counts as one point).
-COLLOCATED_UP_TO = 600
-
 #: What stage 2 leaves out, in every report line that uses it.
 ASSUMES = ("assumes r_i = R, s_i = 0 and q_it = q_t after the hand-over (xi_i of (33) = 0), "
            "ideal links and sensing")
@@ -134,7 +130,7 @@ def forecast(problem: Problem, spacing_tolerance: float | None,
     x = run.x[run.graph.on]
     q = np.rint(basis.sums(x) / (2 * math.pi)).astype(int) if basis.count else np.zeros(0, int)
     groups: list[tuple[str, ...]] = []
-    if q.any() and p.n <= COLLOCATED_UP_TO:
+    if q.any():
         position = g.radius * np.stack([np.cos(run.psi), np.sin(run.psi)], axis=-1)
         groups = [tuple(p.ids[v] for v in group) for group in
                   collocated(position, g.radius, p.body_radius, run.graph.active)]

@@ -30,7 +30,6 @@ import numpy as np
 from escortctl.evaluation.criteria import CRITERIA, Motion
 from escortctl.evaluation.samples import Samples
 from escortctl.method.angles import wrap
-from escortctl.method.graph import EdgeList, components
 
 if TYPE_CHECKING:
     from escortctl.method.graph import Cycles, RowSums
@@ -275,33 +274,64 @@ def twisted(basis: Cycles, q: np.ndarray, ids: Sequence[str]) -> list[Twist]:
     return out
 
 
+#: Robots closer than this fraction of R are on one point (or of the chord between
+#: neighbours of the team evenly spaced on the circle, for teams where that is smaller).
+ONE_POINT_OF_RADIUS = 0.01
+ONE_POINT_OF_SPACING = 0.1
+
+
+def one_point(radius: float, n: int) -> float:
+    """How close two robots' centres (beyond their bodies) are to count as on one point: 1 %
+    of R, and at most a tenth of the chord 2 R sin(pi / n) between neighbours of n robots evenly
+    spaced on the circle (2.5 cm for 1,000 robots on R = 40 m, where 1 % of R would call the
+    desired formation itself one point)."""
+    chord = 2.0 * radius * math.sin(math.pi / n) if n >= 2 else radius
+    return min(ONE_POINT_OF_RADIUS * radius, ONE_POINT_OF_SPACING * chord)
+
+
 def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = None,
                active: np.ndarray | None = None) -> list[list[int]]:
-    """Groups of robots on one point: closer than 1 % of the circle's radius R (or than their
-    bodies' radii summed, when they have bodies), at one sample. ``position`` is ``(n, 2)``.
+    """Groups of robots on one point at one sample (``position`` is ``(n, 2)``): closer than
+    :func:`one_point` (plus their bodies' radii summed, when they have bodies).
 
     Twisted states with q = -1 put a whole ring on one point, and others pairs and triples:
     the winding says the spacing cannot be met, this says what the robots physically did.
+
+    A group is a robot and every later robot within that distance of it that no earlier group
+    holds (robots taken in scenario order), so that a group never spans more than twice the
+    distance: closeness chained from robot to robot would call a crowded ring of robots a few
+    centimetres apart one point metres across. A robot with no other within the distance
+    (its nearest neighbour, found first in O(n log n)) is in no group, and a group's search
+    returns its own robots only, so a whole team on one point costs one search.
     """
     n = position.shape[0]
     keep = np.ones(n, bool) if active is None else np.asarray(active, bool)
     index = np.flatnonzero(keep)
     if index.size < 2:
         return []
-    reach = 0.01 * radius + (0.0 if body is None else 2.0 * float(np.max(body)))
+    base = one_point(radius, n)
+    bodies = np.zeros(n) if body is None else np.asarray(body, float)
+    largest = float(bodies[index].max())
     from scipy.spatial import cKDTree
 
-    pairs = cKDTree(position[index]).query_pairs(reach, output_type="ndarray")
-    a, b = pairs[:, 0], pairs[:, 1]
-    gap = np.hypot(*(position[index[a]] - position[index[b]]).T)
-    limit = 0.01 * radius + (0.0 if body is None else body[index[a]] + body[index[b]])
-    close = gap < limit
-    labels = components(EdgeList(index.size, a[close].astype(np.int64),
-                                 b[close].astype(np.int64), np.ones(int(close.sum()))))
-    groups: dict[int, list[int]] = {}
-    for k, label in enumerate(labels.tolist()):
-        groups.setdefault(label, []).append(int(index[k]))
-    return sorted((g for g in groups.values() if len(g) > 1), key=lambda g: g[0])
+    points = position[index]
+    tree = cKDTree(points)
+    nearest, _ = tree.query(points, k=2)
+    reach = base + bodies[index] + largest  # a partner of robot k is within this
+    candidates = np.flatnonzero(nearest[:, 1] < reach)
+    grouped = np.zeros(index.size, bool)
+    groups = []
+    for k in candidates.tolist():
+        if grouped[k]:
+            continue
+        near = np.asarray(tree.query_ball_point(points[k], reach[k]), dtype=np.int64)
+        near = near[~grouped[near] & (near > k)]
+        gap = np.hypot(*(points[near] - points[k]).T)
+        near = near[gap < base + bodies[index[k]] + bodies[index[near]]]
+        if near.size:
+            grouped[near] = grouped[k] = True
+            groups.append([int(index[k]), *sorted(int(v) for v in index[near])])
+    return groups
 
 
 def edge_names(ids: Sequence[str], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:
