@@ -247,6 +247,25 @@ def test_a_second_process_loads_the_compiled_kernel_from_the_cache():
     assert misses == "0" and int(hits) >= 1, done.stdout
 
 
+def test_loading_the_kernel_imports_no_scipy_linalg_and_leaves_it_importable():
+    script = (
+        "import sys\nfrom escortctl import engine, scenario\n"
+        f"loaded = scenario.load({str(PAPER / 'case-4.yaml')!r}, "
+        "['simulation.duration=0.1', 'criteria.after=0.05'])\n"
+        "engine.simulate(loaded.problem, engine='compiled')\n"
+        "print('scipy.linalg' in sys.modules)\n"
+        "import scipy.linalg\nprint(scipy.linalg.solve([[2.0]], [4.0])[0])\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["False", "2.0"], done.stdout
+    # Where scipy.linalg is already imported, the block leaves it be.
+    import scipy.linalg
+
+    with jit._without_scipy_linalg():
+        assert sys.modules["scipy.linalg"] is scipy.linalg
+    assert sys.modules["scipy.linalg"] is scipy.linalg
+
+
 def test_cli_engine_option(tmp_path):
     noise = ROOT / "scenarios" / "robustness" / "lossy-links.yaml"
     done = cli("run", "-q", str(noise), "--engine", "compiled", "-o", str(tmp_path / "x.mcap"))

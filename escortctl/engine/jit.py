@@ -19,6 +19,7 @@ take turns per function, and the later ones load what the first wrote.
 from __future__ import annotations
 
 import os
+import sys
 import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -34,8 +35,35 @@ from escortctl.engine.digest import COMPILED_FILES, cache_directory, sources_dig
 #: by a second compile, would mean ``parallel=True`` from then on.) None without numba.
 PRANGE_ONLY: Any = None
 
+
+
+@contextmanager
+def _without_scipy_linalg() -> Iterator[None]:
+    """Imports within which ``scipy.linalg`` cannot be imported, unless it already is.
+
+    numba, as it registers its numpy implementations (on its first compile or cache load in
+    a process), imports ``scipy.linalg.cython_blas`` once to decide whether its 1-D ``np.dot``
+    may call BLAS. That imports all of ``scipy.linalg``: 0.07-0.1 s of every run's start
+    here, for a kernel that calls no BLAS. Within this block numba finds no BLAS and keeps
+    its own loop for that one case; every other linear-algebra function of numba asks again
+    when it is compiled, and finds it then, since the block restores the import. Should a
+    later numba look elsewhere, nothing breaks: the start costs what it did.
+    """
+    if "scipy.linalg" in sys.modules:
+        yield
+        return
+    sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  # (import raises ImportError)
+    try:
+        yield
+    finally:
+        if sys.modules.get("scipy.linalg", ...) is None:
+            del sys.modules["scipy.linalg"]
+
+
 try:
-    import numba
+    with _without_scipy_linalg():
+        import numba
+        import numba.np.arraymath  # (where numba asks for BLAS, as it loads)
     from numba import njit as _njit
     from numba import prange
 
