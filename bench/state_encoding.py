@@ -132,7 +132,7 @@ def encoding_rows(work: Path, repeats: int) -> list[tuple[str, float, float, flo
 
     from escortctl import engine, scenario
     from escortctl.evaluation.measures import geometry
-    from escortctl.log.writer import NS, Recorder
+    from escortctl.log.writer import NS, Recorder, _kept
     from escortctl.method.graph import incidence
 
     loaded = scenario.load(work / "ring-1000.yaml", ["simulation.duration=0.2",
@@ -153,11 +153,25 @@ def encoding_rows(work: Path, repeats: int) -> list[tuple[str, float, float, flo
                     return orjson.dumps(r._state(frame, g, {"sec": t_ns // NS,
                                                             "nsec": t_ns % NS}))
             else:
-                def encode(r=recorder) -> bytes:
-                    return r._state_protobuf(frame, g, t_ns)
+                # As the recorder encodes them: a block of frames at a time (a block of
+                # recorder.block identical frames, per frame).
+                block = recorder.block
+                kept = [_kept(frame)] * block
+                g_block = recorder._geometry(kept)
+
+                def encode(r=recorder, kept=kept, g_block=g_block, block=block) -> bytes:
+                    return r._states_protobuf(kept, g_block, [t_ns] * block)[0]
             size = len(encode())
             wall, cpu = best(encode, repeats, 50)
-            write_wall, write_cpu = best(lambda r=recorder: r.write(frame, g), repeats, 20)
+            if encoding == "protobuf":
+                wall, cpu = wall / block, cpu / block
+            def write(r=recorder) -> None:  # a block of frames, as a run writes them
+                for _ in range(r.block):
+                    r.write(frame)
+                r.flush()
+
+            write_wall, write_cpu = best(write, repeats, 20)
+            write_wall, write_cpu = write_wall / recorder.block, write_cpu / recorder.block
         finally:
             recorder.abort()
         rows.append((encoding, wall * 1e3, cpu * 1e3, size / problem.n, size,

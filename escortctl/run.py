@@ -24,10 +24,9 @@ import numpy as np
 from escortctl import files, interrupts
 from escortctl.engine import Event, Frame, Result, choose_engine, simulate
 from escortctl.evaluation.judged import Judged, Mission, judge
-from escortctl.evaluation.measures import Measures, Verdict, geometry
+from escortctl.evaluation.measures import Measures, Verdict
 from escortctl.evaluation.samples import Collector, Samples
 from escortctl.log.writer import Recorder, estimated_size
-from escortctl.method.controller import formation
 from escortctl.problem import Problem
 from escortctl.scenario import LoadedScenario
 
@@ -328,16 +327,12 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
         if chosen == "compiled":
             chosen = _while_compiling(problem, engine, notice, compile_in_background)
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
-    shape = formation(problem.edges, problem.delta)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 
     def each_frame(frame: Frame) -> None:
         collector.add(frame)
         if recorder is not None:
-            delta = shape.delta if frame.delta is None else frame.delta
-            recorder.write(frame, geometry(frame.pose, frame.v, frame.target,
-                                           frame.target_velocity, shape.i, shape.j, delta,
-                                           shape.incidence))
+            recorder.write(frame)
         if on_frame is not None:
             on_frame(frame)
 

@@ -14,7 +14,6 @@ from escortctl.evaluation.judged import Mission, judge
 from escortctl.evaluation.samples import Samples
 from escortctl.log import reader as logreader
 from escortctl.log.writer import Recorder
-from escortctl.method.controller import formation
 from escortctl.reports import check, plot
 from escortctl.reports.animation import animate, frame_indices
 
@@ -39,7 +38,6 @@ def synthetic_log(path, radius_settles=2.0, estimate_settles=1.5):
     loaded = scenario.load(PAPER / "case-1.yaml", ["simulation.duration=4",
                                                      "criteria.after=1"])
     problem = loaded.problem
-    shape = formation(problem.edges, problem.delta)
     recorder = Recorder(path, loaded)
     slots = -2 * np.pi * np.arange(3) / 3
     steps = problem.steps
@@ -57,8 +55,7 @@ def synthetic_log(path, radius_settles=2.0, estimate_settles=1.5):
         v = np.full((1, 3), 7.5)
         frame = engine.Frame(k, t, pose, v, v / 3, estimate, estimate * 0 + velocity, target,
                              velocity)
-        recorder.write(frame, evaluation.geometry(pose, v, target, velocity, shape.i, shape.j,
-                                                  shape.delta, shape.incidence))
+        recorder.write(frame)
     nothing = judge(Samples.empty(problem.n), Mission.of(problem))  # no verdicts recorded
     recorder.finish(engine.Result(steps, np.zeros((1, 3)), np.zeros((1, 3))), nothing, "numpy")
     return path

@@ -137,3 +137,33 @@ def test_a_log_with_a_failure_passes_the_independent_verifier(failed):
                             text=True, timeout=600)
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
     assert "0 errors, 0 warnings" in result.stdout
+
+
+def _messages(path):
+    with open(path, "rb") as handle:
+        return [(channel.topic, message.log_time, bytes(message.data)) for _, channel, message
+                in make_reader(handle).iter_messages(log_time_order=False)]
+
+
+@pytest.mark.parametrize("name, overrides", [
+    # a failure mid-block cuts edges (the state's layout changes) and greys a robot
+    ("robustness/dropout.yaml", ["simulation.duration=13", "criteria.after=12.5"]),
+    # collisions mid-block: each event is written after the frames before it, and its marker
+    # is in every later /scene message
+    ("examples/star-bodies.yaml", ["team.radius=1.3", "simulation.duration=4",
+                                   "criteria.after=3"]),
+])
+def test_frames_written_in_blocks_are_the_frames_written_one_by_one(monkeypatch, tmp_path,
+                                                                     name, overrides):
+    from escortctl.log import writer
+
+    loaded = scenario.load(ROOT / "scenarios" / name, overrides)
+    runner.run(loaded, tmp_path / "blocks.mcap")
+    monkeypatch.setattr(writer, "BLOCK_FRAMES", 1)
+    report = runner.run(loaded, tmp_path / "single.mcap")
+    blocks, single = _messages(tmp_path / "blocks.mcap"), _messages(tmp_path / "single.mcap")
+    topics = {topic for topic, _, _ in single}
+    assert {"/escort/state", "/tf", "/scene", "/escort/events"} <= topics
+    assert len(single) > 3 * 100 and blocks == single
+    if "star" in name:
+        assert any("contact" in e.message or "collision" in e.message for e in report.events)

@@ -190,10 +190,12 @@ class Region:
             for p, u in zip(prefixes, used_.tolist(), strict=True)), dtype=U1)
 
     def write(self, out: np.ndarray, records: np.ndarray) -> None:
-        """Copy the fixed parts ``records`` (count, size) bytes into the region ``out``
-        (which holds :attr:`template` already)."""
+        """Copy the fixed parts ``records`` (frames, count, size) bytes into the regions
+        ``out`` (frames, :attr:`size`), which hold :attr:`template` already."""
+        frames = out.shape[0]
         for s, e, p, u, o in self.runs:
-            out[o:o + (e - s) * (p + u)].reshape(e - s, p + u)[:, p:] = records[s:e, :u]
+            out[:, o:o + (e - s) * (p + u)].reshape(frames, e - s, p + u)[:, :, p:] = (
+                records[:, s:e, :u])
 
     def matches(self, region: np.ndarray) -> int:
         """-1 if every constant byte of ``region`` is the template's, else the first offset
@@ -215,63 +217,100 @@ def first_wrong(region: np.ndarray, template: np.ndarray, constant: np.ndarray) 
     return int(np.argmax(wrong)) if wrong.any() else -1
 
 
-def _records(layout: Fixed, count: int) -> np.ndarray:
-    """``count`` records of ``layout`` with their constant bytes, as a structured array."""
-    return np.frombuffer(bytearray(layout.template * count), dtype=layout.dtype)
+def _records(layout: Fixed, frames: int, count: int) -> np.ndarray:
+    """``(frames, count)`` records of ``layout`` with their constant bytes, as a structured
+    array."""
+    return np.frombuffer(bytearray(layout.template * (frames * count)),
+                         dtype=layout.dtype).reshape(frames, count)
 
 
 def _bytes(records: np.ndarray) -> np.ndarray:
-    return records.view(U1).reshape(len(records), records.dtype.itemsize)
+    """Records ``(..., count)`` as their bytes, ``(..., count, size)``."""
+    return records.view(U1).reshape(*records.shape, records.dtype.itemsize)
 
 
 class StateEncoder:
-    """Encodes the ``/escort/state`` messages of one run (its robot ids and edges)."""
+    """Encodes the ``/escort/state`` messages of one run (its robot ids and edges), a block of
+    frames at a time: each column is assigned once for the block and each run of records
+    copied once, so a frame of a small team costs a few microseconds, not one numpy call per
+    field (about 50 us for case 4's three robots, frame by frame)."""
 
     def __init__(self, ids: Sequence[str], edges: Sequence[tuple[str, str]]) -> None:
         self.ids, self.edge_ids = list(ids), list(edges)
         self.robots = Region([_robot_prefix(_counted(r)) for r in ids],
                              [ROBOT.size] * len(ids), ROBOT)
-        self.robot_records = _records(ROBOT, len(ids))
-        self.edge_records = _records(EDGE, len(self.edge_ids))
-        self.header = _records(HEADER, 1)
         self.mask: bytes | None = None
         self._layout(np.ones(len(self.edge_ids), bool))
 
     def _layout(self, edge_active: np.ndarray) -> None:
-        """The edges' region and the message buffer for this set of edges in force."""
+        """The edges' region and the message template for this set of edges in force."""
         self.mask = edge_active.tobytes()
         self.edges = Region(_edge_prefixes(self.ids, self.edge_ids, edge_active),
                             np.where(edge_active, EDGE.size, CUT_EDGE).tolist(), EDGE)
-        self.out = np.concatenate([np.frombuffer(HEADER.template, dtype=U1),
-                                   self.robots.template, self.edges.template])
+        self.template = np.concatenate([np.frombuffer(HEADER.template, dtype=U1),
+                                        self.robots.template, self.edges.template])
+        self.buffers: dict[int, tuple[np.ndarray, ...]] = {}
+
+    def _buffers(self, frames: int) -> tuple[np.ndarray, ...]:
+        """The records and messages of a block of ``frames``, kept for the next block of that
+        size: only their value bytes change, so each is built (constant bytes in place)
+        once."""
+        if frames not in self.buffers:
+            if len(self.buffers) >= 2:  # a run's blocks have one size, and its last another
+                self.buffers.clear()
+            self.buffers[frames] = (_records(HEADER, frames, 1),
+                                    _records(ROBOT, frames, len(self.ids)),
+                                    _records(EDGE, frames, len(self.edge_ids)),
+                                    np.tile(self.template, (frames, 1)))
+        return self.buffers[frames]
 
     def encode(self, header: Mapping[str, float], robots: Mapping[str, np.ndarray],
                edges: Mapping[str, np.ndarray], edge_active: np.ndarray,
                separation: tuple[float, int, int] | None = None) -> bytes:
-        """One message: ``header`` by path (``timestamp.sec``, ``t``, ``target.x``, ...),
-        ``robots`` and ``edges`` columns by path (every field of :data:`ROBOT`,
-        :data:`EDGE`), the edges in force (a cut edge's record has no ``error``), and the
-        separation (gap, robot indices)."""
+        """One message: :meth:`encode_block` of one frame (``header`` values, ``robots`` and
+        ``edges`` columns of one frame)."""
+        (out,) = self.encode_block(
+            {name: np.asarray([value]) for name, value in header.items()},
+            {name: np.asarray(column)[None] for name, column in robots.items()},
+            {name: np.asarray(column)[None] for name, column in edges.items()},
+            edge_active, [separation])
+        return out
+
+    def encode_block(self, header: Mapping[str, np.ndarray],
+                     robots: Mapping[str, np.ndarray], edges: Mapping[str, np.ndarray],
+                     edge_active: np.ndarray,
+                     separations: Sequence[tuple[float, int, int] | None]) -> list[bytes]:
+        """The messages of F frames with the same edges in force: ``header`` ``(F,)`` values
+        by path (``timestamp.sec``, ``t``, ``target.x``, ...), ``robots`` ``(F, n)`` and
+        ``edges`` ``(F, m)`` columns by path (every field of :data:`ROBOT`, :data:`EDGE`),
+        the edges in force ``(m,)`` (a cut edge's record has no ``error``), and each frame's
+        separation (gap, robot indices) or None."""
         edge_active = np.asarray(edge_active, dtype=bool)
         if edge_active.tobytes() != self.mask:
             self._layout(edge_active)
+        frames = len(separations)
+        heads, robot_records, edge_records, out = self._buffers(frames)
         for name, value in header.items():
-            self.header[name] = value
+            heads[name][:, 0] = value
         for name, column in robots.items():
-            self.robot_records[name] = column
+            robot_records[name] = column
         for name, column in edges.items():
-            self.edge_records[name] = column
-        out, h, r = self.out, HEADER.size, self.robots.size
-        out[:h] = _bytes(self.header)[0]
-        self.robots.write(out[h:h + r], _bytes(self.robot_records))
-        self.edges.write(out[h + r:], _bytes(self.edge_records))
-        if separation is None:
-            return out.tobytes()
-        gap, i, j = separation
-        body = (tag("Separation", "gap") + struct.pack("<d", gap)
-                + _string("Separation", "robots", self.ids[i])
-                + _string("Separation", "robots", self.ids[j]))
-        return b"".join((out, SEPARATION_TAG, varint(len(body)), body))
+            edge_records[name] = column
+        h, r = HEADER.size, self.robots.size
+        out[:, :h] = _bytes(heads)[:, 0]
+        self.robots.write(out[:, h:h + r], _bytes(robot_records))
+        self.edges.write(out[:, h + r:], _bytes(edge_records))
+        messages = []
+        for k, separation in enumerate(separations):
+            if separation is None:
+                messages.append(out[k].tobytes())
+                continue
+            gap, i, j = separation
+            body = (tag("Separation", "gap") + struct.pack("<d", gap)
+                    + _string("Separation", "robots", self.ids[i])
+                    + _string("Separation", "robots", self.ids[j]))
+            messages.append(b"".join((out[k], SEPARATION_TAG, varint(len(body)), body)))
+        return messages
 
 
 # ------------------------------------------------------------------------------ decoding
@@ -383,7 +422,7 @@ class StateDecoder:
         frames, n, m = len(messages), self.n, self.m
         header = np.empty(frames, dtype=HEADER.dtype)
         robots = np.empty((frames, n), dtype=ROBOT.dtype)
-        edges = _records(EDGE, frames * m).reshape(frames, m)
+        edges = _records(EDGE, frames, m)
         edge_active = np.empty((frames, m), dtype=bool)
         gap = np.full(frames, np.inf)
         pair = np.full((frames, 2), -1, dtype=np.int64)

@@ -32,6 +32,7 @@ only when finished, so the destination always holds a complete log or its previo
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import hashlib
 import json
@@ -46,6 +47,7 @@ import orjson
 
 from escortctl.log import format as logformat
 from escortctl.log.scene import Scene
+from escortctl.method.controller import formation
 from escortctl.version import __version__
 
 if TYPE_CHECKING:
@@ -82,6 +84,10 @@ def remove_stale_partials(destination: Path) -> list[Path]:
         removed.append(candidate)
     return removed
 
+
+#: Frames encoded together (:meth:`Recorder.flush`), and at most this many robots x frames.
+BLOCK_FRAMES = 256
+BLOCK_ROBOT_FRAMES = 8_192  # (a block of 1,000 robots' messages, 1.2 MB, stays in the cache)
 
 #: Bytes of log per robot and logged frame (zstd, full trails), rounded up from measured logs.
 BYTES_PER_ROBOT_FRAME = 1400
@@ -158,8 +164,11 @@ class Recorder:
             self.abort()
             raise
         self.delta = problem.delta
+        self.shape = formation(problem.edges, problem.delta)
         self.scene_of = Scene(m, problem, self.large)
         self.frames = 0
+        self.pending: list[Frame] = []  # kept by write(), written by flush()
+        self.block = max(1, min(BLOCK_FRAMES, BLOCK_ROBOT_FRAMES // max(problem.n, 1)))
         self.closed = False
 
     def _state_channel(self, foxglove: Any) -> Any:
@@ -180,34 +189,65 @@ class Recorder:
 
     # ------------------------------------------------------------------------------ per frame
 
-    def write(self, frame: Frame, geometry: Geometry) -> None:
-        """Record one frame (batch member 0)."""
-        # Thousands of short-lived dicts per frame would trigger the cyclic garbage collector,
-        # which then walks every object of the process (pydantic, sympy, ...) again and again.
+    def write(self, frame: Frame) -> None:
+        """Record one frame (batch member 0). Frames are kept (copied: the engine reuses its
+        arrays) and encoded a block at a time (:meth:`flush`): their geometry in one numpy
+        call, their ``/escort/state`` messages in one :meth:`StateEncoder.encode_block
+        <escortctl.log.statecodec.StateEncoder.encode_block>`."""
+        self.pending.append(_kept(frame))
+        if len(self.pending) >= self.block:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the frames kept so far, in order (before an event, and at the end)."""
+        frames, self.pending = self.pending, []
+        if not frames:
+            return
+        # Thousands of short-lived objects per frame would trigger the cyclic garbage
+        # collector, which then walks every object of the process (pydantic, sympy, ...).
         collecting = gc.isenabled()
         gc.disable()
         try:
-            self._write(frame, geometry)
+            self._write_block(frames)
         finally:
             if collecting:
                 gc.enable()
 
-    def _write(self, frame: Frame, geometry: Geometry) -> None:
-        t_ns = time_ns(frame.step, self.problem.dt)
-        stamp = {"sec": t_ns // NS, "nsec": t_ns % NS}
-        pose = frame.pose[0]
+    def _write_block(self, frames: list[Frame]) -> None:
+        g = self._geometry(frames)
+        t_ns = [time_ns(frame.step, self.problem.dt) for frame in frames]
         if self.encoding == "protobuf":
-            self.state.log(self._state_protobuf(frame, geometry, t_ns), log_time=t_ns)
+            states = self._states_protobuf(frames, g, t_ns)
         else:
             # orjson: much faster than json, and the same numbers (shortest round-trip repr);
             # every float is finite by construction.
-            self.state.log(orjson.dumps(self._state(frame, geometry, stamp)), log_time=t_ns)
-        timestamp = self.m.Timestamp(t_ns // NS, t_ns % NS)
-        self.tf.log(self.scene_of.transforms(frame, pose, timestamp), log_time=t_ns)
-        self.scene.log(self.scene_of.update(frame, pose, timestamp), log_time=t_ns)
-        if self.large:
-            self.cloud.log(self.scene_of.cloud(pose, timestamp), log_time=t_ns)
-        self.frames += 1
+            states = [orjson.dumps(self._state(frame, _rows(g, k), {"sec": t // NS,
+                                                                   "nsec": t % NS}))
+                      for k, (frame, t) in enumerate(zip(frames, t_ns, strict=True))]
+        for frame, t, state in zip(frames, t_ns, states, strict=True):
+            self.state.log(state, log_time=t)
+            pose = frame.pose[0]
+            timestamp = self.m.Timestamp(t // NS, t % NS)
+            self.tf.log(self.scene_of.transforms(frame, pose, timestamp), log_time=t)
+            self.scene.log(self.scene_of.update(frame, pose, timestamp), log_time=t)
+            if self.large:
+                self.cloud.log(self.scene_of.cloud(pose, timestamp), log_time=t)
+            self.frames += 1
+
+    def _geometry(self, frames: list[Frame]) -> Geometry:
+        """The convenience fields of every frame: the frames are the rows of one
+        :func:`~escortctl.evaluation.measures.geometry` (the same numbers as frame by
+        frame: every operation is elementwise, and the spacing sums run edge by edge)."""
+        from escortctl.evaluation.measures import geometry
+
+        shape = self.shape
+        pose = np.stack([frame.pose[0] for frame in frames])
+        v = np.stack([frame.v[0] for frame in frames])
+        target = np.stack([frame.target for frame in frames]).T[:, :, None]
+        velocity = np.stack([frame.target_velocity for frame in frames]).T[:, :, None]
+        delta = np.stack([shape.delta if frame.delta is None else frame.delta
+                          for frame in frames])
+        return geometry(pose, v, target, velocity, shape.i, shape.j, delta, shape.incidence)
 
     def _state(self, frame: Frame, g: Geometry, stamp: dict[str, int]) -> dict[str, Any]:
         pose = frame.pose[0]
@@ -249,40 +289,74 @@ class Recorder:
                                        "robots": [self.ids[i], self.ids[j]]}
         return state
 
-    def _state_protobuf(self, frame: Frame, g: Geometry, t_ns: int) -> bytes:
-        """The protobuf message of :meth:`_state`: the same numbers (non-finite values as the
-        JSON has them), the convenience fields as float32."""
-        pose = frame.pose[0]
+    def _states_protobuf(self, frames: list[Frame], g: Geometry, t_ns: list[int]
+                         ) -> list[bytes]:
+        """The protobuf messages of :meth:`_state` for ``frames`` (whose geometry is ``g``):
+        the same numbers (non-finite values as the JSON has them), the convenience fields as
+        float32; one :meth:`~escortctl.log.statecodec.StateEncoder.encode_block` per run of
+        frames with the same edges in force."""
         n, m = len(self.ids), len(self.edge_ids)
-        robots = {"x": pose[:, 0], "y": pose[:, 1], "theta": pose[:, 2], "v": frame.v[0],
-                  "w": frame.w[0], "estimate.x": frame.estimate[0, :, 0],
-                  "estimate.y": frame.estimate[0, :, 1],
-                  "velocity_estimate.x": frame.velocity_estimate[0, :, 0],
-                  "velocity_estimate.y": frame.velocity_estimate[0, :, 1],
-                  "radius": g.radius[0], "phi": g.bearing[0], "phi_dot": g.bearing_rate[0],
-                  "spacing_error": g.spacing_error[0]}
-        robots = {name: _finite(column) for name, column in robots.items()}
-        robots["active"] = frame.active if frame.active is not None else np.ones(n, bool)
-        robots["saturated"] = (frame.saturated[0] if frame.saturated is not None
-                               else np.zeros(n, bool))
-        edge_on = frame.edge_active if frame.edge_active is not None else np.ones(m, bool)
-        edges = {"delta": _finite(frame.delta if frame.delta is not None else self.delta),
-                 "error": _finite(g.edge_error[0]), "active": edge_on}
-        target, velocity = frame.target, frame.target_velocity
-        header = {"timestamp.sec": t_ns // NS, "timestamp.nsec": t_ns % NS,
-                  "t": frame.step * self.problem.dt, "target.x": target[0],
-                  "target.y": target[1], "target.vx": velocity[0], "target.vy": velocity[1]}
-        separation = None
-        if frame.min_gap is not None and frame.min_gap_pair is not None and n >= 2:
-            i, j = frame.min_gap_pair[0].tolist()
-            if i >= 0 and math.isfinite(frame.min_gap[0]):
-                separation = (float(frame.min_gap[0]), i, j)
+        every = np.ones(m, bool)
+        masks = [every if f.edge_active is None else np.asarray(f.edge_active, bool)
+                 for f in frames]
+        out: list[bytes] = []
+        start = 0
+        while start < len(frames):
+            stop = start + 1
+            while stop < len(frames) and np.array_equal(masks[stop], masks[start]):
+                stop += 1
+            out += self._encode_frames(frames[start:stop], _rows(g, start, stop),
+                                       t_ns[start:stop], masks[start], n)
+            start = stop
+        return out
+
+    def _encode_frames(self, frames: list[Frame], g: Geometry, t_ns: list[int],
+                       edge_on: np.ndarray, n: int) -> list[bytes]:
+        def column(values: list[np.ndarray]) -> np.ndarray:
+            return _finite(np.stack(values))
+
+        pose = np.stack([f.pose[0] for f in frames])
+        estimate = np.stack([f.estimate[0] for f in frames])
+        velocity = np.stack([f.velocity_estimate[0] for f in frames])
+        robots = {"x": pose[..., 0], "y": pose[..., 1], "theta": pose[..., 2],
+                  "v": column([f.v[0] for f in frames]), "w": column([f.w[0] for f in frames]),
+                  "estimate.x": estimate[..., 0], "estimate.y": estimate[..., 1],
+                  "velocity_estimate.x": velocity[..., 0],
+                  "velocity_estimate.y": velocity[..., 1],
+                  "radius": g.radius, "phi": g.bearing, "phi_dot": g.bearing_rate,
+                  "spacing_error": g.spacing_error}
+        robots = {name: _finite(np.asarray(value)) for name, value in robots.items()}
+        robots["active"] = np.stack([np.ones(n, bool) if f.active is None else f.active
+                                     for f in frames])
+        robots["saturated"] = np.stack([np.zeros(n, bool) if f.saturated is None
+                                        else f.saturated[0] for f in frames])
+        edges = {"delta": column([self.delta if f.delta is None else f.delta for f in frames]),
+                 "error": _finite(g.edge_error),
+                 "active": np.broadcast_to(edge_on, g.edge_error.shape)}
+        target = np.stack([f.target for f in frames])
+        target_velocity = np.stack([f.target_velocity for f in frames])
+        stamps = np.array(t_ns, dtype=np.int64)
+        header = {"timestamp.sec": stamps // NS, "timestamp.nsec": stamps % NS,
+                  "t": np.array([f.step for f in frames]) * self.problem.dt,
+                  "target.x": target[:, 0], "target.y": target[:, 1],
+                  "target.vx": target_velocity[:, 0], "target.vy": target_velocity[:, 1]}
         with np.errstate(over="ignore"):  # a huge convenience value is inf as a float32
-            return self.encoder.encode(header, robots, edges, np.asarray(edge_on, bool),
-                                       separation)
+            return self.encoder.encode_block(header, robots, edges, edge_on,
+                                             [self._separation(f, n) for f in frames])
+
+    @staticmethod
+    def _separation(frame: Frame, n: int) -> tuple[float, int, int] | None:
+        """A frame's ``separation`` (gap, robot indices), or None when it has none."""
+        if frame.min_gap is None or frame.min_gap_pair is None or n < 2:
+            return None
+        i, j = frame.min_gap_pair[0].tolist()
+        if i < 0 or not math.isfinite(frame.min_gap[0]):
+            return None
+        return float(frame.min_gap[0]), i, j
 
     def event(self, event: Event) -> None:
         """Record an :class:`~escortctl.engine.Event` on ``/escort/events`` (foxglove.Log)."""
+        self.flush()  # the frames before it first, and a collision marks the frames after it
         m = self.m
         t_ns = round(event.t * NS)
         level = {"info": m.LogLevel.Info, "warning": m.LogLevel.Warning,
@@ -356,6 +430,7 @@ class Recorder:
         here); the temporary file is then deleted and the destination left as it was.
         """
         try:
+            self.flush()
             self.writer.write_metadata(logformat.METADATA_NAME, self.metadata(result, engine))
             self.writer.write_metadata(logformat.SUMMARY_METADATA_NAME,
                                        self.summary(result, judged))
@@ -377,12 +452,39 @@ class Recorder:
 
     def abort(self) -> None:
         """Close and delete the temporary file; the destination is left as it was."""
+        self.pending = []
         try:
             self._close()
         except RuntimeError:
             pass  # the write that failed is being reported already
         finally:
             self.temporary.unlink(missing_ok=True)
+
+
+def _kept(frame: Frame) -> Frame:
+    """Batch member 0 of ``frame``, copied (the engine reuses its arrays)."""
+    def first(values: np.ndarray | None) -> np.ndarray | None:
+        return None if values is None else np.array(values[:1])
+
+    def copy(values: np.ndarray | None) -> np.ndarray | None:
+        return None if values is None else np.array(values)
+
+    return dataclasses.replace(
+        frame, pose=first(frame.pose), v=first(frame.v), w=first(frame.w),
+        estimate=first(frame.estimate), velocity_estimate=first(frame.velocity_estimate),
+        target=copy(frame.target), target_velocity=copy(frame.target_velocity),
+        active=copy(frame.active), saturated=first(frame.saturated), delta=copy(frame.delta),
+        edge_active=copy(frame.edge_active), min_gap=first(frame.min_gap),
+        min_gap_pair=first(frame.min_gap_pair))
+
+
+def _rows(g: Geometry, start: int, stop: int | None = None) -> Geometry:
+    """Rows ``start:stop`` (one row if ``stop`` is None) of a block's geometry."""
+    rows = slice(start, start + 1 if stop is None else stop)
+    return dataclasses.replace(
+        g, radius=g.radius[rows], bearing=g.bearing[rows], bearing_rate=g.bearing_rate[rows],
+        spacing_error=None if g.spacing_error is None else g.spacing_error[rows],
+        edge_error=g.edge_error[rows])
 
 
 def _finite(value: Any) -> Any:
