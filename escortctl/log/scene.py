@@ -58,9 +58,16 @@ class Scene:
         self.circle = [m.Point3(x=radius * math.cos(a), y=radius * math.sin(a), z=0.0)
                        for a in angles]
         self.identity = m.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)  # Quaternion() has w = 0
+        # Built once, not per frame (the SDK copies what a message holds).
+        self.forever = m.Duration(0, 0)
+        size = 0.12 * problem.gains.radius
+        self.target_size = m.Vector3(x=size, y=size, z=size)
+        self.estimate_size = m.Vector3(x=0.4 * size, y=0.4 * size, z=0.4 * size)
         self.origin = m.Pose(position=m.Vector3(x=0.0, y=0.0, z=0.0), orientation=self.identity)
         self.trails: list[deque[Any]] = [deque(maxlen=TRAIL_POINTS)
                                          for _ in ([] if large else self.ids)]
+        # Each trail's line as last built, with the colour it was built in (None: to build).
+        self.trail_lines: list[tuple[Any, list[Any]] | None] = [None] * len(self.trails)
         # A trail point every few frames, so the trail spans about 4 s of motion.
         log_rate = 1.0 / (problem.dt * problem.log_every)
         self.trail_every = max(1, round(4.0 * log_rate / TRAIL_POINTS))
@@ -113,7 +120,7 @@ class Scene:
 
     def _entity(self, timestamp: Any, entity_id: str, **primitives: Any) -> Any:
         return self.m.SceneEntity(timestamp=timestamp, frame_id=logformat.WORLD_FRAME,
-                                  id=entity_id, lifetime=self.m.Duration(0, 0),
+                                  id=entity_id, lifetime=self.forever,
                                   frame_locked=False, **primitives)
 
     def _text(self, x: float, y: float, text: str, color: Any, size: float = 14.0) -> Any:
@@ -131,12 +138,10 @@ class Scene:
         m = self.m
         tx, ty = frame.target.tolist()
         at_target = self._pose(tx, ty)
-        size = 0.12 * self.problem.gains.radius
         loop, strip = m.LinePrimitiveLineType.LineLoop, m.LinePrimitiveLineType.LineStrip
         entities = [
             self._entity(timestamp, "target", spheres=[m.SpherePrimitive(
-                pose=at_target, size=m.Vector3(x=size, y=size, z=size),
-                color=self.target_color)]),
+                pose=at_target, size=self.target_size, color=self.target_color)]),
             self._entity(timestamp, "circle", lines=[self._line(
                 loop, at_target, self.circle, self.circle_color, CIRCLE_PX)]),
         ]
@@ -158,6 +163,7 @@ class Scene:
             trail = self.trails[k]
             if add_trail_point and alive:  # a failed robot's trail stops where it failed
                 trail.append(m.Point3(x=x, y=y, z=0.0))
+                self.trail_lines[k] = None
             label = rid if alive else f"{rid} failed at t = {self.failed_at[k]:.2f} s"
             entities.append(self._entity(
                 timestamp, f"robot/{rid}",
@@ -172,12 +178,16 @@ class Scene:
             ex, ey = estimates[k]
             entities.append(self._entity(
                 timestamp, f"estimate/{rid}", spheres=[m.SpherePrimitive(
-                    pose=self._pose(ex, ey), size=m.Vector3(x=0.4 * size, y=0.4 * size,
-                                                            z=0.4 * size), color=color)]
+                    pose=self._pose(ex, ey), size=self.estimate_size, color=color)]
                 if alive else []))
-            lines = ([self._line(strip, self.origin, list(trail), color, TRAIL_PX)]
-                     if len(trail) >= 2 else [])
-            entities.append(self._entity(timestamp, f"trail/{rid}", lines=lines))
+            # A trail changes only when it gains a point (every trail_every frames) or greys:
+            # its line is built then, and reused (its points are most of a frame's objects).
+            line = self.trail_lines[k]
+            if line is None or line[0] is not color:
+                line = self.trail_lines[k] = (color, [self._line(
+                    strip, self.origin, list(trail), color, TRAIL_PX)] if len(trail) >= 2
+                    else [])
+            entities.append(self._entity(timestamp, f"trail/{rid}", lines=line[1]))
         return m.SceneUpdate(entities=entities)
 
     def collision(self, event: Event) -> None:
