@@ -8,6 +8,7 @@ one step as the baseline, and profiles the engine step.
 from __future__ import annotations
 
 import argparse
+import compileall
 import cProfile
 import datetime as dt
 import io
@@ -184,6 +185,10 @@ def main() -> int:
     def verdict(ok: bool) -> str:
         return "met" if ok else "NOT met"
 
+    # Python's bytecode of escortctl, as an install or a first import writes it: where
+    # PYTHONDONTWRITEBYTECODE is set (this project's machine sets it), a module edited since
+    # its .pyc was written is compiled again in every process (0.1-0.3 s of case 4's).
+    compileall.compile_dir(ROOT / "escortctl", quiet=1)
     # Warm the caches (derivatives, compiled kernel) once, as a second run would find them:
     # with --engine compiled, which compiles in the foreground (auto would take numpy on a
     # machine without the kernel and leave it compiling in the background).
@@ -302,15 +307,22 @@ def main() -> int:
     start_at = next(k for k, line in enumerate(lines) if "ncalls" in line)
     profile_text = "\n".join(lines[start_at:start_at + 13])
 
-    parts = [subprocess.run([sys.executable, "-c", BREAKDOWN.format(
-        case4=str(CASE4), log=str(work / "b.mcap"))], capture_output=True, text=True,
-        check=True).stdout.split() for _ in range(3)]
-    seconds = [statistics.median(float(p[k]) for p in parts) for k in range(6)]
+    parts = []
+    for _ in range(3):
+        start = time.perf_counter()
+        inside = subprocess.run([sys.executable, "-c", BREAKDOWN.format(
+            case4=str(CASE4), log=str(work / "b.mcap"))], capture_output=True, text=True,
+            check=True).stdout.split()
+        whole = time.perf_counter() - start
+        parts.append([*inside, whole - sum(float(x) for x in inside)])
+    seconds = [statistics.median(float(p[k]) for p in parts) for k in range(7)]
     names = ["import the command line (typer)",
              "import validation, runner, recorder (numpy, pydantic, foxglove, rich)",
              "validate case 4 (derivatives from the cache)", "import numba",
              "first kernel call: numba's runtime set-up and its cache load",
-             "simulate 20,000 steps and write 1,001 frames"]
+             "simulate 20,000 steps and write 1,001 frames",
+             "the interpreter's start and its teardown at exit (which `escortctl` skips, "
+             "escortctl.terminal.run_and_exit)"]
     breakdown = "\n".join(f"| {name} | {sec:.3f} s |" for name, sec in
                           zip(names, seconds, strict=True))
 

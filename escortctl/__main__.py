@@ -1,3 +1,3 @@
-from escortctl.cli import app
+from escortctl.cli import script
 
-app()
+script()

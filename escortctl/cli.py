@@ -392,3 +392,9 @@ def schema_command(
         sys.stdout.write(text)
     else:
         terminal.write_or_exit(output, "the schema", text, 1)
+
+
+def script() -> None:
+    """The ``escortctl`` console script and ``python -m escortctl``: :data:`app`, then a fast
+    exit (:func:`escortctl.terminal.run_and_exit`)."""
+    terminal.run_and_exit(app)

@@ -91,6 +91,43 @@ def one_blas_thread() -> None:
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
+def run_and_exit(app: Callable[[], Any]) -> NoReturn:
+    """Run the command line ``app`` as the process (the console script, ``python -m
+    escortctl``), then end the process without the interpreter's teardown.
+
+    The teardown frees every object of the process one by one, numba's and LLVM's many
+    among them: 0.1-0.2 s after ``escortctl run`` of case 4 on this project's 2-core
+    machine (a sixth of the whole process), for nothing a command still needs. What the
+    teardown would do that matters is done first, as the interpreter does it: the threads
+    that are not daemons are joined, the ``atexit`` functions run (temporary folders, process
+    pools, logging), and stdout and stderr are flushed. Every file a command writes is closed
+    before it returns (a log is renamed into place only when finished). Not for a test's
+    ``CliRunner``, which calls ``app`` itself.
+    """
+    import atexit
+    import contextlib
+    import os
+    import threading
+
+    try:
+        app()
+        code: Any = 0
+    except SystemExit as exc:
+        code = exc.code
+    if code is not None and not isinstance(code, int):  # sys.exit("text"), as Python does
+        print(code, file=sys.stderr)
+        code = 1
+    for thread in threading.enumerate():
+        if thread is not threading.current_thread() and not thread.daemon:
+            thread.join()
+    atexit._run_exitfuncs()
+    for stream in (sys.stdout, sys.stderr):
+        # (a closed pipe, as after | head: nothing more can be said)
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(code or 0)
+
+
 def ignore_file_size_signal() -> None:
     """Past ``ulimit -f`` the kernel sends SIGXFSZ, which kills the process mid-write; ignored,
     the write fails with EFBIG instead and is reported like a full disk."""

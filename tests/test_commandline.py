@@ -76,3 +76,50 @@ def test_what_python_would_print_reaches_stderr(monkeypatch):
     assert "RuntimeWarning: a warning a process would print" in done.stderr
     assert done.stderr.rstrip().endswith("ZeroDivisionError: a bug")
     assert "Traceback (most recent call last):" in done.stderr
+
+
+FAST_EXIT = """
+import atexit, sys, threading, time
+from pathlib import Path
+from escortctl import terminal
+
+def app():
+    atexit.register(lambda: Path(sys.argv[1], "atexit").write_text("ran"))
+    def late():
+        time.sleep(0.2)
+        Path(sys.argv[1], "thread").write_text("joined")
+    threading.Thread(target=late).start()
+    sys.stdout.write("no newline, still buffered")
+    sys.exit(sys.argv[2] if sys.argv[2] != "3" else 3)
+
+terminal.run_and_exit(app)
+"""
+
+
+@pytest.mark.parametrize("how, code, stderr", [("3", 3, ""), ("a message", 1, "a message\n")])
+def test_the_fast_exit_keeps_what_the_interpreter_s_exit_does(tmp_path, how, code, stderr):
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-c", FAST_EXIT, str(tmp_path), how],
+                          capture_output=True, text=True)
+    assert (done.returncode, done.stdout, done.stderr) == (
+        code, "no newline, still buffered", stderr)
+    assert (tmp_path / "atexit").read_text() == "ran"
+    assert (tmp_path / "thread").read_text() == "joined"
+
+
+def test_a_command_piped_into_a_reader_that_stops_ends_quietly(tmp_path):
+    import subprocess
+    import sys
+
+    log = tmp_path / "case-4.mcap"
+    runner.run(scenario.load(PAPER / "case-4.yaml"), log)  # its table: about 800 kB
+    child = subprocess.Popen([sys.executable, "-m", "escortctl", "export", str(log), "--what",
+                              "robots", "-o", "-"], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE)
+    assert child.stdout is not None and child.stderr is not None
+    assert child.stdout.read(10) == b"t_s,robot,"  # as `| head -c 10`: more than a pipe holds
+    child.stdout.close()
+    child.wait(timeout=60)
+    assert "Traceback" not in child.stderr.read().decode()
