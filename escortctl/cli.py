@@ -40,6 +40,7 @@ def main(
     """Simulate teams of unicycle robots escorting and patrolling a moving target."""
     terminal.ignore_file_size_signal()
     terminal.one_blas_thread()
+    terminal.no_pydantic_plugins()
 
 
 @app.command("validate")

@@ -128,6 +128,22 @@ def run_and_exit(app: Callable[[], Any]) -> NoReturn:
     os._exit(code or 0)
 
 
+def no_pydantic_plugins() -> None:
+    """No pydantic plugins in a command's process, unless the user's environment says
+    otherwise (``PYDANTIC_DISABLE_PLUGINS`` set, even to ""): set before the scenario model
+    builds its validators, where pydantic looks for plugins.
+
+    pydantic finds its plugins by reading the entry points of every installed package
+    (``importlib.metadata``): 20-30 ms of every command on this project's machine with its 70
+    packages, more in a larger environment, for instrumentation of escortctl's own
+    validation that no command wants. typer does the same while it builds its own parameter
+    validators. The Python API leaves pydantic as the user set it up.
+    """
+    import os
+
+    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
+
+
 def ignore_file_size_signal() -> None:
     """Past ``ulimit -f`` the kernel sends SIGXFSZ, which kills the process mid-write; ignored,
     the write fails with EFBIG instead and is reported like a full disk."""
