@@ -102,7 +102,8 @@ def run_and_exit(app: Callable[[], Any]) -> NoReturn:
     that are not daemons are joined, the ``atexit`` functions run (temporary folders, process
     pools, logging), and stdout and stderr are flushed. Every file a command writes is closed
     before it returns (a log is renamed into place only when finished). Not for a test's
-    ``CliRunner``, which calls ``app`` itself.
+    ``CliRunner``, which calls ``app`` itself. (``threading._shutdown`` is private, but it is
+    the very function the interpreter calls there; should it go, the threads are joined.)
     """
     import atexit
     import contextlib
@@ -117,9 +118,15 @@ def run_and_exit(app: Callable[[], Any]) -> NoReturn:
     if code is not None and not isinstance(code, int):  # sys.exit("text"), as Python does
         print(code, file=sys.stderr)
         code = 1
-    for thread in threading.enumerate():
-        if thread is not threading.current_thread() and not thread.daemon:
-            thread.join()
+    # The interpreter's own first step of its exit: the threading module's exit functions
+    # (an executor's, which tell its idle workers to end), then every non-daemon thread joined.
+    shutdown = getattr(threading, "_shutdown", None)
+    if shutdown is not None and threading.current_thread() is threading.main_thread():
+        shutdown()
+    else:  # (a Python without it)
+        for thread in threading.enumerate():
+            if thread is not threading.current_thread() and not thread.daemon:
+                thread.join()
     atexit._run_exitfuncs()
     for stream in (sys.stdout, sys.stderr):
         # (a closed pipe, as after | head: nothing more can be said)

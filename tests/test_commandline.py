@@ -89,6 +89,10 @@ def app():
         time.sleep(0.2)
         Path(sys.argv[1], "thread").write_text("joined")
     threading.Thread(target=late).start()
+    global pool  # kept, never shut down: its idle worker waits to be told to end
+    from concurrent.futures import ThreadPoolExecutor
+    pool = ThreadPoolExecutor(1)
+    pool.submit(print, end="")
     sys.stdout.write("no newline, still buffered")
     sys.exit(sys.argv[2] if sys.argv[2] != "3" else 3)
 
@@ -102,7 +106,7 @@ def test_the_fast_exit_keeps_what_the_interpreter_s_exit_does(tmp_path, how, cod
     import sys
 
     done = subprocess.run([sys.executable, "-c", FAST_EXIT, str(tmp_path), how],
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, timeout=60)
     assert (done.returncode, done.stdout, done.stderr) == (
         code, "no newline, still buffered", stderr)
     assert (tmp_path / "atexit").read_text() == "ran"
