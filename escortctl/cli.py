@@ -396,6 +396,5 @@ def schema_command(
 
 
 def script() -> None:
-    """The ``escortctl`` console script and ``python -m escortctl``: :data:`app`, then a fast
-    exit (:func:`escortctl.terminal.run_and_exit`)."""
+    """The console script and ``python -m escortctl``: :func:`terminal.run_and_exit`."""
     terminal.run_and_exit(app)
