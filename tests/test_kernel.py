@@ -492,7 +492,8 @@ def test_each_variant_s_background_compile_has_its_command_and_its_own_pid_file(
     for every_core, flag, name in ((False, [], "warming.pid"),
                                    (True, ["--every-core"], "warming-every-core.pid")):
         assert warm.start("elsewhere", every_core)
-        assert commands[-1] == [sys.executable, "-m", "escortctl.engine.warm", *flag]
+        assert commands[-1] == [sys.executable, "-m", "escortctl.engine.warm", *flag,
+                                "--lock", str(tmp_path / name)]
         assert warm.lock_path("elsewhere", every_core) == tmp_path / name
         assert (tmp_path / name).read_text() == str(os.getpid())
         assert warm.warming("elsewhere", every_core)
@@ -504,6 +505,14 @@ def test_each_variant_s_background_compile_has_its_command_and_its_own_pid_file(
     warm.main(["--every-core"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["warming.pid"]
     warm.main([])
+    assert list(tmp_path.iterdir()) == []
+    # Without a digest folder the run puts the file beside numba's folder; the warmer is
+    # told where (--lock), and removes that one.
+    monkeypatch.setattr(digest, "cache_directory", lambda *args: None)
+    beside = tmp_path / "numba"
+    assert warm.start(str(beside))
+    assert commands[-1][-2:] == ["--lock", str(tmp_path / "warming.pid")]
+    warm.main(commands[-1][3:])
     assert list(tmp_path.iterdir()) == []
 
 

@@ -89,7 +89,7 @@ def start(cache_folder: str, every_core: bool = False) -> bool:
         lock.parent.mkdir(parents=True, exist_ok=True)
         child = subprocess.Popen(
             [sys.executable, "-m", "escortctl.engine.warm",
-             *(["--every-core"] if every_core else [])],
+             *(["--every-core"] if every_core else []), "--lock", str(lock)],
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
             start_new_session=True)
         lock.write_text(str(child.pid))
@@ -101,7 +101,8 @@ def start(cache_folder: str, every_core: bool = False) -> bool:
 def main(argv: list[str] | None = None) -> None:
     """Compile (or load) the one-core kernel variant by running a tiny team; with
     ``--every-core``, the every-core variant instead (a team of :data:`PARALLEL_FROM
-    <escortctl.engine.compiled.PARALLEL_FROM>`).
+    <escortctl.engine.compiled.PARALLEL_FROM>`); ``--lock PATH``: the lock file to remove as
+    it ends (:func:`start` passes the one it wrote; without it, :func:`lock_path`'s).
 
     A short run starts the warmer of the variant it needs (:func:`start`). The test suite
     starts one of each as it begins, so that the two compile on the two cores while its
@@ -114,6 +115,9 @@ def main(argv: list[str] | None = None) -> None:
 
     args = sys.argv[1:] if argv is None else argv
     every_core = "--every-core" in args
+    # The lock file the run that started this one wrote (--lock), wherever it put it.
+    lock = (Path(args[args.index("--lock") + 1]) if "--lock" in args[:-1]
+            else lock_path("", every_core))
     try:
         with contextlib.ExitStack() as held:
             if every_core:
@@ -125,7 +129,7 @@ def main(argv: list[str] | None = None) -> None:
     finally:
         # Gone with this process: a pid the system later gives another process must not
         # read as a compile still running (runs would keep taking numpy for nothing).
-        done(os.getpid(), lock_path("", every_core))
+        done(os.getpid(), lock)
 
 
 def _ring(n: int) -> Any:
