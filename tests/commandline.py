@@ -83,3 +83,10 @@ def process(*args: str, cwd: Path | str | None = None,
     """``python -m escortctl ARGS`` in a new process (``options`` go to ``subprocess.run``)."""
     return subprocess.run([sys.executable, "-m", "escortctl", *map(str, args)],
                           capture_output=True, text=True, cwd=cwd, **options)
+
+
+def python_output(code: str) -> str:
+    """What ``python -c code`` prints in a new process, which must succeed."""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return done.stdout

@@ -5,7 +5,6 @@ round-tripping, and ``escortctl show`` / ``export``."""
 from __future__ import annotations
 
 import json
-import subprocess
 import sys
 
 import numpy as np
@@ -16,7 +15,7 @@ import escortctl as ec
 from escortctl.api import writing
 from escortctl.reports import check as checking
 
-from .commandline import cli
+from .commandline import cli, python_output
 from .conftest import PAPER, ROOT, state_dict
 
 #: Case 4, short: 2,000 numpy steps (a fraction of a second).
@@ -56,9 +55,8 @@ def test_import_is_cheap_and_the_names_are_there():
             "names = [n for n in ec.__all__ if n != '__version__']\n"
             "assert all(callable(getattr(ec, n)) for n in names)\n"
             "print(sorted(names))\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    assert "load_scenario" in done.stdout and "read_log" in done.stdout
+    said = python_output(code)
+    assert "load_scenario" in said and "read_log" in said
     import escortctl.sweep.spec  # noqa: F401  # binds ec.sweep to the subpackage: still callable
 
     assert callable(ec.sweep)

@@ -18,7 +18,7 @@ from escortctl import run as runner
 from escortctl.engine import jit, kernel, probing, proximity, tally
 from escortctl.method.estimator import Estimator
 
-from .commandline import cli
+from .commandline import cli, python_output
 from .conftest import PAPER, ROOT, SCENARIOS
 
 #: The tests that run the compiled kernel; the others (and tests/test_kernel_primitives.py, the
@@ -216,9 +216,7 @@ def test_without_numba_auto_runs_numpy_and_compiled_says_why():
         "print(engine.choose_engine(problem), engine.simulate(problem).status)\n"
         "try:\n    engine.choose_engine(problem, 'compiled')\n"
         "except engine.EngineUnavailableError as exc:\n    print(exc)\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.splitlines() == [
+    assert python_output(script).splitlines() == [
         "numpy completed",
         "the compiled engine cannot run this scenario: numba is not installed "
         "(pip install 'escortctl[fast]')"]
@@ -255,9 +253,7 @@ def test_loading_the_kernel_imports_no_scipy_linalg_and_leaves_it_importable():
         "engine.simulate(loaded.problem, engine='compiled')\n"
         "print('scipy.linalg' in sys.modules)\n"
         "import scipy.linalg\nprint(scipy.linalg.solve([[2.0]], [4.0])[0])\n")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.split() == ["False", "2.0"], done.stdout
+    assert python_output(script).split() == ["False", "2.0"]
     # Where scipy.linalg is already imported, the block leaves it be.
     import scipy.linalg
 
