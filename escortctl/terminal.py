@@ -102,14 +102,19 @@ def run_and_exit(app: Callable[[], Any]) -> NoReturn:
     that are not daemons are joined, the ``atexit`` functions run (temporary folders, process
     pools, logging), and stdout and stderr are flushed. Every file a command writes is closed
     before it returns (a log is renamed into place only when finished). Not for a test's
-    ``CliRunner``, which calls ``app`` itself. (``threading._shutdown`` is private, but it is
-    the very function the interpreter calls there; should it go, the threads are joined.)
+    ``CliRunner``, which calls ``app`` itself, nor under a profiler, a tracer or a debugger
+    (``python -m cProfile``, coverage, pdb), which report after the program returns.
+    (``threading._shutdown`` is private, but it is the very function the interpreter calls
+    there; should it go, the threads are joined.)
     """
     import atexit
     import contextlib
     import os
     import threading
 
+    if sys.getprofile() is not None or sys.gettrace() is not None:
+        app()  # a profiler, coverage or a debugger: the ordinary exit, after which they report
+        sys.exit(0)
     try:
         app()
         code: Any = 0

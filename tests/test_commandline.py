@@ -127,3 +127,15 @@ def test_a_command_piped_into_a_reader_that_stops_ends_quietly(tmp_path):
     child.stdout.close()
     child.wait(timeout=60)
     assert "Traceback" not in child.stderr.read().decode()
+
+
+def test_under_a_profiler_the_command_exits_as_python_does_and_the_profile_is_written(tmp_path):
+    import pstats
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(tmp_path / "p.prof"),
+                           "-m", "escortctl", "validate", "nothere.yaml"], capture_output=True,
+                          text=True, cwd=tmp_path)
+    assert "nothere.yaml: cannot read the file" in done.stderr  # (cProfile exits 0 whatever)
+    assert pstats.Stats(str(tmp_path / "p.prof")).total_calls > 0
