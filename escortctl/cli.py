@@ -40,7 +40,6 @@ def main(
     """Simulate teams of unicycle robots escorting and patrolling a moving target."""
     terminal.ignore_file_size_signal()
     terminal.one_blas_thread()
-    terminal.no_pydantic_plugins()
 
 
 @app.command("validate")
@@ -397,4 +396,5 @@ def schema_command(
 
 def script() -> None:
     """The console script and ``python -m escortctl``: :func:`terminal.run_and_exit`."""
+    terminal.no_pydantic_plugins()
     terminal.run_and_exit(app)

@@ -15,6 +15,8 @@ fast.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import functools
 import inspect
 import sys
@@ -103,53 +105,90 @@ def run_and_exit(app: Callable[[], Any]) -> NoReturn:
     pools, logging), and stdout and stderr are flushed. Every file a command writes is closed
     before it returns (a log is renamed into place only when finished). Not for a test's
     ``CliRunner``, which calls ``app`` itself, nor under a profiler, a tracer or a debugger
-    (``python -m cProfile``, coverage, pdb), which report after the program returns.
+    (``python -m cProfile``, coverage, pdb), which report after the program returns, nor off
+    the main thread (then ``app`` is not the program).
     (``threading._shutdown`` is private, but it is the very function the interpreter calls
     there; should it go, the threads are joined.)
     """
     import atexit
-    import contextlib
     import os
     import threading
 
-    if sys.getprofile() is not None or sys.gettrace() is not None:
-        app()  # a profiler, coverage or a debugger: the ordinary exit, after which they report
+    if (sys.getprofile() is not None or sys.gettrace() is not None
+            or threading.current_thread() is not threading.main_thread()):
+        app()  # a profiler, coverage or a debugger (they report after), or not the program
         sys.exit(0)
+    said = False  # that the output could not be written
     try:
         app()
         code: Any = 0
     except SystemExit as exc:
         code = exc.code
+    except OSError as exc:  # what a command prints, to a full disk (its files say their own)
+        if exc.errno not in _CANNOT_WRITE:
+            raise
+        said = _cannot_write(exc)
+        code = 1
     if code is not None and not isinstance(code, int):  # sys.exit("text"), as Python does
         print(code, file=sys.stderr)
         code = 1
     # The interpreter's own first step of its exit: the threading module's exit functions
     # (an executor's, which tell its idle workers to end), then every non-daemon thread joined.
     shutdown = getattr(threading, "_shutdown", None)
-    if shutdown is not None and threading.current_thread() is threading.main_thread():
+    if shutdown is not None:
         shutdown()
     else:  # (a Python without it)
         for thread in threading.enumerate():
-            if thread is not threading.current_thread() and not thread.daemon:
+            if thread is not threading.main_thread() and not thread.daemon:
                 thread.join()
     atexit._run_exitfuncs()
+    os._exit(_flushed(code or 0, said))
+
+
+#: The errors of a write that the disk refused.
+_CANNOT_WRITE = frozenset((errno.ENOSPC, errno.EFBIG, errno.EIO, errno.EDQUOT))
+
+
+def _cannot_write(exc: OSError) -> bool:
+    """Say on stderr, in one line, that the output could not be written."""
+    with contextlib.suppress(Exception):
+        print(f"escortctl: the output could not be written: {exc.strerror}", file=sys.stderr,
+              flush=True)
+    return True
+
+
+def _flushed(code: int, said: bool) -> int:
+    """Flush stdout and stderr as the interpreter does at its exit: a reader that stopped
+    reading (``| head``) ends the output quietly; any other failure (a full disk, a file past
+    ``ulimit -f``) is said on stderr in one line, exit 1 unless the command had already
+    failed (Python would print a traceback and exit 120), as when a command's own print
+    fails; not said again if ``said``."""
     for stream in (sys.stdout, sys.stderr):
-        # (a closed pipe, as after | head: nothing more can be said)
-        with contextlib.suppress(OSError, ValueError):
+        if stream is None:  # (started with that stream closed)
+            continue
+        try:
             stream.flush()
-    os._exit(code or 0)
+        except (BrokenPipeError, ValueError):  # (ValueError: closed already)
+            pass
+        except OSError as exc:
+            if stream is sys.stdout and not said:
+                said = _cannot_write(exc)
+            code = code or 1
+    return code
 
 
 def no_pydantic_plugins() -> None:
-    """No pydantic plugins in a command's process, unless the user's environment says
-    otherwise (``PYDANTIC_DISABLE_PLUGINS`` set, even to ""): set before the scenario model
-    builds its validators, where pydantic looks for plugins.
+    """No pydantic plugins in a command's process (the console script's, ``python -m
+    escortctl``'s), unless the user's environment says otherwise (``PYDANTIC_DISABLE_PLUGINS``
+    set, even to ""): set before the scenario model builds its validators, where pydantic
+    looks for plugins.
 
     pydantic finds its plugins by reading the entry points of every installed package
     (``importlib.metadata``): 20-30 ms of every command on this project's machine with its 70
     packages, more in a larger environment, for instrumentation of escortctl's own
     validation that no command wants. typer does the same while it builds its own parameter
-    validators. The Python API leaves pydantic as the user set it up.
+    validators. The Python API, and a command run in a process of the user's (typer's
+    ``CliRunner``), leave pydantic as the user set it up.
     """
     import os
 

@@ -133,23 +133,30 @@ def test_a_command_loads_no_pydantic_plugin_unless_the_user_chose(chosen):
     # pydantic would read every installed package's entry points to find its plugins.
     case4 = str(ROOT / "scenarios" / "paper" / "case-4.yaml")
     code = (f"import sys; sys.argv = ['escortctl', 'validate', {case4!r}]\n"
-            "import importlib.metadata as metadata\n"
+            "import atexit, os, importlib.metadata as metadata\n"
             "real = metadata.entry_points\n"
             "def spy(**selection):\n"
             "    print('looked for', selection.get('group'), file=sys.stderr)\n"
             "    return real(**selection)\n"
             "metadata.entry_points = spy\n"
-            "from escortctl.cli import app\n"
-            "try:\n    app()\nexcept SystemExit:\n    pass\n"
-            "import os\n"
-            "print(repr(os.environ.get('PYDANTIC_DISABLE_PLUGINS')), file=sys.stderr)\n")
+            "atexit.register(lambda: print(repr(os.environ.get('PYDANTIC_DISABLE_PLUGINS')),"
+            " file=sys.stderr))\n"
+            "from escortctl.cli import script\n"
+            "script()\n")
     env = {k: v for k, v in os.environ.items() if k != "PYDANTIC_DISABLE_PLUGINS"}
     if chosen is not None:
         env["PYDANTIC_DISABLE_PLUGINS"] = chosen
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=env)
     lines = done.stderr.strip().splitlines()
-    assert lines[-1] == repr("__all__" if chosen is None else chosen), done.stderr
+    assert done.returncode == 0 and lines[-1] == repr("__all__" if chosen is None else chosen)
     # "" turns none off, "logfire" that one only: pydantic then looks for the others.
     assert ("looked for pydantic" in lines) == (chosen is not None), done.stderr
 
+
+def test_a_command_in_the_user_s_own_process_leaves_pydantic_s_plugins_alone(monkeypatch):
+    from .commandline import cli
+
+    monkeypatch.delenv("PYDANTIC_DISABLE_PLUGINS", raising=False)
+    assert cli("validate", str(ROOT / "scenarios" / "paper" / "case-4.yaml")).returncode == 0
+    assert "PYDANTIC_DISABLE_PLUGINS" not in os.environ

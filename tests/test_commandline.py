@@ -139,3 +139,41 @@ def test_under_a_profiler_the_command_exits_as_python_does_and_the_profile_is_wr
                           text=True, cwd=tmp_path)
     assert "nothere.yaml: cannot read the file" in done.stderr  # (cProfile exits 0 whatever)
     assert pstats.Stats(str(tmp_path / "p.prof")).total_calls > 0
+
+
+def test_a_command_with_its_output_closed_or_failing_says_so_and_exits_as_python_does():
+    import os
+    import subprocess
+    import sys
+
+    case = str(PAPER / "case-4.yaml")
+    # Started with stdout closed: the command runs, and there is nothing to flush.
+    closed = subprocess.run(["bash", "-c", f"{sys.executable} -m escortctl validate {case} >&-"],
+                            capture_output=True, text=True)
+    assert closed.returncode == 0 and "Traceback" not in closed.stderr, closed.stderr
+    # An output the disk refuses, printed at once or at the exit's flush: one line, exit 1.
+    for unbuffered in ("1", ""):
+        full = subprocess.run(["bash", "-c", f"{sys.executable} -m escortctl schema > /dev/full"],
+                              capture_output=True, text=True,
+                              env={**os.environ, "PYTHONUNBUFFERED": unbuffered})
+        assert (full.returncode, full.stderr) == (
+            1, "escortctl: the output could not be written: No space left on device\n")
+    small = subprocess.run(["bash", "-c", f"{sys.executable} -m escortctl --version"
+                            " > /dev/full"], capture_output=True, text=True,
+                           env={**os.environ, "PYTHONUNBUFFERED": ""})
+    assert (small.returncode, small.stderr) == (  # (written at the exit's flush)
+        1, "escortctl: the output could not be written: No space left on device\n")
+
+
+def test_off_the_main_thread_the_fast_exit_is_an_ordinary_one():
+    import subprocess
+    import sys
+
+    code = ("import sys, threading\nfrom escortctl import terminal\n"
+            "def app():\n    sys.exit(3)\n"
+            "thread = threading.Thread(target=terminal.run_and_exit, args=(app,))\n"
+            "thread.start(); thread.join(30)\nprint('back', thread.is_alive())\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 0 and done.stdout.strip() == "back False", done.stderr
+

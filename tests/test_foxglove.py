@@ -167,3 +167,31 @@ def test_frames_written_in_blocks_are_the_frames_written_one_by_one(monkeypatch,
     assert len(single) > 3 * 100 and blocks == single
     if "star" in name:
         assert any("contact" in e.message or "collision" in e.message for e in report.events)
+
+
+@pytest.mark.parametrize("block", [1, 256])
+def test_a_ctrl_c_while_frames_are_written_loses_none_the_engine_made(monkeypatch, tmp_path,
+                                                                      block):
+    from escortctl.log import writer
+
+    monkeypatch.setattr(writer, "BLOCK_FRAMES", block)
+    real, calls = logscene.Scene.update, []
+
+    def update(self, *args):
+        calls.append(1)
+        if len(calls) == 300:
+            raise KeyboardInterrupt
+        return real(self, *args)
+
+    monkeypatch.setattr(logscene.Scene, "update", update)
+    kept, given = writer.Recorder.write, []  # the frames the engine gave the recorder
+
+    def write(self, frame):
+        given.append(frame.step)
+        kept(self, frame)
+
+    monkeypatch.setattr(writer.Recorder, "write", write)
+    report = runner.run(scenario.load(PAPER / "case-4.yaml"), tmp_path / "stopped.mcap")
+    assert report.status == "interrupted"
+    states = [m for m in _messages(tmp_path / "stopped.mcap") if m[0] == "/escort/state"]
+    assert len(states) == len(given) >= 300

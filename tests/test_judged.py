@@ -184,7 +184,8 @@ def test_robots_on_one_point_are_close_to_their_group_s_first_robot_not_chained(
     # wider than twice the distance, each robot in one group at most.
     row = np.stack([0.1 * np.arange(30), np.zeros(30)], axis=1)
     groups = collocated(row, radius)
-    assert len(groups) > 1 and sorted(r for g in groups for r in g) == list(range(30))
+    members = [r for g in groups for r in g]
+    assert len(groups) > 1 and len(members) == len(set(members)) > 20
     assert all(np.ptp(row[g, 0]) <= 2 * one_point(radius, 30) for g in groups)
     # The whole team on one point is one group, robots far apart are in none, failed robots
     # are left out, and bodies add their radii.
@@ -192,6 +193,11 @@ def test_robots_on_one_point_are_close_to_their_group_s_first_robot_not_chained(
     pairs = np.array([[0, 0], [10, 0], [0, 1e-6], [10, 1e-3], [-10, 0]])
     assert collocated(pairs, radius) == [[0, 2], [1, 3]]
     assert collocated(pairs, radius, active=np.array([1, 1, 0, 1, 1], bool)) == [[1, 3]]
+    # Robots that coincide are grouped before a robot near the edge of the distance can take
+    # some of them (it would have left the one 1 cm away out), whatever their order.
+    edge = np.array([[5.0 - 0.395, 0.0], [5.0, 0.0], [5.0, 0.0], [5.01, 0.0]])
+    assert collocated(edge, radius) == [[0, 1, 2, 3]]
+    assert collocated(edge[[1, 2, 3, 0]], radius) == [[0, 1, 2, 3]]
     far = np.array([[0.0, 0.0], [1.0, 0.0]])
     assert collocated(far, radius) == []
     assert collocated(far, radius, body=np.array([0.35, 0.35])) == [[0, 1]]

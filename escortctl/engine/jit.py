@@ -41,15 +41,20 @@ PRANGE_ONLY: Any = None
 def _without_scipy_linalg() -> Iterator[None]:
     """Imports within which ``scipy.linalg`` cannot be imported, unless it already is.
 
-    numba, as it registers its numpy implementations (on its first compile or cache load in
-    a process), imports ``scipy.linalg.cython_blas`` once to decide whether its 1-D ``np.dot``
-    may call BLAS. That imports all of ``scipy.linalg``: 0.07-0.1 s of every run's start
-    here, for a kernel that calls no BLAS. Within this block numba finds no BLAS and keeps
-    its own loop for that one case; every other linear-algebra function of numba asks again
-    when it is compiled, and finds it then, since the block restores the import. Should a
-    later numba look elsewhere, nothing breaks: the start costs what it did.
+    numba's ``numba.np.arraymath``, as it is imported (here, or on the first compile or cache
+    load in a process), imports ``scipy.linalg.cython_blas`` once to decide whether its
+    ``np.correlate`` and ``np.convolve`` may call BLAS (``_HAVE_BLAS``, kept for the
+    process). That imports all of ``scipy.linalg``: 0.07-0.1 s of every run's start here, for
+    a kernel that calls neither. Within this block numba finds no BLAS and keeps its own loop
+    for those two; ``np.dot`` and numba's other linear algebra ask again when they are
+    compiled (``ensure_blas``), and find it then, since the block restores the import. Should
+    a later numba look elsewhere, nothing breaks: the start costs what it did. Only while
+    this is the process's one thread: another thread importing ``scipy.linalg`` meanwhile
+    would fail.
     """
-    if "scipy.linalg" in sys.modules:
+    import threading
+
+    if "scipy.linalg" in sys.modules or threading.active_count() > 1:
         yield
         return
     sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  # (import raises ImportError)

@@ -297,12 +297,15 @@ def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = No
     Twisted states with q = -1 put a whole ring on one point, and others pairs and triples:
     the winding says the spacing cannot be met, this says what the robots physically did.
 
-    A group is a robot and every later robot within that distance of it that no earlier group
-    holds (robots taken in scenario order), so that a group never spans more than twice the
-    distance: closeness chained from robot to robot would call a crowded ring of robots a few
-    centimetres apart one point metres across. A robot with no other within the distance
-    (its nearest neighbour, found first in O(n log n)) is in no group, and a group's search
-    returns its own robots only, so a whole team on one point costs one search.
+    A group is a robot and every other robot within that distance of it that no group formed
+    before holds, so that a group never spans more than twice the distance: closeness chained
+    from robot to robot would call a crowded ring of robots a few centimetres apart one point
+    metres across. Robots found the groups in the order of their nearest neighbour's
+    distance, closest first (ties in scenario order): robots that coincide found a group
+    before a robot near its edge could take some of them and leave the others out. A robot
+    with no other within the distance (its nearest neighbour, found first in O(n log n)) is
+    in no group, and the robots a search finds join at once, so a whole team on one point
+    costs one search. Groups are listed by their first robot, each in scenario order.
     """
     n = position.shape[0]
     keep = np.ones(n, bool) if active is None else np.asarray(active, bool)
@@ -319,19 +322,20 @@ def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = No
     nearest, _ = tree.query(points, k=2)
     reach = base + bodies[index] + largest  # a partner of robot k is within this
     candidates = np.flatnonzero(nearest[:, 1] < reach)
+    candidates = candidates[np.argsort(nearest[candidates, 1], kind="stable")]
     grouped = np.zeros(index.size, bool)
     groups = []
     for k in candidates.tolist():
         if grouped[k]:
             continue
         near = np.asarray(tree.query_ball_point(points[k], reach[k]), dtype=np.int64)
-        near = near[~grouped[near] & (near > k)]
+        near = near[~grouped[near] & (near != k)]
         gap = np.hypot(*(points[near] - points[k]).T)
         near = near[gap < base + bodies[index[k]] + bodies[index[near]]]
         if near.size:
             grouped[near] = grouped[k] = True
-            groups.append([int(index[k]), *sorted(int(v) for v in index[near])])
-    return groups
+            groups.append(sorted(int(v) for v in index[[k, *near.tolist()]]))
+    return sorted(groups)
 
 
 def edge_names(ids: Sequence[str], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:

@@ -199,7 +199,11 @@ class Recorder:
             self.flush()
 
     def flush(self) -> None:
-        """Write the frames kept so far, in order (before an event, and at the end)."""
+        """Write the frames kept so far, in order (before an event, and at the end).
+
+        Should a Ctrl-C (or SIGTERM, raised as one) land here, the frames not yet begun stay
+        kept: the run ends interrupted, and :meth:`finish` writes them, so that the log holds
+        every frame the engine produced, as when each frame was written as it came."""
         frames, self.pending = self.pending, []
         if not frames:
             return
@@ -207,13 +211,18 @@ class Recorder:
         # collector, which then walks every object of the process (pydantic, sympy, ...).
         collecting = gc.isenabled()
         gc.disable()
+        begun = [0]
         try:
-            self._write_block(frames)
+            self._write_block(frames, begun)
+        except BaseException:
+            self.pending = frames[begun[0]:] + self.pending
+            raise
         finally:
             if collecting:
                 gc.enable()
 
-    def _write_block(self, frames: list[Frame]) -> None:
+    def _write_block(self, frames: list[Frame], begun: list[int]) -> None:
+        """Write ``frames``, counting in ``begun[0]`` those whose writing has begun."""
         g = self._geometry(frames)
         t_ns = [time_ns(frame.step, self.problem.dt) for frame in frames]
         if self.encoding == "protobuf":
@@ -225,6 +234,7 @@ class Recorder:
                                                                    "nsec": t % NS}))
                       for k, (frame, t) in enumerate(zip(frames, t_ns, strict=True))]
         for frame, t, state in zip(frames, t_ns, states, strict=True):
+            begun[0] += 1
             self.state.log(state, log_time=t)
             pose = frame.pose[0]
             timestamp = self.m.Timestamp(t // NS, t % NS)
