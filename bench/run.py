@@ -322,7 +322,7 @@ def main() -> int:
              "first kernel call: numba's runtime set-up and its cache load",
              "simulate 20,000 steps and write 1,001 frames",
              "the interpreter's start and its teardown at exit (which `escortctl` skips, "
-             "escortctl.terminal.run_and_exit)"]
+             "escortctl.process.run_and_exit)"]
     breakdown = "\n".join(f"| {name} | {sec:.3f} s |" for name, sec in
                           zip(names, seconds, strict=True))
 

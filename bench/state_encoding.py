@@ -132,7 +132,7 @@ def encoding_rows(work: Path, repeats: int) -> list[tuple[str, float, float, flo
 
     from escortctl import engine, scenario
     from escortctl.evaluation.measures import geometry
-    from escortctl.log.writer import NS, Recorder, _kept
+    from escortctl.log.writer import NS, Recorder
     from escortctl.method.graph import incidence
 
     loaded = scenario.load(work / "ring-1000.yaml", ["simulation.duration=0.2",
@@ -156,7 +156,7 @@ def encoding_rows(work: Path, repeats: int) -> list[tuple[str, float, float, flo
                 # As the recorder encodes them: a block of frames at a time (a block of
                 # recorder.block identical frames, per frame).
                 block = recorder.block
-                kept = [_kept(frame)] * block
+                kept = [frame.copy()] * block
                 g_block = recorder._geometry(kept)
 
                 def encode(r=recorder, kept=kept, g_block=g_block, block=block) -> bytes:

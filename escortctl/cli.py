@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from escortctl import options, terminal
+from escortctl import options, process, terminal
 
 #: Which engine simulates (escortctl.options.Engine).
 Engine = options.Engine
@@ -38,8 +38,8 @@ def main(
     version: options.VersionOption = False,
 ) -> None:
     """Simulate teams of unicycle robots escorting and patrolling a moving target."""
-    terminal.ignore_file_size_signal()
-    terminal.one_blas_thread()
+    process.ignore_file_size_signal()
+    process.one_blas_thread()
 
 
 @app.command("validate")
@@ -395,6 +395,6 @@ def schema_command(
 
 
 def script() -> None:
-    """The console script and ``python -m escortctl``: :func:`terminal.run_and_exit`."""
-    terminal.no_pydantic_plugins()
-    terminal.run_and_exit(app)
+    """The console script and ``python -m escortctl``: :func:`process.run_and_exit`."""
+    process.no_pydantic_plugins()
+    process.run_and_exit(app)

@@ -1,5 +1,6 @@
 """The command line's side of the terminal: lines to the right stream, progress bars, the
-library's errors turned into one line on stderr and an exit code, and the process set-up.
+library's errors turned into one line on stderr and an exit code (the process's own set-up
+and end are :mod:`escortctl.process`'s).
 
 Every usage error is one line, ``escortctl COMMAND: OPTION: what is wrong (what is
 accepted)``, exit 2: click's own (an unknown option, a missing argument, a value of the wrong
@@ -15,8 +16,6 @@ fast.
 
 from __future__ import annotations
 
-import contextlib
-import errno
 import functools
 import inspect
 import sys
@@ -69,139 +68,6 @@ def deferred_enum(name: str, members: Callable[[], Iterable[str]]) -> type[StrEn
 
     Choices.__name__ = Choices.__qualname__ = name
     return Choices
-
-
-#: What OpenBLAS (numpy's BLAS) reads for its number of threads, in its order.
-BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
-
-
-def one_blas_thread() -> None:
-    """One BLAS thread, unless the user chose a number: set before numpy is first imported
-    (the commands import it), since OpenBLAS reads it when it loads.
-
-    Starting its thread pool cost every command 50 ms of its start-up on this project's
-    2-core machine (of validate's 0.3 s), and while another process kept a core busy its
-    threads made the dense eigenvalue problem of validating a ring of 300, 1,000 or 2,000
-    robots take 0.87, 2.7 and 4.7 s instead of 0.004, 0.08 and 0.63 s with one thread; with
-    the cores free, two threads took 0.05 and 0.39 s at 1,000 and 2,000. Most of escortctl's
-    numerics are elementwise or small, and the compiled engine has threads of its own
-    (numba's), which this leaves alone; ``OPENBLAS_NUM_THREADS=2`` gives the two back.
-    """
-    import os
-
-    if not any(os.environ.get(name) for name in BLAS_THREADS):
-        os.environ["OPENBLAS_NUM_THREADS"] = "1"
-
-
-def run_and_exit(app: Callable[[], Any]) -> NoReturn:
-    """Run the command line ``app`` as the process (the console script, ``python -m
-    escortctl``), then end the process without the interpreter's teardown.
-
-    The teardown frees every object of the process one by one, numba's and LLVM's many
-    among them: 0.1-0.2 s after ``escortctl run`` of case 4 on this project's 2-core
-    machine (a sixth of the whole process), for nothing a command still needs. What the
-    teardown would do that matters is done first, as the interpreter does it: the threads
-    that are not daemons are joined, the ``atexit`` functions run (temporary folders, process
-    pools, logging), and stdout and stderr are flushed. Every file a command writes is closed
-    before it returns (a log is renamed into place only when finished). Not for a test's
-    ``CliRunner``, which calls ``app`` itself, nor under a profiler, a tracer or a debugger
-    (``python -m cProfile``, coverage, pdb), which report after the program returns, nor off
-    the main thread (then ``app`` is not the program).
-    (``threading._shutdown`` is private, but it is the very function the interpreter calls
-    there; should it go, the threads are joined.)
-    """
-    import atexit
-    import os
-    import threading
-
-    if (sys.getprofile() is not None or sys.gettrace() is not None
-            or threading.current_thread() is not threading.main_thread()):
-        app()  # a profiler, coverage or a debugger (they report after), or not the program
-        sys.exit(0)
-    said = False  # that the output could not be written
-    try:
-        app()
-        code: Any = 0
-    except SystemExit as exc:
-        code = exc.code
-    except OSError as exc:  # what a command prints, to a full disk (its files say their own)
-        if exc.errno not in _CANNOT_WRITE:
-            raise
-        said = _cannot_write(exc)
-        code = 1
-    if code is not None and not isinstance(code, int):  # sys.exit("text"), as Python does
-        print(code, file=sys.stderr)
-        code = 1
-    # The interpreter's own first step of its exit: the threading module's exit functions
-    # (an executor's, which tell its idle workers to end), then every non-daemon thread joined.
-    shutdown = getattr(threading, "_shutdown", None)
-    if shutdown is not None:
-        shutdown()
-    else:  # (a Python without it)
-        for thread in threading.enumerate():
-            if thread is not threading.main_thread() and not thread.daemon:
-                thread.join()
-    atexit._run_exitfuncs()
-    os._exit(_flushed(code or 0, said))
-
-
-#: The errors of a write that the disk refused.
-_CANNOT_WRITE = frozenset((errno.ENOSPC, errno.EFBIG, errno.EIO, errno.EDQUOT))
-
-
-def _cannot_write(exc: OSError) -> bool:
-    """Say on stderr, in one line, that the output could not be written."""
-    with contextlib.suppress(Exception):
-        print(f"escortctl: the output could not be written: {exc.strerror}", file=sys.stderr,
-              flush=True)
-    return True
-
-
-def _flushed(code: int, said: bool) -> int:
-    """Flush stdout and stderr as the interpreter does at its exit: a reader that stopped
-    reading (``| head``) ends the output quietly; any other failure (a full disk, a file past
-    ``ulimit -f``) is said on stderr in one line, exit 1 unless the command had already
-    failed (Python would print a traceback and exit 120), as when a command's own print
-    fails; not said again if ``said``."""
-    for stream in (sys.stdout, sys.stderr):
-        if stream is None:  # (started with that stream closed)
-            continue
-        try:
-            stream.flush()
-        except (BrokenPipeError, ValueError):  # (ValueError: closed already)
-            pass
-        except OSError as exc:
-            if stream is sys.stdout and not said:
-                said = _cannot_write(exc)
-            code = code or 1
-    return code
-
-
-def no_pydantic_plugins() -> None:
-    """No pydantic plugins in a command's process (the console script's, ``python -m
-    escortctl``'s), unless the user's environment says otherwise (``PYDANTIC_DISABLE_PLUGINS``
-    set, even to ""): set before the scenario model builds its validators, where pydantic
-    looks for plugins.
-
-    pydantic finds its plugins by reading the entry points of every installed package
-    (``importlib.metadata``): 20-30 ms of every command on this project's machine with its 70
-    packages, more in a larger environment, for instrumentation of escortctl's own
-    validation that no command wants. typer does the same while it builds its own parameter
-    validators. The Python API, and a command run in a process of the user's (typer's
-    ``CliRunner``), leave pydantic as the user set it up.
-    """
-    import os
-
-    os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
-
-
-def ignore_file_size_signal() -> None:
-    """Past ``ulimit -f`` the kernel sends SIGXFSZ, which kills the process mid-write; ignored,
-    the write fails with EFBIG instead and is reported like a full disk."""
-    import signal
-
-    if hasattr(signal, "SIGXFSZ"):
-        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
 
 
 class OneLineUsage(TyperGroup):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from escortctl import terminal
+from escortctl import process
 
 from .conftest import ROOT
 
@@ -103,16 +103,16 @@ def test_help_does_not_import_the_heavy_dependencies():
 
 @pytest.mark.parametrize("chosen", ["", "3"])
 def test_a_command_runs_with_one_blas_thread_unless_the_user_chose(chosen):
-    # Set before numpy loads OpenBLAS, which reads it then (escortctl.terminal.one_blas_thread).
+    # Set before numpy loads OpenBLAS, which reads it then (escortctl.process.one_blas_thread).
     code = ("import sys; sys.argv = ['escortctl', 'schema', '--help']\n"
-            "from escortctl import terminal\n"
+            "from escortctl import process\n"
             "def spy():\n"
             "    print('numpy' in sys.modules, file=sys.stderr); real()\n"
-            "real, terminal.one_blas_thread = terminal.one_blas_thread, spy\n"
+            "real, process.one_blas_thread = process.one_blas_thread, spy\n"
             "from escortctl.cli import app\n"
             "try:\n    app()\nexcept SystemExit:\n    pass\n"
             "import os; print(os.environ.get('OPENBLAS_NUM_THREADS'), file=sys.stderr)\n")
-    env = {k: v for k, v in os.environ.items() if k not in terminal.BLAS_THREADS}
+    env = {k: v for k, v in os.environ.items() if k not in process.BLAS_THREADS}
     if chosen:
         env["OPENBLAS_NUM_THREADS"] = chosen
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

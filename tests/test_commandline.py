@@ -81,7 +81,7 @@ def test_what_python_would_print_reaches_stderr(monkeypatch):
 FAST_EXIT = """
 import atexit, sys, threading, time
 from pathlib import Path
-from escortctl import terminal
+from escortctl import process
 
 def app():
     atexit.register(lambda: Path(sys.argv[1], "atexit").write_text("ran"))
@@ -96,7 +96,7 @@ def app():
     sys.stdout.write("no newline, still buffered")
     sys.exit(sys.argv[2] if sys.argv[2] != "3" else 3)
 
-terminal.run_and_exit(app)
+process.run_and_exit(app)
 """
 
 
@@ -169,9 +169,9 @@ def test_off_the_main_thread_the_fast_exit_is_an_ordinary_one():
     import subprocess
     import sys
 
-    code = ("import sys, threading\nfrom escortctl import terminal\n"
+    code = ("import sys, threading\nfrom escortctl import process\n"
             "def app():\n    sys.exit(3)\n"
-            "thread = threading.Thread(target=terminal.run_and_exit, args=(app,))\n"
+            "thread = threading.Thread(target=process.run_and_exit, args=(app,))\n"
             "thread.start(); thread.join(30)\nprint('back', thread.is_alive())\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=60)

@@ -11,7 +11,7 @@ the events, and the :class:`Result` at the end. The numpy loop
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -49,6 +49,23 @@ class Frame:
     # this one included, and its pair (i, j), i < j: a pass-by between frames still shows.
     min_gap: np.ndarray | None = None  # (B,): +inf for fewer than two robots
     min_gap_pair: np.ndarray | None = None  # (B, 2): -1 for fewer than two robots
+
+    def copy(self, members: int = 1) -> Frame:
+        """The first ``members`` batch members of this frame, copied: the engine reuses its
+        arrays for the next frame."""
+        def rows(values: np.ndarray | None) -> np.ndarray | None:
+            return None if values is None else np.array(values[:members])
+
+        def whole(values: np.ndarray | None) -> np.ndarray | None:
+            return None if values is None else np.array(values)
+
+        return replace(
+            self, pose=rows(self.pose), v=rows(self.v), w=rows(self.w),
+            estimate=rows(self.estimate), velocity_estimate=rows(self.velocity_estimate),
+            target=whole(self.target), target_velocity=whole(self.target_velocity),
+            active=whole(self.active), saturated=rows(self.saturated),
+            delta=whole(self.delta), edge_active=whole(self.edge_active),
+            min_gap=rows(self.min_gap), min_gap_pair=rows(self.min_gap_pair))
 
 
 @dataclass(frozen=True)

@@ -194,7 +194,7 @@ class Recorder:
         arrays) and encoded a block at a time (:meth:`flush`): their geometry in one numpy
         call, their ``/escort/state`` messages in one :meth:`StateEncoder.encode_block
         <escortctl.log.statecodec.StateEncoder.encode_block>`."""
-        self.pending.append(_kept(frame))
+        self.pending.append(frame.copy())
         if len(self.pending) >= self.block:
             self.flush()
 
@@ -469,23 +469,6 @@ class Recorder:
             pass  # the write that failed is being reported already
         finally:
             self.temporary.unlink(missing_ok=True)
-
-
-def _kept(frame: Frame) -> Frame:
-    """Batch member 0 of ``frame``, copied (the engine reuses its arrays)."""
-    def first(values: np.ndarray | None) -> np.ndarray | None:
-        return None if values is None else np.array(values[:1])
-
-    def copy(values: np.ndarray | None) -> np.ndarray | None:
-        return None if values is None else np.array(values)
-
-    return dataclasses.replace(
-        frame, pose=first(frame.pose), v=first(frame.v), w=first(frame.w),
-        estimate=first(frame.estimate), velocity_estimate=first(frame.velocity_estimate),
-        target=copy(frame.target), target_velocity=copy(frame.target_velocity),
-        active=copy(frame.active), saturated=first(frame.saturated), delta=copy(frame.delta),
-        edge_active=copy(frame.edge_active), min_gap=first(frame.min_gap),
-        min_gap_pair=first(frame.min_gap_pair))
 
 
 def _rows(g: Geometry, start: int, stop: int | None = None) -> Geometry:
