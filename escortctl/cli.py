@@ -177,7 +177,7 @@ def check_command(
     overrides = set_ or []
     expanded = check.expand(targets)
     how = {"log": not no_log, "folder": output}
-    running = {**how, "max_work": max_work, "engine": engine.value,
+    running = {**how, "max_work": max_work, "engine": engine.value, "on_notice": terminal.err,
                "allow_assumption_violations": allow_assumption_violations}
     # A --set a log cannot take (check.UsageError), or a file that is not a baseline.
     with terminal.exit_on(ValueError, 2, terminal.usage):

@@ -397,6 +397,31 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     assert runner._while_compiling(short, "auto", told.append, True) == "compiled"
 
 
+def test_a_first_check_of_a_short_scenario_takes_numpy_too_and_says_so(monkeypatch):
+    # The README's second command, a check of a scenario, waited 40 s for the compile on a
+    # fresh install, saying nothing.
+    from escortctl.engine import compiled, warm
+    from escortctl.reports import check
+
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
+    monkeypatch.setattr(compiled, "never_compiled", lambda problem: False)
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem: True)
+    monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
+    started: list[str] = []
+    monkeypatch.setattr(warm, "start", lambda folder, every_core=False: started.append(
+        folder) or True)
+    told: list[str] = []
+    real, engines = runner.simulate, []
+    monkeypatch.setattr(runner, "simulate", lambda problem, **options: engines.append(
+        options["engine"]) or real(problem, **options))
+    case = str(PAPER / "case-4.yaml")
+    (result,) = check.check_targets([case], ["simulation.duration=2", "criteria.after=1"], 1,
+                                    log=False, on_notice=told.append)
+    assert result.outcome in (check.PASS, check.FAIL) and engines == ["numpy"]
+    assert started == ["/cache/here"]
+    assert told[0].startswith(f"{case}: the compiled engine is not built on this machine yet:")
+
+
 @needs_numba
 def test_a_process_waits_for_another_compiling_or_loading_the_kernel(tmp_path):
     # numba's cache segfaults when processes compile into it at once (numba #4807, #10128):

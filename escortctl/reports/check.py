@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 import xml.etree.ElementTree as ET
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -158,11 +158,17 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
 
 def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
                  max_work: float | None = None, engine: str = "auto",
-                 allow_assumption_violations: bool = False) -> TargetResult:
+                 allow_assumption_violations: bool = False,
+                 on_notice: Callable[[str], None] | None = None) -> TargetResult:
     """Validate and run a scenario (on ``engine``; Assumption 3's violations as warnings
     with ``allow_assumption_violations``), keeping its log at ``log_path`` (None: no log),
     and judge it: from the log when there is one (as a log target is), else from the run's
     samples.
+
+    As ``escortctl run`` does, a run that is quicker on numpy than compiling the kernel on a
+    machine without it takes numpy while the kernel compiles in the background (the README's
+    second command would otherwise wait 40 s for it); ``on_notice`` hears, prefixed by the
+    path, what :func:`escortctl.run.run` says of the engine.
 
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
@@ -170,11 +176,12 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
 
     with interrupts.armed():
         return _run_scenario(path, overrides, log_path, max_work, engine,
-                             allow_assumption_violations)
+                             allow_assumption_violations, on_notice)
 
 
 def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
-                  max_work: float | None, engine: str, allow: bool) -> TargetResult:
+                  max_work: float | None, engine: str, allow: bool,
+                  on_notice: Callable[[str], None] | None = None) -> TargetResult:
     from escortctl import run
     from escortctl.engine import EngineUnavailableError
     from escortctl.scenario import load
@@ -191,7 +198,9 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
         if destination is not None:
             run.refuse_special(destination, f"remove it to let check run {path}")
             destination.parent.mkdir(parents=True, exist_ok=True)
-        report = run.run(loaded, destination, engine=engine)
+        report = run.run(loaded, destination, engine=engine, compile_in_background=True,
+                         on_notice=None if on_notice is None
+                         else lambda text: on_notice(f"{path}: {text}"))
     except run.RefusedError as exc:
         return TargetResult(path, ERROR, str(exc))
     except EngineUnavailableError as exc:
@@ -239,10 +248,11 @@ def log_paths(scenarios: list[str], overrides: Sequence[str] = (), folder: Path 
 def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: bool = True,
                   max_work: float | None = None, engine: str = "auto",
                   allow_assumption_violations: bool = False, folder: Path | None = None,
-                  ) -> list[TargetResult]:
+                  on_notice: Callable[[str], None] | None = None) -> list[TargetResult]:
     """Run the scenario targets (``jobs`` at a time, in processes; with their logs, in
     ``folder`` if given, unless not ``log``; each refused above ``max_work`` robot-steps; on
-    ``engine``) and judge every target."""
+    ``engine``) and judge every target; ``on_notice`` hears what a run says of its engine
+    (one job at a time only)."""
     from concurrent.futures import ProcessPoolExecutor
 
     from escortctl import interrupts
@@ -258,7 +268,7 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: b
                                      initializer=interrupts.worker_init) as pool:
                 outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True)))
         else:
-            outputs = [run_scenario(*a) for a in arguments]
+            outputs = [run_scenario(*a, on_notice=on_notice) for a in arguments]
         ran = dict(zip(scenarios, outputs, strict=True))
     results = []
     for target in targets:
