@@ -105,7 +105,8 @@ def test_first_derivative_matches_finite_difference(text: str, ts: list[float]) 
     value, first = d.value(t), d.first(t)
 
     def central(h: float) -> np.ndarray:
-        return (d.value(t + h) - d.value(t - h)) / (2 * h)
+        with np.errstate(invalid="ignore"):  # inf - inf where the function blows up: masked
+            return (d.value(t + h) - d.value(t - h)) / (2 * h)
 
     coarse, fine = central(2e-4), central(1e-4)
     # Richardson extrapolation: error O(h^4) instead of O(h^2).
