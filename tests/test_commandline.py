@@ -118,7 +118,8 @@ def test_a_command_piped_into_a_reader_that_stops_ends_quietly(tmp_path):
     import sys
 
     log = tmp_path / "case-4.mcap"
-    runner.run(scenario.load(PAPER / "case-4.yaml"), log)  # its table: about 800 kB
+    runner.run(scenario.load(PAPER / "case-4.yaml", ["simulation.duration=4",
+                                                      "criteria.after=2"]), log)  # 160 kB
     child = subprocess.Popen([sys.executable, "-m", "escortctl", "export", str(log), "--what",
                               "robots", "-o", "-"], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE)
