@@ -292,11 +292,10 @@ class Recorder:
                  "target": {"x": target[0], "y": target[1], "vx": velocity[0],
                             "vy": velocity[1]},
                  "robots": robots, "edges": edges}
-        if frame.min_gap is not None and frame.min_gap_pair is not None and n >= 2:
-            i, j = frame.min_gap_pair[0].tolist()
-            if i >= 0 and math.isfinite(frame.min_gap[0]):
-                state["separation"] = {"gap": float(frame.min_gap[0]),
-                                       "robots": [self.ids[i], self.ids[j]]}
+        separation = self._separation(frame, n)
+        if separation is not None:
+            gap, i, j = separation
+            state["separation"] = {"gap": gap, "robots": [self.ids[i], self.ids[j]]}
         return state
 
     def _states_protobuf(self, frames: list[Frame], g: Geometry, t_ns: list[int]
@@ -322,25 +321,24 @@ class Recorder:
 
     def _encode_frames(self, frames: list[Frame], g: Geometry, t_ns: list[int],
                        edge_on: np.ndarray, n: int) -> list[bytes]:
-        def column(values: list[np.ndarray]) -> np.ndarray:
-            return _finite(np.stack(values))
-
         pose = np.stack([f.pose[0] for f in frames])
         estimate = np.stack([f.estimate[0] for f in frames])
         velocity = np.stack([f.velocity_estimate[0] for f in frames])
         robots = {"x": pose[..., 0], "y": pose[..., 1], "theta": pose[..., 2],
-                  "v": column([f.v[0] for f in frames]), "w": column([f.w[0] for f in frames]),
+                  "v": np.stack([f.v[0] for f in frames]),
+                  "w": np.stack([f.w[0] for f in frames]),
                   "estimate.x": estimate[..., 0], "estimate.y": estimate[..., 1],
                   "velocity_estimate.x": velocity[..., 0],
                   "velocity_estimate.y": velocity[..., 1],
                   "radius": g.radius, "phi": g.bearing, "phi_dot": g.bearing_rate,
                   "spacing_error": g.spacing_error}
-        robots = {name: _finite(np.asarray(value)) for name, value in robots.items()}
+        robots = {name: _finite(value) for name, value in robots.items()}
         robots["active"] = np.stack([np.ones(n, bool) if f.active is None else f.active
                                      for f in frames])
         robots["saturated"] = np.stack([np.zeros(n, bool) if f.saturated is None
                                         else f.saturated[0] for f in frames])
-        edges = {"delta": column([self.delta if f.delta is None else f.delta for f in frames]),
+        edges = {"delta": _finite(np.stack([self.delta if f.delta is None else f.delta
+                                             for f in frames])),
                  "error": _finite(g.edge_error),
                  "active": np.broadcast_to(edge_on, g.edge_error.shape)}
         target = np.stack([f.target for f in frames])
