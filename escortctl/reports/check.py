@@ -165,10 +165,12 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
     and judge it: from the log when there is one (as a log target is), else from the run's
     samples.
 
-    As ``escortctl run`` does, a run that is quicker on numpy than compiling the kernel on a
-    machine without it takes numpy while the kernel compiles in the background (the README's
-    second command would otherwise wait 40 s for it); ``on_notice`` hears, prefixed by the
-    path, what :func:`escortctl.run.run` says of the engine.
+    With ``on_notice`` (a command line that can say so: ``escortctl check``, one job at a
+    time), a run that is quicker on numpy than compiling the kernel on a machine without it
+    takes numpy while the kernel compiles in the background, as ``escortctl run`` does (the
+    README's second command waited 40 s for it), and ``on_notice`` hears, prefixed by the
+    path, what :func:`escortctl.run.run` says of the engine. Without it (``ec.check``, the
+    workers of ``-j``) the kernel compiles first, as ``ec.simulate`` does.
 
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
@@ -198,7 +200,8 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
         if destination is not None:
             run.refuse_special(destination, f"remove it to let check run {path}")
             destination.parent.mkdir(parents=True, exist_ok=True)
-        report = run.run(loaded, destination, engine=engine, compile_in_background=True,
+        report = run.run(loaded, destination, engine=engine,
+                         compile_in_background=on_notice is not None,
                          on_notice=None if on_notice is None
                          else lambda text: on_notice(f"{path}: {text}"))
     except run.RefusedError as exc:
