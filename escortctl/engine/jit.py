@@ -36,7 +36,6 @@ from escortctl.engine.digest import COMPILED_FILES, cache_directory, sources_dig
 PRANGE_ONLY: Any = None
 
 
-
 @contextmanager
 def _without_scipy_linalg() -> Iterator[None]:
     """Imports within which ``scipy.linalg`` cannot be imported, unless it already is.
@@ -52,8 +51,6 @@ def _without_scipy_linalg() -> Iterator[None]:
     this is the process's one thread: another thread importing ``scipy.linalg`` meanwhile
     would fail.
     """
-    import threading
-
     if "scipy.linalg" in sys.modules or threading.active_count() > 1:
         yield
         return
