@@ -306,6 +306,43 @@ def test_the_compiled_search_finds_every_partner_within_the_threshold(seed, thet
     search_check(seed, 40 + 37 * seed, theta, spin)
 
 
+@pytest.mark.parametrize("seed", range(3))
+def test_a_direct_search_across_empty_bands_finds_every_partner(seed):
+    # A dense annulus a few of the index's bands wide (a band: about the median threshold)
+    # and a few robots far inside and outside it, some with wide thresholds: most bands
+    # between them are empty, which the direct search skips (band_next). The robots are
+    # numbered at random, as a random start leaves them. Exact against brute force,
+    # contacts included.
+    rng = np.random.default_rng(seed)
+    dense, far = 600, 12
+    phi = rng.uniform(0, 2 * np.pi, dense)
+    rho = 1.2 + rng.uniform(-0.05, 0.05, dense)
+    points = np.concatenate([np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1),
+                             rng.uniform(-12, 12, (far, 2))])
+    points = points[rng.permutation(dense + far)][None]
+    n = dense + far
+    radii = np.zeros(n)
+    radii[rng.choice(n, 60, replace=False)] = 0.01  # a few bodies in contact
+    pose = np.concatenate([points, np.zeros((1, n, 1))], axis=2)
+    truth = brute(points, radii).min(axis=2)
+    totals = bodies.allocate(radii, 1)
+    totals.closest[...] = truth * rng.uniform(0.5, 3.0, (1, n))
+    totals.last_pair[0] = np.unravel_index(np.argmin(brute(points, radii)[0]), (n, n))
+    search = proximity.allocate(1, n)
+    proximity.build(0, 0, pose, radii, totals.closest, totals.last_pair, np.zeros((1, n, 2)),
+                    1e-3, 0.0, (0.0, 0.0, 0.0, 0.0, 0.0), search)
+    bands = search.bands[0]
+    start, base = search.start[0], search.band_base[0]
+    holding = start[base[:bands]] < start[base[1:bands + 1]]
+    assert holding.sum() >= 4 and bands > 10 * holding.sum()  # mostly empty bands
+    following = search.band_next[0]
+    for j in range(bands):  # the first band from j on that holds a robot
+        later = np.flatnonzero(holding[j:])
+        assert following[j] == (j + later[0] if later.size else bands)
+    assert (brute(points, radii)[0] < 0).any()
+    measure_and_check(pose, radii, totals, search)
+
+
 def test_the_compiled_search_runs_without_numba():
     # The same checks with numba blocked: kernel, proximity and tally run as plain Python.
     script = ("import sys\nsys.modules['numba'] = None\n"

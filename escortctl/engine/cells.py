@@ -67,7 +67,8 @@ def sample(values: np.ndarray, fraction: float) -> float:
 def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
            search: tuple) -> None:
     """Sort member b's robots into cells of about h by their ``rho`` and ``angle`` (a
-    counting sort), with copies of their positions and ``extra`` in that order."""
+    counting sort), with copies of their positions and ``extra`` in that order, and for each
+    band the first band from it on that holds a robot (``band_next``)."""
     rho, angle, cell = search.rho[b], search.angle[b], search.cell
     base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
     start, order, ordered = search.start[b], search.order[b], search.sorted[b]
@@ -109,6 +110,10 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
     for c in range(total, 0, -1):
         start[c] = start[c - 1]
     start[0] = 0
+    following = search.band_next[b]  # so that a wide search skips the empty bands at once
+    following[bands] = bands
+    for j in range(bands - 1, -1, -1):
+        following[j] = j if start[base[j]] < start[base[j + 1]] else following[j + 1]
     search.frame[b, 2] = rho_min
     search.frame[b, 3] = per_band
     search.bands[b] = bands

@@ -8,6 +8,19 @@ the cells within T_i + r_i + max_l r_l of it, which hold every partner within T_
 index's queries never miss a robot, :mod:`~escortctl.engine.cells`). The robots are searched
 in the index's order, so neighbours' searches share the cache: what makes 100,000 robots
 affordable. Without lists the index's third column is the radius r_j (the allowances are 0).
+
+**In the index's order throughout.** A robot's own numbers (its threshold, distance, pseudo-angle
+and radius) are indexed by robot, and the robots' numbering has nothing to do with where they
+are: read inside the search, each was a cache miss that the search then waited for. So a first
+pass copies them into the index's order, a second searches, reading memory in sequence and
+writing its results in that order too, and a third hands them back to the robots: loops of
+independent loads and stores, whose misses overlap. And a robot far from the formation, whose
+threshold is wide, visits its bands through ``band_next`` (the next band that holds a robot)
+instead of walking every empty band in between (the benchmark's 100,000 robots at t = 2 s:
+60,025 bands, 2,507 of them not empty). Together: 20-27 ms a step on one core instead of
+22-50 ms, 10-17 ms on two instead of 11-30 (``bench/probe.py``, bench/RESULTS.md). The results
+are the same to the bit: only where the numbers are kept, and which empty bands are looked at,
+changed.
 """
 
 from __future__ import annotations
@@ -20,20 +33,23 @@ from escortctl.engine.proximity import Search, _consider
 
 
 @njit(cache=True, error_model="numpy")
-def _probe(b: int, s: int, i: int, threshold: float, radius: np.ndarray, farthest: float,
-           search: Search) -> tuple[float, int, int]:
+def _probe(s: int, i: int, own: np.ndarray, farthest: float, order: np.ndarray,
+           ordered: np.ndarray, start: np.ndarray, base: np.ndarray, low: np.ndarray,
+           scale: np.ndarray, following: np.ndarray, geometry: np.ndarray,
+           bands: int) -> tuple[float, int, int]:
     """As :func:`~escortctl.engine.proximity.scan`, without lists: a search of an index built
-    at this very step, within ``threshold`` + r_i + ``farthest`` (the largest radius) of
-    robot i, the robot at position s of the index's order."""
-    order, ordered, start = search.order[b], search.sorted[b], search.start[b]
-    base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
-    x, y, ri = ordered[s, 0], ordered[s, 1], radius[i]
-    threshold = threshold * (1.0 + SLACK) + SLACK
+    at this very step (its rows ``order`` .. ``bands``), within T_i + r_i + ``farthest`` (the
+    largest radius) of robot i, the robot at position s of the index's order; ``own`` holds
+    T_i, rho_i, the pseudo-angle and r_i. The bands are visited through ``following`` (the
+    next band that holds a robot), so a wide search does not walk every empty band between
+    the formation and a robot far from it."""
+    x, y, ri = ordered[s, 0], ordered[s, 1], own[3]
+    threshold = own[0] * (1.0 + SLACK) + SLACK
     reach = (threshold + ri + farthest) * (1.0 + SLACK)
-    first, last, whole, u0, v0, u1, v1 = span(search.rho[b, i], search.angle[b, i], reach,
-                                               search.frame[b], search.bands[b])
+    first, last, whole, u0, v0, u1, v1 = span(own[1], own[2], reach, geometry, bands)
     best, partner, touching = np.inf, -1, 0
-    for j in range(first, last + 1):
+    j = following[min(first, bands)]
+    while j <= last:
         cell, cells = base[j], base[j + 1] - base[j]
         for piece in range(1 if whole else 2):
             a, z = start[cell], start[cell + cells]
@@ -48,6 +64,7 @@ def _probe(b: int, s: int, i: int, threshold: float, radius: np.ndarray, farthes
                 best, partner, touching = _consider(i, robots[t], near[t, 0] - x,
                                                     near[t, 1] - y, threshold, ri,
                                                     near[t, 2], best, partner, touching)
+        j = following[j + 1]
     return best, partner, touching
 
 
@@ -57,17 +74,32 @@ def _probe_all(b: int, radius: np.ndarray, closest: np.ndarray, level: float,
     """:func:`_probe` every robot of member b, in the index's order (neighbouring robots
     share cells, so their searches share the cache): ``near``, ``partner`` and ``touching``
     as :func:`~escortctl.engine.proximity.scan` gives them, with their reductions (the
-    smallest gap, the contacts)."""
-    order, cutoff = search.order[b], search.cutoff[b]
+    smallest gap, the contacts). Three passes, so that each reads or writes a robot's own
+    numbers once, apart from the search (see "In the index's order throughout")."""
+    order, cutoff, rho, angle = search.order[b], search.cutoff[b], search.rho[b], search.angle[b]
+    ordered, start, geometry, bands = (search.sorted[b], search.start[b], search.frame[b],
+                                       search.bands[b])
+    base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
+    following, own, found = search.band_next[b], search.own, search.found
+    closest_b, near_b, partner_b, touching_b = closest[b], near[b], partner[b], touching[b]
     farthest = radius.max()
-    least, touched = np.inf, 0
-    for s in prange(order.size):
+    n = order.size
+    for s in prange(n):  # each robot's own numbers, into the index's order
         i = order[s]
-        threshold = max(min(closest[b, i], cutoff[i]), level, 0.0)
-        found, partner[b, i], touch = _probe(b, s, i, threshold, radius, farthest, search)
-        near[b, i], touching[b, i] = found, touch
-        least = min(least, found)
-        touched += touch
+        row = own[s]
+        row[0] = max(min(closest_b[i], cutoff[i]), level, 0.0)  # T_i
+        row[1], row[2], row[3] = rho[i], angle[i], radius[i]
+    least, touched = np.inf, 0
+    for s in prange(n):
+        gap, found[s, 0], found[s, 1] = _probe(s, order[s], own[s], farthest, order, ordered,
+                                               start, base, low, scale, following,
+                                               geometry, bands)
+        own[s, 0] = gap
+        least = min(least, gap)  # reductions, safe across threads
+        touched += found[s, 1]
+    for s in prange(n):  # and back to the robots
+        i = order[s]
+        near_b[i], partner_b[i], touching_b[i] = own[s, 0], found[s, 0], found[s, 1]
     return least, touched
 
 

@@ -135,6 +135,7 @@ class Search(NamedTuple):
     start: np.ndarray  # (B, 2n + 2): cell c holds order[start[c]:start[c + 1]]
     band_base: np.ndarray  # (B, n + 2): band j's cells are band_base[j]:band_base[j + 1]
     band_low: np.ndarray  # (B, n + 1): the smallest pseudo-angle in band j
+    band_next: np.ndarray  # (B, n + 2): the first band from j on that holds a robot (or bands)
     band_scale: np.ndarray  # (B, n + 1): its cells per unit of pseudo-angle
     rho: np.ndarray  # (B, n): each robot's distance from the centre, at the build
     angle: np.ndarray  # (B, n): and its pseudo-angle
@@ -162,6 +163,8 @@ class Search(NamedTuple):
     bound: np.ndarray  # (B,): the largest |o|_1 of the target's frame the slack covers
     motion: np.ndarray  # (B, 4): o (x, y), cos and sin of the frame's map at the step checked
     drift: np.ndarray  # (2, n): scratch, each robot's speed in either frame
+    own: np.ndarray  # (n, 4): scratch, T_i, rho_i, pseudo-angle, r_i in the index's order
+    found: np.ndarray  # (n, 2): scratch, the partner and the contacts, in that order
 
 
 @njit(cache=True)
@@ -169,6 +172,7 @@ def allocate(batch: int, n: int) -> Search:
     """An empty :class:`Search` for ``batch`` teams of ``n`` robots."""
     return Search(np.zeros((batch, n), np.int64), np.zeros((batch, 2 * n + 2), np.int64),
                   np.zeros((batch, n + 2), np.int64), np.zeros((batch, n + 1)),
+                  np.zeros((batch, n + 2), np.int64),
                   np.zeros((batch, n + 1)), np.zeros((batch, n)), np.zeros((batch, n)),
                   np.zeros((batch, 4)), np.zeros(batch, np.int64), np.zeros((batch, n, 3)),
                   np.zeros((batch, n, RUNS, 2), np.int64), np.zeros((batch, n), np.int64),
@@ -178,7 +182,7 @@ def allocate(batch: int, n: int) -> Search:
                   np.zeros(batch, np.bool_), np.zeros(batch), np.zeros(batch), np.zeros(n),
                   np.zeros(n, np.int64), np.zeros(batch), np.zeros(batch),
                   np.zeros(batch, np.bool_), np.full(batch, np.inf), np.zeros((batch, 4)),
-                  np.zeros((2, n)))
+                  np.zeros((2, n)), np.zeros((n, 4)), np.zeros((n, 2), np.int64))
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -1,0 +1,92 @@
+"""What the direct search of the separation measure costs a step of 100,000 robots (issue 17),
+by hand:
+
+    PYTHONPATH=<worktree> python bench/probe.py [--log ring-100000.mcap] [--repeats 12]
+
+Without lists (robots that pass each other farther in a step than they are apart), each step
+of the compiled engine builds a cell index and searches it, robot by robot
+(:mod:`escortctl.engine.probing`). This times that search alone, ``probe`` on one core and
+``probe_parallel`` on every core, on the poses of a logged run of ``bench/run.py``'s
+100,000-robot ring (2 s, log 5 Hz; made with ``escortctl run`` first when ``--log`` is not
+given, about a minute), at several of its frames, with each robot's threshold its nearest gap
+at that frame (the closest approach m_i can be no larger). Best of ``--repeats``, in ms a
+step. Run it once with PYTHONPATH on this tree and once on another (``git worktree add
+--detach /tmp/before <commit>``) to compare two versions: each uses its own index and search,
+and the script checks the nearest gaps against a k-d tree (scipy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from run import RING  # bench/run.py: run as a script, bench/ is on the path
+from scipy.spatial import cKDTree
+
+import escortctl as ec
+from escortctl.engine import probing, proximity
+
+
+def logged_run(work: Path) -> Path:
+    """The 100,000-robot ring of bench/run.py, 2 s, log 5 Hz, run by ``escortctl run``."""
+    path = work / "ring-100000.yaml"
+    path.write_text(RING.format(n=100_000, duration=2, rate=5))
+    log = work / "ring-100000.mcap"
+    subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", str(path), "-o", str(log),
+                    "--max-log-size", "100GB"], check=True)
+    return log
+
+
+def time_search(pose: np.ndarray, target: np.ndarray, repeats: int) -> tuple[float, float]:
+    """(ms on one core, ms on every core) of one direct search of ``pose`` (1, n, 3)."""
+    n = pose.shape[1]
+    gap, partner_of = cKDTree(pose[0, :, :2]).query(pose[0, :, :2], k=2)
+    closest = gap[None, :, 1].copy()
+    first = int(np.argmin(gap[:, 1]))
+    pair = np.array([[first, partner_of[first, 1]]])
+    radius = np.zeros(n)
+    search = proximity.allocate(1, n)
+    proximity.build(0, 1, pose, radius, closest, pair, np.zeros((1, n, 2)), 1e-3, 0.0,
+                    (float(target[0]), float(target[1]), 0.5, 0.0, 0.5), search)
+    best = []
+    for probe in (probing.probe, probing.probe_parallel):
+        near = np.full((1, n), np.inf)
+        partner = np.full((1, n), -1)
+        touching = np.zeros((1, n), np.int64)
+        probe(0, radius, closest, float(gap[:, 1].min()), search, near, partner, touching)
+        if not np.array_equal(near[0], gap[:, 1]):
+            raise SystemExit("the search's nearest gaps differ from the k-d tree's")
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            probe(0, radius, closest, float(gap[:, 1].min()), search, near, partner, touching)
+            times.append(time.perf_counter() - start)
+        best.append(min(times) * 1e3)
+    return best[0], best[1]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--log", type=Path, help="a log of the 100,000-robot ring")
+    parser.add_argument("--repeats", type=int, default=12)
+    parser.add_argument("--frames", type=int, nargs="+", default=[3, 5, 8, 10])
+    args = parser.parse_args()
+    log = args.log or logged_run(Path(tempfile.mkdtemp(prefix="escortctl-probe-")))
+    print(f"escortctl from {Path(probing.__file__).resolve().parent.parent.parent}; load "
+          f"{os.getloadavg()[0]:.2f}; {log}")
+    run = ec.read_log(log)
+    pose, target = np.asarray(run.pose), np.asarray(run.target)
+    for frame in args.frames:
+        one, every = time_search(pose[frame][None].astype(float), target[frame], args.repeats)
+        print(f"t = {run.t[frame]:.1f} s: one core {one:.1f} ms, every core {every:.1f} ms")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
