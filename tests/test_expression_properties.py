@@ -109,21 +109,24 @@ def test_first_derivative_matches_finite_difference(text: str, ts: list[float]) 
             return (d.value(t + h) - d.value(t - h)) / (2 * h)
 
     coarse, fine = central(2e-4), central(1e-4)
-    # Richardson extrapolation: error O(h^4) instead of O(h^2).
-    finite_difference = (4 * fine - coarse) / 3
-    near = np.concatenate([d.value(t + s) for s in (-2e-4, -1e-4, 1e-4, 2e-4)])
-    moderate = (
-        np.isfinite(value) & np.isfinite(first) & np.isfinite(coarse) & np.isfinite(fine)
-        & (np.abs(value) < 1e3) & (np.abs(first) < 1e3)
-        & np.all(np.abs(near.reshape(4, -1)) < 1e3, axis=0)
-        # Only where the difference quotient has converged (it does not depend on `first`,
-        # so this cannot hide a wrong derivative): fast-varying functions such as
-        # cos(exp(t*t)) have huge third derivatives that ruin any finite difference.
-        & (np.abs(coarse - fine) <= 1e-5 * (1.0 + np.abs(fine)))
-    )
-    # Round-off of the difference quotient is about eps * |f| / h; allow for it.
-    tolerance = 1e-4 * np.abs(first) + 1e-6 * (1.0 + np.abs(value))
-    bad = moderate & ~(np.abs(finite_difference - first) <= tolerance)
+    # Huge or infinite quotients (a function that blows up nearby) overflow or give inf - inf
+    # below; they are masked out by `moderate`, so numpy need not warn about them.
+    with np.errstate(over="ignore", invalid="ignore"):
+        # Richardson extrapolation: error O(h^4) instead of O(h^2).
+        finite_difference = (4 * fine - coarse) / 3
+        near = np.concatenate([d.value(t + s) for s in (-2e-4, -1e-4, 1e-4, 2e-4)])
+        moderate = (
+            np.isfinite(value) & np.isfinite(first) & np.isfinite(coarse) & np.isfinite(fine)
+            & (np.abs(value) < 1e3) & (np.abs(first) < 1e3)
+            & np.all(np.abs(near.reshape(4, -1)) < 1e3, axis=0)
+            # Only where the difference quotient has converged (it does not depend on
+            # `first`, so this cannot hide a wrong derivative): fast-varying functions such
+            # as cos(exp(t*t)) have huge third derivatives that ruin any finite difference.
+            & (np.abs(coarse - fine) <= 1e-5 * (1.0 + np.abs(fine)))
+        )
+        # Round-off of the difference quotient is about eps * |f| / h; allow for it.
+        tolerance = 1e-4 * np.abs(first) + 1e-6 * (1.0 + np.abs(value))
+        bad = moderate & ~(np.abs(finite_difference - first) <= tolerance)
     assert not bad.any(), (
         f"{text}: at t = {t[bad]}, derivative {first[bad]} but finite difference "
         f"{finite_difference[bad]}"
