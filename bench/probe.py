@@ -38,8 +38,11 @@ def logged_run(work: Path) -> Path:
     path = work / "ring-100000.yaml"
     path.write_text(RING.format(n=100_000, duration=2, rate=5))
     log = work / "ring-100000.mcap"
-    subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", str(path), "-o", str(log),
-                    "--max-log-size", "100GB"], check=True)
+    print(f"writing {log} (about a minute)", flush=True)
+    done = subprocess.run([sys.executable, "-m", "escortctl", "run", "-q", str(path), "-o",
+                           str(log), "--max-log-size", "100GB"], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"escortctl run failed: {done.stderr.strip()}")
     return log
 
 
