@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from escortctl import engine, scenario
-from escortctl.engine import bodies, cells, kernel, probing, proximity, tally
+from escortctl.engine import bodies, cells, compiled, kernel, probing, proximity, tally
+from escortctl.engine.common import Run, initial_state
 from escortctl.method import separation
 
 from .conftest import PAPER, ROOT
@@ -508,6 +509,24 @@ def test_a_random_team_equals_brute_force_at_every_step(name, n):
                                         name)
     assert_every_step_is_measured(result, frames, loaded.problem)
     assert result.contacts[0] > 0
+
+
+@pytest.mark.parametrize("name", ENGINES)
+def test_a_packed_team_searched_without_lists_equals_brute_force(name):
+    # 600 robots in a square metre fly out to a circle of 6 m at up to 30 m/s: they pass each
+    # other farther in a step than they are apart, so the compiled engine has no lists and
+    # searches a fresh index at (nearly) every step, on every core (600 >= PARALLEL_FROM).
+    text = RANDOM_TEAM.format(n=600).replace("[-12, 12, -12, 12]", "[-0.5, 0.5, -0.5, 0.5]")
+    overrides = ["team.radius=0.002", "simulation.duration=0.1"]
+    result, frames, loaded = every_step(text, overrides, name)
+    assert_every_step_is_measured(result, frames, loaded.problem)
+    assert result.contacts[0] > 0
+    if name == "compiled":  # the index was built anew at nearly every step: no lists
+        problem = loaded.problem
+        run = Run(problem, np.array(initial_state(problem), dtype=float), None, None)
+        compiled.drive(run, None, None)
+        assert problem.n >= proximity.PARALLEL_FROM
+        assert run.bodies.tuning[0, 1] >= 0.9 * problem.steps
 
 
 @pytest.mark.parametrize("name", ENGINES)
