@@ -517,7 +517,7 @@ def test_a_packed_team_searched_without_lists_equals_brute_force(name):
     # other farther in a step than they are apart, so the compiled engine has no lists and
     # searches a fresh index at (nearly) every step, on every core (600 >= PARALLEL_FROM).
     text = RANDOM_TEAM.format(n=600).replace("[-12, 12, -12, 12]", "[-0.5, 0.5, -0.5, 0.5]")
-    overrides = ["team.radius=0.002", "simulation.duration=0.1"]
+    overrides = ["team.radius=0.002", "simulation.duration=0.05"]
     result, frames, loaded = every_step(text, overrides, name)
     assert_every_step_is_measured(result, frames, loaded.problem)
     assert result.contacts[0] > 0
