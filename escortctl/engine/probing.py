@@ -17,8 +17,8 @@ writing its results in that order too, and a third hands them back to the robots
 independent loads and stores, whose misses overlap. And a robot far from the formation, whose
 threshold is wide, visits its bands through ``band_next`` (the next band that holds a robot)
 instead of walking every empty band in between (the benchmark's 100,000 robots at t = 2 s:
-60,025 bands, 2,507 of them not empty). Together: 20-27 ms a step on one core instead of
-22-50 ms, 10-17 ms on two instead of 11-30 (``bench/probe.py``, bench/RESULTS.md). The results
+60,025 bands, 2,507 of them not empty). Together: 20-29 ms a step on one core instead of
+22-50 ms, 10-18 ms on two instead of 11-30 (``bench/probe.py``, bench/RESULTS.md). The results
 are the same to the bit: only where the numbers are kept, and which empty bands are looked at,
 changed.
 """
