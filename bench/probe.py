@@ -57,7 +57,7 @@ def time_search(pose: np.ndarray, target: np.ndarray, repeats: int
     closest = gap[None, :, 1].copy()
     first = int(np.argmin(gap[:, 1]))
     pair = np.array([[first, partner_of[first, 1]]])
-    radius = np.zeros(n)
+    radius, level = np.zeros(n), float(gap[:, 1].min())
     search = proximity.allocate(1, n)
     proximity.build(0, 1, pose, radius, closest, pair, np.zeros((1, n, 2)), 1e-3, 0.0,
                     (float(target[0]), float(target[1]), 0.5, 0.0, 0.5), search)
@@ -66,8 +66,7 @@ def time_search(pose: np.ndarray, target: np.ndarray, repeats: int
         near = np.full((1, n), np.inf)
         partner = np.full((1, n), -1)
         touching = np.zeros((1, n), np.int64)
-        least, touched = probe(0, radius, closest, float(gap[:, 1].min()), search, near,
-                               partner, touching)
+        least, touched = probe(0, radius, closest, level, search, near, partner, touching)
         if not np.array_equal(near[0], gap[:, 1]):
             raise SystemExit("the search's nearest gaps differ from the k-d tree's")
         found.update({f"{name}_near": near[0].copy(), f"{name}_partner": partner[0].copy(),
@@ -76,7 +75,7 @@ def time_search(pose: np.ndarray, target: np.ndarray, repeats: int
         times = []
         for _ in range(repeats):
             start = time.perf_counter()
-            probe(0, radius, closest, float(gap[:, 1].min()), search, near, partner, touching)
+            probe(0, radius, closest, level, search, near, partner, touching)
             times.append(time.perf_counter() - start)
         best.append(min(times) * 1e3)
     return best[0], best[1], found

@@ -325,10 +325,10 @@ def test_a_direct_search_across_empty_bands_finds_every_partner(seed):
     radii = np.zeros(n)
     radii[rng.choice(n, 60, replace=False)] = 0.01  # a few bodies in contact
     pose = np.concatenate([points, np.zeros((1, n, 1))], axis=2)
-    truth = brute(points, radii).min(axis=2)
+    gaps = brute(points, radii)
     totals = bodies.allocate(radii, 1)
-    totals.closest[...] = truth * rng.uniform(0.5, 3.0, (1, n))
-    totals.last_pair[0] = np.unravel_index(np.argmin(brute(points, radii)[0]), (n, n))
+    totals.closest[...] = gaps.min(axis=2) * rng.uniform(0.5, 3.0, (1, n))
+    totals.last_pair[0] = np.unravel_index(np.argmin(gaps[0]), (n, n))
     search = proximity.allocate(1, n)
     proximity.build(0, 0, pose, radii, totals.closest, totals.last_pair, np.zeros((1, n, 2)),
                     1e-3, 0.0, (0.0, 0.0, 0.0, 0.0, 0.0), search)
@@ -340,7 +340,7 @@ def test_a_direct_search_across_empty_bands_finds_every_partner(seed):
     for j in range(bands):  # the first band from j on that holds a robot
         later = np.flatnonzero(holding[j:])
         assert following[j] == (j + later[0] if later.size else bands)
-    assert (brute(points, radii)[0] < 0).any()
+    assert (gaps[0] < 0).any()
     measure_and_check(pose, radii, totals, search)
 
 
