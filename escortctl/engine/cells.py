@@ -57,9 +57,24 @@ def sector(p: float, low: float, scale: float, cells: int) -> int:
 
 
 @njit(cache=True, error_model="numpy")
+def sort_few(values: np.ndarray) -> np.ndarray:
+    """A sorted copy of a short array, NaN last, as ``np.sort`` gives it: an insertion sort.
+    (``np.sort`` and ``np.unique`` each cost the kernel's first compile about 2 s, for the
+    64 entries of :func:`sample` and the few contacts of a robot.)"""
+    out = values.copy()
+    for a in range(1, out.size):
+        item, z = out[a], a
+        while z > 0 and (out[z - 1] > item or (out[z - 1] != out[z - 1] and item == item)):
+            out[z] = out[z - 1]
+            z -= 1
+        out[z] = item
+    return out
+
+
+@njit(cache=True, error_model="numpy")
 def sample(values: np.ndarray, fraction: float) -> float:
     """The ``fraction`` quantile of up to 64 evenly spaced entries of ``values``."""
-    picked = np.sort(values[::max(1, values.size // 64)])
+    picked = sort_few(values[::max(1, values.size // 64)])
     return picked[min(picked.size - 1, int(fraction * picked.size))]
 
 

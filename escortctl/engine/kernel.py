@@ -26,11 +26,9 @@ scalar twin below ("as" its original), which ``tests/test_kernel_primitives.py``
 it; without numba the decorators are no-ops, so this module imports and those tests run as
 plain Python (with numba, through ``.py_func``).
 
-Compiled code is cached on disk by numba (``cache=True``), so only the first run on a machine
-pays the compile time. The compiled code also freezes in the separation search
-(``proximity``, ``probing``, ``cells``, ``tally``) and the constants read from ``method/``
-(the h codes, the series threshold), so it is cached in a folder keyed on all of those files
-(:mod:`escortctl.engine.jit`): an edit of any of them compiles afresh.
+Compiled code is cached on disk (``cache=True``): only a machine's first run compiles. It
+freezes in the separation search (``proximity``, ``probing``, ``cells``, ``tally``) and
+``method/``'s constants, so its folder is keyed on all those files (:mod:`~escortctl.engine.jit`).
 
 Loops over robots use ``prange``: the ``parallel`` variant spreads them over the cores; the
 serial one (the same code, compiled without ``parallel``) spares small teams the threads.
@@ -62,8 +60,7 @@ H_CODES = frozenset((TANH, ATAN, ALGEBRAIC))
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 
-# The scratch slots: what pass 3 of a step needs of robot i from passes 1 and 2, in
-# ``keep[b, i, SLOT]``.
+# The scratch slots: what pass 3 needs of robot i from passes 1 and 2, in keep[b, i, SLOT].
 R_I, COS_PHI, SIN_PHI = 0, 1, 2  # r_i and the cosine and sine of phi_i
 UX, UY, AX, AY = 3, 4, 5, 6  # the estimated target velocity u_i and acceleration a_i
 PSI, BIG_PHI, V_I, COS_ALPHA = 7, 8, 9, 10  # Psi_i (13), Phi_i (14), v_i (23), cos alpha_i
@@ -176,9 +173,7 @@ def _advance(ex: float, ey: float, c: float, tx: float, ty: float, nx: float, ny
     return decay * (ex - c * tx) + c * nx, decay * (ey - c * ty) + c * ny
 
 
-# The loop.
-
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")  # the loop, from here
 def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, tx, ty, tvx,
              tvy, tax, tay, ones_response, params, phi, keep):
     """Pass 1 for robot i of member b: its bearing phi_i, and into ``keep`` what passes 2
@@ -213,8 +208,7 @@ def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, 
     kp[UX], kp[UY], kp[AX], kp[AY] = ux, uy, ax, ay
 
 
-# The first step of a chunk calls _observe out of line: once a chunk, and inlining its body a
-# second time would cost compile time for nothing.
+# A chunk's first step calls _observe out of line: inlining it twice costs compile time only.
 _observe_first = njit(error_model="numpy")(_observe.py_func if NUMBA else _observe)
 
 
@@ -387,7 +381,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                     fp = frame_pose[frame, b, i]
                     fp[0], fp[1], fp[2] = x, y, th
                     frame_v[frame, b, i], frame_w[frame, b, i] = v_out, w_out
-                    frame_estimate[frame, b, i] = cur_estimate[b, i]
+                    fe = frame_estimate[frame, b, i]  # (by element: see _restore)
+                    fe[0], fe[1] = cur_estimate[b, i, 0], cur_estimate[b, i, 1]
                     frame_velocity[frame, b, i, 0], frame_velocity[frame, b, i, 1] = kp[UX], kp[UY]
                     frame_saturated[frame, b, i] = saturated[b, i]
                 # The next state (unicycle.step, Estimator.advance, the differentiator).
@@ -451,7 +446,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         if is_frame:
             for b in range(batch):
                 frame_gap[frame, b] = window[b]
-                frame_pair[frame, b] = window_pair[b]
+                frame_pair[frame, b, 0] = window_pair[b, 0]
+                frame_pair[frame, b, 1] = window_pair[b, 1]
                 window[b] = np.inf
                 window_pair[b, 0] = window_pair[b, 1] = -1
             frame += 1
@@ -478,12 +474,16 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
 
 @njit(cache=True)
 def _restore(current, pose, estimate, td_position, td_rate):
-    """Copy the final state into the caller's arrays, if it lives in the spare buffers."""
+    """Copy the final state into the caller's arrays, if it lives in the spare buffers
+    (element by element: an array assigned to an array compiles numba's broadcast and its
+    error message, 2-3 s of the first compile)."""
     if current[0] is not pose:
-        pose[...] = current[0]
-        estimate[...] = current[1]
-        td_position[...] = current[2]
-        td_rate[...] = current[3]
+        for b, i in np.ndindex(pose.shape[0], pose.shape[1]):
+            for c in range(3):
+                pose[b, i, c] = current[0][b, i, c]
+            for c in range(2):
+                estimate[b, i, c], td_position[b, i, c] = current[1][b, i, c], current[2][b, i, c]
+                td_rate[b, i, c] = current[3][b, i, c]
 
 
 _serial = njit(nogil=True, error_model="numpy")(_chunk)

@@ -164,7 +164,8 @@ class Search(NamedTuple):
     motion: np.ndarray  # (B, 4): o (x, y), cos and sin of the frame's map at the step checked
     drift: np.ndarray  # (2, n): scratch, each robot's speed in either frame
     own: np.ndarray  # (n, 4): scratch, T_i, rho_i, pseudo-angle, r_i in the index's order
-    found: np.ndarray  # (n, 2): scratch, the partner and the contacts, in that order
+    found: np.ndarray  # (n, 2): scratch, the partner and the contacts, in that order (a
+    # build's counts, too)
 
 
 @njit(cache=True)
@@ -308,8 +309,12 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
     geometry, bands, base, low, scale, start = (search.frame[b], search.bands[b],
                                                 search.band_base[b], search.band_low[b],
                                                 search.band_scale[b], search.start[b])
-    listed, core = 0, 0  # the entries a scan reads (the list, or its runs when it is long),
-    for i in prange(n):  # and those within the cutoffs alone (with the largest radius)
+    # Per robot, into ``found``: the entries a scan reads (the list, or its runs when it is
+    # long), and those within the cutoffs alone (with the largest radius). Summed after the
+    # loop, not as reductions in it: numba copies every statement a reduction depends on,
+    # each with the function's whole scope, which made this loop's parallel compile slow.
+    counts = search.found
+    for i in prange(n):
         count = query(rho[i], angle[i], disc[i], geometry, bands, base, low, scale, start,
                        runs[i])
         run_count[i] = count
@@ -334,8 +339,11 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
                 m += (d2 <= reach * reach) & (robots[t] != i)
                 inner += (d2 <= bare) & (robots[t] != i)
         length[i] = m if m < LISTED else -1  # a full list may have lost its last entry
-        listed += m if m < LISTED else candidates
-        core += inner
+        counts[i, 0], counts[i, 1] = m if m < LISTED else candidates, inner
+    listed, core = 0, 0
+    for i in range(n):
+        listed += counts[i, 0]
+        core += counts[i, 1]
     search.listed[b], search.core[b] = listed / n, core / n
 
 

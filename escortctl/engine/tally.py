@@ -79,9 +79,10 @@ def _contacts(k: int, b: int, pose: np.ndarray, touching: np.ndarray, search: tu
                                   radius[i] + radius[j]) < 0.0:
                     found[m] = j
                     m += 1
-        partners = np.unique(found[:m])  # sorted (a direct search may meet a robot twice)
-        for j in partners:
-            _touch(k, b, i, j, pose, bodies)
+        partners = cells.sort_few(found[:m])  # (a direct search may meet a robot twice)
+        for t in range(m):
+            if t == 0 or partners[t] != partners[t - 1]:
+                _touch(k, b, i, partners[t], pose, bodies)
 
 
 @njit(cache=True, error_model="numpy")
