@@ -290,10 +290,10 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         next_ax, next_ay = target.acceleration[o + 1, 0], target.acceleration[o + 1, 1]
         if k == start:  # later steps are observed at the end of pass 3, robot by robot
             for b in range(batch):
-                for i in prange(n):
-                    _observe_first(b, i, k - start, cur_pose, cur_estimate, cur_td_position,
-                             cur_td_rate, noise, has_noise, tx, ty, tvx, tvy, tax, tay,
-                             ones_response, params, phi, keep)
+                for i in prange(n):  # (np.int64: as in probing._probe_all)
+                    _observe_first(b, np.int64(i), k - start, cur_pose, cur_estimate,
+                                   cur_td_position, cur_td_rate, noise, has_noise, tx, ty, tvx,
+                                   tvy, tax, tay, ones_response, params, phi, keep)
         for b in range(batch):
             for i in prange(n):
                 kp = keep[b, i]

@@ -90,9 +90,10 @@ def _probe_all(b: int, radius: np.ndarray, closest: np.ndarray, level: float,
         row[0] = max(min(closest_b[i], cutoff[i]), level, 0.0)  # T_i
         row[1], row[2], row[3] = rho[i], angle[i], radius[i]
     least, touched = np.inf, 0
-    for s in prange(n):
-        gap, found[s, 0], found[s, 1] = _probe(s, order[s], own[s], farthest, order, ordered,
-                                               start, base, low, scale, following,
+    for s in prange(n):  # (np.int64: numba's parallel loops count in uint64, and a second
+        # type of the index would compile _probe a second time)
+        gap, found[s, 0], found[s, 1] = _probe(np.int64(s), order[s], own[s], farthest, order,
+                                               ordered, start, base, low, scale, following,
                                                geometry, bands)
         own[s, 0] = gap
         least = min(least, gap)  # reductions, safe across threads

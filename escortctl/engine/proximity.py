@@ -284,8 +284,8 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
     else:  # the run's first step: m_i unknown, bounded by a gap to a robot nearby
         index(b, n, (rho_max - rho_min) / math.sqrt(n), pose, radius, search)
         limit = np.inf
-        for i in prange(n):
-            disc[i] = _seed(b, i, pose, radius, search)  # a gap: U bounds the smallest
+        for i in prange(n):  # (np.int64: as in probing._probe_all)
+            disc[i] = _seed(b, np.int64(i), pose, radius, search)  # a gap: U bounds the least
             cutoff[i] = min(closest[b, i], disc[i])
             limit = min(limit, disc[i])
         limit += 2.0 * largest + slack
