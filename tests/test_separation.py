@@ -379,6 +379,22 @@ def test_the_pseudo_angle_orders_bearings_and_changes_no_faster():
     assert (np.abs(np.diff(p[order])) <= np.diff(shifted[order]) + 1e-12).all()
 
 
+def test_the_small_sort_sorts_as_numpy_does():
+    # cells.sort_few stands in for np.sort (the allowances' median) and np.unique (a robot's
+    # contacts): ties, infinities, signed zeros and NaN (last, as numpy puts it), as compiled.
+    rng = np.random.default_rng(5)
+    edges = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, 1.0, np.nan, -2.5])
+    for size in (0, 1, 2, 3, 64, 65):
+        values = rng.choice(np.concatenate([edges, rng.normal(size=8)]), size)
+        np.testing.assert_array_equal(cells.sort_few(values), np.sort(values))
+        integers = rng.integers(-3, 4, size)
+        np.testing.assert_array_equal(cells.sort_few(integers), np.sort(integers))
+    values = rng.normal(size=9)
+    kept = values.copy()
+    cells.sort_few(values)
+    np.testing.assert_array_equal(values, kept)  # a copy: the caller's array untouched
+
+
 def every_step(text: str, overrides: list[str], name: str
                ) -> tuple[engine.Result, list[engine.Frame], scenario.LoadedScenario]:
     loaded = scenario.load_bytes(text.encode(), "x.yaml", [*overrides, "simulation.log_rate=1000"])
