@@ -537,6 +537,37 @@ def test_each_variant_s_background_compile_has_its_command_and_its_own_pid_file(
     assert list(tmp_path.iterdir()) == []
 
 
+def test_two_runs_starting_at_once_start_one_background_compile(tmp_path, monkeypatch):
+    # Both find no compile running; the one that starts second must see the first's pid.
+    # A slow fork (0.2 s) holds the window open that a check-then-start would lose.
+    import threading
+    import time
+
+    from escortctl.engine import digest, warm
+
+    monkeypatch.setattr(digest, "cache_directory", lambda *args: tmp_path)
+    commands: list[list[str]] = []
+
+    class SlowChild:
+        pid = os.getpid()  # alive: reads as running
+
+        def __init__(self, command: list[str], **options: object) -> None:
+            time.sleep(0.2)
+            commands.append(command)
+
+    monkeypatch.setattr(warm.subprocess, "Popen", SlowChild)
+    started: list[bool] = []
+    runs = [threading.Thread(target=lambda: started.append(warm.start("elsewhere")))
+            for _ in range(2)]
+    for run in runs:
+        run.start()
+    for run in runs:
+        run.join()
+    assert started == [True, True] and len(commands) == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["warming.pid"]  # no claim file left
+    assert (tmp_path / "warming.pid").read_text() == str(os.getpid())
+
+
 @needs_numba
 def test_no_cached_function_but_the_kernel_reaches_a_parallel_one():
     # A cached function that calls a parallel one, loaded from the disk cache by the process

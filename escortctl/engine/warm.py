@@ -6,8 +6,9 @@ teams of 512 robots or more run on) and more on a busy one, longer than many who
 on the numpy engine. So a single ``escortctl run`` with ``--engine auto`` whose numpy run is short
 (:func:`numpy_is_quicker`) runs on numpy and starts ``python -m escortctl.engine.warm
 [--every-core]``: a detached process that compiles the variant that run needs into the
-cache, for the next runs. A lock file per variant beside the cache (holding the warmer's pid)
-keeps a second run from starting another.
+cache, for the next runs. A pid file per variant beside the cache (holding the warmer's pid)
+keeps a second run from starting another, even one that starts at the same instant
+(:func:`start`).
 
 Runs that would take long on numpy (long runs of large teams, sweeps) compile in the
 foreground: they win the compile time back.
@@ -19,6 +20,7 @@ import contextlib
 import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -81,21 +83,49 @@ def warming(cache_folder: str, every_core: bool = False) -> bool:
 
 def start(cache_folder: str, every_core: bool = False) -> bool:
     """Start the background compile of the one-core variant (``every_core``: of the
-    every-core one), unless one runs already; False when it cannot start."""
+    every-core one), unless one runs already; False when it cannot start. Two runs that start
+    at the same instant start one: each checks for a running one and starts its own holding
+    a lock on the folder of the pid file (:func:`_claimed`)."""
     if warming(cache_folder, every_core):
         return True
     try:
         lock = lock_path(cache_folder, every_core)
         lock.parent.mkdir(parents=True, exist_ok=True)
-        child = subprocess.Popen(
-            [sys.executable, "-m", "escortctl.engine.warm",
-             *(["--every-core"] if every_core else []), "--lock", str(lock)],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-            start_new_session=True)
-        lock.write_text(str(child.pid))
+        with _claimed(lock.parent):
+            if warming(cache_folder, every_core):  # another run's, started meanwhile
+                return True
+            child = subprocess.Popen(
+                [sys.executable, "-m", "escortctl.engine.warm",
+                 *(["--every-core"] if every_core else []), "--lock", str(lock)],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                start_new_session=True)
+            written = lock.with_name(f"{lock.name}.{os.getpid()}")
+            written.write_text(str(child.pid))
+            os.replace(written, lock)  # whole: a reader never sees half a pid
     except OSError:
         return False
     return True
+
+
+@contextlib.contextmanager
+def _claimed(folder: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on ``folder`` itself for the body (a few milliseconds: a check,
+    a fork, a write), which leaves no file behind. Where there is no ``fcntl`` or the folder
+    cannot be locked, no lock: at worst two warmers of one variant, which numba's cache locks
+    (:func:`escortctl.engine.jit.hold`) keep from harm."""
+    try:
+        import fcntl
+
+        handle = os.open(folder, os.O_RDONLY)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        with contextlib.suppress(OSError):
+            fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(handle)  # (and with it the lock; the warmer does not inherit it)
 
 
 def main(argv: list[str] | None = None) -> None:
