@@ -107,7 +107,7 @@ def test_pose_noise_runs_compiled_with_the_same_draws():
 
 
 # slow on a fresh machine: the parallel variant is compiled here unless the session's
-# background compile (conftest.py) has it already (numba, about 70 s idle).
+# background compile (conftest.py) has it already (numba, about 61 s idle).
 @pytest.mark.slow
 @needs_numba
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])

@@ -541,7 +541,7 @@ def test_a_packed_team_searched_without_lists_equals_brute_force(name):
         problem = loaded.problem
         run = Run(problem, np.array(initial_state(problem), dtype=float), None, None)
         compiled.drive(run, None, None)
-        assert problem.n >= proximity.PARALLEL_FROM
+        assert compiled.every_core(problem.n)
         assert run.bodies.tuning[0, 1] >= 0.9 * problem.steps
         assert run.bodies.tuning[0, 0] == 0.0  # theta 0: a fresh index, searched directly
 

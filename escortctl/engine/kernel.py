@@ -233,10 +233,10 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
 
     The arguments are the :mod:`~escortctl.engine.contract`'s :class:`State`,
     :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals`,
-    :class:`Frames` and :class:`Bodies`, and ``cores``: None in the one-core variant, whose
-    teams are smaller than :data:`~escortctl.engine.proximity.PARALLEL_FROM`; numba then
-    prunes the branches that build and search on every core before it types them (``cores is
-    not None and ...``, on an argument of type none), so that variant never compiles them.
+    :class:`Frames` and :class:`Bodies`, and ``cores``: None in the one-core variant (teams
+    smaller than :data:`~escortctl.engine.compiled.PARALLEL_FROM`), a number in the
+    every-core one. numba prunes the branches on ``cores is not None`` before it types them,
+    so each variant compiles only its own build and search of the separation measure.
     """
     pose, estimate, td_position, td_rate, noise = state
     edge_i, edge_j, delta, row_start, row_edge, row_weight, active, ones_response = wiring
@@ -330,7 +330,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         is_frame = k % log_every == 0 or k == steps
         if listed:
             for b in range(batch if k == start else 0):  # the stretch's first lists
-                if cores is not None and n >= proximity.PARALLEL_FROM:
+                if cores is not None:
                     proximity.rebuild_parallel(b, k, cur_pose, near, velocity, dt, (
                         tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
                 else:
@@ -435,7 +435,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                             saturation_v[i], saturation_w[i] = command_v[0, i], command_w[0, i]
         for b in range(batch):  # the members without lists: a search of this step's index
             if listed and direct[b]:
-                if cores is not None and n >= proximity.PARALLEL_FROM:
+                if cores is not None:
                     step_least[b], step_touched[b] = probing.probe_parallel(
                         b, body, closest, level[b], search, near, partner, touching)
                 else:
@@ -456,7 +456,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         current, spare = spare, current
         for b in range(batch):  # lists a robot has outgrown, rebuilt for step k + 1
             if listed and proximity.due(b, current[0], outgrown[b], bodies, search):
-                if cores is not None and n >= proximity.PARALLEL_FROM:
+                if cores is not None:
                     proximity.rebuild_parallel(b, k + 1, current[0], near, velocity, dt, (
                         nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
                 else:

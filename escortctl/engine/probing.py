@@ -104,8 +104,7 @@ def _probe_all(b: int, radius: np.ndarray, closest: np.ndarray, level: float,
     return least, touched
 
 
-#: :func:`_probe_all` on one core, and on every core (for teams from
-#: :data:`~escortctl.engine.proximity.PARALLEL_FROM`).
+#: :func:`_probe_all` on one core, and on every core (the kernel's every-core variant).
 #: Only the first is cached on its own (why: :data:`escortctl.engine.proximity.build`).
 probe = njit(cache=True, error_model="numpy")(_probe_all)
 probe_parallel = njit(parallel=PRANGE_ONLY, error_model="numpy")(_probe_all)

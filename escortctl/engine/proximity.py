@@ -124,8 +124,6 @@ LONGEST = 1024.0
 GROWTH = 64.0
 #: U exceeds the last closest pair's gap at the build by this many median allowances.
 MARGIN = 0.25
-#: Teams of at least this many robots build their lists on every core.
-PARALLEL_FROM = 512
 
 
 class Search(NamedTuple):
@@ -347,10 +345,11 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
     search.listed[b], search.core[b] = listed / n, core / n
 
 
-#: :func:`_build` on one core, and on every core (for teams from :data:`PARALLEL_FROM`). Only
-#: the first is cached on its own: a cached function that calls a parallel one, loaded from
-#: the disk cache by a process that compiles a cached caller, makes the caller's cache entry
-#: segfault when it is loaded (numba #8578, #10128). The parallel one is compiled into the
+#: :func:`_build` on one core, and on every core (the kernel's every-core variant, for teams
+#: from :data:`~escortctl.engine.compiled.PARALLEL_FROM`). Only the first is cached on its
+#: own: a cached function that calls a parallel one, loaded from the disk cache by a process
+#: that compiles a cached caller, makes the caller's cache entry segfault when it is loaded
+#: (numba #8578, #10128). The parallel one is compiled into the
 #: kernel's cached code, in the kernel's process (``tests/test_kernel.py`` checks the rule).
 build = njit(cache=True, error_model="numpy")(_build)
 build_parallel = njit(parallel=PRANGE_ONLY, error_model="numpy")(_build)
@@ -434,8 +433,7 @@ def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.nda
             dt: float, target: tuple[float, float, float, float, float], search: Search,
             bodies: tuple, fresh: bool) -> None:
     """Build member b's lists at step k on one core (:func:`build`, theta by :func:`relist`);
-    the kernel builds them on every core for teams from :data:`PARALLEL_FROM`
-    (:func:`build_parallel`)."""
+    the kernel's every-core variant builds them on every core (:func:`build_parallel`)."""
     theta = relist(b, k, pose, near, search, bodies, fresh)
     build(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt, theta,
           target, search)
@@ -445,8 +443,8 @@ def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.nda
 def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
                      dt: float, target: tuple[float, float, float, float, float],
                      search: Search, bodies: tuple, fresh: bool) -> None:
-    """:func:`rebuild` on every core (:func:`build_parallel`), for the kernel's teams from
-    :data:`PARALLEL_FROM` robots. (Not cached on its own: it calls a parallel function; see
+    """:func:`rebuild` on every core (:func:`build_parallel`), for the kernel's every-core
+    variant. (Not cached on its own: it calls a parallel function; see
     :data:`build`.)"""
     theta = relist(b, k, pose, near, search, bodies, fresh)
     build_parallel(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt,
