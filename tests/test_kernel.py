@@ -545,6 +545,8 @@ def test_two_runs_starting_at_once_start_one_background_compile(tmp_path, monkey
 
     from escortctl.engine import digest, warm
 
+    pytest.importorskip("fcntl")  # (without it the runs go on unlocked, as documented)
+
     monkeypatch.setattr(digest, "cache_directory", lambda *args: tmp_path)
     commands: list[list[str]] = []
 
@@ -557,8 +559,13 @@ def test_two_runs_starting_at_once_start_one_background_compile(tmp_path, monkey
 
     monkeypatch.setattr(warm.subprocess, "Popen", SlowChild)
     started: list[bool] = []
-    runs = [threading.Thread(target=lambda: started.append(warm.start("elsewhere")))
-            for _ in range(2)]
+    together = threading.Barrier(2)
+
+    def run() -> None:
+        together.wait()  # both find no compile running, as two runs at once do
+        started.append(warm.start("elsewhere"))
+
+    runs = [threading.Thread(target=run) for _ in range(2)]
     for run in runs:
         run.start()
     for run in runs:

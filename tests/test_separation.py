@@ -381,10 +381,11 @@ def test_the_pseudo_angle_orders_bearings_and_changes_no_faster():
 
 def test_the_small_sort_sorts_as_numpy_does():
     # cells.sort_few stands in for np.sort (the allowances' median) and np.unique (a robot's
-    # contacts): ties, infinities, signed zeros and NaN (last, as numpy puts it), as compiled.
+    # contacts): ties, infinities and NaN (last, as numpy puts it), as compiled; sizes past its
+    # first gaps (a robot touching hundreds). Signed zeros compare equal: their order is free.
     rng = np.random.default_rng(5)
     edges = np.array([np.nan, np.inf, -np.inf, 0.0, -0.0, 1.0, 1.0, np.nan, -2.5])
-    for size in (0, 1, 2, 3, 64, 65):
+    for size in (0, 1, 2, 3, 5, 64, 65, 127, 700, 2000):
         values = rng.choice(np.concatenate([edges, rng.normal(size=8)]), size)
         np.testing.assert_array_equal(cells.sort_few(values), np.sort(values))
         integers = rng.integers(-3, 4, size)

@@ -56,18 +56,35 @@ def sector(p: float, low: float, scale: float, cells: int) -> int:
     return min(cells - 1, max(0, int((p - low) * scale)))
 
 
+@njit(cache=True, inline="always")
+def _gap(g: int) -> int:
+    """The g-th gap of :func:`sort_few`: Ciura's 1, 4, 10, 23, 57, 132, 301, 701, then about
+    x2.25 each."""
+    if g < 8:
+        return (1, 4, 10, 23, 57, 132, 301, 701)[g]
+    return int(701.0 * 2.25 ** (g - 7))
+
+
 @njit(cache=True, error_model="numpy")
 def sort_few(values: np.ndarray) -> np.ndarray:
-    """A sorted copy of a short array, NaN last, as ``np.sort`` gives it: an insertion sort.
-    (``np.sort`` and ``np.unique`` each cost the kernel's first compile about 2 s, for the
-    64 entries of :func:`sample` and the few contacts of a robot.)"""
+    """A sorted copy of ``values``, NaN last, as ``np.sort`` gives it (equal values, -0.0 and
+    0.0 among them, in no promised order): a Shell sort, insertion sorts over :func:`_gap`'s,
+    quick for the up to 127 entries of :func:`sample` and a robot's few contacts, and about
+    n^(4/3) for a robot touching hundreds. (``np.sort`` and ``np.unique`` each cost the
+    kernel's first compile about 2 s.)"""
     out = values.copy()
-    for a in range(1, out.size):
-        item, z = out[a], a
-        while z > 0 and (out[z - 1] > item or (out[z - 1] != out[z - 1] and item == item)):
-            out[z] = out[z - 1]
-            z -= 1
-        out[z] = item
+    top = 0
+    while _gap(top + 1) < out.size:
+        top += 1
+    for g in range(top, -1, -1):  # down to gap 1: an insertion sort of what is almost sorted
+        gap = _gap(g)
+        for a in range(gap, out.size):
+            item, z = out[a], a
+            while z >= gap and (out[z - gap] > item
+                                or (out[z - gap] != out[z - gap] and item == item)):
+                out[z] = out[z - gap]
+                z -= gap
+            out[z] = item
     return out
 
 

@@ -234,8 +234,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
     The arguments are the :mod:`~escortctl.engine.contract`'s :class:`State`,
     :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals`,
     :class:`Frames` and :class:`Bodies`, and ``cores``: None in the one-core variant (teams
-    smaller than :data:`~escortctl.engine.compiled.PARALLEL_FROM`), a number in the
-    every-core one. numba prunes the branches on ``cores is not None`` before it types them,
+    smaller than :data:`~escortctl.engine.compiled.PARALLEL_FROM`), True in the every-core
+    one. numba prunes the branches on ``cores is not None`` before it types them,
     so each variant compiles only its own build and search of the separation measure.
     """
     pose, estimate, td_position, td_rate, noise = state

@@ -20,6 +20,7 @@ import contextlib
 import os
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -100,8 +101,11 @@ def start(cache_folder: str, every_core: bool = False) -> bool:
                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                 start_new_session=True)
             written = lock.with_name(f"{lock.name}.{os.getpid()}")
-            written.write_text(str(child.pid))
-            os.replace(written, lock)  # whole: a reader never sees half a pid
+            try:
+                written.write_text(str(child.pid))
+                os.replace(written, lock)  # whole: a reader never sees half a pid
+            finally:
+                written.unlink(missing_ok=True)
     except OSError:
         return False
     return True
@@ -110,9 +114,9 @@ def start(cache_folder: str, every_core: bool = False) -> bool:
 @contextlib.contextmanager
 def _claimed(folder: Path) -> Iterator[None]:
     """An exclusive ``flock`` on ``folder`` itself for the body (a few milliseconds: a check,
-    a fork, a write), which leaves no file behind. Where there is no ``fcntl`` or the folder
-    cannot be locked, no lock: at worst two warmers of one variant, which numba's cache locks
-    (:func:`escortctl.engine.jit.hold`) keep from harm."""
+    a fork, a write), which leaves no file behind. Where there is no ``fcntl``, the folder
+    cannot be locked, or another starter has held it for 5 s, no lock: at worst two warmers of
+    one variant, which numba's cache locks (:func:`escortctl.engine.jit.hold`) keep from harm."""
     try:
         import fcntl
 
@@ -121,8 +125,17 @@ def _claimed(folder: Path) -> Iterator[None]:
         yield
         return
     try:
-        with contextlib.suppress(OSError):
-            fcntl.flock(handle, fcntl.LOCK_EX)
+        deadline = time.monotonic() + 5.0  # a starter stopped inside (^Z) holds no one for long
+        while True:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() > deadline:
+                    break
+                time.sleep(0.01)
+            except OSError:  # a folder that cannot be locked (some network file systems)
+                break
         yield
     finally:
         os.close(handle)  # (and with it the lock; the warmer does not inherit it)
