@@ -153,6 +153,24 @@ def test_bodies_and_collisions_agree_on_the_neighbour_lists(monkeypatch, paralle
 
 
 @needs_numba
+def test_with_numbas_compiler_off_the_run_takes_numpy_and_compiled_says_why(tmp_path):
+    # NUMBA_DISABLE_JIT=1, as one sets it to debug numba code: escortctl runs on numpy, and
+    # --engine compiled is refused in one line (it raised AttributeError from jit.njit).
+    quiet = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
+    command = [sys.executable, "-m", "escortctl", "run", str(PAPER / "case-1.yaml"),
+               "--set", "simulation.duration=0.5", "--set", "criteria.after=0.2"]
+    auto = subprocess.run([*command, "-o", str(tmp_path / "a.mcap")], env=quiet,
+                          capture_output=True, text=True, timeout=120)
+    assert auto.returncode == 0 and "numpy engine" in auto.stdout, auto.stderr
+    refused = subprocess.run([*command, "-o", str(tmp_path / "b.mcap"), "--engine", "compiled"],
+                             env=quiet, capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 1 and "Traceback" not in refused.stderr
+    assert refused.stderr.strip().endswith(
+        "numba's compiler is off here (NUMBA_DISABLE_JIT is set)"), refused.stderr
+    assert not (tmp_path / "b.mcap").exists()
+
+
+@needs_numba
 def test_the_compiled_engine_reports_a_nonfinite_state_like_numpy(tmp_path):
     loaded = scenario.load(PAPER / "case-4.yaml", ["control.k1=1e300"])
     a, b = frames(loaded, "numpy"), frames(loaded, "compiled")

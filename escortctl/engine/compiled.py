@@ -65,10 +65,10 @@ def unavailable(problem: Problem) -> str:
     gap = declines(problem)
     if gap:
         return gap
-    from escortctl.engine import kernel
+    from escortctl.engine import jit, kernel
 
     if not kernel.NUMBA:
-        return "numba is not installed (pip install 'escortctl[fast]')"
+        return jit.UNAVAILABLE
     if hfunction.REGISTRY[problem.gains.h_kind].code not in kernel.H_CODES:
         return f"h kind {problem.gains.h_kind!r} has no compiled twin; it needs the numpy engine"
     return ""

@@ -62,6 +62,9 @@ def _without_scipy_linalg() -> Iterator[None]:
             del sys.modules["scipy.linalg"]
 
 
+#: Why the compiled engine cannot run here ("" when it can).
+UNAVAILABLE = ""
+
 try:
     with _without_scipy_linalg():
         import numba
@@ -69,6 +72,9 @@ try:
     from numba import njit as _njit
     from numba import prange
 
+    if numba.config.DISABLE_JIT:  # numba's functions stay Python: no kernel to compile
+        UNAVAILABLE = "numba's compiler is off here (NUMBA_DISABLE_JIT is set)"
+        raise ImportError(UNAVAILABLE)
     NUMBA = True
     try:  # (where numba 0.68 keeps the class; should a later one move it: parallel=True)
         from numba.core.cpu_options import ParallelOptions
@@ -126,6 +132,7 @@ try:
 
 except ImportError:  # the numpy engine and the parity tests need no numba
     NUMBA = False
+    UNAVAILABLE = UNAVAILABLE or "numba is not installed (pip install 'escortctl[fast]')"
     prange = range
 
     def njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:
@@ -198,5 +205,5 @@ def hold(path: str) -> Iterator[None]:
             held[1].close()  # (closing releases the lock)
 
 
-__all__ = ["COMPILED_FILES", "NUMBA", "PRANGE_ONLY", "cache_directory", "hold", "index_path",
-           "lock_path", "njit", "prange", "sources_digest"]
+__all__ = ["COMPILED_FILES", "NUMBA", "PRANGE_ONLY", "UNAVAILABLE", "cache_directory", "hold",
+           "index_path", "lock_path", "njit", "prange", "sources_digest"]
