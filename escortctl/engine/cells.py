@@ -90,7 +90,8 @@ def sort_few(values: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, error_model="numpy")
 def sample(values: np.ndarray, fraction: float) -> float:
-    """The ``fraction`` quantile of up to 64 evenly spaced entries of ``values``."""
+    """The ``fraction`` quantile of 64 to 127 evenly spaced entries of ``values`` (all of
+    them when there are fewer)."""
     picked = sort_few(values[::max(1, values.size // 64)])
     return picked[min(picked.size - 1, int(fraction * picked.size))]
 

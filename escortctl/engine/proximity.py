@@ -349,8 +349,8 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
 #: from :data:`~escortctl.engine.compiled.PARALLEL_FROM`). Only the first is cached on its
 #: own: a cached function that calls a parallel one, loaded from the disk cache by a process
 #: that compiles a cached caller, makes the caller's cache entry segfault when it is loaded
-#: (numba #8578, #10128). The parallel one is compiled into the
-#: kernel's cached code, in the kernel's process (``tests/test_kernel.py`` checks the rule).
+#: (numba #8578, #10128). The parallel one is compiled into the kernel's cached code, in the
+#: kernel's process (``tests/test_kernel.py`` checks the rule).
 build = njit(cache=True, error_model="numpy")(_build)
 build_parallel = njit(parallel=PRANGE_ONLY, error_model="numpy")(_build)
 
@@ -444,8 +444,7 @@ def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocit
                      dt: float, target: tuple[float, float, float, float, float],
                      search: Search, bodies: tuple, fresh: bool) -> None:
     """:func:`rebuild` on every core (:func:`build_parallel`), for the kernel's every-core
-    variant. (Not cached on its own: it calls a parallel function; see
-    :data:`build`.)"""
+    variant. (Not cached on its own: it calls a parallel function; see :data:`build`.)"""
     theta = relist(b, k, pose, near, search, bodies, fresh)
     build_parallel(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt,
                    theta, target, search)
