@@ -116,7 +116,9 @@ def _claimed(folder: Path) -> Iterator[None]:
     """An exclusive ``flock`` on ``folder`` itself for the body (a few milliseconds: a check,
     a fork, a write), which leaves no file behind. Where there is no ``fcntl``, the folder
     cannot be locked, or another starter has held it for 5 s, no lock: at worst two warmers of
-    one variant, which numba's cache locks (:func:`escortctl.engine.jit.hold`) keep from harm."""
+    one variant, which numba's cache locks (:func:`escortctl.engine.jit.hold`) keep from harm.
+    (Not ``jit.hold`` itself: importing :mod:`~escortctl.engine.jit` imports numba, which a
+    first run decides without, and it waits without end and leaves a lock file.)"""
     try:
         import fcntl
 
