@@ -1,6 +1,7 @@
 """What the separation measure costs the compiled engine (issues 13 and 17), by hand:
 
     PYTHONPATH=<worktree> python bench/separation.py [--repeats 3] [--large]
+        [--robots N] [--variant one-core|every-core]
 
 Times the compiled engine alone (``engine.simulate``, no log) on the ring of ``bench/run.py``
 at n = 1,000 for 10 s and 2 s of simulated time, best of ``--repeats`` after a warm-up run,
@@ -11,7 +12,9 @@ one least disturbed by others. ``--large`` also runs ``escortctl run`` on the 10
 ring (2 s, log 5 Hz) under ``/usr/bin/time -v`` and prints its wall time and peak memory.
 The engine is driven directly (``compiled.drive`` on a ``Run``), as ``engine.simulate`` does,
 so that the lists' builds (``Bodies.tuning[:, 1]``, where the kernel counts them) can be
-printed too.
+printed too. ``--robots`` sets the ring's size and ``--variant`` the kernel's variant
+whatever the size (the one-core one on 1,000 robots, say, to compare the two on one thread
+with ``NUMBA_NUM_THREADS=1``).
 """
 
 from __future__ import annotations
@@ -72,18 +75,25 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--durations", type=float, nargs="+", default=[10.0, 2.0])
+    parser.add_argument("--robots", type=int, default=1000, help="the ring's size")
+    parser.add_argument("--variant", choices=["auto", "one-core", "every-core"],
+                        default="auto", help="the kernel's variant, whatever the size "
+                        "(auto: by compiled.PARALLEL_FROM)")
     parser.add_argument("--large", action="store_true", help="also n = 100,000 (escortctl run)")
     args = parser.parse_args()
     print(f"escortctl from {Path(engine.__file__).resolve().parent.parent}; load "
           f"{os.getloadavg()[0]:.2f}; NUMBA_NUM_THREADS={os.environ.get('NUMBA_NUM_THREADS')}")
+    if args.variant != "auto":  # (the tests' way: compiled.PARALLEL_FROM moved)
+        compiled.PARALLEL_FROM = 10**9 if args.variant == "one-core" else 1
     work = Path(tempfile.mkdtemp(prefix="escortctl-sep-"))
     for duration in args.durations:
         path = work / f"ring-{duration:g}.yaml"
-        path.write_text(RING.format(n=1000, duration=duration, rate=10))
+        path.write_text(RING.format(n=args.robots, duration=duration, rate=10))
         problem = scenario.load(path).problem
         rate, cpu, rebuilds = best_rate(problem, args.repeats)
-        print(f"ring n = 1,000, {duration:g} s: {rate:.2f} M robot-steps/s ({cpu:.2f} by CPU "
-              f"time); list builds per 10,000 steps: {rebuilds:.0f}")
+        print(f"ring n = {args.robots:,}, {duration:g} s, {args.variant}: {rate:.2f} M "
+              f"robot-steps/s ({cpu:.2f} by CPU time); list builds per 10,000 steps: "
+              f"{rebuilds:.0f}")
     if args.large:
         wall, peak = large(work)
         print(f"ring n = 100,000, 2 s, escortctl run: {wall:.1f} s, {peak:.2f} GiB")
