@@ -1,6 +1,6 @@
 """The compiled kernel's scalar twins, one by one, against their numpy originals in method/.
 
-These run without numba: kernel.py then leaves its functions as plain Python, and with numba
+These run without numba: twins.py then leaves its functions as plain Python, and with numba
 each is called through ``.py_func``, so the same expressions are compared either way. (The
 compiled code itself is compared with numpy over whole runs in tests/test_kernel.py.) Pure
 arithmetic must agree bit for bit; where the twin calls :mod:`math` for a transcendental
@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from escortctl.engine import kernel
+from escortctl.engine import twins
 from escortctl.method import angles, differentiator, hfunction, unicycle
 from escortctl.method.estimator import Estimator
 
@@ -67,21 +67,21 @@ def assert_close(actual: np.ndarray, expected: np.ndarray, ulps: int = 0,
 
 def test_wrap():
     x = sample()
-    assert_close(twin(kernel._wrap, x), angles.wrap(x))
+    assert_close(twin(twins.wrap, x), angles.wrap(x))
 
 
 def test_sinc_forms():
     x = sample()
     sin_x, cos_x = np.sin(x), np.cos(x)
     with np.errstate(invalid="ignore"):
-        assert_close(twin(kernel._sin_over, x, sin_x), angles.sin_over(x, sin_x))
-        assert_close(twin(kernel._one_minus_cos_over, x, sin_x, cos_x),
+        assert_close(twin(twins.sin_over, x, sin_x), angles.sin_over(x, sin_x))
+        assert_close(twin(twins.one_minus_cos_over, x, sin_x, cos_x),
                      angles.one_minus_cos_over(x, sin_x, cos_x))
 
 
 def test_small_cos_sin():
     x = np.concatenate([sample(), RNG.uniform(-2e-3, 2e-3, 2000)])
-    cos_x, sin_x = twin(kernel._small_cos_sin, x).T
+    cos_x, sin_x = twin(twins.small_cos_sin, x).T
     with np.errstate(over="ignore", invalid="ignore"):  # the series, unused, of huge x
         expected_cos, expected_sin = angles.small_cos_sin(x)
     series = np.abs(x) < angles.SERIES_BELOW
@@ -93,7 +93,7 @@ def test_small_cos_sin():
 
 def test_sign():
     x = np.concatenate([sample(), [np.nan, np.inf, -np.inf]])
-    assert_close(twin(kernel._sign, x), np.sign(x))
+    assert_close(twin(twins.sign, x), np.sign(x))
 
 
 def differentiator_inputs(size: int = 3000) -> tuple[np.ndarray, ...]:
@@ -114,14 +114,14 @@ def test_fhan():
     rate, speed, dt = (np.tile(a, 3) for a in (rate, speed, dt))
     with np.errstate(over="ignore", invalid="ignore"):
         expected = differentiator.fhan(error, rate, speed, dt)
-        assert_close(twin(kernel._fhan, error, rate, speed, dt), expected)
+        assert_close(twin(twins.fhan, error, rate, speed, dt), expected)
 
 
 def test_sign_form():
     error, rate, speed, dt = differentiator_inputs()
     with np.errstate(over="ignore", invalid="ignore"):
         _, _, expected = differentiator.step_sign(error, rate, np.zeros_like(error), speed, dt)
-        assert_close(twin(kernel._sign_form, error, rate, speed), expected)
+        assert_close(twin(twins.sign_form, error, rate, speed), expected)
 
 
 def compiled_kinds() -> list[hfunction.HKind]:
@@ -129,10 +129,10 @@ def compiled_kinds() -> list[hfunction.HKind]:
 
 
 def test_the_kernel_has_a_twin_for_every_code_of_the_h_registry():
-    assert {k.code for k in compiled_kinds()} == kernel.H_CODES
-    unknown = max(kernel.H_CODES) + 1  # NaN, never another kind in silence
-    assert math.isnan(plain(kernel._h)(unknown, 1.0, 0.5))
-    assert math.isnan(plain(kernel._dh)(unknown, 1.0, 0.5))
+    assert {k.code for k in compiled_kinds()} == twins.H_CODES
+    unknown = max(twins.H_CODES) + 1  # NaN, never another kind in silence
+    assert math.isnan(plain(twins.h)(unknown, 1.0, 0.5))
+    assert math.isnan(plain(twins.dh)(unknown, 1.0, 0.5))
 
 
 @pytest.mark.parametrize("kind", compiled_kinds(), ids=lambda k: k.name)
@@ -145,9 +145,9 @@ def test_h_and_its_derivative(kind: hfunction.HKind):
     for gain in (0.8, 0.05, 3.0):
         code, gains = np.full(e.size, kind.code), np.full(e.size, gain)
         with np.errstate(over="ignore"):
-            assert_close(twin(kernel._h, code, gains, e), kind.value(gain, e), ulps=2)
+            assert_close(twin(twins.h, code, gains, e), kind.value(gain, e), ulps=2)
             # 1 - tanh^2 near |tanh| = 1 turns a last-bit difference of tanh into a few eps.
-            assert_close(twin(kernel._dh, code[:moderate.size], gains[:moderate.size],
+            assert_close(twin(twins.dh, code[:moderate.size], gains[:moderate.size],
                               moderate), kind.derivative(gain, moderate), ulps=4,
                          atol=4 * eps * gain)
 
@@ -161,7 +161,7 @@ def test_arc():
                         RNG.normal(0, 1, size - 6) * 10.0 ** RNG.uniform(-6, 3, size - 6)])
     dt = 10.0 ** RNG.uniform(-4, -1, size)
     theta = pose[:, 2]
-    actual = twin(kernel._arc, pose[:, 0], pose[:, 1], theta, np.cos(theta), np.sin(theta), v,
+    actual = twin(twins.arc, pose[:, 0], pose[:, 1], theta, np.cos(theta), np.sin(theta), v,
                   w, dt)
     expected = unicycle.step(pose, v, w, dt)
     series = np.abs(0.5 * w * dt) < angles.SERIES_BELOW
@@ -187,11 +187,11 @@ def test_exact_rates_and_advance():
     rates = estimator.exact_rates(estimate, target, velocity, acceleration)
     columns = (estimate[0, :, 0], estimate[0, :, 1], c, *(np.full(n, value) for value in
                (*target, *velocity, *acceleration, gain)))
-    actual = twin(kernel._exact_rates, *columns)
+    actual = twin(twins.exact_rates, *columns)
     assert_close(actual[:, :2], rates[0][0])
     assert_close(actual[:, 2:], rates[1][0])
     decay = float(np.exp(-gain * dt))  # as compiled.kernel_params
     advanced = estimator.advance(estimate, target, following, dt)
     columns = (estimate[0, :, 0], estimate[0, :, 1], c,
                *(np.full(n, value) for value in (*target, *following, decay)))
-    assert_close(twin(kernel._advance, *columns), advanced[0])
+    assert_close(twin(twins.advance, *columns), advanced[0])

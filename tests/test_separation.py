@@ -155,7 +155,7 @@ def gaps_now(pose: np.ndarray, radii: np.ndarray, i: int, j: int) -> float:
 
 def outgrown(pose: np.ndarray, search: proximity.Search) -> int:
     """How many robots of member 0 the lists' check finds beyond their allowances."""
-    return sum(bool(proximity.outgrown(*pose[0, i, :2], search.motion[0],
+    return sum(bool(proximity.outgrown(*pose[0, i, :2], *search.motion[0],
                                        *search.reference[0, i], search.allowance[0, i]))
                for i in range(pose.shape[1]))
 

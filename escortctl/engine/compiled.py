@@ -65,11 +65,11 @@ def unavailable(problem: Problem) -> str:
     gap = declines(problem)
     if gap:
         return gap
-    from escortctl.engine import jit, kernel
+    from escortctl.engine import jit, kernel, twins
 
     if not kernel.NUMBA:
         return jit.UNAVAILABLE
-    if hfunction.REGISTRY[problem.gains.h_kind].code not in kernel.H_CODES:
+    if hfunction.REGISTRY[problem.gains.h_kind].code not in twins.H_CODES:
         return f"h kind {problem.gains.h_kind!r} has no compiled twin; it needs the numpy engine"
     return ""
 

@@ -22,13 +22,19 @@ last bits differ, and the tests bound the difference over whole runs of every bu
 
 The driver (:mod:`escortctl.engine.compiled`) hands the kernel the named structures of
 :mod:`escortctl.engine.contract`. Each small function of ``method/`` the loop needs has a
-scalar twin below ("as" its original), which ``tests/test_kernel_primitives.py`` compares with
-it; without numba the decorators are no-ops, so this module imports and those tests run as
-plain Python (with numba, through ``.py_func``).
+scalar twin in :mod:`~escortctl.engine.twins` ("as" its original), which
+``tests/test_kernel_primitives.py`` compares with it; without numba the decorators are no-ops,
+so this module imports and those tests run as plain Python (with numba, through ``.py_func``).
+The robot loop inlines only functions of scalars: every array a function inlined there takes
+costs numba two reference counts (atomic operations) per robot and step, which the one-core
+variant does not prune; they were 40 % of its time (docs/performance.md). So pass 1
+(:func:`_observe`) takes and returns floats, and the neighbour-list scan is written out in
+pass 3 around :func:`escortctl.engine.proximity.consider`.
 
 Compiled code is cached on disk (``cache=True``): only a machine's first run compiles. It
-freezes in the separation search (``proximity``, ``probing``, ``cells``, ``tally``) and
-``method/``'s constants, so its folder is keyed on all those files (:mod:`~escortctl.engine.jit`).
+freezes in the twins, the separation search (``proximity``, ``probing``, ``cells``,
+``tally``) and ``method/``'s constants, so its folder is keyed on all those files
+(:mod:`~escortctl.engine.jit`).
 
 Loops over robots use ``prange``: the ``parallel`` variant spreads them over the cores; the
 serial one (the same code, compiled without ``parallel``) spares small teams the threads.
@@ -40,12 +46,11 @@ import math
 
 import numpy as np
 
-from escortctl.engine import probing, proximity, tally
+from escortctl.engine import probing, proximity, tally, twins
+from escortctl.engine.cells import SLACK
 from escortctl.engine.jit import NUMBA, PRANGE_ONLY, njit, prange
-from escortctl.method import hfunction
-from escortctl.method.angles import SERIES_BELOW
 
-__all__ = ["H_CODES", "METHODS", "NUMBA", "TD_FORMS", "chunk_parallel", "chunk_serial"]
+__all__ = ["METHODS", "NUMBA", "TD_FORMS", "chunk_parallel", "chunk_serial"]
 
 # Codes of the scenario's choices. numba folds these module constants into the code.
 TRACKING_DIFFERENTIATOR, ESTIMATOR, EXACT = 0, 1, 2
@@ -53,13 +58,6 @@ METHODS = {"tracking-differentiator": TRACKING_DIFFERENTIATOR, "estimator": ESTI
            "exact": EXACT}
 FHAN, SIGN = 0, 1
 TD_FORMS = {"fhan": FHAN, "sign": SIGN}
-# The h kinds with a twin in _h and _dh, by their codes in escortctl.method.hfunction.REGISTRY.
-TANH, ATAN, ALGEBRAIC = (hfunction.REGISTRY[name].code for name in ("tanh", "atan", "algebraic"))
-H_CODES = frozenset((TANH, ATAN, ALGEBRAIC))
-
-PI = math.pi
-TWO_PI = 2.0 * math.pi
-
 # The scratch slots: what pass 3 needs of robot i from passes 1 and 2, in keep[b, i, SLOT].
 R_I, COS_PHI, SIN_PHI = 0, 1, 2  # r_i and the cosine and sine of phi_i
 UX, UY, AX, AY = 3, 4, 5, 6  # the estimated target velocity u_i and acceleration a_i
@@ -70,146 +68,52 @@ COS_THETA, SIN_THETA = 17, 18  # of the measured heading
 SLOTS = 19
 
 
-# The scalar twins of method/'s primitives, each "as" its original.
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _wrap(x: float) -> float:
-    wrapped = x - TWO_PI * math.floor((x + PI) / TWO_PI)  # as escortctl.method.angles.wrap
-    if wrapped < -PI:
-        return wrapped + TWO_PI
-    return wrapped - TWO_PI if wrapped >= PI else wrapped
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _sin_over(x: float, sin_x: float) -> float:
-    return 1.0 if x == 0.0 else sin_x / x  # as escortctl.method.angles.sin_over
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _one_minus_cos_over(x: float, sin_x: float, cos_x: float) -> float:
-    if x == 0.0:  # as escortctl.method.angles.one_minus_cos_over
-        return 0.0
-    return (sin_x * sin_x / (1.0 + cos_x) if cos_x > 0.0 else 1.0 - cos_x) / x
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _small_cos_sin(x: float) -> tuple[float, float]:
-    if abs(x) < SERIES_BELOW:  # as escortctl.method.angles.small_cos_sin
-        x2 = x * x
-        return 1.0 - 0.5 * x2 * (1.0 - x2 / 12.0), x * (1.0 - x2 / 6.0 * (1.0 - x2 / 20.0))
-    return math.cos(x), math.sin(x)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _sign(x: float) -> float:
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (x if x != x else 0.0))  # as np.sign
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _fhan(error: float, rate: float, speed: float, h0: float) -> float:
-    d = speed * h0  # as escortctl.method.differentiator.fhan
-    d0 = h0 * d
-    y = error + h0 * rate
-    a0 = math.sqrt(d * d + 8.0 * speed * abs(y))
-    a = rate + 0.5 * (a0 - d) * _sign(y) if abs(y) > d0 else rate + y / h0
-    return -speed * _sign(a) if abs(a) > d else -speed * a / d
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _sign_form(error: float, rate: float, speed: float) -> float:
-    # x2's rate in escortctl.method.differentiator.step_sign, (8) as written
-    return -speed * _sign(error + rate * abs(rate) / (2.0 * speed))
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _h(code: int, gain: float, e: float) -> float:
-    if code == TANH:  # as the entries of escortctl.method.hfunction.REGISTRY
-        return gain * math.tanh(e)
-    if code == ATAN:
-        return gain * (2.0 / np.pi) * math.atan(e)
-    if code == ALGEBRAIC:
-        return gain * e / math.sqrt(1.0 + e * e)
-    return math.nan  # a code without a twin here: compiled.unavailable declines it first
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _dh(code: int, gain: float, e: float) -> float:
-    if code == TANH:  # shares tanh(e) with _h once inlined
-        t = math.tanh(e)
-        return gain * (1.0 - t * t)
-    if code == ATAN:
-        return gain * (2.0 / np.pi) / (1.0 + e * e)
-    if code == ALGEBRAIC:
-        return gain / (1.0 + e * e) ** 1.5
-    return math.nan
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _arc(x: float, y: float, th: float, cos_theta: float, sin_theta: float, v: float, w: float,
-         dt: float) -> tuple[float, float, float]:
-    """The pose after dt, as escortctl.method.unicycle.step, given cos and sin of th."""
-    turn = w * dt
-    half = 0.5 * turn
-    cos_half, sin_half = _small_cos_sin(half)
-    length = v * dt * (1.0 if half == 0.0 else sin_half / half)
-    cos_mid = cos_theta * cos_half - sin_theta * sin_half
-    sin_mid = sin_theta * cos_half + cos_theta * sin_half
-    return x + length * cos_mid, y + length * sin_mid, _wrap(th + turn)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _exact_rates(ex: float, ey: float, c: float, tx: float, ty: float, tvx: float, tvy: float,
-                 tax: float, tay: float, gain: float) -> tuple[float, float, float, float]:
-    """q_it-dot and q_it-ddot, as escortctl.method.estimator.Estimator.exact_rates."""
-    ux = -gain * (ex - c * tx) + c * tvx
-    uy = -gain * (ey - c * ty) + c * tvy
-    return ux, uy, -gain * (ux - c * tvx) + c * tax, -gain * (uy - c * tvy) + c * tay
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _advance(ex: float, ey: float, c: float, tx: float, ty: float, nx: float, ny: float,
-             decay: float) -> tuple[float, float]:
-    """q_it after dt, as escortctl.method.estimator.Estimator.advance."""
-    return decay * (ex - c * tx) + c * nx, decay * (ey - c * ty) + c * ny
-
-
 @njit(cache=True, inline="always", error_model="numpy")  # the loop, from here
-def _observe(b, i, row, pose, estimate, td_position, td_rate, noise, has_noise, tx, ty, tvx,
-             tvy, tax, tay, ones_response, params, phi, keep):
-    """Pass 1 for robot i of member b: its bearing phi_i, and into ``keep`` what passes 2
-    and 3 need: r_i, cos and sin of phi_i and of the (measured) heading, and the target
-    velocity and acceleration estimates u_i, a_i by the scenario's method."""
-    px, py, th = pose[b, i, 0], pose[b, i, 1], pose[b, i, 2]
-    if has_noise:
-        px = px + noise[row, b, i, 0]
-        py = py + noise[row, b, i, 1]
-        th = th + noise[row, b, i, 2]
-    ex, ey = estimate[b, i, 0], estimate[b, i, 1]
+def _observe(px, py, th, ex, ey, td_x, td_y, td_ux, td_uy, c, tx, ty, tvx, tvy, tax, tay,
+             params):
+    """Pass 1 for one robot, from its (measured) pose, its estimate q_it, the
+    differentiator's state (x1, x2), its c_i = (H^-1 a)_i and the target's motion:
+    (phi_i, r_i, cos phi_i, sin phi_i, cos theta_i, sin theta_i, u_i, a_i), the bearing and
+    what passes 2 and 3 need, with the target's velocity and acceleration estimates u_i and
+    a_i by the scenario's method. Scalars in, scalars out: every array a function inlined in
+    the robot loop takes costs numba two reference counts per robot and step, which the
+    one-core variant does not prune (docs/performance.md)."""
     if params.velocity_method == TRACKING_DIFFERENTIATOR:  # its state; x2's rate as a_i
-        ux, uy = td_rate[b, i, 0], td_rate[b, i, 1]
+        ux, uy = td_ux, td_uy
         if params.td_form == FHAN:
-            ax = _fhan(td_position[b, i, 0] - ex, ux, params.td_speed, params.dt)
-            ay = _fhan(td_position[b, i, 1] - ey, uy, params.td_speed, params.dt)
+            ax = twins.fhan(td_x - ex, ux, params.td_speed, params.dt)
+            ay = twins.fhan(td_y - ey, uy, params.td_speed, params.dt)
         else:
-            ax = _sign_form(td_position[b, i, 0] - ex, ux, params.td_speed)
-            ay = _sign_form(td_position[b, i, 1] - ey, uy, params.td_speed)
+            ax = twins.sign_form(td_x - ex, ux, params.td_speed)
+            ay = twins.sign_form(td_y - ey, uy, params.td_speed)
     elif params.velocity_method == ESTIMATOR:
-        ux, uy, ax, ay = _exact_rates(ex, ey, ones_response[i], tx, ty, tvx, tvy, tax, tay,
-                                      params.estimator_gain)
+        ux, uy, ax, ay = twins.exact_rates(ex, ey, c, tx, ty, tvx, tvy, tax, tay,
+                                           params.estimator_gain)
     else:
         ux, uy, ax, ay = tvx, tvy, tax, tay
     dx = px - ex
     dy = py - ey
     r = math.sqrt(dx * dx + dy * dy)
-    phi[b, i] = math.atan2(dy, dx)
-    kp = keep[b, i]
-    kp[R_I], kp[COS_PHI], kp[SIN_PHI] = r, dx / r, dy / r
-    kp[COS_THETA], kp[SIN_THETA] = math.cos(th), math.sin(th)
-    kp[UX], kp[UY], kp[AX], kp[AY] = ux, uy, ax, ay
+    return (math.atan2(dy, dx), r, dx / r, dy / r, math.cos(th), math.sin(th), ux, uy, ax,
+            ay)
 
 
-# A chunk's first step calls _observe out of line: inlining it twice costs compile time only.
-_observe_first = njit(error_model="numpy")(_observe.py_func if NUMBA else _observe)
+@njit(error_model="numpy")
+def _observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, target_now,
+                   ones_response, params, phi, keep):
+    """:func:`_observe` for robot i of member b at a chunk's first step, into ``phi`` and
+    ``keep`` (later steps are observed by pass 3). Out of line: inlining it twice costs
+    compile time only."""
+    px, py, th = pose[b, i, 0], pose[b, i, 1], pose[b, i, 2]
+    if has_noise:
+        px, py, th = px + noise[0, b, i, 0], py + noise[0, b, i, 1], th + noise[0, b, i, 2]
+    tx, ty, tvx, tvy, tax, tay = target_now
+    (phi[b, i], keep[b, i, R_I], keep[b, i, COS_PHI], keep[b, i, SIN_PHI],
+     keep[b, i, COS_THETA], keep[b, i, SIN_THETA], keep[b, i, UX], keep[b, i, UY],
+     keep[b, i, AX], keep[b, i, AY]) = _observe(
+        px, py, th, estimate[b, i, 0], estimate[b, i, 1], td_position[b, i, 0],
+        td_position[b, i, 1], td_rate[b, i, 0], td_rate[b, i, 1], ones_response[i], tx, ty,
+        tvx, tvy, tax, tay, params)
 
 
 def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, cores):
@@ -291,9 +195,9 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         if k == start:  # later steps are observed at the end of pass 3, robot by robot
             for b in range(batch):
                 for i in prange(n):  # (np.int64: as in probing._probe_all)
-                    _observe_first(b, np.int64(i), k - start, cur_pose, cur_estimate,
-                                   cur_td_position, cur_td_rate, noise, has_noise, tx, ty, tvx,
-                                   tvy, tax, tay, ones_response, params, phi, keep)
+                    _observe_first(b, np.int64(i), cur_pose, cur_estimate, cur_td_position,
+                                   cur_td_rate, noise, has_noise, (tx, ty, tvx, tvy, tax, tay),
+                                   ones_response, params, phi, keep)
         for b in range(batch):
             for i in prange(n):
                 kp = keep[b, i]
@@ -302,10 +206,11 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                 e = 0.0
                 for p in range(row_start[i], row_start[i + 1]):
                     q = row_edge[p]
-                    e += row_weight[p] * _wrap(phi[b, edge_i[q]] - phi[b, edge_j[q]] - delta[q])
+                    e += row_weight[p] * twins.wrap(phi[b, edge_i[q]] - phi[b, edge_j[q]]
+                                                    - delta[q])
                 psi = ux * cos_phi + uy * sin_phi  # (13)
                 big_phi = uy * cos_phi - ux * sin_phi  # (14)
-                h = _h(h_code, h_gain, e)
+                h = twins.h(h_code, h_gain, e)
                 chi = r - radius  # (19)
                 big_a = -k1 * chi + psi
                 big_b = radius * (angular_velocity - h) + big_phi
@@ -318,12 +223,12 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                 sin_s = sin_alpha * cos_beta - cos_alpha * sin_beta  # s = alpha - beta
                 cos_s = cos_alpha * cos_beta + sin_alpha * sin_beta
                 s = math.atan2(sin_s, cos_s)
-                g = (cos_alpha * _one_minus_cos_over(s, sin_s, cos_s)
-                     - sin_alpha * _sin_over(s, sin_s))  # (25)
+                g = (cos_alpha * twins.one_minus_cos_over(s, sin_s, cos_s)
+                     - sin_alpha * twins.sin_over(s, sin_s))  # (25)
                 rate_of_phi[b, i] = (v * sin_alpha - big_phi) / r  # (14)
                 kp[PSI], kp[BIG_PHI], kp[V_I], kp[COS_ALPHA] = psi, big_phi, v, cos_alpha
                 kp[G_I], kp[BIG_A], kp[BIG_B], kp[CHI] = g, big_a, big_b, chi
-                kp[S_I], kp[H_SLOPE] = s, _dh(h_code, h_gain, e)
+                kp[S_I], kp[H_SLOPE] = s, twins.dh(h_code, h_gain, e)
                 speed = min(v, v_max) if active[i] else 0.0  # as applied, or about
                 velocity[b, i, 0], velocity[b, i, 1] = speed * cos_theta, speed * sin_theta
         bad = 0
@@ -340,6 +245,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         for b in range(batch):  # (the frame's map for the check: proximity.carry)
             holds = not listed or direct[b] or proximity.carry(b, k + 1, nx, ny, dt, search)
             moved, least, touched = 0 if holds else 1, np.inf, 0
+            origin_x, origin_y, turn_cos, turn_sin = (motion[b, 0], motion[b, 1], motion[b, 2],
+                                                      motion[b, 3])
             for i in prange(n):
                 kp = keep[b, i]
                 cos_phi, sin_phi = kp[COS_PHI], kp[SIN_PHI]
@@ -390,36 +297,60 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                     cos_theta, sin_theta = math.cos(th), math.sin(th)
                 else:
                     cos_theta, sin_theta = kp[COS_THETA], kp[SIN_THETA]
-                new_pose[b, i, 0], new_pose[b, i, 1], new_pose[b, i, 2] = _arc(
-                    x, y, th, cos_theta, sin_theta, v_out, w_out, dt)
+                next_x, next_y, next_th = twins.arc(x, y, th, cos_theta, sin_theta, v_out, w_out,
+                                                    dt)
+                new_pose[b, i, 0], new_pose[b, i, 1], new_pose[b, i, 2] = next_x, next_y, next_th
                 if listed:  # the separation of this step, and whether the list still holds
                     # The last step's nearest gap, folded in one step late, as the peaks are.
                     closest[b, i] = min(closest[b, i], near[b, i])
                     if not direct[b]:  # (else: after this pass, probing.probe)
-                        found, partner[b, i], touch = proximity.scan(
-                            b, i, cur_pose, body,
-                            max(min(closest[b, i], cutoff[b, i]), level[b], 0.0),
-                            listing, length, order, runs, run_count)
-                        near[b, i], touching[b, i] = found, touch
+                        # proximity.scan written out (its arrays, inlined, would cost numba's
+                        # reference counts: see _observe): robot i's nearest gap at most T_i.
+                        threshold = (max(min(closest[b, i], cutoff[b, i]), level[b], 0.0)
+                                     * (1.0 + SLACK) + SLACK)
+                        found, mate, touch, own_radius = np.inf, -1, 0, body[i]
+                        if length[b, i] >= 0:
+                            for entry in range(length[b, i]):
+                                j = listing[b, i, entry]
+                                found, mate, touch = proximity.consider(
+                                    i, j, cur_pose[b, j, 0] - x, cur_pose[b, j, 1] - y,
+                                    threshold, own_radius, body[j], found, mate, touch)
+                        else:  # a long list: its cells
+                            for cells_run in range(run_count[b, i]):
+                                for entry in range(runs[b, i, cells_run, 0],
+                                                   runs[b, i, cells_run, 1]):
+                                    j = order[b, entry]
+                                    found, mate, touch = proximity.consider(
+                                        i, j, cur_pose[b, j, 0] - x, cur_pose[b, j, 1] - y,
+                                        threshold, own_radius, body[j], found, mate, touch)
+                        near[b, i], partner[b, i], touching[b, i] = found, mate, touch
                         least = min(least, found)  # reductions, safe across threads
                         touched += touch
-                        if proximity.outgrown(new_pose[b, i, 0], new_pose[b, i, 1], motion[b],
-                                              reference[b, i, 0], reference[b, i, 1],
+                        if proximity.outgrown(next_x, next_y, origin_x, origin_y, turn_cos,
+                                              turn_sin, reference[b, i, 0], reference[b, i, 1],
                                               allowance[b, i]):
                             moved += 1
                 ex, ey = cur_estimate[b, i, 0], cur_estimate[b, i, 1]
                 if on:
-                    ex, ey = _advance(ex, ey, ones_response[i], tx, ty, nx, ny, params.decay)
+                    ex, ey = twins.advance(ex, ey, ones_response[i], tx, ty, nx, ny, params.decay)
                 new_estimate[b, i, 0], new_estimate[b, i, 1] = ex, ey
+                td_x, td_y = cur_td_position[b, i, 0], cur_td_position[b, i, 1]
+                td_ux, td_uy = cur_td_rate[b, i, 0], cur_td_rate[b, i, 1]
                 if params.velocity_method == TRACKING_DIFFERENTIATOR:
-                    for c in range(2):
-                        position, td = cur_td_position[b, i, c], cur_td_rate[b, i, c]
-                        new_td_position[b, i, c] = position + dt * td
-                        new_td_rate[b, i, c] = td + dt * kp[AX + c]  # AY = AX + 1
+                    td_x, td_y = td_x + dt * td_ux, td_y + dt * td_uy
+                    td_ux, td_uy = td_ux + dt * kp[AX], td_uy + dt * kp[AY]
+                    new_td_position[b, i, 0], new_td_position[b, i, 1] = td_x, td_y
+                    new_td_rate[b, i, 0], new_td_rate[b, i, 1] = td_ux, td_uy
                 if k + 1 < stop and k < steps:  # pass 1 of the next step, for this robot only
-                    _observe(b, i, k + 1 - start, new_pose, new_estimate, new_td_position,
-                             new_td_rate, noise, has_noise, nx, ny, next_vx, next_vy,
-                             next_ax, next_ay, ones_response, params, phi, keep)
+                    x, y, th = next_x, next_y, next_th
+                    if has_noise:
+                        row = k + 1 - start
+                        x, y, th = (x + noise[row, b, i, 0], y + noise[row, b, i, 1],
+                                    th + noise[row, b, i, 2])
+                    (phi[b, i], kp[R_I], kp[COS_PHI], kp[SIN_PHI], kp[COS_THETA],
+                     kp[SIN_THETA], kp[UX], kp[UY], kp[AX], kp[AY]) = _observe(
+                        x, y, th, ex, ey, td_x, td_y, td_ux, td_uy, ones_response[i], nx, ny,
+                        next_vx, next_vy, next_ax, next_ay, params)
             outgrown[b], step_least[b], step_touched[b] = moved, least, touched
         if bad > 0:
             _restore(current, pose, estimate, td_position, td_rate)

@@ -29,7 +29,7 @@ import numpy as np
 
 from escortctl.engine.cells import SLACK, sector, span
 from escortctl.engine.jit import PRANGE_ONLY, njit, prange
-from escortctl.engine.proximity import Search, _consider
+from escortctl.engine.proximity import Search, consider
 
 
 @njit(cache=True, error_model="numpy")
@@ -61,7 +61,7 @@ def _probe(s: int, i: int, own: np.ndarray, farthest: float, order: np.ndarray,
                 z = start[cell + sector(v, low[j], scale[j], cells) + 1]
             robots, near = order[a:z], ordered[a:z]
             for t in range(z - a):
-                best, partner, touching = _consider(i, robots[t], near[t, 0] - x,
+                best, partner, touching = consider(i, robots[t], near[t, 0] - x,
                                                     near[t, 1] - y, threshold, ri,
                                                     near[t, 2], best, partner, touching)
         j = following[j + 1]

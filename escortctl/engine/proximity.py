@@ -392,13 +392,14 @@ def carry(b: int, k: int, x: float, y: float, dt: float, search: Search) -> bool
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def outgrown(x: float, y: float, motion: np.ndarray, rx: float, ry: float,
-             allowance: float) -> bool:
+def outgrown(x: float, y: float, ox: float, oy: float, cos_turn: float, sin_turn: float,
+             rx: float, ry: float, allowance: float) -> bool:
     """Whether a robot now at (x, y), at rho_l = (rx, ry) at the build, is farther than its
-    ``allowance`` from where the frame's map (``motion[b]``, :func:`carry`) takes it:
-    ~e_l > D_l. (Arrays, not the Search: numba's parallel loops cannot take it inlined.)"""
-    dx = x - (motion[0] + (motion[2] * rx - motion[3] * ry))  # o + R rho, R = [[c, -s], [s, c]]
-    dy = y - (motion[1] + (motion[3] * rx + motion[2] * ry))
+    ``allowance`` from where the frame's map (o = (ox, oy) and R's cosine and sine, from
+    ``Search.motion[b]``: :func:`carry`) takes it: ~e_l > D_l. (Scalars: see
+    :func:`consider`.)"""
+    dx = x - (ox + (cos_turn * rx - sin_turn * ry))  # o + R rho, R = [[c, -s], [s, c]]
+    dy = y - (oy + (sin_turn * rx + cos_turn * ry))
     return dx * dx + dy * dy > allowance * allowance
 
 
@@ -451,9 +452,11 @@ def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocit
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _consider(i: int, j: int, dx: float, dy: float, threshold: float, ri: float, rj: float,
-              best: float, partner: int, touching: int) -> tuple[float, int, int]:
-    """Fold robot j, at (dx, dy) from robot i, into i's scan."""
+def consider(i: int, j: int, dx: float, dy: float, threshold: float, ri: float, rj: float,
+             best: float, partner: int, touching: int) -> tuple[float, int, int]:
+    """Fold robot j, at (dx, dy) from robot i, into i's scan: the kernel's robot loop
+    writes :func:`scan` out around this, because every array a function inlined there takes
+    costs numba two reference counts per robot and step (docs/performance.md)."""
     d2 = dx * dx + dy * dy
     reach = threshold + ri + rj
     if d2 <= reach * reach and j != i:
@@ -470,7 +473,10 @@ def scan(b: int, i: int, pose: np.ndarray, radius: np.ndarray, threshold: float,
          listing: np.ndarray, length: np.ndarray, order: np.ndarray, runs: np.ndarray,
          run_count: np.ndarray) -> tuple[float, int, int]:
     """Robot i's nearest gap at most ``threshold`` (T_i) over its list: (gap, partner, the
-    partners above i in contact); (inf, -1, 0) when none is that close."""
+    partners above i in contact); (inf, -1, 0) when none is that close. The kernel's pass 3
+    writes this very loop out around :func:`consider` (see there); ``tests/test_separation.py``
+    measures with this one, and ``tests/test_kernel.py`` compares the kernel's separation
+    with the numpy engine's over whole runs."""
     x, y, ri = pose[b, i, 0], pose[b, i, 1], radius[i]
     threshold = threshold * (1.0 + SLACK) + SLACK
     best, partner, touching = np.inf, -1, 0
@@ -478,14 +484,14 @@ def scan(b: int, i: int, pose: np.ndarray, radius: np.ndarray, threshold: float,
     if m >= 0:
         for s in range(m):
             j = listing[b, i, s]
-            best, partner, touching = _consider(i, j, pose[b, j, 0] - x, pose[b, j, 1] - y,
+            best, partner, touching = consider(i, j, pose[b, j, 0] - x, pose[b, j, 1] - y,
                                                 threshold, ri, radius[j], best, partner,
                                                 touching)
         return best, partner, touching
     for r in range(run_count[b, i]):  # a long list: its cells
         for s in range(runs[b, i, r, 0], runs[b, i, r, 1]):
             j = order[b, s]
-            best, partner, touching = _consider(i, j, pose[b, j, 0] - x, pose[b, j, 1] - y,
+            best, partner, touching = consider(i, j, pose[b, j, 0] - x, pose[b, j, 1] - y,
                                                 threshold, ri, radius[j], best, partner,
                                                 touching)
     return best, partner, touching
