@@ -401,8 +401,8 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     assert runner._while_compiling(wide, "auto", told.append, True) == "numpy"
     assert started[-1] == ("/cache/here", True)
     assert warm.lock_path("/cache/here", True) != warm.lock_path("/cache/here")
-    with monkeypatch.context() as patched:  # a 60 s run on numpy: quicker than its compile
-        patched.setattr(warm, "numpy_seconds", lambda problem: 60.0)
+    with monkeypatch.context() as patched:  # a 45 s run on numpy: quicker than its compile
+        patched.setattr(warm, "numpy_seconds", lambda problem: 45.0)
         assert warm.numpy_is_quicker(wide) and not warm.numpy_is_quicker(short)
     started.clear()
     # Asked for by name, or too long for numpy: compiled, after saying it compiles.

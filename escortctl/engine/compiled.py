@@ -76,7 +76,7 @@ def unavailable(problem: Problem) -> str:
 
 def kernel_params(problem: Problem) -> KernelParams:
     """The kernel's :class:`~escortctl.engine.contract.KernelParams` of ``problem``."""
-    from escortctl.engine import kernel
+    from escortctl.engine import passes
 
     gains, imp = problem.gains, problem.imperfections
     return KernelParams(
@@ -87,8 +87,8 @@ def kernel_params(problem: Problem) -> KernelParams:
         estimator_gain=float(problem.estimator_gain),
         # As in Estimator.advance, so both engines use the very same number.
         decay=float(np.exp(-problem.estimator_gain * problem.dt)),
-        velocity_method=kernel.METHODS[problem.velocity_method],
-        td_form=kernel.TD_FORMS[problem.differentiator_form],
+        velocity_method=passes.METHODS[problem.velocity_method],
+        td_form=passes.TD_FORMS[problem.differentiator_form],
         td_speed=float(problem.differentiator_speed),
         limited=bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max)),
         v_max=float(imp.v_max), w_max=float(imp.w_max))
@@ -177,6 +177,9 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     # The loops run in parallel over robots, so large teams use every core; a batch of small
     # teams runs on one (a sweep spreads batches over processes instead).
     chunk = variant(n)
+    from escortctl.engine import jit
+
+    cores = np.int64(jit.threads())  # the every-core variant's slices (the other ignores it)
     settings = kernel_params(problem)
     wires = _wiring(topology)
     totals = Totals(run.peak_speed, run.peak_turn, run.saturated_steps, first_saturation,
@@ -189,7 +192,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                           np.zeros((0, batch, n, 3))),
               TargetBlock(samples.position, samples.velocity, samples.acceleration,
                           samples.start),
-              wires, settings, totals, _frames(0, batch, n), run.bodies, True)
+              wires, settings, totals, _frames(0, batch, n), run.bodies, cores)
         run.compile_time = time.perf_counter() - started
     k = 0
     try:
@@ -214,7 +217,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 k, end, State(pose, estimate, run.td_position, run.td_rate, noise),
                 TargetBlock(samples.position, samples.velocity, samples.acceleration,
                             samples.start),
-                wires, settings, totals, frames, run.bodies, True)
+                wires, settings, totals, frames, run.bodies, cores)
             # The stretch's events, in the numpy engine's order: by step, a step's first
             # saturations (by robot) before its collisions (as the kernel found them).
             news = sorted([(int(first_saturation[i]), 0, i) for i in

@@ -28,8 +28,8 @@ class KernelParams(NamedTuple):
     h_gain: float  # h0
     estimator_gain: float  # Gamma = gain I2 in (5)
     decay: float  # exp(-gain dt), as in Estimator.advance
-    velocity_method: int  # kernel.METHODS
-    td_form: int  # kernel.TD_FORMS
+    velocity_method: int  # passes.METHODS
+    td_form: int  # passes.TD_FORMS
     td_speed: float  # gamma in (8)
     limited: bool  # whether v_max or w_max is finite
     v_max: float

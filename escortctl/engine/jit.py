@@ -140,6 +140,14 @@ except ImportError:  # the numpy engine and the parity tests need no numba
         return lambda function: function
 
 
+def threads() -> int:
+    """The threads numba's parallel loops run on here (``NUMBA_NUM_THREADS``, or
+    ``numba.set_num_threads``; 1 without numba): the every-core variant's slices of a team.
+    Asked in Python: ``numba.get_num_threads()`` in compiled code is a ctypes call, which
+    makes the function uncacheable."""
+    return numba.get_num_threads() if NUMBA else 1
+
+
 def index_path(dispatcher: Any) -> str:
     """The index file of a cached numba function's disk cache (it exists once an entry is
     saved); "" when numba keeps no disk cache for it. (numba has no public API for it.)"""
@@ -206,4 +214,4 @@ def hold(path: str) -> Iterator[None]:
 
 
 __all__ = ["COMPILED_FILES", "NUMBA", "PRANGE_ONLY", "UNAVAILABLE", "cache_directory", "hold",
-           "index_path", "lock_path", "njit", "prange", "sources_digest"]
+           "index_path", "lock_path", "njit", "prange", "sources_digest", "threads"]

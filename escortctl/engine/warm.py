@@ -1,14 +1,14 @@
 """Compile the kernel in the background, so that a first run need not wait for it (issue 17).
 
-On a machine where the compiled engine has never run, compiling it takes about 36 s idle
-(its one-core variant, on this project's machine; about 61 s for the every-core one, which
-teams of 512 robots or more run on) and more on a busy one, longer than many whole runs take
-on the numpy engine. So a single ``escortctl run`` with ``--engine auto`` whose numpy run is short
-(:func:`numpy_is_quicker`) runs on numpy and starts ``python -m escortctl.engine.warm
-[--every-core]``: a detached process that compiles the variant that run needs into the
-cache, for the next runs. A pid file per variant beside the cache (holding the warmer's pid)
-keeps a second run from starting another, even one that starts at the same instant
-(:func:`start`).
+On a machine where the compiled engine has never run, compiling it takes about 34 s idle
+(its one-core variant, on this project's machine; about 48 s for the every-core one, which
+teams of 512 robots or more run on, 28 s once the other is cached) and more on a busy one,
+longer than many whole runs take on the numpy engine. So a single ``escortctl run`` with
+``--engine auto`` whose numpy run is short (:func:`numpy_is_quicker`) runs on numpy and
+starts ``python -m escortctl.engine.warm [--every-core]``: a detached process that compiles
+the variant that run needs into the cache, for the next runs. A pid file per variant beside
+the cache (holding the warmer's pid) keeps a second run from starting another, even one that
+starts at the same instant (:func:`start`).
 
 Runs that would take long on numpy (long runs of large teams, sweeps) compile in the
 foreground: they win the compile time back.
@@ -33,11 +33,11 @@ from escortctl.problem import Problem
 NUMPY_STEP = 1.0e-4
 NUMPY_ROBOT_STEP = 1.1e-6
 #: A run expected to take at most this long on numpy runs there while the kernel compiles:
-#: about the compile time of the variant it needs (the one-core one 36 s idle, the
-#: every-core one, for teams of PARALLEL_FROM robots or more, 61 s; 2026-12-17, each from an
+#: about the compile time of the variant it needs (the one-core one 34 s idle, the
+#: every-core one, for teams of PARALLEL_FROM robots or more, 48 s; 2026-12-17, each from an
 #: empty cache), which such a run would otherwise wait for first.
 QUICK = 40.0
-QUICK_EVERY_CORE = 65.0
+QUICK_EVERY_CORE = 50.0
 
 
 def compile_seconds(problem: Problem) -> float:
