@@ -15,7 +15,7 @@ import pytest
 
 from escortctl import engine, scenario
 from escortctl import run as runner
-from escortctl.engine import jit, kernel, probing, proximity, tally
+from escortctl.engine import jit, kernel, passes, probing, proximity, tally, twins
 from escortctl.method.estimator import Estimator
 
 from .commandline import cli, python_output
@@ -107,7 +107,7 @@ def test_pose_noise_runs_compiled_with_the_same_draws():
 
 
 # slow on a fresh machine: the parallel variant is compiled here unless the session's
-# background compile (conftest.py) has it already (numba, about 61 s idle).
+# background compile (conftest.py) has it already (numba, about 48 s idle).
 @pytest.mark.slow
 @needs_numba
 @pytest.mark.parametrize("parallel", [False, True], ids=["serial", "parallel"])
@@ -635,7 +635,7 @@ def test_no_cached_function_but_the_kernel_reaches_a_parallel_one():
         return False
 
     entry = {id(kernel.chunk_serial), id(kernel.chunk_parallel)}
-    cached = [d for module in (kernel, proximity, probing, cells, tally)
+    cached = [d for module in (kernel, passes, twins, proximity, probing, cells, tally)
               for d in vars(module).values()
               if isinstance(d, CPUDispatcher) and not isinstance(d._cache, NullCache)]
     assert len(cached) > 20 and entry <= {id(d) for d in cached}

@@ -33,9 +33,9 @@ freezes in the passes, the twins, the separation search (``proximity``, ``probin
 ``cells``, ``tally``) and ``method/``'s constants, so its folder is keyed on all those files
 (:mod:`~escortctl.engine.jit`).
 
-Two variants: the every-core one spreads each pass over the cores, a slice of the team per
-thread; the one-core one (the same code, compiled without ``parallel``) spares small teams the
-threads.
+Two variants: the every-core one spreads passes 2 and 3 over the cores, a slice of the team per
+thread (the first step's observation of a stretch runs serially in both); the one-core one (the
+same code, compiled without ``parallel``) spares small teams the threads.
 """
 
 from __future__ import annotations

@@ -10,7 +10,7 @@ Passes 2 and 3 are functions of their own, compiled and cached once for both var
 one-core variant calls each for the whole batch, the every-core one for one slice of a
 member's robots per thread, in a parallel loop whose body is only that call (so numba's
 parallel lowering, slow to compile, sees little code: the every-core variant compiles in about
-26 s once the one-core one is cached, not 60 s). Three rules keep them as fast as numba's own
+26-28 s once the one-core one is cached, not 57-62 s). Three rules keep them as fast as numba's own
 parallel loops:
 
 - they inline functions of scalars only: every array a function inlined in the robot loop
@@ -119,7 +119,7 @@ class Scratch(NamedTuple):
     speed_now: np.ndarray  # (B, n): |v|, |w| of the last step, for the peaks one step late
     turn_now: np.ndarray
     tallies: np.ndarray  # (B, slices, 4): per slice of robots, pass 3's bad, moved, least
-    # and touched
+    # and touched (the counts as floats: exact far beyond any team's size)
 
 
 @njit(cache=True, error_model="numpy")

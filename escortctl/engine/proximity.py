@@ -454,9 +454,10 @@ def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocit
 @njit(cache=True, inline="always", error_model="numpy")
 def consider(i: int, j: int, dx: float, dy: float, threshold: float, ri: float, rj: float,
              best: float, partner: int, touching: int) -> tuple[float, int, int]:
-    """Fold robot j, at (dx, dy) from robot i, into i's scan: the kernel's robot loop
-    writes :func:`scan` out around this, because every array a function inlined there takes
-    costs numba two reference counts per robot and step (docs/performance.md)."""
+    """Fold robot j, at (dx, dy) from robot i, into i's scan: the kernel's pass 3
+    (:func:`escortctl.engine.passes.move`) writes :func:`scan` out around this, because every
+    array a function inlined there takes costs numba two reference counts per robot and step
+    (docs/performance.md)."""
     d2 = dx * dx + dy * dy
     reach = threshold + ri + rj
     if d2 <= reach * reach and j != i:
@@ -474,9 +475,11 @@ def scan(b: int, i: int, pose: np.ndarray, radius: np.ndarray, threshold: float,
          run_count: np.ndarray) -> tuple[float, int, int]:
     """Robot i's nearest gap at most ``threshold`` (T_i) over its list: (gap, partner, the
     partners above i in contact); (inf, -1, 0) when none is that close. The kernel's pass 3
-    writes this very loop out around :func:`consider` (see there); ``tests/test_separation.py``
-    measures with this one, and ``tests/test_kernel.py`` compares the kernel's separation
-    with the numpy engine's over whole runs."""
+    (:func:`escortctl.engine.passes.move`) writes this very loop out around :func:`consider`
+    (see there). ``tests/test_separation.py`` measures with this one against brute force, and
+    checks the kernel's written-out copy too: its random teams run both variants of the
+    compiled engine against brute force at every step, as ``tests/test_kernel.py`` runs them
+    against the numpy engine."""
     x, y, ri = pose[b, i, 0], pose[b, i, 1], radius[i]
     threshold = threshold * (1.0 + SLACK) + SLACK
     best, partner, touching = np.inf, -1, 0

@@ -3,10 +3,11 @@ folded into the run's :class:`~escortctl.engine.contract.Bodies`, serially, once
 known to be finite.
 
 Small teams are measured here over all pairs; larger ones arrive as each robot's scan of its
-neighbour list (:func:`escortctl.engine.proximity.scan`), exact wherever it matters (see
-there). The same ties, the same order of contact entries ((member, i, j) ascending within a
-step) and the same expression for every gap as :mod:`escortctl.method.separation`, so both
-engines report the same pairs and events.
+neighbour list (:func:`escortctl.engine.proximity.scan`, as
+:func:`escortctl.engine.passes.move` writes it out), exact wherever it matters (see there). The
+same ties, the same order of contact entries ((member, i, j) ascending within a step) and the
+same expression for every gap as :mod:`escortctl.method.separation`, so both engines report the
+same pairs and events.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 On a machine where the compiled engine has never run, compiling it takes about 34 s idle
 (its one-core variant, on this project's machine; about 48 s for the every-core one, which
-teams of 512 robots or more run on, 28 s once the other is cached) and more on a busy one,
+teams of 512 robots or more run on, 26-28 s once the other is cached) and more on a busy one,
 longer than many whole runs take on the numpy engine. So a single ``escortctl run`` with
 ``--engine auto`` whose numpy run is short (:func:`numpy_is_quicker`) runs on numpy and
 starts ``python -m escortctl.engine.warm [--every-core]``: a detached process that compiles
