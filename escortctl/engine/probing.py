@@ -62,8 +62,8 @@ def _probe(s: int, i: int, own: np.ndarray, farthest: float, order: np.ndarray,
             robots, near = order[a:z], ordered[a:z]
             for t in range(z - a):
                 best, partner, touching = consider(i, robots[t], near[t, 0] - x,
-                                                    near[t, 1] - y, threshold, ri,
-                                                    near[t, 2], best, partner, touching)
+                                                   near[t, 1] - y, threshold, ri,
+                                                   near[t, 2], best, partner, touching)
         j = following[j + 1]
     return best, partner, touching
 

@@ -488,13 +488,13 @@ def scan(b: int, i: int, pose: np.ndarray, radius: np.ndarray, threshold: float,
         for s in range(m):
             j = listing[b, i, s]
             best, partner, touching = consider(i, j, pose[b, j, 0] - x, pose[b, j, 1] - y,
-                                                threshold, ri, radius[j], best, partner,
-                                                touching)
+                                               threshold, ri, radius[j], best, partner,
+                                               touching)
         return best, partner, touching
     for r in range(run_count[b, i]):  # a long list: its cells
         for s in range(runs[b, i, r, 0], runs[b, i, r, 1]):
             j = order[b, s]
             best, partner, touching = consider(i, j, pose[b, j, 0] - x, pose[b, j, 1] - y,
-                                                threshold, ri, radius[j], best, partner,
-                                                touching)
+                                               threshold, ri, radius[j], best, partner,
+                                               touching)
     return best, partner, touching
