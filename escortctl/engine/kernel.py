@@ -133,8 +133,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
             for b in range(batch):  # (serially: once a stretch)
                 for i in range(n):
                     observe_first(b, i, cur_pose, cur_estimate, cur_td_position,
-                                   cur_td_rate, noise, has_noise, (tx, ty, tvx, tvy, tax, tay),
-                                   ones_response, params, phi, keep)
+                                  cur_td_rate, noise, has_noise, (tx, ty, tvx, tvy, tax, tay),
+                                  ones_response, params, phi, keep)
         if cores is not None:
             for b in range(batch):
                 for s in prange(slices):
@@ -161,12 +161,12 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                 for s in prange(slices):
                     part = np.int64(s)
                     move(b, b + 1, part * n // slices, (part + 1) * n // slices, part, k,
-                          start, stop, frame, is_frame, pending, now, current, spare, noise,
-                          wiring, params, totals, frames, scratch, bodies, lists, level)
+                         start, stop, frame, is_frame, pending, now, current, spare, noise,
+                         wiring, params, totals, frames, scratch, bodies, lists, level)
         else:
             move(first, batch, first, n, first, k, start, stop, frame, is_frame, pending, now,
-                  current, spare, noise, wiring, params, totals, frames, scratch, bodies,
-                  lists, level)
+                 current, spare, noise, wiring, params, totals, frames, scratch, bodies,
+                 lists, level)
         bad = 0
         for b in range(batch):  # the slices' tallies, in order
             least, touched = np.inf, 0

@@ -87,7 +87,7 @@ def _observe(px, py, th, ex, ey, td_x, td_y, td_ux, td_uy, c, tx, ty, tvx, tvy, 
 
 @njit(error_model="numpy")
 def observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, target_now,
-                   ones_response, params, phi, keep):
+                  ones_response, params, phi, keep):
     """:func:`_observe` for robot i of member b at a chunk's first step, into ``phi`` and
     ``keep`` (later steps are observed by pass 3). Out of line: inlining it twice costs
     compile time only."""
