@@ -131,25 +131,29 @@ def compiled_kinds() -> list[hfunction.HKind]:
 def test_the_kernel_has_a_twin_for_every_code_of_the_h_registry():
     assert {k.code for k in compiled_kinds()} == twins.H_CODES
     unknown = max(twins.H_CODES) + 1  # NaN, never another kind in silence
-    assert math.isnan(plain(twins.h)(unknown, 1.0, 0.5))
-    assert math.isnan(plain(twins.dh)(unknown, 1.0, 0.5))
+    assert all(math.isnan(x) for x in plain(twins.h_and_slope)(unknown, 1.0, 0.5))
 
 
 @pytest.mark.parametrize("kind", compiled_kinds(), ids=lambda k: k.name)
 def test_h_and_its_derivative(kind: hfunction.HKind):
     e = sample()
     # Plain Python raises OverflowError for (1 + e^2) ** 1.5 beyond |e| ~ 1e102, where numba
-    # (error_model="numpy") and numpy give inf and so h' = 0.
-    moderate = e[np.abs(e) < 1e100]
+    # (error_model="numpy") and numpy give inf and so h' = 0: those are checked compiled.
+    huge = np.abs(e) >= 1e100
+    moderate = e[~huge]
     eps = np.finfo(float).eps
     for gain in (0.8, 0.05, 3.0):
         code, gains = np.full(e.size, kind.code), np.full(e.size, gain)
+        both = twin(twins.h_and_slope, code[:moderate.size], gains[:moderate.size], moderate)
         with np.errstate(over="ignore"):
-            assert_close(twin(twins.h, code, gains, e), kind.value(gain, e), ulps=2)
+            assert_close(both[:, 0], kind.value(gain, moderate), ulps=2)
             # 1 - tanh^2 near |tanh| = 1 turns a last-bit difference of tanh into a few eps.
-            assert_close(twin(twins.dh, code[:moderate.size], gains[:moderate.size],
-                              moderate), kind.derivative(gain, moderate), ulps=4,
+            assert_close(both[:, 1], kind.derivative(gain, moderate), ulps=4,
                          atol=4 * eps * gain)
+            if twins.h_and_slope is not plain(twins.h_and_slope):  # numba: compiled
+                far = np.array([twins.h_and_slope(kind.code, gain, x) for x in e[huge]])
+                assert_close(far[:, 0], kind.value(gain, e[huge]), ulps=2)
+                assert_close(far[:, 1], kind.derivative(gain, e[huge]), ulps=4)
 
 
 def test_arc():

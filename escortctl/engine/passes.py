@@ -147,7 +147,7 @@ def law(b0, b1, lo, hi, wiring, params, scratch):
                                                 - delta[q])
             psi = ux * cos_phi + uy * sin_phi  # (13)
             big_phi = uy * cos_phi - ux * sin_phi  # (14)
-            h = twins.h(h_code, h_gain, e)
+            h, h_slope = twins.h_and_slope(h_code, h_gain, e)
             chi = r - radius  # (19)
             big_a = -k1 * chi + psi
             big_b = radius * (angular_velocity - h) + big_phi
@@ -165,7 +165,7 @@ def law(b0, b1, lo, hi, wiring, params, scratch):
             rate_of_phi[b, i] = (v * sin_alpha - big_phi) / r  # (14)
             kp[PSI], kp[BIG_PHI], kp[V_I], kp[COS_ALPHA] = psi, big_phi, v, cos_alpha
             kp[G_I], kp[BIG_A], kp[BIG_B], kp[CHI] = g, big_a, big_b, chi
-            kp[S_I], kp[H_SLOPE] = s, twins.dh(h_code, h_gain, e)
+            kp[S_I], kp[H_SLOPE] = s, h_slope
             speed = min(v, v_max) if active[i] else 0.0  # as applied, or about
             velocity[b, i, 0], velocity[b, i, 1] = speed * cos_theta, speed * sin_theta
 

@@ -24,10 +24,10 @@ from escortctl.engine.jit import njit
 from escortctl.method import hfunction
 from escortctl.method.angles import SERIES_BELOW
 
-__all__ = ["H_CODES", "advance", "arc", "dh", "exact_rates", "fhan", "h", "one_minus_cos_over",
-           "sign", "sign_form", "sin_over", "small_cos_sin", "wrap"]
+__all__ = ["H_CODES", "advance", "arc", "exact_rates", "fhan", "h_and_slope",
+           "one_minus_cos_over", "sign", "sign_form", "sin_over", "small_cos_sin", "wrap"]
 
-# The h kinds with a twin in h and dh, by their codes in escortctl.method.hfunction.REGISTRY.
+# The h kinds with a twin in h_and_slope, by their codes in escortctl.method.hfunction.REGISTRY.
 TANH, ATAN, ALGEBRAIC = (hfunction.REGISTRY[name].code for name in ("tanh", "atan", "algebraic"))
 H_CODES = frozenset((TANH, ATAN, ALGEBRAIC))
 
@@ -85,26 +85,18 @@ def sign_form(error: float, rate: float, speed: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def h(code: int, gain: float, e: float) -> float:
-    if code == TANH:  # as the entries of escortctl.method.hfunction.REGISTRY
-        return gain * math.tanh(e)
-    if code == ATAN:
-        return gain * (2.0 / np.pi) * math.atan(e)
-    if code == ALGEBRAIC:
-        return gain * e / math.sqrt(1.0 + e * e)
-    return math.nan  # a code without a twin: compiled.unavailable declines it first
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def dh(code: int, gain: float, e: float) -> float:
-    if code == TANH:  # shares tanh(e) with h once inlined
+def h_and_slope(code: int, gain: float, e: float) -> tuple[float, float]:
+    """(h(e), h'(e)), each as the entries of escortctl.method.hfunction.REGISTRY: one function,
+    so that tanh(e) is computed once (two calls of their own left LLVM two calls of libm's
+    tanh, about 15 ns each: a sixteenth of a robot's step)."""
+    if code == TANH:
         t = math.tanh(e)
-        return gain * (1.0 - t * t)
+        return gain * t, gain * (1.0 - t * t)
     if code == ATAN:
-        return gain * (2.0 / np.pi) / (1.0 + e * e)
+        return gain * (2.0 / np.pi) * math.atan(e), gain * (2.0 / np.pi) / (1.0 + e * e)
     if code == ALGEBRAIC:
-        return gain / (1.0 + e * e) ** 1.5
-    return math.nan
+        return gain * e / math.sqrt(1.0 + e * e), gain / (1.0 + e * e) ** 1.5
+    return math.nan, math.nan  # a code without a twin: compiled.unavailable declines it first
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -26,11 +26,11 @@ How to add a kind, e.g. ``sat``, a smooth saturation h(e) = h0 e / (1 + |e|):
    of ``tests/bad/71-h-kind-typo.yaml``.
 2. For the compiled engine, give the kernel its scalar twin under the same code, in
    :mod:`escortctl.engine.twins`: add ``SAT`` to the line that reads the codes
-   (``TANH, ATAN, ALGEBRAIC = ...``) and to ``H_CODES`` below it, and one branch to each of
-   ``h`` and ``dh`` with the same expression in :mod:`math` terms (``abs(e)`` for
-   ``np.abs(e)``). ``tests/test_kernel_primitives.py`` then compares the twin with the entry
-   on random inputs. A kind registered with ``code=None`` has no twin: the compiled engine
-   declines the scenarios that use it, and ``auto`` runs them on numpy.
+   (``TANH, ATAN, ALGEBRAIC = ...``) and to ``H_CODES`` below it, and one branch to
+   ``h_and_slope`` returning h and h' with the same expressions in :mod:`math` terms
+   (``abs(e)`` for ``np.abs(e)``). ``tests/test_kernel_primitives.py`` then compares the
+   twin with the entry on random inputs. A kind registered with ``code=None`` has no twin:
+   the compiled engine declines the scenarios that use it, and ``auto`` runs them on numpy.
 
 A code, once given, never changes: numba caches the compiled kernel on disk keyed on the
 kernel's own source, so it would not notice a renumbering here.
