@@ -7,7 +7,7 @@ import pytest
 
 from escortctl.method import controller, differentiator, graph, unicycle
 from escortctl.method.angles import one_minus_cos_over, sin_over, small_cos_sin, wrap
-from escortctl.method.estimator import Estimator
+from escortctl.method.estimator import DENSE_LIMIT, Estimator, ones_response
 
 GAINS = controller.Gains(radius=3.0, angular_velocity=2.5, k1=5.0, k2=5.0, k3=2.0,
                          h_kind="tanh", h_gain=0.8)
@@ -214,6 +214,34 @@ def test_estimator_step_is_the_exact_solution(kind):
     error = np.linalg.norm(exact - target(1.0), axis=-1)
     initial = np.linalg.norm(target(0.0))
     np.testing.assert_allclose(error, initial * np.exp(-5.0), rtol=1e-9)
+
+
+@pytest.mark.parametrize("n", [7, DENSE_LIMIT + 50])  # dense H, then sparse
+def test_the_closed_form_of_c_solves_h_c_equals_a(n):
+    """c = H^-1 a is 1 for the robots in force and 0 for the failed ones (whose edges and
+    link are cut, as engine.common.Topology.cut does), on weighted graphs with cycles."""
+    rng = np.random.default_rng(n)
+    ring = graph.topology_edges("ring", n)
+    chords = rng.choice(n, size=(n // 3, 2))
+    chords = chords[chords[:, 0] != chords[:, 1]]
+    i = np.concatenate([ring.i, chords.min(axis=1)])
+    j = np.concatenate([ring.j, chords.max(axis=1)])
+    weights = rng.uniform(0.1, 3.0, i.size)
+    links = np.where(rng.random(n) < 0.3, rng.uniform(0.2, 2.0, n), 0.0)
+    links[0] = 1.0
+    failed = rng.random(n) < 0.2
+    weights[failed[i] | failed[j]] = 0.0
+    links[failed] = 0.0
+    edges = graph.EdgeList(n, i, j, weights)
+    kept = weights > 0
+    parts = graph.components(graph.EdgeList(n, i[kept], j[kept], weights[kept]))
+    for part in np.unique(parts[~failed]):  # a link in every surviving part: H invertible
+        links[np.flatnonzero((parts == part) & ~failed)[0]] = 1.0
+    est = Estimator.build(edges, links, 5.0, failed)
+    assert est.ones_response.tolist() == ones_response(failed).tolist()
+    matrix = est.matrix if isinstance(est.matrix, np.ndarray) else est.matrix.toarray()
+    np.testing.assert_allclose(np.linalg.solve(matrix, links), est.ones_response,
+                               rtol=0, atol=1e-9)
 
 
 def test_tracking_differentiator_on_a_sine():

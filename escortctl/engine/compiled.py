@@ -31,7 +31,7 @@ from escortctl.engine.common import (
     differentiator_step,
 )
 from escortctl.engine.contract import Frames, KernelParams, State, TargetBlock, Totals, Wiring
-from escortctl.method import controller, hfunction
+from escortctl.method import controller, estimator, hfunction
 from escortctl.problem import Problem
 
 #: Teams of at least this many robots run the kernel's loops on every core.
@@ -101,7 +101,7 @@ def _wiring(topology: Topology) -> Wiring:
     return Wiring(shape.i.astype(np.int64), shape.j.astype(np.int64),
                   shape.delta.astype(float), d.row_start.astype(np.int64),
                   d.column.astype(np.int64), d.value.astype(float), topology.active.copy(),
-                  topology.estimator.ones_response.astype(float))
+                  estimator.ones_response(~topology.active))
 
 
 def every_core(n: int) -> bool:

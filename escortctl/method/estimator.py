@@ -58,9 +58,10 @@ DENSE_LIMIT = 400
 class Estimator:
     """H = L + diag(a), c = H^-1 a, the gain Gamma = gain I2, and H's factorisation.
 
-    Teams up to :data:`DENSE_LIMIT` robots keep H dense (numpy) and find c with a dense
-    solve; H is factorised (Cholesky, scipy) only when a step needs a solve of (*), i.e. with
-    noisy target measurements. Larger teams keep H sparse and factorise it (sparse LU) at once.
+    Teams up to :data:`DENSE_LIMIT` robots keep H dense (numpy), larger ones sparse; either
+    way c is :func:`ones_response`, with no solve, and H is factorised (Cholesky, or sparse LU
+    for large teams) only when a step needs a solve of (*), i.e. with noisy target
+    measurements.
     """
 
     matrix: np.ndarray | sp.csr_matrix  # H
@@ -79,21 +80,20 @@ class Estimator:
         so the system stays definite; the engine keeps their estimates frozen."""
         links = np.asarray(links, dtype=float)
         pinned = np.zeros(edges.n) if inactive is None else inactive.astype(float)
+        c = ones_response(pinned > 0)
         if edges.n <= DENSE_LIMIT:
-            matrix: Any = pinned_dense(edges, links) + np.diag(pinned)
-            ones_response = np.linalg.solve(matrix, links)
-            return cls(matrix, links, float(gain), ones_response)
+            return cls(pinned_dense(edges, links) + np.diag(pinned), links, float(gain), c)
         import scipy.sparse as sparse
-        from scipy.sparse.linalg import splu
 
         matrix = (pinned_matrix(edges, links) + sparse.diags(pinned)).tocsr()
-        lu = splu(matrix.tocsc())
-        estimator = cls(matrix, links, float(gain), lu.solve(links))
-        estimator._factor["lu"] = lu
-        return estimator
+        return cls(matrix, links, float(gain), c)
 
     def _solve(self, rhs: np.ndarray) -> np.ndarray:
-        if "lu" in self._factor:
+        if not isinstance(self.matrix, np.ndarray):  # sparse: LU
+            if "lu" not in self._factor:
+                from scipy.sparse.linalg import splu
+
+                self._factor["lu"] = splu(self.matrix.tocsc())
             return self._factor["lu"].solve(np.ascontiguousarray(rhs))
         if "cholesky" not in self._factor:
             from scipy.linalg import cho_factor
@@ -155,6 +155,20 @@ class Estimator:
         if decay is None:
             decay = self._factor[("decay", dt)] = np.exp(-self.gain * dt)
         return decay * (estimate - c * _rows(target_now)) + c * _rows(target_next)
+
+
+def ones_response(inactive: np.ndarray) -> np.ndarray:
+    """c = H^-1 a of the module docstring, ``(n,)``, in closed form, given which robots are
+    ``inactive`` (failed: their edges and target link cut, their rows of H the identity's).
+
+    Each row of the Laplacian sums to 0, so row i of H 1 is a_i0 for a robot in force (its
+    cut edges weigh 0) and 1 for a failed one, whose a_i0 is 0: c = 1 for the robots in
+    force and 0 for the failed ones solves H c = a exactly, and is its only solution when H
+    is invertible (every part of the team linked to the target: Lemma 1). A numerical solve
+    would only add its rounding, and, for large teams, the import of scipy's sparse solvers
+    (0.13 s) to a run of the compiled engine, which needs nothing else of H.
+    """
+    return np.where(inactive, 0.0, 1.0)
 
 
 def _rows(target: np.ndarray) -> np.ndarray:
