@@ -29,8 +29,10 @@ if TYPE_CHECKING:
     from escortctl.engine import Event, Frame
     from escortctl.problem import Problem
 
-#: Points kept in each robot's trail.
-TRAIL_POINTS = 100
+#: Each robot's trail spans about this long, in at most TRAIL_POINTS points (one every few
+#: frames at high log rates) and at least TRAIL_FEWEST (longer than TRAIL_SECONDS, then, at
+#: log rates below 5 Hz). Its points are most of a frame's bytes and of its encoding time.
+TRAIL_SECONDS, TRAIL_POINTS, TRAIL_FEWEST = 4.0, 100, 20
 CIRCLE_POINTS = 72
 #: Line widths in pixels (scale invariant): trails, the desired circle, body outlines, rings.
 TRAIL_PX, CIRCLE_PX, BODY_PX, RING_PX = 2.0, 2.5, 1.5, 3.0
@@ -64,13 +66,15 @@ class Scene:
         self.target_size = m.Vector3(x=size, y=size, z=size)
         self.estimate_size = m.Vector3(x=0.4 * size, y=0.4 * size, z=0.4 * size)
         self.origin = m.Pose(position=m.Vector3(x=0.0, y=0.0, z=0.0), orientation=self.identity)
-        self.trails: list[deque[Any]] = [deque(maxlen=TRAIL_POINTS)
+        # A trail point every few frames, and as many as span about TRAIL_SECONDS of motion.
+        log_rate = 1.0 / (problem.dt * problem.log_every)
+        self.trail_every = max(1, round(TRAIL_SECONDS * log_rate / TRAIL_POINTS))
+        points = round(TRAIL_SECONDS * log_rate / self.trail_every)
+        self.trail_points = min(TRAIL_POINTS, max(TRAIL_FEWEST, points))
+        self.trails: list[deque[Any]] = [deque(maxlen=self.trail_points)
                                          for _ in ([] if large else self.ids)]
         # Each trail's line as last built, with the colour it was built in (None: to build).
         self.trail_lines: list[tuple[Any, list[Any]] | None] = [None] * len(self.trails)
-        # A trail point every few frames, so the trail spans about 4 s of motion.
-        log_rate = 1.0 / (problem.dt * problem.log_every)
-        self.trail_every = max(1, round(4.0 * log_rate / TRAIL_POINTS))
         self.frames = 0
         # The collision markers so far, (id, primitives): every /scene message resends them,
         # since after a seek Foxglove restores only the latest message of a topic.
