@@ -165,8 +165,8 @@ def ones_response(inactive: np.ndarray) -> np.ndarray:
     cut edges weigh 0) and 1 for a failed one, whose a_i0 is 0: c = 1 for the robots in
     force and 0 for the failed ones solves H c = a exactly, and is its only solution when H
     is invertible (every part of the team linked to the target: Lemma 1). A numerical solve
-    would only add its rounding, and, for large teams, the import of scipy's sparse solvers
-    (0.13 s) to a run of the compiled engine, which needs nothing else of H.
+    would only add its rounding and, for large teams, a sparse LU of H that the compiled
+    engine, which needs nothing else of H, does not use (0.1 s at 100,000 robots).
     """
     return np.where(inactive, 0.0, 1.0)
 
