@@ -101,18 +101,18 @@ def _touch(k: int, b: int, i: int, j: int, pose: np.ndarray, bodies: tuple) -> N
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def fold(k: int, pose: np.ndarray, listed: bool, near: np.ndarray, partner: np.ndarray,
-         touching: np.ndarray, least: np.ndarray, touched: np.ndarray, search: tuple,
-         bodies: tuple) -> None:
+def fold(k: int, pose: np.ndarray, listed: bool, bodied: bool, near: np.ndarray,
+         partner: np.ndarray, touching: np.ndarray, least: np.ndarray, touched: np.ndarray,
+         search: tuple, bodies: tuple) -> None:
     """Fold step k (positions ``pose``) into ``bodies``: with ``listed``, from each robot's
     scan (``near``, ``partner``, ``touching``; the kernel folds ``near`` into the closest
     approaches itself) and their reductions by member (``least``, ``touched``); else over
-    all pairs."""
+    all pairs. ``bodied``: whether any robot has a body (found once a stretch by the kernel,
+    not at every step: it is a pass over the team on one core)."""
     batch, n = pose.shape[0], pose.shape[1]
     radius, closest = bodies.radius, bodies.closest
     if n < 2:
         return
-    bodied = radius.max() > 0.0
     for b in range(batch):
         best, p, q = np.inf, -1, -1
         if listed:
