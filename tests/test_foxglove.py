@@ -87,13 +87,14 @@ def test_a_failed_robot_is_grey_with_its_time_its_trail_stops_and_its_estimate_g
 
 
 @pytest.mark.parametrize(("rate", "every", "points"), [
-    (50, 2, 100), (25, 1, 100), (10, 1, 40), (5, 1, 20), (2, 1, 20)])
+    (50, 2, 100), (1000 / 27, 2, 74), (25, 1, 100), (10, 1, 40), (5, 1, 20), (2, 1, 20)])
 def test_a_trail_spans_about_4_s_at_any_log_rate(rate, every, points):
     from foxglove import messages
 
     problem = scenario.load(PAPER / "case-4.yaml", [f"simulation.log_rate={rate}"]).problem
     scene = logscene.Scene(messages, problem, large=False)
     assert (scene.trail_every, scene.trail_points) == (every, points)
+    assert scene.trails[0].maxlen == points
     seconds = every * points / rate  # 4 s, or longer where 20 points take longer
     assert seconds == pytest.approx(max(logscene.TRAIL_SECONDS, 20 / rate), rel=0.05)
 

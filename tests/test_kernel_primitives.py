@@ -131,7 +131,8 @@ def compiled_kinds() -> list[hfunction.HKind]:
 def test_the_kernel_has_a_twin_for_every_code_of_the_h_registry():
     assert {k.code for k in compiled_kinds()} == twins.H_CODES
     unknown = max(twins.H_CODES) + 1  # NaN, never another kind in silence
-    assert all(math.isnan(x) for x in plain(twins.h_and_slope)(unknown, 1.0, 0.5))
+    both = plain(twins.h_and_slope)(unknown, 1.0, 0.5)
+    assert len(both) == 2 and all(math.isnan(x) for x in both)
 
 
 @pytest.mark.parametrize("kind", compiled_kinds(), ids=lambda k: k.name)

@@ -230,6 +230,7 @@ def test_the_closed_form_of_c_solves_h_c_equals_a(n):
     links = np.where(rng.random(n) < 0.3, rng.uniform(0.2, 2.0, n), 0.0)
     links[0] = 1.0
     failed = rng.random(n) < 0.2
+    failed[[2, 5]] = True  # some in every case
     weights[failed[i] | failed[j]] = 0.0
     links[failed] = 0.0
     edges = graph.EdgeList(n, i, j, weights)
@@ -259,3 +260,16 @@ def test_tracking_differentiator_on_a_sine():
         assert worst < velocity_tolerance
         if step is differentiator.step_sign:
             assert worst > 0.05  # the literal form chatters: why fhan is the default
+
+
+def test_an_estimator_refuses_a_failed_robot_that_keeps_its_edges_or_link():
+    edges = graph.topology_edges("ring", 5)
+    links = np.array([1.0, 0.0, 0.0, 0.0, 0.0])
+    failed = np.array([False, False, True, False, False])
+    with pytest.raises(ValueError, match="cut them first"):  # its two edges still weigh 1
+        Estimator.build(edges, links, 5.0, failed)
+    cut = graph.EdgeList(5, edges.i, edges.j, np.where(failed[edges.i] | failed[edges.j], 0.0,
+                                                       edges.w))
+    with pytest.raises(ValueError, match="cut them first"):  # its link
+        Estimator.build(cut, np.array([1.0, 0.0, 1.0, 0.0, 0.0]), 5.0, failed)
+    assert Estimator.build(cut, links, 5.0, failed).ones_response.tolist() == [1, 1, 0, 1, 1]

@@ -68,7 +68,8 @@ class Scene:
         self.origin = m.Pose(position=m.Vector3(x=0.0, y=0.0, z=0.0), orientation=self.identity)
         # A trail point every few frames, and as many as span about TRAIL_SECONDS of motion.
         log_rate = 1.0 / (problem.dt * problem.log_every)
-        self.trail_every = max(1, round(TRAIL_SECONDS * log_rate / TRAIL_POINTS))
+        # (ceil: rounded down, the 100 points would span less than TRAIL_SECONDS)
+        self.trail_every = max(1, math.ceil(TRAIL_SECONDS * log_rate / TRAIL_POINTS - 1e-9))
         points = round(TRAIL_SECONDS * log_rate / self.trail_every)
         self.trail_points = min(TRAIL_POINTS, max(TRAIL_FEWEST, points))
         self.trails: list[deque[Any]] = [deque(maxlen=self.trail_points)

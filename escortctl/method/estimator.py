@@ -24,7 +24,8 @@ solve (*) every step it is needed.
 
 The error dynamics follow: with e = (H kron I2)(q - 1 q_t) (7), (*) gives e-dot = -Gamma e (6),
 hence q - 1 q_t = (H kron I2)^-1 e decays as exp(-gain t) for Gamma = gain I2. The engine
-integrates (5) exactly over a step: with c = H^-1 a (= 1, since H 1 = L 1 + a = a),
+integrates (5) exactly over a step: with c = H^-1 a (= 1, since H 1 = L 1 + a = a; 0 for a
+failed robot: :func:`ones_response`),
 
     q(t + dt) = exp(-gain dt) (q(t) - c q_t(t)) + c q_t(t + dt),
 
@@ -80,6 +81,11 @@ class Estimator:
         so the system stays definite; the engine keeps their estimates frozen."""
         links = np.asarray(links, dtype=float)
         pinned = np.zeros(edges.n) if inactive is None else inactive.astype(float)
+        if inactive is not None and inactive.any():  # what ones_response relies on
+            touching = inactive[edges.i] | inactive[edges.j]
+            if (links[inactive] != 0).any() or (edges.w[touching] != 0).any():
+                raise ValueError("an inactive robot keeps a target link or an edge; cut them "
+                                 "first (engine.common.Topology.cut)")
         c = ones_response(pinned > 0)
         if edges.n <= DENSE_LIMIT:
             return cls(pinned_dense(edges, links) + np.diag(pinned), links, float(gain), c)

@@ -8,7 +8,7 @@ kind).
 
 :data:`REGISTRY` is the one place the kinds are declared. The scenario's ``control.h.kind``
 (its pydantic ``Literal`` and so the JSON Schema), :func:`value` and :func:`derivative` (the
-numpy engine) and the compiled kernel's integer codes (:mod:`escortctl.engine.kernel`) are all
+numpy engine) and the compiled kernel's integer codes (:mod:`escortctl.engine.twins`) are all
 read from it.
 
 How to add a kind, e.g. ``sat``, a smooth saturation h(e) = h0 e / (1 + |e|):
