@@ -253,13 +253,18 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
                            f"{human(free)} is free; {advice}")
 
 
+def _background_compiles() -> bool:
+    """Whether runs may compile the kernel in a background process (not under
+    ``ESCORTCTL_BACKGROUND_COMPILE=0``, which the test suite sets)."""
+    return os.environ.get("ESCORTCTL_BACKGROUND_COMPILE", "1") != "0"
+
+
 def _in_background(problem: Problem, folder: str, notice: Callable[[str], None]) -> bool:
     """Start compiling the kernel in the background for the next runs, when ``problem`` is
     quicker on numpy and background compiles are on; whether this run takes numpy."""
     from escortctl.engine import compiled, warm
 
-    if (warm.numpy_is_quicker(problem)
-            and os.environ.get("ESCORTCTL_BACKGROUND_COMPILE", "1") != "0"
+    if (warm.numpy_is_quicker(problem) and _background_compiles()
             and warm.start(folder, compiled.every_core(problem.n))):
         notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
                f"engine (about {warm.numpy_seconds(problem):.0f} s) while it builds in the "
@@ -280,21 +285,45 @@ def _first_run(problem: Problem, notice: Callable[[str], None]) -> str | None:
     return "numpy" if _in_background(problem, str(digest.cache_directory()), notice) else None
 
 
+def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> str | None:
+    """The compiled variant that runs ``problem`` at once, while the variant its team's size
+    picks builds in the background for the next runs: the other one, when that is compiled
+    here, background compiles are on and standing in is quicker than compiling first
+    (:func:`escortctl.engine.warm.stand_in_is_quicker`); None otherwise."""
+    from escortctl.engine import compiled, warm
+
+    other = compiled.stand_in(problem)
+    if (other is None or not _background_compiles()
+            or not warm.stand_in_is_quicker(problem, other)
+            or not warm.start(folder, compiled.every_core(problem.n))):
+        return None
+    notice(f"the compiled engine's {compiled.variant_name(problem.n)} variant is not built on "
+           f"this machine yet: this run takes its {other} variant (about "
+           f"{warm.kernel_seconds(problem, other):.0f} s; the same results to the bit) while "
+           f"the {compiled.variant_name(problem.n)} one builds in the background for the next "
+           f"runs (into {folder})")
+    return other
+
+
 def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
-                     background: bool) -> str:
-    """The engine for a run that chose the compiled one, and what to tell the user when the
-    kernel is not compiled on this machine yet."""
+                     background: bool) -> tuple[str, str | None]:
+    """The engine for a run that chose the compiled one, with the compiled variant when it
+    is not the one the team's size picks (:func:`_stand_in`), and what to tell the user when
+    the kernel is not compiled on this machine yet."""
     from escortctl.engine import compiled, warm
 
     if not compiled.needs_compiling(problem):
-        return "compiled"
+        return "compiled", None
     folder = compiled.cache_folder(problem)
+    other = _stand_in(problem, folder, notice) if background else None
+    if other is not None:
+        return "compiled", other
     if background and engine == "auto" and _in_background(problem, folder, notice):
-        return "numpy"
+        return "numpy", None
     notice(f"compiling the engine for this machine, once (about "
            f"{warm.compile_seconds(problem):.0f} s idle, longer on a busy machine); later runs "
            f"load it from {folder}")
-    return "compiled"
+    return "compiled", None
 
 
 def run(loaded: LoadedScenario, log_path: Path | None, *,
@@ -316,16 +345,19 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     compiled on this machine (a first run takes that much longer, once). With
     ``compile_in_background`` and ``engine="auto"``, a run that is quicker on numpy than that
     compile runs there while the kernel compiles in a background process for the next runs
-    (:mod:`escortctl.engine.warm`).
+    (:mod:`escortctl.engine.warm`); with ``compile_in_background``, a run whose variant of the
+    kernel is not compiled yet while the other is takes the other, the same run to the bit,
+    while its own compiles (:func:`_stand_in`).
     """
     problem = loaded.problem
     notice = on_notice or (lambda text: None)
     chosen = (_first_run(problem, notice) if engine == "auto" and compile_in_background
               else None)
+    variant = None
     if chosen is None:
         chosen = choose_engine(problem, engine)
         if chosen == "compiled":
-            chosen = _while_compiling(problem, engine, notice, compile_in_background)
+            chosen, variant = _while_compiling(problem, engine, notice, compile_in_background)
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 
@@ -341,7 +373,8 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     try:
         result = simulate(
             problem, on_frame=each_frame, on_progress=on_progress,
-            on_event=recorder.event if recorder is not None else None, engine=chosen)
+            on_event=recorder.event if recorder is not None else None, engine=chosen,
+            variant=variant)
     except BaseException:
         if recorder is not None:
             recorder.abort()

@@ -15,8 +15,9 @@ import pytest
 
 from escortctl import engine, scenario
 from escortctl import run as runner
-from escortctl.engine import jit, kernel, passes, probing, proximity, tally, twins
+from escortctl.engine import compiled, jit, kernel, passes, probing, proximity, tally, twins
 from escortctl.method.estimator import Estimator
+from escortctl.problem import Problem
 
 from .commandline import cli, python_output
 from .conftest import PAPER, ROOT, SCENARIOS
@@ -150,6 +151,77 @@ def test_bodies_and_collisions_agree_on_the_neighbour_lists(monkeypatch, paralle
     assert_same_run(a, frames(loaded, "compiled", pose))
     assert (a[0].contacts > 0).all()
     assert any("(batch member 1)" in e.message for e in a[0].events)
+
+
+def assert_identical(a: tuple[engine.Result, list[engine.Frame]],
+                     b: tuple[engine.Result, list[engine.Frame]]) -> None:
+    """Two runs the same to the bit: every field of every frame and of the result."""
+    (ra, fa), (rb, fb) = a, b
+    assert len(fa) == len(fb) > 0
+    for x, y in zip(fa, fb, strict=True):
+        for name in engine.Frame.__dataclass_fields__:
+            u, v = getattr(x, name), getattr(y, name)
+            assert (u is None) == (v is None), name
+            if u is not None:
+                assert np.array_equal(np.asarray(u), np.asarray(v), equal_nan=True), (
+                    f"frame at step {x.step}: {name}")
+    for name in engine.Result.__dataclass_fields__:
+        if name == "compile_time":
+            continue
+        u, v = getattr(ra, name), getattr(rb, name)
+        if isinstance(u, np.ndarray) or isinstance(v, np.ndarray):
+            assert np.array_equal(u, v, equal_nan=True), name
+        else:
+            assert u == v, name
+
+
+#: A team of 600 in a square metre: no neighbour lists, a fresh index searched every step.
+PACKED = ("name: packed\nrobots: {count: 600, seed: 3, box: [-0.5, 0.5, -0.5, 0.5]}\n"
+          "graph: {topology: ring}\ntarget:\n  trajectory: {x: 0.5*t, y: 0}\n"
+          "  links: {r1: 1.0}\nmission: {radius: 6, angular_velocity: 0.5, spacing: even}\n"
+          "control: {h: {kind: tanh, gain: 0.2}}\nsimulation: {duration: 0.05, dt: 0.001}\n")
+
+
+# slow on a fresh machine: both variants compile here unless the session's background
+# compiles (conftest.py) have them already (numba, 34 s and 48 s idle).
+@pytest.mark.slow
+@needs_numba
+@pytest.mark.parametrize("case", ["case-4", "saturation", "dropout", "noise", "circle-40",
+                                  "packed-600"])
+def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
+    # A run whose variant is not compiled yet takes the other one (run._stand_in), and
+    # promises the same run, byte for byte in its log: all pairs (case-4), limits, failures
+    # with bodies, pose noise, neighbour lists with contacts over a batch of 2, and the
+    # search without lists.
+    pose = None
+    if case == "circle-40":
+        loaded = scenario.load_bytes(circle_team(40).encode(), "circle.yaml",
+                                     ["team.radius=0.4", "simulation.duration=0.6"])
+        rng = np.random.default_rng(8)
+        pose = engine.initial_state(loaded.problem, 2) + np.concatenate(
+            [rng.uniform(-0.2, 0.2, (2, 40, 2)), np.zeros((2, 40, 1))], -1)
+    elif case == "packed-600":
+        loaded = scenario.load_bytes(PACKED.encode(), "packed.yaml", ["team.radius=0.002"])
+    elif case == "case-4":
+        loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=3",
+                                                       "criteria.after=1"])
+    else:
+        extra = {"dropout": ["failures.0.at=1"], "noise": ["disturbances.target_noise=0"]}
+        loaded = scenario.load(ROOT / "scenarios" / "robustness" / f"{case}.yaml",
+                               [*SHORT, "team.radius=0.3", *extra.get(case, [])])
+    assert engine.choose_engine(loaded.problem) == "compiled"
+    runs = []
+    for variant in compiled.VARIANTS:
+        out: list[engine.Frame] = []
+        result = engine.simulate(loaded.problem, pose, engine="compiled", variant=variant,
+                                 on_frame=lambda frame, out=out: out.append(
+                                     frame.copy(len(frame.pose))))
+        runs.append((result, out))
+    assert_identical(*runs)
+    if case == "circle-40":
+        assert (runs[0][0].contacts > 0).all()
+    with pytest.raises(ValueError, match="unknown variant 'two-core'"):
+        engine.simulate(loaded.problem, engine="compiled", variant="two-core")
 
 
 @needs_numba
@@ -316,7 +388,7 @@ def test_a_first_run_is_told_the_engine_compiles_and_its_rate_counts_the_simulat
         _cache_path=str(tmp_path)))
     loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.2",
                                                    "criteria.after=0.1"])
-    monkeypatch.setattr(compiled, "variant", lambda n: never_compiled)
+    monkeypatch.setattr(compiled, "variant", lambda n, chosen=None: never_compiled)
     assert compiled.needs_compiling(loaded.problem)
     told: list[str] = []
     report = runner.run(loaded, None, engine="numpy", on_notice=told.append)
@@ -385,20 +457,20 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     from escortctl.engine import compiled, warm
 
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
-    monkeypatch.setattr(compiled, "needs_compiling", lambda problem: True)
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem, chosen=None: True)
     monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
     started: list[tuple[str, bool]] = []
     monkeypatch.setattr(warm, "start", lambda folder, every_core=False: started.append(
         (folder, every_core)) or True)
     told: list[str] = []
     short = scenario.load(PAPER / "case-4.yaml").problem  # about 2 s on numpy
-    assert runner._while_compiling(short, "auto", told.append, True) == "numpy"
+    assert runner._while_compiling(short, "auto", told.append, True) == ("numpy", None)
     assert started == [("/cache/here", False)] and "builds in the background" in told[-1]
     # A large team's short run builds the variant it runs on: the every-core one (before,
     # it built the one-core variant, and every later run of the team took numpy again).
     wide = warm._ring(compiled.PARALLEL_FROM).problem
     assert compiled.every_core(wide.n) and not compiled.every_core(short.n)
-    assert runner._while_compiling(wide, "auto", told.append, True) == "numpy"
+    assert runner._while_compiling(wide, "auto", told.append, True) == ("numpy", None)
     assert started[-1] == ("/cache/here", True)
     assert warm.lock_path("/cache/here", True) != warm.lock_path("/cache/here")
     with monkeypatch.context() as patched:  # a 45 s run on numpy: quicker than its compile
@@ -406,13 +478,73 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
         assert warm.numpy_is_quicker(wide) and not warm.numpy_is_quicker(short)
     started.clear()
     # Asked for by name, or too long for numpy: compiled, after saying it compiles.
-    assert runner._while_compiling(short, "compiled", told.append, True) == "compiled"
+    assert runner._while_compiling(short, "compiled", told.append, True) == (
+        "compiled", None)
     long = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=600"]).problem
     assert not warm.numpy_is_quicker(long)
-    assert runner._while_compiling(long, "auto", told.append, True) == "compiled"
+    assert runner._while_compiling(long, "auto", told.append, True) == ("compiled", None)
     assert "compiling the engine for this machine, once" in told[-1] and started == []
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")  # CI: the engine asked for
-    assert runner._while_compiling(short, "auto", told.append, True) == "compiled"
+    assert runner._while_compiling(short, "auto", told.append, True) == ("compiled", None)
+
+
+def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkeypatch):
+    # A user who ran case 4 (the one-core variant compiled) then a 1,000-robot ring waited
+    # 26 s for it on numpy while the every-core variant compiled; the one-core one runs it
+    # in about 5 s, the same run to the bit.
+    from escortctl.engine import warm
+
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
+    built = {"one-core"}
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem, chosen=None: (
+        compiled.variant_name(problem.n, chosen) not in built))
+    monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
+    started: list[tuple[str, bool]] = []
+    monkeypatch.setattr(warm, "start", lambda folder, every_core=False: started.append(
+        (folder, every_core)) or True)
+    told: list[str] = []
+    ring = bench_ring(1000, 20.0)
+    assert warm.numpy_is_quicker(ring)  # else numpy, about 24 s
+    assert compiled.stand_in(ring) == "one-core"
+    for asked in ("auto", "compiled"):
+        assert runner._while_compiling(ring, asked, told.append, True) == (
+            "compiled", "one-core")
+        assert started[-1] == ("/cache/here", True)  # the variant it needs, for the next runs
+        assert told[-1].startswith("the compiled engine's every-core variant is not built on "
+                                   "this machine yet: this run takes its one-core variant")
+    # Once the variant it needs is built, it runs on that one.
+    built.add("every-core")
+    assert compiled.stand_in(ring) is None
+    assert runner._while_compiling(ring, "auto", told.append, True) == ("compiled", None)
+    # Not the other way round (a small team on the every-core variant, whose threads meet
+    # twice a step, beside the compile on the other core: 75 times slower), nor when neither
+    # is built: numpy for a short run, as before.
+    short = scenario.load(PAPER / "case-4.yaml").problem
+    for cached in ({"every-core"}, set()):
+        built.clear()
+        built.update(cached)
+        assert compiled.stand_in(short) is None and compiled.stand_in(ring) is None
+        assert runner._while_compiling(short, "auto", told.append, True) == ("numpy", None)
+        assert started[-1] == ("/cache/here", False)
+    # So long a run that compiling the variant it needs first is quicker: that.
+    built.add("one-core")
+    days = bench_ring(1000, 3000.0)
+    assert not warm.stand_in_is_quicker(days, "one-core")
+    assert runner._while_compiling(days, "auto", told.append, True) == ("compiled", None)
+    assert "compiling the engine for this machine, once" in told[-1]
+    # Without background compiles (CI, this test suite), the variant the team's size picks.
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")
+    assert runner._while_compiling(ring, "auto", told.append, True) == ("compiled", None)
+    assert runner._while_compiling(ring, "auto", told.append, False) == ("compiled", None)
+
+
+def bench_ring(n: int, duration: float) -> Problem:
+    """bench/run.py's ring of n robots for ``duration`` s, log at 10 Hz."""
+    text = (ROOT / "bench" / "run.py").read_text()
+    ring = text[text.index('RING = """') + 10:]
+    ring = ring[:ring.index('"""')]
+    return scenario.load_bytes(ring.format(n=n, duration=duration, rate=10).encode(),
+                               "ring.yaml").problem
 
 
 def test_a_first_check_of_a_short_scenario_takes_numpy_too_and_says_so(monkeypatch):
@@ -423,7 +555,7 @@ def test_a_first_check_of_a_short_scenario_takes_numpy_too_and_says_so(monkeypat
 
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
     monkeypatch.setattr(compiled, "never_compiled", lambda problem: False)
-    monkeypatch.setattr(compiled, "needs_compiling", lambda problem: True)
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem, chosen=None: True)
     monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
     started: list[str] = []
     monkeypatch.setattr(warm, "start", lambda folder, every_core=False: started.append(

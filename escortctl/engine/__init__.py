@@ -88,7 +88,8 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
              on_frame: Callable[[Frame], None] | None = None,
              on_progress: Callable[[int], None] | None = None,
              on_event: Callable[[Event], None] | None = None,
-             engine: str = "auto", seeds: Sequence[int] | None = None) -> Result:
+             engine: str = "auto", seeds: Sequence[int] | None = None,
+             variant: str | None = None) -> Result:
     """Run ``problem`` from ``initial_pose`` ``(B, n, 3)`` (default: the scenario's, B = 1).
 
     ``on_frame`` receives every logged :class:`Frame`, ``on_event`` every :class:`Event`, and
@@ -97,12 +98,18 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     with status ``interrupted``. Either way the result covers the steps simulated so far.
     ``engine`` picks the numpy reference or the compiled kernel (:func:`choose_engine`); both
     give the same run up to rounding. ``seeds`` gives every batch member its own
-    ``disturbances.seed`` (default: members spawned from the scenario's seed).
+    ``disturbances.seed`` (default: members spawned from the scenario's seed). ``variant``
+    picks the compiled engine's variant, ``"one-core"`` or ``"every-core"``
+    (:data:`~escortctl.engine.compiled.VARIANTS`; default: every core from
+    :data:`~escortctl.engine.compiled.PARALLEL_FROM` robots); both give the same run to the
+    bit, and the numpy engine ignores it.
     """
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
     if pose.ndim != 3 or pose.shape[1:] != (problem.n, 3):
         raise ValueError(f"initial_pose must have shape (B, {problem.n}, 3), not {pose.shape}")
     if seeds is not None and len(seeds) != pose.shape[0]:
         raise ValueError(f"{len(seeds)} seeds for a batch of {pose.shape[0]}")
+    if variant is not None:
+        compiled.every_core(problem.n, variant)  # (raises ValueError for an unknown name)
     chosen = REGISTRY[choose_engine(problem, engine)]
-    return chosen.drive(Run(problem, pose, on_event, seeds), on_frame, on_progress)
+    return chosen.drive(Run(problem, pose, on_event, seeds, variant), on_frame, on_progress)

@@ -306,9 +306,10 @@ class Run:
 
     def __init__(self, problem: Problem, pose: np.ndarray,
                  on_event: Callable[[Event], None] | None,
-                 seeds: Sequence[int] | None) -> None:
+                 seeds: Sequence[int] | None, variant: str | None = None) -> None:
         batch, n = pose.shape[:2]
         self.problem = problem
+        self.variant = variant  # the compiled engine's (None: by the team's size)
         self.pose = pose
         # One generator per batch member, so member b is the run it would be on its own.
         self.rng = BatchRandom(problem.imperfections.seed, batch, seeds)

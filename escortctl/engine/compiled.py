@@ -36,6 +36,9 @@ from escortctl.problem import Problem
 
 #: Teams of at least this many robots run the kernel's loops on every core.
 PARALLEL_FROM = 512
+#: The kernel's two variants, by name: its loops on one core, and spread over every core.
+ONE_CORE, EVERY_CORE = "one-core", "every-core"
+VARIANTS = (ONE_CORE, EVERY_CORE)
 #: The fewest steps the compiled engine runs between two returns to Python (unless a failure,
 #: a block of target samples or the end comes first).
 STRETCH = 500
@@ -104,30 +107,59 @@ def _wiring(topology: Topology) -> Wiring:
                   estimator.ones_response(~topology.active))
 
 
-def every_core(n: int) -> bool:
-    """Whether a team of n robots runs on the kernel's every-core variant (:func:`variant`);
-    decided without importing the kernel."""
+def every_core(n: int, chosen: str | None = None) -> bool:
+    """Whether a team of n robots runs on the kernel's every-core variant (:func:`variant`):
+    the ``chosen`` one of :data:`VARIANTS`, else by the team's size (from
+    :data:`PARALLEL_FROM` robots); decided without importing the kernel."""
+    if chosen is not None:
+        if chosen not in VARIANTS:
+            raise ValueError(f"unknown variant {chosen!r}; choose one of {', '.join(VARIANTS)}")
+        return chosen == EVERY_CORE
     return n >= PARALLEL_FROM
 
 
-def variant(n: int) -> Any:
-    """The kernel variant that runs a team of n robots (see :func:`drive`)."""
+def variant(n: int, chosen: str | None = None) -> Any:
+    """The kernel variant that runs a team of n robots: the ``chosen`` one, else by the
+    team's size (:func:`every_core`; see :func:`drive`)."""
     from escortctl.engine import kernel
 
-    return kernel.chunk_parallel if every_core(n) else kernel.chunk_serial
+    return kernel.chunk_parallel if every_core(n, chosen) else kernel.chunk_serial
 
 
-def needs_compiling(problem: Problem) -> bool:
-    """Whether running ``problem`` compiles the kernel first (nothing in the cache yet: a
-    first run on this machine, or after an upgrade), so that the user can be told why the
-    first run takes long (:func:`cache_folder` says where it will be kept)."""
-    chunk = variant(problem.n)
+def variant_name(n: int, chosen: str | None = None) -> str:
+    """The name, in :data:`VARIANTS`, of the variant :func:`variant` gives."""
+    return EVERY_CORE if every_core(n, chosen) else ONE_CORE
+
+
+def needs_compiling(problem: Problem, chosen: str | None = None) -> bool:
+    """Whether running ``problem`` (on the ``chosen`` variant, else the one its team's size
+    picks) compiles the kernel first (nothing in the cache yet: a first run on this machine,
+    or after an upgrade), so that the user can be told why the first run takes long
+    (:func:`cache_folder` says where it will be kept)."""
+    chunk = variant(problem.n, chosen)
     if chunk.signatures:  # compiled in this process already
         return False
     from escortctl.engine import jit
 
     index = jit.index_path(chunk)
     return not index or not Path(index).exists()
+
+
+def stand_in(problem: Problem) -> str | None:
+    """The variant that can run ``problem`` at once while the every-core one, which its team
+    needs, is not compiled on this machine yet: the one-core variant, when that is (a user
+    who ran small teams first, then a large one); None otherwise. Both variants give the
+    same run to the bit (the same expressions in the same order; their reductions are
+    minima, maxima and counts), so standing in changes how long the run takes, never its
+    results or its log (``tests/test_kernel.py`` compares them).
+
+    Not the other way round: the every-core variant's threads meet twice a step, and beside
+    the compile of the one-core variant on the other core case 4 took 11.4 s on it (0.15 s
+    idle; 2.1 s on numpy), as a thread that meets the other waits for the compile's time
+    slice to end."""
+    if not every_core(problem.n) or not needs_compiling(problem):
+        return None
+    return None if needs_compiling(problem, ONE_CORE) else ONE_CORE
 
 
 def never_compiled(problem: Problem) -> bool:
@@ -176,7 +208,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     report_every = max(STRETCH, steps // 200)
     # The loops run in parallel over robots, so large teams use every core; a batch of small
     # teams runs on one (a sweep spreads batches over processes instead).
-    chunk = variant(n)
+    chunk = variant(n, run.variant)
     from escortctl.engine import jit
 
     cores = np.int64(jit.threads())  # the every-core variant's slices (the other ignores it)

@@ -10,6 +10,11 @@ the variant that run needs into the cache, for the next runs. A pid file per var
 the cache (holding the warmer's pid) keeps a second run from starting another, even one that
 starts at the same instant (:func:`start`).
 
+When the other variant is compiled already (a user who ran small teams first, then a large
+one), such a run takes that variant instead, while the one it needs builds here
+(:func:`stand_in_is_quicker`): the same run to the bit, at the kernel's speed, not numpy's
+(the 1,000-robot ring of ``bench/run.py``, 20 s: about 5 s instead of 26 s).
+
 Runs that would take long on numpy (long runs of large teams, sweeps) compile in the
 foreground: they win the compile time back.
 """
@@ -38,6 +43,13 @@ NUMPY_ROBOT_STEP = 1.1e-6
 #: empty cache), which such a run would otherwise wait for first.
 QUICK = 40.0
 QUICK_EVERY_CORE = 50.0
+#: Seconds per step and per robot-step of the kernel's variants, by name, for
+#: :func:`stand_in_is_quicker`: measured on this project's 2-core machine (2026-12-17) on
+#: case 4 (3 robots: 2.2 us a step on one core, 7.6 us on every core, whose threads meet
+#: twice a step) and rings of 200-5,000 robots (175-260 ns a robot-step on one core,
+#: 116-136 ns on two), rounded up.
+KERNEL_STEP = {"one-core": 2.5e-6, "every-core": 8.0e-6}
+KERNEL_ROBOT_STEP = {"one-core": 2.6e-7, "every-core": 1.4e-7}
 
 
 def compile_seconds(problem: Problem) -> float:
@@ -50,6 +62,21 @@ def compile_seconds(problem: Problem) -> float:
 def numpy_seconds(problem: Problem) -> float:
     """About how long ``problem`` takes on the numpy engine."""
     return problem.steps * (NUMPY_STEP + NUMPY_ROBOT_STEP * problem.n)
+
+
+def kernel_seconds(problem: Problem, variant: str) -> float:
+    """About how long ``problem`` takes on the kernel's ``variant`` (once compiled)."""
+    return problem.steps * (KERNEL_STEP[variant] + KERNEL_ROBOT_STEP[variant] * problem.n)
+
+
+def stand_in_is_quicker(problem: Problem, other: str) -> bool:
+    """Whether running ``problem`` on the kernel's ``other`` variant, compiled already, is
+    quicker than compiling the variant it needs first and running on that."""
+    from escortctl.engine.compiled import variant_name
+
+    needed = variant_name(problem.n)
+    return (kernel_seconds(problem, other)
+            <= compile_seconds(problem) + kernel_seconds(problem, needed))
 
 
 def numpy_is_quicker(problem: Problem) -> bool:
