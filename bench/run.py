@@ -104,6 +104,29 @@ def first_runs(command: list[str], cwd: Path, repeats: int,
     return runs
 
 
+def first_large_runs(command: list[str], small: list[str], cwd: Path,
+                     repeats: int) -> list[float]:
+    """Wall s of ``command`` (a large team) run first after ``small`` (case 4, compiled in
+    the foreground) on a fresh install, ``repeats`` times: the kernel's one-core variant is
+    built, the every-core one the team needs is not, so the one-core one stands in while
+    the other builds in the background (stopped after each run)."""
+    runs = []
+    for k in range(repeats):
+        fresh = Path(tempfile.mkdtemp(prefix=f"escortctl-large-{k}-"))
+        first = {**os.environ, "ESCORTCTL_CACHE": str(fresh / "escortctl"),
+                 "NUMBA_CACHE_DIR": str(fresh / "numba"), "ESCORTCTL_BACKGROUND_COMPILE": "0"}
+        try:
+            subprocess.run([*small, "--engine", "compiled"], cwd=cwd, env=first, check=True,
+                           capture_output=True)
+            first["ESCORTCTL_BACKGROUND_COMPILE"] = "1"
+            start = time.perf_counter()
+            subprocess.run(command, cwd=cwd, env=first, check=True, capture_output=True)
+            runs.append(time.perf_counter() - start)
+        finally:
+            stop_warmer(fresh)
+    return runs
+
+
 def naive_step(pose, estimate, velocity, acceleration, neighbours, delta, gains):
     """One step of the control law, robot by robot in plain Python: the baseline."""
     R, w_d, k1, k2, k3, h0 = gains
@@ -227,6 +250,11 @@ def main() -> int:
     rows.append(("3. ring n = 1,000, 20 s, dt 1e-3, log 10 Hz: `escortctl run`, whole process",
                  f"{rate / 1e6:.2f} M robot-steps/s ({t:.2f} s)", ">= 10 M",
                  verdict(rate >= 10e6)))
+    firsts = first_large_runs(run_ring, [*exe, "run", "-q", str(CASE4), "-o",
+                                         str(work / "c4s.mcap")], work, 1 if args.quick else 2)
+    rows.append(("3+. the same, its first run after case 4 on a fresh install (the one-core "
+                 "variant standing in while the every-core one builds)",
+                 f"{statistics.median(firsts):.2f} s", "no wait for the compile", "-"))
     ring = work / "ring-1000.yaml"
     ring.write_text(RING.format(n=1000, duration=2, rate=10))
     loaded = scenario.load(ring)
