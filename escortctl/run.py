@@ -286,9 +286,10 @@ def _first_run(problem: Problem, notice: Callable[[str], None]) -> str | None:
 
 
 def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> str | None:
-    """The compiled variant that runs ``problem`` at once, while the variant its team's size
-    picks builds in the background for the next runs: the other one, when that is compiled
-    here, background compiles are on and standing in is quicker than compiling first
+    """The compiled variant that runs ``problem`` at once, while the every-core variant its
+    large team needs builds in the background for the next runs: the one-core variant, when
+    that is compiled here (:func:`escortctl.engine.compiled.stand_in`), background compiles
+    are on and standing in is quicker than compiling first
     (:func:`escortctl.engine.warm.stand_in_is_quicker`); None otherwise."""
     from escortctl.engine import compiled, warm
 
@@ -345,9 +346,9 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     compiled on this machine (a first run takes that much longer, once). With
     ``compile_in_background`` and ``engine="auto"``, a run that is quicker on numpy than that
     compile runs there while the kernel compiles in a background process for the next runs
-    (:mod:`escortctl.engine.warm`); with ``compile_in_background``, a run whose variant of the
-    kernel is not compiled yet while the other is takes the other, the same run to the bit,
-    while its own compiles (:func:`_stand_in`).
+    (:mod:`escortctl.engine.warm`); with ``compile_in_background``, a large team's run whose
+    every-core variant of the kernel is not compiled yet takes the one-core variant when that
+    is, the same run to the bit, while the every-core one compiles (:func:`_stand_in`).
     """
     problem = loaded.problem
     notice = on_notice or (lambda text: None)
