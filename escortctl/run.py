@@ -307,16 +307,18 @@ def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> s
 
 
 def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
-                     background: bool) -> tuple[str, str | None]:
+                     background: bool, stand_in: bool | None = None) -> tuple[str, str | None]:
     """The engine for a run that chose the compiled one, with the compiled variant when it
-    is not the one the team's size picks (:func:`_stand_in`), and what to tell the user when
-    the kernel is not compiled on this machine yet."""
+    is not the one the team's size picks (with ``stand_in``, by default ``background``:
+    :func:`_stand_in`), and what to tell the user when the kernel is not compiled on this
+    machine yet. ``background``: a short run may take numpy while the kernel compiles."""
     from escortctl.engine import compiled, warm
 
     if not compiled.needs_compiling(problem):
         return "compiled", None
     folder = compiled.cache_folder(problem)
-    other = _stand_in(problem, folder, notice) if background else None
+    standing = background if stand_in is None else stand_in
+    other = _stand_in(problem, folder, notice) if standing else None
     if other is not None:
         return "compiled", other
     if background and engine == "auto" and _in_background(problem, folder, notice):
@@ -331,7 +333,7 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
         on_progress: Callable[[int], None] | None = None, engine: str = "auto",
         on_notice: Callable[[str], None] | None = None,
         compile_in_background: bool = False,
-        on_frame: Callable[[Frame], None] | None = None) -> Report:
+        on_frame: Callable[[Frame], None] | None = None, stand_in: bool = False) -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and judge it.
 
     ``on_frame`` also receives every logged frame (after the log and the judgement have
@@ -346,9 +348,11 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     compiled on this machine (a first run takes that much longer, once). With
     ``compile_in_background`` and ``engine="auto"``, a run that is quicker on numpy than that
     compile runs there while the kernel compiles in a background process for the next runs
-    (:mod:`escortctl.engine.warm`); with ``compile_in_background``, a large team's run whose
-    every-core variant of the kernel is not compiled yet takes the one-core variant when that
-    is, the same run to the bit, while the every-core one compiles (:func:`_stand_in`).
+    (:mod:`escortctl.engine.warm`); with ``compile_in_background`` or ``stand_in``, a large
+    team's run whose every-core variant of the kernel is not compiled yet takes the one-core
+    variant when that is, the same run to the bit, while the every-core one compiles in the
+    background (:func:`_stand_in`; the Python API, which never takes numpy for the compile's
+    sake, passes ``stand_in`` alone).
     """
     problem = loaded.problem
     notice = on_notice or (lambda text: None)
@@ -358,7 +362,8 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     if chosen is None:
         chosen = choose_engine(problem, engine)
         if chosen == "compiled":
-            chosen, variant = _while_compiling(problem, engine, notice, compile_in_background)
+            chosen, variant = _while_compiling(problem, engine, notice, compile_in_background,
+                                               compile_in_background or stand_in)
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 

@@ -538,6 +538,50 @@ def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkey
     assert runner._while_compiling(ring, "auto", told.append, False) == ("compiled", None)
 
 
+@needs_numba
+def test_the_python_api_stands_in_too_and_never_takes_numpy(monkeypatch, tmp_path, capsys):
+    # ec.simulate compiles first rather than take numpy (two calls give the same numbers), so
+    # a notebook's first large team waited for the every-core compile; the one-core variant
+    # gives the same run to the bit at once.
+    from escortctl.engine import warm
+
+    monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
+    built = {"one-core"}
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem, chosen=None: (
+        compiled.variant_name(problem.n, chosen) not in built))
+    started: list[bool] = []
+    monkeypatch.setattr(warm, "start", lambda folder, every_core=False: started.append(
+        every_core) or True)
+    real, variants = runner.simulate, []
+    monkeypatch.setattr(runner, "simulate", lambda problem, **options: variants.append(
+        (options["engine"], options["variant"])) or real(problem, **options))
+    text = (ROOT / "bench" / "run.py").read_text()
+    ring = text[text.index('RING = """') + 10:]
+    path = tmp_path / "ring.yaml"
+    path.write_text(ring[:ring.index('"""')].format(n=compiled.PARALLEL_FROM, duration=0.05,
+                                                    rate=10))
+    import escortctl as ec
+
+    made = ec.simulate(path)
+    assert made.status == "completed" and made.engine == "compiled"
+    assert variants == [("compiled", "one-core")] and started == [True]
+    assert "its one-core variant" in capsys.readouterr().err
+    # Neither variant built: it compiles first, as before (numpy only from the command line).
+    built.clear()
+
+    class ChosenError(Exception):
+        pass
+
+    def chosen(problem: Problem, **options: object) -> None:
+        raise ChosenError(options["engine"], options["variant"])
+
+    monkeypatch.setattr(runner, "simulate", chosen)
+    with pytest.raises(ChosenError) as raised:  # (not compiled here: only the choice is seen)
+        ec.simulate(path)
+    assert raised.value.args == ("compiled", None)
+    assert "compiling the engine for this machine, once" in capsys.readouterr().err
+
+
 def bench_ring(n: int, duration: float) -> Problem:
     """bench/run.py's ring of n robots for ``duration`` s, log at 10 Hz."""
     text = (ROOT / "bench" / "run.py").read_text()

@@ -108,8 +108,11 @@ def _one(scenario: Scenario, log: Path | None, engine: str,
     destination = running.prepare_log(loaded, log, max_log_size, log=log is not None,
                                       max_work=max_work)
     frames = Frames(loaded.problem)
+    # A large team whose every-core variant is not built yet runs on the one-core one while
+    # it builds (the same run to the bit); never on numpy for the compile's sake, so that
+    # two calls give the same numbers.
     report = running.run(loaded, destination, engine=engine, on_progress=on_progress,
-                         on_frame=frames.add, on_notice=_notice)
+                         on_frame=frames.add, on_notice=_notice, stand_in=True)
     if report.status == "interrupted":
         raise KeyboardInterrupt
     return frames.run(0, **_outcome(report, scenario))
