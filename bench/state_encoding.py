@@ -41,8 +41,9 @@ from common import record_section  # noqa: E402
 from run import CASE4, RING  # noqa: E402
 
 HEADING = "## State encoding (issue 17), 2026-12-16"
-NOTES = """What the figures say (the machine was shared, so compare the columns of one table
-rather than these with other sections' figures):
+NOTES = """What the figures said when this was first measured (2026-12-16, f5304fe: the whole log
+82.2 B per robot and frame, the ring's process 3.90 s; the tables above are the latest run's;
+compare the columns of one table rather than these with other sections' figures):
 
 - **Encoding** a 1,000-robot `/escort/state` is 24x faster (numpy fills one structured array
   of fixed-width fields and copies it in one block per run of equal-length records; JSON built
@@ -224,8 +225,8 @@ def main() -> int:
         HEADING, "",
         f"`python bench/state_encoding.py --repeats {options.repeats}` on {machine}; commit "
         f"{commit}; load average {load_before[0]:.1f} at the start, {load_after[0]:.1f} at "
-        "the end: another engineer was compiling and benchmarking the engine on the same two "
-        "cores, so every figure is the best of the repeats, with its CPU time. The team: "
+        "the end (the machine is shared: every figure is the best of the repeats, with its "
+        "CPU time). The team: "
         "the 1,000-robot ring of `bench/run.py`, 20 s at dt = 1 ms, logged at 10 Hz (201 "
         "frames).", "",
         "| /escort/state | encode a 1,000-robot frame | bytes per robot per message | the "
