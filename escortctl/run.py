@@ -97,6 +97,9 @@ class Report:
     replaced: bool = False  # the log was written over an earlier file
     separation: Separation | None = None  # over every step; None for a lone robot
     compile_time: float = 0.0  # s of wall_time spent compiling the engine (a first run)
+    #: The compiled engine's variant when it stood in for the one the team's size picks
+    #: (:func:`_stand_in`), else None.
+    stand_in: str | None = None
 
     @property
     def samples(self) -> Samples:
@@ -395,4 +398,4 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
                   wall, result.peak_speed[0], result.peak_turn_rate[0], judged,
                   None if result.saturated_steps is None else result.saturated_steps[0],
                   result.events, chosen, replaced, Separation.of(result, problem.ids),
-                  result.compile_time)
+                  result.compile_time, variant)

@@ -403,6 +403,10 @@ def test_a_first_run_is_told_the_engine_compiles_and_its_rate_counts_the_simulat
     slow = dataclasses.replace(report, wall_time=10.0, compile_time=9.0)
     assert slow.steps_per_second == pytest.approx(report.steps / 1.0)
     assert "(9.0 s of it compiling the engine, once)" in run_lines(slow)[-1].text
+    assert run_lines(report)[-1].text.endswith("robot-steps/s, numpy engine)")
+    stood = dataclasses.replace(report, engine="compiled", stand_in="one-core")
+    assert run_lines(stood)[-1].text.endswith(
+        "robot-steps/s, compiled engine, its one-core variant standing in)")
 
 
 @needs_numba

@@ -144,6 +144,8 @@ def run_lines(report: Report) -> list[Line]:
     compiling = (f" ({report.compile_time:.1f} s of it compiling the engine, once)"
                  if report.compile_time >= 0.5 else "")
     rate = report.steps_per_second
+    engine = (f"{report.engine} engine" if report.stand_in is None
+              else f"{report.engine} engine, its {report.stand_in} variant standing in")
     lines.append(Line(f"wall time {report.wall_time:.2f} s{compiling}, {rate:,.0f} steps/s "
-                      f"({rate * report.problem.n:,.0f} robot-steps/s, {report.engine} engine)"))
+                      f"({rate * report.problem.n:,.0f} robot-steps/s, {engine})"))
     return lines
