@@ -120,8 +120,12 @@ def first_large_runs(command: list[str], small: list[str], cwd: Path,
                            capture_output=True)
             first["ESCORTCTL_BACKGROUND_COMPILE"] = "1"
             start = time.perf_counter()
-            subprocess.run(command, cwd=cwd, env=first, check=True, capture_output=True)
+            done = subprocess.run(command, cwd=cwd, env=first, check=True, capture_output=True,
+                                  text=True)
             runs.append(time.perf_counter() - start)
+            if "variant standing in" not in done.stdout:
+                raise SystemExit(f"{' '.join(command)}: the one-core variant did not stand "
+                                 f"in:\n{done.stdout[-500:]}{done.stderr[-500:]}")
         finally:
             stop_warmer(fresh)
     return runs
@@ -213,10 +217,13 @@ def main() -> int:
     # its .pyc was written is compiled again in every process (0.1-0.3 s of case 4's).
     compileall.compile_dir(ROOT / "escortctl", quiet=1)
     # Warm the caches (derivatives, compiled kernel) once, as a second run would find them:
-    # with --engine compiled, which compiles in the foreground (auto would take numpy on a
-    # machine without the kernel and leave it compiling in the background).
+    # with --engine compiled and no background compiles, which compiles the variant a run
+    # needs in the foreground (auto would take numpy on a machine without the kernel, and a
+    # large team the one-core variant, leaving the one they need compiling beside the
+    # measurements).
+    foreground = {**os.environ, "ESCORTCTL_BACKGROUND_COMPILE": "0"}
     subprocess.run([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4.mcap"), "--engine",
-                    "compiled"], cwd=work, check=True, capture_output=True)
+                    "compiled"], cwd=work, env=foreground, check=True, capture_output=True)
     t = median_time([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4.mcap")], repeats, work)
     rows.append(("1. run case 4 (20 s, dt 1e-3, log 50 Hz), whole process", f"{t:.2f} s",
                  "<= 1.0 s", verdict(t <= 1.0)))
@@ -244,7 +251,8 @@ def main() -> int:
     long_ring = work / "ring-1000-20s.yaml"
     long_ring.write_text(RING.format(n=1000, duration=20, rate=10))
     run_ring = [*exe, "run", "-q", str(long_ring), "-o", str(work / "ring20.mcap")]
-    subprocess.run(run_ring, cwd=work, check=True, capture_output=True)  # warm the caches
+    subprocess.run([*run_ring, "--engine", "compiled"], cwd=work, env=foreground, check=True,
+                   capture_output=True)  # warm the caches (as above)
     t = median_time(run_ring, 1 if args.quick else 3, work)
     rate = 20_000 * 1000 / t
     rows.append(("3. ring n = 1,000, 20 s, dt 1e-3, log 10 Hz: `escortctl run`, whole process",

@@ -298,8 +298,8 @@ def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> s
 
     other = compiled.stand_in(problem)
     if (other is None or not _background_compiles()
-            or not warm.stand_in_is_quicker(problem, other)
-            or not warm.start(folder, compiled.every_core(problem.n))):
+            or not warm.stand_in_is_quicker(problem)
+            or not warm.start(folder, every_core=True)):  # (what a stand-in stands in for)
         return None
     notice(f"the compiled engine's {compiled.variant_name(problem.n)} variant is not built on "
            f"this machine yet: this run takes its {other} variant (about "
@@ -310,18 +310,18 @@ def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> s
 
 
 def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
-                     background: bool, stand_in: bool | None = None) -> tuple[str, str | None]:
-    """The engine for a run that chose the compiled one, with the compiled variant when it
-    is not the one the team's size picks (with ``stand_in``, by default ``background``:
+                     background: bool, allow_stand_in: bool) -> tuple[str, str | None]:
+    """The engine for a run that chose the compiled one (``auto`` or by name), with the
+    compiled variant when it is not the one the team's size picks (``allow_stand_in``:
     :func:`_stand_in`), and what to tell the user when the kernel is not compiled on this
-    machine yet. ``background``: a short run may take numpy while the kernel compiles."""
+    machine yet. ``background``: a short run under ``auto`` may take numpy while the kernel
+    compiles."""
     from escortctl.engine import compiled, warm
 
     if not compiled.needs_compiling(problem):
         return "compiled", None
     folder = compiled.cache_folder(problem)
-    standing = background if stand_in is None else stand_in
-    other = _stand_in(problem, folder, notice) if standing else None
+    other = _stand_in(problem, folder, notice) if allow_stand_in else None
     if other is not None:
         return "compiled", other
     if background and engine == "auto" and _in_background(problem, folder, notice):
@@ -336,7 +336,8 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
         on_progress: Callable[[int], None] | None = None, engine: str = "auto",
         on_notice: Callable[[str], None] | None = None,
         compile_in_background: bool = False,
-        on_frame: Callable[[Frame], None] | None = None, stand_in: bool = False) -> Report:
+        on_frame: Callable[[Frame], None] | None = None,
+        allow_stand_in: bool = False) -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and judge it.
 
     ``on_frame`` also receives every logged frame (after the log and the judgement have
@@ -351,11 +352,13 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     compiled on this machine (a first run takes that much longer, once). With
     ``compile_in_background`` and ``engine="auto"``, a run that is quicker on numpy than that
     compile runs there while the kernel compiles in a background process for the next runs
-    (:mod:`escortctl.engine.warm`); with ``compile_in_background`` or ``stand_in``, a large
-    team's run whose every-core variant of the kernel is not compiled yet takes the one-core
-    variant when that is, the same run to the bit, while the every-core one compiles in the
-    background (:func:`_stand_in`; the Python API, which never takes numpy for the compile's
-    sake, passes ``stand_in`` alone).
+    (:mod:`escortctl.engine.warm`); with ``compile_in_background`` or ``allow_stand_in``
+    (``auto`` or ``compiled``), a large team's run whose every-core variant of the kernel is
+    not compiled yet takes the one-core variant when that is, the same run to the bit, while
+    the every-core one compiles in the background (:func:`_stand_in`; the Python API and
+    ``check``'s workers, which never take numpy for the compile's sake, pass
+    ``allow_stand_in`` alone). ``ESCORTCTL_BACKGROUND_COMPILE=0`` turns both off: the
+    variant the team's size picks, compiled first if need be.
     """
     problem = loaded.problem
     notice = on_notice or (lambda text: None)
@@ -366,7 +369,7 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
         chosen = choose_engine(problem, engine)
         if chosen == "compiled":
             chosen, variant = _while_compiling(problem, engine, notice, compile_in_background,
-                                               compile_in_background or stand_in)
+                                               compile_in_background or allow_stand_in)
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     recorder = Recorder(log_path, loaded) if log_path is not None else None
 

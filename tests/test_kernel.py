@@ -210,6 +210,8 @@ def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
         loaded = scenario.load(ROOT / "scenarios" / "robustness" / f"{case}.yaml",
                                [*SHORT, "team.radius=0.3", *extra.get(case, [])])
     assert engine.choose_engine(loaded.problem) == "compiled"
+    if jit.threads() < 2:
+        pytest.skip("one thread: the every-core variant runs one slice, as the one-core one")
     runs = []
     for variant in compiled.VARIANTS:
         out: list[engine.Frame] = []
@@ -220,8 +222,16 @@ def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
     assert_identical(*runs)
     if case == "circle-40":
         assert (runs[0][0].contacts > 0).all()
-    with pytest.raises(ValueError, match="unknown variant 'two-core'"):
-        engine.simulate(loaded.problem, engine="compiled", variant="two-core")
+
+
+def test_a_variant_is_one_of_the_two_and_each_has_its_speed():
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.01",
+                                                   "criteria.after=0"])
+    with pytest.raises(ValueError, match="unknown variant 'two-core'; choose one of one-core"):
+        engine.simulate(loaded.problem, engine="numpy", variant="two-core")
+    from escortctl.engine import warm
+
+    assert set(warm.KERNEL_STEP) == set(warm.KERNEL_ROBOT_STEP) == set(compiled.VARIANTS)
 
 
 @needs_numba
@@ -468,13 +478,13 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
         (folder, every_core)) or True)
     told: list[str] = []
     short = scenario.load(PAPER / "case-4.yaml").problem  # about 2 s on numpy
-    assert runner._while_compiling(short, "auto", told.append, True) == ("numpy", None)
+    assert runner._while_compiling(short, "auto", told.append, True, True) == ("numpy", None)
     assert started == [("/cache/here", False)] and "builds in the background" in told[-1]
     # A large team's short run builds the variant it runs on: the every-core one (before,
     # it built the one-core variant, and every later run of the team took numpy again).
     wide = warm._ring(compiled.PARALLEL_FROM).problem
     assert compiled.every_core(wide.n) and not compiled.every_core(short.n)
-    assert runner._while_compiling(wide, "auto", told.append, True) == ("numpy", None)
+    assert runner._while_compiling(wide, "auto", told.append, True, True) == ("numpy", None)
     assert started[-1] == ("/cache/here", True)
     assert warm.lock_path("/cache/here", True) != warm.lock_path("/cache/here")
     with monkeypatch.context() as patched:  # a 45 s run on numpy: quicker than its compile
@@ -482,14 +492,14 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
         assert warm.numpy_is_quicker(wide) and not warm.numpy_is_quicker(short)
     started.clear()
     # Asked for by name, or too long for numpy: compiled, after saying it compiles.
-    assert runner._while_compiling(short, "compiled", told.append, True) == (
+    assert runner._while_compiling(short, "compiled", told.append, True, True) == (
         "compiled", None)
     long = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=600"]).problem
     assert not warm.numpy_is_quicker(long)
-    assert runner._while_compiling(long, "auto", told.append, True) == ("compiled", None)
+    assert runner._while_compiling(long, "auto", told.append, True, True) == ("compiled", None)
     assert "compiling the engine for this machine, once" in told[-1] and started == []
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")  # CI: the engine asked for
-    assert runner._while_compiling(short, "auto", told.append, True) == ("compiled", None)
+    assert runner._while_compiling(short, "auto", told.append, True, True) == ("compiled", None)
 
 
 def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkeypatch):
@@ -511,7 +521,7 @@ def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkey
     assert warm.numpy_is_quicker(ring)  # else numpy, about 24 s
     assert compiled.stand_in(ring) == "one-core"
     for asked in ("auto", "compiled"):
-        assert runner._while_compiling(ring, asked, told.append, True) == (
+        assert runner._while_compiling(ring, asked, told.append, True, True) == (
             "compiled", "one-core")
         assert started[-1] == ("/cache/here", True)  # the variant it needs, for the next runs
         assert told[-1].startswith("the compiled engine's every-core variant is not built on "
@@ -519,7 +529,7 @@ def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkey
     # Once the variant it needs is built, it runs on that one.
     built.add("every-core")
     assert compiled.stand_in(ring) is None
-    assert runner._while_compiling(ring, "auto", told.append, True) == ("compiled", None)
+    assert runner._while_compiling(ring, "auto", told.append, True, True) == ("compiled", None)
     # Not the other way round (a small team on the every-core variant, whose threads meet
     # twice a step, beside the compile on the other core: 75 times slower), nor when neither
     # is built: numpy for a short run, as before.
@@ -528,18 +538,23 @@ def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkey
         built.clear()
         built.update(cached)
         assert compiled.stand_in(short) is None and compiled.stand_in(ring) is None
-        assert runner._while_compiling(short, "auto", told.append, True) == ("numpy", None)
+        assert runner._while_compiling(short, "auto", told.append, True, True) == ("numpy", None)
         assert started[-1] == ("/cache/here", False)
     # So long a run that compiling the variant it needs first is quicker: that.
     built.add("one-core")
     days = bench_ring(1000, 3000.0)
-    assert not warm.stand_in_is_quicker(days, "one-core")
-    assert runner._while_compiling(days, "auto", told.append, True) == ("compiled", None)
+    assert not warm.stand_in_is_quicker(days)
+    assert runner._while_compiling(days, "auto", told.append, True, True) == ("compiled", None)
     assert "compiling the engine for this machine, once" in told[-1]
-    # Without background compiles (CI, this test suite), the variant the team's size picks.
+    # Not allowed (sweeps): the variant the team's size picks, compiled first; and so
+    # without background compiles (CI, this test suite), whatever the caller allows.
+    count = len(started)
+    assert runner._while_compiling(ring, "auto", told.append, False, False) == ("compiled", None)
+    assert len(started) == count
+    assert runner._while_compiling(ring, "auto", told.append, False, True) == (
+        "compiled", "one-core")
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")
-    assert runner._while_compiling(ring, "auto", told.append, True) == ("compiled", None)
-    assert runner._while_compiling(ring, "auto", told.append, False) == ("compiled", None)
+    assert runner._while_compiling(ring, "auto", told.append, True, True) == ("compiled", None)
 
 
 @needs_numba
@@ -559,11 +574,8 @@ def test_the_python_api_stands_in_too_and_never_takes_numpy(monkeypatch, tmp_pat
     real, variants = runner.simulate, []
     monkeypatch.setattr(runner, "simulate", lambda problem, **options: variants.append(
         (options["engine"], options["variant"])) or real(problem, **options))
-    text = (ROOT / "bench" / "run.py").read_text()
-    ring = text[text.index('RING = """') + 10:]
     path = tmp_path / "ring.yaml"
-    path.write_text(ring[:ring.index('"""')].format(n=compiled.PARALLEL_FROM, duration=0.05,
-                                                    rate=10))
+    path.write_text(bench_ring_text(compiled.PARALLEL_FROM, 0.05))
     import escortctl as ec
 
     made = ec.simulate(path)
@@ -586,13 +598,16 @@ def test_the_python_api_stands_in_too_and_never_takes_numpy(monkeypatch, tmp_pat
     assert "compiling the engine for this machine, once" in capsys.readouterr().err
 
 
-def bench_ring(n: int, duration: float) -> Problem:
-    """bench/run.py's ring of n robots for ``duration`` s, log at 10 Hz."""
+def bench_ring_text(n: int, duration: float) -> str:
+    """bench/run.py's ring of n robots for ``duration`` s, log at 10 Hz, as YAML."""
     text = (ROOT / "bench" / "run.py").read_text()
     ring = text[text.index('RING = """') + 10:]
-    ring = ring[:ring.index('"""')]
-    return scenario.load_bytes(ring.format(n=n, duration=duration, rate=10).encode(),
-                               "ring.yaml").problem
+    return ring[:ring.index('"""')].format(n=n, duration=duration, rate=10)
+
+
+def bench_ring(n: int, duration: float) -> Problem:
+    """bench/run.py's ring of n robots for ``duration`` s, log at 10 Hz."""
+    return scenario.load_bytes(bench_ring_text(n, duration).encode(), "ring.yaml").problem
 
 
 def test_a_first_check_of_a_short_scenario_takes_numpy_too_and_says_so(monkeypatch):

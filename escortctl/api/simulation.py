@@ -112,7 +112,7 @@ def _one(scenario: Scenario, log: Path | None, engine: str,
     # it builds (the same run to the bit); never on numpy for the compile's sake, so that
     # two calls give the same numbers.
     report = running.run(loaded, destination, engine=engine, on_progress=on_progress,
-                         on_frame=frames.add, on_notice=_notice, stand_in=True)
+                         on_frame=frames.add, on_notice=_notice, allow_stand_in=True)
     if report.status == "interrupted":
         raise KeyboardInterrupt
     return frames.run(0, **_outcome(report, scenario))

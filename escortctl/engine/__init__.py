@@ -109,7 +109,8 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
         raise ValueError(f"initial_pose must have shape (B, {problem.n}, 3), not {pose.shape}")
     if seeds is not None and len(seeds) != pose.shape[0]:
         raise ValueError(f"{len(seeds)} seeds for a batch of {pose.shape[0]}")
-    if variant is not None:
-        compiled.every_core(problem.n, variant)  # (raises ValueError for an unknown name)
+    if variant not in (None, *compiled.VARIANTS):
+        raise ValueError(f"unknown variant {variant!r}; choose one of "
+                         f"{', '.join(compiled.VARIANTS)}")
     chosen = REGISTRY[choose_engine(problem, engine)]
     return chosen.drive(Run(problem, pose, on_event, seeds, variant), on_frame, on_progress)

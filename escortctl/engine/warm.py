@@ -43,6 +43,9 @@ NUMPY_ROBOT_STEP = 1.1e-6
 #: empty cache), which such a run would otherwise wait for first.
 QUICK = 40.0
 QUICK_EVERY_CORE = 50.0
+#: The every-core variant's compile once the one-core variant is cached (they share the
+#: passes over the robots): 26-28 s idle, for :func:`stand_in_is_quicker`.
+EVERY_CORE_AFTER_ONE_CORE = 28.0
 #: Seconds per step and per robot-step of the kernel's variants, by name, for
 #: :func:`stand_in_is_quicker`: measured on this project's 2-core machine (2026-12-17) on
 #: case 4 (3 robots: 2.2 us a step on one core, 7.6 us on every core, whose threads meet
@@ -69,14 +72,12 @@ def kernel_seconds(problem: Problem, variant: str) -> float:
     return problem.steps * (KERNEL_STEP[variant] + KERNEL_ROBOT_STEP[variant] * problem.n)
 
 
-def stand_in_is_quicker(problem: Problem, other: str) -> bool:
-    """Whether running ``problem`` on the kernel's ``other`` variant, compiled already, is
-    quicker than compiling the variant it needs first and running on that."""
-    from escortctl.engine.compiled import variant_name
-
-    needed = variant_name(problem.n)
-    return (kernel_seconds(problem, other)
-            <= compile_seconds(problem) + kernel_seconds(problem, needed))
+def stand_in_is_quicker(problem: Problem) -> bool:
+    """Whether running ``problem`` (a team that needs the every-core variant) on the
+    one-core variant, compiled already, is quicker than compiling the every-core one first
+    and running on that."""
+    return (kernel_seconds(problem, "one-core")
+            <= EVERY_CORE_AFTER_ONE_CORE + kernel_seconds(problem, "every-core"))
 
 
 def numpy_is_quicker(problem: Problem) -> bool:

@@ -170,7 +170,9 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
     takes numpy while the kernel compiles in the background, as ``escortctl run`` does (the
     README's second command waited 40 s for it), and ``on_notice`` hears, prefixed by the
     path, what :func:`escortctl.run.run` says of the engine. Without it (``ec.check``, the
-    workers of ``-j``) the kernel compiles first, as ``ec.simulate`` does.
+    workers of ``-j``) the kernel compiles first, as ``ec.simulate`` does. Either way a large
+    team whose every-core variant is not built yet takes the one-core variant, the same run
+    to the bit, while the other compiles in the background.
 
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
@@ -201,7 +203,7 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
             run.refuse_special(destination, f"remove it to let check run {path}")
             destination.parent.mkdir(parents=True, exist_ok=True)
         report = run.run(loaded, destination, engine=engine,
-                         compile_in_background=on_notice is not None,
+                         compile_in_background=on_notice is not None, allow_stand_in=True,
                          on_notice=None if on_notice is None
                          else lambda text: on_notice(f"{path}: {text}"))
     except run.RefusedError as exc:
