@@ -280,7 +280,7 @@ def _first_run(problem: Problem, notice: Callable[[str], None]) -> str | None:
     """"numpy" for a short run on a machine where the kernel was surely never compiled (a
     first run after an install: :func:`escortctl.engine.compiled.never_compiled`), with the
     kernel compiling in the background; decided without importing numba, which this run
-    does not need. None: decide as usual (:func:`_while_compiling`)."""
+    does not need. None: decide as usual (:func:`while_compiling`)."""
     from escortctl.engine import compiled, digest
 
     if not compiled.never_compiled(problem):
@@ -309,7 +309,7 @@ def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> s
     return other
 
 
-def _while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
+def while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],
                      background: bool, allow_stand_in: bool) -> tuple[str, str | None]:
     """The engine for a run that chose the compiled one (``auto`` or by name), with the
     compiled variant when it is not the one the team's size picks (``allow_stand_in``:
@@ -368,7 +368,7 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     if chosen is None:
         chosen = choose_engine(problem, engine)
         if chosen == "compiled":
-            chosen, variant = _while_compiling(problem, engine, notice, compile_in_background,
+            chosen, variant = while_compiling(problem, engine, notice, compile_in_background,
                                                compile_in_background or allow_stand_in)
     collector = Collector(problem.n, problem.edges.count, body_radius=problem.body_radius)
     recorder = Recorder(log_path, loaded) if log_path is not None else None

@@ -478,13 +478,13 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
         (folder, every_core)) or True)
     told: list[str] = []
     short = scenario.load(PAPER / "case-4.yaml").problem  # about 2 s on numpy
-    assert runner._while_compiling(short, "auto", told.append, True, True) == ("numpy", None)
+    assert runner.while_compiling(short, "auto", told.append, True, True) == ("numpy", None)
     assert started == [("/cache/here", False)] and "builds in the background" in told[-1]
     # A large team's short run builds the variant it runs on: the every-core one (before,
     # it built the one-core variant, and every later run of the team took numpy again).
     wide = warm._ring(compiled.PARALLEL_FROM).problem
     assert compiled.every_core(wide.n) and not compiled.every_core(short.n)
-    assert runner._while_compiling(wide, "auto", told.append, True, True) == ("numpy", None)
+    assert runner.while_compiling(wide, "auto", told.append, True, True) == ("numpy", None)
     assert started[-1] == ("/cache/here", True)
     assert warm.lock_path("/cache/here", True) != warm.lock_path("/cache/here")
     with monkeypatch.context() as patched:  # a 45 s run on numpy: quicker than its compile
@@ -492,14 +492,14 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
         assert warm.numpy_is_quicker(wide) and not warm.numpy_is_quicker(short)
     started.clear()
     # Asked for by name, or too long for numpy: compiled, after saying it compiles.
-    assert runner._while_compiling(short, "compiled", told.append, True, True) == (
+    assert runner.while_compiling(short, "compiled", told.append, True, True) == (
         "compiled", None)
     long = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=600"]).problem
     assert not warm.numpy_is_quicker(long)
-    assert runner._while_compiling(long, "auto", told.append, True, True) == ("compiled", None)
+    assert runner.while_compiling(long, "auto", told.append, True, True) == ("compiled", None)
     assert "compiling the engine for this machine, once" in told[-1] and started == []
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")  # CI: the engine asked for
-    assert runner._while_compiling(short, "auto", told.append, True, True) == ("compiled", None)
+    assert runner.while_compiling(short, "auto", told.append, True, True) == ("compiled", None)
 
 
 def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkeypatch):
@@ -521,7 +521,7 @@ def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkey
     assert warm.numpy_is_quicker(ring)  # else numpy, about 24 s
     assert compiled.stand_in(ring) == "one-core"
     for asked in ("auto", "compiled"):
-        assert runner._while_compiling(ring, asked, told.append, True, True) == (
+        assert runner.while_compiling(ring, asked, told.append, True, True) == (
             "compiled", "one-core")
         assert started[-1] == ("/cache/here", True)  # the variant it needs, for the next runs
         assert told[-1].startswith("the compiled engine's every-core variant is not built on "
@@ -529,7 +529,7 @@ def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkey
     # Once the variant it needs is built, it runs on that one.
     built.add("every-core")
     assert compiled.stand_in(ring) is None
-    assert runner._while_compiling(ring, "auto", told.append, True, True) == ("compiled", None)
+    assert runner.while_compiling(ring, "auto", told.append, True, True) == ("compiled", None)
     # Not the other way round (a small team on the every-core variant, whose threads meet
     # twice a step, beside the compile on the other core: 75 times slower), nor when neither
     # is built: numpy for a short run, as before.
@@ -538,23 +538,23 @@ def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkey
         built.clear()
         built.update(cached)
         assert compiled.stand_in(short) is None and compiled.stand_in(ring) is None
-        assert runner._while_compiling(short, "auto", told.append, True, True) == ("numpy", None)
+        assert runner.while_compiling(short, "auto", told.append, True, True) == ("numpy", None)
         assert started[-1] == ("/cache/here", False)
     # So long a run that compiling the variant it needs first is quicker: that.
     built.add("one-core")
     days = bench_ring(1000, 3000.0)
     assert not warm.stand_in_is_quicker(days)
-    assert runner._while_compiling(days, "auto", told.append, True, True) == ("compiled", None)
+    assert runner.while_compiling(days, "auto", told.append, True, True) == ("compiled", None)
     assert "compiling the engine for this machine, once" in told[-1]
     # Not allowed (sweeps): the variant the team's size picks, compiled first; and so
     # without background compiles (CI, this test suite), whatever the caller allows.
     count = len(started)
-    assert runner._while_compiling(ring, "auto", told.append, False, False) == ("compiled", None)
+    assert runner.while_compiling(ring, "auto", told.append, False, False) == ("compiled", None)
     assert len(started) == count
-    assert runner._while_compiling(ring, "auto", told.append, False, True) == (
+    assert runner.while_compiling(ring, "auto", told.append, False, True) == (
         "compiled", "one-core")
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "0")
-    assert runner._while_compiling(ring, "auto", told.append, True, True) == ("compiled", None)
+    assert runner.while_compiling(ring, "auto", told.append, True, True) == ("compiled", None)
 
 
 @needs_numba
@@ -581,6 +581,12 @@ def test_the_python_api_stands_in_too_and_never_takes_numpy(monkeypatch, tmp_pat
     made = ec.simulate(path)
     assert made.status == "completed" and made.engine == "compiled"
     assert variants == [("compiled", "one-core")] and started == [True]
+    assert "its one-core variant" in capsys.readouterr().err
+    real_engine, batched = engine.simulate, []
+    monkeypatch.setattr(engine, "simulate", lambda problem, *args, **options: batched.append(
+        options["variant"]) or real_engine(problem, *args, **options))
+    both = ec.simulate([ec.load_scenario(path)] * 2)  # a batch: one engine call for both
+    assert [r.status for r in both] == ["completed"] * 2 and batched == ["one-core"]
     assert "its one-core variant" in capsys.readouterr().err
     # Neither variant built: it compiles first, as before (numpy only from the command line).
     built.clear()

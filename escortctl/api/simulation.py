@@ -171,7 +171,9 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
 
     problem = members[0].problem
     running.check_work(members[0].file, problem, max_work, len(members))
-    chosen = choose_engine(problem, engine)
+    chosen, variant = choose_engine(problem, engine), None
+    if chosen == "compiled":  # said when it compiles; the one-core variant may stand in
+        chosen, variant = running.while_compiling(problem, engine, _notice, False, True)
     frames = Frames(problem, len(members))
     collector = Collector(problem.n, problem.edges.count, len(members), problem.body_radius)
 
@@ -180,7 +182,7 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
         frames.add(frame)
 
     result = engine_simulate(problem, np.stack([s.problem.initial_pose for s in members]),
-                             on_frame=on_frame, engine=chosen,
+                             on_frame=on_frame, engine=chosen, variant=variant,
                              seeds=[s.problem.imperfections.seed for s in members])
     if result.status == "interrupted":
         raise KeyboardInterrupt
