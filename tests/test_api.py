@@ -243,6 +243,11 @@ def test_escortctl_show():
     assert json.loads(as_json.stdout)["control"]["k1"] == 5.0
     bad = cli("show", str(PAPER / "case-4.yaml"), "--set", "mission.radius=-1")
     assert bad.returncode == 1 and "mission.radius: must be > 0" in bad.stderr
+    # Random robots ({count, seed, box}) printed with a pydantic warning on stderr: its
+    # discriminator met the model, not a dict, when serialising.
+    random_team = cli("show", str(ROOT / "scenarios" / "examples" / "random-team.yaml"))
+    assert random_team.returncode == 0 and random_team.stderr == "", random_team.stderr
+    assert yaml.safe_load(random_team.stdout)["robots"]["count"] == 12
 
 
 def test_check_a_path_and_only_criteria_on_a_run(logged):

@@ -90,9 +90,10 @@ def _nonzero_rate(value: float) -> float:
 
 
 def _robots_kind(value: Any) -> str | None:
+    # (A dict when validating, the model when serialising: to_dict, escortctl show.)
     if isinstance(value, list):
         return "robot list"
-    if isinstance(value, dict):
+    if isinstance(value, dict | RandomRobots):
         return "random robots"
     return None
 
