@@ -187,6 +187,32 @@ print(t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
 """
 
 
+def separation_cost(problem, variant: str, rounds: int) -> tuple[float, float]:
+    """(M robot-steps/s with the separation measure, without it) of the compiled engine alone
+    on ``problem``, on its ``variant``: the best of ``rounds`` runs of each, taking turns
+    after a warm-up of each (the best is the run least disturbed by the shared machine).
+    Without it, ``KernelParams.separation`` is off: the same run, unmeasured
+    (``tests/test_kernel.py`` checks that nothing else changes)."""
+    from escortctl import engine
+    from escortctl.engine import compiled
+
+    real = compiled.kernel_params
+    bare = lambda p: real(p)._replace(separation=False)  # noqa: E731
+    best = {True: 0.0, False: 0.0}
+    work = problem.steps * problem.n
+    try:
+        for round_ in range(rounds + 1):  # (the first round warms both up: not counted)
+            for measured in (True, False):
+                compiled.kernel_params = real if measured else bare
+                start = time.perf_counter()
+                engine.simulate(problem, engine="compiled", variant=variant)
+                if round_ > 0:
+                    best[measured] = max(best[measured], work / (time.perf_counter() - start))
+    finally:
+        compiled.kernel_params = real
+    return best[True] / 1e6, best[False] / 1e6
+
+
 def best_rate(function, work: float, repeats: int) -> float:
     """Median of ``work`` / seconds over ``repeats`` calls (after one warm-up call)."""
     function()
@@ -277,6 +303,16 @@ def main() -> int:
                            1 if args.quick else 2)
     rows.append(("3''. the same, numpy engine alone", f"{numpy_rate / 1e6:.2f} M robot-steps/s",
                  "-", "-"))
+    # The separation measure's cost: the engine alone with and without it, 10 s of the ring.
+    ten = work / "ring-1000-10s.yaml"
+    ten.write_text(RING.format(n=1000, duration=10, rate=10))
+    problem = scenario.load(ten).problem
+    for variant, where in (("one-core", "one core"), ("every-core", "two threads")):
+        with_it, without = separation_cost(problem, variant, 1 if args.quick else 3)
+        cost = without / with_it - 1.0
+        rows.append((f"3s. the separation measure's cost, ring n = 1,000, 10 s, engine alone, "
+                     f"{where} ({with_it:.2f} M robot-steps/s with it, {without:.2f} M without)",
+                     f"+{100 * cost:.0f} %", "<= 10 %", verdict(cost <= 0.10)))
 
     if not args.skip_large:
         big = work / "ring-100000.yaml"

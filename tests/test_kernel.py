@@ -224,6 +224,30 @@ def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
         assert (runs[0][0].contacts > 0).all()
 
 
+@needs_numba
+@pytest.mark.parametrize("case", ["case-4", "circle-40"])
+def test_without_the_separation_measure_the_run_is_the_same_but_unmeasured(monkeypatch, case):
+    # bench/run.py times the engine with and without the measure (issue 17's 10 %), so the
+    # switch must take the measure away and nothing else.
+    loaded = (scenario.load(PAPER / "case-4.yaml", ["simulation.duration=1", "criteria.after=0.5"])
+              if case == "case-4" else
+              scenario.load_bytes(circle_team(40).encode(), "circle.yaml",
+                                  ["team.radius=0.4", "simulation.duration=0.6"]))
+    measured = frames(loaded, "compiled")
+    real = compiled.kernel_params
+    monkeypatch.setattr(compiled, "kernel_params",
+                        lambda problem: real(problem)._replace(separation=False))
+    bare = frames(loaded, "compiled")
+    for x, y in zip(measured[1], bare[1], strict=True):
+        for name in ("pose", "v", "w", "estimate", "velocity_estimate"):
+            assert np.array_equal(getattr(x, name), getattr(y, name)), name
+        assert (y.min_gap == np.inf).all() and (x.min_gap < np.inf).all()
+    assert (bare[0].closest_approach == np.inf).all() and (bare[0].contacts == 0).all()
+    assert (measured[0].closest_approach < np.inf).all()
+    if case == "circle-40":
+        assert measured[0].contacts[0] > 0
+
+
 def test_a_variant_is_one_of_the_two_and_each_has_its_speed():
     loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.01",
                                                    "criteria.after=0"])

@@ -34,6 +34,9 @@ class KernelParams(NamedTuple):
     limited: bool  # whether v_max or w_max is finite
     v_max: float
     w_max: float
+    #: Measure the separation at every step (always, but for bench/run.py's cost of the
+    #: measure: without it no gap, pair, closest approach or contact is measured).
+    separation: bool = True
 
 
 class State(NamedTuple):

@@ -90,7 +90,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         totals.first_saturation, totals.saturation_v, totals.saturation_w)
     body, window, window_pair = bodies.radius, bodies.window, bodies.window_pair
     batch, n = pose.shape[0], pose.shape[1]
-    listed = n > proximity.ALL_PAIRS_UP_TO  # else: all pairs, in tally.fold
+    measured = params.separation  # (False only to time the rest: bench/run.py)
+    listed = n > proximity.ALL_PAIRS_UP_TO and measured  # else: all pairs, in tally.fold
     bodied = n > 0 and body.max() > 0.0
     search = proximity.allocate(batch if listed else 0, n if listed else 0)
     direct = search.direct
@@ -198,8 +199,9 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                 else:
                     step_least[b], step_touched[b] = probing.probe(
                         b, body, bodies.closest, level[b], search, near, partner, touching)
-        tally.fold(k, cur_pose, listed, bodied, near, partner, touching, step_least,
-                   step_touched, search, bodies)
+        if measured:
+            tally.fold(k, cur_pose, listed, bodied, near, partner, touching, step_least,
+                       step_touched, search, bodies)
         if is_frame:
             for b in range(batch):
                 frames.min_gap[frame, b] = window[b]

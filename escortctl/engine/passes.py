@@ -198,7 +198,8 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
     order, runs, run_count, listing, length, cutoff, direct, reference, allowance, motion = (
         lists)
     has_noise = noise.shape[0] > 0
-    listed = cur_pose.shape[1] > proximity.ALL_PAIRS_UP_TO  # else: all pairs, in tally.fold
+    # (else: all pairs, in tally.fold; or no measure at all, to time the rest: bench/run.py)
+    listed = cur_pose.shape[1] > proximity.ALL_PAIRS_UP_TO and params.separation
     for b in range(b0, b1):
         bad, moved, least, touched = 0, 0, np.inf, 0
         if listed:  # the frame's map for the check (proximity.carry)
