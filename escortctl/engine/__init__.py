@@ -109,8 +109,7 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
         raise ValueError(f"initial_pose must have shape (B, {problem.n}, 3), not {pose.shape}")
     if seeds is not None and len(seeds) != pose.shape[0]:
         raise ValueError(f"{len(seeds)} seeds for a batch of {pose.shape[0]}")
-    if variant not in (None, *compiled.VARIANTS):
-        raise ValueError(f"unknown variant {variant!r}; choose one of "
-                         f"{', '.join(compiled.VARIANTS)}")
+    if variant is not None:
+        compiled.check_variant(variant)
     chosen = REGISTRY[choose_engine(problem, engine)]
     return chosen.drive(Run(problem, pose, on_event, seeds, variant), on_frame, on_progress)

@@ -112,10 +112,15 @@ def every_core(n: int, chosen: str | None = None) -> bool:
     the ``chosen`` one of :data:`VARIANTS`, else by the team's size (from
     :data:`PARALLEL_FROM` robots); decided without importing the kernel."""
     if chosen is not None:
-        if chosen not in VARIANTS:
-            raise ValueError(f"unknown variant {chosen!r}; choose one of {', '.join(VARIANTS)}")
-        return chosen == EVERY_CORE
+        return check_variant(chosen) == EVERY_CORE
     return n >= PARALLEL_FROM
+
+
+def check_variant(chosen: str) -> str:
+    """``chosen`` if it names one of :data:`VARIANTS`, else a ValueError saying which do."""
+    if chosen not in VARIANTS:
+        raise ValueError(f"unknown variant {chosen!r}; choose one of {', '.join(VARIANTS)}")
+    return chosen
 
 
 def variant(n: int, chosen: str | None = None) -> Any:

@@ -10,8 +10,8 @@ the variant that run needs into the cache, for the next runs. A pid file per var
 the cache (holding the warmer's pid) keeps a second run from starting another, even one that
 starts at the same instant (:func:`start`).
 
-When the other variant is compiled already (a user who ran small teams first, then a large
-one), such a run takes that variant instead, while the one it needs builds here
+When the one-core variant is compiled already (a user who ran small teams first, then a
+large one), a large team's run takes it instead, while the every-core one builds here
 (:func:`stand_in_is_quicker`): the same run to the bit, at the kernel's speed, not numpy's
 (the 1,000-robot ring of ``bench/run.py``, 20 s: about 5 s instead of 26 s).
 
