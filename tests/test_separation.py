@@ -309,8 +309,8 @@ def test_the_compiled_search_finds_every_partner_within_the_threshold(seed, thet
 
 @pytest.mark.parametrize("seed", range(3))
 def test_a_direct_search_across_empty_bands_finds_every_partner(seed):
-    # A dense annulus a few of the index's bands wide (a band: about the median threshold)
-    # and a few robots far inside and outside it, some with wide thresholds: most bands
+    # A dense annulus one or a few of the index's bands wide (cells.WIDER) and a few
+    # robots far inside and outside it, some with wide thresholds: most bands
     # between them are empty, which the direct search skips (band_next). The robots are
     # numbered at random, as a random start leaves them. Exact against brute force,
     # contacts included.
@@ -319,7 +319,7 @@ def test_a_direct_search_across_empty_bands_finds_every_partner(seed):
     phi = rng.uniform(0, 2 * np.pi, dense)
     rho = 1.2 + rng.uniform(-0.05, 0.05, dense)
     points = np.concatenate([np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1),
-                             rng.uniform(-12, 12, (far, 2))])
+                             rng.uniform(-30, 30, (far, 2))])
     points = points[rng.permutation(dense + far)][None]
     n = dense + far
     radii = np.zeros(n)
@@ -377,6 +377,50 @@ def test_the_pseudo_angle_orders_bearings_and_changes_no_faster():
     order = np.argsort(shifted)
     assert (np.diff(p[order]) >= 0).all() and p.min() >= 0 and p.max() < 4
     assert (np.abs(np.diff(p[order])) <= np.diff(shifted[order]) + 1e-12).all()
+
+
+def indexed(points: np.ndarray, h: float) -> proximity.Search:
+    """The cell index of ``points`` (n, 2) about the origin, for queries of reach h."""
+    n = points.shape[0]
+    search = proximity.allocate(1, n)
+    search.rho[0] = np.hypot(points[:, 0], points[:, 1])
+    search.angle[0] = [getattr(cells.pseudo_angle, "py_func", cells.pseudo_angle)(x, y)
+                       for x, y in points]
+    pose = np.concatenate([points, np.zeros((n, 1))], axis=1)[None]
+    cells.index(0, n, h, pose, np.zeros(n), search)
+    return search
+
+
+def test_the_index_widens_bands_whose_cells_would_be_long_and_thin():
+    # A ring of 20,000 robots 6 mm thick at R = 40 m (as the benchmark's 100,000 robots pack
+    # while they form), searched within 1 mm: bands of 1 mm would make cells 1 mm by 2 cm, a
+    # query crossing several bands for one robot in each. The bands are WIDER times the side
+    # of a square cell of one robot instead, and a search wider than that keeps its reach.
+    rng = np.random.default_rng(3)
+    n = 20_000
+    phi = rng.uniform(0, 2 * np.pi, n)
+    rho = 40 + rng.uniform(-0.003, 0.003, n)
+    ring_index = indexed(np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1), 1e-3)
+    square = np.sqrt(2 * np.pi * 40 * 0.006 / n)  # the side of a cell of one robot: 8.7 mm
+    width = 1 / ring_index.frame[0, 3]
+    assert 0.5 * cells.WIDER * square < width < 2 * cells.WIDER * square
+    assert ring_index.bands[0] <= 2
+    # A square of robots 0.7 m apart about the origin, searched within 5 m: bands of 5 m.
+    grid = rng.uniform(-50, 50, (n, 2))
+    disc_index = indexed(grid, 5.0)
+    assert 1 / disc_index.frame[0, 3] == 5.0
+    # Either way each query still finds every robot within its reach.
+    for search, points, reach in ((ring_index, None, 2e-3), (disc_index, grid, 5.0)):
+        if points is None:
+            points = np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1)
+        runs = np.zeros((cells.RUNS, 2), np.int64)
+        for i in rng.choice(points.shape[0], 50, replace=False):
+            count = cells.query(search.rho[0, i], search.angle[0, i], reach, search.frame[0],
+                                search.bands[0], search.band_base[0], search.band_low[0],
+                                search.band_scale[0], search.start[0], runs)
+            found = {int(search.order[0, q]) for a, z in runs[:count] for q in range(a, z)}
+            near = np.flatnonzero(np.hypot(*(points - points[i]).T) <= reach)
+            assert set(near.tolist()) <= found
 
 
 def test_the_small_sort_sorts_as_numpy_does():

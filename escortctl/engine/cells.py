@@ -17,7 +17,9 @@ the bearing bound carries a slack of :data:`SLACK`.
 
 Cells follow the robots' density: a ring of 100,000 robots 2 mm apart and a scattered team
 are both a few robots per cell, where a square grid over their bounding box would need
-billions of cells.
+billions of cells. The bands are as wide as the searches' typical reach h, or wider where
+that would make the cells far longer than wide (:data:`WIDER`): a query then visits fewer
+bands. The width changes which cells a query visits, never what it finds.
 """
 
 from __future__ import annotations
@@ -30,6 +32,13 @@ from escortctl.engine.jit import njit
 
 #: Runs of sorted robots a query returns (beyond, the last runs are merged: a superset).
 RUNS = 8
+#: Bands of the index are about this many times as wide as the side of a square cell that
+#: holds one robot, when the bands of the queries' reach h would be narrower than that
+#: (:func:`index`): a band a query visits costs it several times what a robot in it does,
+#: so a query should cross about one. (The benchmark's 100,000-robot ring at t = 2 s: with
+#: bands of h, cells of 1 by 7 mm, the direct search took 16.1 ms a step on two cores; with
+#: bands 6 to 8 times as wide, 8.2-8.6 ms; about this rule's, 9.4: bench/RESULTS.md.)
+WIDER = 3.0
 #: Relative and absolute slack against rounding in bounds and thresholds (m): far above the
 #: few units in the last place of the expressions involved.
 SLACK = 1e-12
@@ -96,18 +105,13 @@ def sample(values: np.ndarray, fraction: float) -> float:
     return picked[min(picked.size - 1, int(fraction * picked.size))]
 
 
-@njit(cache=True, error_model="numpy")
-def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
-           search: tuple) -> None:
-    """Sort member b's robots into cells of about h by their ``rho`` and ``angle`` (a
-    counting sort), with copies of their positions and ``extra`` in that order, and for each
-    band the first band from it on that holds a robot (``band_next``)."""
-    rho, angle, cell = search.rho[b], search.angle[b], search.cell
-    base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
-    start, order, ordered = search.start[b], search.order[b], search.sorted[b]
-    rho_min = rho.min()
-    span = rho.max() - rho_min
-    h = max(h, span / n, 1e-300)  # at most n + 1 bands
+@njit(cache=True, inline="always", error_model="numpy")
+def _bands(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: float,
+           span: float, cell: np.ndarray, base: np.ndarray, low: np.ndarray,
+           scale: np.ndarray) -> int:
+    """Sort the robots into bands of width h: each robot's band into ``cell``, each band's
+    count into ``base[j + 1]``, its smallest pseudo-angle into ``low`` and its largest into
+    ``scale``; return how many bands."""
     per_band = 1.0 / h
     bands = min(int(span * per_band) + 1, n + 1)
     base[:bands + 2] = 0
@@ -119,6 +123,46 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
         base[j + 1] += 1
         low[j] = min(low[j], angle[i])
         scale[j] = max(scale[j], angle[i])
+    return bands
+
+
+@njit(cache=True, error_model="numpy")
+def _cell_length(n: int, h: float, rho_min: float, rho: np.ndarray, angle: np.ndarray,
+                 cell: np.ndarray, base: np.ndarray, low: np.ndarray,
+                 scale: np.ndarray) -> float:
+    """The median, over 64 to 127 robots, of the length of a cell of the robot's band
+    (:func:`_bands`, width h, as many cells as robots), about: the band's arc over its
+    pseudo-angles (a quarter turn per unit, on average) at its middle, over its count."""
+    every = max(1, n // 64)
+    lengths = np.empty((n + every - 1) // every)
+    for t in range(lengths.size):
+        j = cell[t * every]
+        arc = (rho_min + (j + 0.5) * h) * (scale[j] - low[j]) * (0.5 * PI)
+        lengths[t] = arc / base[j + 1]
+    return sort_few(lengths)[lengths.size // 2]
+
+
+@njit(cache=True, error_model="numpy")
+def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
+           search: tuple) -> None:
+    """Sort member b's robots into cells by their ``rho`` and ``angle`` (a counting sort), in
+    bands of h, the queries' typical reach, or of :data:`WIDER` times the side of a square
+    cell of one robot where that is over 1.5 h, with copies of their positions and ``extra``
+    in that order, and for each band the first band from it on that holds a robot
+    (``band_next``)."""
+    rho, angle, cell = search.rho[b], search.angle[b], search.cell
+    base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
+    start, order, ordered = search.start[b], search.order[b], search.sorted[b]
+    rho_min = rho.min()
+    span = rho.max() - rho_min
+    h = max(h, span / n, 1e-300)  # at most n + 1 bands
+    bands = _bands(n, h, rho, angle, rho_min, span, cell, base, low, scale)
+    wider = WIDER * math.sqrt(h * _cell_length(n, h, rho_min, rho, angle, cell, base, low,
+                                                scale))
+    if bands > 1 and wider > 1.5 * h:  # cells far longer than wide: wider bands (WIDER)
+        h = wider
+        bands = _bands(n, h, rho, angle, rho_min, span, cell, base, low, scale)
+    per_band = 1.0 / h
     total = 0
     for j in range(bands):  # counts to offsets: as many cells as robots
         cells = max(1, base[j + 1])
