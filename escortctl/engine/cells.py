@@ -107,19 +107,18 @@ def sample(values: np.ndarray, fraction: float) -> float:
 
 @njit(cache=True, inline="always", error_model="numpy")
 def _bands(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: float,
-           span: float, cell: np.ndarray, base: np.ndarray, low: np.ndarray,
+           span: float, every: int, base: np.ndarray, low: np.ndarray,
            scale: np.ndarray) -> int:
-    """Sort the robots into bands of width h: each robot's band into ``cell``, each band's
-    count into ``base[j + 1]``, its smallest pseudo-angle into ``low`` and its largest into
-    ``scale``; return how many bands."""
+    """Sort every ``every``-th robot into bands of width h: each band's count into
+    ``base[j + 1]``, its smallest pseudo-angle into ``low`` and its largest into ``scale``;
+    return how many bands."""
     per_band = 1.0 / h
     bands = min(int(span * per_band) + 1, n + 1)
     base[:bands + 2] = 0
     low[:bands] = np.inf
     scale[:bands] = -np.inf  # the largest pseudo-angle, until it becomes the scale
-    for i in range(n):
+    for i in range(0, n, every):
         j = min(int((rho[i] - rho_min) * per_band), bands - 1)
-        cell[i] = j
         base[j + 1] += 1
         low[j] = min(low[j], angle[i])
         scale[j] = max(scale[j], angle[i])
@@ -127,18 +126,21 @@ def _bands(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: float,
 
 
 @njit(cache=True, error_model="numpy")
-def _cell_length(n: int, h: float, rho_min: float, rho: np.ndarray, angle: np.ndarray,
-                 cell: np.ndarray, base: np.ndarray, low: np.ndarray,
-                 scale: np.ndarray) -> float:
-    """The median, over 64 to 127 robots, of the length of a cell of the robot's band
-    (:func:`_bands`, width h, as many cells as robots), about: the band's arc over its
-    pseudo-angles (a quarter turn per unit, on average) at its middle, over its count."""
-    every = max(1, n // 64)
-    lengths = np.empty((n + every - 1) // every)
+def _cell_length(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: float,
+                 span: float, base: np.ndarray, low: np.ndarray, scale: np.ndarray) -> float:
+    """About the median, over the robots, of the length of a cell of the robot's band, for
+    bands of width h with as many cells as robots: the band's arc over its pseudo-angles (a
+    quarter turn per unit, on average) at its middle, over its count. From every
+    ``n // 4096``-th robot (counted as that many), so that it costs a small part of a pass
+    over the robots; ``base``, ``low`` and ``scale`` are scratch."""
+    every = max(1, n // 4096)
+    bands = _bands(n, h, rho, angle, rho_min, span, every, base, low, scale)
+    lengths = np.empty(min(127, (n + every - 1) // every))
+    step = max(1, ((n + every - 1) // every) // lengths.size) * every
     for t in range(lengths.size):
-        j = cell[t * every]
+        j = min(int((rho[t * step] - rho_min) * (1.0 / h)), bands - 1)  # as _bands
         arc = (rho_min + (j + 0.5) * h) * (scale[j] - low[j]) * (0.5 * PI)
-        lengths[t] = arc / base[j + 1]
+        lengths[t] = arc / (base[j + 1] * every)
     return sort_few(lengths)[lengths.size // 2]
 
 
@@ -147,7 +149,7 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
            search: tuple) -> None:
     """Sort member b's robots into cells by their ``rho`` and ``angle`` (a counting sort), in
     bands of h, the queries' typical reach, or of :data:`WIDER` times the side of a square
-    cell of one robot where that is over 1.5 h, with copies of their positions and ``extra``
+    cell of one robot where that is wider, with copies of their positions and ``extra``
     in that order, and for each band the first band from it on that holds a robot
     (``band_next``)."""
     rho, angle, cell = search.rho[b], search.angle[b], search.cell
@@ -156,12 +158,10 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
     rho_min = rho.min()
     span = rho.max() - rho_min
     h = max(h, span / n, 1e-300)  # at most n + 1 bands
-    bands = _bands(n, h, rho, angle, rho_min, span, cell, base, low, scale)
-    wider = WIDER * math.sqrt(h * _cell_length(n, h, rho_min, rho, angle, cell, base, low,
-                                                scale))
-    if bands > 1 and wider > 1.5 * h:  # cells far longer than wide: wider bands (WIDER)
-        h = wider
-        bands = _bands(n, h, rho, angle, rho_min, span, cell, base, low, scale)
+    if span > 1.5 * h:  # several bands: cells far longer than wide call for wider ones
+        h = max(h, WIDER * math.sqrt(h * _cell_length(n, h, rho, angle, rho_min, span, base,
+                                                      low, scale)))
+    bands = _bands(n, h, rho, angle, rho_min, span, 1, base, low, scale)
     per_band = 1.0 / h
     total = 0
     for j in range(bands):  # counts to offsets: as many cells as robots
@@ -173,7 +173,7 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
     base[bands] = total
     start[:total + 1] = 0
     for i in range(n):
-        j = cell[i]
+        j = min(int((rho[i] - rho_min) * per_band), bands - 1)  # as _bands
         c = base[j] + sector(angle[i], low[j], scale[j], base[j + 1] - base[j])
         cell[i] = c
         start[c + 1] += 1
