@@ -20,7 +20,9 @@ instead of walking every empty band in between (the benchmark's 100,000 robots a
 60,025 bands, 2,507 of them not empty). Together: 20-29 ms a step on one core instead of
 22-50 ms, 10-18 ms on two instead of 11-30 (``bench/probe.py``, bench/RESULTS.md). The results
 are the same to the bit: only where the numbers are kept, and which empty bands are looked at,
-changed.
+changed. Later the index's bands were widened where its cells were long and thin
+(:data:`~escortctl.engine.cells.WIDER`): a search crosses 1.5-2.4 bands instead of 3.5-8.4,
+15 ms a step on one core instead of 20-31, 9-10 on two instead of 12-20, again to the bit.
 """
 
 from __future__ import annotations
