@@ -22,7 +22,10 @@ instead of walking every empty band in between (the benchmark's 100,000 robots a
 are the same to the bit: only where the numbers are kept, and which empty bands are looked at,
 changed. Later the index's bands were widened where its cells were long and thin
 (:data:`~escortctl.engine.cells.WIDER`): a search crosses 1.5-2.4 bands instead of 3.5-8.4,
-15 ms a step on one core instead of 20-31, 9-10 on two instead of 12-20, again to the bit.
+15 ms a step on one core instead of 20-31, 9-10 on two instead of 12-20, again to the bit;
+and the searches run in blocks of :data:`BLOCK` robots, a call each (:func:`_probe_block`,
+compiled once for both variants, the search inlined in it): 14 ms on one core and 8-9.5 on
+two, when the call for each robot took 21-22 and 11-14 in the same hour.
 """
 
 from __future__ import annotations
@@ -33,22 +36,28 @@ from escortctl.engine.cells import SLACK, sector, span
 from escortctl.engine.jit import PRANGE_ONLY, njit, prange
 from escortctl.engine.proximity import Search, consider
 
+#: Robots searched per call of :func:`_probe_block`: enough that a call's cost (its arrays
+#: passed, about 10 ns) is spread thin, few enough that the cores' shares stay even.
+BLOCK = 256
 
-@njit(cache=True, error_model="numpy")
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _probe(s: int, i: int, own: np.ndarray, farthest: float, order: np.ndarray,
            ordered: np.ndarray, start: np.ndarray, base: np.ndarray, low: np.ndarray,
            scale: np.ndarray, following: np.ndarray, geometry: np.ndarray,
            bands: int) -> tuple[float, int, int]:
     """As :func:`~escortctl.engine.proximity.scan`, without lists: a search of an index built
     at this very step (its rows ``order`` .. ``bands``), within T_i + r_i + ``farthest`` (the
-    largest radius) of robot i, the robot at position s of the index's order; ``own`` holds
-    T_i, rho_i, the pseudo-angle and r_i. The bands are visited through ``following`` (the
-    next band that holds a robot), so a wide search does not walk every empty band between
-    the formation and a robot far from it."""
-    x, y, ri = ordered[s, 0], ordered[s, 1], own[3]
-    threshold = own[0] * (1.0 + SLACK) + SLACK
+    largest radius) of robot i, the robot at position s of the index's order; ``own[s]``
+    holds T_i, rho_i, the pseudo-angle and r_i. The bands are visited through ``following``
+    (the next band that holds a robot), so a wide search does not walk every empty band
+    between the formation and a robot far from it. Inlined into :func:`_probe_block`, so it
+    takes no slices and no rows (each a reference count: see :mod:`~escortctl.engine.passes`),
+    and counts positions unsigned (no wrap-around)."""
+    x, y, ri = ordered[s, 0], ordered[s, 1], own[s, 3]
+    threshold = own[s, 0] * (1.0 + SLACK) + SLACK
     reach = (threshold + ri + farthest) * (1.0 + SLACK)
-    first, last, whole, u0, v0, u1, v1 = span(own[1], own[2], reach, geometry, bands)
+    first, last, whole, u0, v0, u1, v1 = span(own[s, 1], own[s, 2], reach, geometry, bands)
     best, partner, touching = np.inf, -1, 0
     j = following[min(first, bands)]
     while j <= last:
@@ -61,13 +70,33 @@ def _probe(s: int, i: int, own: np.ndarray, farthest: float, order: np.ndarray,
                     continue
                 a = start[cell + sector(u, low[j], scale[j], cells)]
                 z = start[cell + sector(v, low[j], scale[j], cells) + 1]
-            robots, near = order[a:z], ordered[a:z]
-            for t in range(z - a):
-                best, partner, touching = consider(i, robots[t], near[t, 0] - x,
-                                                   near[t, 1] - y, threshold, ri,
-                                                   near[t, 2], best, partner, touching)
+            for t in range(np.uint64(a), np.uint64(z)):
+                best, partner, touching = consider(i, order[t], ordered[t, 0] - x,
+                                                   ordered[t, 1] - y, threshold, ri,
+                                                   ordered[t, 2], best, partner, touching)
         j = following[j + 1]
     return best, partner, touching
+
+
+@njit(cache=True, error_model="numpy")
+def _probe_block(block: int, own: np.ndarray, farthest: float, order: np.ndarray,
+                 ordered: np.ndarray, start: np.ndarray, base: np.ndarray, low: np.ndarray,
+                 scale: np.ndarray, following: np.ndarray, geometry: np.ndarray, bands: int,
+                 found: np.ndarray) -> tuple[float, int]:
+    """:func:`_probe` the robots of positions ``block`` * :data:`BLOCK` on (:data:`BLOCK` of
+    them, or to the last) of the index's order: each one's gap into ``own[s, 0]``, its
+    partner and contacts into ``found[s]``; return their smallest gap and their contacts.
+    Compiled once for both variants: the every-core one calls it from its parallel loop,
+    whose body is then only this call."""
+    least, touched = np.inf, 0
+    for s in range(np.uint64(block * BLOCK), np.uint64(min((block + 1) * BLOCK, order.size))):
+        gap, found[s, 0], found[s, 1] = _probe(s, order[s], own, farthest, order, ordered,
+                                               start, base, low, scale, following, geometry,
+                                               bands)
+        own[s, 0] = gap
+        least = min(least, gap)
+        touched += found[s, 1]
+    return least, touched
 
 
 def _probe_all(b: int, radius: np.ndarray, closest: np.ndarray, level: float,
@@ -92,14 +121,13 @@ def _probe_all(b: int, radius: np.ndarray, closest: np.ndarray, level: float,
         row[0] = max(min(closest_b[i], cutoff[i]), level, 0.0)  # T_i
         row[1], row[2], row[3] = rho[i], angle[i], radius[i]
     least, touched = np.inf, 0
-    for s in prange(n):  # (np.int64: numba's parallel loops count in uint64, and a second
-        # type of the index would compile _probe a second time)
-        gap, found[s, 0], found[s, 1] = _probe(np.int64(s), order[s], own[s], farthest, order,
-                                               ordered, start, base, low, scale, following,
-                                               geometry, bands)
-        own[s, 0] = gap
-        least = min(least, gap)  # reductions, safe across threads
-        touched += found[s, 1]
+    for block in prange((n + BLOCK - 1) // BLOCK):  # (np.int64: numba's parallel loops
+        # count in uint64, and a second type of the index would compile the block twice)
+        block_least, block_touched = _probe_block(np.int64(block), own, farthest, order,
+                                                  ordered, start, base, low, scale,
+                                                  following, geometry, bands, found)
+        least = min(least, block_least)  # reductions, safe across threads
+        touched += block_touched
     for s in prange(n):  # and back to the robots
         i = order[s]
         near_b[i], partner_b[i], touching_b[i] = own[s, 0], found[s, 0], found[s, 1]
