@@ -4,6 +4,7 @@ brute force over every step, on hand-made and random teams."""
 
 from __future__ import annotations
 
+import math
 import subprocess
 import sys
 
@@ -344,6 +345,33 @@ def test_a_direct_search_across_empty_bands_finds_every_partner(seed):
     measure_and_check(pose, radii, totals, search)
 
 
+@pytest.mark.parametrize("theta", [0.0, 4.0])
+def test_robots_all_at_one_distance_from_the_target_are_measured(theta):
+    # 24 robots at integer points of the circle of 1105 m about the target (so each one's
+    # distance is exactly 1105): the index's bands are then 1e-300 wide, and a query's reach
+    # in bands, beyond int64, converted to anything in compiled code: the first step's
+    # search for a robot near each one never ended. Now clamped first.
+    lattice = set()
+    for x in range(-1105, 1106):
+        y = math.isqrt(1105 ** 2 - x * x)
+        if x * x + y * y == 1105 ** 2:
+            lattice |= {(x, y), (x, -y)}
+    points = np.array(sorted(lattice), dtype=float)
+    points = points[::max(1, len(points) // 24)][:24]
+    n = points.shape[0]
+    assert n == 24 and (np.hypot(points[:, 0], points[:, 1]) == 1105.0).all()
+    pose = np.concatenate([points, np.zeros((n, 1))], axis=1)[None]
+    radii = np.zeros(n)
+    totals = bodies.allocate(radii, 1)  # the run's first step: no closest pair yet
+    search = proximity.allocate(1, n)
+    proximity.build(0, 0, pose, radii, totals.closest, totals.last_pair, np.zeros((1, n, 2)),
+                    1e-3, theta, (0.0, 0.0, 0.0, 0.0, 0.0), search)
+    assert search.bands[0] == 1
+    gaps = brute(points[None], radii)[0]
+    totals.last_pair[0] = np.unravel_index(np.argmin(gaps), (n, n))
+    measure_and_check(pose, radii, totals, search)
+
+
 def test_the_compiled_search_runs_without_numba():
     # The same checks with numba blocked: kernel, proximity and tally run as plain Python.
     script = ("import sys\nsys.modules['numba'] = None\n"
@@ -393,26 +421,29 @@ def indexed(points: np.ndarray, h: float) -> proximity.Search:
 
 def test_the_index_widens_bands_whose_cells_would_be_long_and_thin():
     # A ring of 20,000 robots 6 mm thick at R = 40 m (as the benchmark's 100,000 robots pack
-    # while they form), searched within 1 mm: bands of 1 mm would make cells 1 mm by 2 cm, a
-    # query crossing several bands for one robot in each. The bands are WIDER times the side
-    # of a square cell of one robot instead, and a search wider than that keeps its reach.
+    # while they form), searched within 3.5 mm: bands of that would make cells 3.5 by 21 mm,
+    # a query crossing several bands for one robot in each. The bands are WIDER times the
+    # side of a square cell of one robot instead, at most WIDEST times the reach (searched
+    # within 1 mm), and a search wider than that keeps its reach.
     rng = np.random.default_rng(3)
     n = 20_000
     phi = rng.uniform(0, 2 * np.pi, n)
     rho = 40 + rng.uniform(-0.003, 0.003, n)
-    ring_index = indexed(np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1), 1e-3)
+    ring_points = np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1)
     square = np.sqrt(2 * np.pi * 40 * 0.006 / n)  # the side of a cell of one robot: 8.7 mm
+    ring_index = indexed(ring_points, 3.5e-3)
     width = 1 / ring_index.frame[0, 3]
     assert 0.5 * cells.WIDER * square < width < 2 * cells.WIDER * square
     assert ring_index.bands[0] <= 2
+    narrow = indexed(ring_points, 1e-3)
+    assert 1 / narrow.frame[0, 3] == pytest.approx(cells.WIDEST * 1e-3, rel=1e-12)
     # A square of robots 0.7 m apart about the origin, searched within 5 m: bands of 5 m.
     grid = rng.uniform(-50, 50, (n, 2))
     disc_index = indexed(grid, 5.0)
-    assert 1 / disc_index.frame[0, 3] == 5.0
+    assert 1 / disc_index.frame[0, 3] == pytest.approx(5.0, rel=1e-12)
     # Either way each query still finds every robot within its reach.
-    for search, points, reach in ((ring_index, None, 2e-3), (disc_index, grid, 5.0)):
-        if points is None:
-            points = np.stack([rho * np.cos(phi), rho * np.sin(phi)], 1)
+    for search, points, reach in ((ring_index, ring_points, 2e-3),
+                                  (narrow, ring_points, 2e-3), (disc_index, grid, 5.0)):
         runs = np.zeros((cells.RUNS, 2), np.int64)
         for i in rng.choice(points.shape[0], 50, replace=False):
             count = cells.query(search.rho[0, i], search.angle[0, i], reach, search.frame[0],

@@ -17,9 +17,10 @@ the bearing bound carries a slack of :data:`SLACK`.
 
 Cells follow the robots' density: a ring of 100,000 robots 2 mm apart and a scattered team
 are both a few robots per cell, where a square grid over their bounding box would need
-billions of cells. The bands are as wide as the searches' typical reach h, or wider where
-that would make the cells far longer than wide (:data:`WIDER`): a query then visits fewer
-bands. The width changes which cells a query visits, never what it finds.
+billions of cells. The bands are as wide as the searches' typical reach h, or, up to
+:data:`WIDEST` h, :data:`WIDER` times the side of a square cell of one robot where that is
+wider: a query then visits fewer bands. The width changes which cells a query visits, never
+what it finds.
 """
 
 from __future__ import annotations
@@ -39,6 +40,9 @@ RUNS = 8
 #: bands of h, cells of 1 by 7 mm, the direct search took 16.1 ms a step on two cores; with
 #: bands 6 to 8 times as wide, 8.2-8.6 ms; about this rule's, 9.4: bench/RESULTS.md.)
 WIDER = 3.0
+#: ... and at most this many times h: the estimate takes a band's robots as spread evenly
+#: over its bearings, and robots in a few clumps (a line, clusters) make it far too long.
+WIDEST = 8.0
 #: Relative and absolute slack against rounding in bounds and thresholds (m): far above the
 #: few units in the last place of the expressions involved.
 SLACK = 1e-12
@@ -61,8 +65,10 @@ def pseudo_angle(dx: float, dy: float) -> float:
 def sector(p: float, low: float, scale: float, cells: int) -> int:
     """The cell of pseudo-angle p in a band of ``cells`` cells from ``low`` on, ``scale``
     cells per unit: monotone in p, and the same expression for the robots and the queries,
-    so a query never misses a robot."""
-    return min(cells - 1, max(0, int((p - low) * scale)))
+    so a query never misses a robot. (Clamped before the conversion: a float beyond int64
+    converts to anything in compiled code, and a band of robots at one angle has a huge
+    scale.)"""
+    return int(max(0.0, min((p - low) * scale, cells - 1.0)))
 
 
 @njit(cache=True, inline="always")
@@ -149,18 +155,19 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
            search: tuple) -> None:
     """Sort member b's robots into cells by their ``rho`` and ``angle`` (a counting sort), in
     bands of h, the queries' typical reach, or of :data:`WIDER` times the side of a square
-    cell of one robot where that is wider, with copies of their positions and ``extra``
-    in that order, and for each band the first band from it on that holds a robot
-    (``band_next``)."""
+    cell of one robot where that is wider (at most :data:`WIDEST` h), with copies of their
+    positions and ``extra`` in that order, and for each band the first band from it on that
+    holds a robot (``band_next``)."""
     rho, angle, cell = search.rho[b], search.angle[b], search.cell
     base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
     start, order, ordered = search.start[b], search.order[b], search.sorted[b]
     rho_min = rho.min()
     span = rho.max() - rho_min
     h = max(h, span / n, 1e-300)  # at most n + 1 bands
-    if span > 1.5 * h:  # several bands: cells far longer than wide call for wider ones
-        h = max(h, WIDER * math.sqrt(h * _cell_length(n, h, rho, angle, rho_min, span, base,
-                                                      low, scale)))
+    if span > 1.5 * h:  # several bands: cells longer than about h / WIDER^2 call for wider
+        # ones; at most WIDEST h, as the cells' length is overestimated where robots clump
+        side = math.sqrt(h * _cell_length(n, h, rho, angle, rho_min, span, base, low, scale))
+        h = max(h, min(WIDER * side, WIDEST * h))
     bands = _bands(n, h, rho, angle, rho_min, span, 1, base, low, scale)
     per_band = 1.0 / h
     total = 0
@@ -217,8 +224,12 @@ def span(rho_i: float, p: float, reach: float, geometry: np.ndarray,
     whether it covers them whole, and its bearing interval in at most two pieces
     [u0, v0], [u1, v1] of [0, 4), ascending (the second empty when v1 < u1)."""
     rho_min, per_band = geometry[2], geometry[3]
-    first = int((rho_i - reach - rho_min) * per_band) if rho_i - reach > rho_min else 0
-    last = min(int((rho_i + reach - rho_min) * per_band), bands - 1)
+    # Clamped before the conversion, as in sector: robots all at one distance from the
+    # centre leave bands of 1e-300 (no query of theirs spans several), and a reach times
+    # 1e300 is beyond int64. (A first band past the last: that band, a superset.)
+    top = bands - 1.0
+    first = int(min((rho_i - reach - rho_min) * per_band, top)) if rho_i - reach > rho_min else 0
+    last = int(min((rho_i + reach - rho_min) * per_band, top))
     whole = reach >= rho_i
     w = 4.0
     if not whole:
