@@ -24,8 +24,8 @@ changed. Later the index's bands were widened where its cells were long and thin
 (:data:`~escortctl.engine.cells.WIDER`): a search crosses 1.5-2.4 bands instead of 3.5-8.4,
 15 ms a step on one core instead of 20-31, 9-10 on two instead of 12-20, again to the bit;
 and the searches run in blocks of :data:`BLOCK` robots, a call each (:func:`_probe_block`,
-compiled once for both variants, the search inlined in it): 14 ms on one core and 8-9.5 on
-two, when the call for each robot took 21-22 and 11-14 in the same hour.
+compiled once for both variants, the search inlined in it): 14-17.6 ms on one core and 8-9.5
+on two, when the call for each robot took 16-22 and 11-14 in the same hour.
 """
 
 from __future__ import annotations
