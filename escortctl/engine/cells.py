@@ -112,6 +112,13 @@ def sample(values: np.ndarray, fraction: float) -> float:
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def band(r: float, rho_min: float, per_band: float, bands: int) -> int:
+    """The band of a robot at distance r from the centre (bands of 1 / ``per_band`` from
+    ``rho_min`` on): one expression wherever a robot is banded, so that they all agree."""
+    return min(int((r - rho_min) * per_band), bands - 1)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _bands(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: float,
            span: float, every: int, base: np.ndarray, low: np.ndarray,
            scale: np.ndarray) -> int:
@@ -124,7 +131,7 @@ def _bands(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: float,
     low[:bands] = np.inf
     scale[:bands] = -np.inf  # the largest pseudo-angle, until it becomes the scale
     for i in range(0, n, every):
-        j = min(int((rho[i] - rho_min) * per_band), bands - 1)
+        j = band(rho[i], rho_min, per_band, bands)
         base[j + 1] += 1
         low[j] = min(low[j], angle[i])
         scale[j] = max(scale[j], angle[i])
@@ -144,7 +151,7 @@ def _cell_length(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: 
     lengths = np.empty(min(127, (n + every - 1) // every))
     step = max(1, ((n + every - 1) // every) // lengths.size) * every
     for t in range(lengths.size):
-        j = min(int((rho[t * step] - rho_min) * (1.0 / h)), bands - 1)  # as _bands
+        j = band(rho[t * step], rho_min, 1.0 / h, bands)
         arc = (rho_min + (j + 0.5) * h) * (scale[j] - low[j]) * (0.5 * PI)
         lengths[t] = arc / (base[j + 1] * every)
     return sort_few(lengths)[lengths.size // 2]
@@ -180,7 +187,7 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
     base[bands] = total
     start[:total + 1] = 0
     for i in range(n):
-        j = min(int((rho[i] - rho_min) * per_band), bands - 1)  # as _bands
+        j = band(rho[i], rho_min, per_band, bands)
         c = base[j] + sector(angle[i], low[j], scale[j], base[j + 1] - base[j])
         cell[i] = c
         start[c + 1] += 1
