@@ -80,6 +80,18 @@ def test_the_reference_is_brute_force_at_every_size(n, ties):
                                   np.array(rows, dtype=int).reshape(-1, 3))
 
 
+def test_a_batch_measured_in_threads_is_measured_as_in_turn(monkeypatch):
+    points, radii = team(np.random.default_rng(7), 5, 300, True)
+    alone = separation.nearest(points, radii)  # (300 robots: in turn)
+    monkeypatch.setattr(separation, "THREADED_FROM", 2)
+    monkeypatch.setattr(separation, "_cores", lambda: 2)
+    threaded = separation.nearest(points, radii)
+    gaps = brute(points, radii)
+    np.testing.assert_array_equal(threaded.gap, gaps.min(axis=2))
+    np.testing.assert_array_equal(threaded.gap, alone.gap)
+    np.testing.assert_array_equal(threaded.partner, alone.partner)
+
+
 @pytest.mark.parametrize("n", [2, 3, 9])
 def test_a_stretch_of_steps_measures_as_its_steps_one_by_one(n):
     # The numpy engine measures a team of points a stretch at a time (bodies.measure_steps).

@@ -25,12 +25,19 @@ A lone robot has no neighbour: its gap is +inf and its partner -1.
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
 #: Teams of at most this many robots are measured over all pairs at once.
 ALL_PAIRS_UP_TO = 64
+#: Batches of teams of at least this many robots are measured one member per core, in
+#: threads (the k-d tree's build and queries release the GIL): a log's 11 samples of 100,000
+#: robots took 1.1-1.7 s on this project's 2 cores instead of 2.5 s. Smaller teams are
+#: measured in turn, as a thread's start would cost more than their trees.
+THREADED_FROM = 2_000
 #: Neighbours asked of the k-d tree per robot before falling back to a ball query.
 _ASK = 4
 
@@ -186,6 +193,14 @@ def _nearest_one(points: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.
     return best, partner
 
 
+def _cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # (not on every platform)
+        return os.cpu_count() or 1
+
+
 def _row_minimum(values: np.ndarray) -> np.ndarray:
     """The smallest of each row of ``(rows, k)`` values, k >= 1: ``values.min(axis=1)``."""
     out = values[:, 0].copy()
@@ -197,12 +212,18 @@ def _row_minimum(values: np.ndarray) -> np.ndarray:
 def nearest(points: np.ndarray, radii: np.ndarray, pairs: Pairs | None = None) -> Nearest:
     """Each robot's nearest neighbour, per batch member: :func:`all_pairs` for teams of at
     most :data:`ALL_PAIRS_UP_TO` (with the team's :class:`Pairs` when given), else a k-d tree
-    per member (the same values, O(n log n))."""
+    per member (the same values, O(n log n)), the members of a large team's batch in
+    threads, one per core (:data:`THREADED_FROM`)."""
     points = np.asarray(points, dtype=float)
     batch, n = points.shape[:2]
     if n <= ALL_PAIRS_UP_TO:
         return all_pairs(points, radii, pairs)
-    found = [_nearest_one(points[b], radii) for b in range(batch)]
+    threads = min(batch, _cores()) if n >= THREADED_FROM else 1
+    if threads > 1:
+        with ThreadPoolExecutor(threads) as pool:
+            found = list(pool.map(lambda b: _nearest_one(points[b], radii), range(batch)))
+    else:
+        found = [_nearest_one(points[b], radii) for b in range(batch)]
     return Nearest(np.stack([g for g, _ in found]), np.stack([p for _, p in found]))
 
 
