@@ -71,3 +71,60 @@ def test_algebraic_connectivity_sparse_and_dense(kind, n, exact):
     assert graph.algebraic_connectivity(edges) == pytest.approx(exact, rel=1e-5)
     apart = graph.EdgeList(n, edges.i[1:-1], edges.j[1:-1], edges.w[1:-1])
     assert graph.algebraic_connectivity(apart) == pytest.approx(0.0, abs=1e-9)
+
+
+def _random_graph(rng: np.random.Generator, deep: bool) -> graph.EdgeList:
+    """Edges in any order, repeated and self-looped some of the time, several components;
+    ``deep``: a path with a few chords (half as many levels as nodes)."""
+    n = int(rng.integers(1, 70))
+    if deep:
+        i, j = np.arange(n - 1), np.arange(1, n)
+        chords = int(rng.integers(0, 4))
+        i, j = np.r_[i, rng.integers(0, n, chords)], np.r_[j, rng.integers(0, n, chords)]
+    else:
+        m = int(rng.integers(0, 3 * n))
+        i, j = rng.integers(0, n, m), rng.integers(0, n, m)
+    return graph.EdgeList(n, i, j, np.ones(i.size))
+
+
+def test_the_compiled_forest_is_the_python_forest():
+    rng = np.random.default_rng(3)
+    for trial in range(300):
+        edges = _random_graph(rng, trial % 3 == 0)
+        python, compiled = graph._forest(edges), graph._forest_compiled(edges)
+        for name, a, b in zip(("parent", "edge", "sign", "depth", "tree"), python, compiled,
+                              strict=True):
+            assert a.dtype == b.dtype and np.array_equal(a, b), (trial, name)
+
+
+def test_the_cycle_sums_node_by_node_are_the_levels_sums(monkeypatch):
+    rng = np.random.default_rng(4)
+    for trial in range(150):
+        basis = graph.cycles(_random_graph(rng, trial % 2 == 0))
+        for shape in ((basis.edge_i.size,), (3, basis.edge_i.size), (2, 2, basis.edge_i.size)):
+            x = rng.normal(size=shape)
+            monkeypatch.setattr(graph, "NODE_BY_NODE", 10**9)
+            node_by_node = basis.sums(x)
+            monkeypatch.setattr(graph, "NODE_BY_NODE", 0)
+            by_levels = basis.sums(x)
+            assert node_by_node.shape == by_levels.shape == (*shape[:-1], basis.count)
+            np.testing.assert_array_equal(node_by_node, by_levels)
+            # c^T x around each cycle, from its edges: the definition
+            for k in range(basis.count):
+                edges = basis.edges_of(k)
+                signs = _signs(basis, k, edges)
+                np.testing.assert_allclose(by_levels[..., k], x[..., edges] @ signs,
+                                           atol=1e-9)
+
+
+def _signs(basis: graph.Cycles, k: int, edges: np.ndarray) -> np.ndarray:
+    """+1 where cycle k (a -> b over its closing edge, up the tree from b, down to a) crosses
+    an edge from its i end to its j end, -1 the other way, for ``edges_of(k)``'s order: the
+    closing edge, b's path upwards, a's path upwards."""
+    up_a, up_b, common = basis._paths(k)
+    upwards = up_b[: up_b.index(common)]  # crossed from the node to its parent
+    downwards = up_a[: up_a.index(common)]  # crossed from the parent to the node
+    signs = [1.0] + [basis.parent_sign[x] for x in upwards] + [
+        -basis.parent_sign[x] for x in downwards]
+    assert len(signs) == len(edges)
+    return np.array(signs)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from itertools import pairwise
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -22,6 +23,10 @@ if TYPE_CHECKING:
 
 #: Teams up to this size: dense H and a union-find for the components, no scipy.
 DENSE_UP_TO = 2000
+#: :meth:`Cycles.sums` goes node by node (in Python) rather than level by level (numpy calls)
+#: when the nodes are fewer than this many times the levels: a level costs about as many
+#: numpy calls as 50 nodes cost Python steps.
+NODE_BY_NODE = 50
 #: lambda_2 densely up to this size: a dense eigvalsh of 1,000 robots takes 0.2-0.5 s, the
 #: sparse route below 10 ms (``escortctl analyze`` asks for it).
 DENSE_CONNECTIVITY_UP_TO = 300
@@ -286,9 +291,24 @@ class Cycles:
     def sums(self, values: np.ndarray) -> np.ndarray:
         """c^T x for every cycle: ``values`` ``(..., m)`` -> ``(..., c)``."""
         up = np.zeros((*values.shape[:-1], self.n))
-        for nodes in self.levels:
-            up[..., nodes] = (up[..., self.parent[nodes]]
-                              + self.parent_sign[nodes] * values[..., self.parent_edge[nodes]])
+        rows = int(np.prod(values.shape[:-1]))
+        if rows * (self.n - len(self.levels)) < NODE_BY_NODE * len(self.levels):
+            # A deep forest (a ring of n robots has n / 2 levels): node by node, parents
+            # first, each U_v by the very expression of the levels' (the same bits).
+            nodes = np.concatenate(self.levels) if self.levels else np.zeros(0, np.int64)
+            steps = list(zip(nodes.tolist(), self.parent[nodes].tolist(),
+                             self.parent_sign[nodes].tolist(),
+                             self.parent_edge[nodes].tolist(), strict=True))
+            flat_up, flat_values = up.reshape(rows, self.n), values.reshape(rows, -1)
+            for row in range(rows):
+                u, x = flat_up[row].tolist(), flat_values[row].tolist()
+                for node, above, sign, edge in steps:
+                    u[node] = u[above] + sign * x[edge]
+                flat_up[row] = u
+        else:
+            for nodes in self.levels:
+                up[..., nodes] = (up[..., self.parent[nodes]] + self.parent_sign[nodes]
+                                  * values[..., self.parent_edge[nodes]])
         a, b = self.edge_i[self.closing], self.edge_j[self.closing]
         return values[..., self.closing] + up[..., b] - up[..., a]
 
@@ -320,7 +340,29 @@ class Cycles:
 
 
 def cycles(edges: EdgeList) -> Cycles:
-    """The fundamental cycles of ``edges`` relative to a breadth-first spanning forest."""
+    """The fundamental cycles of ``edges`` relative to a breadth-first spanning forest: from
+    each node not yet reached, in ascending order, a breadth-first search that meets each
+    node's edges in the order of the edge list. Up to :data:`DENSE_UP_TO` robots in Python,
+    beyond with scipy's compiled search (the same forest: ``tests/test_graph.py``; a ring of
+    100,000 robots took 0.37 s in Python)."""
+    if edges.n <= DENSE_UP_TO:
+        parent, parent_edge, parent_sign, depth, tree = _forest(edges)
+    else:
+        parent, parent_edge, parent_sign, depth, tree = _forest_compiled(edges)
+    order = np.argsort(depth, kind="stable")
+    cuts = np.searchsorted(depth[order], np.arange(1, int(depth.max(initial=0)) + 2)).tolist()
+    # (slices: np.split costs 3 us a piece, 0.14 s for the 50,000 levels of a ring)
+    levels = tuple(order[a:z] for a, z in pairwise(cuts) if z > a)
+    return Cycles(edges.n, tree, parent, parent_edge, parent_sign, levels,
+                  np.flatnonzero(~tree), edges.i, edges.j)
+
+
+Forest = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _forest(edges: EdgeList) -> Forest:
+    """The breadth-first forest of :func:`cycles`: each node's parent, the tree edge to it
+    and that edge's sign, its depth, and which edges are in the forest."""
     n = edges.n
     neighbours: list[list[tuple[int, int, int]]] = [[] for _ in range(n)]
     for k, (a, b) in enumerate(zip(edges.i.tolist(), edges.j.tolist(), strict=True)):
@@ -344,11 +386,52 @@ def cycles(edges: EdgeList) -> Cycles:
                     parent[b], parent_edge[b], parent_sign[b] = a, k, sign
                     tree[k] = True
                     queue.append(b)
-    order = np.argsort(depth, kind="stable")
-    cuts = np.searchsorted(depth[order], np.arange(1, int(depth.max(initial=0)) + 1))
-    levels = tuple(level for level in np.split(order, cuts)[1:] if level.size)
-    return Cycles(n, tree, parent, parent_edge, parent_sign, levels,
-                  np.flatnonzero(~tree), edges.i, edges.j)
+    return parent, parent_edge, parent_sign, depth, tree
+
+
+def _forest_compiled(edges: EdgeList) -> Forest:
+    """:func:`_forest` with scipy's breadth-first search, the same forest.
+
+    Each node's neighbours are stored in the order :func:`_forest` appends them (edge by
+    edge, the i end first), in a CSR matrix built by hand, which scipy's search walks in
+    storage order. One search from an extra node whose neighbours are the components' lowest
+    nodes, in ascending order, stands for one search per component in turn: the components
+    never meet, so each one's nodes enter the queue in the order its own search would put
+    them. A node's parent is then the first node of the queue with an edge to it, and its
+    tree edge the first such edge of the parent's."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import breadth_first_order
+
+    n, m = edges.n, edges.count
+    rows = np.empty(2 * m, dtype=np.int64)
+    rows[0::2], rows[1::2] = edges.i, edges.j
+    cols = np.empty(2 * m, dtype=np.int64)
+    cols[0::2], cols[1::2] = edges.j, edges.i
+    kept = np.argsort(rows, kind="stable")  # by node, in the order of appending
+    rows, cols = rows[kept], cols[kept]
+    edge, sign = kept // 2, np.where(kept % 2 == 0, -1.0, 1.0)
+    labels = components(edges)
+    roots = np.unique(labels, return_index=True)[1]  # (numbered in order of the lowest)
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n)),
+                             [2 * m + roots.size]])
+    graph = sp.csr_matrix((np.ones(2 * m + roots.size), np.concatenate([cols, roots]), indptr),
+                          shape=(n + 1, n + 1))
+    queue, before = breadth_first_order(graph, n, directed=True, return_predecessors=True)
+    parent = before[:n].astype(np.int64)
+    parent[parent == n] = -1  # the roots
+    # the first entry of the parent's row that reaches the node (rows are in queue order)
+    leads = np.flatnonzero((parent[cols] == rows) & (parent[cols] >= 0))
+    reached, first = np.unique(cols[leads], return_index=True)
+    parent_edge = np.full(n, -1, dtype=np.int64)
+    parent_sign = np.zeros(n)
+    parent_edge[reached] = edge[leads[first]]
+    parent_sign[reached] = sign[leads[first]]
+    tree = np.zeros(m, dtype=bool)
+    tree[parent_edge[reached]] = True
+    depth = np.zeros(n + 1, dtype=np.int64)
+    for node in queue[1:].tolist():  # (in queue order: a parent before its children)
+        depth[node] = depth[before[node]] + 1
+    return parent, parent_edge, parent_sign, depth[:n] - 1, tree
 
 
 def inconsistent_cycle(edges: EdgeList, delta: np.ndarray, tol: float = 1e-9,
