@@ -34,6 +34,7 @@ from escortctl.log.stateproto import MESSAGES
 _WIRE = {"double": 1, "float": 5, "fixed32": 5, "bool": 0, "string": 2}
 _NUMPY = {"double": "<f8", "float": "<f4", "fixed32": "<u4", "bool": "u1"}
 U1 = np.uint8
+_ONE_BYTE = [bytes((value,)) for value in range(0x80)]
 
 
 class LayoutError(ValueError):
@@ -42,6 +43,8 @@ class LayoutError(ValueError):
 
 def varint(value: int) -> bytes:
     """``value`` (>= 0) as a protobuf base-128 varint."""
+    if value < 0x80:  # (most of them: a team's lengths; 100,000 robots make 400,000 calls)
+        return _ONE_BYTE[value]
     out = bytearray()
     while value > 0x7F:
         out.append((value & 0x7F) | 0x80)
@@ -127,6 +130,8 @@ assert list(EDGE.dtype.names)[-1] == "error" and EDGE.size == CUT_EDGE + 5
 ROBOTS_TAG = tag("State", "robots")
 EDGES_TAG = tag("State", "edges")
 SEPARATION_TAG = tag("State", "separation")
+ROBOT_ID_TAG = tag("Robot", "id")
+EDGE_I_TAG, EDGE_J_TAG = tag("Edge", "i"), tag("Edge", "j")
 
 
 def _string(message: str, name: str, text: str) -> bytes:
@@ -145,7 +150,7 @@ def robot_prefix(robot_id: str) -> bytes:
 
 
 def _robot_prefix(counted_id: bytes) -> bytes:
-    body = tag("Robot", "id") + counted_id
+    body = ROBOT_ID_TAG + counted_id
     return ROBOTS_TAG + varint(len(body) + ROBOT.size) + body
 
 
@@ -155,14 +160,14 @@ def edge_prefix(i: str, j: str, active: bool) -> bytes:
 
 
 def _edge_prefix(counted_i: bytes, counted_j: bytes, active: bool) -> bytes:
-    body = tag("Edge", "i") + counted_i + tag("Edge", "j") + counted_j
+    body = EDGE_I_TAG + counted_i + EDGE_J_TAG + counted_j
     return EDGES_TAG + varint(len(body) + (EDGE.size if active else CUT_EDGE)) + body
 
 
-def _edge_prefixes(ids: Sequence[str], edges: Sequence[tuple[str, str]],
+def _edge_prefixes(counted: Mapping[str, bytes], edges: Sequence[tuple[str, str]],
                    active: np.ndarray) -> list[bytes]:
-    """Every edge's prefix (each id encoded once: a team may have 100,000 robots)."""
-    counted = {r: _counted(r) for r in ids}
+    """Every edge's prefix, from the robots' ids as string values (``counted``: each id
+    encoded once, as a team may have 100,000 robots)."""
     return [_edge_prefix(counted.get(i) or _counted(i), counted.get(j) or _counted(j), a)
             for (i, j), a in zip(edges, active.tolist(), strict=True)]
 
@@ -182,12 +187,13 @@ class Region:
         cuts = (np.flatnonzero(np.diff(key)) + 1).tolist()
         bounds = list(zip([0, *cuts], [*cuts, count], strict=True)) if count else []
         self.runs = [(s, e, int(lengths[s]), int(used_[s]), int(offsets[s])) for s, e in bounds]
+        # A run's records are its prefixes each followed by the same bytes: one join each.
         self.template = np.frombuffer(b"".join(
-            p + layout.template[:u] for p, u in zip(prefixes, used_.tolist(), strict=True)),
-            dtype=U1)
+            layout.template[:u].join(prefixes[s:e]) + layout.template[:u]
+            for s, e, _, u, _ in self.runs), dtype=U1)
         self.constant = np.frombuffer(b"".join(
-            b"\xff" * len(p) + layout.constant[:u]
-            for p, u in zip(prefixes, used_.tolist(), strict=True)), dtype=U1)
+            (b"\xff" * p + layout.constant[:u]) * (e - s) for s, e, p, u, _ in self.runs),
+            dtype=U1)
 
     def write(self, out: np.ndarray, records: np.ndarray) -> None:
         """Copy the fixed parts ``records`` (frames, count, size) bytes into the regions
@@ -237,7 +243,8 @@ class StateEncoder:
 
     def __init__(self, ids: Sequence[str], edges: Sequence[tuple[str, str]]) -> None:
         self.ids, self.edge_ids = list(ids), list(edges)
-        self.robots = Region([_robot_prefix(_counted(r)) for r in ids],
+        self.counted = {r: _counted(r) for r in self.ids}
+        self.robots = Region([_robot_prefix(self.counted[r]) for r in self.ids],
                              [ROBOT.size] * len(ids), ROBOT)
         self.mask: bytes | None = None
         self._layout(np.ones(len(self.edge_ids), bool))
@@ -245,7 +252,7 @@ class StateEncoder:
     def _layout(self, edge_active: np.ndarray) -> None:
         """The edges' region and the message template for this set of edges in force."""
         self.mask = edge_active.tobytes()
-        self.edges = Region(_edge_prefixes(self.ids, self.edge_ids, edge_active),
+        self.edges = Region(_edge_prefixes(self.counted, self.edge_ids, edge_active),
                             np.where(edge_active, EDGE.size, CUT_EDGE).tolist(), EDGE)
         self.template = np.concatenate([np.frombuffer(HEADER.template, dtype=U1),
                                         self.robots.template, self.edges.template])
@@ -397,7 +404,8 @@ class StateDecoder:
         except LayoutError as exc:
             raise LayoutError(f"message 1: {exc} (not the layout escortctl writes)") from None
         n, m = len(self.team.ids), len(self.team.edges)
-        self.robots = Region([_robot_prefix(_counted(r)) for r in self.team.ids],
+        self.counted = {r: _counted(r) for r in self.team.ids}
+        self.robots = Region([_robot_prefix(self.counted[r]) for r in self.team.ids],
                              [ROBOT.size] * n, ROBOT)
         self.index = {r: k for k, r in enumerate(self.team.ids)}
         self.regions: dict[bytes, Region] = {}
@@ -410,7 +418,7 @@ class StateDecoder:
         key = active.tobytes()
         if key not in self.regions:
             self.regions[key] = Region(
-                _edge_prefixes(self.team.ids, self.team.edges, active),
+                _edge_prefixes(self.counted, self.team.edges, active),
                 np.where(active, EDGE.size, CUT_EDGE).tolist(), EDGE)
         return self.regions[key]
 
