@@ -33,8 +33,7 @@ from escortctl.log.stateproto import MESSAGES
 
 _WIRE = {"double": 1, "float": 5, "fixed32": 5, "bool": 0, "string": 2}
 _NUMPY = {"double": "<f8", "float": "<f4", "fixed32": "<u4", "bool": "u1"}
-U1 = np.uint8
-_ONE_BYTE = [bytes((value,)) for value in range(0x80)]
+U1, _ONE_BYTE = np.uint8, [bytes((value,)) for value in range(0x80)]
 
 
 class LayoutError(ValueError):
@@ -43,7 +42,7 @@ class LayoutError(ValueError):
 
 def varint(value: int) -> bytes:
     """``value`` (>= 0) as a protobuf base-128 varint."""
-    if value < 0x80:  # (most of them: a team's lengths; 100,000 robots make 400,000 calls)
+    if value < 0x80:  # (most: 100,000 robots make 400,000 calls)
         return _ONE_BYTE[value]
     out = bytearray()
     while value > 0x7F:
@@ -130,8 +129,7 @@ assert list(EDGE.dtype.names)[-1] == "error" and EDGE.size == CUT_EDGE + 5
 ROBOTS_TAG = tag("State", "robots")
 EDGES_TAG = tag("State", "edges")
 SEPARATION_TAG = tag("State", "separation")
-ROBOT_ID_TAG = tag("Robot", "id")
-EDGE_I_TAG, EDGE_J_TAG = tag("Edge", "i"), tag("Edge", "j")
+ROBOT_ID_TAG, EDGE_I_TAG, EDGE_J_TAG = tag("Robot", "id"), tag("Edge", "i"), tag("Edge", "j")
 
 
 def _string(message: str, name: str, text: str) -> bytes:
@@ -166,8 +164,7 @@ def _edge_prefix(counted_i: bytes, counted_j: bytes, active: bool) -> bytes:
 
 def _edge_prefixes(counted: Mapping[str, bytes], edges: Sequence[tuple[str, str]],
                    active: np.ndarray) -> list[bytes]:
-    """Every edge's prefix, from the robots' ids as string values (``counted``: each id
-    encoded once, as a team may have 100,000 robots)."""
+    """Every edge's prefix, the ids ``counted`` once (a team may have 100,000 robots)."""
     return [_edge_prefix(counted.get(i) or _counted(i), counted.get(j) or _counted(j), a)
             for (i, j), a in zip(edges, active.tolist(), strict=True)]
 
@@ -187,13 +184,11 @@ class Region:
         cuts = (np.flatnonzero(np.diff(key)) + 1).tolist()
         bounds = list(zip([0, *cuts], [*cuts, count], strict=True)) if count else []
         self.runs = [(s, e, int(lengths[s]), int(used_[s]), int(offsets[s])) for s, e in bounds]
-        # A run's records are its prefixes each followed by the same bytes: one join each.
-        self.template = np.frombuffer(b"".join(
-            layout.template[:u].join(prefixes[s:e]) + layout.template[:u]
-            for s, e, _, u, _ in self.runs), dtype=U1)
-        self.constant = np.frombuffer(b"".join(
-            (b"\xff" * p + layout.constant[:u]) * (e - s) for s, e, p, u, _ in self.runs),
-            dtype=U1)
+        fixed_part, constant = layout.template, layout.constant
+        self.template = np.frombuffer(b"".join(fixed_part[:u].join(prefixes[s:e]) + fixed_part[:u]
+                                               for s, e, _, u, _ in self.runs), dtype=U1)
+        self.constant = np.frombuffer(b"".join((b"\xff" * p + constant[:u]) * (e - s)
+                                               for s, e, p, u, _ in self.runs), dtype=U1)
 
     def write(self, out: np.ndarray, records: np.ndarray) -> None:
         """Copy the fixed parts ``records`` (frames, count, size) bytes into the regions
