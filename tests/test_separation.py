@@ -427,7 +427,7 @@ def indexed(points: np.ndarray, h: float) -> proximity.Search:
     search.angle[0] = [getattr(cells.pseudo_angle, "py_func", cells.pseudo_angle)(x, y)
                        for x, y in points]
     pose = np.concatenate([points, np.zeros((n, 1))], axis=1)[None]
-    cells.index(0, n, h, search.rho[0].min(), search.rho[0].max(), pose, np.zeros(n), search)
+    cells.index(0, n, h, pose, np.zeros(n), search)
     return search
 
 

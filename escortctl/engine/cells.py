@@ -158,19 +158,18 @@ def _cell_length(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: 
 
 
 @njit(cache=True, error_model="numpy")
-def index(b: int, n: int, h: float, rho_min: float, rho_max: float, pose: np.ndarray,
-          extra: np.ndarray, search: tuple) -> None:
+def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
+           search: tuple) -> None:
     """Sort member b's robots into cells by their ``rho`` and ``angle`` (a counting sort), in
     bands of h, the queries' typical reach, or of :data:`WIDER` times the side of a square
     cell of one robot where that is wider (at most :data:`WIDEST` h), with copies of their
     positions and ``extra`` in that order, and for each band the first band from it on that
-    holds a robot (``band_next``). ``rho_min`` and ``rho_max`` bound ``search.rho[b]``
-    (the caller's pass over the robots found them); the copies hold rho and the
-    pseudo-angle too, so that a search of the index reads a robot's own numbers in order."""
+    holds a robot (``band_next``)."""
     rho, angle, cell = search.rho[b], search.angle[b], search.cell
     base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
     start, order, ordered = search.start[b], search.order[b], search.sorted[b]
-    span = rho_max - rho_min
+    rho_min = rho.min()
+    span = rho.max() - rho_min
     h = max(h, span / n, 1e-300)  # at most n + 1 bands
     if span > 1.5 * h:  # several bands: cells longer than about h / WIDER^2 call for wider
         # ones; at most WIDEST h, as the cells' length is overestimated where robots clump
@@ -199,7 +198,6 @@ def index(b: int, n: int, h: float, rho_min: float, rho_max: float, pose: np.nda
         start[cell[i]] = s + 1
         order[s] = i
         ordered[s, 0], ordered[s, 1], ordered[s, 2] = pose[b, i, 0], pose[b, i, 1], extra[i]
-        ordered[s, 3], ordered[s, 4] = rho[i], angle[i]
     for c in range(total, 0, -1):
         start[c] = start[c - 1]
     start[0] = 0

@@ -139,7 +139,7 @@ class Search(NamedTuple):
     angle: np.ndarray  # (B, n): and its pseudo-angle
     frame: np.ndarray  # (B, 4): the centre (x, y), the smallest rho, bands per unit of rho
     bands: np.ndarray  # (B,)
-    sorted: np.ndarray  # (B, n, 5): x, y, D_j + r_j, rho_j and pseudo-angle of ``order``'s
+    sorted: np.ndarray  # (B, n, 3): x, y and D_j + r_j of the robots in ``order``
     runs: np.ndarray  # (B, n, RUNS, 2): the cells near each robot, as runs [a, z) of ``order``
     run_count: np.ndarray  # (B, n)
     listing: np.ndarray  # (B, n, LISTED): each robot's list (the robots meeting (L))
@@ -161,7 +161,7 @@ class Search(NamedTuple):
     bound: np.ndarray  # (B,): the largest |o|_1 of the target's frame the slack covers
     motion: np.ndarray  # (B, 4): o (x, y), cos and sin of the frame's map at the step checked
     drift: np.ndarray  # (2, n): scratch, each robot's speed in either frame
-    own: np.ndarray  # (n,): scratch, T_i in the index's order
+    own: np.ndarray  # (n, 4): scratch, T_i, rho_i, pseudo-angle, r_i in the index's order
     found: np.ndarray  # (n, 2): scratch, the partner and the contacts, in that order (a
     # build's counts, too)
 
@@ -173,7 +173,7 @@ def allocate(batch: int, n: int) -> Search:
                   np.zeros((batch, n + 2), np.int64), np.zeros((batch, n + 1)),
                   np.zeros((batch, n + 2), np.int64),
                   np.zeros((batch, n + 1)), np.zeros((batch, n)), np.zeros((batch, n)),
-                  np.zeros((batch, 4)), np.zeros(batch, np.int64), np.zeros((batch, n, 5)),
+                  np.zeros((batch, 4)), np.zeros(batch, np.int64), np.zeros((batch, n, 3)),
                   np.zeros((batch, n, RUNS, 2), np.int64), np.zeros((batch, n), np.int64),
                   np.zeros((batch, n, LISTED), np.int64), np.zeros((batch, n), np.int64),
                   np.zeros((batch, n, 2)), np.zeros((batch, n)), np.zeros((batch, n)),
@@ -181,7 +181,7 @@ def allocate(batch: int, n: int) -> Search:
                   np.zeros(batch, np.bool_), np.zeros(batch), np.zeros(batch), np.zeros(n),
                   np.zeros(n, np.int64), np.zeros(batch), np.zeros(batch),
                   np.zeros(batch, np.bool_), np.full(batch, np.inf), np.zeros((batch, 4)),
-                  np.zeros((2, n)), np.zeros(n), np.zeros((n, 2), np.int64))
+                  np.zeros((2, n)), np.zeros((n, 4)), np.zeros((n, 2), np.int64))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -280,7 +280,7 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
         limit = (_gap(pose[b, p, 0], pose[b, p, 1], pose[b, q, 0], pose[b, q, 1],
                       radius[p] + radius[q]) + MARGIN * theta * dt * typical + slack)
     else:  # the run's first step: m_i unknown, bounded by a gap to a robot nearby
-        index(b, n, (rho_max - rho_min) / math.sqrt(n), rho_min, rho_max, pose, radius, search)
+        index(b, n, (rho_max - rho_min) / math.sqrt(n), pose, radius, search)
         limit = np.inf
         for i in prange(n):  # (np.int64: as in probing._probe_all)
             disc[i] = _seed(b, np.int64(i), pose, radius, search)  # a gap: U bounds the least
@@ -301,7 +301,7 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
         drift[0, i] = allowance[i] + radius[i]  # (the index's third column)
     search.limit[b] = limit
     search.reach[b] = sample(disc, 0.5)
-    index(b, n, search.reach[b], rho_min, rho_max, pose, drift[0], search)
+    index(b, n, search.reach[b], pose, drift[0], search)
     if direct:
         return
     geometry, bands, base, low, scale, start = (search.frame[b], search.bands[b],
