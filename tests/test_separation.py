@@ -84,6 +84,7 @@ def test_a_batch_measured_in_threads_is_measured_as_in_turn(monkeypatch):
     points, radii = team(np.random.default_rng(7), 5, 300, True)
     alone = separation.nearest(points, radii)  # (300 robots: in turn)
     monkeypatch.setattr(separation, "THREADED_FROM", 2)
+    monkeypatch.setattr(separation, "THREADED_WORK", 2)
     monkeypatch.setattr(separation, "_cores", lambda: 2)
     threaded = separation.nearest(points, radii)
     gaps = brute(points, radii)

@@ -33,11 +33,13 @@ import numpy as np
 
 #: Teams of at most this many robots are measured over all pairs at once.
 ALL_PAIRS_UP_TO = 64
-#: Batches of teams of at least this many robots are measured one member per core, in
-#: threads (the k-d tree's build and queries release the GIL): a log's 11 samples of 100,000
-#: robots took 1.1-1.7 s on this project's 2 cores instead of 2.5 s. Smaller teams are
-#: measured in turn, as a thread's start would cost more than their trees.
-THREADED_FROM = 2_000
+#: Batches of teams of at least this many robots, and of at least THREADED_WORK robots in
+#: all, are measured one member per core, in threads (the k-d tree's build and queries
+#: release the GIL). On this project's 2 cores: a log's 11 samples of 100,000 robots 0.9 s
+#: instead of 1.65 s, 201 samples of 1,000 robots 0.12 s instead of 0.20 s, of 500 robots
+#: 0.08 s instead of 0.12 s; at 200 robots even, at 65 slower (numpy's calls hold the GIL).
+THREADED_FROM = 500
+THREADED_WORK = 20_000
 #: Neighbours asked of the k-d tree per robot before falling back to a ball query.
 _ASK = 4
 
@@ -218,7 +220,7 @@ def nearest(points: np.ndarray, radii: np.ndarray, pairs: Pairs | None = None) -
     batch, n = points.shape[:2]
     if n <= ALL_PAIRS_UP_TO:
         return all_pairs(points, radii, pairs)
-    threads = min(batch, _cores()) if n >= THREADED_FROM else 1
+    threads = min(batch, _cores()) if n >= THREADED_FROM and batch * n >= THREADED_WORK else 1
     if threads > 1:
         with ThreadPoolExecutor(threads) as pool:
             found = list(pool.map(lambda b: _nearest_one(points[b], radii), range(batch)))
