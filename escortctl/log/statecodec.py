@@ -152,12 +152,8 @@ def _robot_prefix(counted_id: bytes) -> bytes:
     return ROBOTS_TAG + varint(len(body) + ROBOT.size) + body
 
 
-def edge_prefix(i: str, j: str, active: bool) -> bytes:
-    """An edge record's constant start; a cut edge's record is shorter (no error)."""
-    return _edge_prefix(_counted(i), _counted(j), active)
-
-
 def _edge_prefix(counted_i: bytes, counted_j: bytes, active: bool) -> bytes:
+    """An edge record's constant start; a cut edge's record is shorter (no error)."""
     body = EDGE_I_TAG + counted_i + EDGE_J_TAG + counted_j
     return EDGES_TAG + varint(len(body) + (EDGE.size if active else CUT_EDGE)) + body
 
@@ -319,6 +315,8 @@ class StateEncoder:
 
 
 def _read_varint(data: bytes, pos: int, end: int) -> tuple[int, int]:
+    if pos < end and data[pos] < 0x80:  # (most: lengths of ids and records)
+        return data[pos], pos + 1
     value = shift = 0
     while pos < end and shift < 64:
         byte = data[pos]
@@ -372,15 +370,15 @@ def walk(data: bytes) -> tuple[Team, np.ndarray, int]:
     pos = HEADER.size
     ids, edges, active = [], [], []
     for start, end in _records_at(data, pos, ROBOTS_TAG):
-        robot_id, at = _string_at(data, start, end, tag("Robot", "id"), "a robot id")
+        robot_id, at = _string_at(data, start, end, ROBOT_ID_TAG, "a robot id")
         if end - at != ROBOT.size:
             raise LayoutError(f"byte {start}: robot {robot_id!r} has {end - at} bytes of "
                               f"fields, not {ROBOT.size}")
         ids.append(robot_id)
         pos = end
     for start, end in _records_at(data, pos, EDGES_TAG):
-        i, at = _string_at(data, start, end, tag("Edge", "i"), "an edge's first id")
-        j, at = _string_at(data, at, end, tag("Edge", "j"), "an edge's second id")
+        i, at = _string_at(data, start, end, EDGE_I_TAG, "an edge's first id")
+        j, at = _string_at(data, at, end, EDGE_J_TAG, "an edge's second id")
         if end - at not in (EDGE.size, CUT_EDGE):
             raise LayoutError(f"byte {start}: edge {i}-{j} has {end - at} bytes of fields, "
                               f"not {EDGE.size} (or {CUT_EDGE} once cut)")
