@@ -101,7 +101,8 @@ def test_the_cycle_sums_node_by_node_are_the_levels_sums(monkeypatch):
     rng = np.random.default_rng(4)
     for trial in range(150):
         basis = graph.cycles(_random_graph(rng, trial % 2 == 0))
-        for shape in ((basis.edge_i.size,), (3, basis.edge_i.size), (2, 2, basis.edge_i.size)):
+        m = basis.edge_i.size
+        for shape in ((m,), (3, m), (2, 2, m), (0, m)):
             x = rng.normal(size=shape)
             monkeypatch.setattr(graph, "NODE_BY_NODE", 10**9)
             node_by_node = basis.sums(x)

@@ -299,7 +299,8 @@ class Cycles:
             steps = list(zip(nodes.tolist(), self.parent[nodes].tolist(),
                              self.parent_sign[nodes].tolist(),
                              self.parent_edge[nodes].tolist(), strict=True))
-            flat_up, flat_values = up.reshape(rows, self.n), values.reshape(rows, -1)
+            flat_up = up.reshape(rows, self.n)
+            flat_values = values.reshape(rows, values.shape[-1])
             for row in range(rows):
                 u, x = flat_up[row].tolist(), flat_values[row].tolist()
                 for node, above, sign, edge in steps:
@@ -419,7 +420,7 @@ def _forest_compiled(edges: EdgeList) -> Forest:
     queue, before = breadth_first_order(graph, n, directed=True, return_predecessors=True)
     parent = before[:n].astype(np.int64)
     parent[parent == n] = -1  # the roots
-    # the first entry of the parent's row that reaches the node (rows are in queue order)
+    # each node's tree edge: the first entry of its parent's row that reaches it
     leads = np.flatnonzero((parent[cols] == rows) & (parent[cols] >= 0))
     reached, first = np.unique(cols[leads], return_index=True)
     parent_edge = np.full(n, -1, dtype=np.int64)
