@@ -159,15 +159,33 @@ def _cell_length(n: int, h: float, rho: np.ndarray, angle: np.ndarray, rho_min: 
 
 @njit(cache=True, error_model="numpy")
 def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
-           search: tuple) -> None:
+          search: tuple) -> None:
     """Sort member b's robots into cells by their ``rho`` and ``angle`` (a counting sort), in
     bands of h, the queries' typical reach, or of :data:`WIDER` times the side of a square
     cell of one robot where that is wider (at most :data:`WIDEST` h), with copies of their
     positions and ``extra`` in that order, and for each band the first band from it on that
-    holds a robot (``band_next``)."""
-    rho, angle, cell = search.rho[b], search.angle[b], search.cell
-    base, low, scale = search.band_base[b], search.band_low[b], search.band_scale[b]
-    start, order, ordered = search.start[b], search.order[b], search.sorted[b]
+    holds a robot (``band_next``): :func:`sort` of the index's arrays."""
+    sort(b, n, h, pose, extra, rows(search))
+
+
+@njit(cache=True, inline="always")
+def rows(search: tuple) -> tuple:
+    """The arrays of a :class:`~escortctl.engine.proximity.Search` that :func:`sort` fills, as
+    a plain tuple (numba's parallel loops cannot take the named one: see
+    :mod:`escortctl.engine.passes`)."""
+    return (search.rho, search.angle, search.cell, search.band_base, search.band_low,
+            search.band_scale, search.start, search.order, search.sorted, search.band_next,
+            search.frame, search.bands)
+
+
+@njit(cache=True, error_model="numpy")
+def sort(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray, arrays: tuple) -> None:
+    """:func:`index`, of the arrays :func:`rows` gives."""
+    (all_rho, all_angle, cell, all_base, all_low, all_scale, all_start, all_order, all_sorted,
+     all_next, frame, all_bands) = arrays
+    rho, angle = all_rho[b], all_angle[b]
+    base, low, scale = all_base[b], all_low[b], all_scale[b]
+    start, order, ordered = all_start[b], all_order[b], all_sorted[b]
     rho_min = rho.min()
     span = rho.max() - rho_min
     h = max(h, span / n, 1e-300)  # at most n + 1 bands
@@ -201,13 +219,13 @@ def index(b: int, n: int, h: float, pose: np.ndarray, extra: np.ndarray,
     for c in range(total, 0, -1):
         start[c] = start[c - 1]
     start[0] = 0
-    following = search.band_next[b]  # so that a wide search skips the empty bands at once
+    following = all_next[b]  # so that a wide search skips the empty bands at once
     following[bands] = bands
     for j in range(bands - 1, -1, -1):
         following[j] = j if start[base[j]] < start[base[j + 1]] else following[j + 1]
-    search.frame[b, 2] = rho_min
-    search.frame[b, 3] = per_band
-    search.bands[b] = bands
+    frame[b, 2] = rho_min
+    frame[b, 3] = per_band
+    all_bands[b] = bands
 
 
 @njit(cache=True, inline="always")

@@ -42,11 +42,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from escortctl.engine import probing, proximity, tally
+from escortctl.engine import cells, probing, proximity, tally
 from escortctl.engine.jit import NUMBA, PRANGE_ONLY, njit, prange
 from escortctl.engine.passes import SLOTS, Scratch, law, move, observe_first
 
 __all__ = ["NUMBA", "chunk_parallel", "chunk_serial"]
+
+#: A cell index of n robots costs about as much as this many times n robots' laws (pass 2):
+#: the every-core variant's first thread builds a deferred one and takes that many fewer
+#: robots' laws (2.3-2.7 ms against about 12.6 ms of one core's time for 100,000 robots).
+INDEX_SHARE = 0.2
 
 
 def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, cores):
@@ -67,7 +72,11 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
     where the lists' frame takes it; the step's smallest gap, the closest approaches and the
     contacts are then folded in serially (:func:`escortctl.engine.tally.fold`), and lists a
     robot has outgrown are rebuilt before the next step (the first, once pass 2 has the
-    speeds).
+    speeds). Without lists (a new index every step), the every-core variant leaves the sort of
+    the next step's index (:func:`escortctl.engine.cells.sort`, on one core) to that step's
+    pass 2, which does not need it: the first thread sorts, then takes fewer robots' laws
+    (:data:`INDEX_SHARE`), while the others start theirs, so the sort no longer leaves the
+    other cores waiting.
 
     The arguments are the :mod:`~escortctl.engine.contract`'s :class:`State`,
     :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals`,
@@ -93,7 +102,9 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
     measured = params.separation  # (False only to time the rest: bench/run.py)
     listed = n > proximity.ALL_PAIRS_UP_TO and measured  # else: all pairs, in tally.fold
     bodied = n > 0 and body.max() > 0.0
-    search = proximity.allocate(batch if listed else 0, n if listed else 0)
+    search = proximity.allocate(batch if listed else 0, n if listed else 0,
+                                np.bool_(cores is not None))  # (deferred indexes: Search.defer)
+    index_rows, unindexed = cells.rows(search), search.drift[0]  # (plain: see Search.defer)
     direct = search.direct
     lists = (search.order, search.runs, search.run_count, search.listing, search.length,
              search.cutoff, direct, search.reference, search.allowance, search.motion)
@@ -139,10 +150,20 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                                   ones_response, params, phi, keep)
         if cores is not None:
             for b in range(batch):
+                deferred = listed and search.pending[b]
+                reach = search.reach[b] if deferred else 0.0
+                # The first thread builds a deferred index (Search.defer) and takes fewer
+                # robots' laws, the rest share the others evenly; each robot's law is its own,
+                # so the split changes no result.
+                own = max(0, int(n * (1.0 + INDEX_SHARE) / slices - n * INDEX_SHARE)) if (
+                    deferred) else n // slices
                 for s in prange(slices):
                     part = np.int64(s)  # (the one-core variant's types: one compile of each)
-                    law(b, b + 1, part * n // slices, (part + 1) * n // slices, wiring,
-                        params, scratch)
+                    if part == 0 and deferred:
+                        cells.sort(b, n, reach, cur_pose, unindexed, index_rows)
+                    lo = 0 if part == 0 else own + (part - 1) * (n - own) // max(1, slices - 1)
+                    hi = own + part * (n - own) // max(1, slices - 1)
+                    law(b, b + 1, lo, hi, wiring, params, scratch)
         else:
             law(first, batch, first, n, wiring, params, scratch)
         is_frame = k % log_every == 0 or k == steps
@@ -151,6 +172,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                 if cores is not None:
                     proximity.rebuild_parallel(b, k, cur_pose, near, velocity, dt, (
                         tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
+                    if search.pending[b]:  # (this step's law is done: its index now)
+                        cells.sort(b, n, search.reach[b], cur_pose, unindexed, index_rows)
                 else:
                     proximity.rebuild(b, k, cur_pose, near, velocity, dt,
                                       (tx, ty, tvx, tvy, angular_velocity), search, bodies, True)

@@ -1,9 +1,8 @@
 r"""The compiled engine's separation measure (:mod:`escortctl.method.separation`) at every step.
 
-Teams of at most :data:`ALL_PAIRS_UP_TO` robots are measured over all pairs
-(:mod:`~escortctl.engine.tally`). Larger teams search a cell index (:mod:`~escortctl.engine.cells`)
-either through neighbour lists (Verlet lists), rebuilt only when a robot has moved farther than
-its allowance, or, when lists would not last a step, directly, with a new index every step.
+Teams of at most :data:`ALL_PAIRS_UP_TO` robots are measured over all pairs (``tally``).
+Larger ones search a cell index (``cells``) through neighbour lists (Verlet lists), rebuilt only
+when a robot has outgrown its allowance, or, if lists would not last a step, a new index a step.
 
 **What a step needs.** The engine keeps, per batch member, each robot's closest approach
 m_i (its smallest nearest-neighbour gap so far), the smallest gap g of the step and its pair
@@ -75,8 +74,8 @@ place they involve, so a partner on a boundary is never lost. Each D_l is at lea
 robot at rest (~e_l a rounding error) keeps its list.
 
 **Without lists.** An index built at the very step it is searched needs no allowance
-(:mod:`~escortctl.engine.probing`): what makes 100,000 robots, which pass each other farther
-in a step than they are apart, affordable.
+(:mod:`~escortctl.engine.probing`): what makes 100,000 robots affordable, which pass each other
+farther in a step than they are apart (the kernel sorts it beside the law: :attr:`Search.defer`).
 
 **Allowances.** D_i = theta dt |u_i| in the frame chosen (|v_i| in the identity), with |u_i|
 taken at least the team's median (a robot about to speed up does not end the lists early) and
@@ -90,10 +89,9 @@ more, down to 0, no lists, when lists cost more per step than searching a new in
 (:data:`DIRECT_COST`); lists are tried again once the robots move less in a step than a
 quarter of their searches' reach. The choice changes speed, never the result.
 
-The kernel's compiled code freezes this module's in, and probing's (numba does not follow the
-calls); its cache folder is keyed on these files too (:mod:`escortctl.engine.jit`). Without
-numba the decorators are no-ops, so ``tests/test_separation.py`` runs these functions as
-plain Python against :mod:`escortctl.method.separation`.
+The kernel's compiled code freezes this module's in, and probing's; its cache folder is keyed
+on these files too (:mod:`escortctl.engine.jit`). Without numba the decorators are no-ops, so
+``tests/test_separation.py`` runs these as plain Python against the reference.
 """
 
 from __future__ import annotations
@@ -164,11 +162,13 @@ class Search(NamedTuple):
     own: np.ndarray  # (n, 4): scratch, T_i, rho_i, pseudo-angle, r_i in the index's order
     found: np.ndarray  # (n, 2): scratch, the partner and the contacts, in that order (a
     # build's counts, too)
+    defer: np.ndarray  # (B,): builds without lists leave their index to the caller (the kernel)
+    pending: np.ndarray  # (B,): the last build left its index to be built (cells.sort)
 
 
 @njit(cache=True)
-def allocate(batch: int, n: int) -> Search:
-    """An empty :class:`Search` for ``batch`` teams of ``n`` robots."""
+def allocate(batch: int, n: int, defer: bool = False) -> Search:
+    """An empty :class:`Search` for ``batch`` teams of ``n`` robots (``defer``: its field)."""
     return Search(np.zeros((batch, n), np.int64), np.zeros((batch, 2 * n + 2), np.int64),
                   np.zeros((batch, n + 2), np.int64), np.zeros((batch, n + 1)),
                   np.zeros((batch, n + 2), np.int64),
@@ -181,7 +181,8 @@ def allocate(batch: int, n: int) -> Search:
                   np.zeros(batch, np.bool_), np.zeros(batch), np.zeros(batch), np.zeros(n),
                   np.zeros(n, np.int64), np.zeros(batch), np.zeros(batch),
                   np.zeros(batch, np.bool_), np.full(batch, np.inf), np.zeros((batch, 4)),
-                  np.zeros((2, n)), np.zeros((n, 4)), np.zeros((n, 2), np.int64))
+                  np.zeros((2, n)), np.zeros((n, 4)), np.zeros((n, 2), np.int64),
+                  np.full(batch, defer, np.bool_), np.zeros(batch, np.bool_))
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -301,6 +302,9 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
         drift[0, i] = allowance[i] + radius[i]  # (the index's third column)
     search.limit[b] = limit
     search.reach[b] = sample(disc, 0.5)
+    search.pending[b] = direct and search.defer[b]
+    if search.pending[b]:  # (the caller builds the index: see Search.defer)
+        return
     index(b, n, search.reach[b], pose, drift[0], search)
     if direct:
         return
@@ -357,12 +361,11 @@ build_parallel = njit(parallel=PRANGE_ONLY, error_model="numpy")(_build)
 
 @njit(cache=True)
 def retune(tuning: np.ndarray, b: int, period: int, search: Search) -> float:
-    """theta for member b's next lists, from its last ones (they lasted ``period`` steps):
-    doubled while the entries the allowances brought in cost less per step than the
-    rebuilds, halved while they cost more (see "Allowances"), and 0 (no lists, a new index
-    every step) once lists at theta = 1 cost more than that. Lists are tried again (theta =
-    1) once the robots move less in a step than a quarter of the reach of their searches.
-    ``tuning[b, 0]`` holds theta."""
+    """theta (``tuning[b, 0]``) for member b's next lists, from its last ones (they lasted
+    ``period`` steps): doubled while the entries the allowances brought in cost less per step
+    than the rebuilds, halved while they cost more (see "Allowances"), and 0 (no lists, a new
+    index every step) once lists at theta = 1 cost more than that; lists again (theta = 1) once
+    the robots move less in a step than a quarter of the reach of their searches."""
     theta, rebuilds = tuning[b, 0], BUILD_COST / max(period, 1)
     if search.direct[b]:
         theta = 1.0 if search.moving[b] < 0.25 * search.reach[b] else 0.0
@@ -395,9 +398,8 @@ def carry(b: int, k: int, x: float, y: float, dt: float, search: Search) -> bool
 def outgrown(x: float, y: float, ox: float, oy: float, cos_turn: float, sin_turn: float,
              rx: float, ry: float, allowance: float) -> bool:
     """Whether a robot now at (x, y), at rho_l = (rx, ry) at the build, is farther than its
-    ``allowance`` from where the frame's map (o = (ox, oy) and R's cosine and sine, from
-    ``Search.motion[b]``: :func:`carry`) takes it: ~e_l > D_l. (Scalars: see
-    :func:`consider`.)"""
+    ``allowance`` from where the frame's map (o = (ox, oy), R's cosine and sine: :func:`carry`)
+    takes it: ~e_l > D_l. (Scalars: see :func:`consider`.)"""
     dx = x - (ox + (cos_turn * rx - sin_turn * ry))  # o + R rho, R = [[c, -s], [s, c]]
     dy = y - (oy + (sin_turn * rx + cos_turn * ry))
     return dx * dx + dy * dy > allowance * allowance
@@ -416,10 +418,9 @@ def due(b: int, pose: np.ndarray, outgrown: int, bodies: tuple, search: Search) 
 @njit(cache=True, error_model="numpy")
 def relist(b: int, k: int, pose: np.ndarray, near: np.ndarray, search: Search, bodies: tuple,
            fresh: bool) -> float:
-    """theta for member b's lists built at step k, counting the build in
-    ``bodies.tuning[b, 1]``: ``fresh``, the first of a stretch, the last theta; else after the
-    lists were outgrown, with this step's nearest gaps ``near`` folded into the closest
-    approaches first (for the cutoffs), theta retuned."""
+    """theta for member b's lists built at step k, counting the build in ``tuning[b, 1]``:
+    ``fresh``, the first of a stretch, the last theta; else (lists outgrown) retuned, with this
+    step's nearest gaps ``near`` folded into the closest approaches first (for the cutoffs)."""
     theta = bodies.tuning[b, 0]
     if not fresh:
         for i in range(pose.shape[1]):
@@ -444,8 +445,7 @@ def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.nda
 def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
                      dt: float, target: tuple[float, float, float, float, float],
                      search: Search, bodies: tuple, fresh: bool) -> None:
-    """:func:`rebuild` on every core (:func:`build_parallel`), for the kernel's every-core
-    variant. (Not cached on its own: it calls a parallel function; see :data:`build`.)"""
+    """:func:`rebuild` on every core (:func:`build_parallel`); not cached (see :data:`build`)."""
     theta = relist(b, k, pose, near, search, bodies, fresh)
     build_parallel(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt,
                    theta, target, search)
