@@ -50,7 +50,8 @@ __all__ = ["NUMBA", "chunk_parallel", "chunk_serial"]
 
 #: A cell index of n robots costs about as much as this many times n robots' laws (pass 2):
 #: the every-core variant's first thread builds a deferred one and takes that many fewer
-#: robots' laws (2.3-2.7 ms against about 12.6 ms of one core's time for 100,000 robots).
+#: robots' laws (for 100,000 robots the sort takes 2.3-2.7 ms of one core, their laws about
+#: 12 ms by estimate; a share off the mark only slows a step, the results are the same).
 INDEX_SHARE = 0.2
 
 
