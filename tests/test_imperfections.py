@@ -69,8 +69,10 @@ def test_network_delivers_late_and_keeps_the_last_value_on_loss():
     assert network.age[0, 0] == 4
 
 
+# target_noise: each step solves (5) for the whole batch at once (Estimator.solve).
 @pytest.mark.parametrize("setting", ["disturbances.packet_loss=0.2",
-                                     "disturbances.position_noise=0.01"])
+                                     "disturbances.position_noise=0.01",
+                                     "disturbances.target_noise=0.05"])
 def test_batch_members_match_their_own_runs_with_randomness(setting):
     from escortctl import engine
 

@@ -132,9 +132,13 @@ class BatchRandom:
                                for s in np.random.SeedSequence(seed).spawn(batch)]
 
     def normal(self, shape: tuple[int, ...]) -> np.ndarray:
+        if len(self.generators) == 1:  # (a run alone: np.stack's checks cost more than it)
+            return self.generators[0].standard_normal(shape)[None]
         return np.stack([g.standard_normal(shape) for g in self.generators])
 
     def uniform(self, shape: tuple[int, ...]) -> np.ndarray:
+        if len(self.generators) == 1:
+            return self.generators[0].random(shape)[None]
         return np.stack([g.random(shape) for g in self.generators])
 
 

@@ -101,19 +101,27 @@ class Estimator:
 
                 self._factor["lu"] = splu(self.matrix.tocsc())
             return self._factor["lu"].solve(np.ascontiguousarray(rhs))
-        if "cholesky" not in self._factor:
-            from scipy.linalg import cho_factor
+        factor = self._factor.get("cholesky")
+        if factor is None:
+            from scipy.linalg import cho_factor, get_lapack_funcs
 
-            self._factor["cholesky"] = cho_factor(self.matrix, lower=True)
-        from scipy.linalg import cho_solve
-
-        return cho_solve(self._factor["cholesky"], rhs)
+            cholesky, lower = cho_factor(self.matrix, lower=True)
+            (potrs,) = get_lapack_funcs(("potrs",), (cholesky,))
+            factor = self._factor["cholesky"] = (cholesky, lower, potrs)
+        # LAPACK's potrs, as scipy.linalg.cho_solve calls it (the same numbers), without
+        # cho_solve's checks and batching wrapper: 1.4 us a call instead of 17 for 3 robots,
+        # two calls a step.
+        cholesky, lower, potrs = factor
+        solution, info = potrs(cholesky, rhs, lower=lower)
+        if info != 0:
+            raise ValueError(f"potrs: illegal value in argument {-info}")
+        return solution
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """H^-1 applied to ``rhs`` of shape ``(B, n, 2)``."""
-        batch, n, _ = rhs.shape
-        stacked = np.moveaxis(rhs, 1, 0).reshape(n, batch * 2)
-        return np.moveaxis(self._solve(stacked).reshape(n, batch, 2), 0, 1)
+        batch, n, _ = rhs.shape  # (transpose: np.moveaxis's view, 0.4 us instead of 5.5)
+        stacked = rhs.transpose(1, 0, 2).reshape(n, batch * 2)
+        return self._solve(stacked).reshape(n, batch, 2).transpose(1, 0, 2)
 
     def neighbourhood_error(self, estimate: np.ndarray, target: np.ndarray) -> np.ndarray:
         """e_iq of (4): (H q)_i - a_i0 q_t, shape ``(B, n, 2)``."""
@@ -201,7 +209,11 @@ def distributed_derivative(links: DirectedLinks, target_links: np.ndarray, gain:
     a = target_links[None, :, None]
 
     def into(values: np.ndarray) -> np.ndarray:
-        return np.stack([links.sum_into_receivers(values[..., c]) for c in (0, 1)], axis=-1)
+        # Both components in one call, as 2B rows: each sum takes the same terms in the
+        # same order as a call per component would.
+        batch, m, _ = values.shape
+        rows = values.transpose(2, 0, 1).reshape(2 * batch, m)
+        return links.sum_into_receivers(rows).reshape(2, batch, -1).transpose(1, 2, 0)
 
     error = (degree[None, :, None] * estimate - into(received_estimate)
              + a * (estimate - _rows(target)))
@@ -214,5 +226,5 @@ def distributed_derivative(links: DirectedLinks, target_links: np.ndarray, gain:
 
 def _apply(matrix: np.ndarray | sp.csr_matrix, values: np.ndarray) -> np.ndarray:
     batch, n, _ = values.shape
-    stacked = np.moveaxis(values, 1, 0).reshape(n, batch * 2)
-    return np.moveaxis(np.asarray(matrix @ stacked).reshape(n, batch, 2), 0, 1)
+    stacked = values.transpose(1, 0, 2).reshape(n, batch * 2)
+    return np.asarray(matrix @ stacked).reshape(n, batch, 2).transpose(1, 0, 2)
