@@ -107,7 +107,9 @@ def sort_few(values: np.ndarray) -> np.ndarray:
 def sample(values: np.ndarray, fraction: float) -> float:
     """The ``fraction`` quantile of 64 to 127 evenly spaced entries of ``values`` (all of
     them when there are fewer)."""
-    picked = sort_few(values[::max(1, values.size // 64)])
+    # (A contiguous copy: a strided view would be a third specialisation of sort_few to
+    # compile, about 1 s.)
+    picked = sort_few(np.ascontiguousarray(values[::max(1, values.size // 64)]))
     return picked[min(picked.size - 1, int(fraction * picked.size))]
 
 

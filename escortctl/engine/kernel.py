@@ -169,15 +169,18 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
             law(first, batch, first, n, wiring, params, scratch)
         is_frame = k % log_every == 0 or k == steps
         if listed:
+            # (fresh as a value, not the constant True: numba would compile rebuild and
+            # relist once for each constant, 3-5 s more of the first compile.)
+            fresh = np.bool_(True)
             for b in range(batch if k == start else 0):  # the stretch's first lists
                 if cores is not None:
                     proximity.rebuild_parallel(b, k, cur_pose, near, velocity, dt, (
-                        tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
+                        tx, ty, tvx, tvy, angular_velocity), search, bodies, fresh)
                     if search.pending[b]:  # (this step's law is done: its index now)
                         cells.sort(b, n, search.reach[b], cur_pose, unindexed, index_rows)
                 else:
                     proximity.rebuild(b, k, cur_pose, near, velocity, dt,
-                                      (tx, ty, tvx, tvy, angular_velocity), search, bodies, True)
+                                      (tx, ty, tvx, tvy, angular_velocity), search, bodies, fresh)
             tally.level(cur_pose, body, bodies.last_pair, search.limit, level)
         for b in range(batch):  # (the frame's map for the check: proximity.carry)
             holds = not listed or direct[b] or proximity.carry(b, k + 1, nx, ny, dt, search)
@@ -237,14 +240,15 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
         if k == steps:
             break
         current, spare = spare, current
+        fresh = np.bool_(False)
         for b in range(batch):  # lists a robot has outgrown, rebuilt for step k + 1
             if listed and proximity.due(b, current[0], outgrown[b], bodies, search):
                 if cores is not None:
                     proximity.rebuild_parallel(b, k + 1, current[0], near, velocity, dt, (
-                        nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
+                        nx, ny, next_vx, next_vy, angular_velocity), search, bodies, fresh)
                 else:
                     proximity.rebuild(b, k + 1, current[0], near, velocity, dt, (
-                        nx, ny, next_vx, next_vy, angular_velocity), search, bodies, False)
+                        nx, ny, next_vx, next_vy, angular_velocity), search, bodies, fresh)
     for b in range(batch):
         for i in range(n):
             totals.peak_speed[b, i] = max(totals.peak_speed[b, i], speed_now[b, i])

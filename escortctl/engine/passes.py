@@ -85,12 +85,12 @@ def _observe(px, py, th, ex, ey, td_x, td_y, td_ux, td_uy, c, tx, ty, tvx, tvy, 
             ay)
 
 
-@njit(error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, target_now,
                   ones_response, params, phi, keep):
     """:func:`_observe` for robot i of member b at a chunk's first step, into ``phi`` and
     ``keep`` (later steps are observed by pass 3). Out of line: inlining it twice costs
-    compile time only."""
+    compile time only; cached, so that the second variant to compile loads it (2 s)."""
     px, py, th = pose[b, i, 0], pose[b, i, 1], pose[b, i, 2]
     if has_noise:
         px, py, th = px + noise[0, b, i, 0], py + noise[0, b, i, 1], th + noise[0, b, i, 2]
