@@ -139,7 +139,9 @@ def test_the_estimate_transient_against_assumption_3():
 
 
 def test_commands_at_t0_are_the_engine_s_first_commands():
-    loaded = scenario.load(PAPER / "case-4.yaml")
+    # (A run of a few steps: only its first frame is compared.)
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.01",
+                                                     "criteria.after=0"])
     speed, turn = analysis.initial_commands(loaded)
     frames: list[engine.Frame] = []
     engine.simulate(loaded.problem, on_frame=frames.append, engine="numpy")
