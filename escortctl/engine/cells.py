@@ -290,3 +290,12 @@ def query(rho_i: float, p: float, reach: float, geometry: np.ndarray, bands: int
                 s1 = sector(v, low[j], scale[j], cells)
                 count = _add(runs, count, start[base[j] + s0], start[base[j] + s1 + 1])
     return count
+
+
+@njit(cache=True, error_model="numpy")
+def query_once(rho_i: float, p: float, reach: float, geometry: np.ndarray, bands: int,
+               base: np.ndarray, low: np.ndarray, scale: np.ndarray, start: np.ndarray,
+               runs: np.ndarray) -> int:
+    """:func:`query` as a call, for its rare callers (a run's first step, a contact): inlined
+    into each, it cost the first compile about 2 s more for no speed that counts."""
+    return query(rho_i, p, reach, geometry, bands, base, low, scale, start, runs)

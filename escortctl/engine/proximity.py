@@ -101,7 +101,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from escortctl.engine.cells import RUNS, SLACK, index, pseudo_angle, query, sample
+from escortctl.engine.cells import RUNS, SLACK, index, pseudo_angle, query, query_once, sample
 from escortctl.engine.jit import PRANGE_ONLY, njit, prange
 
 #: Teams of at most this many robots are measured over all pairs each step.
@@ -202,9 +202,9 @@ def _seed(b: int, i: int, pose: np.ndarray, radius: np.ndarray, search: Search) 
     x, y = pose[b, i, 0], pose[b, i, 1]
     while True:
         best = np.inf
-        count = query(search.rho[b, i], search.angle[b, i], reach, search.frame[b],
-                       search.bands[b], search.band_base[b], search.band_low[b],
-                       search.band_scale[b], search.start[b], runs)
+        count = query_once(search.rho[b, i], search.angle[b, i], reach, search.frame[b],
+                            search.bands[b], search.band_base[b], search.band_low[b],
+                            search.band_scale[b], search.start[b], runs)
         for r in range(count):
             for q in range(runs[r, 0], runs[r, 1]):
                 j = order[q]

@@ -62,7 +62,7 @@ def _contacts(k: int, b: int, pose: np.ndarray, touching: np.ndarray, search: tu
         entries = length[b, i]
         if search.direct[b]:
             entries = -1
-            runs_count = cells.query(
+            runs_count = cells.query_once(
                 search.rho[b, i], search.angle[b, i],
                 (radius[i] + largest) * (1.0 + cells.SLACK) + cells.SLACK,
                 search.frame[b], search.bands[b], search.band_base[b], search.band_low[b],
