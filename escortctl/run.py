@@ -100,6 +100,9 @@ class Report:
     #: The compiled engine's variant when it stood in for the one the team's size picks
     #: (:func:`_stand_in`), else None.
     stand_in: str | None = None
+    #: (n,) m: each robot's closest approach to another over every step (the engine's; None
+    #: when not measured).
+    closest_approach: np.ndarray | None = None
 
     @property
     def samples(self) -> Samples:
@@ -401,4 +404,5 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
                   wall, result.peak_speed[0], result.peak_turn_rate[0], judged,
                   None if result.saturated_steps is None else result.saturated_steps[0],
                   result.events, chosen, replaced, Separation.of(result, problem.ids),
-                  result.compile_time, variant)
+                  result.compile_time, variant,
+                  None if result.closest_approach is None else result.closest_approach[0])

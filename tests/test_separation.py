@@ -667,3 +667,37 @@ def test_a_lone_robot_has_no_separation(name):
     assert result.min_gap[0] == np.inf and (result.min_gap_pair == -1).all()
     assert np.isnan(result.min_gap_time[0]) and (result.closest_approach == np.inf).all()
     assert all(f.min_gap[0] == np.inf for f in frames)
+
+
+def test_the_summary_gives_each_robots_closest_approach_over_every_step(tmp_path):
+    # A 40-robot team forming its ring, logged at 5 Hz: between two frames most robots pass
+    # closer to a neighbour than at any frame, and only the interval's closest pair is in the
+    # samples' clearance. The summary's closest column is the engine's every-step value.
+    from rich.console import Console
+
+    from escortctl import run as runner
+    from escortctl.reports import summary
+
+    loaded = scenario.load_bytes(RANDOM_TEAM.format(n=40).encode(), "random-40.yaml", [
+        "simulation.duration=2", "simulation.log_rate=5", "criteria.after=1"])
+    report = runner.run(loaded, None)
+    exact = report.closest_approach
+    logged = report.samples.clearance.min(axis=0)
+    assert (exact <= logged + 1e-12).all() and (exact < logged - 1e-3).sum() >= 10
+    console = Console(record=True, width=400)
+    console.print(summary.robot_table(report))
+    text = console.export_text().splitlines()
+    heading = next(line for line in text if "closest m" in line)
+    heading = [c.strip() for c in heading.split("┃")[1:-1]]
+    rows = [line.split("│")[1:-1] for line in text if line.startswith("│ r")]
+    shown = [float(row[heading.index("closest m")]) for row in rows]
+    assert shown == pytest.approx(exact[:len(shown)], rel=5e-3)
+    # Without a floor the judge does not search every sample's nearest neighbours; with one
+    # it does, and the verdicts use them.
+    assert "separation" not in report.measures.errors
+    floored = runner.run(scenario.load_bytes(RANDOM_TEAM.format(n=40).encode(), "r.yaml", [
+        "simulation.duration=2", "simulation.log_rate=5", "criteria.after=1",
+        "criteria.separation=0.01"]), None)
+    assert "separation" in floored.measures.errors
+    assert {v.subject for v in floored.verdicts if v.criterion == "separation"} == set(
+        loaded.problem.ids)

@@ -92,6 +92,9 @@ class Criterion:
     whole_run: bool = False
     #: For a measure between two robots: the other robot of each value, ``(F, n)`` indices.
     partner: Callable[[Motion], np.ndarray] | None = None
+    #: Measured only when it is judged (its tolerance set): a measure that costs far more than
+    #: the others (a nearest-neighbour search of every sample) and that nothing else needs.
+    on_demand: bool = False
 
 
 _REGISTRY: dict[str, Criterion] = {}
@@ -142,7 +145,7 @@ register(Criterion("spacing", "rad", "spacing rad", "edge", lambda m: np.abs(m.e
 register(Criterion("estimation", "m", "|q_it-q_t| m", "robot", _estimation_error,
                    panel="estimation", description="m, ||q_it - q_t||"))
 register(Criterion("separation", "m", "closest m", "robot", lambda m: m.samples.clearance,
-                   panel="separation", bound="at least", whole_run=True,
+                   panel="separation", bound="at least", whole_run=True, on_demand=True,
                    partner=lambda m: m.samples.nearest,
                    description="m, the smallest gap between two robots' bodies (centre "
                                "distance minus both radii; the centre distance for points) "

@@ -132,11 +132,14 @@ def named_groups(groups: Sequence[Sequence[str]]) -> str:
 
 def judge(samples: Samples, mission: Mission) -> Judged:
     """Measure ``samples`` against ``mission``, judge every criterion that has a tolerance
-    (:func:`escortctl.evaluation.criteria.tolerances`) and find the twisted cycles."""
+    (:func:`escortctl.evaluation.criteria.tolerances`) and find the twisted cycles. A criterion
+    measured on demand (the separation: a nearest-neighbour search of every sample) is
+    measured only when it has a tolerance; ``samples.clearance`` gives it otherwise."""
     tolerances = criteria.tolerances(mission.tolerances)
     mission = dataclasses.replace(mission, tolerances=tolerances)
+    judged = {name for name in criteria.CRITERIA if tolerances.get(name) is not None}
     measures = measure(samples, mission.radius, mission.angular_velocity, mission.edge_i,
-                       mission.edge_j, mission.delta)
+                       mission.edge_j, mission.delta, judged)
     found = [] if samples.t.size == 0 else verdicts(
         measures, tolerances, mission.ids, edge_names(mission.ids, mission.edge_i, mission.edge_j))
     by_criterion = {}

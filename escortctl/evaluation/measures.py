@@ -21,7 +21,7 @@ settling time is the first sample time after which it stays within tolerance for
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Container, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
@@ -72,10 +72,13 @@ def motion(samples: Samples, radius: float, angular_velocity: float, edge_i: np.
 
 
 def measure(samples: Samples, radius: float, angular_velocity: float, edge_i: np.ndarray,
-            edge_j: np.ndarray, delta: np.ndarray) -> Measures:
-    """The :class:`Motion` of the samples and the error of every registered criterion."""
+            edge_j: np.ndarray, delta: np.ndarray,
+            judged: Container[str] | None = None) -> Measures:
+    """The :class:`Motion` of the samples and the error of every registered criterion (of
+    those measured on demand, only the ``judged`` ones; every one without ``judged``)."""
     moved = motion(samples, radius, angular_velocity, edge_i, edge_j, delta)
-    errors = {name: criterion.measure(moved) for name, criterion in CRITERIA.items()}
+    errors = {name: criterion.measure(moved) for name, criterion in CRITERIA.items()
+              if judged is None or not criterion.on_demand or name in judged}
     return Measures(*(getattr(moved, f.name) for f in fields(Motion)),
                     {name: values for name, values in errors.items() if values is not None})
 

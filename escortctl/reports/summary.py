@@ -49,6 +49,13 @@ def robot_table(report: Report) -> Table:
     edges = edge_names(problem.ids, problem.edges.i, problem.edges.j)
 
     def cell(name: str, columns: list[int], subjects: list[str]) -> str:
+        criterion = CRITERIA[name]
+        if (criterion.bound == "at least" and criterion.partner is not None
+                and report.closest_approach is not None):
+            # A gap between two robots: the closest over every step is the engine's own
+            # (exact), not the logged samples' (see evaluation.samples.clearance).
+            closest = report.closest_approach[columns].min() if columns else np.inf
+            return "-" if not np.isfinite(closest) else _number(float(closest))
         if name not in measures.errors:
             return "-"
         values = measures.of(name)
