@@ -5,7 +5,9 @@ typer's documentation tests an app): the command's output, exit code and files a
 ``python -m escortctl``, but it costs only the command's own work. A new process pays about
 0.6 s of imports and numba's set-up before its first line: run as processes, the suite's
 110-odd commands took about 75 s of CPU, and take about 20 s in the tests' own processes
-(2026-12-17, on this project's 2 cores). What a command sets for its process (the
+(2026-12-17, on this project's 2 cores). The click command that typer builds from the app is
+built once per test process, not at every call as ``CliRunner.invoke`` would (42 ms a call on
+the AMD machine, more than a bad file's whole validation). What a command sets for its process (the
 environment, signal handlers) is undone after it. What Python would print on ``stderr`` is
 there: the warnings it shows by default, an exception that escapes the command (with exit
 code 1, so that a test asserting "no traceback" still catches one), a ``sys.exit`` message.
@@ -19,6 +21,7 @@ signals, what a command imports, the real entry point, an environment of its own
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import signal
 import subprocess
@@ -27,6 +30,8 @@ import traceback
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
+from unittest import mock
 
 
 def cli(*args: str, cwd: Path | str | None = None) -> subprocess.CompletedProcess[str]:
@@ -36,7 +41,10 @@ def cli(*args: str, cwd: Path | str | None = None) -> subprocess.CompletedProces
     from escortctl.cli import app
 
     argv = [str(arg) for arg in args]
+    command = _command()
+    command.resolved = None  # (as in a new process: no command parsed yet)
     with (_as_it_was(), warnings.catch_warnings(record=True) as caught,
+          mock.patch("typer.testing._get_command", lambda _app: command),
           contextlib.chdir(cwd) if cwd is not None else contextlib.nullcontext()):
         warnings.simplefilter("default")  # (pytest's own filters would record them apart)
         result = CliRunner().invoke(app, argv, prog_name="python -m escortctl")
@@ -52,6 +60,16 @@ def cli(*args: str, cwd: Path | str | None = None) -> subprocess.CompletedProces
             stdout = stdout.removesuffix(f"{error.code}\n")
             stderr += f"{error.code}\n"
     return subprocess.CompletedProcess(["escortctl", *argv], result.exit_code, stdout, stderr)
+
+
+@functools.cache
+def _command() -> Any:
+    """The click command of escortctl's app, as ``python -m escortctl`` builds it."""
+    from typer.main import get_command
+
+    from escortctl.cli import app
+
+    return get_command(app)
 
 
 #: The warnings Python does not show by default (outside ``__main__``).
