@@ -168,10 +168,13 @@ def gaps_now(pose: np.ndarray, radii: np.ndarray, i: int, j: int) -> float:
 
 
 def outgrown(pose: np.ndarray, search: proximity.Search) -> int:
-    """How many robots of member 0 the lists' check finds beyond their allowances."""
-    return sum(bool(proximity.outgrown(*pose[0, i, :2], *search.motion[0],
-                                       *search.reference[0, i], search.allowance[0, i]))
-               for i in range(pose.shape[1]))
+    """How many robots of member 0 the lists' check finds beyond their allowances: the
+    kernel's expression (its Python, given arrays: elementwise, the same operations, so the
+    same numbers) over all the robots at once, as a call per robot took 6 us."""
+    check = getattr(proximity.outgrown, "py_func", proximity.outgrown)
+    reference = search.reference[0]
+    return int(np.count_nonzero(check(pose[0, :, 0], pose[0, :, 1], *search.motion[0],
+                                      reference[:, 0], reference[:, 1], search.allowance[0])))
 
 
 def measure_and_check(pose: np.ndarray, radii: np.ndarray, totals, search) -> tuple[int, int]:
@@ -491,14 +494,30 @@ def every_step(text: str, overrides: list[str], name: str
     return engine.simulate(loaded.problem, on_frame=frames.append, engine=name), frames, loaded
 
 
-def frame_gaps(pose: np.ndarray, radii: np.ndarray) -> np.ndarray:
-    """(B, n, n): every pair's gap at one frame, vectorised (the same numbers as
-    :func:`brute`: the squares and the sum of radii commute), +inf at i = j."""
-    d = pose[:, None, :, :2] - pose[:, :, None, :2]
-    gaps = np.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]) - (radii[:, None]
-                                                                      + radii[None, :])
-    gaps[:, np.arange(len(radii)), np.arange(len(radii))] = np.inf
-    return gaps
+def frame_gaps(pose: np.ndarray, radii: np.ndarray, out: np.ndarray, work: np.ndarray
+               ) -> np.ndarray:
+    """(B, n, n) into ``out``: every pair's gap at one frame, vectorised (the same numbers as
+    :func:`brute`: the squares and the sum of radii commute), +inf at i = j. ``work`` is a
+    second (B, n, n) array: the same two arrays for every frame, as fresh ones would spend
+    three quarters of the time faulting their pages in (600 robots)."""
+    x, y = pose[..., 0], pose[..., 1]
+    np.subtract(x[:, None, :], x[:, :, None], out=out)
+    np.subtract(y[:, None, :], y[:, :, None], out=work)
+    np.multiply(out, out, out=out)
+    np.multiply(work, work, out=work)
+    np.add(out, work, out=out)
+    np.sqrt(out, out=out)
+    out -= radii[:, None] + radii[None, :]
+    out[:, np.arange(len(radii)), np.arange(len(radii))] = np.inf
+    return out
+
+
+def upper_pairs(mask: np.ndarray) -> tuple[np.ndarray, ...]:
+    """``np.nonzero(np.triu(mask, 1))`` without the triangle's copy: the pairs i < j where
+    ``mask`` holds, in the same (row-major) order."""
+    *index, i, j = np.nonzero(mask)
+    above = i < j
+    return (*(k[above] for k in index), i[above], j[above])
 
 
 def assert_every_step_is_measured(result: engine.Result, frames: list[engine.Frame],
@@ -510,8 +529,9 @@ def assert_every_step_is_measured(result: engine.Result, frames: list[engine.Fra
     minimum, first = np.full(batch, np.inf), np.zeros(batch)
     before = np.zeros((batch, n, n), dtype=bool)
     rows = []
+    gaps, work = np.empty((batch, n, n)), np.empty((batch, n, n))
     for k, f in enumerate(frames):
-        gaps = frame_gaps(f.pose, radii)
+        frame_gaps(f.pose, radii, gaps, work)
         np.minimum(closest, gaps.min(axis=2), out=closest)
         step = gaps.min(axis=(1, 2))
         first = np.where(step < minimum, f.t, first)
@@ -520,11 +540,13 @@ def assert_every_step_is_measured(result: engine.Result, frames: list[engine.Fra
         for b in range(batch):
             i, j = f.min_gap_pair[b]
             assert i < j and gaps[b, i, j] == step[b]
-            assert (i, j) == min(zip(*np.nonzero(np.triu(gaps[b] == step[b], 1)), strict=True))
+            # The least pair (i < j) of the smallest gap is the gaps' first smallest entry
+            # in row-major order (they are symmetric, with +inf on the diagonal).
+            assert (i, j) == divmod(int(np.argmin(gaps[b])), n)
         # A pair enters contact when its gap is < 0 and was not at the step before.
         touching = gaps < 0
-        rows += [(k, b, i, j, gaps[b, i, j]) for b, i, j in zip(*np.nonzero(
-            np.triu(touching & ~before, 1)), strict=True)]
+        rows += [(k, b, i, j, gaps[b, i, j]) for b, i, j in zip(*upper_pairs(
+            touching & ~before), strict=True)]
         before = touching
     np.testing.assert_array_equal(result.closest_approach, closest)
     np.testing.assert_array_equal(result.min_gap, minimum)
@@ -555,7 +577,12 @@ def test_a_pass_by_between_two_frames_is_caught(name):
     full, every, _ = every_step(OVERTAKING, [], name)
     assert full.min_gap[0] == result.min_gap[0]
     assert_every_step_is_measured(full, every, loaded.problem)
-    settled, later, _ = every_step(OVERTAKING, ["simulation.duration=12"], name)
+    # Settled by 6 s (8e-5 m from the formation's spacing), logged at 10 Hz: the closest
+    # approach is still the engine's own, at every step.
+    longer = scenario.load_bytes(OVERTAKING.encode(), "overtaking.yaml",
+                                 ["simulation.duration=6"])
+    later: list[engine.Frame] = []
+    settled = engine.simulate(longer.problem, on_frame=later.append, engine=name)
     assert settled.closest_approach[0] == pytest.approx([result.min_gap[0]] * 2)
     last = separation.all_pairs(later[-1].pose[..., :2], loaded.problem.body_radius)
     assert last.min_gap[0] == pytest.approx(4 * np.sin(0.15), abs=1e-3)  # 2 R sin(delta / 2)
