@@ -219,7 +219,7 @@ def sweep_command(
     quiet: options.QuietOption = False,
     allow_assumption_violations: options.AllowOption = False,
     engine: options.EngineOption = "auto",
-    max_work: options.MaxWorkOption = 1e10,
+    max_work: options.MaxWorkOption = 1e10, no_plots: options.NoPlotsOption = False,
 ) -> None:
     """Run many trials of a scenario with drawn parameters or initial poses (--set changes
     the base scenario first); write results.csv, summary.md (success rates with 95 % Wilson
@@ -244,7 +244,7 @@ def sweep_command(
         outcome = run.run(
             sweep, output or run.default_folder(sweep_file), keep_logs=keep_logs, resume=resume,
             overwrite=overwrite, max_work=max_work, workers=jobs, scheduler=scheduler,
-            batch_size=batch, engine=engine.value,
+            batch_size=batch, engine=engine.value, plots=not no_plots,
             allow_assumption_violations=allow_assumption_violations,
             on_progress=None if update is None else lambda done, _total: update(done))
     terminal.echo(results.summary_lines(outcome))

@@ -92,6 +92,9 @@ KeepLogsOption = Annotated[str, typer.Option(
     help="Keep MCAP logs of the failed trials, all or none.")]
 ResumeOption = Annotated[bool, typer.Option(
     "--resume", help="Continue an interrupted sweep in its folder.")]
+NoPlotsOption = Annotated[bool, typer.Option(
+    "--no-plots", help="Write results.csv and summary.md only, without the PNG plots (a "
+    "second or two less; a sweep of many values, or one judged in CI).")]
 OverwriteOption = Annotated[bool, typer.Option(
     "--overwrite", help="Run again into a folder that holds a sweep's results, replacing them "
                         "(only the files a sweep writes are removed).")]

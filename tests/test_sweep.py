@@ -198,10 +198,12 @@ def _without_logs(rows: list[dict[str, str]]) -> list[dict[str, str]]:
 def test_rows_do_not_depend_on_batching_or_executor(mixed, tmp_path):
     spec, folder, _ = mixed
     reference = rows_of(folder)
-    single = sweeprun.run(spec, tmp_path / "single", keep_logs="failed", batch_size=1)
+    # (No plots: the rows are compared; the fixture's run draws and checks them.)
+    single = sweeprun.run(spec, tmp_path / "single", keep_logs="failed", batch_size=1,
+                          plots=False)
     assert single.rows == reference  # kept logs land on the same relative paths too
     processes = sweeprun.run(spec, tmp_path / "processes", keep_logs="none", workers=2,
-                             batch_size=3)
+                             batch_size=3, plots=False)
     assert _without_logs(processes.rows) == _without_logs(reference)
 
 
@@ -213,7 +215,7 @@ def test_the_dask_executor_gives_the_same_rows(mixed, tmp_path):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   host="127.0.0.1", dashboard_address=None) as cluster:
         outcome = sweeprun.run(spec, tmp_path / "dask", keep_logs="failed", batch_size=3,
-                               scheduler=cluster.scheduler_address)
+                               scheduler=cluster.scheduler_address, plots=False)
     assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
     assert outcome.rows == rows_of(folder)
 
@@ -235,7 +237,8 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(mixed, tmp_path):
         handle.write("8,0,completed,tr")
     with pytest.raises(sweeprun.SweepError, match="use --resume"):
         sweeprun.run(spec, out)
-    second = sweeprun.run(spec, out, keep_logs="failed", batch_size=4, resume=True)
+    second = sweeprun.run(spec, out, keep_logs="failed", batch_size=4, resume=True,
+                          plots=False)
     assert not second.interrupted and second.done_before == 8 and second.ran == 8
     assert second.rows == rows_of(folder)
     # A changed sweep refuses to resume in that folder.
@@ -280,9 +283,11 @@ def test_sigint_to_a_sweep_process_then_resume(tmp_path):
     assert "--resume" in err and "Traceback" not in err
     kept = rows_of(out)
     assert 3 <= len(kept) < 60
-    done = cli("sweep", str(path), "-o", str(out), "-q", "--resume", "--keep-logs", "none")
+    done = cli("sweep", str(path), "-o", str(out), "-q", "--resume", "--keep-logs", "none",
+               "--no-plots")
     assert done.returncode == 0, done.stderr
     assert f"resumed: {len(kept)} trials were done" in done.stdout
+    assert not list(out.glob("*.png")) and (out / "summary.md").exists()  # --no-plots
     rows = rows_of(out)
     assert [int(r["trial"]) for r in rows] == list(range(60))
     by_trial = {r["trial"]: r for r in rows}
