@@ -51,8 +51,9 @@ def test_compare_a_detuned_gain(logs):
     assert all(p.stat().st_size > 10_000 for p in written[:-1])
     assert not list((logs / "out").glob(".*partial"))
 
+    # (One panel: the table does not depend on the panels, drawn above.)
     data = json.loads(cli("compare", "a.mcap", "b.mcap", "-o", "out", "--json",
-                          cwd=logs).stdout)
+                          "--panels", "radius", cwd=logs).stdout)
     assert [r["label"] for r in data["runs"]] == ["a", "b"]
     rows = {r["measure"]: r for r in data["rows"]}
     for criterion in ("radius", "angular_velocity", "spacing", "estimation"):
