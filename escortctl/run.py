@@ -103,6 +103,9 @@ class Report:
     #: (n,) m: each robot's closest approach to another over every step (the engine's; None
     #: when not measured).
     closest_approach: np.ndarray | None = None
+    #: The compiled engine's kernel ran as plain Python, while it compiles in the background
+    #: (a first run of a small team: :mod:`escortctl.engine.plain`).
+    plain: bool = False
 
     @property
     def samples(self) -> Samples:
@@ -259,6 +262,13 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
                            f"{human(free)} is free; {advice}")
 
 
+def _plain_kernel() -> bool:
+    """Whether this process's kernel is plain Python (:mod:`escortctl.engine.plain`)."""
+    from escortctl.engine import plain
+
+    return plain.asked()
+
+
 def _background_compiles() -> bool:
     """Whether runs may compile the kernel in a background process (not under
     ``ESCORTCTL_BACKGROUND_COMPILE=0``, which the test suite sets)."""
@@ -282,13 +292,23 @@ def _in_background(problem: Problem, folder: str, notice: Callable[[str], None])
 def _first_run(problem: Problem, notice: Callable[[str], None]) -> str | None:
     """"numpy" for a short run on a machine where the kernel was surely never compiled (a
     first run after an install: :func:`escortctl.engine.compiled.never_compiled`), with the
-    kernel compiling in the background; decided without importing numba, which this run
-    does not need. None: decide as usual (:func:`while_compiling`)."""
-    from escortctl.engine import compiled, digest
+    kernel compiling in the background; "compiled" for a small team's, whose kernel then runs
+    as plain Python in this process (:mod:`escortctl.engine.plain`, quicker than numpy for a
+    few robots: :func:`escortctl.engine.warm.plain_is_quicker`). Decided without importing
+    numba, which this run does not need. None: decide as usual (:func:`while_compiling`)."""
+    from escortctl.engine import compiled, digest, plain, warm
 
     if not compiled.never_compiled(problem):
         return None
-    return "numpy" if _in_background(problem, str(digest.cache_directory()), notice) else None
+    folder = str(digest.cache_directory())
+    if warm.plain_is_quicker(problem) and _background_compiles() and plain.ask():
+        building = warm.start(folder, compiled.every_core(problem.n))
+        notice(f"the compiled engine is not built on this machine yet: this run takes its "
+               f"kernel as plain Python (about {warm.plain_seconds(problem):.0f} s; the same "
+               f"results to the bit)" + (" while it builds in the background for the next "
+                                         f"runs (into {folder})" if building else ""))
+        return "compiled"
+    return "numpy" if _in_background(problem, folder, notice) else None
 
 
 def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> str | None:
@@ -405,4 +425,5 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
                   None if result.saturated_steps is None else result.saturated_steps[0],
                   result.events, chosen, replaced, Separation.of(result, problem.ids),
                   result.compile_time, variant,
-                  None if result.closest_approach is None else result.closest_approach[0])
+                  None if result.closest_approach is None else result.closest_approach[0],
+                  chosen == "compiled" and _plain_kernel())

@@ -490,6 +490,94 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
     assert not compiled.never_compiled(loaded.problem)  # perhaps compiled: ask numba
 
 
+#: Small teams the kernel runs as plain Python on a first run (escortctl.engine.plain): the
+#: law, limits, bodies and contacts, pose noise, a failure, and runs that end non-finite at
+#: once and mid-run (where plain Python raises instead of carrying NaN on).
+PLAIN_CASES = {
+    "case-4": (PAPER / "case-4.yaml", ["simulation.duration=1", "criteria.after=0.5"]),
+    "saturation": (ROOT / "scenarios" / "robustness" / "saturation.yaml",
+                   ["simulation.duration=1", "criteria.after=0.5"]),
+    "bodies": (ROOT / "scenarios" / "examples" / "star-bodies.yaml",
+               ["simulation.duration=1", "criteria.after=0.5", "team.radius=0.9"]),
+    "pose-noise": (ROOT / "scenarios" / "robustness" / "noise.yaml",
+                   ["simulation.duration=1", "criteria.after=0.5",
+                    "disturbances.target_noise=0"]),
+    "dropout": (ROOT / "scenarios" / "robustness" / "dropout.yaml",
+                ["simulation.duration=1", "criteria.after=0.5", "failures.0.at=0.5"]),
+    "k1": (PAPER / "case-4.yaml", ["control.k1=1e300"]),
+    "runaway": (PAPER / "case-4.yaml", ["simulation.duration=3.2", "criteria.after=1",
+                                        "target.trajectory.x=exp(120*t)"]),
+}
+
+
+def plain_runs() -> dict[str, np.ndarray]:
+    """Every frame's and the result's arrays of :data:`PLAIN_CASES` on the compiled engine
+    (compiled, or as plain Python in a process that asked for it), by "case.field"."""
+    out: dict[str, np.ndarray] = {}
+    for name, (path, overrides) in PLAIN_CASES.items():
+        loaded = scenario.load(path, overrides, allow_assumption_violations=True)
+        result, frames_ = frames(loaded, "compiled")
+        for field in ("pose", "v", "w", "estimate", "velocity_estimate", "min_gap",
+                      "min_gap_pair", "active"):
+            out[f"{name}.{field}"] = np.array([getattr(f, field) for f in frames_])
+        for field in ("peak_speed", "peak_turn_rate", "min_gap", "min_gap_time",
+                      "closest_approach", "contacts", "saturated_steps"):
+            out[f"{name}.result.{field}"] = np.asarray(getattr(result, field))
+        out[f"{name}.ending"] = np.array(
+            [result.status, result.reason, str(result.steps),
+             repr([(e.t, e.level, e.message) for e in result.events])])
+    return out
+
+
+# slow: seven small runs as plain Python, in a process of their own.
+@pytest.mark.slow
+@needs_numba
+def test_the_kernel_as_plain_python_gives_the_compiled_run_to_the_bit(tmp_path):
+    script = ("from escortctl.engine import plain\nassert plain.ask()\n"
+              "import sys\nimport numpy as np\nfrom tests.test_kernel import plain_runs\n"
+              "np.savez(sys.argv[1], **plain_runs())\n"
+              "from escortctl.engine import jit\nprint(jit.PLAIN, 'numba' in sys.modules)\n")
+    done = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", script,
+                           str(tmp_path / "plain.npz")], cwd=ROOT, capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.split() == ["True", "False"]  # plain, and numba never imported
+    ours, theirs = plain_runs(), np.load(tmp_path / "plain.npz")
+    assert sorted(theirs.files) == sorted(ours)
+    for key, value in ours.items():
+        np.testing.assert_array_equal(theirs[key], value, err_msg=key)
+    assert ours["k1.ending"][0] == ours["runaway.ending"][0] == "failed"
+    assert 2000 < int(ours["runaway.ending"][2]) < 3200  # mid-run, past a stretch's start
+    assert int(ours["bodies.result.contacts"][0]) > 0
+
+
+@needs_numba
+def test_a_small_teams_first_run_takes_the_kernel_as_plain_python(tmp_path):
+    # An empty cache: the kernel was never compiled here. Case 4 runs its kernel as plain
+    # Python in the run's process, which never imports numba (the background compile is
+    # stubbed out here), and writes the very log the compiled engine writes.
+    script = ("import sys\nfrom escortctl.engine import warm\n"
+              "warm.start = lambda folder, every_core=False: True\n"
+              "from escortctl.cli import app\ncode = 0\n"
+              "try:\n    app(sys.argv[1:], prog_name='escortctl')\n"
+              "except SystemExit as exc:\n    code = exc.code\n"
+              "print('numba' in sys.modules, code)\n")
+    overrides = ["--set", "simulation.duration=1", "--set", "criteria.after=0.5"]
+    first = tmp_path / "first.mcap"
+    environment = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "empty"),
+                   "ESCORTCTL_BACKGROUND_COMPILE": "1"}
+    done = subprocess.run([sys.executable, "-c", script, "run", str(PAPER / "case-4.yaml"),
+                           "-o", str(first), *overrides], cwd=ROOT, capture_output=True,
+                          text=True, timeout=300, env=environment)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.splitlines()[-1] == "False 0", done.stdout[-2000:]
+    assert "this run takes its kernel as plain Python" in done.stderr
+    assert "compiled engine, its kernel as plain Python (not compiled here yet)" in done.stdout
+    later = tmp_path / "later.mcap"
+    assert cli("run", PAPER / "case-4.yaml", "-o", later, "-q", *overrides).returncode == 0
+    assert first.read_bytes() == later.read_bytes()
+
+
 def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_background(
         monkeypatch):
     from escortctl.engine import compiled, warm

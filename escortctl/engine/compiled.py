@@ -141,10 +141,11 @@ def needs_compiling(problem: Problem, chosen: str | None = None) -> bool:
     picks) compiles the kernel first (nothing in the cache yet: a first run on this machine,
     or after an upgrade), so that the user can be told why the first run takes long
     (:func:`cache_folder` says where it will be kept)."""
-    chunk = variant(problem.n, chosen)
-    if chunk.signatures:  # compiled in this process already
-        return False
     from escortctl.engine import jit
+
+    chunk = variant(problem.n, chosen)
+    if jit.PLAIN or chunk.signatures:  # plain Python, or compiled in this process already
+        return False
 
     index = jit.index_path(chunk)
     return not index or not Path(index).exists()
@@ -221,7 +222,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     wires = _wiring(topology)
     totals = Totals(run.peak_speed, run.peak_turn, run.saturated_steps, first_saturation,
                            saturation_v, saturation_w)
-    if not chunk.signatures:  # compile (or load) before the clock of the simulation starts
+    if not jit.PLAIN and not chunk.signatures:  # compile (or load) before the clock starts
         started = time.perf_counter()
         samples.at(0)
         # (each cached function compiles or loads holding its lock: escortctl.engine.jit)
@@ -250,11 +251,12 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                     np.moveaxis(run.rng.normal((end - k, n, 3)), 1, 0) * noise_scale)
             before = first_saturation.copy()
             seen = int(run.bodies.entered_count[0])
-            reached = chunk(
-                k, end, State(pose, estimate, run.td_position, run.td_rate, noise),
-                TargetBlock(samples.position, samples.velocity, samples.acceleration,
-                            samples.start),
-                wires, settings, totals, frames, run.bodies, cores)
+            arguments = (State(pose, estimate, run.td_position, run.td_rate, noise),
+                         TargetBlock(samples.position, samples.velocity,
+                                     samples.acceleration, samples.start),
+                         wires, settings, totals, frames, run.bodies, cores)
+            reached = (_plain_stretch(chunk, k, end, arguments) if jit.PLAIN
+                       else chunk(k, end, *arguments))
             # The stretch's events, in the numpy engine's order: by step, a step's first
             # saturations (by robot) before its collisions (as the kernel found them).
             news = sorted([(int(first_saturation[i]), 0, i) for i in
@@ -291,6 +293,44 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     except KeyboardInterrupt:
         return run.interrupted(k)
     return run.result(steps)
+
+
+def _plain_stretch(chunk: Any, k: int, end: int, arguments: tuple) -> int:
+    """The kernel's stretch of steps k to ``end`` as plain Python (:mod:`.plain`), ending
+    where the compiled kernel would. Python raises where compiled code carries on with inf
+    or NaN (``math.floor`` of NaN, a float division by zero), and Ctrl-C may land mid-step;
+    so what the stretch updates in place is copied first, and put back on either. Then the
+    stretch runs again to just before the first step that raises (found by bisection: each
+    try starts from the copies), and returns that step, as the compiled kernel returns the
+    step whose state is not finite; the driver then diagnoses it (:func:`_diagnose`)."""
+    state, _, _, _, totals, _, bodies, _ = arguments
+    saved = [array.copy() for array in (*state[:4], *totals, *bodies)]
+
+    def put_back() -> None:
+        for kept, array in zip(saved, (*state[:4], *totals, *bodies), strict=True):
+            array[...] = kept
+
+    try:
+        with np.errstate(all="ignore"):  # (compiled code carries on with inf and NaN quietly)
+            return chunk(k, end, *arguments)
+    except KeyboardInterrupt:
+        put_back()
+        raise
+    except (ArithmeticError, ValueError):
+        pass
+    good, bad = k, end  # chunk(k, good) runs; chunk(k, bad) raised
+    while bad - good > 1:
+        middle = (good + bad) // 2
+        put_back()
+        try:
+            with np.errstate(all="ignore"):
+                chunk(k, middle, *arguments)
+            good = middle
+        except (ArithmeticError, ValueError):
+            bad = middle
+    put_back()
+    with np.errstate(all="ignore"):
+        return chunk(k, good, *arguments) if good > k else k
 
 
 def _frames(f: int, batch: int, n: int) -> Frames:

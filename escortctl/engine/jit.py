@@ -25,7 +25,12 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any
 
+from escortctl.engine import plain
 from escortctl.engine.digest import COMPILED_FILES, cache_directory, sources_digest
+
+#: The kernel runs as plain Python in this process (:mod:`~escortctl.engine.plain`): numba
+#: is not imported, and the compiled engine is available all the same, uncompiled.
+PLAIN = plain.asked()
 
 #: numba's ``parallel`` option for the variants that spread robots over the cores: the
 #: ``prange`` loops only. With ``parallel=True`` numba also turns every array expression
@@ -66,6 +71,8 @@ def _without_scipy_linalg() -> Iterator[None]:
 UNAVAILABLE = ""
 
 try:
+    if PLAIN:
+        raise ImportError("")  # (the plain-Python stand-ins below)
     with _without_scipy_linalg():
         import numba
         import numba.np.arraymath  # (where numba asks for BLAS, as it loads)
@@ -132,7 +139,8 @@ try:
 
 except ImportError:  # the numpy engine and the parity tests need no numba
     NUMBA = False
-    UNAVAILABLE = UNAVAILABLE or "numba is not installed (pip install 'escortctl[fast]')"
+    UNAVAILABLE = "" if PLAIN else (
+        UNAVAILABLE or "numba is not installed (pip install 'escortctl[fast]')")
     prange = range
 
     def njit(**options: Any) -> Callable[[Callable[..., Any]], Any]:

@@ -37,7 +37,9 @@ TWO_PI = 2.0 * math.pi
 
 @njit(cache=True, inline="always", error_model="numpy")
 def wrap(x: float) -> float:
-    wrapped = x - TWO_PI * math.floor((x + PI) / TWO_PI)  # as escortctl.method.angles.wrap
+    # As escortctl.method.angles.wrap. (np.floor, not math.floor: numba's math.floor is an
+    # int64, which overflows for angles beyond 5.8e19 rad, reached by runs that blow up.)
+    wrapped = x - TWO_PI * np.floor((x + PI) / TWO_PI)
     if wrapped < -PI:
         return wrapped + TWO_PI
     return wrapped - TWO_PI if wrapped >= PI else wrapped

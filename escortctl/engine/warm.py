@@ -55,6 +55,15 @@ KERNEL_STEP = {"one-core": 2.5e-6, "every-core": 8.0e-6}
 KERNEL_ROBOT_STEP = {"one-core": 2.6e-7, "every-core": 1.4e-7}
 
 
+#: Seconds per step and per robot-step of the kernel run as plain Python
+#: (:mod:`~escortctl.engine.plain`), for :func:`plain_is_quicker`: 104 us a step for case 4 (3
+#: robots), 179 for 5 robots with bodies, 210 for 6 on the AMD machine of 2026-12-17, where
+#: the numpy engine took 180-220 us a step for case 4: halved, as that machine's numpy steps
+#: are about twice :data:`NUMPY_STEP`, so that the two estimates are of one machine.
+PLAIN_STEP = 2.0e-6
+PLAIN_ROBOT_STEP = 1.8e-5
+
+
 def compile_seconds(problem: Problem) -> float:
     """About how long compiling the kernel's variant that runs ``problem`` takes, idle."""
     from escortctl.engine.compiled import every_core
@@ -65,6 +74,17 @@ def compile_seconds(problem: Problem) -> float:
 def numpy_seconds(problem: Problem) -> float:
     """About how long ``problem`` takes on the numpy engine."""
     return problem.steps * (NUMPY_STEP + NUMPY_ROBOT_STEP * problem.n)
+
+
+def plain_seconds(problem: Problem) -> float:
+    """About how long ``problem`` takes on the kernel run as plain Python."""
+    return problem.steps * (PLAIN_STEP + PLAIN_ROBOT_STEP * problem.n)
+
+
+def plain_is_quicker(problem: Problem) -> bool:
+    """Whether running ``problem`` on the kernel as plain Python is quicker than on numpy
+    (teams of up to 5 robots) and than compiling the kernel first."""
+    return plain_seconds(problem) < min(numpy_seconds(problem), compile_seconds(problem))
 
 
 def kernel_seconds(problem: Problem, variant: str) -> float:

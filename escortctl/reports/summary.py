@@ -153,6 +153,8 @@ def run_lines(report: Report) -> list[Line]:
     rate = report.steps_per_second
     engine = (f"{report.engine} engine" if report.stand_in is None
               else f"{report.engine} engine, its {report.stand_in} variant standing in")
+    if report.plain:
+        engine += ", its kernel as plain Python (not compiled here yet)"
     lines.append(Line(f"wall time {report.wall_time:.2f} s{compiling}, {rate:,.0f} steps/s "
                       f"({rate * report.problem.n:,.0f} robot-steps/s, {engine})"))
     return lines
