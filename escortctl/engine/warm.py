@@ -4,11 +4,12 @@ On a machine where the compiled engine has never run, compiling it takes about 3
 (its one-core variant, on this project's machine; about 48 s for the every-core one, which
 teams of 512 robots or more run on, 26-28 s once the other is cached) and more on a busy one,
 longer than many whole runs take on the numpy engine. So a single ``escortctl run`` with
-``--engine auto`` whose numpy run is short (:func:`numpy_is_quicker`) runs on numpy and
-starts ``python -m escortctl.engine.warm [--every-core]``: a detached process that compiles
-the variant that run needs into the cache, for the next runs. A pid file per variant beside
-the cache (holding the warmer's pid) keeps a second run from starting another, even one that
-starts at the same instant (:func:`start`).
+``--engine auto`` whose numpy run is short (:func:`numpy_is_quicker`) runs on numpy (a team
+of a few robots: on the kernel's code as plain Python, :mod:`~escortctl.engine.plain`,
+:func:`plain_is_quicker`) and starts ``python -m escortctl.engine.warm [--every-core]``: a
+detached process that compiles the variant that run needs into the cache, for the next runs.
+A pid file per variant beside the cache (holding the warmer's pid) keeps a second run from
+starting another, even one that starts at the same instant (:func:`start`).
 
 When the one-core variant is compiled already (a user who ran small teams first, then a
 large one), a large team's run takes it instead, while the every-core one builds here
