@@ -536,12 +536,15 @@ def test_the_kernel_as_plain_python_gives_the_compiled_run_to_the_bit(tmp_path):
     script = ("from escortctl.engine import plain\nassert plain.ask()\n"
               "import sys\nimport numpy as np\nfrom tests.test_kernel import plain_runs\n"
               "np.savez(sys.argv[1], **plain_runs())\n"
-              "from escortctl.engine import jit\nprint(jit.PLAIN, 'numba' in sys.modules)\n")
+              "from escortctl import engine\nfrom escortctl.engine import jit, warm\n"
+              "wide = warm._ring(12).problem\n"  # (check's next scenario, in that process)
+              "print(jit.PLAIN, 'numba' in sys.modules, engine.choose_engine(wide))\n")
     done = subprocess.run([sys.executable, "-W", "error::RuntimeWarning", "-c", script,
                            str(tmp_path / "plain.npz")], cwd=ROOT, capture_output=True,
                           text=True, timeout=600)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert done.stdout.split() == ["True", "False"]  # plain, and numba never imported
+    # Plain, numba never imported, and a larger team in that process takes numpy.
+    assert done.stdout.split() == ["True", "False", "numpy"]
     ours, theirs = plain_runs(), np.load(tmp_path / "plain.npz")
     assert sorted(theirs.files) == sorted(ours)
     for key, value in ours.items():

@@ -68,10 +68,14 @@ def unavailable(problem: Problem) -> str:
     gap = declines(problem)
     if gap:
         return gap
-    from escortctl.engine import jit, kernel, twins
+    from escortctl.engine import jit, kernel, twins, warm
 
-    if not kernel.NUMBA:
+    if not kernel.NUMBA and not jit.PLAIN:
         return jit.UNAVAILABLE
+    if jit.PLAIN and not warm.plain_is_quicker(problem, numpy_only=True):
+        # (a process that ran a small team's first run so, then a larger team: check's)
+        return ("its kernel runs as plain Python in this process (a first run, before it is "
+                "compiled here), slower than the numpy engine for this team")
     if hfunction.REGISTRY[problem.gains.h_kind].code not in twins.H_CODES:
         return f"h kind {problem.gains.h_kind!r} has no compiled twin; it needs the numpy engine"
     return ""

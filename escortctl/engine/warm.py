@@ -23,6 +23,7 @@ foreground: they win the compile time back.
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import subprocess
 import sys
@@ -82,10 +83,11 @@ def plain_seconds(problem: Problem) -> float:
     return problem.steps * (PLAIN_STEP + PLAIN_ROBOT_STEP * problem.n)
 
 
-def plain_is_quicker(problem: Problem) -> bool:
+def plain_is_quicker(problem: Problem, numpy_only: bool = False) -> bool:
     """Whether running ``problem`` on the kernel as plain Python is quicker than on numpy
-    (teams of up to 5 robots) and than compiling the kernel first."""
-    return plain_seconds(problem) < min(numpy_seconds(problem), compile_seconds(problem))
+    (teams of up to 5 robots) and, unless ``numpy_only``, than compiling the kernel first."""
+    return plain_seconds(problem) < min(numpy_seconds(problem), math.inf if numpy_only
+                                        else compile_seconds(problem))
 
 
 def kernel_seconds(problem: Problem, variant: str) -> float:
