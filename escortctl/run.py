@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from escortctl import files, interrupts
-from escortctl.engine import Event, Frame, Result, choose_engine, simulate
+from escortctl.engine import Event, Frame, Result, choose_engine, plain, simulate
 from escortctl.evaluation.judged import Judged, Mission, judge
 from escortctl.evaluation.measures import Measures, Verdict
 from escortctl.evaluation.samples import Collector, Samples
@@ -262,13 +262,6 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
                            f"{human(free)} is free; {advice}")
 
 
-def _plain_kernel() -> bool:
-    """Whether this process's kernel is plain Python (:mod:`escortctl.engine.plain`)."""
-    from escortctl.engine import plain
-
-    return plain.asked()
-
-
 def _background_compiles() -> bool:
     """Whether runs may compile the kernel in a background process (not under
     ``ESCORTCTL_BACKGROUND_COMPILE=0``, which the test suite sets)."""
@@ -296,7 +289,7 @@ def _first_run(problem: Problem, notice: Callable[[str], None]) -> str | None:
     as plain Python in this process (:mod:`escortctl.engine.plain`, quicker than numpy for a
     few robots: :func:`escortctl.engine.warm.plain_is_quicker`). Decided without importing
     numba, which this run does not need. None: decide as usual (:func:`while_compiling`)."""
-    from escortctl.engine import compiled, digest, plain, warm
+    from escortctl.engine import compiled, digest, warm
 
     if not compiled.never_compiled(problem):
         return None
@@ -426,4 +419,4 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
                   result.events, chosen, replaced, Separation.of(result, problem.ids),
                   result.compile_time, variant,
                   None if result.closest_approach is None else result.closest_approach[0],
-                  chosen == "compiled" and _plain_kernel())
+                  chosen == "compiled" and plain.asked())
