@@ -68,11 +68,11 @@ def unavailable(problem: Problem) -> str:
     gap = declines(problem)
     if gap:
         return gap
-    from escortctl.engine import jit, kernel, twins, warm
+    from escortctl.engine import jit, kernel, plain, twins
 
     if not kernel.NUMBA and not jit.PLAIN:
         return jit.UNAVAILABLE
-    if jit.PLAIN and not warm.plain_is_quicker(problem, numpy_only=True):
+    if jit.PLAIN and not plain.suits(problem):
         # (a process that ran a small team's first run so, then a larger team: check's)
         return ("its kernel runs as plain Python in this process (a first run, before it is "
                 "compiled here), slower than the numpy engine for this team")

@@ -14,6 +14,15 @@ not imported in this process, decided before :mod:`~escortctl.engine.jit` is imp
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from escortctl.problem import Problem
+
+#: Teams of up to this many robots step quicker on the plain kernel than on numpy (about
+#: 35 us a robot and step against a numpy step's 180-220 us, whatever the team's size, on the
+#: AMD machine of 2026-12-17: 104 against 185 us for 3 robots, 210 against 195 for 6).
+MOST_ROBOTS = 5
 
 _asked = False
 
@@ -27,6 +36,11 @@ def ask() -> bool:
         return bool(jit.PLAIN)
     _asked = True
     return True
+
+
+def suits(problem: Problem) -> bool:
+    """Whether ``problem``'s team steps quicker on the plain kernel than on numpy."""
+    return problem.n <= MOST_ROBOTS
 
 
 def asked() -> bool:

@@ -23,7 +23,6 @@ foreground: they win the compile time back.
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import subprocess
 import sys
@@ -58,10 +57,11 @@ KERNEL_ROBOT_STEP = {"one-core": 2.6e-7, "every-core": 1.4e-7}
 
 
 #: Seconds per step and per robot-step of the kernel run as plain Python
-#: (:mod:`~escortctl.engine.plain`), for :func:`plain_is_quicker`: 104 us a step for case 4 (3
-#: robots), 179 for 5 robots with bodies, 210 for 6 on the AMD machine of 2026-12-17, where
-#: the numpy engine took 180-220 us a step for case 4: halved, as that machine's numpy steps
-#: are about twice :data:`NUMPY_STEP`, so that the two estimates are of one machine.
+#: (:mod:`~escortctl.engine.plain`), for :func:`plain_is_quicker` and what a run says: 104 us
+#: a step for case 4 (3 robots), 179 for 5 robots with bodies, 210 for 6 on the AMD machine
+#: of 2026-12-17, where the numpy engine took 180-220 us a step for case 4: halved, as that
+#: machine's numpy steps are about twice :data:`NUMPY_STEP`, so that the estimates are of one
+#: machine.
 PLAIN_STEP = 2.0e-6
 PLAIN_ROBOT_STEP = 1.8e-5
 
@@ -83,11 +83,12 @@ def plain_seconds(problem: Problem) -> float:
     return problem.steps * (PLAIN_STEP + PLAIN_ROBOT_STEP * problem.n)
 
 
-def plain_is_quicker(problem: Problem, numpy_only: bool = False) -> bool:
+def plain_is_quicker(problem: Problem) -> bool:
     """Whether running ``problem`` on the kernel as plain Python is quicker than on numpy
-    (teams of up to 5 robots) and, unless ``numpy_only``, than compiling the kernel first."""
-    return plain_seconds(problem) < min(numpy_seconds(problem), math.inf if numpy_only
-                                        else compile_seconds(problem))
+    (:func:`escortctl.engine.plain.suits`: small teams) and than compiling the kernel first."""
+    from escortctl.engine import plain
+
+    return plain.suits(problem) and plain_seconds(problem) < compile_seconds(problem)
 
 
 def kernel_seconds(problem: Problem, variant: str) -> float:
