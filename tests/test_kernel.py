@@ -9,6 +9,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -492,7 +493,8 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
 
 #: Small teams the kernel runs as plain Python on a first run (escortctl.engine.plain): the
 #: law, limits, bodies and contacts, pose noise, a failure, and runs that end non-finite at
-#: once and mid-run (where plain Python raises instead of carrying NaN on).
+#: once and mid-run. (None of them makes plain Python raise where compiled code carries NaN
+#: on: test_a_plain_stretch_that_raises_ends_before_the_step_that_raises checks that path.)
 PLAIN_CASES = {
     "case-4": (PAPER / "case-4.yaml", ["simulation.duration=1", "criteria.after=0.5"]),
     "saturation": (ROOT / "scenarios" / "robustness" / "saturation.yaml",
@@ -552,6 +554,41 @@ def test_the_kernel_as_plain_python_gives_the_compiled_run_to_the_bit(tmp_path):
     assert ours["k1.ending"][0] == ours["runaway.ending"][0] == "failed"
     assert 2000 < int(ours["runaway.ending"][2]) < 3200  # mid-run, past a stretch's start
     assert int(ours["bodies.result.contacts"][0]) > 0
+
+
+def test_a_plain_stretch_that_raises_ends_before_the_step_that_raises():
+    # A stand-in for the kernel's stretch: each step adds 1 to every array it updates in
+    # place; step 7 raises, as plain Python does where compiled code carries NaN on. The
+    # stretch from step 3 ends at 7 with the state of step 7 (four steps, once each), as the
+    # compiled kernel returns the step whose state is not finite.
+    fault: dict[str, Any] = {}
+
+    def stretch(start, stop, state, target, wiring, params, totals, frames, bodies_, cores):
+        for step in range(start, stop):
+            if step == fault["step"]:
+                raise fault["error"]("math domain error")
+            for array in (*state[:4], *totals, *bodies_):
+                array += 1.0
+        return stop
+
+    state = tuple(np.zeros((1, 3, 2)) for _ in range(5))
+    totals, bodies_ = (np.zeros(3), np.zeros((1, 3))), (np.zeros(2), np.zeros((1, 2)))
+    arguments = (state, None, None, None, totals, None, bodies_, None)
+    everything = (*state[:4], *totals, *bodies_)
+    for failing, error, ends, added in ((7, ValueError, 7, 4.0), (3, OverflowError, 3, 0.0),
+                                        (99, ValueError, 12, 9.0)):
+        fault.update(step=failing, error=error)
+        for array in everything:
+            array[...] = 0.0
+        assert compiled._plain_stretch(stretch, 3, 12, arguments) == ends
+        assert all((array == added).all() for array in everything), (failing, added)
+    # Ctrl-C mid-stretch: the state of the stretch's start, and the interrupt goes on.
+    fault.update(step=6, error=KeyboardInterrupt)
+    for array in everything:
+        array[...] = 0.0
+    with pytest.raises(KeyboardInterrupt):
+        compiled._plain_stretch(stretch, 3, 12, arguments)
+    assert all((array == 0.0).all() for array in everything)
 
 
 @needs_numba

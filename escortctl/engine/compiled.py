@@ -302,11 +302,12 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
 def _plain_stretch(chunk: Any, k: int, end: int, arguments: tuple) -> int:
     """The kernel's stretch of steps k to ``end`` as plain Python (:mod:`.plain`), ending
     where the compiled kernel would. Python raises where compiled code carries on with inf
-    or NaN (``math.floor`` of NaN, a float division by zero), and Ctrl-C may land mid-step;
-    so what the stretch updates in place is copied first, and put back on either. Then the
-    stretch runs again to just before the first step that raises (found by bisection: each
-    try starts from the copies), and returns that step, as the compiled kernel returns the
-    step whose state is not finite; the driver then diagnoses it (:func:`_diagnose`)."""
+    or NaN (``math.sin`` of an infinite turn, a float division by zero), and Ctrl-C may land
+    mid-step; so what the stretch updates in place is copied first, and put back on either.
+    Then the stretch runs again to just before the first step that raises (found by
+    bisection: each try starts from the copies), and returns that step, as the compiled
+    kernel returns the step whose state is not finite; the driver then diagnoses it
+    (:func:`_diagnose`)."""
     state, _, _, _, totals, _, bodies, _ = arguments
     saved = [array.copy() for array in (*state[:4], *totals, *bodies)]
 
