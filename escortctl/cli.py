@@ -138,7 +138,7 @@ def run_command(
           terminal.progress(loaded.problem.name, loaded.problem.steps, show) as update):
         report = run.run(loaded, log, engine=engine.value, on_progress=update,
                          on_notice=None if quiet else terminal.err,
-                         compile_in_background=True)
+                         compile_in_background=True, allow_plain=True)
     # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
     console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
     console.print(summary.robot_table(report))

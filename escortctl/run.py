@@ -276,28 +276,37 @@ def _in_background(problem: Problem, folder: str, notice: Callable[[str], None])
     if (warm.numpy_is_quicker(problem) and _background_compiles()
             and warm.start(folder, compiled.every_core(problem.n))):
         notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
-               f"engine (about {warm.numpy_seconds(problem):.0f} s) while it builds in the "
+               f"engine ({_about(warm.numpy_seconds(problem))}) while it builds in the "
                f"background for the next runs (into {folder})")
         return True
     return False
 
 
-def _first_run(problem: Problem, notice: Callable[[str], None]) -> str | None:
+def _about(seconds: float) -> str:
+    """An estimate of a run's time, as a notice says it."""
+    return "under a second" if seconds < 0.5 else f"about {seconds:.0f} s"
+
+
+def _first_run(problem: Problem, notice: Callable[[str], None], allow_plain: bool
+               ) -> str | None:
     """"numpy" for a short run on a machine where the kernel was surely never compiled (a
     first run after an install: :func:`escortctl.engine.compiled.never_compiled`), with the
     kernel compiling in the background; "compiled" for a small team's, whose kernel then runs
     as plain Python in this process (:mod:`escortctl.engine.plain`, quicker than numpy for a
-    few robots: :func:`escortctl.engine.warm.plain_is_quicker`). Decided without importing
-    numba, which this run does not need. None: decide as usual (:func:`while_compiling`)."""
+    few robots: :func:`escortctl.engine.warm.plain_is_quicker`), when ``allow_plain`` (a
+    process of one run: a plain process cannot compile the kernel for a later one). Decided
+    without importing numba, which this run does not need. None: decide as usual
+    (:func:`while_compiling`)."""
     from escortctl.engine import compiled, digest, warm
 
     if not compiled.never_compiled(problem):
         return None
     folder = str(digest.cache_directory())
-    if warm.plain_is_quicker(problem) and _background_compiles() and plain.ask():
+    if (allow_plain and warm.plain_is_quicker(problem) and _background_compiles()
+            and plain.ask() and not compiled.unavailable(problem)):
         building = warm.start(folder, compiled.every_core(problem.n))
         notice(f"the compiled engine is not built on this machine yet: this run takes its "
-               f"kernel as plain Python (about {warm.plain_seconds(problem):.0f} s; the same "
+               f"kernel as plain Python ({_about(warm.plain_seconds(problem))}; the same "
                f"results to the bit)" + (" while it builds in the background for the next "
                                          f"runs (into {folder})" if building else ""))
         return "compiled"
@@ -353,7 +362,7 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
         on_notice: Callable[[str], None] | None = None,
         compile_in_background: bool = False,
         on_frame: Callable[[Frame], None] | None = None,
-        allow_stand_in: bool = False) -> Report:
+        allow_stand_in: bool = False, allow_plain: bool = False) -> Report:
     """Simulate ``loaded``, write its log to ``log_path`` (if given) and judge it.
 
     ``on_frame`` also receives every logged frame (after the log and the judgement have
@@ -373,13 +382,15 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     not compiled yet takes the one-core variant when that is, the same run to the bit, while
     the every-core one compiles in the background (:func:`_stand_in`; the Python API and
     ``check``'s workers, which never take numpy for the compile's sake, pass
-    ``allow_stand_in`` alone). ``ESCORTCTL_BACKGROUND_COMPILE=0`` turns both off: the
+    ``allow_stand_in`` alone). With ``allow_plain`` too (a process that makes this one run),
+    a small team's first run takes the kernel as plain Python rather than numpy
+    (:mod:`escortctl.engine.plain`). ``ESCORTCTL_BACKGROUND_COMPILE=0`` turns these off: the
     variant the team's size picks, compiled first if need be.
     """
     problem = loaded.problem
     notice = on_notice or (lambda text: None)
-    chosen = (_first_run(problem, notice) if engine == "auto" and compile_in_background
-              else None)
+    chosen = (_first_run(problem, notice, allow_plain)
+              if engine == "auto" and compile_in_background else None)
     variant = None
     if chosen is None:
         chosen = choose_engine(problem, engine)

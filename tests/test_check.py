@@ -206,3 +206,19 @@ def test_animation_frames(short_case4, tmp_path):
         last = np.asarray(gif.convert("RGB"))
     assert (first != last).any()
     assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_only_checks_own_run_may_take_the_kernel_as_plain_python(monkeypatch):
+    # A process whose kernel is plain Python cannot compile it for a later run: one that
+    # checks several scenarios in turn never asks for it (escortctl.engine.plain).
+    seen: list[bool] = []
+
+    def recorded(path, *args, on_notice=None, alone=False):
+        seen.append(alone)
+        return check.TargetResult(path, check.PASS, "")
+
+    monkeypatch.setattr(check, "run_scenario", recorded)
+    one, two = str(PAPER / "case-1.yaml"), str(PAPER / "case-2.yaml")
+    check.check_targets([one], [], 1, log=False, on_notice=print)
+    check.check_targets([one, two], [], 1, log=False, on_notice=print)
+    assert seen == [True, False, False]

@@ -561,10 +561,13 @@ def test_a_plain_stretch_that_raises_ends_before_the_step_that_raises():
     # place; step 7 raises, as plain Python does where compiled code carries NaN on. The
     # stretch from step 3 ends at 7 with the state of step 7 (four steps, once each), as the
     # compiled kernel returns the step whose state is not finite.
-    fault: dict[str, Any] = {}
+    fault: dict[str, Any] = {"calls": 0, "interrupt_at_call": 0}
 
     def stretch(start, stop, state, target, wiring, params, totals, frames, bodies_, cores):
+        fault["calls"] += 1
         for step in range(start, stop):
+            if fault["calls"] == fault["interrupt_at_call"] and step == start + 1:
+                raise KeyboardInterrupt
             if step == fault["step"]:
                 raise fault["error"]("math domain error")
             for array in (*state[:4], *totals, *bodies_):
@@ -582,13 +585,15 @@ def test_a_plain_stretch_that_raises_ends_before_the_step_that_raises():
             array[...] = 0.0
         assert compiled._plain_stretch(stretch, 3, 12, arguments) == ends
         assert all((array == added).all() for array in everything), (failing, added)
-    # Ctrl-C mid-stretch: the state of the stretch's start, and the interrupt goes on.
-    fault.update(step=6, error=KeyboardInterrupt)
-    for array in everything:
-        array[...] = 0.0
-    with pytest.raises(KeyboardInterrupt):
-        compiled._plain_stretch(stretch, 3, 12, arguments)
-    assert all((array == 0.0).all() for array in everything)
+    # Ctrl-C mid-stretch, in its first try or in the bisection's second: the state of the
+    # stretch's start, and the interrupt goes on.
+    for failing, error, call in ((6, KeyboardInterrupt, 0), (7, ValueError, 2)):
+        fault.update(step=failing, error=error, calls=0, interrupt_at_call=call)
+        for array in everything:
+            array[...] = 0.0
+        with pytest.raises(KeyboardInterrupt):
+            compiled._plain_stretch(stretch, 3, 12, arguments)
+        assert all((array == 0.0).all() for array in everything), call
 
 
 @needs_numba

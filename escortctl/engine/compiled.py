@@ -317,25 +317,24 @@ def _plain_stretch(chunk: Any, k: int, end: int, arguments: tuple) -> int:
 
     try:
         with np.errstate(all="ignore"):  # (compiled code carries on with inf and NaN quietly)
-            return chunk(k, end, *arguments)
-    except KeyboardInterrupt:
+            try:
+                return chunk(k, end, *arguments)
+            except (ArithmeticError, ValueError):
+                pass
+            good, bad = k, end  # chunk(k, good) runs; chunk(k, bad) raised
+            while bad - good > 1:
+                middle = (good + bad) // 2
+                put_back()
+                try:
+                    chunk(k, middle, *arguments)
+                    good = middle
+                except (ArithmeticError, ValueError):
+                    bad = middle
+            put_back()
+            return chunk(k, good, *arguments) if good > k else k
+    except KeyboardInterrupt:  # (at any try: the state of step k, as the driver reports)
         put_back()
         raise
-    except (ArithmeticError, ValueError):
-        pass
-    good, bad = k, end  # chunk(k, good) runs; chunk(k, bad) raised
-    while bad - good > 1:
-        middle = (good + bad) // 2
-        put_back()
-        try:
-            with np.errstate(all="ignore"):
-                chunk(k, middle, *arguments)
-            good = middle
-        except (ArithmeticError, ValueError):
-            bad = middle
-    put_back()
-    with np.errstate(all="ignore"):
-        return chunk(k, good, *arguments) if good > k else k
 
 
 def _frames(f: int, batch: int, n: int) -> Frames:

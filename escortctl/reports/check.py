@@ -159,7 +159,8 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
 def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
                  max_work: float | None = None, engine: str = "auto",
                  allow_assumption_violations: bool = False,
-                 on_notice: Callable[[str], None] | None = None) -> TargetResult:
+                 on_notice: Callable[[str], None] | None = None,
+                 alone: bool = False) -> TargetResult:
     """Validate and run a scenario (on ``engine``; Assumption 3's violations as warnings
     with ``allow_assumption_violations``), keeping its log at ``log_path`` (None: no log),
     and judge it: from the log when there is one (as a log target is), else from the run's
@@ -172,7 +173,8 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
     path, what :func:`escortctl.run.run` says of the engine. Without it (``ec.check``, the
     workers of ``-j``) the kernel compiles first, as ``ec.simulate`` does. Either way a large
     team whose every-core variant is not built yet takes the one-core variant, the same run
-    to the bit, while the other compiles in the background.
+    to the bit, while the other compiles in the background. ``alone``: the process's only
+    run, which may take the kernel as plain Python (:mod:`escortctl.engine.plain`).
 
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
@@ -180,12 +182,13 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
 
     with interrupts.armed():
         return _run_scenario(path, overrides, log_path, max_work, engine,
-                             allow_assumption_violations, on_notice)
+                             allow_assumption_violations, on_notice, alone)
 
 
 def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
                   max_work: float | None, engine: str, allow: bool,
-                  on_notice: Callable[[str], None] | None = None) -> TargetResult:
+                  on_notice: Callable[[str], None] | None = None,
+                  alone: bool = False) -> TargetResult:
     from escortctl import run
     from escortctl.engine import EngineUnavailableError
     from escortctl.scenario import load
@@ -204,6 +207,7 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
             destination.parent.mkdir(parents=True, exist_ok=True)
         report = run.run(loaded, destination, engine=engine,
                          compile_in_background=on_notice is not None, allow_stand_in=True,
+                         allow_plain=alone,
                          on_notice=None if on_notice is None
                          else lambda text: on_notice(f"{path}: {text}"))
     except run.RefusedError as exc:
@@ -273,7 +277,8 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: b
                                      initializer=interrupts.worker_init) as pool:
                 outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True)))
         else:
-            outputs = [run_scenario(*a, on_notice=on_notice) for a in arguments]
+            outputs = [run_scenario(*a, on_notice=on_notice, alone=len(arguments) == 1)
+                       for a in arguments]
         ran = dict(zip(scenarios, outputs, strict=True))
     results = []
     for target in targets:
