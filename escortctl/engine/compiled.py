@@ -73,7 +73,7 @@ def unavailable(problem: Problem) -> str:
     if not kernel.NUMBA and not jit.PLAIN:
         return jit.UNAVAILABLE
     if jit.PLAIN and not plain.suits(problem):
-        # (a process that ran a small team's first run so, then a larger team: check's)
+        # (a guard: only a process of one run asks for the plain kernel, for a small team)
         return ("its kernel runs as plain Python in this process (a first run, before it is "
                 "compiled here), slower than the numpy engine for this team")
     if hfunction.REGISTRY[problem.gains.h_kind].code not in twins.H_CODES:
@@ -309,10 +309,11 @@ def _plain_stretch(chunk: Any, k: int, end: int, arguments: tuple) -> int:
     kernel returns the step whose state is not finite; the driver then diagnoses it
     (:func:`_diagnose`)."""
     state, _, _, _, totals, _, bodies, _ = arguments
-    saved = [array.copy() for array in (*state[:4], *totals, *bodies)]
+    updated = (*state[:4], *totals, *bodies)
+    saved = [array.copy() for array in updated]
 
     def put_back() -> None:
-        for kept, array in zip(saved, (*state[:4], *totals, *bodies), strict=True):
+        for kept, array in zip(saved, updated, strict=True):
             array[...] = kept
 
     try:
