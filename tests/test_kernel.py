@@ -387,6 +387,41 @@ def test_loading_the_kernel_imports_no_scipy_linalg_and_leaves_it_importable():
     assert sys.modules["scipy.linalg"] is scipy.linalg
 
 
+def test_a_cached_kernel_loads_without_numbas_refresh():
+    # numba's refresh imports its typed containers (numba.typed.typeddict among them); a
+    # load from the cache does without, and a function compiled afterwards in the same
+    # process gets them all the same (numba's compiler refreshes itself).
+    script = (
+        "import sys\nfrom escortctl import engine, scenario\n"
+        "from escortctl.engine import kernel\n"
+        f"loaded = scenario.load({str(PAPER / 'case-4.yaml')!r}, "
+        "['simulation.duration=0.1', 'criteria.after=0.05'])\n"
+        "result = engine.simulate(loaded.problem, engine='compiled')\n"
+        "stats = kernel.chunk_serial.stats\n"
+        "print(sum(stats.cache_hits.values()), sum(stats.cache_misses.values()),\n"
+        "      'numba.typed.typeddict' in sys.modules)\n"
+        "import numba\n"
+        "@numba.njit\n"
+        "def doubled(n):\n"
+        "    table = {}\n"
+        "    for i in range(n):\n"
+        "        table[i] = 2.0 * i\n"
+        "    total = 0.0\n"
+        "    for value in table.values():\n"
+        "        total += value\n"
+        "    return total\n"
+        "print(doubled(4), 'numba.typed.typeddict' in sys.modules)\n"
+        "print(repr([*result.peak_speed[0].tolist(), *result.closest_approach[0].tolist()]))\n")
+    for _ in range(2):  # the first may compile (a fresh machine); the second must not
+        printed = python_output(script).splitlines()
+    assert printed[0].split() == ["1", "0", "False"], printed
+    assert printed[1].split() == ["12.0", "True"], printed
+    loaded = scenario.load(PAPER / "case-4.yaml",
+                           ["simulation.duration=0.1", "criteria.after=0.05"])
+    here = engine.simulate(loaded.problem, engine="compiled")
+    assert printed[2] == repr([*here.peak_speed[0].tolist(), *here.closest_approach[0].tolist()])
+
+
 def test_cli_engine_option(tmp_path):
     noise = ROOT / "scenarios" / "robustness" / "lossy-links.yaml"
     done = cli("run", "-q", str(noise), "--engine", "compiled", "-o", str(tmp_path / "x.mcap"))

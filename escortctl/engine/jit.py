@@ -136,6 +136,39 @@ try:
                 return compile_now(sig)
 
         dispatcher.compile = compile_holding_lock
+        _load_without_refresh(dispatcher)
+
+    def _load_without_refresh(dispatcher: Any) -> None:
+        """Make ``dispatcher`` load its disk-cache entries without numba's whole refresh.
+
+        numba's ``Cache.load_overload`` first refreshes the target context, which imports
+        every module numba lowers code with (typed containers, jitclass, random generators,
+        polynomials, datetimes, ...: 0.25 s on the AMD machine, a quarter of case 4's whole
+        process) and starts numba's runtime (NRT). A cached entry needs none of the imports:
+        it is machine code, whose symbols numba registers elsewhere (its C helpers and math
+        functions as the target context is made, the NRT's here, the threading layer's by
+        the entry's own ``reload_init``), and whose environments import the modules they
+        need as they are unpickled. So a load here starts the NRT only, and unpickles within
+        :func:`_without_scipy_linalg`. A compile still gets everything: numba's compiler
+        refreshes both contexts itself (``CompilerBase.__init__``), so a miss, or any other
+        function compiled later in the process, is compiled as before
+        (``tests/test_kernel.py::test_a_cached_kernel_loads_without_numbas_refresh``).
+        Without the private methods this uses (another numba), numba's own load stays.
+        """
+        cache = getattr(dispatcher, "_cache", None)
+        load = getattr(cache, "_load_overload", None)
+        guard = getattr(cache, "_guard_against_spurious_io_errors", None)
+        if load is None or guard is None:
+            return
+        from numba.core.runtime import nrt
+
+        def load_overload(sig: Any, target_context: Any) -> Any:
+            nrt.rtsys.initialize(target_context)
+            with guard(), _without_scipy_linalg():
+                return load(sig, target_context)
+            return None
+
+        cache.load_overload = load_overload
 
 except ImportError:  # the numpy engine and the parity tests need no numba
     NUMBA = False
