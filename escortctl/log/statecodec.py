@@ -30,26 +30,15 @@ import numpy as np
 
 from escortctl.log import stateproto
 from escortctl.log.stateproto import MESSAGES
+from escortctl.log.wire import varint
 
 _WIRE = {"double": 1, "float": 5, "fixed32": 5, "bool": 0, "string": 2}
 _NUMPY = {"double": "<f8", "float": "<f4", "fixed32": "<u4", "bool": "u1"}
-U1, _ONE_BYTE = np.uint8, [bytes((value,)) for value in range(0x80)]
+U1 = np.uint8
 
 
 class LayoutError(ValueError):
     """A message that is not in the layout escortctl writes (one line: where and what)."""
-
-
-def varint(value: int) -> bytes:
-    """``value`` (>= 0) as a protobuf base-128 varint."""
-    if value < 0x80:  # (most: 100,000 robots make 400,000 calls)
-        return _ONE_BYTE[value]
-    out = bytearray()
-    while value > 0x7F:
-        out.append((value & 0x7F) | 0x80)
-        value >>= 7
-    out.append(value)
-    return bytes(out)
 
 
 def _field(message: str, name: str) -> stateproto.Field:

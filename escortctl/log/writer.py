@@ -118,7 +118,7 @@ class Recorder:
         same fields: kept for tools that want text, and to test that both read the same)."""
         import foxglove
         from foxglove import messages as m
-        from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
+        from foxglove.channels import LogChannel
         from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
         # The SDK would print every failed write to stderr; failures are reported once, by
@@ -144,9 +144,10 @@ class Recorder:
         self.encoding = encoding or logformat.STATE_ENCODING
         try:
             self.state = self._state_channel(foxglove)
-            self.tf = FrameTransformsChannel(logformat.TF_TOPIC, context=self.context)
+            # /tf and /scene in the SDK's schemas, their messages encoded by Scene.
+            self.tf = self._protobuf_channel(foxglove, logformat.TF_TOPIC, m.FrameTransforms)
             self.events = LogChannel(logformat.EVENTS_TOPIC, context=self.context)
-            self.scene = SceneUpdateChannel(logformat.SCENE_TOPIC, context=self.context)
+            self.scene = self._protobuf_channel(foxglove, logformat.SCENE_TOPIC, m.SceneUpdate)
             self.large = problem.n > logformat.LARGE_TEAM
             if self.large:
                 from foxglove.channels import PointCloudChannel
@@ -170,6 +171,14 @@ class Recorder:
         self.pending: list[Frame] = []  # kept by write(), written by flush()
         self.block = max(1, min(BLOCK_FRAMES, BLOCK_ROBOT_FRAMES // max(problem.n, 1)))
         self.closed = False
+
+    def _protobuf_channel(self, foxglove: Any, topic: str, kind: Any) -> Any:
+        """A channel of the foxglove-sdk message class ``kind``, in its schema (the SDK's
+        own), taking messages as encoded bytes."""
+        sdk = kind.get_schema()
+        schema = foxglove.Schema(name=sdk.name, encoding=sdk.encoding, data=sdk.data)
+        return foxglove.Channel(topic, message_encoding="protobuf", context=self.context,
+                                schema=schema)
 
     def _state_channel(self, foxglove: Any) -> Any:
         """The ``/escort/state`` channel in :attr:`encoding`."""
@@ -237,11 +246,12 @@ class Recorder:
             begun[0] += 1
             self.state.log(state, log_time=t)
             pose = frame.pose[0]
-            timestamp = self.m.Timestamp(t // NS, t % NS)
-            self.tf.log(self.scene_of.transforms(frame, pose, timestamp), log_time=t)
-            self.scene.log(self.scene_of.update(frame, pose, timestamp), log_time=t)
+            stamp = self.scene_of.stamp(t // NS, t % NS)
+            self.tf.log(self.scene_of.transforms(frame, pose, stamp), log_time=t)
+            self.scene.log(self.scene_of.update(frame, pose, stamp), log_time=t)
             if self.large:
-                self.cloud.log(self.scene_of.cloud(pose, timestamp), log_time=t)
+                self.cloud.log(self.scene_of.cloud(pose, self.m.Timestamp(t // NS, t % NS)),
+                               log_time=t)
             self.frames += 1
 
     def _geometry(self, frames: list[Frame]) -> Geometry:
