@@ -59,6 +59,32 @@ def test_the_protobuf_messages_have_every_field_of_the_json_schema_and_no_other(
     assert STATE.DESCRIPTOR.full_name == logformat.STATE_SCHEMA_NAME
 
 
+def test_the_file_descriptor_set_is_protobufs_own_serialisation_of_the_declaration():
+    # The same FileDescriptorSet built with descriptor_pb2, serialised deterministically.
+    kinds = {"double": FD.TYPE_DOUBLE, "float": FD.TYPE_FLOAT, "fixed32": FD.TYPE_FIXED32,
+             "bool": FD.TYPE_BOOL, "string": FD.TYPE_STRING}
+    labels = {"": FD.LABEL_OPTIONAL, "optional": FD.LABEL_OPTIONAL,
+              "repeated": FD.LABEL_REPEATED}
+    descriptors = descriptor_pb2.FileDescriptorSet()
+    file = descriptors.file.add(name=stateproto.PROTO_FILE, package=stateproto.PACKAGE,
+                                syntax="proto3")
+    for name, fields in stateproto.MESSAGES.items():
+        message = file.message_type.add(name=name)
+        for f in fields:
+            field = message.field.add(name=f.name, number=f.number, label=labels[f.label],
+                                      json_name=f.name)
+            if f.kind in kinds:
+                field.type = kinds[f.kind]
+            else:
+                field.type = FD.TYPE_MESSAGE
+                field.type_name = f".{stateproto.full_name(f.kind)}"
+            if f.label == "optional":
+                field.proto3_optional = True
+                field.oneof_index = len(message.oneof_decl)
+                message.oneof_decl.add(name=f"_{f.name}")
+    assert stateproto.file_descriptor_set() == descriptors.SerializeToString(deterministic=True)
+
+
 def test_the_committed_proto_file_is_the_declaration():
     text = (ROOT / "schemas" / "state.proto").read_text()
     assert text == stateproto.proto_text(logformat.state_descriptions())

@@ -89,38 +89,51 @@ def full_name(message: str = ROOT_MESSAGE) -> str:
     return f"{PACKAGE}.{message}"
 
 
+#: descriptor.proto's FieldDescriptorProto.Type of each scalar kind (a message is 11).
+_TYPES = {"double": 1, "float": 2, "fixed32": 7, "bool": 8, "string": 9}
+_MESSAGE_TYPE = 11
+#: FieldDescriptorProto.Label (proto3 ``optional`` is LABEL_OPTIONAL with proto3_optional).
+_LABELS = {"": 1, "optional": 1, "repeated": 3}
+
+
 def file_descriptor_set() -> bytes:
     """The binary ``google.protobuf.FileDescriptorSet`` of :data:`MESSAGES` (one file, no
-    imports), as an MCAP ``protobuf`` schema holds it; deterministic bytes."""
-    from google.protobuf import descriptor_pb2 as pb
+    imports), as an MCAP ``protobuf`` schema holds it; deterministic bytes.
 
-    kinds = {"double": pb.FieldDescriptorProto.TYPE_DOUBLE,
-             "float": pb.FieldDescriptorProto.TYPE_FLOAT,
-             "fixed32": pb.FieldDescriptorProto.TYPE_FIXED32,
-             "bool": pb.FieldDescriptorProto.TYPE_BOOL,
-             "string": pb.FieldDescriptorProto.TYPE_STRING}
-    labels = {"": pb.FieldDescriptorProto.LABEL_OPTIONAL,
-              "optional": pb.FieldDescriptorProto.LABEL_OPTIONAL,
-              "repeated": pb.FieldDescriptorProto.LABEL_REPEATED}
-    descriptors = pb.FileDescriptorSet()
-    file = descriptors.file.add(name=PROTO_FILE, package=PACKAGE, syntax="proto3")
+    Encoded here (:mod:`escortctl.log.wire`) rather than with ``google.protobuf``'s
+    ``descriptor_pb2``, whose import cost every run 15 ms: the same bytes as its
+    deterministic serialisation (``tests/test_state_codec.py`` builds it that way and
+    compares). descriptor.proto is proto2, where a field that is set is written even when it
+    holds 0 (``oneof_index`` 0); fields go in number order, as protobuf writes them."""
+    from escortctl.log.wire import key, message, varint
+
+    def text(number: int, value: str) -> bytes:
+        return message(number, value.encode())
+
+    def integer(number: int, value: int) -> bytes:
+        return key(number, 0) + varint(value)
+
+    messages = []
     for name, fields in MESSAGES.items():
-        message = file.message_type.add(name=name)
+        encoded, oneofs = [], []
         for f in fields:
+            kind = _TYPES.get(f.kind, _MESSAGE_TYPE)
+            field = [text(1, f.name), integer(3, f.number), integer(4, _LABELS[f.label]),
+                     integer(5, kind)]
+            if kind == _MESSAGE_TYPE:
+                field.append(text(6, f".{full_name(f.kind)}"))
+            if f.label == "optional":  # proto3 `optional`: a synthetic oneof of its own
+                field.append(integer(9, len(oneofs)))
+                oneofs.append(message(8, text(1, f"_{f.name}")))
             # json_name = the field's own name: protobuf's JSON mapping of a message then has
             # the JSON logs' keys (phi_dot, not phiDot).
-            field = message.field.add(name=f.name, number=f.number, label=labels[f.label],
-                                      json_name=f.name)
-            if f.kind in kinds:
-                field.type = kinds[f.kind]
-            else:
-                field.type = pb.FieldDescriptorProto.TYPE_MESSAGE
-                field.type_name = f".{full_name(f.kind)}"
-            if f.label == "optional":  # proto3 `optional`: a synthetic oneof of its own
-                field.proto3_optional = True
-                field.oneof_index = len(message.oneof_decl)
-                message.oneof_decl.add(name=f"_{f.name}")
-    return descriptors.SerializeToString(deterministic=True)
+            field.append(text(10, f.name))
+            if f.label == "optional":
+                field.append(integer(17, 1))
+            encoded.append(message(2, b"".join(field)))
+        messages.append(message(4, text(1, name) + b"".join(encoded) + b"".join(oneofs)))
+    file = text(1, PROTO_FILE) + text(2, PACKAGE) + b"".join(messages) + text(12, "proto3")
+    return message(1, file)
 
 
 def proto_text(descriptions: dict[str, dict[str, str]] | None = None) -> str:
