@@ -422,6 +422,18 @@ def test_a_cached_kernel_loads_without_numbas_refresh():
     assert printed[2] == repr([*here.peak_speed[0].tolist(), *here.closest_approach[0].tolist()])
 
 
+@pytest.mark.skipif(not jit.NUMBA, reason="numba is not installed")
+def test_a_later_numba_loads_as_numba_does(monkeypatch):
+    def twice(x):
+        return 2.0 * x
+
+    light = jit.njit(cache=True)(twice)
+    assert "load_overload" in vars(light._cache)  # (the instance's own: the light load)
+    monkeypatch.setattr(jit, "LIGHT_LOAD_UP_TO", (0, 1))
+    stock = jit.njit(cache=True)(twice)
+    assert "load_overload" not in vars(stock._cache)
+
+
 def test_cli_engine_option(tmp_path):
     noise = ROOT / "scenarios" / "robustness" / "lossy-links.yaml"
     done = cli("run", "-q", str(noise), "--engine", "compiled", "-o", str(tmp_path / "x.mcap"))

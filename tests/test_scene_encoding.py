@@ -144,3 +144,5 @@ def test_the_wire_fields_are_googles(value):
     inner = struct_pb2.ListValue(values=[struct_pb2.Value(bool_value=True)] * (value % 200))
     assert wire.message(6, inner.SerializeToString()) == struct_pb2.Value(
         list_value=inner).SerializeToString()
+    with pytest.raises(ValueError, match="negative"):
+        wire.varint(-1)

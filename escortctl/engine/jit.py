@@ -67,6 +67,10 @@ def _without_scipy_linalg() -> Iterator[None]:
             del sys.modules["scipy.linalg"]
 
 
+#: The latest numba (major, minor) whose cache loads are known to need no refresh
+#: (``_load_without_refresh``).
+LIGHT_LOAD_UP_TO = (0, 68)
+
 #: Why the compiled engine cannot run here ("" when it can).
 UNAVAILABLE = ""
 
@@ -153,8 +157,14 @@ try:
         refreshes both contexts itself (``CompilerBase.__init__``), so a miss, or any other
         function compiled later in the process, is compiled as before
         (``tests/test_kernel.py::test_a_cached_kernel_loads_without_numbas_refresh``).
-        Without the private methods this uses (another numba), numba's own load stays.
+        Only for the numba versions whose ``load_overload`` is that refresh, then
+        ``_load_overload`` under ``_guard_against_spurious_io_errors`` (as 0.68's is; escortctl
+        asks for 0.60 or later): under a later numba, or without the private methods this
+        uses, numba's own load stays, so that a step a later ``load_overload`` adds is not
+        left out unseen.
         """
+        if tuple(int(part) for part in numba.__version__.split(".")[:2]) > LIGHT_LOAD_UP_TO:
+            return
         cache = getattr(dispatcher, "_cache", None)
         load = getattr(cache, "_load_overload", None)
         guard = getattr(cache, "_guard_against_spurious_io_errors", None)

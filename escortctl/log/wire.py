@@ -21,6 +21,8 @@ _DOUBLE = struct.Struct("<d")
 def varint(value: int) -> bytes:
     """``value`` (>= 0) as a protobuf base-128 varint."""
     if value < 0x80:  # (most calls)
+        if value < 0:  # (escortctl writes none: times, lengths and field numbers)
+            raise ValueError(f"a varint of {value}: escortctl writes no negative numbers")
         return _ONE_BYTE[value]
     out = bytearray()
     while value > 0x7F:
