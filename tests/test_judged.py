@@ -201,3 +201,41 @@ def test_robots_on_one_point_are_close_to_their_group_s_first_robot_not_chained(
     far = np.array([[0.0, 0.0], [1.0, 0.0]])
     assert collocated(far, radius) == []
     assert collocated(far, radius, body=np.array([0.35, 0.35])) == [[0, 1]]
+
+
+def test_the_grid_finds_the_groups_the_tree_finds(monkeypatch):
+    from escortctl.evaluation import measures
+
+    rng = np.random.default_rng(17)
+    radius = 2.0
+    for trial in range(150):
+        n = int(rng.integers(2, 400))
+        base = measures.one_point(radius, n)
+        # Clusters of robots within a few reaches of points spread over a box whose size
+        # varies (sparse to crowded), some exactly on their point, some on a cell's border.
+        centres = rng.uniform(-1, 1, (max(1, n // int(rng.integers(1, 6))), 2)) * rng.choice(
+            [0.05, 0.5, 5.0, 50.0])
+        position = centres[rng.integers(0, len(centres), n)] + rng.normal(
+            0, base * rng.choice([0.0, 0.3, 1.0, 3.0]), (n, 2))
+        if trial % 5 == 0:
+            position = np.round(position / base) * base  # on the grid's own spacing
+        body = rng.uniform(0, 2 * base, n) if trial % 3 == 0 else None
+        active = rng.random(n) > 0.1 if trial % 4 == 0 else None
+        grid = measures.collocated(position, radius, body, active)
+        with monkeypatch.context() as patch:
+            patch.setattr(measures, "GRID_PAIRS", -1)  # every search by the tree
+            tree = measures.collocated(position, radius, body, active)
+        assert grid == tree, trial
+    # Crowded beyond GRID_PAIRS: the tree, and a whole team on one point is one group.
+    assert measures.collocated(np.zeros((3_000, 2)), radius) == [list(range(3_000))]
+
+
+def test_twisted_judging_imports_no_scipy_spatial():
+    from .commandline import python_output
+
+    code = ("import sys, numpy as np\nfrom escortctl.evaluation.measures import collocated\n"
+            "angle = np.linspace(0, 2 * np.pi, 1000, endpoint=False)\n"
+            "ring = 40 * np.stack([np.cos(angle), np.sin(angle)], axis=1)\n"
+            "ring[::2] = ring[1::2]\n"
+            "print(len(collocated(ring, 40.0)), 'scipy.spatial' in sys.modules)\n")
+    assert python_output(code).split() == ["500", "False"]

@@ -292,6 +292,12 @@ def one_point(radius: float, n: int) -> float:
     return min(ONE_POINT_OF_RADIUS * radius, ONE_POINT_OF_SPACING * chord)
 
 
+#: The most pairs of nearby robots :func:`collocated` compares in numpy (robots in the same or
+#: neighbouring cells of its grid): beyond it (a large team crowded on a few points) a k-d
+#: tree finds them, whose import (scipy.spatial, with scipy.sparse) costs 0.3 s.
+GRID_PAIRS = 2_000_000
+
+
 def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = None,
                active: np.ndarray | None = None) -> list[list[int]]:
     """Groups of robots on one point at one sample (``position`` is ``(n, 2)``): closer than
@@ -306,9 +312,16 @@ def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = No
     metres across. Robots found the groups in the order of their nearest neighbour's
     distance, closest first (ties in scenario order): robots that coincide found a group
     before a robot near its edge could take some of them and leave the others out. A robot
-    with no other within the distance (its nearest neighbour, found first in O(n log n)) is
-    in no group, and the robots a search finds join at once, so a whole team on one point
-    costs one search. Groups are listed by their first robot, each in scenario order.
+    with no other within the distance is in no group, and the robots a search finds join at
+    once. Groups are listed by their first robot, each in scenario order.
+
+    The neighbours within reach are found on a grid of cells as wide as the largest reach
+    (a robot's are in its own cell or the 8 around it), in numpy, which needs no scipy
+    (``scipy.spatial``'s import, with ``scipy.sparse``, took 0.3 s of a twisted 1,000-robot
+    run's end); where that would compare more than :data:`GRID_PAIRS` pairs (many robots on
+    few points), with a k-d tree (:func:`_collocated_by_tree`). The two give the same groups
+    (``tests/test_judged.py`` compares them), but for nearest distances equal to the last bit
+    that each computes in its own way (the grid ``np.hypot``, the tree its own square root).
     """
     n = position.shape[0]
     keep = np.ones(n, bool) if active is None else np.asarray(active, bool)
@@ -318,12 +331,78 @@ def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = No
     base = one_point(radius, n)
     bodies = np.zeros(n) if body is None else np.asarray(body, float)
     largest = float(bodies[index].max())
+    points = np.ascontiguousarray(position[index], dtype=float)
+    reach = base + bodies[index] + largest  # a partner of robot k is within this
+    within = _within_grid(points, float(reach.max()))
+    if within is None:
+        return _collocated_by_tree(points, index, reach, base, bodies)
+    first, other = within  # every pair of robots that may be within reach, both ways round
+    gap = np.hypot(points[other, 0] - points[first, 0], points[other, 1] - points[first, 1])
+    nearest = np.full(index.size, np.inf)
+    np.minimum.at(nearest, first, gap)
+    candidates = np.flatnonzero(nearest < reach)
+    candidates = candidates[np.argsort(nearest[candidates], kind="stable")]
+    by_robot = np.argsort(first, kind="stable")
+    starts = np.searchsorted(first[by_robot], np.arange(index.size + 1))
+    grouped = np.zeros(index.size, bool)
+    groups = []
+    for k in candidates.tolist():
+        if grouped[k]:
+            continue
+        mine = by_robot[starts[k]:starts[k + 1]]
+        near, distance = other[mine], gap[mine]
+        near = near[~grouped[near] & (distance < base + bodies[index[k]] + bodies[index[near]])]
+        if near.size:
+            grouped[near] = grouped[k] = True
+            groups.append(sorted(int(v) for v in index[[k, *near.tolist()]]))
+    return sorted(groups)
+
+
+def _within_grid(points: np.ndarray, reach: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """Every pair (i, j), i != j, of ``points`` in the same or neighbouring cells of a grid of
+    cells a little wider than ``reach`` (so that two points within ``reach`` are never two
+    cells apart), as two index arrays; None when they would be more than
+    :data:`GRID_PAIRS` (or the grid is degenerate)."""
+    width = reach * (1.0 + 1e-6)
+    if not (width > 0.0 and np.isfinite(points).all()):
+        return None
+    cell = np.floor(points / width)
+    if np.abs(cell).max() >= 2.0**31:  # (cells as int64 keys: at most 2^31 a side)
+        return None
+    cell = cell.astype(np.int64)
+    key = (cell[:, 0] << 32) + cell[:, 1]
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    firsts, others = [], []
+    pairs = 0
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            wanted = key + (dx << 32) + dy
+            lo = np.searchsorted(sorted_key, wanted, side="left")
+            hi = np.searchsorted(sorted_key, wanted, side="right")
+            count = hi - lo
+            pairs += int(count.sum())
+            if pairs > GRID_PAIRS:
+                return None
+            first = np.repeat(np.arange(points.shape[0]), count)
+            offset = np.arange(first.size) - np.repeat(np.cumsum(count) - count, count)
+            other = order[np.repeat(lo, count) + offset]
+            firsts.append(first)
+            others.append(other)
+    first, other = np.concatenate(firsts), np.concatenate(others)
+    apart = first != other
+    return first[apart], other[apart]
+
+
+def _collocated_by_tree(points: np.ndarray, index: np.ndarray, reach: np.ndarray, base: float,
+                        bodies: np.ndarray) -> list[list[int]]:
+    """:func:`collocated` with a k-d tree: each robot's nearest neighbour (O(n log n)), then
+    one ball search per robot that founds a group, so that a whole team on one point costs one
+    search."""
     from scipy.spatial import cKDTree
 
-    points = position[index]
     tree = cKDTree(points)
     nearest, _ = tree.query(points, k=2)
-    reach = base + bodies[index] + largest  # a partner of robot k is within this
     candidates = np.flatnonzero(nearest[:, 1] < reach)
     candidates = candidates[np.argsort(nearest[candidates, 1], kind="stable")]
     grouped = np.zeros(index.size, bool)
