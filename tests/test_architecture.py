@@ -101,15 +101,17 @@ def test_help_does_not_import_the_heavy_dependencies():
     assert done.stderr.strip().splitlines()[-1] == "[]", done.stderr
 
 
-def test_a_logged_run_does_not_import_protobuf_or_scipy_linalg(tmp_path):
-    # Its log's protobuf (the state, its schema, /tf and /scene) is escortctl's own encoding.
+@pytest.mark.parametrize("file", ["paper/case-4.yaml", "examples/star-bodies.yaml"])
+def test_a_logged_run_does_not_import_protobuf_or_scipy_linalg(tmp_path, file):
+    # Its log's protobuf (the state, its schema, /tf and /scene) is escortctl's own encoding;
+    # a small team's bodies are checked for overlaps without a k-d tree (scipy.spatial).
     code = ("import sys\n"
-            f"sys.argv = ['escortctl', 'run', {str(ROOT / 'scenarios/paper/case-4.yaml')!r}, "
+            f"sys.argv = ['escortctl', 'run', {str(ROOT / 'scenarios' / file)!r}, "
             f"'-q', '--set', 'simulation.duration=0.2', '--set', 'criteria.after=0.1', "
             f"'-o', {str(tmp_path / 'run.mcap')!r}]\n"
             "from escortctl.cli import app\n"
             "try:\n    app()\nexcept SystemExit:\n    pass\n"
-            "heavy = {'google.protobuf', 'scipy.linalg'} & set(sys.modules)\n"
+            "heavy = {'google.protobuf', 'scipy.linalg', 'scipy.spatial'} & set(sys.modules)\n"
             "print(sorted(heavy), file=sys.stderr)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.stderr.strip().splitlines()[-1] == "[]", done.stderr

@@ -236,13 +236,15 @@ def contacts(points: np.ndarray, radii: np.ndarray) -> np.ndarray:
     reach = 2.0 * float(radii.max(initial=0.0))
     if n < 2 or reach == 0.0:  # points never overlap
         return np.zeros((0, 3), dtype=int)
-    from scipy.spatial import cKDTree
-
     rows = []
     for b in range(batch):
         if n <= ALL_PAIRS_UP_TO:
             i, j = np.triu_indices(n, 1)
         else:  # only pairs within the largest radius sum can overlap
+            # (imported here: scipy.spatial's import costs 0.25 s, and a small team, whose
+            # bodies a scenario's validation checks for overlaps, needs none)
+            from scipy.spatial import cKDTree
+
             found = cKDTree(points[b]).query_pairs(reach * (1 + 1e-12), output_type="ndarray")
             i, j = found.min(axis=1), found.max(axis=1)
         touching = gap(points[b, i], points[b, j], radii[i] + radii[j]) < 0
