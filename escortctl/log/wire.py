@@ -24,6 +24,8 @@ def varint(value: int) -> bytes:
         if value < 0:  # (escortctl writes none: times, lengths and field numbers)
             raise ValueError(f"a varint of {value}: escortctl writes no negative numbers")
         return _ONE_BYTE[value]
+    if value < 0x4000:  # (a trail's entity, a frame's message)
+        return bytes((value & 0x7F | 0x80, value >> 7))
     out = bytearray()
     while value > 0x7F:
         out.append((value & 0x7F) | 0x80)
