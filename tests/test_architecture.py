@@ -91,30 +91,27 @@ def test_module_size(name):
     assert lines <= (400 if name == "escortctl.cli" else 500), f"{name}: {lines} lines"
 
 
-def test_help_does_not_import_the_heavy_dependencies():
-    code = ("import sys; sys.argv = ['escortctl', '--help']\n"
+def _imported(argv: list[str], modules: set[str]) -> list[str]:
+    """Which of ``modules`` a new process that runs the command line ``argv`` imports."""
+    code = (f"import sys; sys.argv = ['escortctl', *{argv!r}]\n"
             "from escortctl.cli import app\n"
             "try:\n    app()\nexcept SystemExit:\n    pass\n"
-            "heavy = {'numpy', 'pydantic', 'matplotlib', 'scipy'} & set(sys.modules)\n"
-            "print(sorted(heavy), file=sys.stderr)\n")
+            f"print(sorted(set({sorted(modules)!r}) & set(sys.modules)), file=sys.stderr)\n")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert done.stderr.strip().splitlines()[-1] == "[]", done.stderr
+    return done.stderr.strip().splitlines()[-1]
+
+
+def test_help_does_not_import_the_heavy_dependencies():
+    assert _imported(["--help"], {"numpy", "pydantic", "matplotlib", "scipy"}) == "[]"
 
 
 @pytest.mark.parametrize("file", ["paper/case-4.yaml", "examples/star-bodies.yaml"])
 def test_a_logged_run_does_not_import_protobuf_or_scipy_linalg(tmp_path, file):
     # Its log's protobuf (the state, its schema, /tf and /scene) is escortctl's own encoding;
     # a small team's bodies are checked for overlaps without a k-d tree (scipy.spatial).
-    code = ("import sys\n"
-            f"sys.argv = ['escortctl', 'run', {str(ROOT / 'scenarios' / file)!r}, "
-            f"'-q', '--set', 'simulation.duration=0.2', '--set', 'criteria.after=0.1', "
-            f"'-o', {str(tmp_path / 'run.mcap')!r}]\n"
-            "from escortctl.cli import app\n"
-            "try:\n    app()\nexcept SystemExit:\n    pass\n"
-            "heavy = {'google.protobuf', 'scipy.linalg', 'scipy.spatial'} & set(sys.modules)\n"
-            "print(sorted(heavy), file=sys.stderr)\n")
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert done.stderr.strip().splitlines()[-1] == "[]", done.stderr
+    argv = ["run", str(ROOT / "scenarios" / file), "-q", "--set", "simulation.duration=0.2",
+            "--set", "criteria.after=0.1", "-o", str(tmp_path / "run.mcap")]
+    assert _imported(argv, {"google.protobuf", "scipy.linalg", "scipy.spatial"}) == "[]"
     assert (tmp_path / "run.mcap").stat().st_size > 0
 
 
