@@ -412,7 +412,8 @@ def test_a_cached_kernel_loads_without_numbas_refresh():
         "    return total\n"
         "print(doubled(4), 'numba.typed.typeddict' in sys.modules)\n"
         "print(repr([*result.peak_speed[0].tolist(), *result.closest_approach[0].tolist()]))\n")
-    for _ in range(2):  # the first may compile (a fresh machine); the second must not
+    printed = python_output(script).splitlines()
+    if printed[0].split()[1] != "0":  # it compiled (a fresh machine): the next must load
         printed = python_output(script).splitlines()
     assert printed[0].split() == ["1", "0", "False"], printed
     assert printed[1].split() == ["12.0", "True"], printed
