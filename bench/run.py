@@ -260,8 +260,8 @@ def main() -> int:
     firsts = first_runs([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4f.mcap")], work,
                         1 if args.quick else 3)
     t = statistics.median(w for w, _ in firsts)
-    rows.append(("1''. the first run of case 4 after a fresh install (empty caches: the numpy "
-                 "engine while the kernel compiles in the background), whole process",
+    rows.append(("1''. the first run of case 4 after a fresh install (empty caches: the "
+                 "kernel as plain Python while it compiles in the background), whole process",
                  f"{t:.2f} s (CPU {statistics.median(c for _, c in firsts):.2f} s)", "<= 4 s",
                  verdict(t <= 4)))
     t = median_time([*exe, "--help"], 5, work)
