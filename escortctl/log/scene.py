@@ -56,8 +56,9 @@ FAILED = (0.6, 0.6, 0.6)
 #: LinePrimitive.type (foxglove's enum): a strip, and a loop (closed).
 LINE_STRIP, LINE_LOOP = 0, 1
 
-_XY = struct.Struct("<BdBd")  # (a Vector3 or Point3 with x and y not 0, z = 0)
-_ZW = struct.Struct("<BdBd")  # (a Quaternion about z: z and w not 0)
+# Two doubles with their keys: a Vector3 or Point3 with x and y not 0 and z = 0, or a
+# Quaternion about z with z and w not 0.
+_TWO = struct.Struct("<BdBd")
 _IDENTITY = double(4, 1.0)  # (Quaternion x = y = z = 0, w = 1)
 # A Pose at (x, y, 0) with x and y not 0, turned about z (z and w not 0), or not turned:
 # position (field 1, 18 bytes), orientation (field 2, 18 or 9 bytes), in one pack.
@@ -69,7 +70,7 @@ _POSE_UPRIGHT_RAISED = struct.Struct("<BBBdBdBdBBBd")  # (and z not 0: a label)
 def _xyz(x: float, y: float, z: float = 0.0) -> bytes:
     """The body of a ``Vector3`` or ``Point3``."""
     if x != 0.0 and y != 0.0 and z == 0.0:
-        return _XY.pack(0x09, x, 0x11, y)
+        return _TWO.pack(0x09, x, 0x11, y)
     return double(1, x) + double(2, y) + double(3, z)
 
 
@@ -77,7 +78,7 @@ def _yaw(yaw: float) -> bytes:
     """The body of the ``Quaternion`` of a turn by ``yaw`` about z."""
     z, w = math.sin(0.5 * yaw), math.cos(0.5 * yaw)
     if z != 0.0 and w != 0.0:
-        return _ZW.pack(0x19, z, 0x21, w)
+        return _TWO.pack(0x19, z, 0x21, w)
     return double(3, z) + double(4, w)
 
 
@@ -177,19 +178,13 @@ class Scene:
                          if r > 0 else None for r in self.body.tolist()]
         # Robot index -> the time it fails (the scenario's step, exact).
         self.failed_at = {k: step * problem.dt for k, step in problem.imperfections.failures}
-        # Each entity's fields after its timestamp: frame, id and lifetime (0: for ever).
-        world = string(2, logformat.WORLD_FRAME)
-        forever = message(4, b"")
-
-        def head(entity_id: str) -> bytes:
-            return world + string(3, entity_id) + forever
-
-        self.head = head
+        head = self._head
         self.target_head, self.circle_head = head("target"), head("circle")
         self.robot_heads = [(head(f"robot/{rid}"), head(f"body/{rid}"), head(f"estimate/{rid}"),
                              head(f"trail/{rid}")) for rid in ([] if large else self.ids)]
         arrow = 0.15 * radius
-        # An arrow's fields after its pose, and a label's, per colour (alive, failed).
+        # An arrow's sizes (the fields between its pose and its colour); how each robot is
+        # drawn, alive and failed, as it is first needed (_looks).
         self.arrow_after_pose = (double(2, arrow) + double(3, 0.25 * arrow)
                                  + double(4, 0.5 * arrow) + double(5, 0.5 * arrow))
         self.looks: dict[tuple[int, bool], Looks] = {}
@@ -199,6 +194,12 @@ class Scene:
         self.target_link = string(2, fixed) + string(3, logformat.TARGET_FRAME)
         self.robot_links = [string(2, fixed) + string(3, logformat.robot_frame(rid))
                             for rid in ([] if large else self.ids)]
+
+    @staticmethod
+    def _head(entity_id: str) -> bytes:
+        """An entity's fields after its timestamp: its frame, its id and its lifetime (0: for
+        ever)."""
+        return string(2, logformat.WORLD_FRAME) + string(3, entity_id) + message(4, b"")
 
     @staticmethod
     def stamp(seconds: int, nanos: int) -> bytes:
@@ -305,7 +306,7 @@ class Scene:
         ring = _points([(size * math.cos(a), size * math.sin(a))
                         for a in np.linspace(0.0, 2 * math.pi, 32, endpoint=False).tolist()])
         label = f"collision {self.ids[i]}-{self.ids[j]} t={event.t:.3f}s"
-        self.collisions.append((self.head(f"collision/{len(self.collisions) + 1}"), (
+        self.collisions.append((self._head(f"collision/{len(self.collisions) + 1}"), (
             message(11, _line(LINE_LOOP, _pose(x, y), ring, self.collision_color, RING_PX))
             + message(13, message(1, _pose(x, y - size, 0.4))
                       + _text_after_pose(label, self.collision_color, 12.0)))))
