@@ -415,7 +415,8 @@ def test_a_cached_kernel_loads_without_numbas_refresh():
     printed = python_output(script).splitlines()
     if printed[0].split()[1] != "0":  # it compiled (a fresh machine): the next must load
         printed = python_output(script).splitlines()
-    assert printed[0].split() == ["1", "0", "False"], printed
+    # (a numba later than the one whose load_overload was read loads as numba does)
+    assert printed[0].split() == ["1", "0", str(not jit.loads_lightly())], printed
     assert printed[1].split() == ["12.0", "True"], printed
     loaded = scenario.load(PAPER / "case-4.yaml",
                            ["simulation.duration=0.1", "criteria.after=0.05"])
@@ -428,6 +429,7 @@ def test_a_later_numba_loads_as_numba_does(monkeypatch):
     def twice(x):
         return 2.0 * x
 
+    monkeypatch.setattr(jit, "LIGHT_LOAD_UP_TO", (0, 99))
     light = jit.njit(cache=True)(twice)
     assert "load_overload" in vars(light._cache)  # (the instance's own: the light load)
     monkeypatch.setattr(jit, "LIGHT_LOAD_UP_TO", (0, 1))

@@ -71,6 +71,15 @@ def _without_scipy_linalg() -> Iterator[None]:
 #: (``_load_without_refresh``).
 LIGHT_LOAD_UP_TO = (0, 68)
 
+
+def loads_lightly() -> bool:
+    """Whether this process's numba loads cached functions without its refresh (numba up to
+    :data:`LIGHT_LOAD_UP_TO`; ``_load_without_refresh``)."""
+    version = sys.modules["numba"].__version__ if "numba" in sys.modules else ""
+    parts = tuple(int(part) for part in version.split(".")[:2] if part.isdigit())
+    return len(parts) == 2 and parts <= LIGHT_LOAD_UP_TO
+
+
 #: Why the compiled engine cannot run here ("" when it can).
 UNAVAILABLE = ""
 
@@ -163,7 +172,7 @@ try:
         uses, numba's own load stays, so that a step a later ``load_overload`` adds is not
         left out unseen.
         """
-        if tuple(int(part) for part in numba.__version__.split(".")[:2]) > LIGHT_LOAD_UP_TO:
+        if not loads_lightly():
             return
         cache = getattr(dispatcher, "_cache", None)
         load = getattr(cache, "_load_overload", None)
