@@ -35,7 +35,7 @@ import numpy as np
 
 from escortctl.log import format as logformat
 from escortctl.log import palette
-from escortctl.log.wire import double, message, string, unsigned
+from escortctl.log.wire import double, message, string, timestamp, unsigned
 
 if TYPE_CHECKING:
     from escortctl.engine import Event, Frame
@@ -204,7 +204,7 @@ class Scene:
     @staticmethod
     def stamp(seconds: int, nanos: int) -> bytes:
         """A frame's timestamp, as the field that begins each of its entities and links."""
-        return message(1, unsigned(1, seconds) + unsigned(2, nanos))
+        return message(1, timestamp(seconds, nanos))
 
     # ------------------------------------------------------------------------------ /tf
 
