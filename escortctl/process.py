@@ -121,6 +121,16 @@ def _flushed(code: int, said: bool) -> int:
     return code
 
 
+#: The pydantic versions whose ``pydantic.plugin._loader`` was read for
+#: :class:`_NoPluginLoader` (2.14): its ``get_plugins`` returns no plugins when
+#: ``PYDANTIC_DISABLE_PLUGINS`` is ``__all__``, ``1`` or ``true``, read at each call, and it is
+#: the only function of it that pydantic imports. A later pydantic imports its own loader.
+PLUGIN_LOADER_READ_UP_TO = (2, 14)
+
+#: The values of ``PYDANTIC_DISABLE_PLUGINS`` that turn every plugin off (pydantic's own list).
+ALL_PLUGINS_OFF = ("__all__", "1", "true")
+
+
 def no_pydantic_plugins() -> None:
     """No pydantic plugins in a command's process (the console script's, ``python -m
     escortctl``'s), unless the user's environment says otherwise (``PYDANTIC_DISABLE_PLUGINS``
@@ -133,10 +143,68 @@ def no_pydantic_plugins() -> None:
     validation that no command wants. typer does the same while it builds its own parameter
     validators. The Python API, and a command run in a process of the user's (typer's
     ``CliRunner``), leave pydantic as the user set it up.
+
+    With every plugin off, the module that would look for them is not imported either
+    (:class:`_NoPluginLoader`): importing it imports ``importlib.metadata``, 16-18 ms of every
+    command on the AMD machine of ``docs/performance.md``, which nothing else a command does
+    imports.
     """
     import os
 
     os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
+    if os.environ["PYDANTIC_DISABLE_PLUGINS"] in ALL_PLUGINS_OFF and not any(
+            isinstance(finder, _NoPluginLoader) for finder in sys.meta_path):
+        sys.meta_path.insert(0, _NoPluginLoader())
+
+
+class _NoPluginLoader:
+    """An import hook (a meta path finder) that stands in for ``pydantic.plugin._loader``
+    while ``PYDANTIC_DISABLE_PLUGINS`` turns every plugin off: a module whose ``get_plugins``
+    returns no plugins, as pydantic's own does then, without its import of
+    ``importlib.metadata``. Should the variable be changed to let plugins in, its first call
+    imports pydantic's loader and answers with it (pydantic imports ``get_plugins`` at each
+    call, so the later ones reach pydantic's directly). Only for the pydantic versions
+    read (:data:`PLUGIN_LOADER_READ_UP_TO`); otherwise, or once pydantic's loader is imported,
+    the import is pydantic's own.
+    """
+
+    NAME = "pydantic.plugin._loader"
+
+    def __init__(self) -> None:
+        self.given_back = False
+
+    def find_spec(self, name: str, path: Any = None, target: Any = None) -> Any:
+        if name != self.NAME or self.given_back:
+            return None
+        version = getattr(sys.modules.get("pydantic.version"), "VERSION", "")
+        try:
+            read = tuple(int(part) for part in version.split(".")[:2]) <= PLUGIN_LOADER_READ_UP_TO
+        except ValueError:
+            read = False
+        import os
+
+        if not read or os.environ.get("PYDANTIC_DISABLE_PLUGINS") not in ALL_PLUGINS_OFF:
+            return None
+        import importlib.machinery
+
+        return importlib.machinery.ModuleSpec(name, self)
+
+    def create_module(self, spec: Any) -> None:
+        return None  # (the default module)
+
+    def exec_module(self, module: Any) -> None:
+        def get_plugins() -> Any:
+            import os
+
+            if os.environ.get("PYDANTIC_DISABLE_PLUGINS") in ALL_PLUGINS_OFF:
+                return ()
+            import importlib
+
+            self.given_back = True  # (from now on the import is pydantic's)
+            sys.modules.pop(self.NAME, None)
+            return importlib.import_module(self.NAME).get_plugins()
+
+        module.get_plugins = get_plugins
 
 
 def ignore_file_size_signal() -> None:

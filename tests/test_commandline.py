@@ -178,3 +178,59 @@ def test_off_the_main_thread_the_fast_exit_is_an_ordinary_one():
                           timeout=60)
     assert done.returncode == 0 and done.stdout.strip() == "back False", done.stderr
 
+
+
+def test_a_process_builds_only_the_command_it_runs(monkeypatch):
+    # (The comparison above runs each command through the pruned app in its own process.)
+    from escortctl.cli import app
+    from escortctl.terminal import only_the_command
+
+    everything = list(app.registered_commands)
+    one = only_the_command(app, ["validate", CASE4])
+    assert [command.name for command in one.registered_commands] == ["validate"]
+    assert app.registered_commands == everything
+    for args in ([], ["--help"], ["--version"], ["valdate", CASE4], ["-h", "validate"]):
+        assert only_the_command(app, args) is app, args
+    monkeypatch.setenv("_ESCORTCTL_COMPLETE", "bash_complete")
+    assert only_the_command(app, ["validate"]) is app
+
+
+PLUGINS = """import os, sys
+from escortctl import process
+process.no_pydantic_plugins()
+from escortctl import scenario
+scenario.load({case!r})
+print('importlib.metadata' in sys.modules, file=sys.stderr)
+os.environ['PYDANTIC_DISABLE_PLUGINS'] = {later!r}
+import pydantic
+class Later(pydantic.BaseModel):
+    x: int
+loader = sys.modules['pydantic.plugin._loader']
+print('importlib.metadata' in sys.modules, getattr(loader, '__file__', None) is not None,
+      file=sys.stderr)
+"""
+
+
+@pytest.mark.parametrize(("user", "later", "version", "first", "then"), [
+    (None, "__all__", "", "False", "False False"),  # every plugin off: the stand-in loader
+    (None, "", "", "False", "True True"),  # let in later: pydantic's own loader from then on
+    ("", "", "", "True", "True True"),  # the user's own setting: pydantic's loader throughout
+    ("some_plugin", "some_plugin", "", "True", "True True"),
+    (None, "__all__", "2.99.0", "True", "True True"),  # a pydantic whose loader was not read
+])
+def test_a_command_looks_for_pydantic_plugins_only_when_they_may_be_on(user, later, version,
+                                                                      first, then):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "PYDANTIC_DISABLE_PLUGINS"}
+    if user is not None:
+        env["PYDANTIC_DISABLE_PLUGINS"] = user
+    code = PLUGINS.format(case=CASE4, later=later)
+    if version:
+        code = f"import pydantic.version\npydantic.version.VERSION = {version!r}\n" + code
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.strip().splitlines()[-2:] == [first, then], done.stderr
