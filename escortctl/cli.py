@@ -395,6 +395,6 @@ def schema_command(
 
 
 def script() -> None:
-    """The console script and ``python -m escortctl``: :func:`process.run_and_exit`."""
+    """The console script and ``python -m escortctl`` (:func:`terminal.only_the_command`)."""
     process.no_pydantic_plugins()
-    process.run_and_exit(app)
+    process.run_and_exit(terminal.only_the_command(app, sys.argv[1:]))

@@ -109,6 +109,31 @@ class OneLineUsage(TyperGroup):
         sys.exit(code if isinstance(code, int) else 0)
 
 
+def only_the_command(app: typer.Typer, args: Sequence[str]) -> typer.Typer:
+    """``app`` with only the command that ``args`` start with (``validate`` of ``escortctl
+    validate case-4.yaml``), for a process that runs that one command.
+
+    typer builds the click command of every command of the app at each invocation, reading
+    each function's signature and annotations: 11-14 ms of every command on the AMD machine of
+    ``docs/performance.md``, for the ten commands the process does not run. The command's
+    parsing, help and errors are the same either way (its usage line names only itself). The
+    whole app when ``args`` do not start with the name of one of its commands (``--help``,
+    ``--version``, a misspelt command, whose error suggests the others) or when the shell asks
+    for completions (which list them).
+    """
+    import copy
+    import os
+
+    word = args[0] if args else ""
+    commands = [command for command in app.registered_commands if command.name == word]
+    completing = any(name.startswith("_") and name.endswith("_COMPLETE") for name in os.environ)
+    if len(commands) != 1 or completing:
+        return app
+    one = copy.copy(app)  # (the module's app keeps every command)
+    one.registered_commands = commands
+    return one
+
+
 def _command(ctx: Any) -> str:
     """``escortctl`` or ``escortctl run``, whatever the program was called."""
     name = getattr(ctx, "info_name", None) if getattr(ctx, "parent", None) else None
