@@ -362,8 +362,10 @@ class Scenario(Model):
     name: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.\-]+$")] = (
         Field(description="the scenario's name; the default log is runs/<name>.mcap"))
     description: str = Field("", description="free text")
+    # (Factories written in Python: pydantic reads a factory's signature, and reading a
+    # builtin's, dict's or list's, compiles tokenize's patterns, 3 ms of every command.)
     params: dict[str, float] = Field(
-        default_factory=dict, description="named constants usable in every expression; each "
+        default_factory=lambda: {}, description="named constants usable in every expression; each "
         "may use the ones before it; t, pi, e, deg and function names are reserved")
     robots: Robots
     team: Team = Team()
@@ -376,7 +378,7 @@ class Scenario(Model):
     criteria: Criteria = Criteria()
     disturbances: Disturbances = Disturbances()
     actuators: Actuators = Actuators()
-    failures: list[Failure] = Field(default_factory=list)
+    failures: list[Failure] = Field(default_factory=lambda: [])
 
 
 def json_schema() -> dict[str, Any]:
