@@ -82,6 +82,34 @@ def test_the_steady_state_demand_is_what_the_robots_do_in_formation(tmp_path):
     assert abs(w_d) * radius < demand.speed <= abs(w_d) * radius + loaded.facts.peak_target_speed
 
 
+@pytest.mark.parametrize("file", ["paper/case-4.yaml", "examples/clockwise-patrol.yaml",
+                                  "examples/waypoints.yaml", "examples/star-bodies.yaml"])
+def test_the_steady_state_demand_is_the_peak_over_every_phase(file):
+    # Against u and u-dot written out on a fine grid of phases: the closed-form peak speed is
+    # the grid's to within its step, never below it, and the turn rate's harmonics are exact.
+    from escortctl.evaluation.predict import steady_demand
+
+    problem = scenario.load(PAPER.parent / file).problem
+    demand = steady_demand(problem, times=401, phases=72)
+    t = np.linspace(0.0, problem.duration, 401)
+    radius, w_d = problem.gains.radius, problem.gains.angular_velocity
+
+    def grid(phases: int) -> tuple[np.ndarray, np.ndarray]:
+        phi = np.linspace(0.0, 2.0 * np.pi, phases, endpoint=False)[None, :, None]
+        p = np.concatenate([np.cos(phi), np.sin(phi)], axis=-1)
+        turned = np.concatenate([-np.sin(phi), np.cos(phi)], axis=-1)
+        u = problem.target.velocity(t)[:, None, :] + radius * w_d * turned
+        u_dot = problem.target.acceleration(t)[:, None, :] - radius * w_d**2 * p
+        speed = np.hypot(u[..., 0], u[..., 1])
+        return speed, np.abs(u[..., 0] * u_dot[..., 1] - u[..., 1] * u_dot[..., 0]) / speed**2
+
+    fine, _ = grid(3600)
+    assert fine.max() <= demand.speed <= fine.max() * (1 + 1e-6)
+    _, turn = grid(72)
+    np.testing.assert_allclose(demand.turn_rate, turn.max(), rtol=1e-12)
+    assert demand.turn_time == t[np.unravel_index(np.argmax(turn), turn.shape)[0]]
+
+
 def test_analyze_and_validate_say_when_the_actuators_cannot_follow_the_formation():
     limits = ["--set", "actuators.v_max=8", "--set", "actuators.w_max=50"]
     done = cli("validate", str(PAPER / "case-4.yaml"), *limits)

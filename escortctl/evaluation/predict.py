@@ -171,28 +171,36 @@ def steady_demand(problem: Problem, times: int = 2001, phases: int = 72) -> Dema
     """Peak |v| and |w| of a robot riding the desired circle, over the run and every phase.
 
     In formation (15)-(17) hold, so e_i = 0, h(e_i) = 0 and phi_i-dot = w_d: robot i sits at
-    q_t + R (cos phi, sin phi) with phi = phi_0 + w_d t. Its velocity is
-    u = q_t-dot + R w_d (-sin phi, cos phi), so |v| = |u| (about |w_d| R plus the target's
-    speed), and its heading turns at w = (u x u-dot) / |u|^2 with
-    u-dot = q_t-ddot - R w_d^2 (cos phi, sin phi) (about w_d plus the target's own turning).
-    Every phase is taken, since the formation turns and any robot passes every phase.
+    q_t + R p with p = (cos phi, sin phi), phi = phi_0 + w_d t. Its velocity is
+    u = q_t-dot + R w_d p', p' = (-sin phi, cos phi), and its heading turns at
+    w = (u x u-dot) / |u|^2 with u-dot = q_t-ddot - R w_d^2 p. Every phase is taken, since the
+    formation turns and any robot passes every phase:
+
+    - |v| = |u| peaks over phi at |q_t-dot| + R |w_d| exactly (p' turns through every
+      direction, so it lines up with w_d q_t-dot once a turn);
+    - with v = q_t-dot, a = q_t-ddot and p' x p = -1, u x u-dot and |u|^2 are first
+      harmonics of phi: u x u-dot = v x a + R^2 w_d^3 + R w_d (w_d v_y - a_x) cos phi
+      - R w_d (w_d v_x + a_y) sin phi and |u|^2 = |v|^2 + R^2 w_d^2 + 2 R w_d (v_y cos phi
+      - v_x sin phi), so |w| is taken on ``phases`` phases from a few products each
+      (where |u| = 0 the heading is not defined and counts 0).
     """
     t = np.linspace(0.0, problem.duration, times)
-    phi = np.linspace(0.0, 2.0 * np.pi, phases, endpoint=False)
     radius, w_d = problem.gains.radius, problem.gains.angular_velocity
-    velocity = problem.target.velocity(t)[:, None, :]  # (T, 1, 2)
-    acceleration = problem.target.acceleration(t)[:, None, :]
-    c, s = np.cos(phi)[None, :], np.sin(phi)[None, :]
-    ux, uy = velocity[..., 0] - radius * w_d * s, velocity[..., 1] + radius * w_d * c
-    ax = acceleration[..., 0] - radius * w_d**2 * c
-    ay = acceleration[..., 1] - radius * w_d**2 * s
-    speed = np.hypot(ux, uy)
+    vx, vy = problem.target.velocity(t).T
+    ax, ay = problem.target.acceleration(t).T
+    speed = np.hypot(vx, vy) + radius * abs(w_d)
+    phi = np.linspace(0.0, 2.0 * np.pi, phases, endpoint=False)
+    c, s = np.cos(phi), np.sin(phi)
+    rw = radius * w_d
+    cross = ((vx * ay - vy * ax + rw * rw * w_d)[:, None]
+             + np.outer(rw * (w_d * vy - ax), c) - np.outer(rw * (w_d * vx + ay), s))
+    square = ((vx * vx + vy * vy + rw * rw)[:, None] + np.outer(2.0 * rw * vy, c)
+              - np.outer(2.0 * rw * vx, s))
     with np.errstate(divide="ignore", invalid="ignore"):
-        turn = np.abs((ux * ay - uy * ax) / (speed * speed))
+        turn = np.abs(cross / square)
     turn = np.where(np.isfinite(turn), turn, 0.0)
-    kv, kw = np.unravel_index(np.argmax(speed), speed.shape), np.unravel_index(
-        np.argmax(turn), turn.shape)
-    return Demand(float(speed[kv]), float(t[kv[0]]), float(turn[kw]), float(t[kw[0]]))
+    kv, kw = int(np.argmax(speed)), np.unravel_index(np.argmax(turn), turn.shape)
+    return Demand(float(speed[kv]), float(t[kv]), float(turn[kw]), float(t[kw[0]]))
 
 
 def _demand_findings(problem: Problem) -> list[Finding]:
