@@ -219,9 +219,11 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     # The loops run in parallel over robots, so large teams use every core; a batch of small
     # teams runs on one (a sweep spreads batches over processes instead).
     chunk = variant(n, run.variant)
-    from escortctl.engine import jit
+    from escortctl.engine import jit, kernel
 
-    cores = np.int64(jit.threads())  # the every-core variant's slices (the other ignores it)
+    # The every-core variant's slices; the one-core variant ignores them, and asking numba
+    # starts its threading layer (4 ms), which a one-core run never uses.
+    cores = np.int64(jit.threads() if chunk is kernel.chunk_parallel else 1)
     settings = kernel_params(problem)
     wires = _wiring(topology)
     totals = Totals(run.peak_speed, run.peak_turn, run.saturated_steps, first_saturation,
