@@ -230,10 +230,12 @@ def log_paths(scenarios: list[str], overrides: Sequence[str] = (), folder: Path 
     runs/<name>-<tag>.check.mcap (:func:`escortctl.run.default_log_path`; in ``folder``
     instead of runs/ when given), made unique among the targets so that parallel runs never
     share a file."""
+    paths: dict[str, Path] = {}
+    if not scenarios:  # (a check of logs only imports neither the runner nor yaml)
+        return paths
     from escortctl.run import default_log_path
     from escortctl.scenario import yamlio
 
-    paths: dict[str, Path] = {}
     taken: set[str] = set()
     for target in scenarios:
         name = Path(target).stem
@@ -262,10 +264,6 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: b
     ``folder`` if given, unless not ``log``; each refused above ``max_work`` robot-steps; on
     ``engine``) and judge every target; ``on_notice`` hears what a run says of its engine
     (one job at a time only)."""
-    from concurrent.futures import ProcessPoolExecutor
-
-    from escortctl import interrupts
-
     scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
     paths = log_paths(scenarios, overrides, folder)
     ran: dict[str, TargetResult] = {}
@@ -273,6 +271,10 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: b
         arguments = [(t, overrides, str(paths[t]) if log else None, max_work, engine,
                       allow_assumption_violations) for t in scenarios]
         if jobs > 1 and len(scenarios) > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            from escortctl import interrupts
+
             with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios)),
                                      initializer=interrupts.worker_init) as pool:
                 outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True)))
