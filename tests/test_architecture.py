@@ -115,6 +115,20 @@ def test_a_logged_run_does_not_import_protobuf_or_scipy_linalg(tmp_path, file):
     assert (tmp_path / "run.mcap").stat().st_size > 0
 
 
+def test_a_check_of_logs_imports_no_engine(tmp_path):
+    # It runs nothing: --engine's choices come from the registry, which names the engines'
+    # modules without importing them, and no process pool is made for logs.
+    from escortctl import run, scenario
+
+    log = tmp_path / "a.mcap"
+    run.run(scenario.load(ROOT / "scenarios" / "paper" / "case-4.yaml",
+                          ["simulation.duration=0.2", "criteria.after=0.1"]), log)
+    heavy = {"escortctl.engine.common", "escortctl.engine.compiled",
+             "escortctl.engine.reference", "numba", "concurrent.futures.process"}
+    assert _imported(["check", str(log)], heavy) == "[]"
+    assert _imported(["check", "--engine", "numpy", str(log)], heavy) == "[]"
+
+
 @pytest.mark.parametrize("chosen", ["", "3"])
 def test_a_command_runs_with_one_blas_thread_unless_the_user_chose(chosen):
     # Set before numpy loads OpenBLAS, which reads it then (escortctl.process.one_blas_thread).

@@ -16,42 +16,67 @@ differentiator states ``(B, n, 2)``. Time is k * dt, never accumulated; all rand
 from one generator seeded by ``disturbances.seed``, so runs are reproducible bit for bit.
 Adding an engine is one module beside these two with a ``drive(run, on_frame, on_progress)``
 and an ``unavailable(problem)`` check, and one :class:`Engine` entry in :data:`REGISTRY`.
+
+The registry names each engine's module, which is imported when the engine is first asked
+for, and the names this package exports from :mod:`~escortctl.engine.common` are imported on
+first use too: a command that only lists the engines (``--engine``'s choices: ``escortctl
+check`` of logs, which runs nothing) imports neither numpy nor the engines here (about 50 ms
+of it on the AMD machine of ``docs/performance.md``).
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
-import numpy as np
+if TYPE_CHECKING:
+    import numpy as np
 
-from escortctl.engine import compiled, reference
-from escortctl.engine.common import Event, Frame, NonFiniteError, Result, Run, initial_state
-from escortctl.problem import Problem
+    from escortctl.engine.common import Event, Frame, Result, Run
+    from escortctl.problem import Problem
 
 __all__ = ["ENGINES", "REGISTRY", "Engine", "EngineUnavailableError", "Event", "Frame",
            "NonFiniteError", "Result", "choose_engine", "initial_state", "simulate",
            "unavailable"]
 
+#: What this package exports from :mod:`~escortctl.engine.common` (imported on first use).
+_FROM_COMMON = ("Event", "Frame", "NonFiniteError", "Result", "Run", "initial_state")
 
-def _always(problem: Problem) -> str:
-    """The numpy engine runs every problem."""
-    return ""
+
+def __getattr__(name: str) -> Any:
+    if name in _FROM_COMMON:
+        from escortctl.engine import common
+
+        return getattr(common, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 @dataclass(frozen=True)
 class Engine:
-    """One engine: how it steps a run, and why it cannot run a problem ('' when it can)."""
+    """One engine: its module, ``escortctl.engine.<module>``, whose ``drive(run, on_frame,
+    on_progress)`` steps a run and whose ``unavailable(problem)`` says why it cannot run a
+    problem ('' when it can; cheap: asked on every simulate() call), and its rank for
+    ``auto``."""
 
-    drive: Callable[[Run, Callable[[Frame], None] | None, Callable[[int], None] | None], Result]
-    unavailable: Callable[[Problem], str]  # cheap: asked on every simulate() call
+    module: str
     auto_rank: int  # ``auto`` takes the available engine of highest rank
+
+    @property
+    def drive(self) -> Callable[[Run, Callable[[Frame], None] | None,
+                                 Callable[[int], None] | None], Result]:
+        return importlib.import_module(f"{__name__}.{self.module}").drive
+
+    @property
+    def unavailable(self) -> Callable[[Problem], str]:
+        return importlib.import_module(f"{__name__}.{self.module}").unavailable
 
 
 #: The engines by name, in the order :data:`ENGINES` lists them.
 REGISTRY: dict[str, Engine] = {
-    "numpy": Engine(reference.drive, _always, auto_rank=0),
-    "compiled": Engine(compiled.drive, compiled.unavailable, auto_rank=1),
+    "numpy": Engine("reference", auto_rank=0),
+    "compiled": Engine("compiled", auto_rank=1),
 }
 
 #: The names :func:`simulate` accepts: ``auto`` takes the compiled kernel when numba is
@@ -104,6 +129,11 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     :data:`~escortctl.engine.compiled.PARALLEL_FROM` robots); both give the same run to the
     bit, and the numpy engine ignores it.
     """
+    import numpy as np
+
+    from escortctl.engine import compiled
+    from escortctl.engine.common import Run, initial_state
+
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
     if pose.ndim != 3 or pose.shape[1:] != (problem.n, 3):
         raise ValueError(f"initial_pose must have shape (B, {problem.n}, 3), not {pose.shape}")

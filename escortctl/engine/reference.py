@@ -46,6 +46,12 @@ from escortctl.engine.common import (
 from escortctl.method import controller, unicycle
 from escortctl.method.estimator import distributed_derivative
 from escortctl.method.network import Network
+from escortctl.problem import Problem
+
+
+def unavailable(problem: Problem) -> str:
+    """The numpy engine runs every problem."""
+    return ""
 
 
 def drive(run: Run, on_frame: Callable[[Frame], None] | None,
