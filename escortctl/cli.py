@@ -139,8 +139,8 @@ def run_command(
         report = run.run(loaded, log, engine=engine.value, on_progress=update,
                          on_notice=None if quiet else terminal.err,
                          compile_in_background=True, allow_plain=True)
-    # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider.
-    console = Console(highlight=False, width=None if sys.stdout.isatty() else 150)
+    # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider (no :emoji:s).
+    console = Console(highlight=False, emoji=False, width=None if sys.stdout.isatty() else 150)
     console.print(summary.robot_table(report))
     terminal.echo(summary.run_lines(report), console)
     if report.status != "completed":
@@ -315,7 +315,7 @@ def compare_command(
     if as_json:
         sys.stdout.write(comparison.as_json(table, names, [str(log_a), str(log_b)]))
         return
-    Console(width=max(100, Console().width)).print(comparison.rich_table(table, names))
+    Console(emoji=False, width=max(100, Console().width)).print(comparison.rich_table(table, names))
     typer.echo("\n".join(map(str, written)))
 
 
