@@ -121,11 +121,12 @@ def _flushed(code: int, said: bool) -> int:
     return code
 
 
-#: The pydantic versions whose ``pydantic.plugin._loader`` was read for
-#: :class:`_NoPluginLoader` (2.14): its ``get_plugins`` returns no plugins when
+#: The pydantic versions (major, minor) whose ``pydantic.plugin._loader`` was read for
+#: :class:`_NoPluginLoader`: its ``get_plugins`` returns no plugins when
 #: ``PYDANTIC_DISABLE_PLUGINS`` is ``__all__``, ``1`` or ``true``, read at each call, and it is
-#: the only function of it that pydantic imports. A later pydantic imports its own loader.
-PLUGIN_LOADER_READ_UP_TO = (2, 14)
+#: the only function of it that pydantic imports. Any other pydantic imports its own loader
+#: (earlier ones did not all read the variable so, and 2.6 not at all).
+PLUGIN_LOADERS_READ = frozenset({(2, 14)})
 
 #: The values of ``PYDANTIC_DISABLE_PLUGINS`` that turn every plugin off (pydantic's own list).
 ALL_PLUGINS_OFF = ("__all__", "1", "true")
@@ -164,7 +165,7 @@ class _NoPluginLoader:
     ``importlib.metadata``. Should the variable be changed to let plugins in, its first call
     imports pydantic's loader and answers with it (pydantic imports ``get_plugins`` at each
     call, so the later ones reach pydantic's directly). Only for the pydantic versions
-    read (:data:`PLUGIN_LOADER_READ_UP_TO`); otherwise, or once pydantic's loader is imported,
+    read (:data:`PLUGIN_LOADERS_READ`); otherwise, or once pydantic's loader is imported,
     the import is pydantic's own.
     """
 
@@ -178,7 +179,7 @@ class _NoPluginLoader:
             return None
         version = getattr(sys.modules.get("pydantic.version"), "VERSION", "")
         try:
-            read = tuple(int(part) for part in version.split(".")[:2]) <= PLUGIN_LOADER_READ_UP_TO
+            read = tuple(int(part) for part in version.split(".")[:2]) in PLUGIN_LOADERS_READ
         except ValueError:
             read = False
         import os
@@ -194,12 +195,13 @@ class _NoPluginLoader:
 
     def exec_module(self, module: Any) -> None:
         def get_plugins() -> Any:
+            import importlib
             import os
 
+            if self.given_back:  # (a caller that kept this function: pydantic's loader)
+                return importlib.import_module(self.NAME).get_plugins()
             if os.environ.get("PYDANTIC_DISABLE_PLUGINS") in ALL_PLUGINS_OFF:
                 return ()
-            import importlib
-
             self.given_back = True  # (from now on the import is pydantic's)
             sys.modules.pop(self.NAME, None)
             return importlib.import_module(self.NAME).get_plugins()

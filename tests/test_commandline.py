@@ -216,7 +216,8 @@ print('importlib.metadata' in sys.modules, getattr(loader, '__file__', None) is 
     (None, "", "", "False", "True True"),  # let in later: pydantic's own loader from then on
     ("", "", "", "True", "True True"),  # the user's own setting: pydantic's loader throughout
     ("some_plugin", "some_plugin", "", "True", "True True"),
-    (None, "__all__", "2.99.0", "True", "True True"),  # a pydantic whose loader was not read
+    (None, "__all__", "2.99.0", "True", "True True"),  # pydantics whose loader was not read
+    (None, "__all__", "2.6.4", "True", "True True"),
 ])
 def test_a_command_looks_for_pydantic_plugins_only_when_they_may_be_on(user, later, version,
                                                                       first, then):
@@ -234,3 +235,25 @@ def test_a_command_looks_for_pydantic_plugins_only_when_they_may_be_on(user, lat
                           env=env)
     assert done.returncode == 0, done.stderr
     assert done.stderr.strip().splitlines()[-2:] == [first, then], done.stderr
+
+
+def test_a_kept_stand_in_answers_with_pydantics_loader_once_plugins_are_let_in():
+    import subprocess
+    import sys
+
+    code = """import os, sys
+from escortctl import process
+os.environ['PYDANTIC_DISABLE_PLUGINS'] = '__all__'
+process.no_pydantic_plugins()
+import pydantic
+from pydantic.plugin._loader import get_plugins as kept
+assert kept() == () and 'importlib.metadata' not in sys.modules
+os.environ['PYDANTIC_DISABLE_PLUGINS'] = ''
+kept()
+real = sys.modules['pydantic.plugin._loader']
+kept()
+print(sys.modules['pydantic.plugin._loader'] is real, hasattr(real, '__file__'), file=sys.stderr)
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == "True True", done.stderr
