@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     import numpy as np
 
-    from escortctl.engine.common import Event, Frame, Result, Run
+    from escortctl.engine.common import Event, Frame, NonFiniteError, Result, Run, initial_state
     from escortctl.problem import Problem
 
 __all__ = ["ENGINES", "REGISTRY", "Engine", "EngineUnavailableError", "Event", "Frame",
@@ -51,6 +51,10 @@ def __getattr__(name: str) -> Any:
 
         return getattr(common, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_FROM_COMMON})
 
 
 @dataclass(frozen=True)
@@ -131,7 +135,6 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     """
     import numpy as np
 
-    from escortctl.engine import compiled
     from escortctl.engine.common import Run, initial_state
 
     pose = np.array(initial_state(problem) if initial_pose is None else initial_pose, dtype=float)
@@ -140,6 +143,8 @@ def simulate(problem: Problem, initial_pose: np.ndarray | None = None, *,
     if seeds is not None and len(seeds) != pose.shape[0]:
         raise ValueError(f"{len(seeds)} seeds for a batch of {pose.shape[0]}")
     if variant is not None:
+        from escortctl.engine import compiled
+
         compiled.check_variant(variant)
     chosen = REGISTRY[choose_engine(problem, engine)]
     return chosen.drive(Run(problem, pose, on_event, seeds, variant), on_frame, on_progress)
