@@ -198,8 +198,7 @@ def test_a_process_builds_only_the_command_it_runs(monkeypatch):
 PLUGINS = """import os, sys
 from escortctl import process
 process.no_pydantic_plugins()
-from escortctl import scenario
-scenario.load({case!r})
+from escortctl.scenario import model  # (its models build their validators)
 print('importlib.metadata' in sys.modules, file=sys.stderr)
 os.environ['PYDANTIC_DISABLE_PLUGINS'] = {later!r}
 import pydantic
@@ -228,7 +227,7 @@ def test_a_command_looks_for_pydantic_plugins_only_when_they_may_be_on(user, lat
     env = {k: v for k, v in os.environ.items() if k != "PYDANTIC_DISABLE_PLUGINS"}
     if user is not None:
         env["PYDANTIC_DISABLE_PLUGINS"] = user
-    code = PLUGINS.format(case=CASE4, later=later)
+    code = PLUGINS.format(later=later)
     if version:
         code = f"import pydantic.version\npydantic.version.VERSION = {version!r}\n" + code
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
