@@ -1,5 +1,6 @@
 """The command's process: its set-up (one BLAS thread, SIGXFSZ ignored, no pydantic
-plugins) and its end (:func:`run_and_exit`, without the interpreter's teardown).
+plugins, fewer garbage collections) and its end (:func:`run_and_exit`, without the
+interpreter's teardown).
 
 What the console script and ``python -m escortctl`` do around the command line
 (:mod:`escortctl.cli`), which a test's ``CliRunner`` or a notebook calling the commands in a
@@ -119,6 +120,33 @@ def _flushed(code: int, said: bool) -> int:
                 said = _cannot_write(exc)
             code = code or 1
     return code
+
+
+#: After how many new objects (tracked by the garbage collector, less those freed) a
+#: command's process collects cyclic garbage: :func:`fewer_collections` (Python's is 700).
+COLLECT_AFTER = 300_000
+
+
+def fewer_collections() -> None:
+    """Collect cyclic garbage after :data:`COLLECT_AFTER` new objects instead of Python's 700,
+    in a command's process (``python -m escortctl``, the console script): set before the
+    command line's imports.
+
+    A command builds its state once (modules, classes, numba's types, the scenario) and keeps
+    it to its end, and the collector's young generations scanned it again and again as it
+    grew: 85-240 collections, none of them finding much, 20-25 ms of ``validate``, 60-100 ms of
+    ``run`` of case 4 and about 100 ms of ``check`` of it on the AMD machine of
+    ``docs/performance.md``, 80-180 ms of ``plot`` and ``animate``. With 300,000, none of those
+    commands collects at all, and their peak memory is the same to 0.5 MB (``run`` of the
+    1,000-robot ring: 227 MB either way, 15 MB more for ``plot``); garbage in cycles (a closed
+    matplotlib figure's) is still collected, after 300,000 new objects. Not for the Python
+    API: a notebook's process is the user's.
+    """
+    import gc
+
+    if gc.isenabled():
+        _, middle, oldest = gc.get_threshold()
+        gc.set_threshold(COLLECT_AFTER, middle, oldest)
 
 
 #: The pydantic versions (major, minor) whose ``pydantic.plugin._loader`` was read for

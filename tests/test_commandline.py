@@ -256,3 +256,49 @@ print(sys.modules['pydantic.plugin._loader'] is real, hasattr(real, '__file__'),
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert done.stderr.strip().splitlines()[-1] == "True True", done.stderr
+
+
+GARBAGE = """import gc, os, sys
+from escortctl import process
+after = []  # the collections once the command has set the collector
+gc.callbacks.append(lambda phase, info: after.append(phase) if phase == 'start' and
+                    gc.get_threshold()[0] == process.COLLECT_AFTER else None)
+end = os._exit
+def report(code):
+    print(len(after), gc.get_threshold()[0], file=sys.stderr)
+    end(code)
+os._exit = report
+sys.argv = ['escortctl', *{argv!r}]
+import runpy
+runpy.run_module('escortctl', run_name='__main__')
+"""
+
+
+@pytest.mark.parametrize("argv", [["validate", CASE4], ["run", CASE4, "--no-log", "-q",
+                                                       "--set", SHORT[0], "--set", SHORT[1]]])
+def test_a_command_s_process_collects_garbage_only_after_many_new_objects(argv):
+    import subprocess
+    import sys
+
+    from escortctl import process
+
+    done = subprocess.run([sys.executable, "-c", GARBAGE.format(argv=argv)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == f"0 {process.COLLECT_AFTER}", done.stderr
+
+
+def test_the_python_api_leaves_the_collector_as_python_sets_it():
+    import gc
+    import subprocess
+    import sys
+    import tomllib
+
+    code = ("import gc, sys\nimport escortctl, escortctl.__main__, escortctl.cli\n"
+            "from escortctl import scenario\n"
+            f"scenario.load({CASE4!r})\nprint(gc.get_threshold()[0], file=sys.stderr)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.stderr.strip().splitlines()[-1] == str(gc.get_threshold()[0]), done.stderr
+    # The console script is the same entry as ``python -m escortctl``.
+    scripts = tomllib.loads((PAPER.parent.parent / "pyproject.toml").read_text())["project"]
+    assert scripts["scripts"]["escortctl"] == "escortctl.__main__:main"
