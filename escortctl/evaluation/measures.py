@@ -21,7 +21,7 @@ settling time is the first sample time after which it stays within tolerance for
 from __future__ import annotations
 
 import math
-from collections.abc import Container, Mapping, Sequence
+from collections.abc import Callable, Container, Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING
 
@@ -340,17 +340,30 @@ def collocated(position: np.ndarray, radius: float, body: np.ndarray | None = No
     gap = np.hypot(points[other, 0] - points[first, 0], points[other, 1] - points[first, 1])
     nearest = np.full(index.size, np.inf)
     np.minimum.at(nearest, first, gap)
-    candidates = np.flatnonzero(nearest < reach)
-    candidates = candidates[np.argsort(nearest[candidates], kind="stable")]
     by_robot = np.argsort(first, kind="stable")
     starts = np.searchsorted(first[by_robot], np.arange(index.size + 1))
+
+    def partners(k: int) -> tuple[np.ndarray, np.ndarray]:
+        mine = by_robot[starts[k]:starts[k + 1]]
+        return other[mine], gap[mine]
+
+    return _groups(nearest, reach, index, base, bodies, partners)
+
+
+def _groups(nearest: np.ndarray, reach: np.ndarray, index: np.ndarray, base: float,
+            bodies: np.ndarray, partners: Callable[[int], tuple[np.ndarray, np.ndarray]],
+            ) -> list[list[int]]:
+    """:func:`collocated`'s groups, founded in the order of each robot's ``nearest``
+    neighbour's distance (those within their ``reach``), ``partners(k)`` giving the robots
+    within reach of robot k (other than k) and their distances to it."""
+    candidates = np.flatnonzero(nearest < reach)
+    candidates = candidates[np.argsort(nearest[candidates], kind="stable")]
     grouped = np.zeros(index.size, bool)
     groups = []
     for k in candidates.tolist():
         if grouped[k]:
             continue
-        mine = by_robot[starts[k]:starts[k + 1]]
-        near, distance = other[mine], gap[mine]
+        near, distance = partners(k)
         near = near[~grouped[near] & (distance < base + bodies[index[k]] + bodies[index[near]])]
         if near.size:
             grouped[near] = grouped[k] = True
@@ -403,21 +416,13 @@ def _collocated_by_tree(points: np.ndarray, index: np.ndarray, reach: np.ndarray
 
     tree = cKDTree(points)
     nearest, _ = tree.query(points, k=2)
-    candidates = np.flatnonzero(nearest[:, 1] < reach)
-    candidates = candidates[np.argsort(nearest[candidates, 1], kind="stable")]
-    grouped = np.zeros(index.size, bool)
-    groups = []
-    for k in candidates.tolist():
-        if grouped[k]:
-            continue
+
+    def partners(k: int) -> tuple[np.ndarray, np.ndarray]:
         near = np.asarray(tree.query_ball_point(points[k], reach[k]), dtype=np.int64)
-        near = near[~grouped[near] & (near != k)]
-        gap = np.hypot(*(points[near] - points[k]).T)
-        near = near[gap < base + bodies[index[k]] + bodies[index[near]]]
-        if near.size:
-            grouped[near] = grouped[k] = True
-            groups.append(sorted(int(v) for v in index[[k, *near.tolist()]]))
-    return sorted(groups)
+        near = near[near != k]
+        return near, np.hypot(*(points[near] - points[k]).T)
+
+    return _groups(nearest[:, 1], reach, index, base, bodies, partners)
 
 
 def edge_names(ids: Sequence[str], edge_i: np.ndarray, edge_j: np.ndarray) -> list[str]:
