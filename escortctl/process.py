@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import os
 import sys
 from collections.abc import Callable
 from typing import Any, NoReturn
@@ -32,8 +33,6 @@ def one_blas_thread() -> None:
     numerics are elementwise or small, and the compiled engine has threads of its own
     (numba's), which this leaves alone; ``OPENBLAS_NUM_THREADS=2`` gives the two back.
     """
-    import os
-
     if not any(os.environ.get(name) for name in BLAS_THREADS):
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
@@ -56,7 +55,6 @@ def run_and_exit(app: Callable[[], Any]) -> NoReturn:
     there; should it go, the threads are joined.)
     """
     import atexit
-    import os
     import threading
 
     if (sys.getprofile() is not None or sys.gettrace() is not None
@@ -178,8 +176,6 @@ def no_pydantic_plugins() -> None:
     command on the AMD machine of ``docs/performance.md``, which nothing else a command does
     imports.
     """
-    import os
-
     os.environ.setdefault("PYDANTIC_DISABLE_PLUGINS", "__all__")
     if os.environ["PYDANTIC_DISABLE_PLUGINS"] in ALL_PLUGINS_OFF and not any(
             isinstance(finder, _NoPluginLoader) for finder in sys.meta_path):
@@ -210,7 +206,6 @@ class _NoPluginLoader:
             read = tuple(int(part) for part in version.split(".")[:2]) in PLUGIN_LOADERS_READ
         except ValueError:
             read = False
-        import os
 
         if not read or os.environ.get("PYDANTIC_DISABLE_PLUGINS") not in ALL_PLUGINS_OFF:
             return None
@@ -224,7 +219,6 @@ class _NoPluginLoader:
     def exec_module(self, module: Any) -> None:
         def get_plugins() -> Any:
             import importlib
-            import os
 
             if self.given_back:  # (a caller that kept this function: pydantic's loader)
                 return importlib.import_module(self.NAME).get_plugins()
