@@ -14,13 +14,24 @@ but a SIGTERM to the main process does not. A worker installs the handler too
 (:func:`worker_init`, the pools' initializer) but acts on it only inside a task
 (:func:`armed`): a busy worker finishes its run as interrupted, an idle one waits for the pool
 to stop it, and neither dies with a traceback.
+
+A signal that lands while numba's compiler is inside one of llvmlite's ctypes callbacks (its
+object cache's, called from LLVM's C++ as each function is compiled or loaded from the disk
+cache) is handled once the callback has returned: an exception raised inside a ctypes
+callback is printed as "Exception ignored on calling ctypes callback function", with a
+traceback, and dropped, so the run would go on as if no signal had come. Inside
+:func:`sigterm_as_interrupt` this holds for SIGINT (Ctrl-C) too, which Python's own handler
+would raise there.
 """
 
 from __future__ import annotations
 
+import _thread
+import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from types import FrameType
@@ -30,6 +41,10 @@ SIGTERM_REASON = "stopped by SIGTERM"
 
 _received: list[int] = []
 _armed = [True]  # False in an idle worker process
+#: The ctypes callbacks (llvmlite's, by file and function) inside which a signal handler must
+#: not raise: ctypes would print the exception and drop it.
+_CALLBACKS = {("executionengine.py", "_raw_object_cache_notify"),
+              ("executionengine.py", "_raw_object_cache_getbuffer")}
 
 
 class Terminated(KeyboardInterrupt):
@@ -41,7 +56,36 @@ def received_sigterm() -> bool:
     return bool(_received)
 
 
+def in_a_callback(frame: FrameType | None) -> bool:
+    """Whether ``frame`` runs inside one of the ctypes callbacks of :data:`_CALLBACKS`."""
+    while frame is not None:
+        code = frame.f_code
+        if (os.path.basename(code.co_filename), code.co_name) in _CALLBACKS:
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _later(signum: int, frame: FrameType | None) -> bool:
+    """Inside a callback, have ``signum`` marked as arrived again in a millisecond, and say
+    so. The mark comes from another thread: marked from here, the handler would run again at
+    once, inside this one, still in the callback. By then the callback has returned to LLVM
+    (which runs without the GIL), and the handler runs in the Python code that called LLVM,
+    where its exception propagates; were it still in the callback, it would wait again."""
+    if not in_a_callback(frame):
+        return False
+    threading.Thread(target=_mark_again, args=(signum,), daemon=True).start()
+    return True
+
+
+def _mark_again(signum: int) -> None:
+    time.sleep(0.001)
+    _thread.interrupt_main(signum)
+
+
 def _handler(signum: int, frame: FrameType | None) -> None:
+    if _later(signum, frame):
+        return
     first = not _received
     _received.append(signum)
     if not first or not _armed[0]:
@@ -62,10 +106,23 @@ def sigterm_as_interrupt() -> Iterator[None]:
         return
     _received.clear()
     previous = signal.signal(signal.SIGTERM, _handler)
+    # Ctrl-C as Python handles it, but never inside a callback; left alone if it is not
+    # Python's handler (ignored, or the user's).
+    own_sigint = signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    if own_sigint:
+        signal.signal(signal.SIGINT, _interrupt)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if own_sigint:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    """SIGINT as :func:`signal.default_int_handler` handles it, outside callbacks."""
+    if not _later(signum, frame):
+        signal.default_int_handler(signum, frame)
 
 
 def worker_init() -> None:

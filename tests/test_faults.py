@@ -251,6 +251,53 @@ def test_sigterm_stops_check_and_its_workers_with_143(tmp_path):
         assert read.status == "interrupted" and read.metadata["reason"] == "stopped by SIGTERM"
 
 
+#: A signal to this process while numba's compiler is inside llvmlite's object-cache callback
+#: (called from LLVM's C++ for each function compiled or loaded), then Python instructions
+#: in the callback after it: the handler runs there.
+SIGNAL_IN_A_CALLBACK = """
+import signal, sys
+from numba.core import codegen
+from escortctl import interrupts
+
+hook, calls = codegen.CPUCodeLibrary._object_compiled_hook.__func__, []
+
+def compiled_hook(cls, ll_module, buf):
+    if not calls:
+        calls.append(1)
+        signal.raise_signal(getattr(signal, sys.argv[1]))
+        sum(range(1000))
+    return hook(cls, ll_module, buf)
+
+codegen.CPUCodeLibrary._object_compiled_hook = classmethod(compiled_hook)
+from numba import njit
+
+@njit
+def twice(x):
+    return 2 * x
+
+with interrupts.sigterm_as_interrupt():
+    try:
+        twice(1.0)
+        print("not interrupted")
+    except KeyboardInterrupt as exc:
+        print(type(exc).__name__, "after the compile:", twice(2.0))
+"""
+
+
+@pytest.mark.parametrize("name, raised", [("SIGTERM", "Terminated"),
+                                          ("SIGINT", "KeyboardInterrupt")])
+def test_a_signal_inside_numbas_callback_is_raised_after_it(name, raised):
+    # ctypes prints an exception raised inside a callback as "Exception ignored", with a
+    # traceback, and drops it: a sweep's worker loading the kernel went on as if no SIGTERM
+    # had come. The handler waits for the callback to return to LLVM, then raises.
+    pytest.importorskip("numba")
+    done = subprocess.run([sys.executable, "-c", SIGNAL_IN_A_CALLBACK, name],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout == f"{raised} after the compile: 4.0\n"
+    assert done.stderr == ""
+
+
 # ------------------------------------------------------------------ outputs over inputs
 
 
