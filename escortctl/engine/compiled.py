@@ -221,9 +221,10 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     chunk = variant(n, run.variant)
     from escortctl.engine import jit, kernel
 
-    # The every-core variant's slices; the one-core variant ignores them, and asking numba
-    # starts its threading layer (4 ms), which a one-core run never uses.
-    cores = np.int64(jit.threads() if chunk is kernel.chunk_parallel else 1)
+    # The every-core variant's slices; None for the one-core variant, which numba prunes the
+    # every-core code by (and asking numba starts its threading layer, 4 ms, which a one-core
+    # run never uses).
+    cores = np.int64(jit.threads()) if chunk is kernel.chunk_parallel else None
     settings = kernel_params(problem)
     wires = _wiring(topology)
     totals = Totals(run.peak_speed, run.peak_turn, run.saturated_steps, first_saturation,

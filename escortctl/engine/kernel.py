@@ -40,6 +40,9 @@ same code, compiled without ``parallel``) spares small teams the threads.
 
 from __future__ import annotations
 
+import types
+from typing import Any
+
 import numpy as np
 
 from escortctl.engine import cells, probing, proximity, tally
@@ -273,14 +276,20 @@ def _restore(current, pose, estimate, td_position, td_rate):
                 td_rate[b, i, c] = current[3][b, i, c]
 
 
-_serial = njit(nogil=True, error_model="numpy")(_chunk)
+def _named(function: Any, name: str) -> Any:
+    """``function`` again, under ``name``: numba keeps one cache entry per Python function
+    (by its qualified name and first line), so each variant is compiled from a copy of
+    :func:`_chunk` of its own. (Until 2026-12-18 the one-core variant was a cached function
+    that called an uncached ``_chunk``, which LLVM then optimised and emitted twice: 4-5 s of
+    its first compile.)"""
+    copy = types.FunctionType(function.__code__, function.__globals__, name,
+                              function.__defaults__, function.__closure__)
+    copy.__qualname__, copy.__doc__ = name, function.__doc__
+    copy.__module__ = function.__module__
+    return copy
 
 
-@njit(cache=True, nogil=True, error_model="numpy")
-def chunk_serial(start, stop, state, target, wiring, params, totals, frames, bodies, cores):
-    """:func:`_chunk` on one core (a separate cached function: numba keeps one cache entry per
-    Python function, so the two variants cannot share ``_chunk``'s); ``cores`` is ignored."""
-    return _serial(start, stop, state, target, wiring, params, totals, frames, bodies, None)
-
-
+#: :func:`_chunk` on one core, for teams under ``PARALLEL_FROM`` robots: called with
+#: ``cores=None``, which numba prunes the every-core code by.
+chunk_serial = njit(cache=True, nogil=True, error_model="numpy")(_named(_chunk, "chunk_serial"))
 chunk_parallel = njit(cache=True, nogil=True, parallel=PRANGE_ONLY, error_model="numpy")(_chunk)
