@@ -430,7 +430,10 @@ def relist(b: int, k: int, pose: np.ndarray, near: np.ndarray, search: Search, b
     return theta
 
 
-@njit(cache=True, error_model="numpy")
+# Inlined (here and below): compiled as functions of their own, their callees' code went
+# through LLVM once more in them, 2.4-2.5 s of each variant's first compile; a call a step
+# and member, so their array arguments' reference counts do not matter.
+@njit(cache=True, inline="always", error_model="numpy")
 def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
             dt: float, target: tuple[float, float, float, float, float], search: Search,
             bodies: tuple, fresh: bool) -> None:
@@ -441,7 +444,7 @@ def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.nda
           target, search)
 
 
-@njit(error_model="numpy")
+@njit(inline="always", error_model="numpy")
 def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
                      dt: float, target: tuple[float, float, float, float, float],
                      search: Search, bodies: tuple, fresh: bool) -> None:
