@@ -85,7 +85,9 @@ def assert_same_run(a: tuple[engine.Result, list[engine.Frame]],
 def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
     full = scenario.load(path).problem
     last_failure = max((step * full.dt for _, step in full.imperfections.failures), default=0)
-    duration = min(full.duration, max(5.0, last_failure + 3.0))
+    # 3 s: the transient, where the commands are largest and saturate, and any failure with
+    # 2 s after it (5 s and 3 s until 2026-12-18: the numpy runs are a fifth of the suite's CPU)
+    duration = min(full.duration, max(3.0, last_failure + 2.0))
     loaded = scenario.load(path, [f"simulation.duration={duration:g}", "criteria.after=2"])
     gap = engine.unavailable(loaded.problem, "compiled")
     if gap:
