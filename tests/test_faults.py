@@ -292,7 +292,9 @@ def test_a_signal_inside_numbas_callback_is_raised_after_it(name, raised):
     # had come. The handler waits for the callback to return to LLVM, then raises.
     pytest.importorskip("numba")
     done = subprocess.run([sys.executable, "-c", SIGNAL_IN_A_CALLBACK, name],
-                          capture_output=True, text=True, timeout=120)
+                          capture_output=True, text=True, timeout=120,
+                          # a child of a non-interactive shell may inherit an ignored SIGINT
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert done.returncode == 0, done.stderr
     assert done.stdout == f"{raised} after the compile: 4.0\n"
     assert done.stderr == ""

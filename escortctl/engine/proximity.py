@@ -430,10 +430,7 @@ def relist(b: int, k: int, pose: np.ndarray, near: np.ndarray, search: Search, b
     return theta
 
 
-# Inlined (here and below): compiled as functions of their own, their callees' code went
-# through LLVM once more in them, 2.4-2.5 s of each variant's first compile; a call a step
-# and member, so their array arguments' reference counts do not matter.
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")  # (see rebuild_parallel)
 def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
             dt: float, target: tuple[float, float, float, float, float], search: Search,
             bodies: tuple, fresh: bool) -> None:
@@ -448,7 +445,9 @@ def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.nda
 def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
                      dt: float, target: tuple[float, float, float, float, float],
                      search: Search, bodies: tuple, fresh: bool) -> None:
-    """:func:`rebuild` on every core (:func:`build_parallel`); not cached (see :data:`build`)."""
+    """:func:`rebuild` on every core (:func:`build_parallel`); not cached (see :data:`build`).
+    Both are inlined: compiled on their own, their callees' code went through LLVM once more
+    in them (2.4-2.5 s of each variant's first compile)."""
     theta = relist(b, k, pose, near, search, bodies, fresh)
     build_parallel(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt,
                    theta, target, search)
