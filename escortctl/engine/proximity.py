@@ -434,8 +434,7 @@ def relist(b: int, k: int, pose: np.ndarray, near: np.ndarray, search: Search, b
 def rebuild(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocity: np.ndarray,
             dt: float, target: tuple[float, float, float, float, float], search: Search,
             bodies: tuple, fresh: bool) -> None:
-    """Build member b's lists at step k on one core (:func:`build`, theta by :func:`relist`);
-    the kernel's every-core variant builds them on every core (:func:`build_parallel`)."""
+    """Build member b's lists at step k on one core (:func:`build`, theta by :func:`relist`)."""
     theta = relist(b, k, pose, near, search, bodies, fresh)
     build(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt, theta,
           target, search)
@@ -446,8 +445,7 @@ def rebuild_parallel(b: int, k: int, pose: np.ndarray, near: np.ndarray, velocit
                      dt: float, target: tuple[float, float, float, float, float],
                      search: Search, bodies: tuple, fresh: bool) -> None:
     """:func:`rebuild` on every core (:func:`build_parallel`); not cached (see :data:`build`).
-    Both are inlined: compiled on their own, their callees' code went through LLVM once more
-    in them (2.4-2.5 s of each variant's first compile)."""
+    Both inlined: on their own, their callees went through LLVM again in them (2.4-2.5 s)."""
     theta = relist(b, k, pose, near, search, bodies, fresh)
     build_parallel(b, k, pose, bodies.radius, bodies.closest, bodies.last_pair, velocity, dt,
                    theta, target, search)
