@@ -17,11 +17,13 @@ to stop it, and neither dies with a traceback.
 
 A signal that lands while numba's compiler is inside one of llvmlite's ctypes callbacks (its
 object cache's, called from LLVM's C++ as each function is compiled or loaded from the disk
-cache) is handled once the callback has returned: an exception raised inside a ctypes
-callback is printed as "Exception ignored on calling ctypes callback function", with a
-traceback, and dropped, so the run would go on as if no signal had come. Inside
-:func:`sigterm_as_interrupt` this holds for SIGINT (Ctrl-C) too, which Python's own handler
-would raise there.
+cache), or inside a finalizer (``__del__``: llvmlite's objects have them, and a compile frees
+thousands), is handled once that has returned: an exception raised there is printed as
+"Exception ignored ...", with a traceback, and dropped, so the run would go on as if no
+signal had come. This holds for SIGINT (Ctrl-C) too, inside :func:`sigterm_as_interrupt` and
+in a worker, where Python's own handler would raise there. The signal is handled a few
+milliseconds later (:func:`_later`); should the block have ended by then, the handler after
+it takes it (SIGTERM's default ends the process, as it would have).
 """
 
 from __future__ import annotations
@@ -42,9 +44,10 @@ SIGTERM_REASON = "stopped by SIGTERM"
 _received: list[int] = []
 _armed = [True]  # False in an idle worker process
 #: The ctypes callbacks (llvmlite's, by file and function) inside which a signal handler must
-#: not raise: ctypes would print the exception and drop it.
+#: not raise: ctypes would print the exception and drop it. Nor inside a finalizer.
 _CALLBACKS = {("executionengine.py", "_raw_object_cache_notify"),
               ("executionengine.py", "_raw_object_cache_getbuffer")}
+_FINALIZER = "__del__"
 
 
 class Terminated(KeyboardInterrupt):
@@ -57,21 +60,24 @@ def received_sigterm() -> bool:
 
 
 def in_a_callback(frame: FrameType | None) -> bool:
-    """Whether ``frame`` runs inside one of the ctypes callbacks of :data:`_CALLBACKS`."""
+    """Whether ``frame`` runs inside one of the ctypes callbacks of :data:`_CALLBACKS` or a
+    finalizer, where an exception would be printed and dropped."""
     while frame is not None:
         code = frame.f_code
-        if (os.path.basename(code.co_filename), code.co_name) in _CALLBACKS:
+        if (code.co_name == _FINALIZER
+                or (os.path.basename(code.co_filename), code.co_name) in _CALLBACKS):
             return True
         frame = frame.f_back
     return False
 
 
 def _later(signum: int, frame: FrameType | None) -> bool:
-    """Inside a callback, have ``signum`` marked as arrived again in a millisecond, and say
+    """Inside a callback, have ``signum`` marked as arrived again a millisecond or so later
+    (the other thread also waits for the GIL, up to Python's switch interval, 5 ms), and say
     so. The mark comes from another thread: marked from here, the handler would run again at
-    once, inside this one, still in the callback. By then the callback has returned to LLVM
-    (which runs without the GIL), and the handler runs in the Python code that called LLVM,
-    where its exception propagates; were it still in the callback, it would wait again."""
+    once, inside this one, still in the callback. By then the callback has returned to LLVM,
+    and the handler runs in the Python code after it, where its exception propagates; were it
+    still in the callback, it would wait again."""
     if not in_a_callback(frame):
         return False
     threading.Thread(target=_mark_again, args=(signum,), daemon=True).start()
@@ -80,7 +86,10 @@ def _later(signum: int, frame: FrameType | None) -> bool:
 
 def _mark_again(signum: int) -> None:
     time.sleep(0.001)
-    _thread.interrupt_main(signum)
+    if callable(signal.getsignal(signum)):
+        _thread.interrupt_main(signum)
+    else:  # the block has ended, and its handler with it: the signal as the process gets it
+        os.kill(os.getpid(), signum)
 
 
 def _handler(signum: int, frame: FrameType | None) -> None:
@@ -115,7 +124,7 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
-        if own_sigint:
+        if own_sigint and signal.getsignal(signal.SIGINT) is _interrupt:
             signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
@@ -127,10 +136,14 @@ def _interrupt(signum: int, frame: FrameType | None) -> None:
 
 def worker_init() -> None:
     """The initializer of a worker process: SIGTERM is handled as in the main process, but
-    only inside :func:`armed` (a forked worker would otherwise inherit an armed handler)."""
+    only inside :func:`armed` (a forked worker would otherwise inherit an armed handler);
+    Ctrl-C, which reaches the workers through the process group, as Python handles it, but
+    never inside a callback."""
     _received.clear()
     _armed[0] = False
     signal.signal(signal.SIGTERM, _handler)
+    if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _interrupt)
 
 
 @contextmanager

@@ -251,53 +251,102 @@ def test_sigterm_stops_check_and_its_workers_with_143(tmp_path):
         assert read.status == "interrupted" and read.metadata["reason"] == "stopped by SIGTERM"
 
 
-#: A signal to this process while numba's compiler is inside llvmlite's object-cache callback
-#: (called from LLVM's C++ for each function compiled or loaded), then Python instructions
-#: in the callback after it: the handler runs there.
+#: A signal to this process while numba is inside one of llvmlite's object-cache callbacks
+#: (called from LLVM's C++ as a function is compiled, or loaded from the disk cache), for
+#: the module of ``twice`` (a cached function in a file of its own), then Python
+#: instructions in the callback after it: the handler runs there.
 SIGNAL_IN_A_CALLBACK = """
 import signal, sys
 from numba.core import codegen
 from escortctl import interrupts
 
-hook, calls = codegen.CPUCodeLibrary._object_compiled_hook.__func__, []
+name, where = sys.argv[1], sys.argv[2]
 
-def compiled_hook(cls, ll_module, buf):
-    if not calls:
-        calls.append(1)
-        signal.raise_signal(getattr(signal, sys.argv[1]))
+def signalled(cls, ll_module, *rest):
+    if "twice" in ll_module.name:
+        signal.raise_signal(getattr(signal, name))
         sum(range(1000))
-    return hook(cls, ll_module, buf)
+    return hook(cls, ll_module, *rest)
 
-codegen.CPUCodeLibrary._object_compiled_hook = classmethod(compiled_hook)
-from numba import njit
-
-@njit
-def twice(x):
-    return 2 * x
+if where != "none":
+    hook = getattr(codegen.CPUCodeLibrary, where).__func__
+    setattr(codegen.CPUCodeLibrary, where, classmethod(signalled))
+import doubling
 
 with interrupts.sigterm_as_interrupt():
     try:
-        twice(1.0)
+        doubling.twice(1.0)
+        for _ in range(10**7):  # (up to a second or so of Python after the call)
+            pass
         print("not interrupted")
     except KeyboardInterrupt as exc:
-        print(type(exc).__name__, "after the compile:", twice(2.0))
+        print(type(exc).__name__, "after it:", doubling.twice(2.0))
 """
 
 
 @pytest.mark.parametrize("name, raised", [("SIGTERM", "Terminated"),
                                           ("SIGINT", "KeyboardInterrupt")])
-def test_a_signal_inside_numbas_callback_is_raised_after_it(name, raised):
+@pytest.mark.parametrize("where", ["_object_compiled_hook", "_object_getbuffer_hook"],
+                         ids=["compiled", "loaded"])
+def test_a_signal_inside_numbas_callback_is_raised_after_it(tmp_path, name, raised, where):
     # ctypes prints an exception raised inside a callback as "Exception ignored", with a
     # traceback, and drops it: a sweep's worker loading the kernel went on as if no SIGTERM
-    # had come. The handler waits for the callback to return to LLVM, then raises.
+    # had come. The handler waits for the callback to return to LLVM, then raises (a few
+    # milliseconds later: the child runs Python long after the call, to see it raised).
     pytest.importorskip("numba")
-    done = subprocess.run([sys.executable, "-c", SIGNAL_IN_A_CALLBACK, name],
-                          capture_output=True, text=True, timeout=120,
-                          # a child of a non-interactive shell may inherit an ignored SIGINT
-                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    (tmp_path / "doubling.py").write_text(
+        "from numba import njit\n\n\n@njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    environment = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
+                   "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path])}
+
+    def child(where: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run([sys.executable, "-c", SIGNAL_IN_A_CALLBACK, name, where],
+                              capture_output=True, text=True, timeout=120, env=environment,
+                              # a non-interactive shell's child may inherit an ignored SIGINT
+                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+    if where == "_object_getbuffer_hook":  # cached first, so that the next process loads it
+        assert child("none").stdout == "not interrupted\n"
+    done = child(where)
     assert done.returncode == 0, done.stderr
-    assert done.stdout == f"{raised} after the compile: 4.0\n"
+    assert done.stdout == f"{raised} after it: 4.0\n"
     assert done.stderr == ""
+
+
+#: Ctrl-C while a finalizer runs (llvmlite's objects have them; a compile frees thousands), in
+#: a command's block or in a worker of a pool.
+SIGNAL_IN_A_FINALIZER = """
+import contextlib, signal, sys
+from escortctl import interrupts
+
+class Held:
+    def __del__(self):
+        signal.raise_signal(signal.SIGINT)
+        sum(range(1000))
+
+if sys.argv[1] == "worker":
+    interrupts.worker_init()
+    block = contextlib.nullcontext()
+else:
+    block = interrupts.sigterm_as_interrupt()
+with block:
+    try:
+        held = Held()
+        del held
+        for _ in range(10**7):
+            pass
+        print("not interrupted")
+    except KeyboardInterrupt as exc:
+        print(type(exc).__name__)
+"""
+
+
+@pytest.mark.parametrize("where", ["command", "worker"])
+def test_ctrl_c_inside_a_finalizer_is_raised_after_it(where):
+    done = subprocess.run([sys.executable, "-c", SIGNAL_IN_A_FINALIZER, where],
+                          capture_output=True, text=True, timeout=60,
+                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    assert (done.returncode, done.stdout, done.stderr) == (0, "KeyboardInterrupt\n", "")
 
 
 # ------------------------------------------------------------------ outputs over inputs
