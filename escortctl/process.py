@@ -21,6 +21,15 @@ from typing import Any, NoReturn
 BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "GOTO_NUM_THREADS", "OMP_NUM_THREADS")
 
 
+def major_minor(version: str) -> tuple[int, int] | None:
+    """(major, minor) of a version string such as ``"2.14.4"``; None when it does not begin
+    with two numbers (for the checks of the versions whose private parts escortctl uses)."""
+    parts = version.split(".")[:2]
+    if len(parts) != 2 or not all(part.isdigit() for part in parts):
+        return None
+    return int(parts[0]), int(parts[1])
+
+
 def one_blas_thread() -> None:
     """One BLAS thread, unless the user chose a number: set before numpy is first imported
     (the commands import it), since OpenBLAS reads it when it loads.
@@ -202,10 +211,7 @@ class _NoPluginLoader:
         if name != self.NAME or self.given_back:
             return None
         version = getattr(sys.modules.get("pydantic.version"), "VERSION", "")
-        try:
-            read = tuple(int(part) for part in version.split(".")[:2]) in PLUGIN_LOADERS_READ
-        except ValueError:
-            read = False
+        read = major_minor(version) in PLUGIN_LOADERS_READ
 
         if not read or os.environ.get("PYDANTIC_DISABLE_PLUGINS") not in ALL_PLUGINS_OFF:
             return None

@@ -75,9 +75,10 @@ LIGHT_LOAD_UP_TO = (0, 68)
 def loads_lightly() -> bool:
     """Whether this process's numba loads cached functions without its refresh (numba up to
     :data:`LIGHT_LOAD_UP_TO`; ``_load_without_refresh``)."""
-    version = sys.modules["numba"].__version__ if "numba" in sys.modules else ""
-    parts = tuple(int(part) for part in version.split(".")[:2] if part.isdigit())
-    return len(parts) == 2 and parts <= LIGHT_LOAD_UP_TO
+    from escortctl.process import major_minor
+
+    found = major_minor(sys.modules["numba"].__version__ if "numba" in sys.modules else "")
+    return found is not None and found <= LIGHT_LOAD_UP_TO
 
 
 #: Why the compiled engine cannot run here ("" when it can).
