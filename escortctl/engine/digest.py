@@ -28,9 +28,9 @@ from escortctl.version import __version__
 
 #: The files, relative to the package, whose code or constants numba compiles into the engine.
 COMPILED_FILES = ("engine/kernel.py", "engine/passes.py", "engine/twins.py",
-                  "engine/proximity.py", "engine/probing.py", "engine/cells.py", "engine/tally.py",
-                  "engine/contract.py", "engine/jit.py", "method/hfunction.py",
-                  "method/angles.py")
+                  "engine/proximity.py", "engine/listing.py", "engine/probing.py",
+                  "engine/cells.py", "engine/tally.py", "engine/contract.py", "engine/jit.py",
+                  "method/hfunction.py", "method/angles.py")
 
 
 @cache

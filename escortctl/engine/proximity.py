@@ -101,13 +101,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from escortctl.engine.cells import RUNS, SLACK, index, pseudo_angle, query, query_once, sample
+from escortctl.engine.cells import RUNS, SLACK, index, query_once, sample
 from escortctl.engine.jit import PRANGE_ONLY, njit, prange
+from escortctl.engine.listing import BLOCK, LISTED, list_block, polar_block
 
 #: Teams of at most this many robots are measured over all pairs each step.
 ALL_PAIRS_UP_TO = 16
-#: Robots listed per robot; a longer list is scanned through its runs instead.
-LISTED = 32
 #: A rebuild costs about this many list entries scanned, per robot, and a step without lists
 #: (a new index, searched directly) about DIRECT_COST (for :func:`retune`; measured in the
 #: kernel on the benchmark's rings, bench/separation.py and bench/RESULTS.md).
@@ -226,32 +225,21 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
     the index alone, to be searched at this very step (:mod:`~escortctl.engine.probing`).
     Non-finite positions leave nothing to search (the step fails on them anyway)."""
     n = pose.shape[1]
-    cx, cy, vx, vy, spin = target
+    cx, cy, _, _, spin = target
     allowance, cutoff, disc = search.allowance[b], search.cutoff[b], search.disc
-    rho, angle, run_count = search.rho[b], search.angle[b], search.run_count[b]
-    runs, reference, order = search.runs[b], search.reference[b], search.order[b]
-    listing, length, ordered = search.listing[b], search.length[b], search.sorted[b]
-    drift = search.drift
+    run_count, length, drift = search.run_count[b], search.length[b], search.drift
+    rho, angle, reference = search.rho[b], search.angle[b], search.reference[b]
     direct = theta == 0.0
     # No array expressions here: with parallel=True each would be a loop on every core of
-    # its own, and their starts cost more than the work (a build has 2 such loops, not 9).
+    # its own, and their starts cost more than the work. The passes over the robots are
+    # calls, a block of robots each (escortctl.engine.listing: why); the rest is serial.
     rho_min, rho_max, finite = np.inf, 0.0, 0
-    for i in prange(n):
-        dx, dy = pose[b, i, 0] - cx, pose[b, i, 1] - cy
-        r = math.sqrt(dx * dx + dy * dy)
-        rho[i], angle[i] = r, pseudo_angle(dx, dy)
-        reference[i, 0], reference[i, 1] = dx, dy
-        rho_min = min(rho_min, r)  # reductions, safe across threads
-        rho_max = max(rho_max, r)
-        finite += 1 if r < np.inf else 0
-        # The robot's speed in the identity, and relative to the target's frame:
-        # u_i = v_i - (v_t + w_d x (q_i - c_b)). (Not finite: 0; the step fails anyway.)
-        ux, uy = velocity[b, i, 0], velocity[b, i, 1]
-        still = math.sqrt(ux * ux + uy * uy)
-        ux, uy = ux - vx + spin * dy, uy - vy - spin * dx
-        turning = math.sqrt(ux * ux + uy * uy)
-        drift[0, i] = still if still < np.inf else 0.0
-        drift[1, i] = turning if turning < np.inf else 0.0
+    for block in prange((n + BLOCK - 1) // BLOCK):
+        low, high, count = polar_block(b, np.int64(block), pose, velocity, target, rho,
+                                       angle, reference, drift)
+        rho_min = min(rho_min, low)  # reductions, safe across threads
+        rho_max = max(rho_max, high)
+        finite += count
     still, turning = sample(drift[0], 0.5), sample(drift[1], 0.5)
     carried = turning < still
     typical = turning if carried else still
@@ -283,7 +271,7 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
     else:  # the run's first step: m_i unknown, bounded by a gap to a robot nearby
         index(b, n, (rho_max - rho_min) / math.sqrt(n), pose, radius, search)
         limit = np.inf
-        for i in prange(n):  # (np.int64: as in probing._probe_all)
+        for i in range(n):  # (once a run, on one core)
             disc[i] = _seed(b, np.int64(i), pose, radius, search)  # a gap: U bounds the least
             cutoff[i] = min(closest[b, i], disc[i])
             limit = min(limit, disc[i])
@@ -308,40 +296,11 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
     index(b, n, search.reach[b], pose, drift[0], search)
     if direct:
         return
-    geometry, bands, base, low, scale, start = (search.frame[b], search.bands[b],
-                                                search.band_base[b], search.band_low[b],
-                                                search.band_scale[b], search.start[b])
-    # Per robot, into ``found``: the entries a scan reads (the list, or its runs when it is
-    # long), and those within the cutoffs alone (with the largest radius). Summed after the
-    # loop, not as reductions in it: numba copies every statement a reduction depends on,
-    # each with the function's whole scope, which made this loop's parallel compile slow.
+    for block in prange((n + BLOCK - 1) // BLOCK):
+        list_block(b, np.int64(block), pose, radius, widest, slack, search)
+    # Summed after the loop, not as reductions in it: numba copies every statement a
+    # reduction depends on, each with the function's whole scope (slow to compile).
     counts = search.found
-    for i in prange(n):
-        count = query(rho[i], angle[i], disc[i], geometry, bands, base, low, scale, start,
-                       runs[i])
-        run_count[i] = count
-        # The list: the robots of those cells that meet (L) with their own allowance.
-        x, y = pose[b, i, 0], pose[b, i, 1]
-        own = (cutoff[i] + allowance[i] + radius[i] + slack) * (1.0 + SLACK)
-        bare = (cutoff[i] + radius[i] + widest) ** 2  # (L) without the allowances, about
-        m, row, candidates, inner = 0, listing[i], 0, 0
-        for r in range(count):
-            # Slices, so that numba knows the indices are not negative (no wrap-around).
-            a, z = runs[i, r, 0], runs[i, r, 1]
-            candidates += z - a
-            robots, near = order[a:z], ordered[a:z]
-            for t in range(z - a):
-                dx, dy = near[t, 0] - x, near[t, 1] - y
-                reach = own + near[t, 2] * (1.0 + SLACK)
-                # Branch-free (about one in four is kept: a branch would be mispredicted):
-                # every candidate is written, and kept by counting it; beyond LISTED the
-                # row wraps around, and the list is not used.
-                row[m % LISTED] = robots[t]
-                d2 = dx * dx + dy * dy
-                m += (d2 <= reach * reach) & (robots[t] != i)
-                inner += (d2 <= bare) & (robots[t] != i)
-        length[i] = m if m < LISTED else -1  # a full list may have lost its last entry
-        counts[i, 0], counts[i, 1] = m if m < LISTED else candidates, inner
     listed, core = 0, 0
     for i in range(n):
         listed += counts[i, 0]
