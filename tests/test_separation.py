@@ -122,6 +122,13 @@ def rotation(angle: float) -> np.ndarray:
     return np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
 
 
+def allocate(n: int) -> proximity.Search:
+    """A :class:`~escortctl.engine.proximity.Search` for one team of n robots, allocated as
+    the kernel allocates it (``defer`` given, not left to its default): the same types, so
+    the compiled code the kernel caches is loaded, not compiled again for the tests (3 s)."""
+    return proximity.allocate(1, n, False)
+
+
 def search_check(seed: int, n: int, theta: float, spin: float = 0.0) -> None:
     """Build the compiled search on a random team, move every robot within its allowance,
     and check that each robot finds exactly its nearest gap whenever it is at most its
@@ -142,7 +149,7 @@ def search_check(seed: int, n: int, theta: float, spin: float = 0.0) -> None:
     if spin:  # the frame's velocity field, and a little each robot's own
         relative = points[0] - centre
         velocity = drift + spin * relative @ rotation(np.pi / 2) + 0.01 * velocity
-    search = proximity.allocate(1, n)
+    search = allocate(n)
     proximity.build(0, 0, pose, radii, totals.closest, totals.last_pair, velocity[None], dt,
                     theta, (*centre, *(drift if spin else 0 * drift), spin), search)
     assert search.carried[0] == (spin != 0) and search.direct[0] == (theta == 0)
@@ -226,20 +233,23 @@ def follow(path, velocity, target, radii: np.ndarray, steps: int, spin: float,
     how many times the lists were built."""
     n = len(radii)
     totals = bodies.allocate(radii, 1)
-    search = proximity.allocate(1, n)
+    search = allocate(n)
+    # rebuild is inlined into the kernel, so never compiled on its own: its Python body
+    # calls the compiled relist and build, as the kernel's code does.
+    rebuild = getattr(proximity.rebuild, "py_func", proximity.rebuild)
     near = np.full((1, n), np.inf)  # (folded by measure_and_check already)
     for k in range(steps):
         pose = np.concatenate([path(k), np.zeros((n, 1))], axis=1)[None]
         (cx, cy), (vx, vy) = target(k)
         frame, guess = (cx, cy, vx, vy, spin), velocity(k)[None]
         if k == 0:
-            proximity.rebuild(0, 0, pose, near, guess, dt, frame, search, totals, True)
+            rebuild(0, 0, pose, near, guess, dt, frame, search, totals, True)
         else:
             out = 1
             if not search.direct[0] and proximity.carry(0, k, cx, cy, dt, search):
                 out = outgrown(pose, search)
             if proximity.due(0, pose, out, totals, search):
-                proximity.rebuild(0, k, pose, near, guess, dt, frame, search, totals, False)
+                rebuild(0, k, pose, near, guess, dt, frame, search, totals, False)
         totals.last_pair[0] = measure_and_check(pose, radii, totals, search)
     return int(totals.tuning[0, 1])
 
@@ -346,7 +356,7 @@ def test_a_direct_search_across_empty_bands_finds_every_partner(seed):
     totals = bodies.allocate(radii, 1)
     totals.closest[...] = gaps.min(axis=2) * rng.uniform(0.5, 3.0, (1, n))
     totals.last_pair[0] = np.unravel_index(np.argmin(gaps[0]), (n, n))
-    search = proximity.allocate(1, n)
+    search = allocate(n)
     proximity.build(0, 0, pose, radii, totals.closest, totals.last_pair, np.zeros((1, n, 2)),
                     1e-3, 0.0, (0.0, 0.0, 0.0, 0.0, 0.0), search)
     bands = search.bands[0]
@@ -379,7 +389,7 @@ def test_robots_all_at_one_distance_from_the_target_are_measured(theta):
     pose = np.concatenate([points, np.zeros((n, 1))], axis=1)[None]
     radii = np.zeros(n)
     totals = bodies.allocate(radii, 1)  # the run's first step: no closest pair yet
-    search = proximity.allocate(1, n)
+    search = allocate(n)
     proximity.build(0, 0, pose, radii, totals.closest, totals.last_pair, np.zeros((1, n, 2)),
                     1e-3, theta, (0.0, 0.0, 0.0, 0.0, 0.0), search)
     assert search.bands[0] == 1
@@ -426,7 +436,7 @@ def test_the_pseudo_angle_orders_bearings_and_changes_no_faster():
 def indexed(points: np.ndarray, h: float) -> proximity.Search:
     """The cell index of ``points`` (n, 2) about the origin, for queries of reach h."""
     n = points.shape[0]
-    search = proximity.allocate(1, n)
+    search = allocate(n)
     search.rho[0] = np.hypot(points[:, 0], points[:, 1])
     search.angle[0] = [getattr(cells.pseudo_angle, "py_func", cells.pseudo_angle)(x, y)
                        for x, y in points]
