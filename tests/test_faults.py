@@ -262,8 +262,11 @@ from escortctl import interrupts
 
 name, where = sys.argv[1], sys.argv[2]
 
+fired = []
+
 def signalled(cls, ll_module, *rest):
-    if "twice" in ll_module.name:
+    if "twice" in ll_module.name and not fired:  # once: the handler's call may load it again
+        fired.append(True)
         signal.raise_signal(getattr(signal, name))
         sum(range(1000))
     return hook(cls, ll_module, *rest)
