@@ -16,7 +16,17 @@ import pytest
 
 from escortctl import engine, scenario
 from escortctl import run as runner
-from escortctl.engine import compiled, jit, kernel, passes, probing, proximity, tally, twins
+from escortctl.engine import (
+    compiled,
+    jit,
+    kernel,
+    listing,
+    passes,
+    probing,
+    proximity,
+    tally,
+    twins,
+)
 from escortctl.method.estimator import Estimator
 from escortctl.problem import Problem
 
@@ -1048,7 +1058,8 @@ def test_no_cached_function_but_the_kernel_reaches_a_parallel_one():
         return False
 
     entry = {id(kernel.chunk_serial), id(kernel.chunk_parallel)}
-    cached = [d for module in (kernel, passes, twins, proximity, probing, cells, tally)
+    cached = [d for module in (kernel, passes, twins, proximity, listing, probing, cells,
+                                 tally)
               for d in vars(module).values()
               if isinstance(d, CPUDispatcher) and not isinstance(d._cache, NullCache)]
     assert len(cached) > 20 and entry <= {id(d) for d in cached}

@@ -8,9 +8,10 @@ here, in both of the build's variants: on one core the blocks run in turn, on ev
 (``proximity.build_parallel``) in a parallel loop. numba compiles these functions once, for
 the one-core variant, and the every-core variant links them in: a parallel loop that held
 the robots' code itself made numba's parallel lowering type and compile all of it again
-(9.8 s of the every-core variant's first compile for the build; 6.2 s with these calls,
-2026-12-18, bench/RESULTS.md). The blocks share nothing but the reductions their caller
-takes over their results, so the split changes no result.
+(9.8 s of the every-core variant's first compile for the build; 6.2 s with these calls:
+docs/performance.md, bench/RESULTS.md, 2026-12-18). Each robot's numbers depend on its own
+row alone, and what the caller takes over the blocks (a smallest and a largest distance, and
+counts) is the same in any order, so the split changes no result.
 
 ``search`` is :class:`escortctl.engine.proximity.Search` (not imported: proximity imports
 this module).
@@ -28,9 +29,10 @@ from escortctl.engine.jit import njit
 
 #: Robots per call of :func:`polar_block` and :func:`list_block`: enough work per call that
 #: its cost (numba's reference counts of its arrays, well under a microsecond) is lost in
-#: it, and enough blocks that the every-core variant's threads share them evenly (numba
-#: gives each thread a contiguous share of the blocks: 600 robots in blocks of 256 were
-#: 512 on one thread and 88 on the other).
+#: it, and enough blocks that two threads share them about evenly from the every-core
+#: variant's 512 robots on (numba gives each thread a contiguous share of the blocks: 600
+#: robots in blocks of 256 were 512 on one thread and 88 on the other). On many more threads
+#: the shares are coarser (600 robots: 10 blocks); only the speed depends on it.
 BLOCK = 64
 #: Robots listed per robot; a longer list is scanned through its runs instead.
 LISTED = 32

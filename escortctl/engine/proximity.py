@@ -89,9 +89,10 @@ more, down to 0, no lists, when lists cost more per step than searching a new in
 (:data:`DIRECT_COST`); lists are tried again once the robots move less in a step than a
 quarter of their searches' reach. The choice changes speed, never the result.
 
-The kernel's compiled code freezes this module's in, and probing's; its cache folder is keyed
-on these files too (:mod:`escortctl.engine.jit`). Without numba the decorators are no-ops, so
-``tests/test_separation.py`` runs these as plain Python against the reference.
+The kernel's compiled code freezes this module's in, and listing's and probing's; its cache
+folder is keyed on these files too (:mod:`escortctl.engine.jit`). Without numba the
+decorators are no-ops, so ``tests/test_separation.py`` runs these as plain Python against
+the reference.
 """
 
 from __future__ import annotations
@@ -298,8 +299,7 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
         return
     for block in prange((n + BLOCK - 1) // BLOCK):
         list_block(b, np.int64(block), pose, radius, widest, slack, search)
-    # Summed after the loop, not as reductions in it: numba copies every statement a
-    # reduction depends on, each with the function's whole scope (slow to compile).
+    # The robots' counts, summed here (integers: the same in any order).
     counts = search.found
     listed, core = 0, 0
     for i in range(n):
