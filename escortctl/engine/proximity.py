@@ -273,7 +273,7 @@ def _build(b: int, k: int, pose: np.ndarray, radius: np.ndarray, closest: np.nda
         index(b, n, (rho_max - rho_min) / math.sqrt(n), pose, radius, search)
         limit = np.inf
         for i in range(n):  # (once a run, on one core)
-            disc[i] = _seed(b, np.int64(i), pose, radius, search)  # a gap: U bounds the least
+            disc[i] = _seed(b, i, pose, radius, search)  # a gap: U bounds the least
             cutoff[i] = min(closest[b, i], disc[i])
             limit = min(limit, disc[i])
         limit += 2.0 * largest + slack
