@@ -289,9 +289,10 @@ def _about(seconds: float) -> str:
 
 def _first_run(problem: Problem, notice: Callable[[str], None], allow_plain: bool
                ) -> str | None:
-    """"numpy" for a short run on a machine where the kernel was surely never compiled (a
-    first run after an install: :func:`escortctl.engine.compiled.never_compiled`), with the
-    kernel compiling in the background; "compiled" for a small team's, whose kernel then runs
+    """"numpy" for a short run on a machine where the kernel's variant is surely not compiled
+    yet (a first run after an install, or one while that compile goes on:
+    :func:`escortctl.engine.compiled.not_compiled_yet`), with the kernel compiling in the
+    background; "compiled" for a small team's, whose kernel then runs
     as plain Python in this process (:mod:`escortctl.engine.plain`, quicker than numpy for a
     few robots: :func:`escortctl.engine.warm.plain_is_quicker`), when ``allow_plain`` (a
     process of one run: a plain process cannot compile the kernel for a later one). Decided
@@ -299,7 +300,7 @@ def _first_run(problem: Problem, notice: Callable[[str], None], allow_plain: boo
     (:func:`while_compiling`)."""
     from escortctl.engine import compiled, digest, warm
 
-    if not compiled.never_compiled(problem):
+    if not compiled.not_compiled_yet(problem):
         return None
     folder = str(digest.cache_directory())
     if (allow_plain and warm.plain_is_quicker(problem) and _background_compiles()

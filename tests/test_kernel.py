@@ -4,6 +4,7 @@ same failures, and a compile cache that a second process uses."""
 from __future__ import annotations
 
 import contextlib
+import fnmatch
 import importlib.util
 import os
 import subprocess
@@ -530,11 +531,11 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
     loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=0.05",
                                                    "criteria.after=0"])
-    assert compiled.never_compiled(loaded.problem) == (
+    assert compiled.not_compiled_yet(loaded.problem) == (
         importlib.util.find_spec("numba") is not None)
     lossy = scenario.load(ROOT / "scenarios" / "robustness" / "lossy-links.yaml").problem
-    assert not compiled.never_compiled(lossy)  # numpy anyway: nothing to compile for it
-    if not compiled.never_compiled(loaded.problem):
+    assert not compiled.not_compiled_yet(lossy)  # numpy anyway: nothing to compile for it
+    if not compiled.not_compiled_yet(loaded.problem):
         return
 
     def numba_needed(*args: object) -> None:
@@ -550,10 +551,21 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
     assert report.engine == "numpy" and started == [(str(digest.cache_directory()), False)]
     assert "builds in the background" in told[0]
     assert warm.lock_path("elsewhere").parent == digest.cache_directory()  # one lock
-    index = digest.cache_directory() / "some" / "kernel.chunk_serial-1.py311.nbi"
-    index.parent.mkdir(parents=True)
-    index.write_bytes(b"")
-    assert not compiled.never_compiled(loaded.problem)  # perhaps compiled: ask numba
+    # While the first compile goes on, the functions the kernel calls are saved first, and
+    # the other variant may be: this variant is still surely not compiled.
+    folder = digest.cache_directory() / "some"
+    folder.mkdir(parents=True)
+    for name in ("cells.index-162.py311.nbi", "passes.move-173.py311.nbi",
+                 "kernel._restore-265.py311.nbi", "kernel._chunk-61.py311.nbi"):
+        (folder / name).write_bytes(b"")
+    assert compiled.not_compiled_yet(loaded.problem)
+    (folder / "kernel.chunk_serial-1.py311.nbi").write_bytes(b"")
+    assert not compiled.not_compiled_yet(loaded.problem)  # perhaps compiled: ask numba
+    # The names it looks for are numba's for the two variants.
+    for n in (3, compiled.PARALLEL_FROM):
+        entry = compiled.ENTRY_NAMES[compiled.variant_name(n)]
+        index = Path(jit.index_path(compiled.variant(n)))
+        assert fnmatch.fnmatch(index.name, f"kernel.{entry}-*.nbi")
 
 
 #: Small teams the kernel runs as plain Python on a first run (escortctl.engine.plain): the
@@ -845,7 +857,7 @@ def test_a_first_check_of_a_short_scenario_takes_numpy_too_and_says_so(monkeypat
     from escortctl.reports import check
 
     monkeypatch.setenv("ESCORTCTL_BACKGROUND_COMPILE", "1")
-    monkeypatch.setattr(compiled, "never_compiled", lambda problem: False)
+    monkeypatch.setattr(compiled, "not_compiled_yet", lambda problem: False)
     monkeypatch.setattr(compiled, "needs_compiling", lambda problem, chosen=None: True)
     monkeypatch.setattr(compiled, "cache_folder", lambda problem: "/cache/here")
     started: list[str] = []

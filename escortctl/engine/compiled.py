@@ -172,15 +172,25 @@ def stand_in(problem: Problem) -> str | None:
     return None if needs_compiling(problem, ONE_CORE) else ONE_CORE
 
 
-def never_compiled(problem: Problem) -> bool:
-    """Whether the kernel has surely never been compiled on this machine for this version of
-    escortctl (a first run after an install or an upgrade), for a problem it covers: numba is
-    installed, and no numba index file is in the engine's cache folder
-    (:func:`escortctl.engine.digest.cache_directory`).
+#: The names of the kernel's two variants' cached functions (:mod:`escortctl.engine.kernel`):
+#: numba names a function's index file ``kernel.<name>-<line>.py<version>.nbi``, and saves
+#: it once the variant is compiled, after the functions it calls.
+ENTRY_NAMES = {ONE_CORE: "chunk_serial", EVERY_CORE: "_chunk"}
 
-    Found without importing numba (0.3 s, which a first run that takes the numpy engine
-    while the kernel compiles elsewhere would pay for nothing). False means only "perhaps
-    compiled": :func:`needs_compiling` then asks numba.
+
+def not_compiled_yet(problem: Problem) -> bool:
+    """Whether the kernel's variant for ``problem`` is surely not compiled on this machine
+    for this version of escortctl, for a problem it covers: numba is installed, and the
+    engine's cache folder (:func:`escortctl.engine.digest.cache_directory`) holds no index
+    of that variant (:data:`ENTRY_NAMES`). True on a first run after an install or an
+    upgrade, and on the runs made while the first compile goes on in the background, which
+    saves the functions the variant calls first (until 2026-12-18 any index in the folder
+    counted, so a user's second and later runs in that minute took the numpy engine, 5.8-7.1 s
+    of case 4 beside the compile on the AMD machine, instead of the plain kernel's 3.3-3.6 s).
+
+    Found without importing numba (0.3 s, which a run that does not use the compiled kernel
+    would pay for nothing). False means only "perhaps compiled": :func:`needs_compiling`
+    then asks numba.
     """
     import importlib.util
 
@@ -191,7 +201,8 @@ def never_compiled(problem: Problem) -> bool:
     folder = digest.cache_directory()
     if folder is None or importlib.util.find_spec("numba") is None:
         return False
-    return not any(folder.rglob("*.nbi"))
+    entry = ENTRY_NAMES[variant_name(problem.n)]
+    return not any(folder.rglob(f"kernel.{entry}-*.nbi"))
 
 
 def cache_folder(problem: Problem) -> str:

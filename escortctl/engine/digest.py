@@ -12,8 +12,8 @@ when the user sets ``NUMBA_CACHE_DIR``, under theirs. Any change of those files 
 folder, compiled afresh; old folders are only disk space.
 
 This module needs no numba (:mod:`escortctl.engine.jit` applies it to numba's decorators), so
-that a run can tell that the kernel was never compiled here without paying numba's import
-(:func:`escortctl.engine.compiled.never_compiled`).
+that a run can tell that the kernel is not compiled here yet without paying numba's import
+(:func:`escortctl.engine.compiled.not_compiled_yet`).
 """
 
 from __future__ import annotations

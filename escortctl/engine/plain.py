@@ -7,8 +7,9 @@ kernel's own code as plain Python (about 35 us a robot and step here, against th
 engine's 180-220 us a step for three: case 4 in 2.1 s instead of 3.6-4.4 s), and so gives the
 compiled engine's run to the bit, log included; larger teams take numpy. That needs numba
 not imported in this process, decided before :mod:`~escortctl.engine.jit` is imported:
-:func:`ask`, which a first run calls once it has found the cache empty without numba
-(:func:`escortctl.engine.compiled.never_compiled`). No numba here.
+:func:`ask`, which a first run calls once it has found, without numba, no index of the
+kernel in the cache (:func:`escortctl.engine.compiled.not_compiled_yet`; a second run while
+the compile goes on finds none either). No numba here.
 """
 
 from __future__ import annotations
