@@ -245,8 +245,8 @@ def sweep_command(
             sweep, output or run.default_folder(sweep_file), keep_logs=keep_logs, resume=resume,
             overwrite=overwrite, max_work=max_work, workers=jobs, scheduler=scheduler,
             batch_size=batch, engine=engine.value, plots=not no_plots,
-            allow_assumption_violations=allow_assumption_violations,
-            on_progress=None if update is None else lambda done, _total: update(done))
+            allow_assumption_violations=allow_assumption_violations, on_notice=None if quiet
+            else terminal.err, on_progress=None if update is None else lambda d, _t: update(d))
     terminal.echo(results.summary_lines(outcome))
     if outcome.interrupted:
         raise typer.Exit(130)

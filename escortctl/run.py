@@ -342,7 +342,7 @@ def while_compiling(problem: Problem, engine: str, notice: Callable[[str], None]
     :func:`_stand_in`), and what to tell the user when the kernel is not compiled on this
     machine yet. ``background``: a short run under ``auto`` may take numpy while the kernel
     compiles."""
-    from escortctl.engine import compiled, warm
+    from escortctl.engine import compiled
 
     if not compiled.needs_compiling(problem):
         return "compiled", None
@@ -352,10 +352,33 @@ def while_compiling(problem: Problem, engine: str, notice: Callable[[str], None]
         return "compiled", other
     if background and engine == "auto" and _in_background(problem, folder, notice):
         return "numpy", None
-    notice(f"compiling the engine for this machine, once (about "
-           f"{warm.compile_seconds(problem):.0f} s idle, longer on a busy machine); later runs "
-           f"load it from {folder}")
+    notice(_compiling(problem, folder))
     return "compiled", None
+
+
+def _compiling(problem: Problem, folder: str) -> str:
+    """What a run says before it compiles the kernel's variant for ``problem``."""
+    from escortctl.engine import warm
+
+    return (f"compiling the engine for this machine, once (about "
+            f"{warm.compile_seconds(problem):.0f} s idle, longer on a busy machine); later runs "
+            f"load it from {folder}")
+
+
+def compile_notice(problem: Problem, engine: str) -> str:
+    """What to tell the user before work on ``engine`` that compiles the kernel's variant for
+    ``problem`` first, as a run does (:func:`while_compiling`): for ``escortctl sweep`` and
+    ``ec.sweep``, whose batches run in this process or local workers, and wait for the
+    compile without it. "" when nothing is compiled (numpy chosen, or compiled here
+    already); imports numba."""
+    from escortctl.engine import EngineUnavailableError, compiled
+
+    try:
+        if choose_engine(problem, engine) != "compiled" or not compiled.needs_compiling(problem):
+            return ""
+    except EngineUnavailableError:
+        return ""  # (the batches say why)
+    return _compiling(problem, compiled.cache_folder(problem))
 
 
 def run(loaded: LoadedScenario, log_path: Path | None, *,

@@ -357,3 +357,33 @@ def test_sigterm_to_a_sweep_on_workers_keeps_its_rows(tmp_path):
     assert process.returncode == 143, err
     assert "--resume" in err and "Traceback" not in err and "Exception" not in err
     assert 3 <= len(rows_of(out)) < 150
+
+
+def test_a_sweep_that_compiles_the_kernel_first_says_so(tmp_path, monkeypatch):
+    # A first sweep after an install sat at 0/1000 for the compile's minute, saying nothing.
+    from escortctl import run as runner
+    from escortctl.engine import compiled
+
+    path = write(tmp_path, f"""base: {CASE4}
+trials: 2
+vary:
+  control.k1: {{grid: [4, 5]}}
+  simulation.duration: {{grid: [0.2]}}
+  criteria.after: {{grid: [0.1]}}
+""")
+    base = sweep.load(path).base
+    assert runner.compile_notice(base, "numpy") == ""
+    assert runner.compile_notice(base, "auto") == (
+        "" if not compiled.needs_compiling(base) else runner.compile_notice(base, "compiled"))
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem, chosen=None: True)
+    told = runner.compile_notice(base, "auto")
+    assert told.startswith("compiling the engine for this machine, once (about ")
+    assert "later runs load it from" in told
+    done = cli("sweep", str(path), "-o", str(tmp_path / "a"), "--no-plots")
+    assert done.returncode == 0 and told in done.stderr
+    for quiet in (["-q"], ["--engine", "numpy"]):
+        done = cli("sweep", str(path), "-o", str(tmp_path / quiet[-1]), "--no-plots", *quiet)
+        assert done.returncode == 0 and "compiling the engine" not in done.stderr
+    lossy = f"base: {ROOT / 'scenarios' / 'robustness' / 'lossy-links.yaml'}\ntrials: 1\n"
+    assert runner.compile_notice(sweep.load(write(tmp_path, lossy, "l.yaml")).base,
+                                 "auto") == ""  # numpy: nothing to compile

@@ -53,6 +53,7 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
     KeyboardInterrupt
         Ctrl-C (the finished rows stay in ``folder``).
     """
+    from escortctl.api.simulation import _notice
     from escortctl.sweep import results, run, spec
 
     pd = pandas()
@@ -62,7 +63,7 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
         outcome = run.run(loaded, where, keep_logs=keep, resume=resume, overwrite=overwrite,
                           max_work=max_work, workers=jobs, batch_size=batch, engine=engine,
                           allow_assumption_violations=allow_assumption_violations,
-                          plots=plots)
+                          plots=plots, on_notice=_notice)
         if outcome.interrupted:
             raise KeyboardInterrupt
         return pd.read_csv(where / results.RESULTS)

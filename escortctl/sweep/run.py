@@ -73,15 +73,19 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
         overwrite: bool = False, max_work: float = math.inf, workers: int = 1,
         scheduler: str | None = None, batch_size: int = 250, engine: str = "auto",
         allow_assumption_violations: bool = False,
-        on_progress: Callable[[int, int], None] | None = None, plots: bool = True) -> Outcome:
+        on_progress: Callable[[int, int], None] | None = None, plots: bool = True,
+        on_notice: Callable[[str], None] | None = None) -> Outcome:
     """Run the trials of ``sweep`` not yet in ``folder``; see the module docstring.
 
     ``on_progress(done, total)`` is called as rows arrive; ``plots=False`` draws none
-    (:func:`escortctl.sweep` into a temporary folder). Ctrl-C (or SIGTERM) stops the
-    executors; the rows already written stay, and the outcome says ``interrupted``. Before
-    anything is written: :class:`escortctl.files.UsageError` for options that do not fit or an
-    output that is the sweep file or its base, :class:`SweepError` for a sweep of more than
-    ``max_work`` robot-steps (:func:`escortctl.run.work`, from the base scenario).
+    (:func:`escortctl.sweep` into a temporary folder); ``on_notice`` hears, before the first
+    batch, that the kernel compiles first on this machine
+    (:func:`escortctl.run.compile_notice`: a first sweep after an install otherwise shows no
+    progress for the compile's minute). Ctrl-C (or SIGTERM) stops the executors; the rows
+    already written stay, and the outcome says ``interrupted``. Before anything is written:
+    :class:`escortctl.files.UsageError` for options that do not fit or an output that is the
+    sweep file or its base, :class:`SweepError` for a sweep of more than ``max_work``
+    robot-steps (:func:`escortctl.run.work`, from the base scenario).
     """
     import escortctl.run
     from escortctl.sweep import executors
@@ -142,6 +146,11 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
 
     if on_progress is not None:
         on_progress(count, sweep.trials)
+    if on_notice is not None and jobs and sweep.base is not None and not scheduler:
+        # (a scheduler's workers compile on their own machines, in their own caches)
+        told = escortctl.run.compile_notice(sweep.base, engine)
+        if told:
+            on_notice(told)
     interrupted = False
     try:
         if scheduler:
