@@ -875,6 +875,45 @@ def test_a_first_check_of_a_short_scenario_takes_numpy_too_and_says_so(monkeypat
     assert told[0].startswith(f"{case}: the compiled engine is not built on this machine yet:")
 
 
+class _InProcessPool:
+    """concurrent.futures.ProcessPoolExecutor's map, here (for what check gives its workers)."""
+
+    def __init__(self, max_workers: int, initializer: Any = None) -> None:
+        pass
+
+    def __enter__(self) -> _InProcessPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        pass
+
+    def map(self, function: Any, *iterables: Any) -> Any:
+        return map(function, *iterables)
+
+
+def test_the_workers_of_check_j_say_that_they_compile_first(monkeypatch):
+    # `escortctl check a.yaml b.yaml -j 2` on a fresh machine (a CI job) waited for the
+    # compile in silence: its workers, which compile first, now say so.
+    import concurrent.futures
+
+    from escortctl.engine import compiled
+    from escortctl.reports import check
+
+    monkeypatch.setattr(compiled, "needs_compiling", lambda problem, chosen=None: True)
+    monkeypatch.setattr(concurrent.futures, "ProcessPoolExecutor", _InProcessPool)
+    real, engines = runner.simulate, []
+    monkeypatch.setattr(runner, "simulate", lambda problem, **options: engines.append(
+        options["engine"]) or real(problem, **options))
+    told: list[str] = []
+    cases = [str(PAPER / "case-4.yaml"), str(ROOT / "scenarios" / "examples" / "waypoints.yaml")]
+    results = check.check_targets(cases, ["simulation.duration=0.5", "criteria.after=0.2"], 2,
+                                  log=False, on_notice=told.append)
+    assert [r.outcome in (check.PASS, check.FAIL) for r in results] == [True, True]
+    assert engines == ["compiled", "compiled"]  # no numpy for the compile's sake in a worker
+    assert [t.split(": ")[0] for t in told] == cases
+    assert all(": compiling the engine for this machine, once (about " in t for t in told)
+
+
 @needs_numba
 def test_a_process_waits_for_another_compiling_or_loading_the_kernel(tmp_path):
     # numba's cache segfaults when processes compile into it at once (numba #4807, #10128):

@@ -160,7 +160,7 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
                  max_work: float | None = None, engine: str = "auto",
                  allow_assumption_violations: bool = False,
                  on_notice: Callable[[str], None] | None = None,
-                 alone: bool = False) -> TargetResult:
+                 alone: bool = False, background: bool | None = None) -> TargetResult:
     """Validate and run a scenario (on ``engine``; Assumption 3's violations as warnings
     with ``allow_assumption_violations``), keeping its log at ``log_path`` (None: no log),
     and judge it: from the log when there is one (as a log target is), else from the run's
@@ -175,6 +175,8 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
     team whose every-core variant is not built yet takes the one-core variant, the same run
     to the bit, while the other compiles in the background. ``alone``: the process's only
     run, which may take the kernel as plain Python (:mod:`escortctl.engine.plain`).
+    ``background=False`` with ``on_notice``: the kernel compiles first, and ``on_notice``
+    hears that it does (the workers of ``-j``, which print it themselves).
 
     A top-level function, so that ``-j N`` can run it in worker processes.
     """
@@ -182,13 +184,14 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
 
     with interrupts.armed():
         return _run_scenario(path, overrides, log_path, max_work, engine,
-                             allow_assumption_violations, on_notice, alone)
+                             allow_assumption_violations, on_notice, alone,
+                             on_notice is not None if background is None else background)
 
 
 def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
                   max_work: float | None, engine: str, allow: bool,
                   on_notice: Callable[[str], None] | None = None,
-                  alone: bool = False) -> TargetResult:
+                  alone: bool = False, background: bool = False) -> TargetResult:
     from escortctl import run
     from escortctl.engine import EngineUnavailableError
     from escortctl.scenario import load
@@ -206,7 +209,7 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
             run.refuse_special(destination, f"remove it to let check run {path}")
             destination.parent.mkdir(parents=True, exist_ok=True)
         report = run.run(loaded, destination, engine=engine,
-                         compile_in_background=on_notice is not None, allow_stand_in=True,
+                         compile_in_background=background, allow_stand_in=True,
                          allow_plain=alone,
                          on_notice=None if on_notice is None
                          else lambda text: on_notice(f"{path}: {text}"))
@@ -263,7 +266,8 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: b
     """Run the scenario targets (``jobs`` at a time, in processes; with their logs, in
     ``folder`` if given, unless not ``log``; each refused above ``max_work`` robot-steps; on
     ``engine``) and judge every target; ``on_notice`` hears what a run says of its engine
-    (one job at a time only)."""
+    (from ``jobs`` workers: that it compiles the kernel first, which a CI job on a fresh
+    machine otherwise waits for in silence)."""
     scenarios = [t for t in targets if t.endswith((".yaml", ".yml"))]
     paths = log_paths(scenarios, overrides, folder)
     ran: dict[str, TargetResult] = {}
@@ -277,7 +281,9 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: b
 
             with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios)),
                                      initializer=interrupts.worker_init) as pool:
-                outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True)))
+                count = len(arguments)
+                outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True),
+                                        [on_notice] * count, [False] * count, [False] * count))
         else:
             outputs = [run_scenario(*a, on_notice=on_notice, alone=len(arguments) == 1)
                        for a in arguments]
