@@ -283,7 +283,12 @@ def _in_background(problem: Problem, folder: str, notice: Callable[[str], None])
 
 
 def _about(seconds: float) -> str:
-    """An estimate of a run's time, as a notice says it."""
+    """An estimate of a run's time on numpy or the plain kernel, as a notice says it: on
+    this machine at its speed now (:func:`escortctl.engine.warm.pace`; the AMD machine's
+    notices said "about 1 s" of case 4's 2.2-3.9 s before)."""
+    from escortctl.engine import warm
+
+    seconds *= warm.pace()
     return "under a second" if seconds < 0.5 else f"about {seconds:.0f} s"
 
 

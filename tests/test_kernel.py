@@ -1133,3 +1133,16 @@ def test_the_parallel_variants_run_their_prange_loops_only():
         copy = ParallelOptions(options)
         assert copy.prange and not (copy.numpy or copy.setitem or copy.fusion)
         assert options.prange and not options.numpy  # (unchanged by the copy)
+
+
+def test_what_a_first_run_says_it_takes_is_scaled_to_this_machine(monkeypatch):
+    # The estimates' constants are of one machine; the AMD one ran case 4's plain kernel in
+    # 2.2-3.9 s while the notice said "about 1 s".
+    from escortctl.engine import warm
+
+    assert 0 < warm.pace() < 100 and warm.pace() == warm.pace()  # measured once a process
+    monkeypatch.setattr(warm, "pace", lambda: 3.0)
+    assert runner._about(1.0) == "about 3 s" and runner._about(0.1) == "under a second"
+    short = scenario.load(PAPER / "case-4.yaml").problem
+    assert runner._about(warm.plain_seconds(short)) == (
+        f"about {3 * warm.plain_seconds(short):.0f} s")

@@ -23,6 +23,8 @@ foreground: they win the compile time back.
 from __future__ import annotations
 
 import contextlib
+import functools
+import math
 import os
 import subprocess
 import sys
@@ -64,6 +66,29 @@ KERNEL_ROBOT_STEP = {"one-core": 2.6e-7, "every-core": 1.4e-7}
 #: machine.
 PLAIN_STEP = 2.0e-6
 PLAIN_ROBOT_STEP = 1.8e-5
+#: :func:`pace`'s loop on the machine that :data:`NUMPY_STEP` and :data:`PLAIN_STEP` are of:
+#: on the AMD machine on 2026-12-18 the loop took 1.04-1.18 ms while a step of case 4 took
+#: 110-113 us on the plain kernel and 192-202 us on numpy (ratios 0.095-0.100 and
+#: 0.175-0.185 in three rounds each), 1.9 times what those constants give, 56 and 103 us.
+REFERENCE_PACE = 5.7e-4
+
+
+@functools.cache
+def pace() -> float:
+    """How many times longer than on the machine of :data:`NUMPY_STEP` and
+    :data:`PLAIN_STEP` the numpy engine and the plain kernel take here and now (both are
+    bound by the interpreter, not by arithmetic): the best of five Python loops of 20,000
+    float additions (about 5 ms in all), against :data:`REFERENCE_PACE`. For what a run
+    says it will take, on a host whose speed drifts, not for choosing an engine (both sides
+    of those comparisons would scale alike). Once a process."""
+    best = math.inf
+    for _ in range(5):
+        start = time.perf_counter()
+        total = 0.0
+        for i in range(20_000):
+            total += i * 0.5
+        best = min(best, time.perf_counter() - start)
+    return best / REFERENCE_PACE
 
 
 def compile_seconds(problem: Problem) -> float:
