@@ -115,6 +115,37 @@ def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
 
 
 @needs_numba
+@pytest.mark.parametrize("method", ["tracking-differentiator", "estimator", "exact"])
+def test_noisy_target_measurements_run_compiled_as_numpy_solves_them(method, monkeypatch):
+    # Until 2026-12-18 noisy target measurements ran on numpy only (about 2,600 steps/s for
+    # three robots). The kernel takes each step's anchors p = H^-1 (a o m) (compiled.response)
+    # from the very draws numpy takes, poses' and measurements' in its order, so the runs
+    # differ by rounding only: two members with their own seeds, two linked robots, a
+    # failure that re-solves H, stretches cut short (compiled.MOST_ANCHORS) and whole.
+    noise = ROOT / "scenarios" / "robustness" / "noise.yaml"
+    loaded = scenario.load(noise, ["simulation.duration=3", "criteria.after=2",
+                                   f"estimation.velocity.method={method}",
+                                   "target.links={r1: 1.0, r2: 0.5}",
+                                   "failures=[{robot: r3, at: 1.5}]"])
+    assert engine.choose_engine(loaded.problem) == "compiled"
+    pose = engine.initial_state(loaded.problem, 2)
+    runs = {}
+    for name in ("numpy", "compiled"):
+        out: list[engine.Frame] = []
+        result = engine.simulate(loaded.problem, pose, engine=name, seeds=[3, 8],
+                                 on_frame=lambda f, out=out: out.append(f.copy(len(f.pose))))
+        runs[name] = (result, out)
+    assert_same_run(runs["numpy"], runs["compiled"])
+    assert not np.allclose(runs["compiled"][1][-1].pose[0], runs["compiled"][1][-1].pose[1])
+    monkeypatch.setattr(compiled, "MOST_ANCHORS", 50)  # stretches of 8 steps
+    out = []
+    engine.simulate(loaded.problem, pose, engine="compiled", seeds=[3, 8],
+                    on_frame=lambda f: out.append(f.copy(len(f.pose))))
+    for x, y in zip(out, runs["compiled"][1], strict=True):
+        assert (x.pose == y.pose).all() and (x.estimate == y.estimate).all()
+
+
+@needs_numba
 def test_pose_noise_runs_compiled_with_the_same_draws():
     # Noisy poses only (no target noise): the kernel takes the very same draws, in blocks.
     loaded = scenario.load(ROOT / "scenarios" / "robustness" / "noise.yaml",

@@ -190,11 +190,23 @@ def test_exact_rates_and_advance():
     gain, dt = 5.0, 1e-3
     estimator = Estimator(np.eye(n), np.ones(n), gain, c)
     rates = estimator.exact_rates(estimate, target, velocity, acceleration)
-    columns = (estimate[0, :, 0], estimate[0, :, 1], c, *(np.full(n, value) for value in
-               (*target, *velocity, *acceleration, gain)))
+    anchor = (c * target[0], c * target[1])  # c_i q_t, as the kernel's passes make it
+    columns = (estimate[0, :, 0], estimate[0, :, 1], c, *anchor, *(np.full(n, value) for value
+               in (*velocity, *acceleration, gain)))
     actual = twin(twins.exact_rates, *columns)
     assert_close(actual[:, :2], rates[0][0])
     assert_close(actual[:, 2:], rates[1][0])
+    # With noisy measurements m the anchor is p = H^-1 (a o m) (here H = I, a = 1: p = m,
+    # c = 1), and the rates are those of the solve of (5) and of its time derivative.
+    ones = np.ones(n)
+    noisy = Estimator(np.eye(n), ones, gain, ones)
+    measured = target + 0.05 * np.random.default_rng(4).standard_normal((1, n, 2))
+    columns = (estimate[0, :, 0], estimate[0, :, 1], ones, measured[0, :, 0], measured[0, :, 1],
+               *(np.full(n, value) for value in (*velocity, *acceleration, gain)))
+    actual = twin(twins.exact_rates, *columns)
+    assert_close(actual[:, :2], noisy.derivative(estimate, measured, velocity)[0])
+    assert_close(actual[:, 2:], noisy.second_derivative(estimate, measured, velocity,
+                                                        acceleration)[0])
     decay = float(np.exp(-gain * dt))  # as compiled.kernel_params
     advanced = estimator.advance(estimate, target, following, dt)
     columns = (estimate[0, :, 0], estimate[0, :, 1], c,

@@ -42,6 +42,11 @@ VARIANTS = (ONE_CORE, EVERY_CORE)
 #: The fewest steps the compiled engine runs between two returns to Python (unless a failure,
 #: a block of target samples or the end comes first).
 STRETCH = 500
+#: With noisy target measurements: the most entries of H^-1 diag(a) kept (robots times
+#: linked robots, :func:`anchors`), and of a stretch's anchors (steps times robots times
+#: members: a stretch is then cut shorter), 8 bytes each, twice for the anchors.
+MOST_RESPONSES = 10_000_000
+MOST_ANCHORS = 2_000_000
 
 
 def declines(problem: Problem) -> str:
@@ -50,8 +55,9 @@ def declines(problem: Problem) -> str:
     imp = problem.imperfections
     if imp.lossy_links:
         return "links that lose or delay messages need the numpy engine"
-    if imp.target_noise:
-        return "noisy target measurements need the numpy engine (a solve of (5) per step)"
+    if imp.target_noise and problem.n * int(np.count_nonzero(problem.links)) > MOST_RESPONSES:
+        return ("noisy target measurements by this many linked robots need the numpy engine "
+                "(a solve of (5) per step)")
     if imp.failures:
         topology = Topology(problem)
         for robot, _ in imp.failures:
@@ -211,6 +217,42 @@ def cache_folder(problem: Problem) -> str:
     return str(getattr(cache, "_cache_path", "") or "")
 
 
+def response(topology: Topology) -> tuple[np.ndarray, np.ndarray]:
+    """The robots linked to the target and M = H^-1 diag(a) restricted to their columns,
+    ``(n, L)``, of the graph in force: what noisy target measurements m enter (5) by.
+
+    With ideal links, (5) for the whole team is the linear system (*) of
+    :mod:`escortctl.method.estimator`, (H kron I2) q-dot = -Gamma e + (a kron 1) q_t-dot,
+    whose right side, e = (H kron I2) q - (a o m) with each linked robot's own measurement
+    m_i in place of q_t in (4), gives
+
+        q-dot = -gain q + gain H^-1 (a o m) + c q_t-dot = -gain (q - p) + c q_t-dot,
+        p = H^-1 (a o m) = M m_linked,
+
+    (c = H^-1 a = 1, 0 for a failed robot) and by the time derivative of (*),
+    q-ddot = -gain (q-dot - c q_t-dot) + c q_t-ddot: the closed form of the exact rates
+    (:meth:`~escortctl.method.estimator.Estimator.exact_rates`) with the anchor p_i in place
+    of c_i q_t, which it is when every m_i = q_t. The numpy engine solves (*) each step
+    (``Estimator.derivative``, a Cholesky or sparse LU factor of H); the kernel takes p_i,
+    made here a stretch at a time (:func:`anchors`), and the same Euler step of q, so the two
+    differ by rounding only."""
+    estimator = topology.estimator
+    n = estimator.links.size
+    linked = np.flatnonzero(estimator.links)
+    columns = np.zeros((n, linked.size))
+    columns[linked, np.arange(linked.size)] = estimator.links[linked]
+    return linked, estimator.solve_columns(columns)
+
+
+def anchors(linked: np.ndarray, matrix: np.ndarray, target: np.ndarray, scale: float,
+            draws: np.ndarray) -> np.ndarray:
+    """p = M m of :func:`response` for a stretch: ``target`` q_t of its steps ``(K, 2)``,
+    ``draws`` the standard normal draws of every robot's measurement ``(K, B, n, 2)`` (as the
+    numpy engine draws them: m = q_t + scale z), ``(K, B, n, 2)``."""
+    measured = target[:, None, None, :] + scale * draws[:, :, linked]
+    return np.ascontiguousarray(np.einsum("il,kbld->kbid", matrix, measured))
+
+
 def drive(run: Run, on_frame: Callable[[Frame], None] | None,
           on_progress: Callable[[int], None] | None) -> Result:
     """Step ``run`` to its end with the kernel (see the module docstring)."""
@@ -224,6 +266,9 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     saturation_v, saturation_w = np.zeros(n), np.zeros(n)
     noisy_pose = bool(imp.position_noise or imp.heading_noise)
     noise_scale = np.array([imp.position_noise, imp.position_noise, imp.heading_noise])
+    noisy_target = bool(imp.target_noise)
+    linked, matrix = response(topology) if noisy_target else (None, None)
+    no_anchor = np.zeros((0, batch, n, 2))
     # Progress is reported between stretches, and each return to Python has a cost, so a
     # stretch is at least STRETCH steps.
     report_every = max(STRETCH, steps // 200)
@@ -245,7 +290,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
         samples.at(0)
         # (each cached function compiles or loads holding its lock: escortctl.engine.jit)
         chunk(0, 0, State(pose, estimate, run.td_position, run.td_rate,
-                          np.zeros((0, batch, n, 3))),
+                          np.zeros((0, batch, n, 3)), no_anchor),
               TargetBlock(samples.position, samples.velocity, samples.acceleration,
                           samples.start),
               wires, settings, totals, _frames(0, batch, n), run.bodies, cores)
@@ -255,21 +300,37 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
         while k <= steps:
             if run.fail_due(k):
                 wires = _wiring(topology)
+                if noisy_target:
+                    linked, matrix = response(topology)
             samples.at(k)
             next_report = -(-k // report_every) * report_every
             end = min(steps + 1, samples.start + BLOCK, max(next_report, k) + 1,
                       run.failures[0][1] if run.failures else steps + 1,
                       samples.stop if samples.stop is not None else steps + 1)
+            if noisy_target:  # (the anchors of a stretch in memory at once)
+                end = min(end, k + max(1, MOST_ANCHORS // (batch * n)))
             frame_steps = [s for s in range(k, end) if s % log_every == 0 or s == steps]
             f = len(frame_steps)
             frames = _frames(f, batch, n)
-            noise = np.zeros((0, batch, n, 3))
-            if noisy_pose:
+            noise, anchor = np.zeros((0, batch, n, 3)), no_anchor
+            if noisy_target:
+                # Each step's draws in the numpy engine's order: the poses' (n, 3), then the
+                # target measurements' (n, 2).
+                width = 5 if noisy_pose else 2
+                draws = np.moveaxis(run.rng.normal((end - k, n * width)), 1, 0)
+                if noisy_pose:
+                    noise = np.ascontiguousarray(
+                        draws[..., :3 * n].reshape(end - k, batch, n, 3) * noise_scale)
+                o = k - samples.start
+                anchor = anchors(linked, matrix, samples.position[o:o + end - k],
+                                 imp.target_noise,
+                                 draws[..., (width - 2) * n:].reshape(end - k, batch, n, 2))
+            elif noisy_pose:
                 noise = np.ascontiguousarray(
                     np.moveaxis(run.rng.normal((end - k, n, 3)), 1, 0) * noise_scale)
             before = first_saturation.copy()
             seen = int(run.bodies.entered_count[0])
-            arguments = (State(pose, estimate, run.td_position, run.td_rate, noise),
+            arguments = (State(pose, estimate, run.td_position, run.td_rate, noise, anchor),
                          TargetBlock(samples.position, samples.velocity,
                                      samples.acceleration, samples.start),
                          wires, settings, totals, frames, run.bodies, cores)
@@ -301,8 +362,9 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 _report(run, *item, saturation_v, saturation_w)
             if reached < end:
                 measured = pose + noise[reached - k] if noisy_pose else pose
+                anchored = anchor[reached - k] if noisy_target else None
                 k = reached
-                _diagnose(run, k, measured)
+                _diagnose(run, k, measured, anchored)
             k = end
             if on_progress is not None and ((k - 1) % report_every == 0 or k > steps):
                 on_progress(k - 1)
@@ -370,8 +432,10 @@ def _report(run: Run, step: int, kind: int, which: int, saturation_v: np.ndarray
         run.collision(which)
 
 
-def _diagnose(run: Run, k: int, measured_pose: np.ndarray) -> None:
-    """Raise the :class:`NonFiniteError` the numpy engine would raise at step ``k``."""
+def _diagnose(run: Run, k: int, measured_pose: np.ndarray, anchor: np.ndarray | None
+              ) -> None:
+    """Raise the :class:`NonFiniteError` the numpy engine would raise at step ``k``
+    (``anchor``: the step's p of :func:`response`, with noisy target measurements)."""
     problem, topology = run.problem, run.topology
     estimate, td_position, td_rate = run.estimate, run.td_position, run.td_rate
     target, velocity, acceleration, _ = run.samples.at(k)
@@ -379,6 +443,10 @@ def _diagnose(run: Run, k: int, measured_pose: np.ndarray) -> None:
         _, _, estimate_acceleration = differentiator_step(problem)(
             td_position, td_rate, estimate, problem.differentiator_speed, problem.dt)
         estimate_velocity = td_rate
+    elif problem.velocity_method == "estimator" and anchor is not None:
+        c, gain = topology.estimator.ones_response[None, :, None], problem.estimator_gain
+        estimate_velocity = -gain * (estimate - anchor) + c * velocity
+        estimate_acceleration = -gain * (estimate_velocity - c * velocity) + c * acceleration
     elif problem.velocity_method == "estimator":
         estimate_velocity, estimate_acceleration = topology.estimator.exact_rates(
             estimate, target, velocity, acceleration)

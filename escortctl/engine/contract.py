@@ -40,13 +40,17 @@ class KernelParams(NamedTuple):
 
 
 class State(NamedTuple):
-    """The state, updated in place, and the pose noise of this stretch's steps."""
+    """The state, updated in place, and the pose noise and anchors of this stretch's steps."""
 
     pose: np.ndarray  # (B, n, 3)
     estimate: np.ndarray  # (B, n, 2): q_it
     td_position: np.ndarray  # (B, n, 2): the differentiator's x1
     td_rate: np.ndarray  # (B, n, 2): its x2
     noise: np.ndarray  # (steps of the stretch, B, n, 3), or (0, B, n, 3) without noise
+    #: (steps of the stretch, B, n, 2): p_i = (H^-1 (a o m))_i, the anchor of each estimate
+    #: given the noisy target measurements m of the step (compiled.anchors); or (0, B, n, 2)
+    #: with exact measurements, whose anchor c_i q_t the kernel makes itself.
+    anchor: np.ndarray
 
 
 class TargetBlock(NamedTuple):

@@ -11,14 +11,16 @@ fused into one loop over steps, so the Python and numpy overhead of every step d
 - the plant: exact arcs (:mod:`escortctl.method.unicycle`);
 - the estimator with ideal links and exact target measurements: its exact step and its
   closed-form rates (:meth:`escortctl.method.estimator.Estimator.exact_rates`), with c = H^-1 a;
+  with noisy ones, the rates of the solve of (5) from each estimate's anchor p_i, made by the
+  caller (:func:`escortctl.engine.compiled.response`), and the Euler step the numpy engine
+  takes;
 - the tracking differentiator, fhan or sign form (:mod:`escortctl.method.differentiator`);
 - actuator limits, peaks, saturation counts, pose noise drawn by the caller.
 
-Lossy or late links and noisy target measurements (which need a solve of (5) each step) are
-left to the numpy engine; :func:`escortctl.engine.choose_engine` chooses. Results agree with the
-numpy path to rounding: the transcendental functions come from different libraries, so the
-last bits differ, and the tests bound the difference over whole runs of every bundled scenario
-(1e-9).
+Lossy or late links are left to the numpy engine; :func:`escortctl.engine.choose_engine`
+chooses. Results agree with the numpy path to rounding: the transcendental functions come
+from different libraries, so the last bits differ, and the tests bound the difference over
+whole runs of every bundled scenario (1e-9).
 
 The driver (:mod:`escortctl.engine.compiled`) hands the kernel the named structures of
 :mod:`escortctl.engine.contract`. This module is the loop over steps; the passes over the
@@ -95,7 +97,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
     body is only that call. So the passes compile once for both variants, and numba's
     parallel lowering, slow to compile, sees little code.
     """
-    pose, estimate, td_position, td_rate, noise = state
+    pose, estimate, td_position, td_rate, noise, anchor = state
     ones_response = wiring.ones_response
     steps, dt, log_every = params.steps, params.dt, params.log_every
     angular_velocity, limited = params.angular_velocity, params.limited
@@ -127,6 +129,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
     step_least = np.full(batch, np.inf)  # the step's smallest gap, by member
     step_touched = np.zeros(batch, np.int64)  # and the pairs found in contact
     has_noise = noise.shape[0] > 0
+    has_anchor = anchor.shape[0] > 0
     current = (pose, estimate, td_position, td_rate)  # swapped with spare each step
     spare = (pose.copy(), estimate.copy(), td_position.copy(), td_rate.copy())
     # |v|, |w| of the last step are folded into the peaks one step late (by pass 3 of the
@@ -150,7 +153,8 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
             for b in range(batch):  # (serially: once a stretch)
                 for i in range(n):
                     observe_first(b, i, cur_pose, cur_estimate, cur_td_position,
-                                  cur_td_rate, noise, has_noise, (tx, ty, tvx, tvy, tax, tay),
+                                  cur_td_rate, noise, has_noise, anchor, has_anchor,
+                                  (tx, ty, tvx, tvy, tax, tay),
                                   ones_response, params, phi, keep)
         if cores is not None:
             for b in range(batch):
@@ -194,10 +198,10 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                     part = np.int64(s)
                     move(b, b + 1, part * n // slices, (part + 1) * n // slices, part, k,
                          start, stop, frame, is_frame, pending, now, current, spare, noise,
-                         wiring, params, totals, frames, scratch, bodies, lists, level)
+                         anchor, wiring, params, totals, frames, scratch, bodies, lists, level)
         else:
             move(first, batch, first, n, first, k, start, stop, frame, is_frame, pending, now,
-                 current, spare, noise, wiring, params, totals, frames, scratch, bodies,
+                 current, spare, noise, anchor, wiring, params, totals, frames, scratch, bodies,
                  lists, level)
         bad = 0
         for b in range(batch):  # the slices' tallies, in order

@@ -48,7 +48,8 @@ PSI, BIG_PHI, V_I, COS_ALPHA = 7, 8, 9, 10  # Psi_i (13), Phi_i (14), v_i (23), 
 G_I, BIG_A, BIG_B, CHI = 11, 12, 13, 14  # g_i (25), A_i and B_i of (23), chi_i (19)
 S_I, H_SLOPE = 15, 16  # s_i and h'(e_i)
 COS_THETA, SIN_THETA = 17, 18  # of the measured heading
-SLOTS = 19
+RATE_X, RATE_Y = 19, 20  # q_it-dot of (5), for the Euler step with noisy target measurements
+SLOTS = 21
 #: The passes number robots with unsigned integers (``i + UNSIGNED_ONE``: an int64 1 would
 #: make it a float): numba wraps a negative signed index around, a compare and a select on
 #: each of the fifty or so accesses of a robot's step, as numba's own parallel loops do not.
@@ -56,15 +57,20 @@ UNSIGNED_ONE = np.uint64(1)
 
 
 @njit(cache=True, inline="always", error_model="numpy")  # the loop, from here
-def _observe(px, py, th, ex, ey, td_x, td_y, td_ux, td_uy, c, tx, ty, tvx, tvy, tax, tay,
+def _observe(px, py, th, ex, ey, td_x, td_y, td_ux, td_uy, c, qx, qy, tvx, tvy, tax, tay,
              params):
     """Pass 1 for one robot, from its (measured) pose, its estimate q_it, the
-    differentiator's state (x1, x2), its c_i = (H^-1 a)_i and the target's motion:
-    (phi_i, r_i, cos phi_i, sin phi_i, cos theta_i, sin theta_i, u_i, a_i), the bearing and
-    what passes 2 and 3 need, with the target's velocity and acceleration estimates u_i and
-    a_i by the scenario's method. Scalars in, scalars out: every array a function inlined in
-    the robot loop takes costs numba two reference counts per robot and step, which the
-    one-core variant does not prune (docs/performance.md)."""
+    differentiator's state (x1, x2), its c_i = (H^-1 a)_i, the anchor (qx, qy) of its
+    estimate (c_i q_t; p_i with noisy target measurements: :func:`twins.exact_rates`) and the
+    target's motion: (phi_i, r_i, cos phi_i, sin phi_i, cos theta_i, sin theta_i, u_i, a_i,
+    q_it-dot), the bearing and what passes 2 and 3 need, with the target's velocity and
+    acceleration estimates u_i and a_i by the scenario's method, and the estimate's rate of
+    (5) for the Euler step that noisy measurements take (pass 3). Scalars in, scalars out:
+    every array a function inlined in the robot loop takes costs numba two reference counts
+    per robot and step, which the one-core variant does not prune (docs/performance.md)."""
+    gain = params.estimator_gain
+    rate_x = -gain * (ex - qx) + c * tvx  # (as twins.exact_rates's u_i)
+    rate_y = -gain * (ey - qy) + c * tvy
     if params.velocity_method == TRACKING_DIFFERENTIATOR:  # its state; x2's rate as a_i
         ux, uy = td_ux, td_uy
         if params.td_form == FHAN:
@@ -74,20 +80,19 @@ def _observe(px, py, th, ex, ey, td_x, td_y, td_ux, td_uy, c, tx, ty, tvx, tvy, 
             ax = twins.sign_form(td_x - ex, ux, params.td_speed)
             ay = twins.sign_form(td_y - ey, uy, params.td_speed)
     elif params.velocity_method == ESTIMATOR:
-        ux, uy, ax, ay = twins.exact_rates(ex, ey, c, tx, ty, tvx, tvy, tax, tay,
-                                           params.estimator_gain)
+        ux, uy, ax, ay = twins.exact_rates(ex, ey, c, qx, qy, tvx, tvy, tax, tay, gain)
     else:
         ux, uy, ax, ay = tvx, tvy, tax, tay
     dx = px - ex
     dy = py - ey
     r = math.sqrt(dx * dx + dy * dy)
     return (math.atan2(dy, dx), r, dx / r, dy / r, math.cos(th), math.sin(th), ux, uy, ax,
-            ay)
+            ay, rate_x, rate_y)
 
 
 @njit(cache=True, error_model="numpy")
-def observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, target_now,
-                  ones_response, params, phi, keep):
+def observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, anchor,
+                  has_anchor, target_now, ones_response, params, phi, keep):
     """:func:`_observe` for robot i of member b at a chunk's first step, into ``phi`` and
     ``keep`` (later steps are observed by pass 3). Out of line: inlining it twice costs
     compile time only; cached, so that the second variant to compile loads it (2 s)."""
@@ -95,12 +100,14 @@ def observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, 
     if has_noise:
         px, py, th = px + noise[0, b, i, 0], py + noise[0, b, i, 1], th + noise[0, b, i, 2]
     tx, ty, tvx, tvy, tax, tay = target_now
+    c = ones_response[i]
+    qx, qy = (anchor[0, b, i, 0], anchor[0, b, i, 1]) if has_anchor else (c * tx, c * ty)
     (phi[b, i], keep[b, i, R_I], keep[b, i, COS_PHI], keep[b, i, SIN_PHI],
      keep[b, i, COS_THETA], keep[b, i, SIN_THETA], keep[b, i, UX], keep[b, i, UY],
-     keep[b, i, AX], keep[b, i, AY]) = _observe(
+     keep[b, i, AX], keep[b, i, AY], keep[b, i, RATE_X], keep[b, i, RATE_Y]) = _observe(
         px, py, th, estimate[b, i, 0], estimate[b, i, 1], td_position[b, i, 0],
-        td_position[b, i, 1], td_rate[b, i, 0], td_rate[b, i, 1], ones_response[i], tx, ty,
-        tvx, tvy, tax, tay, params)
+        td_position[b, i, 1], td_rate[b, i, 0], td_rate[b, i, 1], c, qx, qy, tvx, tvy, tax,
+        tay, params)
 
 
 class Scratch(NamedTuple):
@@ -172,7 +179,7 @@ def law(b0, b1, lo, hi, wiring, params, scratch):
 
 @njit(cache=True, error_model="numpy")
 def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, current, spare,
-          noise, wiring, params, totals, frames, scratch, bodies, lists, level):
+          noise, anchor, wiring, params, totals, frames, scratch, bodies, lists, level):
     """Pass 3 for robots lo <= i < hi of members b0 <= b < b1 (shared by both variants, as
     :func:`law` is): e_i-dot and w_i (28), limits, peaks, the frame, the separation of the
     step, the next state into ``spare``, and pass 1 of the next step. ``now`` holds the
@@ -198,6 +205,7 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
     order, runs, run_count, listing, length, cutoff, direct, reference, allowance, motion = (
         lists)
     has_noise = noise.shape[0] > 0
+    has_anchor = anchor.shape[0] > 0
     # (else: all pairs, in tally.fold; or no measure at all, to time the rest: bench/run.py)
     listed = cur_pose.shape[1] > proximity.ALL_PAIRS_UP_TO and params.separation
     for b in range(b0, b1):
@@ -291,8 +299,11 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
                                           allowance[b, i]):
                         moved += 1
             ex, ey = cur_estimate[b, i, 0], cur_estimate[b, i, 1]
-            if on:
-                ex, ey = twins.advance(ex, ey, ones_response[i], tx, ty, nx, ny, params.decay)
+            c = ones_response[i]
+            if on and has_anchor:  # noisy target measurements: (5) solved, an Euler step
+                ex, ey = ex + dt * kp[RATE_X], ey + dt * kp[RATE_Y]
+            elif on:
+                ex, ey = twins.advance(ex, ey, c, tx, ty, nx, ny, params.decay)
             new_estimate[b, i, 0], new_estimate[b, i, 1] = ex, ey
             td_x, td_y = cur_td_position[b, i, 0], cur_td_position[b, i, 1]
             td_ux, td_uy = cur_td_rate[b, i, 0], cur_td_rate[b, i, 1]
@@ -307,10 +318,14 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
                     row = k + 1 - start
                     x, y, th = (x + noise[row, b, i, 0], y + noise[row, b, i, 1],
                                 th + noise[row, b, i, 2])
+                if has_anchor:
+                    qx, qy = anchor[k + 1 - start, b, i, 0], anchor[k + 1 - start, b, i, 1]
+                else:
+                    qx, qy = c * nx, c * ny
                 (phi[b, i], kp[R_I], kp[COS_PHI], kp[SIN_PHI], kp[COS_THETA], kp[SIN_THETA],
-                 kp[UX], kp[UY], kp[AX], kp[AY]) = _observe(
-                    x, y, th, ex, ey, td_x, td_y, td_ux, td_uy, ones_response[i], nx, ny,
-                    next_vx, next_vy, next_ax, next_ay, params)
+                 kp[UX], kp[UY], kp[AX], kp[AY], kp[RATE_X], kp[RATE_Y]) = _observe(
+                    x, y, th, ex, ey, td_x, td_y, td_ux, td_uy, c, qx, qy, next_vx, next_vy,
+                    next_ax, next_ay, params)
         tallies = scratch.tallies
         tallies[b, slot, 0], tallies[b, slot, 1] = bad, moved
         tallies[b, slot, 2], tallies[b, slot, 3] = least, touched

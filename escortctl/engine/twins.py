@@ -115,11 +115,14 @@ def arc(x: float, y: float, th: float, cos_theta: float, sin_theta: float, v: fl
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def exact_rates(ex: float, ey: float, c: float, tx: float, ty: float, tvx: float, tvy: float,
+def exact_rates(ex: float, ey: float, c: float, qx: float, qy: float, tvx: float, tvy: float,
                  tax: float, tay: float, gain: float) -> tuple[float, float, float, float]:
-    """q_it-dot and q_it-ddot, as escortctl.method.estimator.Estimator.exact_rates."""
-    ux = -gain * (ex - c * tx) + c * tvx
-    uy = -gain * (ey - c * ty) + c * tvy
+    """q_it-dot and q_it-ddot, as escortctl.method.estimator.Estimator.exact_rates, given the
+    anchor (qx, qy) of robot i's estimate: c_i q_t (computed by the caller, so the very
+    numbers of ``-gain * (ex - c * tx)``), or with noisy target measurements p_i
+    (:mod:`escortctl.engine.compiled`'s ``anchors``: then the rates of the solve of (5))."""
+    ux = -gain * (ex - qx) + c * tvx
+    uy = -gain * (ey - qy) + c * tvy
     return ux, uy, -gain * (ux - c * tvx) + c * tax, -gain * (uy - c * tvy) + c * tay
 
 

@@ -117,6 +117,10 @@ class Estimator:
             raise ValueError(f"potrs: illegal value in argument {-info}")
         return solution
 
+    def solve_columns(self, columns: np.ndarray) -> np.ndarray:
+        """H^-1 applied to the columns of ``columns``, ``(n, k)``."""
+        return np.asarray(self._solve(np.ascontiguousarray(columns))).reshape(columns.shape)
+
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         """H^-1 applied to ``rhs`` of shape ``(B, n, 2)``."""
         batch, n, _ = rhs.shape  # (transpose: np.moveaxis's view, 0.4 us instead of 5.5)
