@@ -600,9 +600,10 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
 
 
 #: Small teams the kernel runs as plain Python on a first run (escortctl.engine.plain): the
-#: law, limits, bodies and contacts, pose noise, a failure, and runs that end non-finite at
-#: once and mid-run. (None of them makes plain Python raise where compiled code carries NaN
-#: on: test_a_plain_stretch_that_raises_ends_before_the_step_that_raises checks that path.)
+#: law, limits, bodies and contacts, pose and target noise, a failure, and runs that end
+#: non-finite at once and mid-run. (None of them makes plain Python raise where compiled code
+#: carries NaN on: test_a_plain_stretch_that_raises_ends_before_the_step_that_raises checks
+#: that path.)
 PLAIN_CASES = {
     "case-4": (PAPER / "case-4.yaml", ["simulation.duration=1", "criteria.after=0.5"]),
     "saturation": (ROOT / "scenarios" / "robustness" / "saturation.yaml",
@@ -614,6 +615,8 @@ PLAIN_CASES = {
                     "disturbances.target_noise=0"]),
     "dropout": (ROOT / "scenarios" / "robustness" / "dropout.yaml",
                 ["simulation.duration=1", "criteria.after=0.5", "failures.0.at=0.5"]),
+    "target-noise": (ROOT / "scenarios" / "robustness" / "noise.yaml",
+                     ["simulation.duration=1", "criteria.after=0.5"]),
     "k1": (PAPER / "case-4.yaml", ["control.k1=1e300"]),
     "runaway": (PAPER / "case-4.yaml", ["simulation.duration=3.2", "criteria.after=1",
                                         "target.trajectory.x=exp(120*t)"]),
