@@ -73,7 +73,7 @@ def assert_within_factor(prediction: analysis.Prediction, measured: dict[str, fl
 
 
 # slow: every bundled scenario at its full duration (settling times need the whole run);
-# the lossy-links one runs on the numpy engine, and the first compiles the kernel.
+# the first compiles the kernel.
 # The same run, through `escortctl check`'s own judgement from the log, shows that each
 # bundled scenario, as shipped, passes check.
 @pytest.mark.slow

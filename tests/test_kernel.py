@@ -19,6 +19,7 @@ from escortctl import engine, scenario
 from escortctl import run as runner
 from escortctl.engine import (
     compiled,
+    disturbances,
     jit,
     kernel,
     listing,
@@ -118,10 +119,10 @@ def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
 @pytest.mark.parametrize("method", ["tracking-differentiator", "estimator", "exact"])
 def test_noisy_target_measurements_run_compiled_as_numpy_solves_them(method, monkeypatch):
     # Until 2026-12-18 noisy target measurements ran on numpy only (about 2,600 steps/s for
-    # three robots). The kernel takes each step's anchors p = H^-1 (a o m) (compiled.response)
+    # three robots). The kernel takes each step's anchors p = H^-1 (a o m) (disturbances.response)
     # from the very draws numpy takes, poses' and measurements' in its order, so the runs
     # differ by rounding only: two members with their own seeds, two linked robots, a
-    # failure that re-solves H, stretches cut short (compiled.MOST_ANCHORS) and whole.
+    # failure that re-solves H, stretches cut short (disturbances.MOST_ANCHORS) and whole.
     noise = ROOT / "scenarios" / "robustness" / "noise.yaml"
     loaded = scenario.load(noise, ["simulation.duration=3", "criteria.after=2",
                                    f"estimation.velocity.method={method}",
@@ -137,12 +138,41 @@ def test_noisy_target_measurements_run_compiled_as_numpy_solves_them(method, mon
         runs[name] = (result, out)
     assert_same_run(runs["numpy"], runs["compiled"])
     assert not np.allclose(runs["compiled"][1][-1].pose[0], runs["compiled"][1][-1].pose[1])
-    monkeypatch.setattr(compiled, "MOST_ANCHORS", 50)  # stretches of 8 steps
+    monkeypatch.setattr(disturbances, "MOST_ANCHORS", 50)  # stretches of 8 steps
     out = []
     engine.simulate(loaded.problem, pose, engine="compiled", seeds=[3, 8],
                     on_frame=lambda f: out.append(f.copy(len(f.pose))))
     for x, y in zip(out, runs["compiled"][1], strict=True):
         assert (x.pose == y.pose).all() and (x.estimate == y.estimate).all()
+
+
+@needs_numba
+@pytest.mark.parametrize("method", ["tracking-differentiator", "estimator"])
+@pytest.mark.parametrize("noise", ["", "disturbances.position_noise=0.01"])
+def test_lossy_links_run_compiled_as_numpy_delivers_them(method, noise):
+    # Until 2026-12-18 links that lose or delay messages ran on numpy only. The kernel keeps
+    # what every robot sent and every receiver holds (contract.Network) and takes the numpy
+    # engine's draws in its order (disturbances.draws: the noise's, then the links'), so the
+    # runs differ by rounding only: two members with their own seeds, noisy measurements by
+    # two linked robots, a failure that cuts links, loss with and without a delay.
+    path = ROOT / "scenarios" / "robustness" / "lossy-links.yaml"
+    for delay in ("disturbances.delay=0.02", "disturbances.delay=0"):
+        loaded = scenario.load(path, [
+            "simulation.duration=2", "criteria.after=1", f"estimation.velocity.method={method}",
+            "disturbances.target_noise=0.05", "target.links={r1: 1.0, r3: 0.5}",
+            "failures=[{robot: r1, at: 1.2}]", delay, *([noise] if noise else [])])
+        assert engine.choose_engine(loaded.problem) == "compiled"
+        pose = engine.initial_state(loaded.problem, 2)
+        runs = {}
+        for name in ("numpy", "compiled"):
+            out: list[engine.Frame] = []
+            result = engine.simulate(
+                loaded.problem, pose, engine=name, seeds=[5, 9],
+                on_frame=lambda f, out=out: out.append(f.copy(len(f.pose))))
+            runs[name] = (result, out)
+        assert_same_run(runs["numpy"], runs["compiled"])
+        last = runs["compiled"][1][-1]
+        assert not np.allclose(last.estimate[0], last.estimate[1])  # two draws of the links
 
 
 @needs_numba
@@ -234,8 +264,8 @@ PACKED = ("name: packed\nrobots: {count: 600, seed: 3, box: [-0.5, 0.5, -0.5, 0.
 # compiles (conftest.py) have them already (numba, 34 s and 48 s idle).
 @pytest.mark.slow
 @needs_numba
-@pytest.mark.parametrize("case", ["case-4", "saturation", "dropout", "noise", "circle-40",
-                                  "packed-600"])
+@pytest.mark.parametrize("case", ["case-4", "saturation", "dropout", "noise", "lossy-links",
+                                  "circle-40", "packed-600"])
 def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
     # A run whose variant is not compiled yet takes the other one (run._stand_in), and
     # promises the same run, byte for byte in its log: all pairs (case-4), limits, failures
@@ -254,7 +284,7 @@ def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
         loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=3",
                                                        "criteria.after=1"])
     else:
-        extra = {"dropout": ["failures.0.at=1"], "noise": ["disturbances.target_noise=0"]}
+        extra = {"dropout": ["failures.0.at=1"]}
         loaded = scenario.load(ROOT / "scenarios" / "robustness" / f"{case}.yaml",
                                [*SHORT, "team.radius=0.3", *extra.get(case, [])])
     assert engine.choose_engine(loaded.problem) == "compiled"
@@ -485,10 +515,12 @@ def test_a_later_numba_loads_as_numba_does(monkeypatch):
 
 
 def test_cli_engine_option(tmp_path):
-    noise = ROOT / "scenarios" / "robustness" / "lossy-links.yaml"
-    done = cli("run", "-q", str(noise), "--engine", "compiled", "-o", str(tmp_path / "x.mcap"))
+    # The one case the kernel leaves to numpy: a failure that unlinks part of the team.
+    done = cli("run", "-q", str(PAPER / "case-4.yaml"), "--set", "failures=[{robot: r1, at: 1}]",
+               "--engine", "compiled", "-o", str(tmp_path / "x.mcap"))
     assert done.returncode == 1 and "Traceback" not in done.stderr
-    assert "the compiled engine cannot run this scenario: links that lose" in done.stderr
+    assert ("the compiled engine cannot run this scenario: after a failure part of the team "
+            "has no link to the target") in done.stderr
     assert not (tmp_path / "x.mcap").exists()
     done = cli("run", "-q", str(PAPER / "case-4.yaml"), "--set", "simulation.duration=1",
                "--set", "criteria.after=0.5", "--engine", "numpy", "-o", str(tmp_path / "y.mcap"))
@@ -564,8 +596,8 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
                                                    "criteria.after=0"])
     assert compiled.not_compiled_yet(loaded.problem) == (
         importlib.util.find_spec("numba") is not None)
-    lossy = scenario.load(ROOT / "scenarios" / "robustness" / "lossy-links.yaml").problem
-    assert not compiled.not_compiled_yet(lossy)  # numpy anyway: nothing to compile for it
+    unlinked = scenario.load(PAPER / "case-4.yaml", ["failures=[{robot: r1, at: 1}]"]).problem
+    assert not compiled.not_compiled_yet(unlinked)  # numpy anyway: nothing to compile for it
     if not compiled.not_compiled_yet(loaded.problem):
         return
 
@@ -617,6 +649,9 @@ PLAIN_CASES = {
                 ["simulation.duration=1", "criteria.after=0.5", "failures.0.at=0.5"]),
     "target-noise": (ROOT / "scenarios" / "robustness" / "noise.yaml",
                      ["simulation.duration=1", "criteria.after=0.5"]),
+    "lossy-links": (ROOT / "scenarios" / "robustness" / "lossy-links.yaml",
+                    ["simulation.duration=1", "criteria.after=0.5",
+                     "disturbances.target_noise=0.05", "failures=[{robot: r3, at: 0.5}]"]),
     "k1": (PAPER / "case-4.yaml", ["control.k1=1e300"]),
     "runaway": (PAPER / "case-4.yaml", ["simulation.duration=3.2", "criteria.after=1",
                                         "target.trajectory.x=exp(120*t)"]),
@@ -674,21 +709,24 @@ def test_a_plain_stretch_that_raises_ends_before_the_step_that_raises():
     # compiled kernel returns the step whose state is not finite.
     fault: dict[str, Any] = {"calls": 0, "interrupt_at_call": 0}
 
-    def stretch(start, stop, state, target, wiring, params, totals, frames, bodies_, cores):
+    def stretch(start, stop, state, target, wiring, params, totals, frames, bodies_, links,
+                cores):
         fault["calls"] += 1
         for step in range(start, stop):
             if fault["calls"] == fault["interrupt_at_call"] and step == start + 1:
                 raise KeyboardInterrupt
             if step == fault["step"]:
                 raise fault["error"]("math domain error")
-            for array in (*state[:4], *totals, *bodies_):
+            for array in (*state[:4], *totals, *bodies_, *links[8:14]):
                 array += 1.0
         return stop
 
-    state = tuple(np.zeros((1, 3, 2)) for _ in range(5))
+    state = tuple(np.zeros((1, 3, 2)) for _ in range(6))
     totals, bodies_ = (np.zeros(3), np.zeros((1, 3))), (np.zeros(2), np.zeros((1, 2)))
-    arguments = (state, None, None, None, totals, None, bodies_, None)
-    everything = (*state[:4], *totals, *bodies_)
+    # (a contract.Network's place: what the lossy links keep over the run, [8:14], too)
+    links = (*([None] * 8), *(np.zeros((1, 4)) for _ in range(6)), None, None)
+    arguments = (state, None, None, None, totals, None, bodies_, links, None)
+    everything = (*state[:4], *totals, *bodies_, *links[8:14])
     for failing, error, ends, added in ((7, ValueError, 7, 4.0), (3, OverflowError, 3, 0.0),
                                         (99, ValueError, 12, 9.0)):
         fault.update(step=failing, error=error)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from escortctl import files
+from escortctl import files, scenario
 from escortctl.evaluation.criteria import CRITERIA
 from escortctl.log import reader as logreader
 from escortctl.reports import check
@@ -384,6 +384,5 @@ vary:
     for quiet in (["-q"], ["--engine", "numpy"]):
         done = cli("sweep", str(path), "-o", str(tmp_path / quiet[-1]), "--no-plots", *quiet)
         assert done.returncode == 0 and "compiling the engine" not in done.stderr
-    lossy = f"base: {ROOT / 'scenarios' / 'robustness' / 'lossy-links.yaml'}\ntrials: 1\n"
-    assert runner.compile_notice(sweep.load(write(tmp_path, lossy, "l.yaml")).base,
-                                 "auto") == ""  # numpy: nothing to compile
+    unlinked = scenario.load(CASE4, ["failures=[{robot: r1, at: 1}]"]).problem
+    assert runner.compile_notice(unlinked, "auto") == ""  # numpy: nothing to compile

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from escortctl.engine import bodies
+from escortctl.engine import bodies, disturbances
 from escortctl.engine.common import (
     BLOCK,
     Frame,
@@ -42,20 +42,14 @@ VARIANTS = (ONE_CORE, EVERY_CORE)
 #: The fewest steps the compiled engine runs between two returns to Python (unless a failure,
 #: a block of target samples or the end comes first).
 STRETCH = 500
-#: With noisy target measurements: the most entries of H^-1 diag(a) kept (robots times
-#: linked robots, :func:`anchors`), and of a stretch's anchors (steps times robots times
-#: members: a stretch is then cut shorter), 8 bytes each, twice for the anchors.
-MOST_RESPONSES = 10_000_000
-MOST_ANCHORS = 2_000_000
 
 
 def declines(problem: Problem) -> str:
     """Why the kernel does not cover ``problem`` ('' when it does), whatever is installed:
     the part of :func:`unavailable` that needs neither numba nor the kernel."""
     imp = problem.imperfections
-    if imp.lossy_links:
-        return "links that lose or delay messages need the numpy engine"
-    if imp.target_noise and problem.n * int(np.count_nonzero(problem.links)) > MOST_RESPONSES:
+    if (imp.target_noise and not imp.lossy_links
+            and problem.n * int(np.count_nonzero(problem.links)) > disturbances.MOST_RESPONSES):
         return ("noisy target measurements by this many linked robots need the numpy engine "
                 "(a solve of (5) per step)")
     if imp.failures:
@@ -104,7 +98,7 @@ def kernel_params(problem: Problem) -> KernelParams:
         td_form=passes.TD_FORMS[problem.differentiator_form],
         td_speed=float(problem.differentiator_speed),
         limited=bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max)),
-        v_max=float(imp.v_max), w_max=float(imp.w_max))
+        v_max=float(imp.v_max), w_max=float(imp.w_max), lossy=imp.lossy_links)
 
 
 def _wiring(topology: Topology) -> Wiring:
@@ -217,42 +211,6 @@ def cache_folder(problem: Problem) -> str:
     return str(getattr(cache, "_cache_path", "") or "")
 
 
-def response(topology: Topology) -> tuple[np.ndarray, np.ndarray]:
-    """The robots linked to the target and M = H^-1 diag(a) restricted to their columns,
-    ``(n, L)``, of the graph in force: what noisy target measurements m enter (5) by.
-
-    With ideal links, (5) for the whole team is the linear system (*) of
-    :mod:`escortctl.method.estimator`, (H kron I2) q-dot = -Gamma e + (a kron 1) q_t-dot,
-    whose right side, e = (H kron I2) q - (a o m) with each linked robot's own measurement
-    m_i in place of q_t in (4), gives
-
-        q-dot = -gain q + gain H^-1 (a o m) + c q_t-dot = -gain (q - p) + c q_t-dot,
-        p = H^-1 (a o m) = M m_linked,
-
-    (c = H^-1 a = 1, 0 for a failed robot) and by the time derivative of (*),
-    q-ddot = -gain (q-dot - c q_t-dot) + c q_t-ddot: the closed form of the exact rates
-    (:meth:`~escortctl.method.estimator.Estimator.exact_rates`) with the anchor p_i in place
-    of c_i q_t, which it is when every m_i = q_t. The numpy engine solves (*) each step
-    (``Estimator.derivative``, a Cholesky or sparse LU factor of H); the kernel takes p_i,
-    made here a stretch at a time (:func:`anchors`), and the same Euler step of q, so the two
-    differ by rounding only."""
-    estimator = topology.estimator
-    n = estimator.links.size
-    linked = np.flatnonzero(estimator.links)
-    columns = np.zeros((n, linked.size))
-    columns[linked, np.arange(linked.size)] = estimator.links[linked]
-    return linked, estimator.solve_columns(columns)
-
-
-def anchors(linked: np.ndarray, matrix: np.ndarray, target: np.ndarray, scale: float,
-            draws: np.ndarray) -> np.ndarray:
-    """p = M m of :func:`response` for a stretch: ``target`` q_t of its steps ``(K, 2)``,
-    ``draws`` the standard normal draws of every robot's measurement ``(K, B, n, 2)`` (as the
-    numpy engine draws them: m = q_t + scale z), ``(K, B, n, 2)``."""
-    measured = target[:, None, None, :] + scale * draws[:, :, linked]
-    return np.ascontiguousarray(np.einsum("il,kbld->kbid", matrix, measured))
-
-
 def drive(run: Run, on_frame: Callable[[Frame], None] | None,
           on_progress: Callable[[int], None] | None) -> Result:
     """Step ``run`` to its end with the kernel (see the module docstring)."""
@@ -266,9 +224,13 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     saturation_v, saturation_w = np.zeros(n), np.zeros(n)
     noisy_pose = bool(imp.position_noise or imp.heading_noise)
     noise_scale = np.array([imp.position_noise, imp.position_noise, imp.heading_noise])
-    noisy_target = bool(imp.target_noise)
-    linked, matrix = response(topology) if noisy_target else (None, None)
+    noisy_target, lossy = bool(imp.target_noise), imp.lossy_links
+    # Noisy measurements with ideal links: the anchors of (5) solved (disturbances.response);
+    # over lossy links each robot uses its own measurement, row by row (Network).
+    anchored = noisy_target and not lossy
+    linked, matrix = disturbances.response(topology) if anchored else (None, None)
     no_anchor = np.zeros((0, batch, n, 2))
+    network = disturbances.network(run, ideal=not lossy)
     # Progress is reported between stretches, and each return to Python has a cost, so a
     # stretch is at least STRETCH steps.
     report_every = max(STRETCH, steps // 200)
@@ -293,47 +255,47 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                           np.zeros((0, batch, n, 3)), no_anchor),
               TargetBlock(samples.position, samples.velocity, samples.acceleration,
                           samples.start),
-              wires, settings, totals, _frames(0, batch, n), run.bodies, cores)
+              wires, settings, totals, _frames(0, batch, n), run.bodies,
+              disturbances.network(run, ideal=True), cores)
         run.compile_time = time.perf_counter() - started
     k = 0
     try:
         while k <= steps:
             if run.fail_due(k):
                 wires = _wiring(topology)
-                if noisy_target:
-                    linked, matrix = response(topology)
+                network = disturbances.in_force(network, topology)
+                if anchored:
+                    linked, matrix = disturbances.response(topology)
             samples.at(k)
             next_report = -(-k // report_every) * report_every
             end = min(steps + 1, samples.start + BLOCK, max(next_report, k) + 1,
                       run.failures[0][1] if run.failures else steps + 1,
                       samples.stop if samples.stop is not None else steps + 1)
-            if noisy_target:  # (the anchors of a stretch in memory at once)
-                end = min(end, k + max(1, MOST_ANCHORS // (batch * n)))
+            if noisy_target:  # (a stretch's anchors or measurements in memory at once)
+                end = min(end, k + max(1, disturbances.MOST_ANCHORS // (batch * n)))
             frame_steps = [s for s in range(k, end) if s % log_every == 0 or s == steps]
             f = len(frame_steps)
             frames = _frames(f, batch, n)
             noise, anchor = np.zeros((0, batch, n, 3)), no_anchor
-            if noisy_target:
-                # Each step's draws in the numpy engine's order: the poses' (n, 3), then the
-                # target measurements' (n, 2).
-                width = 5 if noisy_pose else 2
-                draws = np.moveaxis(run.rng.normal((end - k, n * width)), 1, 0)
-                if noisy_pose:
-                    noise = np.ascontiguousarray(
-                        draws[..., :3 * n].reshape(end - k, batch, n, 3) * noise_scale)
+            pose_draws, target_draws, uniform = disturbances.draws(run, k, end)
+            if pose_draws is not None:
+                noise = np.ascontiguousarray(pose_draws * noise_scale)
+            if target_draws is not None:
                 o = k - samples.start
-                anchor = anchors(linked, matrix, samples.position[o:o + end - k],
-                                 imp.target_noise,
-                                 draws[..., (width - 2) * n:].reshape(end - k, batch, n, 2))
-            elif noisy_pose:
-                noise = np.ascontiguousarray(
-                    np.moveaxis(run.rng.normal((end - k, n, 3)), 1, 0) * noise_scale)
+                measured_target = disturbances.measurements(
+                    samples.position[o:o + end - k], imp.target_noise, target_draws)
+                if anchored:
+                    anchor = disturbances.anchors(linked, matrix, measured_target)
+                else:
+                    network = network._replace(measured=measured_target)
+            if uniform is not None:
+                network = network._replace(delivered=uniform >= imp.packet_loss)
             before = first_saturation.copy()
             seen = int(run.bodies.entered_count[0])
             arguments = (State(pose, estimate, run.td_position, run.td_rate, noise, anchor),
                          TargetBlock(samples.position, samples.velocity,
                                      samples.acceleration, samples.start),
-                         wires, settings, totals, frames, run.bodies, cores)
+                         wires, settings, totals, frames, run.bodies, network, cores)
             reached = (_plain_stretch(chunk, k, end, arguments) if jit.PLAIN
                        else chunk(k, end, *arguments))
             # The stretch's events, in the numpy engine's order: by step, a step's first
@@ -362,9 +324,9 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 _report(run, *item, saturation_v, saturation_w)
             if reached < end:
                 measured = pose + noise[reached - k] if noisy_pose else pose
-                anchored = anchor[reached - k] if noisy_target else None
+                anchors = anchor[reached - k] if anchored else None
                 k = reached
-                _diagnose(run, k, measured, anchored)
+                _diagnose(run, k, measured, anchors)
             k = end
             if on_progress is not None and ((k - 1) % report_every == 0 or k > steps):
                 on_progress(k - 1)
@@ -384,8 +346,8 @@ def _plain_stretch(chunk: Any, k: int, end: int, arguments: tuple) -> int:
     bisection: each try starts from the copies), and returns that step, as the compiled
     kernel returns the step whose state is not finite; the driver then diagnoses it
     (:func:`_diagnose`)."""
-    state, _, _, _, totals, _, bodies, _ = arguments
-    updated = (*state[:4], *totals, *bodies)
+    state, _, _, _, totals, _, bodies, network, _ = arguments
+    updated = (*state[:4], *totals, *bodies, *network[8:14])
     saved = [array.copy() for array in updated]
 
     def put_back() -> None:

@@ -37,6 +37,9 @@ class KernelParams(NamedTuple):
     #: Measure the separation at every step (always, but for bench/run.py's cost of the
     #: measure: without it no gap, pair, closest approach or contact is measured).
     separation: bool = True
+    #: Links that lose or delay messages: the robots use what they last received
+    #: (:class:`Network`), and their estimates take Euler steps of (5) row by row.
+    lossy: bool = False
 
 
 class State(NamedTuple):
@@ -48,7 +51,7 @@ class State(NamedTuple):
     td_rate: np.ndarray  # (B, n, 2): its x2
     noise: np.ndarray  # (steps of the stretch, B, n, 3), or (0, B, n, 3) without noise
     #: (steps of the stretch, B, n, 2): p_i = (H^-1 (a o m))_i, the anchor of each estimate
-    #: given the noisy target measurements m of the step (compiled.anchors); or (0, B, n, 2)
+    #: given the noisy target measurements m of the step (disturbances.anchors); or (0, B, n, 2)
     #: with exact measurements, whose anchor c_i q_t the kernel makes itself.
     anchor: np.ndarray
 
@@ -73,6 +76,34 @@ class Wiring(NamedTuple):
     row_weight: np.ndarray  # and their values (+-a_k)
     active: np.ndarray  # (n,): robots that have not failed
     ones_response: np.ndarray  # (n,): c = H^-1 a
+
+
+class Network(NamedTuple):
+    """Links that lose or delay messages (:mod:`escortctl.method.network`), by directed link d
+    (sender -> receiver): the links in force, what was sent and what each receiver holds,
+    updated in place over the whole run, and this stretch's draws. Empty arrays (no link,
+    ``delay`` 0) with ideal links."""
+
+    sender: np.ndarray  # (2m,)
+    weight: np.ndarray  # (2m,): a_ij in force (0 once cut)
+    delta: np.ndarray  # (2m,): delta_{receiver, sender} in force
+    into_start: np.ndarray  # (n + 1,): the links into robot i are into_link[into_start[i]:...]
+    into_link: np.ndarray  # (2m,): by receiver, then d (as RowSums sums them)
+    degree: np.ndarray  # (n,): sum of a_ij into i
+    target_links: np.ndarray  # (n,): a_i0 in force
+    delay: int  # steps
+    #: (delay + 1, B, n, 6): what each robot sent, by step modulo delay + 1: its estimate,
+    #: its estimate's rate of the last step, its bearing phi_i and the last step's phi_i-dot.
+    history: np.ndarray
+    held: np.ndarray  # (B, 2m, 6): the last message each receiver got over d
+    sent_step: np.ndarray  # (B, 2m): the step that message was sent
+    last_rate: np.ndarray  # (B, n, 2): q_it-dot of the last step (0 for a failed robot)
+    last_phi_rate: np.ndarray  # (B, n): phi_i-dot of the last step
+    link_error: np.ndarray  # (B, n): e_i (18) from the bearings received, for pass 2
+    delivered: np.ndarray  # (steps of the stretch, B, 2m): whether d delivers, or (0, B, 2m)
+    #: (steps of the stretch, B, n, 2): each robot's noisy measurement of q_t; (0, B, n, 2)
+    #: when they measure it exactly.
+    measured: np.ndarray
 
 
 class Totals(NamedTuple):

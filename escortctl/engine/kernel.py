@@ -12,15 +12,19 @@ fused into one loop over steps, so the Python and numpy overhead of every step d
 - the estimator with ideal links and exact target measurements: its exact step and its
   closed-form rates (:meth:`escortctl.method.estimator.Estimator.exact_rates`), with c = H^-1 a;
   with noisy ones, the rates of the solve of (5) from each estimate's anchor p_i, made by the
-  caller (:func:`escortctl.engine.compiled.response`), and the Euler step the numpy engine
+  caller (:func:`escortctl.engine.disturbances.response`), and the Euler step the numpy engine
   takes;
+- over links that lose or delay messages, what each robot last received
+  (:mod:`escortctl.method.network`): e_i, e_i-dot and each robot's row of (5) from its
+  neighbours' messages (:func:`escortctl.engine.passes.exchange`), the loss drawn by the
+  caller (:mod:`escortctl.engine.disturbances`);
 - the tracking differentiator, fhan or sign form (:mod:`escortctl.method.differentiator`);
 - actuator limits, peaks, saturation counts, pose noise drawn by the caller.
 
-Lossy or late links are left to the numpy engine; :func:`escortctl.engine.choose_engine`
-chooses. Results agree with the numpy path to rounding: the transcendental functions come
-from different libraries, so the last bits differ, and the tests bound the difference over
-whole runs of every bundled scenario (1e-9).
+A failure that leaves part of the team with no link to the target is left to the numpy
+engine; :func:`escortctl.engine.choose_engine` chooses. Results agree with the numpy path to
+rounding: the transcendental functions come from different libraries, so the last bits
+differ, and the tests bound the difference over whole runs of every bundled scenario (1e-9).
 
 The driver (:mod:`escortctl.engine.compiled`) hands the kernel the named structures of
 :mod:`escortctl.engine.contract`. This module is the loop over steps; the passes over the
@@ -49,7 +53,7 @@ import numpy as np
 
 from escortctl.engine import cells, probing, proximity, tally
 from escortctl.engine.jit import NUMBA, PRANGE_ONLY, njit, prange
-from escortctl.engine.passes import SLOTS, Scratch, law, move, observe_first
+from escortctl.engine.passes import SLOTS, Scratch, exchange, law, move, observe_first
 
 __all__ = ["NUMBA", "chunk_parallel", "chunk_serial"]
 
@@ -60,7 +64,8 @@ __all__ = ["NUMBA", "chunk_parallel", "chunk_serial"]
 INDEX_SHARE = 0.2
 
 
-def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, cores):
+def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, network,
+           cores):
     """Steps start <= k < stop of :func:`escortctl.engine.simulate`, in place; returns stop, or
     the first step whose commands or pose are not finite (its state is left as it was).
 
@@ -84,13 +89,18 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
     (:data:`INDEX_SHARE`), while the others start theirs, so the sort no longer leaves the
     other cores waiting.
 
+    With links that lose or delay messages (``params.lossy``), each step's messages are
+    sent and delivered between passes 1 and 2 (:func:`~escortctl.engine.passes.exchange`, on
+    one core), and passes 2 and 3 use what each robot holds.
+
     The arguments are the :mod:`~escortctl.engine.contract`'s :class:`State`,
     :class:`TargetBlock`, :class:`Wiring`, :class:`KernelParams`, :class:`Totals`,
-    :class:`Frames` and :class:`Bodies`, and ``cores``: None in the one-core variant (teams
-    smaller than :data:`~escortctl.engine.compiled.PARALLEL_FROM`), numba's number of
-    threads in the every-core one (given by the caller: numba's ``get_num_threads`` in
-    compiled code is a ctypes call, which numba cannot cache). numba prunes the branches on
-    ``cores is not None`` before it types them, so each variant compiles only its own code.
+    :class:`Frames`, :class:`Bodies` and :class:`Network`, and ``cores``: None in the
+    one-core variant (teams smaller than :data:`~escortctl.engine.compiled.PARALLEL_FROM`),
+    numba's number of threads in the every-core one (given by the caller: numba's
+    ``get_num_threads`` in compiled code is a ctypes call, which numba cannot cache). numba
+    prunes the branches on ``cores is not None`` before it types them, so each variant
+    compiles only its own code.
     The one-core variant runs passes 2 and 3 for the whole batch in one call each; the
     every-core one splits each member's robots into one slice per thread (as numba splits a
     parallel loop) and calls the same two functions on the slices in a parallel loop whose
@@ -156,6 +166,11 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                                   cur_td_rate, noise, has_noise, anchor, has_anchor,
                                   (tx, ty, tvx, tvy, tax, tay),
                                   ones_response, params, phi, keep)
+        if params.lossy:
+            for b in range(batch):
+                exchange(b, k, start, cur_estimate, phi, keep, network, (tx, ty, tvx, tvy),
+                         params)
+        link_error = network.link_error
         if cores is not None:
             for b in range(batch):
                 deferred = listed and search.pending[b]
@@ -171,9 +186,9 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                         cells.sort(b, n, reach, cur_pose, unindexed, index_rows)
                     lo = 0 if part == 0 else own + (part - 1) * (n - own) // max(1, slices - 1)
                     hi = own + part * (n - own) // max(1, slices - 1)
-                    law(b, b + 1, lo, hi, wiring, params, scratch)
+                    law(b, b + 1, lo, hi, wiring, params, scratch, link_error)
         else:
-            law(first, batch, first, n, wiring, params, scratch)
+            law(first, batch, first, n, wiring, params, scratch, link_error)
         is_frame = k % log_every == 0 or k == steps
         if listed:
             # (fresh as a value, not the constant True: numba would compile rebuild and
@@ -198,11 +213,12 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, c
                     part = np.int64(s)
                     move(b, b + 1, part * n // slices, (part + 1) * n // slices, part, k,
                          start, stop, frame, is_frame, pending, now, current, spare, noise,
-                         anchor, wiring, params, totals, frames, scratch, bodies, lists, level)
+                         anchor, wiring, params, totals, frames, scratch, bodies, lists, level,
+                         network)
         else:
             move(first, batch, first, n, first, k, start, stop, frame, is_frame, pending, now,
                  current, spare, noise, anchor, wiring, params, totals, frames, scratch, bodies,
-                 lists, level)
+                 lists, level, network)
         bad = 0
         for b in range(batch):  # the slices' tallies, in order
             least, touched = np.inf, 0

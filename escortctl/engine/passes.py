@@ -33,7 +33,8 @@ from escortctl.engine import proximity, twins
 from escortctl.engine.cells import SLACK
 from escortctl.engine.jit import njit
 
-__all__ = ["METHODS", "SLOTS", "TD_FORMS", "Scratch", "law", "move", "observe_first"]
+__all__ = ["METHODS", "SLOTS", "TD_FORMS", "Scratch", "exchange", "law", "move",
+           "observe_first"]
 
 # Codes of the scenario's choices. numba folds these module constants into the code.
 TRACKING_DIFFERENTIATOR, ESTIMATOR, EXACT = 0, 1, 2
@@ -110,6 +111,67 @@ def observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, 
         tay, params)
 
 
+@njit(cache=True, error_model="numpy")
+def exchange(b, k, start, estimate, phi, keep, network, target_now, params):
+    """Member b's messages of step k over links that lose or delay them, as
+    :meth:`escortctl.method.network.Network.exchange` sends and delivers them, then what each
+    robot makes of what it holds, as the numpy engine does: e_i of (18) from its neighbours'
+    bearings as received, each brought forward over its age with the sender's rate, into
+    ``network.link_error``; and q_it-dot of (5) as a real team evaluates it, row by row from
+    the estimates received (brought forward with the receiver's own last rate) and their
+    rates (:func:`escortctl.method.estimator.distributed_derivative`), into ``keep``'s
+    RATE_X and RATE_Y, and for the estimator method into u_i, with a_i its change over the
+    step. Once a step, on one core, after pass 1 (the bearings) and before pass 2."""
+    (sender, weight, delta, into_start, into_link, degree, target_links, delay, history, held,
+     sent_step, last_rate, last_phi_rate, link_error, delivered, measured) = network
+    n = phi.shape[1]
+    slot = k % (delay + 1)
+    for i in range(n):
+        sent = history[slot, b, i]
+        sent[0], sent[1] = estimate[b, i, 0], estimate[b, i, 1]
+        sent[2], sent[3] = last_rate[b, i, 0], last_rate[b, i, 1]
+        sent[4], sent[5] = phi[b, i], last_phi_rate[b, i]
+    row = k - start
+    if k >= delay:
+        arriving = (k - delay) % (delay + 1)
+        every = delivered.shape[0] == 0  # (no loss: every message arrives)
+        for d in range(sender.shape[0]):
+            if every or delivered[row, b, d]:
+                for f in range(6):
+                    held[b, d, f] = history[arriving, b, sender[d], f]
+                sent_step[b, d] = k - delay
+    tx, ty, tvx, tvy = target_now
+    dt, gain = params.dt, params.estimator_gain
+    noisy = measured.shape[0] > 0
+    for i in range(n):
+        own_x, own_y = last_rate[b, i, 0], last_rate[b, i, 1]
+        e, sum_x, sum_y, rate_sum_x, rate_sum_y = 0.0, 0.0, 0.0, 0.0, 0.0
+        for p in range(into_start[i], into_start[i + 1]):
+            d = into_link[p]
+            w, age = weight[d], (k - sent_step[b, d]) * dt
+            e += w * twins.wrap(phi[b, i] - (held[b, d, 4] + age * held[b, d, 5]) - delta[d])
+            sum_x += w * (held[b, d, 0] + age * own_x)
+            sum_y += w * (held[b, d, 1] + age * own_y)
+            rate_sum_x += w * held[b, d, 2]
+            rate_sum_y += w * held[b, d, 3]
+        link_error[b, i] = e
+        a, ex, ey = target_links[i], estimate[b, i, 0], estimate[b, i, 1]
+        mx, my = (measured[row, b, i, 0], measured[row, b, i, 1]) if noisy else (tx, ty)
+        lam = degree[i] + a
+        rate_x, rate_y = 0.0, 0.0  # (no neighbour and no link: the estimate stays)
+        if lam != 0.0:
+            rate_x = (-gain * (degree[i] * ex - sum_x + a * (ex - mx)) + rate_sum_x
+                      + a * tvx) / lam
+            rate_y = (-gain * (degree[i] * ey - sum_y + a * (ey - my)) + rate_sum_y
+                      + a * tvy) / lam
+        kp = keep[b, i]
+        kp[RATE_X], kp[RATE_Y] = rate_x, rate_y
+        if params.velocity_method == ESTIMATOR:
+            kp[UX], kp[UY] = rate_x, rate_y
+            kp[AX] = (rate_x - own_x) / dt if k > 0 else 0.0 * rate_x
+            kp[AY] = (rate_y - own_y) / dt if k > 0 else 0.0 * rate_y
+
+
 class Scratch(NamedTuple):
     """A stretch's working arrays, by member b and robot i, shared by the passes."""
 
@@ -130,7 +192,7 @@ class Scratch(NamedTuple):
 
 
 @njit(cache=True, error_model="numpy")
-def law(b0, b1, lo, hi, wiring, params, scratch):
+def law(b0, b1, lo, hi, wiring, params, scratch, link_error):
     """Pass 2 for robots lo <= i < hi of members b0 <= b < b1: e_i of (18), v_i (23),
     phi_i-dot (14), and what pass 3 needs of them, from pass 1's ``scratch.keep``.
 
@@ -148,10 +210,13 @@ def law(b0, b1, lo, hi, wiring, params, scratch):
             r, cos_phi, sin_phi = kp[R_I], kp[COS_PHI], kp[SIN_PHI]
             ux, uy = kp[UX], kp[UY]
             e = 0.0
-            for p in range(row_start[i], row_start[i + UNSIGNED_ONE]):
-                q = row_edge[p]
-                e += row_weight[p] * twins.wrap(phi[b, edge_i[q]] - phi[b, edge_j[q]]
-                                                - delta[q])
+            if params.lossy:  # from the bearings received (exchange)
+                e = link_error[b, i]
+            else:
+                for p in range(row_start[i], row_start[i + UNSIGNED_ONE]):
+                    q = row_edge[p]
+                    e += row_weight[p] * twins.wrap(phi[b, edge_i[q]] - phi[b, edge_j[q]]
+                                                    - delta[q])
             psi = ux * cos_phi + uy * sin_phi  # (13)
             big_phi = uy * cos_phi - ux * sin_phi  # (14)
             h, h_slope = twins.h_and_slope(h_code, h_gain, e)
@@ -179,7 +244,8 @@ def law(b0, b1, lo, hi, wiring, params, scratch):
 
 @njit(cache=True, error_model="numpy")
 def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, current, spare,
-          noise, anchor, wiring, params, totals, frames, scratch, bodies, lists, level):
+          noise, anchor, wiring, params, totals, frames, scratch, bodies, lists, level,
+          network):
     """Pass 3 for robots lo <= i < hi of members b0 <= b < b1 (shared by both variants, as
     :func:`law` is): e_i-dot and w_i (28), limits, peaks, the frame, the separation of the
     step, the next state into ``spare``, and pass 1 of the next step. ``now`` holds the
@@ -206,6 +272,9 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
         lists)
     has_noise = noise.shape[0] > 0
     has_anchor = anchor.shape[0] > 0
+    lossy = params.lossy
+    link_weight, into_start, into_link = network.weight, network.into_start, network.into_link
+    held, last_rate, last_phi_rate = network.held, network.last_rate, network.last_phi_rate
     # (else: all pairs, in tally.fold; or no measure at all, to time the rest: bench/run.py)
     listed = cur_pose.shape[1] > proximity.ALL_PAIRS_UP_TO and params.separation
     for b in range(b0, b1):
@@ -221,10 +290,15 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
             g, big_a, big_b, chi, s = kp[G_I], kp[BIG_A], kp[BIG_B], kp[CHI], kp[S_I]
             rate = rate_of_phi[b, i]
             e_rate = 0.0
-            for p in range(row_start[i], row_start[i + UNSIGNED_ONE]):
-                q = row_edge[p]
-                e_rate += row_weight[p] * (rate_of_phi[b, edge_i[q]]
-                                           - rate_of_phi[b, edge_j[q]])
+            if lossy:  # the neighbours' rates as received
+                for p in range(into_start[i], into_start[i + UNSIGNED_ONE]):
+                    d = into_link[p]
+                    e_rate += link_weight[d] * (rate - held[b, d, 5])
+            else:
+                for p in range(row_start[i], row_start[i + UNSIGNED_ONE]):
+                    q = row_edge[p]
+                    e_rate += row_weight[p] * (rate_of_phi[b, edge_i[q]]
+                                               - rate_of_phi[b, edge_j[q]])
             r_rate = v * cos_alpha - psi  # (13)
             psi_rate = ax * cos_phi + ay * sin_phi + rate * big_phi
             big_phi_rate = ay * cos_phi - ax * sin_phi - rate * psi
@@ -300,10 +374,16 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
                         moved += 1
             ex, ey = cur_estimate[b, i, 0], cur_estimate[b, i, 1]
             c = ones_response[i]
-            if on and has_anchor:  # noisy target measurements: (5) solved, an Euler step
+            # Noisy target measurements ((5) solved) or lossy links ((5) row by row): an
+            # Euler step, as the numpy engine takes.
+            if on and (has_anchor or lossy):
                 ex, ey = ex + dt * kp[RATE_X], ey + dt * kp[RATE_Y]
             elif on:
                 ex, ey = twins.advance(ex, ey, c, tx, ty, nx, ny, params.decay)
+            if lossy:  # what robot i sends next step: this step's rates
+                last_rate[b, i, 0] = kp[RATE_X] if on else 0.0
+                last_rate[b, i, 1] = kp[RATE_Y] if on else 0.0
+                last_phi_rate[b, i] = rate
             new_estimate[b, i, 0], new_estimate[b, i, 1] = ex, ey
             td_x, td_y = cur_td_position[b, i, 0], cur_td_position[b, i, 1]
             td_ux, td_uy = cur_td_rate[b, i, 0], cur_td_rate[b, i, 1]
