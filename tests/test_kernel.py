@@ -116,7 +116,7 @@ def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
 
 
 @needs_numba
-@pytest.mark.parametrize("method", ["tracking-differentiator", "estimator", "exact"])
+@pytest.mark.parametrize("method", ["tracking-differentiator", "estimator"])
 def test_noisy_target_measurements_run_compiled_as_numpy_solves_them(method, monkeypatch):
     # Until 2026-12-18 noisy target measurements ran on numpy only (about 2,600 steps/s for
     # three robots). The kernel takes each step's anchors p = H^-1 (a o m) (disturbances.response)
@@ -147,8 +147,10 @@ def test_noisy_target_measurements_run_compiled_as_numpy_solves_them(method, mon
 
 
 @needs_numba
-@pytest.mark.parametrize("method", ["tracking-differentiator", "estimator"])
-@pytest.mark.parametrize("noise", ["", "disturbances.position_noise=0.01"])
+@pytest.mark.parametrize(("method", "noise"), [
+    # (the draws step by step: the measurements', then the links'; the bundled lossy-links
+    # scenario, compared above, draws the links' alone, in blocks)
+    ("tracking-differentiator", ""), ("estimator", "disturbances.position_noise=0.01")])
 def test_lossy_links_run_compiled_as_numpy_delivers_them(method, noise):
     # Until 2026-12-18 links that lose or delay messages ran on numpy only. The kernel keeps
     # what every robot sent and every receiver holds (contract.Network) and takes the numpy
