@@ -122,7 +122,7 @@ def test_noisy_target_measurements_run_compiled_as_numpy_solves_them(method, mon
     # three robots). The kernel takes each step's anchors p = H^-1 (a o m) (disturbances.response)
     # from the very draws numpy takes, poses' and measurements' in its order, so the runs
     # differ by rounding only: two members with their own seeds, two linked robots, a
-    # failure that re-solves H, stretches cut short (disturbances.MOST_ANCHORS) and whole.
+    # failure that re-solves H, stretches cut short (disturbances.MOST_DRAWS) and whole.
     noise = ROOT / "scenarios" / "robustness" / "noise.yaml"
     loaded = scenario.load(noise, ["simulation.duration=3", "criteria.after=2",
                                    f"estimation.velocity.method={method}",
@@ -138,7 +138,7 @@ def test_noisy_target_measurements_run_compiled_as_numpy_solves_them(method, mon
         runs[name] = (result, out)
     assert_same_run(runs["numpy"], runs["compiled"])
     assert not np.allclose(runs["compiled"][1][-1].pose[0], runs["compiled"][1][-1].pose[1])
-    monkeypatch.setattr(disturbances, "MOST_ANCHORS", 50)  # stretches of 8 steps
+    monkeypatch.setattr(disturbances, "MOST_DRAWS", 100)  # stretches of 6 steps
     out = []
     engine.simulate(loaded.problem, pose, engine="compiled", seeds=[3, 8],
                     on_frame=lambda f: out.append(f.copy(len(f.pose))))
@@ -175,6 +175,54 @@ def test_lossy_links_run_compiled_as_numpy_delivers_them(method, noise):
         assert_same_run(runs["numpy"], runs["compiled"])
         last = runs["compiled"][1][-1]
         assert not np.allclose(last.estimate[0], last.estimate[1])  # two draws of the links
+
+
+def test_a_large_noisy_lossy_teams_stretch_draws_a_bounded_number():
+    # The numpy engine draws one step at a time; the kernel's driver a stretch at a time, so
+    # a large team's stretch is cut shorter (disturbances.stretch_end): 20,000 robots'
+    # 500-step stretch held 314 MB of draws.
+    from escortctl.engine.common import Run
+
+    text = bench_ring_text(600, 1.0)
+    loaded = scenario.load_bytes(text.encode(), "ring.yaml", [
+        "disturbances={seed: 1, packet_loss: 0.2, delay: 0.002, position_noise: 0.01}"])
+    run = Run(loaded.problem, engine.initial_state(loaded.problem, 2), None, None)
+    per_step = 2 * (600 * 3 + 2 * 600)  # two members: pose noise and the 1,200 links
+    end = disturbances.stretch_end(run, 10, 900)
+    assert end == 10 + disturbances.MOST_DRAWS // per_step < 900
+    pose, target, uniform = disturbances.draws(run, 10, end)
+    assert pose.size + uniform.size <= disturbances.MOST_DRAWS and target is None
+    assert disturbances.stretch_end(run, 10, 20) == 20
+
+
+@needs_numba
+def test_a_lone_robot_over_lossy_links_estimates_from_its_own_link():
+    # A team without edges has no directed link: its target link must still count.
+    solo = ("name: solo\nrobots: [{id: r1, x: -2, y: -6, theta: 0}]\ngraph: {edges: []}\n"
+            "target: {trajectory: {x: 0.3*t, y: 0}, links: {r1: 1}}\n"
+            "mission: {radius: 3, angular_velocity: 1.5}\nsimulation: {duration: 1}\n"
+            "disturbances: {seed: 1, packet_loss: 0.1, delay: 0.02}\n")
+    loaded = scenario.load_bytes(solo.encode(), "solo.yaml")
+    (_, by_numpy), (_, compiled_) = (frames(loaded, name) for name in ("numpy", "compiled"))
+    for x, y in zip(by_numpy, compiled_, strict=True):  # (a lone robot has no separation)
+        np.testing.assert_allclose(y.estimate, x.estimate, rtol=TOLERANCE, atol=TOLERANCE)
+        np.testing.assert_allclose(y.pose, x.pose, rtol=TOLERANCE, atol=TOLERANCE)
+    assert abs(compiled_[-1].estimate[0, 0, 0] - 0.3) < 0.05  # it tracks the target
+
+
+@needs_numba
+def test_a_lossy_run_that_blows_up_names_the_robot_and_quantity_as_numpy_does():
+    # The driver's diagnosis evaluates the failing step from what each robot held.
+    loaded = scenario.load(ROOT / "scenarios" / "robustness" / "lossy-links.yaml", [
+        "simulation.duration=1.5", "criteria.after=1", "estimation.velocity.method=estimator",
+        "disturbances.delay=0.6", "disturbances.packet_loss=0.3",
+        "target.links={r1: 1.0, r3: 0.5}", "failures=[{robot: r1, at: 1.0}]"])
+    pose = engine.initial_state(loaded.problem, 2)
+    results = [engine.simulate(loaded.problem, pose, engine=name, seeds=[5, 9])
+               for name in ("numpy", "compiled")]
+    assert results[0].status == "failed" and "robot r2" in results[0].reason
+    assert (results[1].status, results[1].steps, results[1].reason) == (
+        results[0].status, results[0].steps, results[0].reason)
 
 
 @needs_numba
@@ -626,6 +674,11 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
     assert compiled.not_compiled_yet(loaded.problem)
     (folder / "kernel.chunk_serial-1.py311.nbi").write_bytes(b"")
     assert not compiled.not_compiled_yet(loaded.problem)  # perhaps compiled: ask numba
+    # A large team: the one-core variant, compiled, stands in for the every-core one.
+    (folder / "kernel._chunk-61.py311.nbi").unlink()
+    assert not compiled.not_compiled_yet(bench_ring(compiled.PARALLEL_FROM, 0.01))
+    (folder / "kernel.chunk_serial-1.py311.nbi").unlink()
+    assert compiled.not_compiled_yet(bench_ring(compiled.PARALLEL_FROM, 0.01))
     # The names it looks for are numba's for the two variants.
     for n in (3, compiled.PARALLEL_FROM):
         entry = compiled.ENTRY_NAMES[compiled.variant_name(n)]
@@ -719,16 +772,16 @@ def test_a_plain_stretch_that_raises_ends_before_the_step_that_raises():
                 raise KeyboardInterrupt
             if step == fault["step"]:
                 raise fault["error"]("math domain error")
-            for array in (*state[:4], *totals, *bodies_, *links[8:14]):
+            for array in (*state[:4], *totals, *bodies_, *links[8:15]):
                 array += 1.0
         return stop
 
     state = tuple(np.zeros((1, 3, 2)) for _ in range(6))
     totals, bodies_ = (np.zeros(3), np.zeros((1, 3))), (np.zeros(2), np.zeros((1, 2)))
-    # (a contract.Network's place: what the lossy links keep over the run, [8:14], too)
-    links = (*([None] * 8), *(np.zeros((1, 4)) for _ in range(6)), None, None)
+    # (a contract.Network's place: what the lossy links keep over the run, [8:15], too)
+    links = (*([None] * 8), *(np.zeros((1, 4)) for _ in range(7)), None, None)
     arguments = (state, None, None, None, totals, None, bodies_, links, None)
-    everything = (*state[:4], *totals, *bodies_, *links[8:14])
+    everything = (*state[:4], *totals, *bodies_, *links[8:15])
     for failing, error, ends, added in ((7, ValueError, 7, 4.0), (3, OverflowError, 3, 0.0),
                                         (99, ValueError, 12, 9.0)):
         fault.update(step=failing, error=error)

@@ -30,7 +30,15 @@ from escortctl.engine.common import (
     check_finite,
     differentiator_step,
 )
-from escortctl.engine.contract import Frames, KernelParams, State, TargetBlock, Totals, Wiring
+from escortctl.engine.contract import (
+    Frames,
+    KernelParams,
+    Network,
+    State,
+    TargetBlock,
+    Totals,
+    Wiring,
+)
 from escortctl.method import controller, estimator, hfunction
 from escortctl.problem import Problem
 
@@ -184,9 +192,11 @@ def not_compiled_yet(problem: Problem) -> bool:
     engine's cache folder (:func:`escortctl.engine.digest.cache_directory`) holds no index
     of that variant (:data:`ENTRY_NAMES`). True on a first run after an install or an
     upgrade, and on the runs made while the first compile goes on in the background, which
-    saves the functions the variant calls first (until 2026-12-18 any index in the folder
-    counted, so a user's second and later runs in that minute took the numpy engine, 5.8-7.1 s
-    of case 4 beside the compile on the AMD machine, instead of the plain kernel's 3.3-3.6 s).
+    saves the functions the variant calls first (for a team of :data:`PARALLEL_FROM` robots
+    or more, neither variant's index: the one-core one stands in for the other). Until
+    2026-12-18 any index in the folder counted, so a user's second and later runs in that
+    minute took the numpy engine, 5.8-7.1 s of case 4 beside the compile on the AMD machine,
+    instead of the plain kernel's 3.3-3.6 s.
 
     Found without importing numba (0.3 s, which a run that does not use the compiled kernel
     would pay for nothing). False means only "perhaps compiled": :func:`needs_compiling`
@@ -201,8 +211,10 @@ def not_compiled_yet(problem: Problem) -> bool:
     folder = digest.cache_directory()
     if folder is None or importlib.util.find_spec("numba") is None:
         return False
-    entry = ENTRY_NAMES[variant_name(problem.n)]
-    return not any(folder.rglob(f"kernel.{entry}-*.nbi"))
+    # A large team whose every-core variant is not compiled runs on the one-core one, when
+    # that is (run._stand_in): then it is not "surely not compiled" either.
+    names = {ENTRY_NAMES[variant_name(problem.n)], ENTRY_NAMES[ONE_CORE]}
+    return not any(any(folder.rglob(f"kernel.{entry}-*.nbi")) for entry in names)
 
 
 def cache_folder(problem: Problem) -> str:
@@ -263,7 +275,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
         while k <= steps:
             if run.fail_due(k):
                 wires = _wiring(topology)
-                network = disturbances.in_force(network, topology)
+                if lossy:
+                    network = disturbances.in_force(network, topology)
                 if anchored:
                     linked, matrix = disturbances.response(topology)
             samples.at(k)
@@ -271,8 +284,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
             end = min(steps + 1, samples.start + BLOCK, max(next_report, k) + 1,
                       run.failures[0][1] if run.failures else steps + 1,
                       samples.stop if samples.stop is not None else steps + 1)
-            if noisy_target:  # (a stretch's anchors or measurements in memory at once)
-                end = min(end, k + max(1, disturbances.MOST_ANCHORS // (batch * n)))
+            end = disturbances.stretch_end(run, k, end)  # (its draws in memory at once)
             frame_steps = [s for s in range(k, end) if s % log_every == 0 or s == steps]
             f = len(frame_steps)
             frames = _frames(f, batch, n)
@@ -325,8 +337,9 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
             if reached < end:
                 measured = pose + noise[reached - k] if noisy_pose else pose
                 anchors = anchor[reached - k] if anchored else None
+                row = reached - k
                 k = reached
-                _diagnose(run, k, measured, anchors)
+                _diagnose(run, k, measured, anchors, network if lossy else None, row)
             k = end
             if on_progress is not None and ((k - 1) % report_every == 0 or k > steps):
                 on_progress(k - 1)
@@ -347,7 +360,7 @@ def _plain_stretch(chunk: Any, k: int, end: int, arguments: tuple) -> int:
     kernel returns the step whose state is not finite; the driver then diagnoses it
     (:func:`_diagnose`)."""
     state, _, _, _, totals, _, bodies, network, _ = arguments
-    updated = (*state[:4], *totals, *bodies, *network[8:14])
+    updated = (*state[:4], *totals, *bodies, *network[8:15])
     saved = [array.copy() for array in updated]
 
     def put_back() -> None:
@@ -394,14 +407,32 @@ def _report(run: Run, step: int, kind: int, which: int, saturation_v: np.ndarray
         run.collision(which)
 
 
-def _diagnose(run: Run, k: int, measured_pose: np.ndarray, anchor: np.ndarray | None
-              ) -> None:
+def _diagnose(run: Run, k: int, measured_pose: np.ndarray, anchor: np.ndarray | None,
+              network: Network | None = None, row: int = 0) -> None:
     """Raise the :class:`NonFiniteError` the numpy engine would raise at step ``k``
-    (``anchor``: the step's p of :func:`response`, with noisy target measurements)."""
+    (``anchor``: the step's p of :func:`disturbances.response`, with noisy target
+    measurements; ``network``: over lossy links, what the robots held at the step, row
+    ``row`` of its stretch's draws)."""
     problem, topology = run.problem, run.topology
     estimate, td_position, td_rate = run.estimate, run.td_position, run.td_rate
     target, velocity, acceleration, _ = run.samples.at(k)
-    if problem.velocity_method == "tracking-differentiator":
+    neighbours = None
+    if network is not None:  # what each robot received, as the numpy engine holds it
+        directed, held = topology.directed, network.held
+        age = (k - network.sent_step) * problem.dt
+        neighbours = controller.Neighbours(directed, held[..., 4] + age * held[..., 5],
+                                           held[..., 5])
+    if network is not None and problem.velocity_method == "estimator":
+        before = network.rate_before
+        received = held[..., :2] + age[..., None] * before[:, directed.receiver]
+        seen = (network.measured[row] if network.measured.shape[0]
+                else np.broadcast_to(target, estimate.shape))
+        estimate_velocity = estimator.distributed_derivative(
+            directed, topology.links, problem.estimator_gain, estimate, received,
+            held[..., 2:4], seen, velocity)
+        estimate_acceleration = ((estimate_velocity - before) / problem.dt if k
+                                 else 0 * estimate_velocity)
+    elif problem.velocity_method == "tracking-differentiator":
         _, _, estimate_acceleration = differentiator_step(problem)(
             td_position, td_rate, estimate, problem.differentiator_speed, problem.dt)
         estimate_velocity = td_rate
@@ -417,6 +448,7 @@ def _diagnose(run: Run, k: int, measured_pose: np.ndarray, anchor: np.ndarray | 
         estimate_acceleration = np.broadcast_to(acceleration, estimate.shape)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         cmd = controller.commands(measured_pose, estimate, estimate_velocity,
-                                  estimate_acceleration, topology.formation, problem.gains)
+                                  estimate_acceleration, topology.formation, problem.gains,
+                                  neighbours)
         check_finite(problem, k * problem.dt, run.pose, estimate, cmd, topology.active)
     raise NonFiniteError("?", "state", k * problem.dt)

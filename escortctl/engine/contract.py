@@ -99,6 +99,9 @@ class Network(NamedTuple):
     sent_step: np.ndarray  # (B, 2m): the step that message was sent
     last_rate: np.ndarray  # (B, n, 2): q_it-dot of the last step (0 for a failed robot)
     last_phi_rate: np.ndarray  # (B, n): phi_i-dot of the last step
+    #: (B, n, 2): last_rate as this step found it (pass 3 overwrites last_rate robot by robot),
+    #: for the driver's diagnosis of a step that is not finite
+    rate_before: np.ndarray
     link_error: np.ndarray  # (B, n): e_i (18) from the bearings received, for pass 2
     delivered: np.ndarray  # (steps of the stretch, B, 2m): whether d delivers, or (0, B, 2m)
     #: (steps of the stretch, B, n, 2): each robot's noisy measurement of q_t; (0, B, n, 2)

@@ -23,10 +23,23 @@ from escortctl.engine.contract import Network
 from escortctl.method import controller
 
 #: With noisy target measurements: the most entries of H^-1 diag(a) kept (robots times
-#: linked robots, :func:`response`), and of a stretch's anchors or measurements (steps times
-#: robots times members: a stretch is then cut shorter), 8 bytes each, twice for the anchors.
+#: linked robots, :func:`response`).
 MOST_RESPONSES = 10_000_000
-MOST_ANCHORS = 2_000_000
+#: The most numbers a stretch draws (:func:`draws`) or makes of them (its measurements and
+#: anchors), 8 bytes each: a large team's stretch is cut shorter (:func:`stretch_end`).
+MOST_DRAWS = 2_000_000
+
+
+def stretch_end(run: Run, k: int, end: int) -> int:
+    """``end``, or fewer steps after k, so that the stretch draws at most :data:`MOST_DRAWS`
+    numbers (the numpy engine draws one step at a time)."""
+    problem = run.problem
+    imp, n, batch = problem.imperfections, problem.n, run.pose.shape[0]
+    per_step = n * ((3 if imp.position_noise or imp.heading_noise else 0)
+                    + (2 if imp.target_noise else 0))
+    if imp.lossy_links and imp.packet_loss > 0:
+        per_step += 2 * problem.edges.count
+    return end if not per_step else min(end, k + max(1, MOST_DRAWS // (batch * per_step)))
 
 
 def draws(run: Run, k: int, end: int) -> tuple[np.ndarray | None, np.ndarray | None,
@@ -113,8 +126,9 @@ def network(run: Run, ideal: bool) -> Network:
         return Network(empty, np.zeros(0), np.zeros(0), np.zeros(n + 1, dtype=np.int64), empty,
                        np.zeros(n), np.zeros(n), 0, np.zeros((1, batch, n, 6)),
                        np.zeros((batch, 0, 6)), np.zeros((batch, 0), dtype=np.int64),
-                       np.zeros((batch, n, 2)), np.zeros((batch, n)), np.zeros((batch, n)),
-                       np.zeros((0, batch, 0), dtype=np.bool_), np.zeros((0, batch, n, 2)))
+                       np.zeros((batch, n, 2)), np.zeros((batch, n)), np.zeros((batch, n, 2)),
+                       np.zeros((batch, n)), np.zeros((0, batch, 0), dtype=np.bool_),
+                       np.zeros((0, batch, n, 2)))
     directed = topology.directed
     sent = np.zeros((batch, n, 6))
     sent[..., :2] = run.estimate
@@ -126,16 +140,15 @@ def network(run: Run, ideal: bool) -> Network:
         np.zeros(n + 1, dtype=np.int64), np.zeros(links, dtype=np.int64), np.zeros(n),
         np.zeros(n), int(problem.imperfections.delay_steps), history,
         np.ascontiguousarray(sent[:, directed.sender]), np.zeros((batch, links), np.int64),
-        np.zeros((batch, n, 2)), np.zeros((batch, n)), np.zeros((batch, n)),
-        np.zeros((0, batch, links), dtype=np.bool_), np.zeros((0, batch, n, 2))), topology)
+        np.zeros((batch, n, 2)), np.zeros((batch, n)), np.zeros((batch, n, 2)),
+        np.zeros((batch, n)), np.zeros((0, batch, links), dtype=np.bool_),
+        np.zeros((0, batch, n, 2))), topology)
 
 
 def in_force(network: Network, topology: Topology) -> Network:
     """``network`` with the links of the graph in force (after a failure: cut links weigh 0,
     survivors re-spaced), summed into each receiver in the order the numpy engine sums them
     (:class:`escortctl.method.graph.RowSums`: by receiver, then link)."""
-    if network.sender.size == 0:
-        return network
     directed = topology.directed
     matrix = directed.matrix
     return network._replace(

@@ -123,7 +123,8 @@ def exchange(b, k, start, estimate, phi, keep, network, target_now, params):
     RATE_X and RATE_Y, and for the estimator method into u_i, with a_i its change over the
     step. Once a step, on one core, after pass 1 (the bearings) and before pass 2."""
     (sender, weight, delta, into_start, into_link, degree, target_links, delay, history, held,
-     sent_step, last_rate, last_phi_rate, link_error, delivered, measured) = network
+     sent_step, last_rate, last_phi_rate, rate_before, link_error, delivered,
+     measured) = network
     n = phi.shape[1]
     slot = k % (delay + 1)
     for i in range(n):
@@ -145,6 +146,7 @@ def exchange(b, k, start, estimate, phi, keep, network, target_now, params):
     noisy = measured.shape[0] > 0
     for i in range(n):
         own_x, own_y = last_rate[b, i, 0], last_rate[b, i, 1]
+        rate_before[b, i, 0], rate_before[b, i, 1] = own_x, own_y
         e, sum_x, sum_y, rate_sum_x, rate_sum_y = 0.0, 0.0, 0.0, 0.0, 0.0
         for p in range(into_start[i], into_start[i + 1]):
             d = into_link[p]
