@@ -49,7 +49,7 @@ PSI, BIG_PHI, V_I, COS_ALPHA = 7, 8, 9, 10  # Psi_i (13), Phi_i (14), v_i (23), 
 G_I, BIG_A, BIG_B, CHI = 11, 12, 13, 14  # g_i (25), A_i and B_i of (23), chi_i (19)
 S_I, H_SLOPE = 15, 16  # s_i and h'(e_i)
 COS_THETA, SIN_THETA = 17, 18  # of the measured heading
-RATE_X, RATE_Y = 19, 20  # q_it-dot of (5), for the Euler step with noisy target measurements
+RATE_X, RATE_Y = 19, 20  # q_it-dot of (5), for the Euler step (noisy measurements, lossy links)
 SLOTS = 21
 #: The passes number robots with unsigned integers (``i + UNSIGNED_ONE``: an int64 1 would
 #: make it a float): numba wraps a negative signed index around, a compare and a select on
@@ -66,7 +66,8 @@ def _observe(px, py, th, ex, ey, td_x, td_y, td_ux, td_uy, c, qx, qy, tvx, tvy, 
     target's motion: (phi_i, r_i, cos phi_i, sin phi_i, cos theta_i, sin theta_i, u_i, a_i,
     q_it-dot), the bearing and what passes 2 and 3 need, with the target's velocity and
     acceleration estimates u_i and a_i by the scenario's method, and the estimate's rate of
-    (5) for the Euler step that noisy measurements take (pass 3). Scalars in, scalars out:
+    (5) for the Euler step that noisy measurements take (pass 3; over lossy links
+    :func:`exchange` makes it again from what each robot holds). Scalars in, scalars out:
     every array a function inlined in the robot loop takes costs numba two reference counts
     per robot and step, which the one-core variant does not prune (docs/performance.md)."""
     gain = params.estimator_gain
