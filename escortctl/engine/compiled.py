@@ -267,8 +267,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                           np.zeros((0, batch, n, 3)), no_anchor),
               TargetBlock(samples.position, samples.velocity, samples.acceleration,
                           samples.start),
-              wires, settings, totals, _frames(0, batch, n), run.bodies,
-              disturbances.network(run, ideal=True), cores)
+              wires, settings, totals, _frames(0, batch, n), run.bodies, network, cores)
         run.compile_time = time.perf_counter() - started
     k = 0
     try:
