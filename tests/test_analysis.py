@@ -163,6 +163,8 @@ def test_analyze_and_validate_commands():
     assert done.returncode == 0, done.stderr
     assert "WARNING graph: independent cycles" in done.stdout
     assert "predicted spacing settling time" in done.stdout
+    # lambda_2 of a ring of n: 2 - 2 cos(2 pi / n), 1 for six robots (validate leaves it out).
+    assert "INFO    graph: algebraic connectivity lambda_2(L) = 1  [" in done.stdout
     data = json.loads(cli("analyze", ring, "--json").stdout)
     assert {f["verdict"] for f in data["findings"]} >= {"ok", "info", "warning"}
     validated = cli("validate", ring)

@@ -115,6 +115,21 @@ def test_a_logged_run_does_not_import_protobuf_or_scipy_linalg(tmp_path, file):
     assert (tmp_path / "run.mcap").stat().st_size > 0
 
 
+def test_validating_a_large_team_imports_no_scipy(tmp_path):
+    # lambda_2 of more than 300 robots is found with scipy's sparse solvers (0.2 s of import):
+    # validate does not print it, so it does not compute it (0.6 -> 0.4 s for 1,000 robots).
+    ring = tmp_path / "ring.yaml"
+    ring.write_text("name: ring\nrobots: {count: 1000, seed: 1, box: [-50, 50, -50, 50]}\n"
+                    "graph: {topology: ring}\ntarget: {trajectory: {x: 0.5*t, y: 0}, "
+                    "links: {r1: 1.0}}\nmission: {radius: 40, angular_velocity: 0.5}\n"
+                    "control: {h: {kind: tanh, gain: 0.2}}\n"
+                    "simulation: {duration: 1, dt: 0.001}\n")
+    assert _imported(["validate", str(ring)], {"scipy"}) == "[]"
+    assert "valid (1000 robots" in subprocess.run(
+        [sys.executable, "-m", "escortctl", "validate", str(ring)], capture_output=True,
+        text=True, check=True).stdout
+
+
 def test_a_check_of_logs_imports_no_engine(tmp_path):
     # It runs nothing: --engine's choices come from the registry, which names the engines'
     # modules without importing them, and no process pool is made for logs.

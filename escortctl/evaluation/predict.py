@@ -223,10 +223,13 @@ def _demand_findings(problem: Problem) -> list[Finding]:
 
 
 def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = True,
-            ) -> list[Finding]:
+            connectivity: bool = True) -> list[Finding]:
     """Every finding for ``loaded`` (see the module docstring); ``commands=False`` leaves out
     the commands at t = 0 (which need the engine), ``use_forecast=False`` the spacing,
-    angular-velocity and twist predictions (which step the transient)."""
+    angular-velocity and twist predictions (which step the transient), and
+    ``connectivity=False`` lambda_2 (information only; above
+    :data:`~escortctl.method.graph.DENSE_CONNECTIVITY_UP_TO` robots it imports scipy's sparse
+    solvers, 0.2 s, for a number ``validate`` does not print)."""
     p, facts = loaded.problem, loaded.facts
     out: list[Finding] = []
     out.append(Finding(
@@ -256,12 +259,13 @@ def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = 
             "converges; start estimation.initial nearer the target or lower estimation.gain "
             "to stay inside Assumption 3"))
     ahead = forecast(loaded) if use_forecast and p.edges.count else None
-    lam2 = algebraic_connectivity(p.edges)
-    slope = float(hfunction.derivative(p.gains.h_kind, p.gains.h_gain, np.array(0.0)))
-    out.append(Finding("graph", "algebraic connectivity lambda_2(L)", lam2, "",
-                       "second smallest eigenvalue of the Laplacian", "info",
-                       f"the slowest spacing mode decays at h'(0) lambda_2 = {slope * lam2:.3g}"
-                       " /s"))
+    if connectivity:
+        lam2 = algebraic_connectivity(p.edges)
+        slope = float(hfunction.derivative(p.gains.h_kind, p.gains.h_gain, np.array(0.0)))
+        out.append(Finding("graph", "algebraic connectivity lambda_2(L)", lam2, "",
+                           "second smallest eigenvalue of the Laplacian", "info",
+                           f"the slowest spacing mode decays at h'(0) lambda_2 = "
+                           f"{slope * lam2:.3g} /s"))
     out += _settling_findings(loaded, ahead, e0)
     out += _cycle_findings(p, ahead)
     out += _demand_findings(p)

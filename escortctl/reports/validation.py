@@ -29,8 +29,9 @@ def validate(file: Path, settings: Sequence[str], allow_assumption_violations: b
     imp = loaded.problem.imperfections
     # The commands at t = 0 need the engine; they can only be a problem under actuator limits.
     limited = math.isfinite(imp.v_max) or math.isfinite(imp.w_max)
-    # The forecast steps the transient: analyze gives it (validate stays fast).
-    for f in analyze(loaded, commands=limited, use_forecast=False):
+    # The forecast steps the transient, and lambda_2 is information only: analyze gives them
+    # (validate stays fast, and imports no scipy for a large team).
+    for f in analyze(loaded, commands=limited, use_forecast=False, connectivity=False):
         if f.verdict == "warning":
             value = "" if f.value is None else f" = {f.value:.4g}{f.unit}"
             note = f"; {f.note}" if f.note else ""
