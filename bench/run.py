@@ -41,6 +41,22 @@ simulation: {{duration: {duration}, dt: 0.001, log_rate: {rate}}}
 """
 
 
+def cpu_model() -> str:
+    """The processor's name as Linux reports it (``model name`` in /proc/cpuinfo), with its
+    clock when the name leaves it out; the platform's processor string elsewhere."""
+    try:
+        info = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return platform.processor() or "unknown processor"
+    fields = dict(line.split(":", 1) for line in info.splitlines() if ":" in line)
+    fields = {key.strip(): value.strip() for key, value in fields.items()}
+    name = fields.get("model name", platform.processor() or "unknown processor")
+    clock = fields.get("cpu MHz")
+    if clock and "GHz" not in name:
+        name += f" at {float(clock) / 1000:.2f} GHz"
+    return name
+
+
 def median_time(command: list[str], repeats: int, cwd: Path) -> float:
     times = []
     for _ in range(repeats):
@@ -264,6 +280,16 @@ def main() -> int:
                  "kernel as plain Python while it compiles in the background), whole process",
                  f"{t:.2f} s (CPU {statistics.median(c for _, c in firsts):.2f} s)", "<= 4 s",
                  verdict(t <= 4)))
+    # A first run of a new kind of scenario: six robots, above the plain kernel's reach
+    # (engine/plain.py), so the numpy engine runs it while the kernel compiles.
+    ring6 = ROOT / "scenarios" / "examples" / "ring-6.yaml"
+    firsts = first_runs([*exe, "run", "-q", str(ring6), "-o", str(work / "r6f.mcap")], work,
+                        1 if args.quick else 3)
+    t = statistics.median(w for w, _ in firsts)
+    rows.append(("1'''. the first run of ring-6 (6 robots, 30 s, dt 1e-3) after a fresh install "
+                 "(the numpy engine while the kernel compiles), whole process",
+                 f"{t:.2f} s (CPU {statistics.median(c for _, c in firsts):.2f} s)", "<= 4 s",
+                 verdict(t <= 4)))
     t = median_time([*exe, "--help"], 5, work)
     rows.append(("2a. escortctl --help", f"{t:.2f} s", "<= 0.3 s", verdict(t <= 0.3)))
     t = median_time([*exe, "validate", str(CASE4)], 5, work)
@@ -410,7 +436,7 @@ def main() -> int:
     if args.write:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
                                 capture_output=True, text=True).stdout.strip()
-        machine = (f"{platform.machine()}, {os.cpu_count()} cores, Python "
+        machine = (f"{cpu_model()} ({platform.machine()}), {os.cpu_count()} cores, Python "
                    f"{platform.python_version()}, numpy {np.__version__}")
         results = ROOT / "bench" / "RESULTS.md"
         # The other benchmarks' sections (each "## ..." after "Where the time goes") stay.
