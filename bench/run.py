@@ -229,6 +229,45 @@ def separation_cost(problem, variant: str, rounds: int) -> tuple[float, float]:
     return best[True] / 1e6, best[False] / 1e6
 
 
+def log_rows(work: Path, log: Path, n: int, frames: int,
+             repeats: int) -> list[tuple[str, str, str, str]]:
+    """The log's rows of issue 17's section 3, on the ring's 20 s log (``log``, ``frames``
+    logged frames of ``n`` robots): one ``/escort/state`` message's encoding and bytes per
+    robot (protobuf, JSON beside it: ``bench/state_encoding.py``'s measure), the whole log's
+    bytes per robot and logged frame, and ``ec.read_log`` of it."""
+    from state_encoding import encoding_rows  # bench/state_encoding.py (bench/ is on the path)
+
+    import escortctl as ec
+
+    (ring := work / "ring-1000.yaml").write_text(RING.format(n=n, duration=20, rate=10))
+    measured = {row[0]: row for row in encoding_rows(work, repeats)}
+    proto, json = measured["protobuf"], measured["json"]
+    whole = log.stat().st_size / (n * frames)
+    reads = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        ec.read_log(log)
+        reads.append(time.perf_counter() - start)
+    read = statistics.median(reads)
+    ring.unlink()
+    return [
+        ("3e. `/escort/state` encoding of a 1,000-robot frame (protobuf; JSON, the encoding "
+         "before issue 17, beside it)", f"{proto[1]:.3f} ms (JSON {json[1]:.2f} ms)",
+         "<= 0.5 ms", verdict_of(proto[1] <= 0.5)),
+        ("3b. `/escort/state` bytes per robot per message", f"{proto[3]:.1f} B (JSON "
+         f"{json[3]:.1f} B)", "<= 150 B", verdict_of(proto[3] <= 150)),
+        (f"3l. the whole log of row 3 per robot and logged frame ({frames} frames)",
+         f"{whole:.1f} B ({log.stat().st_size / 1e6:.1f} MB)", "<= 60 B",
+         verdict_of(whole <= 60)),
+        (f"3r. `ec.read_log` of row 3's log ({n:,} robots x {frames} frames)", f"{read:.2f} s",
+         "< 1 s", verdict_of(read < 1)),
+    ]
+
+
+def verdict_of(ok: bool) -> str:
+    return "met" if ok else "NOT met"
+
+
 def best_rate(function, work: float, repeats: int) -> float:
     """Median of ``work`` / seconds over ``repeats`` calls (after one warm-up call)."""
     function()
@@ -251,9 +290,7 @@ def main() -> int:
     rows: list[tuple[str, str, str, str]] = []
     work = Path(tempfile.mkdtemp(prefix="escortctl-bench-"))
 
-    def verdict(ok: bool) -> str:
-        return "met" if ok else "NOT met"
-
+    verdict = verdict_of
     # Python's bytecode of escortctl, as an install or a first import writes it: where
     # PYTHONDONTWRITEBYTECODE is set (this project's machine sets it), a module edited since
     # its .pyc was written is compiled again in every process (0.1-0.3 s of case 4's).
@@ -310,6 +347,7 @@ def main() -> int:
     rows.append(("3. ring n = 1,000, 20 s, dt 1e-3, log 10 Hz: `escortctl run`, whole process",
                  f"{rate / 1e6:.2f} M robot-steps/s ({t:.2f} s)", ">= 10 M",
                  verdict(rate >= 10e6)))
+    rows += log_rows(work, work / "ring20.mcap", 1000, 201, repeats)
     firsts = first_large_runs(run_ring, [*exe, "run", "-q", str(CASE4), "-o",
                                          str(work / "c4s.mcap")], work, 1 if args.quick else 2)
     rows.append(("3+. the same, its first run after case 4 on a fresh install (the one-core "
