@@ -310,23 +310,23 @@ def main() -> int:
                            "--engine", "numpy"], 1 if args.quick else 3, work)
     rows.append(("1'. the same with --engine numpy (the reference)", f"{t_numpy:.2f} s", "-",
                  "-"))
-    firsts = first_runs([*exe, "run", "-q", str(CASE4), "-o", str(work / "c4f.mcap")], work,
-                        1 if args.quick else 3)
-    t = statistics.median(w for w, _ in firsts)
-    rows.append(("1''. the first run of case 4 after a fresh install (empty caches: the "
-                 "kernel as plain Python while it compiles in the background), whole process",
-                 f"{t:.2f} s (CPU {statistics.median(c for _, c in firsts):.2f} s)", "<= 4 s",
-                 verdict(t <= 4)))
+
+    def first_run_row(label: str, file: Path, log: str) -> tuple[str, str, str, str]:
+        firsts = first_runs([*exe, "run", "-q", str(file), "-o", str(work / log)], work,
+                            1 if args.quick else 3)
+        t = statistics.median(w for w, _ in firsts)
+        return (label, f"{t:.2f} s (CPU {statistics.median(c for _, c in firsts):.2f} s)",
+                "<= 4 s", verdict(t <= 4))
+
+    rows.append(first_run_row(
+        "1''. the first run of case 4 after a fresh install (empty caches: the kernel as "
+        "plain Python while it compiles in the background), whole process", CASE4, "c4f.mcap"))
     # A first run of a new kind of scenario: six robots, above the plain kernel's reach
     # (engine/plain.py), so the numpy engine runs it while the kernel compiles.
-    ring6 = ROOT / "scenarios" / "examples" / "ring-6.yaml"
-    firsts = first_runs([*exe, "run", "-q", str(ring6), "-o", str(work / "r6f.mcap")], work,
-                        1 if args.quick else 3)
-    t = statistics.median(w for w, _ in firsts)
-    rows.append(("1'''. the first run of ring-6 (6 robots, 30 s, dt 1e-3) after a fresh install "
-                 "(the numpy engine while the kernel compiles), whole process",
-                 f"{t:.2f} s (CPU {statistics.median(c for _, c in firsts):.2f} s)", "<= 4 s",
-                 verdict(t <= 4)))
+    rows.append(first_run_row(
+        "1'''. the first run of ring-6 (6 robots, 30 s, dt 1e-3) after a fresh install (the "
+        "numpy engine while the kernel compiles), whole process",
+        ROOT / "scenarios" / "examples" / "ring-6.yaml", "r6f.mcap"))
     t = median_time([*exe, "--help"], 5, work)
     rows.append(("2a. escortctl --help", f"{t:.2f} s", "<= 0.3 s", verdict(t <= 0.3)))
     t = median_time([*exe, "validate", str(CASE4)], 5, work)
