@@ -396,6 +396,17 @@ def test_with_numbas_compiler_off_the_run_takes_numpy_and_compiled_says_why(tmp_
     auto = subprocess.run([*command, "-o", str(tmp_path / "a.mcap")], env=quiet,
                           capture_output=True, text=True, timeout=120)
     assert auto.returncode == 0 and "numpy engine" in auto.stdout, auto.stderr
+    # So too on a machine where nothing is compiled yet, background compiles on: until
+    # 2026-12-18 such a first run took the kernel as plain Python, said it was not compiled
+    # "yet", and started a background compile that could not compile anything.
+    fresh = {**quiet, "NUMBA_CACHE_DIR": str(tmp_path / "empty"),
+             "ESCORTCTL_BACKGROUND_COMPILE": "1"}
+    first = subprocess.run([*command, "-o", str(tmp_path / "f.mcap")], env=fresh,
+                           capture_output=True, text=True, timeout=120)
+    assert first.returncode == 0 and "numpy engine" in first.stdout, first.stderr
+    assert "plain Python" not in first.stdout + first.stderr
+    assert "background" not in first.stderr, first.stderr
+    assert not list((tmp_path / "empty").rglob("*.pid")), "a background compile was started"
     refused = subprocess.run([*command, "-o", str(tmp_path / "b.mcap"), "--engine", "compiled"],
                              env=quiet, capture_output=True, text=True, timeout=120)
     assert refused.returncode == 1 and "Traceback" not in refused.stderr

@@ -11,6 +11,7 @@ This module imports the kernel (and so numba) only when a run or a check needs i
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -209,12 +210,23 @@ def not_compiled_yet(problem: Problem) -> bool:
     if declines(problem) or hfunction.REGISTRY[problem.gains.h_kind].code is None:
         return False
     folder = digest.cache_directory()
-    if folder is None or importlib.util.find_spec("numba") is None:
+    if folder is None or importlib.util.find_spec("numba") is None or jit_disabled():
         return False
     # A large team whose every-core variant is not compiled runs on the one-core one, when
     # that is (run._stand_in): then it is not "surely not compiled" either.
     names = {ENTRY_NAMES[variant_name(problem.n)], ENTRY_NAMES[ONE_CORE]}
     return not any(any(folder.rglob(f"kernel.{entry}-*.nbi")) for entry in names)
+
+
+def jit_disabled() -> bool:
+    """Whether numba's compiler is off in this process's environment (``NUMBA_DISABLE_JIT``
+    set to a non-zero integer, as numba reads it): then numba is treated as absent
+    (:data:`escortctl.engine.jit.UNAVAILABLE`), and a first run does not stand the plain
+    kernel in for a compile that cannot happen, nor start one in the background."""
+    try:
+        return int(os.environ.get("NUMBA_DISABLE_JIT", "0") or "0") != 0
+    except ValueError:
+        return False
 
 
 def cache_folder(problem: Problem) -> str:
