@@ -1284,3 +1284,31 @@ def test_what_a_first_run_says_it_takes_is_scaled_to_this_machine(monkeypatch):
     short = scenario.load(PAPER / "case-4.yaml").problem
     assert runner._about(warm.plain_seconds(short)) == (
         f"about {3 * warm.plain_seconds(short):.0f} s")
+
+
+@needs_numba
+def test_ctrl_c_while_the_kernel_compiles_still_finishes_the_log(tmp_path, monkeypatch):
+    # A foreground compile (--engine compiled on a fresh machine, 40 s) sat outside the
+    # stepping loop's Ctrl-C handling: the run ended with no log, where `run --help` promises
+    # a finished one. The compile is simulated: a variant not compiled in this process whose
+    # call is interrupted.
+    from escortctl import run as runner
+    from escortctl.engine import compiled
+    from escortctl.log import reader as logreader
+
+    class Interrupted:
+        signatures: list = []
+
+        def __call__(self, *arguments):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(compiled, "variant", lambda n, chosen=None: Interrupted())
+    log = tmp_path / "run.mcap"
+    loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=1",
+                                                   "criteria.after=0.5"])
+    report = runner.run(loaded, log, engine="compiled")
+    assert report.status == "interrupted" and report.steps == 0
+    # A finished log, with the run's status in it (no samples: the run took no step).
+    with pytest.raises(logreader.EmptyLogError, match="no samples .run interrupted"):
+        logreader.read(log)
+    assert not list(tmp_path.glob(".*partial*"))

@@ -274,12 +274,15 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     if not jit.PLAIN and not chunk.signatures:  # compile (or load) before the clock starts
         started = time.perf_counter()
         samples.at(0)
-        # (each cached function compiles or loads holding its lock: escortctl.engine.jit)
-        chunk(0, 0, State(pose, estimate, run.td_position, run.td_rate,
-                          np.zeros((0, batch, n, 3)), no_anchor),
-              TargetBlock(samples.position, samples.velocity, samples.acceleration,
-                          samples.start),
-              wires, settings, totals, _frames(0, batch, n), run.bodies, network, cores)
+        try:  # (each cached function compiles or loads holding its lock: escortctl.engine.jit)
+            chunk(0, 0, State(pose, estimate, run.td_position, run.td_rate,
+                              np.zeros((0, batch, n, 3)), no_anchor),
+                  TargetBlock(samples.position, samples.velocity, samples.acceleration,
+                              samples.start),
+                  wires, settings, totals, _frames(0, batch, n), run.bodies, network, cores)
+        except KeyboardInterrupt:  # Ctrl-C while it compiles: a run of no steps, its log valid
+            run.compile_time = time.perf_counter() - started
+            return run.interrupted(0)
         run.compile_time = time.perf_counter() - started
     k = 0
     try:
