@@ -282,13 +282,15 @@ def _in_background(problem: Problem, folder: str, notice: Callable[[str], None])
     return False
 
 
-def _about(seconds: float) -> str:
-    """An estimate of a run's time on numpy or the plain kernel, as a notice says it: on
-    this machine at its speed now (:func:`escortctl.engine.warm.pace`; the AMD machine's
-    notices said "about 1 s" of case 4's 2.2-3.9 s before)."""
+def _about(seconds: float, interpreted: bool = True) -> str:
+    """An estimate of a run's time, as a notice says it ("under a second" rather than "about
+    0 s"). ``interpreted``: a run on numpy or the plain kernel, whose time follows this
+    machine's speed now (:func:`escortctl.engine.warm.pace`; the AMD machine's notices said
+    "about 1 s" of case 4's 2.2-3.9 s before); compiled code's does not."""
     from escortctl.engine import warm
 
-    seconds *= warm.pace()
+    if interpreted:
+        seconds *= warm.pace()
     return "under a second" if seconds < 0.5 else f"about {seconds:.0f} s"
 
 
@@ -333,8 +335,9 @@ def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> s
             or not warm.start(folder, every_core=True)):  # (what a stand-in stands in for)
         return None
     notice(f"the compiled engine's {compiled.variant_name(problem.n)} variant is not built on "
-           f"this machine yet: this run takes its {other} variant (about "
-           f"{warm.kernel_seconds(problem, other):.0f} s; the same results to the bit) while "
+           f"this machine yet: this run takes its {other} variant "
+           f"({_about(warm.kernel_seconds(problem, other), interpreted=False)}; the same "
+           f"results to the bit) while "
            f"the {compiled.variant_name(problem.n)} one builds in the background for the next "
            f"runs (into {folder})")
     return other

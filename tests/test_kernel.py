@@ -7,6 +7,7 @@ import contextlib
 import fnmatch
 import importlib.util
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -898,6 +899,11 @@ def test_a_run_whose_variant_is_not_built_takes_the_other_while_it_builds(monkey
         assert started[-1] == ("/cache/here", True)  # the variant it needs, for the next runs
         assert told[-1].startswith("the compiled engine's every-core variant is not built on "
                                    "this machine yet: this run takes its one-core variant")
+    # How long, as the other notices say it ("about 0 s" until 2026-12-18 for a short run).
+    assert re.search(r"variant \(about [1-9][0-9]* s;", told[-1]), told[-1]
+    short = bench_ring(1000, 0.2)
+    runner.while_compiling(short, "auto", told.append, True, True)
+    assert "variant (under a second;" in told[-1], told[-1]
     # Once the variant it needs is built, it runs on that one.
     built.add("every-core")
     assert compiled.stand_in(ring) is None
@@ -1297,7 +1303,7 @@ def test_ctrl_c_while_the_kernel_compiles_still_finishes_the_log(tmp_path, monke
     from escortctl.log import reader as logreader
 
     class Interrupted:
-        signatures: list = []
+        signatures = ()
 
         def __call__(self, *arguments):
             raise KeyboardInterrupt
@@ -1309,6 +1315,6 @@ def test_ctrl_c_while_the_kernel_compiles_still_finishes_the_log(tmp_path, monke
     report = runner.run(loaded, log, engine="compiled")
     assert report.status == "interrupted" and report.steps == 0
     # A finished log, with the run's status in it (no samples: the run took no step).
-    with pytest.raises(logreader.EmptyLogError, match="no samples .run interrupted"):
+    with pytest.raises(logreader.EmptyLogError, match=r"no samples \(run interrupted"):
         logreader.read(log)
     assert not list(tmp_path.glob(".*partial*"))
