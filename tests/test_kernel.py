@@ -8,6 +8,7 @@ import fnmatch
 import importlib.util
 import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -1146,6 +1147,7 @@ def test_each_variant_s_background_compile_has_its_command_and_its_own_pid_file(
             commands.append(command)
 
     monkeypatch.setattr(warm.subprocess, "Popen", Child)
+    monkeypatch.setattr(warm, "_runs_warmer", lambda pid: True)  # (this process stands in)
     for every_core, flag, name in ((False, [], "warming.pid"),
                                    (True, ["--every-core"], "warming-every-core.pid")):
         assert warm.start("elsewhere", every_core)
@@ -1173,6 +1175,44 @@ def test_each_variant_s_background_compile_has_its_command_and_its_own_pid_file(
     assert list(tmp_path.iterdir()) == []
 
 
+def test_a_pid_file_counts_only_while_its_process_is_a_background_compile(tmp_path,
+                                                                         monkeypatch):
+    # A pid file outlives its compile when the system stops it outright or reboots, and
+    # the system gives its number to another process: then no compile ever started again,
+    # while every run said one was building.
+    from escortctl.engine import digest, warm
+
+    monkeypatch.setattr(digest, "cache_directory", lambda *args: tmp_path)
+    lock = warm.lock_path("elsewhere")
+    lock.write_text(str(os.getpid()))  # alive, but not a compile (this test's process)
+    if Path(f"/proc/{os.getpid()}/cmdline").exists():
+        assert not warm.warming("elsewhere")
+    looks_like = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)",
+                                   "-m", warm.COMMAND])
+    try:
+        lock.write_text(str(looks_like.pid))
+        assert warm.warming("elsewhere")
+    finally:
+        looks_like.kill()
+        looks_like.wait()
+    assert not warm.warming("elsewhere")  # gone
+
+
+def test_a_background_compile_stopped_by_sigterm_removes_its_pid_file(tmp_path, monkeypatch):
+    # pkill, the end of a test session or a shutdown sends SIGTERM, which skipped the
+    # warmer's clean-up until 2026-12-18.
+    from escortctl.engine import warm
+
+    lock = tmp_path / "warming.pid"
+    lock.write_text(str(os.getpid()))
+    monkeypatch.setattr(engine, "simulate", lambda *args, **options: os.kill(
+        os.getpid(), signal.SIGTERM))
+    with pytest.raises(KeyboardInterrupt):
+        warm.main(["--lock", str(lock)])
+    assert not lock.exists()
+    assert signal.getsignal(signal.SIGTERM) is not None  # (the handler before is back)
+
+
 def test_two_runs_starting_at_once_start_one_background_compile(tmp_path, monkeypatch):
     # Both find no compile running; the one that starts second must see the first's pid.
     # A slow fork (0.2 s) holds the window open that a check-then-start would lose.
@@ -1194,6 +1234,7 @@ def test_two_runs_starting_at_once_start_one_background_compile(tmp_path, monkey
             commands.append(command)
 
     monkeypatch.setattr(warm.subprocess, "Popen", SlowChild)
+    monkeypatch.setattr(warm, "_runs_warmer", lambda pid: True)  # (this process stands in)
     started: list[bool] = []
     together = threading.Barrier(2)
 

@@ -135,6 +135,10 @@ def numpy_is_quicker(problem: Problem) -> bool:
     return numpy_seconds(problem) <= compile_seconds(problem)
 
 
+#: The module a background compile runs (``python -m``), as its command line names it.
+COMMAND = "escortctl.engine.warm"
+
+
 def lock_path(cache_folder: str, every_core: bool = False) -> Path:
     """The lock file of a background compile of the one-core variant (with ``every_core``, of
     the every-core one): in the engine's digest folder
@@ -150,13 +154,29 @@ def lock_path(cache_folder: str, every_core: bool = False) -> Path:
 
 def warming(cache_folder: str, every_core: bool = False) -> bool:
     """Whether a background compile of the one-core variant (``every_core``: of the
-    every-core one) into ``cache_folder`` is running now."""
+    every-core one) into ``cache_folder`` is running now: its pid file names a live process
+    that is a background compile (:func:`_runs_warmer`)."""
     try:
         pid = int(lock_path(cache_folder, every_core).read_text())
         os.kill(pid, 0)
     except (OSError, ValueError):
         return False
-    return True
+    return _runs_warmer(pid)
+
+
+def _runs_warmer(pid: int) -> bool:
+    """Whether process ``pid`` is a background compile (its command line names this module),
+    where the system says (Linux's ``/proc``; elsewhere, or unreadable: assumed so). A pid
+    file can outlive its compile (a reboot, a compile killed outright) and the system give
+    its number to another process; until 2026-12-18 such a file meant no compile ever
+    started again, while every run said one was building."""
+    try:
+        command = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return not Path("/proc/self/cmdline").exists()  # (gone meanwhile, or no /proc)
+    # Empty while the process is still exec'ing (start writes the pid file at once): can't
+    # tell yet.
+    return not command or COMMAND.encode() in command
 
 
 def start(cache_folder: str, every_core: bool = False) -> bool:
@@ -173,7 +193,7 @@ def start(cache_folder: str, every_core: bool = False) -> bool:
             if warming(cache_folder, every_core):  # another run's, started meanwhile
                 return True
             child = subprocess.Popen(
-                [sys.executable, "-m", "escortctl.engine.warm",
+                [sys.executable, "-m", COMMAND,
                  *(["--every-core"] if every_core else []), "--lock", str(lock)],
                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                 start_new_session=True)
@@ -232,7 +252,7 @@ def main(argv: list[str] | None = None) -> None:
     else, so that a test that needs that variant waits for it rather than compiling it a
     second time. (The functions both variants call are cached: the second process to need
     one loads it.)"""
-    from escortctl import engine
+    from escortctl import engine, interrupts
     from escortctl.engine import compiled, jit
 
     args = sys.argv[1:] if argv is None else argv
@@ -241,7 +261,9 @@ def main(argv: list[str] | None = None) -> None:
     lock = (Path(args[args.index("--lock") + 1]) if "--lock" in args[:-1]
             else lock_path("", every_core))
     try:
-        with contextlib.ExitStack() as held:
+        # SIGTERM (a run's end, pkill, the suite's end) as a KeyboardInterrupt, so that the
+        # pid file goes below even then.
+        with interrupts.sigterm_as_interrupt(), contextlib.ExitStack() as held:
             if every_core:
                 from escortctl.engine import kernel
 
@@ -277,4 +299,9 @@ def done(pid: int, path: Path) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    try:
+        main()
+    except KeyboardInterrupt:  # stopped (its pid file is gone): the code a shell would give
+        from escortctl import interrupts
+
+        sys.exit(143 if interrupts.received_sigterm() else 130)
