@@ -11,6 +11,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -600,7 +601,48 @@ def test_the_compiled_code_is_cached_under_a_digest_of_every_file_compiled_into_
     assert folder is not None and folder.name == jit.sources_digest()[:16]
     for function in (kernel.chunk_serial, kernel.chunk_parallel, proximity.build, tally.fold):
         assert Path(function._cache._cache_path).is_relative_to(folder)
-    assert jit.cache_directory("/elsewhere").is_relative_to("/elsewhere")  # NUMBA_CACHE_DIR
+    elsewhere = tempfile.mkdtemp(prefix="escortctl-numba-")
+    assert jit.cache_directory(elsewhere).is_relative_to(elsewhere)  # NUMBA_CACHE_DIR
+
+
+def test_a_cache_folder_that_cannot_be_written_falls_back_to_the_temporary_one(tmp_path,
+                                                                             monkeypatch):
+    # numba, finding no writable folder of escortctl's, cached beside the sources, keyed on
+    # each function's own file alone: an edit of a file the kernel calls then loaded stale
+    # code, and every small team's run said the engine was not compiled yet.
+    from escortctl.engine import digest, warm
+
+    (tmp_path / "a-file").write_text("")
+    under_a_file = str(tmp_path / "a-file" / "cache")  # cannot be made, even by root
+    spare = digest.cache_directory(under_a_file)
+    assert spare is not None and spare.is_relative_to(tempfile.gettempdir())
+    assert spare.name == digest.sources_digest()[:16]
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv("ESCORTCTL_CACHE", "")  # no cache of escortctl's at all
+    assert digest.cache_directory() == spare
+    # Neither: not cached (jit.njit compiles with cache=False), and no background compile.
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: under_a_file)
+    assert digest.cache_directory() is None
+    assert not warm.start("anywhere")
+
+
+def test_the_digest_changes_with_numbas_version(tmp_path, monkeypatch):
+    # A numba upgrade left the folder as it was: its entries would not load (numba checks its
+    # version), so a first run compiled for 40 s in the foreground without a word.
+    from escortctl.engine import digest
+
+    stamp = digest.numba_stamp()
+    if importlib.util.find_spec("numba") is not None:
+        assert b"version" in stamp
+    before = digest.sources_digest()
+    digest.sources_digest.cache_clear()
+    monkeypatch.setattr(digest, "numba_stamp", lambda: stamp + b"another numba")
+    try:
+        assert digest.sources_digest() != before
+    finally:
+        digest.sources_digest.cache_clear()
+    monkeypatch.undo()
+    assert digest.sources_digest() == before
 
 
 def test_a_first_run_is_told_the_engine_compiles_and_its_rate_counts_the_simulation(
@@ -679,7 +721,13 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
     assert warm.lock_path("elsewhere").parent == digest.cache_directory()  # one lock
     # While the first compile goes on, the functions the kernel calls are saved first, and
     # the other variant may be: this variant is still surely not compiled.
-    folder = digest.cache_directory() / "some"
+    # (numba's subfolder for this copy's engine/: another install's, sharing the cache, has
+    # its own, whose entries do not count: that first run took numpy, not the plain kernel)
+    elsewhere = digest.cache_directory() / digest.numba_folder("/another/install/engine")
+    elsewhere.mkdir(parents=True)
+    (elsewhere / "kernel.chunk_serial-1.py311.nbi").write_bytes(b"")
+    engine_folder = os.path.dirname(compiled.__file__)
+    folder = digest.cache_directory() / digest.numba_folder(engine_folder)
     folder.mkdir(parents=True)
     for name in ("cells.index-162.py311.nbi", "passes.move-173.py311.nbi",
                  "kernel._restore-265.py311.nbi", "kernel._chunk-61.py311.nbi"):
@@ -692,11 +740,12 @@ def test_a_first_run_after_an_install_decides_without_numba(monkeypatch, tmp_pat
     assert not compiled.not_compiled_yet(bench_ring(compiled.PARALLEL_FROM, 0.01))
     (folder / "kernel.chunk_serial-1.py311.nbi").unlink()
     assert compiled.not_compiled_yet(bench_ring(compiled.PARALLEL_FROM, 0.01))
-    # The names it looks for are numba's for the two variants.
+    # The names it looks for are numba's for the two variants, in numba's subfolder.
     for n in (3, compiled.PARALLEL_FROM):
         entry = compiled.ENTRY_NAMES[compiled.variant_name(n)]
         index = Path(jit.index_path(compiled.variant(n)))
         assert fnmatch.fnmatch(index.name, f"kernel.{entry}-*.nbi")
+        assert index.parent.name == digest.numba_folder(engine_folder)
 
 
 #: Small teams the kernel runs as plain Python on a first run (escortctl.engine.plain): the

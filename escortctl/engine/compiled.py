@@ -215,7 +215,9 @@ def not_compiled_yet(problem: Problem) -> bool:
     # A large team whose every-core variant is not compiled runs on the one-core one, when
     # that is (run._stand_in): then it is not "surely not compiled" either.
     names = {ENTRY_NAMES[variant_name(problem.n)], ENTRY_NAMES[ONE_CORE]}
-    return not any(any(folder.rglob(f"kernel.{entry}-*.nbi")) for entry in names)
+    # (this copy of escortctl's own subfolder: another install's entries are not its own)
+    own = folder / digest.numba_folder(os.path.dirname(__file__))
+    return not any(any(own.glob(f"kernel.{entry}-*.nbi")) for entry in names)
 
 
 def jit_disabled() -> bool:

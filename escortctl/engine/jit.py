@@ -117,8 +117,9 @@ try:
             # numba fixes a function's cache folder when it is decorated, from its config.
             previous = numba.config.CACHE_DIR
             directory = cache_directory(previous)
-            if directory is not None:
-                numba.config.CACHE_DIR = str(directory)
+            if directory is None:  # nowhere to keep it keyed on its sources: not cached
+                return _njit(**{**options, "cache": False})(function)
+            numba.config.CACHE_DIR = str(directory)
             try:
                 dispatcher = decorate(function)
             finally:

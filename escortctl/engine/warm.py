@@ -184,6 +184,10 @@ def start(cache_folder: str, every_core: bool = False) -> bool:
     every-core one), unless one runs already; False when it cannot start. Two runs that start
     at the same instant start one: each checks for a running one and starts its own holding
     a lock on the folder of the pid file (:func:`_claimed`)."""
+    from escortctl.engine import digest
+
+    if digest.cache_directory() is None:  # nowhere to cache it: a compile would be lost
+        return False
     if warming(cache_folder, every_core):
         return True
     try:
