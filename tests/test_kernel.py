@@ -1214,13 +1214,15 @@ def test_each_variant_s_background_compile_has_its_command_and_its_own_pid_file(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["warming.pid"]
     warm.main([])
     assert list(tmp_path.iterdir()) == []
-    # Without a digest folder the run puts the file beside numba's folder; the warmer is
-    # told where (--lock), and removes that one.
-    monkeypatch.setattr(digest, "cache_directory", lambda *args: None)
-    beside = tmp_path / "numba"
-    assert warm.start(str(beside))
+    # The warmer is told where its pid file is (--lock), and removes that one.
+    assert warm.start("elsewhere")
     assert commands[-1][-2:] == ["--lock", str(tmp_path / "warming.pid")]
     warm.main(commands[-1][3:])
+    assert list(tmp_path.iterdir()) == []
+    # Without a digest folder nothing would be cached (escortctl.engine.digest): no warmer.
+    monkeypatch.setattr(digest, "cache_directory", lambda *args: None)
+    started = len(commands)
+    assert not warm.start(str(tmp_path / "numba")) and len(commands) == started
     assert list(tmp_path.iterdir()) == []
 
 

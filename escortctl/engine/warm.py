@@ -144,7 +144,8 @@ def lock_path(cache_folder: str, every_core: bool = False) -> Path:
     the every-core one): in the engine's digest folder
     (:func:`escortctl.engine.digest.cache_directory`), so that every run finds the same one
     whichever folder it names (numba's own, or the digest folder before numba is imported);
-    beside ``cache_folder`` when there is no digest folder."""
+    beside ``cache_folder`` when there is no digest folder (where :func:`start` starts no
+    compile: nothing would be cached)."""
     from escortctl.engine import digest
 
     folder = digest.cache_directory()
