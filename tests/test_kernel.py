@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import fnmatch
+import functools
 import importlib.util
 import os
 import re
@@ -614,16 +615,49 @@ def test_a_cache_folder_that_cannot_be_written_falls_back_to_the_temporary_one(t
 
     (tmp_path / "a-file").write_text("")
     under_a_file = str(tmp_path / "a-file" / "cache")  # cannot be made, even by root
+    system = tmp_path / "tmp"
+    system.mkdir()
+    monkeypatch.setattr(tempfile, "gettempdir", lambda: str(system))
+    digest._own_temporary_folder.cache_clear()
+    monkeypatch.setattr(digest, "_own_temporary_folder", functools.cache(
+        digest._own_temporary_folder.__wrapped__))
     spare = digest.cache_directory(under_a_file)
-    assert spare is not None and spare.is_relative_to(tempfile.gettempdir())
+    assert spare is not None and spare.is_relative_to(system)
     assert spare.name == digest.sources_digest()[:16]
+    if hasattr(os, "getuid"):  # made private to this user
+        assert spare.parent.parent.name == f"escortctl-{os.getuid()}"
+        assert os.lstat(spare.parent.parent).st_mode & 0o777 == 0o700
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setenv("ESCORTCTL_CACHE", "")  # no cache of escortctl's at all
     assert digest.cache_directory() == spare
+    # One that others may write is not taken (another user could plant machine code: numba
+    # unpickles its cache), nor a link.
+    if hasattr(os, "getuid"):
+        for planted in ("open", "linked"):
+            digest._own_temporary_folder.cache_clear()
+            other = tmp_path / planted
+            other.mkdir()
+            monkeypatch.setattr(tempfile, "gettempdir", lambda other=other: str(other))
+            if planted == "open":
+                (other / f"escortctl-{os.getuid()}").mkdir(mode=0o777)
+                os.chmod(other / f"escortctl-{os.getuid()}", 0o777)
+            else:
+                (other / f"escortctl-{os.getuid()}").symlink_to(system / f"escortctl-{os.getuid()}")
+            assert digest.cache_directory() is None, planted
     # Neither: not cached (jit.njit compiles with cache=False), and no background compile.
+    digest._own_temporary_folder.cache_clear()
     monkeypatch.setattr(tempfile, "gettempdir", lambda: under_a_file)
     assert digest.cache_directory() is None
     assert not warm.start("anywhere")
+    # A short run then takes numpy, saying why, and a compile says it keeps nothing.
+    from escortctl.engine import compiled
+
+    told: list[str] = []
+    case4 = scenario.load(PAPER / "case-4.yaml").problem
+    assert runner._in_background(case4, "", told.append)
+    assert "cannot be kept on this machine" in told[-1] and "numpy engine" in told[-1]
+    assert "no cache folder can be written" in runner._compiling(case4, "")
+    assert compiled.cache_folder(case4) != ""  # (this process's kernel, cached before)
 
 
 def test_the_digest_changes_with_numbas_version(tmp_path, monkeypatch):
@@ -1258,10 +1292,56 @@ def test_a_background_compile_stopped_by_sigterm_removes_its_pid_file(tmp_path, 
     lock.write_text(str(os.getpid()))
     monkeypatch.setattr(engine, "simulate", lambda *args, **options: os.kill(
         os.getpid(), signal.SIGTERM))
+    before = signal.getsignal(signal.SIGTERM)
     with pytest.raises(KeyboardInterrupt):
         warm.main(["--lock", str(lock)])
     assert not lock.exists()
-    assert signal.getsignal(signal.SIGTERM) is not None  # (the handler before is back)
+    assert signal.getsignal(signal.SIGTERM) == before  # (the handler before is back)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="Linux's /proc")
+def test_a_background_compile_that_ended_unwaited_for_is_not_running(tmp_path, monkeypatch):
+    # A compile that died (out of memory, say) under a parent that has not waited for it yet
+    # (a notebook's) is a zombie: alive to os.kill, with no command line.
+    import time
+
+    from escortctl.engine import digest, warm
+
+    monkeypatch.setattr(digest, "cache_directory", lambda *args: tmp_path)
+    ended = subprocess.Popen([sys.executable, "-c", "pass", "-m", warm.COMMAND])
+    try:
+        deadline = time.monotonic() + 30
+        while "Z" not in Path(f"/proc/{ended.pid}/stat").read_text().rpartition(")")[2][:3]:
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        warm.lock_path("elsewhere").write_text(str(ended.pid))
+        assert not warm.warming("elsewhere")
+    finally:
+        ended.wait()
+
+
+def test_the_background_compile_runs_from_beside_this_copy_of_escortctl(tmp_path,
+                                                                          monkeypatch):
+    # `python -m` imports from the current folder first: run from a folder holding another
+    # copy of escortctl (a checkout), the background compile built that copy, into that copy's
+    # numba subfolder, and every run kept starting one.
+    import escortctl
+    from escortctl.engine import digest, warm
+
+    monkeypatch.setattr(digest, "cache_directory", lambda *args: tmp_path)
+    monkeypatch.setattr(warm, "_runs_warmer", lambda pid: True)
+    seen: dict = {}
+
+    class Child:
+        pid = os.getpid()
+
+        def __init__(self, command: list[str], **options: object) -> None:
+            seen.update(options)
+
+    monkeypatch.setattr(warm.subprocess, "Popen", Child)
+    monkeypatch.chdir(tmp_path)
+    assert warm.start("elsewhere")
+    assert Path(seen["cwd"]) / "escortctl" == Path(escortctl.__file__).parent
 
 
 def test_two_runs_starting_at_once_start_one_background_compile(tmp_path, monkeypatch):

@@ -23,9 +23,12 @@ that a run can tell that the kernel is not compiled here yet without paying numb
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
+import stat
+import threading
 from functools import cache
 from pathlib import Path
 
@@ -74,24 +77,51 @@ def cache_directory(user_cache: str | None = None) -> Path | None:
     name = sources_digest()[:16]
     if root is not None and _writable(str(root / "numba" / name)):
         return root / "numba" / name
+    spare = _own_temporary_folder()
+    return spare / "numba" / name if spare is not None and _writable(
+        str(spare / "numba" / name)) else None
+
+
+@cache
+def _own_temporary_folder() -> Path | None:
+    """``escortctl-<uid>`` in the system's temporary folder, made private to this user, or
+    None: where it is not a real folder of this user's that only they can write (another
+    user could plant machine code there: numba unpickles its cache), where the system has no
+    temporary folder but the current one, or where it cannot be made."""
     import tempfile  # (only here: 5-10 ms of imports)
 
-    uid = getattr(os, "getuid", lambda: "user")()
-    spare = Path(tempfile.gettempdir()) / f"escortctl-{uid}" / "numba" / name
-    return spare if _writable(str(spare)) else None
+    try:
+        base = tempfile.gettempdir()
+    except OSError:  # (no usable candidate at all)
+        return None
+    if os.path.abspath(base) == os.path.abspath(os.getcwd()):  # (its last resort)
+        return None
+    uid = os.getuid() if hasattr(os, "getuid") else None
+    folder = Path(base) / f"escortctl-{uid if uid is not None else 'user'}"
+    try:
+        folder.mkdir(mode=0o700, exist_ok=True)
+        found = os.lstat(folder)
+    except OSError:
+        return None
+    if uid is not None and (not stat.S_ISDIR(found.st_mode) or found.st_uid != uid
+                            or found.st_mode & 0o077):
+        return None
+    return folder
 
 
 @cache
 def _writable(folder: str) -> bool:
     """Whether ``folder`` exists or can be made, and files can be written in it (tried: a
     mode says nothing for root, nor on a read-only file system). Once a process per folder."""
+    probe = Path(folder) / f".probe-{os.getpid()}-{threading.get_ident()}"
     try:
         Path(folder).mkdir(parents=True, exist_ok=True)
-        probe = Path(folder) / f".probe-{os.getpid()}"
         probe.write_bytes(b"")
-        probe.unlink()
     except OSError:
         return False
+    finally:
+        with contextlib.suppress(OSError):
+            probe.unlink(missing_ok=True)
     return True
 
 

@@ -156,7 +156,9 @@ def lock_path(cache_folder: str, every_core: bool = False) -> Path:
 def warming(cache_folder: str, every_core: bool = False) -> bool:
     """Whether a background compile of the one-core variant (``every_core``: of the
     every-core one) into ``cache_folder`` is running now: its pid file names a live process
-    that is a background compile (:func:`_runs_warmer`)."""
+    that is a background compile (:func:`_runs_warmer`). Never on Windows (:func:`start`)."""
+    if os.name == "nt":
+        return False
     try:
         pid = int(lock_path(cache_folder, every_core).read_text())
         os.kill(pid, 0)
@@ -173,8 +175,11 @@ def _runs_warmer(pid: int) -> bool:
     started again, while every run said one was building."""
     try:
         command = Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
+        state = Path(f"/proc/{pid}/stat").read_text().rpartition(")")[2].split()[0]
+    except (OSError, IndexError):
         return not Path("/proc/self/cmdline").exists()  # (gone meanwhile, or no /proc)
+    if state == "Z":  # ended, not yet waited for by its parent (a notebook's, say)
+        return False
     # Empty while the process is still exec'ing (start writes the pid file at once): can't
     # tell yet.
     return not command or COMMAND.encode() in command
@@ -187,7 +192,9 @@ def start(cache_folder: str, every_core: bool = False) -> bool:
     a lock on the folder of the pid file (:func:`_claimed`)."""
     from escortctl.engine import digest
 
-    if digest.cache_directory() is None:  # nowhere to cache it: a compile would be lost
+    if digest.cache_directory() is None or os.name == "nt":
+        # Nowhere to cache it (a compile would be lost), or Windows, where os.kill(pid, 0),
+        # this module's check for a running compile, would stop the process instead.
         return False
     if warming(cache_folder, every_core):
         return True
@@ -201,7 +208,9 @@ def start(cache_folder: str, every_core: bool = False) -> bool:
                 [sys.executable, "-m", COMMAND,
                  *(["--every-core"] if every_core else []), "--lock", str(lock)],
                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                start_new_session=True)
+                # (from beside this very package: ``-m`` looks in the current folder first,
+                # which may hold another copy of escortctl, a checkout, say)
+                cwd=Path(__file__).parent.parent.parent, start_new_session=True)
             written = lock.with_name(f"{lock.name}.{os.getpid()}")
             try:
                 written.write_text(str(child.pid))
