@@ -85,7 +85,7 @@ def cache_directory(user_cache: str | None = None) -> Path | None:
 @cache
 def _own_temporary_folder() -> Path | None:
     """``escortctl-<uid>`` in the system's temporary folder, made private to this user, or
-    None: where it is not a real folder of this user's that only they can write (another
+    None: where it is not a real folder of this user's that only they may write in (another
     user could plant machine code there: numba unpickles its cache), where the system has no
     temporary folder but the current one, or where it cannot be made."""
     import tempfile  # (only here: 5-10 ms of imports)
@@ -104,7 +104,7 @@ def _own_temporary_folder() -> Path | None:
     except OSError:
         return None
     if uid is not None and (not stat.S_ISDIR(found.st_mode) or found.st_uid != uid
-                            or found.st_mode & 0o077):
+                            or found.st_mode & 0o022):  # (others may not write in it)
         return None
     return folder
 
