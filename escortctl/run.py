@@ -273,13 +273,14 @@ def _in_background(problem: Problem, folder: str, notice: Callable[[str], None])
     quicker on numpy and background compiles are on; whether this run takes numpy."""
     from escortctl.engine import compiled, digest, warm
 
-    if warm.numpy_is_quicker(problem) and digest.cache_directory() is None:
+    if not warm.numpy_is_quicker(problem):
+        return False
+    if digest.cache_directory() is None:
         notice(f"the compiled engine cannot be kept on this machine (no cache folder can be "
                f"written: set ESCORTCTL_CACHE or NUMBA_CACHE_DIR): this run takes the numpy "
                f"engine ({_about(warm.numpy_seconds(problem))})")
         return True
-    if (warm.numpy_is_quicker(problem) and _background_compiles()
-            and warm.start(folder, compiled.every_core(problem.n))):
+    if _background_compiles() and warm.start(folder, compiled.every_core(problem.n)):
         notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
                f"engine ({_about(warm.numpy_seconds(problem))}) while it builds in the "
                f"background for the next runs (into {folder})")
@@ -373,13 +374,13 @@ def _compiling(problem: Problem, folder: str) -> str:
     """What a run says before it compiles the kernel's variant for ``problem``."""
     from escortctl.engine import warm
 
+    seconds = warm.compile_seconds(problem)
     if not folder:  # (no cache folder can be written: escortctl.engine.digest)
-        return (f"compiling the engine for this run (about {warm.compile_seconds(problem):.0f} "
-                f"s idle): no cache folder can be written here, so each process compiles it "
-                f"(set ESCORTCTL_CACHE or NUMBA_CACHE_DIR)")
-    return (f"compiling the engine for this machine, once (about "
-            f"{warm.compile_seconds(problem):.0f} s idle, longer on a busy machine); later runs "
-            f"load it from {folder}")
+        return (f"compiling the engine for this run (about {seconds:.0f} s idle): no cache "
+                f"folder can be written here, so each process compiles it (set "
+                f"ESCORTCTL_CACHE or NUMBA_CACHE_DIR)")
+    return (f"compiling the engine for this machine, once (about {seconds:.0f} s idle, longer "
+            f"on a busy machine); later runs load it from {folder}")
 
 
 def compile_notice(problem: Problem, engine: str) -> str:
