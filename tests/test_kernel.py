@@ -65,8 +65,8 @@ def assert_same_run(a: tuple[engine.Result, list[engine.Frame]],
                     b: tuple[engine.Result, list[engine.Frame]]) -> float:
     (ra, fa), (rb, fb) = a, b
     assert (ra.status, ra.steps, ra.reason) == (rb.status, rb.steps, rb.reason)
-    assert [(e.t, e.level, e.message) for e in ra.events] == \
-        [(e.t, e.level, e.message) for e in rb.events]
+    assert [(e.t, e.level, e.message, e.member, e.pair) for e in ra.events] == \
+        [(e.t, e.level, e.message, e.member, e.pair) for e in rb.events]
     assert len(fa) == len(fb) and [f.step for f in fa] == [f.step for f in fb]
     worst = 0.0
     for x, y in zip(fa, fb, strict=True):
@@ -282,7 +282,7 @@ def test_bodies_and_collisions_agree_on_the_neighbour_lists(monkeypatch, paralle
     a = frames(loaded, "numpy", pose)
     assert_same_run(a, frames(loaded, "compiled", pose))
     assert (a[0].contacts > 0).all()
-    assert any("(batch member 1)" in e.message for e in a[0].events)
+    assert {e.member for e in a[0].events if e.message.startswith("collision ")} == {0, 1}
 
 
 def assert_identical(a: tuple[engine.Result, list[engine.Frame]],

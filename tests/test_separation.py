@@ -563,9 +563,10 @@ def assert_every_step_is_measured(result: engine.Result, frames: list[engine.Fra
     np.testing.assert_array_equal(result.min_gap_time, first)
     np.testing.assert_array_equal(result.contacts, np.bincount(
         [row[1] for row in rows], minlength=batch))
-    listed = [(e.t, e.message) for e in result.events if e.message.startswith("collision ")]
-    assert listed == [(k * problem.dt, bodies.collision_note(
-        problem.ids, radii, int(b), int(i), int(j), float(g)).removeprefix("warning: "))
+    listed = [(e.t, e.member, e.pair, e.message) for e in result.events
+              if e.message.startswith("collision ")]
+    assert listed == [(k * problem.dt, int(b), (int(i), int(j)), bodies.collision_note(
+        problem.ids, radii, int(i), int(j), float(g)).removeprefix("warning: "))
         for k, b, i, j, g in rows[:bodies.LISTED_CONTACTS]]
     more = [e for e in result.events if "not listed one by one" in e.message]
     assert len(more) == (len(rows) > bodies.LISTED_CONTACTS)

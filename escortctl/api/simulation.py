@@ -5,13 +5,15 @@ One scenario goes through :func:`escortctl.run.run`, the command line's own runn
 :class:`~escortctl.api.runs.Frames` keeping every logged frame: the same numbers as ``escortctl
 run``, and with ``log=`` the same log. A batch of scenarios that differ only in their initial
 poses and ``disturbances.seed`` is one engine call along the batch axis (as a sweep's trials
-are), each member judged on its own.
+are), each member judged on its own, with its own events; a batch that stops on a non-finite
+state is run again member by member, so that each gets the run it would get alone.
 """
 
 from __future__ import annotations
 
 import json
 from collections.abc import Callable, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, overload
 
@@ -36,12 +38,13 @@ def simulate(scenario: Scenario | str | Path, *, log: str | Path | None = None,
 
 
 @overload
-def simulate(scenario: Sequence[Scenario], *, log: Sequence[str | Path] | None = None,
+def simulate(scenario: Sequence[Scenario | str | Path], *,
+             log: Sequence[str | Path] | None = None,
              engine: str = "auto", on_progress: Callable[[int], None] | None = None,
              max_log_size: str = "2GB", max_work: float | None = None) -> list[Run]: ...
 
 
-def simulate(scenario: Scenario | str | Path | Sequence[Scenario], *,
+def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], *,
              log: str | Path | Sequence[str | Path] | None = None, engine: str = "auto",
              on_progress: Callable[[int], None] | None = None, max_log_size: str = "2GB",
              max_work: float | None = None) -> Run | list[Run]:
@@ -49,7 +52,7 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario], *,
 
     Parameters
     ----------
-    scenario : Scenario, path, or sequence of Scenario
+    scenario : Scenario, path, or sequence of them
         One scenario (a path is loaded with :func:`load_scenario`), or a batch: scenarios
         that differ only in their initial poses and ``disturbances.seed`` share one engine
         call along the batch axis (as a sweep's trials do); the others run one by one.
@@ -86,7 +89,7 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario], *,
         one = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         return _one(one, None if log is None else Path(log), engine, on_progress, max_log_size,
                     limit)
-    batch = list(scenario)
+    batch = [s if isinstance(s, Scenario) else load_scenario(s) for s in scenario]
     if log is not None:
         paths = [log] if isinstance(log, str | Path) else list(log)
         if len(paths) != len(batch):
@@ -186,6 +189,10 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
                              seeds=[s.problem.imperfections.seed for s in members])
     if result.status == "interrupted":
         raise KeyboardInterrupt
+    if result.status == "failed" and len(members) > 1:
+        # A non-finite state stops the whole batch: each member is run again alone, so that
+        # every one gets the run it would get alone (as a sweep's trials do).
+        return [run for member in members for run in _batch([member], engine, max_work)]
     mission = Mission.of(problem)
     runs = []
     for b, member in enumerate(members):
@@ -195,7 +202,9 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
                          member: Scenario = member) -> Judged:
             return judged if not extra else _rejudged(judged.samples, member, extra)
 
+        events = tuple(e if e.member is None else replace(e, member=0) for e in result.events
+                       if e.member is None or e.member == b)  # its own, as if run alone
         runs.append(frames.run(b, status=result.status, reason=result.reason, engine=chosen,
-                               events=tuple(result.events), log=None,
+                               events=events, log=None,
                                _scenario=lambda member=member: member, _judge=judge_member))
     return runs

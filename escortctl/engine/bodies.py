@@ -128,13 +128,12 @@ def take_window(bodies: Bodies) -> tuple[np.ndarray, np.ndarray]:
     return gap, pair
 
 
-def collision_note(ids: tuple[str, ...], radius: np.ndarray, b: int, i: int, j: int,
-                   gap: float) -> str:
-    """The event of pair (i, j) of member b coming into contact with this gap."""
-    where = f" (batch member {b})" if b else ""
+def collision_note(ids: tuple[str, ...], radius: np.ndarray, i: int, j: int, gap: float) -> str:
+    """The event of pair (i, j) coming into contact with this gap (its batch member is the
+    event's own field, :attr:`~escortctl.engine.common.Event.member`)."""
     return (f"warning: collision {ids[i]}-{ids[j]}: gap {gap:.3g} m (centres "
             f"{gap + radius[i] + radius[j]:.3g} m apart, radii {radius[i]:g} + "
-            f"{radius[j]:g}){where}")
+            f"{radius[j]:g})")
 
 
 def unlisted_note(bodies: Bodies) -> str:

@@ -78,6 +78,9 @@ class Event:
     #: A collision's pair (robot indices, i < j) and the midpoint of their centres (m).
     pair: tuple[int, int] | None = None
     where: tuple[float, float] | None = None
+    #: The batch member it happened to (a collision, a saturation, a non-finite state); None
+    #: for what happens to every member alike (a robot's failure, the graph it cuts).
+    member: int | None = None
 
 
 class NonFiniteError(RuntimeError):
@@ -86,7 +89,7 @@ class NonFiniteError(RuntimeError):
     def __init__(self, robot: str, quantity: str, t: float, batch: int = 0) -> None:
         where = f" (batch member {batch})" if batch else ""
         super().__init__(f"non-finite {quantity} of robot {robot} at t = {t:.6g} s{where}")
-        self.robot, self.quantity, self.t = robot, quantity, t
+        self.robot, self.quantity, self.t, self.batch = robot, quantity, t, batch
 
 
 @dataclass
@@ -339,10 +342,11 @@ class Run:
         self.on_event = on_event
 
     def event(self, t: float, message: str, pair: tuple[int, int] | None = None,
-              where: tuple[float, float] | None = None) -> None:
-        """Record ``message`` (a warning when it starts with ``warning: ``) at time t."""
+              where: tuple[float, float] | None = None, member: int | None = None) -> None:
+        """Record ``message`` (a warning when it starts with ``warning: ``) at time t, of batch
+        member ``member`` (None: of every member)."""
         level = "warning" if message.startswith("warning: ") else "info"
-        item = Event(t, level, message.removeprefix("warning: "), pair, where)
+        item = Event(t, level, message.removeprefix("warning: "), pair, where, member)
         self.events.append(item)
         if self.on_event is not None:
             self.on_event(item)
@@ -359,7 +363,7 @@ class Run:
         return due
 
     def saturation_note(self, robot: int, v: float, w: float) -> str:
-        """The event of a robot's first clipped command (v, w as asked for)."""
+        """The event of a robot's first clipped command in a member (v, w as asked for)."""
         imp = self.problem.imperfections
         return (f"robot {self.problem.ids[robot]} saturates for the first time "
                 f"(asked for v = {v:.3g} m/s, w = {w:.3g} rad/s; "
@@ -399,8 +403,8 @@ class Run:
         k, b, i, j = (int(x) for x in self.bodies.entered[entry])
         x, y = (float(c) for c in self.bodies.entered_where[entry])
         self.event(k * self.problem.dt, bodies.collision_note(
-            self.problem.ids, self.bodies.radius, b, i, j, float(self.bodies.entered_gap[entry])),
-            (i, j) if b == 0 else None, (x, y) if b == 0 else None)
+            self.problem.ids, self.bodies.radius, i, j, float(self.bodies.entered_gap[entry])),
+            (i, j), (x, y), b)
 
     def result(self, steps: int, status: str = "completed", reason: str = "") -> Result:
         self.measure_waiting()
@@ -416,7 +420,8 @@ class Run:
 
     def failed(self, k: int, error: NonFiniteError | TargetError) -> Result:
         """The run stopped at step k on a non-finite state."""
-        self.event(k * self.problem.dt, f"warning: {error}")
+        self.event(k * self.problem.dt, f"warning: {error}",
+                   member=error.batch if isinstance(error, NonFiniteError) else None)
         return self.result(k, "failed", str(error))
 
     def interrupted(self, k: int) -> Result:

@@ -246,8 +246,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     batch, n = pose.shape[:2]
     imp = problem.imperfections
     dt, steps, log_every = problem.dt, problem.steps, problem.log_every
-    first_saturation = np.full(n, -1, dtype=np.int64)
-    saturation_v, saturation_w = np.zeros(n), np.zeros(n)
+    first_saturation = np.full((batch, n), -1, dtype=np.int64)
+    saturation_v, saturation_w = np.zeros((batch, n)), np.zeros((batch, n))
     noisy_pose = bool(imp.position_noise or imp.heading_noise)
     noise_scale = np.array([imp.position_noise, imp.position_noise, imp.heading_noise])
     noisy_target, lossy = bool(imp.target_noise), imp.lossy_links
@@ -327,8 +327,9 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
             reached = (_plain_stretch(chunk, k, end, arguments) if jit.PLAIN
                        else chunk(k, end, *arguments))
             # The stretch's events, in the numpy engine's order: by step, a step's first
-            # saturations (by robot) before its collisions (as the kernel found them).
-            news = sorted([(int(first_saturation[i]), 0, i) for i in
+            # saturations (by member, then robot) before its collisions (as the kernel found
+            # them).
+            news = sorted([(int(first_saturation.flat[f]), 0, f) for f in
                            np.flatnonzero((before < 0) & (first_saturation >= 0))] +
                           [(int(run.bodies.entered[e, 0]), 1, e) for e in
                            range(seen, min(int(run.bodies.entered_count[0]),
@@ -415,10 +416,13 @@ def _frames(f: int, batch: int, n: int) -> Frames:
 
 def _report(run: Run, step: int, kind: int, which: int, saturation_v: np.ndarray,
             saturation_w: np.ndarray) -> None:
-    """Report a robot's first saturation (kind 0) or a collision entry (kind 1) as an event."""
+    """Report a robot's first saturation in a member (kind 0; ``which`` indexes the flattened
+    (member, robot) arrays) or a collision entry (kind 1) as an event."""
     if kind == 0:
+        member, robot = divmod(which, saturation_v.shape[1])
         run.event(step * run.problem.dt,
-                  run.saturation_note(which, saturation_v[which], saturation_w[which]))
+                  run.saturation_note(robot, saturation_v.flat[which], saturation_w.flat[which]),
+                  member=member)
     else:
         run.collision(which)
 

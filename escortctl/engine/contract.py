@@ -115,8 +115,9 @@ class Totals(NamedTuple):
     peak_speed: np.ndarray  # (B, n)
     peak_turn: np.ndarray  # (B, n)
     saturated_steps: np.ndarray  # (B, n)
-    first_saturation: np.ndarray  # (n,): the step of each robot's first clipped command, or -1
-    saturation_v: np.ndarray  # (n,): member 0's v and w asked for at that step
+    first_saturation: np.ndarray  # (B, n): the step of each robot's first clipped command in
+    # each member, or -1
+    saturation_v: np.ndarray  # (B, n): the v and w it asked for at that step
     saturation_w: np.ndarray
 
 

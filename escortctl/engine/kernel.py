@@ -237,10 +237,10 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, n
                 for i in range(n):
                     if saturated[b, i]:
                         totals.saturated_steps[b, i] += 1
-                        if first_saturation[i] < 0:
-                            first_saturation[i] = k
-                            saturation_v[i] = scratch.command_v[0, i]
-                            saturation_w[i] = scratch.command_w[0, i]
+                        if first_saturation[b, i] < 0:
+                            first_saturation[b, i] = k
+                            saturation_v[b, i] = scratch.command_v[b, i]
+                            saturation_w[b, i] = scratch.command_w[b, i]
         for b in range(batch):  # the members without lists: a search of this step's index
             if listed and direct[b]:
                 if cores is not None:

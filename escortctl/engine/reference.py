@@ -67,7 +67,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     method = problem.velocity_method
     dt, steps = problem.dt, problem.steps
     peak_speed, peak_turn, saturated_steps = run.peak_speed, run.peak_turn, run.saturated_steps
-    first_saturation = np.zeros(n, dtype=bool)
+    first_saturation = np.zeros((batch, n), dtype=bool)
     report_every = max(1, steps // 200)
     limited = bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max))
     all_active = bool(topology.active.all())  # robots that failed (below) change it
@@ -174,9 +174,10 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                     v = np.clip(v, -imp.v_max, imp.v_max)
                     w = np.clip(w, -imp.w_max, imp.w_max)
                     saturated_steps += saturated
-                    new = saturated.any(axis=0) & ~first_saturation
-                    for i in np.flatnonzero(new):
-                        run.event(t, run.saturation_note(i, cmd.v[0, i], cmd.w[0, i]))
+                    new = saturated & ~first_saturation  # each member's own first
+                    for b, i in zip(*np.nonzero(new), strict=True):
+                        run.event(t, run.saturation_note(i, cmd.v[b, i], cmd.w[b, i]),
+                                  member=int(b))
                     first_saturation |= new
                 run.measure(k, pose)
                 if k % problem.log_every == 0 or k == steps:
