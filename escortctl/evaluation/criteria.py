@@ -33,6 +33,7 @@ merges the two; a scenario's value wins.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
@@ -95,6 +96,10 @@ class Criterion:
     #: Measured only when it is judged (its tolerance set): a measure that costs far more than
     #: the others (a nearest-neighbour search of every sample) and that nothing else needs.
     on_demand: bool = False
+    #: The largest value the measure can take (a wrapped angle's pi), if it is bounded: a
+    #: tolerance of "at most" this much could never fail, so a scenario's is refused (a
+    #: tolerance in degrees typed as rad, spacing: 5, would pass every run).
+    largest: float | None = None
 
 
 _REGISTRY: dict[str, Criterion] = {}
@@ -140,8 +145,9 @@ register(Criterion("angular_velocity", "rad/s", "|phi'-w_d| rad/s", "robot",
                    panel="angular-velocity", description="rad/s, |phi_i-dot - w_d| (16)",
                    quantity="angular rate"))
 register(Criterion("spacing", "rad", "spacing rad", "edge", lambda m: np.abs(m.edge_error),
-                   panel="spacing", description="rad, |wrap(phi_i - phi_j - delta_ij)| (17)",
-                   quantity="angle"))
+                   panel="spacing", description="rad, |wrap(phi_i - phi_j - delta_ij)| (17), "
+                                                "below pi",
+                   quantity="angle", largest=math.pi))
 register(Criterion("estimation", "m", "|q_it-q_t| m", "robot", _estimation_error,
                    panel="estimation", description="m, ||q_it - q_t||"))
 register(Criterion("separation", "m", "closest m", "robot", lambda m: m.samples.clearance,

@@ -294,6 +294,22 @@ class Simulation(Model):
 
 _TOLERANCE_TYPES = {"number": Number, "angle": Angle, "angular rate": AngularRate}
 
+
+def _below(largest: float, unit: str) -> Any:
+    """A tolerance's check that it is below the largest value its measure can take
+    (:attr:`~escortctl.evaluation.criteria.Criterion.largest`): one at or above it would pass
+    every run."""
+
+    def check(value: float) -> float:
+        if value >= largest:
+            raise PydanticCustomError(
+                "number", "{value} {unit} could never fail: the measure is at most {largest} "
+                "{unit}; write it in {unit} (0.05) or in degrees (3deg)",
+                {"value": f"{value:g}", "unit": unit, "largest": f"{largest:.4g}"})
+        return value
+
+    return check
+
 #: Tolerances that must hold from ``after`` to the end of the run: one optional field per
 #: criterion of the registry (:data:`escortctl.evaluation.criteria.CRITERIA`).
 Criteria = create_model(
@@ -303,8 +319,9 @@ Criteria = create_model(
     __module__=__name__,
     after=(NonNegative, Field(0.0, description="s; every tolerance must hold from here to the "
                                                "end")),
-    **{name: (Annotated[_TOLERANCE_TYPES[c.quantity], Field(gt=0)] | None,
-              Field(None, description=c.description or None))
+    **{name: (Annotated[_TOLERANCE_TYPES[c.quantity], Field(gt=0),
+                        *([] if c.largest is None else [AfterValidator(_below(c.largest, c.unit))])]
+              | None, Field(None, description=c.description or None))
        for name, c in CRITERIA.items()},
 )
 
