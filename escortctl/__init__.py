@@ -30,6 +30,7 @@ if TYPE_CHECKING:
         Run,
         Scenario,
         ScenarioError,
+        ScenarioWarning,
         check,
         export,
         load_scenario,
@@ -40,8 +41,8 @@ if TYPE_CHECKING:
     )
 
 __all__ = ["CheckResult", "MissingExtraError", "Run", "Scenario", "ScenarioError",
-           "__version__", "check", "export", "load_scenario", "load_sweep", "read_log",
-           "simulate", "sweep"]
+           "ScenarioWarning", "__version__", "check", "export", "load_scenario", "load_sweep",
+           "read_log", "simulate", "sweep"]
 
 
 def __getattr__(name: str) -> Any:

@@ -34,8 +34,8 @@ def same_run(a: ec.Run, b: ec.Run) -> None:
         assert x.dtype == y.dtype and np.array_equal(x, y), name
     assert a.robot_ids == b.robot_ids and a.edges == b.edges
     assert (a.status, a.reason, a.engine) == (b.status, b.reason, b.engine)
-    assert [(e.t, e.level, e.message) for e in a.events] == [
-        (e.t, e.level, e.message) for e in b.events]
+    assert [(e.t, e.level, e.message, e.member) for e in a.events] == [
+        (e.t, e.level, e.message, e.member) for e in b.events]
 
 
 @pytest.fixture(scope="module")
@@ -159,6 +159,54 @@ def test_a_batch_runs_in_one_engine_call_and_equals_the_runs_alone(case4, monkey
                                        rtol=1e-12, atol=1e-12, err_msg=name)
         assert ec.check(batched).passed == ec.check(alone).passed
         assert batched.scenario is member
+
+
+def test_validation_warnings_are_python_warnings_and_dicts_have_no_lines(case4):
+    with pytest.warns(ec.ScenarioWarning, match=r"case-4.yaml: warning: robots\[0\].theta: 90 "
+                      r"rad is more than a full turn; if you meant degrees, write 90deg"):
+        turned = case4.with_overrides({"robots.0.theta": 90})
+    assert [w.line for w in turned.warnings] == [None]  # an override has no line of the file
+    with pytest.warns(ec.ScenarioWarning) as said:
+        from_dicts = ec.Scenario({**turned.to_dict(), "name": "dicts"})
+    (issue,) = from_dicts.warnings
+    assert (issue.file, issue.line, issue.column) == ("<Scenario>", None, None)
+    assert [str(w.message) for w in said] == [str(issue)]
+
+
+def test_a_batch_member_that_diverges_leaves_the_others_their_runs():
+    # One member's state goes non-finite at its first step (the huge gain at 2 km), which
+    # stops the engine call for the whole batch: each member is then run alone.
+    base = ec.Scenario({
+        "name": "pair", "robots": [{"id": "a", "x": 2, "y": 0, "theta": "90deg"},
+                                   {"id": "b", "x": -2, "y": 0, "theta": "-90deg"}],
+        "graph": {"edges": [["a", "b"]]},
+        "target": {"trajectory": {"x": "0", "y": 0}, "links": {"a": 1, "b": 1}},
+        "mission": {"radius": 2, "angular_velocity": 1}, "control": {"k1": 1e306},
+        "estimation": {"velocity": {"method": "exact"}},
+        "simulation": {"duration": 0.002, "dt": 0.001, "log_rate": 1000}})
+    bad = base.with_overrides({"robots.0.x": 2000})
+    good, failed = ec.simulate([base, bad])
+    alone = ec.simulate(base)
+    assert (good.status, len(good.t)) == ("completed", 3)
+    same_run(good, alone)
+    assert failed.status == "failed" and "batch member" not in failed.reason
+    assert failed.reason == ec.simulate(bad).reason
+
+
+def test_each_batch_member_has_its_own_events():
+    # Member 1's robots r1 and r2 start touching; member 0's never touch. Both saturate, each
+    # with its own commands.
+    base = ec.load_scenario(ROOT / "scenarios" / "examples" / "star-bodies.yaml",
+                            {"simulation.duration": 1, "criteria.after": 0.5})
+    touching = base.with_overrides({"robots.1.x": 4.9, "robots.1.y": -0.2, "robots.2.x": 4.5,
+                                    "robots.2.y": 0.5})
+    runs = ec.simulate([base, touching])
+    for batched, member in zip(runs, [base, touching], strict=True):
+        alone = ec.simulate(member)
+        assert [(e.t, e.level, e.message, e.member, e.pair) for e in batched.events] == [
+            (e.t, e.level, e.message, e.member, e.pair) for e in alone.events]
+    assert not any("collision" in e.message for e in runs[0].events)
+    assert any(e.message.startswith("collision r1-r2") for e in runs[1].events)
 
 
 def test_tables_exports_round_trip(logged, tmp_path):

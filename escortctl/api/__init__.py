@@ -1,4 +1,4 @@
-"""escortctl from Python: the public API, re-exported by the package (``import escortctl as
+r"""escortctl from Python: the public API, re-exported by the package (``import escortctl as
 ec``) and documented in docs/python-api.md.
 
 These names are the contract that scripts and other tools call; everything else in escortctl
@@ -18,7 +18,8 @@ with :func:`check`'s rules.
   as scenarios) (:mod:`escortctl.api.sweeps`).
 
 Errors are exceptions with the command line's one-line messages: :class:`ScenarioError`
-(``.issues``, each with file, line and column), :class:`escortctl.log.reader.LogError`, and
+(``.issues``, each with file, line and column; validation's warnings are
+:class:`ScenarioWarning`\ s), :class:`escortctl.log.reader.LogError`, and
 :class:`MissingExtraError` (an ImportError naming the extra to install).
 """
 
@@ -28,7 +29,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from escortctl.api.runs import CheckResult, Run, check, read_log
-    from escortctl.api.scenarios import Scenario, ScenarioError, load_scenario
+    from escortctl.api.scenarios import Scenario, ScenarioError, ScenarioWarning, load_scenario
     from escortctl.api.simulation import simulate
     from escortctl.api.sweeps import load_sweep, sweep
     from escortctl.api.tables import MissingExtraError
@@ -37,11 +38,13 @@ if TYPE_CHECKING:
 #: Where each public name lives.
 _HOMES = {"CheckResult": "runs", "Run": "runs", "check": "runs", "read_log": "runs",
           "simulate": "simulation", "Scenario": "scenarios", "ScenarioError": "scenarios",
+          "ScenarioWarning": "scenarios",
           "load_scenario": "scenarios", "load_sweep": "sweeps", "sweep": "sweeps",
           "MissingExtraError": "tables", "export": "writing"}
 
-__all__ = ["CheckResult", "MissingExtraError", "Run", "Scenario", "ScenarioError", "check",
-           "export", "load_scenario", "load_sweep", "read_log", "simulate", "sweep"]
+__all__ = ["CheckResult", "MissingExtraError", "Run", "Scenario", "ScenarioError",
+           "ScenarioWarning", "check", "export", "load_scenario", "load_sweep", "read_log",
+           "simulate", "sweep"]
 
 
 def __getattr__(name: str) -> Any:

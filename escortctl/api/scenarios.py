@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -22,7 +23,8 @@ if TYPE_CHECKING:
     from escortctl.scenario import LoadedScenario
     from escortctl.scenario.model import Scenario as Model
 
-__all__ = ["Overrides", "Scenario", "ScenarioError", "load_scenario", "settings"]
+__all__ = ["Overrides", "Scenario", "ScenarioError", "ScenarioWarning", "load_scenario",
+           "settings"]
 
 #: Overrides as a mapping of dotted paths to values (``{"control.k1": 3}``) or as the
 #: command line's ``--set`` settings (``["control.k1=3"]``).
@@ -31,6 +33,22 @@ Overrides = Mapping[str, Any] | Sequence[str]
 #: The file name in the messages of a scenario built from dicts (its lines would be those of
 #: a YAML text the user never saw, so they are left out).
 PYTHON = "<Scenario>"
+
+
+class ScenarioWarning(UserWarning):
+    """What validation warns of, as :attr:`Scenario.warnings` holds it (degrees typed as
+    radians, overlapping bodies, ...), said as a Python warning when a scenario is made, as
+    ``escortctl run`` says it on stderr."""
+
+
+def _said(loaded: LoadedScenario, stacklevel: int) -> LoadedScenario:
+    """``loaded``, its warnings said as :class:`ScenarioWarning` (at the caller's caller's
+    line: ``stacklevel`` counts this function)."""
+    import warnings
+
+    for issue in loaded.warnings:
+        warnings.warn(str(issue), ScenarioWarning, stacklevel=stacklevel + 1)
+    return loaded
 
 
 def _plain(value: Any) -> Any:
@@ -108,7 +126,7 @@ class Scenario:
         content = _plain({**(data or {}), **sections})
         source = yaml.safe_dump(content, sort_keys=False, allow_unicode=True).encode()
         self._allow = allow_assumption_violations
-        self._loaded = _load(source, PYTHON, (), allow_assumption_violations)
+        self._loaded = _said(_load(source, PYTHON, (), allow_assumption_violations), 2)
 
     @classmethod
     def _of(cls, loaded: LoadedScenario, allow: bool) -> Scenario:
@@ -141,7 +159,8 @@ class Scenario:
     @property
     def warnings(self) -> list[Issue]:
         """What validation warned of (degrees typed as radians; with
-        ``allow_assumption_violations``, the violations of Assumption 3)."""
+        ``allow_assumption_violations``, the violations of Assumption 3), each also said as a
+        :class:`ScenarioWarning` when the scenario was made."""
         return list(self._loaded.warnings)
 
     @property
@@ -185,9 +204,9 @@ class Scenario:
             When the result is invalid (the message says ``set with --set``).
         """
         loaded = self._loaded
-        return Scenario._of(_load(loaded.source, loaded.file,
-                                  (*loaded.overrides, *settings(overrides)), self._allow),
-                            self._allow)
+        return Scenario._of(_said(_load(loaded.source, loaded.file,
+                                        (*loaded.overrides, *settings(overrides)), self._allow),
+                                  2), self._allow)
 
     # ------------------------------------------------------------------------------ as text
 
@@ -210,14 +229,17 @@ class Scenario:
 def _load(source: bytes, file: str, overrides: Sequence[str], allow: bool) -> LoadedScenario:
     from escortctl.scenario import load_bytes
 
+    def unplaced(issues: Sequence[Issue]) -> list[Issue]:
+        # Positions in a YAML text of our own making would only mislead.
+        return [Issue(i.path, i.message, i.file, None, None, i.warning) for i in issues]
+
     try:
-        return load_bytes(source, file, overrides, allow_assumption_violations=allow)
+        loaded = load_bytes(source, file, overrides, allow_assumption_violations=allow)
     except ScenarioError as exc:
         if file != PYTHON:
             raise
-        # Positions in a YAML text of our own making would only mislead.
-        raise ScenarioError([Issue(i.path, i.message, i.file, None, None, i.warning)
-                             for i in exc.issues]) from None
+        raise ScenarioError(unplaced(exc.issues)) from None
+    return loaded if file != PYTHON else replace(loaded, warnings=unplaced(loaded.warnings))
 
 
 def load_scenario(path: str | Path, overrides: Overrides | None = None, *,
@@ -245,4 +267,5 @@ def load_scenario(path: str | Path, overrides: Overrides | None = None, *,
     from escortctl.scenario import load
 
     allow = allow_assumption_violations
-    return Scenario._of(load(path, settings(overrides), allow_assumption_violations=allow), allow)
+    return Scenario._of(_said(load(path, settings(overrides), allow_assumption_violations=allow),
+                              2), allow)
