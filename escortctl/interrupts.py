@@ -128,6 +128,32 @@ def sigterm_as_interrupt() -> Iterator[None]:
             signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+@contextmanager
+def held() -> Iterator[None]:
+    """SIGINT and SIGTERM that arrive inside the block are acted on as it ends, by the handlers
+    in place before it: for writes that must not be cut in two (a frame's messages on its
+    several channels). In the main thread; elsewhere, where signals cannot be handled, nothing
+    changes. About 2 us (four :func:`signal.signal` calls)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    kinds = (signal.SIGINT, signal.SIGTERM)
+    previous = [signal.signal(kind, lambda signum, _frame: came.append(signum))
+                for kind in kinds]
+    try:
+        yield
+    finally:
+        for kind, handler in zip(kinds, previous, strict=True):
+            signal.signal(kind, handler)
+        for signum in came:
+            handler = previous[kinds.index(signum)]
+            if callable(handler):
+                handler(signum, None)
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(signum)
+
+
 def _interrupt(signum: int, frame: FrameType | None) -> None:
     """SIGINT as :func:`signal.default_int_handler` handles it, outside callbacks."""
     if not _later(signum, frame):

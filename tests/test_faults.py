@@ -470,3 +470,66 @@ def test_a_fifo_is_refused_before_it_is_opened(tmp_path):
         assert len(lines) == count and all("is a FIFO (named pipe), not a regular file" in line
                                            for line in lines), (argv, lines)
     assert not (tmp_path / "p").exists()
+
+
+def channel_counts(path: Path) -> dict[str, int]:
+    from mcap.reader import make_reader
+
+    with path.open("rb") as handle:
+        summary = make_reader(handle).get_summary()
+    counts = summary.statistics.channel_message_counts
+    return {channel.topic: counts.get(key, 0) for key, channel in summary.channels.items()}
+
+
+def test_a_signal_between_a_frames_messages_waits_for_the_frames_last(tmp_path, monkeypatch):
+    # A Ctrl-C that lands after a frame's /tf message and before its /scene one: the frame is
+    # finished on every channel, then the run stops as interrupted (it used to lose the
+    # frame's /scene message, or the whole frame).
+    from escortctl.log import writer
+
+    made = writer.Recorder.__init__
+
+    def init(self, *args, **kwargs):
+        made(self, *args, **kwargs)
+        tf, calls = self.tf, [0]
+
+        class Signalling:
+            def log(self, *args, **kwargs):
+                tf.log(*args, **kwargs)
+                calls[0] += 1
+                if calls[0] == 40:
+                    os.kill(os.getpid(), signal.SIGINT)
+
+        self.tf = Signalling()
+
+    monkeypatch.setattr(writer.Recorder, "__init__", init)
+    path = tmp_path / "run.mcap"
+    done = cli("run", "-q", SCENARIO, "-o", str(path), "--engine", "numpy")
+    assert done.returncode == 130, done.stderr
+    counts = channel_counts(path)
+    assert counts["/escort/state"] == counts["/tf"] == counts["/scene"] >= 40, counts
+    log = logreader.read(path)
+    assert log.status == "interrupted"
+    assert log.t[-1] <= int(log.metadata["steps"]) * 0.001
+    from mcap.reader import make_reader
+
+    with path.open("rb") as handle:  # the end said on /escort/events, where Foxglove shows it
+        said = [message.data for _, _, message in
+                make_reader(handle).iter_messages(topics=["/escort/events"])]
+    end = f"the run was interrupted by the user (SIGINT) at t = {log.t[-1]:.6g} s"
+    assert [m for m in said if b"interrupted" in m] and end.encode() in said[-1], said[-1]
+
+
+def test_held_signals_are_acted_on_as_the_block_ends():
+    from escortctl import interrupts
+
+    reached = []
+    with pytest.raises(KeyboardInterrupt):
+        with interrupts.held():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+            reached.append(True)
+    assert reached == [True]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with interrupts.held():  # nothing came: nothing happens
+        pass

@@ -286,7 +286,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
             run.compile_time = time.perf_counter() - started
             return run.interrupted(0)
         run.compile_time = time.perf_counter() - started
-    k = 0
+    k = done = 0
     try:
         while k <= steps:
             if run.fail_due(k):
@@ -326,6 +326,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                          wires, settings, totals, frames, run.bodies, network, cores)
             reached = (_plain_stretch(chunk, k, end, arguments) if jit.PLAIN
                        else chunk(k, end, *arguments))
+            done = reached  # the state's step from here: a Ctrl-C below stops there
             # The stretch's events, in the numpy engine's order: by step, a step's first
             # saturations (by member, then robot) before its collisions (as the kernel found
             # them).
@@ -363,7 +364,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     except (NonFiniteError, TargetError) as exc:
         return run.failed(k, exc)
     except KeyboardInterrupt:
-        return run.interrupted(k)
+        return run.interrupted(done)
     return run.result(steps)
 
 

@@ -45,6 +45,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import orjson
 
+from escortctl import interrupts
 from escortctl.log import format as logformat
 from escortctl.log.scene import Scene
 from escortctl.method.controller import formation
@@ -210,7 +211,7 @@ class Recorder:
     def flush(self) -> None:
         """Write the frames kept so far, in order (before an event, and at the end).
 
-        Should a Ctrl-C (or SIGTERM, raised as one) land here, the frames not yet begun stay
+        Should a Ctrl-C (or SIGTERM, raised as one) land here, the frames not yet written stay
         kept: the run ends interrupted, and :meth:`finish` writes them, so that the log holds
         every frame the engine produced, as when each frame was written as it came."""
         frames, self.pending = self.pending, []
@@ -231,7 +232,7 @@ class Recorder:
                 gc.enable()
 
     def _write_block(self, frames: list[Frame], begun: list[int]) -> None:
-        """Write ``frames``, counting in ``begun[0]`` those whose writing has begun."""
+        """Write ``frames``, counting in ``begun[0]`` those written."""
         g = self._geometry(frames)
         t_ns = [time_ns(frame.step, self.problem.dt) for frame in frames]
         if self.encoding == "protobuf":
@@ -243,16 +244,22 @@ class Recorder:
                                                                    "nsec": t % NS}))
                       for k, (frame, t) in enumerate(zip(frames, t_ns, strict=True))]
         for frame, t, state in zip(frames, t_ns, states, strict=True):
-            begun[0] += 1
-            self.state.log(state, log_time=t)
             pose = frame.pose[0]
             stamp = self.scene_of.stamp(t // NS, t % NS)
-            self.tf.log(self.scene_of.transforms(frame, pose, stamp), log_time=t)
-            self.scene.log(self.scene_of.update(frame, pose, stamp), log_time=t)
-            if self.large:
-                self.cloud.log(self.scene_of.cloud(pose, self.m.Timestamp(t // NS, t % NS)),
-                               log_time=t)
-            self.frames += 1
+            transforms = self.scene_of.transforms(frame, pose, stamp)
+            update = self.scene_of.update(frame, pose, stamp)
+            cloud = (self.scene_of.cloud(pose, self.m.Timestamp(t // NS, t % NS))
+                     if self.large else None)
+            # A frame is on every channel or on none: a Ctrl-C between two of its messages
+            # waits for the last (interrupts.held).
+            with interrupts.held():
+                self.state.log(state, log_time=t)
+                self.tf.log(transforms, log_time=t)
+                self.scene.log(update, log_time=t)
+                if cloud is not None:
+                    self.cloud.log(cloud, log_time=t)
+                self.frames += 1
+                begun[0] += 1
 
     def _geometry(self, frames: list[Frame]) -> Geometry:
         """The convenience fields of every frame: the frames are the rows of one
@@ -449,6 +456,11 @@ class Recorder:
         """
         try:
             self.flush()
+            if result.status == "interrupted":  # said where a viewer shows it, at its time
+                from escortctl.engine import Event
+
+                t = result.steps * self.problem.dt
+                self.event(Event(t, "warning", f"the run was {result.reason} at t = {t:.6g} s"))
             self.writer.write_metadata(logformat.METADATA_NAME, self.metadata(result, engine))
             self.writer.write_metadata(logformat.SUMMARY_METADATA_NAME,
                                        self.summary(result, judged))
