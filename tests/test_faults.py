@@ -72,6 +72,7 @@ def test_a_stop_signal_finishes_a_valid_log_marked_interrupted(tmp_path, stop, c
     log = logreader.read(destination)
     assert log.status == "interrupted" and name in log.metadata["reason"]
     assert 0 < log.t[-1] < 300.0
+    assert log.t[-1] <= int(log.metadata["steps"]) * 0.001  # the frames the steps made
     assert not list(tmp_path.glob(".*partial*"))
 
 
