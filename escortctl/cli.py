@@ -174,8 +174,7 @@ def check_command(
     130 when interrupted by Ctrl-C, 143 by SIGTERM."""
     from escortctl.reports import baseline, check
 
-    overrides = set_ or []
-    expanded = check.expand(targets)
+    overrides, expanded = set_ or [], check.expand(targets)
     how = {"log": not no_log, "folder": output}
     running = {**how, "max_work": max_work, "engine": engine.value, "on_notice": terminal.err,
                "allow_assumption_violations": allow_assumption_violations}
@@ -190,8 +189,9 @@ def check_command(
         results = check.check_targets(expanded, overrides, jobs, **running)
     if reference is not None:
         results = baseline.apply(results, reference, baseline_tolerance, baseline_file)
-    if write_baseline is not None:
-        terminal.write_or_exit(write_baseline, "the baseline", baseline.dumps(results))
+    if write_baseline is not None:  # (a ValueError: two targets of one name)
+        with terminal.exit_on(ValueError, 2, terminal.usage):
+            terminal.write_or_exit(write_baseline, "the baseline", baseline.dumps(results))
     if as_json:
         sys.stdout.write(check.dump_json(results))
     else:

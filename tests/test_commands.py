@@ -3,8 +3,11 @@ go and how large it may be, baseline gating, and the lines check, run and sweep 
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -98,13 +101,47 @@ def test_baseline_gating():
     slower = baseline.apply([_result(settled=2.5)], reference, 0.1, Path("base.json"))[0]
     assert slower.outcome == check.FAIL and slower.regressions == [
         "radius r1: settles at 2.5 s, 25 % later than the baseline's 2 s (tolerance 10 %)"]
-    assert slower.message.startswith("1 regressions against base.json: radius r1: settles")
+    assert slower.message.startswith("t.mcap: 1 regression against base.json: radius r1: "
+                                     "settles")
     same = baseline.apply([_result(settled=2.1)], reference, 0.1, Path("base.json"))[0]
     assert same.outcome == check.PASS and same.regressions == []
     failing = baseline.apply([_result(check.FAIL, passed=False)], reference, 0.1,
                              Path("b.json"))[0]
     assert failing.message == "t.mcap: failed"  # a failure keeps its own message
     assert failing.regressions == ["radius r1: passed in the baseline, fails now"]
+
+
+
+def test_a_baseline_gate_never_waves_through_what_it_cannot_compare(tmp_path):
+    # A settling time of 0 in the baseline (an estimate exact from the start) that is later
+    # now is a regression (it divided by zero); a target the baseline does not know (a new or
+    # renamed scenario) and a criterion judged then and not now are regressions too.
+    reference = baseline.record([_result(settled=0.0)])
+    (later,) = baseline.apply([_result(settled=0.5)], reference, 0.1, Path("b.json"))
+    assert later.regressions == [
+        "radius r1: settles at 0.5 s, later than the baseline's 0 s (tolerance 10 %)"]
+    renamed = dataclasses.replace(_result(), scenario="renamed")
+    (unknown,) = baseline.apply([renamed], reference, 0.1, Path("b.json"))
+    assert unknown.outcome == check.FAIL and unknown.regressions == [
+        "renamed: not in the baseline (a new or renamed scenario: write the baseline again "
+        "with --write-baseline)"]
+    (dropped,) = baseline.apply([dataclasses.replace(_result(), verdicts=[])], reference, 0.1,
+                                Path("b.json"))
+    assert dropped.regressions == [
+        "radius r1: judged in the baseline, not now (a criterion or subject removed)"]
+    with pytest.raises(ValueError, match="two targets are named 'case'"):
+        baseline.record([_result(), _result()])
+    for bad, said in [({"case": []}, "targets.case: expected a mapping of criteria"),
+                      ({"case": {"radius r1": {"passed": "yes", "settling_time": 1}}},
+                       "targets.case.radius r1: expected {passed: true or false"),
+                      ({"case": {"radius r1": {"passed": True, "settling_time": "soon"}}},
+                       'settling_time: expected a number of seconds >= 0 or null, got "soon"'),
+                      ({"case": {"radius r1": {"passed": True, "settling_time": float("nan")}}},
+                       "got NaN")]:
+        path = tmp_path / "bad.json"
+        path.write_text(json.dumps({"escortctl_baseline": 1, "targets": bad}))
+        with pytest.raises(ValueError, match=re.escape(said)):
+            baseline.read(path)
 
 
 def test_check_text_lines():

@@ -525,11 +525,10 @@ def test_held_signals_are_acted_on_as_the_block_ends():
     from escortctl import interrupts
 
     reached = []
-    with pytest.raises(KeyboardInterrupt):
-        with interrupts.held():
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.01)
-            reached.append(True)
+    with pytest.raises(KeyboardInterrupt), interrupts.held():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+        reached.append(True)
     assert reached == [True]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     with interrupts.held():  # nothing came: nothing happens
