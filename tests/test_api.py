@@ -173,6 +173,21 @@ def test_validation_warnings_are_python_warnings_and_dicts_have_no_lines(case4):
     assert [str(w.message) for w in said] == [str(issue)]
 
 
+def test_a_lone_robots_separation_is_not_judged_the_same_in_memory_and_in_its_log(tmp_path):
+    alone = ec.Scenario({
+        "name": "solo", "robots": [{"id": "a", "x": 2, "y": 0, "theta": 0}],
+        "graph": {"edges": []}, "target": {"trajectory": {"x": "0", "y": 0}, "links": {"a": 1}},
+        "mission": {"radius": 2, "angular_velocity": 1}, "criteria": {"radius": 0.5,
+                                                                      "separation": 0.5},
+        "simulation": {"duration": 0.5, "dt": 0.001, "log_rate": 10}})
+    run = ec.simulate(alone, log=tmp_path / "solo.mcap")
+    in_memory, from_log = ec.check(run), ec.check(tmp_path / "solo.mcap")
+    assert [v.criterion for v in in_memory.verdicts] == ["radius"]
+    assert [(v.criterion, v.subject, v.passed) for v in in_memory.verdicts] == [
+        (v.criterion, v.subject, v.passed) for v in from_log.verdicts]
+    assert in_memory.passed == from_log.passed
+
+
 def test_a_batch_member_that_diverges_leaves_the_others_their_runs():
     # One member's state goes non-finite at its first step (the huge gain at 2 km), which
     # stops the engine call for the whole batch: each member is then run alone.

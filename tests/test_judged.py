@@ -34,6 +34,27 @@ def case1(tmp_path_factory):
     return loaded, run.run(loaded, path), path
 
 
+def test_a_run_that_ends_before_criteria_after_verifies_nothing(case1):
+    # An interrupted or failed run whose last sample is before criteria.after (1 s) never
+    # reached the window its criteria hold over: they fail, saying why, with no verdict (the
+    # last sample's used to read PASS).
+    loaded, report, _ = case1
+    samples = report.judged.samples
+    frames = samples.t.size
+    early = {f.name: value[:26] if isinstance(value, np.ndarray) and f.name != "body_radius"
+             and value.shape[:1] == (frames,) else value
+             for f in dataclasses.fields(samples) for value in [getattr(samples, f.name)]}
+    judged = judge(Samples(**early), Mission.of(loaded.problem))
+    assert not judged.passed and judged.verdicts == [] and judged.by_criterion == {}
+    assert set(judged.unmeasured) == {"radius", "angular_velocity", "spacing", "estimation"}
+    assert judged.unmeasured["radius"] == ("the run ended at t = 0.5 s, before criteria.after "
+                                           "(1 s), so it cannot be verified")
+    result = check.judged_result("x", judged, "interrupted", "", None)
+    assert result.message == ("x: radius, angular_velocity, spacing, estimation: the run ended "
+                              "at t = 0.5 s, before criteria.after (1 s), so it cannot be "
+                              "verified; the run was interrupted")
+
+
 def test_the_registry_holds_the_scenario_criteria():
     # The scenario model's Criteria is built from the registry: its fields are the
     # registered criteria, in the same order.

@@ -178,7 +178,7 @@ def test_a_separation_floor_that_was_not_measured_fails(tmp_path):
                     .replace("estimation: 0.01}", "estimation: 0.01, separation: 0.1}"))
     problem = scenario.load(path).problem
     pose = np.tile(problem.initial_pose, (3, 1, 1))
-    samples = Samples(np.arange(3.0), pose, pose[..., :2], np.zeros((3, 2)))
+    samples = Samples(np.arange(3.0) * 3, pose, pose[..., :2], np.zeros((3, 2)))
     judged = judge(samples, Mission.of(problem))
     assert judged.unmeasured == {
         "separation": "not measured in this run or log, so it cannot be verified"}

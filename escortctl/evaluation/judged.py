@@ -167,6 +167,19 @@ def judge(samples: Samples, mission: Mission) -> Judged:
     not_judged.update({name: "a single robot has no other robot" for name, c
                        in criteria.CRITERIA.items() if tolerances.get(name) is not None
                        and c.partner is not None and len(mission.ids) < 2})
+    # A run that ended before criteria.after (interrupted, failed) never reached the window
+    # its criteria hold over: verdicts on its last sample would read as passes.
+    end = float(samples.t[-1]) if samples.t.size else None
+    if end is not None and end < tolerances.after - 1e-9:
+        unmeasured.update({
+            name: f"the run ended at t = {end:.4g} s, before criteria.after ({tolerances.after:g}"
+                  f" s), so it cannot be verified"
+            for name, c in criteria.CRITERIA.items()
+            if tolerances.get(name) is not None and not c.whole_run and name not in unmeasured})
+    # What cannot apply or was not verified has no verdict (a lone robot's separation, say).
+    dropped = not_judged.keys() | unmeasured.keys()
+    found = [v for v in found if v.criterion not in dropped]
+    by_criterion = {name: c for name, c in by_criterion.items() if name not in dropped}
     basis, q = windings(measures, mission.edge_i, mission.edge_j)
     groups = [] if samples.t.size == 0 or not q.any() else collocated(
         samples.pose[-1, :, :2], mission.radius, mission.body_radius,

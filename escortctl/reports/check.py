@@ -126,14 +126,15 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
                           twists=[str(t) for t in judged.twists],
                           collocated=[list(g) for g in judged.collocated],
                           not_judged=dict(judged.not_judged))
-    problems = []
+    problems, unverified = [], {}
     for criterion in CRITERIA:
         if judged.mission.tolerances.get(criterion) is not None and (
                 criterion not in judged.by_criterion) and criterion not in judged.not_judged:
-            if criterion in judged.unmeasured:
-                problems.append(f"{criterion}: {judged.unmeasured[criterion]}")
+            if criterion in judged.unmeasured:  # (criteria of one reason named together)
+                unverified.setdefault(judged.unmeasured[criterion], []).append(criterion)
                 continue
             problems.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
+    problems += [f"{', '.join(names)}: {why}" for why, names in unverified.items()]
     if status != "completed":
         problems.append(f"the run was {status}" if status == "interrupted" else
                         f"the run {status}" + (f" ({reason})" if reason else ""))
