@@ -175,3 +175,17 @@ def test_a_sweep_on_the_ring_records_the_winding(tmp_path):
     twisted = sum(r["twist"] != "0" for r in rows)
     assert f"Twisted at the end: {twisted} / 12" in summary
     assert (tmp_path / "out" / "twist.png").stat().st_size > 10_000
+
+
+def test_a_report_names_ten_twisted_cycles_and_counts_the_rest():
+    # A complete graph of a large team that has not converged has hundreds of thousands of
+    # twisted cycles (1,000 robots after 2 s: 125,975 lines): the text reports name ten.
+    from escortctl.evaluation.judged import SHOWN_TWISTS, shown_twists
+
+    lines = [f"cycle {k}" for k in range(25)]
+    shown = shown_twists(lines)
+    assert shown[:SHOWN_TWISTS] == lines[:SHOWN_TWISTS] and len(shown) == SHOWN_TWISTS + 1
+    assert shown[-1] == ("and 15 more twisted cycles (25 in all; `escortctl check --json` lists "
+                         "them all)")
+    assert shown_twists(lines[:10]) == lines[:10]
+    assert shown_twists(lines, 3)[-1].startswith("and 22 more")

@@ -86,8 +86,9 @@ class Judged:
     collocated: list[tuple[str, ...]]  # in a twisted state: robots that ended on one point
 
     def twist_lines(self) -> list[str]:
-        """The twisted cycles, then which robots the twist put on one point."""
-        return [str(t) for t in self.twists] + collocated_lines(self.collocated)
+        """The twisted cycles (the first :data:`SHOWN_TWISTS`), then which robots the twist put
+        on one point."""
+        return shown_twists([str(t) for t in self.twists]) + collocated_lines(self.collocated)
 
     @property
     def passed(self) -> bool:
@@ -103,6 +104,18 @@ class Judged:
 #: How many groups of robots on one point the line names, and how many robots of a group: a
 #: large team can end with hundreds (all of them are in ``check --json``'s ``collocated``).
 SHOWN_GROUPS, SHOWN_MEMBERS = 10, 8
+#: How many twisted cycles a report names, one line each: a complete graph of a large team that
+#: has not converged yet has hundreds of thousands (all are in ``check --json``'s ``twists``).
+SHOWN_TWISTS = 10
+
+
+def shown_twists(lines: Sequence[str], shown: int = SHOWN_TWISTS) -> list[str]:
+    """The lines of the first ``shown`` twisted cycles, then one that counts the rest."""
+    rest = len(lines) - shown
+    if rest <= 0:
+        return list(lines)
+    return [*lines[:shown], f"and {rest} more twisted cycles ({len(lines)} in all; "
+                            "`escortctl check --json` lists them all)"]
 
 
 def collocated_lines(groups: Sequence[Sequence[str]]) -> list[str]:

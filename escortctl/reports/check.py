@@ -20,7 +20,7 @@ from typing import Any
 
 from escortctl import files
 from escortctl.evaluation.criteria import CRITERIA
-from escortctl.evaluation.judged import Judged, collocated_lines
+from escortctl.evaluation.judged import Judged, collocated_lines, shown_twists
 from escortctl.evaluation.measures import Verdict
 from escortctl.log import reader as logreader
 from escortctl.reports import Line
@@ -322,7 +322,7 @@ def text_lines(result: TargetResult) -> list[Line]:
                      f"({CRITERIA[v.criterion].unit})")
     lines += [f"   NOT JUDGED {name}: {why}" for name, why in result.not_judged.items()]
     lines += [f"   TWISTED {line}" for line in
-              result.twists + collocated_lines(result.collocated)]
+              shown_twists(result.twists) + collocated_lines(result.collocated)]
     lines += [f"   REGRESSION {line}" for line in result.regressions]
     lines.append(f"{'PASS' if result.outcome == PASS else 'FAIL'} {result.message}")
     return [Line(text) for text in lines]
@@ -393,7 +393,8 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
                         f"worst {v.worst:.6g} {CRITERIA[v.criterion].unit} after {r.after:g} s, "
                         f"tolerance {v.tolerance:g}, settled {settled}")
                 if v.criterion == "spacing" and not v.passed and r.twists:
-                    text += "; twisted: " + " | ".join(r.twists + collocated_lines(
+                    # (each failing edge's case: a few, or a large team's report is gigabytes)
+                    text += "; twisted: " + " | ".join(shown_twists(r.twists, 3) + collocated_lines(
                         r.collocated))
                 if v.passed:
                     ET.SubElement(case, "system-out").text = text
