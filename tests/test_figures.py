@@ -88,6 +88,22 @@ def test_a_large_graph_names_its_worst_edges_and_bands_the_rest(logs):
     assert labels[1:] == worst
 
 
+def test_a_large_team_has_one_legend_entry_for_its_robots(logs, monkeypatch):
+    # Above figure.MAX_NAMED_ROBOTS robots a legend entry each covered the axes (1,000 robots:
+    # a legend off the figure): one entry says how many lines there are. (The threshold is
+    # lowered here to the 6-robot log, which is quicker to make.)
+    monkeypatch.setattr(figure, "MAX_NAMED_ROBOTS", 5)
+    judged = logs["big"].judged()
+    for panel in ("radius", "trajectories", "estimation"):
+        (ax,) = plot.draw(panel, judged).axes
+        labels = [t.get_text() for t in ax.get_legend().get_texts()]
+        assert "6 robots, a line each" in labels and not any(
+            label.startswith("r") and label[1:2].isdigit() for label in labels), (panel, labels)
+    monkeypatch.setattr(figure, "MAX_NAMED_ROBOTS", 12)
+    (ax,) = plot.draw("radius", judged).axes
+    assert [t.get_text() for t in ax.get_legend().get_texts()][:6] == list(judged.log.ids)
+
+
 def test_a_window_limits_every_panel(logs):
     options = figure.options(window="1:2.4")
     judged = logs["star"].judged()

@@ -159,6 +159,8 @@ class Scene:
         from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
 
+        from escortctl.reports import figure
+
         self.log = log
         self.radius = log.scenario().mission.radius
         n = len(log.ids)
@@ -186,11 +188,13 @@ class Scene:
         self.trails = LineCollection([], linewidths=1.6)
         ax.add_collection(self.trails)
         self.robots = [ax.plot([], [], marker=(3, 0, 0), markersize=11, color=self.colors[k],
-                               linestyle="none", label=rid)[0] for k, rid in enumerate(log.ids)]
+                               linestyle="none", label=figure.robot_label(k, rid, n))[0]
+                       for k, rid in enumerate(log.ids)]
         self.estimates = [ax.plot([], [], marker="x", markersize=6, color=self.colors[k],
                                   linestyle="none")[0] for k in range(n)]
         self.clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", fontsize=10)
-        ax.legend(loc="upper right", fontsize=7, ncols=2 if n > 6 else 1)
+        ax.legend(loc="upper right", fontsize=7,
+                  ncols=2 if 6 < n <= figure.MAX_NAMED_ROBOTS else 1)
         ax.set_title(f"{log.metadata.get('scenario', log.path.stem)}  "
                      "(x: each robot's estimate)")
         self.moving = [self.circle, self.target_path, self.target, self.trails, *self.robots,

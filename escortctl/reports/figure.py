@@ -38,6 +38,17 @@ EDGE_STYLES: tuple[Any, ...] = ("-", (0, (5, 2)), (0, (6, 2, 1.5, 2)),
 #: others as one grey band.
 MAX_EDGES = 10
 WORST_EDGES = 6
+#: Above this many robots the panels draw them without a legend entry each (a legend of
+#: hundreds covers the axes and runs off the figure): one entry says how many lines there are.
+MAX_NAMED_ROBOTS = 12
+
+
+def robot_label(k: int, name: str, n: int) -> str | None:
+    """The legend label of robot ``k`` of ``n``: its name, or above :data:`MAX_NAMED_ROBOTS`
+    one label for all (on the first robot's line) and none for the others."""
+    if n <= MAX_NAMED_ROBOTS:
+        return name
+    return f"{n} robots, a line each" if k == 0 else None
 DPI = 120
 
 

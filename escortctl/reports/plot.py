@@ -122,9 +122,11 @@ def _robot_lines(ax: Axes, runs: Sequence[Run], values_of: Callable[[JudgedLog],
     overlay (where a run's robots share its colour)."""
     for run in runs:
         values = values_of(run.ctx)[run.span]
+        n = len(run.ctx.log.ids)
         for k, rid in enumerate(run.ctx.log.ids):
             ax.plot(run.t, values[:, k], color=run.color(k), linewidth=1.0,
-                    linestyle=run.linestyle, label=rid if len(runs) == 1 else None)
+                    linestyle=run.linestyle,
+                    label=figure.robot_label(k, rid, n) if len(runs) == 1 else None)
     ax.set_xlabel("t (s)")
     ax.set_ylabel(ylabel)
 

@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from escortctl.reports import figure
 from escortctl.reports.figure import REFERENCE, Run, run_handles
 
 if TYPE_CHECKING:
@@ -73,7 +74,8 @@ def _robots(ax: Axes, run: Run, arrow: float, labelled: set[str], alone: bool,
     for k, rid in enumerate(log.ids):
         color = run.color(k)
         name = rid if k not in under else f"{rid} (ends on {log.ids[under[k]]})"
-        label = name if alone and name not in labelled else None
+        name = figure.robot_label(k, name, len(log.ids)) or ""
+        label = name if alone and name and name not in labelled else None
         labelled.add(name)
         ax.plot(pose[:, k, 0], pose[:, k, 1], color=color, linewidth=0.8 if faint else 1.1,
                 linestyle=style, label=label, alpha=0.55 if faint else 1.0)
@@ -144,5 +146,6 @@ def trajectories(ax: Axes, runs: Sequence[Run], snapshots: Sequence[float] = ())
     ax.set_title(f"trajectories (o start, arrow: heading at the end{when})")
     handles, labels = ax.get_legend_handles_labels()
     more, names = run_handles(runs)
+    named = len(runs[0].ctx.log.ids) <= figure.MAX_NAMED_ROBOTS
     ax.legend(handles + more, labels + names, fontsize="x-small", loc="best",
-              ncols=2 if len(runs[0].ctx.log.ids) > 4 else 1)
+              ncols=2 if named and len(runs[0].ctx.log.ids) > 4 else 1)
