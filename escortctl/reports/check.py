@@ -276,15 +276,29 @@ def check_targets(targets: list[str], overrides: list[str], jobs: int, *, log: b
         arguments = [(t, overrides, str(paths[t]) if log else None, max_work, engine,
                       allow_assumption_violations) for t in scenarios]
         if jobs > 1 and len(scenarios) > 1:
-            from concurrent.futures import ProcessPoolExecutor
+            from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
             from escortctl import interrupts
 
-            with ProcessPoolExecutor(max_workers=min(jobs, len(scenarios)),
-                                     initializer=interrupts.worker_init) as pool:
-                count = len(arguments)
-                outputs = list(pool.map(run_scenario, *zip(*arguments, strict=True),
-                                        [on_notice] * count, [False] * count, [False] * count))
+            workers = min(jobs, len(scenarios))
+            pool = ProcessPoolExecutor(max_workers=workers, initializer=interrupts.worker_init)
+            # A scenario is handed to the pool only when a worker is free: on Ctrl-C (or
+            # SIGTERM) the runs under way finish as interrupted and none is left queued (the
+            # pool queues more than it runs, and would run them all after the interruption).
+            waiting, running = list(enumerate(arguments)), {}
+            outputs: list[TargetResult] = [None] * len(arguments)  # type: ignore[list-item]
+            try:
+                while waiting or running:
+                    while waiting and len(running) < workers:
+                        k, given = waiting.pop(0)
+                        running[pool.submit(run_scenario, *given, on_notice, False, False)] = k
+                    done, _ = wait(running, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        outputs[running.pop(future)] = future.result()
+            except BaseException:
+                pool.shutdown(wait=True, cancel_futures=True)
+                raise
+            pool.shutdown()
         else:
             outputs = [run_scenario(*a, on_notice=on_notice, alone=len(arguments) == 1)
                        for a in arguments]
