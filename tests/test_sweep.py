@@ -325,8 +325,21 @@ vary:
     assert not (out / "logs").exists()  # the kept logs were the sweep's, and it kept none now
     assert (out / "notes.txt").read_text() == "mine"
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        ["notes.txt", "results.csv", "summary.md", "sweep.json",
+        [".sweep.lock", "notes.txt", "results.csv", "summary.md", "sweep.json",
          *(p.name for p in again.plots)])
+
+
+def test_a_second_sweep_into_a_folder_in_use_is_refused(tmp_path):
+    # Two sweeps writing one folder at once wrote each trial twice, and summary.md's rates
+    # counted both, exit 0: the folder is held by one sweep at a time.
+    spec = sweep.load(write(tmp_path, f"base: {CASE4}\ntrials: 2\n"))
+    out = tmp_path / "out"
+    out.mkdir()
+    with sweeprun._only_sweep(out), pytest.raises(sweeprun.SweepError) as refused:
+        sweeprun.run(spec, out, plots=False)
+    assert str(refused.value) == (f"{out}: another sweep is writing there now; wait for it to "
+                                  "end, or use another -o folder")
+    assert sorted(p.name for p in out.iterdir()) == [".sweep.lock"]  # nothing else written
 
 
 def test_a_sweep_of_too_much_work_is_refused_before_anything_is_written(tmp_path):

@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -88,7 +89,6 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
     robot-steps (:func:`escortctl.run.work`, from the base scenario).
     """
     import escortctl.run
-    from escortctl.sweep import executors
 
     check_options(keep_logs, resume, overwrite)
     files.refuse_same_files([("the sweep file", Path(sweep.file)),
@@ -98,20 +98,7 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
     written = ResultsFile(folder / RESULTS, columns)
     manifest = {"sweep": str(sweep.file), "fingerprint": sweep.fingerprint,
                 "trials": sweep.trials, "columns": columns}
-    manifest_path = folder / MANIFEST
-    existing: list[dict[str, str]] = []
-    if not overwrite and written.path.exists() and written.path.stat().st_size > 0:
-        if not resume:
-            raise SweepError(f"{folder}: holds the results of a sweep already; use --resume to "
-                             "continue it, --overwrite to run it again, or another -o folder")
-        previous = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
-        if previous.get("fingerprint") != sweep.fingerprint:
-            raise SweepError(f"{folder}: was written by another sweep (or the sweep file or "
-                             "its base scenario changed since); use another -o folder")
-        try:
-            existing = written.read()
-        except ValueError as exc:
-            raise SweepError(str(exc)) from None
+    existing = _existing(sweep, folder, written, resume, overwrite)
     if sweep.base is not None:  # before drawing: ten million draws take minutes
         left = sweep.trials - len(existing)
         try:
@@ -120,6 +107,68 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
         except escortctl.run.RefusedError as exc:
             raise SweepError(str(exc)) from None
     folder.mkdir(parents=True, exist_ok=True)
+    with _only_sweep(folder):
+        # (again, holding the folder: another sweep may have written it since)
+        existing = _existing(sweep, folder, written, resume, overwrite)
+        return _run(sweep, folder, written, manifest, existing, keep_logs, overwrite, workers,
+                    scheduler, batch_size, engine, allow_assumption_violations, on_progress,
+                    plots, on_notice)
+
+
+#: The file a sweep holds an exclusive lock on while it writes its folder.
+LOCK = ".sweep.lock"
+
+
+@contextmanager
+def _only_sweep(folder: Path) -> Iterator[None]:
+    """Hold ``folder`` for this sweep alone: two sweeps writing one folder at once wrote each
+    trial twice, and the summary's rates counted both (exit 0). Without ``fcntl`` (Windows)
+    there is no lock."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    with (folder / LOCK).open("a") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise SweepError(f"{folder}: another sweep is writing there now; wait for it to "
+                             "end, or use another -o folder") from None
+        yield  # (released as the file closes, or as the process dies)
+
+
+def _existing(sweep: spec.Sweep, folder: Path, written: ResultsFile, resume: bool,
+              overwrite: bool) -> list[dict[str, str]]:
+    """The rows already in ``folder`` that this sweep continues (--resume), or [];
+    :class:`SweepError` for a folder that holds another sweep's, or results without
+    --resume."""
+    if overwrite or not written.path.exists() or written.path.stat().st_size == 0:
+        return []
+    if not resume:
+        raise SweepError(f"{folder}: holds the results of a sweep already; use --resume to "
+                         "continue it, --overwrite to run it again, or another -o folder")
+    manifest_path = folder / MANIFEST
+    previous = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
+    if previous.get("fingerprint") != sweep.fingerprint:
+        raise SweepError(f"{folder}: was written by another sweep (or the sweep file or "
+                         "its base scenario changed since); use another -o folder")
+    try:
+        return written.read()
+    except ValueError as exc:
+        raise SweepError(str(exc)) from None
+
+
+def _run(sweep: spec.Sweep, folder: Path, written: ResultsFile, manifest: dict[str, Any],
+         existing: list[dict[str, str]], keep_logs: str, overwrite: bool, workers: int,
+         scheduler: str | None, batch_size: int, engine: str,
+         allow_assumption_violations: bool, on_progress: Callable[[int, int], None] | None,
+         plots: bool, on_notice: Callable[[str], None] | None) -> Outcome:
+    """:func:`run` once the folder is this sweep's."""
+    import escortctl.run
+    from escortctl.sweep import executors
+
+    manifest_path = folder / MANIFEST
     if overwrite:
         clear(folder)
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
