@@ -399,3 +399,17 @@ vary:
         assert done.returncode == 0 and "compiling the engine" not in done.stderr
     unlinked = scenario.load(CASE4, ["failures=[{robot: r1, at: 1}]"]).problem
     assert runner.compile_notice(unlinked, "auto") == ""  # numpy: nothing to compile
+
+
+def test_a_trial_whose_draw_asks_for_too_much_work_is_refused_as_run_refuses_it(tmp_path):
+    # The sweep's estimate is its base scenario's; a drawn simulation.dt of 1e-9 s (10^9 steps)
+    # used to run until killed. Now that trial is refused, the other runs.
+    spec = sweep.load(write(tmp_path, f"base: {CASE4}\ntrials: 2\nvary:\n  simulation.dt: "
+                                      "{grid: [1.0e-9, 0.001]}\n"),
+                      ["simulation.duration=1", "criteria.after=0.5", "simulation.log_rate=10"])
+    outcome = sweeprun.run(spec, tmp_path / "out", max_work=1e8, plots=False)
+    by_dt = {row["simulation.dt"]: row for row in outcome.rows}
+    assert set(by_dt) == {"1e-09", "0.001"}, by_dt.keys()
+    refused, ran = by_dt["1e-09"], by_dt["0.001"]
+    assert refused["status"] == "invalid" and "more than --max-work 1e+08" in refused["error"]
+    assert ran["status"] == "completed"

@@ -4,7 +4,6 @@ DataFrame; :func:`load_sweep` gives its trials as scenarios, for :func:`escortct
 
 from __future__ import annotations
 
-import math
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,7 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
           overrides: Overrides | None = None, jobs: int = 1, engine: str = "auto",
           batch: int = 250, keep_logs: str | None = None, resume: bool = False,
           overwrite: bool = False, allow_assumption_violations: bool = False,
-          max_work: float = math.inf) -> Any:
+          max_work: float | None = None) -> Any:
     """Run the sweep file at ``path`` as ``escortctl sweep`` does and return its results.
 
     Parameters
@@ -35,7 +34,7 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
     jobs, engine, batch, keep_logs, resume, overwrite, allow_assumption_violations, max_work
         As ``-j``, ``--engine``, ``--batch``, ``--keep-logs`` (default ``failed`` with a
         ``folder``), ``--resume``, ``--overwrite``, ``--allow-assumption-violations`` and
-        ``--max-work``.
+        ``--max-work`` (default 1e10 robot-steps, each trial's own draw included).
 
     Returns
     -------
@@ -53,15 +52,17 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
     KeyboardInterrupt
         Ctrl-C (the finished rows stay in ``folder``).
     """
+    import escortctl.run as running
     from escortctl.api.simulation import _notice
     from escortctl.sweep import results, run, spec
 
     pd = pandas()
     loaded = spec.load(path, settings(overrides))
+    limit = running.MAX_WORK if max_work is None else max_work
 
     def into(where: Path, keep: str, plots: bool) -> Any:
         outcome = run.run(loaded, where, keep_logs=keep, resume=resume, overwrite=overwrite,
-                          max_work=max_work, workers=jobs, batch_size=batch, engine=engine,
+                          max_work=limit, workers=jobs, batch_size=batch, engine=engine,
                           allow_assumption_violations=allow_assumption_violations,
                           plots=plots, on_notice=_notice)
         if outcome.interrupted:

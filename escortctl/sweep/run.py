@@ -112,7 +112,7 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
         existing = _existing(sweep, folder, written, resume, overwrite)
         return _run(sweep, folder, written, manifest, existing, keep_logs, overwrite, workers,
                     scheduler, batch_size, engine, allow_assumption_violations, on_progress,
-                    plots, on_notice)
+                    plots, on_notice, max_work)
 
 
 #: The file a sweep holds an exclusive lock on while it writes its folder.
@@ -163,7 +163,7 @@ def _run(sweep: spec.Sweep, folder: Path, written: ResultsFile, manifest: dict[s
          existing: list[dict[str, str]], keep_logs: str, overwrite: bool, workers: int,
          scheduler: str | None, batch_size: int, engine: str,
          allow_assumption_violations: bool, on_progress: Callable[[int, int], None] | None,
-         plots: bool, on_notice: Callable[[str], None] | None) -> Outcome:
+         plots: bool, on_notice: Callable[[str], None] | None, max_work: float) -> Outcome:
     """:func:`run` once the folder is this sweep's."""
     import escortctl.run
     from escortctl.sweep import executors
@@ -176,7 +176,7 @@ def _run(sweep: spec.Sweep, folder: Path, written: ResultsFile, manifest: dict[s
     todo = [spec.draw(sweep, i) for i in range(sweep.trials) if i not in done]
     value_columns = sweep.value_columns()
     jobs = [spec.BatchJob(sweep.base_file, sweep.base_source, members, engine,
-                            allow_assumption_violations, value_columns)
+                            allow_assumption_violations, value_columns, max_work)
             for members in spec.batches(todo, batch_size)]
     trials = {t.index: t for t in todo}
     count = len(existing)

@@ -24,6 +24,7 @@ box and cannot make a scenario invalid), and an invalid draw becomes a row with 
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -277,6 +278,9 @@ class BatchJob:
     engine: str = "auto"
     allow_assumption_violations: bool = False
     value_columns: list[str] = field(default_factory=list)
+    #: --max-work: a trial whose own draw (simulation.dt, simulation.duration, ...) asks for
+    #: more is refused as ``run`` refuses it (the sweep's estimate is its base scenario's).
+    max_work: float = math.inf
 
 
 def columns(sweep: Sweep) -> list[str]:
@@ -294,6 +298,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     A batch whose run fails (a non-finite state stops the whole batch) is rerun trial by trial,
     so that every trial gets the row it would get alone.
     """
+    import escortctl.run
     from escortctl import engine
     from escortctl.evaluation.judged import Mission, judge
     from escortctl.evaluation.samples import Collector
@@ -308,6 +313,10 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
         message = "; ".join(str(i) for i in exc.issues[:3])
         return [_row(job, t, "invalid", error=message) for t in job.trials]
     problem = loaded.problem
+    try:
+        escortctl.run.check_work(job.base_file, problem, job.max_work, len(job.trials))
+    except escortctl.run.RefusedError as exc:
+        return [_row(job, t, "invalid", error=str(exc)) for t in job.trials]
     pose = np.stack([problem.initial_pose if t.pose is None else t.pose for t in job.trials])
     collector = Collector(problem.n, problem.edges.count, len(job.trials), problem.body_radius)
     result = engine.simulate(problem, pose, on_frame=collector.add, engine=job.engine,
@@ -317,8 +326,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     if result.status == "failed" and len(job.trials) > 1:
         rows = []
         for t in job.trials:
-            rows += run_batch(BatchJob(job.base_file, job.base_source, [t], job.engine,
-                                       job.allow_assumption_violations, job.value_columns))
+            rows += run_batch(dataclasses.replace(job, trials=[t]))
         return rows
     rows = []
     mission = Mission.of(problem)
