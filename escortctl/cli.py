@@ -225,9 +225,9 @@ def sweep_command(
     the base scenario first); write results.csv, summary.md (success rates with 95 % Wilson
     intervals, settling-time quantiles) and plots.
 
-    Exit 0 when every trial has a row, 1 on an invalid sweep file or folder or a refused
-    sweep (--max-work), 2 on a usage error, 130 when interrupted by Ctrl-C, 143 by SIGTERM
-    (finished rows are kept; --resume continues).
+    Exit 0 when every trial has a row, 1 on an invalid sweep file or folder, a refused sweep
+    (--max-work) or when every draw is invalid, 2 on a usage error, 130 when interrupted by
+    Ctrl-C, 143 by SIGTERM (finished rows are kept; --resume continues).
     """
     from escortctl.sweep import results, run, spec
 
@@ -248,8 +248,7 @@ def sweep_command(
             allow_assumption_violations=allow_assumption_violations, on_notice=None if quiet
             else terminal.err, on_progress=None if update is None else lambda d, _t: update(d))
     terminal.echo(results.summary_lines(outcome))
-    if outcome.interrupted:
-        raise typer.Exit(130)
+    raise typer.Exit(results.exit_code(outcome))
 
 
 @app.command("plot")

@@ -413,3 +413,11 @@ def test_a_trial_whose_draw_asks_for_too_much_work_is_refused_as_run_refuses_it(
     refused, ran = by_dt["1e-09"], by_dt["0.001"]
     assert refused["status"] == "invalid" and "more than --max-work 1e+08" in refused["error"]
     assert ran["status"] == "completed"
+
+
+def test_a_sweep_whose_every_draw_is_invalid_exits_1(tmp_path):
+    # A typo in a vary path makes every trial invalid: nothing was measured, and CI must see it.
+    path = write(tmp_path, f"base: {CASE4}\ntrials: 2\nvary:\n  control.kk: {{uniform: [1, 2]}}\n")
+    done = cli("sweep", str(path), "-o", str(tmp_path / "out"), "--no-plots", "-q")
+    assert done.returncode == 1, done.stdout + done.stderr
+    assert "all 2 draws are invalid; first:" in done.stdout and "unknown key 'kk'" in done.stdout

@@ -111,6 +111,15 @@ class Outcome:
     interrupted: bool = False
 
 
+def exit_code(outcome: Outcome) -> int:
+    """``escortctl sweep``'s exit code: 130 interrupted, 1 when every draw was invalid (a typo
+    in a ``vary`` path makes every trial invalid: nothing was measured), else 0."""
+    if outcome.interrupted:
+        return 130
+    rows = outcome.rows
+    return 1 if rows and all(r["status"] == "invalid" for r in rows) else 0
+
+
 def summary_lines(outcome: Outcome) -> list[Line]:
     """What ``escortctl sweep`` prints: the success rate with its 95 % Wilson interval, what
     a resume did, where the results are, and (stderr) how to finish an interrupted sweep."""
