@@ -352,3 +352,36 @@ def test_a_log_run_knows_its_scenario(logged):
     assert np.array_equal(again.body_radius, logged.body_radius)
     assert again.name == "paper-case-4" and repr(again).startswith("<Run of 3 robots, 101 ")
     assert again.table("events").columns.keys() == {"t", "level", "message"}
+
+
+def test_after_a_failure_the_spacing_errors_leave_out_the_cut_edges(tmp_path):
+    # r4 fails at 12 s: its edges are cut. e_i of (18) sums the edges in force only, is NaN
+    # for r4, and a cut edge's error is NaN (the log leaves it out); the log's spacing_error
+    # is the same numbers (0 where undefined).
+    sc = ec.load_scenario(ROOT / "scenarios" / "robustness" / "dropout.yaml",
+                          {"simulation.duration": 13, "criteria.after": 12.5,
+                           "simulation.log_rate": 10})
+    run = ec.simulate(sc, log=tmp_path / "dropout.mcap")
+    late = run.t > 12.05
+    r4 = run.robot_ids.index("r4")
+    assert not run.active[late, r4].any() and np.isnan(run.spacing_error[late, r4]).all()
+    cut = ~run.edge_active[late]
+    assert cut.any() and np.isnan(run.edge_error[late][cut]).all()
+    assert np.isfinite(run.edge_error[late][~cut]).all()
+    sign = np.zeros((len(run.robot_ids), len(run.edge_index)))
+    for e, (i, j) in enumerate(run.edge_index.tolist()):
+        sign[i, e], sign[j, e] = 1.0, -1.0
+    kept = np.where(run.edge_active, run.edge_error, 0.0)
+    alive = np.delete(np.arange(len(run.robot_ids)), r4)
+    np.testing.assert_allclose(run.spacing_error[:, alive], (kept @ sign.T)[:, alive],
+                               atol=1e-12)
+    from mcap.reader import make_reader
+
+    with (tmp_path / "dropout.mcap").open("rb") as handle:
+        *_, (schema, channel, message) = make_reader(handle).iter_messages(
+            topics=["/escort/state"])
+    state = state_dict(message.data, channel.message_encoding, schema.data)
+    np.testing.assert_allclose([r.get("spacing_error", 0.0) for r in state["robots"]],
+                               np.nan_to_num(run.spacing_error[-1], nan=0.0), rtol=1e-6,
+                               atol=1e-6)
+    assert all("error" not in e for e in state["edges"] if not e.get("active", False))

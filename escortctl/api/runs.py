@@ -123,7 +123,8 @@ class Run:
 
         i, j = self.edge_index[:, 0], self.edge_index[:, 1]
         return geometry(self.pose, self.v, self.target.T[:, :, None],
-                        self.target_velocity.T[:, :, None], i, j, self.edge_delta, None)
+                        self.target_velocity.T[:, :, None], i, j, self.edge_delta, None,
+                        self.edge_active, self.active)
 
     @property
     def radius(self) -> np.ndarray:
@@ -142,15 +143,19 @@ class Run:
 
     @property
     def edge_error(self) -> np.ndarray:
-        """(T, m) rad: wrap(phi_i - phi_j - delta_ij) of (17)."""
+        """(T, m) rad: wrap(phi_i - phi_j - delta_ij) of (17); NaN once the edge is cut (its
+        robots keep no spacing: the number would saw between -pi and pi)."""
         return self._geometry.edge_error
 
     @cached_property
     def spacing_error(self) -> np.ndarray:
-        """(T, n) rad: e_i of (18) from the true bearings (needs the scenario's graph)."""
+        """(T, n) rad: e_i of (18) from the true bearings, over the edges in force (needs the
+        scenario's graph); NaN once the robot failed."""
+        from escortctl.evaluation.measures import spacing_errors
         from escortctl.method.graph import incidence
 
-        return incidence(self.scenario.problem.edges).apply(self.edge_error)
+        return spacing_errors(self._geometry.edge_error, incidence(self.scenario.problem.edges),
+                              self.edge_active, self.active)
 
     @property
     def samples(self) -> Samples:

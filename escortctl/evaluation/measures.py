@@ -186,14 +186,26 @@ class Geometry:
     edge_error: np.ndarray  # (B, m): wrap(phi_i - phi_j - delta_ij)
 
 
+def spacing_errors(edge_error: np.ndarray, incidence: RowSums, edge_active: np.ndarray | None,
+                   active: np.ndarray | None) -> np.ndarray:
+    """e_i of (18) from the edge errors ``(B, m)``: over the edges in force (a cut edge's
+    robots keep no spacing: it saws between -pi and pi); NaN for a robot that failed."""
+    kept = edge_error if edge_active is None else np.where(edge_active, edge_error, 0.0)
+    summed = incidence.apply(kept)
+    return summed if active is None else np.where(active, summed, np.nan)
+
+
 def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocity: np.ndarray,
              edge_i: np.ndarray, edge_j: np.ndarray, delta: np.ndarray,
-             incidence: RowSums | None) -> Geometry:
+             incidence: RowSums | None, edge_active: np.ndarray | None = None,
+             active: np.ndarray | None = None) -> Geometry:
     """The :class:`Geometry` of poses ``(B, n, 3)`` with commands ``v`` ``(B, n)``.
 
     ``target`` and ``target_velocity`` are ``(2,)``, or ``(2, B, 1)`` for a target of its own
     per row (:class:`escortctl.api.runs.Run` passes a run's frames as the rows); without the
-    graph's ``incidence`` the spacing errors e_i are not computed (None)."""
+    graph's ``incidence`` the spacing errors e_i are not computed (None). ``edge_active``
+    ``(B, m)`` and ``active`` ``(B, n)``: the edges and robots in force (:func:`spacing_errors`);
+    a cut edge's error is NaN."""
     dx = pose[..., 0] - target[0]
     dy = pose[..., 1] - target[1]
     r2 = dx * dx + dy * dy
@@ -201,7 +213,10 @@ def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocit
     vy = v * np.sin(pose[..., 2]) - target_velocity[1]
     phi = np.arctan2(dy, dx)
     edge_error = wrap(phi[:, edge_i] - phi[:, edge_j] - delta)
-    spacing = None if incidence is None else incidence.apply(edge_error)
+    spacing = (None if incidence is None
+               else spacing_errors(edge_error, incidence, edge_active, active))
+    if edge_active is not None:
+        edge_error = np.where(edge_active, edge_error, np.nan)
     return Geometry(np.sqrt(r2), phi, (dx * vy - dy * vx) / r2, spacing, edge_error)
 
 

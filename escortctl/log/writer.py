@@ -274,7 +274,12 @@ class Recorder:
         velocity = np.stack([frame.target_velocity for frame in frames]).T[:, :, None]
         delta = np.stack([shape.delta if frame.delta is None else frame.delta
                           for frame in frames])
-        return geometry(pose, v, target, velocity, shape.i, shape.j, delta, shape.incidence)
+        edge_active = (None if frames[0].edge_active is None
+                       else np.stack([frame.edge_active for frame in frames]))
+        active = (None if frames[0].active is None
+                  else np.stack([frame.active for frame in frames]))
+        return geometry(pose, v, target, velocity, shape.i, shape.j, delta, shape.incidence,
+                        edge_active, active)
 
     def _state(self, frame: Frame, g: Geometry, stamp: dict[str, int]) -> dict[str, Any]:
         pose = frame.pose[0]
