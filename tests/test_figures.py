@@ -186,3 +186,25 @@ def test_animate_writes_runs_log_name_gif_and_makes_the_folder(logs, tmp_path):
     with Image.open(tmp_path / "runs" / "short.gif") as gif:
         assert gif.n_frames == 5 and gif.size == (512, 480)
     assert short.exists()
+
+
+def test_a_failed_robot_and_its_cut_edges_are_not_drawn_after_the_failure(tmp_path):
+    # r4 fails at 12 s: its distance to the target (passing over the stopped robot) and the
+    # dotted delta_ij of its cut edge r3-r4 used to go on to the end.
+    path = tmp_path / "dropout.mcap"
+    runner.run(scenario.load(ROOT / "scenarios" / "robustness" / "dropout.yaml",
+                             ["simulation.duration=13", "criteria.after=12.5",
+                              "simulation.log_rate=10"]), path)
+    judged = reader.read(path).judged()
+    late = judged.log.t > 12.05
+    (ax,) = plot.draw("radius", judged).axes
+    (r4,) = [line for line in ax.lines if line.get_label() == "r4"]
+    assert np.isnan(np.asarray(r4.get_ydata(), float)[late]).all()
+    (ax,) = plot.draw("spacing", judged).axes
+    cut = judged.edge_label(2)
+    assert cut == "r3-r4"
+    (curve,) = [line for line in ax.lines if line.get_label() == cut]
+    dotted = [line for line in ax.lines if line.get_linestyle() == ":"
+              and line.get_color() == curve.get_color()]
+    assert dotted and all(np.isnan(np.asarray(d.get_ydata(), float)[late]).all()
+                          for d in dotted)

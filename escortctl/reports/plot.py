@@ -121,7 +121,9 @@ def _robot_lines(ax: Axes, runs: Sequence[Run], values_of: Callable[[JudgedLog],
     """One line per robot against t inside the window: named by robot alone, by run in an
     overlay (where a run's robots share its colour)."""
     for run in runs:
-        values = values_of(run.ctx)[run.span]
+        # A failed robot is not judged after it fails, nor drawn (its distance to the target
+        # passing over it would look like a robot leaving the formation).
+        values = _cut(values_of(run.ctx), run.ctx.log.active)[run.span]
         n = len(run.ctx.log.ids)
         for k, rid in enumerate(run.ctx.log.ids):
             ax.plot(run.t, values[:, k], color=run.color(k), linewidth=1.0,
@@ -210,8 +212,10 @@ def spacing(ax: Axes, runs: Sequence[Run]) -> None:
     for run in runs:
         ctx, log, span = run.ctx, run.ctx.log, run.span
         difference = _unjump(_cut(ctx.judged.measures.edge_difference, log.edge_active)[span])
-        wanted = wrap(log.edge_delta if log.edge_delta is not None
-                      else np.broadcast_to(log.delta, difference.shape))
+        every = np.broadcast_to(log.delta, (log.t.size, log.delta.size))
+        # (a cut edge's delta_ij is no longer drawn either)
+        wanted = _cut(wrap(log.edge_delta if log.edge_delta is not None else every),
+                      log.edge_active)
         for e in range(log.delta.size):
             color, style = styles[e] if run.hue is None else (run.hue, run.linestyle)
             ax.plot(run.t, difference[:, e], color=color, linewidth=1.1, linestyle=style,
