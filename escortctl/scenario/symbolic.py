@@ -135,6 +135,10 @@ def to_tree(expr: sympy.Expr) -> Tree:
             # Heaviside may carry its value at 0 as a second argument; 1/2 is used.
             return ["fn", names[node.func], *children[: 1 if node.func is sympy.Heaviside
                                                        else None]]
+        if node.has(sympy.I):  # (-1)**t and the like: its derivative is I*pi*(-1)**t
+            raise ExpressionError("the expression or its derivatives are not real (a negative "
+                                  "number to a power of t, say); write it so that it stays "
+                                  "real, e.g. cos(pi*t) for (-1)**t")
         raise ExpressionError(f"cannot evaluate `{node}` numerically ({node.func})")
 
     return walk(expr)

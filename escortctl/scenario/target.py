@@ -82,8 +82,16 @@ ORDERS = ("position", "velocity", "acceleration")
 
 @register_target("trajectory", Trajectory, per_axis=True)
 def _trajectory(section: Trajectory, params: Mapping[str, float], duration: float,
-                ) -> tuple[TargetMotion, Problems]:
-    dx, dy = _derive(section.x, params), _derive(section.y, params)
+                ) -> tuple[TargetMotion | None, Problems]:
+    from escortctl.scenario.errors import ExpressionError
+
+    derived = {}
+    for axis in ("x", "y"):
+        try:
+            derived[axis] = _derive(getattr(section, axis), params)
+        except ExpressionError as exc:  # at the axis's own line (a derivative not real, say)
+            return None, [((axis,), str(exc))]
+    dx, dy = derived["x"], derived["y"]
     # Poles and domain edges from the expressions' form, between the samples too; the
     # compiler's sampled check stays for what has no such form (exp(t**3) overflowing).
     found = [(failure.t, order, axis, failure) for axis, d in (("x", dx), ("y", dy))
