@@ -47,6 +47,11 @@ from escortctl.scenario.fields import (
 from escortctl.scenario.target import TARGET_KINDS
 
 
+#: A robot's body radius, m: at most a kilometre (a larger one is a typo, and sums of radii
+#: near the largest float overflowed into gaps of -inf).
+BodyRadius = Annotated[NonNegative, Field(le=1000.0)]
+
+
 class Robot(Model):
     """A robot's id and initial pose q_i(0) = (x, y) in m and heading theta_i(0) in rad."""
 
@@ -54,7 +59,7 @@ class Robot(Model):
     x: Number = Field(description="m")
     y: Number = Field(description="m")
     theta: Angle = Field(0.0, description="initial heading")
-    radius: NonNegative | None = Field(
+    radius: BodyRadius | None = Field(
         None, description="m, the robot's body (a disc); default: team.radius")
 
 
@@ -362,7 +367,7 @@ class Failure(Model):
 class Team(Model):
     """What every robot of the team shares."""
 
-    radius: NonNegative = Field(
+    radius: BodyRadius = Field(
         0.0, description="m, the body radius of every robot that gives none of its own; two "
                          "robots collide when their centres are closer than the sum of their "
                          "radii (0: points, whose distance is still measured)")
