@@ -46,7 +46,6 @@ from escortctl.scenario.fields import (
 )
 from escortctl.scenario.target import TARGET_KINDS
 
-
 #: A robot's body radius, m: at most a kilometre (a larger one is a typo, and sums of radii
 #: near the largest float overflowed into gaps of -inf).
 BodyRadius = Annotated[NonNegative, Field(le=1000.0)]

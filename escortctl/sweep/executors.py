@@ -42,11 +42,20 @@ def _one_thread() -> None:
     numba.set_num_threads(1)
 
 
+#: What a sweep says when a worker process died: most often, from Python, a script that calls
+#: ``ec.sweep(..., jobs=N)`` at its top level, which each spawned worker imports again.
+WORKER_DIED = ("a worker process of the sweep stopped before its batch was done (killed, or "
+               "out of memory; from a Python script, put the call to ec.sweep(..., jobs=N) "
+               "under `if __name__ == \"__main__\":`, since each worker process imports the "
+               "script again)")
+
+
 def run_in_processes(jobs: Sequence[BatchJob], workers: int,
                      on_rows: Callable[[Rows], None]) -> None:
     """``workers`` local processes (spawned, so no thread state is forked)."""
     import multiprocessing
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
 
     context = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=context,
@@ -57,6 +66,11 @@ def run_in_processes(jobs: Sequence[BatchJob], workers: int,
                 done, pending = wait(pending, return_when=FIRST_COMPLETED)
                 for future in done:
                     on_rows(future.result())
+        except BrokenProcessPool:
+            for future in pending:
+                future.cancel()
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise RuntimeError(WORKER_DIED) from None
         except BaseException:
             for future in pending:
                 future.cancel()
