@@ -18,6 +18,7 @@ from escortctl.evaluation.criteria import CRITERIA
 from escortctl.log import reader as logreader
 from escortctl.reports import check
 from escortctl.scenario.errors import ScenarioError
+from escortctl.sweep import executors
 from escortctl.sweep import results as sweepreport
 from escortctl.sweep import run as sweeprun
 from escortctl.sweep import spec as sweep
@@ -421,3 +422,16 @@ def test_a_sweep_whose_every_draw_is_invalid_exits_1(tmp_path):
     done = cli("sweep", str(path), "-o", str(tmp_path / "out"), "--no-plots", "-q")
     assert done.returncode == 1, done.stdout + done.stderr
     assert "all 2 draws are invalid; first:" in done.stdout and "unknown key 'kk'" in done.stdout
+
+
+def test_a_script_that_sweeps_on_workers_without_a_main_guard_is_told_why_they_stop(tmp_path):
+    # Each spawned worker imports the script again, which starts a pool of its own: the
+    # workers stop, and the sweep used to end in a BrokenProcessPool traceback.
+    write(tmp_path, f"base: {CASE4}\ntrials: 2\n", "sw.yaml")
+    script = write(tmp_path, "import escortctl as ec\n"
+                             "ec.sweep('sw.yaml', jobs=2, batch=1, overrides="
+                             "{'simulation.duration': 1, 'criteria.after': 0.5})\n", "script.py")
+    done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode != 0
+    assert done.stderr.strip().splitlines()[-1] == f"RuntimeError: {executors.WORKER_DIED}"
