@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import shutil
 import subprocess
 
@@ -76,6 +77,17 @@ def test_bodies_too_large_fail_check_naming_the_pair_the_gap_and_the_time(star_l
     assert "separation r" in line and " to r" in line and "at t = " in line, line
     assert "over the whole run" in line
     done = cli("check", str(path), "--json")
+    # The failures it names and the ones it counts add up to the total (a pair each of whose
+    # robots is the other's closest fails both, and is named once).
+    failed = {(c["criterion"], c["subject"], c["partner"])
+              for c in json.loads(done.stdout)["targets"][0]["criteria"] if not c["passed"]}
+    total = int(re.search(r": (\d+) of \d+ criteria failed", line).group(1))
+    shown = line.split("criteria failed: ", 1)[1].split("; ")
+    more = re.fullmatch(r"and (\d+) more", shown[-1])
+    named = {tuple(re.match(r"(\w+) (\w+) to (\w+)", p).groups()) for p in shown
+             if " to " in p}
+    covered = named | {(c, j, i) for c, i, j in named if (c, j, i) in failed}
+    assert total == len(failed) == len(covered) + (int(more.group(1)) if more else 0), line
     rows = [c for c in json.loads(done.stdout)["targets"][0]["criteria"]
             if c["criterion"] == "separation"]
     assert rows and all(r["bound"] == "at least" and r["window"] == "whole run" for r in rows)

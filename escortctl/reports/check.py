@@ -144,8 +144,11 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
         u.criterion == v.criterion and (u.subject, u.partner) == (v.partner, v.subject)
         for u in failures[:k])]
     problems += [v.describe(CRITERIA[v.criterion].unit, after) for v in named[:3]]
-    if len(named) > 3:
-        problems.append(f"and {len(named) - 3} more")
+    if len(named) > 3:  # (counted as the failures are: a pair named once is two of them)
+        shown = {(v.criterion, v.subject, v.partner) for v in named[:3]}
+        shown |= {(c, partner, subject) for c, subject, partner in shown if partner}
+        left = sum((v.criterion, v.subject, v.partner) not in shown for v in failures)
+        problems.append(f"and {left} more")
     if problems:
         result.outcome = FAIL
         result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed: "
