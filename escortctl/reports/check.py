@@ -110,8 +110,9 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
         log = logreader.read(path)
         judged = log.judged(overrides).judged
     except logreader.EmptyLogError as exc:  # a run that failed before its first sample
-        return TargetResult(name, FAIL, f"{name}: the run {exc.status}: {exc.reason}", path,
-                            run_status=exc.status)
+        was = "was " if exc.status == "interrupted" else ""
+        return TargetResult(name, FAIL, f"{name}: the run {was}{exc.status}: {exc.reason}",
+                            path, run_status=exc.status)
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
     return judged_result(name, judged, log.status, log.metadata.get("reason", ""), path)
@@ -399,7 +400,9 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
         else:
             if r.run_status != "completed":
                 case = ET.SubElement(suite, "testcase", name="completed", classname=r.target)
-                ET.SubElement(case, "failure", message=f"the run {r.run_status}", type="run")
+                ET.SubElement(case, "failure", type="run", message=(
+                    f"the run was {r.run_status}" if r.run_status == "interrupted"
+                    else f"the run {r.run_status}"))
                 cases += 1
                 failed += 1
             for v in r.verdicts:
