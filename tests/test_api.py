@@ -34,8 +34,8 @@ def same_run(a: ec.Run, b: ec.Run) -> None:
         assert x.dtype == y.dtype and np.array_equal(x, y), name
     assert a.robot_ids == b.robot_ids and a.edges == b.edges
     assert (a.status, a.reason, a.engine) == (b.status, b.reason, b.engine)
-    assert [(e.t, e.level, e.message, e.member) for e in a.events] == [
-        (e.t, e.level, e.message, e.member) for e in b.events]
+    assert [(e.t, e.level, e.message, e.member, e.pair, e.where) for e in a.events] == [
+        (e.t, e.level, e.message, e.member, e.pair, e.where) for e in b.events]
 
 
 @pytest.fixture(scope="module")
@@ -385,3 +385,13 @@ def test_after_a_failure_the_spacing_errors_leave_out_the_cut_edges(tmp_path):
                                np.nan_to_num(run.spacing_error[-1], nan=0.0), rtol=1e-6,
                                atol=1e-6)
     assert all("error" not in e for e in state["edges"] if not e.get("active", False))
+
+
+def test_a_logs_collision_events_read_back_with_their_pair_and_place(tmp_path):
+    sc = ec.load_scenario(ROOT / "scenarios" / "examples" / "star-bodies.yaml",
+                          {"team.radius": 1.3, "simulation.duration": 1.5,
+                           "criteria.after": 1})
+    run = ec.simulate(sc, log=tmp_path / "touch.mcap")
+    collisions = [e for e in run.events if e.message.startswith("collision ")]
+    assert collisions and all(e.pair is not None and e.where is not None for e in collisions)
+    same_run(run, ec.read_log(tmp_path / "touch.mcap"))

@@ -396,7 +396,10 @@ def _logged_events(log: Log) -> list[Event]:
     """The run's events from the log's summary record."""
     try:
         items = json.loads(log.summary.get("events", "[]"))
-        return [Event(float(e["t"]), str(e["level"]), str(e["message"])) for e in items]
+        return [Event(float(e["t"]), str(e["level"]), str(e["message"]),
+                      (int(e["pair"][0]), int(e["pair"][1])) if "pair" in e else None,
+                      (float(e["where"][0]), float(e["where"][1])) if "where" in e else None)
+                for e in items]
     except (ValueError, KeyError, TypeError):
         return []
 

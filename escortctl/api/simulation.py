@@ -133,7 +133,8 @@ def _outcome(report: Report, scenario: Scenario) -> dict[str, Any]:
         return report.judged if not extra else _rejudged(report.judged.samples, scenario, extra)
 
     return {"status": report.status, "reason": report.reason, "engine": report.engine,
-            "events": tuple(report.events), "log": report.log_path,
+            "events": tuple(replace(e, member=None) for e in report.events),  # (a Run is one)
+            "log": report.log_path,
             "_scenario": lambda: scenario, "_judge": judge}
 
 
@@ -202,7 +203,7 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
                          member: Scenario = member) -> Judged:
             return judged if not extra else _rejudged(judged.samples, member, extra)
 
-        events = tuple(e if e.member is None else replace(e, member=0) for e in result.events
+        events = tuple(replace(e, member=None) for e in result.events
                        if e.member is None or e.member == b)  # its own, as if run alone
         runs.append(frames.run(b, status=result.status, reason=result.reason, engine=chosen,
                                events=events, log=None,

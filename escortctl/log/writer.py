@@ -436,7 +436,10 @@ class Recorder:
         verdicts = [{"criterion": v.criterion, "subject": v.subject, "worst": _finite(v.worst),
                      "settling_time": v.settling_time, "tolerance": v.tolerance,
                      "passed": v.passed} for v in judged.verdicts]
-        events = [{"t": e.t, "level": e.level, "message": e.message} for e in result.events]
+        events = [{"t": e.t, "level": e.level, "message": e.message}
+                  | ({} if e.pair is None else {"pair": list(e.pair)})
+                  | ({} if e.where is None else {"where": list(e.where)})
+                  for e in result.events]
         record = {"peaks": orjson.dumps(peaks).decode(), "verdicts": _dumps(verdicts),
                   "events": _dumps(events)}
         if result.min_gap is not None and result.min_gap_pair is not None and len(self.ids) > 1:
@@ -465,7 +468,9 @@ class Recorder:
                 from escortctl.engine import Event
 
                 t = result.steps * self.problem.dt
-                self.event(Event(t, "warning", f"the run was {result.reason} at t = {t:.6g} s"))
+                end = Event(t, "warning", f"the run was {result.reason} at t = {t:.6g} s")
+                self.event(end)
+                result = dataclasses.replace(result, events=[*result.events, end])
             self.writer.write_metadata(logformat.METADATA_NAME, self.metadata(result, engine))
             self.writer.write_metadata(logformat.SUMMARY_METADATA_NAME,
                                        self.summary(result, judged))
