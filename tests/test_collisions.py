@@ -204,3 +204,13 @@ def test_bodies_that_overlap_at_the_start_are_warned_with_their_line(tmp_path):
     line = next(x for x in done.stderr.splitlines() if "overlapping" in x)
     assert line.startswith(f"{path}:13:5: warning: robots[1]: robots r1 and r2 start overlapping")
     assert "radii 0.3 + 0.3 (a collision at t = 0)" in line
+
+
+def test_a_separation_floor_of_0_means_no_contact(star_logs):
+    # An error's tolerance must be above 0; a floor of 0 (no contact) is meaningful.
+    _, touching = star_logs["too-large"]
+    _, apart = star_logs["fits"]
+    done = cli("check", str(touching), "--set", "criteria.separation=0")
+    assert done.returncode == 1 and "separation r" in done.stdout.splitlines()[-2]
+    done = cli("check", str(apart), "--set", "criteria.separation=0")
+    assert done.returncode == 0, done.stdout

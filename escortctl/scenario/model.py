@@ -323,7 +323,9 @@ Criteria = create_model(
     __module__=__name__,
     after=(NonNegative, Field(0.0, description="s; every tolerance must hold from here to the "
                                                "end")),
-    **{name: (Annotated[_TOLERANCE_TYPES[c.quantity], Field(gt=0),
+    # (a floor may be 0, "no contact"; an error's tolerance must leave room above 0)
+    **{name: (Annotated[_TOLERANCE_TYPES[c.quantity],
+                        Field(ge=0) if c.bound == "at least" else Field(gt=0),
                         *([] if c.largest is None else [AfterValidator(_below(c.largest, c.unit))])]
               | None, Field(None, description=c.description or None))
        for name, c in CRITERIA.items()},
