@@ -84,7 +84,9 @@ def same_file(a: Path, b: Path) -> str:
     message ("", "through a symlink", "a hard link")."""
     try:
         if a.resolve() == b.resolve():
-            return "same" if a.absolute() == b.absolute() else "through a symlink"
+            # (../x and ./x name one file without a link: normpath, not resolve, tells)
+            plain = os.path.normpath(a.absolute()) == os.path.normpath(b.absolute())
+            return "same" if plain else "through a symlink"
     except (OSError, RuntimeError):  # a symlink loop: compare what stat says
         pass
     try:

@@ -358,3 +358,14 @@ def test_check_without_a_log(tmp_path, monkeypatch):
     assert check.text_lines(result)[0].text.startswith(f"== {PAPER / 'case-4.yaml'} (no log, "
                                                        "run completed")
     assert not list(tmp_path.iterdir())
+
+
+def test_one_file_named_two_ways_without_a_link_is_the_same_file(tmp_path, monkeypatch):
+    from escortctl import files
+
+    (tmp_path / "io").mkdir()
+    (tmp_path / "io" / "s.yaml").write_text("x")
+    monkeypatch.chdir(tmp_path / "io")
+    assert files.same_file(Path("../io/s.yaml"), Path("s.yaml")) == "same"
+    (tmp_path / "link.yaml").symlink_to(tmp_path / "io" / "s.yaml")
+    assert files.same_file(tmp_path / "link.yaml", Path("s.yaml")) == "through a symlink"

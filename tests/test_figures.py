@@ -154,6 +154,7 @@ def test_size_dpi_font_and_text_kept_as_text(logs, tmp_path):
 
 @pytest.mark.parametrize(("given", "message"), [
     (dict(window="5"), "expected T0:T1"), (dict(window="3:1"), "needs 0 <= T0 < T1"),
+    (dict(window="a:b"), "--window a:b: expected T0:T1, times in s"),
     (dict(size="3"), "expected W,H"), (dict(snapshots="a"), "expected numbers"),
     (dict(style="no-such-style"), "not a matplotlib style"), (dict(dpi=1), "--dpi 1")])
 def test_bad_figure_options_name_the_option(given, message):
@@ -208,3 +209,7 @@ def test_a_failed_robot_and_its_cut_edges_are_not_drawn_after_the_failure(tmp_pa
               and line.get_color() == curve.get_color()]
     assert dotted and all(np.isnan(np.asarray(d.get_ydata(), float)[late]).all()
                           for d in dotted)
+
+
+def test_a_panel_asked_for_twice_is_drawn_once():
+    assert plot.choose_panels(["radius", "radius,spacing"], "png") == ("radius", "spacing")

@@ -94,8 +94,11 @@ def parse_window(text: str) -> tuple[float, float]:
     if text.count(":") != 1:
         raise ValueError(f"--window {text}: expected T0:T1 in s, e.g. 0:10")
     start, end = text.split(":")
-    t0 = _numbers(start, "--window")[0] if start.strip() else 0.0
-    t1 = _numbers(end, "--window")[0] if end.strip() else float("inf")
+    try:
+        t0 = _numbers(start, "--window")[0] if start.strip() else 0.0
+        t1 = _numbers(end, "--window")[0] if end.strip() else float("inf")
+    except ValueError:  # (its own separator is ':', not the lists' ',')
+        raise ValueError(f"--window {text}: expected T0:T1, times in s, e.g. 0:10") from None
     if not 0 <= t0 < t1:
         raise ValueError(f"--window {text}: needs 0 <= T0 < T1")
     return t0, t1

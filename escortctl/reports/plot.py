@@ -49,7 +49,9 @@ def choose_panels(asked: Sequence[str] | None, fmt: str) -> tuple[str, ...]:
     """The panels asked for (comma lists allowed; none: all); ValueError naming an unknown
     panel or format."""
     every = panels()
-    chosen = tuple(p for item in (asked or []) for p in item.split(",") if p) or every
+    # (a panel asked for twice is drawn once)
+    chosen = tuple(dict.fromkeys(p for item in (asked or []) for p in item.split(",") if p)) \
+        or every
     unknown = [p for p in chosen if p not in every]
     if unknown:
         raise ValueError(f"unknown panel {unknown[0]!r}; choose from {', '.join(every)}")

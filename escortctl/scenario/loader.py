@@ -374,7 +374,8 @@ def _pydantic_issues(exc: ValidationError, doc: yamlio.Document,
                 word = "at least" if kind == "too_short" else "at most"
                 out.append((loc, f"needs {word} {bound} items (got {ctx.get('actual_length')})"))
         elif kind == "string_pattern_mismatch":
-            out.append((loc, f"{_show(got)} may only contain letters, digits, '_', '.' and '-'"))
+            out.append((loc, f"{_show(got)} may only contain ASCII letters and digits, '_', '.' "
+                        "and '-'"))
         elif kind == "value_error" or kind in _OWN_ERRORS:
             out.append((loc, err["msg"].removeprefix("Value error, ")))
         else:

@@ -1,4 +1,4 @@
-# expect: 11: robots[2].id: 'robot 3' may only contain letters, digits, '_', '.' and '-'
+# expect: 11: robots[2].id: 'robot 3' may only contain ASCII letters and digits, '_', '.' and '-'
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: 3: name: 'paper case 4' may only contain letters, digits, '_', '.' and '-'
+# expect: 3: name: 'paper case 4' may only contain ASCII letters and digits, '_', '.' and '-'
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper case 4
 description: >
