@@ -213,3 +213,14 @@ def test_a_failed_robot_and_its_cut_edges_are_not_drawn_after_the_failure(tmp_pa
 
 def test_a_panel_asked_for_twice_is_drawn_once():
     assert plot.choose_panels(["radius", "radius,spacing"], "png") == ("radius", "spacing")
+
+
+def test_a_style_file_that_is_not_a_style_sheet_is_refused_in_one_line(tmp_path):
+    bad = tmp_path / "bad.mplstyle"
+    bad.write_text("import os\nfoo.bar: 3\n")
+    with pytest.raises(ValueError, match=r"--style .*bad.mplstyle: not a matplotlib style "
+                                         r"sheet: .*line 1"):
+        figure.check_style(str(bad))
+    good = tmp_path / "good.mplstyle"
+    good.write_text("lines.linewidth: 2\n")
+    assert figure.check_style(str(good)) == str(good)

@@ -121,12 +121,44 @@ def parse_snapshots(text: str) -> tuple[float, ...]:
     return tuple(sorted(set(values)))
 
 
+def _style_file_problem(path: str) -> str:
+    """The first line matplotlib's reader complains of in a style file ('' when none): it
+    logs them (several lines each) and goes on, so a file that is not a style sheet at all
+    was taken in silence, with matplotlib's lines on stderr."""
+    import logging
+
+    import matplotlib
+
+    said: list[logging.LogRecord] = []
+    keep = logging.Handler()
+    keep.emit = said.append  # type: ignore[method-assign]
+    logger = logging.getLogger("matplotlib")
+    logger.addHandler(keep)
+    propagating, logger.propagate = logger.propagate, False
+    try:
+        matplotlib.rc_params_from_file(path, use_default_template=False)
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        return f"cannot read it as a style sheet ({exc})"
+    finally:
+        logger.removeHandler(keep)
+        logger.propagate = propagating
+    if not said:
+        return ""
+    first = next(line for line in said[0].getMessage().splitlines() + ["?"] if line.strip())
+    return f"not a matplotlib style sheet: {first}"
+
+
 def check_style(style: str) -> str:
     """``style`` when matplotlib knows it (a style name, or a file that exists); ValueError
     naming a few styles otherwise."""
     import matplotlib.style
 
-    if style in matplotlib.style.available or style == "default" or Path(style).is_file():
+    if style in matplotlib.style.available or style == "default":
+        return style
+    if Path(style).is_file():
+        problem = _style_file_problem(style)
+        if problem:
+            raise ValueError(f"--style {style}: {problem}")
         return style
     shown = ", ".join(sorted(matplotlib.style.available)[:6])
     raise ValueError(f"--style {style}: not a matplotlib style or a file; styles: {shown}, ...")
