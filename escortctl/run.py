@@ -26,7 +26,8 @@ from escortctl.engine import Event, Frame, Result, choose_engine, plain, simulat
 from escortctl.evaluation.judged import Judged, Mission, judge
 from escortctl.evaluation.measures import Measures, Verdict
 from escortctl.evaluation.samples import Collector, Samples
-from escortctl.log.writer import Recorder, estimated_size
+from escortctl.log.destination import estimated_size
+from escortctl.log.writer import Recorder
 from escortctl.problem import Problem
 from escortctl.scenario import LoadedScenario
 

@@ -1104,7 +1104,8 @@ def test_a_first_check_of_a_short_scenario_takes_numpy_too_and_says_so(monkeypat
 
 
 class _InProcessPool:
-    """concurrent.futures.ProcessPoolExecutor's map, here (for what check gives its workers)."""
+    """concurrent.futures.ProcessPoolExecutor's map and submit, here (for what check gives its
+    workers)."""
 
     def __init__(self, max_workers: int, initializer: Any = None) -> None:
         pass
@@ -1117,6 +1118,16 @@ class _InProcessPool:
 
     def map(self, function: Any, *iterables: Any) -> Any:
         return map(function, *iterables)
+
+    def submit(self, function: Any, *arguments: Any) -> Any:
+        import concurrent.futures
+
+        done: concurrent.futures.Future = concurrent.futures.Future()
+        done.set_result(function(*arguments))
+        return done
+
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        pass
 
 
 def test_the_workers_of_check_j_say_that_they_compile_first(monkeypatch):

@@ -47,6 +47,7 @@ import orjson
 
 from escortctl import interrupts
 from escortctl.log import format as logformat
+from escortctl.log.destination import partial_path, remove_stale_partials
 from escortctl.log.scene import Scene
 from escortctl.method.controller import formation
 from escortctl.version import __version__
@@ -61,44 +62,9 @@ NS = 1_000_000_000
 _dumps = json.JSONEncoder(allow_nan=False, separators=(",", ":")).encode
 
 
-def partial_path(destination: Path, pid: int | None = None) -> Path:
-    """The temporary file a log is written to before it is renamed to ``destination``."""
-    return destination.with_name(f".{destination.name}.partial-{pid or os.getpid()}")
-
-
-def remove_stale_partials(destination: Path) -> list[Path]:
-    """Delete temporary files left beside ``destination`` by runs that were killed (their
-    process no longer exists); return what was removed."""
-    removed = []
-    for candidate in destination.parent.glob(f".{destination.name}.partial-*"):
-        pid_text = candidate.name.rsplit("-", 1)[-1]
-        if not pid_text.isdigit() or int(pid_text) == os.getpid():
-            continue
-        try:
-            os.kill(int(pid_text), 0)
-            continue  # that run is still going
-        except ProcessLookupError:
-            pass
-        except PermissionError:
-            continue
-        candidate.unlink(missing_ok=True)
-        removed.append(candidate)
-    return removed
-
-
 #: Frames encoded together (:meth:`Recorder.flush`), and at most this many robots x frames.
 BLOCK_FRAMES = 256
 BLOCK_ROBOT_FRAMES = 8_192  # (a block of 1,000 robots' messages, 1.2 MB, stays in the cache)
-
-#: Bytes of log per robot and logged frame (zstd, full trails), rounded up from measured logs.
-BYTES_PER_ROBOT_FRAME = 1400
-BYTES_PER_FRAME = 2000
-
-
-def estimated_size(robots: int, frames: int) -> int:
-    """A generous estimate of a log's size in bytes."""
-    return frames * (BYTES_PER_FRAME + robots * BYTES_PER_ROBOT_FRAME)
-
 
 class LogWriteError(OSError):
     """The log could not be written (disk full, file too large, I/O error)."""

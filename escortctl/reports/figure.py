@@ -144,7 +144,7 @@ def _style_file_problem(path: str) -> str:
         logger.propagate = propagating
     if not said:
         return ""
-    first = next(line for line in said[0].getMessage().splitlines() + ["?"] if line.strip())
+    first = next(line for line in [*said[0].getMessage().splitlines(), "?"] if line.strip())
     return f"not a matplotlib style sheet: {first}"
 
 
