@@ -248,9 +248,9 @@ def _check_log_size(loaded: LoadedScenario, destination: Path, limit_text: str) 
     """Refuse a run whose log would exceed the limit or the free space."""
     p = loaded.problem
     frames = p.steps // p.log_every + 1
-    size = estimated_size(p.n, frames)
-    limit = parse_size(limit_text)
     rate = 1.0 / (p.dt * p.log_every)
+    size = estimated_size(p.n, frames, rate)
+    limit = parse_size(limit_text)
     advice = (f"lower simulation.log_rate (now {rate:g} Hz) or shorten simulation.duration "
               f"(now {p.duration:g} s)")
     if size > limit:

@@ -183,3 +183,32 @@ def test_run_command(tmp_path):
                  "-o", str(tmp_path / "failed.mcap"))
     assert failed.returncode == 1 and "non-finite" in failed.stderr
     assert Path(tmp_path / "failed.mcap").exists()
+
+
+RING = """name: ring-{n}
+robots: {{count: {n}, seed: 1, box: [-50, 50, -50, 50]}}
+graph: {{topology: ring}}
+target: {{trajectory: {{x: 0.5*t, y: 0}}, links: {{r1: 1.0}}}}
+mission: {{radius: 40, angular_velocity: 0.5, spacing: even}}
+control: {{h: {{kind: tanh, gain: 0.2}}}}
+simulation: {{duration: {duration}, dt: 0.001, log_rate: {rate}}}
+"""
+
+
+@pytest.mark.parametrize(("n", "rate", "duration"), [(3, 50, 5), (100, 50, 5), (200, 10, 5),
+                                                     (1000, 10, 1)])
+def test_the_log_size_estimate_is_above_the_log_and_within_about_twice_it(tmp_path, n, rate,
+                                                                          duration):
+    # The estimate --max-log-size and the free space are checked against: it refused case 4
+    # with 1 MB (6.2 MB estimated, 0.76 MB written) and was below the log of 100 robots at
+    # 50 Hz (1,400 B a robot and frame estimated, 1,565 written). Trails are full after 4 s.
+    from escortctl.log.destination import estimated_size
+
+    path = tmp_path / "ring.yaml"
+    path.write_text(RING.format(n=n, rate=rate, duration=duration))
+    loaded = scenario.load(path)
+    runner.run(loaded, tmp_path / "ring.mcap")
+    written = (tmp_path / "ring.mcap").stat().st_size
+    frames = duration * rate + 1
+    estimate = estimated_size(n, frames, rate)
+    assert written <= estimate <= 2.5 * written, (written, estimate)

@@ -45,6 +45,15 @@ if TYPE_CHECKING:
 #: frames at high log rates) and at least TRAIL_FEWEST (longer than TRAIL_SECONDS, then, at
 #: log rates below 5 Hz). Its points are most of a frame's bytes and of its encoding time.
 TRAIL_SECONDS, TRAIL_POINTS, TRAIL_FEWEST = 4.0, 100, 20
+
+
+def trail_points(log_rate: float) -> tuple[int, int]:
+    """A trail point every how many frames, and how many points a trail holds, at
+    ``log_rate`` Hz: as many as span about :data:`TRAIL_SECONDS` of motion."""
+    # (ceil: rounded down, the 100 points would span less than TRAIL_SECONDS)
+    every = max(1, math.ceil(TRAIL_SECONDS * log_rate / TRAIL_POINTS - 1e-9))
+    points = round(TRAIL_SECONDS * log_rate / every)
+    return every, min(TRAIL_POINTS, max(TRAIL_FEWEST, points))
 CIRCLE_POINTS = 72
 #: Line widths in pixels (scale invariant): trails, the desired circle, body outlines, rings.
 TRAIL_PX, CIRCLE_PX, BODY_PX, RING_PX = 2.0, 2.5, 1.5, 3.0
@@ -156,12 +165,7 @@ class Scene:
                             + message(6, _color(palette.CIRCLE)))
         self.estimate_size = message(2, _xyz(0.4 * size, 0.4 * size, 0.4 * size))
         self.origin = _pose(0.0, 0.0)
-        # A trail point every few frames, and as many as span about TRAIL_SECONDS of motion.
-        log_rate = 1.0 / (problem.dt * problem.log_every)
-        # (ceil: rounded down, the 100 points would span less than TRAIL_SECONDS)
-        self.trail_every = max(1, math.ceil(TRAIL_SECONDS * log_rate / TRAIL_POINTS - 1e-9))
-        points = round(TRAIL_SECONDS * log_rate / self.trail_every)
-        self.trail_points = min(TRAIL_POINTS, max(TRAIL_FEWEST, points))
+        self.trail_every, self.trail_points = trail_points(1.0 / (problem.dt * problem.log_every))
         # Each trail's points, as LinePrimitive.points fields.
         self.trails: list[deque[bytes]] = [deque(maxlen=self.trail_points)
                                            for _ in ([] if large else self.ids)]
