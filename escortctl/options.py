@@ -110,8 +110,8 @@ ExportOutputOption = Annotated[Path | None, typer.Option(
     "-o", "--output", help="The file to write, - for stdout (default: beside the log, "
     "<log name>-<what>.<format>).")]
 TableFormatOption = Annotated[str | None, typer.Option(
-    "--format", metavar="csv|parquet|npz|json", help="Default: from -o's suffix, else csv; "
-    "parquet needs pyarrow (extra escortctl[data]).")]
+    "--format", metavar="csv|parquet|npz|json", help="Default: from -o's suffix (csv "
+    "without one; another suffix is refused); parquet needs pyarrow (extra escortctl[data]).")]
 WhatOption = Annotated[str, typer.Option(
     "--what", metavar="robots|edges|target|events|summary", help="One row per (t, robot), "
     "(t, edge), t (the target and the smallest gap), event, or criterion and subject.")]

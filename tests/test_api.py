@@ -395,3 +395,14 @@ def test_a_logs_collision_events_read_back_with_their_pair_and_place(tmp_path):
     collisions = [e for e in run.events if e.message.startswith("collision ")]
     assert collisions and all(e.pair is not None and e.where is not None for e in collisions)
     same_run(run, ec.read_log(tmp_path / "touch.mcap"))
+
+
+def test_an_export_name_of_another_format_is_refused(logged, tmp_path):
+    # x.xlsx used to get CSV under that name, writing over whatever the user had there.
+    mine = tmp_path / "notes.yaml"
+    mine.write_text("mine")
+    with pytest.raises(ValueError, match=r"\.yaml is not a format export writes"):
+        ec.export(logged, mine)
+    assert mine.read_text() == "mine"
+    assert ec.export(logged, tmp_path / "x.xlsx", format="csv").read_text().startswith("t")
+    assert ec.export(logged, tmp_path / "plain").read_text().startswith("t")  # no suffix: csv

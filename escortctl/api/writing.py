@@ -42,13 +42,18 @@ STDOUT = Path("-")
 
 
 def format_of(path: Path | None, given: str | None) -> str:
-    """The format: ``given``, else the suffix of ``path`` when it is one, else csv."""
+    """The format: ``given``, else the suffix of ``path`` (csv without one); ValueError for a
+    suffix of another format (``x.xlsx`` was written as CSV under that name)."""
     if given is not None:
         if given not in FORMATS:
             raise ValueError(f"--format {given}: choose one of {', '.join(FORMATS)}")
         return given
     suffix = path.suffix.lstrip(".").lower() if path is not None else ""
-    return suffix if suffix in FORMATS else "csv"
+    if suffix and suffix not in FORMATS and path != STDOUT:
+        raise ValueError(f"{path}: .{suffix} is not a format export writes; name the file "
+                         f".csv, .parquet, .npz or .json, or give the format "
+                         f"(--format / format=)")
+    return suffix or "csv"
 
 
 def default_output(log: Path, what: str, fmt: str) -> Path:
