@@ -62,7 +62,9 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], 
     engine : {"auto", "numpy", "compiled"}
         As ``--engine``.
     on_progress : callable, optional
-        Called with the number of steps done, about 200 times a run (one scenario only).
+        Called with the number of steps done as the run goes (one scenario only): about 200
+        times a long run, and at most every 500 steps on the compiled engine, which returns
+        to Python between stretches of steps (9 times for 4,000 steps).
     max_log_size, max_work
         As ``--max-log-size`` and ``--max-work`` (default 1e10 robot-steps).
 
