@@ -234,8 +234,8 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     log_every = max(1, round(ratio))
     if sim.log_rate <= 1.0 / sim.dt * (1 + 1e-9) and abs(ratio - log_every) > 1e-6 * ratio:
         out.add(("simulation", "log_rate"), f"the step rate 1/dt = {1 / sim.dt:g} Hz must be a "
-                f"whole multiple of log_rate (e.g. {1 / (sim.dt * log_every):g} Hz) so the log "
-                "holds exact steps")
+                f"whole multiple of log_rate (e.g. {_round_rates(1 / sim.dt, sim.log_rate)}) "
+                "so the log holds exact steps")
     if sim.dt <= sim.duration and abs(steps * sim.dt - sim.duration) > 1e-9 * max(1.0,
                                                                                   sim.duration):
         out.add(("simulation", "duration"), f"the duration {sim.duration:g} s must be a whole "
@@ -416,3 +416,22 @@ def tolerances(criteria: Criteria) -> Tolerances:
     bounds = {name: value for name, value in criteria.model_dump(exclude={"after"}).items()
               if value is not None}
     return Tolerances(criteria.after, bounds)
+
+
+def _round_rates(step_rate: float, asked: float) -> str:
+    """The log rates nearest ``asked`` below and above it that divide ``step_rate`` and are
+    round (at most two decimals: 25 or 40 Hz for 30 at 1 kHz, not 30.303)."""
+    below = above = None
+    for k in range(1, 100_001):  # rates step_rate / k, falling
+        rate = step_rate / k
+        if abs(rate * 100 - round(rate * 100)) > 1e-6:
+            continue
+        if rate <= asked:
+            below = rate
+            break
+        above = rate
+    shown = [f"{r:g}" for r in (below, above) if r is not None]
+    if not shown:  # (no round one: the nearest)
+        shown = [f"{step_rate / max(1, round(step_rate / asked)):g}"]
+    return " or ".join(shown) + " Hz"
+

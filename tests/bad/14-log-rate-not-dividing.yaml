@@ -1,4 +1,4 @@
-# expect: 40: simulation.log_rate: the step rate 1/dt = 1000 Hz must be a whole multiple of log_rate
+# expect: 40: simulation.log_rate: the step rate 1/dt = 1000 Hz must be a whole multiple of log_rate (e.g. 25 or 31.25 Hz)
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >
