@@ -63,7 +63,8 @@ QuietOption = Annotated[bool, typer.Option("--quiet", "-q", help="No progress ba
 NoLogOption = Annotated[bool, typer.Option(
     "--no-log", help="Simulate and judge without writing a log.")]
 MaxWorkOption = Annotated[float, typer.Option("--max-work", min=0, help="Refuse runs of more "
-                          "robot-steps, steps x (robots + 100): 1e10 is ~17 min compiled.")]
+                          "robot-steps, steps x (robots + edges / 10 + 100): 1e10 is ~17 min "
+                          "compiled.")]
 JsonOption = Annotated[bool, typer.Option("--json", help="Print JSON instead.")]
 
 # run

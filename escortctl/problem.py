@@ -16,6 +16,10 @@ from escortctl.method import graph as graphs
 from escortctl.method.controller import Gains
 
 Function = Callable[[np.ndarray], np.ndarray]
+#: What an edge costs a step, in robots: measured on complete graphs of 200 and 1,000 robots
+#: against rings of as many, 0.05-0.07 on both engines (the law's sum over the neighbours, the
+#: exchange of bearings), rounded up.
+EDGE_SHARE = 0.1
 
 
 @dataclass(frozen=True)
@@ -105,6 +109,14 @@ class Problem:
     @property
     def n(self) -> int:
         return len(self.ids)
+
+    @property
+    def size(self) -> float:
+        """What a step of this team costs, in robots: n, and :data:`EDGE_SHARE` of a robot per
+        edge (a complete graph of 1,000 robots has 499,500 edges: about 51,000 robots' worth),
+        for the estimates of how long a run takes (``--max-work``, the notices, which engine
+        runs a first run)."""
+        return self.n + EDGE_SHARE * self.edges.count
 
 
 @dataclass(frozen=True)

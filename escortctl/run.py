@@ -151,8 +151,9 @@ def default_log_path(name: str, overrides: Sequence[str] = (), kind: str = "") -
 
 def work(problem: Problem, runs: int = 1, calls: int = 1) -> float:
     """The work of simulating ``problem`` ``runs`` times in ``calls`` engine calls (a sweep
-    batches trials), in robot-steps: steps x (runs x robots + calls x :data:`STEP_COST`)."""
-    return float(problem.steps) * (runs * problem.n + calls * STEP_COST)
+    batches trials), in robot-steps: steps x (runs x robots + calls x :data:`STEP_COST`), the
+    robots counting their edges (:attr:`~escortctl.problem.Problem.size`)."""
+    return float(problem.steps) * (runs * problem.size + calls * STEP_COST)
 
 
 def _duration(seconds: float) -> str:

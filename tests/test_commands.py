@@ -369,3 +369,19 @@ def test_one_file_named_two_ways_without_a_link_is_the_same_file(tmp_path, monke
     assert files.same_file(Path("../io/s.yaml"), Path("s.yaml")) == "same"
     (tmp_path / "link.yaml").symlink_to(tmp_path / "io" / "s.yaml")
     assert files.same_file(tmp_path / "link.yaml", Path("s.yaml")) == "through a symlink"
+
+
+def test_the_work_of_a_run_counts_its_edges(tmp_path):
+    # A complete graph of 1,000 robots costs a step as about 51,000 robots: estimated by its
+    # robots alone, its run said "under a second" and took 11 s.
+    from escortctl.problem import EDGE_SHARE
+
+    text = (PAPER / "case-4.yaml").read_text()
+    ring = scenario.load_bytes(text.encode(), "ring.yaml", [
+        "robots={count: 60, seed: 1, box: [-5, 5, -5, 5]}", "graph={topology: ring}",
+        "mission.spacing=even", "target.links={r1: 1}"]).problem
+    complete = scenario.load_bytes(text.encode(), "complete.yaml", [
+        "robots={count: 60, seed: 1, box: [-5, 5, -5, 5]}", "graph={topology: complete}",
+        "mission.spacing=even", "target.links={r1: 1}"]).problem
+    assert complete.edges.count == 1770 and complete.size == 60 + EDGE_SHARE * 1770
+    assert run.work(complete) - run.work(ring) == complete.steps * EDGE_SHARE * (1770 - 60)

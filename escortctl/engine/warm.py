@@ -100,12 +100,12 @@ def compile_seconds(problem: Problem) -> float:
 
 def numpy_seconds(problem: Problem) -> float:
     """About how long ``problem`` takes on the numpy engine."""
-    return problem.steps * (NUMPY_STEP + NUMPY_ROBOT_STEP * problem.n)
+    return problem.steps * (NUMPY_STEP + NUMPY_ROBOT_STEP * problem.size)
 
 
 def plain_seconds(problem: Problem) -> float:
     """About how long ``problem`` takes on the kernel run as plain Python."""
-    return problem.steps * (PLAIN_STEP + PLAIN_ROBOT_STEP * problem.n)
+    return problem.steps * (PLAIN_STEP + PLAIN_ROBOT_STEP * problem.size)
 
 
 def plain_is_quicker(problem: Problem) -> bool:
@@ -118,7 +118,7 @@ def plain_is_quicker(problem: Problem) -> bool:
 
 def kernel_seconds(problem: Problem, variant: str) -> float:
     """About how long ``problem`` takes on the kernel's ``variant`` (once compiled)."""
-    return problem.steps * (KERNEL_STEP[variant] + KERNEL_ROBOT_STEP[variant] * problem.n)
+    return problem.steps * (KERNEL_STEP[variant] + KERNEL_ROBOT_STEP[variant] * problem.size)
 
 
 def stand_in_is_quicker(problem: Problem) -> bool:
