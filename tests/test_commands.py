@@ -334,12 +334,12 @@ def test_a_run_of_too_much_work_is_refused_before_anything_is_written(tmp_path, 
     # 2e9 steps of 3 robots: hours, at the step cap, accepted by validation.
     long = scenario.load(PAPER / "case-4.yaml", ["simulation.dt=1e-9", "simulation.duration=2",
                                                  "criteria.after=1"])
-    assert run.work(long.problem) == pytest.approx(2e9 * (3 + run.STEP_COST))
+    assert run.work(long.problem) == pytest.approx(2e9 * (long.problem.size + run.STEP_COST))
     with pytest.raises(run.RefusedError) as refused:
         run.prepare_log(long, None)
     assert str(refused.value) == (
         f"{long.file}: 2e+09 steps of 3 robots is about 2.1e+11 robot-steps of work (roughly "
-        "5.72 hours on the compiled engine), more than --max-work 1e+10; use a larger "
+        "5.73 hours on the compiled engine), more than --max-work 1e+10; use a larger "
         "simulation.dt (now 1e-09 s) or a shorter simulation.duration (now 2 s), or raise "
         "--max-work")
     assert not (tmp_path / "runs").exists()

@@ -347,7 +347,7 @@ def test_a_sweep_of_too_much_work_is_refused_before_anything_is_written(tmp_path
     spec = sweep.load(write(tmp_path, f"base: {CASE4}\ntrials: 10000000\n"))
     with pytest.raises(sweeprun.SweepError) as refused:
         sweeprun.run(spec, tmp_path / "out", max_work=1e10)
-    assert "10000000 trials of 2e+04 steps of 3 robots is about 6.8e+11 robot-steps" in str(
+    assert "10000000 trials of 2e+04 steps of 3 robots is about 7.2e+11 robot-steps" in str(
         refused.value) and "use fewer trials, a larger simulation.dt" in str(refused.value)
     assert not (tmp_path / "out").exists()
 

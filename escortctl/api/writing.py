@@ -178,6 +178,8 @@ def choose(log: Path, output: Path | None, fmt: str | None, what: str) -> tuple[
 
     if what not in TABLES:
         raise ValueError(f"--what {what}: choose one of {', '.join(TABLES)}")
+    if output is not None and output != STDOUT:  # (-o the log: said as that first)
+        files.refuse_same_files([("the log", log)], [("-o", output)])
     chosen = format_of(None if output == STDOUT else output, fmt)
     if output == STDOUT:
         if chosen not in ("csv", "json"):
