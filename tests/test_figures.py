@@ -224,3 +224,21 @@ def test_a_style_file_that_is_not_a_style_sheet_is_refused_in_one_line(tmp_path)
     good = tmp_path / "good.mplstyle"
     good.write_text("lines.linewidth: 2\n")
     assert figure.check_style(str(good)) == str(good)
+
+
+def test_at_a_columns_width_a_panels_title_is_wrapped_to_fit(logs, tmp_path):
+    # --size 3.5,2.6 (a journal's column): the trajectories title ran off the figure.
+    options = figure.FigureOptions(size=(3.5, 2.6), font_size=8)
+    with figure.context(options):
+        (path,) = plot.render(logs["star"], tmp_path, ["trajectories"], "png", options)
+        fig = plot.draw("trajectories", logs["star"].judged(), options)
+        figure.fit_titles(fig)
+    (ax,) = fig.axes
+    renderer = fig.canvas.get_renderer()
+    title = ax.title.get_window_extent(renderer)
+    assert "\n" in ax.title.get_text()
+    assert 0 <= title.x0 and title.x1 <= fig.bbox.width
+    assert path.exists()
+    fig = plot.draw("trajectories", logs["star"].judged())  # the default size: as it was
+    figure.fit_titles(fig)
+    assert "\n" not in fig.axes[0].title.get_text()

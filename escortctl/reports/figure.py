@@ -223,8 +223,40 @@ def figure(size: tuple[float, float], rows: int = 1, cols: int = 1,
     return fig, fig.subplots(rows, cols, squeeze=False)
 
 
+def fit_titles(fig: Figure) -> None:
+    """Wrap each axes' title that is wider than its axes onto two lines where that fits it:
+    at a journal's column width (``--size 3.5,2.6``) a panel's title ran off the figure."""
+    import textwrap
+
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    renderer = canvas.get_renderer()
+    # A title's width does not depend on the layout, the axes' do: laid out (a draw, 0.07 s)
+    # only when a title comes near its axes' width before.
+    if not any(ax.title.get_window_extent(renderer).width
+               > 0.7 * ax.get_window_extent(renderer).width for ax in fig.axes):
+        return
+    fig.draw_without_rendering()
+    for ax in fig.axes:
+        title = ax.title
+        text = title.get_text()
+        box = ax.get_window_extent(renderer)
+        centre = (box.x0 + box.x1) / 2  # a title is centred on its axes: room either side
+        room = min(box.width * 1.1, 2 * min(centre, fig.bbox.width - centre) - 6)
+        width = title.get_window_extent(renderer).width
+        if not text or width <= room or "\n" in text:
+            continue
+        lines = textwrap.wrap(text, max(12, int(0.95 * len(text) * room / width)))
+        if len(lines) <= 2:  # (more would leave a small axes no room: left as it is)
+            title.set_text("\n".join(lines))
+
+
 def save(fig: Figure, path: Path, fmt: str, dpi: float = DPI) -> Path:
-    """Save ``fig`` to ``path`` atomically (a hidden temporary file renamed into place)."""
+    """Save ``fig`` to ``path`` atomically (a hidden temporary file renamed into place), its
+    titles fitted to their axes (:func:`fit_titles`)."""
+    fig.set_dpi(dpi)
+    fit_titles(fig)
     temporary = path.with_name(f".{path.name}.partial")
     try:
         fig.savefig(temporary, dpi=dpi, format=fmt)

@@ -328,7 +328,8 @@ def _peak_text(run: Run, values: np.ndarray, name: str, unit: str) -> str:
 
 
 def inputs(axes: tuple[Axes, Axes], runs: Sequence[Run]) -> None:
-    """v_i and w_i against t; the first instants' peaks are clipped and given in the titles."""
+    """v_i and w_i against t; the y-axis is cut above the first instants' peaks, which the
+    titles give."""
     speed_ax, turn_ax = axes
     _robot_lines(speed_ax, runs, lambda c: c.log.v, "$v_i$ (m/s)")
     _robot_lines(turn_ax, runs, lambda c: c.log.w, "$w_i$ (rad/s)")
@@ -340,7 +341,7 @@ def inputs(axes: tuple[Axes, Axes], runs: Sequence[Run]) -> None:
         clipped = ""
         if np.abs(joined).max() > max(abs(low), abs(high)) + pad:
             ax.set_ylim(low - pad, high + pad)
-            clipped = ", clipped"
+            clipped = "; y-axis cut"
         peaks = [_peak_text(r, values, name, unit) for r, values in
                  zip(runs, every, strict=True)]
         if len(runs) == 1:
