@@ -242,3 +242,13 @@ def test_at_a_columns_width_a_panels_title_is_wrapped_to_fit(logs, tmp_path):
     fig = plot.draw("trajectories", logs["star"].judged())  # the default size: as it was
     figure.fit_titles(fig)
     assert "\n" not in fig.axes[0].title.get_text()
+
+
+def test_the_separation_panel_gives_the_closest_approachs_very_step(logs):
+    # A sample holds the minimum over the steps since the one before: the time named is the
+    # log's record of the very step, as the run summary gives it.
+    judged = logs["star"].judged()
+    record = judged.log.separation
+    (ax,) = plot.draw("separation", judged).axes
+    (note,) = ax.texts
+    assert note.get_text().endswith(f"at t = {record['time']:.4g} s, every step")

@@ -309,9 +309,15 @@ def separation(ax: Axes, runs: Sequence[Run]) -> None:
         f = int(np.argmin(team))
         k = int(np.argmin(clearance[f]))
         ids = run.ctx.log.ids
+        # The sample holds the minimum of the steps since the previous one: the log's record
+        # gives the very step (0.645 s, where the sample says 0.66 s), when it is that one.
+        record = run.ctx.log.separation or {}
+        when, exact = f"{t[f]:.3g} s", ""
+        if record.get("min_gap") == team[f] and record.get("time") is not None:
+            when, exact = f"{record['time']:.4g} s", ", every step"
         ax.plot(t[f], team[f], marker="o", color="tab:red", linestyle="none")
         ax.annotate(run.tag(f"{ids[k]}-{ids[int(nearest[f, k])]}: {team[f]:.3g} m at "
-                            f"t = {t[f]:.3g} s"), (t[f], team[f]), xytext=(6, 6),
+                            f"t = {when}{exact}"), (t[f], team[f]), xytext=(6, 6),
                     textcoords="offset points", fontsize="small", color="tab:red")
     ax.axhline(0.0, color="tab:red", linestyle=REFERENCE, linewidth=1.0, label="contact (gap 0)")
     _reference(ax, runs, "floor D", lambda c: _tolerance(c, "separation"))
