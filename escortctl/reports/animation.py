@@ -195,7 +195,7 @@ class Scene:
         self.clock = ax.text(0.02, 0.98, "", transform=ax.transAxes, va="top", fontsize=10)
         ax.legend(loc="upper right", fontsize=7,
                   ncols=2 if 6 < n <= figure.MAX_NAMED_ROBOTS else 1)
-        ax.set_title(f"{log.metadata.get('scenario', log.path.stem)}  "
+        ax.set_title(f"{log.metadata.get('scenario', log.path.stem)} "
                      "(x: each robot's estimate)")
         self.moving = [self.circle, self.target_path, self.target, self.trails, *self.robots,
                        *self.estimates, self.clock]

@@ -260,11 +260,20 @@ def _many_edges(ax: Axes, runs: Sequence[Run]) -> None:
             f"{runs[0].ctx.judged.mission.tolerances.after:g} s by name, the rest grey")
 
 
+#: Where the estimation panel's log scale draws an error of less (0 included).
+ESTIMATION_FLOOR = 1e-16
+
+
 def estimation(ax: Axes, runs: Sequence[Run]) -> None:
-    """||q_it - q_t|| on a log scale (Fig. 3)."""
-    _robot_lines(ax, runs, lambda c: np.maximum(c.judged.measures.of("estimation"), 1e-16),
-                 r"$\|q_{it} - q_t\|$ (m)")
+    """||q_it - q_t|| on a log scale (Fig. 3); an error below :data:`ESTIMATION_FLOOR` (0: an
+    estimate exact from the start) is drawn at the floor, which is marked."""
+    _robot_lines(ax, runs, lambda c: np.maximum(c.judged.measures.of("estimation"),
+                                                ESTIMATION_FLOOR), r"$\|q_{it} - q_t\|$ (m)")
     ax.set_yscale("log")
+    if any((r.ctx.judged.measures.of("estimation")[r.span] < ESTIMATION_FLOOR).any()
+           for r in runs):
+        ax.axhline(ESTIMATION_FLOOR, color="0.5", linestyle="--", linewidth=0.8,
+                   label=f"below {ESTIMATION_FLOOR:g} m (0: exact) drawn here")
     _reference(ax, runs, "tolerance", lambda c: _tolerance(c, "estimation"))
     _mark_settling(ax, runs, "estimation")
     ax.set_title("estimation error")
