@@ -511,6 +511,16 @@ def channel_counts(path: Path) -> dict[str, int]:
     return {channel.topic: counts.get(key, 0) for key, channel in summary.channels.items()}
 
 
+@pytest.fixture
+def python_sigint():
+    """Python's own Ctrl-C handler in this process for the test (a process started in the
+    background by a non-interactive shell, as CI starts the suite, inherits SIGINT ignored)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+@pytest.mark.usefixtures("python_sigint")
 def test_a_signal_between_a_frames_messages_waits_for_the_frames_last(tmp_path, monkeypatch):
     # A Ctrl-C that lands after a frame's /tf message and before its /scene one: the frame is
     # finished on every channel, then the run stops as interrupted (it used to lose the
@@ -550,6 +560,7 @@ def test_a_signal_between_a_frames_messages_waits_for_the_frames_last(tmp_path, 
     assert [m for m in said if b"interrupted" in m] and end.encode() in said[-1], said[-1]
 
 
+@pytest.mark.usefixtures("python_sigint")
 def test_held_signals_are_acted_on_as_the_block_ends():
     from escortctl import interrupts
 

@@ -237,7 +237,7 @@ def test_at_a_columns_width_a_panels_title_is_wrapped_to_fit(logs, tmp_path):
     renderer = fig.canvas.get_renderer()
     title = ax.title.get_window_extent(renderer)
     assert "\n" in ax.title.get_text()
-    assert 0 <= title.x0 and title.x1 <= fig.bbox.width
+    assert title.x0 >= 0 and title.x1 <= fig.bbox.width
     assert path.exists()
     fig = plot.draw("trajectories", logs["star"].judged())  # the default size: as it was
     figure.fit_titles(fig)
