@@ -142,6 +142,21 @@ def test_full_disk_during_the_run(tiny_disk):
     assert sorted(p.name for p in tiny_disk.iterdir()) == ["filler"]
 
 
+def test_a_disk_that_fills_while_plotting_says_which_images_are_written(tiny_disk, tmp_path):
+    # 256 kB hold a few of the eight PNGs: the error names those written (each whole), which
+    # used to go unsaid.
+    log = tmp_path / "c4.mcap"
+    assert cli("run", "-q", SCENARIO, "-o", str(log), "--set", "simulation.duration=2",
+               "--set", "criteria.after=1").returncode == 0
+    done = cli("plot", str(log), "-o", str(tiny_disk / "plots"))
+    assert done.returncode == 1
+    (line,) = done.stderr.strip().splitlines()
+    written = sorted(p.name for p in (tiny_disk / "plots").glob("*.png"))
+    assert "No space left on device" in line and written
+    assert line.endswith(", ".join(sorted(written, key=line.index))) and all(
+        name in line for name in written)
+
+
 def test_read_only_directory(tmp_path):
     where = tmp_path / "ro"
     if os.geteuid() != 0 or not mount_tmpfs(where, "size=64m,ro"):

@@ -424,11 +424,17 @@ def _write(panels_: Sequence[tuple[str, str]], runs: Sequence[Run], directory: P
     for run in runs:
         figure.check_times(options, run.ctx.log.t)
     directory.mkdir(parents=True, exist_ok=True)
-    written = []
+    written: list[Path] = []
     with figure.context(options):
-        for stem, panel in panels_:
-            written.append(figure.save(draw(panel, runs, options), directory / f"{stem}.{fmt}",
-                                     fmt, options.dpi))
+        try:
+            for stem, panel in panels_:
+                written.append(figure.save(draw(panel, runs, options),
+                                           directory / f"{stem}.{fmt}", fmt, options.dpi))
+        except OSError as exc:  # (a full disk halfway: say which images are there, whole)
+            if written:
+                exc.strerror = (f"{exc.strerror or exc}; the {len(written)} before it are "
+                                f"written: {', '.join(p.name for p in written)}")
+            raise
     return written
 
 
