@@ -213,8 +213,9 @@ def test_each_batch_member_has_its_own_events():
     # with its own commands.
     base = ec.load_scenario(ROOT / "scenarios" / "examples" / "star-bodies.yaml",
                             {"simulation.duration": 1, "criteria.after": 0.5})
-    touching = base.with_overrides({"robots.1.x": 4.9, "robots.1.y": -0.2, "robots.2.x": 4.5,
-                                    "robots.2.y": 0.5})
+    with pytest.warns(ec.ScenarioWarning, match="start overlapping"):
+        touching = base.with_overrides({"robots.1.x": 4.9, "robots.1.y": -0.2,
+                                        "robots.2.x": 4.5, "robots.2.y": 0.5})
     runs = ec.simulate([base, touching])
     for batched, member in zip(runs, [base, touching], strict=True):
         alone = ec.simulate(member)
