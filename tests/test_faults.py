@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -242,15 +243,15 @@ def test_sigint_stops_check_with_130(tmp_path):
 
 # slow: a real check process on two worker processes, and a real SIGTERM.
 @pytest.mark.slow
-def test_sigterm_stops_check_and_its_workers_with_143(tmp_path):
-    # SIGTERM reaches the main process only (as from timeout or CI): it passes it on to the
-    # two worker processes, each of which finishes its log as interrupted; the third scenario,
-    # not started yet, is not run (the pool used to run it after the others, in full).
+def check_three_stepping(tmp_path: Path, *extra: str, **popen: Any
+                         ) -> tuple[subprocess.Popen, list[Path]]:
+    """``escortctl check`` of three scenarios on two workers (300 s each), once both workers
+    are stepping: the process and the logs of the two that run."""
     settings = ["simulation.duration=300"]
     process = subprocess.Popen(
         [sys.executable, "-m", "escortctl", "check", SCENARIO, str(PAPER / "case-1.yaml"),
-         str(PAPER / "case-2.yaml"), "-j", "2", "--set", settings[0]],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+         str(PAPER / "case-2.yaml"), "-j", "2", "--set", settings[0], *extra],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
     logs = [tmp_path / run.default_log_path(name, settings, "check")
             for name in ("paper-case-4", "paper-case-1")]
     deadline = time.monotonic() + 120
@@ -259,6 +260,14 @@ def test_sigterm_stops_check_and_its_workers_with_143(tmp_path):
         assert process.poll() is None, process.communicate()
         assert time.monotonic() < deadline, "the runs never started stepping"
         time.sleep(0.02)
+    return process, logs
+
+
+def test_sigterm_stops_check_and_its_workers_with_143(tmp_path):
+    # SIGTERM reaches the main process only (as from timeout or CI): it passes it on to the
+    # two worker processes, each of which finishes its log as interrupted; the third scenario,
+    # not started yet, is not run (the pool used to run it after the others, in full).
+    process, logs = check_three_stepping(tmp_path)
     process.send_signal(signal.SIGTERM)
     out, err = process.communicate(timeout=120)
     assert process.returncode == 143, out + err
@@ -273,20 +282,9 @@ def test_ctrl_c_stops_check_j_without_starting_the_scenarios_left(tmp_path):
     # Ctrl-C at a terminal reaches the whole process group: the two workers finish their
     # runs as interrupted, and the third scenario, not started yet, is not run (the pool ran
     # it after them, in full).
-    settings = ["simulation.duration=300"]
-    process = subprocess.Popen(
-        [sys.executable, "-m", "escortctl", "check", SCENARIO, str(PAPER / "case-1.yaml"),
-         str(PAPER / "case-2.yaml"), "-j", "2", "--set", settings[0], "--engine", "numpy"],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    logs = [tmp_path / run.default_log_path(name, settings, "check")
-            for name in ("paper-case-4", "paper-case-1")]
-    deadline = time.monotonic() + 120
-    while not all(any(p.stat().st_size > 10_000 for p in log.parent.glob(f".{log.name}.*"))
-                  for log in logs):  # both workers are stepping
-        assert process.poll() is None, process.communicate()
-        assert time.monotonic() < deadline, "the runs never started stepping"
-        time.sleep(0.02)
+    process, logs = check_three_stepping(
+        tmp_path, "--engine", "numpy", start_new_session=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     os.killpg(process.pid, signal.SIGINT)
     out, err = process.communicate(timeout=120)
     assert process.returncode == 130, out + err
