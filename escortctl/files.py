@@ -85,7 +85,8 @@ def same_file(a: Path, b: Path) -> str:
     try:
         if a.resolve() == b.resolve():
             # (../x and ./x name one file without a link: normpath, not resolve, tells)
-            plain = os.path.normpath(a.absolute()) == os.path.normpath(b.absolute())
+            plain = (os.path.normcase(os.path.normpath(a.absolute()))
+                     == os.path.normcase(os.path.normpath(b.absolute())))
             return "same" if plain else "through a symlink"
     except (OSError, RuntimeError):  # a symlink loop: compare what stat says
         pass

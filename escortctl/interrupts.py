@@ -133,25 +133,34 @@ def held() -> Iterator[None]:
     """SIGINT and SIGTERM that arrive inside the block are acted on as it ends, by the handlers
     in place before it: for writes that must not be cut in two (a frame's messages on its
     several channels). In the main thread; elsewhere, where signals cannot be handled, nothing
-    changes. About 2 us (four :func:`signal.signal` calls)."""
+    changes, nor for a signal whose handler was not installed from Python. Should the block
+    raise, that exception goes on and the signal's handler is not run (a write that failed is
+    said as that). About 2 us (four :func:`signal.signal` calls)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     came: list[int] = []
-    kinds = (signal.SIGINT, signal.SIGTERM)
+    kinds = [kind for kind in (signal.SIGINT, signal.SIGTERM)
+             if signal.getsignal(kind) is not None]
     previous = [signal.signal(kind, lambda signum, _frame: came.append(signum))
                 for kind in kinds]
-    try:
-        yield
-    finally:
+
+    def restore() -> None:
         for kind, handler in zip(kinds, previous, strict=True):
             signal.signal(kind, handler)
-        for signum in came:
-            handler = previous[kinds.index(signum)]
-            if callable(handler):
-                handler(signum, None)
-            elif handler == signal.SIG_DFL:
-                signal.raise_signal(signum)
+
+    try:
+        yield
+    except BaseException:
+        restore()
+        raise
+    restore()
+    for signum in came:
+        handler = previous[kinds.index(signum)]
+        if callable(handler):
+            handler(signum, None)
+        elif handler == signal.SIG_DFL:
+            signal.raise_signal(signum)
 
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:

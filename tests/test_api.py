@@ -407,3 +407,28 @@ def test_an_export_name_of_another_format_is_refused(logged, tmp_path):
     assert mine.read_text() == "mine"
     assert ec.export(logged, tmp_path / "x.xlsx", format="csv").read_text().startswith("t")
     assert ec.export(logged, tmp_path / "plain").read_text().startswith("t")  # no suffix: csv
+    with pytest.raises(ValueError,
+                       match="is the same file as the log"):
+        ec.export(logged.log, logged.log)  # said as that, before its suffix
+
+
+def test_a_batch_whose_contacts_overflow_the_list_gives_each_member_its_own(recwarn):
+    # Two piles of 11 discs: 55 contacts each, more than bodies.LISTED_CONTACTS (50) between
+    # them, a list kept for the batch: each member is run again alone, and its events are the
+    # ones it has alone (member 1 used to get none of its collisions, and both a count of 110).
+    import math
+
+    n = 11
+    pile = ec.Scenario(
+        name="pile", team={"radius": 0.3}, graph={"topology": "ring"},
+        robots=[{"id": f"r{k}", "x": 0.1 * math.cos(2 * math.pi * k / n) + 10,
+                 "y": 0.1 * math.sin(2 * math.pi * k / n), "theta": 0} for k in range(n)],
+        target={"trajectory": {"x": "0", "y": "0"}, "links": {"r0": 1.0}},
+        mission={"radius": 3.0, "angular_velocity": 1.0, "spacing": "even"},
+        simulation={"duration": 0.2, "dt": 0.01, "log_rate": 10})
+    other = pile.with_overrides({"disturbances.seed": 3})
+    for batched, member in zip(ec.simulate([pile, other]), [pile, other], strict=True):
+        alone = ec.simulate(member)
+        assert [(e.t, e.message, e.pair) for e in batched.events] == [
+            (e.t, e.message, e.pair) for e in alone.events]
+        assert any("more collisions after the first 50" in e.message for e in alone.events)

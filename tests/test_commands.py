@@ -129,6 +129,12 @@ def test_a_baseline_gate_never_waves_through_what_it_cannot_compare(tmp_path):
                                 Path("b.json"))
     assert dropped.regressions == [
         "radius r1: judged in the baseline, not now (a criterion or subject removed)"]
+    # A criterion said not to apply now (a lone robot's separation, judged by older versions)
+    # is not one removed.
+    (moot,) = baseline.apply([dataclasses.replace(
+        _result(), verdicts=[], not_judged={"radius": "a single robot has no other robot"})],
+        reference, 0.1, Path("b.json"))
+    assert moot.regressions == [] and moot.outcome == check.PASS
     with pytest.raises(ValueError, match="two targets are named 'case'"):
         baseline.record([_result(), _result()])
     for bad, said in [({"case": []}, "targets.case: expected a mapping of criteria"),

@@ -586,3 +586,9 @@ def test_held_signals_are_acted_on_as_the_block_ends():
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     with interrupts.held():  # nothing came: nothing happens
         pass
+    # A block that raises: its exception goes on, the signal's handler is not run after it.
+    with pytest.raises(OSError, match="disk full"), interrupts.held():
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+        raise OSError("disk full")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler

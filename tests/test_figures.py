@@ -224,6 +224,9 @@ def test_a_style_file_that_is_not_a_style_sheet_is_refused_in_one_line(tmp_path)
     good = tmp_path / "good.mplstyle"
     good.write_text("lines.linewidth: 2\n")
     assert figure.check_style(str(good)) == str(good)
+    newer = tmp_path / "newer.mplstyle"  # a key of a newer matplotlib: the rest still applies
+    newer.write_text("lines.linewidth: 2\nfigure.foo: 1\nlines.linewidth: 3\n")
+    assert figure.check_style(str(newer)) == str(newer)
 
 
 def test_at_a_columns_width_a_panels_title_is_wrapped_to_fit(logs, tmp_path):

@@ -47,12 +47,12 @@ def test_a_run_that_ends_before_criteria_after_verifies_nothing(case1):
     judged = judge(Samples(**early), Mission.of(loaded.problem))
     assert not judged.passed and judged.verdicts == [] and judged.by_criterion == {}
     assert set(judged.unmeasured) == {"radius", "angular_velocity", "spacing", "estimation"}
-    assert judged.unmeasured["radius"] == ("the run ended at t = 0.5 s, before criteria.after "
-                                           "(1 s), so it cannot be verified")
+    assert judged.unmeasured["radius"] == ("the run's samples end at t = 0.5 s, before "
+                                           "criteria.after (1 s), so it cannot be verified")
     result = check.judged_result("x", judged, "interrupted", "", None)
-    assert result.message == ("x: radius, angular_velocity, spacing, estimation: the run ended "
-                              "at t = 0.5 s, before criteria.after (1 s), so it cannot be "
-                              "verified; the run was interrupted")
+    assert result.message == ("x: radius, angular_velocity, spacing, estimation: the run's "
+                              "samples end at t = 0.5 s, before criteria.after (1 s), so it "
+                              "cannot be verified; the run was interrupted")
 
 
 def test_the_registry_holds_the_scenario_criteria():

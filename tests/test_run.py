@@ -195,8 +195,8 @@ simulation: {{duration: {duration}, dt: 0.001, log_rate: {rate}}}
 """
 
 
-@pytest.mark.parametrize(("n", "rate", "duration"), [(3, 50, 5), (100, 50, 5), (200, 10, 5),
-                                                     (1000, 10, 1)])
+@pytest.mark.parametrize(("n", "rate", "duration"), [
+    (3, 50, 5), (100, 50, 5), (12, 10, 6), (200, 10, 5), (1000, 10, 1), (3, 1, 60), (30, 2, 60)])
 def test_the_log_size_estimate_is_above_the_log_and_within_about_twice_it(tmp_path, n, rate,
                                                                           duration):
     # The estimate --max-log-size and the free space are checked against: it refused case 4

@@ -6,7 +6,8 @@ One scenario goes through :func:`escortctl.run.run`, the command line's own runn
 run``, and with ``log=`` the same log. A batch of scenarios that differ only in their initial
 poses and ``disturbances.seed`` is one engine call along the batch axis (as a sweep's trials
 are), each member judged on its own, with its own events; a batch that stops on a non-finite
-state is run again member by member, so that each gets the run it would get alone.
+state, or whose members' contacts are more than are listed one by one, is run again member by
+member, so that each gets the run it would get alone.
 """
 
 from __future__ import annotations
@@ -192,9 +193,13 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
                              seeds=[s.problem.imperfections.seed for s in members])
     if result.status == "interrupted":
         raise KeyboardInterrupt
-    if result.status == "failed" and len(members) > 1:
-        # A non-finite state stops the whole batch: each member is run again alone, so that
-        # every one gets the run it would get alone (as a sweep's trials do).
+    from escortctl.engine.bodies import LISTED_CONTACTS
+
+    shared = result.contacts is not None and int(result.contacts.sum()) > LISTED_CONTACTS
+    if len(members) > 1 and (result.status == "failed" or shared):
+        # A non-finite state stops the whole batch, and the first LISTED_CONTACTS contacts are
+        # listed one by one for the batch, not for each member: each member is then run again
+        # alone, so that every one gets the run (and the events) it would get alone.
         return [run for member in members for run in _batch([member], engine, max_work)]
     mission = Mission.of(problem)
     runs = []

@@ -154,6 +154,8 @@ def export(source: Run | str | Path, output: str | Path | None = None, *,
 
     run = source if isinstance(source, Run) else read_log(source)
     destination = Path(output) if output is not None else None
+    if run.log is not None and destination is not None:  # (said before the format, as -o)
+        files.refuse_same_files([("the log", run.log)], [("-o", destination)])
     fmt = format_of(destination, format)
     if destination is None:
         if run.log is None:

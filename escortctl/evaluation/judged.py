@@ -185,8 +185,8 @@ def judge(samples: Samples, mission: Mission) -> Judged:
     end = float(samples.t[-1]) if samples.t.size else None
     if end is not None and end < tolerances.after - 1e-9:
         unmeasured.update({
-            name: f"the run ended at t = {end:.4g} s, before criteria.after ({tolerances.after:g}"
-                  f" s), so it cannot be verified"
+            name: f"the run's samples end at t = {end:.4g} s, before criteria.after "
+                  f"({tolerances.after:g} s), so it cannot be verified"
             for name, c in criteria.CRITERIA.items()
             if tolerances.get(name) is not None and not c.whole_run and name not in unmeasured})
     # What cannot apply or was not verified has no verdict (a lone robot's separation, say).

@@ -40,20 +40,24 @@ RAW_ROBOT, RAW_TRAIL_POINT = 350, 24
 #: ... and a robot of a team drawn as one point cloud (above log.format.LARGE_TEAM robots),
 #: compressed: its state's doubles hardly compress (77-82 B measured, bench/RESULTS.md).
 LARGE_TEAM_ROBOT = 100
-#: The share of its raw bytes a frame keeps through zstd grows with the frame: chunks of 1 MiB
-#: hold fewer frames to match the next against (3 robots at 50 Hz: 8 %; 100 robots at 50 Hz,
-#: 275 kB a frame: 50 %). Share = raw frame / COMPRESSED_AT, within [FEWEST, MOST].
-COMPRESSED_AT, FEWEST, MOST = 400_000, 0.12, 0.65
+#: The share of its raw bytes a frame keeps through zstd grows with the frame (chunks of 1 MiB
+#: hold fewer frames to match the next against: 3 robots at 50 Hz, 8 %; 100 robots at 50 Hz,
+#: 275 kB a frame, 50 %) and with the time between frames (the robots have moved further: 3
+#: robots at 1 Hz, 21 %). Share = raw frame / COMPRESSED_AT, within [FEWEST, MOST], FEWEST
+#: rising from FEWEST_FAST to FEWEST_FAST + SLOW_EXTRA at SLOW_RATE Hz and below.
+COMPRESSED_AT, MOST = 400_000, 0.65
+FEWEST_FAST, SLOW_EXTRA, SLOW_RATE = 0.12, 0.15, 5.0
 
 
 def estimated_size(robots: int, frames: int, log_rate: float) -> int:
     """An estimate of a log's size in bytes, above the measured sizes by at most about twice
-    (tests/test_run.py compares it with logs of 3 to 1,000 robots at 10 to 100 Hz)."""
+    (tests/test_run.py compares it with logs of 3 to 1,000 robots at 1 to 50 Hz)."""
     from escortctl.log.format import LARGE_TEAM
     from escortctl.log.scene import trail_points
 
     if robots > LARGE_TEAM:
         return frames * (robots * LARGE_TEAM_ROBOT + 2_000)
     raw = robots * (RAW_ROBOT + RAW_TRAIL_POINT * trail_points(log_rate)[1])
-    share = min(MOST, max(FEWEST, raw / COMPRESSED_AT))
+    fewest = FEWEST_FAST + SLOW_EXTRA * min(1.0, SLOW_RATE / log_rate)
+    share = min(MOST, max(fewest, raw / COMPRESSED_AT))
     return round(frames * (raw * share + 300))

@@ -89,8 +89,10 @@ def regressions(result: TargetResult, baseline: dict[str, Any], tolerance: float
                 f"baseline again with --write-baseline)"]
     out = []
     judged = {f"{v.criterion} {v.subject}" for v in result.verdicts}
+    # (a criterion said not to apply now, a lone robot's separation, is not one removed)
     out += [f"{name}: judged in the baseline, not now (a criterion or subject removed)"
-            for name in before if name not in judged]
+            for name in before
+            if name not in judged and name.split(" ", 1)[0] not in result.not_judged]
     for v in result.verdicts:
         name = f"{v.criterion} {v.subject}"
         old = before.get(name)

@@ -122,9 +122,10 @@ def parse_snapshots(text: str) -> tuple[float, ...]:
 
 
 def _style_file_problem(path: str) -> str:
-    """The first line matplotlib's reader complains of in a style file ('' when none): it
-    logs them (several lines each) and goes on, so a file that is not a style sheet at all
-    was taken in silence, with matplotlib's lines on stderr."""
+    """The first line matplotlib's reader complains of in a style file that sets nothing ('' for
+    one that sets something, as matplotlib applies it): it logs them (several lines each) and
+    goes on, so a file that is not a style sheet at all was taken in silence, with
+    matplotlib's lines on stderr."""
     import logging
 
     import matplotlib
@@ -136,13 +137,13 @@ def _style_file_problem(path: str) -> str:
     logger.addHandler(keep)
     propagating, logger.propagate = logger.propagate, False
     try:
-        matplotlib.rc_params_from_file(path, use_default_template=False)
+        params = matplotlib.rc_params_from_file(path, use_default_template=False)
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         return f"cannot read it as a style sheet ({exc})"
     finally:
         logger.removeHandler(keep)
         logger.propagate = propagating
-    if not said:
+    if not said or len(params):  # (a sheet with a key of a newer matplotlib still applies)
         return ""
     first = next(line for line in [*said[0].getMessage().splitlines(), "?"] if line.strip())
     return f"not a matplotlib style sheet: {first}"

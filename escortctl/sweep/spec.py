@@ -314,7 +314,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
         return [_row(job, t, "invalid", error=message) for t in job.trials]
     problem = loaded.problem
     try:
-        escortctl.run.check_work(job.base_file, problem, job.max_work, len(job.trials))
+        escortctl.run.check_work(job.base_file, problem, job.max_work)  # each trial's own
     except escortctl.run.RefusedError as exc:
         return [_row(job, t, "invalid", error=str(exc)) for t in job.trials]
     pose = np.stack([problem.initial_pose if t.pose is None else t.pose for t in job.trials])
