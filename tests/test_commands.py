@@ -81,7 +81,7 @@ def test_log_size_limits(case4, tmp_path):
     with pytest.raises(run.RefusedError) as refused:
         run.prepare_log(case4, tmp_path / "x.mcap", "1MB")
     assert str(refused.value) == (
-        f"{case4.file}: the log would hold 1001 frames of 3 robots, about 1.29 MB (20000 "
+        f"{case4.file}: the log would hold 1001 frames of 3 robots, about 1.42 MB (20000 "
         "steps), more than --max-log-size 1MB; lower simulation.log_rate (now 50 Hz) or shorten "
         "simulation.duration (now 20 s), or raise --max-log-size")
     with pytest.raises(run.SizeError):
