@@ -414,12 +414,12 @@ def test_a_trial_whose_draw_asks_for_too_much_work_is_refused_as_run_refuses_it(
     refused, ran = by_dt["1e-09"], by_dt["0.001"]
     assert refused["status"] == "invalid" and "more than --max-work 1e+08" in refused["error"]
     assert ran["status"] == "completed"
-    # Each trial's own work, whatever the batch: ten trials of 10 s (about 1.03e6 robot-steps
-    # each, 1.3e6 as a batch of ten) under a limit of 1.2e6 all run.
-    spec = sweep.load(write(tmp_path, f"base: {CASE4}\ntrials: 20\nvary:\n  "
+    # Each trial's own work, whatever the batch: two trials of 10 s (about 1.03e6 robot-steps
+    # each, 1.06e6 as a batch of two) under a limit of 1.05e6 both run.
+    spec = sweep.load(write(tmp_path, f"base: {CASE4}\ntrials: 4\nvary:\n  "
                                       "simulation.duration: {grid: [1, 10]}\n", "ten.yaml"),
                       ["simulation.duration=1", "criteria.after=0.5", "simulation.log_rate=10"])
-    outcome = sweeprun.run(spec, tmp_path / "ten", max_work=1.2e6, batch_size=10, plots=False)
+    outcome = sweeprun.run(spec, tmp_path / "ten", max_work=1.05e6, batch_size=2, plots=False)
     assert {row["status"] for row in outcome.rows} == {"completed"}
 
 
