@@ -113,7 +113,8 @@ def test_scenarios_overrides_and_errors(case4):
     from escortctl.reports.validation import validate
 
     _, lines = validate(PAPER / "case-4.yaml", ["control.k1=-1"], False)
-    assert str(bad.value) == lines[0].text  # the command line's line
+    # the command line's line, in Python's words for what the caller set
+    assert str(bad.value) == lines[0].text.replace("(set with --set)", "(set by the overrides)")
     assert bad.value.issues[0].path == ("control", "k1")
     with pytest.raises(ec.ScenarioError) as typo:
         ec.load_scenario(ROOT / "tests" / "bad" / "71-h-kind-typo.yaml")

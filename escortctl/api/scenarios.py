@@ -201,7 +201,7 @@ class Scenario:
         Raises
         ------
         ScenarioError
-            When the result is invalid (the message says ``set with --set``).
+            When the result is invalid (the message says ``set by the overrides``).
         """
         loaded = self._loaded
         return Scenario._of(_said(_load(loaded.source, loaded.file,
@@ -228,13 +228,15 @@ class Scenario:
 
 def _load(source: bytes, file: str, overrides: Sequence[str], allow: bool) -> LoadedScenario:
     from escortctl.scenario import load_bytes
+    from escortctl.scenario.loader import PYTHON_WORDING
 
     def unplaced(issues: Sequence[Issue]) -> list[Issue]:
         # Positions in a YAML text of our own making would only mislead.
         return [Issue(i.path, i.message, i.file, None, None, i.warning) for i in issues]
 
     try:
-        loaded = load_bytes(source, file, overrides, allow_assumption_violations=allow)
+        loaded = load_bytes(source, file, overrides, allow_assumption_violations=allow,
+                            wording=PYTHON_WORDING)
     except ScenarioError as exc:
         if file != PYTHON:
             raise
@@ -265,7 +267,8 @@ def load_scenario(path: str | Path, overrides: Overrides | None = None, *,
         With every problem, as ``escortctl validate`` prints them.
     """
     from escortctl.scenario import load
+    from escortctl.scenario.loader import PYTHON_WORDING
 
     allow = allow_assumption_violations
-    return Scenario._of(_said(load(path, settings(overrides), allow_assumption_violations=allow),
-                              2), allow)
+    return Scenario._of(_said(load(path, settings(overrides), allow_assumption_violations=allow,
+                                   wording=PYTHON_WORDING), 2), allow)

@@ -22,7 +22,7 @@ import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from pydantic import BaseModel, ValidationError
@@ -53,8 +53,21 @@ class LoadedScenario:
     overrides: tuple[str, ...] = ()  # the --set settings applied on top of the file
 
 
+class Wording(NamedTuple):
+    """How messages name what the caller set: the command line's options, or Python's."""
+
+    overridden: str = "set with --set"  # said of an issue in a field an override set
+    allow: str = "--allow-assumption-violations to run anyway"  # said of Assumption 3's
+
+
+#: The command line's words, and the Python API's (escortctl.api.scenarios).
+CLI_WORDING = Wording()
+PYTHON_WORDING = Wording("set by the overrides", "allow_assumption_violations=True to run anyway")
+
+
 def load(path: str | Path, overrides: Sequence[str] = (), *,
-         allow_assumption_violations: bool = False) -> LoadedScenario:
+         allow_assumption_violations: bool = False, wording: Wording = CLI_WORDING,
+         ) -> LoadedScenario:
     """Read, validate and compile the scenario at ``path``; raise :class:`ScenarioError`."""
     from escortctl import files
 
@@ -71,12 +84,15 @@ def load(path: str | Path, overrides: Sequence[str] = (), *,
     except OSError as exc:
         raise ScenarioError([Issue((), f"cannot read the file: {exc.strerror or exc}", file)]
                             ) from None
-    return load_bytes(raw, file, overrides, allow_assumption_violations=allow_assumption_violations)
+    return load_bytes(raw, file, overrides, allow_assumption_violations=allow_assumption_violations,
+                      wording=wording)
 
 
 def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = (), *,
-               allow_assumption_violations: bool = False) -> LoadedScenario:
-    """Validate and compile scenario bytes; ``file`` names them in messages."""
+               allow_assumption_violations: bool = False, wording: Wording = CLI_WORDING,
+               ) -> LoadedScenario:
+    """Validate and compile scenario bytes; ``file`` names them in messages, ``wording`` what
+    the caller set."""
     if len(raw) > yamlio.MAX_FILE_BYTES:
         raise ScenarioError([Issue((), f"the file is larger than {yamlio.MAX_FILE_BYTES} bytes; "
                                    "this is not a scenario", file)])
@@ -87,7 +103,7 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
               column_offset: int = 0) -> Issue:
         shown = tuple(p for p in path if p != "<key>")
         if any(shown[: len(o)] == o for o in overridden):
-            return Issue(shown, message + " (set with --set)", file, None, None, warning)
+            return Issue(shown, f"{message} ({wording.overridden})", file, None, None, warning)
         line, column = doc.locate(path)
         if column is not None and column_offset:
             column += column_offset
@@ -124,8 +140,8 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
     degrees += [issue(path, message, warning=True) for path, message in _overlaps(problem)]
     if found and not allow_assumption_violations:
         raise ScenarioError(_sorted(
-            [Issue(i.path, i.message + " (--allow-assumption-violations to run anyway)",
-                   i.file, i.line, i.column) for i in found] + degrees))
+            [Issue(i.path, f"{i.message} ({wording.allow})", i.file, i.line, i.column)
+             for i in found] + degrees))
     return LoadedScenario(file, raw, scenario, problem, facts, _sorted(degrees + found),
                           tuple(overrides))
 
