@@ -319,8 +319,10 @@ def test_check_a_path_and_only_criteria_on_a_run(logged):
     assert ec.check(logged.log).message == ec.check(logged).message.replace(
         str(logged.log), str(logged.log))
     assert not ec.check(logged, {"criteria.radius": 1e-9}).passed
-    with pytest.raises(ValueError, match="only criteria"):
-        ec.check(logged, {"control.k1": 3})
+    for target in (logged, logged.log):  # said in Python's words, not --set's
+        with pytest.raises(ValueError, match=r"^control.k1=3: a run or a log is judged again "
+                                             r"with other criteria.\* only"):
+            ec.check(target, {"control.k1": 3})
     assert ec.check("nothing.txt").outcome == checking.ERROR
 
 

@@ -247,10 +247,18 @@ class Frames:
 
 
 def only_criteria(extra: Sequence[str]) -> None:
-    """On a run, as on a log, only ``criteria.*`` can be changed (a usage error otherwise)."""
-    from escortctl.reports.check import check_overrides
+    """On a run, as on a log, only ``criteria.*`` can be changed: ValueError otherwise, in
+    Python's words."""
+    from escortctl.reports.check import UsageError, check_overrides
 
-    check_overrides(["a run.mcap"], extra)
+    try:
+        check_overrides(["a run.mcap"], extra)
+    except UsageError:
+        wrong = next(t for t in extra if not t.split("=", 1)[0].strip().startswith("criteria.")
+                     or "=" not in t)
+        raise ValueError(f"{wrong}: a run or a log is judged again with other criteria.* "
+                         "only (e.g. {'criteria.radius': 0.02}); to change anything else, "
+                         "simulate scenario.with_overrides(...)") from None
 
 
 # ------------------------------------------------------------------------------ tables
