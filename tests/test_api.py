@@ -435,3 +435,17 @@ def test_a_batch_whose_contacts_overflow_the_list_gives_each_member_its_own(recw
         assert [(e.t, e.message, e.pair) for e in batched.events] == [
             (e.t, e.message, e.pair) for e in alone.events]
         assert any("more collisions after the first 50" in e.message for e in alone.events)
+
+
+def test_the_events_of_a_run_that_failed_before_its_first_sample_can_be_exported(tmp_path):
+    # Its log holds no samples, only the events that say why; export refused it.
+    log = tmp_path / "failed.mcap"
+    done = cli("run", "-q", str(PAPER / "case-4.yaml"), "--set", "control.k1=1e300", "-o",
+               str(log))
+    assert done.returncode == 1
+    text = ec.export(log, tmp_path / "events.csv", what="events").read_text()
+    assert text.startswith("t_s,level,message\n") and "non-finite" in text
+    shown = cli("export", str(log), "--what", "events", "-o", "-")
+    assert shown.returncode == 0 and shown.stdout == text
+    refused = cli("export", str(log), "-o", "-")  # its robots' table has nothing to hold
+    assert refused.returncode == 2 and "holds no samples" in refused.stderr

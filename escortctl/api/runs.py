@@ -13,7 +13,7 @@ way for both, as the recorder computes the log's convenience fields
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -321,7 +321,11 @@ def _target(run: Run, units: bool) -> tables.Table:
 
 
 def _events(run: Run, units: bool) -> tables.Table:
-    events = run.events
+    return events_table(run.events, units)
+
+
+def events_table(events: Sequence[Event], units: bool = False) -> tables.Table:
+    """The ``events`` table of ``events`` (a run's, or a log's that holds no samples)."""
     return tables.make("events", [
         ("t", "s", np.array([e.t for e in events], dtype=float)),
         ("level", "", np.array([e.level for e in events], dtype=str)),
@@ -402,8 +406,13 @@ def of_log(log: Log) -> Run:
 
 def _logged_events(log: Log) -> list[Event]:
     """The run's events from the log's summary record."""
+    return summary_events(log.summary)
+
+
+def summary_events(summary: Mapping[str, str]) -> list[Event]:
+    """The events of a log's summary record (none if it holds none, or is not readable)."""
     try:
-        items = json.loads(log.summary.get("events", "[]"))
+        items = json.loads(summary.get("events", "[]"))
         return [Event(float(e["t"]), str(e["level"]), str(e["message"]),
                       (int(e["pair"][0]), int(e["pair"][1])) if "pair" in e else None,
                       (float(e["where"][0]), float(e["where"][1])) if "where" in e else None)

@@ -150,9 +150,14 @@ def export(source: Run | str | Path, output: str | Path | None = None, *,
         A log that cannot be read.
     """
     from escortctl import files
-    from escortctl.api.runs import Run, read_log
+    from escortctl.api.runs import Run
 
-    run = source if isinstance(source, Run) else read_log(source)
+    if not isinstance(source, Run):  # a log: as escortctl export (a log of no samples too)
+        chosen, written = choose(Path(source), None if output is None else Path(output),
+                                 format, what)
+        write(Path(source), written, chosen, what)
+        return written
+    run = source
     destination = Path(output) if output is not None else None
     if run.log is not None and destination is not None:  # (said before the format, as -o)
         files.refuse_same_files([("the log", run.log)], [("-o", destination)])
@@ -198,9 +203,16 @@ def write(log: Path, output: Path, fmt: str, what: str) -> None:
     import sys
 
     from escortctl import files
-    from escortctl.api.runs import read_log
+    from escortctl.api.runs import events_table, read_log, summary_events
+    from escortctl.log.reader import EmptyLogError
 
-    data = encode(read_log(log).table(what, units=True), fmt)
+    try:
+        table = read_log(log).table(what, units=True)
+    except EmptyLogError as exc:  # a run that failed before its first sample: its events say why
+        if what != "events":
+            raise
+        table = events_table(summary_events(exc.summary), units=True)
+    data = encode(table, fmt)
     if output == STDOUT:
         sys.stdout.flush()
         sys.stdout.buffer.write(data)

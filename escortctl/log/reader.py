@@ -41,9 +41,11 @@ class LogError(Exception):
 class EmptyLogError(LogError):
     """A well-formed log of a run that ended before its first sample."""
 
-    def __init__(self, message: str, status: str, reason: str) -> None:
+    def __init__(self, message: str, status: str, reason: str,
+                 summary: dict[str, str] | None = None) -> None:
         super().__init__(message)
         self.status, self.reason = status, reason
+        self.summary = summary or {}  # the escortctl.summary record: its events explain it
 
 
 @dataclass(frozen=True)
@@ -202,7 +204,7 @@ def read(path: str | Path) -> Log:
                     status = metadata.get("status", "?")
                     reason = metadata.get("reason") or "no reason given"
                     raise EmptyLogError(f"{path}: the log holds no samples (run {status}: "
-                                        f"{reason})", status, reason)
+                                        f"{reason})", status, reason, extra)
                 raise LogError(f"{path}: no {logformat.STATE_TOPIC} channel: not an escortctl log")
             channel = next(c for c in summary.channels.values()
                            if c.topic == logformat.STATE_TOPIC)
