@@ -173,6 +173,7 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
     import escortctl.run as running
     from escortctl.engine import choose_engine
     from escortctl.engine import simulate as engine_simulate
+    from escortctl.engine.bodies import LISTED_CONTACTS
     from escortctl.evaluation.judged import Mission, judge
     from escortctl.evaluation.samples import Collector
 
@@ -193,8 +194,6 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
                              seeds=[s.problem.imperfections.seed for s in members])
     if result.status == "interrupted":
         raise KeyboardInterrupt
-    from escortctl.engine.bodies import LISTED_CONTACTS
-
     shared = result.contacts is not None and int(result.contacts.sum()) > LISTED_CONTACTS
     if len(members) > 1 and (result.status == "failed" or shared):
         # A non-finite state stops the whole batch, and the first LISTED_CONTACTS contacts are

@@ -165,8 +165,7 @@ def export(source: Run | str | Path, output: str | Path | None = None, *,
     if destination is None:
         if run.log is None:
             raise ValueError("export: give an output path for a run without a log")
-        destination = default_output(run.log, what, fmt)
-    if run.log is not None:
+        destination = default_output(run.log, what, fmt)  # (a link there to the log, even)
         files.refuse_same_files([("the log", run.log)], [("-o", destination)])
     data = encode(run.table(what, units=True), fmt)
     files.write_atomic(destination, data)
@@ -192,7 +191,9 @@ def choose(log: Path, output: Path | None, fmt: str | None, what: str) -> tuple[
         if chosen not in ("csv", "json"):
             raise ValueError(f"-o -: --format {chosen} is binary; give a file to write")
         return chosen, STDOUT
-    destination = output if output is not None else default_output(log, what, chosen)
+    if output is not None:
+        return chosen, output
+    destination = default_output(log, what, chosen)  # (a link there to the log, even)
     files.refuse_same_files([("the log", log)], [("-o", destination)])
     return chosen, destination
 

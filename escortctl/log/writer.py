@@ -187,18 +187,18 @@ class Recorder:
         # collector, which then walks every object of the process (pydantic, sympy, ...).
         collecting = gc.isenabled()
         gc.disable()
-        begun = [0]
+        written = [0]
         try:
-            self._write_block(frames, begun)
+            self._write_block(frames, written)
         except BaseException:
-            self.pending = frames[begun[0]:] + self.pending
+            self.pending = frames[written[0]:] + self.pending
             raise
         finally:
             if collecting:
                 gc.enable()
 
-    def _write_block(self, frames: list[Frame], begun: list[int]) -> None:
-        """Write ``frames``, counting in ``begun[0]`` those written."""
+    def _write_block(self, frames: list[Frame], written: list[int]) -> None:
+        """Write ``frames``, counting in ``written[0]`` those written."""
         g = self._geometry(frames)
         t_ns = [time_ns(frame.step, self.problem.dt) for frame in frames]
         if self.encoding == "protobuf":
@@ -225,7 +225,7 @@ class Recorder:
                 if cloud is not None:
                     self.cloud.log(cloud, log_time=t)
                 self.frames += 1
-                begun[0] += 1
+                written[0] += 1
 
     def _geometry(self, frames: list[Frame]) -> Geometry:
         """The convenience fields of every frame: the frames are the rows of one
