@@ -87,6 +87,13 @@ def test_overrides(case4_text):
     assert list(loaded.problem.initial_estimate) == [1.0, 2.0]
     (line,) = errors_of(case4_text, overrides=["control.k1=-4"])
     assert "control.k1: must be > 0" in line and "(set with --set)" in line
+    # A check across fields reported at a line the override did not touch names the
+    # override beside it: that line is fine as written.
+    duration, rate = errors_of(case4_text, overrides=["simulation.dt=0.0007"])
+    assert "s.yaml:37:13: simulation.duration:" in duration
+    assert "s.yaml:39:13: simulation.log_rate:" in rate
+    for line in (duration, rate):
+        assert line.endswith(" (with simulation.dt set with --set)")
     (line,) = errors_of(case4_text, overrides=["contrl.k1=1"])
     assert "unknown key 'contrl'; did you mean 'control'?" in line
     (line,) = errors_of(case4_text, overrides=["control.kk=1"])

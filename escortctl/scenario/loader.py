@@ -107,6 +107,12 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
         line, column = doc.locate(path)
         if column is not None and column_offset:
             column += column_offset
+        # A check across fields (duration and dt) reported at a line the override left as it
+        # was: the line is fine, the value set beside it is what collides.
+        beside = [o for o in overridden if len(o) == len(shown) and o[:-1] == shown[:-1]]
+        if shown and beside:
+            named = ", ".join(".".join(map(str, o)) for o in dict.fromkeys(beside))
+            message = f"{message} (with {named} {wording.overridden})"
         return Issue(shown, message, file, line, column, warning)
 
     params, issues = _evaluate_params(doc.data.get("params"), issue)
