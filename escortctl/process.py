@@ -46,6 +46,19 @@ def one_blas_thread() -> None:
         os.environ["OPENBLAS_NUM_THREADS"] = "1"
 
 
+def tolerant_streams() -> None:
+    """Let stdout say what its encoding cannot encode as escapes (``\\xfc``), as Python's own
+    stderr does, rather than end the command in a traceback: a scenario's description in
+    ``escortctl show`` or a file's name in a report, on a terminal or pipe whose encoding is
+    ASCII or Latin-1 (``PYTHONIOENCODING=ascii``, an old ``LANG``). UTF-8 ones are left as
+    they are (they encode everything)."""
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None and getattr(stream, "errors", None) == "strict":
+            with contextlib.suppress(ValueError, OSError):  # (a stream swapped for another)
+                reconfigure(errors="backslashreplace")
+
+
 def run_and_exit(app: Callable[[], Any]) -> NoReturn:
     """Run the command line ``app`` as the process (the console script, ``python -m
     escortctl``), then end the process without the interpreter's teardown.
@@ -66,6 +79,7 @@ def run_and_exit(app: Callable[[], Any]) -> NoReturn:
     import atexit
     import threading
 
+    tolerant_streams()
     if (sys.getprofile() is not None or sys.gettrace() is not None
             or threading.current_thread() is not threading.main_thread()):
         app()  # a profiler, coverage or a debugger (they report after), or not the program

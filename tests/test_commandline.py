@@ -130,6 +130,19 @@ def test_a_command_piped_into_a_reader_that_stops_ends_quietly(tmp_path):
     assert "Traceback" not in child.stderr.read().decode()
 
 
+def test_a_stdout_that_cannot_encode_the_text_gets_escapes_not_a_traceback():
+    import os
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "escortctl", "show", str(PAPER / "case-4.yaml"), "--set",
+         "description=Fahrt \U0001f680 \u00fcber"], capture_output=True,
+        env={**os.environ, "PYTHONIOENCODING": "ascii"})
+    assert done.returncode == 0 and b"Traceback" not in done.stderr
+    assert b"description: Fahrt \\U0001f680 \\xfcber\n" in done.stdout
+
+
 def test_under_a_profiler_the_command_exits_as_python_does_and_the_profile_is_written(tmp_path):
     import pstats
     import subprocess
