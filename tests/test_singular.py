@@ -24,6 +24,15 @@ SINGULAR = [
     ("t**1.5", 20, 2, 0.0, "`t` reaches 0 there, under sqrt, in a denominator"),
     ("sqrt(t - 2)", 20, 0, 0.0, "`t - 2` is negative there, under sqrt"),
     ("sqrt(5 - t) + 1/(t - 5)", 20, 0, 5.0, "`t - 5` reaches 0 there, in a denominator"),
+    # atan2's jumps: finite everywhere, and its exact velocity never sees them.
+    ("atan2(sin(0.5*t), cos(0.5*t))", 20, 0, 2 * math.pi,
+     "jumps between pi and -pi there, as `sin(0.5*t)` changes sign while `cos(0.5*t)` is "
+     "negative"),
+    ("3*atan2(t - 3.00012345, -1)", 20, 0, 3.00012345, "jumps between pi and -pi there"),
+    ("atan2(0, t - 5)", 20, 0, 5.0, "`atan2(0, t - 5)` jumps by pi through (0, 0) there, as "
+                                    "`t - 5` changes sign"),
+    ("atan2(t - 5, t - 5)", 20, 0, 5.0, "through (0, 0) there, as `t - 5` changes sign where "
+                                        "`t - 5` is 0"),
 ]
 
 
@@ -41,7 +50,11 @@ def test_a_singularity_is_found_with_its_time(text, duration, order, t, why):
 @pytest.mark.parametrize("text", [
     "5*sin(0.4*t - pi/8)", "3 - 0.7*tanh(-0.3*t)", "1/(t + 1)", "0.01/(1.001 + cos(t))",
     "log(2 + sin(t))", "sqrt(4 + cos(7*t))", "asin(t/100)", "abs(t - 3)", "min(t, 5)",
-    "1/(t - 40.5)", "2**t", "t**2", "atan2(1, t)"])
+    "1/(t - 40.5)", "2**t", "t**2", "atan2(1, t)",
+    # atan2 across its cut where x > 0, touching it without crossing, at the origin without
+    # crossing it, and beyond the run's end.
+    "atan2(t - 3, 1)", "atan2((t - 3)**2, -1)", "atan2(-(t - 3)**2, -1)", "atan2(0, (t - 5)**2)",
+    "atan2(sin(0.1*t), cos(0.1*t))"])
 def test_a_finite_trajectory_has_none(text):
     assert singular.first_failure(symbolic.derivatives(text).trees, 20.0) is None
 

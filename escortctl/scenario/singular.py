@@ -9,6 +9,10 @@ can fail puts a condition on a sub-expression g(t),
 - a negative integer power (a division): g != 0;
 - a fractional power with a positive exponent (``sqrt``): g >= 0; with a negative one: g > 0;
 - ``log``: g > 0; ``asin``, ``acos``: 1 - g^2 >= 0; ``tan``: cos(g) != 0;
+- ``atan2(y, x)``: y does not change sign where x < 0 (its branch cut, where it jumps
+  between pi and -pi), nor x where y = 0 (through the origin: atan2(0, x) is pi, then 0): a
+  position that jumps is finite at every sample, and its exact velocity,
+  (x y' - y x') / (x^2 + y^2), never sees the jump;
 
 and each condition is checked over [0, duration] on a dense grid, then between its points: a
 sign change of g is a zero, found by bisection; a local minimum of g (or |g|) is searched by
@@ -31,8 +35,8 @@ GRID = 200_001
 TOUCH = 1e-12
 #: The golden-section searches refined at most, the lowest local minima first.
 CANDIDATES = 4096
-#: What each kind of condition asks of g.
-NONZERO, POSITIVE, NONNEGATIVE = "nonzero", "positive", "nonnegative"
+#: What each kind of condition asks of g (``CUT``: of the pair (y, x) of an ``atan2``).
+NONZERO, POSITIVE, NONNEGATIVE, CUT = "nonzero", "positive", "nonnegative", "cut"
 
 
 @dataclass(frozen=True)
@@ -86,6 +90,8 @@ def conditions(tree: Tree) -> Iterator[Condition]:
                             f"so the argument of {node[1]} leaves [-1, 1]")
         elif kind == "fn" and node[1] == "tan":
             yield Condition(NONZERO, ["fn", "cos", node[2]], "where tan has a pole")
+        elif kind == "fn" and node[1] == "atan2":
+            yield Condition(CUT, node, "where atan2 jumps")  # (why: _cut_crossing's)
         if kind in ("add", "mul", "pow"):
             stack.extend(node[1:])
         elif kind == "fn":
@@ -133,6 +139,8 @@ def first_failure(trees: Sequence[Tree], duration: float, grid: int = GRID,
 def _first_failure(condition: Condition, times: np.ndarray) -> Failure | None:
     """The first time ``condition`` fails: at a point of the grid, at a sign change between
     two, or at a minimum between two that reaches the failure."""
+    if condition.kind == CUT:
+        return _cut_crossing(condition, times)
     g = compile_tree(condition.tree)
     values = g(times)
     kind = condition.kind
@@ -168,6 +176,46 @@ def _first_failure(condition: Condition, times: np.ndarray) -> Failure | None:
         best = Failure(dip, condition, "turns negative" if kind == NONNEGATIVE else "reaches 0",
                        exact=False)
     return best
+
+
+def _cut_crossing(condition: Condition, times: np.ndarray) -> Failure | None:
+    """The first time ``atan2(y, x)`` jumps: y changes sign (between two points, or at a
+    point where it is 0) where x < 0. A y that only touches 0 there (y = (t - 3)**2) turns
+    back without crossing the cut: no jump."""
+    y, x = compile_tree(condition.tree[2]), compile_tree(condition.tree[3])
+    ys, xs = y(times), x(times)
+    tol = TOUCH * max(float(np.max(np.abs(ys[np.isfinite(ys)]), initial=0.0)),
+                      np.finfo(float).tiny)
+    found: list[Failure] = []
+    # y crossing 0 where x < 0: across the cut.
+    named_y, named_x = text(condition.tree[2]), text(condition.tree[3])
+    for t0 in _sign_changes(y, times, ys):
+        if float(x(np.array([t0]))[0]) < 0:
+            why = f"as `{named_y}` changes sign while `{named_x}` is negative"
+            found.append(Failure(t0, Condition(CUT, condition.tree, why),
+                                 "jumps between pi and -pi"))
+            break
+    # x crossing 0 where y is 0: through the origin (atan2(0, x) is pi, then 0).
+    for t0 in _sign_changes(x, times, xs):
+        if abs(float(y(np.array([t0]))[0])) <= tol:
+            why = f"as `{named_x}` changes sign" + (
+                "" if condition.tree[2][0] == "num" else f" where `{named_y}` is 0")
+            found.append(Failure(t0, Condition(CUT, condition.tree, why),
+                                 "jumps by pi through (0, 0)"))
+            break
+    return min(found, key=lambda f: f.t) if found else None
+
+
+def _sign_changes(g: Callable[[np.ndarray], np.ndarray], times: np.ndarray,
+                  values: np.ndarray) -> Iterator[float]:
+    """The times where g changes sign, earliest first: between two points (bisected), or at
+    a point where it is 0 between two of opposite signs (a g that only touches 0 is not)."""
+    sign = np.sign(values)
+    between = np.flatnonzero(sign[:-1] * sign[1:] < 0)
+    at = np.flatnonzero((sign[1:-1] == 0) & (sign[:-2] * sign[2:] < 0)) + 1
+    for a, b in sorted([(float(times[k]), float(times[k + 1])) for k in between]
+                       + [(float(times[k]), float(times[k])) for k in at]):
+        yield a if a == b else _bisect(g, a, b)
 
 
 def _bisect(g: Callable[[np.ndarray], np.ndarray], a: float, b: float) -> float:

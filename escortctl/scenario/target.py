@@ -100,7 +100,8 @@ def _trajectory(section: Trajectory, params: Mapping[str, float], duration: floa
     problems: Problems = []
     if found:
         _, order, axis, failure = min(found, key=lambda f: f[:2])
-        problems.append(((axis,), f"the target's {ORDERS[order]} ({axis}) is not finite at "
+        what = "jumps" if failure.condition.kind == singular.CUT else "is not finite"
+        problems.append(((axis,), f"the target's {ORDERS[order]} ({axis}) {what} at "
                                   f"t = {failure.when} s: {failure.describe()} (the controller "
                                   "needs position, velocity and acceleration)"))
     return _motion(dx, dy), problems
