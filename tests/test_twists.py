@@ -1,5 +1,5 @@
 """Twisted states (issue 7): the cycle space of the graph, winding numbers of the edge errors,
-and the runs that end in a twisted equilibrium the paper's proof does not cover."""
+and the runs that end in a twisted equilibrium of the wrapped law (docs/twisted-states.md)."""
 
 from __future__ import annotations
 

@@ -234,7 +234,8 @@ class Twist:
         return (f"cycle {self.cycle} ({self.edges} robots): its edge errors sum to "
                 f"{self.winding:+d} {turns} at the end, so they cannot all reach 0 (one stays "
                 f">= {each:.3g} rad, {math.degrees(each):.0f} deg) although every e_i can be: "
-                "a twisted equilibrium outside the paper's proof (a tree graph has none)")
+                "a twisted equilibrium of the wrapped law (18), which the paper's proof, on "
+                "continuous bearings, does not reach (a tree graph has none)")
 
 
 def windings(moved: Motion, edge_i: np.ndarray, edge_j: np.ndarray, sample: int = -1,

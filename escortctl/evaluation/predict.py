@@ -24,10 +24,12 @@ moves at about gain * e0 while the estimator converges; when that exceeds the bo
 transient lasts until gain e0 exp(-gain t) falls below the margin left by the target's own
 speed: t = ln(gain e0 / (R (|w_d| - h0) - v_t)) / gain.
 
-Graph cycles: e_i = 0 for every robot does not imply phi_i - phi_j = delta_ij when the graph
-has independent cycles (|E| - n + 1 > 0): the edge errors' cycle-space part is invisible to the
-e_i, and with wrapped angles "twisted" states, whose edge errors around a cycle add up to a
-multiple of 2 pi, are equilibria too. A spanning tree keeps the argument valid.
+Graph cycles: with the edge errors wrapped (as escortctl's law wraps them,
+docs/twisted-states.md), e_i = 0 for every robot does not imply phi_i - phi_j = delta_ij when
+the graph has independent cycles (|E| - n + 1 > 0): "twisted" states, whose wrapped edge errors
+around a cycle add up to a nonzero multiple of 2 pi, are equilibria too. (On continuous
+bearings, as the paper reads (18), the errors around a cycle add up to 0 and e = 0 forces the
+formation.) A spanning tree keeps the argument valid either way.
 """
 
 from __future__ import annotations

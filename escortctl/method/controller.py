@@ -22,7 +22,9 @@ read 0 = 0), and the left side of (14) is r_i phi_i-dot (the paper prints x~_i^r
 
 **Spacing, (18).** e_i = sum_j a_ij (phi_i - phi_j - delta_ij). Each edge term is wrapped into
 [-pi, pi) *once* and added with opposite signs to its two robots (delta_ji = -delta_ij), so
-sum_i e_i = 0 exactly (the proof uses it). Raw atan2 differences jump by 2 pi each lap.
+sum_i e_i = 0 exactly (the proof uses it). Raw atan2 differences jump by 2 pi each lap. (The
+paper's (18) on continuous bearings, lifted over time, needs no wrap; on a graph with cycles
+only the wrapped reading has twisted equilibria: docs/twisted-states.md.)
 
 **Commands, (21)-(24).** With A_i = -k1 chi_i + Psi_i and B_i = R (w_d - h(e_i)) + Phi_i,
 

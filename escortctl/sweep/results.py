@@ -186,8 +186,9 @@ def _twist_section(rows: Sequence[dict[str, str]]) -> list[str]:
     lines = ["## Twisted states", "",
              "`twist` is the winding number q of the most twisted cycle of the graph at the "
              "end: the wrapped edge errors of (17) sum to 2 pi q around it. q != 0 is an "
-             "equilibrium the paper's proof does not cover, from which the spacing cannot be "
-             "met.", "",
+             "equilibrium of the wrapped law (18), which the paper's proof, on continuous "
+             "bearings, does not reach, and from which the spacing cannot be met "
+             "(docs/twisted-states.md).", "",
              f"Twisted at the end: {twisted} / {total} = {100 * twisted / total:.1f} % "
              f"(95 % interval {100 * low:.1f} - {100 * high:.1f} %). Of the {len(failed)} "
              f"trials whose spacing failed, {explained} were twisted.", "",
