@@ -97,7 +97,7 @@ def test_overrides(case4_text):
     (line,) = errors_of(case4_text, overrides=["contrl.k1=1"])
     assert "unknown key 'contrl'; did you mean 'control'?" in line
     (line,) = errors_of(case4_text, overrides=["control.kk=1"])
-    assert "allowed keys here: h, k1, k2, k3" in line
+    assert "allowed keys here: bearings, h, k1, k2, k3" in line
 
 
 def test_params_can_use_earlier_params(case4_text):

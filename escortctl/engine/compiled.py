@@ -57,6 +57,9 @@ def declines(problem: Problem) -> str:
     """Why the kernel does not cover ``problem`` ('' when it does), whatever is installed:
     the part of :func:`unavailable` that needs neither numba nor the kernel."""
     imp = problem.imperfections
+    if problem.gains.bearings != "wrapped":
+        return ("control.bearings: continuous runs on the numpy engine (the kernel wraps each "
+                "edge term of (18))")
     if (imp.target_noise and not imp.lossy_links
             and problem.n * int(np.count_nonzero(problem.links)) > disturbances.MOST_RESPONSES):
         return ("noisy target measurements by this many linked robots need the numpy engine "

@@ -43,7 +43,7 @@ from escortctl.engine.common import (
     check_finite,
     differentiator_step,
 )
-from escortctl.method import controller, unicycle
+from escortctl.method import bearings, controller, unicycle
 from escortctl.method.estimator import distributed_derivative
 from escortctl.method.network import Network
 from escortctl.problem import Problem
@@ -72,9 +72,15 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     limited = bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max))
     all_active = bool(topology.active.all())  # robots that failed (below) change it
     bearing_rate_sent = np.zeros((batch, n))
+    # control.bearings: continuous: lifted bearings and their slots (method.bearings); the
+    # robots' messages then carry their offsets psi_i - s_i in place of their bearings.
+    continuous = gains.bearings == "continuous"
+    lifted = controller.bearing(pose, estimate)
+    slots = topology.slots(lifted) if continuous else None
+    offsets = lifted - slots if slots is not None else None
     network = (Network(topology.directed, imp.delay_steps, imp.packet_loss, rng, {
         "estimate": estimate, "estimate_rate": estimate_rate,
-        "bearing": controller.bearing(pose, estimate), "bearing_rate": bearing_rate_sent})
+        "bearing": lifted if offsets is None else offsets, "bearing_rate": bearing_rate_sent})
         if imp.lossy_links else None)
 
     k = 0
@@ -83,7 +89,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
         try:
             for k in range(steps + 1):
                 t = k * dt
-                if run.fail_due(k):
+                changed = run.fail_due(k)
+                if changed:
                     all_active = bool(topology.active.all())
                     if network is not None:
                         network.links = topology.directed
@@ -95,6 +102,11 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                     noise = rng.normal((n, 3)) * np.array(
                         [imp.position_noise, imp.position_noise, imp.heading_noise])
                     measured_pose = pose + noise
+                if continuous:
+                    lifted = bearings.lift(lifted, controller.bearing(measured_pose, estimate))
+                    if changed:  # the graph in force, and maybe its spacings, changed
+                        slots = topology.slots(lifted)
+                    offsets = lifted - slots
                 measured_target = None  # every robot's measurement of the target, if needed
                 if imp.target_noise:
                     measured_target = target + imp.target_noise * rng.normal((n, 2))
@@ -103,7 +115,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 if network is not None:
                     held = network.exchange(k, {
                         "estimate": estimate, "estimate_rate": estimate_rate,
-                        "bearing": controller.bearing(measured_pose, estimate),
+                        "bearing": (controller.bearing(measured_pose, estimate)
+                                    if offsets is None else offsets),
                         "bearing_rate": bearing_rate_sent})
                     # Messages are time-stamped, and every value is brought forward over its age:
                     # bearings with the sender's rate, a neighbour's estimate with the receiver's
@@ -161,7 +174,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 direction = unicycle.heading(pose)
                 cmd = controller.commands(measured_pose, estimate, velocity, acceleration,
                                           topology.formation, gains, neighbours,
-                                          direction if measured_pose is pose else None)
+                                          direction if measured_pose is pose else None,
+                                          offsets)
                 check_finite(problem, t, pose, estimate, cmd, active)
                 v, w = cmd.v, cmd.w
                 if not all_active:

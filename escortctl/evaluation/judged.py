@@ -44,13 +44,14 @@ class Mission:
     angular_velocity: float  # w_d of (16)
     tolerances: Tolerances
     body_radius: np.ndarray | None = None  # (n,) m; None or zeros: points
+    bearings: str = "wrapped"  # control.bearings: how the law read (18)
 
     @classmethod
     def of(cls, problem: Problem) -> Mission:
         """The mission of a compiled scenario."""
         return cls(problem.name, problem.ids, problem.edges.i, problem.edges.j, problem.delta,
                    problem.gains.radius, problem.gains.angular_velocity, problem.tolerances,
-                   problem.body_radius)
+                   problem.body_radius, problem.gains.bearings)
 
     @property
     def bodies(self) -> bool:
@@ -198,5 +199,5 @@ def judge(samples: Samples, mission: Mission) -> Judged:
         samples.pose[-1, :, :2], mission.radius, mission.body_radius,
         None if samples.active is None else samples.active[-1])
     return Judged(mission, samples, measures, found, by_criterion, not_judged, unmeasured, q,
-                  twisted(basis, q, mission.ids),
+                  twisted(basis, q, mission.ids, mission.bearings == "continuous"),
                   [tuple(mission.ids[v] for v in group) for group in groups])

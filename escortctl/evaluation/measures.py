@@ -227,15 +227,20 @@ class Twist:
     cycle: str  # its robots, "r1-r2-...-r6"
     winding: int  # q: the edge errors around it sum to 2 pi q
     edges: int  # its length L; in a uniform twist every edge is off by 2 pi q / L
+    continuous: bool = False  # the law read (18) on continuous bearings: no equilibrium
 
     def __str__(self) -> str:
         each = 2 * math.pi * abs(self.winding) / self.edges
         turns = "turn" if abs(self.winding) == 1 else "turns"
-        return (f"cycle {self.cycle} ({self.edges} robots): its edge errors sum to "
+        lead = (f"cycle {self.cycle} ({self.edges} robots): its edge errors sum to "
                 f"{self.winding:+d} {turns} at the end, so they cannot all reach 0 (one stays "
-                f">= {each:.3g} rad, {math.degrees(each):.0f} deg) although every e_i can be: "
-                "a twisted equilibrium of the wrapped law (18), which the paper's proof, on "
-                "continuous bearings, does not reach (a tree graph has none)")
+                f">= {each:.3g} rad, {math.degrees(each):.0f} deg)")
+        if self.continuous:
+            return (f"{lead}: with control.bearings: continuous this is no equilibrium, the "
+                    "law unwinds it, and the run ended before it had")
+        return (f"{lead} although every e_i can be: a twisted equilibrium of the wrapped law "
+                "(18), which the paper's proof, on continuous bearings, does not reach (a tree "
+                "graph has none)")
 
 
 def windings(moved: Motion, edge_i: np.ndarray, edge_j: np.ndarray, sample: int = -1,
@@ -279,8 +284,10 @@ def twists(moved: Motion, ids: Sequence[str], edge_i: np.ndarray,
     return twisted(*windings(moved, edge_i, edge_j), ids)
 
 
-def twisted(basis: Cycles, q: np.ndarray, ids: Sequence[str]) -> list[Twist]:
-    """The cycles of ``basis`` whose winding number ``q`` is not zero, named by their robots."""
+def twisted(basis: Cycles, q: np.ndarray, ids: Sequence[str], continuous: bool = False,
+            ) -> list[Twist]:
+    """The cycles of ``basis`` whose winding number ``q`` is not zero, named by their robots
+    (``continuous``: of a run whose law read (18) on continuous bearings)."""
     out = []
     for k in np.flatnonzero(q != 0).tolist():
         nodes = basis.nodes_of(k)
@@ -289,7 +296,7 @@ def twisted(basis: Cycles, q: np.ndarray, ids: Sequence[str]) -> list[Twist]:
         names = [ids[v] for v in [*nodes, nodes[0]]]
         if len(nodes) > NAMED_UP_TO:
             names = [*names[:3], "...", *names[-2:]]
-        out.append(Twist("-".join(names), int(q[k]), len(nodes)))
+        out.append(Twist("-".join(names), int(q[k]), len(nodes), continuous))
     return out
 
 

@@ -260,7 +260,13 @@ def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = 
             f"above the bound {bound:.3g} m/s for about {lasts:.3g} s, while the estimator "
             "converges; start estimation.initial nearer the target or lower estimation.gain "
             "to stay inside Assumption 3"))
-    ahead = forecast(loaded) if use_forecast and p.edges.count else None
+    # The forecast's phase dynamics are the wrapped law's (evaluation.phase).
+    continuous = p.gains.bearings == "continuous"
+    ahead = forecast(loaded) if use_forecast and p.edges.count and not continuous else None
+    if continuous and use_forecast and p.edges.count:
+        out.append(Finding("settling", "spacing and angular velocity settling times", None, "",
+                           "not forecast", "info", "the forecast models the wrapped law; "
+                           "control.bearings: continuous runs the paper's reading of (18)"))
     if connectivity:
         lam2 = algebraic_connectivity(p.edges)
         slope = float(hfunction.derivative(p.gains.h_kind, p.gains.h_gain, np.array(0.0)))
@@ -350,6 +356,13 @@ def _settling_findings(loaded: LoadedScenario, ahead: Forecast | None,
 def _cycle_findings(p: Problem, ahead: Forecast | None) -> list[Finding]:
     """The graph's independent cycles, and whether this start ends twisted."""
     cycles = p.edges.count - p.n + 1
+    if cycles > 0 and p.gains.bearings == "continuous":
+        return [Finding("graph", "independent cycles |E| - n + 1", float(cycles), "",
+                        f"{p.edges.count} - {p.n} + 1", "ok",
+                        "control.bearings: continuous: e_i = 0 for every robot implies every "
+                        "spacing is met on a connected graph (no twisted equilibria); a start "
+                        "the wrapped law would hold twisted is unwound, robots passing one "
+                        "another on the circle")]
     if cycles <= 0:
         return [Finding("graph", "independent cycles |E| - n + 1", 0.0, "",
                         f"{p.edges.count} - {p.n} + 1", "ok",

@@ -137,7 +137,7 @@ class Log:
         problem = self.loaded(extra).problem
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
-                          problem.tolerances, problem.body_radius)
+                          problem.tolerances, problem.body_radius, problem.gains.bearings)
         return JudgedLog(self, judge(self.samples(problem.body_radius), mission))
 
 

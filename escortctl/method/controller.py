@@ -83,6 +83,7 @@ class Gains:
     k3: float
     h_kind: str
     h_gain: float  # h0
+    bearings: str = "wrapped"  # or "continuous": how (18) reads phi_i (method.bearings)
 
 
 @dataclass(frozen=True)
@@ -148,7 +149,8 @@ def bearing(pose: np.ndarray, estimate: np.ndarray) -> np.ndarray:
 def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
              acceleration: np.ndarray, formation: Formation, gains: Gains,
              neighbours: Neighbours | None = None,
-             heading: np.ndarray | None = None) -> Commands:
+             heading: np.ndarray | None = None,
+             offsets: np.ndarray | None = None) -> Commands:
     """v_i (23) and w_i (28) for poses ``(B, n, 3)`` and target estimates ``(B, n, 2)``.
 
     ``velocity`` and ``acceleration`` are the robots' estimates of the target's velocity and
@@ -157,6 +159,10 @@ def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
     end, and the e_i no longer sum to zero exactly); without, every robot sees its neighbours'
     current values. ``heading`` is :func:`~escortctl.method.unicycle.heading` of ``pose``
     when the caller has it (the numpy engine shares it with the robots' step).
+
+    ``offsets``: with ``control.bearings: continuous``, each robot's lifted bearing less its
+    slot, psi_i - s_i ``(B, n)`` (:mod:`escortctl.method.bearings`); e_i then sums their raw
+    differences, and ``neighbours`` carry the senders' offsets in place of their bearings.
 
     Vectors are held component-major, ``(2, B, n)``, and rotated with
     :func:`~escortctl.method.angles.frame` and :func:`~escortctl.method.angles.rotate`: for
@@ -176,7 +182,13 @@ def commands(pose: np.ndarray, estimate: np.ndarray, velocity: np.ndarray,
     psi = ux * cos_phi + uy * sin_phi  # (13)
     big_phi = uy * cos_phi - ux * sin_phi  # (14)
 
-    if neighbours is None:
+    if offsets is not None:  # continuous bearings: the raw differences of (18)
+        if neighbours is None:
+            e = formation.edge_sum(formation.differences(offsets))
+        else:
+            e = neighbours.links.sum_into_receivers(
+                offsets[:, neighbours.links.receiver] - neighbours.bearing)
+    elif neighbours is None:
         e = formation.edge_sum(wrap(formation.differences(phi) - formation.delta))  # (18)
     else:
         links = neighbours.links

@@ -264,6 +264,12 @@ class Control(Model):
     k2: Positive = Field(5.0, description="k2 of (28): heading-error gain")
     k3: Positive = Field(2.0, description="k3 of (28): weight of the radius error")
     h: HFunction = HFunction()
+    bearings: Literal["wrapped", "continuous"] = Field(
+        "wrapped", description="how e_i of (18) reads the bearings: wrapped: each edge term "
+        "wrapped into [-pi, pi) (the physical spacing error; graphs with cycles have twisted "
+        "equilibria); continuous: each bearing lifted over time and the raw differences "
+        "summed, as the paper's proof reads (18) (no twisted equilibria; the numpy engine; "
+        "docs/twisted-states.md)")
 
 
 class Velocity(Model):

@@ -1,0 +1,130 @@
+"""control.bearings: continuous, the paper's reading of (18) on lifted bearings
+(escortctl.method.bearings): no twisted equilibria, and the numpy engine runs it."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from escortctl import engine, scenario
+from escortctl import run as runner
+from escortctl.evaluation import predict as analysis
+from escortctl.method import bearings, graph
+from escortctl.method.angles import wrap
+from escortctl.reports import check
+
+from .conftest import PAPER, ROOT
+
+RING = ROOT / "scenarios" / "examples" / "ring-6.yaml"
+
+
+@st.composite
+def spaced_graphs(draw: st.DrawFn) -> tuple[graph.EdgeList, np.ndarray, np.ndarray]:
+    """A graph (cycles, several parts, lone robots), spacings consistent mod 2 pi (slots plus
+    whole turns) and two members' bearings."""
+    n = draw(st.integers(1, 8))
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)]
+    chosen = draw(st.lists(st.sampled_from(pairs), unique=True, max_size=len(pairs))
+                  ) if pairs else []
+    i = np.array([a for a, _ in chosen], dtype=int)
+    j = np.array([b for _, b in chosen], dtype=int)
+    angles = st.floats(-math.pi, math.pi, exclude_max=True)
+    slot = np.array(draw(st.lists(angles, min_size=n, max_size=n)))
+    turns = np.array(draw(st.lists(st.integers(-2, 2), min_size=len(chosen),
+                                   max_size=len(chosen))), dtype=float)
+    delta = slot[i] - slot[j] + 2 * math.pi * turns
+    bearing = np.array(draw(st.lists(angles, min_size=2 * n, max_size=2 * n))).reshape(2, n)
+    return graph.EdgeList(n, i, j, np.ones(len(chosen))), delta, bearing
+
+
+@given(spaced_graphs())
+def test_slots_start_the_trees_edges_at_their_wrapped_errors(case):
+    edges, delta, bearing = case
+    slots = bearings.slots(bearing, edges, delta)
+    offset = bearing - slots
+    error = offset[:, edges.i] - offset[:, edges.j]
+    tree = graph.cycles(edges).tree
+    wrapped = wrap(bearing[:, edges.i] - bearing[:, edges.j] - delta)
+    # The forest's edges start as the wrapped law sees them; every slot difference is the
+    # spacing mod 2 pi, so the formation the law drives to is the one asked for.
+    np.testing.assert_allclose(error[:, tree], wrapped[:, tree], atol=1e-12)
+    turns = (slots[:, edges.i] - slots[:, edges.j] - delta) / (2 * math.pi)
+    np.testing.assert_allclose(turns, np.rint(turns), atol=1e-9)
+
+
+def test_lifting_follows_a_bearing_round_every_lap():
+    truth = np.linspace(0.0, 25.0, 2_001)[:, None] * np.array([1.0, -0.7])  # both senses
+    lifted = wrap(truth[0])
+    for row in truth[1:]:
+        lifted = bearings.lift(lifted, wrap(row))
+    np.testing.assert_allclose(lifted, truth[-1], atol=1e-9)
+
+
+def _twisted_start(*extra: str) -> scenario.LoadedScenario:
+    """ring-6 on the circle with every edge a further 60 degrees off (winding +1: r1 and
+    r4, r2 and r5, r3 and r6 share a bearing), which the wrapped law keeps for ever
+    (tests/test_twists.py)."""
+    settings = []
+    for k in range(6):
+        phi = -2 * math.pi * 2 * k / 6 + 0.05 * (-1) ** k
+        settings += [f"robots.{k}.x={8 + 3 * math.cos(phi):.4f}",
+                     f"robots.{k}.y={3 * math.sin(phi):.4f}",
+                     f"robots.{k}.theta={phi + math.pi / 2:.4f}"]
+    return scenario.load(RING, [*settings, "estimation.initial=[8, 0]", "simulation.dt=0.002",
+                                "control.bearings=continuous", *extra])
+
+
+def test_continuous_bearings_unwind_a_twisted_ring_through_a_failure_and_lossy_links(
+        tmp_path: Path):
+    # The start the wrapped law holds twisted, r4 failing at 2 s (the survivors re-space to
+    # 72 degrees: new slots) and messages lost and late (offsets sent in place of bearings).
+    loaded = _twisted_start("simulation.duration=12", "criteria.after=10",
+                            "failures=[{robot: r4, at: 2.0}]",
+                            "disturbances={seed: 5, packet_loss: 0.1, delay: 0.02}")
+    assert engine.choose_engine(loaded.problem) == "numpy"
+    runner.run(loaded, tmp_path / "ring.mcap")
+    result = check.check_log(tmp_path / "ring.mcap")  # judged from the log, as check does
+    assert result.passed and not result.twists, result.message
+
+
+def test_a_run_cut_short_names_its_winding_as_no_equilibrium(tmp_path: Path):
+    outcome = runner.run(_twisted_start("simulation.duration=0.5", "criteria.after=0.2"),
+                         tmp_path / "short.mcap")
+    lines = [str(t) for t in outcome.judged.twists]
+    assert lines and "with control.bearings: continuous this is no equilibrium" in lines[0]
+
+
+def test_on_a_tree_the_two_readings_run_alike_and_the_kernel_declines_continuous():
+    def case4(law: str) -> scenario.LoadedScenario:
+        return scenario.load(PAPER / "case-4.yaml", ["simulation.duration=3",
+                                                    "criteria.after=2",
+                                                    f"control.bearings={law}"])
+
+    continuous = case4("continuous").problem
+    with pytest.raises(engine.EngineUnavailableError,
+                       match=r"control\.bearings: continuous runs on"):
+        engine.simulate(continuous, engine="compiled")
+    assert engine.choose_engine(continuous) == "numpy"
+
+    def poses(problem) -> np.ndarray:
+        frames: list[np.ndarray] = []
+        engine.simulate(problem, engine="numpy",
+                        on_frame=lambda f: frames.append(f.pose[0].copy()))
+        return np.array(frames)
+
+    # A path: every edge is on the tree, and no edge error passes pi in case 4.
+    np.testing.assert_allclose(poses(continuous), poses(case4("wrapped").problem), rtol=0,
+                               atol=1e-9)
+
+
+def test_analyze_says_a_ring_with_continuous_bearings_has_no_twisted_equilibria():
+    findings = analysis.analyze(_twisted_start(), commands=False)
+    cycles = next(f for f in findings if f.quantity == "independent cycles |E| - n + 1")
+    assert cycles.verdict == "ok" and "no twisted equilibria" in cycles.note
+    assert not any(f.quantity.startswith("this start") for f in findings)
+    assert any(f.formula == "not forecast" for f in findings)
