@@ -464,6 +464,9 @@ SAME_FILES = [
      lambda a: (a("sw.yaml", "out/results.csv"), ["sweep", "sw.yaml", "-o", "out"])[1], 2),
     ("sweep -o, the base scenario", "s.yaml",
      lambda a: (a("s.yaml", "out/summary.md"), ["sweep", "sw.yaml", "-o", "out"])[1], 2),
+    ("sweep -o, a plot", "s.yaml",
+     lambda a: (a("s.yaml", "out/settling-radius.png"), ["sweep", "sw.yaml", "-o", "out"])[1],
+     2),
     ("sweep -o, the folder", "sw.yaml", lambda a: ["sweep", "sw.yaml", "-o", a("sw.yaml", "d")],
      1),
 ]

@@ -354,7 +354,7 @@ def _parameter_plot(v: Variation, rows: Sequence[dict[str, str]], folder: Path) 
     bottom.set_xlabel(v.path)
     if labels:
         bottom.set_xticks(centres, labels)
-    return _save(fig, folder / f"success-{v.path.replace('.', '-')}.png")
+    return _save(fig, folder / success_name(v.path))
 
 
 def _settling_against(ax: Any, rows: Sequence[dict[str, str]], x: np.ndarray,
@@ -437,6 +437,17 @@ def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Pat
         ax.grid(alpha=0.3)
         written.append(_save(fig, folder / f"settling-{c}.png"))
     return written
+
+
+def success_name(path: str) -> str:
+    """The success plot of a varied path: ``success-control-k1.png``."""
+    return f"success-{path.replace('.', '-')}.png"
+
+
+def plot_names(sweep: Sweep) -> list[str]:
+    """Every plot a sweep may write, by name (for the outputs checked before it runs)."""
+    return ([success_name(v.path) for v in sweep.variations] + ["twist.png"]
+            + [f"settling-{c}.png" for c in CRITERIA])
 
 
 def _save(fig: Any, path: Path) -> Path:

@@ -42,10 +42,11 @@ def check_options(keep_logs: str, resume: bool, overwrite: bool) -> None:
                                "sweep in the folder, --overwrite starts it again)")
 
 
-def outputs(folder: Path) -> list[tuple[str, Path]]:
-    """The files of a sweep folder whose names are fixed (plots and logs are named after
-    the sweep's variations and trials)."""
-    return [("the output", folder / name) for name in (MANIFEST, RESULTS, SUMMARY)]
+def outputs(folder: Path, sweep: spec.Sweep | None = None) -> list[tuple[str, Path]]:
+    """The files of a sweep folder whose names are fixed, and with ``sweep`` its plots (named
+    after its variations; its logs after its trials)."""
+    names = [MANIFEST, RESULTS, SUMMARY, *(results.plot_names(sweep) if sweep else [])]
+    return [("the output", folder / name) for name in names]
 
 
 def clear(folder: Path) -> None:
@@ -93,7 +94,7 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
     check_options(keep_logs, resume, overwrite)
     files.refuse_same_files([("the sweep file", Path(sweep.file)),
                              ("its base scenario", Path(sweep.base_file))],
-                            [("-o", folder), *outputs(folder)])
+                            [("-o", folder), *outputs(folder, sweep)])
     columns = spec.columns(sweep)
     written = ResultsFile(folder / RESULTS, columns)
     manifest = {"sweep": str(sweep.file), "fingerprint": sweep.fingerprint,
