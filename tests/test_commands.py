@@ -140,6 +140,8 @@ def test_a_baseline_gate_never_waves_through_what_it_cannot_compare(tmp_path):
     for bad, said in [({"case": []}, "targets.case: expected a mapping of criteria"),
                       ({"case": {"radius r1": {"passed": "yes", "settling_time": 1}}},
                        "targets.case.radius r1: expected {passed: true or false"),
+                      ({"case": {"radius r1": {"passed": True}}},  # (a KeyError once)
+                       "targets.case.radius r1: expected {passed: true or false, settling_time"),
                       ({"case": {"radius r1": {"passed": True, "settling_time": "soon"}}},
                        'settling_time: expected a number of seconds >= 0 or null, got "soon"'),
                       ({"case": {"radius r1": {"passed": True, "settling_time": float("nan")}}},

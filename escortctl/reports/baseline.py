@@ -68,7 +68,8 @@ def read(path: Path) -> dict[str, Any]:
             raise ValueError(f"{path}: targets.{target}: expected a mapping of criteria")
         for name, entry in criteria.items():
             where = f"{path}: targets.{target}.{name}"
-            if not isinstance(entry, dict) or not isinstance(entry.get("passed"), bool):
+            if (not isinstance(entry, dict) or not isinstance(entry.get("passed"), bool)
+                    or "settling_time" not in entry):
                 raise ValueError(f"{where}: expected {{passed: true or false, settling_time: "
                                  f"s or null}}")
             time = entry.get("settling_time")
