@@ -221,6 +221,16 @@ def test_the_dask_executor_gives_the_same_rows(mixed, tmp_path):
     assert outcome.rows == rows_of(folder)
 
 
+def test_a_scheduler_that_is_not_an_address_is_refused_before_anything_is_written(
+        mixed, tmp_path):
+    pytest.importorskip("distributed")
+    spec, _, _ = mixed
+    with pytest.raises(files.UsageError, match="--scheduler notanaddress: not a scheduler's "
+                                               "address .*missing port"):
+        sweeprun.run(spec, tmp_path / "out", scheduler="notanaddress")
+    assert not (tmp_path / "out").exists()
+
+
 def test_an_interrupted_sweep_keeps_its_rows_and_resumes(mixed, tmp_path):
     spec, folder, _ = mixed
     out = tmp_path / "resumed"

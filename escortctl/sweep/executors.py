@@ -78,6 +78,25 @@ def run_in_processes(jobs: Sequence[BatchJob], workers: int,
             raise
 
 
+def check_scheduler(address: str) -> None:
+    """Raise :class:`escortctl.files.UsageError` when ``address`` is not a scheduler's address
+    as Dask parses it (``tcp://host:8786``, ``host:8786``), before a sweep writes anything.
+    Without Dask, :func:`run_on_dask` says what to install."""
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+    except ImportError:
+        return
+    try:
+        scheme, location = parse_address(address)
+        if scheme in ("tcp", "tls"):
+            parse_host_port(location)
+    except ValueError as exc:
+        from escortctl import files
+
+        raise files.UsageError(f"--scheduler {address}: not a scheduler's address ({exc}); "
+                               "give one such as tcp://host:8786") from None
+
+
 def run_on_dask(jobs: Sequence[BatchJob], scheduler: str,
                 on_rows: Callable[[Rows], None]) -> None:
     """A running Dask distributed scheduler, e.g. ``tcp://host:8786`` (extra ``dask``).

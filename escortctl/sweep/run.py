@@ -32,9 +32,14 @@ class SweepError(RuntimeError):
     work)."""
 
 
-def check_options(keep_logs: str, resume: bool, overwrite: bool) -> None:
+def check_options(keep_logs: str, resume: bool, overwrite: bool,
+                  scheduler: str | None = None) -> None:
     """Raise :class:`escortctl.files.UsageError` for options that are not choices or do not
-    fit together."""
+    fit together, or a ``scheduler`` that is not an address."""
+    if scheduler:
+        from escortctl.sweep import executors
+
+        executors.check_scheduler(scheduler)
     if keep_logs not in KEEP:
         raise files.UsageError(f"--keep-logs {keep_logs}: choose one of {', '.join(KEEP)}")
     if resume and overwrite:
@@ -91,7 +96,7 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
     """
     import escortctl.run
 
-    check_options(keep_logs, resume, overwrite)
+    check_options(keep_logs, resume, overwrite, scheduler)
     files.refuse_same_files([("the sweep file", Path(sweep.file)),
                              ("its base scenario", Path(sweep.base_file))],
                             [("-o", folder), *outputs(folder, sweep)])
