@@ -225,8 +225,8 @@ def test_a_scheduler_that_is_not_an_address_is_refused_before_anything_is_writte
         mixed, tmp_path):
     pytest.importorskip("distributed")
     spec, _, _ = mixed
-    with pytest.raises(files.UsageError, match="--scheduler notanaddress: not a scheduler's "
-                                               "address .*missing port"):
+    with pytest.raises(files.UsageError, match=r"--scheduler notanaddress: not a scheduler's "
+                                                "address .*missing port"):
         sweeprun.run(spec, tmp_path / "out", scheduler="notanaddress")
     assert not (tmp_path / "out").exists()
 
