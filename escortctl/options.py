@@ -112,7 +112,8 @@ ExportOutputOption = Annotated[Path | None, typer.Option(
     "<log name>-<what>.<format>).")]
 TableFormatOption = Annotated[str | None, typer.Option(
     "--format", metavar="csv|parquet|npz|json", help="Default: from -o's suffix (csv "
-    "without one; another suffix is refused); parquet needs pyarrow (extra escortctl[data]).")]
+    "without one; a suffix that is no format, or another format's, is refused); parquet "
+    "needs pyarrow (extra escortctl[data]).")]
 WhatOption = Annotated[str, typer.Option(
     "--what", metavar="robots|edges|target|events|summary", help="One row per (t, robot), "
     "(t, edge), t (the target and the smallest gap), event, or criterion and subject.")]

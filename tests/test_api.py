@@ -409,6 +409,10 @@ def test_an_export_name_of_another_format_is_refused(logged, tmp_path):
         ec.export(logged, mine)
     assert mine.read_text() == "mine"
     assert ec.export(logged, tmp_path / "x.xlsx", format="csv").read_text().startswith("t")
+    # A suffix of another format than the one given: JSON was written into x.csv.
+    with pytest.raises(ValueError, match=r"x\.csv: the format json given for a \.csv file"):
+        ec.export(logged, tmp_path / "x.csv", format="json")
+    assert not (tmp_path / "x.csv").exists()
     assert ec.export(logged, tmp_path / "plain").read_text().startswith("t")  # no suffix: csv
     with pytest.raises(ValueError,
                        match="is the same file as the log"):

@@ -44,11 +44,15 @@ STDOUT = Path("-")
 def format_of(path: Path | None, given: str | None) -> str:
     """The format: ``given``, else the suffix of ``path`` (csv without one); ValueError for a
     suffix of another format (``x.xlsx`` was written as CSV under that name)."""
+    suffix = path.suffix.lstrip(".").lower() if path is not None else ""
     if given is not None:
         if given not in FORMATS:
             raise ValueError(f"--format {given}: choose one of {', '.join(FORMATS)}")
+        if suffix in FORMATS and suffix != given and path != STDOUT:
+            # (another suffix, data.txt, is the caller's choice with the format given)
+            raise ValueError(f"{path}: the format {given} given for a .{suffix} file; name "
+                             f"it .{given}, or leave the format out (--format / format=)")
         return given
-    suffix = path.suffix.lstrip(".").lower() if path is not None else ""
     if suffix and suffix not in FORMATS and path != STDOUT:
         raise ValueError(f"{path}: .{suffix} is not a format export writes; name the file "
                          f".csv, .parquet, .npz or .json, or give the format "
