@@ -330,16 +330,17 @@ def animate_command(
 ) -> None:
     """Animate the trajectories of a log: robots, fading trails, target, circle, estimates.
 
-    Exit 0 on success, 1 on a bad option or unwritable output, 2 on a usage error (-o the log
-    itself) or when the log cannot be read.
+    Exit 0 on success, 1 on an unwritable output (or .mp4 without ffmpeg), 2 on a usage error
+    (-o the log itself, not .gif or .mp4) or when the log cannot be read.
     """
     from escortctl.log import reader
     from escortctl.reports import animation
 
     target = output or animation.default_output(log)
     terminal.distinct([("the log", log)], [("-o" if output else "the animation", target)])
-    with (terminal.reading_log_writing(target, "the animation"),
+    with (terminal.usage_errors(), terminal.reading_log_writing(target, "the animation"),
           terminal.exit_on(animation.AnimationError, 1)):
+        animation.check_output(target)  # (before the log is read)
         data = reader.read(log)
         total = animation.plan(data, target, speed, make_folder=output is None)
         with terminal.progress("frames", total, not quiet and sys.stderr.isatty()) as update:

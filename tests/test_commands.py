@@ -213,10 +213,11 @@ def test_option_rules(tmp_path):
     assert plot.choose_panels(["radius,spacing", "inputs"], "svg") == (
         "radius", "spacing", "inputs")
     assert plot.choose_panels(None, "png") == plot.panels()
-    with pytest.raises(ValueError, match="unknown panel 'nope'; choose from trajectories, "
+    with pytest.raises(ValueError, match="--panels nope: not a panel; choose from trajectories, "
                                          "radius, angular-velocity"):
         plot.choose_panels(["nope"], "png")
-    with pytest.raises(ValueError, match="unknown format 'bmp'; choose from png, svg, pdf"):
+    with pytest.raises(ValueError, match="--format bmp: not a figure format; choose from png, "
+                                         "svg, pdf"):
         plot.choose_panels(None, "bmp")
     assert comparison.labels(Path("x/a.mcap"), Path("y/b.mcap"), None) == ["a", "b"]
     assert comparison.labels(Path("x/a.mcap"), Path("y/a.mcap"), None) == ["A", "B"]
@@ -269,8 +270,10 @@ USAGE = [
                                                  "one of failed, all, none"),
     (["sweep", "x.yaml", "--resume", "--overwrite"], "escortctl sweep: --resume and "
                                                      "--overwrite: choose one"),
-    (["plot", "x.mcap", "--panels", "nope"], "escortctl plot: unknown panel 'nope'; choose "
-                                             "from trajectories"),
+    (["plot", "x.mcap", "--panels", "nope"], "escortctl plot: --panels nope: not a panel; "
+                                             "choose from trajectories"),
+    (["animate", "x.mcap", "-o", "a.avi"], "escortctl animate: -o a.avi: the file must end in "
+                                           ".gif or .mp4"),
     (["compare", "a.mcap"], "escortctl compare: missing argument LOG_B"),
     (["compare", "a.mcap", "b.mcap", "--label", "one"], "escortctl compare: give --label "
                                                         "twice"),

@@ -160,8 +160,8 @@ def test_bad_input_is_one_line(logs, tmp_path):
     # An output that cannot be written exits 1; a usage error (a bad option) exits 2.
     for args, reason, code in (([], "cannot write the comparison", 1),
                                (["--label", "x"], "give --label twice", 2),
-                               (["--panels", "nope"], "unknown panel 'nope'", 2),
-                               (["--format", "bmp"], "unknown format 'bmp'", 2)):
+                               (["--panels", "nope"], "--panels nope: not a panel", 2),
+                               (["--format", "bmp"], "--format bmp: not a figure format", 2)):
         done = cli("compare", str(logs / "a.mcap"), str(logs / "b.mcap"), "-o", str(occupied),
                    *args)
         lines = done.stderr.strip().splitlines()

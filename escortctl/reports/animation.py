@@ -254,13 +254,20 @@ def _write(scene: Scene, indices: np.ndarray, stream: GifStream | Mp4Stream,
     stream.close()
 
 
+def check_output(output: Path) -> None:
+    """Raise :class:`escortctl.files.UsageError` when ``output`` is not a .gif or .mp4 name."""
+    if output.suffix.lower() not in (".gif", ".mp4"):
+        from escortctl import files
+
+        raise files.UsageError(f"-o {output}: the file must end in .gif or .mp4")
+
+
 def animate(log: Log, output: Path, *, speed: float = 2.0, fps: int = FPS,
             on_progress: Callable[[int, int], None] | None = None) -> Path:
     """Render the animation of ``log`` to ``output`` (.gif, or .mp4 with ffmpeg), through a
     hidden temporary file renamed into place when complete."""
     suffix = output.suffix.lower()
-    if suffix not in (".gif", ".mp4"):
-        raise AnimationError(f"{output}: the file must end in .gif or .mp4")
+    check_output(output)
     if suffix == ".mp4" and shutil.which("ffmpeg") is None:
         raise AnimationError(f"{output}: MP4 needs ffmpeg, which is not on this machine; "
                              "write a .gif instead")

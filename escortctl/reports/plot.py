@@ -54,9 +54,9 @@ def choose_panels(asked: Sequence[str] | None, fmt: str) -> tuple[str, ...]:
         or every
     unknown = [p for p in chosen if p not in every]
     if unknown:
-        raise ValueError(f"unknown panel {unknown[0]!r}; choose from {', '.join(every)}")
+        raise ValueError(f"--panels {unknown[0]}: not a panel; choose from {', '.join(every)}")
     if fmt not in FORMATS:
-        raise ValueError(f"unknown format {fmt!r}; choose from png, svg, pdf")
+        raise ValueError(f"--format {fmt}: not a figure format; choose from png, svg, pdf")
     return chosen
 
 
