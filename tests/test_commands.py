@@ -91,7 +91,7 @@ def test_log_size_limits(case4, tmp_path):
 def _result(outcome: str = check.PASS, settled: float | None = 2.0, passed: bool = True,
             ) -> check.TargetResult:
     verdicts = [Verdict("radius", "r1", 0.01 if passed else 0.2, 0.01, settled, 0.05)]
-    message = "t.mcap: all 1 criteria met" if outcome == check.PASS else "t.mcap: failed"
+    message = "t.mcap: the 1 criterion met" if outcome == check.PASS else "t.mcap: failed"
     return check.TargetResult("t.mcap", outcome, message, Path("t.mcap"), "case", "completed",
                               1.0, verdicts)
 
@@ -157,7 +157,7 @@ def test_check_text_lines():
     assert [line.error for line in lines] == [False] * 4
     assert lines[0].text == "== t.mcap (log t.mcap, run completed, criteria after 1 s)"
     assert lines[2].text.split() == ["radius", "r1", "0.01", "2.00", "s", "0.05", "PASS", "(m)"]
-    assert lines[-1].text == "PASS t.mcap: all 1 criteria met"
+    assert lines[-1].text == "PASS t.mcap: the 1 criterion met"
     unreadable = check.TargetResult("x.mcap", check.ERROR, "x.mcap: no such file")
     assert check.text_lines(unreadable) == [Line("ERROR x.mcap: no such file", error=True)]
     everything = [_result(), _result(check.FAIL), unreadable]

@@ -157,7 +157,8 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
     elif not verdicts:
         result.message = f"{name}: no criteria to check (add criteria: to the scenario)"
     else:
-        result.message = f"{name}: all {len(verdicts)} criteria met"
+        result.message = (f"{name}: the 1 criterion met" if len(verdicts) == 1
+                          else f"{name}: all {len(verdicts)} criteria met")
     return result
 
 

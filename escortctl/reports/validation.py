@@ -38,7 +38,9 @@ def validate(file: Path, settings: Sequence[str], allow_assumption_violations: b
             lines.append(Line(f"{file}: warning: {f.topic}: {f.quantity}{value}{note} "
                               "(escortctl analyze for the rest)", error=True))
     p, facts = loaded.problem, loaded.facts
-    lines.append(Line(f"{file}: valid ({p.n} robots, {p.edges.count} edges, smallest eigenvalue "
+    robots = "1 robot" if p.n == 1 else f"{p.n} robots"
+    edges = "1 edge" if p.edges.count == 1 else f"{p.edges.count} edges"
+    lines.append(Line(f"{file}: valid ({robots}, {edges}, smallest eigenvalue "
                       f"of H = {facts.smallest_eigenvalue:.4g}, peak target speed "
                       f"{facts.peak_target_speed:.4g} m/s)"))
     return True, lines

@@ -148,7 +148,7 @@ def check(text: str, names: Mapping[str, float] | None = None, *, allow_time: bo
             elif node.id in FUNCTIONS:
                 pass  # checked at the call; a bare function name is caught below
             elif node.id not in CONSTANTS and node.id not in names:
-                known = ["pi", "e", *([TIME] if allow_time else []), *names]
+                known = [*CONSTANTS, *([TIME] if allow_time else []), *names]
                 raise _fail(text, node, f"unknown name{_did_you_mean(node.id, known)}; "
                             f"allowed names are {', '.join(known)} (define others in params)")
         elif isinstance(node, ast.Call):

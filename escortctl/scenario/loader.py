@@ -172,8 +172,10 @@ def _overlaps(problem: Problem) -> list[tuple[FieldPath, str]]:
                     f"overlapping: centres {apart:.3g} m apart, radii {radius[i]:g} + "
                     f"{radius[j]:g} (a collision at t = 0)"))
     if len(pairs) > OVERLAPS_LISTED:
-        out.append((("robots",), f"{len(pairs) - OVERLAPS_LISTED} more pairs of robots start "
-                    f"overlapping"))
+        more = len(pairs) - OVERLAPS_LISTED
+        # (at the last named pair's robot, so that it is said after the pairs it follows)
+        out.append((out[-1][0], "1 more pair of robots starts overlapping" if more == 1
+                    else f"{more} more pairs of robots start overlapping"))
     return out
 
 
@@ -293,7 +295,7 @@ def _evaluate_params(raw: Any, issue: Any) -> tuple[dict[str, float], list[Issue
         if not isinstance(name, str) or not _IDENTIFIER.match(name):
             issues.append(issue(path, "a param name must be an identifier (letters, digits, _)"))
         elif name in _RESERVED:
-            issues.append(issue(path, f"{name!r} is reserved (t, pi, e and function names); "
+            issues.append(issue(path, f"{name!r} is reserved (t, pi, e, deg and function names); "
                                 "choose another name"))
         else:
             early = _not_yet_defined(name, raw, params, issue)

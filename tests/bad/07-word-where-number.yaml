@@ -1,4 +1,4 @@
-# expect: 27: control.k1: `five`: unknown name; allowed names are pi, e, speed
+# expect: 27: control.k1: `five`: unknown name; allowed names are pi, e, deg, speed
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

@@ -1,4 +1,4 @@
-# expect: 8: params.pi: 'pi' is reserved (t, pi, e and function names); choose another name
+# expect: 8: params.pi: 'pi' is reserved (t, pi, e, deg and function names); choose another name
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >

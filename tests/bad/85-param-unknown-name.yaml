@@ -1,4 +1,4 @@
-# expect: 7: params.speed: `scale`: unknown name; allowed names are pi, e
+# expect: 7: params.speed: `scale`: unknown name; allowed names are pi, e, deg
 # yaml-language-server: $schema=../../schemas/scenario.schema.json
 name: paper-case-4
 description: >
