@@ -121,6 +121,23 @@ def test_a_window_limits_every_panel(logs):
     assert "1 - 2.4 s" in ax.get_title()
 
 
+def test_a_window_zooms_the_angular_velocity_and_notes_settling_left_of_the_legend(logs):
+    judged = logs["star"].judged()
+    mission = judged.judged.mission
+    w_d, band = mission.angular_velocity, mission.tolerances.get("angular_velocity")
+    whole = plot.draw("angular-velocity", judged, figure.options()).axes[0].get_ylim()
+    (ax,) = plot.draw("angular-velocity", judged, figure.options(window="3.5:")).axes
+    low, high = ax.get_ylim()
+    # Over the run the panel reaches 1.5 |w_d| round w_d; in a late window about the band,
+    # or the settled robots would be a flat line.
+    assert whole[1] - whole[0] >= 3 * abs(w_d)
+    assert low <= w_d - band and high >= w_d + band and high - low < 3 * abs(w_d)
+    # A settling time outside the window is a note in the upper left: the legend is right.
+    (ax,) = plot.draw("radius", judged, figure.options(window="3.5:")).axes
+    (note,) = [t for t in ax.texts if "(before the window)" in t.get_text()]
+    assert note.get_position()[0] < 0.5 and note.get_ha() == "left"
+
+
 def test_snapshots_draw_the_formation_at_each_time(logs):
     options = figure.options(snapshots="0,2")
     (ax,) = plot.draw("trajectories", logs["star"].judged(), options).axes

@@ -66,7 +66,7 @@ def _alone(ctx: JudgedLog, options: FigureOptions | None = None) -> list[Run]:
 
 def _mark_settling(ax: Axes, runs: Sequence[Run], criterion: str) -> None:
     """Each run's settling time of ``criterion``: a vertical line inside the window (in the
-    run's colour in an overlay), else a note of when it settled."""
+    run's colour in an overlay), else a note of when it settled, in the upper left corner."""
     for slot, run in enumerate(runs):
         ctx, y = run.ctx, 0.97 - 0.08 * slot
         if _tolerance(ctx, criterion) is None:
@@ -82,7 +82,8 @@ def _mark_settling(ax: Axes, runs: Sequence[Run], criterion: str) -> None:
             continue
         text = ("never settles" if settle is None else f"settled {settle:.2f} s "
                 + ("(before the window)" if settle < t[0] else "(after the window)"))
-        ax.text(0.99, y, run.tag(text), transform=ax.transAxes, ha="right", va="top",
+        # (upper left: the legends sit to the right)
+        ax.text(0.01, y, run.tag(text), transform=ax.transAxes, ha="left", va="top",
                 color="tab:red" if settle is None else color, fontsize="x-small")
 
 
@@ -160,12 +161,24 @@ def angular_velocity(ax: Axes, runs: Sequence[Run]) -> None:
     _reference(ax, runs, "$w_d$", lambda c: c.judged.mission.angular_velocity,
                lambda c: _tolerance(c, "angular_velocity"))
     limits = [_robust_limits(r.ctx.judged.measures.bearing_rate[r.span],
-                             r.ctx.judged.mission.angular_velocity,
-                             1.5 * abs(r.ctx.judged.mission.angular_velocity)) for r in runs]
+                             r.ctx.judged.mission.angular_velocity, _rate_margin(r))
+              for r in runs]
     ax.set_ylim(min(low for low, _ in limits), max(high for _, high in limits))
     _mark_settling(ax, runs, "angular_velocity")
     ax.set_title("circular velocity (16)")
     _legend(ax, runs)
+
+
+def _rate_margin(run: Run) -> float:
+    """How far around w_d the angular-velocity panel reaches at least: 1.5 |w_d| over the
+    whole run (the approach in context); inside a window, which a reader gives to zoom in,
+    twice the tolerance band (or a tenth of |w_d| without one), so that a settled window is
+    not a flat line."""
+    w_d = abs(run.ctx.judged.mission.angular_velocity)
+    if run.window is None:
+        return 1.5 * w_d
+    tolerance = _tolerance(run.ctx, "angular_velocity")
+    return 2.0 * tolerance if tolerance else 0.1 * w_d
 
 
 def _cut(values: np.ndarray, active: np.ndarray | None) -> np.ndarray:
