@@ -165,6 +165,10 @@ def test_size_dpi_font_and_text_kept_as_text(logs, tmp_path):
         fig = plot.draw("radius", logs["star"].judged(), options)
         assert fig.get_size_inches().tolist() == [3.5, 2.6]
         assert fig.axes[0].xaxis.label.get_fontsize() == 7
+        # The size is a panel's: the sheet (with separation, bodies: 3 x 2) is its grid of
+        # them, not four panels squeezed into a column.
+        sheet = plot.draw("sheet", logs["star"].judged(), options)
+        assert sheet.get_size_inches().tolist() == pytest.approx([7.0, 7.8])
     (pdf,) = plot.render(logs["star"], tmp_path, ["radius"], "pdf", options)
     assert b"/FontFile2" in pdf.read_bytes()  # TrueType (Type 42) fonts: text stays text
 

@@ -212,14 +212,18 @@ def context(options: FigureOptions) -> Iterator[None]:
 
 def figure(size: tuple[float, float], rows: int = 1, cols: int = 1,
            options: FigureOptions | None = None) -> tuple[Figure, Any]:
-    """A constrained-layout Figure (no pyplot state) of ``options.size`` or ``size``, and its
-    axes as a 2-D array."""
+    """A constrained-layout Figure (no pyplot state) of ``size``, or of ``options.size`` per
+    panel (a grid of ``rows`` x ``cols`` panels is that many times it: at a column's width,
+    ``--size 3.5,2.8``, the sheet's four panels are each that wide, not a quarter of it), and
+    its axes as a 2-D array."""
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
 
-    chosen = options.size if options is not None and options.size is not None else size
+    chosen = size
+    if options is not None and options.size is not None:
+        chosen = (options.size[0] * cols, options.size[1] * rows)
     fig = Figure(figsize=chosen, layout="constrained")
     return fig, fig.subplots(rows, cols, squeeze=False)
 
