@@ -26,11 +26,14 @@ from escortctl.version import __version__
 if TYPE_CHECKING:
     from escortctl.api import (
         CheckResult,
+        LogError,
         MissingExtraError,
+        RefusedError,
         Run,
         Scenario,
         ScenarioError,
         ScenarioWarning,
+        SweepError,
         check,
         export,
         load_scenario,
@@ -40,9 +43,9 @@ if TYPE_CHECKING:
         sweep,
     )
 
-__all__ = ["CheckResult", "MissingExtraError", "Run", "Scenario", "ScenarioError",
-           "ScenarioWarning", "__version__", "check", "export", "load_scenario", "load_sweep",
-           "read_log", "simulate", "sweep"]
+__all__ = ["CheckResult", "LogError", "MissingExtraError", "RefusedError", "Run", "Scenario",
+           "ScenarioError", "ScenarioWarning", "SweepError", "__version__", "check", "export",
+           "load_scenario", "load_sweep", "read_log", "simulate", "sweep"]
 
 
 def __getattr__(name: str) -> Any:

@@ -116,6 +116,12 @@ def test_scenarios_overrides_and_errors(case4):
     # the command line's line, in Python's words for what the caller set
     assert str(bad.value) == lines[0].text.replace("(set with --set)", "(set by the overrides)")
     assert bad.value.issues[0].path == ("control", "k1")
+    # An override that is no PATH=VALUE, in Python's words too.
+    with pytest.raises(ec.ScenarioError, match=r"overrides 'control\.k1': expected path=value"):
+        case4.with_overrides(["control.k1"])
+    # A refused run names its arguments as Python gives them, under a public name.
+    with pytest.raises(ec.RefusedError, match=r"more than max_work=10; .* or raise max_work$"):
+        ec.simulate(case4, max_work=10)
     with pytest.raises(ec.ScenarioError) as typo:
         ec.load_scenario(ROOT / "tests" / "bad" / "71-h-kind-typo.yaml")
     issue = typo.value.issues[0]

@@ -19,8 +19,9 @@ with :func:`check`'s rules.
 
 Errors are exceptions with the command line's one-line messages: :class:`ScenarioError`
 (``.issues``, each with file, line and column; validation's warnings are
-:class:`ScenarioWarning`\ s), :class:`escortctl.log.reader.LogError`, and
-:class:`MissingExtraError` (an ImportError naming the extra to install).
+:class:`ScenarioWarning`\ s), :class:`RefusedError` (a run refused before it starts: its work,
+its log's size or place), :class:`SweepError`, :class:`LogError` (a log that cannot be read),
+and :class:`MissingExtraError` (an ImportError naming the extra to install).
 """
 
 from __future__ import annotations
@@ -34,17 +35,23 @@ if TYPE_CHECKING:
     from escortctl.api.sweeps import load_sweep, sweep
     from escortctl.api.tables import MissingExtraError
     from escortctl.api.writing import export
+    from escortctl.log.reader import LogError
+    from escortctl.run import RefusedError
+    from escortctl.sweep.run import SweepError
 
 #: Where each public name lives.
 _HOMES = {"CheckResult": "runs", "Run": "runs", "check": "runs", "read_log": "runs",
           "simulate": "simulation", "Scenario": "scenarios", "ScenarioError": "scenarios",
           "ScenarioWarning": "scenarios",
           "load_scenario": "scenarios", "load_sweep": "sweeps", "sweep": "sweeps",
-          "MissingExtraError": "tables", "export": "writing"}
+          "MissingExtraError": "tables", "export": "writing",
+          # (the errors live where they are raised)
+          "LogError": "escortctl.log.reader", "RefusedError": "escortctl.run",
+          "SweepError": "escortctl.sweep.run"}
 
-__all__ = ["CheckResult", "MissingExtraError", "Run", "Scenario", "ScenarioError",
-           "ScenarioWarning", "check", "export", "load_scenario", "load_sweep", "read_log",
-           "simulate", "sweep"]
+__all__ = ["CheckResult", "LogError", "MissingExtraError", "RefusedError", "Run", "Scenario",
+           "ScenarioError", "ScenarioWarning", "SweepError", "check", "export", "load_scenario",
+           "load_sweep", "read_log", "simulate", "sweep"]
 
 
 def __getattr__(name: str) -> Any:
@@ -53,7 +60,8 @@ def __getattr__(name: str) -> Any:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
     import importlib
 
-    return getattr(importlib.import_module(f"escortctl.api.{home}"), name)
+    return getattr(importlib.import_module(home if "." in home else f"escortctl.api.{home}"),
+                   name)
 
 
 def __dir__() -> list[str]:

@@ -12,8 +12,10 @@ member, so that each gets the run it would get alone.
 
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Callable, Sequence
+import re
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, overload
@@ -30,6 +32,24 @@ if TYPE_CHECKING:
     from escortctl.run import Report
 
 __all__ = ["simulate"]
+
+#: The command line's options that the runner's messages name, and the arguments a Python
+#: caller gives instead.
+_ARGUMENTS = (("--max-work", "max_work"), ("--max-log-size", "max_log_size"))
+
+
+@contextlib.contextmanager
+def python_words(*errors: type[Exception]) -> Iterator[None]:
+    """``errors`` raised again with their options named as Python arguments: ``more than
+    --max-work 10; ... or raise --max-work`` reads ``more than max_work=10; ... or raise
+    max_work`` (as a scenario's errors say ``(set by the overrides)``)."""
+    try:
+        yield
+    except errors as exc:
+        text = str(exc)
+        for option, argument in _ARGUMENTS:
+            text = re.sub(rf"{option} (?=[0-9])", f"{argument}=", text).replace(option, argument)
+        raise type(exc)(text) from None
 
 
 @overload
@@ -78,32 +98,34 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], 
     ------
     ScenarioError
         A path to an invalid scenario.
-    escortctl.run.RefusedError
+    RefusedError
         A run above ``max_work``, or a log that cannot go where asked (one-line message).
     KeyboardInterrupt
         Ctrl-C (a log being written is still finished, as interrupted).
     """
     import escortctl.run as running
 
-    limit = running.MAX_WORK if max_work is None else max_work
-    if isinstance(scenario, Scenario | str | Path):
-        if log is not None and not isinstance(log, str | Path):
-            raise TypeError("log: give one path for one scenario")
-        one = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return _one(one, None if log is None else Path(log), engine, on_progress, max_log_size,
-                    limit)
-    batch = [s if isinstance(s, Scenario) else load_scenario(s) for s in scenario]
-    if log is not None:
-        paths = [log] if isinstance(log, str | Path) else list(log)
-        if len(paths) != len(batch):
-            raise ValueError(f"log: {len(paths)} paths for {len(batch)} scenarios")
-        return [_one(s, Path(p), engine, None, max_log_size, limit)
-                for s, p in zip(batch, paths, strict=True)]
-    runs: dict[int, Run] = {}
-    for group in _groups(batch):
-        for k, made in zip(group, _batch([batch[k] for k in group], engine, limit), strict=True):
-            runs[k] = made
-    return [runs[k] for k in range(len(batch))]
+    with python_words(running.RefusedError, running.SizeError):
+        limit = running.MAX_WORK if max_work is None else max_work
+        if isinstance(scenario, Scenario | str | Path):
+            if log is not None and not isinstance(log, str | Path):
+                raise TypeError("log: give one path for one scenario")
+            one = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+            return _one(one, None if log is None else Path(log), engine, on_progress,
+                        max_log_size, limit)
+        batch = [s if isinstance(s, Scenario) else load_scenario(s) for s in scenario]
+        if log is not None:
+            paths = [log] if isinstance(log, str | Path) else list(log)
+            if len(paths) != len(batch):
+                raise ValueError(f"log: {len(paths)} paths for {len(batch)} scenarios")
+            return [_one(s, Path(p), engine, None, max_log_size, limit)
+                    for s, p in zip(batch, paths, strict=True)]
+        runs: dict[int, Run] = {}
+        for group in _groups(batch):
+            made = _batch([batch[k] for k in group], engine, limit)
+            for k, one_run in zip(group, made, strict=True):
+                runs[k] = one_run
+        return [runs[k] for k in range(len(batch))]
 
 
 def _one(scenario: Scenario, log: Path | None, engine: str,

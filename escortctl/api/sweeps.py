@@ -45,7 +45,7 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
     ------
     ScenarioError
         An invalid sweep file or base scenario.
-    escortctl.sweep.run.SweepError
+    SweepError
         A folder in use, a resume that does not match, a sweep above ``max_work``.
     MissingExtraError
         Without pandas (``pip install 'escortctl[data]'``).
@@ -53,7 +53,7 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
         Ctrl-C (the finished rows stay in ``folder``).
     """
     import escortctl.run as running
-    from escortctl.api.simulation import _notice
+    from escortctl.api.simulation import _notice, python_words
     from escortctl.sweep import results, run, spec
 
     pd = pandas()
@@ -61,10 +61,12 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
     limit = running.MAX_WORK if max_work is None else max_work
 
     def into(where: Path, keep: str, plots: bool) -> Any:
-        outcome = run.run(loaded, where, keep_logs=keep, resume=resume, overwrite=overwrite,
-                          max_work=limit, workers=jobs, batch_size=batch, engine=engine,
-                          allow_assumption_violations=allow_assumption_violations,
-                          plots=plots, on_notice=_notice)
+        with python_words(run.SweepError):
+            outcome = run.run(loaded, where, keep_logs=keep, resume=resume,
+                              overwrite=overwrite, max_work=limit, workers=jobs,
+                              batch_size=batch, engine=engine,
+                              allow_assumption_violations=allow_assumption_violations,
+                              plots=plots, on_notice=_notice)
         if outcome.interrupted:
             raise KeyboardInterrupt
         return pd.read_csv(where / results.RESULTS)

@@ -57,12 +57,14 @@ class Wording(NamedTuple):
     """How messages name what the caller set: the command line's options, or Python's."""
 
     overridden: str = "set with --set"  # said of an issue in a field an override set
+    setting: str = "--set {}"  # an override named in its own error (one that is no path=value)
     allow: str = "--allow-assumption-violations to run anyway"  # said of Assumption 3's
 
 
 #: The command line's words, and the Python API's (escortctl.api.scenarios).
 CLI_WORDING = Wording()
-PYTHON_WORDING = Wording("set by the overrides", "allow_assumption_violations=True to run anyway")
+PYTHON_WORDING = Wording(overridden="set by the overrides", setting="overrides {!r}",
+                        allow="allow_assumption_violations=True to run anyway")
 
 
 def load(path: str | Path, overrides: Sequence[str] = (), *,
@@ -97,7 +99,7 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
         raise ScenarioError([Issue((), f"the file is larger than {yamlio.MAX_FILE_BYTES} bytes; "
                                    "this is not a scenario", file)])
     doc = yamlio.parse(yamlio.decode(raw, file), file)
-    overridden = _apply_overrides(doc, overrides)
+    overridden = _apply_overrides(doc, overrides, wording)
 
     def issue(path: FieldPath, message: str, warning: bool = False,
               column_offset: int = 0) -> Issue:
@@ -237,7 +239,8 @@ def _sorted(issues: list[Issue]) -> list[Issue]:
 # ----------------------------------------------------------------------------- overrides
 
 
-def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str]) -> list[FieldPath]:
+def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str],
+                     wording: Wording = CLI_WORDING) -> list[FieldPath]:
     """Apply ``path=value`` overrides to ``doc.data`` in place; return the paths set.
 
     ``path`` is dotted (``control.k1``, ``robots.0.x``); ``value`` is read as YAML, so numbers,
@@ -245,7 +248,7 @@ def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str]) -> list[Fie
     """
     done: list[FieldPath] = []
     for text in overrides:
-        where = f"--set {text if len(text) <= 60 else text[:57] + '...'}"
+        where = wording.setting.format(text if len(text) <= 60 else text[:57] + "...")
         if "=" not in text:
             raise ScenarioError([Issue((), f"{where}: expected path=value, e.g. control.k1=4",
                                        doc.file)])
@@ -267,7 +270,10 @@ def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str]) -> list[Fie
                                            "a section", doc.file)])
             node = child
         last = parts[-1]
-        if isinstance(node, list) and not (isinstance(last, int) and last < len(node)):
+        if isinstance(node, list) and not isinstance(last, int):
+            raise ScenarioError([Issue(tuple(parts), f"{where}: {last!r} is not an index of a "
+                                       f"list; give a number (e.g. robots.0.x)", doc.file)])
+        if isinstance(node, list) and not last < len(node):
             raise ScenarioError([Issue(tuple(parts), f"{where}: index out of range", doc.file)])
         node[last] = value
         done.append(tuple(str(p) if isinstance(p, str) else p for p in parts))
