@@ -82,7 +82,7 @@ def test_bundled_scenarios_pass_check_and_settle_as_predicted(path, tmp_path):
     loaded = scenario.load(path)
     compared = assert_within_factor(analysis.predict(loaded),
                                     checked_settling(path, tmp_path / "check.mcap"), str(path))
-    assert compared >= 1 or path.stem == "estimation-1"
+    assert compared >= 1
 
 
 def test_predictions_hold_on_random_path_graphs():

@@ -27,7 +27,8 @@ control:
   h: {kind: tanh, gain: 0.8}      # h(e) = 0.8 tanh(e)
 estimation:
   gain: 5                   # Gamma_i = 5 I2 in (5); the paper does not give it
-  initial: [0, 0]           # every robot's initial estimate q_it(0)
+  initial: [-3, -5]         # every robot's q_it(0), near the team's centroid: the paper gives
+                            # none, and at the target's start [0, 0] Fig. 3a would be all 0
   velocity:
     method: tracking-differentiator
     speed: 100              # gamma in (8)
