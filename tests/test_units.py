@@ -57,6 +57,30 @@ def test_other_unit_suffixes_are_refused_in_one_line(field, value, accepted):
     assert issue.line is not None and "\n" not in str(issue)
 
 
+@pytest.mark.parametrize(("value", "said"), [
+    # The suffix scales the whole expression: pi - 30deg was (pi - 30) degrees, -0.469 rad.
+    ("pi - 30deg", "the deg suffix scales the whole sum, pi included; give the degrees their "
+                   "own unit (pi - 30*deg is pi less 30 degrees)"),
+    ("2*pi/3 + 10deg", "scales the whole sum, pi included"),
+    ("90 + 45deg", "write (90 + 45) deg for that, or give each term its unit"),
+    ("pi/2 deg", "pi is a half turn in rad, and the deg suffix scales it as degrees"),
+    ("(pi - 30) deg", "pi is a half turn in rad"),
+])
+def test_a_degree_suffix_that_may_not_mean_what_it_seems_is_refused(value, said):
+    with pytest.raises(ScenarioError) as info:
+        scenario.load_bytes(PATROL.encode(), "patrol.yaml", [f"robots.0.theta={value}"])
+    [issue] = info.value.issues
+    assert said in issue.message
+
+
+@pytest.mark.parametrize(("value", "radians"), [
+    ("(90 + 45) deg", 0.75 * math.pi), ("pi - 30*deg", 5 * math.pi / 6),
+    ("-1.5*180/pi deg", -1.5), ("2*45 deg", math.pi / 2)])
+def test_a_degree_suffix_on_a_clear_expression_is_taken(value, radians):
+    loaded = scenario.load_bytes(PATROL.encode(), "patrol.yaml", [f"robots.0.theta={value}"])
+    assert loaded.problem.initial_pose[0, 2] == pytest.approx(radians, abs=1e-12)
+
+
 def test_bare_angles_that_look_like_degrees_are_warned_with_the_fix():
     text = (PATROL.replace("theta: pi/2}", "theta: 90}")
             .replace("[a, b, pi/2]", "[a, b, 72]"))

@@ -63,6 +63,67 @@ def split_unit(text: str, names: Mapping[str, float]) -> tuple[str, str | None]:
     return match.group("value"), unit
 
 
+def _ambiguous_unit(value: str, unit: str) -> str:
+    """Why a unit after ``value`` may not mean what it seems ('' when it is clear). The suffix
+    scales the whole expression, so ``pi - 30deg`` is (pi - 30) degrees, -0.469 rad, not pi
+    less 30 degrees; a sum is clear only in parentheses, and pi (a half turn in rad) under a
+    degree suffix is almost surely radians typed with a unit."""
+    import ast
+
+    try:
+        tree = ast.parse(value.strip(), mode="eval").body
+    except SyntaxError:
+        return ""  # (the expression's own check says what is wrong)
+    text = value.strip()
+    wrapped = text.startswith("(") and _closes_at_end(text)
+    with_pi = _pi_power(tree) > 0  # (x*180/pi deg, radians converted, is meant)
+    per = "*deg"  # the constant deg = pi/180 (a rate given so is in rad/s)
+    if isinstance(tree, ast.BinOp) and isinstance(tree.op, ast.Add | ast.Sub) and not wrapped:
+        if with_pi:
+            return (f"'{text}{unit}': the {unit} suffix scales the whole sum, pi included; "
+                    f"give the degrees their own unit (pi - 30{per} is pi less 30 degrees)")
+        return (f"'{text}{unit}': the {unit} suffix scales the whole sum; write ({text}) "
+                f"{unit} for that, or give each term its unit (90{per} + 45{per})")
+    if with_pi:
+        return (f"'{text} {unit}': pi is a half turn in rad, and the {unit} suffix scales it "
+                f"as degrees; drop the suffix (pi/2 is in rad already), or write the degrees "
+                f"(90{unit})")
+    return ""
+
+
+def _pi_power(node: Any) -> float:
+    """The power of pi that an expression's value scales with (pi/2: 1, 180/pi: -1), the
+    largest over the terms of a sum; 0 inside a function's argument."""
+    import ast
+
+    if isinstance(node, ast.Name):
+        return 1.0 if node.id == "pi" else 0.0
+    if isinstance(node, ast.UnaryOp):
+        return _pi_power(node.operand)
+    if isinstance(node, ast.BinOp):
+        left, right = _pi_power(node.left), _pi_power(node.right)
+        if isinstance(node.op, ast.Mult):
+            return left + right
+        if isinstance(node.op, ast.Div):
+            return left - right
+        if isinstance(node.op, ast.Pow):
+            exponent = node.right
+            return left * float(exponent.value) if isinstance(exponent, ast.Constant) and \
+                isinstance(exponent.value, int | float) else 0.0
+        return max(left, right)
+    return 0.0
+
+
+def _closes_at_end(text: str) -> bool:
+    """Whether the parenthesis that opens ``text`` is the one that closes it."""
+    depth = 0
+    for k, char in enumerate(text):
+        depth += {"(": 1, ")": -1}.get(char, 0)
+        if depth == 0:
+            return k == len(text) - 1
+    return False
+
+
 def _to_quantity(kind: str, value: Any, info: ValidationInfo) -> Any:
     if isinstance(value, bool):
         raise PydanticCustomError("number", "expected a number or a constant expression, got "
@@ -78,6 +139,9 @@ def _to_quantity(kind: str, value: Any, info: ValidationInfo) -> Any:
                                           "{accepted}", {"unit": unit,
                                                          "accepted": _ACCEPTED[kind]})
             factor = UNITS[kind][unit]
+            ambiguous = _ambiguous_unit(value, unit)
+            if ambiguous:
+                raise PydanticCustomError("number", ambiguous)
     try:
         return expressions.constant(value, _params(info)) * factor
     except ExpressionError as exc:
