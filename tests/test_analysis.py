@@ -130,8 +130,12 @@ def test_the_estimate_transient_against_assumption_3():
     case4 = scenario.load(PAPER / "case-4.yaml")
     transient = [f for f in analysis.analyze(case4) if "speed of the estimate" in f.quantity]
     assert transient and transient[0].verdict == "warning"
-    # 5 x ||(-1.913, 3)|| + the target's own speed: far above R (|w_d| - h0).
-    assert transient[0].value == pytest.approx(5 * np.hypot(1.913, 3), rel=0.01, abs=2.1)
+    # q_it-dot(0) = q_t-dot(0) + 5 (q_t(0) - q_it(0)), as vectors: far above R (|w_d| - h0).
+    p = case4.problem
+    start, velocity = p.target.position(np.array([0.0]))[0], p.target.velocity(np.array([0.0]))[0]
+    exact = np.hypot(*(velocity + 5 * (start - p.initial_estimate)))
+    assert transient[0].value == pytest.approx(exact, rel=1e-12)
+    assert 16 < exact < 5 * np.hypot(1.913, 3) + np.hypot(*velocity)  # below the old bound
     start = case4.problem.target.position(np.array([0.0]))[0]
     near = scenario.load(PAPER / "case-4.yaml",
                            [f"estimation.initial=[{float(start[0])!r}, {float(start[1])!r}]"])

@@ -248,15 +248,19 @@ def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = 
     target0 = p.target.position(np.array([0.0]))[0]
     e0 = float(np.hypot(*(target0 - p.initial_estimate)))
     estimate_speed = p.estimator_gain * e0
-    own = float(np.hypot(*p.target.velocity(np.array([0.0]))[0]))
-    if estimate_speed + own > bound:
+    velocity0 = p.target.velocity(np.array([0.0]))[0]
+    own = float(np.hypot(*velocity0))
+    # q_it-dot(0) of (5) solved (c = 1): the target's velocity plus gain x the offset, as
+    # vectors (their norms' sum was a bound, 19.65 m/s for case 4's 17.06).
+    speed0 = float(np.hypot(*(velocity0 + p.estimator_gain * (target0 - p.initial_estimate))))
+    if speed0 > bound:
         room = bound - own
         lasts = (math.log(estimate_speed / room) / p.estimator_gain if room > 0
                  else math.inf)
         out.append(Finding(
-            "assumption 3", "speed of the estimate at t = 0", estimate_speed + own, " m/s",
-            f"gain x ||q_t(0) - q_it(0)|| + ||q_t-dot(0)|| = {p.estimator_gain:g} x {e0:.3g} "
-            f"+ {own:.3g}", "warning",
+            "assumption 3", "speed of the estimate at t = 0", speed0, " m/s",
+            f"||q_t-dot(0) + gain (q_t(0) - q_it(0))|| of (5), gain = {p.estimator_gain:g}, "
+            f"||q_t(0) - q_it(0)|| = {e0:.3g} m, ||q_t-dot(0)|| = {own:.3g} m/s", "warning",
             f"above the bound {bound:.3g} m/s for about {lasts:.3g} s, while the estimator "
             "converges; start estimation.initial nearer the target or lower estimation.gain "
             "to stay inside Assumption 3"))
