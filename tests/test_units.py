@@ -95,6 +95,19 @@ def test_bare_angles_that_look_like_degrees_are_warned_with_the_fix():
     assert not [w for w in quiet.warnings if "deg" in w.message]
 
 
+def test_tolerances_too_loose_to_fail_are_warned_as_degrees_typed_bare():
+    loose = scenario.load_bytes(PATROL.encode(), "patrol.yaml",
+                                ["criteria.spacing=3", "criteria.angular_velocity=5"])
+    lines = [str(w) for w in loose.warnings]
+    assert any("criteria.spacing: 3 rad (172 deg) passes edges that far off their spacing; "
+               "if you meant degrees, write 3deg" in line for line in lines)
+    assert any("criteria.angular_velocity: 5 rad/s is at least |w_d| = 1.5 rad/s" in line
+               and "write 5deg/s" in line for line in lines)
+    tight = scenario.load_bytes(PATROL.encode(), "patrol.yaml",
+                                ["criteria.spacing=3deg", "criteria.angular_velocity=5deg/s"])
+    assert not [w for w in tight.warnings if "criteria" in str(w)]
+
+
 def test_a_rate_in_degrees_typed_bare_is_named_beside_the_error_it_causes():
     text = PATROL.replace("angular_velocity: -1.5 ", "angular_velocity: -86 ")
     with pytest.raises(ScenarioError) as info:

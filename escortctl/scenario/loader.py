@@ -222,6 +222,22 @@ def _degree_warnings(data: dict[str, Any], scenario: Scenario) -> list[tuple[Fie
                     out.append((("mission", "spacing", k, 2), f"delta = {delta:g} rad is more "
                                 f"than a full turn; if you meant degrees, write "
                                 f"{shown(raw)}deg"))
+    criteria = data.get("criteria")
+    if isinstance(criteria, dict):
+        # Tolerances so loose that they cannot fail a real formation: degrees typed bare.
+        spacing_tol = getattr(scenario.criteria, "spacing", None)
+        raw = criteria.get("spacing")
+        if raw is not None and bare(raw) and spacing_tol is not None and spacing_tol > 1.0:
+            out.append((("criteria", "spacing"), f"{spacing_tol:g} rad "
+                        f"({math.degrees(spacing_tol):.0f} deg) passes edges that far off "
+                        f"their spacing; if you meant degrees, write {shown(raw)}deg"))
+        rate_tol = getattr(scenario.criteria, "angular_velocity", None)
+        raw = criteria.get("angular_velocity")
+        w_d = abs(scenario.mission.angular_velocity)
+        if raw is not None and bare(raw) and rate_tol is not None and rate_tol >= w_d:
+            out.append((("criteria", "angular_velocity"), f"{rate_tol:g} rad/s is at least "
+                        f"|w_d| = {w_d:g} rad/s: a robot that does not go round passes; if "
+                        f"you meant degrees per second, write {shown(raw)}deg/s"))
     return out
 
 
