@@ -133,10 +133,19 @@ class Report:
 
 def overrides_tag(overrides: Sequence[str]) -> str:
     """Eight hex digits naming a list of ``--set`` settings ("" for none): runs with different
-    overrides get different default logs."""
+    overrides get different default logs, and the same settings in another order the same
+    one, when the order cannot matter (no path is another's, or inside it)."""
     if not overrides:
         return ""
-    settings = [f"{a.strip()}={b.strip()}" for a, _, b in (o.partition("=") for o in overrides)]
+    pairs = [(a.strip(), b.strip()) for a, _, b in (o.partition("=") for o in overrides)]
+    paths = [path for path, _ in pairs]
+
+    def related(p: str, q: str) -> bool:
+        return p == q or p.startswith(q + ".") or q.startswith(p + ".")
+
+    if not any(related(p, q) for k, p in enumerate(paths) for q in paths[k + 1:]):
+        pairs.sort()
+    settings = [f"{path}={value}" for path, value in pairs]
     return hashlib.sha256("\n".join(settings).encode()).hexdigest()[:8]
 
 
