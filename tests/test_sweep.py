@@ -147,7 +147,11 @@ def test_a_mixed_sweep_reports_passes_failures_and_invalid_draws(mixed):
     low, high = sweepreport.wilson(passed, len(ran))
     assert f"| all | {passed} / {len(ran)} | {100 * passed / len(ran):.1f} % | " \
            f"{100 * low:.1f} - {100 * high:.1f} % |" in summary
-    assert f"{len(invalid)} x invalid:" in summary
+    # One line for the draws that fail alike, listing their values, in the sweep's words.
+    (line,) = [x for x in summary.splitlines() if "x invalid:" in x]
+    assert line.startswith(f"- {len(invalid)} x invalid:") and "(set with --set)" not in line
+    assert "(as the sweep set it: a draw or --set)" in line
+    assert all(r["control.k1"][:6] in line for r in invalid[:5])
     assert {p.name for p in outcome.plots} >= {"success-control-k1.png", "settling-radius.png",
                                                "success-criteria-after.png",
                                                "success-simulation-duration.png"}

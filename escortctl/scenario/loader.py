@@ -63,6 +63,8 @@ class Wording(NamedTuple):
 
 #: The command line's words, and the Python API's (escortctl.api.scenarios).
 CLI_WORDING = Wording()
+#: A sweep's trials: their settings are its draws and its --set.
+SWEEP_WORDING = Wording(overridden="as the sweep set it: a draw or --set")
 PYTHON_WORDING = Wording(overridden="set by the overrides", setting="overrides {!r}",
                         allow="allow_assumption_violations=True to run anyway")
 

@@ -11,6 +11,7 @@ import csv
 import io
 import math
 import os
+import re
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -277,9 +278,17 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
     if bad:
         lines += ["## Invalid draws and failed runs", ""]
         errors: dict[str, list[str]] = {}
+        got: dict[str, list[str]] = {}
         for r in bad:
-            errors.setdefault(f"{r['status']}: {r['error']}", []).append(r["trial"])
-        for message, trials in sorted(errors.items(), key=lambda kv: -len(kv[1]))[:20]:
+            # Draws that fail alike, each with its own value, are one line that lists them.
+            values = re.findall(r"\(got ([^)]*)\)", r["error"])
+            key = f"{r['status']}: " + re.sub(r"\(got [^)]*\)", "(got \0)", r["error"])
+            errors.setdefault(key, []).append(r["trial"])
+            got.setdefault(key, []).extend(values[:1])
+        for key, trials in sorted(errors.items(), key=lambda kv: -len(kv[1]))[:20]:
+            values = got[key]
+            listed = ", ".join(values[:5]) + (", ..." if len(values) > 5 else "")
+            message = key.replace("\0", listed, 1)
             shown = ", ".join(trials[:10]) + (" ..." if len(trials) > 10 else "")
             lines.append(f"- {len(trials)} x {message} (trials {shown})")
         lines.append("")

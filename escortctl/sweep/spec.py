@@ -308,7 +308,8 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     try:
         loaded = loader.load_bytes(
             job.base_source, job.base_file, [*first.overrides, f"disturbances.seed={first.seed}"],
-            allow_assumption_violations=job.allow_assumption_violations)
+            allow_assumption_violations=job.allow_assumption_violations,
+            wording=loader.SWEEP_WORDING)
     except ScenarioError as exc:
         message = "; ".join(str(i) for i in exc.issues[:3])
         return [_row(job, t, "invalid", error=message) for t in job.trials]
