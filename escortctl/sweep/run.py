@@ -103,7 +103,7 @@ def run(sweep: spec.Sweep, folder: Path, *, keep_logs: str = "failed", resume: b
     columns = spec.columns(sweep)
     written = ResultsFile(folder / RESULTS, columns)
     manifest = {"sweep": str(sweep.file), "fingerprint": sweep.fingerprint,
-                "trials": sweep.trials, "columns": columns}
+                "trials": sweep.trials, "columns": columns, "overrides": list(sweep.overrides)}
     existing = _existing(sweep, folder, written, resume, overwrite)
     if sweep.base is not None:  # before drawing: ten million draws take minutes
         left = sweep.trials - len(existing)
@@ -157,6 +157,14 @@ def _existing(sweep: spec.Sweep, folder: Path, written: ResultsFile, resume: boo
     manifest_path = folder / MANIFEST
     previous = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
     if previous.get("fingerprint") != sweep.fingerprint:
+        before = previous.get("overrides")
+        if isinstance(before, list) and before != list(sweep.overrides):
+            def said(settings: list[str]) -> str:
+                return " ".join(f"--set {s}" for s in settings) or "no --set"
+
+            raise SweepError(f"{folder}: was run with {said(before)}, this sweep with "
+                             f"{said(list(sweep.overrides))}; give the same to resume, or use "
+                             "another -o folder")
         raise SweepError(f"{folder}: was written by another sweep (or the sweep file or "
                          "its base scenario changed since); use another -o folder")
     try:
