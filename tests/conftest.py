@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import importlib.util
+import math
 import os
 import subprocess
 import sys
@@ -60,6 +61,19 @@ def pytest_unconfigure(config: pytest.Config) -> None:
 _WARMER = pytest.StashKey[list[subprocess.Popen]]()
 SCENARIOS = sorted((ROOT / "scenarios").rglob("*.yaml"))
 PAPER = ROOT / "scenarios" / "paper"
+
+
+def twisted_ring_start() -> list[str]:
+    """ring-6 on the circle with every edge a further 60 degrees off (winding +1): r1 and r4,
+    r2 and r5, r3 and r6 share a bearing (the wrapped law keeps it so: tests/test_twists.py;
+    continuous bearings unwind it: tests/test_bearings.py)."""
+    settings = []
+    for k in range(6):
+        phi = -2 * math.pi * 2 * k / 6 + 0.05 * (-1) ** k
+        settings += [f"robots.{k}.x={8 + 3 * math.cos(phi):.4f}",
+                     f"robots.{k}.y={3 * math.sin(phi):.4f}",
+                     f"robots.{k}.theta={phi + math.pi / 2:.4f}"]
+    return [*settings, "estimation.initial=[8, 0]"]
 
 
 @pytest.fixture

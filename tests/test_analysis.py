@@ -22,7 +22,7 @@ from escortctl.method import graph
 from escortctl.reports import check
 
 from .commandline import cli
-from .conftest import PAPER, ROOT, SCENARIOS
+from .conftest import PAPER, ROOT, SCENARIOS, twisted_ring_start
 
 
 def _family():  # experiments/analyze_family.py: the family the docs' table is measured on
@@ -250,21 +250,9 @@ def test_the_issue_s_path_is_not_a_false_alarm():
     assert 100 < spacing.value < 116 and spacing.method.startswith("stepped law")
 
 
-def _twisted_ring_start() -> list[str]:
-    """ring-6 on the circle with every edge a further 60 degrees off (winding +1): r1 and r4,
-    r2 and r5, r3 and r6 share a bearing (tests/test_twists.py runs it: they stay so)."""
-    settings = []
-    for k in range(6):
-        phi = -2 * math.pi * 2 * k / 6 + 0.05 * (-1) ** k
-        settings += [f"robots.{k}.x={8 + 3 * math.cos(phi):.4f}",
-                     f"robots.{k}.y={3 * math.sin(phi):.4f}",
-                     f"robots.{k}.theta={phi + math.pi / 2:.4f}"]
-    return [*settings, "estimation.initial=[8, 0]"]
-
-
 def test_a_twisted_start_is_named_with_the_robots_it_would_put_on_one_point():
     ring = ROOT / "scenarios" / "examples" / "ring-6.yaml"
-    loaded = scenario.load(ring, _twisted_ring_start())
+    loaded = scenario.load(ring, twisted_ring_start())
     findings = analysis.analyze(loaded, commands=False)
     start = next(f for f in findings if f.quantity.startswith("this start"))
     assert start.verdict == "warning"
@@ -377,7 +365,7 @@ def test_analyze_json_gives_every_prediction_with_its_method_and_time():
 
 def test_a_twisted_start_is_never_in_json():
     ring = str(ROOT / "scenarios" / "examples" / "ring-6.yaml")
-    settings = [arg for setting in _twisted_ring_start() for arg in ("--set", setting)]
+    settings = [arg for setting in twisted_ring_start() for arg in ("--set", setting)]
     done = cli("analyze", ring, *settings, "--json")
     assert done.returncode == 0, done.stderr
     spacing = next(f for f in json.loads(done.stdout)["findings"]

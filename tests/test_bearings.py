@@ -18,7 +18,7 @@ from escortctl.method import bearings, graph
 from escortctl.method.angles import wrap
 from escortctl.reports import check
 
-from .conftest import PAPER, ROOT
+from .conftest import PAPER, ROOT, twisted_ring_start
 
 RING = ROOT / "scenarios" / "examples" / "ring-6.yaml"
 
@@ -66,16 +66,9 @@ def test_lifting_follows_a_bearing_round_every_lap():
 
 
 def _twisted_start(*extra: str) -> scenario.LoadedScenario:
-    """ring-6 on the circle with every edge a further 60 degrees off (winding +1: r1 and
-    r4, r2 and r5, r3 and r6 share a bearing), which the wrapped law keeps for ever
-    (tests/test_twists.py)."""
-    settings = []
-    for k in range(6):
-        phi = -2 * math.pi * 2 * k / 6 + 0.05 * (-1) ** k
-        settings += [f"robots.{k}.x={8 + 3 * math.cos(phi):.4f}",
-                     f"robots.{k}.y={3 * math.sin(phi):.4f}",
-                     f"robots.{k}.theta={phi + math.pi / 2:.4f}"]
-    return scenario.load(RING, [*settings, "estimation.initial=[8, 0]", "simulation.dt=0.002",
+    """conftest's twisted ring-6 start, which the wrapped law keeps for ever
+    (tests/test_twists.py), with continuous bearings."""
+    return scenario.load(RING, [*twisted_ring_start(), "simulation.dt=0.002",
                                 "control.bearings=continuous", *extra])
 
 
