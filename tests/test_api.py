@@ -353,7 +353,9 @@ def test_sweep_returns_results_csv(tmp_path):
     assert spec.draw(changed, 0).overrides[:1] == ("control.k1=4",)
     done = cli("sweep", str(tmp_path / "s.yaml"), "-o", str(tmp_path / "out"), "--resume",
                   "--set", "simulation.duration=3", "--set", "criteria.after=1")
-    assert done.returncode == 1 and "was written by another sweep" in done.stderr
+    assert done.returncode == 1 and "was run with --set " in done.stderr
+    assert ("this sweep with --set simulation.duration=3 --set criteria.after=1; give the "
+            "same to resume") in done.stderr
 
 
 def test_a_log_run_knows_its_scenario(logged):

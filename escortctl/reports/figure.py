@@ -325,3 +325,25 @@ def run_handles(runs: Sequence[Run]) -> tuple[list[Any], list[str]]:
         return [], []
     return ([Line2D([], [], color=r.hue, linestyle=r.linestyle, linewidth=1.6) for r in runs],
             [r.tag(r.ctx.log.path.name) for r in runs])
+
+
+def robust_limits(values: np.ndarray, centre: float, margin: float) -> tuple[float, float]:
+    """Axis limits that take 96 % of ``values`` (a start's spikes left out) and reach at
+    least ``margin`` either side of ``centre``."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return centre - margin, centre + margin
+    low, high = np.percentile(finite, [2, 98])
+    return min(low, centre - margin), max(high, centre + margin)
+
+
+def rate_margin(run: Run) -> float:
+    """How far around w_d the angular-velocity panel reaches at least: 1.5 |w_d| over the
+    whole run (the approach in context); inside a window, which a reader gives to zoom in,
+    twice the tolerance band (or a tenth of |w_d| without one), so that a settled window is
+    not a flat line."""
+    w_d = abs(run.ctx.judged.mission.angular_velocity)
+    if run.window is None:
+        return 1.5 * w_d
+    tolerance = run.ctx.judged.mission.tolerances.get("angular_velocity")
+    return 2.0 * tolerance if tolerance else 0.1 * w_d

@@ -147,38 +147,18 @@ def radius(ax: Axes, runs: Sequence[Run]) -> None:
     _legend(ax, runs)
 
 
-def _robust_limits(values: np.ndarray, centre: float, margin: float) -> tuple[float, float]:
-    finite = values[np.isfinite(values)]
-    if finite.size == 0:
-        return centre - margin, centre + margin
-    low, high = np.percentile(finite, [2, 98])
-    return min(low, centre - margin), max(high, centre + margin)
-
-
 def angular_velocity(ax: Axes, runs: Sequence[Run]) -> None:
     """phi_i-dot against t with w_d (16)."""
     _robot_lines(ax, runs, lambda c: c.judged.measures.bearing_rate, r"$\dot\phi_i$ (rad/s)")
     _reference(ax, runs, "$w_d$", lambda c: c.judged.mission.angular_velocity,
                lambda c: _tolerance(c, "angular_velocity"))
-    limits = [_robust_limits(r.ctx.judged.measures.bearing_rate[r.span],
-                             r.ctx.judged.mission.angular_velocity, _rate_margin(r))
+    limits = [figure.robust_limits(r.ctx.judged.measures.bearing_rate[r.span],
+                                   r.ctx.judged.mission.angular_velocity, figure.rate_margin(r))
               for r in runs]
     ax.set_ylim(min(low for low, _ in limits), max(high for _, high in limits))
     _mark_settling(ax, runs, "angular_velocity")
     ax.set_title("circular velocity (16)")
     _legend(ax, runs)
-
-
-def _rate_margin(run: Run) -> float:
-    """How far around w_d the angular-velocity panel reaches at least: 1.5 |w_d| over the
-    whole run (the approach in context); inside a window, which a reader gives to zoom in,
-    twice the tolerance band (or a tenth of |w_d| without one), so that a settled window is
-    not a flat line."""
-    w_d = abs(run.ctx.judged.mission.angular_velocity)
-    if run.window is None:
-        return 1.5 * w_d
-    tolerance = _tolerance(run.ctx, "angular_velocity")
-    return 2.0 * tolerance if tolerance else 0.1 * w_d
 
 
 def _cut(values: np.ndarray, active: np.ndarray | None) -> np.ndarray:
