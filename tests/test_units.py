@@ -127,3 +127,12 @@ def test_validate_analyze_and_run_say_the_warning(tmp_path):
         done = cli(*command, str(path))
         assert done.returncode == 0, done.stderr
         assert "robots[1].theta: 90 rad is more than a full turn" in done.stderr, command
+
+
+def test_a_tolerance_given_in_degrees_is_said_in_degrees_too():
+    from escortctl.reports import quantity
+
+    assert quantity(math.radians(3), "rad") == "0.0524 (3 deg)"
+    assert quantity(math.radians(2.5), "rad/s") == "0.0436 (2.5 deg/s)"
+    assert quantity(0.05, "rad") == "0.05" and quantity(0.05, "m") == "0.05"
+    assert quantity(math.radians(3), "m") == f"{math.radians(3):g}"  # (not an angle)

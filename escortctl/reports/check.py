@@ -23,7 +23,7 @@ from escortctl.evaluation.criteria import CRITERIA
 from escortctl.evaluation.judged import Judged, collocated_lines, shown_twists
 from escortctl.evaluation.measures import Verdict
 from escortctl.log import reader as logreader
-from escortctl.reports import Line
+from escortctl.reports import Line, quantity
 from escortctl.scenario.errors import ScenarioError
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
@@ -412,7 +412,8 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
                 settled = "never" if v.settling_time is None else f"{v.settling_time:.6g} s"
                 text = (v.describe(CRITERIA[v.criterion].unit, r.after) if v.at_least else
                         f"worst {v.worst:.6g} {CRITERIA[v.criterion].unit} after {r.after:g} s, "
-                        f"tolerance {v.tolerance:g}, settled {settled}")
+                        f"tolerance {quantity(v.tolerance, CRITERIA[v.criterion].unit)}, "
+                        f"settled {settled}")
                 if v.criterion == "spacing" and not v.passed and r.twists:
                     # (each failing edge's case: a few, or a large team's report is gigabytes)
                     text += "; twisted: " + " | ".join(shown_twists(r.twists, 3) + collocated_lines(

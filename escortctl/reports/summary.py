@@ -9,7 +9,7 @@ from rich.table import Table
 
 from escortctl.evaluation.criteria import CRITERIA
 from escortctl.evaluation.measures import edge_names
-from escortctl.reports import Line
+from escortctl.reports import Line, quantity
 from escortctl.run import Report
 
 
@@ -117,7 +117,7 @@ def verdict_lines(report: Report) -> list[str]:
             continue
         lines.append(f"{verdict}  {name}: worst {worst.worst:.3g} "
                      f"{CRITERIA[name].unit} ({worst.subject}) after {after:g} s, tolerance "
-                     f"{worst.tolerance:g}; settled {settled}")
+                     f"{quantity(worst.tolerance, CRITERIA[name].unit)}; settled {settled}")
     exact = report.separation
     if exact is not None and "separation" not in report.judged.by_criterion and (
             "separation" not in report.judged.unmeasured):
