@@ -326,7 +326,7 @@ def separation(ax: Axes, runs: Sequence[Run]) -> None:
     ax.set_xlabel("t (s)")
     ax.set_ylabel("gap between bodies (m)")
     ax.set_title("separation: the closest pair of robots")
-    _legend(ax, runs)
+    _legend(ax, runs, loc="best")  # (the gap plateaus high on the right, where a legend sat)
 
 
 def _peak_text(run: Run, values: np.ndarray, name: str, unit: str) -> str:

@@ -68,6 +68,8 @@ def _robots(ax: Axes, run: Run, arrow: float, labelled: set[str], alone: bool,
             faint: bool) -> None:
     """Each robot's path, start and heading at the end; ``faint`` (under snapshots) paths are
     lighter, so that the formations stand out."""
+    from matplotlib import patheffects
+
     log, span, style = run.ctx.log, run.span, run.linestyle
     pose = log.pose[span]
     under = hidden_under(pose[-1, :, :2], 0.25 * arrow)
@@ -89,8 +91,10 @@ def _robots(ax: Axes, run: Run, arrow: float, labelled: set[str], alone: bool,
                     [y, y + shift * np.sin(th + np.pi / 2)], color=color, linewidth=0.8)
             x, y = x + shift * np.cos(th + np.pi / 2), y + shift * np.sin(th + np.pi / 2)
         if k in under or not alone:  # in an overlay robots share the run's colour: named
+            # (a white outline keeps the name legible over the paths it ends on)
             ax.annotate(rid, (x, y), color=color, fontsize="small", xytext=(3, 3),
-                        textcoords="offset points")
+                        textcoords="offset points", zorder=5,
+                        path_effects=[patheffects.withStroke(linewidth=2.5, foreground="white")])
         ax.annotate("", xy=(x + arrow * np.cos(th), y + arrow * np.sin(th)), xytext=(x, y),
                     arrowprops={"arrowstyle": "-|>", "color": color, "linewidth": 2.0,
                                 "mutation_scale": 18, "linestyle": style})
