@@ -171,6 +171,10 @@ def test_size_dpi_font_and_text_kept_as_text(logs, tmp_path):
         assert sheet.get_size_inches().tolist() == pytest.approx([7.0, 7.8])
     (pdf,) = plot.render(logs["star"], tmp_path, ["radius"], "pdf", options)
     assert b"/FontFile2" in pdf.read_bytes()  # TrueType (Type 42) fonts: text stays text
+    # An overlay names its robots on light boxes, still text (an outline made them paths).
+    both = [logs["star"].judged(), logs["complete"].judged()]
+    (svg,) = plot.render_overlay(both, ["a", "b"], tmp_path, "ab", ["trajectories"], "svg")
+    assert svg.read_text().count(">r1</text>") == 2
 
 
 @pytest.mark.parametrize(("given", "message"), [

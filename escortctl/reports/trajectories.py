@@ -68,8 +68,6 @@ def _robots(ax: Axes, run: Run, arrow: float, labelled: set[str], alone: bool,
             faint: bool) -> None:
     """Each robot's path, start and heading at the end; ``faint`` (under snapshots) paths are
     lighter, so that the formations stand out."""
-    from matplotlib import patheffects
-
     log, span, style = run.ctx.log, run.span, run.linestyle
     pose = log.pose[span]
     under = hidden_under(pose[-1, :, :2], 0.25 * arrow)
@@ -91,10 +89,12 @@ def _robots(ax: Axes, run: Run, arrow: float, labelled: set[str], alone: bool,
                     [y, y + shift * np.sin(th + np.pi / 2)], color=color, linewidth=0.8)
             x, y = x + shift * np.cos(th + np.pi / 2), y + shift * np.sin(th + np.pi / 2)
         if k in under or not alone:  # in an overlay robots share the run's colour: named
-            # (a white outline keeps the name legible over the paths it ends on)
+            # (on a light box, legible over the paths it ends on; a box, not an outline,
+            # which would turn the name into a path in SVG and PDF)
             ax.annotate(rid, (x, y), color=color, fontsize="small", xytext=(3, 3),
                         textcoords="offset points", zorder=5,
-                        path_effects=[patheffects.withStroke(linewidth=2.5, foreground="white")])
+                        bbox={"boxstyle": "round,pad=0.1", "facecolor": "white",
+                              "edgecolor": "none", "alpha": 0.75})
         ax.annotate("", xy=(x + arrow * np.cos(th), y + arrow * np.sin(th)), xytext=(x, y),
                     arrowprops={"arrowstyle": "-|>", "color": color, "linewidth": 2.0,
                                 "mutation_scale": 18, "linestyle": style})
