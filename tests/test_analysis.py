@@ -382,29 +382,6 @@ def test_a_large_team_is_forecast_without_stepping_its_transient():
     assert math.isfinite(ahead.spacing) and ahead.angular_velocity is None
 
 
-def test_a_dense_graphs_edges_count_in_the_forecasts_work_limits(monkeypatch):
-    # A complete graph sums n(n - 1)/2 edges a step: its transient was stepped as if it were
-    # a ring (a 500-robot complete graph's analyze took 38 s). Here 60 robots, 1,770 edges,
-    # and limits scaled down to them.
-    def team(topology: str) -> scenario.LoadedScenario:
-        return scenario.load(ROOT / "scenarios" / "examples" / "random-team.yaml",
-                             ["robots.count=60", f"graph={{topology: {topology}}}",
-                              "criteria.spacing=0.05"])
-
-    ring, complete = team("ring"), team("complete")
-    steps = transient.expected_duration(ring.problem) / ring.problem.dt
-    monkeypatch.setattr(transient, "BUDGET", 2 * 66 * steps)  # ring: 66 robots' worth
-    assert transient.affordable(ring.problem) and not transient.affordable(complete.problem)
-    # The phase ODE's RK4 steps stop at RK4_WORK over the edges, not over the robots.
-    taken: list[int] = []
-    rk4 = phase.rk4_step
-    monkeypatch.setattr(phase, "rk4_step", lambda *a: taken.append(1) or rk4(*a))
-    monkeypatch.setattr(phase, "RK4_WORK", 1_770 * 50)
-    ahead = forecast.forecast(complete.problem, 0.05, None)
-    assert ahead.transient.startswith("not stepped (60 robots and 1,770 edges x ")
-    assert 0 < len(taken) <= 50
-
-
 def test_a_failure_changes_the_graph_in_force_at_its_time():
     dropout = scenario.load(ROOT / "scenarios" / "robustness" / "dropout.yaml")
     ahead = analysis.forecast(dropout)

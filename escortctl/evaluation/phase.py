@@ -78,8 +78,7 @@ MODAL_WORK = 200_000
 CAP = 0.02
 LEVEL = 24
 GROWTH = 4.0
-#: Work limits: RK4 node-steps (n x steps, or m x steps when there are more edges m than
-#: robots n: each step sums over the edges), implicit Euler steps.
+#: Work limits: RK4 node-steps (n x steps), implicit Euler steps.
 RK4_WORK = 30_000_000
 IMPLICIT_STEPS = 4000
 #: An edge error within this of pi, in the linear regime, is a balance (see integrate).
@@ -228,7 +227,7 @@ def integrate(psi: np.ndarray, t0: float, graph: Graph, shape: Shape,
     times, spacing, angular = [], [], []
     t, psi = t0, psi.astype(float).copy()
     pending = list(cuts)
-    limit = max(10, int(RK4_WORK / max(graph.n, int(graph.on.sum()), 1)))
+    limit = max(10, int(RK4_WORK / max(graph.n, 1)))
 
     def f(p: np.ndarray) -> np.ndarray:
         return np.where(graph.active, -shape.h(graph.spacing_error(graph.errors(p))), 0.0)

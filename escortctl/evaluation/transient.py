@@ -91,18 +91,8 @@ def cap(problem: Problem) -> float:
 
 
 def affordable(problem: Problem) -> bool:
-    """Whether stepping the transient stays within :data:`BUDGET` robot-steps, counting a
-    step's edges as robots too (:attr:`Problem.size <escortctl.problem.Problem.size>`: a
-    complete graph of 500 robots has 124,750 edges, whose sums cost the law 20 times its
-    robots)."""
-    return problem.size * expected_duration(problem) / problem.dt <= BUDGET
-
-
-def _team(problem: Problem) -> str:
-    """The team as the budget counts it: ``1,000 robots``, or with its edges when they
-    count (``500 robots and 124,750 edges``)."""
-    plain = f"{problem.n:,} robots"
-    return plain if problem.size < 1.5 * problem.n else f"{plain} and {problem.edges.count:,} edges"
+    """Whether stepping the transient stays within :data:`BUDGET` robot-steps."""
+    return problem.n * expected_duration(problem) / problem.dt <= BUDGET
 
 
 class EstimateSignals:
@@ -233,6 +223,6 @@ def radial_lag(problem: Problem) -> Transient:
     return Transient(0.0, wrap(phi), np.ones(p.n, bool), p.edges.w.copy(), p.delta.copy(),
                      none, none, none, False,
                      "not stepped" + ("" if affordable(p) else
-                                      f" ({_team(p)} x {expected_duration(p):.3g} s / dt "
-                                      f"is above {BUDGET:.0e} robot-steps)")
+                                      f" ({p.n} robots x {expected_duration(p):.3g} s / dt is "
+                                      f"above {BUDGET:.0e} robot-steps)")
                      + ": bearings at t = 0 with the radial lag -(w_d / k1) ln(r_i(0) / R)")
