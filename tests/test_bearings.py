@@ -121,3 +121,38 @@ def test_analyze_says_a_ring_with_continuous_bearings_has_no_twisted_equilibria(
     assert cycles.verdict == "ok" and "no twisted equilibria" in cycles.note
     assert not any(f.quantity.startswith("this start") for f in findings)
     assert any(f.formula == "not forecast" for f in findings)
+
+
+def test_a_failure_over_late_links_re_slots_what_is_in_flight_too(monkeypatch):
+    # Messages in flight when the slots are built again carried offsets against the old ones:
+    # e_i of -78 rad for the delay's steps after a failure at 20 s. At 0 s, ring-6 less r4 is
+    # a path from the start, where both readings run alike.
+    from escortctl.engine import reference
+    from escortctl.method import controller
+
+    said: list[np.ndarray] = []
+    commands = controller.commands
+
+    def recorded(*args, **kwargs):
+        made = commands(*args, **kwargs)
+        said.append(made.spacing_error[0].copy())
+        return made
+
+    monkeypatch.setattr(reference.controller, "commands", recorded)
+
+    def ring(law: str, at: float) -> np.ndarray:
+        loaded = scenario.load(RING, ["simulation.dt=0.002", f"simulation.duration={at + 0.5}",
+                                      "criteria.after=0.1", f"control.bearings={law}",
+                                      f"failures=[{{robot: r4, at: {at}}}]",
+                                      "disturbances={seed: 1, delay: 0.01, packet_loss: 0.2}"])
+        frames: list[np.ndarray] = []
+        engine.simulate(loaded.problem, engine="numpy",
+                        on_frame=lambda f: frames.append(f.pose[0].copy()))
+        return np.array(frames)
+
+    np.testing.assert_allclose(ring("continuous", 0.0), ring("wrapped", 0.0), rtol=0,
+                               atol=1e-9)
+    said.clear()
+    ring("continuous", 6.0)
+    after = np.array(said[3000:3020])  # the failure's step, and the delay's after it
+    assert np.abs(after).max() < 1.0, np.abs(after).max()

@@ -267,14 +267,15 @@ class Topology:
         return Estimator.build(self._edges, self.links, self.problem.estimator_gain,
                                ~self.active)
 
-    def slots(self, lifted: np.ndarray) -> np.ndarray:
-        """The slots of lifted bearings ``(B, n)`` on the edges in force
-        (:func:`escortctl.method.bearings.slots`; ``control.bearings: continuous``)."""
+    def slots(self, lifted: np.ndarray, previous: np.ndarray | None = None) -> np.ndarray:
+        """The slots of lifted bearings ``(B, n)`` on the edges in force, the roots keeping
+        their ``previous`` ones (:func:`escortctl.method.bearings.slots`;
+        ``control.bearings: continuous``)."""
         from escortctl.method import bearings
 
         p, on = self.problem, self.edge_active
         edges = graph.EdgeList(p.n, p.edges.i[on], p.edges.j[on], self.weights[on])
-        return bearings.slots(lifted, edges, self.delta[on])
+        return bearings.slots(lifted, edges, self.delta[on], previous)
 
     def cut(self, robot: int) -> None:
         """Cut ``robot`` out: it stops, its edges and its target link are cut, and with

@@ -105,7 +105,10 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 if continuous:
                     lifted = bearings.lift(lifted, controller.bearing(measured_pose, estimate))
                     if changed:  # the graph in force, and maybe its spacings, changed
-                        slots = topology.slots(lifted)
+                        fresh = topology.slots(lifted, slots)
+                        if network is not None:  # what is in flight, against the new slots
+                            network.shift("bearing", fresh - slots)
+                        slots = fresh
                     offsets = lifted - slots
                 measured_target = None  # every robot's measurement of the target, if needed
                 if imp.target_noise:

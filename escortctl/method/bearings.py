@@ -40,13 +40,18 @@ def lift(previous: np.ndarray, bearing: np.ndarray) -> np.ndarray:
     return previous + wrap(bearing - previous)
 
 
-def slots(lifted: np.ndarray, edges: graph.EdgeList, delta: np.ndarray) -> np.ndarray:
+def slots(lifted: np.ndarray, edges: graph.EdgeList, delta: np.ndarray,
+          previous: np.ndarray | None = None) -> np.ndarray:
     """Slots s, ``(B, n)``, for lifted bearings ``(B, n)`` and the edges in force with their
     spacings delta_ij: every edge of the breadth-first forest starts at its wrapped error
-    (module docstring). A robot with no edge in force is its own root: its slot is its
-    bearing."""
+    (module docstring). Each root keeps its ``previous`` slot (built again after a failure:
+    the offsets psi_i - s_i go on from where they were), else its slot is its bearing; so is a
+    robot's with no edge in force."""
     forest = graph.cycles(edges)
-    offset = np.zeros_like(lifted)  # psi_i - s_i; 0 at each root
+    offset = np.zeros_like(lifted)  # psi_i - s_i; at each root 0, or as it was
+    if previous is not None:
+        roots = forest.parent < 0
+        offset[:, roots] = lifted[:, roots] - previous[:, roots]
     for level in forest.levels:  # depth 1, 2, ... (the roots are not in them)
         parent, edge = forest.parent[level], forest.parent_edge[level]
         # edge k = (i_k, j_k): its error x_k = offset[i_k] - offset[j_k]; the node is j_k

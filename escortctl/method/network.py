@@ -66,6 +66,13 @@ class Network:
         self.sent_step = np.zeros((batch, links.sender.size), dtype=np.int64)
         self.age = np.zeros((batch, links.sender.size), dtype=np.int64)
 
+    def shift(self, name: str, by: np.ndarray) -> None:
+        """Take ``by`` ``(B, n)``, per sender, off every ``name`` sent and held: values measured
+        from a reference that moved (continuous bearings' slots, rebuilt after a failure), so
+        that what is in flight or was last received reads as it would have been sent now."""
+        self.history[name] -= by[None]
+        self.received[name] = self.received[name] - by[:, self.links.sender]
+
     def exchange(self, step: int, sent: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Send this step's messages; return what every receiver now holds."""
         slot = step % (self.delay + 1)
