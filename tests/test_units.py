@@ -136,3 +136,19 @@ def test_a_tolerance_given_in_degrees_is_said_in_degrees_too():
     assert quantity(math.radians(2.5), "rad/s") == "0.0436 (2.5 deg/s)"
     assert quantity(0.05, "rad") == "0.05" and quantity(0.05, "m") == "0.05"
     assert quantity(math.radians(3), "m") == f"{math.radians(3):g}"  # (not an angle)
+
+
+def test_a_warnings_fix_is_one_the_suffix_rule_takes():
+    # An expression with pi is plainly radians: no "if you meant degrees"; a sum is put in
+    # parentheses, the only way a suffix takes it.
+    said = {s: [str(w) for w in scenario.load_bytes(PATROL.encode(), "patrol.yaml", [s]).warnings
+                if "criteria" in str(w)]
+            for s in ("criteria.spacing=pi/2", "criteria.spacing=1 + 1")}
+    assert said["criteria.spacing=pi/2"] == []
+    (line,) = said["criteria.spacing=1 + 1"]
+    assert "write (1 + 1)deg" in line
+    fixed = scenario.load_bytes(PATROL.encode(), "patrol.yaml", ["criteria.spacing=(1 + 1)deg"])
+    assert fixed.problem.tolerances.get("spacing") == pytest.approx(math.radians(2))
+    # The refusal quotes what was written.
+    with pytest.raises(ScenarioError, match="'pi - 30 deg': the deg suffix"):
+        scenario.load_bytes(PATROL.encode(), "patrol.yaml", ["robots.0.theta=pi - 30 deg"])

@@ -94,6 +94,11 @@ def test_overrides(case4_text):
     assert "s.yaml:39:13: simulation.log_rate:" in rate
     for line in (duration, rate):
         assert line.endswith(" (with simulation.dt set with --set)")
+    # Only an override the message names, and never one of a different section.
+    rate, duration = errors_of(case4_text, overrides=["simulation.dt=0.0007",
+                                                      "simulation.log_rate=10", "description=x"])
+    assert duration.endswith("dt = 0.0007 s (with simulation.dt set with --set)"), duration
+    assert rate.endswith("exact steps (set with --set)"), rate
     (line,) = errors_of(case4_text, overrides=["contrl.k1=1"])
     assert "unknown key 'contrl'; did you mean 'control'?" in line
     (line,) = errors_of(case4_text, overrides=["control.kk=1"])

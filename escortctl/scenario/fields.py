@@ -63,7 +63,7 @@ def split_unit(text: str, names: Mapping[str, float]) -> tuple[str, str | None]:
     return match.group("value"), unit
 
 
-def _ambiguous_unit(value: str, unit: str) -> str:
+def _ambiguous_unit(value: str, unit: str, written: str) -> str:
     """Why a unit after ``value`` may not mean what it seems ('' when it is clear). The suffix
     scales the whole expression, so ``pi - 30deg`` is (pi - 30) degrees, -0.469 rad, not pi
     less 30 degrees; a sum is clear only in parentheses, and pi (a half turn in rad) under a
@@ -80,15 +80,39 @@ def _ambiguous_unit(value: str, unit: str) -> str:
     per = "*deg"  # the constant deg = pi/180 (a rate given so is in rad/s)
     if isinstance(tree, ast.BinOp) and isinstance(tree.op, ast.Add | ast.Sub) and not wrapped:
         if with_pi:
-            return (f"'{text}{unit}': the {unit} suffix scales the whole sum, pi included; "
+            return (f"'{written}': the {unit} suffix scales the whole sum, pi included; "
                     f"give the degrees their own unit (pi - 30{per} is pi less 30 degrees)")
-        return (f"'{text}{unit}': the {unit} suffix scales the whole sum; write ({text}) "
+        return (f"'{written}': the {unit} suffix scales the whole sum; write ({text}) "
                 f"{unit} for that, or give each term its unit (90{per} + 45{per})")
     if with_pi:
-        return (f"'{text} {unit}': pi is a half turn in rad, and the {unit} suffix scales it "
+        return (f"'{written}': pi is a half turn in rad, and the {unit} suffix scales it "
                 f"as degrees; drop the suffix (pi/2 is in rad already), or write the degrees "
                 f"(90{unit})")
     return ""
+
+
+def in_radians(text: str) -> bool:
+    """Whether ``text`` is an expression that scales with pi (``pi/2``): radians, plainly."""
+    import ast
+
+    try:
+        return _pi_power(ast.parse(text.strip(), mode="eval").body) > 0
+    except SyntaxError:
+        return False
+
+
+def suffixable(text: str) -> str:
+    """``text`` ready for a unit suffix: a sum in parentheses, so the suffix scales all of
+    it as it says (``(1 + 1)``); anything else as it is."""
+    import ast
+
+    try:
+        tree = ast.parse(text.strip(), mode="eval").body
+    except SyntaxError:
+        return text
+    wrapped = text.startswith("(") and _closes_at_end(text)
+    summed = isinstance(tree, ast.BinOp) and isinstance(tree.op, ast.Add | ast.Sub)
+    return f"({text})" if summed and not wrapped else text
 
 
 def _pi_power(node: Any) -> float:
@@ -132,6 +156,7 @@ def _to_quantity(kind: str, value: Any, info: ValidationInfo) -> Any:
         return value  # let pydantic report the wrong type
     factor = 1.0
     if isinstance(value, str):
+        written = value.strip()
         value, unit = split_unit(value, _params(info))
         if unit is not None:
             if unit not in UNITS[kind]:
@@ -139,7 +164,7 @@ def _to_quantity(kind: str, value: Any, info: ValidationInfo) -> Any:
                                           "{accepted}", {"unit": unit,
                                                          "accepted": _ACCEPTED[kind]})
             factor = UNITS[kind][unit]
-            ambiguous = _ambiguous_unit(value, unit)
+            ambiguous = _ambiguous_unit(value, unit, written)
             if ambiguous:
                 raise PydanticCustomError("number", ambiguous)
     try:

@@ -28,7 +28,7 @@ import numpy as np
 from pydantic import BaseModel, ValidationError
 
 from escortctl.problem import Facts, Problem
-from escortctl.scenario import expressions, yamlio
+from escortctl.scenario import expressions, fields, yamlio
 from escortctl.scenario.compile import assumption_issues, compile_scenario
 from escortctl.scenario.errors import ExpressionError, FieldPath, Issue, ScenarioError
 from escortctl.scenario.model import UNION_TAGS, Scenario
@@ -113,8 +113,9 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
             column += column_offset
         # A check across fields (duration and dt) reported at a line the override left as it
         # was: the line is fine, the value set beside it is what collides.
-        beside = [o for o in overridden if len(o) == len(shown) and o[:-1] == shown[:-1]]
-        if shown and beside:
+        beside = [o for o in overridden if len(o) == len(shown) >= 2 and o[:-1] == shown[:-1]
+                  and re.search(rf"\b{re.escape(str(o[-1]))}\b", message)]  # (one it names)
+        if beside:
             named = ", ".join(".".join(map(str, o)) for o in dict.fromkeys(beside))
             message = f"{message} (with {named} {wording.overridden})"
         return Issue(shown, message, file, line, column, warning)
@@ -195,10 +196,12 @@ def _degree_warnings(data: dict[str, Any], scenario: Scenario) -> list[tuple[Fie
     """Bare angles and angular velocities that look like degrees, with the fix."""
 
     def bare(raw: Any) -> bool:
-        return not (isinstance(raw, str) and "deg" in raw)
+        """Written without degrees, and not plainly in radians (an expression with pi)."""
+        return not (isinstance(raw, str) and ("deg" in raw or fields.in_radians(raw)))
 
     def shown(raw: Any) -> str:
-        return str(raw).strip()
+        """``raw`` as it takes a unit suffix: a sum in parentheses (``(1 + 1)``)."""
+        return fields.suffixable(str(raw).strip())
 
     out: list[tuple[FieldPath, str]] = []
     robots, mission = data.get("robots"), data.get("mission")
