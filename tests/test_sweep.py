@@ -151,7 +151,7 @@ def test_a_mixed_sweep_reports_passes_failures_and_invalid_draws(mixed):
     (line,) = [x for x in summary.splitlines() if "x invalid:" in x]
     assert line.startswith(f"- {len(invalid)} x invalid:") and "(set with --set)" not in line
     assert "(as the sweep set it: a draw or --set)" in line
-    assert all(r["control.k1"][:6] in line for r in invalid[:5])
+    assert all(r["control.k1"][:6] in line for r in invalid[:5]) and "\x00" not in summary
     assert {p.name for p in outcome.plots} >= {"success-control-k1.png", "settling-radius.png",
                                                "success-criteria-after.png",
                                                "success-simulation-duration.png"}

@@ -280,17 +280,19 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
         errors: dict[str, list[str]] = {}
         got: dict[str, list[str]] = {}
         for r in bad:
-            # Draws that fail alike, each with its own value, are one line that lists them.
+            # Draws that fail alike, each with its own values, are one line that lists them
+            # (a trial's several values joined by /).
             values = re.findall(r"\(got ([^)]*)\)", r["error"])
-            key = f"{r['status']}: " + re.sub(r"\(got [^)]*\)", "(got \0)", r["error"])
+            key = f"{r['status']}: " + re.sub(r"\(got [^)]*\)", "(got ...)", r["error"])
             errors.setdefault(key, []).append(r["trial"])
-            got.setdefault(key, []).extend(values[:1])
+            if values:
+                got.setdefault(key, []).append("/".join(values))
         for key, trials in sorted(errors.items(), key=lambda kv: -len(kv[1]))[:20]:
-            values = got[key]
-            listed = ", ".join(values[:5]) + (", ..." if len(values) > 5 else "")
-            message = key.replace("\0", listed, 1)
+            values = got.get(key, [])
+            drawn = (f"; got {', '.join(values[:5])}{', ...' if len(values) > 5 else ''}"
+                     if values else "")
             shown = ", ".join(trials[:10]) + (" ..." if len(trials) > 10 else "")
-            lines.append(f"- {len(trials)} x {message} (trials {shown})")
+            lines.append(f"- {len(trials)} x {key}{drawn} (trials {shown})")
         lines.append("")
     kept = [r for r in rows if r.get("log")]
     if kept:
