@@ -54,7 +54,10 @@ def test_a_singularity_is_found_with_its_time(text, duration, order, t, why):
     # atan2 across its cut where x > 0, touching it without crossing, at the origin without
     # crossing it, and beyond the run's end.
     "atan2(t - 3, 1)", "atan2((t - 3)**2, -1)", "atan2(-(t - 3)**2, -1)", "atan2(0, (t - 5)**2)",
-    "atan2(sin(0.1*t), cos(0.1*t))"])
+    "atan2(sin(0.1*t), cos(0.1*t))",
+    # atan2 inside something its jump leaves continuous: smooth, or a kink at most.
+    "sin(2*atan2(sin(t), cos(t)))", "cos(atan2(sin(t), cos(t)) + 1)",
+    "abs(atan2(sin(t), cos(t)))", "atan2(sin(t), cos(t))**2"])
 def test_a_finite_trajectory_has_none(text):
     assert singular.first_failure(symbolic.derivatives(text).trees, 20.0) is None
 

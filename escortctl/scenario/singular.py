@@ -123,11 +123,13 @@ def first_failure(trees: Sequence[Tree], duration: float, grid: int = GRID,
     seen: set[str] = set()
     for order, tree in enumerate(trees):
         for condition in conditions(tree):
+            if condition.kind == CUT and order > 0:  # (a jump of a derivative is a kink)
+                continue
             key = repr((condition.kind, condition.tree))
             if key in seen:  # the same sub-expression recurs in the derivatives
                 continue
             seen.add(key)
-            failure = _first_failure(condition, times)
+            failure = _first_failure(condition, times, tree)
             if failure is not None:
                 found.append((failure.t, failure.rank, order, failure))
     if not found:
@@ -136,11 +138,12 @@ def first_failure(trees: Sequence[Tree], duration: float, grid: int = GRID,
     return order, failure
 
 
-def _first_failure(condition: Condition, times: np.ndarray) -> Failure | None:
+def _first_failure(condition: Condition, times: np.ndarray, whole: Tree | None = None,
+                   ) -> Failure | None:
     """The first time ``condition`` fails: at a point of the grid, at a sign change between
     two, or at a minimum between two that reaches the failure."""
     if condition.kind == CUT:
-        return _cut_crossing(condition, times)
+        return _cut_crossing(condition, times, whole)
     g = compile_tree(condition.tree)
     values = g(times)
     kind = condition.kind
@@ -178,11 +181,22 @@ def _first_failure(condition: Condition, times: np.ndarray) -> Failure | None:
     return best
 
 
-def _cut_crossing(condition: Condition, times: np.ndarray) -> Failure | None:
+def _cut_crossing(condition: Condition, times: np.ndarray, whole: Tree | None = None,
+                  ) -> Failure | None:
     """The first time ``atan2(y, x)`` jumps: y changes sign (between two points, or at a
     point where it is 0) where x < 0. A y that only touches 0 there (y = (t - 3)**2) turns
-    back without crossing the cut: no jump."""
+    back without crossing the cut: no jump. Nor is it one where the ``whole`` expression the
+    atan2 is in stays continuous (``sin(2*atan2(...))``, ``abs(atan2(...))``: a kink at
+    most), which is evaluated either side of the crossing."""
     y, x = compile_tree(condition.tree[2]), compile_tree(condition.tree[3])
+    outer = None if whole is None or whole is condition.tree else compile_tree(whole)
+
+    def jumps(t0: float) -> bool:
+        if outer is None:
+            return True
+        h = 1e-7 * max(1.0, abs(t0))
+        before, after = outer(np.array([t0 - h, t0 + h]))
+        return not abs(after - before) <= 1e-4 * max(1.0, abs(before), abs(after))
     ys, xs = y(times), x(times)
     tol = TOUCH * max(float(np.max(np.abs(ys[np.isfinite(ys)]), initial=0.0)),
                       np.finfo(float).tiny)
@@ -190,14 +204,14 @@ def _cut_crossing(condition: Condition, times: np.ndarray) -> Failure | None:
     # y crossing 0 where x < 0: across the cut.
     named_y, named_x = text(condition.tree[2]), text(condition.tree[3])
     for t0 in _sign_changes(y, times, ys):
-        if float(x(np.array([t0]))[0]) < 0:
+        if float(x(np.array([t0]))[0]) < 0 and jumps(t0):
             why = f"as `{named_y}` changes sign while `{named_x}` is negative"
             found.append(Failure(t0, Condition(CUT, condition.tree, why),
                                  "jumps between pi and -pi"))
             break
     # x crossing 0 where y is 0: through the origin (atan2(0, x) is pi, then 0).
     for t0 in _sign_changes(x, times, xs):
-        if abs(float(y(np.array([t0]))[0])) <= tol:
+        if abs(float(y(np.array([t0]))[0])) <= tol and jumps(t0):
             why = f"as `{named_x}` changes sign" + (
                 "" if condition.tree[2][0] == "num" else f" where `{named_y}` is 0")
             found.append(Failure(t0, Condition(CUT, condition.tree, why),
