@@ -137,7 +137,19 @@ def overrides_tag(overrides: Sequence[str]) -> str:
     one, when the order cannot matter (no path is another's, or inside it)."""
     if not overrides:
         return ""
-    pairs = [(a.strip(), b.strip()) for a, _, b in (o.partition("=") for o in overrides)]
+    return hashlib.sha256("\n".join(canonical_settings(overrides)).encode()).hexdigest()[:8]
+
+
+def canonical_settings(overrides: Sequence[str]) -> list[str]:
+    """``--set`` settings as one list whatever the order they were given in, when the order
+    cannot matter: each path as the loader reads it (``robots.00.x`` is ``robots.0.x``), and
+    sorted unless a path is another's, or inside it (then the later one wins, as given)."""
+    pairs = []
+    for text in overrides:
+        dotted, _, value = text.partition("=")
+        parts = [str(int(p)) if p.strip().isdigit() else p.strip()
+                 for p in dotted.strip().split(".")]
+        pairs.append((".".join(parts), value.strip()))
     paths = [path for path, _ in pairs]
 
     def related(p: str, q: str) -> bool:
@@ -145,8 +157,7 @@ def overrides_tag(overrides: Sequence[str]) -> str:
 
     if not any(related(p, q) for k, p in enumerate(paths) for q in paths[k + 1:]):
         pairs.sort()
-    settings = [f"{path}={value}" for path, value in pairs]
-    return hashlib.sha256("\n".join(settings).encode()).hexdigest()[:8]
+    return [f"{path}={value}" for path, value in pairs]
 
 
 def default_log_path(name: str, overrides: Sequence[str] = (), kind: str = "") -> Path:

@@ -318,7 +318,8 @@ def test_default_logs_are_named_after_the_overrides(case4, tmp_path, monkeypatch
     # set twice, or a section and a field inside it).
     assert (run.overrides_tag(["control.k2=1", "simulation.duration=30"])
             == run.overrides_tag(["simulation.duration=30", "control.k2=1"]))
-    for pair in (["control.k1=1", "control.k1=2"], ["robots={count: 3}", "robots.0.x=1"]):
+    for pair in (["control.k1=1", "control.k1=2"], ["robots={count: 3}", "robots.0.x=1"],
+                 ["robots.0.x=1", "robots.00.x=2"]):  # (robots.00 is robots.0)
         assert run.overrides_tag(pair) != run.overrides_tag(pair[::-1])
     assert run.default_log_path("x", ["control.k1=4"]) == Path(f"runs/x-{tag}.mcap")
     assert run.default_log_path("x", [], "check") == Path("runs/x.check.mcap")

@@ -260,6 +260,9 @@ def test_an_interrupted_sweep_keeps_its_rows_and_resumes(mixed, tmp_path):
     other = sweep.load(write(tmp_path, MIXED.replace("seed: 7", "seed: 8"), "other.yaml"))
     with pytest.raises(sweeprun.SweepError, match="another sweep"):
         sweeprun.run(other, out, resume=True)
+    # The same --set settings in another order are the same sweep.
+    assert (sweep.load(spec.file, ["simulation.dt=0.002", "control.k2=4"]).fingerprint
+            == sweep.load(spec.file, ["control.k2=4", "simulation.dt=0.002"]).fingerprint)
     # The same sweep with other --set settings is told which.
     reset = sweep.load(spec.file, ["simulation.dt=0.002"])
     with pytest.raises(sweeprun.SweepError, match=r"was run with no --set, this sweep with "

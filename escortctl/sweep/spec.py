@@ -100,7 +100,10 @@ class Sweep:
     def fingerprint(self) -> str:
         """sha256 of the sweep file, its base and the ``--set`` settings: a resumed sweep must
         match it."""
-        settings = b"".join(b"\0" + o.encode() for o in self.overrides)
+        from escortctl.run import canonical_settings
+
+        # (the same --set in another order is the same sweep, as it is the same run)
+        settings = b"".join(b"\0" + o.encode() for o in canonical_settings(self.overrides))
         return hashlib.sha256(self.source + b"\0" + self.base_source + settings).hexdigest()
 
     def value_columns(self) -> list[str]:
