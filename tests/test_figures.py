@@ -132,6 +132,9 @@ def test_a_window_zooms_the_angular_velocity_and_notes_settling_left_of_the_lege
     # or the settled robots would be a flat line.
     assert whole[1] - whole[0] >= 3 * abs(w_d)
     assert low <= w_d - band and high >= w_d + band and high - low < 3 * abs(w_d)
+    # and every robot's curve in the window stays inside it (no percentile cut there)
+    rates = judged.judged.measures.bearing_rate[judged.log.t >= 3.5]
+    assert low <= np.nanmin(rates) and np.nanmax(rates) <= high
     # A settling time outside the window is a note in the upper left: the legend is right.
     (ax,) = plot.draw("radius", judged, figure.options(window="3.5:")).axes
     (note,) = [t for t in ax.texts if "(before the window)" in t.get_text()]

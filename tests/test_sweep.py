@@ -232,6 +232,8 @@ def test_a_scheduler_that_is_not_an_address_is_refused_before_anything_is_writte
     with pytest.raises(files.UsageError, match=r"--scheduler notanaddress: not a scheduler's "
                                                 "address .*missing port"):
         sweeprun.run(spec, tmp_path / "out", scheduler="notanaddress")
+    with pytest.raises(files.UsageError, match="port 99999 is not between 1 and 65535"):
+        sweeprun.run(spec, tmp_path / "out", scheduler="localhost:99999")
     assert not (tmp_path / "out").exists()
 
 

@@ -327,13 +327,17 @@ def run_handles(runs: Sequence[Run]) -> tuple[list[Any], list[str]]:
             [r.tag(r.ctx.log.path.name) for r in runs])
 
 
-def robust_limits(values: np.ndarray, centre: float, margin: float) -> tuple[float, float]:
-    """Axis limits that take 96 % of ``values`` (a start's spikes left out) and reach at
-    least ``margin`` either side of ``centre``."""
+def robust_limits(values: np.ndarray, centre: float, margin: float, every: bool = False,
+                  ) -> tuple[float, float]:
+    """Axis limits that take 96 % of ``values`` (a start's spikes left out; ``every``: all
+    of them, for a window a reader chose) and reach at least ``margin`` either side of
+    ``centre``."""
     finite = values[np.isfinite(values)]
     if finite.size == 0:
         return centre - margin, centre + margin
-    low, high = np.percentile(finite, [2, 98])
+    low, high = (finite.min(), finite.max()) if every else np.percentile(finite, [2, 98])
+    if every:  # (a little room, as matplotlib's own limits leave)
+        low, high = low - 0.05 * (high - low), high + 0.05 * (high - low)
     return min(low, centre - margin), max(high, centre + margin)
 
 

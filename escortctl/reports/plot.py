@@ -153,8 +153,8 @@ def angular_velocity(ax: Axes, runs: Sequence[Run]) -> None:
     _reference(ax, runs, "$w_d$", lambda c: c.judged.mission.angular_velocity,
                lambda c: _tolerance(c, "angular_velocity"))
     limits = [figure.robust_limits(r.ctx.judged.measures.bearing_rate[r.span],
-                                   r.ctx.judged.mission.angular_velocity, figure.rate_margin(r))
-              for r in runs]
+                                   r.ctx.judged.mission.angular_velocity, figure.rate_margin(r),
+                                   every=r.window is not None) for r in runs]
     ax.set_ylim(min(low for low, _ in limits), max(high for _, high in limits))
     _mark_settling(ax, runs, "angular_velocity")
     ax.set_title("circular velocity (16)")

@@ -89,7 +89,9 @@ def check_scheduler(address: str) -> None:
     try:
         scheme, location = parse_address(address)
         if scheme in ("tcp", "tls"):
-            parse_host_port(location)
+            _, port = parse_host_port(location)
+            if not 0 < int(port) < 65536:
+                raise ValueError(f"port {port} is not between 1 and 65535")
     except ValueError as exc:
         from escortctl import files
 
