@@ -380,8 +380,8 @@ FIGURE_OPTIONS = (
         "trajectories panel: robots as oriented triangles, the target and the desired circle, "
         "labelled with t; e.g. 0,5,20.")], None),
     ("size", Annotated[str | None, typer.Option(
-        "--size", metavar="W,H", help="Figure size in inches, e.g. 3.5,2.6 (default: each "
-        "panel's own; the sheet keeps its grid).")], None),
+        "--size", metavar="W,H", help="Each panel's size in inches, e.g. 3.5,2.6 (default: "
+        "each panel's own; the sheet is its grid of them).")], None),
     ("dpi", Annotated[float, typer.Option("--dpi", help="Resolution of PNG images.")], 120.0),
     ("font_size", Annotated[float | None, typer.Option(
         "--font-size", help="Base font size in points (legends and notes scale with it).")],

@@ -421,5 +421,7 @@ def report(file: str, loaded: LoadedScenario, as_json: bool = False) -> str:
         return json.dumps({"scenario": file, "seconds": time.perf_counter() - start,
                            "findings": [f.as_dict() for f in findings]}, indent=2)
     p = loaded.problem
-    return "\n".join([f"{file}: {p.n} robots, {p.edges.count} edges",
+    robots = "1 robot" if p.n == 1 else f"{p.n:,} robots"
+    edges = "1 edge" if p.edges.count == 1 else f"{p.edges.count:,} edges"
+    return "\n".join([f"{file}: {robots}, {edges}",
                       *(f.line() for f in findings)])

@@ -126,7 +126,8 @@ class Recorder:
             # a layout's Log panel finds the topic in a run without events.
             self.events.log(m.Log(timestamp=m.Timestamp(0, 0), level=m.LogLevel.Info,
                                   message=f"escortctl {__version__}: {problem.name}, "
-                                          f"{problem.n} robots, {problem.duration:g} s",
+                                          f"{problem.n} robot{'s' * (problem.n != 1)}, "
+                                          f"{problem.duration:g} s",
                                   name="escortctl", file="", line=0), log_time=0)
         except BaseException:
             self.abort()

@@ -174,7 +174,7 @@ def winding_counts(rows: Sequence[dict[str, str]]) -> dict[int, int]:
     return dict(sorted(counts.items()))
 
 
-def _twist_section(rows: Sequence[dict[str, str]]) -> list[str]:
+def _twist_section(rows: Sequence[dict[str, str]], continuous: bool = False) -> list[str]:
     counts = winding_counts(rows)
     total = sum(counts.values())
     if not total:
@@ -184,12 +184,14 @@ def _twist_section(rows: Sequence[dict[str, str]]) -> list[str]:
     failed = [r for r in rows if r["status"] == "completed" and r.get("twist", "") != ""
               and r.get("spacing.passed") == "false"]
     explained = sum(int(r["twist"]) != 0 for r in failed)
+    meaning = ("With control.bearings: continuous, q != 0 is no equilibrium: the law was "
+               "still unwinding it when the run ended (docs/twisted-states.md)." if continuous
+               else "q != 0 is an equilibrium of the wrapped law (18), which the paper's "
+               "proof, on continuous bearings, does not reach, and from which the spacing "
+               "cannot be met (docs/twisted-states.md).")
     lines = ["## Twisted states", "",
              "`twist` is the winding number q of the most twisted cycle of the graph at the "
-             "end: the wrapped edge errors of (17) sum to 2 pi q around it. q != 0 is an "
-             "equilibrium of the wrapped law (18), which the paper's proof, on continuous "
-             "bearings, does not reach, and from which the spacing cannot be met "
-             "(docs/twisted-states.md).", "",
+             "end: the wrapped edge errors of (17) sum to 2 pi q around it. " + meaning, "",
              f"Twisted at the end: {twisted} / {total} = {100 * twisted / total:.1f} % "
              f"(95 % interval {100 * low:.1f} - {100 * high:.1f} %). Of the {len(failed)} "
              f"trials whose spacing failed, {explained} were twisted.", "",
@@ -263,7 +265,8 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
         lines.append(f"| {c} | {passed} / {len(judged)} | {times.size} | {never} | "
                      + " | ".join(f"{x:.3g} s" for x in q) + " |")
     lines.append("")
-    lines += _twist_section(rows)
+    lines += _twist_section(rows, sweep.base is not None
+                            and sweep.base.gains.bearings == "continuous")
     peaks = [(r["peak_speed"], r["peak_turn_rate"]) for r in ran if r["peak_speed"]]
     if peaks:
         speeds = np.array([float(a) for a, _ in peaks])
