@@ -191,9 +191,14 @@ def check_work(file: str, problem: Problem, limit: float, runs: int = 1, calls: 
         return
     what = (f"{problem.steps:.3g} steps of {problem.n} robots" if runs == 1 else
             f"{runs} trials of {problem.steps:.3g} steps of {problem.n} robots")
+    rate, where = WORK_RATE, "the compiled engine"
+    if problem.gains.bearings == "continuous":  # (which runs on numpy only)
+        from escortctl.engine.warm import NUMPY_ROBOT_STEP
+
+        rate, where = 1.0 / NUMPY_ROBOT_STEP, "the numpy engine"
     raise RefusedError(
         f"{file}: {what} is about {amount:.2g} robot-steps of work (roughly "
-        f"{_duration(amount / WORK_RATE)} on the compiled engine), more than --max-work "
+        f"{_duration(amount / rate)} on {where}), more than --max-work "
         f"{limit:.3g}; use {'fewer trials, ' if runs > 1 else ''}a larger simulation.dt (now "
         f"{problem.dt:g} s) or a shorter simulation.duration (now {problem.duration:g} s), or "
         "raise --max-work")

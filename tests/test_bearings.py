@@ -115,6 +115,17 @@ def test_on_a_tree_the_two_readings_run_alike_and_the_kernel_declines_continuous
                                atol=1e-9)
 
 
+def test_a_refused_continuous_run_is_timed_on_numpy_and_a_tree_is_still_forecast():
+    from escortctl import run
+
+    ring = _twisted_start().problem
+    with pytest.raises(run.RefusedError, match="on the numpy engine"):
+        run.check_work("ring.yaml", ring, 10)
+    tree = scenario.load(PAPER / "case-4.yaml", ["control.bearings=continuous"])
+    assert any(f.quantity == "predicted spacing settling time"
+               for f in analysis.analyze(tree, commands=False))
+
+
 def test_analyze_says_a_ring_with_continuous_bearings_has_no_twisted_equilibria():
     findings = analysis.analyze(_twisted_start(), commands=False)
     cycles = next(f for f in findings if f.quantity == "independent cycles |E| - n + 1")
