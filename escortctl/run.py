@@ -150,12 +150,9 @@ def canonical_settings(overrides: Sequence[str]) -> list[str]:
         parts = [str(int(p)) if p.strip().isdigit() else p.strip()
                  for p in dotted.strip().split(".")]
         pairs.append((".".join(parts), value.strip()))
-    paths = [path for path, _ in pairs]
-
-    def related(p: str, q: str) -> bool:
-        return p == q or p.startswith(q + ".") or q.startswith(p + ".")
-
-    if not any(related(p, q) for k, p in enumerate(paths) for q in paths[k + 1:]):
+    paths = [path + "." for path, _ in pairs]  # (a path is q's, or inside it: q startswith p)
+    if not any(p.startswith(q) or q.startswith(p) for k, p in enumerate(paths)
+               for q in paths[k + 1:]):
         pairs.sort()
     return [f"{path}={value}" for path, value in pairs]
 
@@ -191,11 +188,10 @@ def check_work(file: str, problem: Problem, limit: float, runs: int = 1, calls: 
         return
     what = (f"{problem.steps:.3g} steps of {problem.n} robots" if runs == 1 else
             f"{runs} trials of {problem.steps:.3g} steps of {problem.n} robots")
-    rate, where = WORK_RATE, "the compiled engine"
-    if problem.gains.bearings == "continuous":  # (which runs on numpy only)
-        from escortctl.engine.warm import NUMPY_ROBOT_STEP
+    from escortctl.engine.warm import NUMPY_ROBOT_STEP  # (continuous bearings: numpy only)
 
-        rate, where = 1.0 / NUMPY_ROBOT_STEP, "the numpy engine"
+    rate, where = ((1.0 / NUMPY_ROBOT_STEP, "the numpy engine") if problem.gains.bearings
+                   == "continuous" else (WORK_RATE, "the compiled engine"))
     raise RefusedError(
         f"{file}: {what} is about {amount:.2g} robot-steps of work (roughly "
         f"{_duration(amount / rate)} on {where}), more than --max-work "

@@ -465,4 +465,7 @@ def test_a_script_that_sweeps_on_workers_without_a_main_guard_is_told_why_they_s
     done = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True,
                           text=True, timeout=120)
     assert done.returncode != 0
-    assert done.stderr.strip().splitlines()[-1] == f"RuntimeError: {executors.WORKER_DIED}"
+    # (the traceback's last line; multiprocessing's resource tracker may warn after it about
+    # the semaphores the dead workers left)
+    lines = done.stderr.strip().splitlines()
+    assert f"RuntimeError: {executors.WORKER_DIED}" in lines, lines[-5:]
