@@ -100,7 +100,7 @@ def show_command(
 
     loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations, warn=True)
     resolved = Scenario._of(loaded, allow_assumption_violations)
-    sys.stdout.write(resolved.to_json() if as_json else resolved.to_yaml())
+    sys.stdout.write(resolved.to_json() if as_json else resolved.to_yaml(terminal.ascii_out()))
 
 
 @app.command("run")

@@ -229,6 +229,16 @@ def check_settings(settings: list[str] | None) -> list[str]:
     return list(settings or [])
 
 
+def ascii_out() -> bool:
+    """Whether stdout cannot encode text beyond ASCII (``PYTHONIOENCODING=ascii``, an old
+    ``LANG``): ``show`` then writes YAML's own escapes, which read back as the same text."""
+    try:
+        "\u00fc\U0001f680".encode(sys.stdout.encoding or "ascii")
+    except (UnicodeEncodeError, LookupError):
+        return True
+    return False
+
+
 def err(line: str) -> None:
     """``line`` on stderr."""
     typer.echo(line, err=True)

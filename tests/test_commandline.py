@@ -135,12 +135,16 @@ def test_a_stdout_that_cannot_encode_the_text_gets_escapes_not_a_traceback():
     import subprocess
     import sys
 
+    import yaml
+
     done = subprocess.run(
         [sys.executable, "-m", "escortctl", "show", str(PAPER / "case-4.yaml"), "--set",
          "description=Fahrt \U0001f680 \u00fcber"], capture_output=True,
         env={**os.environ, "PYTHONIOENCODING": "ascii"})
     assert done.returncode == 0 and b"Traceback" not in done.stderr
-    assert b"description: Fahrt \\U0001f680 \\xfcber\n" in done.stdout
+    # YAML's own escapes, which read back as the very text (Python's would not)
+    assert b'description: "Fahrt \\U0001F680 \\xFCber"\n' in done.stdout
+    assert yaml.safe_load(done.stdout)["description"] == "Fahrt \U0001f680 \u00fcber"
 
 
 def test_under_a_profiler_the_command_exits_as_python_does_and_the_profile_is_written(tmp_path):

@@ -215,11 +215,14 @@ class Scenario:
         numbers evaluated (angles in rad); trajectories stay expressions of ``t``."""
         return self.model.model_dump(mode="json")
 
-    def to_yaml(self) -> str:
-        """:meth:`to_dict` as YAML (``escortctl show``); it loads back to the same scenario."""
+    def to_yaml(self, ascii_only: bool = False) -> str:
+        """:meth:`to_dict` as YAML (``escortctl show``); it loads back to the same scenario.
+        ``ascii_only``: other characters as YAML's escapes (``"\xFC"``), for a stream that
+        cannot encode them."""
         import yaml
 
-        return yaml.safe_dump(self.to_dict(), sort_keys=False, allow_unicode=True, width=100)
+        return yaml.safe_dump(self.to_dict(), sort_keys=False, allow_unicode=not ascii_only,
+                              width=100)
 
     def to_json(self) -> str:
         """:meth:`to_dict` as JSON (``escortctl show --json``)."""
