@@ -63,25 +63,36 @@ def split_unit(text: str, names: Mapping[str, float]) -> tuple[str, str | None]:
     return match.group("value"), unit
 
 
+def _form(text: str) -> tuple[bool, bool] | None:
+    """Of an expression: whether it is a sum outside parentheses (``a - b``, not ``(a - b)``)
+    and whether its value scales with pi (``pi/2``, not ``x*180/pi``); None when it does not
+    parse (the expression's own check says what is wrong)."""
+    import ast
+
+    text = text.strip()
+    try:
+        tree = ast.parse(text, mode="eval").body
+    except SyntaxError:
+        return None
+    wrapped = text.startswith("(") and _closes_at_end(text)
+    summed = isinstance(tree, ast.BinOp) and isinstance(tree.op, ast.Add | ast.Sub)
+    return summed and not wrapped, _pi_power(tree) > 0
+
+
 def _ambiguous_unit(value: str, unit: str, written: str) -> str:
     """Why a unit after ``value`` may not mean what it seems ('' when it is clear). The suffix
     scales the whole expression, so ``pi - 30deg`` is (pi - 30) degrees, -0.469 rad, not pi
     less 30 degrees; a sum is clear only in parentheses, and pi (a half turn in rad) under a
     degree suffix is almost surely radians typed with a unit."""
-    import ast
-
-    try:
-        tree = ast.parse(value.strip(), mode="eval").body
-    except SyntaxError:
-        return ""  # (the expression's own check says what is wrong)
-    text = value.strip()
-    wrapped = text.startswith("(") and _closes_at_end(text)
-    with_pi = _pi_power(tree) > 0  # (x*180/pi deg, radians converted, is meant)
-    per = "*deg"  # the constant deg = pi/180 (a rate given so is in rad/s)
-    if isinstance(tree, ast.BinOp) and isinstance(tree.op, ast.Add | ast.Sub) and not wrapped:
-        if with_pi:
-            return (f"'{written}': the {unit} suffix scales the whole sum, pi included; "
-                    f"give the degrees their own unit (pi - 30{per} is pi less 30 degrees)")
+    form = _form(value)
+    if form is None:
+        return ""
+    bare_sum, with_pi = form
+    text, per = value.strip(), "*deg"  # the constant deg = pi/180 (a rate so is in rad/s)
+    if bare_sum and with_pi:
+        return (f"'{written}': the {unit} suffix scales the whole sum, pi included; "
+                f"give the degrees their own unit (pi - 30{per} is pi less 30 degrees)")
+    if bare_sum:
         return (f"'{written}': the {unit} suffix scales the whole sum; write ({text}) "
                 f"{unit} for that, or give each term its unit (90{per} + 45{per})")
     if with_pi:
@@ -93,26 +104,15 @@ def _ambiguous_unit(value: str, unit: str, written: str) -> str:
 
 def in_radians(text: str) -> bool:
     """Whether ``text`` is an expression that scales with pi (``pi/2``): radians, plainly."""
-    import ast
-
-    try:
-        return _pi_power(ast.parse(text.strip(), mode="eval").body) > 0
-    except SyntaxError:
-        return False
+    form = _form(text)
+    return form is not None and form[1]
 
 
 def suffixable(text: str) -> str:
     """``text`` ready for a unit suffix: a sum in parentheses, so the suffix scales all of
     it as it says (``(1 + 1)``); anything else as it is."""
-    import ast
-
-    try:
-        tree = ast.parse(text.strip(), mode="eval").body
-    except SyntaxError:
-        return text
-    wrapped = text.startswith("(") and _closes_at_end(text)
-    summed = isinstance(tree, ast.BinOp) and isinstance(tree.op, ast.Add | ast.Sub)
-    return f"({text})" if summed and not wrapped else text
+    form = _form(text)
+    return f"({text.strip()})" if form is not None and form[0] else text
 
 
 def _pi_power(node: Any) -> float:
