@@ -218,7 +218,7 @@ class Topology:
     follows from them, each built when first asked for after a change (so a check that only
     needs the groups, such as the compiled engine's, never builds an estimator)."""
 
-    _DERIVED = ("groups", "unlinked", "formation", "directed", "estimator")
+    _DERIVED = ("in_force", "groups", "unlinked", "formation", "directed", "estimator")
 
     def __init__(self, problem: Problem) -> None:
         self.problem = problem
@@ -237,11 +237,15 @@ class Topology:
         return graph.EdgeList(p.n, p.edges.i, p.edges.j, self.weights)
 
     @cached_property
+    def in_force(self) -> graph.EdgeList:
+        """The edges not cut, alone."""
+        p, on = self.problem, self.edge_active
+        return graph.EdgeList(p.n, p.edges.i[on], p.edges.j[on], self.weights[on])
+
+    @cached_property
     def groups(self) -> list[np.ndarray]:
         """The connected parts of the surviving team, each as its robots' indices."""
-        p, on = self.problem, self.edge_active
-        labels = graph.components(graph.EdgeList(p.n, p.edges.i[on], p.edges.j[on],
-                                                 self.weights[on]))
+        labels = graph.components(self.in_force)
         return [np.flatnonzero((labels == c) & self.active)
                 for c in np.unique(labels[self.active])]
 
@@ -273,9 +277,7 @@ class Topology:
         ``control.bearings: continuous``)."""
         from escortctl.method import bearings
 
-        p, on = self.problem, self.edge_active
-        edges = graph.EdgeList(p.n, p.edges.i[on], p.edges.j[on], self.weights[on])
-        return bearings.slots(lifted, edges, self.delta[on], previous)
+        return bearings.slots(lifted, self.in_force, self.delta[self.edge_active], previous)
 
     def cut(self, robot: int) -> None:
         """Cut ``robot`` out: it stops, its edges and its target link are cut, and with

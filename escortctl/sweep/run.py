@@ -157,8 +157,11 @@ def _existing(sweep: spec.Sweep, folder: Path, written: ResultsFile, resume: boo
     manifest_path = folder / MANIFEST
     previous = json.loads(manifest_path.read_text()) if manifest_path.exists() else {}
     if previous.get("fingerprint") != sweep.fingerprint:
+        from escortctl.run import canonical_settings
+
         before = previous.get("overrides")
-        if isinstance(before, list) and before != list(sweep.overrides):
+        if isinstance(before, list) and (canonical_settings(before)
+                                         != canonical_settings(sweep.overrides)):
             def said(settings: list[str]) -> str:
                 return " ".join(f"--set {s}" for s in settings) or "no --set"
 
