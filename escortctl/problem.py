@@ -80,6 +80,12 @@ class Imperfections:
         return bool(self.position_noise or self.heading_noise or self.target_noise)
 
 
+def counted(count: int, noun: str, grouped: bool = False) -> str:
+    """``1 robot``, ``3 robots`` (``grouped``: ``1,000 robots``): a team's size in a line."""
+    number = f"{count:,}" if grouped else f"{count}"
+    return f"{number} {noun}" + ("" if count == 1 else "s")
+
+
 @dataclass(frozen=True)
 class Problem:
     """Everything the engine needs, as arrays (n robots, m edges)."""

@@ -24,6 +24,7 @@ import numpy as np
 from escortctl.api import tables
 from escortctl.api.scenarios import Overrides, Scenario, settings
 from escortctl.engine import Event, Frame
+from escortctl.problem import counted
 from escortctl.reports.check import TargetResult
 
 if TYPE_CHECKING:
@@ -195,7 +196,7 @@ class Run:
 
     def __repr__(self) -> str:
         n = len(self.robot_ids)
-        return (f"<Run of {n} robot{'s' * (n != 1)}, {len(self.t)} frames, {self.status}"
+        return (f"<Run of {counted(n, 'robot')}, {len(self.t)} frames, {self.status}"
                 + (f", log {self.log}" if self.log is not None else "") + ">")
 
     def judged(self, overrides: Overrides | None = None) -> Judged:

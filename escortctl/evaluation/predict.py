@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from escortctl.method import graph, hfunction
-from escortctl.problem import Problem
+from escortctl.problem import Problem, counted
 from escortctl.scenario import LoadedScenario
 
 if TYPE_CHECKING:
@@ -423,7 +423,6 @@ def report(file: str, loaded: LoadedScenario, as_json: bool = False) -> str:
         return json.dumps({"scenario": file, "seconds": time.perf_counter() - start,
                            "findings": [f.as_dict() for f in findings]}, indent=2)
     p = loaded.problem
-    robots = "1 robot" if p.n == 1 else f"{p.n:,} robots"
-    edges = "1 edge" if p.edges.count == 1 else f"{p.edges.count:,} edges"
-    return "\n".join([f"{file}: {robots}, {edges}",
+    team = f"{counted(p.n, 'robot', True)}, {counted(p.edges.count, 'edge', True)}"
+    return "\n".join([f"{file}: {team}",
                       *(f.line() for f in findings)])

@@ -50,6 +50,7 @@ from escortctl.log import format as logformat
 from escortctl.log.destination import partial_path, remove_stale_partials
 from escortctl.log.scene import Scene
 from escortctl.method.controller import formation
+from escortctl.problem import counted
 from escortctl.version import __version__
 
 if TYPE_CHECKING:
@@ -126,7 +127,7 @@ class Recorder:
             # a layout's Log panel finds the topic in a run without events.
             self.events.log(m.Log(timestamp=m.Timestamp(0, 0), level=m.LogLevel.Info,
                                   message=f"escortctl {__version__}: {problem.name}, "
-                                          f"{problem.n} robot{'s' * (problem.n != 1)}, "
+                                          f"{counted(problem.n, 'robot')}, "
                                           f"{problem.duration:g} s",
                                   name="escortctl", file="", line=0), log_time=0)
         except BaseException:

@@ -11,6 +11,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+from escortctl.problem import counted
 from escortctl.reports import Line
 
 
@@ -38,9 +39,8 @@ def validate(file: Path, settings: Sequence[str], allow_assumption_violations: b
             lines.append(Line(f"{file}: warning: {f.topic}: {f.quantity}{value}{note} "
                               "(escortctl analyze for the rest)", error=True))
     p, facts = loaded.problem, loaded.facts
-    robots = "1 robot" if p.n == 1 else f"{p.n} robots"
-    edges = "1 edge" if p.edges.count == 1 else f"{p.edges.count} edges"
-    lines.append(Line(f"{file}: valid ({robots}, {edges}, smallest eigenvalue "
+    lines.append(Line(f"{file}: valid ({counted(p.n, 'robot')}, "
+                      f"{counted(p.edges.count, 'edge')}, smallest eigenvalue "
                       f"of H = {facts.smallest_eigenvalue:.4g}, peak target speed "
                       f"{facts.peak_target_speed:.4g} m/s)"))
     return True, lines
