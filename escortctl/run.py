@@ -188,10 +188,7 @@ def check_work(file: str, problem: Problem, limit: float, runs: int = 1, calls: 
         return
     what = (f"{problem.steps:.3g} steps of {problem.n} robots" if runs == 1 else
             f"{runs} trials of {problem.steps:.3g} steps of {problem.n} robots")
-    from escortctl.engine.warm import NUMPY_ROBOT_STEP  # (continuous bearings: numpy only)
-
-    rate, where = ((1.0 / NUMPY_ROBOT_STEP, "the numpy engine") if problem.gains.bearings
-                   == "continuous" else (WORK_RATE, "the compiled engine"))
+    rate, where = WORK_RATE, "the compiled engine"
     raise RefusedError(
         f"{file}: {what} is about {amount:.2g} robot-steps of work (roughly "
         f"{_duration(amount / rate)} on {where}), more than --max-work "

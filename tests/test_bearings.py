@@ -1,5 +1,5 @@
 """control.bearings: continuous, the paper's reading of (18) on lifted bearings
-(escortctl.method.bearings): no twisted equilibria, and the numpy engine runs it."""
+(escortctl.method.bearings): no twisted equilibria, and both engines run it alike."""
 
 from __future__ import annotations
 
@@ -19,6 +19,7 @@ from escortctl.method.angles import wrap
 from escortctl.reports import check
 
 from .conftest import PAPER, ROOT, twisted_ring_start
+from .test_kernel import assert_same_run, needs_numba
 
 RING = ROOT / "scenarios" / "examples" / "ring-6.yaml"
 
@@ -79,7 +80,6 @@ def test_continuous_bearings_unwind_a_twisted_ring_through_a_failure_and_lossy_l
     loaded = _twisted_start("simulation.duration=12", "criteria.after=10",
                             "failures=[{robot: r4, at: 2.0}]",
                             "disturbances={seed: 5, packet_loss: 0.1, delay: 0.02}")
-    assert engine.choose_engine(loaded.problem) == "numpy"
     runner.run(loaded, tmp_path / "ring.mcap")
     result = check.check_log(tmp_path / "ring.mcap")  # judged from the log, as check does
     assert result.passed and not result.twists, result.message
@@ -92,17 +92,11 @@ def test_a_run_cut_short_names_its_winding_as_no_equilibrium(tmp_path: Path):
     assert lines and "with control.bearings: continuous this is no equilibrium" in lines[0]
 
 
-def test_on_a_tree_the_two_readings_run_alike_and_the_kernel_declines_continuous():
+def test_on_a_tree_the_two_readings_run_alike():
     def case4(law: str) -> scenario.LoadedScenario:
         return scenario.load(PAPER / "case-4.yaml", ["simulation.duration=3",
                                                     "criteria.after=2",
                                                     f"control.bearings={law}"])
-
-    continuous = case4("continuous").problem
-    with pytest.raises(engine.EngineUnavailableError,
-                       match=r"control\.bearings: continuous runs on"):
-        engine.simulate(continuous, engine="compiled")
-    assert engine.choose_engine(continuous) == "numpy"
 
     def poses(problem) -> np.ndarray:
         frames: list[np.ndarray] = []
@@ -111,15 +105,58 @@ def test_on_a_tree_the_two_readings_run_alike_and_the_kernel_declines_continuous
         return np.array(frames)
 
     # A path: every edge is on the tree, and no edge error passes pi in case 4.
-    np.testing.assert_allclose(poses(continuous), poses(case4("wrapped").problem), rtol=0,
-                               atol=1e-9)
+    np.testing.assert_allclose(poses(case4("continuous").problem),
+                               poses(case4("wrapped").problem), rtol=0, atol=1e-9)
 
 
-def test_a_refused_continuous_run_is_timed_on_numpy_and_a_tree_is_still_forecast():
+@needs_numba
+@pytest.mark.parametrize("extra", [
+    ["failures=[{robot: r4, at: 1.0}]"],
+    ["failures=[{robot: r4, at: 1.0}]",
+     "disturbances={seed: 5, packet_loss: 0.1, delay: 0.02, position_noise: 0.01}"]],
+    ids=["failure", "failure-lossy-noisy"])
+def test_the_compiled_kernel_runs_continuous_bearings_as_numpy_does(extra):
+    # Until 2026-12-18 the kernel wrapped every edge term and declined continuous bearings
+    # (a 1,000-trial ring sweep: 79 s on numpy). It now lifts each bearing in pass 1, keeps
+    # the last two steps' (contract.State.lifted) and the slots (Wiring.bearing_slots), and
+    # its driver builds the slots again at a failure, shifting what is in flight: the same
+    # runs to rounding, two members with their own starts and draws.
+    loaded = _twisted_start("simulation.duration=2", "criteria.after=1", *extra)
+    assert engine.choose_engine(loaded.problem) == "compiled"
+    pose = engine.initial_state(loaded.problem, 2)
+    pose[1, :, 2] += 0.3
+    runs = {}
+    for name in ("numpy", "compiled"):
+        out: list[engine.Frame] = []
+        result = engine.simulate(loaded.problem, pose, engine=name, seeds=[5, 9],
+                                 on_frame=lambda f, out=out: out.append(f.copy(len(f.pose))))
+        runs[name] = (result, out)
+    assert_same_run(runs["numpy"], runs["compiled"])
+    # and not the wrapped run: the twisted start unwinds
+    wrapped = scenario.load(RING, [*twisted_ring_start(), "simulation.dt=0.002",
+                                   "simulation.duration=2", "criteria.after=1", *extra])
+    other: list[engine.Frame] = []
+    engine.simulate(wrapped.problem, pose, engine="compiled", seeds=[5, 9],
+                    on_frame=lambda f: other.append(f.copy(len(f.pose))))
+    assert np.abs(other[-1].pose - runs["compiled"][1][-1].pose).max() > 0.1
+
+
+@needs_numba
+def test_a_continuous_run_that_blows_up_stops_at_the_same_step_and_reason():
+    loaded = scenario.load(RING, [*twisted_ring_start(), "simulation.dt=0.002",
+                                  "control.bearings=continuous", "simulation.duration=3.2",
+                                  "criteria.after=1", "target.trajectory.x=exp(120*t)"],
+                           allow_assumption_violations=True)
+    a, b = (engine.simulate(loaded.problem, engine=name) for name in ("numpy", "compiled"))
+    assert a.status == "failed" and 500 < a.steps < 1600
+    assert (a.steps, a.reason) == (b.steps, b.reason)
+
+
+def test_a_refused_continuous_run_is_timed_on_the_kernel_and_a_tree_is_still_forecast():
     from escortctl import run
 
     ring = _twisted_start().problem
-    with pytest.raises(run.RefusedError, match="on the numpy engine"):
+    with pytest.raises(run.RefusedError, match="on the compiled engine"):
         run.check_work("ring.yaml", ring, 10)
     tree = scenario.load(PAPER / "case-4.yaml", ["control.bearings=continuous"])
     assert any(f.quantity == "predicted spacing settling time"

@@ -23,6 +23,7 @@ from escortctl import engine, scenario
 from escortctl import run as runner
 from escortctl.engine import (
     compiled,
+    contract,
     disturbances,
     jit,
     kernel,
@@ -319,7 +320,7 @@ PACKED = ("name: packed\nrobots: {count: 600, seed: 3, box: [-0.5, 0.5, -0.5, 0.
 @pytest.mark.slow
 @needs_numba
 @pytest.mark.parametrize("case", ["case-4", "saturation", "dropout", "noise", "lossy-links",
-                                  "circle-40", "packed-600"])
+                                  "circle-40", "packed-600", "continuous"])
 def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
     # A run whose variant is not compiled yet takes the other one (run._stand_in), and
     # promises the same run, byte for byte in its log: all pairs (case-4), limits, failures
@@ -337,6 +338,9 @@ def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
     elif case == "case-4":
         loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=3",
                                                        "criteria.after=1"])
+    elif case == "continuous":  # lifted bearings, a failure's new slots, late messages
+        path, overrides = PLAIN_CASES["continuous"]
+        loaded = scenario.load(path, overrides)
     else:
         extra = {"dropout": ["failures.0.at=1"]}
         loaded = scenario.load(ROOT / "scenarios" / "robustness" / f"{case}.yaml",
@@ -803,6 +807,10 @@ PLAIN_CASES = {
     "lossy-links": (ROOT / "scenarios" / "robustness" / "lossy-links.yaml",
                     ["simulation.duration=1", "criteria.after=0.5",
                      "disturbances.target_noise=0.05", "failures=[{robot: r3, at: 0.5}]"]),
+    "continuous": (ROOT / "scenarios" / "robustness" / "dropout.yaml",
+                   ["simulation.duration=1", "criteria.after=0.5", "failures.0.at=0.5",
+                    "graph.topology=ring", "control.bearings=continuous",
+                    "disturbances={seed: 2, packet_loss: 0.1, delay: 0.01}"]),
     "k1": (PAPER / "case-4.yaml", ["control.k1=1e300"]),
     "runaway": (PAPER / "case-4.yaml", ["simulation.duration=3.2", "criteria.after=1",
                                         "target.trajectory.x=exp(120*t)"]),
@@ -868,16 +876,16 @@ def test_a_plain_stretch_that_raises_ends_before_the_step_that_raises():
                 raise KeyboardInterrupt
             if step == fault["step"]:
                 raise fault["error"]("math domain error")
-            for array in (*state[:4], *totals, *bodies_, *links[8:15]):
+            for array in (*state[:4], state.lifted, *totals, *bodies_, *links[8:15]):
                 array += 1.0
         return stop
 
-    state = tuple(np.zeros((1, 3, 2)) for _ in range(6))
+    state = contract.State(*(np.zeros((1, 3, 2)) for _ in range(7)))
     totals, bodies_ = (np.zeros(3), np.zeros((1, 3))), (np.zeros(2), np.zeros((1, 2)))
     # (a contract.Network's place: what the lossy links keep over the run, [8:15], too)
     links = (*([None] * 8), *(np.zeros((1, 4)) for _ in range(7)), None, None)
     arguments = (state, None, None, None, totals, None, bodies_, links, None)
-    everything = (*state[:4], *totals, *bodies_, *links[8:15])
+    everything = (*state[:4], state.lifted, *totals, *bodies_, *links[8:15])
     for failing, error, ends, added in ((7, ValueError, 7, 4.0), (3, OverflowError, 3, 0.0),
                                         (99, ValueError, 12, 9.0)):
         fault.update(step=failing, error=error)

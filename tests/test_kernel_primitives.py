@@ -70,6 +70,13 @@ def test_wrap():
     assert_close(twin(twins.wrap, x), angles.wrap(x))
 
 
+def test_lift():
+    from escortctl.method import bearings
+
+    previous, bearing = sample(), angles.wrap(sample()[::-1])
+    assert_close(twin(twins.lift, previous, bearing), bearings.lift(previous, bearing), ulps=0)
+
+
 def test_sinc_forms():
     x = sample()
     sin_x, cos_x = np.sin(x), np.cos(x)

@@ -57,9 +57,6 @@ def declines(problem: Problem) -> str:
     """Why the kernel does not cover ``problem`` ('' when it does), whatever is installed:
     the part of :func:`unavailable` that needs neither numba nor the kernel."""
     imp = problem.imperfections
-    if problem.gains.bearings != "wrapped":
-        return ("control.bearings: continuous runs on the numpy engine (the kernel wraps each "
-                "edge term of (18))")
     if (imp.target_noise and not imp.lossy_links
             and problem.n * int(np.count_nonzero(problem.links)) > disturbances.MOST_RESPONSES):
         return ("noisy target measurements by this many linked robots need the numpy engine "
@@ -110,17 +107,20 @@ def kernel_params(problem: Problem) -> KernelParams:
         td_form=passes.TD_FORMS[problem.differentiator_form],
         td_speed=float(problem.differentiator_speed),
         limited=bool(np.isfinite(imp.v_max) or np.isfinite(imp.w_max)),
-        v_max=float(imp.v_max), w_max=float(imp.w_max), lossy=imp.lossy_links)
+        v_max=float(imp.v_max), w_max=float(imp.w_max), lossy=imp.lossy_links,
+        continuous=gains.bearings == "continuous")
 
 
-def _wiring(topology: Topology) -> Wiring:
-    """The kernel's :class:`~escortctl.engine.contract.Wiring` of the graph in force."""
+def _wiring(topology: Topology, bearing_slots: np.ndarray) -> Wiring:
+    """The kernel's :class:`~escortctl.engine.contract.Wiring` of the graph in force, with
+    the continuous bearings' slots (``(0, n)`` for wrapped ones)."""
     shape = topology.formation
     d = shape.incidence
     return Wiring(shape.i.astype(np.int64), shape.j.astype(np.int64),
                   shape.delta.astype(float), d.row_start.astype(np.int64),
                   d.column.astype(np.int64), d.value.astype(float), topology.active.copy(),
-                  estimator.ones_response(~topology.active))
+                  estimator.ones_response(~topology.active),
+                  np.ascontiguousarray(bearing_slots, dtype=float))
 
 
 def every_core(n: int, chosen: str | None = None) -> bool:
@@ -259,7 +259,15 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     anchored = noisy_target and not lossy
     linked, matrix = disturbances.response(topology) if anchored else (None, None)
     no_anchor = np.zeros((0, batch, n, 2))
-    network = disturbances.network(run, ideal=not lossy)
+    # control.bearings: continuous: the lifted bearings by step parity, the last (step -1's)
+    # those of the start, and their slots, as the numpy engine starts them.
+    continuous = problem.gains.bearings == "continuous"
+    slots, lifted = np.zeros((0, n)), np.zeros((0, batch, n))
+    if continuous:
+        lifted = np.empty((2, batch, n))
+        lifted[1] = controller.bearing(pose, estimate)
+        slots = topology.slots(lifted[1])
+    network = disturbances.network(run, ideal=not lossy, slots=slots if continuous else None)
     # Progress is reported between stretches, and each return to Python has a cost, so a
     # stretch is at least STRETCH steps.
     report_every = max(STRETCH, steps // 200)
@@ -273,7 +281,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     # run never uses).
     cores = np.int64(jit.threads()) if chunk is kernel.chunk_parallel else None
     settings = kernel_params(problem)
-    wires = _wiring(topology)
+    wires = _wiring(topology, slots)
     totals = Totals(run.peak_speed, run.peak_turn, run.saturated_steps, first_saturation,
                            saturation_v, saturation_w)
     if not jit.PLAIN and not chunk.signatures:  # compile (or load) before the clock starts
@@ -281,7 +289,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
         samples.at(0)
         try:  # (each cached function compiles or loads holding its lock: escortctl.engine.jit)
             chunk(0, 0, State(pose, estimate, run.td_position, run.td_rate,
-                              np.zeros((0, batch, n, 3)), no_anchor),
+                              np.zeros((0, batch, n, 3)), no_anchor, lifted),
                   TargetBlock(samples.position, samples.velocity, samples.acceleration,
                               samples.start),
                   wires, settings, totals, _frames(0, batch, n), run.bodies, network, cores)
@@ -293,9 +301,14 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     try:
         while k <= steps:
             if run.fail_due(k):
-                wires = _wiring(topology)
                 if lossy:
                     network = disturbances.in_force(network, topology)
+                if continuous:  # new slots from the bearings last lifted, as numpy's
+                    fresh = topology.slots(lifted[(k - 1) % 2], slots)
+                    if lossy:
+                        disturbances.shift_bearings(network, fresh - slots)
+                    slots = fresh
+                wires = _wiring(topology, slots)
                 if anchored:
                     linked, matrix = disturbances.response(topology)
             samples.at(k)
@@ -323,7 +336,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 network = network._replace(delivered=uniform >= imp.packet_loss)
             before = first_saturation.copy()
             seen = int(run.bodies.entered_count[0])
-            arguments = (State(pose, estimate, run.td_position, run.td_rate, noise, anchor),
+            arguments = (State(pose, estimate, run.td_position, run.td_rate, noise, anchor,
+                               lifted),
                          TargetBlock(samples.position, samples.velocity,
                                      samples.acceleration, samples.start),
                          wires, settings, totals, frames, run.bodies, network, cores)
@@ -360,7 +374,8 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 anchors = anchor[reached - k] if anchored else None
                 row = reached - k
                 k = reached
-                _diagnose(run, k, measured, anchors, network if lossy else None, row)
+                offsets = lifted[k % 2] - slots if continuous else None
+                _diagnose(run, k, measured, anchors, network if lossy else None, row, offsets)
             k = end
             if on_progress is not None and ((k - 1) % report_every == 0 or k > steps):
                 on_progress(k - 1)
@@ -381,7 +396,7 @@ def _plain_stretch(chunk: Any, k: int, end: int, arguments: tuple) -> int:
     kernel returns the step whose state is not finite; the driver then diagnoses it
     (:func:`_diagnose`)."""
     state, _, _, _, totals, _, bodies, network, _ = arguments
-    updated = (*state[:4], *totals, *bodies, *network[8:15])
+    updated = (*state[:4], state.lifted, *totals, *bodies, *network[8:15])
     saved = [array.copy() for array in updated]
 
     def put_back() -> None:
@@ -432,11 +447,13 @@ def _report(run: Run, step: int, kind: int, which: int, saturation_v: np.ndarray
 
 
 def _diagnose(run: Run, k: int, measured_pose: np.ndarray, anchor: np.ndarray | None,
-              network: Network | None = None, row: int = 0) -> None:
+              network: Network | None = None, row: int = 0,
+              offsets: np.ndarray | None = None) -> None:
     """Raise the :class:`NonFiniteError` the numpy engine would raise at step ``k``
     (``anchor``: the step's p of :func:`disturbances.response`, with noisy target
     measurements; ``network``: over lossy links, what the robots held at the step, row
-    ``row`` of its stretch's draws)."""
+    ``row`` of its stretch's draws; ``offsets``: with continuous bearings, psi_i - s_i of
+    the step)."""
     problem, topology = run.problem, run.topology
     estimate, td_position, td_rate = run.estimate, run.td_position, run.td_rate
     target, velocity, acceleration, _ = run.samples.at(k)
@@ -473,6 +490,6 @@ def _diagnose(run: Run, k: int, measured_pose: np.ndarray, anchor: np.ndarray | 
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         cmd = controller.commands(measured_pose, estimate, estimate_velocity,
                                   estimate_acceleration, topology.formation, problem.gains,
-                                  neighbours)
+                                  neighbours, offsets=offsets)
         check_finite(problem, k * problem.dt, run.pose, estimate, cmd, topology.active)
     raise NonFiniteError("?", "state", k * problem.dt)

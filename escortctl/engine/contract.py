@@ -40,6 +40,9 @@ class KernelParams(NamedTuple):
     #: Links that lose or delay messages: the robots use what they last received
     #: (:class:`Network`), and their estimates take Euler steps of (5) row by row.
     lossy: bool = False
+    #: ``control.bearings: continuous``: (18) on lifted bearings less their slots
+    #: (:mod:`escortctl.method.bearings`; :attr:`State.lifted`, :attr:`Wiring.bearing_slots`).
+    continuous: bool = False
 
 
 class State(NamedTuple):
@@ -54,6 +57,10 @@ class State(NamedTuple):
     #: given the noisy target measurements m of the step (disturbances.anchors); or (0, B, n, 2)
     #: with exact measurements, whose anchor c_i q_t the kernel makes itself.
     anchor: np.ndarray
+    #: (2, B, n): with continuous bearings, the lifted bearing psi_i of step k in row k % 2
+    #: (pass 1 of step k lifts row (k - 1) % 2 into it, so a step that is not finite leaves
+    #: its own row as it was, and a stretch goes on from the last); (0, B, n) without.
+    lifted: np.ndarray
 
 
 class TargetBlock(NamedTuple):
@@ -76,6 +83,9 @@ class Wiring(NamedTuple):
     row_weight: np.ndarray  # and their values (+-a_k)
     active: np.ndarray  # (n,): robots that have not failed
     ones_response: np.ndarray  # (n,): c = H^-1 a
+    #: (B, n): with continuous bearings, the slots s_i (method.bearings.slots), with which
+    #: pass 1 makes phi_i the offset psi_i - s_i that (18) and the messages use; (0, n) without
+    bearing_slots: np.ndarray
 
 
 class Network(NamedTuple):
@@ -93,7 +103,8 @@ class Network(NamedTuple):
     target_links: np.ndarray  # (n,): a_i0 in force
     delay: int  # steps
     #: (delay + 1, B, n, 6): what each robot sent, by step modulo delay + 1: its estimate,
-    #: its estimate's rate of the last step, its bearing phi_i and the last step's phi_i-dot.
+    #: its estimate's rate of the last step, its bearing phi_i (with continuous bearings, its
+    #: offset psi_i - s_i) and the last step's phi_i-dot.
     history: np.ndarray
     held: np.ndarray  # (B, 2m, 6): the last message each receiver got over d
     sent_step: np.ndarray  # (B, 2m): the step that message was sent

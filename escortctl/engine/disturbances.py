@@ -114,11 +114,12 @@ def anchors(linked: np.ndarray, matrix: np.ndarray, measured: np.ndarray) -> np.
     return np.ascontiguousarray(np.einsum("il,kbld->kbid", matrix, measured[:, :, linked]))
 
 
-def network(run: Run, ideal: bool) -> Network:
+def network(run: Run, ideal: bool, slots: np.ndarray | None = None) -> Network:
     """The kernel's :class:`~escortctl.engine.contract.Network` at the start of ``run``: every
     link holds its sender's initial values (the team starts with a handshake: its estimate,
-    its bearing from the true pose, zero rates), as
-    :class:`escortctl.method.network.Network` starts. With ``ideal`` links, empty."""
+    its bearing from the true pose, less its slot with continuous bearings' ``slots``, zero
+    rates), as :class:`escortctl.method.network.Network` starts. With ``ideal`` links,
+    empty."""
     problem, topology = run.problem, run.topology
     batch, n = run.pose.shape[:2]
     if ideal:
@@ -133,6 +134,8 @@ def network(run: Run, ideal: bool) -> Network:
     sent = np.zeros((batch, n, 6))
     sent[..., :2] = run.estimate
     sent[..., 4] = controller.bearing(run.pose, run.estimate)
+    if slots is not None:
+        sent[..., 4] -= slots
     history = np.repeat(sent[None], problem.imperfections.delay_steps + 1, axis=0)
     links = directed.sender.size
     return in_force(Network(
@@ -155,3 +158,11 @@ def in_force(network: Network, topology: Topology) -> Network:
         weight=directed.weight.astype(float), delta=directed.delta.astype(float),
         into_start=matrix.row_start.astype(np.int64), into_link=matrix.column.astype(np.int64),
         degree=directed.degree().astype(float), target_links=topology.links.astype(float))
+
+
+def shift_bearings(network: Network, by: np.ndarray) -> None:
+    """Take ``by`` ``(B, n)``, per sender, off every bearing sent and held, in place: the
+    continuous bearings' offsets once their slots are built again after a failure, as
+    :meth:`escortctl.method.network.Network.shift` shifts the numpy engine's."""
+    network.history[..., 4] -= by[None]
+    network.held[..., 4] -= by[:, network.sender]

@@ -7,7 +7,9 @@ fused into one loop over steps, so the Python and numpy overhead of every step d
 
 - the law (18)-(28) exactly as :func:`escortctl.method.controller.commands` writes it: every edge
   term of e_i (18) and e_i-dot is wrapped once and summed through the rows of the incidence
-  matrix D in D's own order, as the sparse product does;
+  matrix D in D's own order, as the sparse product does (with ``control.bearings:
+  continuous``, the raw differences of the lifted bearings less their slots,
+  :mod:`escortctl.method.bearings`, each bearing lifted once a step in pass 1);
 - the plant: exact arcs (:mod:`escortctl.method.unicycle`);
 - the estimator with ideal links and exact target measurements: its exact step and its
   closed-form rates (:meth:`escortctl.method.estimator.Estimator.exact_rates`), with c = H^-1 a;
@@ -107,7 +109,7 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, n
     body is only that call. So the passes compile once for both variants, and numba's
     parallel lowering, slow to compile, sees little code.
     """
-    pose, estimate, td_position, td_rate, noise, anchor = state
+    pose, estimate, td_position, td_rate, noise, anchor, lifted = state
     ones_response = wiring.ones_response
     steps, dt, log_every = params.steps, params.dt, params.log_every
     angular_velocity, limited = params.angular_velocity, params.limited
@@ -162,10 +164,10 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, n
         if k == start:  # later steps are observed at the end of pass 3, robot by robot
             for b in range(batch):  # (serially: once a stretch)
                 for i in range(n):
-                    observe_first(b, i, cur_pose, cur_estimate, cur_td_position,
+                    observe_first(b, i, k, cur_pose, cur_estimate, cur_td_position,
                                   cur_td_rate, noise, has_noise, anchor, has_anchor,
-                                  (tx, ty, tvx, tvy, tax, tay),
-                                  ones_response, params, phi, keep)
+                                  (tx, ty, tvx, tvy, tax, tay), ones_response, params, phi,
+                                  keep, lifted, wiring.bearing_slots)
         if params.lossy:
             for b in range(batch):
                 exchange(b, k, start, cur_estimate, phi, keep, network, (tx, ty, tvx, tvy),
@@ -214,11 +216,11 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, n
                     move(b, b + 1, part * n // slices, (part + 1) * n // slices, part, k,
                          start, stop, frame, is_frame, pending, now, current, spare, noise,
                          anchor, wiring, params, totals, frames, scratch, bodies, lists, level,
-                         network)
+                         network, lifted)
         else:
             move(first, batch, first, n, first, k, start, stop, frame, is_frame, pending, now,
                  current, spare, noise, anchor, wiring, params, totals, frames, scratch, bodies,
-                 lists, level, network)
+                 lists, level, network, lifted)
         bad = 0
         for b in range(batch):  # the slices' tallies, in order
             least, touched = np.inf, 0

@@ -1,8 +1,9 @@
 r"""One step's passes over the robots, shared by the kernel's two variants.
 
 :mod:`~escortctl.engine.kernel` steps a stretch of steps; each step runs three passes over the
-robots, written here: (1) :func:`_observe`, the bearings phi_i and the target's estimated
-velocity and acceleration; (2) :func:`law`: e_i of (18), v_i (23) and phi_i-dot (14); (3)
+robots, written here: (1) :func:`_observe`, the bearings phi_i (with continuous bearings,
+lifted, less their slots: :func:`observe_first`) and the target's estimated velocity and
+acceleration; (2) :func:`law`: e_i of (18), v_i (23) and phi_i-dot (14); (3)
 :func:`move`: e_i-dot and w_i (28), limits, peaks, the frame, the separation of the step, the
 next state, and pass 1 of the next step for the same robot.
 
@@ -93,10 +94,15 @@ def _observe(px, py, th, ex, ey, td_x, td_y, td_ux, td_uy, c, qx, qy, tvx, tvy, 
 
 
 @njit(cache=True, error_model="numpy")
-def observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, anchor,
-                  has_anchor, target_now, ones_response, params, phi, keep):
-    """:func:`_observe` for robot i of member b at a chunk's first step, into ``phi`` and
-    ``keep`` (later steps are observed by pass 3). Out of line: inlining it twice costs
+def observe_first(b, i, k, pose, estimate, td_position, td_rate, noise, has_noise, anchor,
+                  has_anchor, target_now, ones_response, params, phi, keep, lifted,
+                  bearing_slots):
+    """:func:`_observe` for robot i of member b at a chunk's first step k, into ``phi`` and
+    ``keep`` (later steps are observed by pass 3). With continuous bearings
+    (``params.continuous``) it lifts the bearing from ``lifted[(k - 1) % 2]`` into
+    ``lifted[k % 2]`` (:func:`escortctl.method.bearings.lift`) and ``phi`` gets psi_i - s_i,
+    as the numpy engine's offsets: (18) sums their raw differences and the messages carry
+    them (:func:`exchange`). Out of line: inlining it twice costs
     compile time only; cached, so that the second variant to compile loads it (2 s)."""
     px, py, th = pose[b, i, 0], pose[b, i, 1], pose[b, i, 2]
     if has_noise:
@@ -104,12 +110,17 @@ def observe_first(b, i, pose, estimate, td_position, td_rate, noise, has_noise, 
     tx, ty, tvx, tvy, tax, tay = target_now
     c = ones_response[i]
     qx, qy = (anchor[0, b, i, 0], anchor[0, b, i, 1]) if has_anchor else (c * tx, c * ty)
-    (phi[b, i], keep[b, i, R_I], keep[b, i, COS_PHI], keep[b, i, SIN_PHI],
+    (bearing, keep[b, i, R_I], keep[b, i, COS_PHI], keep[b, i, SIN_PHI],
      keep[b, i, COS_THETA], keep[b, i, SIN_THETA], keep[b, i, UX], keep[b, i, UY],
      keep[b, i, AX], keep[b, i, AY], keep[b, i, RATE_X], keep[b, i, RATE_Y]) = _observe(
         px, py, th, estimate[b, i, 0], estimate[b, i, 1], td_position[b, i, 0],
         td_position[b, i, 1], td_rate[b, i, 0], td_rate[b, i, 1], c, qx, qy, tvx, tvy, tax,
         tay, params)
+    if params.continuous:
+        psi = twins.lift(lifted[(k + 1) % 2, b, i], bearing)
+        lifted[k % 2, b, i] = psi
+        bearing = psi - bearing_slots[b, i]
+    phi[b, i] = bearing
 
 
 @njit(cache=True, error_model="numpy")
@@ -152,7 +163,11 @@ def exchange(b, k, start, estimate, phi, keep, network, target_now, params):
         for p in range(into_start[i], into_start[i + 1]):
             d = into_link[p]
             w, age = weight[d], (k - sent_step[b, d]) * dt
-            e += w * twins.wrap(phi[b, i] - (held[b, d, 4] + age * held[b, d, 5]) - delta[d])
+            if params.continuous:  # offsets psi_i - s_i: the raw differences of (18)
+                e += w * (phi[b, i] - (held[b, d, 4] + age * held[b, d, 5]))
+            else:
+                e += w * twins.wrap(phi[b, i] - (held[b, d, 4] + age * held[b, d, 5])
+                                    - delta[d])
             sum_x += w * (held[b, d, 0] + age * own_x)
             sum_y += w * (held[b, d, 1] + age * own_y)
             rate_sum_x += w * held[b, d, 2]
@@ -202,7 +217,7 @@ def law(b0, b1, lo, hi, wiring, params, scratch, link_error):
     A function of its own, not inlined, so that both variants share its compiled code: the
     one-core one calls it for every robot of every member at once, the every-core one for a
     slice of one member's robots per thread (:func:`escortctl.engine.kernel._chunk`)."""
-    edge_i, edge_j, delta, row_start, row_edge, row_weight, active, _ = wiring
+    edge_i, edge_j, delta, row_start, row_edge, row_weight, active, _, _ = wiring
     radius, angular_velocity, k1 = params.radius, params.angular_velocity, params.k1
     h_code, h_gain, v_max = params.h_code, params.h_gain, params.v_max
     keep, phi, rate_of_phi, velocity = (scratch.keep, scratch.phi, scratch.rate_of_phi,
@@ -215,6 +230,10 @@ def law(b0, b1, lo, hi, wiring, params, scratch, link_error):
             e = 0.0
             if params.lossy:  # from the bearings received (exchange)
                 e = link_error[b, i]
+            elif params.continuous:  # phi holds psi_i - s_i: the raw differences of (18)
+                for p in range(row_start[i], row_start[i + UNSIGNED_ONE]):
+                    q = row_edge[p]
+                    e += row_weight[p] * (phi[b, edge_i[q]] - phi[b, edge_j[q]])
             else:
                 for p in range(row_start[i], row_start[i + UNSIGNED_ONE]):
                     q = row_edge[p]
@@ -248,7 +267,7 @@ def law(b0, b1, lo, hi, wiring, params, scratch, link_error):
 @njit(cache=True, error_model="numpy")
 def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, current, spare,
           noise, anchor, wiring, params, totals, frames, scratch, bodies, lists, level,
-          network):
+          network, lifted):
     """Pass 3 for robots lo <= i < hi of members b0 <= b < b1 (shared by both variants, as
     :func:`law` is): e_i-dot and w_i (28), limits, peaks, the frame, the separation of the
     step, the next state into ``spare``, and pass 1 of the next step. ``now`` holds the
@@ -261,7 +280,8 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
     tx, ty, nx, ny, next_vx, next_vy, next_ax, next_ay = now
     cur_pose, cur_estimate, cur_td_position, cur_td_rate = current
     new_pose, new_estimate, new_td_position, new_td_rate = spare
-    edge_i, edge_j, _, row_start, row_edge, row_weight, active, ones_response = wiring
+    (edge_i, edge_j, _, row_start, row_edge, row_weight, active, ones_response,
+     bearing_slots) = wiring
     steps, dt, radius = params.steps, params.dt, params.radius
     k1, k2, k3 = params.k1, params.k2, params.k3
     limited, v_max, w_max = params.limited, params.v_max, params.w_max
@@ -405,10 +425,15 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
                     qx, qy = anchor[k + 1 - start, b, i, 0], anchor[k + 1 - start, b, i, 1]
                 else:
                     qx, qy = c * nx, c * ny
-                (phi[b, i], kp[R_I], kp[COS_PHI], kp[SIN_PHI], kp[COS_THETA], kp[SIN_THETA],
+                (bearing, kp[R_I], kp[COS_PHI], kp[SIN_PHI], kp[COS_THETA], kp[SIN_THETA],
                  kp[UX], kp[UY], kp[AX], kp[AY], kp[RATE_X], kp[RATE_Y]) = _observe(
                     x, y, th, ex, ey, td_x, td_y, td_ux, td_uy, c, qx, qy, next_vx, next_vy,
                     next_ax, next_ay, params)
+                if params.continuous:  # (as observe_first: psi of step k + 1, then s_i off)
+                    psi = twins.lift(lifted[k % 2, b, i], bearing)
+                    lifted[(k + 1) % 2, b, i] = psi
+                    bearing = psi - bearing_slots[b, i]
+                phi[b, i] = bearing
         tallies = scratch.tallies
         tallies[b, slot, 0], tallies[b, slot, 1] = bad, moved
         tallies[b, slot, 2], tallies[b, slot, 3] = least, touched

@@ -103,12 +103,13 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                         [imp.position_noise, imp.position_noise, imp.heading_noise])
                     measured_pose = pose + noise
                 if continuous:
-                    lifted = bearings.lift(lifted, controller.bearing(measured_pose, estimate))
-                    if changed:  # the graph in force, and maybe its spacings, changed
+                    if changed:  # the graph in force, and maybe its spacings, changed: slots
+                        # from the bearings last lifted (the kernel's driver has no others)
                         fresh = topology.slots(lifted, slots)
                         if network is not None:  # what is in flight, against the new slots
                             network.shift("bearing", fresh - slots)
                         slots = fresh
+                    lifted = bearings.lift(lifted, controller.bearing(measured_pose, estimate))
                     offsets = lifted - slots
                 measured_target = None  # every robot's measurement of the target, if needed
                 if imp.target_noise:

@@ -25,7 +25,7 @@ from escortctl.method import hfunction
 from escortctl.method.angles import SERIES_BELOW
 
 __all__ = ["H_CODES", "advance", "arc", "exact_rates", "fhan", "h_and_slope",
-           "one_minus_cos_over", "sign", "sign_form", "sin_over", "small_cos_sin", "wrap"]
+           "lift", "one_minus_cos_over", "sign", "sign_form", "sin_over", "small_cos_sin", "wrap"]
 
 # The h kinds with a twin in h_and_slope, by their codes in escortctl.method.hfunction.REGISTRY.
 TANH, ATAN, ALGEBRAIC = (hfunction.REGISTRY[name].code for name in ("tanh", "atan", "algebraic"))
@@ -43,6 +43,11 @@ def wrap(x: float) -> float:
     if wrapped < -PI:
         return wrapped + TWO_PI
     return wrapped - TWO_PI if wrapped >= PI else wrapped
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def lift(previous: float, bearing: float) -> float:
+    return previous + wrap(bearing - previous)  # as escortctl.method.bearings.lift
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -23,8 +23,9 @@ every slot difference s_i - s_j is delta_ij mod 2 pi, and a cycle's edges start 
 that add up to exactly 0: a start that the wrapped law would hold twisted (winding q) has
 one edge off its spacing by about 2 pi q here, which the law unwinds. On a tree the two
 readings start alike and differ only if an edge error passes pi. After a failure the slots
-are built again on the graph in force (the spacings may have changed), from the lifted
-bearings of that step.
+are built again on the graph in force (the spacings may have changed), from the bearings as
+last lifted, those of the step before the failure's: both engines build them there, between
+steps (the compiled kernel lifts each bearing inside its step, in pass 1).
 """
 
 from __future__ import annotations

@@ -268,7 +268,7 @@ class Control(Model):
         "wrapped", description="how e_i of (18) reads the bearings: wrapped: each edge term "
         "wrapped into [-pi, pi) (the physical spacing error; graphs with cycles have twisted "
         "equilibria); continuous: each bearing lifted over time and the raw differences "
-        "summed, as the paper's proof reads (18) (no twisted equilibria; the numpy engine; "
+        "summed, as the paper's proof reads (18) (no twisted equilibria; "
         "docs/twisted-states.md)")
 
 
