@@ -343,8 +343,8 @@ def test_the_modal_and_the_implicit_tails_agree(topology, monkeypatch):
                                [], lam2)
     assert "modes" in modal.method and "implicit Euler" in implicit.method
     for tol, k in ((0.01, "spacing"), (0.01, "angular")):
-        a = phase.settling(modal.t, getattr(modal, k), tol)
-        b = phase.settling(implicit.t, getattr(implicit, k), tol)
+        a = forecast.settling(modal.t, getattr(modal, k), tol)
+        b = forecast.settling(implicit.t, getattr(implicit, k), tol)
         assert b == pytest.approx(a, rel=0.05), (k, a, b)
 
 

@@ -152,15 +152,12 @@ def test_a_continuous_run_that_blows_up_stops_at_the_same_step_and_reason():
     assert (a.steps, a.reason) == (b.steps, b.reason)
 
 
-def test_a_refused_continuous_run_is_timed_on_the_kernel_and_a_tree_is_still_forecast():
+def test_a_refused_continuous_run_is_timed_on_the_kernel():
     from escortctl import run
 
     ring = _twisted_start().problem
     with pytest.raises(run.RefusedError, match="on the compiled engine"):
         run.check_work("ring.yaml", ring, 10)
-    tree = scenario.load(PAPER / "case-4.yaml", ["control.bearings=continuous"])
-    assert any(f.quantity == "predicted spacing settling time"
-               for f in analysis.analyze(tree, commands=False))
 
 
 def test_analyze_says_a_ring_with_continuous_bearings_has_no_twisted_equilibria():
@@ -168,7 +165,26 @@ def test_analyze_says_a_ring_with_continuous_bearings_has_no_twisted_equilibria(
     cycles = next(f for f in findings if f.quantity == "independent cycles |E| - n + 1")
     assert cycles.verdict == "ok" and "no twisted equilibria" in cycles.note
     assert not any(f.quantity.startswith("this start") for f in findings)
-    assert any(f.formula == "not forecast" for f in findings)
+
+
+@pytest.mark.parametrize("extra", [[], ["failures=[{robot: r4, at: 2.0}]"]],
+                         ids=["twisted", "twisted-failure"])
+def test_analyze_forecasts_the_continuous_law_unwinding_a_twisted_start(extra, tmp_path):
+    # Until 2026-12-18 analyze gave no forecast for continuous bearings on a graph with cycles
+    # (its phase dynamics wrapped every edge error). The transient now lifts the bearings and
+    # hands over the slot differences, which (P) reads unwrapped: the start the wrapped law
+    # holds twisted is forecast to unwind, and when, as the run does it (6.21 s against 6.22
+    # s; 8.61 s against 8.98 s with r4 failing at 2 s, the survivors re-slotted).
+    loaded = _twisted_start("simulation.duration=14", "criteria.after=12", *extra)
+    predicted = {f.quantity: f.value for f in analysis.analyze(loaded, commands=False)}
+    outcome = runner.run(loaded, tmp_path / "ring.mcap")
+    for name in ("spacing", "angular_velocity"):
+        forecast = predicted[f"predicted {name} settling time"]
+        run = outcome.judged.by_criterion[name].settling_time
+        assert run is not None and abs(forecast / run - 1) <= 0.06, (name, forecast, run)
+    wrapped = scenario.load(RING, [*twisted_ring_start(), "simulation.dt=0.002"])
+    assert math.isinf(next(f.value for f in analysis.analyze(wrapped, commands=False)
+                           if f.quantity == "predicted spacing settling time"))
 
 
 def test_a_failure_over_late_links_re_slots_what_is_in_flight_too(monkeypatch):

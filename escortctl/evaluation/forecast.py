@@ -82,7 +82,8 @@ def _cuts_after(problem: Problem, handover: float) -> list[tuple[float, phase.Gr
         when = step * p.dt
         if when > handover:
             out.append((when, phase.Graph(p.n, p.edges.i, p.edges.j, topology.weights.copy(),
-                                          topology.delta.copy(), topology.active.copy())))
+                                          topology.delta.copy(), topology.active.copy(),
+                                          p.gains.bearings == "continuous")))
     return out
 
 
@@ -114,7 +115,8 @@ def forecast(problem: Problem, spacing_tolerance: float | None,
     first = transient.simulate(p) if stepped else transient.radial_lag(p)
     stage1 = time.perf_counter()
     shape = phase.Shape.of(g.h_kind, g.h_gain)
-    graph = phase.Graph(p.n, p.edges.i, p.edges.j, first.weights, first.delta, first.active)
+    graph = phase.Graph(p.n, p.edges.i, p.edges.j, first.weights, first.delta, first.active,
+                        g.bearings == "continuous")
     # The transient applied the failures up to the hand-over; not stepped, it applied none.
     cuts = _cuts_after(p, first.handover if first.t.size else -1.0)
     final = cuts[-1][1] if cuts else graph
@@ -138,7 +140,7 @@ def forecast(problem: Problem, spacing_tolerance: float | None,
     def read(series: np.ndarray, tol: float | None) -> float | None:
         if tol is None:
             return None
-        return phase.settling(t, series, tol)
+        return settling(t, series, tol)
 
     spacing = (read(np.concatenate([first.spacing, run.spacing]), spacing_tolerance)
                if p.edges.count else None)
@@ -149,6 +151,38 @@ def forecast(problem: Problem, spacing_tolerance: float | None,
         part for part in ("RK4" if "RK4" in run.method else "", tail) if part) + ")"
     return Forecast(spacing, angular, first.handover, first.method, run.method, run.complete,
                     q, twisted(basis, q, p.ids), groups, basis.count,
-                    float(np.abs(x).max(initial=0.0)), kind, run.balances,
+                    float(np.abs(run.graph.measured(x)).max(initial=0.0)), kind, run.balances,
                     {"transient": stage1 - start, "phase": stage2 - stage1,
                      "total": time.perf_counter() - start})
+
+
+def settling(t: np.ndarray, error: np.ndarray, tolerance: float) -> float:
+    """The first time after which ``error`` stays within ``tolerance`` for good.
+
+    Parameters
+    ----------
+    t, error
+        (K,) sample times and the largest error over the robots or edges there.
+    tolerance
+        The criterion's.
+
+    Returns
+    -------
+    float
+        As :func:`escortctl.evaluation.measures.settling_time` reads it, refined between the
+        last sample above and the next by exponential interpolation; inf when the last
+        sample is above.
+    """
+    from escortctl.evaluation.measures import settling_time
+
+    found = float(settling_time(t, error[:, None], tolerance)[0])
+    if math.isnan(found):
+        return math.inf
+    k = int(np.searchsorted(t, found))
+    if k == 0:
+        return float(t[0])
+    before, after = error[k - 1], error[k]
+    if before > tolerance > after > 0:
+        share = math.log(before / tolerance) / math.log(before / after)
+        return float(t[k - 1] + share * (t[k] - t[k - 1]))
+    return found

@@ -50,10 +50,8 @@ pi and every e_i = 0: its push on that edge reverses as the edge wraps, so the d
 while, through the small terms (P) leaves out; :func:`integrate` crosses over as soon as it
 arrives and counts it (the report says the time is then a guess).
 
-The settling times are read off as the criteria read them
-(:func:`escortctl.evaluation.measures.settling_time`): the first time after which the largest
-error stays within the tolerance for good, between two samples at the exponential
-interpolation of the error.
+The settling times are read off the samples as the criteria read them
+(:func:`escortctl.evaluation.forecast.settling`).
 """
 
 from __future__ import annotations
@@ -117,7 +115,14 @@ class Shape:
 @dataclass
 class Graph:
     """The graph in force: edges (i, j), weights a_ij (0: cut) and spacings delta_ij, over n
-    robots of which ``active`` are still in the team."""
+    robots of which ``active`` are still in the team.
+
+    ``continuous``: the law reads (18) on lifted bearings (``control.bearings: continuous``,
+    :mod:`escortctl.method.bearings`), and ``delta`` holds the slot differences s_i - s_j
+    (delta_ij plus whole turns, :meth:`slotted`). Then x = B^T psi - delta is not wrapped:
+    (P) is (L) with b = delta and no wrap, every cycle sums x to 0 (no twisted limit, no
+    balance at pi), and only the spacing the criteria measure is wrapped (:meth:`measured`).
+    """
 
     n: int
     i: np.ndarray
@@ -125,6 +130,7 @@ class Graph:
     w: np.ndarray
     delta: np.ndarray
     active: np.ndarray
+    continuous: bool = False
 
     def __post_init__(self) -> None:
         self.on = self.w > 0
@@ -136,8 +142,24 @@ class Graph:
         return psi[self.i] - psi[self.j] - self.delta
 
     def errors(self, psi: np.ndarray) -> np.ndarray:
-        """x = wrap(psi_i - psi_j - delta_ij) of (17), every edge."""
-        return wrap(self.differences(psi))
+        """x = wrap(psi_i - psi_j - delta_ij) of (17), every edge (not wrapped when
+        ``continuous``)."""
+        raw = self.differences(psi)
+        return raw if self.continuous else wrap(raw)
+
+    def measured(self, x: np.ndarray) -> np.ndarray:
+        """The spacing errors of (17) that the criteria measure, for edge errors x."""
+        return wrap(x) if self.continuous else x
+
+    def slotted(self, psi: np.ndarray) -> Graph:
+        """This graph, continuous, with the slot differences of slots built from ``psi`` on
+        the edges in force (:func:`escortctl.method.bearings.slots`), as the engines build
+        them at the start and after a failure."""
+        from escortctl.method import bearings
+
+        slots = bearings.slots(psi[None], self.in_force(), self.delta[self.on])[0]
+        return Graph(self.n, self.i, self.j, self.w, slots[self.i] - slots[self.j],
+                     self.active, True)
 
     def spacing_error(self, x: np.ndarray) -> np.ndarray:
         """e = D x of (18): each edge's a_ij x_ij added to robot i, subtracted from j."""
@@ -237,10 +259,11 @@ def integrate(psi: np.ndarray, t0: float, graph: Graph, shape: Shape,
     while True:
         while pending and pending[0][0] <= t + 1e-12:
             graph = pending.pop(0)[1]
+            graph = graph.slotted(psi) if graph.continuous else graph
         x = graph.errors(psi)
         e = graph.spacing_error(x)
         times.append(t)
-        spacing.append(float(np.abs(x[graph.on]).max(initial=0.0)))
+        spacing.append(float(np.abs(graph.measured(x)[graph.on]).max(initial=0.0)))
         angular.append(float(np.abs(shape.h(e[graph.active])).max(initial=0.0)))
         if not graph.on.any():
             break
@@ -255,7 +278,8 @@ def integrate(psi: np.ndarray, t0: float, graph: Graph, shape: Shape,
             head_note = (f" (the work limit, max |e_i| = {largest_e:.3g} > {shape.linear:.3g}:"
                          " linearised there)")
             break
-        edge = np.flatnonzero(graph.on & (np.abs(x) >= math.pi - BALANCE))
+        edge = np.flatnonzero(graph.on & (np.abs(x) >= math.pi - BALANCE)
+                              & (not graph.continuous))
         if largest_e <= shape.linear and edge.size:
             # A balance: an edge error at the wrap point pi in the linear regime, where (L)
             # would carry it past pi (the modal tail said so) and (P), whose push reverses
@@ -341,10 +365,11 @@ def modal(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
                                     if end > 0 else []]))
     decay = np.exp(-np.outer(rates, tau)) * amplitude[:, None]  # (modes, samples)
     x = x_star[:, None] + edge_modes @ decay
-    if max(float(np.abs(x).max(initial=0.0)), residual) >= math.pi - BALANCE:
+    if not graph.continuous and max(float(np.abs(x).max(initial=0.0)),
+                                    residual) >= math.pi - BALANCE:
         return None
     e = basis @ (lam[nonzero, None] * decay)
-    spacing = np.abs(x).max(axis=0, initial=0.0)
+    spacing = np.abs(graph.measured(x)).max(axis=0, initial=0.0)
     angular = c * np.abs(e[graph.active]).max(axis=0, initial=0.0)
     full_x = np.zeros(graph.i.size)
     full_x[k] = x_star
@@ -397,10 +422,10 @@ def implicit(psi: np.ndarray, t1: float, graph: Graph, shape: Shape,
     twisted, residual, grounded = False, 0.0, None
     while taken <= IMPLICIT_STEPS:
         raw = graph.differences(psi)
-        x = wrap(raw)
+        x = graph.errors(psi)
         e = graph.spacing_error(x)
         times.append(t)
-        spacing.append(float(np.abs(x[on]).max(initial=0.0)))
+        spacing.append(float(np.abs(graph.measured(x)[on]).max(initial=0.0)))
         angular.append(c * float(np.abs(e[graph.active]).max(initial=0.0)))
         wound = raw - x
         if branch is None or np.any(wound != branch):  # b, x* and the windings change only
@@ -462,35 +487,3 @@ def _gradient(grounded: Grounded | None, graph: Graph, e: np.ndarray) -> np.ndar
     y = np.zeros(graph.n)
     y[keep] = factor.solve(e[keep])
     return y[graph.i] - y[graph.j]
-
-
-def settling(t: np.ndarray, error: np.ndarray, tolerance: float) -> float:
-    """The first time after which ``error`` stays within ``tolerance`` for good.
-
-    Parameters
-    ----------
-    t, error
-        (K,) sample times and the largest error over the robots or edges there.
-    tolerance
-        The criterion's.
-
-    Returns
-    -------
-    float
-        As :func:`escortctl.evaluation.measures.settling_time` reads it, refined between the
-        last sample above and the next by exponential interpolation; inf when the last
-        sample is above.
-    """
-    from escortctl.evaluation.measures import settling_time
-
-    found = float(settling_time(t, error[:, None], tolerance)[0])
-    if math.isnan(found):
-        return math.inf
-    k = int(np.searchsorted(t, found))
-    if k == 0:
-        return float(t[0])
-    before, after = error[k - 1], error[k]
-    if before > tolerance > after > 0:
-        share = math.log(before / tolerance) / math.log(before / after)
-        return float(t[k - 1] + share * (t[k] - t[k - 1]))
-    return found

@@ -264,15 +264,7 @@ def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = 
             f"above the bound {bound:.3g} m/s for about {lasts:.3g} s, while the estimator "
             "converges; start estimation.initial nearer the target or lower estimation.gain "
             "to stay inside Assumption 3"))
-    # The forecast's phase dynamics are the wrapped law's (evaluation.phase); on a tree the
-    # continuous reading starts alike and keeps alike while no edge error passes pi.
-    continuous = p.gains.bearings == "continuous" and p.edges.count > p.n - 1
-    ahead = forecast(loaded) if use_forecast and p.edges.count and not continuous else None
-    if continuous and use_forecast and p.edges.count:
-        out.append(Finding("settling", "spacing and angular velocity settling times", None, "",
-                           "not forecast", "info", "the forecast models the wrapped law; "
-                           "control.bearings: continuous runs the paper's reading of (18), "
-                           "which differs from it on a graph with cycles"))
+    ahead = forecast(loaded) if use_forecast and p.edges.count else None
     if connectivity:
         lam2 = algebraic_connectivity(p.edges)
         slope = float(hfunction.derivative(p.gains.h_kind, p.gains.h_gain, np.array(0.0)))

@@ -20,7 +20,11 @@ radian), with:
   or the target's own, as ``estimation.velocity.method`` says;
 - failures applied at their step (the graph in force: :class:`escortctl.engine.common.Topology`),
   commands clipped to ``actuators``;
-- no sensor noise, lost or late messages, and no contacts (assumptions, said in the report).
+- no sensor noise, lost or late messages, and no contacts (assumptions, said in the report);
+- with ``control.bearings: continuous``, the bearings lifted every step and their slots as
+  the engines keep them (:mod:`escortctl.method.bearings`): the hand-over gives the lifted
+  bearings about the target and the slot differences s_i - s_j in place of the spacings,
+  which the phase dynamics then read unwrapped (:class:`escortctl.evaluation.phase.Graph`).
 
 It stops when every robot is within 1 % of R, heads within 0.01 rad of the field and the
 estimate is within 1 % of R of the target (:data:`SETTLED`), or at :func:`cap`. A team too large
@@ -39,7 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from escortctl.method import controller, differentiator, unicycle
+from escortctl.method import bearings, controller, differentiator, unicycle
 from escortctl.method.angles import wrap
 from escortctl.problem import Problem
 
@@ -57,10 +61,10 @@ class Transient:
     """The predicted first seconds: the hand-over state and the errors of two criteria."""
 
     handover: float  # t_h (s): the reduced dynamics start here
-    bearing: np.ndarray  # (n,) phi_i about the true target at t_h
+    bearing: np.ndarray  # (n,) phi_i about the true target at t_h (lifted: continuous)
     active: np.ndarray  # (n,) robots still in the team at t_h
     weights: np.ndarray  # (m,) edge weights in force at t_h (0: cut)
-    delta: np.ndarray  # (m,) spacings in force at t_h
+    delta: np.ndarray  # (m,) spacings in force at t_h (continuous: slot differences)
     t: np.ndarray  # (K,) sample times in [0, t_h]
     spacing: np.ndarray  # (K,) max over the edges in force of |wrap(phi_i - phi_j - delta_ij)|
     angular: np.ndarray  # (K,) max over the robots of |phi_i-dot - w_d|
@@ -162,16 +166,24 @@ def simulate(problem: Problem) -> Transient:
     k = 0
     chi = np.zeros(0)
     phi = np.zeros(p.n)
+    continuous = g.bearings == "continuous"  # (lifted, and slotted, as the engines do)
+    lifted = controller.bearing(pose, p.initial_estimate[None, None])
+    slots = topology.slots(lifted) if continuous else None
     with np.errstate(divide="ignore", invalid="ignore"):
         for k in range(limit + 1):
             target, target_velocity, target_acceleration, _ = samples.at(k)
             estimate, velocity, acceleration = signals.at(k, target, target_velocity,
                                                           target_acceleration)
+            cut = bool(failures) and failures[0][1] <= k
             while failures and failures[0][1] <= k:
                 topology.cut(failures.pop(0)[0])
+            if slots is not None:
+                slots = topology.slots(lifted, slots) if cut else slots
+                lifted = bearings.lift(lifted, controller.bearing(pose, estimate[None, None]))
             active = topology.active
             cmd = controller.commands(pose, estimate[None, None], velocity[None, None],
-                                      acceleration[None, None], topology.formation, g)
+                                      acceleration[None, None], topology.formation, g,
+                                      offsets=None if slots is None else lifted - slots)
             v = np.clip(np.where(active, cmd.v, 0.0), -v_max, v_max)
             w = np.clip(np.where(active, cmd.w, 0.0), -w_max, w_max)
             gap = float(np.hypot(*(estimate - target)))
@@ -204,9 +216,13 @@ def simulate(problem: Problem) -> Transient:
            if settled and k == 0 else
            f"the law (23), (28) stepped at dt = {p.dt:g} s to t = {k * p.dt:.3g} s"
            + ("" if settled else f" (the cap; max |r - R| = {chi.max(initial=0.0):.3g} m there)"))
+    delta = topology.delta.copy()
+    if slots is not None:  # about the target, on the branch of the lifted bearings
+        phi = bearings.lift(lifted[0], phi)
+        delta = slots[0, p.edges.i] - slots[0, p.edges.j]
     return Transient(k * p.dt, phi, topology.active.copy(), topology.weights.copy(),
-                     topology.delta.copy(), np.array(times), np.array(spacing),
-                     np.array(angular), settled, how)
+                     delta, np.array(times), np.array(spacing), np.array(angular), settled,
+                     how)
 
 
 def radial_lag(problem: Problem) -> Transient:
@@ -218,9 +234,17 @@ def radial_lag(problem: Problem) -> Transient:
     target0 = p.target.position(np.array([0.0]))[0]
     offset = p.initial_pose[:, :2] - target0
     r0 = np.maximum(np.hypot(offset[:, 0], offset[:, 1]), 0.05 * g.radius)
-    phi = np.arctan2(offset[:, 1], offset[:, 0]) - g.angular_velocity / g.k1 * np.log(r0 / g.radius)
+    phi = np.arctan2(offset[:, 1], offset[:, 0])
+    lag = g.angular_velocity / g.k1 * np.log(r0 / g.radius)
+    delta, bearing = p.delta.copy(), wrap(phi - lag)
+    if g.bearings == "continuous":  # the engines' slots, of the bearings about q_it(0)
+        from escortctl.engine.common import Topology
+
+        lifted = controller.bearing(p.initial_pose[None], p.initial_estimate[None, None])
+        slots = Topology(p).slots(lifted)[0]
+        delta, bearing = slots[p.edges.i] - slots[p.edges.j], bearings.lift(lifted[0], phi) - lag
     none = np.zeros(0)
-    return Transient(0.0, wrap(phi), np.ones(p.n, bool), p.edges.w.copy(), p.delta.copy(),
+    return Transient(0.0, bearing, np.ones(p.n, bool), p.edges.w.copy(), delta,
                      none, none, none, False,
                      "not stepped" + ("" if affordable(p) else
                                       f" ({p.n} robots x {expected_duration(p):.3g} s / dt is "
