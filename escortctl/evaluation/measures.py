@@ -164,8 +164,9 @@ def verdicts(measures: Measures, tolerances: Tolerances, robots: Sequence[str],
         times = t[window][worst_at]
         partners = criterion.partner(measures) if criterion.partner is not None else None
         rows = np.flatnonzero(window)[worst_at]
+        judged = counted[window].any(axis=0)  # (once: per subject it was O(frames x m^2))
         for k, subject in enumerate(subjects):
-            if not counted[window][:, k].any():
+            if not judged[k]:
                 continue  # the robot or edge left the team before `after`: not judged
             partner = "" if partners is None else robots[int(partners[rows[k], k])]
             out.append(Verdict(name, subject, float(-worst[k] if at_least else worst[k]),
