@@ -118,7 +118,7 @@ def test_on_a_tree_the_two_readings_run_alike():
 def test_the_compiled_kernel_runs_continuous_bearings_as_numpy_does(extra):
     # Until 2026-12-18 the kernel wrapped every edge term and declined continuous bearings
     # (a 1,000-trial ring sweep: 79 s on numpy). It now lifts each bearing in pass 1, keeps
-    # the last two steps' (contract.State.lifted) and the slots (Wiring.bearing_slots), and
+    # the last three steps' (contract.State.lifted) and the slots (Wiring.bearing_slots), and
     # its driver builds the slots again at a failure, shifting what is in flight: the same
     # runs to rounding, two members with their own starts and draws.
     loaded = _twisted_start("simulation.duration=2", "criteria.after=1", *extra)

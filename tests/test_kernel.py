@@ -833,7 +833,36 @@ def plain_runs() -> dict[str, np.ndarray]:
         out[f"{name}.ending"] = np.array(
             [result.status, result.reason, str(result.steps),
              repr([(e.t, e.level, e.message) for e in result.events])])
+    out["diagnosis.offsets"] = diagnosis_offsets()
     return out
+
+
+def diagnosis_offsets() -> np.ndarray:
+    """The offsets psi_i - s_i the driver gives its diagnosis (compiled._diagnose) of a
+    continuous run whose second member starts with an infinite heading: plain Python raises
+    at its cosine, compiled code carries it on, and both must hand over step 0's. (Until
+    2026-12-18 the plain kernel's ended a row short: an uninitialised one at step 0.)"""
+    loaded = scenario.load(ROOT / "scenarios" / "examples" / "random-team.yaml", [
+        "robots={count: 5, seed: 4, box: [-6, 6, -6, 6]}", "graph={topology: ring}",
+        "control.bearings=continuous", "simulation.duration=0.1", "criteria.after=0.05",
+        "target.links={r1: 1}"], allow_assumption_violations=True)
+    seen: dict[str, np.ndarray] = {}
+    original = compiled._diagnose
+
+    def spy(*args: Any, offsets: np.ndarray | None = None) -> None:
+        assert offsets is not None
+        seen["offsets"] = offsets.copy()
+        original(*args, offsets=offsets)
+
+    pose = engine.initial_state(loaded.problem, 2)
+    pose[1, 2, 2] = np.inf
+    compiled._diagnose = spy
+    try:
+        result = engine.simulate(loaded.problem, pose, engine="compiled")
+    finally:
+        compiled._diagnose = original
+    assert result.reason.startswith("non-finite heading of robot r3 at t = 0 s"), result.reason
+    return seen["offsets"]
 
 
 # slow: seven small runs as plain Python, in a process of their own.
@@ -859,6 +888,7 @@ def test_the_kernel_as_plain_python_gives_the_compiled_run_to_the_bit(tmp_path):
     assert ours["k1.ending"][0] == ours["runaway.ending"][0] == "failed"
     assert 2000 < int(ours["runaway.ending"][2]) < 3200  # mid-run, past a stretch's start
     assert int(ours["bodies.result.contacts"][0]) > 0
+    assert ours["diagnosis.offsets"][0, 0] == 0.0  # r1, the root: its slot is its bearing
 
 
 def test_a_plain_stretch_that_raises_ends_before_the_step_that_raises():

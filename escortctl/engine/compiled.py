@@ -40,7 +40,7 @@ from escortctl.engine.contract import (
     Totals,
     Wiring,
 )
-from escortctl.method import controller, estimator, hfunction
+from escortctl.method import bearings, controller, estimator, hfunction
 from escortctl.problem import Problem
 
 #: Teams of at least this many robots run the kernel's loops on every core.
@@ -259,14 +259,14 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
     anchored = noisy_target and not lossy
     linked, matrix = disturbances.response(topology) if anchored else (None, None)
     no_anchor = np.zeros((0, batch, n, 2))
-    # control.bearings: continuous: the lifted bearings by step parity, the last (step -1's)
-    # those of the start, and their slots, as the numpy engine starts them.
+    # control.bearings: continuous: the lifted bearings by step modulo 3 (contract.State),
+    # step -1's those of the start, and their slots, as the numpy engine starts them.
     continuous = problem.gains.bearings == "continuous"
     slots, lifted = np.zeros((0, n)), np.zeros((0, batch, n))
     if continuous:
-        lifted = np.empty((2, batch, n))
-        lifted[1] = controller.bearing(pose, estimate)
-        slots = topology.slots(lifted[1])
+        lifted = np.zeros((3, batch, n))
+        lifted[2] = controller.bearing(pose, estimate)
+        slots = topology.slots(lifted[2])
     network = disturbances.network(run, ideal=not lossy, slots=slots if continuous else None)
     # Progress is reported between stretches, and each return to Python has a cost, so a
     # stretch is at least STRETCH steps.
@@ -304,7 +304,7 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 if lossy:
                     network = disturbances.in_force(network, topology)
                 if continuous:  # new slots from the bearings last lifted, as numpy's
-                    fresh = topology.slots(lifted[(k - 1) % 2], slots)
+                    fresh = topology.slots(lifted[(k - 1) % 3], slots)
                     if lossy:
                         disturbances.shift_bearings(network, fresh - slots)
                     slots = fresh
@@ -374,8 +374,12 @@ def drive(run: Run, on_frame: Callable[[Frame], None] | None,
                 anchors = anchor[reached - k] if anchored else None
                 row = reached - k
                 k = reached
-                offsets = lifted[k % 2] - slots if continuous else None
-                _diagnose(run, k, measured, anchors, network if lossy else None, row, offsets)
+                offsets = None  # psi_i - s_i of step k, lifted from step k - 1's row
+                if continuous:
+                    offsets = bearings.lift(lifted[(k - 1) % 3], controller.bearing(
+                        measured, estimate)) - slots
+                _diagnose(run, k, measured, anchors, network if lossy else None, row,
+                          offsets=offsets)
             k = end
             if on_progress is not None and ((k - 1) % report_every == 0 or k > steps):
                 on_progress(k - 1)

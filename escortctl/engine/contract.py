@@ -57,9 +57,11 @@ class State(NamedTuple):
     #: given the noisy target measurements m of the step (disturbances.anchors); or (0, B, n, 2)
     #: with exact measurements, whose anchor c_i q_t the kernel makes itself.
     anchor: np.ndarray
-    #: (2, B, n): with continuous bearings, the lifted bearing psi_i of step k in row k % 2
-    #: (pass 1 of step k lifts row (k - 1) % 2 into it, so a step that is not finite leaves
-    #: its own row as it was, and a stretch goes on from the last); (0, B, n) without.
+    #: (3, B, n): with continuous bearings, the lifted bearing psi_i of step k in row k % 3
+    #: (pass 1 of step k lifts row (k - 1) % 3 into it; a stretch goes on from the last row,
+    #: and a step that is not finite leaves the row of the step before it, however the
+    #: stretch ended: the kernel observes the next step in that step's pass 3, the plain
+    #: kernel's rerun stops before it); (0, B, n) without.
     lifted: np.ndarray
 
 

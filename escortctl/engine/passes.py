@@ -99,8 +99,8 @@ def observe_first(b, i, k, pose, estimate, td_position, td_rate, noise, has_nois
                   bearing_slots):
     """:func:`_observe` for robot i of member b at a chunk's first step k, into ``phi`` and
     ``keep`` (later steps are observed by pass 3). With continuous bearings
-    (``params.continuous``) it lifts the bearing from ``lifted[(k - 1) % 2]`` into
-    ``lifted[k % 2]`` (:func:`escortctl.method.bearings.lift`) and ``phi`` gets psi_i - s_i,
+    (``params.continuous``) it lifts the bearing from ``lifted[(k - 1) % 3]`` into
+    ``lifted[k % 3]`` (:func:`escortctl.method.bearings.lift`) and ``phi`` gets psi_i - s_i,
     as the numpy engine's offsets: (18) sums their raw differences and the messages carry
     them (:func:`exchange`). Out of line: inlining it twice costs
     compile time only; cached, so that the second variant to compile loads it (2 s)."""
@@ -117,8 +117,8 @@ def observe_first(b, i, k, pose, estimate, td_position, td_rate, noise, has_nois
         td_position[b, i, 1], td_rate[b, i, 0], td_rate[b, i, 1], c, qx, qy, tvx, tvy, tax,
         tay, params)
     if params.continuous:
-        psi = twins.lift(lifted[(k + 1) % 2, b, i], bearing)
-        lifted[k % 2, b, i] = psi
+        psi = twins.lift(lifted[(k + 2) % 3, b, i], bearing)  # (step k - 1's row)
+        lifted[k % 3, b, i] = psi
         bearing = psi - bearing_slots[b, i]
     phi[b, i] = bearing
 
@@ -430,8 +430,8 @@ def move(b0, b1, lo, hi, slot, k, start, stop, frame, is_frame, pending, now, cu
                     x, y, th, ex, ey, td_x, td_y, td_ux, td_uy, c, qx, qy, next_vx, next_vy,
                     next_ax, next_ay, params)
                 if params.continuous:  # (as observe_first: psi of step k + 1, then s_i off)
-                    psi = twins.lift(lifted[k % 2, b, i], bearing)
-                    lifted[(k + 1) % 2, b, i] = psi
+                    psi = twins.lift(lifted[k % 3, b, i], bearing)
+                    lifted[(k + 1) % 3, b, i] = psi
                     bearing = psi - bearing_slots[b, i]
                 phi[b, i] = bearing
         tallies = scratch.tallies
