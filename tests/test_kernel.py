@@ -361,6 +361,35 @@ def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
 
 
 @needs_numba
+def test_every_core_members_of_a_batch_search_their_own_index():
+    # Until 2026-12-18 the every-core variant sorted a member's index for a step without
+    # lists (Search.defer, beside the law) with the radii D_j + r_j of the member built last
+    # (the scratch Search.drift): in a batch of two, member 0's closest approaches came out
+    # up to 0.13 m short. 40 robots near a circle of 30 m, winding 1 and 2 (found by review).
+    if jit.threads() < 2:
+        pytest.skip("one thread: the every-core variant runs one slice, as the one-core one")
+    n = 40
+    links = "{" + ", ".join(f"r{i}: 1" for i in range(1, n + 1, 7)) + "}"
+    loaded = scenario.load(ROOT / "scenarios" / "examples" / "random-team.yaml", [
+        f"robots={{count: {n}, seed: 4, box: [-60, 60, -60, 60]}}", "graph={topology: ring}",
+        "simulation.duration=0.2", "criteria.after=0.1", "mission.radius=30",
+        f"target.links={links}"], allow_assumption_violations=True)
+    rng = np.random.default_rng(1)
+    pose = np.empty((2, n, 3))
+    for b in range(2):
+        phi = -2 * np.pi * (1 + b) * np.arange(n) / n + 0.02 * rng.standard_normal(n)
+        pose[b] = np.stack([30 * np.cos(phi), 30 * np.sin(phi), phi + np.pi / 2], -1)
+    runs = []
+    for variant in compiled.VARIANTS:
+        out: list[engine.Frame] = []
+        result = engine.simulate(loaded.problem, pose, engine="compiled", variant=variant,
+                                 seeds=[0, 1], on_frame=lambda f, out=out: out.append(
+                                     f.copy(len(f.pose))))
+        runs.append((result, out))
+    assert_identical(*runs)
+
+
+@needs_numba
 @pytest.mark.parametrize("case", ["case-4", "circle-40"])
 def test_without_the_separation_measure_the_run_is_the_same_but_unmeasured(monkeypatch, case):
     # bench/run.py times the engine with and without the measure (issue 17's 10 %), so the

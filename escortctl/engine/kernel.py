@@ -177,6 +177,10 @@ def _chunk(start, stop, state, target, wiring, params, totals, frames, bodies, n
             for b in range(batch):
                 deferred = listed and search.pending[b]
                 reach = search.reach[b] if deferred else 0.0
+                if deferred and batch > 1:  # the index's radii D_j + r_j of this member:
+                    # the scratch Search.drift holds the last build's, another member's
+                    for i in range(n):
+                        unindexed[i] = search.allowance[b, i] + body[i]
                 # The first thread builds a deferred index (Search.defer) and takes fewer
                 # robots' laws, the rest share the others evenly; each robot's law is its own,
                 # so the split changes no result.
