@@ -122,6 +122,11 @@ def test_scenarios_overrides_and_errors(case4):
     # A refused run names its arguments as Python gives them, under a public name.
     with pytest.raises(ec.RefusedError, match=r"more than max_work=10; .* or raise max_work$"):
         ec.simulate(case4, max_work=10)
+    # A size that is not one, quoted as given, for a batch without logs too (it was taken).
+    for batch in (case4, [case4, case4]):
+        with pytest.raises(ValueError, match=r"^max_log_size='lots': expected a size such as "
+                                             r"'500MB' or '4GB'$"):
+            ec.simulate(batch, max_log_size="lots")
     with pytest.raises(ec.ScenarioError) as typo:
         ec.load_scenario(ROOT / "tests" / "bad" / "71-h-kind-typo.yaml")
     issue = typo.value.issues[0]
@@ -425,6 +430,11 @@ def test_an_export_name_of_another_format_is_refused(logged, tmp_path):
     with pytest.raises(ValueError,
                        match="is the same file as the log"):
         ec.export(logged.log, logged.log)  # said as that, before its suffix
+    # The command line's option names, in Python's words (--format xlsx, --what foo).
+    with pytest.raises(ValueError, match=r"^format='xlsx': choose one of csv, parquet"):
+        ec.export(logged, tmp_path / "y.csv", format="xlsx")
+    with pytest.raises(ValueError, match=r"^what='foo': choose one of robots"):
+        ec.export(logged.log, tmp_path / "y.csv", what="foo")
 
 
 def test_a_batch_whose_contacts_overflow_the_list_gives_each_member_its_own(recwarn):

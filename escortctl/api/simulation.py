@@ -33,22 +33,36 @@ if TYPE_CHECKING:
 
 __all__ = ["simulate"]
 
-#: The command line's options that the runner's messages name, and the arguments a Python
-#: caller gives instead.
-_ARGUMENTS = (("--max-work", "max_work"), ("--max-log-size", "max_log_size"))
+#: The command line's options that the messages of the runner and of export name, and the
+#: arguments a Python caller gives instead.
+_ARGUMENTS = (("--max-work", "max_work"), ("--max-log-size", "max_log_size"),
+              ("--format", "format"), ("--what", "what"))
+
+
+def _argument(value: str) -> str:
+    """A value as Python gives it: a number as it is, else quoted."""
+    try:
+        float(value)
+    except ValueError:
+        return repr(value)
+    return value
 
 
 @contextlib.contextmanager
 def python_words(*errors: type[Exception]) -> Iterator[None]:
     """``errors`` raised again with their options named as Python arguments: ``more than
     --max-work 10; ... or raise --max-work`` reads ``more than max_work=10; ... or raise
-    max_work`` (as a scenario's errors say ``(set by the overrides)``)."""
+    max_work``, ``--what foo: choose one of ...`` reads ``what='foo': choose one of ...`` (as
+    a scenario's errors say ``(set by the overrides)``). A message that names both forms,
+    ``(--format / format=)``, is left so."""
     try:
         yield
     except errors as exc:
         text = str(exc)
         for option, argument in _ARGUMENTS:
-            text = re.sub(rf"{option} (?=[0-9])", f"{argument}=", text).replace(option, argument)
+            text = re.sub(rf"{option} ([^\s:;,()/]+)",
+                          lambda m, a=argument: f"{a}={_argument(m[1])}", text)
+            text = re.sub(rf"{option}(?! /)", argument, text)
         raise type(exc)(text) from None
 
 
@@ -105,7 +119,12 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], 
     """
     import escortctl.run as running
 
-    with python_words(running.RefusedError, running.SizeError):
+    try:  # (first: for a batch without logs too)
+        running.parse_size(max_log_size)
+    except (running.SizeError, TypeError):
+        raise running.SizeError(f"max_log_size={max_log_size!r}: expected a size such as "
+                                "'500MB' or '4GB'") from None
+    with python_words(running.RefusedError):
         limit = running.MAX_WORK if max_work is None else max_work
         if isinstance(scenario, Scenario | str | Path):
             if log is not None and not isinstance(log, str | Path):

@@ -153,6 +153,15 @@ def export(source: Run | str | Path, output: str | Path | None = None, *,
     escortctl.log.reader.LogError
         A log that cannot be read.
     """
+    from escortctl.api.simulation import python_words
+
+    with python_words(ValueError):  # (--format and --what in Python's words)
+        return _export(source, output, format, what)
+
+
+def _export(source: Run | str | Path, output: str | Path | None, format: str | None,
+            what: str) -> Path:
+    """:func:`export`, its messages in the command line's words."""
     from escortctl import files
     from escortctl.api.runs import Run
 
