@@ -19,7 +19,7 @@ from escortctl.method.angles import wrap
 from escortctl.reports import check
 
 from .conftest import PAPER, ROOT, twisted_ring_start
-from .test_kernel import assert_same_run, needs_numba
+from .test_kernel import assert_same_run, needs_numba, seeded_runs
 
 RING = ROOT / "scenarios" / "examples" / "ring-6.yaml"
 
@@ -125,19 +125,12 @@ def test_the_compiled_kernel_runs_continuous_bearings_as_numpy_does(extra):
     assert engine.choose_engine(loaded.problem) == "compiled"
     pose = engine.initial_state(loaded.problem, 2)
     pose[1, :, 2] += 0.3
-    runs = {}
-    for name in ("numpy", "compiled"):
-        out: list[engine.Frame] = []
-        result = engine.simulate(loaded.problem, pose, engine=name, seeds=[5, 9],
-                                 on_frame=lambda f, out=out: out.append(f.copy(len(f.pose))))
-        runs[name] = (result, out)
+    runs = seeded_runs(loaded.problem, pose, [5, 9])
     assert_same_run(runs["numpy"], runs["compiled"])
     # and not the wrapped run: the twisted start unwinds
     wrapped = scenario.load(RING, [*twisted_ring_start(), "simulation.dt=0.002",
                                    "simulation.duration=2", "criteria.after=1", *extra])
-    other: list[engine.Frame] = []
-    engine.simulate(wrapped.problem, pose, engine="compiled", seeds=[5, 9],
-                    on_frame=lambda f: other.append(f.copy(len(f.pose))))
+    other = seeded_runs(wrapped.problem, pose, [5, 9], ("compiled",))["compiled"][1]
     assert np.abs(other[-1].pose - runs["compiled"][1][-1].pose).max() > 0.1
 
 

@@ -57,6 +57,20 @@ def frames(loaded: scenario.LoadedScenario, name: str, pose: np.ndarray | None =
     return result, out
 
 
+def seeded_runs(problem: Problem, pose: np.ndarray, seeds: list[int],
+                names: tuple[str, ...] = ("numpy", "compiled"),
+                ) -> dict[str, tuple[engine.Result, list[engine.Frame]]]:
+    """A batch from ``pose`` with its members' ``seeds`` on each engine of ``names``: its
+    result and every frame."""
+    runs = {}
+    for name in names:
+        out: list[engine.Frame] = []
+        result = engine.simulate(problem, pose, engine=name, seeds=seeds,
+                                 on_frame=lambda f, out=out: out.append(f.copy(len(f.pose))))
+        runs[name] = (result, out)
+    return runs
+
+
 def _relative(x: np.ndarray, y: np.ndarray) -> float:
     """Largest difference, relative to the frame's largest value of that quantity (or 1)."""
     return float(np.abs(x - y).max()) / max(1.0, float(np.abs(x).max()))
@@ -135,12 +149,7 @@ def test_noisy_target_measurements_run_compiled_as_numpy_solves_them(method, mon
                                    "failures=[{robot: r3, at: 1.5}]"])
     assert engine.choose_engine(loaded.problem) == "compiled"
     pose = engine.initial_state(loaded.problem, 2)
-    runs = {}
-    for name in ("numpy", "compiled"):
-        out: list[engine.Frame] = []
-        result = engine.simulate(loaded.problem, pose, engine=name, seeds=[3, 8],
-                                 on_frame=lambda f, out=out: out.append(f.copy(len(f.pose))))
-        runs[name] = (result, out)
+    runs = seeded_runs(loaded.problem, pose, [3, 8])
     assert_same_run(runs["numpy"], runs["compiled"])
     assert not np.allclose(runs["compiled"][1][-1].pose[0], runs["compiled"][1][-1].pose[1])
     monkeypatch.setattr(disturbances, "MOST_DRAWS", 100)  # stretches of 6 steps
@@ -169,14 +178,7 @@ def test_lossy_links_run_compiled_as_numpy_delivers_them(method, noise):
             "disturbances.target_noise=0.05", "target.links={r1: 1.0, r3: 0.5}",
             "failures=[{robot: r1, at: 1.2}]", delay, *([noise] if noise else [])])
         assert engine.choose_engine(loaded.problem) == "compiled"
-        pose = engine.initial_state(loaded.problem, 2)
-        runs = {}
-        for name in ("numpy", "compiled"):
-            out: list[engine.Frame] = []
-            result = engine.simulate(
-                loaded.problem, pose, engine=name, seeds=[5, 9],
-                on_frame=lambda f, out=out: out.append(f.copy(len(f.pose))))
-            runs[name] = (result, out)
+        runs = seeded_runs(loaded.problem, engine.initial_state(loaded.problem, 2), [5, 9])
         assert_same_run(runs["numpy"], runs["compiled"])
         last = runs["compiled"][1][-1]
         assert not np.allclose(last.estimate[0], last.estimate[1])  # two draws of the links
