@@ -185,3 +185,32 @@ def test_a_separation_floor_that_was_not_measured_fails(tmp_path):
     assert not judged.passed
     done = cli("check", str(path), "--no-log")  # a run measures it: judged, not unmeasured
     assert "not measured" not in done.stdout, done.stdout
+
+
+@pytest.mark.parametrize("name", ["numpy", "compiled"])
+def test_a_turn_of_more_than_half_a_turn_a_step_is_said(name):
+    # Case 4 at a coarse dt of 0.02 s (typed by habit) passes every criterion, while r3 is
+    # asked for 422 rad/s: 8.4 rad a step, more than a whole turn, which the sampled loop
+    # cannot resolve. Said after the run, by both engines, and by analyze before it; not at
+    # the bundled 1 ms (0.27 rad), nor with actuators.w_max below pi / dt (clipped).
+    from escortctl import engine
+    from escortctl.evaluation import predict
+
+    def said(*extra: str) -> list[str]:
+        loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=2",
+                                                      "criteria.after=1", *extra])
+        result = engine.simulate(loaded.problem, engine=name)
+        return [e.message for e in result.events if e.level == "warning"]
+
+    coarse = said("simulation.dt=0.02")
+    assert len(coarse) == 1 and coarse[0].startswith(
+        "robot r3 turned up to 8.44 rad in one step of 0.02 s (|w| = 422 rad/s): more than "
+        "half a turn a step"), coarse
+    assert coarse[0].endswith("or set actuators.w_max below pi / dt = 157 rad/s")
+    assert said() == []
+    assert not any("half a turn" in m for m in said("simulation.dt=0.02",
+                                                    "actuators={w_max: 150}"))
+    if name == "numpy":
+        loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.dt=0.02"])
+        turn = next(f for f in predict.analyze(loaded) if f.quantity.startswith("|w| at t = 0"))
+        assert turn.verdict == "warning" and "more than half a turn" in turn.note

@@ -10,6 +10,7 @@ the events, and the :class:`Result` at the end. The numpy loop
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from functools import cached_property
@@ -424,11 +425,31 @@ class Run:
         unlisted = bodies.unlisted_note(totals)
         if unlisted:
             self.event(steps * self.problem.dt, unlisted)
+        self.unresolved_turns(steps)
         time = np.where(totals.step >= 0, totals.step * self.problem.dt, np.nan)
         return Result(steps, self.peak_speed, self.peak_turn, status, reason,
                       self.saturated_steps, self.events, totals.minimum.copy(),
                       totals.pair.copy(), time, totals.closest.copy(), totals.contacts.copy(),
                       self.compile_time)
+
+    def unresolved_turns(self, steps: int) -> None:
+        """A warning, per member, when a robot turned more than half a turn in one step, as
+        applied (its largest |w| asked for, clipped to ``actuators.w_max``, times dt): the
+        exact arc of (3) is then exact for the command held over the step, but the sampled
+        loop aliases (a whole turn a step looks like none, and the law, which sees the
+        heading only between steps, can hold a robot so), so the run's motion there is the
+        step's, not the robot's."""
+        dt, w_max, ids = self.problem.dt, self.problem.imperfections.w_max, self.problem.ids
+        turned = np.minimum(self.peak_turn, w_max) * dt
+        for b in np.flatnonzero((turned > math.pi).any(axis=1)):
+            worst, over = int(np.argmax(turned[b])), int(np.count_nonzero(turned[b] > math.pi))
+            others = f" (and {over - 1} more robots)" if over > 1 else ""
+            self.event(steps * dt, f"warning: robot {ids[worst]}{others} turned up to "
+                       f"{turned[b, worst]:.3g} rad in one step of {dt:g} s (|w| = "
+                       f"{turned[b, worst] / dt:.3g} rad/s): more than half a turn a step, "
+                       "which the fixed step cannot resolve, so its motion is the step's, not "
+                       f"the robot's; lower simulation.dt, or set actuators.w_max below pi / "
+                       f"dt = {math.pi / dt:.3g} rad/s", member=int(b))
 
     def failed(self, k: int, error: NonFiniteError | TargetError) -> Result:
         """The run stopped at step k on a non-finite state."""

@@ -281,16 +281,22 @@ def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = 
     worst_v, worst_w = int(np.argmax(speed)), int(np.argmax(turn))
     imp = p.imperfections
     v_verdict = "warning" if speed[worst_v] > imp.v_max else "info"
-    w_verdict = "warning" if turn[worst_w] > imp.w_max else "info"
+    # As applied (clipped), over one step: beyond half a turn the sampled loop aliases
+    # (escortctl.engine.common.Run.unresolved_turns warns of it after a run).
+    turned = min(float(turn[worst_w]), imp.w_max) * p.dt
+    w_note = "; ".join(([f"above actuators.w_max = {imp.w_max:g}"]
+                        if turn[worst_w] > imp.w_max else [])
+                       + ([f"{turned:.3g} rad in one step of {p.dt:g} s, more than half a turn, "
+                           "which the fixed step cannot resolve; lower simulation.dt"]
+                          if turned > math.pi else []))
+    w_verdict = "warning" if w_note else "info"
     out.append(Finding("commands", f"|v| at t = 0 (robot {p.ids[worst_v]})",
                        float(speed[worst_v]), " m/s", "(23): sqrt(A_i^2 + B_i^2)", v_verdict,
                        f"above actuators.v_max = {imp.v_max:g}" if v_verdict == "warning"
                        else ""))
     out.append(Finding("commands", f"|w| at t = 0 (robot {p.ids[worst_w]})",
                        float(turn[worst_w]), " rad/s",
-                       "(28): phi-dot + beta-dot - k2 s - k3 v g chi", w_verdict,
-                       f"above actuators.w_max = {imp.w_max:g}" if w_verdict == "warning"
-                       else ""))
+                       "(28): phi-dot + beta-dot - k2 s - k3 v g chi", w_verdict, w_note))
     return out
 
 
