@@ -390,3 +390,18 @@ def test_a_failure_changes_the_graph_in_force_at_its_time():
     cut = dataclasses.replace(dropout.problem, imperfections=dataclasses.replace(
         dropout.problem.imperfections, failures=()))
     assert forecast.forecast(cut, 0.05, 0.05).spacing < 12
+
+
+def test_a_forecast_from_a_transient_that_never_settled_is_called_a_guess():
+    # Robots that cannot turn (w_max 0.2 rad/s) never reach the circle: the stepped transient
+    # stops at its cap and the phase dynamics start from robots far off it. The number was
+    # printed as an ordinary forecast (its method said "the cap"); it is now a warning.
+    loaded = scenario.load(PAPER / "case-4.yaml", ["actuators={w_max: 0.2}"])
+    spacing = next(f for f in analysis.analyze(loaded, commands=False)
+                   if f.quantity == "predicted spacing settling time")
+    assert spacing.verdict == "warning" and "a guess: the transient had not settled" in (
+        spacing.note), spacing
+    settled = next(f for f in analysis.analyze(scenario.load(PAPER / "case-4.yaml"),
+                                               commands=False)
+                   if f.quantity == "predicted spacing settling time")
+    assert settled.verdict == "info" and "a guess" not in settled.note

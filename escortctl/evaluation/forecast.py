@@ -55,6 +55,7 @@ class Forecast:
     kind: str = ""  # the methods, in a few words
     balances: int = 0  # balances at +-pi crossed on the way (the run lingers there)
     seconds: dict[str, float] = field(default_factory=dict)  # transient, phase, total
+    capped: bool = False  # the stepped transient reached its cap unsettled (a guess)
 
     @property
     def is_twisted(self) -> bool:
@@ -153,7 +154,8 @@ def forecast(problem: Problem, spacing_tolerance: float | None,
                     q, twisted(basis, q, p.ids), groups, basis.count,
                     float(np.abs(run.graph.measured(x)).max(initial=0.0)), kind, run.balances,
                     {"transient": stage1 - start, "phase": stage2 - stage1,
-                     "total": time.perf_counter() - start})
+                     "total": time.perf_counter() - start},
+                    capped=bool(first.t.size) and not first.settled)
 
 
 def settling(t: np.ndarray, error: np.ndarray, tolerance: float) -> float:

@@ -326,10 +326,14 @@ def _settling_findings(loaded: LoadedScenario, ahead: Forecast | None,
         if value is None or tolerance is None:
             continue
         method, formula, assumes = how[name]
-        note = f"tolerance {tolerance:g}"
+        note, verdict = f"tolerance {tolerance:g}", "info"
         seconds = None
         if method == "forecast" and ahead is not None:
             method, seconds = ahead.kind, ahead.seconds.get("total")
+            if ahead.capped:  # the phase dynamics started from robots still off the circle
+                note += ("; a guess: the transient had not settled at its cap (robots still "
+                         "off the circle, see the method)")
+                verdict = "warning"
             if value == math.inf:
                 note += ("; this start ends twisted (below)" if ahead.is_twisted else
                          "; not within the tolerance where the forecast stopped")
@@ -339,7 +343,7 @@ def _settling_findings(loaded: LoadedScenario, ahead: Forecast | None,
         if math.isfinite(value):
             latest = max(latest, value)
         out.append(Finding("settling", f"predicted {name} settling time", value, " s",
-                           formula, "info", note, method, assumes, seconds))
+                           formula, verdict, note, method, assumes, seconds))
     after = p.tolerances.after
     if latest > after:
         out.append(Finding(
