@@ -185,8 +185,8 @@ class TargetSamples:
         """
         bad = ~(np.isfinite(self.position).all(axis=1) & np.isfinite(self.velocity).all(axis=1)
                 & np.isfinite(self.acceleration).all(axis=1))
-        step = np.diff(self.position, axis=0)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore"):  # (inf - inf: a bad sample, found above)
+            step = np.diff(self.position, axis=0)
             against = ((np.einsum("ij,ij->i", step, self.velocity[:-1]) < 0)
                        & (np.einsum("ij,ij->i", step, self.velocity[1:]) < 0))
         jumps = np.flatnonzero(against & ~bad[:-1] & ~bad[1:]) + 1
