@@ -18,7 +18,7 @@ from escortctl.reports import check, plot
 from escortctl.reports.animation import animate, frame_indices
 
 from .commandline import cli, process
-from .conftest import PAPER
+from .conftest import PAPER, ROOT
 
 
 def test_settling_time_definition():
@@ -222,3 +222,32 @@ def test_only_checks_own_run_may_take_the_kernel_as_plain_python(monkeypatch):
     check.check_targets([one], [], 1, log=False, on_notice=print)
     check.check_targets([one, two], [], 1, log=False, on_notice=print)
     assert seen == [True, False, False]
+
+
+def test_check_says_the_runs_warnings_and_not_its_failure_twice(tmp_path):
+    # The run's warning events were in its log but not in check's report: a coarse dt whose
+    # turns the step cannot resolve (case 4 at 0.02 s passes every criterion), collisions
+    # without a separation floor. Now WARNING lines (three, then a count) and --json's
+    # "warnings"; a failed run's non-finite warning is its failure line, not said again.
+    log = tmp_path / "coarse.mcap"
+    cli("run", PAPER / "case-4.yaml", "--set", "simulation.dt=0.02", "--set",
+        "simulation.duration=2", "--set", "criteria.after=1", "-o", log)
+    text = cli("check", log).stdout.splitlines()
+    warned = [line for line in text if line.startswith("   WARNING ")]
+    assert len(warned) == 1 and "robot r3 turned up to 8.44 rad in one step" in warned[0]
+    report = json.loads(cli("check", log, "--json").stdout)
+    assert report["targets"][0]["warnings"] == [warned[0].removeprefix("   WARNING ")]
+    assert json.loads(cli("check", PAPER / "case-4.yaml", "--no-log", "--json", "--set",
+                          "simulation.duration=2", "--set", "criteria.after=1").stdout
+                      )["targets"][0]["warnings"] == []
+    failed = tmp_path / "runaway.mcap"  # (v overflows at 2.945 s: a warning event, too)
+    cli("run", PAPER / "case-4.yaml", "--set", "target.trajectory.x=exp(120*t)", "--set",
+        "simulation.duration=3.2", "--set", "criteria.after=1",
+        "--allow-assumption-violations", "-o", failed)
+    assert any(": warning: non-finite" in e for e in logreader.read(failed).events)
+    assert json.loads(cli("check", failed, "--json").stdout)["targets"][0]["warnings"] == []
+    crowded = cli("check", ROOT / "scenarios" / "examples" / "star-bodies.yaml", "--set",
+                  "team.radius=1.3", "--set", "simulation.duration=2", "--set",
+                  "criteria.after=1", "--no-log").stdout.splitlines()
+    assert [line for line in crowded if line.startswith("   WARNING ")][-1].startswith(
+        "   WARNING and ")

@@ -449,7 +449,8 @@ def check(target: Run | str | Path, overrides: Overrides | None = None) -> Check
         only_criteria(extra)
         name = str(target.log) if target.log is not None else target.name
         return checking.judged_result(name, target.judged(extra), target.status,
-                                      target.reason, target.log)
+                                      target.reason, target.log,
+                                      checking.warning_lines(target.events))
     text = str(target)
     if text.endswith(".mcap"):
         only_criteria(extra)

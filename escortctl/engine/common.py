@@ -425,7 +425,8 @@ class Run:
         unlisted = bodies.unlisted_note(totals)
         if unlisted:
             self.event(steps * self.problem.dt, unlisted)
-        self.unresolved_turns(steps)
+        if status != "failed":  # (a state that is not finite has said more already)
+            self.unresolved_turns(steps)
         time = np.where(totals.step >= 0, totals.step * self.problem.dt, np.nan)
         return Result(steps, self.peak_speed, self.peak_turn, status, reason,
                       self.saturated_steps, self.events, totals.minimum.copy(),

@@ -27,6 +27,8 @@ from escortctl.reports import Line, quantity
 from escortctl.scenario.errors import ScenarioError
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
+#: The warnings a target's text report lists before it counts the rest.
+SHOWN_WARNINGS = 3
 
 
 class UsageError(files.UsageError):
@@ -49,6 +51,9 @@ class TargetResult:
     twists: list[str] = field(default_factory=list)  # twisted cycles at the end
     not_judged: dict[str, str] = field(default_factory=dict)  # criterion -> why it cannot apply
     collocated: list[list[str]] = field(default_factory=list)  # robots a twist put on one point
+    #: The run's warning events but the failure the message gives ('t = ... s: message'): a
+    #: collision, a disconnected graph, a turn the step cannot resolve.
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def failures(self) -> list[Verdict]:
@@ -115,18 +120,27 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
                             path, run_status=exc.status)
     except logreader.LogError as exc:
         return TargetResult(name, ERROR, str(exc), path)
-    return judged_result(name, judged, log.status, log.metadata.get("reason", ""), path)
+    warned = [e.replace(": warning: ", ": ", 1) for e in log.events if ": warning: " in e]
+    return judged_result(name, judged, log.status, log.metadata.get("reason", ""), path,
+                         warned)
+
+
+def warning_lines(events: Sequence[Any]) -> list[str]:
+    """The warning events of a run (:class:`escortctl.engine.Event`), as a log lists them."""
+    return [f"t = {e.t:.3f} s: {e.message}" for e in events if e.level == "warning"]
 
 
 def judged_result(name: str, judged: Judged, status: str, reason: str, path: Path | None,
-                  ) -> TargetResult:
-    """The outcome of a run that ended with ``status`` (and ``reason``), judged."""
+                  warnings: Sequence[str] = ()) -> TargetResult:
+    """The outcome of a run that ended with ``status`` (and ``reason``), judged, with its
+    ``warnings`` (:attr:`TargetResult.warnings`)."""
     after = judged.mission.tolerances.after
     verdicts = judged.verdicts
     result = TargetResult(name, PASS, "", path, judged.mission.name, status, after, verdicts,
                           twists=[str(t) for t in judged.twists],
                           collocated=[list(g) for g in judged.collocated],
-                          not_judged=dict(judged.not_judged))
+                          not_judged=dict(judged.not_judged),
+                          warnings=[w for w in warnings if not (reason and w.endswith(reason))])
     problems, unverified = [], {}
     for criterion in CRITERIA:
         if judged.mission.tolerances.get(criterion) is not None and (
@@ -229,7 +243,8 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
     if report.status == "interrupted":
         raise KeyboardInterrupt
     if destination is None:
-        return judged_result(path, report.judged, report.status, report.reason, None)
+        return judged_result(path, report.judged, report.status, report.reason, None,
+                             warning_lines(report.events))
     return check_log(destination, [o for o in overrides if o.startswith("criteria.")], path)
 
 
@@ -342,6 +357,10 @@ def text_lines(result: TargetResult) -> list[Line]:
     lines += [f"   NOT JUDGED {name}: {why}" for name, why in result.not_judged.items()]
     lines += [f"   TWISTED {line}" for line in
               shown_twists(result.twists) + collocated_lines(result.collocated)]
+    lines += [f"   WARNING {line}" for line in result.warnings[:SHOWN_WARNINGS]]
+    if len(result.warnings) > SHOWN_WARNINGS:
+        lines.append(f"   WARNING and {len(result.warnings) - SHOWN_WARNINGS} more (--json "
+                     "lists them all)")
     lines += [f"   REGRESSION {line}" for line in result.regressions]
     lines.append(f"{'PASS' if result.outcome == PASS else 'FAIL'} {result.message}")
     return [Line(text) for text in lines]
@@ -378,6 +397,7 @@ def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
             "twists": r.twists,
             "collocated": r.collocated,
             "not_judged": r.not_judged,
+            "warnings": r.warnings,
         } for r in results],
     }
 
