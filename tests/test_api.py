@@ -122,6 +122,12 @@ def test_scenarios_overrides_and_errors(case4):
     # A refused run names its arguments as Python gives them, under a public name.
     with pytest.raises(ec.RefusedError, match=r"more than max_work=10; .* or raise max_work$"):
         ec.simulate(case4, max_work=10)
+    # A log folder whose name holds an option's is named as it is (python_words rewrote it).
+    with pytest.raises(ec.RefusedError, match=r"x--max-log-size does not exist"):
+        ec.simulate(case4, log=ROOT / "runs" / "x--max-log-size" / "m.mcap")
+    for bad in ("abc", -1, float("nan")):  # ('abc' was a TypeError from a comparison)
+        with pytest.raises(ValueError, match=r"^max_work=.*: give a positive number"):
+            ec.simulate(case4, max_work=bad)
     # A size that is not one, quoted as given, for a batch without logs too (it was taken).
     for batch in (case4, [case4, case4]):
         with pytest.raises(ValueError, match=r"^max_log_size='lots': expected a size such as "
@@ -430,11 +436,15 @@ def test_an_export_name_of_another_format_is_refused(logged, tmp_path):
     with pytest.raises(ValueError,
                        match="is the same file as the log"):
         ec.export(logged.log, logged.log)  # said as that, before its suffix
-    # The command line's option names, in Python's words (--format xlsx, --what foo).
-    with pytest.raises(ValueError, match=r"^format='xlsx': choose one of csv, parquet"):
-        ec.export(logged, tmp_path / "y.csv", format="xlsx")
-    with pytest.raises(ValueError, match=r"^what='foo': choose one of robots"):
-        ec.export(logged.log, tmp_path / "y.csv", what="foo")
+    # The arguments in Python's words (the command line says --format xlsx, --what foo),
+    # from a run and a log alike, and a path that holds an option's name left as it is.
+    with pytest.raises(ValueError, match=r"^format='x y': choose one of 'csv', 'parquet'"):
+        ec.export(logged, tmp_path / "y.csv", format="x y")
+    for source in (logged, logged.log):
+        with pytest.raises(ValueError, match=r"^what='foo': choose one of 'robots'"):
+            ec.export(source, tmp_path / "y.csv", what="foo")
+    with pytest.raises(ValueError, match=r"run--formatted\.xlsx: \.xlsx is not a format"):
+        ec.export(logged, tmp_path / "run--formatted.xlsx")
 
 
 def test_a_batch_whose_contacts_overflow_the_list_gives_each_member_its_own(recwarn):

@@ -237,6 +237,9 @@ def test_check_says_the_runs_warnings_and_not_its_failure_twice(tmp_path):
     assert len(warned) == 1 and "robot r3 turned up to 8.44 rad in one step" in warned[0]
     report = json.loads(cli("check", log, "--json").stdout)
     assert report["targets"][0]["warnings"] == [warned[0].removeprefix("   WARNING ")]
+    cli("check", log, "--junit", tmp_path / "report.xml")  # and in JUnit, the suite's stderr
+    (suite,) = ET.parse(tmp_path / "report.xml").getroot().findall("testsuite")
+    assert suite.find("system-err").text == warned[0].removeprefix("   ")
     assert json.loads(cli("check", PAPER / "case-4.yaml", "--no-log", "--json", "--set",
                           "simulation.duration=2", "--set", "criteria.after=1").stdout
                       )["targets"][0]["warnings"] == []

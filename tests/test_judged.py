@@ -53,6 +53,11 @@ def test_a_run_that_ends_before_criteria_after_verifies_nothing(case1):
     assert result.message == ("x: radius, angular_velocity, spacing, estimation: the run's "
                               "samples end at t = 0.5 s, before criteria.after (1 s), so it "
                               "cannot be verified; the run was interrupted")
+    # Its stop, an event in the log too, is said once: in that line, not as a WARNING.
+    stopped = check.judged_result("x", judged, "interrupted", "stopped by SIGTERM", None, [
+        "t = 66.212 s: the run was stopped by SIGTERM at t = 66.212 s",
+        "t = 1.000 s: collision r1-r2: gap -0.1 m"])
+    assert stopped.warnings == ["t = 1.000 s: collision r1-r2: gap -0.1 m"]
 
 
 def test_the_registry_holds_the_scenario_criteria():

@@ -204,8 +204,8 @@ def test_a_turn_of_more_than_half_a_turn_a_step_is_said(name):
 
     coarse = said("simulation.dt=0.02")
     assert len(coarse) == 1 and coarse[0].startswith(
-        "robot r3 turned up to 8.44 rad in one step of 0.02 s (|w| = 422 rad/s): more than "
-        "half a turn a step"), coarse
+        "robot r3 turned up to 8.44 rad in one step of 0.02 s over the run (|w| = 422 rad/s): "
+        "more than half a turn a step"), coarse
     assert coarse[0].endswith("or set actuators.w_max below pi / dt = 157 rad/s")
     assert said() == []
     assert not any("half a turn" in m for m in said("simulation.dt=0.02",

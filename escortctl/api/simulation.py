@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import re
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import replace
@@ -33,36 +34,25 @@ if TYPE_CHECKING:
 
 __all__ = ["simulate"]
 
-#: The command line's options that the messages of the runner and of export name, and the
-#: arguments a Python caller gives instead.
-_ARGUMENTS = (("--max-work", "max_work"), ("--max-log-size", "max_log_size"),
-              ("--format", "format"), ("--what", "what"))
-
-
-def _argument(value: str) -> str:
-    """A value as Python gives it: a number as it is, else quoted."""
-    try:
-        float(value)
-    except ValueError:
-        return repr(value)
-    return value
+#: The command line's options that the runner's messages name, and the arguments a Python
+#: caller gives instead.
+_ARGUMENTS = (("--max-work", "max_work"), ("--max-log-size", "max_log_size"))
 
 
 @contextlib.contextmanager
 def python_words(*errors: type[Exception]) -> Iterator[None]:
     """``errors`` raised again with their options named as Python arguments: ``more than
     --max-work 10; ... or raise --max-work`` reads ``more than max_work=10; ... or raise
-    max_work``, ``--what foo: choose one of ...`` reads ``what='foo': choose one of ...`` (as
-    a scenario's errors say ``(set by the overrides)``). A message that names both forms,
-    ``(--format / format=)``, is left so."""
+    max_work`` (as a scenario's errors say ``(set by the overrides)``). Only an option that
+    stands as a word is rewritten, never one inside a path (``run--max-work/x.mcap``)."""
     try:
         yield
     except errors as exc:
         text = str(exc)
         for option, argument in _ARGUMENTS:
-            text = re.sub(rf"{option} ([^\s:;,()/]+)",
-                          lambda m, a=argument: f"{a}={_argument(m[1])}", text)
-            text = re.sub(rf"{option}(?! /)", argument, text)
+            word = rf"(?<![^\s(]){option}(?![\w-])"
+            text = re.sub(rf"{word} (?=[0-9])", f"{argument}=", text)
+            text = re.sub(word, argument, text)
         raise type(exc)(text) from None
 
 
@@ -124,6 +114,10 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], 
     except (running.SizeError, TypeError):
         raise running.SizeError(f"max_log_size={max_log_size!r}: expected a size such as "
                                 "'500MB' or '4GB'") from None
+    if max_work is not None and not (isinstance(max_work, int | float)
+                                     and 0 < max_work < math.inf):
+        raise ValueError(f"max_work={max_work!r}: give a positive number of robot-steps "
+                         "(the default is 1e10)")
     with python_words(running.RefusedError):
         limit = running.MAX_WORK if max_work is None else max_work
         if isinstance(scenario, Scenario | str | Path):

@@ -153,17 +153,15 @@ def export(source: Run | str | Path, output: str | Path | None = None, *,
     escortctl.log.reader.LogError
         A log that cannot be read.
     """
-    from escortctl.api.simulation import python_words
-
-    with python_words(ValueError):  # (--format and --what in Python's words)
-        return _export(source, output, format, what)
-
-
-def _export(source: Run | str | Path, output: str | Path | None, format: str | None,
-            what: str) -> Path:
-    """:func:`export`, its messages in the command line's words."""
     from escortctl import files
     from escortctl.api.runs import Run
+    from escortctl.api.tables import TABLES
+
+    # (the arguments checked first, in Python's words; the command line says --format, --what)
+    if format is not None and format not in FORMATS:
+        raise ValueError(f"format={format!r}: choose one of {', '.join(map(repr, FORMATS))}")
+    if what not in TABLES:
+        raise ValueError(f"what={what!r}: choose one of {', '.join(map(repr, TABLES))}")
 
     if not isinstance(source, Run):  # a log: as escortctl export (a log of no samples too)
         chosen, written = choose(Path(source), None if output is None else Path(output),

@@ -21,7 +21,7 @@ from escortctl.engine import bodies
 from escortctl.method import controller, differentiator, graph
 from escortctl.method.estimator import Estimator
 from escortctl.method.network import DirectedLinks
-from escortctl.problem import Problem
+from escortctl.problem import Problem, counted
 
 #: Target samples are computed this many steps at a time.
 BLOCK = 4096
@@ -444,9 +444,9 @@ class Run:
         turned = np.minimum(self.peak_turn, w_max) * dt
         for b in np.flatnonzero((turned > math.pi).any(axis=1)):
             worst, over = int(np.argmax(turned[b])), int(np.count_nonzero(turned[b] > math.pi))
-            others = f" (and {over - 1} more robots)" if over > 1 else ""
+            others = f" (and {counted(over - 1, 'more robot')})" if over > 1 else ""
             self.event(steps * dt, f"warning: robot {ids[worst]}{others} turned up to "
-                       f"{turned[b, worst]:.3g} rad in one step of {dt:g} s (|w| = "
+                       f"{turned[b, worst]:.3g} rad in one step of {dt:g} s over the run (|w| = "
                        f"{turned[b, worst] / dt:.3g} rad/s): more than half a turn a step, "
                        "which the fixed step cannot resolve, so its motion is the step's, not "
                        f"the robot's; lower simulation.dt, or set actuators.w_max below pi / "

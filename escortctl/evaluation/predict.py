@@ -287,7 +287,8 @@ def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = 
     w_note = "; ".join(([f"above actuators.w_max = {imp.w_max:g}"]
                         if turn[worst_w] > imp.w_max else [])
                        + ([f"{turned:.3g} rad in one step of {p.dt:g} s, more than half a turn, "
-                           "which the fixed step cannot resolve; lower simulation.dt"]
+                           "which the fixed step cannot resolve; lower simulation.dt, or set "
+                           f"actuators.w_max below pi / dt = {math.pi / p.dt:.3g} rad/s"]
                           if turned > math.pi else []))
     w_verdict = "warning" if w_note else "info"
     out.append(Finding("commands", f"|v| at t = 0 (robot {p.ids[worst_v]})",

@@ -140,7 +140,7 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
                           twists=[str(t) for t in judged.twists],
                           collocated=[list(g) for g in judged.collocated],
                           not_judged=dict(judged.not_judged),
-                          warnings=[w for w in warnings if not (reason and w.endswith(reason))])
+                          warnings=[w for w in warnings if not (reason and reason in w)])
     problems, unverified = [], {}
     for criterion in CRITERIA:
         if judged.mission.tolerances.get(criterion) is not None and (
@@ -453,6 +453,9 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
             suite.set("failures", str(sum(1 for v in r.verdicts if not v.passed)
                                       + (r.run_status != "completed") + len(r.regressions)))
             suite.set("errors", "0")
+            if r.warnings:  # (the suite's own output: JUnit viewers show it beside the cases)
+                ET.SubElement(suite, "system-err").text = "\n".join(
+                    f"WARNING {line}" for line in r.warnings)
         suite.set("tests", str(cases))
         total += cases
     suites.set("tests", str(total))
