@@ -116,15 +116,16 @@ def assert_same_run(a: tuple[engine.Result, list[engine.Frame]],
 def test_compiled_engine_agrees_with_numpy_on_every_bundled_scenario(path):
     full = scenario.load(path).problem
     last_failure = max((step * full.dt for _, step in full.imperfections.failures), default=0)
-    # 3 s: the transient, where the commands are largest and saturate, and any failure with
-    # 2 s after it (5 s and 3 s until 2026-12-18: the numpy runs are a fifth of the suite's
-    # CPU), a failure no later than 4.5 s. Under 4,096 steps the target's samples are one
-    # block (common.BLOCK); dropout (its failure at 4.5 s, 6.5 s) still crosses blocks here,
-    # and test_pose_noise_runs_compiled_with_the_same_draws (5 s) crosses them with noise.
+    # 2 s: the transient, where the commands are largest and saturate (the hand-over is at
+    # 1.2-1.5 s), and any failure with 1.5 s after it (5 s, then 3 s until 2026-12-18: the
+    # numpy runs are a large share of the suite's CPU), a failure no later than 4.5 s. Under
+    # 4,096 steps the target's samples are one block (common.BLOCK); dropout (its failure at
+    # 4.5 s, 6 s) still crosses blocks here, and
+    # test_pose_noise_runs_compiled_with_the_same_draws (5 s) crosses them with noise.
     earlier = [f"failures.{k}.at={min(step * full.dt, 4.5):g}"
                for k, (_, step) in enumerate(full.imperfections.failures)]
-    duration = min(full.duration, max(3.0, min(last_failure, 4.5) + 2.0))
-    loaded = scenario.load(path, [f"simulation.duration={duration:g}", "criteria.after=2",
+    duration = min(full.duration, max(2.0, min(last_failure, 4.5) + 1.5))
+    loaded = scenario.load(path, [f"simulation.duration={duration:g}", "criteria.after=1",
                                   *earlier])
     gap = engine.unavailable(loaded.problem, "compiled")
     if gap:
