@@ -469,3 +469,23 @@ def test_a_script_that_sweeps_on_workers_without_a_main_guard_is_told_why_they_s
     # the semaphores the dead workers left)
     lines = done.stderr.strip().splitlines()
     assert f"RuntimeError: {executors.WORKER_DIED}" in lines, lines[-5:]
+
+
+def test_a_sweep_says_when_its_trials_turned_more_than_half_a_turn_a_step(tmp_path):
+    # A sweep at a coarse dt, to go fast, passed 100 % while every trial's robots turned
+    # more than half a turn in one step (docs/method.md, One step): said in the summary and
+    # on stderr; a trial's own dt or w_max when the sweep varies them; nothing at 1 ms.
+    path = write(tmp_path, f"base: {CASE4}\ntrials: 3\nseed: 1\n"
+                           "vary:\n  robots: {random_box: [-10, 10, -10, 10]}\n")
+    coarse = cli("sweep", path, "--set", "simulation.dt=0.02", "--set",
+                 "simulation.duration=2", "--set", "criteria.after=1", "-o", tmp_path / "a",
+                 "-q", "--no-plots")
+    assert "warning: 3 of 3 trials turned a robot more than half a turn in one step" in (
+        coarse.stderr), coarse.stderr
+    assert "**3 of 3 trials turned a robot" in (tmp_path / "a" / "summary.md").read_text()
+    spec = sweep.load(path)  # (the bundled 1 ms: the first row; the summary of none: below)
+    assert "half a turn" not in sweepreport.summary(spec, [])
+    rows = [{"peak_turn_rate": "400", "simulation.dt": "0.001"},
+            {"peak_turn_rate": "400", "actuators.w_max": "100", "simulation.dt": "0.02"},
+            {"peak_turn_rate": "400", "simulation.dt": "0.02"}, {"peak_turn_rate": ""}]
+    assert sweepreport.unresolved(spec, rows) == 1

@@ -110,6 +110,7 @@ class Outcome:
     rows: list[dict[str, str]]
     plots: list[Path]
     interrupted: bool = False
+    unresolved: int = 0  # trials that turned more than half a turn in a step (unresolved)
 
 
 def exit_code(outcome: Outcome) -> int:
@@ -136,6 +137,11 @@ def summary_lines(outcome: Outcome) -> list[Line]:
                           + (f"; {invalid} invalid draws" if invalid else "")))
     elif rows:
         lines.append(Line(f"all {invalid} draws are invalid; first: {rows[0]['error']}"))
+    if outcome.unresolved:
+        lines.append(Line(f"warning: {outcome.unresolved} of {len(ran)} trials turned a robot "
+                          "more than half a turn in one step, which the fixed step cannot "
+                          f"resolve (see {outcome.folder / SUMMARY}); lower simulation.dt",
+                          error=True))
     if outcome.done_before:
         lines.append(Line(f"resumed: {outcome.done_before} trials were done, {outcome.ran} run "
                           "now"))
@@ -146,6 +152,25 @@ def summary_lines(outcome: Outcome) -> list[Line]:
                           f"{outcome.folder / RESULTS}; run again with --resume to finish",
                           error=True))
     return lines
+
+
+def unresolved(sweep: Sweep, rows: Sequence[dict[str, str]]) -> int:
+    """The trials whose peak turn a step, as applied (``peak_turn_rate`` clipped to
+    ``actuators.w_max``, times ``simulation.dt``: a trial's own when the sweep varies them),
+    passed pi, which the fixed step cannot resolve
+    (:meth:`escortctl.engine.common.Run.unresolved_turns`)."""
+    if sweep.base is None:
+        return 0
+    dt, w_max = sweep.base.dt, sweep.base.imperfections.w_max
+    count = 0
+    for r in rows:
+        peak = _number(r.get("peak_turn_rate", ""))
+        if peak is None:
+            continue
+        step = _number(r.get("simulation.dt", "")) or dt
+        limit = _number(r.get("actuators.w_max", "")) or w_max
+        count += min(peak, limit) * step > math.pi
+    return count
 
 
 def _number(text: str) -> float | None:
@@ -276,6 +301,13 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
                       f"{x:.3g}" for x in np.quantile(speeds, [0.5, 0.95, 1])) + " |",
                   "| peak abs(w) (rad/s) | " + " | ".join(
                       f"{x:.3g}" for x in np.quantile(turns, [0.5, 0.95, 1])) + " |", ""]
+        over = unresolved(sweep, ran)
+        if over:
+            lines += [f"**{over} of {len(ran)} trials turned a robot more than half a turn in "
+                      "one step** (peak abs(w), clipped to actuators.w_max, times "
+                      "simulation.dt, above pi): the fixed step cannot resolve that motion, so "
+                      "those runs are the step's, not the robots'; lower simulation.dt "
+                      "(docs/method.md, One step).", ""]
     lines += _separation_section(ran)
     bad = [r for r in rows if r["status"] in ("invalid", "failed")]
     if bad:

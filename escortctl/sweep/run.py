@@ -231,7 +231,7 @@ def _run(sweep: spec.Sweep, folder: Path, written: ResultsFile, manifest: dict[s
     drawn = [] if interrupted or not plots else results.plot(sweep, rows, folder)
     (folder / SUMMARY).write_text(results.summary(sweep, rows, drawn))
     return Outcome(folder, sweep.trials, len(existing), count - len(existing), rows, drawn,
-                   interrupted)
+                   interrupted, results.unresolved(sweep, rows))
 
 
 def _keep(row: dict[str, Any], policy: str) -> bool:
