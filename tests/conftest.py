@@ -111,3 +111,19 @@ class StateDecoderFactory:
             data = getattr(schema, "data", b"")
             return lambda message: state_dict(message, message_encoding, data)
         return None
+
+
+#: Test modules that never run the compiled kernel, scheduled first: on a fresh machine the
+#: kernel compiles in the background for about a minute, and tests that need it wait for
+#: its lock, so a worker with these to run is not idle meanwhile.
+WITHOUT_THE_KERNEL = ("test_bad_corpus", "test_expression_properties", "test_expressions",
+                      "test_graph", "test_kernel_primitives", "test_laws", "test_lint",
+                      "test_python_api_doc", "test_singular", "test_validation",
+                      "test_yaml_properties", "test_docs")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Put the modules of :data:`WITHOUT_THE_KERNEL` first (a stable sort: the same order
+    in every xdist worker, as its scheduler requires)."""
+    items.sort(key=lambda item: item.module.__name__.rsplit(".", 1)[-1]
+               not in WITHOUT_THE_KERNEL)

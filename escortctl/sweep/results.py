@@ -21,7 +21,7 @@ import numpy as np
 
 from escortctl.evaluation.criteria import CRITERIA
 from escortctl.reports import Line
-from escortctl.sweep.spec import Sweep, Variation
+from escortctl.sweep.spec import Sweep, Variation, unresolved
 
 RESULTS = "results.csv"
 SUMMARY = "summary.md"
@@ -152,25 +152,6 @@ def summary_lines(outcome: Outcome) -> list[Line]:
                           f"{outcome.folder / RESULTS}; run again with --resume to finish",
                           error=True))
     return lines
-
-
-def unresolved(sweep: Sweep, rows: Sequence[dict[str, str]]) -> int:
-    """The trials whose peak turn a step, as applied (``peak_turn_rate`` clipped to
-    ``actuators.w_max``, times ``simulation.dt``: a trial's own when the sweep varies them),
-    passed pi, which the fixed step cannot resolve
-    (:meth:`escortctl.engine.common.Run.unresolved_turns`)."""
-    if sweep.base is None:
-        return 0
-    dt, w_max = sweep.base.dt, sweep.base.imperfections.w_max
-    count = 0
-    for r in rows:
-        peak = _number(r.get("peak_turn_rate", ""))
-        if peak is None:
-            continue
-        step = _number(r.get("simulation.dt", "")) or dt
-        limit = _number(r.get("actuators.w_max", "")) or w_max
-        count += min(peak, limit) * step > math.pi
-    return count
 
 
 def _number(text: str) -> float | None:

@@ -385,6 +385,32 @@ def _row(job: BatchJob, trial: Trial, status: str, *, judged: Judged | None = No
     return row
 
 
+def unresolved(sweep: Sweep, rows: Sequence[dict[str, str]]) -> int:
+    """The trials whose peak turn a step, as applied (``peak_turn_rate`` clipped to
+    ``actuators.w_max``, times ``simulation.dt``: a trial's own when the sweep varies them),
+    passed pi, which the fixed step cannot resolve
+    (:meth:`escortctl.engine.common.Run.unresolved_turns`)."""
+    if sweep.base is None:
+        return 0
+    dt, w_max = sweep.base.dt, sweep.base.imperfections.w_max
+    count = 0
+    for r in rows:
+        peak = _float(r.get("peak_turn_rate", ""))
+        if peak is None:
+            continue
+        step = _float(r.get("simulation.dt", "")) or dt
+        limit = _float(r.get("actuators.w_max", "")) or w_max
+        count += min(peak, limit) * step > math.pi
+    return count
+
+
+def _float(text: object) -> float | None:
+    try:
+        return float(text)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+
+
 def batches(trials: Sequence[Trial], size: int) -> list[list[Trial]]:
     """Trials grouped by what they share, cut into batches of at most ``size``, in order."""
     groups: dict[tuple[str, ...], list[Trial]] = {}
