@@ -18,7 +18,7 @@ from functools import cached_property
 import numpy as np
 
 from escortctl.engine import bodies
-from escortctl.method import controller, differentiator, graph
+from escortctl.method import controller, differentiator, graph, unicycle
 from escortctl.method.estimator import Estimator
 from escortctl.method.network import DirectedLinks
 from escortctl.problem import Problem, counted
@@ -441,9 +441,10 @@ class Run:
         heading only between steps, can hold a robot so), so the run's motion there is the
         step's, not the robot's."""
         dt, w_max, ids = self.problem.dt, self.problem.imperfections.w_max, self.problem.ids
-        turned = np.minimum(self.peak_turn, w_max) * dt
-        for b in np.flatnonzero((turned > math.pi).any(axis=1)):
-            worst, over = int(np.argmax(turned[b])), int(np.count_nonzero(turned[b] > math.pi))
+        turned = unicycle.turn_per_step(self.peak_turn, w_max, dt)
+        beyond = turned > unicycle.HALF_TURN
+        for b in np.flatnonzero(beyond.any(axis=1)):
+            worst, over = int(np.argmax(turned[b])), int(np.count_nonzero(beyond[b]))
             others = f" (and {counted(over - 1, 'more robot')})" if over > 1 else ""
             self.event(steps * dt, f"warning: robot {ids[worst]}{others} turned up to "
                        f"{turned[b, worst]:.3g} rad in one step of {dt:g} s over the run (|w| = "

@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from escortctl.method import graph, hfunction
+from escortctl.method import graph, hfunction, unicycle
 from escortctl.problem import Problem, counted
 from escortctl.scenario import LoadedScenario
 
@@ -283,13 +283,13 @@ def analyze(loaded: LoadedScenario, commands: bool = True, use_forecast: bool = 
     v_verdict = "warning" if speed[worst_v] > imp.v_max else "info"
     # As applied (clipped), over one step: beyond half a turn the sampled loop aliases
     # (escortctl.engine.common.Run.unresolved_turns warns of it after a run).
-    turned = min(float(turn[worst_w]), imp.w_max) * p.dt
+    turned = float(unicycle.turn_per_step(turn[worst_w], imp.w_max, p.dt))
     w_note = "; ".join(([f"above actuators.w_max = {imp.w_max:g}"]
                         if turn[worst_w] > imp.w_max else [])
                        + ([f"{turned:.3g} rad in one step of {p.dt:g} s, more than half a turn, "
                            "which the fixed step cannot resolve; lower simulation.dt, or set "
                            f"actuators.w_max below pi / dt = {math.pi / p.dt:.3g} rad/s"]
-                          if turned > math.pi else []))
+                          if turned > unicycle.HALF_TURN else []))
     w_verdict = "warning" if w_note else "info"
     out.append(Finding("commands", f"|v| at t = 0 (robot {p.ids[worst_v]})",
                        float(speed[worst_v]), " m/s", "(23): sqrt(A_i^2 + B_i^2)", v_verdict,

@@ -16,6 +16,8 @@ anyway, and the compiled kernel shares them.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from escortctl.method.angles import sin_over, small_cos_sin, wrap
@@ -49,3 +51,14 @@ def step(pose: np.ndarray, v: np.ndarray, w: np.ndarray, dt: float,
     np.add(pose[..., 1], length * sin_mid, out=out[..., 1])
     out[..., 2] = wrap(pose[..., 2] + turn)
     return out
+
+
+#: The largest turn a step resolves: beyond half a turn the sampled loop aliases (a whole turn
+#: in one step looks like none, and the law sees the heading only between steps).
+HALF_TURN = math.pi
+
+
+def turn_per_step(rate: np.ndarray | float, w_max: float, dt: float) -> np.ndarray:
+    """|w| dt as applied (|w| clipped to ``w_max``): above :data:`HALF_TURN` the exact arc is
+    exact for the held command, but the step cannot resolve the motion."""
+    return np.minimum(np.abs(rate), w_max) * dt

@@ -21,7 +21,7 @@ import numpy as np
 
 from escortctl.evaluation.criteria import CRITERIA
 from escortctl.reports import Line
-from escortctl.sweep.spec import Sweep, Variation, unresolved
+from escortctl.sweep.spec import Sweep, Variation, number, unresolved
 
 RESULTS = "results.csv"
 SUMMARY = "summary.md"
@@ -154,13 +154,6 @@ def summary_lines(outcome: Outcome) -> list[Line]:
     return lines
 
 
-def _number(text: str) -> float | None:
-    try:
-        return float(text)
-    except ValueError:
-        return None
-
-
 def _rate(rows: Sequence[dict[str, str]]) -> str:
     ran = [r for r in rows if r["status"] != "invalid"]
     k, n = sum(r["passed"] == "true" for r in ran), len(ran)
@@ -212,7 +205,7 @@ def _twist_section(rows: Sequence[dict[str, str]], continuous: bool = False) -> 
 def _separation_section(ran: Sequence[dict[str, str]]) -> list[str]:
     """The smallest gap between two robots over every step of each trial (``min_separation``),
     and the trials in which a pair came into contact."""
-    gaps = np.array([g for r in ran if (g := _number(r.get("min_separation", ""))) is not None])
+    gaps = np.array([g for r in ran if (g := number(r.get("min_separation", ""))) is not None])
     if not gaps.size:
         return []
     collided = sum(int(r.get("contacts") or 0) > 0 for r in ran)
@@ -262,7 +255,7 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
         judged = [r for r in ran if r.get(f"{c}.passed")]
         if not judged:
             continue
-        times = np.array([t for r in judged if (t := _number(r[f"{c}.settling_time"]))
+        times = np.array([t for r in judged if (t := number(r[f"{c}.settling_time"]))
                           is not None])
         passed = sum(r[f"{c}.passed"] == "true" for r in judged)
         never = len(judged) - times.size
@@ -325,10 +318,10 @@ def _groups(v: Variation, rows: Sequence[dict[str, str]],
     a numeric axis, and each row's bin: a grid, a choice or a few whole numbers are
     categories; random numbers are cut into up to 10 bins of equal counts."""
     values = [r.get(v.path, "") for r in rows]
-    numbers = [_number(x) for x in values]
+    numbers = [number(x) for x in values]
     few = len(set(values)) <= 12 and v.kind == "integer"
     if v.kind in ("grid", "choice") or few or None in numbers:
-        labels = sorted(set(values), key=lambda x: (_number(x) is None, _number(x) or 0, x))
+        labels = sorted(set(values), key=lambda x: (number(x) is None, number(x) or 0, x))
         which = np.array([labels.index(x) for x in values], dtype=int)
         return list(range(len(labels))), labels, which
     x = np.array(numbers, dtype=float)
@@ -347,7 +340,7 @@ def _parameter_plot(v: Variation, rows: Sequence[dict[str, str]], folder: Path) 
     import matplotlib.pyplot as plt
 
     centres, labels, which = _groups(v, rows)
-    values = np.array([_number(r.get(v.path, "")) if not labels else 0.0 for r in rows],
+    values = np.array([number(r.get(v.path, "")) if not labels else 0.0 for r in rows],
                       dtype=float)
     x = np.array([centres[k] for k in which], dtype=float) if labels else values
     ran = np.array([r["status"] != "invalid" for r in rows])
@@ -393,7 +386,7 @@ def _settling_against(ax: Any, rows: Sequence[dict[str, str]], x: np.ndarray,
     never_at: list[tuple[str, np.ndarray]] = []
     for n, c in enumerate(CRITERIA):
         column = [r.get(f"{c}.settling_time", "") for r in rows]
-        times = np.array([_number(t) if t not in ("", "never") else np.nan for t in column])
+        times = np.array([number(t) if t not in ("", "never") else np.nan for t in column])
         never = ran & np.array([t == "never" for t in column])
         if not (ran & np.isfinite(times)).any() and not never.any():
             continue
@@ -452,7 +445,7 @@ def plot(sweep: Sweep, rows: Sequence[dict[str, str]], folder: Path) -> list[Pat
         ax.grid(alpha=0.3, axis="y")
         written.append(_save(fig, folder / "twist.png"))
     for c in CRITERIA:
-        times = [t for r in ran if (t := _number(r.get(f"{c}.settling_time", ""))) is not None]
+        times = [t for r in ran if (t := number(r.get(f"{c}.settling_time", ""))) is not None]
         if not times:
             continue
         never = sum(r.get(f"{c}.settling_time") == "never" for r in ran)

@@ -38,6 +38,7 @@ import numpy as np
 from pydantic import Field, ValidationError
 
 from escortctl.evaluation.criteria import CRITERIA
+from escortctl.method import unicycle
 from escortctl.scenario import yamlio
 from escortctl.scenario.errors import Issue, ScenarioError
 from escortctl.scenario.model import Model
@@ -395,16 +396,17 @@ def unresolved(sweep: Sweep, rows: Sequence[dict[str, str]]) -> int:
     dt, w_max = sweep.base.dt, sweep.base.imperfections.w_max
     count = 0
     for r in rows:
-        peak = _float(r.get("peak_turn_rate", ""))
+        peak = number(r.get("peak_turn_rate", ""))
         if peak is None:
             continue
-        step = _float(r.get("simulation.dt", "")) or dt
-        limit = _float(r.get("actuators.w_max", "")) or w_max
-        count += min(peak, limit) * step > math.pi
+        step = number(r.get("simulation.dt", "")) or dt
+        limit = number(r.get("actuators.w_max", "")) or w_max
+        count += bool(unicycle.turn_per_step(peak, limit, step) > unicycle.HALF_TURN)
     return count
 
 
-def _float(text: object) -> float | None:
+def number(text: object) -> float | None:
+    """A results.csv cell as a number; None when it is not one (blank, 'never')."""
     try:
         return float(text)  # type: ignore[arg-type]
     except (TypeError, ValueError):
