@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import compileall
 import importlib.util
 import math
 import os
@@ -41,8 +42,15 @@ def pytest_configure(config: pytest.Config) -> None:
     cores while the first tests that need the kernel wait for its lock, then load it
     (``python -m escortctl.engine.warm [--every-core]``); with the cache warm they only load
     it."""
-    if (hasattr(config, "workerinput") or importlib.util.find_spec("numba") is None
-            or config.option.collectonly or config.option.help):
+    if hasattr(config, "workerinput") or config.option.collectonly or config.option.help:
+        return
+    if sys.dont_write_bytecode:
+        # PYTHONDONTWRITEBYTECODE (set on some CI machines) and an editable install, which
+        # compiles nothing: every process the suite starts (its workers, about 150 commands
+        # and sweep workers) would compile escortctl's sources again, 12-16 % of the
+        # command-line tests' time. Write the bytecode once, as an install does.
+        compileall.compile_dir(ROOT / "escortctl", quiet=2)
+    if importlib.util.find_spec("numba") is None:
         return
     config.stash[_WARMER] = [subprocess.Popen(
         [sys.executable, "-m", "escortctl.engine.warm", *variant],

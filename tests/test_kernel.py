@@ -342,15 +342,19 @@ def test_both_kernel_variants_give_the_same_run_to_the_bit(case):
     elif case == "packed-600":
         loaded = scenario.load_bytes(PACKED.encode(), "packed.yaml", ["team.radius=0.002"])
     elif case == "case-4":
-        loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=3",
-                                                       "criteria.after=1"])
+        loaded = scenario.load(PAPER / "case-4.yaml", ["simulation.duration=1",
+                                                       "criteria.after=0.5"])
     elif case == "continuous":  # lifted bearings, a failure's new slots, late messages
         path, overrides = PLAIN_CASES["continuous"]
         loaded = scenario.load(path, overrides)
     else:
+        # 1.5 s: limits bind in the first instants, the failure is at 1 s, and noise and
+        # lost messages are drawn every step (5 s until 2026-12-18: the every-core variant's
+        # threads meet twice a step, slow for a small team).
         extra = {"dropout": ["failures.0.at=1"]}
         loaded = scenario.load(ROOT / "scenarios" / "robustness" / f"{case}.yaml",
-                               [*SHORT, "team.radius=0.3", *extra.get(case, [])])
+                               ["simulation.duration=1.5", "criteria.after=1",
+                                "team.radius=0.3", *extra.get(case, [])])
     assert engine.choose_engine(loaded.problem) == "compiled"
     if jit.threads() < 2:
         pytest.skip("one thread: the every-core variant runs one slice, as the one-core one")
