@@ -394,7 +394,7 @@ def _compiling(problem: Problem, folder: str) -> str:
     """What a run says before it compiles the kernel's variant for ``problem``."""
     from escortctl.engine import warm
 
-    seconds = warm.compile_seconds(problem)
+    seconds = warm.compile_estimate(problem)
     if not folder:  # (no cache folder can be written: escortctl.engine.digest)
         return (f"compiling the engine for this run (about {seconds:.0f} s idle): no cache "
                 f"folder can be written here, so each process compiles it (set "

@@ -1550,6 +1550,14 @@ def test_what_a_first_run_says_it_takes_is_scaled_to_this_machine(monkeypatch):
     short = scenario.load(PAPER / "case-4.yaml").problem
     assert runner._about(warm.plain_seconds(short)) == (
         f"about {3 * warm.plain_seconds(short):.0f} s")
+    # The compile's estimate too: "about 40 s" took 95 s on an Intel Xeon at 2.0 GHz (pace
+    # 2.95), never less than the idle figure on a quicker machine, and the choice of an
+    # engine stays the machine's pace's own (both sides of it scale alike).
+    folder = "/cache/here"
+    assert "(about 80 s idle" in runner._compiling(short, folder)
+    monkeypatch.setattr(warm, "pace", lambda: 0.5)
+    assert "(about 40 s idle" in runner._compiling(short, folder)
+    assert warm.compile_seconds(short) == warm.QUICK
 
 
 @needs_numba

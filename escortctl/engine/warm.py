@@ -92,10 +92,28 @@ def pace() -> float:
 
 
 def compile_seconds(problem: Problem) -> float:
-    """About how long compiling the kernel's variant that runs ``problem`` takes, idle."""
+    """About how long compiling the kernel's variant that runs ``problem`` takes, idle, on
+    the machines of :data:`QUICK` (for choosing an engine: the runs it is weighed against
+    scale with the machine alike)."""
     from escortctl.engine.compiled import every_core
 
     return QUICK_EVERY_CORE if every_core(problem.n) else QUICK
+
+
+#: :func:`pace` at which compiles take about :data:`QUICK` and :data:`QUICK_EVERY_CORE`. The
+#: compile follows the pace only roughly (part of it is LLVM's C++): the one-core variant took
+#: 40-45 s on the AMD machine at a pace of about 1.9 (2026-12-18) and 94.5 s on an Intel
+#: Xeon at 2.0 GHz at 2.95 (the same day; the every-core one 79.4 s more). 1.5 says 51 s
+#: and 79 s for those, within about 20 % of both.
+COMPILE_PACE = 1.5
+
+
+def compile_estimate(problem: Problem) -> float:
+    """What a notice says the compile of ``problem``'s variant will take here: at least
+    :func:`compile_seconds`, longer on a machine whose :func:`pace` is slower than
+    :data:`COMPILE_PACE` (numba's typing and lowering are Python; a notice of "about 40 s"
+    took 95 s on the slow machine above)."""
+    return compile_seconds(problem) * max(1.0, pace() / COMPILE_PACE)
 
 
 def numpy_seconds(problem: Problem) -> float:
