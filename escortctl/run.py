@@ -302,17 +302,16 @@ def _in_background(problem: Problem, folder: str, notice: Callable[[str], None])
         return True
     if _background_compiles() and warm.start(folder, compiled.every_core(problem.n)):
         notice(f"the compiled engine is not built on this machine yet: this run takes the numpy "
-               f"engine ({_about(warm.numpy_seconds(problem))}) while it builds in the "
-               f"background for the next runs (into {folder})")
+               f"engine ({_about(warm.numpy_seconds(problem))})"
+               + _building(warm.compile_estimate(problem), folder))
         return True
     return False
 
 
 def _about(seconds: float, interpreted: bool = True) -> str:
-    """An estimate of a run's time, as a notice says it ("under a second" rather than "about
-    0 s"). ``interpreted``: a run on numpy or the plain kernel, whose time follows this
-    machine's speed now (:func:`escortctl.engine.warm.pace`; the AMD machine's notices said
-    "about 1 s" of case 4's 2.2-3.9 s before); compiled code's does not."""
+    """An estimate of a run's time, as a notice says it ("under a second", not "about 0 s").
+    ``interpreted``: a run on numpy or the plain kernel, whose time follows this machine's
+    speed now (:func:`escortctl.engine.warm.pace`); compiled code's does not."""
     from escortctl.engine import warm
 
     if interpreted:
@@ -341,8 +340,8 @@ def _first_run(problem: Problem, notice: Callable[[str], None], allow_plain: boo
         building = warm.start(folder, compiled.every_core(problem.n))
         notice(f"the compiled engine is not built on this machine yet: this run takes its "
                f"kernel as plain Python ({_about(warm.plain_seconds(problem))}; the same "
-               f"results to the bit)" + (" while it builds in the background for the next "
-                                         f"runs (into {folder})" if building else ""))
+               f"results to the bit)"
+               + (_building(warm.compile_estimate(problem), folder) if building else ""))
         return "compiled"
     return "numpy" if _in_background(problem, folder, notice) else None
 
@@ -363,10 +362,16 @@ def _stand_in(problem: Problem, folder: str, notice: Callable[[str], None]) -> s
     notice(f"the compiled engine's {compiled.variant_name(problem.n)} variant is not built on "
            f"this machine yet: this run takes its {other} variant "
            f"({_about(warm.kernel_seconds(problem, other), interpreted=False)}; the same "
-           f"results to the bit) while "
-           f"the {compiled.variant_name(problem.n)} one builds in the background for the next "
-           f"runs (into {folder})")
+           f"results to the bit)"
+           + _building(warm.compile_estimate(problem, after_one_core=True), folder,
+                       f"the {compiled.variant_name(problem.n)} one"))
     return other
+
+
+def _building(seconds: float, folder: str, what: str = "it") -> str:
+    """A notice's end: when the compile in the background makes the next runs quick."""
+    return (f" while {what} builds in the background for the next runs (about {seconds:.0f} "
+            f"s, into {folder})")
 
 
 def while_compiling(problem: Problem, engine: str, notice: Callable[[str], None],

@@ -1014,6 +1014,8 @@ def test_a_short_first_run_takes_numpy_while_the_kernel_compiles_in_the_backgrou
     short = scenario.load(PAPER / "case-4.yaml").problem  # about 2 s on numpy
     assert runner.while_compiling(short, "auto", told.append, True, True) == ("numpy", None)
     assert started == [("/cache/here", False)] and "builds in the background" in told[-1]
+    assert f"for the next runs (about {warm.compile_estimate(short):.0f} s, into /cache/here)" in (
+        told[-1])
     # A large team's short run builds the variant it runs on: the every-core one (before,
     # it built the one-core variant, and every later run of the team took numpy again).
     wide = warm._ring(compiled.PARALLEL_FROM).problem
@@ -1555,6 +1557,11 @@ def test_what_a_first_run_says_it_takes_is_scaled_to_this_machine(monkeypatch):
     # engine stays the machine's pace's own (both sides of it scale alike).
     folder = "/cache/here"
     assert "(about 80 s idle" in runner._compiling(short, folder)
+    # A run that does not wait for it says when the next runs are quick (they said nothing).
+    assert runner._building(warm.compile_estimate(short), folder) == (
+        " while it builds in the background for the next runs (about 80 s, into /cache/here)")
+    assert warm.compile_estimate(short, after_one_core=True) == pytest.approx(
+        3 / warm.COMPILE_PACE * warm.EVERY_CORE_AFTER_ONE_CORE)
     monkeypatch.setattr(warm, "pace", lambda: 0.5)
     assert "(about 40 s idle" in runner._compiling(short, folder)
     assert warm.compile_seconds(short) == warm.QUICK

@@ -108,12 +108,14 @@ def compile_seconds(problem: Problem) -> float:
 COMPILE_PACE = 1.5
 
 
-def compile_estimate(problem: Problem) -> float:
-    """What a notice says the compile of ``problem``'s variant will take here: at least
-    :func:`compile_seconds`, longer on a machine whose :func:`pace` is slower than
-    :data:`COMPILE_PACE` (numba's typing and lowering are Python; a notice of "about 40 s"
-    took 95 s on the slow machine above)."""
-    return compile_seconds(problem) * max(1.0, pace() / COMPILE_PACE)
+def compile_estimate(problem: Problem, after_one_core: bool = False) -> float:
+    """What a notice says the compile of ``problem``'s variant will take here
+    (``after_one_core``: the every-core variant's, the one-core one cached,
+    :data:`EVERY_CORE_AFTER_ONE_CORE`): at least the idle figure, longer on a machine whose
+    :func:`pace` is slower than :data:`COMPILE_PACE` (numba's typing and lowering are
+    Python; a notice of "about 40 s" took 95 s on the slow machine above)."""
+    idle = EVERY_CORE_AFTER_ONE_CORE if after_one_core else compile_seconds(problem)
+    return idle * max(1.0, pace() / COMPILE_PACE)
 
 
 def numpy_seconds(problem: Problem) -> float:
