@@ -141,7 +141,7 @@ def run_command(
                          compile_in_background=True, allow_plain=True)
     # Off a terminal rich would wrap at 80 columns; logs and CI pages are wider (no :emoji:s).
     console = Console(highlight=False, emoji=False, width=None if sys.stdout.isatty() else 150)
-    console.print(summary.robot_table(report))
+    console.print(summary.fitted_table(report, console))
     terminal.echo(summary.run_lines(report), console)
     if report.status != "completed":
         raise typer.Exit(130 if report.status == "interrupted" else 1)

@@ -240,8 +240,12 @@ def ascii_out() -> bool:
 
 
 def err(line: str) -> None:
-    """``line`` on stderr."""
-    typer.echo(line, err=True)
+    """``line`` on stderr, through ``sys.stderr`` as it stands: while a progress bar draws,
+    rich stands in for it and prints the line above the bar. (click's ``echo`` writes to the
+    stream's buffer beneath rich: a first run's notice was glued onto the bar, then drawn
+    over.)"""
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
 
 
 def fail(line: str, code: int) -> NoReturn:

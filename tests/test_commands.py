@@ -209,6 +209,46 @@ def test_run_lines():
     assert lines.index(reason) == len(lines) - 3  # after the verdicts, before the log
 
 
+def test_the_summary_table_cuts_no_number_short_on_an_80_column_terminal():
+    # rich cut the cells to fit: "4.44e-..." for 4.44e-14, "0.0003..." for 0.000328.
+    import io
+
+    from rich.console import Console
+
+    report = run.run(scenario.load(PAPER / "case-4.yaml", [
+        "simulation.duration=2", "criteria.after=1"]), None)
+    texts = {}
+    for width in (80, 150):
+        console = Console(width=width, file=io.StringIO(), record=True, color_system=None)
+        console.print(summary.fitted_table(report, console))
+        texts[width] = console.export_text()
+        assert "…" not in texts[width]
+        assert max(len(line) for line in texts[width].splitlines()) <= width
+    # Each error with its settling time beside it at 150 columns, under it at 80.
+    cells = re.findall(r"([-+.e\d]+) (\((?:[\d.]+ s|never)\))", texts[150])
+    assert len(cells) >= 12
+    for number, settled in cells:
+        assert number in texts[80] and settled in texts[80]
+        assert f"{number} {settled}" not in texts[80]
+
+
+def test_a_notice_while_the_bar_draws_goes_above_it():
+    # A first run's notice (its engine, the compile) is said while the progress bar draws:
+    # click's echo wrote it beneath rich, glued onto the bar, which then drew over it.
+    import io
+
+    from rich.console import Console
+    from rich.progress import Progress
+
+    from escortctl import terminal
+
+    console = Console(file=io.StringIO(), force_terminal=True, width=100)
+    with Progress(console=console, transient=True) as bar:
+        bar.add_task("case-4", total=10)
+        terminal.err("the compiled engine is not built on this machine yet")
+    assert "the compiled engine is not built on this machine yet\n" in console.file.getvalue()
+
+
 def test_option_rules(tmp_path):
     assert plot.choose_panels(["radius,spacing", "inputs"], "svg") == (
         "radius", "spacing", "inputs")

@@ -7,6 +7,7 @@ import contextlib
 import fnmatch
 import functools
 import importlib.util
+import itertools
 import os
 import re
 import signal
@@ -1539,6 +1540,19 @@ def test_the_parallel_variants_run_their_prange_loops_only():
         copy = ParallelOptions(options)
         assert copy.prange and not (copy.numpy or copy.setitem or copy.fusion)
         assert options.prange and not options.numpy  # (unchanged by the copy)
+
+
+def test_the_machine_s_pace_is_its_typical_loop_not_its_quickest(monkeypatch):
+    # On a host whose loop took 3.5-8.4 ms from one second to the next, the best of five
+    # read its quickest instant: first runs announced as 3 s took 7.7 s.
+    from escortctl.engine import warm
+
+    loops = iter([0.005, 0.001, 0.005, 0.009, 0.005, 0.006, 0.004])
+    clock = iter(itertools.accumulate(x for loop in loops for x in (0.0, loop)))
+    with monkeypatch.context() as patched:  # (the time module's own: only for this call)
+        patched.setattr(warm.time, "perf_counter", lambda: next(clock))
+        measured = warm.pace.__wrapped__()
+    assert measured == pytest.approx(0.005 / warm.REFERENCE_PACE)
 
 
 def test_what_a_first_run_says_it_takes_is_scaled_to_this_machine(monkeypatch):

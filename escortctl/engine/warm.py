@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import math
 import os
 import subprocess
 import sys
@@ -77,18 +76,20 @@ REFERENCE_PACE = 5.7e-4
 def pace() -> float:
     """How many times longer than on the machine of :data:`NUMPY_STEP` and
     :data:`PLAIN_STEP` the numpy engine and the plain kernel take here and now (both are
-    bound by the interpreter, not by arithmetic): the best of five Python loops of 20,000
-    float additions (about 5 ms in all), against :data:`REFERENCE_PACE`. For what a run
-    says it will take, on a host whose speed drifts, not for choosing an engine (both sides
-    of those comparisons would scale alike). Once a process."""
-    best = math.inf
-    for _ in range(5):
+    bound by the interpreter, not by arithmetic): the median of seven Python loops of 20,000
+    float additions (8 ms in all on the AMD machine), against :data:`REFERENCE_PACE`. For what
+    a run says it will take, on a host whose speed drifts, not for choosing an engine (both
+    sides of those comparisons would scale alike). Once a process. (The best of five read
+    the host's quickest instant: on the Intel Xeon of 2026-12-18, whose loop took 3.5-8.4 ms
+    from one second to the next, first runs announced as 3 s took 7.7 s.)"""
+    times = []
+    for _ in range(7):
         start = time.perf_counter()
         total = 0.0
         for i in range(20_000):
             total += i * 0.5
-        best = min(best, time.perf_counter() - start)
-    return best / REFERENCE_PACE
+        times.append(time.perf_counter() - start)
+    return sorted(times)[3] / REFERENCE_PACE
 
 
 def compile_seconds(problem: Problem) -> float:

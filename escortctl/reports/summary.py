@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from rich.console import Console
 from rich.table import Table
 
 from escortctl.evaluation.criteria import CRITERIA
@@ -25,25 +26,27 @@ def _number(value: float) -> str:
 MAX_ROWS = 20
 
 
-def robot_table(report: Report) -> Table:
+def robot_table(report: Report, stacked: bool = False) -> Table:
     """Per robot: each error at the end (and when it settled within the scenario's
     tolerance), then the peak commands over every step. Large teams list their first
-    :data:`MAX_ROWS` robots."""
+    :data:`MAX_ROWS` robots. ``stacked``: each settling time under its error, for a terminal
+    too narrow for the table (80 columns)."""
     problem = report.problem
     tolerances = report.judged.mission.tolerances
     table = Table(title=f"{problem.name}: {report.status} at t = "
                   f"{report.steps * problem.dt:.4g} s; final error (settling time)",
-                  title_justify="left")
-    table.add_column("robot")
+                  title_justify="left", padding=(0, 0 if stacked else 1))
+    # fold, not rich's ellipsis: on an 80-column terminal the numbers read "4.44e-..."
+    table.add_column("robot", overflow="fold")
     for criterion in CRITERIA.values():
-        table.add_column(criterion.heading, justify="right")
-    table.add_column("peak |v| m/s", justify="right")
-    table.add_column("peak |w| rad/s", justify="right")
+        table.add_column(criterion.heading, justify="right", overflow="fold")
+    table.add_column("peak |v| m/s", justify="right", overflow="fold")
+    table.add_column("peak |w| rad/s", justify="right", overflow="fold")
     limits = problem.imperfections
     clipped = (report.saturated_steps if np.isfinite(limits.v_max) or np.isfinite(limits.w_max)
                else None)
     if clipped is not None:
-        table.add_column("clipped steps", justify="right")
+        table.add_column("clipped steps", justify="right", overflow="fold")
     measures = report.measures
     by_subject = {(v.criterion, v.subject): v for v in report.verdicts}
     edges = edge_names(problem.ids, problem.edges.i, problem.edges.j)
@@ -71,7 +74,7 @@ def robot_table(report: Report) -> Table:
             return text
         times = [by_subject[(name, s)].settling_time for s in subjects if (name, s) in by_subject]
         settled = "never" if None in times else _settled(max(times)) if times else "-"
-        return f"{text} ({settled})"
+        return f"{text}{chr(10) if stacked else ' '}({settled})"
 
     for k, rid in enumerate(problem.ids[:MAX_ROWS]):
         incident = np.flatnonzero((problem.edges.i == k) | (problem.edges.j == k)).tolist()
@@ -90,6 +93,16 @@ def robot_table(report: Report) -> Table:
         table.caption = f"{problem.n - MAX_ROWS:,} more robots not listed" + (
             "; the lines below judge every robot" if report.verdicts else "")
     return table
+
+
+def fitted_table(report: Report, console: Console) -> Table:
+    """:func:`robot_table` as ``console`` has room for it: stacked where it is narrower than
+    the table (an 80-column terminal, where rich cut the numbers short: "4.44e-...")."""
+    table = robot_table(report)
+    wide = console.options.update(width=1 << 20)  # (measure clamps to the options' width)
+    if console.measure(table, options=wide).maximum <= console.width:
+        return table
+    return robot_table(report, stacked=True)
 
 
 def event_lines(report: Report) -> list[str]:
