@@ -82,12 +82,15 @@ def test_bodies_too_large_fail_check_naming_the_pair_the_gap_and_the_time(star_l
     failed = {(c["criterion"], c["subject"], c["partner"])
               for c in json.loads(done.stdout)["targets"][0]["criteria"] if not c["passed"]}
     total = int(re.search(r": (\d+) of \d+ criteria failed", line).group(1))
-    shown = line.split("criteria failed: ", 1)[1].split("; ")
+    counted, listed = re.split(r"criteria failed(?= \(|: )", line, maxsplit=1)[1].split(": ", 1)
+    shown = listed.split("; ")
     more = re.fullmatch(r"and (\d+) more", shown[-1])
     named = {tuple(re.match(r"(\w+) (\w+) to (\w+)", p).groups()) for p in shown
              if " to " in p}
     covered = named | {(c, j, i) for c, i, j in named if (c, j, i) in failed}
     assert total == len(failed) == len(covered) + (int(more.group(1)) if more else 0), line
+    # ... and the count says why it is more than the lines named (they read "3 and 1 more").
+    assert (counted == " (a pair too close fails both its robots)") is (len(covered) > len(named))
     rows = [c for c in json.loads(done.stdout)["targets"][0]["criteria"]
             if c["criterion"] == "separation"]
     assert rows and all(r["bound"] == "at least" and r["window"] == "whole run" for r in rows)

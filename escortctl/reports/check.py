@@ -166,7 +166,9 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
         problems.append(f"and {left} more")
     if problems:
         result.outcome = FAIL
-        result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed: "
+        # (the lines name pairs, the count is of verdicts: 5 failed, 3 pairs "and 1 more")
+        both = " (a pair too close fails both its robots)" if len(named) < len(failures) else ""
+        result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed{both}: "
                           if failures else f"{name}: ") + "; ".join(problems)
     elif not verdicts:
         result.message = f"{name}: no criteria to check (add criteria: to the scenario)"
