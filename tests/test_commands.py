@@ -205,7 +205,7 @@ def test_run_lines():
     (reason,) = [line for line in lines if line.error]
     assert reason.text.startswith(f"{short.file}: run failed: non-finite")
     assert lines[-2:] == [Line("log: none (--no-log)"), lines[-1]]
-    assert lines[-1].text.startswith("wall time ") and lines[-1].text.endswith(" engine)")
+    assert lines[-1].text.startswith("simulated in ") and lines[-1].text.endswith(" engine)")
     assert lines.index(reason) == len(lines) - 3  # after the verdicts, before the log
 
 

@@ -168,6 +168,9 @@ def run_lines(report: Report) -> list[Line]:
               else f"{report.engine} engine, its {report.stand_in} variant standing in")
     if report.plain:
         engine += ", its kernel as plain Python (not compiled here yet)"
-    lines.append(Line(f"wall time {report.wall_time:.2f} s{compiling}, {rate:,.0f} steps/s "
+    # Not "wall time": the process's own start (imports) is not in it, and read as the
+    # command's time it was a third of what `time escortctl run` said on a slow host.
+    done = "simulated" if report.log_path is None else "simulated and logged"
+    lines.append(Line(f"{done} in {report.wall_time:.2f} s{compiling}, {rate:,.0f} steps/s "
                       f"({rate * report.problem.n:,.0f} robot-steps/s, {engine})"))
     return lines
