@@ -188,6 +188,8 @@ def test_sweep_summary_lines():
     assert results.summary_lines(_outcome(rows)) == [
         Line("success 7 / 10 = 70.0 % (95 % Wilson interval 39.7 - 89.2 %); 1 invalid draws"),
         Line("results: out/results.csv, out/summary.md")]
+    # How long the trials took (the bar that showed it is gone once the sweep ends).
+    assert Line("11 trials run in 3.4 s") in results.summary_lines(_outcome(rows, seconds=3.42))
     invalid = [{"status": "invalid", "passed": "", "error": "control.k1: must be > 0"}]
     stopped = results.summary_lines(_outcome(invalid, trials=5, done=1, interrupted=True))
     assert stopped == [

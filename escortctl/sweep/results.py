@@ -111,6 +111,7 @@ class Outcome:
     plots: list[Path]
     interrupted: bool = False
     unresolved: int = 0  # trials that turned more than half a turn in a step (unresolved)
+    seconds: float = 0.0  # the trials' wall time (any compile first included), not the plots'
 
 
 def exit_code(outcome: Outcome) -> int:
@@ -145,6 +146,8 @@ def summary_lines(outcome: Outcome) -> list[Line]:
     if outcome.done_before:
         lines.append(Line(f"resumed: {outcome.done_before} trials were done, {outcome.ran} run "
                           "now"))
+    if outcome.ran and outcome.seconds > 0:
+        lines.append(Line(f"{outcome.ran:,} trials run in {outcome.seconds:.1f} s"))
     lines.append(Line(f"results: {outcome.folder / RESULTS}, {outcome.folder / SUMMARY}"
                       + (f", {len(outcome.plots)} plots" if outcome.plots else "")))
     if outcome.interrupted:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -189,6 +190,7 @@ def _run(sweep: spec.Sweep, folder: Path, written: ResultsFile, manifest: dict[s
     if overwrite:
         clear(folder)
     manifest_path.write_text(json.dumps(manifest, indent=2) + "\n")
+    started = time.perf_counter()
     done = {int(r["trial"]) for r in existing}
     todo = [spec.draw(sweep, i) for i in range(sweep.trials) if i not in done]
     value_columns = sweep.value_columns()
@@ -228,10 +230,11 @@ def _run(sweep: spec.Sweep, folder: Path, written: ResultsFile, manifest: dict[s
     except KeyboardInterrupt:
         interrupted = True
     rows = written.finish() if written.path.exists() else []
+    seconds = time.perf_counter() - started
     drawn = [] if interrupted or not plots else results.plot(sweep, rows, folder)
     (folder / SUMMARY).write_text(results.summary(sweep, rows, drawn))
     return Outcome(folder, sweep.trials, len(existing), count - len(existing), rows, drawn,
-                   interrupted, results.unresolved(sweep, rows))
+                   interrupted, results.unresolved(sweep, rows), seconds)
 
 
 def _keep(row: dict[str, Any], policy: str) -> bool:
