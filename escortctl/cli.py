@@ -131,7 +131,7 @@ def run_command(
     loaded = terminal.load_or_exit(scenario, set_, allow_assumption_violations, warn=True)
     with terminal.usage_errors(), terminal.exit_on(run.RefusedError, 1):
         log = run.prepare_log(loaded, output, max_log_size, log=not no_log, max_work=max_work)
-    show = not quiet and sys.stdout.isatty()
+    show = not quiet and sys.stdout.isatty() and sys.stderr.isatty()
     with (terminal.exit_on(OSError, 1, lambda exc: terminal.cannot_write(log, "the log", exc)),
           terminal.exit_on(EngineUnavailableError, 1,
                            lambda exc: f"{loaded.file}: --engine compiled: {exc}"),
@@ -235,7 +235,7 @@ def sweep_command(
         run.check_options(keep_logs, resume, overwrite)
     with terminal.exit_on_issues():
         sweep = spec.load(sweep_file, set_ or [])
-    show = not quiet and sys.stdout.isatty()
+    show = not quiet and sys.stdout.isatty() and sys.stderr.isatty()
     with (terminal.usage_errors(),
           terminal.exit_on((run.SweepError, RuntimeError, OSError), 1,
                            lambda exc: f"escortctl sweep: {exc}"),

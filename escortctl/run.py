@@ -401,11 +401,11 @@ def _compiling(problem: Problem, folder: str) -> str:
 
     seconds = warm.compile_estimate(problem)
     if not folder:  # (no cache folder can be written: escortctl.engine.digest)
-        return (f"compiling the engine for this run (about {seconds:.0f} s idle): no cache "
+        return (f"compiling the engine for this run (about {seconds:.0f} s here): no cache "
                 f"folder can be written here, so each process compiles it (set "
                 f"ESCORTCTL_CACHE or NUMBA_CACHE_DIR)")
-    return (f"compiling the engine for this machine, once (about {seconds:.0f} s idle, longer "
-            f"on a busy machine); later runs load it from {folder}")
+    return (f"compiling the engine for this machine, once (about {seconds:.0f} s at its pace "
+            f"now); later runs load it from {folder}")
 
 
 def compile_notice(problem: Problem, engine: str) -> str:

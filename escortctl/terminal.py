@@ -243,9 +243,10 @@ def err(line: str) -> None:
     """``line`` on stderr, through ``sys.stderr`` as it stands: while a progress bar draws,
     rich stands in for it and prints the line above the bar. (click's ``echo`` writes to the
     stream's buffer beneath rich: a first run's notice was glued onto the bar, then drawn
-    over.)"""
-    sys.stderr.write(line + "\n")
-    sys.stderr.flush()
+    over.) Nothing when there is no stderr (closed: Python makes it None)."""
+    if sys.stderr is not None:
+        sys.stderr.write(line + "\n")
+        sys.stderr.flush()
 
 
 def fail(line: str, code: int) -> NoReturn:
@@ -371,7 +372,12 @@ def progress(label: str, total: int, show: bool, elapsed: bool = False,
 
     columns = [TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                *([TimeElapsedColumn()] if elapsed else []), TimeRemainingColumn()]
-    with Progress(*columns, transient=True) as bar:
+    # On stderr, as the notices said beside it are: rich prints them above the bar, through
+    # the bar's console (on stdout, they reached a terminal though stderr went to a file).
+    from rich.console import Console
+
+    with Progress(*columns, console=Console(stderr=True), transient=True,
+                  redirect_stdout=False) as bar:
         task = bar.add_task(label, total=total)
         yield lambda done: bar.update(task, completed=done)
 

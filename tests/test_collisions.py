@@ -100,6 +100,19 @@ def test_bodies_too_large_fail_check_naming_the_pair_the_gap_and_the_time(star_l
     assert done.returncode == 1 and "separation" in junit.read_text()
 
 
+def test_the_count_explains_a_pair_only_where_a_named_pair_stands_for_two(tmp_path):
+    # Stopped 0.5 s in, every robot fails its radius first: the three lines named are radii
+    # and "and 16 more" counts verdicts, 3 + 16 = 19: no pair is there to explain.
+    from escortctl.reports import check
+
+    result = check.run_scenario(str(STAR), [
+        "simulation.duration=1", "criteria.after=0.5", "simulation.dt=0.002",
+        "team.radius=1.3"], str(tmp_path / "mix.mcap"))
+    assert result.outcome == check.FAIL and any(v.partner for v in result.failures)
+    assert "19 of 19 criteria failed: radius r1 " in result.message, result.message
+    assert result.message.endswith("; and 16 more")
+
+
 def test_a_collision_is_an_event_and_a_lasting_marker_in_the_scene(star_logs):
     _, path = star_logs["too-large"]
     log = reader.read(path)

@@ -234,21 +234,25 @@ def test_the_summary_table_cuts_no_number_short_on_an_80_column_terminal():
         assert f"{number} {settled}" not in texts[80]
 
 
-def test_a_notice_while_the_bar_draws_goes_above_it():
+def test_a_notice_while_the_bar_draws_goes_above_it_on_stderr(monkeypatch, capsys):
     # A first run's notice (its engine, the compile) is said while the progress bar draws:
-    # click's echo wrote it beneath rich, glued onto the bar, which then drew over it.
-    import io
-
-    from rich.console import Console
-    from rich.progress import Progress
+    # click's echo wrote it beneath rich, glued onto the bar, which then drew over it; and
+    # a bar on stdout printed it there, though stderr went to a file.
+    import sys
 
     from escortctl import terminal
 
-    console = Console(file=io.StringIO(), force_terminal=True, width=100)
-    with Progress(console=console, transient=True) as bar:
-        bar.add_task("case-4", total=10)
+    monkeypatch.setenv("FORCE_COLOR", "1")  # (rich draws the bar as on a terminal)
+    with terminal.progress("case-4", 10, True) as update:
+        update(3)
         terminal.err("the compiled engine is not built on this machine yet")
-    assert "the compiled engine is not built on this machine yet\n" in console.file.getvalue()
+    out, err = capsys.readouterr()
+    assert "case-4" in err and "engine" not in out
+    lines = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", err).replace("\r", "\n").splitlines()
+    assert "the compiled engine is not built on this machine yet" in lines
+    # With stderr closed (Python makes it None) a notice is dropped, not an error.
+    monkeypatch.setattr(sys, "stderr", None)
+    terminal.err("a notice nobody can read")
 
 
 def test_option_rules(tmp_path):

@@ -1570,14 +1570,14 @@ def test_what_a_first_run_says_it_takes_is_scaled_to_this_machine(monkeypatch):
     # 2.95), never less than the idle figure on a quicker machine, and the choice of an
     # engine stays the machine's pace's own (both sides of it scale alike).
     folder = "/cache/here"
-    assert "(about 80 s idle" in runner._compiling(short, folder)
+    assert "(about 80 s at its pace now)" in runner._compiling(short, folder)
     # A run that does not wait for it says when the next runs are quick (they said nothing).
     assert runner._building(warm.compile_estimate(short), folder) == (
         " while it builds in the background for the next runs (about 80 s, into /cache/here)")
     assert warm.compile_estimate(short, after_one_core=True) == pytest.approx(
         3 / warm.COMPILE_PACE * warm.EVERY_CORE_AFTER_ONE_CORE)
     monkeypatch.setattr(warm, "pace", lambda: 0.5)
-    assert "(about 40 s idle" in runner._compiling(short, folder)
+    assert "(about 40 s at its pace now)" in runner._compiling(short, folder)
     assert warm.compile_seconds(short) == warm.QUICK
 
 

@@ -154,6 +154,7 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
         problems.append(f"the run was {status}" if status == "interrupted" else
                         f"the run {status}" + (f" ({reason})" if reason else ""))
     failures = result.failures
+    counted = {(v.criterion, v.subject, v.partner) for v in failures}
     # A pair too close fails both its robots: name it once.
     named = [v for k, v in enumerate(failures) if not v.partner or not any(
         u.criterion == v.criterion and (u.subject, u.partner) == (v.partner, v.subject)
@@ -167,7 +168,8 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
     if problems:
         result.outcome = FAIL
         # (the lines name pairs, the count is of verdicts: 5 failed, 3 pairs "and 1 more")
-        both = " (a pair too close fails both its robots)" if len(named) < len(failures) else ""
+        both = " (a pair too close fails both its robots)" if any(
+            (v.criterion, v.partner, v.subject) in counted for v in named[:3] if v.partner) else ""
         result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed{both}: "
                           if failures else f"{name}: ") + "; ".join(problems)
     elif not verdicts:

@@ -36,17 +36,16 @@ def robot_table(report: Report, stacked: bool = False) -> Table:
     table = Table(title=f"{problem.name}: {report.status} at t = "
                   f"{report.steps * problem.dt:.4g} s; final error (settling time)",
                   title_justify="left", padding=(0, 0 if stacked else 1))
-    # fold, not rich's ellipsis: on an 80-column terminal the numbers read "4.44e-..."
-    table.add_column("robot", overflow="fold")
+    table.add_column("robot")
     for criterion in CRITERIA.values():
-        table.add_column(criterion.heading, justify="right", overflow="fold")
-    table.add_column("peak |v| m/s", justify="right", overflow="fold")
-    table.add_column("peak |w| rad/s", justify="right", overflow="fold")
+        table.add_column(criterion.heading, justify="right")
+    table.add_column("peak |v| m/s", justify="right")
+    table.add_column("peak |w| rad/s", justify="right")
     limits = problem.imperfections
     clipped = (report.saturated_steps if np.isfinite(limits.v_max) or np.isfinite(limits.w_max)
                else None)
     if clipped is not None:
-        table.add_column("clipped steps", justify="right", overflow="fold")
+        table.add_column("clipped steps", justify="right")
     measures = report.measures
     by_subject = {(v.criterion, v.subject): v for v in report.verdicts}
     edges = edge_names(problem.ids, problem.edges.i, problem.edges.j)

@@ -147,7 +147,8 @@ def summary_lines(outcome: Outcome) -> list[Line]:
         lines.append(Line(f"resumed: {outcome.done_before} trials were done, {outcome.ran} run "
                           "now"))
     if outcome.ran and outcome.seconds > 0:
-        lines.append(Line(f"{outcome.ran:,} trials run in {outcome.seconds:.1f} s"))
+        lines.append(Line(f"{outcome.ran:,} trial{'s' * (outcome.ran != 1)} run in "
+                          f"{outcome.seconds:.1f} s"))
     lines.append(Line(f"results: {outcome.folder / RESULTS}, {outcome.folder / SUMMARY}"
                       + (f", {len(outcome.plots)} plots" if outcome.plots else "")))
     if outcome.interrupted:
