@@ -154,22 +154,23 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
         problems.append(f"the run was {status}" if status == "interrupted" else
                         f"the run {status}" + (f" ({reason})" if reason else ""))
     failures = result.failures
-    counted = {(v.criterion, v.subject, v.partner) for v in failures}
-    # A pair too close fails both its robots: name it once.
-    named = [v for k, v in enumerate(failures) if not v.partner or not any(
-        u.criterion == v.criterion and (u.subject, u.partner) == (v.partner, v.subject)
-        for u in failures[:k])]
-    problems += [v.describe(CRITERIA[v.criterion].unit, after) for v in named[:3]]
-    if len(named) > 3:  # (counted as the failures are: a pair named once is two of them)
-        shown = {(v.criterion, v.subject, v.partner) for v in named[:3]}
-        shown |= {(c, partner, subject) for c, subject, partner in shown if partner}
-        left = sum((v.criterion, v.subject, v.partner) not in shown for v in failures)
-        problems.append(f"and {left} more")
+    # A pair too close fails both its robots: name it once, where the first of them fails.
+    earlier: set[tuple[str, str, str]] = set()
+    named = []
+    for v in failures:
+        if not (v.partner and (v.criterion, v.partner, v.subject) in earlier):
+            named.append(v)
+        earlier.add((v.criterion, v.subject, v.partner))
+    shown = named[:3]
+    problems += [v.describe(CRITERIA[v.criterion].unit, after) for v in shown]
+    # The lines name pairs, the count is of verdicts: a pair shown stands for two of them.
+    doubled = sum(bool(v.partner) and (v.criterion, v.partner, v.subject) in earlier
+                  for v in shown)
+    if len(named) > 3:
+        problems.append(f"and {len(failures) - len(shown) - doubled} more")
     if problems:
         result.outcome = FAIL
-        # (the lines name pairs, the count is of verdicts: 5 failed, 3 pairs "and 1 more")
-        both = " (a pair too close fails both its robots)" if any(
-            (v.criterion, v.partner, v.subject) in counted for v in named[:3] if v.partner) else ""
+        both = " (a pair too close fails both its robots)" if doubled else ""
         result.message = (f"{name}: {len(failures)} of {len(verdicts)} criteria failed{both}: "
                           if failures else f"{name}: ") + "; ".join(problems)
     elif not verdicts:
