@@ -101,6 +101,8 @@ def test_overrides(case4_text):
     assert rate.endswith("exact steps (set with --set)"), rate
     (line,) = errors_of(case4_text, overrides=["contrl.k1=1"])
     assert "unknown key 'contrl'; did you mean 'control'?" in line
+    # The section the override made is the override's, not the file's first line.
+    assert line.endswith("(set with --set)") and ".yaml:" not in line.split(": ")[0], line
     (line,) = errors_of(case4_text, overrides=["control.kk=1"])
     assert "allowed keys here: bearings, h, k1, k2, k3" in line
 

@@ -106,7 +106,7 @@ def load_bytes(raw: bytes, file: str = "<scenario>", overrides: Sequence[str] = 
     def issue(path: FieldPath, message: str, warning: bool = False,
               column_offset: int = 0) -> Issue:
         shown = tuple(p for p in path if p != "<key>")
-        if any(shown[: len(o)] == o for o in overridden):
+        if any(shown[: len(o)] == o for o in overridden) or _made_by(shown, overridden, doc):
             return Issue(shown, f"{message} ({wording.overridden})", file, None, None, warning)
         line, column = doc.locate(path)
         if column is not None and column_offset:
@@ -299,6 +299,13 @@ def _apply_overrides(doc: yamlio.Document, overrides: Sequence[str],
         node[last] = value
         done.append(tuple(str(p) if isinstance(p, str) else p for p in parts))
     return done
+
+
+def _made_by(shown: FieldPath, overridden: Sequence[FieldPath], doc: yamlio.Document) -> bool:
+    """Whether ``shown`` is a section the file does not have, made by an override (a typo in
+    its first part, ``contrl.k1``): the issue is the override's, not the file's nearest line."""
+    return bool(shown) and shown not in doc.positions and (*shown, "<key>") not in doc.positions \
+        and any(o[: len(shown)] == shown for o in overridden)
 
 
 def _has(node: Any, part: str | int) -> bool:
