@@ -343,6 +343,42 @@ def test_check_a_path_and_only_criteria_on_a_run(logged):
     assert ec.check("nothing.txt").outcome == checking.ERROR
 
 
+def test_check_takes_a_scenario_a_mapping_and_a_file_without_its_suffix(case4, logged,
+                                                                         tmp_path):
+    short = case4.with_overrides(SHORTER)
+    sections = yaml.safe_load(short.to_yaml())
+    in_memory = ec.check(ec.simulate(short)).message
+    assert ec.check(short).message == in_memory  # it was "not a log or a scenario"
+    assert ec.check(sections).message == in_memory
+    assert ec.simulate(sections).t.size == ec.simulate(short).t.size  # (keys were paths)
+    assert ec.check(case4, SHORTER).message == in_memory
+    bad = ec.check({**sections, "contrl": 1})
+    assert bad.outcome == checking.ERROR and "unknown key 'contrl'" in bad.message
+    log = tmp_path / "run-log"
+    log.write_bytes(logged.log.read_bytes())
+    assert ec.check(log).message == ec.check(logged.log).message.replace(str(logged.log),
+                                                                          str(log))
+    with pytest.raises(TypeError, match="not int"):
+        ec.check(42)
+    with pytest.raises(TypeError, match="not int"):
+        ec.simulate(42)
+
+
+def test_a_bad_override_of_a_log_is_said_in_pythons_words_and_the_clis(logged):
+    path = logged.log
+    said = ec.check(path, {"criteria.radus": 1})
+    assert said.outcome == checking.ERROR and said.message.endswith("(set by the overrides)")
+    with pytest.raises(ec.ScenarioError, match=r"radus.*\(set by the overrides\)$"):
+        ec.check(ec.read_log(path), {"criteria.radus": 1})  # (was a LogError, --set's words)
+    result = cli("check", str(path), "--set", "criteria.radus=1")
+    assert result.returncode == 2 and "(set with --set)" in result.stdout + result.stderr
+    # Assumption 3 is said with the argument check takes.
+    refused = ec.check(PAPER / "case-4.yaml", {"mission.angular_velocity": 0.5, **SHORTER})
+    assert refused.message.endswith("(allow_assumption_violations=True to run anyway)")
+    assert ec.check(PAPER / "case-4.yaml", {"mission.angular_velocity": 0.5, **SHORTER},
+                    allow_assumption_violations=True).outcome != checking.ERROR
+
+
 def test_sweep_returns_results_csv(tmp_path):
     pd = pytest.importorskip("pandas")
     (tmp_path / "s.yaml").write_text(f"base: {PAPER / 'case-4.yaml'}\ntrials: 2\nseed: 1\n"

@@ -10,7 +10,7 @@ with :func:`check`'s rules.
   ``to_yaml`` (:mod:`escortctl.api.scenarios`);
 - :func:`simulate` (one scenario or a batch on the engine's batch axis,
   :mod:`escortctl.api.simulation`), :func:`read_log`, :class:`Run` (the arrays of a run, from
-  either) and :func:`check` (:mod:`escortctl.api.runs`);
+  either) (:mod:`escortctl.api.runs`) and :func:`check` (:mod:`escortctl.api.checks`);
 - ``Run.to_pandas()`` and :func:`export`: the time series as tables and files (CSV, Parquet,
   npz, JSON) with units in the column names (:mod:`escortctl.api.tables`,
   :mod:`escortctl.api.writing`);
@@ -29,7 +29,8 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
-    from escortctl.api.runs import CheckResult, Run, check, read_log
+    from escortctl.api.checks import CheckResult, check
+    from escortctl.api.runs import Run, read_log
     from escortctl.api.scenarios import Scenario, ScenarioError, ScenarioWarning, load_scenario
     from escortctl.api.simulation import simulate
     from escortctl.api.sweeps import load_sweep, sweep
@@ -40,7 +41,7 @@ if TYPE_CHECKING:
     from escortctl.sweep.run import SweepError
 
 #: Where each public name lives.
-_HOMES = {"CheckResult": "runs", "Run": "runs", "check": "runs", "read_log": "runs",
+_HOMES = {"CheckResult": "checks", "Run": "runs", "check": "checks", "read_log": "runs",
           "simulate": "simulation", "Scenario": "scenarios", "ScenarioError": "scenarios",
           "ScenarioWarning": "scenarios",
           "load_scenario": "scenarios", "load_sweep": "sweeps", "sweep": "sweeps",

@@ -22,10 +22,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from escortctl.api import tables
-from escortctl.api.scenarios import Overrides, Scenario, settings
+from escortctl.api.scenarios import Overrides, Scenario, only_criteria, settings
 from escortctl.engine import Event, Frame
 from escortctl.problem import counted
-from escortctl.reports.check import TargetResult
 
 if TYPE_CHECKING:
     from escortctl.evaluation.judged import Judged
@@ -34,11 +33,7 @@ if TYPE_CHECKING:
     from escortctl.log.reader import Log
     from escortctl.problem import Problem
 
-__all__ = ["CheckResult", "Frames", "Run", "check", "read_log"]
-
-#: What :func:`check` returns: the outcome (pass, fail or error), the one-line message and a
-#: verdict per criterion and robot or edge, as ``escortctl check`` reports them.
-CheckResult = TargetResult
+__all__ = ["Frames", "Run", "read_log"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -247,21 +242,6 @@ class Frames:
             stack(13, (2,), True, np.int64), **outcome)
 
 
-def only_criteria(extra: Sequence[str]) -> None:
-    """On a run, as on a log, only ``criteria.*`` can be changed: ValueError otherwise, in
-    Python's words."""
-    from escortctl.reports.check import UsageError, check_overrides
-
-    try:
-        check_overrides(["a run.mcap"], extra)
-    except UsageError:
-        wrong = next(t for t in extra if not t.split("=", 1)[0].strip().startswith("criteria.")
-                     or "=" not in t)
-        raise ValueError(f"{wrong}: a run or a log is judged again with other criteria.* "
-                         "only (e.g. {'criteria.radius': 0.02}); to change anything else, "
-                         "simulate scenario.with_overrides(...)") from None
-
-
 # ------------------------------------------------------------------------------ tables
 
 
@@ -389,8 +369,10 @@ def of_log(log: Log) -> Run:
         return Scenario._of(log.loaded(), True)
 
     def judge(extra: Sequence[str]) -> Judged:
+        from escortctl.scenario.loader import PYTHON_WORDING
+
         only_criteria(extra)
-        return log.judged(extra).judged
+        return log.judged(extra, PYTHON_WORDING).judged
 
     return Run(
         log.t, log.ids, log.pose, log.v, log.w, log.estimate, log.velocity_estimate,
@@ -420,43 +402,3 @@ def summary_events(summary: Mapping[str, str]) -> list[Event]:
                 for e in items]
     except (ValueError, KeyError, TypeError):
         return []
-
-
-# ------------------------------------------------------------------------------ check
-
-
-def check(target: Run | str | Path, overrides: Overrides | None = None) -> CheckResult:
-    """Judge a run against its scenario's criteria, as ``escortctl check`` does.
-
-    Parameters
-    ----------
-    target : Run, or path of a log (.mcap) or a scenario (.yaml)
-        A scenario is run first, in memory (``check --no-log``).
-    overrides : mapping or sequence of str, optional
-        On a run or a log, ``criteria.*`` only (``{"criteria.radius": 0.02}``); on a scenario
-        any field.
-
-    Returns
-    -------
-    CheckResult
-        ``.passed``, ``.outcome`` (pass, fail or error), ``.message`` (the line ``check``
-        prints) and ``.verdicts`` (one per criterion and robot or edge).
-    """
-    from escortctl.reports import check as checking
-
-    extra = settings(overrides)
-    if isinstance(target, Run):
-        only_criteria(extra)
-        name = str(target.log) if target.log is not None else target.name
-        return checking.judged_result(name, target.judged(extra), target.status,
-                                      target.reason, target.log,
-                                      checking.warning_lines(target.events))
-    text = str(target)
-    if text.endswith(".mcap"):
-        only_criteria(extra)
-        return checking.check_log(Path(text), extra, text)
-    if text.endswith((".yaml", ".yml")):
-        return checking.run_scenario(text, extra, None)
-    return TargetResult(text, checking.ERROR, f"{text}: not a log (.mcap) or a scenario "
-                        "(.yaml)")
-

@@ -87,6 +87,21 @@ def settings(overrides: Overrides | None) -> list[str]:
     return [str(item) for item in overrides]
 
 
+def only_criteria(extra: Sequence[str]) -> None:
+    """On a run, as on a log, only ``criteria.*`` can be changed: ValueError otherwise, in
+    Python's words."""
+    from escortctl.reports.check import UsageError, check_overrides
+
+    try:
+        check_overrides(["a run.mcap"], extra)
+    except UsageError:
+        wrong = next(t for t in extra if not t.split("=", 1)[0].strip().startswith("criteria.")
+                     or "=" not in t)
+        raise ValueError(f"{wrong}: a run or a log is judged again with other criteria.* "
+                         "only (e.g. {'criteria.radius': 0.02}); to change anything else, "
+                         "simulate scenario.with_overrides(...)") from None
+
+
 class Scenario:
     """A validated scenario: built from dicts, or read from a file by :func:`load_scenario`.
 

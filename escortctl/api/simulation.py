@@ -16,15 +16,15 @@ import contextlib
 import json
 import math
 import re
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
-from escortctl.api.runs import Frames, Run, only_criteria
-from escortctl.api.scenarios import Scenario, load_scenario
+from escortctl.api.runs import Frames, Run
+from escortctl.api.scenarios import Scenario, load_scenario, only_criteria
 from escortctl.engine import Frame
 
 if TYPE_CHECKING:
@@ -57,19 +57,20 @@ def python_words(*errors: type[Exception]) -> Iterator[None]:
 
 
 @overload
-def simulate(scenario: Scenario | str | Path, *, log: str | Path | None = None,
+def simulate(scenario: Scenario | Mapping[str, Any] | str | Path, *, log: str | Path | None = None,
              engine: str = "auto", on_progress: Callable[[int], None] | None = None,
              max_log_size: str = "2GB", max_work: float | None = None) -> Run: ...
 
 
 @overload
-def simulate(scenario: Sequence[Scenario | str | Path], *,
+def simulate(scenario: Sequence[Scenario | Mapping[str, Any] | str | Path], *,
              log: Sequence[str | Path] | None = None,
              engine: str = "auto", on_progress: Callable[[int], None] | None = None,
              max_log_size: str = "2GB", max_work: float | None = None) -> list[Run]: ...
 
 
-def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], *,
+def simulate(scenario: Scenario | Mapping[str, Any] | str | Path
+             | Sequence[Scenario | Mapping[str, Any] | str | Path], *,
              log: str | Path | Sequence[str | Path] | None = None, engine: str = "auto",
              on_progress: Callable[[int], None] | None = None, max_log_size: str = "2GB",
              max_work: float | None = None) -> Run | list[Run]:
@@ -77,8 +78,9 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], 
 
     Parameters
     ----------
-    scenario : Scenario, path, or sequence of them
-        One scenario (a path is loaded with :func:`load_scenario`), or a batch: scenarios
+    scenario : Scenario, mapping, path, or sequence of them
+        One scenario (a mapping is built with ``Scenario(data)``, a path loaded with
+        :func:`load_scenario`), or a batch: scenarios
         that differ only in their initial poses and ``disturbances.seed`` share one engine
         call along the batch axis (as a sweep's trials do); the others run one by one.
     log : path or sequence of paths, optional
@@ -120,13 +122,15 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], 
                          "(the default is 1e10)")
     with python_words(running.RefusedError):
         limit = running.MAX_WORK if max_work is None else max_work
-        if isinstance(scenario, Scenario | str | Path):
+        if isinstance(scenario, Scenario | Mapping | str | Path):
             if log is not None and not isinstance(log, str | Path):
                 raise TypeError("log: give one path for one scenario")
-            one = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-            return _one(one, None if log is None else Path(log), engine, on_progress,
-                        max_log_size, limit)
-        batch = [s if isinstance(s, Scenario) else load_scenario(s) for s in scenario]
+            return _one(_scenario(scenario), None if log is None else Path(log), engine,
+                        on_progress, max_log_size, limit)
+        if not isinstance(scenario, Sequence):
+            raise TypeError(f"simulate: expected a Scenario, a mapping, a path or a sequence "
+                            f"of them, not {type(scenario).__name__}")
+        batch = [_scenario(s) for s in scenario]
         if log is not None:
             paths = [log] if isinstance(log, str | Path) else list(log)
             if len(paths) != len(batch):
@@ -139,6 +143,18 @@ def simulate(scenario: Scenario | str | Path | Sequence[Scenario | str | Path], 
             for k, one_run in zip(group, made, strict=True):
                 runs[k] = one_run
         return [runs[k] for k in range(len(batch))]
+
+
+def _scenario(given: Scenario | Mapping[str, Any] | str | Path) -> Scenario:
+    """A scenario as :func:`simulate` takes one: itself, its sections, or its file."""
+    if isinstance(given, Scenario):
+        return given
+    if isinstance(given, Mapping):
+        return Scenario(given)
+    if isinstance(given, str | Path):
+        return load_scenario(given)
+    raise TypeError(f"simulate: expected a Scenario, a mapping or a path, not "
+                    f"{type(given).__name__}")
 
 
 def _one(scenario: Scenario, log: Path | None, engine: str,

@@ -31,6 +31,7 @@ if TYPE_CHECKING:
     from escortctl.evaluation.judged import Judged
     from escortctl.evaluation.samples import Samples
     from escortctl.scenario import LoadedScenario
+    from escortctl.scenario.loader import Wording
     from escortctl.scenario.model import Scenario
 
 
@@ -111,30 +112,48 @@ class Log:
             return []
         return [str(v) for v in value] if isinstance(value, list) else []
 
-    def loaded(self, extra: Sequence[str] = ()) -> LoadedScenario:
+    def loaded(self, extra: Sequence[str] = (), wording: Wording | None = None,
+               ) -> LoadedScenario:
         """The run's scenario, compiled: the attachment with the run's overrides, then
-        ``extra``."""
+        ``extra``. Raises :class:`LogError` when the log's own scenario does not load, and
+        :class:`ScenarioError` (in ``wording``, the command line's by default) when ``extra``
+        is what makes it invalid (``criteria.radus=1``)."""
         from escortctl.scenario import load_bytes
+        from escortctl.scenario.loader import CLI_WORDING
 
         if not self.scenario_source:
             raise LogError(f"{self.path}: the log has no {logformat.SCENARIO_ATTACHMENT} "
                            "attachment")
+        file = f"{self.path}:{logformat.SCENARIO_ATTACHMENT}"
         try:
-            return load_bytes(self.scenario_source, f"{self.path}:{logformat.SCENARIO_ATTACHMENT}",
-                              [*self.overrides, *extra], allow_assumption_violations=True)
+            return load_bytes(self.scenario_source, file, [*self.overrides, *extra],
+                              allow_assumption_violations=True,
+                              wording=wording or CLI_WORDING)
         except ScenarioError as exc:
+            if extra and self._loads(file):  # (then the extra settings are at fault)
+                raise
             raise LogError(str(exc.issues[0])) from None
+
+    def _loads(self, file: str) -> bool:
+        from escortctl.scenario import load_bytes
+
+        try:
+            load_bytes(self.scenario_source, file, self.overrides,
+                       allow_assumption_violations=True)
+        except ScenarioError:
+            return False
+        return True
 
     def scenario(self, extra: Sequence[str] = ()) -> Scenario:
         """The run's scenario model (see :meth:`loaded`)."""
         return self.loaded(extra).scenario
 
-    def judged(self, extra: Sequence[str] = ()) -> JudgedLog:
+    def judged(self, extra: Sequence[str] = (), wording: Wording | None = None) -> JudgedLog:
         """The log judged against its scenario (with ``extra`` settings, e.g. other
-        ``criteria.*``), on the team and graph it recorded."""
+        ``criteria.*``; see :meth:`loaded`), on the team and graph it recorded."""
         from escortctl.evaluation.judged import Mission, judge
 
-        problem = self.loaded(extra).problem
+        problem = self.loaded(extra, wording).problem
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
                           problem.tolerances, problem.body_radius, problem.gains.bearings)

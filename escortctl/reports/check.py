@@ -16,7 +16,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from escortctl import files
 from escortctl.evaluation.criteria import CRITERIA
@@ -25,6 +25,9 @@ from escortctl.evaluation.measures import Verdict
 from escortctl.log import reader as logreader
 from escortctl.reports import Line, quantity
 from escortctl.scenario.errors import ScenarioError
+
+if TYPE_CHECKING:
+    from escortctl.scenario.loader import Wording
 
 PASS, FAIL, ERROR = "pass", "fail", "error"
 #: The warnings a target's text report lists before it counts the rest.
@@ -108,12 +111,15 @@ def refuse_same_files(targets: Sequence[str], overrides: Sequence[str],
 
 
 def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = None,
-              ) -> TargetResult:
-    """Judge the log at ``path``; ``overrides`` are ``criteria.*=value`` settings."""
+              wording: Wording | None = None) -> TargetResult:
+    """Judge the log at ``path``; ``overrides`` are ``criteria.*=value`` settings (an invalid
+    one said in ``wording``)."""
     name = target or str(path)
     try:
         log = logreader.read(path)
-        judged = log.judged(overrides).judged
+        judged = log.judged(overrides, wording).judged
+    except ScenarioError as exc:  # (the overrides': the log's scenario loads without them)
+        return TargetResult(name, ERROR, "; ".join(str(i) for i in exc.issues[:3]), path)
     except logreader.EmptyLogError as exc:  # a run that failed before its first sample
         was = "was " if exc.status == "interrupted" else ""
         return TargetResult(name, FAIL, f"{name}: the run {was}{exc.status}: {exc.reason}",
@@ -185,9 +191,11 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
                  max_work: float | None = None, engine: str = "auto",
                  allow_assumption_violations: bool = False,
                  on_notice: Callable[[str], None] | None = None,
-                 alone: bool = False, background: bool | None = None) -> TargetResult:
+                 alone: bool = False, background: bool | None = None,
+                 wording: Wording | None = None) -> TargetResult:
     """Validate and run a scenario (on ``engine``; Assumption 3's violations as warnings
-    with ``allow_assumption_violations``), keeping its log at ``log_path`` (None: no log),
+    with ``allow_assumption_violations``; its errors said in ``wording``, the command line's
+    by default), keeping its log at ``log_path`` (None: no log),
     and judge it: from the log when there is one (as a log target is), else from the run's
     samples.
 
@@ -210,19 +218,23 @@ def run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
     with interrupts.armed():
         return _run_scenario(path, overrides, log_path, max_work, engine,
                              allow_assumption_violations, on_notice, alone,
-                             on_notice is not None if background is None else background)
+                             on_notice is not None if background is None else background,
+                             wording)
 
 
 def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
                   max_work: float | None, engine: str, allow: bool,
                   on_notice: Callable[[str], None] | None = None,
-                  alone: bool = False, background: bool = False) -> TargetResult:
+                  alone: bool = False, background: bool = False,
+                  wording: Wording | None = None) -> TargetResult:
     from escortctl import run
     from escortctl.engine import EngineUnavailableError
     from escortctl.scenario import load
+    from escortctl.scenario.loader import CLI_WORDING
 
     try:
-        loaded = load(path, overrides, allow_assumption_violations=allow)
+        loaded = load(path, overrides, allow_assumption_violations=allow,
+                      wording=wording or CLI_WORDING)
         run.check_work(path, loaded.problem, run.MAX_WORK if max_work is None else max_work)
     except ScenarioError as exc:
         return TargetResult(path, ERROR, "; ".join(str(i) for i in exc.issues[:3]))
