@@ -47,12 +47,16 @@ def synthetic_log(path, radius_settles=2.0, estimate_settles=1.5):
         velocity = np.array([2.0, 0.5])
         phi = slots + problem.gains.angular_velocity * t
         r = problem.gains.radius + (0.5 if t < radius_settles - 1e-9 else 0.0)
+        # Each robot moves with the target and around it at w_d: its velocity, so its
+        # heading and v, follow (the bearing rate is judged from them).
+        w_d = problem.gains.angular_velocity
+        moving = velocity + r * w_d * np.stack([-np.sin(phi), np.cos(phi)], axis=-1)
         pose = np.stack([target[0] + r * np.cos(phi), target[1] + r * np.sin(phi),
-                         phi + np.pi / 2], axis=-1)[None]
+                         np.arctan2(moving[:, 1], moving[:, 0])], axis=-1)[None]
         estimate = np.broadcast_to(target, (1, 3, 2)).copy()
         if t < estimate_settles - 1e-9:
             estimate[0, 1, 0] += 0.1
-        v = np.full((1, 3), 7.5)
+        v = np.hypot(moving[:, 0], moving[:, 1])[None]
         frame = engine.Frame(k, t, pose, v, v / 3, estimate, estimate * 0 + velocity, target,
                              velocity)
         recorder.write(frame)

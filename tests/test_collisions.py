@@ -11,6 +11,9 @@ import subprocess
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import settings as examples
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from escortctl import engine, scenario
@@ -230,3 +233,64 @@ def test_a_separation_floor_of_0_means_no_contact(star_logs):
     assert done.returncode == 1 and "separation r" in done.stdout.splitlines()[-2]
     done = cli("check", str(apart), "--set", "criteria.separation=0")
     assert done.returncode == 0, done.stdout
+
+
+def test_bodies_without_a_floor_are_judged_on_no_contact(tmp_path):
+    # A PASS is a promise that the robots did not collide: with bodies and no floor set, the
+    # floor is 0. Points without a floor have no separation verdict.
+    case4 = ROOT / "scenarios" / "paper" / "case-4.yaml"
+    short = ["simulation.duration=1", "criteria.after=0.5", "criteria.radius=null",
+             "criteria.angular_velocity=null", "criteria.spacing=null",
+             "criteria.estimation=null"]
+    points = runner.run(scenario.load(case4, short), None)
+    assert "separation" not in points.judged.by_criterion and points.judged.passed
+    touching = runner.run(scenario.load(case4, [*short, "team.radius=0.2"]), None)
+    verdict = touching.judged.by_criterion["separation"]
+    assert not verdict.passed and verdict.worst.tolerance == 0.0
+    assert not touching.judged.passed
+    # A floor given is that floor.
+    given = runner.run(scenario.load(case4, [*short, "team.radius=0.05",
+                                             "criteria.separation=0.2"]), None)
+    assert given.judged.by_criterion["separation"].worst.tolerance == 0.2
+
+
+TUNNEL = """name: tunnel4
+robots: {count: 4, seed: 7, box: [-10, 10, -10, 10]}
+team: {radius: 0.03}
+graph: {topology: complete}
+target: {trajectory: {x: 0.5*t, y: 0}, links: {r1: 1.0}}
+mission: {radius: 5.0, angular_velocity: 1.0, spacing: even}
+actuators: {v_max: 30, w_max: 60}
+simulation: {duration: 1.2, dt: 0.02, log_rate: 50}
+criteria: {separation: 0.0}
+"""
+
+
+def test_a_floor_met_at_the_steps_by_less_than_a_step_travels_is_not_verified(tmp_path):
+    # Found by an audit: at dt = 0.02 r1 (8.7 m/s) passed through r2 between two steps, gap
+    # -0.022 m at t = 1.0137 s, while every step showed 0.0038 m or more; at dt = 0.001 the
+    # contact is at the steps.
+    path = tmp_path / "tunnel.yaml"
+    path.write_text(TUNNEL)
+    log = tmp_path / "tunnel.mcap"
+    done = cli("run", "-q", str(path), "-o", str(log))
+    line = next(x for x in done.stdout.splitlines() if "separation" in x)
+    assert line.startswith("FAIL  separation: closest 0.00376 m at a step, 0.00376 m above "
+                           "the floor, but a robot moved up to 0.6 m in one step"), line
+    checked = cli("check", str(log))
+    assert checked.returncode == 1 and "lower simulation.dt" in checked.stdout
+    fine = cli("check", "--no-log", str(path), "--set", "simulation.dt=0.001")
+    assert fine.returncode == 1 and "separation r1 to r2 closest -0.0232 < 0 m" in fine.stdout
+
+
+@examples(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-5, 5), min_size=8, max_size=8))
+def test_a_pass_between_two_steps_is_within_half_the_pairs_travel_of_the_steps(values):
+    # The bound behind Samples.step_travel: for a relative motion from d0 to d1 along a
+    # segment, the closest distance is at least min(|d0|, |d1|) - |d1 - d0| / 2.
+    a0, a1, b0, b1 = (np.array(values[k:k + 2]) for k in range(0, 8, 2))
+    d0, d1 = a0 - b0, a1 - b1
+    s = np.linspace(0.0, 1.0, 2001)[:, None]
+    closest = np.hypot(*(d0 + s * (d1 - d0)).T).min()
+    travel = max(np.hypot(*(a1 - a0)), np.hypot(*(b1 - b0)))
+    assert closest >= min(np.hypot(*d0), np.hypot(*d1)) - travel - 1e-9

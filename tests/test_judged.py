@@ -265,3 +265,24 @@ def test_twisted_judging_imports_no_scipy_spatial():
             "ring[::2] = ring[1::2]\n"
             "print(len(collocated(ring, 40.0)), 'scipy.spatial' in sys.modules)\n")
     assert python_output(code).split() == ["500", "False"]
+
+
+def test_the_angular_velocity_judged_is_the_robots_rate_at_each_sample_at_any_log_rate():
+    # Found by an audit: the bearings' central differences between samples averaged away the
+    # commands' step-to-step jitter, so the noisy scenario passed at 50 Hz (0.048 rad/s) and
+    # failed at 1 kHz (0.17). The rate at an instant does not depend on the other samples.
+    noisy = PAPER.parent / "robustness" / "noise.yaml"
+    rates = {}
+    for hz in (50, 250):
+        report = run.run(scenario.load(noisy, [*SHORT, f"simulation.log_rate={hz}"]), None)
+        judged = report.judged
+        rates[hz] = (judged.samples.t, judged.measures.of("angular_velocity"))
+    (t50, e50), (t250, e250) = rates[50], rates[250]
+    common = np.isin(np.round(t250, 9), np.round(t50, 9))
+    assert common.sum() == t50.size and np.array_equal(e250[common], e50)
+    # It is the log's phi_dot and the Python API's bearing_rate (|phi_i-dot - w_d|).
+    w_d = scenario.load(noisy).problem.gains.angular_velocity
+    import escortctl as ec
+
+    r = ec.simulate(ec.load_scenario(noisy, [*SHORT, "simulation.log_rate=50"]))
+    np.testing.assert_allclose(np.abs(r.bearing_rate - w_d), e50, rtol=0, atol=1e-12)

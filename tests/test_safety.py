@@ -144,6 +144,13 @@ def test_a_twisted_complete_graph_names_the_robots_it_put_on_one_point(tmp_path)
     assert checked.returncode == 1 and f"TWISTED {line}" in checked.stdout
     (target,) = json.loads(cli("check", "--json", str(log)).stdout)["targets"]
     assert target["collocated"] == [["r1", "r2"], ["r3", "r5"]]
+    # Robots on one point collided, points or not: with every criterion met the target
+    # still fails (it passed when the radius was all it asked for).
+    radius_only = cli("check", str(log), "--set", "criteria.spacing=null", "--set",
+                      "criteria.radius=0.05")
+    assert radius_only.returncode == 1, radius_only.stdout
+    assert f"FAIL {log}: {line}" in radius_only.stdout and "criteria failed" not in (
+        radius_only.stdout)
     # On the trajectories panel the robots under others still show, and the legend says so.
     import matplotlib
 

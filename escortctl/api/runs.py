@@ -161,7 +161,8 @@ class Run:
         gap = None if np.isnan(self.min_separation).all() else self.min_separation
         return Samples(self.t, self.pose, self.estimate, self.target, self.active,
                        self.edge_delta, self.edge_active, gap,
-                       None if gap is None else self.min_separation_pair, self.body_radius)
+                       None if gap is None else self.min_separation_pair, self.body_radius,
+                       self.v, self.target_velocity)
 
     # ------------------------------------------------------------------------------ tables
 

@@ -226,7 +226,7 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
     from escortctl.engine import simulate as engine_simulate
     from escortctl.engine.bodies import LISTED_CONTACTS
     from escortctl.evaluation.judged import Mission, judge
-    from escortctl.evaluation.samples import Collector
+    from escortctl.evaluation.samples import Collector, travelled
 
     problem = members[0].problem
     running.check_work(members[0].file, problem, max_work, len(members))
@@ -254,7 +254,7 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
     mission = Mission.of(problem)
     runs = []
     for b, member in enumerate(members):
-        judged = judge(collector.samples(b), mission)
+        judged = judge(collector.samples(b, travelled(result, b, problem)), mission)
 
         def judge_member(extra: Sequence[str], judged: Judged = judged,
                          member: Scenario = member) -> Judged:

@@ -155,4 +155,5 @@ register(Criterion("separation", "m", "closest m", "robot", lambda m: m.samples.
                    partner=lambda m: m.samples.nearest,
                    description="m, the smallest gap between two robots' bodies (centre "
                                "distance minus both radii; the centre distance for points) "
-                               "over the whole run, every step: a floor, not an error"))
+                               "over the whole run, every step: a floor, not an error; 0 "
+                               "(no contact) when robots have bodies and none is given"))

@@ -93,7 +93,10 @@ class Judged:
 
     @property
     def passed(self) -> bool:
-        return not self.unmeasured and all(v.passed for v in self.verdicts)
+        """Every criterion met, and no robots on one point at the end: robots that a twisted
+        state put on one point collided, though points have no body to measure it by."""
+        return not self.unmeasured and not self.collocated and all(v.passed
+                                                                    for v in self.verdicts)
 
     def settling(self, criterion: str) -> float | None:
         """The latest settling time of ``criterion`` over its robots or edges (None: never, or
@@ -144,6 +147,26 @@ def named_groups(groups: Sequence[Sequence[str]]) -> str:
     return text
 
 
+def _unresolved_floors(found: Sequence[Verdict], tolerances: Tolerances,
+                       travel: float | None) -> dict[str, str]:
+    """The floors (the separation) that the steps cannot promise: the closest gap is above the
+    floor by less than a robot moved in one step (:attr:`Samples.step_travel`), so a pass
+    between two steps may have come below it. A gap below the floor at a step fails as is."""
+    out = {}
+    for name, c in criteria.CRITERIA.items():
+        floor = tolerances.get(name)
+        group = [v.worst for v in found if v.criterion == name]
+        if c.bound != "at least" or floor is None or travel is None or not group:
+            continue
+        closest = min(group)
+        if floor <= closest < floor + travel:
+            out[name] = (f"closest {closest:.3g} m at a step, {closest - floor:.3g} m above the "
+                         f"floor, but a robot moved up to {travel:.3g} m in one step, so a pass "
+                         "between two steps may have come below it: lower simulation.dt, or "
+                         "limit actuators.v_max, to verify it")
+    return out
+
+
 def judge(samples: Samples, mission: Mission) -> Judged:
     """Measure ``samples`` against ``mission``, judge every criterion that has a tolerance
     (:func:`escortctl.evaluation.criteria.tolerances`) and find the twisted cycles. A criterion
@@ -181,6 +204,7 @@ def judge(samples: Samples, mission: Mission) -> Judged:
     not_judged.update({name: "a single robot has no other robot" for name, c
                        in criteria.CRITERIA.items() if tolerances.get(name) is not None
                        and c.partner is not None and len(mission.ids) < 2})
+    unmeasured.update(_unresolved_floors(found, tolerances, samples.step_travel))
     # A run that ended before criteria.after (interrupted, failed) never reached the window
     # its criteria hold over: verdicts on its last sample would read as passes.
     end = float(samples.t[-1]) if samples.t.size else None

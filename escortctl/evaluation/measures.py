@@ -8,7 +8,11 @@ true target, then each registered criterion's error from it
 
 - radius error |r_i - R| with r_i = |q_i - q_t| (15);
 - angular-velocity error |phi_i-dot - w_d| with phi_i the bearing of robot i around the true
-  target, unwrapped over time and differentiated with central differences (16);
+  target and phi_i-dot its rate at each sample, q~ x q~-dot / r_i^2 with q~ = q_i - q_t and
+  q~-dot = v_i (cos theta_i, sin theta_i) - q_t-dot (16): the robot's own rate at that
+  instant, as the log's ``phi_dot`` and ``Run.bearing_rate`` give it, at any log rate (the
+  bearings' central differences between samples averaged the commands' step-to-step ripple
+  away, so that a run whose commands chatter passed at 50 Hz and failed at 1 kHz);
 - spacing error |wrap(phi_i - phi_j - delta_ij)| on every edge (17);
 - estimation error |q_it - q_t|;
 - on graphs with cycles, the winding number of the edge errors around each fundamental cycle
@@ -57,7 +61,14 @@ def motion(samples: Samples, radius: float, angular_velocity: float, edge_i: np.
     offset = samples.pose[..., :2] - samples.target[:, None, :]
     r = np.hypot(offset[..., 0], offset[..., 1])
     phi = np.arctan2(offset[..., 1], offset[..., 0])
-    if samples.t.size >= 2:
+    if samples.v is not None and samples.target_velocity is not None:
+        heading = samples.pose[..., 2]
+        vx = samples.v * np.cos(heading) - samples.target_velocity[:, None, 0]
+        vy = samples.v * np.sin(heading) - samples.target_velocity[:, None, 1]
+        with np.errstate(divide="ignore", invalid="ignore"):  # (on the target: NaN, outside)
+            phi_rate = ((offset[..., 0] * vy - offset[..., 1] * vx)
+                        / (offset[..., 0] * offset[..., 0] + offset[..., 1] * offset[..., 1]))
+    elif samples.t.size >= 2:  # (samples without velocities)
         phi_rate = np.gradient(np.unwrap(phi, axis=0), samples.t, axis=0)
     else:
         phi_rate = np.full_like(phi, np.nan)

@@ -16,7 +16,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from escortctl.engine import Frame
+    from escortctl.engine import Frame, Result
+    from escortctl.problem import Problem
 
 
 @dataclass(frozen=True)
@@ -36,6 +37,14 @@ class Samples:
     min_gap: np.ndarray | None = None  # (F,), m; +inf for a robot alone
     min_gap_pair: np.ndarray | None = None  # (F, 2) robot indices; -1 for a robot alone
     body_radius: np.ndarray | None = None  # (n,), m: r_i (None: points)
+    #: The linear velocities applied and the target's velocity, for the bearing rate at each
+    #: sample (16) (None: not given; the rate is then the bearings' central differences).
+    v: np.ndarray | None = None  # (F, n) m/s
+    target_velocity: np.ndarray | None = None  # (F, 2) m/s
+    #: The farthest a robot moved in one engine step (m; :func:`step_travel`): the separation
+    #: is measured at the steps, and a pass between two of them can come closer by up to this
+    #: (None: not known, e.g. an older log).
+    step_travel: float | None = None
 
     @cached_property
     def _separation(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -91,14 +100,16 @@ class Collector:
                             frame.estimate[: self.members].copy(), np.array(frame.target),
                             frame.active, frame.delta, frame.edge_active,
                             _rows(frame.min_gap, self.members),
-                            _rows(frame.min_gap_pair, self.members)))
+                            _rows(frame.min_gap_pair, self.members),
+                            frame.v[: self.members].copy(), np.array(frame.target_velocity)))
 
-    def samples(self, member: int = 0) -> Samples:
-        """The samples of batch member ``member``."""
+    def samples(self, member: int = 0, travel: float | None = None) -> Samples:
+        """The samples of batch member ``member``, which moved at most ``travel`` (m) in one
+        step (:attr:`Samples.step_travel`)."""
         if not self.frames:
             return Samples.empty(self.n)
-        (t, pose, estimate, target, active, delta, edge_active, gap,
-         pair) = zip(*self.frames, strict=True)
+        (t, pose, estimate, target, active, delta, edge_active, gap, pair, v,
+         target_velocity) = zip(*self.frames, strict=True)
         measured = all(g is not None for g in gap)
         return Samples(np.array(t), np.array([p[member] for p in pose]),
                        np.array([e[member] for e in estimate]), np.array(target),
@@ -106,7 +117,26 @@ class Collector:
                        _stacked(list(edge_active), self.m),
                        np.array([g[member] for g in gap]) if measured else None,
                        np.array([p[member] for p in pair]).reshape(-1, 2) if measured else None,
-                       self.body_radius)
+                       self.body_radius, np.array([row[member] for row in v]),
+                       np.array(target_velocity, dtype=float), travel)
+
+
+def step_travel(peak_speed: np.ndarray, v_max: float, dt: float) -> float:
+    """The farthest any robot moved in one step (m): each robot's largest |v| asked for,
+    clipped to ``v_max`` as applied, times ``dt`` (a step's arc is no shorter than its chord).
+
+    Between two steps a pair's gap can dip below the smaller of its two gaps at the steps by
+    at most half the distance the pair moved relative to each other (the closest point of a
+    segment of length L to a point is within L / 2 of one of its ends), so the gap measured at
+    every step is exact to within the farthest one robot moved, which this is."""
+    if peak_speed.size == 0:
+        return 0.0
+    return float(np.minimum(np.max(peak_speed), v_max) * dt)
+
+
+def travelled(result: Result, member: int, problem: Problem) -> float:
+    """:func:`step_travel` of batch member ``member`` of a run's ``result``."""
+    return step_travel(result.peak_speed[member], problem.imperfections.v_max, problem.dt)
 
 
 def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:

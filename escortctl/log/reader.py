@@ -9,6 +9,7 @@ enough. ``/escort/state`` is protobuf (every log since issue 17) or JSON (the lo
 
 from __future__ import annotations
 
+import dataclasses
 import gc
 import json
 import struct
@@ -86,7 +87,7 @@ class Log:
 
         return Samples(self.t, self.pose, self.estimate, self.target, self.active,
                        self.edge_delta, self.edge_active, self.min_gap, self.min_gap_pair,
-                       body_radius)
+                       body_radius, self.v, self.target_velocity)
 
     @property
     def separation(self) -> dict[str, Any]:
@@ -111,6 +112,17 @@ class Log:
         except json.JSONDecodeError:
             return []
         return [str(v) for v in value] if isinstance(value, list) else []
+
+    def peaks(self, field: str = "peak_speed") -> np.ndarray | None:
+        """Each robot's peak over every step (the ``escortctl.summary`` record's ``peaks``):
+        ``peak_speed`` (the largest |v| asked for, m/s), ``peak_turn_rate`` (|w|, rad/s) or
+        ``saturated_steps``; None in a log without them."""
+        try:
+            peaks = json.loads(self.summary.get("peaks", "{}"))
+            values = np.array([peaks[rid][field] for rid in self.ids], dtype=float)
+        except (ValueError, KeyError, TypeError):
+            return None
+        return values
 
     def loaded(self, extra: Sequence[str] = (), wording: Wording | None = None,
                ) -> LoadedScenario:
@@ -152,12 +164,17 @@ class Log:
         """The log judged against its scenario (with ``extra`` settings, e.g. other
         ``criteria.*``; see :meth:`loaded`), on the team and graph it recorded."""
         from escortctl.evaluation.judged import Mission, judge
+        from escortctl.evaluation.samples import step_travel
 
         problem = self.loaded(extra, wording).problem
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
                           problem.tolerances, problem.body_radius, problem.gains.bearings)
-        return JudgedLog(self, judge(self.samples(problem.body_radius), mission))
+        speeds = self.peaks()
+        samples = dataclasses.replace(self.samples(problem.body_radius), step_travel=(
+            None if speeds is None else step_travel(speeds, problem.imperfections.v_max,
+                                                    problem.dt)))
+        return JudgedLog(self, judge(samples, mission))
 
 
 @dataclass(frozen=True)

@@ -156,6 +156,7 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
                 continue
             problems.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
     problems += [f"{', '.join(names)}: {why}" for why, names in unverified.items()]
+    problems += collocated_lines(judged.collocated)  # (they collided: no pass)
     if status != "completed":
         problems.append(f"the run was {status}" if status == "interrupted" else
                         f"the run {status}" + (f" ({reason})" if reason else ""))

@@ -150,10 +150,8 @@ def _peak(ctx: JudgedLog, field: str) -> tuple[float, str]:
     """The peak |v| or |w| over every step from the summary record (over the logged samples
     when the log has none), and the robot it belongs to."""
     log = ctx.log
-    try:
-        peaks = json.loads(log.summary.get("peaks", "{}"))
-        values = np.array([peaks[rid][field] for rid in log.ids], dtype=float)
-    except (ValueError, KeyError, TypeError):
+    values = log.peaks(field)
+    if values is None:
         values = np.abs(log.v if field == "peak_speed" else log.w).max(axis=0, initial=0.0)
     k = int(np.nanargmax(values)) if values.size and not np.isnan(values).all() else 0
     return (float(values[k]) if values.size else math.nan), (log.ids[k] if log.ids else "")

@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from escortctl.evaluation.criteria import CRITERIA
 from escortctl.method import graph as graphs
 from escortctl.method.controller import Gains
 from escortctl.problem import Facts, Imperfections, Problem, Tolerances
@@ -306,7 +307,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         steps=steps,
         log_every=log_every,
         target=motion,
-        tolerances=tolerances(scenario.criteria),
+        tolerances=tolerances(scenario.criteria, bool(_body_radii(scenario, len(ids)).any())),
         imperfections=imperfections,
         even_spacing=scenario.mission.spacing == "even",
     )
@@ -412,10 +413,18 @@ def assumption_issues(problem: Problem, facts: Facts) -> list[Issue]:
     return issues
 
 
-def tolerances(criteria: Criteria) -> Tolerances:
-    """The criteria of a scenario as plain numbers: the tolerances given, and ``after``."""
+def tolerances(criteria: Criteria, bodies: bool = False) -> Tolerances:
+    """The criteria of a scenario as plain numbers: the tolerances given, and ``after``.
+
+    With ``bodies`` (a robot has a radius), a floor not given is 0, "no contact": bodies that
+    overlap collided, and a run in which real robots would have collided never passes
+    (a floor given, ``criteria.separation: 0.5``, is that floor)."""
     bounds = {name: value for name, value in criteria.model_dump(exclude={"after"}).items()
               if value is not None}
+    if bodies:
+        for name, criterion in CRITERIA.items():
+            if criterion.bound == "at least":
+                bounds.setdefault(name, 0.0)
     return Tolerances(criteria.after, bounds)
 
 
