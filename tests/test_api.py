@@ -25,7 +25,7 @@ SHORTER = {"simulation.duration": 1, "criteria.after": 0.5}
 ARRAYS = ("t", "pose", "v", "w", "estimate", "velocity_estimate", "target", "target_velocity",
           "active", "saturated", "edge_index", "edge_delta", "edge_active", "min_separation",
           "min_separation_pair", "radius", "bearing", "bearing_rate", "edge_error",
-          "spacing_error")
+          "spacing_error", "peak_speed", "peak_turn_rate")
 
 
 def same_run(a: ec.Run, b: ec.Run) -> None:
@@ -75,6 +75,13 @@ def test_simulate_gives_the_numbers_of_escortctl_run(logged, tmp_path):
     assert memory.log is None
     assert ec.check(memory).verdicts == ec.check(from_cli).verdicts
     assert ec.check(from_cli).message == checking.check_log(from_cli.log).message
+    # The peaks of every step, as the run summary prints them (the frames' can miss them:
+    # case 4's r3 asks for 268 rad/s between two frames).
+    peaks = [line.split("│")[-3:-1] for line in done.stdout.splitlines() if "│ r" in line]
+    assert [[f"{v:.3g}", f"{w:.3g}"] for v, w in zip(memory.peak_speed, memory.peak_turn_rate,
+                                                     strict=True)] == [
+        [cell.strip() for cell in row] for row in peaks]
+    assert (memory.peak_turn_rate > np.abs(memory.w).max(axis=0)).any()
 
 
 def test_read_log_equals_the_frames_and_the_logs_own_fields(logged):
@@ -362,6 +369,13 @@ def test_check_takes_a_scenario_a_mapping_and_a_file_without_its_suffix(case4, l
         ec.check(42)
     with pytest.raises(TypeError, match="not int"):
         ec.simulate(42)
+    # The other wrong calls a notebook makes say what to call instead.
+    with pytest.raises(TypeError, match=r"not str: read a file with ec.load_scenario\(path\)"):
+        ec.Scenario("case-4.yaml")
+    with pytest.raises(TypeError, match=r"not dict: build one from sections with ec.Scenario"):
+        ec.load_scenario(sections)
+    with pytest.raises(TypeError, match="not Run"):
+        ec.read_log(logged)
 
 
 def test_a_bad_override_of_a_log_is_said_in_pythons_words_and_the_clis(logged):
@@ -517,3 +531,19 @@ def test_the_events_of_a_run_that_failed_before_its_first_sample_can_be_exported
     assert shown.returncode == 0 and shown.stdout == text
     refused = cli("export", str(log), "-o", "-")  # its robots' table has nothing to hold
     assert refused.returncode == 2 and "holds no samples" in refused.stderr
+
+
+def test_scenarios_and_runs_pickle_for_multiprocessing(case4, logged):
+    import pickle
+
+    sections = ec.Scenario(yaml.safe_load(case4.to_yaml()))
+    for scenario in (case4, sections):
+        again = pickle.loads(pickle.dumps(scenario))
+        assert again.to_dict() == scenario.to_dict() and repr(again) == repr(scenario)
+    for run in (logged, ec.read_log(logged.log)):
+        again = pickle.loads(pickle.dumps(run))
+        same_run(again, run)
+        assert ec.check(again).message == ec.check(run).message
+        stricter = {"criteria.radius": 1e-6}
+        assert ec.check(again, stricter).message == ec.check(run, stricter).message
+        pickle.loads(pickle.dumps(again))  # (and again)

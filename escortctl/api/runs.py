@@ -12,9 +12,10 @@ way for both, as the recorder computes the log's convenience fields
 
 from __future__ import annotations
 
+import functools
 import json
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -68,6 +69,10 @@ class Run:
     engine: str  #: the engine that ran it: numpy | compiled
     events: tuple[Event, ...]  #: what happened, in time order (failures, collisions, ...)
     log: Path | None  #: the log it was read from or written to
+    #: (n,) m/s and rad/s: each robot's largest |v| and |w| asked for over every engine step,
+    #: not only the logged frames (the run summary's peak columns; NaN in a log without them)
+    peak_speed: np.ndarray
+    peak_turn_rate: np.ndarray
     _scenario: Callable[[], Scenario] = field(repr=False)
     _judge: Callable[[Sequence[str]], Judged] = field(repr=False)
 
@@ -195,10 +200,37 @@ class Run:
         return (f"<Run of {counted(n, 'robot')}, {len(self.t)} frames, {self.status}"
                 + (f", log {self.log}" if self.log is not None else "") + ">")
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Its scenario and judgement are functions (closures over a report or a log): a
+        # pickle holds what they give.
+        values = {f.name: getattr(self, f.name) for f in fields(self)
+                  if not f.name.startswith("_")}
+        return (_restored, (values, self.scenario, self._judge(())))
+
     def judged(self, overrides: Overrides | None = None) -> Judged:
         """The run judged against its scenario's criteria (``criteria.*`` ``overrides``
         change them), as ``escortctl check`` judges it."""
         return self._judge(settings(overrides))
+
+
+def given(value: Any) -> Any:
+    """``value`` (what a run's ``_scenario`` gives, as a picklable partial)."""
+    return value
+
+
+def judged_again(judged: Judged, scenario: Scenario, extra: Sequence[str]) -> Judged:
+    """``judged``, or with ``criteria.*`` settings ``extra``, the same samples judged again."""
+    from escortctl.evaluation.judged import Mission, judge
+
+    if not extra:
+        return judged
+    only_criteria(extra)
+    return judge(judged.samples, Mission.of(scenario.with_overrides(list(extra)).problem))
+
+
+def _restored(values: dict[str, Any], scenario: Scenario, judged: Judged) -> Run:
+    return Run(**values, _scenario=functools.partial(given, scenario),
+               _judge=functools.partial(judged_again, judged, scenario))
 
 
 class Frames:
@@ -353,6 +385,9 @@ def read_log(path: str | Path) -> Run:
     """
     from escortctl.log import reader
 
+    if not isinstance(path, str | Path):
+        raise TypeError(f"read_log: expected the path of a log, not {type(path).__name__}"
+                        + (" (a Run is read already)" if isinstance(path, Run) else ""))
     return of_log(reader.read(path))
 
 
@@ -385,7 +420,13 @@ def of_log(log: Log) -> Run:
         np.ones((frames, m), bool) if log.edge_active is None else log.edge_active,
         gap, pair, log.status, log.metadata.get("reason", ""),
         log.metadata.get("engine", ""), tuple(_logged_events(log)), log.path,
+        _peaks(log, "peak_speed"), _peaks(log, "peak_turn_rate"),
         _scenario=scenario, _judge=judge)
+
+
+def _peaks(log: Log, field: str) -> np.ndarray:
+    values = log.peaks(field)
+    return np.full(len(log.ids), np.nan) if values is None else values
 
 
 def _logged_events(log: Log) -> list[Event]:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -138,6 +139,11 @@ class Scenario:
                  allow_assumption_violations: bool = False, **sections: Any) -> None:
         import yaml
 
+        if data is not None and not isinstance(data, Mapping):
+            hint = (": read a file with ec.load_scenario(path)"
+                    if isinstance(data, str | os.PathLike) else "")
+            raise TypeError(f"Scenario: expected a mapping of sections, not "
+                            f"{type(data).__name__}{hint}")
         content = _plain({**(data or {}), **sections})
         source = yaml.safe_dump(content, sort_keys=False, allow_unicode=True).encode()
         self._allow = allow_assumption_violations
@@ -193,6 +199,12 @@ class Scenario:
         """What the command line works on (file, bytes, model, problem, warnings)."""
         return self._loaded
 
+    def __reduce__(self) -> tuple[Any, ...]:
+        # Its compiled problem holds functions made as it compiled: a pickle (for
+        # multiprocessing or joblib) holds what it was made from, and compiles it again.
+        loaded = self._loaded
+        return (_rebuilt, (loaded.source, loaded.file, loaded.overrides, self._allow))
+
     def __repr__(self) -> str:
         more = f", overrides={list(self.overrides)!r}" if self.overrides else ""
         return f"<Scenario {self.name!r} from {self.file}{more}>"
@@ -244,6 +256,11 @@ class Scenario:
         return json.dumps(self.to_dict(), indent=2) + "\n"
 
 
+def _rebuilt(source: bytes, file: str, overrides: Sequence[str], allow: bool) -> Scenario:
+    """A pickled :class:`Scenario` (its warnings were said when it was first made)."""
+    return Scenario._of(_load(source, file, overrides, allow), allow)
+
+
 def _load(source: bytes, file: str, overrides: Sequence[str], allow: bool) -> LoadedScenario:
     from escortctl.scenario import load_bytes
     from escortctl.scenario.loader import PYTHON_WORDING
@@ -287,6 +304,10 @@ def load_scenario(path: str | Path, overrides: Overrides | None = None, *,
     from escortctl.scenario import load
     from escortctl.scenario.loader import PYTHON_WORDING
 
+    if not isinstance(path, str | os.PathLike):
+        hint = ": build one from sections with ec.Scenario(data)" if isinstance(
+            path, Mapping) else ""
+        raise TypeError(f"load_scenario: expected a path, not {type(path).__name__}{hint}")
     allow = allow_assumption_violations
     return Scenario._of(_said(load(path, settings(overrides), allow_assumption_violations=allow,
                                    wording=PYTHON_WORDING), 2), allow)

@@ -13,6 +13,7 @@ member, so that each gets the run it would get alone.
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import math
 import re
@@ -23,13 +24,11 @@ from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
-from escortctl.api.runs import Frames, Run
-from escortctl.api.scenarios import Scenario, load_scenario, only_criteria
+from escortctl.api.runs import Frames, Run, given, judged_again
+from escortctl.api.scenarios import Scenario, load_scenario
 from escortctl.engine import Frame
 
 if TYPE_CHECKING:
-    from escortctl.evaluation.judged import Judged
-    from escortctl.evaluation.samples import Samples
     from escortctl.run import Report
 
 __all__ = ["simulate"]
@@ -183,20 +182,14 @@ def _notice(text: str) -> None:
 
 
 def _outcome(report: Report, scenario: Scenario) -> dict[str, Any]:
-    def judge(extra: Sequence[str]) -> Judged:
-        return report.judged if not extra else _rejudged(report.judged.samples, scenario, extra)
-
     return {"status": report.status, "reason": report.reason, "engine": report.engine,
             "events": tuple(replace(e, member=None) for e in report.events),  # (a Run is one)
-            "log": report.log_path,
-            "_scenario": lambda: scenario, "_judge": judge}
+            "log": report.log_path, "peak_speed": np.array(report.peak_speed, dtype=float),
+            "peak_turn_rate": np.array(report.peak_turn_rate, dtype=float),
+            "_scenario": functools.partial(given, scenario),
+            "_judge": functools.partial(judged_again, report.judged, scenario)}
 
 
-def _rejudged(samples: Samples, scenario: Scenario, extra: Sequence[str]) -> Judged:
-    from escortctl.evaluation.judged import Mission, judge
-
-    only_criteria(extra)
-    return judge(samples, Mission.of(scenario.with_overrides(list(extra)).problem))
 
 
 def _batch_key(scenario: Scenario) -> str:
@@ -256,13 +249,12 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
     for b, member in enumerate(members):
         judged = judge(collector.samples(b, travelled(result, b, problem)), mission)
 
-        def judge_member(extra: Sequence[str], judged: Judged = judged,
-                         member: Scenario = member) -> Judged:
-            return judged if not extra else _rejudged(judged.samples, member, extra)
-
         events = tuple(replace(e, member=None) for e in result.events
                        if e.member is None or e.member == b)  # its own, as if run alone
         runs.append(frames.run(b, status=result.status, reason=result.reason, engine=chosen,
                                events=events, log=None,
-                               _scenario=lambda member=member: member, _judge=judge_member))
+                               peak_speed=np.array(result.peak_speed[b], dtype=float),
+                               peak_turn_rate=np.array(result.peak_turn_rate[b], dtype=float),
+                               _scenario=functools.partial(given, member),
+                               _judge=functools.partial(judged_again, judged, member)))
     return runs
