@@ -400,7 +400,14 @@ def test_sweep_returns_results_csv(tmp_path):
     frame = ec.sweep(tmp_path / "s.yaml", overrides=SHORTER)
     kept = ec.sweep(tmp_path / "s.yaml", tmp_path / "out", overrides=SHORTER,
                     keep_logs="none")
-    pd.testing.assert_frame_equal(frame, pd.read_csv(tmp_path / "out" / "results.csv"))
+    csv = pd.read_csv(tmp_path / "out" / "results.csv")
+    settling = [c for c in csv.columns if c.endswith(".settling_time")]
+    # results.csv's table, each settling time a float: never (as the CSV says) is inf.
+    assert all(frame[c].dtype == float for c in settling)
+    never = np.array([(csv[c] == "never").to_numpy() for c in settling])
+    assert never.any()  # (this short run has some to read)
+    assert np.array_equal(never, np.array([np.isposinf(frame[c]) for c in settling]))
+    pd.testing.assert_frame_equal(frame.drop(columns=settling), csv.drop(columns=settling))
     pd.testing.assert_frame_equal(frame, kept)
     runs = ec.simulate(ec.load_sweep(tmp_path / "s.yaml", SHORTER))
     assert [ec.check(r).passed for r in runs] == frame["passed"].tolist()

@@ -39,7 +39,8 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
     Returns
     -------
     pandas.DataFrame
-        One row per trial, the columns of results.csv (``pandas.read_csv`` of it).
+        One row per trial, the columns of results.csv (``pandas.read_csv`` of it), each
+        ``*.settling_time`` a float column: inf where results.csv says ``never``.
 
     Raises
     ------
@@ -69,12 +70,23 @@ def sweep(path: str | Path, folder: str | Path | None = None, *,
                               plots=plots, on_notice=_notice)
         if outcome.interrupted:
             raise KeyboardInterrupt
-        return pd.read_csv(where / results.RESULTS)
+        return _typed(pd.read_csv(where / results.RESULTS))
 
     if folder is not None:
         return into(Path(folder), keep_logs or "failed", True)
     with tempfile.TemporaryDirectory(prefix="escortctl-sweep-") as where:
         return into(Path(where), keep_logs or "none", False)
+
+
+def _typed(frame: Any) -> Any:
+    """results.csv's table with each settling time a number: ``never`` (the error was outside
+    its tolerance at the end) is inf, so that the column is a float one (NaN: not judged)."""
+    from pandas.api.types import is_numeric_dtype
+
+    for column in frame.columns:
+        if column.endswith(".settling_time") and not is_numeric_dtype(frame[column]):
+            frame[column] = frame[column].replace("never", "inf").astype(float)
+    return frame
 
 
 def load_sweep(path: str | Path, overrides: Overrides | None = None, *,
