@@ -34,8 +34,7 @@ from escortctl.scenario import LoadedScenario
 #: Where a run's log goes when no destination is given: runs/<scenario name>.mcap.
 LOG_FOLDER = Path("runs")
 #: Most work a run (or a sweep) may be without ``--max-work``, in robot-steps (:func:`work`):
-#: about 17 minutes on the compiled engine (10 million robot-steps per second), an hour on
-#: numpy.
+#: about 17 minutes on the compiled engine (10 M robot-steps per second), an hour on numpy.
 MAX_WORK = 1e10
 #: A step costs at least what this many robots do (the per-step overhead of either engine):
 #: 2e9 steps of 3 robots are hours of work, not 6e9 robot-steps' worth of seconds.
@@ -254,8 +253,9 @@ def prepare_log(loaded: LoadedScenario, output: Path | None, max_size: str = "2G
             raise RefusedError(f"{destination.parent}: cannot create the log directory: "
                                f"{exc.strerror or exc}") from None
     elif not destination.parent.is_dir():
-        problem = "is not a directory" if destination.parent.exists() else "does not exist"
-        raise RefusedError(f"{destination}: {destination.parent} {problem}")
+        raise RefusedError(f"{destination}: {destination.parent} " + (
+            "is not a directory" if destination.parent.exists() else
+            "does not exist (create it first: only runs/, the default, is made)"))
     if destination.is_dir():
         raise RefusedError(f"{destination}: is a directory; give a file name such as run.mcap")
     refuse_special(destination)

@@ -177,7 +177,7 @@ def test_run_command(tmp_path):
     bad = cli("run", str(scenario), "--set", "control.k1=-1", cwd=tmp_path)
     assert bad.returncode == 1 and "control.k1: must be > 0" in bad.stderr
     missing = cli("run", str(scenario), "-o", str(tmp_path / "nope" / "x.mcap"))
-    assert missing.returncode == 1 and "nope does not exist" in missing.stderr
+    assert missing.returncode == 1 and "nope does not exist (create it first" in missing.stderr
     assert "Traceback" not in bad.stderr + missing.stderr
     failed = cli("run", str(scenario), "--set", "control.k1=1e300",
                  "-o", str(tmp_path / "failed.mcap"))
