@@ -25,7 +25,7 @@ from escortctl import files, interrupts
 from escortctl.engine import Event, Frame, Result, choose_engine, plain, simulate
 from escortctl.evaluation.judged import Judged, Mission, judge
 from escortctl.evaluation.measures import Measures, Verdict
-from escortctl.evaluation.samples import Collector, Samples, travelled
+from escortctl.evaluation.samples import Collector, Samples, every_step
 from escortctl.log.destination import estimated_size
 from escortctl.log.writer import Recorder
 from escortctl.problem import Problem
@@ -488,7 +488,7 @@ def run(loaded: LoadedScenario, log_path: Path | None, *,
     wall = time.perf_counter() - start
     if result.status == "interrupted" and interrupts.received_sigterm():
         result = dataclasses.replace(result, reason=interrupts.SIGTERM_REASON)
-    judged = judge(collector.samples(0, travelled(result, 0, problem)), Mission.of(problem))
+    judged = judge(collector.samples(0, every_step(result, 0, problem)), Mission.of(problem))
     if recorder is not None:
         recorder.finish(result, judged, chosen)
     return Report(loaded.file, problem, log_path, result.status, result.reason, result.steps,

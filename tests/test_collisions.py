@@ -195,7 +195,7 @@ def test_a_lone_robot_has_no_separation_in_its_log(tmp_path):
     assert np.isinf(result.min_gap).all()
 
 
-def test_the_run_summary_names_the_closest_pass_of_case_4_even_without_a_floor():
+def test_the_run_summary_names_the_closest_pass_of_case_4_even_without_a_floor(tmp_path):
     # The observation: the paper's own case 4 has r2 and r3 pass 0.21 m apart at about
     # t = 0.65 s; real robots of 0.2 m radius would have collided there.
     from escortctl.reports.summary import verdict_lines
@@ -208,6 +208,16 @@ def test_the_run_summary_names_the_closest_pass_of_case_4_even_without_a_floor()
     assert report.separation.time == pytest.approx(0.645, abs=0.01)
     line = next(x for x in verdict_lines(report) if "separation" in x)
     assert line.startswith("-     separation: closest 0.214 m (r2-r3 at t = 0.645 s, every step)")
+    # A floor's verdict on the run's closest pair gives that step's time, from the run and
+    # from its log alike (it gave the time of the frame after it, 0.66 s).
+    floored = scenario.load(ROOT / "scenarios" / "paper" / "case-4.yaml",
+                            ["simulation.duration=1", "criteria.after=0.5",
+                             "criteria.separation=0.3"])
+    log = tmp_path / "c4.mcap"
+    judged = runner.run(floored, log).judged
+    for verdicts in (judged.verdicts, reader.read(log).judged().judged.verdicts):
+        times = {v.subject: v.time for v in verdicts if v.criterion == "separation"}
+        assert times["r2"] == times["r3"] == report.separation.time
     floor = scenario.load(ROOT / "scenarios" / "paper" / "case-4.yaml",
                           ["simulation.duration=1", "criteria.after=0.5", "team.radius=0.2"])
     report = runner.run(floor, None)

@@ -63,7 +63,8 @@ def test_destinations(case4, tmp_path):
     (tmp_path / "link.mcap").symlink_to(tmp_path / "real.mcap")
     for output, message in [
             (tmp_path / "nope" / "x.mcap", f"{tmp_path}/nope/x.mcap: {tmp_path}/nope does not "
-                                           "exist"),
+                                           "exist (create it first: only runs/, the default, "
+                                           "is made)"),
             (tmp_path / "file" / "x.mcap", f"{tmp_path}/file/x.mcap: {tmp_path}/file is not a "
                                            "directory"),
             (tmp_path, f"{tmp_path}: is a directory; give a file name such as run.mcap"),

@@ -219,7 +219,7 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
     from escortctl.engine import simulate as engine_simulate
     from escortctl.engine.bodies import LISTED_CONTACTS
     from escortctl.evaluation.judged import Mission, judge
-    from escortctl.evaluation.samples import Collector, travelled
+    from escortctl.evaluation.samples import Collector, every_step
 
     problem = members[0].problem
     running.check_work(members[0].file, problem, max_work, len(members))
@@ -247,7 +247,7 @@ def _batch(members: list[Scenario], engine: str, max_work: float) -> list[Run]:
     mission = Mission.of(problem)
     runs = []
     for b, member in enumerate(members):
-        judged = judge(collector.samples(b, travelled(result, b, problem)), mission)
+        judged = judge(collector.samples(b, every_step(result, b, problem)), mission)
 
         events = tuple(replace(e, member=None) for e in result.events
                        if e.member is None or e.member == b)  # its own, as if run alone

@@ -176,6 +176,7 @@ def verdicts(measures: Measures, tolerances: Tolerances, robots: Sequence[str],
         partners = criterion.partner(measures) if criterion.partner is not None else None
         rows = np.flatnonzero(window)[worst_at]
         judged = counted[window].any(axis=0)  # (once: per subject it was O(frames x m^2))
+        exact = _exact_times(measures.samples, rows, -worst) if partners is not None else {}
         for k, subject in enumerate(subjects):
             if not judged[k]:
                 continue  # the robot or edge left the team before `after`: not judged
@@ -183,8 +184,20 @@ def verdicts(measures: Measures, tolerances: Tolerances, robots: Sequence[str],
             out.append(Verdict(name, subject, float(-worst[k] if at_least else worst[k]),
                                float(values[-1, k]),
                                None if np.isnan(settle[k]) else float(settle[k]), tolerance,
-                               at_least, criterion.whole_run, float(times[k]), partner))
+                               at_least, criterion.whole_run, exact.get(k, float(times[k])),
+                               partner))
     return out
+
+
+def _exact_times(samples: Samples, rows: np.ndarray, closest: np.ndarray) -> dict[int, float]:
+    """The robots whose closest is the run's smallest gap, held by a sample's interval: the
+    step it was reached at (:attr:`Samples.closest_time`), not the sample's time."""
+    gaps, time = samples.min_gap, samples.closest_time
+    if gaps is None or time is None or not np.isfinite(gaps).any():
+        return {}
+    smallest = np.nanmin(gaps)
+    return {int(k): time for k in np.flatnonzero((closest == smallest)
+                                                  & (gaps[rows] == smallest))}
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -45,6 +45,9 @@ class Samples:
     #: is measured at the steps, and a pass between two of them can come closer by up to this
     #: (None: not known, e.g. an older log).
     step_travel: float | None = None
+    #: The exact time (s) of the run's smallest gap, the step it was first reached at (the
+    #: samples hold the gap, at the end of its interval; None: not known).
+    closest_time: float | None = None
 
     @cached_property
     def _separation(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -103,9 +106,9 @@ class Collector:
                             _rows(frame.min_gap_pair, self.members),
                             frame.v[: self.members].copy(), np.array(frame.target_velocity)))
 
-    def samples(self, member: int = 0, travel: float | None = None) -> Samples:
-        """The samples of batch member ``member``, which moved at most ``travel`` (m) in one
-        step (:attr:`Samples.step_travel`)."""
+    def samples(self, member: int = 0, steps: EveryStep | None = None) -> Samples:
+        """The samples of batch member ``member``, with what the engine measured of it at
+        every step (:func:`every_step`)."""
         if not self.frames:
             return Samples.empty(self.n)
         (t, pose, estimate, target, active, delta, edge_active, gap, pair, v,
@@ -118,7 +121,8 @@ class Collector:
                        np.array([g[member] for g in gap]) if measured else None,
                        np.array([p[member] for p in pair]).reshape(-1, 2) if measured else None,
                        self.body_radius, np.array([row[member] for row in v]),
-                       np.array(target_velocity, dtype=float), travel)
+                       np.array(target_velocity, dtype=float),
+                       *(steps if steps is not None else (None, None)))
 
 
 def step_travel(peak_speed: np.ndarray, v_max: float, dt: float) -> float:
@@ -134,9 +138,20 @@ def step_travel(peak_speed: np.ndarray, v_max: float, dt: float) -> float:
     return float(np.minimum(np.max(peak_speed), v_max) * dt)
 
 
-def travelled(result: Result, member: int, problem: Problem) -> float:
-    """:func:`step_travel` of batch member ``member`` of a run's ``result``."""
-    return step_travel(result.peak_speed[member], problem.imperfections.v_max, problem.dt)
+class EveryStep(NamedTuple):
+    """What the engine measured at every step that the samples need: :attr:`Samples.step_travel`
+    and :attr:`Samples.closest_time`."""
+
+    step_travel: float | None
+    closest_time: float | None
+
+
+def every_step(result: Result, member: int, problem: Problem) -> EveryStep:
+    """The :class:`EveryStep` of batch member ``member`` of a run's ``result``."""
+    time = None if result.min_gap_time is None else float(result.min_gap_time[member])
+    return EveryStep(step_travel(result.peak_speed[member], problem.imperfections.v_max,
+                                 problem.dt), time if time is not None and np.isfinite(time)
+                     else None)
 
 
 def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:

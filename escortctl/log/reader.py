@@ -170,10 +170,12 @@ class Log:
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
                           problem.tolerances, problem.body_radius, problem.gains.bearings)
-        speeds = self.peaks()
-        samples = dataclasses.replace(self.samples(problem.body_radius), step_travel=(
-            None if speeds is None else step_travel(speeds, problem.imperfections.v_max,
-                                                    problem.dt)))
+        speeds, time = self.peaks(), self.separation.get("time")
+        samples = dataclasses.replace(
+            self.samples(problem.body_radius),
+            step_travel=None if speeds is None else step_travel(
+                speeds, problem.imperfections.v_max, problem.dt),
+            closest_time=float(time) if isinstance(time, int | float) else None)
         return JudgedLog(self, judge(samples, mission))
 
 

@@ -305,7 +305,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
     import escortctl.run
     from escortctl import engine
     from escortctl.evaluation.judged import Mission, judge
-    from escortctl.evaluation.samples import Collector, travelled
+    from escortctl.evaluation.samples import Collector, every_step
     from escortctl.scenario import loader
 
     first = job.trials[0]
@@ -339,7 +339,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
         if not collector.frames:
             rows.append(_row(job, trial, result.status, error=result.reason))
             continue
-        judged = judge(collector.samples(b, travelled(result, b, problem)), mission)
+        judged = judge(collector.samples(b, every_step(result, b, problem)), mission)
         rows.append(_row(job, trial, result.status, judged=judged,
                          peak_speed=float(result.peak_speed[b].max()),
                          peak_turn=float(result.peak_turn_rate[b].max()),
