@@ -239,11 +239,21 @@ def test_check_says_the_runs_warnings_and_not_its_failure_twice(tmp_path):
     text = cli("check", log).stdout.splitlines()
     warned = [line for line in text if line.startswith("   WARNING ")]
     assert len(warned) == 1 and "robot r3 turned up to 8.44 rad in one step" in warned[0]
+    # Its criteria (all met over 20 s) are of the step's aliased motion: no pass, said last.
+    assert text[-2].startswith(f"FAIL {log}: ") and "; step too coarse: a robot turned up to " \
+        "8.44 rad in one step, more than half a turn, which the fixed step cannot" in text[-2]
     report = json.loads(cli("check", log, "--json").stdout)
     assert report["targets"][0]["warnings"] == [warned[0].removeprefix("   WARNING ")]
     cli("check", log, "--junit", tmp_path / "report.xml")  # and in JUnit, the suite's stderr
     (suite,) = ET.parse(tmp_path / "report.xml").getroot().findall("testsuite")
     assert suite.find("system-err").text == warned[0].removeprefix("   ")
+    # What fails it beside the verdicts is a case of its own, and in --json's problems.
+    (coarse,) = [c for c in suite.findall("testcase") if c.get("name") == "step too coarse"]
+    assert coarse.find("failure").get("type") == "target"
+    assert int(suite.get("failures")) == 1 + sum(
+        c.find("failure") is not None and c.find("failure").get("type") == "criterion"
+        for c in suite.findall("testcase"))
+    assert [p.split(":")[0] for p in report["targets"][0]["problems"]] == ["step too coarse"]
     assert json.loads(cli("check", PAPER / "case-4.yaml", "--no-log", "--json", "--set",
                           "simulation.duration=2", "--set", "criteria.after=1").stdout
                       )["targets"][0]["warnings"] == []

@@ -483,6 +483,8 @@ def test_a_sweep_says_when_its_trials_turned_more_than_half_a_turn_a_step(tmp_pa
     assert "warning: 3 of 3 trials turned a robot more than half a turn in one step" in (
         coarse.stderr), coarse.stderr
     assert "**3 of 3 trials turned a robot" in (tmp_path / "a" / "summary.md").read_text()
+    with open(tmp_path / "a" / "results.csv", newline="") as handle:  # (and none passes)
+        assert [row["passed"] for row in csv.DictReader(handle)] == ["false"] * 3
     spec = sweep.load(path)  # (the bundled 1 ms: the first row; the summary of none: below)
     assert "half a turn" not in sweepreport.summary(spec, [])
     rows = [{"peak_turn_rate": "400", "simulation.dt": "0.001"},

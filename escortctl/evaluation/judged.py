@@ -28,6 +28,7 @@ from escortctl.evaluation.measures import (
     windings,
 )
 from escortctl.evaluation.samples import Samples
+from escortctl.method.unicycle import HALF_TURN
 from escortctl.problem import Problem, Tolerances
 
 
@@ -93,10 +94,24 @@ class Judged:
 
     @property
     def passed(self) -> bool:
-        """Every criterion met, and no robots on one point at the end: robots that a twisted
-        state put on one point collided, though points have no body to measure it by."""
-        return not self.unmeasured and not self.collocated and all(v.passed
-                                                                    for v in self.verdicts)
+        """Every criterion met, no robots on one point at the end (robots that a twisted state
+        put on one point collided, though points have no body to measure it by), and a
+        motion the step resolved (:meth:`unresolved`)."""
+        return (not self.unmeasured and not self.collocated and not self.unresolved()
+                and all(v.passed for v in self.verdicts))
+
+    def unresolved(self) -> list[str]:
+        """Why the run's motion is the fixed step's, not the robots' (a robot turned more than
+        half a turn in one step: the law sees the heading only between steps, so its
+        criteria, met or not, are of an aliased motion; method.md#one-step): a line, or
+        none."""
+        turn = self.samples.step_turn
+        if turn is None or not turn > HALF_TURN:
+            return []
+        return [f"step too coarse: a robot turned up to {turn:.3g} rad in one step, more "
+                "than half a turn, "
+                "which the fixed step cannot resolve, so the motion judged is the step's, not "
+                "the robots': lower simulation.dt, or set actuators.w_max below pi / dt"]
 
     def settling(self, criterion: str) -> float | None:
         """The latest settling time of ``criterion`` over its robots or edges (None: never, or

@@ -48,6 +48,9 @@ class Samples:
     #: The exact time (s) of the run's smallest gap, the step it was first reached at (the
     #: samples hold the gap, at the end of its interval; None: not known).
     closest_time: float | None = None
+    #: The largest turn a robot made in one step (rad, |w| dt as applied): above half a turn
+    #: the fixed step cannot resolve the motion (method.md#one-step; None: not known).
+    step_turn: float | None = None
 
     @cached_property
     def _separation(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -122,7 +125,7 @@ class Collector:
                        np.array([p[member] for p in pair]).reshape(-1, 2) if measured else None,
                        self.body_radius, np.array([row[member] for row in v]),
                        np.array(target_velocity, dtype=float),
-                       *(steps if steps is not None else (None, None)))
+                       *(steps if steps is not None else (None, None, None)))
 
 
 def step_travel(peak_speed: np.ndarray, v_max: float, dt: float) -> float:
@@ -144,14 +147,24 @@ class EveryStep(NamedTuple):
 
     step_travel: float | None
     closest_time: float | None
+    step_turn: float | None
 
 
 def every_step(result: Result, member: int, problem: Problem) -> EveryStep:
     """The :class:`EveryStep` of batch member ``member`` of a run's ``result``."""
     time = None if result.min_gap_time is None else float(result.min_gap_time[member])
-    return EveryStep(step_travel(result.peak_speed[member], problem.imperfections.v_max,
-                                 problem.dt), time if time is not None and np.isfinite(time)
-                     else None)
+    limits = problem.imperfections
+    return EveryStep(step_travel(result.peak_speed[member], limits.v_max, problem.dt),
+                     time if time is not None and np.isfinite(time) else None,
+                     step_turn(result.peak_turn_rate[member], limits.w_max, problem.dt))
+
+
+def step_turn(peak_turn_rate: np.ndarray, w_max: float, dt: float) -> float:
+    """The largest turn any robot made in one step (rad): its largest |w| asked for, clipped to
+    ``w_max`` as applied, times ``dt``."""
+    if peak_turn_rate.size == 0:
+        return 0.0
+    return float(np.minimum(np.max(peak_turn_rate), w_max) * dt)
 
 
 def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:

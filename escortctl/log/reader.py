@@ -164,18 +164,21 @@ class Log:
         """The log judged against its scenario (with ``extra`` settings, e.g. other
         ``criteria.*``; see :meth:`loaded`), on the team and graph it recorded."""
         from escortctl.evaluation.judged import Mission, judge
-        from escortctl.evaluation.samples import step_travel
+        from escortctl.evaluation.samples import step_travel, step_turn
 
         problem = self.loaded(extra, wording).problem
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
                           problem.tolerances, problem.body_radius, problem.gains.bearings)
         speeds, time = self.peaks(), self.separation.get("time")
+        turns = self.peaks("peak_turn_rate")
         samples = dataclasses.replace(
             self.samples(problem.body_radius),
             step_travel=None if speeds is None else step_travel(
                 speeds, problem.imperfections.v_max, problem.dt),
-            closest_time=float(time) if isinstance(time, int | float) else None)
+            closest_time=float(time) if isinstance(time, int | float) else None,
+            step_turn=None if turns is None else step_turn(
+                turns, problem.imperfections.w_max, problem.dt))
         return JudgedLog(self, judge(samples, mission))
 
 

@@ -57,6 +57,10 @@ class TargetResult:
     #: The run's warning events but the failure the message gives ('t = ... s: message'): a
     #: collision, a disconnected graph, a turn the step cannot resolve.
     warnings: list[str] = field(default_factory=list)
+    #: What fails the target beside its verdicts and its run's status, a line each: criteria
+    #: that cannot be verified or have nothing left to judge, robots on one point, a motion
+    #: the step did not resolve.
+    problems: list[str] = field(default_factory=list)
 
     @property
     def failures(self) -> list[Verdict]:
@@ -156,7 +160,8 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
                 continue
             problems.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
     problems += [f"{', '.join(names)}: {why}" for why, names in unverified.items()]
-    problems += collocated_lines(judged.collocated)  # (they collided: no pass)
+    physical = collocated_lines(judged.collocated) + judged.unresolved()
+    result.problems = [*problems, *physical]
     if status != "completed":
         problems.append(f"the run was {status}" if status == "interrupted" else
                         f"the run {status}" + (f" ({reason})" if reason else ""))
@@ -175,6 +180,7 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
                   for v in shown)
     if len(named) > 3:
         problems.append(f"and {len(failures) - len(shown) - doubled} more")
+    problems += physical  # (said after the failures the count is of)
     if problems:
         result.outcome = FAIL
         both = " (a pair too close fails both its robots)" if doubled else ""
@@ -416,6 +422,7 @@ def to_json(results: Sequence[TargetResult]) -> dict[str, Any]:
             "collocated": r.collocated,
             "not_judged": r.not_judged,
             "warnings": r.warnings,
+            "problems": r.problems,
         } for r in results],
     }
 
@@ -462,14 +469,18 @@ def junit_xml(results: Sequence[TargetResult]) -> str:
                     ET.SubElement(case, "failure", message=text, type="criterion").text = text
                     failed += 1
                 cases += 1
-            for line in r.regressions:
-                case = ET.SubElement(suite, "testcase", name=f"baseline {line.split(':')[0]}",
-                                     classname=r.scenario or r.target)
-                ET.SubElement(case, "failure", message=line, type="regression").text = line
-                cases += 1
-                failed += 1
+            for kind, lines in (("regression", r.regressions), ("target", r.problems)):
+                for line in lines:
+                    head = line.split(":")[0]
+                    case = ET.SubElement(suite, "testcase", classname=r.scenario or r.target,
+                                         name=f"baseline {head}" if kind == "regression"
+                                         else head)
+                    ET.SubElement(case, "failure", message=line, type=kind).text = line
+                    cases += 1
+                    failed += 1
             suite.set("failures", str(sum(1 for v in r.verdicts if not v.passed)
-                                      + (r.run_status != "completed") + len(r.regressions)))
+                                      + (r.run_status != "completed") + len(r.regressions)
+                                      + len(r.problems)))
             suite.set("errors", "0")
             if r.warnings:  # (the suite's own output: JUnit viewers show it beside the cases)
                 ET.SubElement(suite, "system-err").text = "\n".join(
