@@ -85,6 +85,12 @@ def test_sweep_file_structure_and_base_errors(tmp_path):
     path = write(tmp_path, f"base: {CASE4}\ntrials: 0\n")
     with pytest.raises(ScenarioError, match=r"sweep.yaml:2:9: trials: must be >= 1"):
         sweep.load(path)
+    # A scenario given for a sweep is said to be one (it was a dozen unknown keys).
+    with pytest.raises(ScenarioError) as given:
+        sweep.load(CASE4)
+    (issue,) = given.value.issues
+    assert issue.message.startswith("this is a scenario, not a sweep file: a sweep names its "
+                                    "scenario (base: FILE)")
 
 
 def test_draws_depend_only_on_the_file_and_the_trial(tmp_path):

@@ -161,6 +161,12 @@ def load(path: str | Path, overrides: Sequence[str] = ()) -> Sweep:
     if len(raw) > yamlio.MAX_FILE_BYTES:
         raise ScenarioError([Issue((), "the file is too large to be a sweep file", file)])
     doc = yamlio.parse(yamlio.decode(raw, file), file)
+    if isinstance(doc.data, dict) and "base" not in doc.data and {"robots", "mission"} & set(
+            doc.data):
+        raise ScenarioError([doc.issue((), "this is a scenario, not a sweep file: a sweep "
+                                       "names its scenario (base: FILE), its trials and what "
+                                       "they vary (docs/sweeps.md); run a scenario with "
+                                       "escortctl run")])
     try:
         spec = SweepFile.model_validate(doc.data)
     except ValidationError as exc:
