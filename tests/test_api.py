@@ -382,8 +382,10 @@ def test_a_bad_override_of_a_log_is_said_in_pythons_words_and_the_clis(logged):
     path = logged.log
     said = ec.check(path, {"criteria.radus": 1})
     assert said.outcome == checking.ERROR and said.message.endswith("(set by the overrides)")
+    of_run = ec.check(ec.read_log(path), {"criteria.radus": 1})  # (the same on its Run)
+    assert (of_run.outcome, of_run.message) == (said.outcome, said.message)
     with pytest.raises(ec.ScenarioError, match=r"radus.*\(set by the overrides\)$"):
-        ec.check(ec.read_log(path), {"criteria.radus": 1})  # (was a LogError, --set's words)
+        ec.read_log(path).judged({"criteria.radus": 1})  # (was a LogError, --set's words)
     result = cli("check", str(path), "--set", "criteria.radus=1")
     assert result.returncode == 2 and "(set with --set)" in result.stdout + result.stderr
     # Assumption 3 is said with the argument check takes.

@@ -4,6 +4,7 @@ log, in check (text, JSON, JUnit), in the scene, in a sweep, and the clearances 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import re
 import shutil
@@ -18,7 +19,8 @@ from mcap.reader import make_reader
 
 from escortctl import engine, scenario
 from escortctl import run as runner
-from escortctl.evaluation.samples import clearance
+from escortctl.evaluation.judged import Mission, judge
+from escortctl.evaluation.samples import Samples, clearance
 from escortctl.log import reader
 from escortctl.method import separation
 from escortctl.sweep import run as sweeprun
@@ -304,3 +306,25 @@ def test_a_pass_between_two_steps_is_within_half_the_pairs_travel_of_the_steps(v
     closest = np.hypot(*(d0 + s * (d1 - d0)).T).min()
     travel = max(np.hypot(*(a1 - a0)), np.hypot(*(b1 - b0)))
     assert closest >= min(np.hypot(*d0), np.hypot(*d1)) - travel - 1e-9
+
+
+def test_the_engines_closest_pass_holds_where_the_samples_stop_before_it():
+    # Found by a review: a run stopped (SIGTERM, a failure) after its closest pass and before
+    # the next sample had that pass in the engine's record only; its verdict read the samples'
+    # larger gap (a floor between the two passed), and the exact time went to another gap.
+    loaded = scenario.load(ROOT / "scenarios" / "paper" / "case-4.yaml",
+                           ["simulation.duration=1", "criteria.after=0.5",
+                            "criteria.separation=0.3"])
+    report = runner.run(loaded, None)
+    samples = report.judged.samples
+    assert samples.closest_pair == (1, 2) and samples.closest_time == pytest.approx(0.645)
+    frames = int(np.searchsorted(samples.t, 0.6))  # (stopped at 0.62 s: before the pass)
+    cut = {f.name: value[:frames] if isinstance(value, np.ndarray) and f.name != "body_radius"
+           and value.shape[:1] == (samples.t.size,) else value
+           for f in dataclasses.fields(samples) for value in [getattr(samples, f.name)]}
+    early = judge(Samples(**cut), Mission.of(loaded.problem))
+    by = {v.subject: v for v in early.verdicts if v.criterion == "separation"}
+    for robot, other in (("r2", "r3"), ("r3", "r2")):
+        assert by[robot].worst == samples.closest_gap and by[robot].partner == other
+        assert by[robot].time == samples.closest_time and not by[robot].passed
+    assert by["r1"].worst > samples.closest_gap  # (the others keep their own)

@@ -286,3 +286,20 @@ def test_the_angular_velocity_judged_is_the_robots_rate_at_each_sample_at_any_lo
 
     r = ec.simulate(ec.load_scenario(noisy, [*SHORT, "simulation.log_rate=50"]))
     np.testing.assert_allclose(np.abs(r.bearing_rate - w_d), e50, rtol=0, atol=1e-12)
+
+
+def test_a_criterion_with_nothing_left_to_judge_fails_the_run_everywhere(tmp_path):
+    # Found by a review: check failed it ("spacing: no robot or edge is left to judge") while
+    # Judged.passed, and so a sweep's row and the Python API, said it passed.
+    dropout = PAPER.parent / "robustness" / "dropout.yaml"
+    settings = ["simulation.duration=3", "criteria.after=2", "criteria.radius=10",
+                "criteria.angular_velocity=100", "criteria.spacing=3",
+                "criteria.estimation=10", "failures=[{robot: r2, at: 1.0}, {robot: r3, at: 1.0}]"]
+    log = tmp_path / "drop.mcap"
+    report = run.run(scenario.load(dropout, settings), log)
+    line = "spacing: no robot or edge is left to judge after 2 s"
+    assert not report.judged.passed and report.judged.problems() == [line]
+    assert not reader.read(log).judged().judged.passed
+    result = check.check_log(log)
+    assert result.outcome == check.FAIL and result.message.endswith(line)
+    assert "FAIL  " + line in summary.verdict_lines(report)

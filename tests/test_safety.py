@@ -139,7 +139,7 @@ def test_a_twisted_complete_graph_names_the_robots_it_put_on_one_point(tmp_path)
     path.write_text(K5)
     done = cli("run", "-q", str(path), "-o", str(log))
     line = "robots on the same point at the end (they collided): r1 = r2; r3 = r5"
-    assert f"TWISTED  {line}" in done.stdout
+    assert f"FAIL  {line}" in done.stdout  # (they collided: the run fails)
     checked = cli("check", str(log))
     assert checked.returncode == 1 and f"TWISTED {line}" in checked.stdout
     (target,) = json.loads(cli("check", "--json", str(log)).stdout)["targets"]

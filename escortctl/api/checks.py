@@ -41,8 +41,9 @@ def check(target: Run | Scenario | Mapping[str, Any] | str | Path,
     CheckResult
         ``.passed``, ``.outcome`` (pass, fail or error: an invalid scenario or override, an
         unreadable log), ``.message`` (the line ``check`` prints), ``.verdicts`` (one per
-        criterion and robot or edge), and ``.twists`` and ``.collocated`` (the lines
-        ``check`` prints of twisted states and of robots on the same point).
+        criterion and robot or edge), ``.problems`` (what fails it beside its verdicts, a line
+        each), ``.twists`` (the twisted cycles, a line each) and ``.collocated`` (the robots
+        on one point at the end, a list of ids per point).
 
     Raises
     ------
@@ -53,18 +54,21 @@ def check(target: Run | Scenario | Mapping[str, Any] | str | Path,
     """
     from escortctl import run as running
     from escortctl.reports import check as checking
+    from escortctl.scenario.errors import ScenarioError
     from escortctl.scenario.loader import PYTHON_WORDING
 
     extra = settings(overrides)
     if isinstance(target, Run):
         only_criteria(extra)
         name = str(target.log) if target.log is not None else target.name
-        return checking.judged_result(name, target.judged(extra), target.status,
-                                      target.reason, target.log,
+        try:
+            judged = target.judged(extra)
+        except ScenarioError as exc:  # (an invalid criteria.* value: as for a log's path)
+            return TargetResult(name, checking.ERROR, "; ".join(map(str, exc.issues[:3])))
+        return checking.judged_result(name, judged, target.status, target.reason, target.log,
                                       checking.warning_lines(target.events))
     if isinstance(target, Scenario | Mapping):
         from escortctl.api.simulation import simulate
-        from escortctl.scenario.errors import ScenarioError
 
         name = target.file if isinstance(target, Scenario) else PYTHON
         try:

@@ -160,14 +160,10 @@ class Run:
 
     @property
     def samples(self) -> Samples:
-        """The raw samples the run is judged on (:mod:`escortctl.evaluation`)."""
-        from escortctl.evaluation.samples import Samples
-
-        gap = None if np.isnan(self.min_separation).all() else self.min_separation
-        return Samples(self.t, self.pose, self.estimate, self.target, self.active,
-                       self.edge_delta, self.edge_active, gap,
-                       None if gap is None else self.min_separation_pair, self.body_radius,
-                       self.v, self.target_velocity)
+        """The raw samples the run is judged on (:mod:`escortctl.evaluation`), with what the
+        engine measured at every step (the closest pass, the farthest and largest move of a
+        step): those of :meth:`judged`."""
+        return self._judge(()).samples
 
     # ------------------------------------------------------------------------------ tables
 

@@ -17,7 +17,7 @@ import functools
 import json
 import math
 import re
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, overload
@@ -126,10 +126,10 @@ def simulate(scenario: Scenario | Mapping[str, Any] | str | Path
                 raise TypeError("log: give one path for one scenario")
             return _one(_scenario(scenario), None if log is None else Path(log), engine,
                         on_progress, max_log_size, limit)
-        if not isinstance(scenario, Sequence):
+        if not isinstance(scenario, Iterable):
             raise TypeError(f"simulate: expected a Scenario, a mapping, a path or a sequence "
                             f"of them, not {type(scenario).__name__}")
-        batch = [_scenario(s) for s in scenario]
+        batch = [_scenario(s) for s in scenario]  # (a generator too)
         if log is not None:
             paths = [log] if isinstance(log, str | Path) else list(log)
             if len(paths) != len(batch):

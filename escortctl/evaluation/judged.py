@@ -94,11 +94,36 @@ class Judged:
 
     @property
     def passed(self) -> bool:
-        """Every criterion met, no robots on one point at the end (robots that a twisted state
-        put on one point collided, though points have no body to measure it by), and a
-        motion the step resolved (:meth:`unresolved`)."""
-        return (not self.unmeasured and not self.collocated and not self.unresolved()
-                and all(v.passed for v in self.verdicts))
+        """Every criterion met, and nothing else that fails a run (:meth:`problems`)."""
+        return not self.problems() and all(v.passed for v in self.verdicts)
+
+    def problems(self) -> list[str]:
+        """What fails the run beside its verdicts, a line each: :meth:`criterion_problems`,
+        then :meth:`physical_problems`."""
+        return self.criterion_problems() + self.physical_problems()
+
+    def criterion_problems(self) -> list[str]:
+        """A criterion with a tolerance and no verdict that is not said not to apply: one with
+        no robot or edge left to judge after ``after`` (all failed before it), and those
+        that cannot be verified (:attr:`unmeasured`, named together by reason). A run with
+        no samples has only its status to say."""
+        after = self.mission.tolerances.after
+        left, unverified = [], {}
+        for criterion in criteria.CRITERIA:
+            if self.mission.tolerances.get(criterion) is None or (
+                    criterion in self.by_criterion or criterion in self.not_judged):
+                continue
+            if criterion in self.unmeasured:
+                unverified.setdefault(self.unmeasured[criterion], []).append(criterion)
+            elif self.samples.t.size:
+                left.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
+        return left + [f"{', '.join(names)}: {why}" for why, names in unverified.items()]
+
+    def physical_problems(self) -> list[str]:
+        """What real robots could not have done, a line each: robots on one point at the end
+        (a twisted state's: they collided, though points have no body to measure it by),
+        and a motion the step did not resolve (:meth:`unresolved`)."""
+        return collocated_lines(self.collocated) + self.unresolved()
 
     def unresolved(self) -> list[str]:
         """Why the run's motion is the fixed step's, not the robots' (a robot turned more than

@@ -176,28 +176,33 @@ def verdicts(measures: Measures, tolerances: Tolerances, robots: Sequence[str],
         partners = criterion.partner(measures) if criterion.partner is not None else None
         rows = np.flatnonzero(window)[worst_at]
         judged = counted[window].any(axis=0)  # (once: per subject it was O(frames x m^2))
-        exact = _exact_times(measures.samples, rows, -worst) if partners is not None else {}
+        worst = -worst if at_least else worst
+        named = ([""] * len(subjects) if partners is None else
+                 [robots[int(partners[rows[k], k])] for k in range(len(subjects))])
+        if partners is not None and criterion.whole_run:
+            worst, times = worst.copy(), times.astype(float)
+            _closest_pass(measures.samples, worst, times, named, robots)
         for k, subject in enumerate(subjects):
             if not judged[k]:
                 continue  # the robot or edge left the team before `after`: not judged
-            partner = "" if partners is None else robots[int(partners[rows[k], k])]
-            out.append(Verdict(name, subject, float(-worst[k] if at_least else worst[k]),
-                               float(values[-1, k]),
+            out.append(Verdict(name, subject, float(worst[k]), float(values[-1, k]),
                                None if np.isnan(settle[k]) else float(settle[k]), tolerance,
-                               at_least, criterion.whole_run, exact.get(k, float(times[k])),
-                               partner))
+                               at_least, criterion.whole_run, float(times[k]), named[k]))
     return out
 
 
-def _exact_times(samples: Samples, rows: np.ndarray, closest: np.ndarray) -> dict[int, float]:
-    """The robots whose closest is the run's smallest gap, held by a sample's interval: the
-    step it was reached at (:attr:`Samples.closest_time`), not the sample's time."""
-    gaps, time = samples.min_gap, samples.closest_time
-    if gaps is None or time is None or not np.isfinite(gaps).any():
-        return {}
-    smallest = np.nanmin(gaps)
-    return {int(k): time for k in np.flatnonzero((closest == smallest)
-                                                  & (gaps[rows] == smallest))}
+def _closest_pass(samples: Samples, closest: np.ndarray, times: np.ndarray,
+                  partners: list[str], robots: Sequence[str]) -> None:
+    """Give the two robots of the run's closest pass (the engine's, over every step:
+    :attr:`Samples.closest_gap`) that pass as their closest, with its exact step time, where
+    the samples hold it no closer (in place): the samples hold it at the end of its interval,
+    and not at all when the run stopped before the next sample."""
+    gap, pair, time = samples.closest_gap, samples.closest_pair, samples.closest_time
+    if gap is None or pair is None or time is None:
+        return
+    for k, other in (pair, pair[::-1]):
+        if gap <= closest[k]:
+            closest[k], times[k], partners[k] = gap, time, robots[other]
 
 
 @dataclass(frozen=True)

@@ -45,8 +45,12 @@ class Samples:
     #: is measured at the steps, and a pass between two of them can come closer by up to this
     #: (None: not known, e.g. an older log).
     step_travel: float | None = None
-    #: The exact time (s) of the run's smallest gap, the step it was first reached at (the
-    #: samples hold the gap, at the end of its interval; None: not known).
+    #: The run's smallest gap as the engine measured it over every step (m), its pair (robot
+    #: indices) and the step it was first reached at (s): the samples hold it at the end of
+    #: its interval, or not at all when the run stopped before the next sample (None: not
+    #: known).
+    closest_gap: float | None = None
+    closest_pair: tuple[int, int] | None = None
     closest_time: float | None = None
     #: The largest turn a robot made in one step (rad, |w| dt as applied): above half a turn
     #: the fixed step cannot resolve the motion (method.md#one-step; None: not known).
@@ -125,17 +129,19 @@ class Collector:
                        np.array([p[member] for p in pair]).reshape(-1, 2) if measured else None,
                        self.body_radius, np.array([row[member] for row in v]),
                        np.array(target_velocity, dtype=float),
-                       *(steps if steps is not None else (None, None, None)))
+                       **(steps._asdict() if steps is not None else {}))
 
 
 def step_travel(peak_speed: np.ndarray, v_max: float, dt: float) -> float:
     """The farthest any robot moved in one step (m): each robot's largest |v| asked for,
-    clipped to ``v_max`` as applied, times ``dt`` (a step's arc is no shorter than its chord).
+    clipped to ``v_max`` as applied, times ``dt`` (the length of the arc it drove).
 
-    Between two steps a pair's gap can dip below the smaller of its two gaps at the steps by
-    at most half the distance the pair moved relative to each other (the closest point of a
-    segment of length L to a point is within L / 2 of one of its ends), so the gap measured at
-    every step is exact to within the farthest one robot moved, which this is."""
+    Over a step robots i and j drive arcs of lengths |v_i| dt and |v_j| dt, so their relative
+    position q_i - q_j moves along a curve at most L = (|v_i| + |v_j|) dt long. Every point of
+    a curve is within half its length of one of its ends (along it, so in the plane too), and
+    the gap |q_i - q_j| - r_i - r_j changes no faster than q_i - q_j does: between two steps
+    the gap is at least the smaller of its gaps at the two steps less L / 2 <= max |v| dt.
+    So the gap measured at every step is exact to within this."""
     if peak_speed.size == 0:
         return 0.0
     return float(np.minimum(np.max(peak_speed), v_max) * dt)
@@ -146,17 +152,24 @@ class EveryStep(NamedTuple):
     and :attr:`Samples.closest_time`."""
 
     step_travel: float | None
-    closest_time: float | None
     step_turn: float | None
+    closest_gap: float | None = None
+    closest_pair: tuple[int, int] | None = None
+    closest_time: float | None = None
 
 
 def every_step(result: Result, member: int, problem: Problem) -> EveryStep:
     """The :class:`EveryStep` of batch member ``member`` of a run's ``result``."""
-    time = None if result.min_gap_time is None else float(result.min_gap_time[member])
     limits = problem.imperfections
-    return EveryStep(step_travel(result.peak_speed[member], limits.v_max, problem.dt),
-                     time if time is not None and np.isfinite(time) else None,
-                     step_turn(result.peak_turn_rate[member], limits.w_max, problem.dt))
+    travel = step_travel(result.peak_speed[member], limits.v_max, problem.dt)
+    turn = step_turn(result.peak_turn_rate[member], limits.w_max, problem.dt)
+    if result.min_gap is None or result.min_gap_pair is None or result.min_gap_time is None:
+        return EveryStep(travel, turn)
+    gap, time = float(result.min_gap[member]), float(result.min_gap_time[member])
+    i, j = (int(k) for k in result.min_gap_pair[member])
+    if not (np.isfinite(gap) and np.isfinite(time) and i >= 0 and j >= 0):
+        return EveryStep(travel, turn)
+    return EveryStep(travel, turn, gap, (i, j), time)
 
 
 def step_turn(peak_turn_rate: np.ndarray, w_max: float, dt: float) -> float:

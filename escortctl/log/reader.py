@@ -113,6 +113,18 @@ class Log:
             return []
         return [str(v) for v in value] if isinstance(value, list) else []
 
+    def _closest(self) -> dict[str, Any]:
+        """The summary record's closest pass, as :class:`Samples`' fields (none if it is not
+        all there)."""
+        found = self.separation
+        gap, time, pair = found.get("min_gap"), found.get("time"), found.get("pair")
+        if not (isinstance(gap, int | float) and isinstance(time, int | float)
+                and isinstance(pair, list) and len(pair) == 2 and set(pair) <= set(self.ids)):
+            return {}
+        index = {rid: k for k, rid in enumerate(self.ids)}
+        return {"closest_gap": float(gap), "closest_time": float(time),
+                "closest_pair": (index[pair[0]], index[pair[1]])}
+
     def peaks(self, field: str = "peak_speed") -> np.ndarray | None:
         """Each robot's peak over every step (the ``escortctl.summary`` record's ``peaks``):
         ``peak_speed`` (the largest |v| asked for, m/s), ``peak_turn_rate`` (|w|, rad/s) or
@@ -170,15 +182,12 @@ class Log:
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
                           problem.tolerances, problem.body_radius, problem.gains.bearings)
-        speeds, time = self.peaks(), self.separation.get("time")
-        turns = self.peaks("peak_turn_rate")
+        speeds, turns = self.peaks(), self.peaks("peak_turn_rate")
+        limits = problem.imperfections
         samples = dataclasses.replace(
-            self.samples(problem.body_radius),
-            step_travel=None if speeds is None else step_travel(
-                speeds, problem.imperfections.v_max, problem.dt),
-            closest_time=float(time) if isinstance(time, int | float) else None,
-            step_turn=None if turns is None else step_turn(
-                turns, problem.imperfections.w_max, problem.dt))
+            self.samples(problem.body_radius), **self._closest(),
+            step_travel=None if speeds is None else step_travel(speeds, limits.v_max, problem.dt),
+            step_turn=None if turns is None else step_turn(turns, limits.w_max, problem.dt))
         return JudgedLog(self, judge(samples, mission))
 
 

@@ -68,7 +68,8 @@ class TargetResult:
 
     @property
     def passed(self) -> bool:
-        """Whether the target passed: every criterion met by a run that completed."""
+        """Whether the target passed: every criterion met by a run that completed, and no
+        :attr:`problems`."""
         return self.outcome == PASS
 
 
@@ -151,16 +152,7 @@ def judged_result(name: str, judged: Judged, status: str, reason: str, path: Pat
                           collocated=[list(g) for g in judged.collocated],
                           not_judged=dict(judged.not_judged),
                           warnings=[w for w in warnings if not (reason and reason in w)])
-    problems, unverified = [], {}
-    for criterion in CRITERIA:
-        if judged.mission.tolerances.get(criterion) is not None and (
-                criterion not in judged.by_criterion) and criterion not in judged.not_judged:
-            if criterion in judged.unmeasured:  # (criteria of one reason named together)
-                unverified.setdefault(judged.unmeasured[criterion], []).append(criterion)
-                continue
-            problems.append(f"{criterion}: no robot or edge is left to judge after {after:g} s")
-    problems += [f"{', '.join(names)}: {why}" for why, names in unverified.items()]
-    physical = collocated_lines(judged.collocated) + judged.unresolved()
+    problems, physical = judged.criterion_problems(), judged.physical_problems()
     result.problems = [*problems, *physical]
     if status != "completed":
         problems.append(f"the run was {status}" if status == "interrupted" else

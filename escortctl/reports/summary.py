@@ -9,6 +9,7 @@ from rich.console import Console
 from rich.table import Table
 
 from escortctl.evaluation.criteria import CRITERIA
+from escortctl.evaluation.judged import shown_twists
 from escortctl.evaluation.measures import edge_names
 from escortctl.reports import Line, quantity
 from escortctl.run import Report
@@ -138,14 +139,15 @@ def verdict_lines(report: Report) -> list[str]:
                      f"t = {exact.time:.4g} s, every step{contacts}); no floor set "
                      f"(criteria.separation)")
     lines += [f"-     {name}: not judged: {why}" for name, why in report.judged.not_judged.items()]
-    lines += [f"FAIL  {name}: {why}" for name, why in report.judged.unmeasured.items()]
+    # What fails the run beside the criteria's verdicts, as check says it.
+    lines += [f"FAIL  {line}" for line in report.judged.problems()]
     return lines
 
 
 def twist_lines(report: Report) -> list[str]:
     """One line per twisted cycle at the end of the run
     (:attr:`escortctl.evaluation.judged.Judged.twists`)."""
-    return [f"TWISTED  {line}" for line in report.judged.twist_lines()]
+    return [f"TWISTED  {line}" for line in shown_twists([str(t) for t in report.judged.twists])]
 
 
 def run_lines(report: Report) -> list[Line]:

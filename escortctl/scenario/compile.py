@@ -307,7 +307,9 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         steps=steps,
         log_every=log_every,
         target=motion,
-        tolerances=tolerances(scenario.criteria, bool(_body_radii(scenario, len(ids)).any())),
+        # (a lone robot has no other to touch)
+        tolerances=tolerances(scenario.criteria,
+                              len(ids) > 1 and bool(_body_radii(scenario, len(ids)).any())),
         imperfections=imperfections,
         even_spacing=scenario.mission.spacing == "even",
     )
@@ -416,9 +418,9 @@ def assumption_issues(problem: Problem, facts: Facts) -> list[Issue]:
 def tolerances(criteria: Criteria, bodies: bool = False) -> Tolerances:
     """The criteria of a scenario as plain numbers: the tolerances given, and ``after``.
 
-    With ``bodies`` (a robot has a radius), a floor not given is 0, "no contact": bodies that
-    overlap collided, and a run in which real robots would have collided never passes
-    (a floor given, ``criteria.separation: 0.5``, is that floor)."""
+    With ``bodies`` (robots of a team, one with a radius), a floor not given is 0, "no
+    contact": bodies that overlap collided, and a run in which real robots would have
+    collided never passes (a floor given, ``criteria.separation: 0.5``, is that floor)."""
     bounds = {name: value for name, value in criteria.model_dump(exclude={"after"}).items()
               if value is not None}
     if bodies:

@@ -233,8 +233,10 @@ def summary(sweep: Sweep, rows: Sequence[dict[str, str]], plots: Sequence[Path] 
     lines += [f"Runs completed: {counts['completed']}; failed (non-finite state): "
               f"{counts['failed']}; invalid draws: {counts['invalid']}.", "",
               "## Success rate", "",
-              "A trial succeeds when its run completed and every criterion passed; invalid "
-              "draws are left out. Intervals are 95 % Wilson score intervals.", "",
+              "A trial succeeds when its run completed, every criterion passed and nothing else "
+              "failed it (robots on one point, a step too coarse for the turns, a criterion "
+              "not verified); invalid draws are left out. Intervals are 95 % Wilson score "
+              "intervals.", "",
               "| trials | passed / ran | rate | 95 % interval |", "|---|---|---|---|",
               f"| all | {_rate(rows)} |", ""]
     if sweep.grid:

@@ -39,10 +39,10 @@ simulation:
   log_rate: 50              # Hz
 criteria:                   # tolerances chosen from measured runs (see the comments)
   after: 10
-  radius: 0.05              # measured worst 0.013 m
+  radius: 0.05              # measured worst 0.015 m
   angular_velocity: 0.25    # measured worst 0.177 rad/s at every step (0.156 at 50 Hz): noise jitters the turns
-  spacing: 0.05             # measured worst 0.0076 rad
-  estimation: 0.03          # measured worst 0.0089 m
+  spacing: 0.05             # measured worst 0.0061 rad
+  estimation: 0.03          # measured worst 0.0094 m
 disturbances:
   seed: 3
   position_noise: 0.02      # m
