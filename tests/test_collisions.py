@@ -328,3 +328,17 @@ def test_the_engines_closest_pass_holds_where_the_samples_stop_before_it():
         assert by[robot].worst == samples.closest_gap and by[robot].partner == other
         assert by[robot].time == samples.closest_time and not by[robot].passed
     assert by["r1"].worst > samples.closest_gap  # (the others keep their own)
+
+
+def test_the_closest_pass_is_not_a_verdict_of_a_robot_that_had_failed():
+    # Found by a review: r2 passed 6 mm from r1's stopped body at 3.3 s, 2.3 s after r1 failed;
+    # the pass fails r2, and r1 (not judged after it fails) kept its own closest, 0.716 m.
+    loaded = scenario.load(ROOT / "scenarios" / "paper" / "case-4.yaml", [
+        "simulation.duration=4", "criteria.after=3", "criteria.separation=0.3",
+        "criteria.radius=null", "criteria.angular_velocity=null", "criteria.spacing=null",
+        "criteria.estimation=null", "failures=[{robot: r1, at: 1.0}]"])
+    judged = runner.run(loaded, None).judged
+    assert judged.samples.closest_pair == (0, 1) and judged.samples.closest_time > 3
+    by = {v.subject: v for v in judged.verdicts}
+    assert by["r2"].worst == judged.samples.closest_gap and by["r2"].partner == "r1"
+    assert by["r1"].passed and by["r1"].worst > 0.7 and by["r1"].time < 1

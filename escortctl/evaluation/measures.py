@@ -198,10 +198,14 @@ def _closest_pass(samples: Samples, closest: np.ndarray, times: np.ndarray,
     the samples hold it no closer (in place): the samples hold it at the end of its interval,
     and not at all when the run stopped before the next sample."""
     gap, pair, time = samples.closest_gap, samples.closest_pair, samples.closest_time
-    if gap is None or pair is None or time is None:
+    if gap is None or pair is None or time is None or samples.t.size == 0:
         return
+    # A failed robot is not judged after it fails (its stopped body still counts for the
+    # other): the sample that closes the pass's interval says who was active then.
+    row = min(int(np.searchsorted(samples.t, time - 1e-9)), samples.t.size - 1)
+    active = np.ones(len(robots), bool) if samples.active is None else samples.active[row]
     for k, other in (pair, pair[::-1]):
-        if gap <= closest[k]:
+        if active[k] and gap <= closest[k]:
             closest[k], times[k], partners[k] = gap, time, robots[other]
 
 
