@@ -87,11 +87,6 @@ class Judged:
     twists: list[Twist]  # the cycles with q != 0
     collocated: list[tuple[str, ...]]  # in a twisted state: robots that ended on one point
 
-    def twist_lines(self) -> list[str]:
-        """The twisted cycles (the first :data:`SHOWN_TWISTS`), then which robots the twist put
-        on one point."""
-        return shown_twists([str(t) for t in self.twists]) + collocated_lines(self.collocated)
-
     @property
     def passed(self) -> bool:
         """Every criterion met, and nothing else that fails a run (:meth:`problems`)."""
