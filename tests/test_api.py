@@ -556,3 +556,30 @@ def test_scenarios_and_runs_pickle_for_multiprocessing(case4, logged):
         stricter = {"criteria.radius": 1e-6}
         assert ec.check(again, stricter).message == ec.check(run, stricter).message
         pickle.loads(pickle.dumps(again))  # (and again)
+
+
+def drawn(fig) -> list:
+    """What a figure shows: each axes' title, lines (data and label) and texts."""
+    return [(ax.get_title(), [(line.get_label(), line.get_xydata().tolist())
+                              for line in ax.get_lines()], [t.get_text() for t in ax.texts])
+            for ax in fig.axes]
+
+
+def test_a_run_plots_the_panels_of_escortctl_plot_in_memory_as_from_its_log(logged):
+    # A notebook had no figures: the paper's sheet came only from `escortctl plot LOG`.
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from escortctl.log import reader
+    from escortctl.reports import figure, plot
+
+    options = figure.FigureOptions()
+    for panel in ("sheet", "separation", "inputs"):
+        with figure.context(options):
+            cli_figure = plot.draw(panel, reader.read(logged.log).judged(), options)
+        memory, from_log = logged.plot(panel), ec.read_log(logged.log).plot(panel)
+        assert drawn(memory) == drawn(from_log) == drawn(cli_figure), panel
+        plt.close("all")
+    assert logged.plot("radius", window=(0.5, 1.5)).axes[0].get_xlim()[1] < 1.6
+    with pytest.raises(ValueError, match="panel 'nope': expected one of trajectories"):
+        logged.plot("nope")

@@ -165,6 +165,53 @@ class Run:
         step): those of :meth:`judged`."""
         return self._judge(()).samples
 
+    def plot(self, panel: str = "sheet", **options: Any) -> Any:
+        """A panel of ``escortctl plot`` as a matplotlib Figure (the same figure as of the
+        run's log).
+
+        Parameters
+        ----------
+        panel : str
+            ``trajectories``, ``radius``, ``angular-velocity``, ``spacing``, ``estimation``,
+            ``separation``, ``inputs`` or ``sheet`` (the paper's Fig. 4 panels together).
+        **options
+            ``size`` (inches), ``font_size``, ``style`` (a matplotlib style sheet),
+            ``window`` (t0, t1 in s) and ``snapshots`` (times of the formation drawn on the
+            trajectories), as ``escortctl plot``'s options.
+        """
+        from escortctl.api.figures import plot
+
+        return plot(self.as_log(), self.judged(), panel, **options)
+
+    def as_log(self) -> Log:
+        """The :class:`~escortctl.log.reader.Log` that the run's log holds (or would hold): its
+        frames, status and every step's peaks and closest pass (what ``escortctl plot``
+        draws)."""
+        from escortctl.log.reader import Log
+
+        samples = self.samples
+        separation: dict[str, Any] = {}
+        if samples.closest_gap is not None and samples.closest_pair is not None:
+            i, j = samples.closest_pair
+            separation = {"min_gap": samples.closest_gap, "time": samples.closest_time,
+                          "pair": [self.robot_ids[i], self.robot_ids[j]]}
+        peaks = {rid: {"peak_speed": float(v), "peak_turn_rate": float(w)}
+                 for rid, v, w in zip(self.robot_ids, self.peak_speed, self.peak_turn_rate,
+                                      strict=True)}
+        measured = np.isfinite(self.min_separation).any()
+        loaded = self.scenario.loaded
+        return Log(
+            self.log or Path(f"{self.name}.mcap"),
+            {"status": self.status, "reason": self.reason, "engine": self.engine,
+             "scenario": self.name},
+            {"separation": json.dumps(separation), "peaks": json.dumps(peaks)},
+            loaded.source, self.robot_ids, self.edge_index[:, 0].copy(),
+            self.edge_index[:, 1].copy(), loaded.problem.delta, self.t, self.pose, self.v,
+            self.w, self.estimate, self.velocity_estimate, self.target, self.target_velocity,
+            self.active, self.saturated, self.edge_delta, self.edge_active, [],
+            self.min_separation if measured else None,
+            self.min_separation_pair if measured else None)
+
     # ------------------------------------------------------------------------------ tables
 
     def table(self, what: str = "robots", units: bool = False) -> tables.Table:
