@@ -62,12 +62,11 @@ def motion(samples: Samples, radius: float, angular_velocity: float, edge_i: np.
     r = np.hypot(offset[..., 0], offset[..., 1])
     phi = np.arctan2(offset[..., 1], offset[..., 0])
     if samples.v is not None and samples.target_velocity is not None:
-        heading = samples.pose[..., 2]
-        vx = samples.v * np.cos(heading) - samples.target_velocity[:, None, 0]
-        vy = samples.v * np.sin(heading) - samples.target_velocity[:, None, 1]
+        dx, dy = offset[..., 0], offset[..., 1]
         with np.errstate(divide="ignore", invalid="ignore"):  # (on the target: NaN, outside)
-            phi_rate = ((offset[..., 0] * vy - offset[..., 1] * vx)
-                        / (offset[..., 0] * offset[..., 0] + offset[..., 1] * offset[..., 1]))
+            phi_rate = bearing_rate(dx, dy, dx * dx + dy * dy, samples.v, samples.pose[..., 2],
+                                    samples.target_velocity[:, None, 0],
+                                    samples.target_velocity[:, None, 1])
     elif samples.t.size >= 2:  # (samples without velocities)
         phi_rate = np.gradient(np.unwrap(phi, axis=0), samples.t, axis=0)
     else:
@@ -243,15 +242,25 @@ def geometry(pose: np.ndarray, v: np.ndarray, target: np.ndarray, target_velocit
     dx = pose[..., 0] - target[0]
     dy = pose[..., 1] - target[1]
     r2 = dx * dx + dy * dy
-    vx = v * np.cos(pose[..., 2]) - target_velocity[0]
-    vy = v * np.sin(pose[..., 2]) - target_velocity[1]
     phi = np.arctan2(dy, dx)
     edge_error = wrap(phi[:, edge_i] - phi[:, edge_j] - delta)
     spacing = (None if incidence is None
                else spacing_errors(edge_error, incidence, edge_active, active))
     if edge_active is not None:
         edge_error = np.where(edge_active, edge_error, np.nan)
-    return Geometry(np.sqrt(r2), phi, (dx * vy - dy * vx) / r2, spacing, edge_error)
+    return Geometry(np.sqrt(r2), phi, bearing_rate(dx, dy, r2, v, pose[..., 2],
+                                                   target_velocity[0], target_velocity[1]),
+                    spacing, edge_error)
+
+
+def bearing_rate(dx: np.ndarray, dy: np.ndarray, r2: np.ndarray, v: np.ndarray,
+                 heading: np.ndarray, target_vx: np.ndarray | float,
+                 target_vy: np.ndarray | float) -> np.ndarray:
+    """phi_i-dot of (16) at an instant: q~ x q~-dot / r_i^2, with q~ = (dx, dy) = q_i - q_t,
+    r2 = |q~|^2 and q~-dot = v_i (cos theta_i, sin theta_i) - q_t-dot."""
+    vx = v * np.cos(heading) - target_vx
+    vy = v * np.sin(heading) - target_vy
+    return (dx * vy - dy * vx) / r2
 
 
 @dataclass(frozen=True)
