@@ -133,8 +133,8 @@ class Collector:
 
 
 def step_travel(peak_speed: np.ndarray, v_max: float, dt: float) -> float:
-    """The farthest any robot moved in one step (m): each robot's largest |v| asked for,
-    clipped to ``v_max`` as applied, times ``dt`` (the length of the arc it drove).
+    """The farthest any robot moved in one step (m): :func:`largest_step` of the largest |v|
+    asked for, the length of the arc it drove.
 
     Over a step robots i and j drive arcs of lengths |v_i| dt and |v_j| dt, so their relative
     position q_i - q_j moves along a curve at most L = (|v_i| + |v_j|) dt long. Every point of
@@ -142,14 +142,18 @@ def step_travel(peak_speed: np.ndarray, v_max: float, dt: float) -> float:
     the gap |q_i - q_j| - r_i - r_j changes no faster than q_i - q_j does: between two steps
     the gap is at least the smaller of its gaps at the two steps less L / 2 <= max |v| dt.
     So the gap measured at every step is exact to within this."""
-    if peak_speed.size == 0:
-        return 0.0
-    return float(np.minimum(np.max(peak_speed), v_max) * dt)
+    return largest_step(peak_speed, v_max, dt)
+
+
+def largest_step(peaks: np.ndarray, limit: float, dt: float) -> float:
+    """The most any robot's command moved it in one step: its peak clipped to the actuator's
+    ``limit``, as applied, times ``dt`` (m for |v|, rad for |w|; 0 for no robots)."""
+    return float(np.minimum(np.max(peaks), limit) * dt) if peaks.size else 0.0
 
 
 class EveryStep(NamedTuple):
-    """What the engine measured at every step that the samples need: :attr:`Samples.step_travel`
-    and :attr:`Samples.closest_time`."""
+    """What the engine measured at every step that the samples need (:class:`Samples`' fields
+    of these names): the largest move and turn of a step, and the run's closest pass."""
 
     step_travel: float | None
     step_turn: float | None
@@ -157,27 +161,30 @@ class EveryStep(NamedTuple):
     closest_pair: tuple[int, int] | None = None
     closest_time: float | None = None
 
+    @classmethod
+    def of(cls, problem: Problem, peak_speed: np.ndarray | None,
+           peak_turn_rate: np.ndarray | None, closest: tuple[float, tuple[int, int], float]
+           | None = None) -> EveryStep:
+        """From each robot's peak |v| and |w| (None: not known) and the closest pass (gap,
+        pair, time), under ``problem``'s step and actuator limits."""
+        limits = problem.imperfections
+        return cls(None if peak_speed is None else step_travel(peak_speed, limits.v_max,
+                                                               problem.dt),
+                   None if peak_turn_rate is None else largest_step(peak_turn_rate,
+                                                                    limits.w_max, problem.dt),
+                   *(closest or ()))
+
 
 def every_step(result: Result, member: int, problem: Problem) -> EveryStep:
     """The :class:`EveryStep` of batch member ``member`` of a run's ``result``."""
-    limits = problem.imperfections
-    travel = step_travel(result.peak_speed[member], limits.v_max, problem.dt)
-    turn = step_turn(result.peak_turn_rate[member], limits.w_max, problem.dt)
+    peaks = result.peak_speed[member], result.peak_turn_rate[member]
     if result.min_gap is None or result.min_gap_pair is None or result.min_gap_time is None:
-        return EveryStep(travel, turn)
+        return EveryStep.of(problem, *peaks)
     gap, time = float(result.min_gap[member]), float(result.min_gap_time[member])
     i, j = (int(k) for k in result.min_gap_pair[member])
     if not (np.isfinite(gap) and np.isfinite(time) and i >= 0 and j >= 0):
-        return EveryStep(travel, turn)
-    return EveryStep(travel, turn, gap, (i, j), time)
-
-
-def step_turn(peak_turn_rate: np.ndarray, w_max: float, dt: float) -> float:
-    """The largest turn any robot made in one step (rad): its largest |w| asked for, clipped to
-    ``w_max`` as applied, times ``dt``."""
-    if peak_turn_rate.size == 0:
-        return 0.0
-    return float(np.minimum(np.max(peak_turn_rate), w_max) * dt)
+        return EveryStep.of(problem, *peaks)
+    return EveryStep.of(problem, *peaks, (gap, (i, j), time))
 
 
 def _stacked(rows: list[np.ndarray | None], width: int) -> np.ndarray | None:

@@ -113,17 +113,16 @@ class Log:
             return []
         return [str(v) for v in value] if isinstance(value, list) else []
 
-    def _closest(self) -> dict[str, Any]:
-        """The summary record's closest pass, as :class:`Samples`' fields (none if it is not
-        all there)."""
+    def _closest(self) -> tuple[float, tuple[int, int], float] | None:
+        """The summary record's closest pass: gap, pair (robot indices), time (None if it is
+        not all there)."""
         found = self.separation
         gap, time, pair = found.get("min_gap"), found.get("time"), found.get("pair")
         if not (isinstance(gap, int | float) and isinstance(time, int | float)
                 and isinstance(pair, list) and len(pair) == 2 and set(pair) <= set(self.ids)):
-            return {}
+            return None
         index = {rid: k for k, rid in enumerate(self.ids)}
-        return {"closest_gap": float(gap), "closest_time": float(time),
-                "closest_pair": (index[pair[0]], index[pair[1]])}
+        return float(gap), (index[pair[0]], index[pair[1]]), float(time)
 
     def peaks(self, field: str = "peak_speed") -> np.ndarray | None:
         """Each robot's peak over every step (the ``escortctl.summary`` record's ``peaks``):
@@ -176,18 +175,15 @@ class Log:
         """The log judged against its scenario (with ``extra`` settings, e.g. other
         ``criteria.*``; see :meth:`loaded`), on the team and graph it recorded."""
         from escortctl.evaluation.judged import Mission, judge
-        from escortctl.evaluation.samples import step_travel, step_turn
+        from escortctl.evaluation.samples import EveryStep
 
         problem = self.loaded(extra, wording).problem
         mission = Mission(problem.name, self.ids, self.edge_i, self.edge_j, self.delta,
                           problem.gains.radius, problem.gains.angular_velocity,
                           problem.tolerances, problem.body_radius, problem.gains.bearings)
-        speeds, turns = self.peaks(), self.peaks("peak_turn_rate")
-        limits = problem.imperfections
-        samples = dataclasses.replace(
-            self.samples(problem.body_radius), **self._closest(),
-            step_travel=None if speeds is None else step_travel(speeds, limits.v_max, problem.dt),
-            step_turn=None if turns is None else step_turn(turns, limits.w_max, problem.dt))
+        steps = EveryStep.of(problem, self.peaks(), self.peaks("peak_turn_rate"),
+                             self._closest())
+        samples = dataclasses.replace(self.samples(problem.body_radius), **steps._asdict())
         return JudgedLog(self, judge(samples, mission))
 
 
