@@ -64,7 +64,7 @@ def check(target: Run | Scenario | Mapping[str, Any] | str | Path,
         try:
             judged = target.judged(extra)
         except ScenarioError as exc:  # (an invalid criteria.* value: as for a log's path)
-            return TargetResult(name, checking.ERROR, "; ".join(map(str, exc.issues[:3])))
+            return TargetResult(name, checking.ERROR, exc.line())
         return checking.judged_result(name, judged, target.status, target.reason, target.log,
                                       checking.warning_lines(target.events))
     if isinstance(target, Scenario | Mapping):
@@ -76,7 +76,7 @@ def check(target: Run | Scenario | Mapping[str, Any] | str | Path,
                         Scenario(target, allow_assumption_violations=allow_assumption_violations))
             return check(simulate(scenario.with_overrides(extra) if extra else scenario))
         except ScenarioError as exc:
-            return TargetResult(name, checking.ERROR, "; ".join(map(str, exc.issues[:3])))
+            return TargetResult(name, checking.ERROR, exc.line())
         except running.RefusedError as exc:
             return TargetResult(name, checking.ERROR, str(exc))
     if not isinstance(target, str | Path):

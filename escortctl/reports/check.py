@@ -124,7 +124,7 @@ def check_log(path: Path, overrides: Sequence[str] = (), target: str | None = No
         log = logreader.read(path)
         judged = log.judged(overrides, wording).judged
     except ScenarioError as exc:  # (the overrides': the log's scenario loads without them)
-        return TargetResult(name, ERROR, "; ".join(str(i) for i in exc.issues[:3]), path)
+        return TargetResult(name, ERROR, exc.line(), path)
     except logreader.EmptyLogError as exc:  # a run that failed before its first sample
         was = "was " if exc.status == "interrupted" else ""
         return TargetResult(name, FAIL, f"{name}: the run {was}{exc.status}: {exc.reason}",
@@ -236,7 +236,7 @@ def _run_scenario(path: str, overrides: Sequence[str], log_path: str | None,
                       wording=wording or CLI_WORDING)
         run.check_work(path, loaded.problem, run.MAX_WORK if max_work is None else max_work)
     except ScenarioError as exc:
-        return TargetResult(path, ERROR, "; ".join(str(i) for i in exc.issues[:3]))
+        return TargetResult(path, ERROR, exc.line())
     except run.RefusedError as exc:
         return TargetResult(path, ERROR, str(exc))
     destination = None if log_path is None else Path(log_path)

@@ -51,6 +51,11 @@ class ScenarioError(Exception):
     def __str__(self) -> str:
         return "\n".join(str(issue) for issue in self.issues)
 
+    def line(self, shown: int = 3) -> str:
+        """The first ``shown`` issues on one line (a report's message: ``check``, a sweep's
+        row)."""
+        return "; ".join(str(issue) for issue in self.issues[:shown])
+
 
 class ExpressionError(ValueError):
     """An expression that is not allowed or cannot be evaluated.

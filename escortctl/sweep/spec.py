@@ -321,7 +321,7 @@ def run_batch(job: BatchJob) -> list[dict[str, Any]]:
             allow_assumption_violations=job.allow_assumption_violations,
             wording=loader.SWEEP_WORDING)
     except ScenarioError as exc:
-        message = "; ".join(str(i) for i in exc.issues[:3])
+        message = exc.line()
         return [_row(job, t, "invalid", error=message) for t in job.trials]
     problem = loaded.problem
     try:
