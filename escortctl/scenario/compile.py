@@ -284,11 +284,12 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
     _start_off_the_estimate(scenario, ids, pose, out)
     out.raise_if_any()
     vel = scenario.estimation.velocity
+    bodies = _body_radii(scenario, len(ids))
     problem = Problem(
         name=scenario.name,
         ids=tuple(ids),
         initial_pose=pose,
-        body_radius=_body_radii(scenario, len(ids)),
+        body_radius=bodies,
         edges=edges,
         links=links,
         delta=delta,
@@ -308,8 +309,7 @@ def compile_scenario(scenario: Scenario) -> tuple[Problem, Facts]:
         log_every=log_every,
         target=motion,
         # (a lone robot has no other to touch)
-        tolerances=tolerances(scenario.criteria,
-                              len(ids) > 1 and bool(_body_radii(scenario, len(ids)).any())),
+        tolerances=tolerances(scenario.criteria, len(ids) > 1 and bool(bodies.any())),
         imperfections=imperfections,
         even_spacing=scenario.mission.spacing == "even",
     )
